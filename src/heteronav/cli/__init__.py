@@ -1,0 +1,25 @@
+"""The ``heteronav`` command: one program with a subcommand per stage.
+
+Each subcommand module defines its commands on :data:`app` (or a sub-app added to it) and only
+parses arguments, calls one stage function and prints where the outputs went.
+"""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="heteronav",
+    help="Vision-based navigation of a UAV + UGV team: survey, map, plan, drive, land.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+# Subcommand modules register themselves on `app` when imported. One line per module.
+from heteronav.cli import sim_commands  # noqa: E402,F401
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()

@@ -1,0 +1,134 @@
+"""Atomic writes: every output goes to a temporary name in the same folder, then is renamed.
+
+A failed or interrupted run therefore never leaves a half-written file under the final name.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from heteronav.errors import InputError
+
+
+def ensure_writable_dir(path: str | os.PathLike, name: str = "out") -> Path:
+    """Create ``path`` if needed and check that files can be written in it.
+
+    Raises
+    ------
+    InputError
+        If the folder cannot be created or is not writable.
+    """
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{name}: cannot create directory {str(p)!r} ({exc.strerror})") from None
+    if not p.is_dir() or not os.access(p, os.W_OK | os.X_OK):
+        raise InputError(f"{name}: directory {str(p)!r} is not writable")
+    return p
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds.
+
+    The temporary name keeps the suffix, so writers that pick a format by extension still work.
+    """
+    final = Path(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{final.stem}.", suffix=f".tmp{final.suffix}", dir=final.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, final)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def write_bytes(path, data: bytes) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
+
+
+def write_text(path, text: str) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def write_json(path, obj) -> Path:
+    """Write ``obj`` as indented JSON (NumPy scalars and arrays are converted)."""
+    return write_text(path, json.dumps(obj, indent=2, default=_json_default) + "\n")
+
+
+def write_npy(path, array: np.ndarray) -> Path:
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.save(fh, np.asarray(array))
+    return Path(path)
+
+
+def write_image(path, image: np.ndarray) -> Path:
+    """Write an image with OpenCV. ``image`` is (H, W) grey or (H, W, 3) **RGB** (converted to BGR)."""
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), img):
+            raise InputError(f"path: OpenCV could not write an image to {str(path)!r}")
+    return Path(path)
+
+
+@contextmanager
+def atomic_dir(path: str | os.PathLike, name: str = "out") -> Iterator[Path]:
+    """Build a folder's new contents in a hidden sibling; move them into ``path`` on success.
+
+    Files already in ``path`` that the block does not produce are kept. On failure nothing under
+    ``path`` changes.
+    """
+    final = ensure_writable_dir(path, name)
+    staging = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+    try:
+        yield staging
+        for src in sorted(staging.rglob("*")):
+            if src.is_file():
+                dst = final / src.relative_to(staging)
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(src, dst)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def read_image(path, name: str = "image", grey: bool = False) -> np.ndarray:
+    """Read an image file as RGB (H, W, 3) uint8 or grey (H, W); raise InputError if unreadable."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{name}: no such file {str(p)!r}")
+    img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
+    if img is None:
+        raise InputError(f"{name}: cannot read {str(p)!r} as an image")
+    return img if grey else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
