@@ -1,0 +1,216 @@
+"""Typed, frozen scene configurations, loadable from YAML or TOML with strict keys.
+
+Every length is in metres, every angle in degrees at this boundary (converted to radians inside).
+An unknown key anywhere in a config file is an :class:`~heteronav.errors.InputError`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from heteronav.checks import in_range, positive
+from heteronav.errors import InputError
+from heteronav.mapping.terrain import HazardRules
+
+Range = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class UGVSpec:
+    """The ground robot: a box of real size with an ArUco marker (DICT_4X4_50) centred on its roof."""
+
+    length_m: float = 0.30
+    width_m: float = 0.25
+    height_m: float = 0.12
+    marker_id: int = 7
+    marker_size_m: float = 0.16
+    wheel_radius_m: float = 0.04
+    track_width_m: float = 0.22
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """The UAV's nadir camera."""
+
+    width_px: int = 960
+    height_px: int = 720
+    hfov_deg: float = 60.0
+    dist: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    noise_sigma: float = 0.0  # sensor noise, grey levels (0-255)
+
+
+@dataclass(frozen=True)
+class SurveySpec:
+    """A lawnmower survey flight. ``stereo`` is ``"rig"`` (fixed baseline) or ``"shots"`` (consecutive)."""
+
+    altitude_m: float = 1.75
+    overlap: float = 0.7  # forward overlap, fraction of the footprint
+    side_overlap: float = 0.6
+    yaw_deg: float = 90.0  # heading; 90 = north, so images are north-up
+    stereo: str = "rig"
+    baseline_m: float = 0.06
+    speed_m_s: float = 0.5
+    attitude_jitter_deg: float = 0.0  # true attitude wobble of the airframe (not telemetry noise)
+    margin_m: float = 0.0  # how far the flight lines stay inside the scene edge
+
+
+@dataclass(frozen=True)
+class TelemetryNoise:
+    """Noise of the telemetry record (the true pose is exact). Sigmas and constant biases."""
+
+    gps_sigma_m: float = 0.02
+    altitude_sigma_m: float = 0.01
+    attitude_sigma_deg: float = 0.2
+    bias_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    bias_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Everything needed to generate a scene deterministically from ``seed``."""
+
+    name: str = "custom"
+    seed: int = 0
+    width_m: float = 2.5
+    height_m: float = 2.5
+    resolution_m: float = 2.5 / 1500
+    texture: str = "grass"  # "grass" or "uniform"
+    texture_scale_m: float = 0.02  # size of the finest texture detail
+    undulation_m: float = 0.01  # amplitude of gentle ground undulation
+    undulation_wavelength_m: float = 1.0
+    n_hills: int = 2
+    hill_height_m: Range = (0.06, 0.12)
+    hill_radius_m: Range = (0.10, 0.16)
+    n_pits: int = 2
+    pit_depth_m: Range = (0.06, 0.10)
+    pit_radius_m: Range = (0.10, 0.15)
+    n_boxes: int = 3
+    box_size_m: Range = (0.12, 0.25)
+    box_height_m: Range = (0.10, 0.25)
+    n_walls: int = 1
+    wall_length_m: Range = (0.4, 0.7)
+    wall_thickness_m: float = 0.04
+    wall_height_m: float = 0.2
+    goal_radius_m: float = 0.08
+    min_start_goal_m: float = 1.5
+    clearance_m: float = 0.08  # free space kept around UGV, goal and between obstacles
+    ugv: UGVSpec = field(default_factory=UGVSpec)
+    camera: CameraSpec = field(default_factory=CameraSpec)
+    survey: SurveySpec = field(default_factory=SurveySpec)
+    noise: TelemetryNoise = field(default_factory=TelemetryNoise)
+    hazard: HazardRules = field(default_factory=HazardRules)
+
+    def __post_init__(self) -> None:
+        for name in ("width_m", "height_m", "resolution_m", "texture_scale_m", "goal_radius_m"):
+            positive(name, getattr(self, name))
+        if self.texture not in ("grass", "uniform"):
+            raise InputError(f"texture: expected 'grass' or 'uniform', got {self.texture!r}")
+        in_range("survey.overlap", self.survey.overlap, 0.0, 1.0, low_open=True, high_open=True)
+        in_range("survey.side_overlap", self.survey.side_overlap, 0.0, 1.0, low_open=True, high_open=True)
+        positive("survey.altitude_m", self.survey.altitude_m)
+        if self.survey.stereo not in ("rig", "shots"):
+            raise InputError(f"survey.stereo: expected 'rig' or 'shots', got {self.survey.stereo!r}")
+        for name in ("n_hills", "n_pits", "n_boxes", "n_walls"):
+            if int(getattr(self, name)) < 0:
+                raise InputError(f"{name}: expected a count >= 0, got {getattr(self, name)}")
+
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        """(rows, cols) of the terrain grid."""
+        return int(round(self.height_m / self.resolution_m)), int(round(self.width_m / self.resolution_m))
+
+    def replace(self, **changes) -> "SceneConfig":
+        """A copy with top-level fields replaced; nested ones by ``"survey.overlap"``-style keys."""
+        top: dict = {}
+        nested: dict[str, dict] = {}
+        for key, value in changes.items():
+            if "." in key:
+                outer, inner = key.split(".", 1)
+                nested.setdefault(outer, {})[inner] = value
+            else:
+                top[key] = value
+        for outer, inner in nested.items():
+            current = getattr(self, outer)
+            try:
+                top[outer] = dataclasses.replace(current, **inner)
+            except TypeError as exc:
+                raise InputError(f"{outer}: {exc}") from None
+        return dataclasses.replace(self, **top)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _build(cls, data: dict, where: str):
+    if not isinstance(data, dict):
+        raise InputError(f"{where or 'config'}: expected a table of keys, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise InputError(f"{where + '.' if where else ''}{unknown[0]}: unknown key in scene config "
+                         f"(known: {', '.join(sorted(known))})")
+    kwargs = {}
+    for key, value in data.items():
+        hint = hints[key]
+        path = f"{where}.{key}" if where else key
+        if dataclasses.is_dataclass(hint):
+            kwargs[key] = _build(hint, value, path)
+        elif typing.get_origin(hint) is tuple:
+            kwargs[key] = tuple(float(v) for v in value)
+        elif hint in (int, float, str):
+            try:
+                kwargs[key] = hint(value)
+            except (TypeError, ValueError):
+                raise InputError(f"{path}: expected {hint.__name__}, got {value!r}") from None
+        else:
+            kwargs[key] = value
+    return cls(**kwargs)
+
+
+def config_from_dict(data: dict, base: SceneConfig | None = None) -> SceneConfig:
+    """Build a :class:`SceneConfig` from a plain dict; keys not given keep ``base``'s values."""
+    if base is not None:
+        merged = _deep_merge(base.to_dict(), data)
+    else:
+        merged = data
+    return _build(SceneConfig, merged, "")
+
+
+def _deep_merge(base: dict, override: dict) -> dict:
+    out = dict(base)
+    for k, v in override.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def load_config(path) -> SceneConfig:
+    """Load a scene config from a ``.yaml``/``.yml`` or ``.toml`` file (strict keys)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"config: no such file {str(p)!r}")
+    text = p.read_text(encoding="utf-8")
+    try:
+        if p.suffix in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text) or {}
+        elif p.suffix == ".toml":
+            try:
+                import tomllib
+            except ModuleNotFoundError:  # Python 3.10
+                import tomli as tomllib
+            data = tomllib.loads(text)
+        else:
+            raise InputError(f"config: expected a .yaml, .yml or .toml file, got {p.name!r}")
+    except InputError:
+        raise
+    except Exception as exc:  # parser errors of either format
+        raise InputError(f"config: cannot parse {p.name!r} ({type(exc).__name__}: {exc})") from None
+    return config_from_dict(data)
