@@ -1,14 +1,43 @@
-"""Simulator commands: ``scene list``, ``survey``, ``render`` and ``demo``."""
+"""Simulator commands: ``scene list``, ``scene show``, ``survey``, ``render`` and ``demo``."""
 
 from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+from typing import Optional
 
 import typer
 
 from heteronav.cli import app
-from heteronav.cli._ui import cli_errors, console
+from heteronav.cli._ui import cli_errors, console, progress_bar
+from heteronav.errors import InputError
 
 scene_app = typer.Typer(help="Built-in scenes.", no_args_is_help=True)
 app.add_typer(scene_app, name="scene")
+
+
+class Texture(str, Enum):
+    grass = "grass"
+    uniform = "uniform"
+
+
+def _load(scene: str, seed: Optional[int], config: Optional[Path], **overrides):
+    from heteronav.sim import load_config, load_scene
+
+    if config is not None:
+        cfg = load_config(config)
+        return load_scene(cfg, seed, **overrides)
+    return load_scene(scene, seed, **overrides)
+
+
+def _floats(name: str, text: str, n: int) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"{name}: expected {n} comma-separated numbers, got {text!r}") from None
+    if len(vals) != n:
+        raise InputError(f"{name}: expected {n} comma-separated numbers, got {len(vals)}")
+    return vals
 
 
 @scene_app.command("list")
@@ -19,3 +48,84 @@ def scene_list() -> None:
 
     for name in BUILTIN_SCENES:
         console.print(name)
+
+
+@scene_app.command("show")
+@cli_errors
+def scene_show(scene: str = typer.Argument(..., help="Scene name (see `scene list`)."),
+               seed: Optional[int] = typer.Option(None, help="Seed (default: the scene's own).")) -> None:
+    """Print a scene's size, UGV, goal and obstacles."""
+    s = _load(scene, seed, None)
+    g = s.grid
+    u, goal = s.truth.ugv, s.truth.goal
+    console.print(f"{s.name}: {g.cols}x{g.rows} cells at {g.resolution_m * 1000:.2f} mm/cell "
+                  f"({g.cols * g.resolution_m:.2f} m x {g.rows * g.resolution_m:.2f} m), seed {s.config.seed}")
+    console.print(f"UGV at ({u.x_m:.3f}, {u.y_m:.3f}) m, yaw {u.yaw_rad * 57.29578:.1f} deg; "
+                  f"goal at ({goal.x_m:.3f}, {goal.y_m:.3f}) m")
+    for o in s.truth.obstacles:
+        console.print(f"  {o.kind:5s} at ({o.x_m:.2f}, {o.y_m:.2f}) m, height {o.height_m:+.2f} m"
+                      + ("  [across the UGV-goal line]" if o.on_line else ""))
+    console.print(f"hazard: {100 * s.truth.terrain.hazard.mean():.1f} % of cells")
+
+
+@app.command()
+@cli_errors
+def survey(
+    scene: str = typer.Argument("lab", help="Built-in scene name (see `heteronav scene list`)."),
+    out: Path = typer.Option(..., "--out", help="Output directory."),
+    seed: Optional[int] = typer.Option(None, help="Scene and noise seed (default: the scene's own)."),
+    texture: Optional[Texture] = typer.Option(None, help="Ground texture (default: the scene's)."),
+    overlap: Optional[float] = typer.Option(None, help="Forward overlap, a fraction in (0, 1)."),
+    altitude: Optional[float] = typer.Option(None, help="Flight altitude above the datum [m]."),
+    gps_sigma: Optional[float] = typer.Option(None, help="Telemetry GPS noise sigma [m]."),
+    attitude_sigma: Optional[float] = typer.Option(None, help="Telemetry attitude noise sigma [deg]."),
+    config: Optional[Path] = typer.Option(None, help="Scene config file (.yaml or .toml) instead of a name."),
+) -> None:
+    """Fly a lawnmower survey over a scene and write images, telemetry, stereo pairs and the truth."""
+    from heteronav.sim.stage import survey_overrides, write_survey
+
+    if overlap is not None and not 0 < overlap < 1:
+        raise InputError(f"--overlap: expected a value in (0, 1), got {overlap}")
+    s = _load(scene, seed, config, **survey_overrides(texture.value if texture else None, overlap, gps_sigma,
+                                                      attitude_sigma, altitude))
+    with progress_bar() as hook:
+        res = write_survey(s, out, rng=seed, progress=hook)
+    console.print(f"survey of {s.name}: {res.n_shots} shots, {res.n_pairs} stereo pairs in {res.seconds:.1f} s")
+    console.print(f"outputs in {res.out_dir}/: images/, telemetry.csv, camera.json, stereo/, truth/, overview.png")
+
+
+@app.command("render")
+@cli_errors
+def render_cmd(
+    scene: str = typer.Argument(..., help="Built-in scene name."),
+    pose: str = typer.Option(..., help="UAV pose x,y,z,roll,pitch,yaw (metres, degrees)."),
+    out: Path = typer.Option(..., "--out", help="Output image file (.png)."),
+    seed: Optional[int] = typer.Option(None, help="Scene seed."),
+) -> None:
+    """Render one view of a scene from a UAV pose, with its depth map."""
+    from heteronav.io.atomic import ensure_writable_dir
+    from heteronav.sim.stage import write_view
+
+    vals = _floats("--pose", pose, 6)
+    if out.suffix.lower() not in (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp"):
+        raise InputError(f"--out: expected an image file name (.png, .jpg, .tif), got {out.name!r}")
+    ensure_writable_dir(out.parent if str(out.parent) else Path("."), "--out")
+    s = _load(scene, seed, None)
+    files = write_view(s, vals[:3], vals[3:], out)
+    console.print(f"wrote {files['image']} and its depth {files['depth']} ({files['depth_preview']})")
+
+
+@app.command()
+@cli_errors
+def demo(out: Path = typer.Option(Path("out/demo"), "--out", help="Output directory."),
+         scene: str = typer.Option("lab", help="Built-in scene.")) -> None:
+    """The main job on the built-in default scene: today, a survey with its ground truth."""
+    from heteronav.sim.stage import write_survey
+
+    s = _load(scene, None, None)
+    with progress_bar() as hook:
+        res = write_survey(s, out, progress=hook)
+    console.print(f"demo: survey of '{s.name}' with {res.n_shots} shots and {res.n_pairs} stereo pairs "
+                  f"in {res.seconds:.1f} s")
+    for key, rel in res.files.items():
+        console.print(f"  {key:11s} {res.out_dir / rel}")

@@ -47,8 +47,8 @@ class SurveySpec:
     """A lawnmower survey flight. ``stereo`` is ``"rig"`` (fixed baseline) or ``"shots"`` (consecutive)."""
 
     altitude_m: float = 1.75
-    overlap: float = 0.7  # forward overlap, fraction of the footprint
-    side_overlap: float = 0.6
+    overlap: float = 0.8  # forward overlap, fraction of the footprint
+    side_overlap: float = 0.7
     yaw_deg: float = 90.0  # heading; 90 = north, so images are north-up
     stereo: str = "rig"
     baseline_m: float = 0.06
@@ -78,7 +78,7 @@ class SceneConfig:
     height_m: float = 2.5
     resolution_m: float = 2.5 / 1500
     texture: str = "grass"  # "grass" or "uniform"
-    texture_scale_m: float = 0.02  # size of the finest texture detail
+    texture_scale_m: float = 0.006  # size of the finest texture detail [m]
     undulation_m: float = 0.01  # amplitude of gentle ground undulation
     undulation_wavelength_m: float = 1.0
     n_hills: int = 2
@@ -95,8 +95,8 @@ class SceneConfig:
     wall_thickness_m: float = 0.04
     wall_height_m: float = 0.2
     goal_radius_m: float = 0.08
-    min_start_goal_m: float = 1.5
-    clearance_m: float = 0.08  # free space kept around UGV, goal and between obstacles
+    min_start_goal_m: float = 1.7
+    clearance_m: float = 0.35  # free space kept around UGV, goal and between obstacles
     ugv: UGVSpec = field(default_factory=UGVSpec)
     camera: CameraSpec = field(default_factory=CameraSpec)
     survey: SurveySpec = field(default_factory=SurveySpec)

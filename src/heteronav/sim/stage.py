@@ -1,0 +1,142 @@
+"""Stage functions of the simulator: they generate, render and write a survey or a view to disk.
+
+These are the only simulator functions that touch files. Each writes into a staging folder and
+moves the finished files into place, so a failed run leaves no half-written output.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from heteronav.geometry.pose import world_from_nadir_camera
+from heteronav.io.atomic import atomic_dir, write_image, write_json, write_npy, write_text
+from heteronav.io.telemetry import telemetry_csv
+from heteronav.progress import ProgressHook
+from heteronav.sim.pictures import colourise, footprint_xy, overview_picture
+from heteronav.sim.render import render
+from heteronav.sim.scene import Scene
+from heteronav.sim.survey import noisy_telemetry, plan_survey, render_pairs, render_shots, scene_camera, stereo_pairs
+
+
+@dataclass(frozen=True)
+class SurveyResult:
+    """What :func:`write_survey` produced."""
+
+    out_dir: Path
+    n_shots: int
+    n_pairs: int
+    seconds: float
+    files: dict[str, str]
+
+
+def write_truth(scene: Scene, truth_dir: Path) -> dict[str, str]:
+    """Write ``elevation.npy``, ``surface.npy``, ``hazard.png``, ``labels.png``, ``orthophoto.png`` and
+    ``scene.json`` into ``truth_dir``."""
+    t = scene.truth
+    write_npy(truth_dir / "elevation.npy", t.terrain.elevation.astype(np.float32))
+    write_npy(truth_dir / "surface.npy", scene.surface_m.astype(np.float32))
+    write_image(truth_dir / "hazard.png", (t.terrain.hazard * 255).astype(np.uint8))
+    write_image(truth_dir / "labels.png", t.labels)
+    write_image(truth_dir / "orthophoto.png", t.orthophoto)
+    write_json(truth_dir / "scene.json", scene.to_json())
+    return {"elevation": "truth/elevation.npy", "hazard": "truth/hazard.png", "orthophoto": "truth/orthophoto.png",
+            "scene": "truth/scene.json"}
+
+
+def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | None = None) -> SurveyResult:
+    """Fly the scene's survey and write it to ``out_dir``.
+
+    Layout::
+
+        images/shot_NNNN.png       RGB shots
+        telemetry.csv              noisy telemetry (see heteronav.io.telemetry for the header)
+        camera.json                intrinsics of the shots
+        stereo/pair_NNNN_left.png, pair_NNNN_right.png, pair_NNNN_disparity.npy (float32 px, NaN = none)
+        stereo/rig.json            focal_px, baselines and which shots each pair uses
+        truth/                     elevation.npy, surface.npy, hazard.png, labels.png, orthophoto.png,
+                                   scene.json, poses.csv (true poses, same header as telemetry.csv)
+        overview.png               orthophoto, true hazards, UGV, goal and the shot footprints
+
+    Parameters
+    ----------
+    scene : Scene
+        Its ``config.survey`` and ``config.noise`` set the flight and the telemetry noise.
+    out_dir : path
+    rng : Generator or int, optional
+        Seeds the attitude jitter, telemetry noise and sensor noise; default: ``scene.config.seed``.
+    progress : ProgressHook, optional
+    """
+    t0 = time.perf_counter()
+    seed = scene.config.seed if rng is None else rng
+    gen = np.random.default_rng(seed)
+    cfg = scene.config
+    camera = scene_camera(scene)
+    shots = plan_survey(scene, camera, cfg.survey, rng=gen)
+    telemetry = noisy_telemetry(shots, cfg.noise, rng=gen)
+    pairs = stereo_pairs(shots, cfg.survey)
+    with atomic_dir(out_dir) as stage:
+        for frame in render_shots(scene, camera, shots, telemetry, noise_sigma=cfg.camera.noise_sigma, rng=gen,
+                                  progress=progress):
+            write_image(stage / "images" / frame.shot.name, frame.view.image)
+        write_text(stage / "telemetry.csv", telemetry_csv(telemetry))
+        write_text(stage / "truth" / "poses.csv", telemetry_csv([s.truth() for s in shots]))
+        write_json(stage / "camera.json", camera.to_dict())
+        rig = {"focal_px": camera.fx, "mode": cfg.survey.stereo,
+               "convention": "left pixel (u, v) matches right pixel (u - d, v); d = f B / Z; NaN = no terrain",
+               "pairs": []}
+        for p, st in render_pairs(scene, camera, shots, pairs, noise_sigma=cfg.camera.noise_sigma, rng=gen,
+                                  progress=progress):
+            stem = f"pair_{p.index:04d}"
+            write_image(stage / "stereo" / f"{stem}_left.png", st.left.image)
+            write_image(stage / "stereo" / f"{stem}_right.png", st.right.image)
+            write_npy(stage / "stereo" / f"{stem}_disparity.npy", st.disparity_px)
+            rig["pairs"].append({"name": stem, "left_shot": shots[p.left].name,
+                                 "right_shot": None if p.right < 0 else shots[p.right].name,
+                                 "baseline_m": p.baseline_m})
+        write_json(stage / "stereo" / "rig.json", rig)
+        files = write_truth(scene, stage / "truth")
+        fps = [footprint_xy(camera, s.world_from_camera()) for s in shots]
+        centres = np.array([s.xyz_m[:2] for s in shots])
+        write_image(stage / "overview.png", overview_picture(scene, fps, centres))
+        files.update({"images": "images/", "telemetry": "telemetry.csv", "camera": "camera.json",
+                      "stereo": "stereo/", "overview": "overview.png"})
+    return SurveyResult(Path(out_dir), len(shots), len(pairs), time.perf_counter() - t0, files)
+
+
+def write_view(scene: Scene, xyz_m, rpy_deg, out_file, *, rng=None) -> dict[str, str]:
+    """Render one nadir-camera view from a UAV pose and write the image plus ``<stem>_depth.npy``
+    and a colour-mapped ``<stem>_depth.png`` beside it."""
+    camera = scene_camera(scene)
+    pose = world_from_nadir_camera(np.asarray(xyz_m, float), *np.deg2rad(np.asarray(rpy_deg, float)))
+    view = render(scene, camera, pose, noise_sigma=scene.config.camera.noise_sigma, rng=rng)
+    out = Path(out_file)
+    depth_npy = out.with_name(out.stem + "_depth.npy")
+    depth_png = out.with_name(out.stem + "_depth.png")
+    write_image(out, view.image)
+    write_npy(depth_npy, view.depth_m)
+    write_image(depth_png, colourise(view.depth_m))
+    return {"image": str(out), "depth": str(depth_npy), "depth_preview": str(depth_png)}
+
+
+def survey_overrides(texture: str | None = None, overlap: float | None = None, gps_sigma_m: float | None = None,
+                     attitude_sigma_deg: float | None = None, altitude_m: float | None = None) -> dict:
+    """Config overrides for the CLI's survey flags (``None`` = keep the scene's value)."""
+    out: dict = {}
+    if texture is not None:
+        out["texture"] = texture
+    if overlap is not None:
+        out["survey.overlap"] = overlap
+    if altitude_m is not None:
+        out["survey.altitude_m"] = altitude_m
+    if gps_sigma_m is not None:
+        out["noise.gps_sigma_m"] = gps_sigma_m
+    if attitude_sigma_deg is not None:
+        out["noise.attitude_sigma_deg"] = attitude_sigma_deg
+    return out
+
+
+__all__ = ["SurveyResult", "survey_overrides", "write_survey", "write_truth", "write_view"]

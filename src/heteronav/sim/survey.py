@@ -1,0 +1,212 @@
+"""Survey flights: a lawnmower pattern over a scene, true poses, noisy telemetry, stereo pairs.
+
+Flight lines run along the camera's +x axis (image right), so two shots of one line, or a shot and
+its rig partner, form a rectified stereo pair. With the default yaw of 90 deg (north) the camera's
+x axis points east and images are north-up, like the map.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from heteronav.checks import in_range, positive
+from heteronav.errors import InputError
+from heteronav.geometry.camera import Camera
+from heteronav.geometry.pose import Pose, world_from_nadir_camera
+from heteronav.io.telemetry import Telemetry
+from heteronav.progress import ProgressHook
+from heteronav.sim.config import SurveySpec, TelemetryNoise
+from heteronav.sim.render import Rendered, StereoRendered, render, render_stereo, skip_map
+from heteronav.sim.scene import Scene
+
+#: The camera must fly at least this far above the highest terrain point [m].
+MIN_CLEARANCE_M = 0.05
+
+
+def scene_camera(scene: Scene) -> Camera:
+    """The scene's UAV camera, from its :class:`~heteronav.sim.config.CameraSpec`."""
+    c = scene.config.camera
+    return Camera.from_fov(c.width_px, c.height_px, c.hfov_deg, np.asarray(c.dist, float))
+
+
+@dataclass(frozen=True)
+class Shot:
+    """One exposure: index, time [s], strip, true camera pose and true body attitude [rad]."""
+
+    index: int
+    t_s: float
+    strip: int
+    xyz_m: np.ndarray
+    rpy_rad: np.ndarray
+
+    @property
+    def name(self) -> str:
+        return f"shot_{self.index:04d}.png"
+
+    def world_from_camera(self) -> Pose:
+        return world_from_nadir_camera(self.xyz_m, *self.rpy_rad)
+
+    def truth(self) -> Telemetry:
+        return Telemetry(self.t_s, *self.xyz_m, *self.rpy_rad, image=self.name)
+
+
+@dataclass(frozen=True)
+class StereoPairSpec:
+    """A stereo pair of the survey: left shot, right shot (or -1 for the rig's right camera), baseline [m]."""
+
+    index: int
+    left: int
+    right: int
+    baseline_m: float
+
+
+def _check_spec(scene: Scene, spec: SurveySpec) -> None:
+    in_range("overlap", spec.overlap, 0.0, 1.0, low_open=True, high_open=True)
+    in_range("side_overlap", spec.side_overlap, 0.0, 1.0, low_open=True, high_open=True)
+    positive("altitude_m", spec.altitude_m)
+    positive("speed_m_s", spec.speed_m_s)
+    top = float(scene.surface_m.max())
+    if spec.altitude_m < top + MIN_CLEARANCE_M:
+        raise InputError(f"altitude_m: {spec.altitude_m:g} m is below the terrain's highest point plus "
+                         f"{MIN_CLEARANCE_M:g} m ({top + MIN_CLEARANCE_M:.2f} m)")
+    if spec.stereo == "shots" and spec.attitude_jitter_deg > 0:
+        raise InputError("stereo: 'shots' pairs need attitude_jitter_deg = 0 to be rectified; use 'rig'")
+
+
+def _centres(lo: float, hi: float, footprint: float, overlap: float) -> np.ndarray:
+    span = hi - lo
+    if span <= footprint:
+        return np.array([(lo + hi) / 2])
+    n = int(np.ceil((span - footprint) / (footprint * (1 - overlap)) - 1e-9)) + 1
+    return np.linspace(lo + footprint / 2, hi - footprint / 2, n)
+
+
+def plan_survey(scene: Scene, camera: Camera, spec: SurveySpec, rng=None) -> list[Shot]:
+    """Shots of a serpentine lawnmower flight covering the scene.
+
+    Parameters
+    ----------
+    scene : Scene
+    camera : Camera
+    spec : SurveySpec
+        Altitude [m above the datum z = 0], forward and side overlap (fractions in (0, 1)), heading,
+        speed, and the true attitude jitter.
+    rng : numpy.random.Generator or int, optional
+        Source of the attitude jitter.
+
+    Returns
+    -------
+    list of Shot
+
+    Raises
+    ------
+    InputError
+        For an overlap outside (0, 1), a non-positive speed, or an altitude below the terrain.
+    """
+    _check_spec(scene, spec)
+    gen = np.random.default_rng(rng)
+    yaw = np.deg2rad(spec.yaw_deg)
+    ex = np.array([np.sin(yaw), -np.cos(yaw)])  # camera +x (image right) on the ground
+    ey = np.array([np.cos(yaw), np.sin(yaw)])  # image up (body forward)
+    x0, x1, y0, y1 = scene.grid.extent_xy
+    m = spec.margin_m
+    corners = np.array([[x0 + m, y0 + m], [x1 - m, y0 + m], [x1 - m, y1 - m], [x0 + m, y1 - m]])
+    a, b = corners @ ex, corners @ ey
+    agl = spec.altitude_m - float(np.median(scene.truth.terrain.elevation))
+    w = 2 * agl * np.tan(camera.hfov_rad / 2)
+    h = 2 * agl * np.tan(camera.vfov_rad / 2)
+    along = _centres(a.min(), a.max(), w, spec.overlap)
+    across = _centres(b.min(), b.max(), h, spec.side_overlap)[::-1]  # start at the far (top) strip
+    shots: list[Shot] = []
+    t, prev = 0.0, None
+    jitter = np.deg2rad(spec.attitude_jitter_deg)
+    for k, bb in enumerate(across):
+        line = along if k % 2 == 0 else along[::-1]
+        for aa in line:
+            xy = aa * ex + bb * ey
+            if prev is not None:
+                t += float(np.hypot(*(xy - prev))) / spec.speed_m_s
+            prev = xy
+            rpy = np.array([0.0, 0.0, yaw])
+            if jitter > 0:
+                rpy = rpy + gen.normal(0.0, jitter, 3)
+            shots.append(Shot(len(shots), t, k, np.array([xy[0], xy[1], spec.altitude_m]), rpy))
+    return shots
+
+
+def stereo_pairs(shots: list[Shot], spec: SurveySpec) -> list[StereoPairSpec]:
+    """Stereo pairs of a survey: one per shot with the rig, or consecutive shots of a strip."""
+    if spec.stereo == "rig":
+        return [StereoPairSpec(i, s.index, -1, spec.baseline_m) for i, s in enumerate(shots)]
+    yaw = np.deg2rad(spec.yaw_deg)
+    ex = np.array([np.sin(yaw), -np.cos(yaw), 0.0])
+    pairs: list[StereoPairSpec] = []
+    for s0, s1 in zip(shots[:-1], shots[1:]):
+        if s0.strip != s1.strip:
+            continue
+        d = float((s1.xyz_m - s0.xyz_m) @ ex)
+        left, right = (s0, s1) if d > 0 else (s1, s0)
+        pairs.append(StereoPairSpec(len(pairs), left.index, right.index, abs(d)))
+    return pairs
+
+
+def noisy_telemetry(shots: list[Shot], noise: TelemetryNoise, rng=None) -> list[Telemetry]:
+    """Telemetry records: the true poses plus Gaussian noise and constant biases.
+
+    ``gps_sigma_m`` perturbs x and y, ``altitude_sigma_m`` z, ``attitude_sigma_deg`` each of roll,
+    pitch and yaw; ``bias_xyz_m`` and ``bias_rpy_deg`` are added to every record.
+    """
+    for name in ("gps_sigma_m", "altitude_sigma_m", "attitude_sigma_deg"):
+        in_range(name, getattr(noise, name), 0.0)
+    gen = np.random.default_rng(rng)
+    sig_xyz = np.array([noise.gps_sigma_m, noise.gps_sigma_m, noise.altitude_sigma_m])
+    sig_rpy = np.deg2rad(noise.attitude_sigma_deg)
+    bias_xyz = np.asarray(noise.bias_xyz_m, float)
+    bias_rpy = np.deg2rad(np.asarray(noise.bias_rpy_deg, float))
+    out = []
+    for s in shots:
+        xyz = s.xyz_m + bias_xyz + gen.normal(0.0, 1.0, 3) * sig_xyz
+        rpy = s.rpy_rad + bias_rpy + gen.normal(0.0, sig_rpy, 3)
+        out.append(Telemetry(s.t_s, *xyz, *rpy, image=s.name))
+    return out
+
+
+@dataclass(frozen=True)
+class SurveyFrame:
+    """One rendered shot with its truth and telemetry."""
+
+    shot: Shot
+    view: Rendered
+    telemetry: Telemetry
+
+
+def render_shots(scene: Scene, camera: Camera, shots: list[Shot], telemetry: list[Telemetry], *,
+                 noise_sigma: float = 0.0, rng=None, progress: ProgressHook | None = None) -> Iterator[SurveyFrame]:
+    """Render each shot in turn (a generator, so a long survey never holds every image)."""
+    gen = np.random.default_rng(rng)
+    skip = skip_map(scene)
+    if progress:
+        progress(0, len(shots), "rendering shots")
+    for i, (s, tel) in enumerate(zip(shots, telemetry)):
+        view = render(scene, camera, s.world_from_camera(), noise_sigma=noise_sigma, rng=gen, skip=skip)
+        yield SurveyFrame(s, view, tel)
+        if progress:
+            progress(i + 1, len(shots), "rendering shots")
+
+
+def render_pairs(scene: Scene, camera: Camera, shots: list[Shot], pairs: list[StereoPairSpec], *,
+                 noise_sigma: float = 0.0, rng=None, progress: ProgressHook | None = None) -> Iterator[tuple[StereoPairSpec, StereoRendered]]:
+    """Render each stereo pair (rectified, distortion-free) with its exact left disparity."""
+    gen = np.random.default_rng(rng)
+    skip = skip_map(scene)
+    ideal = Camera(camera.width, camera.height, camera.K, np.zeros(5))
+    if progress:
+        progress(0, len(pairs), "rendering stereo pairs")
+    for i, p in enumerate(pairs):
+        pose = shots[p.left].world_from_camera()
+        yield p, render_stereo(scene, ideal, pose, p.baseline_m, noise_sigma=noise_sigma, rng=gen, skip=skip)
+        if progress:
+            progress(i + 1, len(pairs), "rendering stereo pairs")
