@@ -46,7 +46,8 @@ def as_array(name: str, value, shape: Sequence[int | None], dtype=np.float64) ->
         arr = np.asarray(value, dtype=dtype)
     except (TypeError, ValueError) as exc:
         raise InputError(f"{name}: cannot convert to a {np.dtype(dtype).name} array ({exc})") from None
-    expected = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+    parts = ["N" if s is None else str(s) for s in shape]
+    expected = "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
     if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape)):
         raise InputError(f"{name}: expected shape {expected}, got {arr.shape}")
     return arr

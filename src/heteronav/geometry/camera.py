@@ -90,8 +90,9 @@ def unproject_pixels(K: np.ndarray, dist: np.ndarray, uv, depth) -> np.ndarray:
 def normalized_rays(K: np.ndarray, dist: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Rays (x/z, y/z, 1) in the camera frame for (N, 2) pixels, undistorting if needed."""
     if np.any(dist):
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
-        und = cv2.undistortPointsIter(uv.reshape(-1, 1, 2).astype(np.float64), K, dist, None, None, crit)
+        # iterate to convergence: OpenCV's default is a fixed 5 iterations
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+        und = cv2.undistortPoints(uv.reshape(-1, 1, 2).astype(np.float64), K, dist, None, None, None, crit)
         xy = und.reshape(-1, 2)
     else:
         Kinv = np.linalg.inv(K)

@@ -14,9 +14,11 @@ MAX_PICTURE_PX = 1200
 
 
 def footprint_xy(camera: Camera, world_from_camera, ground_z_m: float = 0.0) -> np.ndarray:
-    """(4, 2) world (x, y) [m] of the image corners' rays on the plane z = ground_z_m."""
+    """(4, 2) world (x, y) [m] where the image's outer corners see the plane z = ground_z_m
+    (pixel edges, so (-0.5, -0.5) to (W - 0.5, H - 0.5); distortion is ignored)."""
     H = image_from_ground(camera.K, world_from_camera, ground_z_m)
-    corners = np.array([[0, 0], [camera.width - 1, 0], [camera.width - 1, camera.height - 1], [0, camera.height - 1]], float)
+    w, h = camera.width - 0.5, camera.height - 0.5
+    corners = np.array([[-0.5, -0.5], [w, -0.5], [w, h], [-0.5, h]], float)
     return apply_homography(np.linalg.inv(H), corners)
 
 

@@ -24,7 +24,7 @@ from heteronav.sim.scene import Scene
 #: Cells of the max filter used for safe long steps over the terrain.
 SKIP_WINDOW_CELLS = 33
 #: False-position refinement iterations after a crossing is bracketed.
-REFINE_ITERS = 12
+REFINE_ITERS = 40
 #: Colour outside the scene's extent (the renderer treats it as flat ground at the edge height).
 OUTSIDE_RGB = (30, 30, 30)
 
@@ -128,22 +128,32 @@ def _raycast(surface, hmax, sx0, sy0, sres, skip_m, zmin, zmax, albedo, ax0, ay0
                 z = cam_c[2] + t * dz
                 f = z - _bilinear_height(surface, sx0, sy0, sres, x, y)
                 if f <= 0.0:
-                    # bracketed in [t_prev, t]: refine by false position
+                    # bracketed in [t_prev, t]: refine by false position (Illinois variant,
+                    # which cannot stall on the steep faces of boxes and walls)
                     a, fa, b, fb = t_prev, f_prev, t, f
-                    for _ in range(12):
-                        m = a + (b - a) * fa / (fa - fb) if fa != fb else 0.5 * (a + b)
+                    side = 0
+                    for _ in range(REFINE_ITERS):
+                        if b - a < 1e-9:
+                            break
+                        m = (a * fb - b * fa) / (fb - fa) if fa != fb else 0.5 * (a + b)
                         xm = cam_c[0] + m * dx
                         ym = cam_c[1] + m * dy
                         fm = cam_c[2] + m * dz - _bilinear_height(surface, sx0, sy0, sres, xm, ym)
-                        if abs(fm) < 1e-9:
+                        if fm > 0.0:
+                            a, fa = m, fm
+                            if side == 1:
+                                fb *= 0.5
+                            side = 1
+                        elif fm < 0.0:
+                            b, fb = m, fm
+                            if side == -1:
+                                fa *= 0.5
+                            side = -1
+                        else:
                             a = m
                             b = m
                             break
-                        if fm > 0.0:
-                            a, fa = m, fm
-                        else:
-                            b, fb = m, fm
-                    t = a + (b - a) * fa / (fa - fb) if fa != fb else 0.5 * (a + b)
+                    t = (a * fb - b * fa) / (fb - fa) if fa != fb else 0.5 * (a + b)
                     hit = True
                     break
                 t_prev = t

@@ -75,8 +75,9 @@ class SceneTruth:
     Attributes
     ----------
     terrain : TerrainMap
-        True ground (without the UGV) with slope, step and the hazard mask (slope, step, or inside a
-        pit deeper than ``rules.pit_depth_m``).
+        True ground (without the UGV) with slope, step and the hazard mask: slope above
+        ``rules.max_slope_deg``, step above ``rules.max_step_m``, inside a pit deeper than
+        ``rules.pit_depth_m``, or on a box or wall.
     labels : (H, W) uint8 ndarray
         Obstacle labels, values in :data:`LABELS`.
     ugv : UGVState
@@ -109,7 +110,8 @@ class Scene:
         Colour of the surface on ``albedo_grid`` (possibly finer than ``grid``).
     albedo_grid : GridSpec
     decal : (8, 8) uint8 ndarray
-        The UGV's marker with its quiet zone, drawn exactly by the renderer on the roof.
+        The UGV's marker with its quiet zone, drawn exactly by the renderer on the roof; an empty
+        (0, 0) array means no marker.
     truth : SceneTruth
     """
 
@@ -135,7 +137,8 @@ class Scene:
         """(7,) float64: centre x, y [m], cos and sin of yaw, cell size [m], roof z [m], cells per side."""
         u = self.truth.ugv
         cell = u.spec.marker_size_m / 6.0
-        return np.array([u.x_m, u.y_m, np.cos(u.yaw_rad), np.sin(u.yaw_rad), cell, self.roof_z_m,
+        roof = self.roof_z_m if self.decal.size else np.inf  # an empty decal is never drawn
+        return np.array([u.x_m, u.y_m, np.cos(u.yaw_rad), np.sin(u.yaw_rad), cell, roof,
                          float(self.decal.shape[0])])
 
     def to_json(self) -> dict:

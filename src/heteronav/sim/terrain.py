@@ -256,7 +256,8 @@ def generate_scene(config: SceneConfig, texture_supersample: int = 1) -> Scene:
             continue
         ugv, goal, obstacles = placed
         elev, surface, labels, pit_inside = _compose(config, grid, rng, ugv, goal, obstacles)
-        terrain = terrain_map_from_elevation(elev, grid, config.hazard, extra_hazard=pit_inside)
+        solid = (labels == LABELS["box"]) | (labels == LABELS["wall"])
+        terrain = terrain_map_from_elevation(elev, grid, config.hazard, extra_hazard=pit_inside | solid)
         if not _connected(terrain.hazard, grid, ugv, goal):
             continue
         ss = max(int(texture_supersample), 1)
@@ -295,3 +296,28 @@ def _orthophoto(albedo: np.ndarray, grid: GridSpec, decal: np.ndarray, ugv: UGVS
     sub = ortho[sl]
     sub[inside] = vals[inside][:, None]
     return ortho
+
+
+def flat_scene(config: SceneConfig | None = None, ground_z_m: float = 0.0, albedo: np.ndarray | None = None) -> Scene:
+    """A flat plane at height ``ground_z_m`` with the config's ground texture (or ``albedo``).
+
+    No obstacles, no UGV on the surface and no marker: a reference world for tests and calibration
+    targets. ``albedo`` (H, W, 3) uint8, if given, must match the config's grid shape.
+    """
+    cfg = config or SceneConfig(name="flat", width_m=2.5, height_m=2.5)
+    grid = GridSpec.covering(cfg.width_m, cfg.height_m, cfg.resolution_m)
+    rng = np.random.default_rng(cfg.seed)
+    if albedo is None:
+        albedo = tex.ground_texture(grid.shape, grid.resolution_m, cfg.texture, cfg.texture_scale_m, rng)
+    elif albedo.shape[:2] != grid.shape or albedo.ndim != 3:
+        from heteronav.errors import InputError
+
+        raise InputError(f"albedo: expected shape {grid.shape + (3,)}, got {albedo.shape}")
+    elev = np.full(grid.shape, ground_z_m, np.float32)
+    terrain = terrain_map_from_elevation(elev, grid, cfg.hazard)
+    cx, cy = grid.cell_to_world(np.array([[grid.rows / 2, grid.cols / 2]]))[0]
+    ugv = UGVState(float(cx), float(cy), 0.0, cfg.ugv)
+    goal = Goal(float(cx), float(cy), cfg.goal_radius_m)
+    truth = SceneTruth(terrain, np.zeros(grid.shape, np.uint8), ugv, goal, albedo, ())
+    no_marker = np.zeros((0, 0), np.uint8)
+    return Scene(cfg, grid, elev, albedo, grid, no_marker, truth)

@@ -1,0 +1,95 @@
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from heteronav.errors import InputError
+from heteronav.sim import BUILTIN_SCENES, LABELS, load_scene, scene_config
+
+
+def _line_cells(scene, a, b, n=2000):
+    xy = a[None] + np.linspace(0, 1, n)[:, None] * (b - a)[None]
+    rc = scene.grid.world_to_index(xy)
+    return rc[:, 0], rc[:, 1]
+
+
+@pytest.mark.parametrize("name", ["lab", "scene1", "scene2", "scene3", "random"])
+def test_scene_has_every_hazard_kind_and_one_hill_and_pit_across_the_line(name):
+    s = load_scene(name)
+    kinds = {o.kind for o in s.truth.obstacles}
+    assert {"hill", "pit", "box"} <= kinds
+    r, c = _line_cells(s, s.truth.ugv.xy, s.truth.goal.xy)
+    labels = s.truth.labels[r, c]
+    assert (labels == LABELS["hill"]).any() and (labels == LABELS["pit"]).any()
+    # a depth-blind planner following the line would cross true hazards
+    assert s.truth.terrain.hazard[r, c].any()
+    # and those hazards do not show in the image: the hills' and pits' albedo is the ground's own
+    on_line = [o for o in s.truth.obstacles if o.on_line]
+    assert {o.kind for o in on_line} == {"hill", "pit"}
+
+
+def test_thesis_sized_top_views():
+    assert load_scene("scene1").grid.shape == (763, 759)
+    assert scene_config("scene2").grid_shape == (814, 808)
+    assert scene_config("scene3").grid_shape == (814, 808)
+    assert scene_config("lab").grid_shape == (1500, 1500)
+    f = scene_config("field")
+    assert 8500 <= f.width_m * f.height_m <= 9500
+    assert 6 <= f.survey.altitude_m <= 10
+    lab = scene_config("lab")
+    assert lab.width_m == 2.5 and 1.5 <= lab.survey.altitude_m <= 2.0
+
+
+def test_same_seed_same_scene_other_seed_other_scene():
+    a, b, c = load_scene("random", seed=5), load_scene("random", seed=5), load_scene("random", seed=6)
+    assert np.array_equal(a.surface_m, b.surface_m) and np.array_equal(a.albedo, b.albedo)
+    assert a.truth.ugv == b.truth.ugv
+    assert not np.array_equal(a.surface_m, c.surface_m)
+
+
+def test_hazard_follows_the_rules(lab_scene):
+    t = lab_scene.truth.terrain
+    rules = t.rules
+    assert np.all(t.hazard[t.slope_rad > np.deg2rad(rules.max_slope_deg)])
+    assert np.all(t.hazard[t.step_m > rules.max_step_m])
+    # boxes and walls are steps: their cells are hazards
+    lab = lab_scene.truth.labels
+    assert t.hazard[(lab == LABELS["box"]) | (lab == LABELS["wall"])].all()
+    # flat open ground far from any feature is not
+    far = ndimage.distance_transform_edt(lab == 0) * lab_scene.grid.resolution_m > 0.3
+    assert t.hazard[far].mean() < 0.01
+    # deep pit interiors are hazards even where their slope is gentle (the floor)
+    for o in lab_scene.truth.obstacles:
+        if o.kind == "pit":
+            rc = lab_scene.grid.world_to_index(np.array([[o.x_m, o.y_m]]))[0]
+            assert t.hazard[rc[0], rc[1]]
+            assert t.elevation[rc[0], rc[1]] < -0.05
+
+
+def test_ugv_is_not_a_hazard_but_is_on_the_surface(lab_scene):
+    s = lab_scene
+    on_ugv = s.truth.labels == LABELS["ugv"]
+    assert on_ugv.any() and not s.truth.terrain.hazard[on_ugv].any()
+    assert np.allclose(s.surface_m[on_ugv] - s.truth.terrain.elevation[on_ugv], s.config.ugv.height_m, atol=0.03)
+
+
+def test_uniform_texture_has_far_fewer_corners():
+    import cv2
+
+    grass = load_scene("lab").truth.orthophoto
+    uniform = load_scene("lab", texture="uniform").truth.orthophoto
+    fast = cv2.FastFeatureDetector_create(threshold=20)
+    n_grass = len(fast.detect(cv2.cvtColor(grass, cv2.COLOR_RGB2GRAY)))
+    n_uniform = len(fast.detect(cv2.cvtColor(uniform, cv2.COLOR_RGB2GRAY)))
+    assert n_grass > 1000
+    assert n_uniform < 0.1 * n_grass
+
+
+def test_unknown_scene_is_an_error():
+    with pytest.raises(InputError, match="scene: unknown scene 'moon'"):
+        load_scene("moon")
+
+
+def test_every_builtin_config_is_valid():
+    for name in BUILTIN_SCENES:
+        cfg = scene_config(name)
+        assert cfg.grid_shape[0] > 100

@@ -1,0 +1,70 @@
+import numpy as np
+import pytest
+import cv2
+
+from heteronav.errors import InputError
+from heteronav.sim import TelemetryNoise
+from heteronav.sim.pictures import footprint_xy
+from heteronav.sim.survey import Shot, noisy_telemetry, plan_survey, scene_camera, stereo_pairs
+
+
+def test_telemetry_noise_has_the_configured_sigma():
+    shots = [Shot(i, float(i), 0, np.array([1.0, 2.0, 10.0]), np.array([0.0, 0.0, 1.0])) for i in range(4000)]
+    noise = TelemetryNoise(gps_sigma_m=0.5, altitude_sigma_m=0.2, attitude_sigma_deg=2.0, bias_xyz_m=(0.3, 0, 0))
+    tel = noisy_telemetry(shots, noise, rng=4)
+    xyz = np.array([t.xyz for t in tel]) - [1.0, 2.0, 10.0]
+    rpy = np.rad2deg(np.array([[t.roll_rad, t.pitch_rad, t.yaw_rad] for t in tel]) - [0.0, 0.0, 1.0])
+    sd = xyz.std(axis=0)
+    assert np.allclose(sd, [0.5, 0.5, 0.2], rtol=0.05)
+    assert np.allclose(rpy.std(axis=0), 2.0, rtol=0.05)
+    assert abs(xyz[:, 0].mean() - 0.3) < 0.03 and abs(xyz[:, 1].mean()) < 0.03
+    assert noisy_telemetry(shots[:5], noise, rng=4) == tel[:5]
+
+
+def test_survey_footprints_cover_the_scene(lab_scene):
+    s = lab_scene
+    cam = scene_camera(s)
+    shots = plan_survey(s, cam, s.config.survey)
+    polys = [footprint_xy(cam, sh.world_from_camera()).astype(np.float32) for sh in shots]
+    X, Y = s.grid.xy_mesh()
+    pts = np.c_[X[::25, ::25].ravel(), Y[::25, ::25].ravel()]
+    covered = np.zeros(len(pts), int)
+    for p in polys:
+        covered += np.array([cv2.pointPolygonTest(p, (float(x), float(y)), False) >= 0 for x, y in pts])
+    assert covered.min() >= 1
+    assert np.median(covered) >= 4  # 80 % forward and 70 % side overlap see most points several times
+
+
+def test_consecutive_shots_overlap_as_requested(lab_scene):
+    s = lab_scene
+    cam = scene_camera(s)
+    spec = s.config.survey.__class__(altitude_m=1.6, overlap=0.6, side_overlap=0.3)
+    shots = plan_survey(s, cam, spec)
+    w = 2 * 1.6 * np.tan(cam.hfov_rad / 2)
+    for a, b in zip(shots[:-1], shots[1:]):
+        if a.strip == b.strip:
+            assert np.linalg.norm(b.xyz_m - a.xyz_m) <= w * (1 - 0.6) + 1e-9
+
+
+def test_shot_pairs_are_rectified_along_camera_x(lab_scene):
+    s = lab_scene
+    spec = s.config.survey.__class__(stereo="shots")
+    shots = plan_survey(s, scene_camera(s), spec)
+    pairs = stereo_pairs(shots, spec)
+    assert pairs
+    for p in pairs:
+        L, R = shots[p.left].world_from_camera(), shots[p.right].world_from_camera()
+        d = L.inverse().apply(R.translation)
+        assert d[0] == pytest.approx(p.baseline_m) and abs(d[1]) < 1e-9 and abs(d[2]) < 1e-9
+
+
+@pytest.mark.parametrize("change, match", [
+    (dict(overlap=1.0), "overlap"),
+    (dict(side_overlap=0.0), "side_overlap"),
+    (dict(altitude_m=0.1), "altitude_m: .* below the terrain"),
+    (dict(speed_m_s=-1.0), "speed_m_s"),
+])
+def test_bad_survey_specs_are_errors(lab_scene, change, match):
+    spec = lab_scene.config.survey.__class__(**change)
+    with pytest.raises(InputError, match=match):
+        plan_survey(lab_scene, scene_camera(lab_scene), spec)
