@@ -94,7 +94,7 @@ class SceneConfig:
     wall_length_m: Range = (0.4, 0.7)
     wall_thickness_m: float = 0.04
     wall_height_m: float = 0.2
-    goal_radius_m: float = 0.08
+    goal_radius_m: float = 0.05
     min_start_goal_m: float = 1.7
     clearance_m: float = 0.35  # free space kept around UGV, goal and between obstacles
     ugv: UGVSpec = field(default_factory=UGVSpec)

@@ -1,0 +1,1 @@
+"""Perception: stereo depth, learned matching, calibration, structure from motion, markers."""
