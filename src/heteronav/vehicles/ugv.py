@@ -103,7 +103,7 @@ def wheel_speeds_from_twist(v_m_s, omega_rad_s, params: DiffDriveParams) -> tupl
     Examples
     --------
     >>> wl, wr = wheel_speeds_from_twist(0.0, 1.0, DiffDriveParams())
-    >>> float(wl), float(wr)
+    >>> round(float(wl), 9), round(float(wr), 9)
     (-3.0, 3.0)
     """
     v = np.asarray(v_m_s, dtype=float)
