@@ -131,3 +131,24 @@ def test_pose_must_be_a_camera_pose(flat):
 def test_skip_map_bounds_the_surface(lab_scene):
     sk = skip_map(lab_scene)
     assert np.all(sk >= lab_scene.surface_m)
+
+
+def test_moving_ugv_is_drawn_where_it_is_and_its_marker_is_found_there(lab_scene):
+    from heteronav.perception.markers import detect_marker
+    from heteronav.sim import UGVState
+
+    s, u = lab_scene, lab_scene.truth.ugv
+    cam = Camera.from_fov(640, 480, 60.0)
+    moved = UGVState(u.x_m - 0.3, u.y_m - 0.2, u.yaw_rad + 0.5, u.spec)
+    pose = world_from_nadir_camera([moved.x_m + 0.1, moved.y_m, 1.2], 0.0, 0.0, 1.0)
+    view = render(s, cam, pose, ugv=moved)
+    det = detect_marker(view.image, u.spec.marker_id, camera=cam, marker_size_m=u.spec.marker_size_m)
+    found = pose.apply(det.camera_from_marker.translation)
+    assert np.linalg.norm(found[:2] - moved.xy) < 0.005
+    # the roof's depth is the camera height above the roof
+    rc = np.round(cam.project(pose, [[moved.x_m, moved.y_m, 0.0]])[0][0]).astype(int)
+    z0 = s.truth.terrain.elevation[tuple(s.grid.world_to_index(moved.xy[None])[0])]
+    assert view.depth_m[rc[1], rc[0]] == pytest.approx(1.2 - z0 - u.spec.height_m, abs=2e-3)
+    # the UGV is no longer at its old place: the ground there has the ground's depth
+    old = render(s, cam, world_from_nadir_camera([u.x_m, u.y_m, 1.2], 0.0, 0.0, 1.0), ugv=moved)
+    assert np.nanmin(old.depth_m[200:280, 280:360]) > 1.2 - u.spec.height_m / 2

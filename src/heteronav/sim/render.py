@@ -19,7 +19,8 @@ from heteronav.checks import positive
 from heteronav.errors import InputError
 from heteronav.geometry.camera import Camera, normalized_rays
 from heteronav.geometry.pose import Pose
-from heteronav.sim.scene import Scene
+from heteronav.sim.scene import Scene, UGVState
+from heteronav.sim.texture import UGV_ROOF_RGB
 
 #: Cells of the max filter used for safe long steps over the terrain.
 SKIP_WINDOW_CELLS = 33
@@ -81,9 +82,58 @@ def _nearest(h, x0, y0, res, x, y):
     return h[r, c]
 
 
+@nb.njit(cache=True, inline="always")
+def _box_hit(bp, cx, cy, cz, dx, dy, dz):
+    """Entry distance of a ray into the oriented UGV box (inf if none) and whether it enters the top."""
+    if bp[0] == 0.0:
+        return np.inf, False
+    c, s = bp[3], bp[4]
+    ox, oy = cx - bp[1], cy - bp[2]
+    lx, ly = ox * c + oy * s, -ox * s + oy * c
+    ldx, ldy = dx * c + dy * s, -dx * s + dy * c
+    t0, t1 = -np.inf, np.inf
+    top = False
+    for k in range(3):
+        if k == 0:
+            o, d, lo, hi = lx, ldx, -bp[5], bp[5]
+        elif k == 1:
+            o, d, lo, hi = ly, ldy, -bp[6], bp[6]
+        else:
+            o, d, lo, hi = cz, dz, bp[7], bp[8]
+        if abs(d) < 1e-15:
+            if o < lo or o > hi:
+                return np.inf, False
+            continue
+        ta, tb = (lo - o) / d, (hi - o) / d
+        if ta > tb:
+            ta, tb = tb, ta
+        if ta > t0:
+            t0 = ta
+            top = k == 2
+        t1 = min(t1, tb)
+    if t0 > t1 or t1 <= 0.0 or t0 <= 0.0:
+        return np.inf, False
+    return t0, top
+
+
+@nb.njit(cache=True, inline="always")
+def _decal_value(decal, dp, x, y):
+    """Marker grey level at world (x, y), or -1 outside the marker square."""
+    ddx = x - dp[0]
+    ddy = y - dp[1]
+    fwd = ddx * dp[2] + ddy * dp[3]
+    left = -ddx * dp[3] + ddy * dp[2]
+    n = dp[6]
+    cc = int(np.floor(-left / dp[4] + n / 2.0))
+    rr = int(np.floor(-fwd / dp[4] + n / 2.0))
+    if rr >= 0 and rr < n and cc >= 0 and cc < n:
+        return int(decal[rr, cc])
+    return -1
+
+
 @nb.njit(cache=True, parallel=True)
 def _raycast(surface, hmax, sx0, sy0, sres, skip_m, zmin, zmax, albedo, ax0, ay0, ares, extent,
-             decal, dp, cam_c, rays, out_rgb, out_depth):
+             decal, dp, bp, box_rgb, cam_c, rays, out_rgb, out_depth):
     H, W = out_depth.shape
     ah, aw = albedo.shape[0], albedo.shape[1]
     for i in nb.prange(H):
@@ -97,6 +147,7 @@ def _raycast(surface, hmax, sx0, sy0, sres, skip_m, zmin, zmax, albedo, ax0, ay0
             out_rgb[i, j, 2] = 0
             if dz >= -1e-9:
                 continue
+            t_box, box_top = _box_hit(bp, cam_c[0], cam_c[1], cam_c[2], dx, dy, dz)
             t = 0.0
             if cam_c[2] > zmax:
                 t = (cam_c[2] - zmax) / (-dz)
@@ -159,6 +210,22 @@ def _raycast(surface, hmax, sx0, sy0, sres, skip_m, zmin, zmax, albedo, ax0, ay0
                 t_prev = t
                 f_prev = f
             if not hit:
+                t = np.inf
+            if t_box < t:
+                out_depth[i, j] = t_box
+                v = -1
+                if box_top:
+                    v = _decal_value(decal, bp[9:16], cam_c[0] + t_box * dx, cam_c[1] + t_box * dy)
+                if v >= 0:
+                    out_rgb[i, j, 0] = v
+                    out_rgb[i, j, 1] = v
+                    out_rgb[i, j, 2] = v
+                else:
+                    shade = 1.0 if box_top else 0.6
+                    for k in range(3):
+                        out_rgb[i, j, k] = np.uint8(box_rgb[k] * shade)
+                continue
+            if not hit:
                 continue
             x = cam_c[0] + t * dx
             y = cam_c[1] + t * dy
@@ -171,15 +238,8 @@ def _raycast(surface, hmax, sx0, sy0, sres, skip_m, zmin, zmax, albedo, ax0, ay0
                 continue
             # marker decal on the UGV roof, drawn exactly (nearest cell)
             if z > dp[5] - 2e-3:
-                ddx = x - dp[0]
-                ddy = y - dp[1]
-                fwd = ddx * dp[2] + ddy * dp[3]
-                left = -ddx * dp[3] + ddy * dp[2]
-                n = dp[6]
-                cc = int(np.floor(-left / dp[4] + n / 2.0))
-                rr = int(np.floor(-fwd / dp[4] + n / 2.0))
-                if rr >= 0 and rr < n and cc >= 0 and cc < n:
-                    v = decal[rr, cc]
+                v = _decal_value(decal, dp, x, y)
+                if v >= 0:
                     out_rgb[i, j, 0] = v
                     out_rgb[i, j, 1] = v
                     out_rgb[i, j, 2] = v
@@ -199,9 +259,19 @@ def _raycast(surface, hmax, sx0, sy0, sres, skip_m, zmin, zmax, albedo, ax0, ay0
                 out_rgb[i, j, k] = np.uint8(min(max(val + 0.5, 0.0), 255.0))
 
 
-def skip_map(scene: Scene) -> np.ndarray:
-    """Max-filtered surface used by the renderer for safe long steps. Compute once per scene."""
-    return ndimage.maximum_filter(scene.surface_m, size=SKIP_WINDOW_CELLS, mode="nearest")
+def skip_map(scene: Scene, ground_only: bool = False) -> np.ndarray:
+    """Max-filtered surface used by the renderer for safe long steps. Compute once per scene.
+
+    ``ground_only`` gives the map of the ground without the UGV, for ``render(..., ugv=...)``.
+    """
+    return ndimage.maximum_filter(_surface(scene, ground_only), size=SKIP_WINDOW_CELLS, mode="nearest")
+
+
+def _surface(scene: Scene, ground_only: bool) -> np.ndarray:
+    if not ground_only:
+        return scene.surface_m
+    z = scene.truth.terrain.elevation
+    return np.where(np.isfinite(z), z, 0.0).astype(np.float32)
 
 
 def world_rays(camera: Camera, world_from_camera: Pose) -> np.ndarray:
@@ -211,7 +281,8 @@ def world_rays(camera: Camera, world_from_camera: Pose) -> np.ndarray:
 
 
 def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma: float = 0.0,
-           rng: np.random.Generator | int | None = None, skip: np.ndarray | None = None) -> Rendered:
+           rng: np.random.Generator | int | None = None, skip: np.ndarray | None = None,
+           ugv: UGVState | None = None) -> Rendered:
     """Render the scene from a camera pose.
 
     Parameters
@@ -226,7 +297,12 @@ def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma
     rng : numpy.random.Generator or int, optional
         Source of the sensor noise.
     skip : (H, W) ndarray, optional
-        A precomputed :func:`skip_map` (saves its cost when rendering many views of one scene).
+        A precomputed :func:`skip_map` (saves its cost when rendering many views of one scene); with
+        ``ugv``, it must be ``skip_map(scene, ground_only=True)``.
+    ugv : UGVState, optional
+        Draw the UGV at this pose instead of where the scene placed it (a moving UGV): the ground
+        without the UGV is rendered, and the UGV as a box with its marker on the roof, its bottom at
+        the ground height under its centre.
 
     Returns
     -------
@@ -241,21 +317,40 @@ def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma
         raise InputError(f"world_from_camera: expected a pose of frame 'camera', got {world_from_camera.name}")
     g, ag = scene.grid, scene.albedo_grid
     c = world_from_camera.translation
-    ground_below = _surface_at(scene, c[0], c[1])
+    moving = ugv is not None
+    surface = _surface(scene, moving)
+    ground_below = _height_at(scene.grid, surface, c[0], c[1])
     if c[2] <= ground_below:
         raise InputError(f"pose: camera height z = {c[2]:.3f} m is at or below the terrain ({ground_below:.3f} m) under it")
     if skip is None:
-        skip = skip_map(scene)
+        skip = skip_map(scene, moving)
+    if skip.shape != surface.shape:
+        raise InputError(f"skip: expected shape {surface.shape}, got {skip.shape}")
+    dp = scene.decal_params()
+    bp = np.zeros(16)
+    if moving:
+        dp = dp.copy()
+        dp[5] = np.inf  # the scene's own UGV is not drawn
+        z0 = _height_at(scene.grid, surface, ugv.x_m, ugv.y_m)
+        if c[2] <= z0 + ugv.spec.height_m and abs(c[0] - ugv.x_m) < ugv.spec.length_m and abs(c[1] - ugv.y_m) < ugv.spec.length_m:
+            raise InputError(f"pose: camera height z = {c[2]:.3f} m is inside the UGV")
+        cy, sy = np.cos(ugv.yaw_rad), np.sin(ugv.yaw_rad)
+        bp[:9] = [1.0, ugv.x_m, ugv.y_m, cy, sy, ugv.spec.length_m / 2, ugv.spec.width_m / 2, z0 - 0.05,
+                  z0 + ugv.spec.height_m]
+        n = float(scene.decal.shape[0]) if scene.decal.size else 0.0
+        bp[9:16] = [ugv.x_m, ugv.y_m, cy, sy, ugv.spec.marker_size_m / 6.0, z0 + ugv.spec.height_m, n]
     rays = world_rays(camera, world_from_camera)
     out_rgb = np.empty((camera.height, camera.width, 3), np.uint8)
     out_depth = np.empty((camera.height, camera.width), np.float32)
     x_min, x_max, y_min, y_max = g.extent_xy
     extent = np.array([x_min, x_max, y_min, y_max])
-    zmin, zmax = float(scene.surface_m.min()), float(scene.surface_m.max())
-    _raycast(scene.surface_m, skip, g.origin_xy[0], g.origin_xy[1], g.resolution_m,
+    zmin, zmax = float(surface.min()), float(surface.max())
+    albedo = scene.ground_albedo if moving else scene.albedo
+    decal = scene.decal if scene.decal.size else np.zeros((1, 1), np.uint8)
+    _raycast(surface, skip, g.origin_xy[0], g.origin_xy[1], g.resolution_m,
              0.5 * (SKIP_WINDOW_CELLS - 1) * g.resolution_m, zmin, zmax + 1e-6,
-             scene.albedo, ag.origin_xy[0], ag.origin_xy[1], ag.resolution_m, extent,
-             scene.decal, scene.decal_params(), np.asarray(c, np.float64), rays, out_rgb, out_depth)
+             albedo, ag.origin_xy[0], ag.origin_xy[1], ag.resolution_m, extent,
+             decal, dp, bp, UGV_ROOF_RGB.astype(np.float64), np.asarray(c, np.float64), rays, out_rgb, out_depth)
     if noise_sigma:
         positive("noise_sigma", noise_sigma)
         gen = np.random.default_rng(rng)
@@ -264,11 +359,11 @@ def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma
     return Rendered(out_rgb, out_depth, camera, world_from_camera)
 
 
-def _surface_at(scene: Scene, x: float, y: float) -> float:
-    rc = scene.grid.world_to_cell(np.array([[x, y]]))[0]
-    r = int(np.clip(np.round(rc[0]), 0, scene.grid.rows - 1))
-    c = int(np.clip(np.round(rc[1]), 0, scene.grid.cols - 1))
-    return float(scene.surface_m[r, c])
+def _height_at(grid, surface: np.ndarray, x: float, y: float) -> float:
+    rc = grid.world_to_cell(np.array([[x, y]]))[0]
+    r = int(np.clip(np.round(rc[0]), 0, grid.rows - 1))
+    c = int(np.clip(np.round(rc[1]), 0, grid.cols - 1))
+    return float(surface[r, c])
 
 
 @dataclass(frozen=True)

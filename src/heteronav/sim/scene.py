@@ -113,6 +113,8 @@ class Scene:
         The UGV's marker with its quiet zone, drawn exactly by the renderer on the roof; an empty
         (0, 0) array means no marker.
     truth : SceneTruth
+    ground_albedo : (Ha, Wa, 3) uint8 ndarray
+        The albedo without the UGV, for rendering the UGV elsewhere (see ``render(..., ugv=...)``).
     """
 
     config: SceneConfig
@@ -122,6 +124,7 @@ class Scene:
     albedo_grid: GridSpec
     decal: np.ndarray
     truth: SceneTruth
+    ground_albedo: np.ndarray
 
     @property
     def name(self) -> str:

@@ -188,8 +188,8 @@ def _compose(cfg: SceneConfig, grid: GridSpec, rng, ugv: UGVState, goal: Goal, o
     return elev, surface, labels, pit_inside
 
 
-def _paint(cfg: SceneConfig, agrid: GridSpec, rng, ugv: UGVState, goal: Goal, obstacles) -> np.ndarray:
-    """Albedo on the (possibly finer) albedo grid."""
+def _paint(cfg: SceneConfig, agrid: GridSpec, rng, ugv: UGVState, goal: Goal, obstacles) -> tuple[np.ndarray, np.ndarray]:
+    """Albedo on the (possibly finer) albedo grid: (without the UGV, with the UGV's roof)."""
     albedo = tex.ground_texture(agrid.shape, agrid.resolution_m, cfg.texture, cfg.texture_scale_m, rng)
     for i, o in enumerate(obstacles):
         if o.kind not in ("box", "wall"):
@@ -204,10 +204,11 @@ def _paint(cfg: SceneConfig, agrid: GridSpec, rng, ugv: UGVState, goal: Goal, ob
     r = np.hypot(X - goal.x_m, Y - goal.y_m)
     albedo[sl][r <= goal.radius_m] = tex.GOAL_RING_RGB
     albedo[sl][r <= 0.75 * goal.radius_m] = tex.GOAL_FILL_RGB
+    ground = albedo.copy()
     sl, X, Y = _window(agrid, ugv.x_m, ugv.y_m, 0.5 * np.hypot(ugv.spec.length_m, ugv.spec.width_m))
     a, b = _rect_local(X, Y, ugv.x_m, ugv.y_m, ugv.yaw_rad)
     albedo[sl][(np.abs(a) <= ugv.spec.length_m / 2) & (np.abs(b) <= ugv.spec.width_m / 2)] = tex.UGV_ROOF_RGB
-    return albedo
+    return ground, albedo
 
 
 def sample_decal(decal: np.ndarray, params: np.ndarray, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -264,11 +265,11 @@ def generate_scene(config: SceneConfig, texture_supersample: int = 1) -> Scene:
         agrid = GridSpec((grid.rows * ss, grid.cols * ss), grid.resolution_m / ss,
                          (grid.origin_xy[0] - grid.resolution_m / 2 + grid.resolution_m / (2 * ss),
                           grid.origin_xy[1] + grid.resolution_m / 2 - grid.resolution_m / (2 * ss)))
-        albedo = _paint(config, agrid, rng, ugv, goal, obstacles)
+        ground_albedo, albedo = _paint(config, agrid, rng, ugv, goal, obstacles)
         decal = tex.aruco_decal(ugv.spec.marker_id)
         ortho = _orthophoto(albedo, grid, decal, ugv)
         truth = SceneTruth(terrain, labels, ugv, goal, ortho, tuple(obstacles))
-        return Scene(config, grid, surface.astype(np.float32), albedo, agrid, decal, truth)
+        return Scene(config, grid, surface.astype(np.float32), albedo, agrid, decal, truth, ground_albedo)
     raise SceneGenerationError(
         f"config: no valid layout for scene {config.name!r} in {MAX_LAYOUT_TRIES} tries "
         "(too many or too large obstacles for the area, or the goal cannot be reached)")
@@ -320,4 +321,4 @@ def flat_scene(config: SceneConfig | None = None, ground_z_m: float = 0.0, albed
     goal = Goal(float(cx), float(cy), cfg.goal_radius_m)
     truth = SceneTruth(terrain, np.zeros(grid.shape, np.uint8), ugv, goal, albedo, ())
     no_marker = np.zeros((0, 0), np.uint8)
-    return Scene(cfg, grid, elev, albedo, grid, no_marker, truth)
+    return Scene(cfg, grid, elev, albedo, grid, no_marker, truth, albedo)
