@@ -1,0 +1,1 @@
+"""The mission: the end-to-end pipeline, landing on the moving UGV, and the report."""
