@@ -1,0 +1,325 @@
+"""Compiled grid searches: A* / Dijkstra and Theta*, over a binary heap with lazy deletion.
+
+Moves: 4- or 8-connected. A diagonal step costs sqrt(2) (times the mean cost of its two cells) and,
+unless ``cut_corners``, needs both orthogonal neighbours passable (the MovingAI rule). Ties in
+f are broken toward larger g, which expands fewer nodes on open maps.
+
+These functions trust their inputs; :mod:`heteronav.planning.api` checks them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from heteronav.planning._los import segment_cost, segment_free
+
+SQRT2 = math.sqrt(2.0)
+_DR = np.array([-1, 1, 0, 0, -1, -1, 1, 1], dtype=np.int64)
+_DC = np.array([0, 0, -1, 1, -1, 1, -1, 1], dtype=np.int64)
+_INITIAL_HEAP = 1 << 12
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _before(fa, ga, fb, gb):
+    return fa < fb or (fa == fb and ga > gb)
+
+
+@njit(cache=True, nogil=True)
+def _push(hf, hg, hn, size, f, g, n):
+    i = size
+    while i > 0:
+        p = (i - 1) >> 1
+        if _before(f, g, hf[p], hg[p]):
+            hf[i] = hf[p]
+            hg[i] = hg[p]
+            hn[i] = hn[p]
+            i = p
+        else:
+            break
+    hf[i] = f
+    hg[i] = g
+    hn[i] = n
+
+
+@njit(cache=True, nogil=True)
+def _pop(hf, hg, hn, size):
+    """Remove the top; ``size`` is the size before removal. Returns the top node."""
+    top = hn[0]
+    last = size - 1
+    f, g, n = hf[last], hg[last], hn[last]
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= last:
+            break
+        child = left
+        right = left + 1
+        if right < last and _before(hf[right], hg[right], hf[left], hg[left]):
+            child = right
+        if _before(hf[child], hg[child], f, g):
+            hf[i] = hf[child]
+            hg[i] = hg[child]
+            hn[i] = hn[child]
+            i = child
+        else:
+            break
+    if last > 0:
+        hf[i] = f
+        hg[i] = g
+        hn[i] = n
+    return top
+
+
+@njit(cache=True, nogil=True)
+def _grow(hf, hg, hn):
+    m = hf.shape[0] * 2
+    nf = np.empty(m, np.float64)
+    ng = np.empty(m, np.float64)
+    nn = np.empty(m, np.int64)
+    nf[: hf.shape[0]] = hf
+    ng[: hf.shape[0]] = hg
+    nn[: hf.shape[0]] = hn
+    return nf, ng, nn
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _h(r, c, gr, gc, diagonal, euclid):
+    dr = abs(r - gr)
+    dc = abs(c - gc)
+    if euclid:
+        return math.sqrt(dr * dr + dc * dc)
+    if diagonal:
+        lo = min(dr, dc)
+        return (max(dr, dc) - lo) + SQRT2 * lo
+    return dr + dc
+
+
+@njit(cache=True, nogil=True)
+def _trace(parent, cols, start, goal):
+    n = 1
+    v = goal
+    while v != start:
+        v = parent[v]
+        n += 1
+    out = np.empty((n, 2), np.int64)
+    v = goal
+    for k in range(n - 1, -1, -1):
+        out[k, 0] = v // cols
+        out[k, 1] = v - (v // cols) * cols
+        if k > 0:
+            v = parent[v]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def grid_search(passable, cost, has_cost, sr, sc, gr, gc, diagonal, cut_corners, h_weight, h_scale):
+    """A* (``h_weight`` = 1) or Dijkstra (``h_weight`` = 0) on a grid.
+
+    Parameters
+    ----------
+    passable : (H, W) bool ndarray
+    cost : (H, W) float64 ndarray
+        Cost per cell length; read only when ``has_cost``.
+    sr, sc, gr, gc : int
+        Start and goal cells, both passable.
+    diagonal, cut_corners : bool
+        8-connected moves; allow diagonals past a blocked orthogonal neighbour.
+    h_weight, h_scale : float
+        Heuristic weight, and the smallest cost (keeps the heuristic admissible).
+
+    Returns
+    -------
+    path : (K, 2) int64 ndarray
+        Cells from start to goal; (0, 2) when unreachable.
+    g_goal : float
+        Path cost [cells x cost]; inf when unreachable.
+    expanded : int
+        Nodes expanded.
+    """
+    rows, cols = passable.shape
+    n_cells = rows * cols
+    g = np.full(n_cells, np.inf)
+    parent = np.full(n_cells, -1, np.int64)
+    closed = np.zeros(n_cells, np.bool_)
+    hf = np.empty(_INITIAL_HEAP, np.float64)
+    hg = np.empty(_INITIAL_HEAP, np.float64)
+    hn = np.empty(_INITIAL_HEAP, np.int64)
+    start = sr * cols + sc
+    goal = gr * cols + gc
+    g[start] = 0.0
+    hw = h_weight * h_scale
+    _push(hf, hg, hn, 0, hw * _h(sr, sc, gr, gc, diagonal, False), 0.0, start)
+    size = 1
+    expanded = 0
+    n_moves = 8 if diagonal else 4
+    while size > 0:
+        u = _pop(hf, hg, hn, size)
+        size -= 1
+        if closed[u]:
+            continue
+        closed[u] = True
+        expanded += 1
+        if u == goal:
+            return _trace(parent, cols, start, goal), g[goal], expanded
+        r = u // cols
+        c = u - r * cols
+        gu = g[u]
+        for k in range(n_moves):
+            nr = r + _DR[k]
+            nc = c + _DC[k]
+            if nr < 0 or nr >= rows or nc < 0 or nc >= cols:
+                continue
+            if not passable[nr, nc]:
+                continue
+            v = nr * cols + nc
+            if closed[v]:
+                continue
+            step = 1.0
+            if k >= 4:
+                if not cut_corners and not (passable[nr, c] and passable[r, nc]):
+                    continue
+                step = SQRT2
+            if has_cost:
+                step = step * 0.5 * (cost[r, c] + cost[nr, nc])
+            gv = gu + step
+            if gv < g[v]:
+                g[v] = gv
+                parent[v] = u
+                if size >= hf.shape[0]:
+                    hf, hg, hn = _grow(hf, hg, hn)
+                _push(hf, hg, hn, size, gv + hw * _h(nr, nc, gr, gc, diagonal, False), gv, v)
+                size += 1
+    return np.empty((0, 2), np.int64), np.inf, expanded
+
+
+@njit(cache=True, nogil=True)
+def theta_star(passable, cost, has_cost, sr, sc, gr, gc, cut_corners, eps):
+    """Basic Theta* on an 8-connected grid: a node's parent may be any visible ancestor.
+
+    Parameters
+    ----------
+    passable, cost, has_cost, sr, sc, gr, gc, cut_corners
+        As in :func:`grid_search`.
+    eps : float
+        Line-of-sight square growth (see :func:`heteronav.planning._los.segment_free`).
+
+    Returns
+    -------
+    path : (K, 2) int64 ndarray
+        Waypoint cells (only the turning points); (0, 2) when unreachable.
+    g_goal : float
+        Cost of the path [cells x cost].
+    expanded : int
+        Nodes expanded.
+    """
+    rows, cols = passable.shape
+    n_cells = rows * cols
+    g = np.full(n_cells, np.inf)
+    parent = np.full(n_cells, -1, np.int64)
+    closed = np.zeros(n_cells, np.bool_)
+    hf = np.empty(_INITIAL_HEAP, np.float64)
+    hg = np.empty(_INITIAL_HEAP, np.float64)
+    hn = np.empty(_INITIAL_HEAP, np.int64)
+    start = sr * cols + sc
+    goal = gr * cols + gc
+    g[start] = 0.0
+    parent[start] = start
+    h_scale = 1.0
+    if has_cost:
+        h_scale = np.inf
+        for i in range(rows):
+            for j in range(cols):
+                if passable[i, j] and cost[i, j] < h_scale:
+                    h_scale = cost[i, j]
+    _push(hf, hg, hn, 0, h_scale * _h(sr, sc, gr, gc, True, True), 0.0, start)
+    size = 1
+    expanded = 0
+    while size > 0:
+        u = _pop(hf, hg, hn, size)
+        size -= 1
+        if closed[u]:
+            continue
+        closed[u] = True
+        expanded += 1
+        if u == goal:
+            if goal == start:
+                out = np.empty((1, 2), np.int64)
+                out[0, 0] = sr
+                out[0, 1] = sc
+                return out, 0.0, expanded
+            return _trace(parent, cols, start, goal), g[goal], expanded
+        r = u // cols
+        c = u - r * cols
+        p = parent[u]
+        pr = p // cols
+        pc = p - pr * cols
+        for k in range(8):
+            nr = r + _DR[k]
+            nc = c + _DC[k]
+            if nr < 0 or nr >= rows or nc < 0 or nc >= cols:
+                continue
+            if not passable[nr, nc]:
+                continue
+            v = nr * cols + nc
+            if closed[v]:
+                continue
+            step = 1.0
+            if k >= 4:
+                if not cut_corners and not (passable[nr, c] and passable[r, nc]):
+                    continue
+                step = SQRT2
+            # path 2: straight from the parent, if visible
+            if p != u and segment_free(passable, float(pr), float(pc), float(nr), float(nc), eps):
+                if has_cost:
+                    gv = g[p] + segment_cost(cost, float(pr), float(pc), float(nr), float(nc))
+                else:
+                    gv = g[p] + math.sqrt((nr - pr) ** 2 + (nc - pc) ** 2)
+                via = p
+            else:
+                if has_cost:
+                    step = step * 0.5 * (cost[r, c] + cost[nr, nc])
+                gv = g[u] + step
+                via = u
+            if gv < g[v]:
+                g[v] = gv
+                parent[v] = via
+                if size >= hf.shape[0]:
+                    hf, hg, hn = _grow(hf, hg, hn)
+                _push(hf, hg, hn, size, gv + h_scale * _h(nr, nc, gr, gc, True, True), gv, v)
+                size += 1
+    return np.empty((0, 2), np.int64), np.inf, expanded
+
+
+@njit(cache=True, nogil=True)
+def label_reachable(passable, sr, sc, any_diagonal):
+    """(H, W) bool: cells reachable from (sr, sc) (flood fill).
+
+    With ``any_diagonal`` false the fill is 4-connected: with no corner cutting, 8-connected
+    reachability equals 4-connected reachability, since a permitted diagonal step can be replaced
+    by its two orthogonal steps. With ``any_diagonal`` true every diagonal step counts.
+    """
+    rows, cols = passable.shape
+    seen = np.zeros((rows, cols), np.bool_)
+    if not passable[sr, sc]:
+        return seen
+    stack = np.empty(rows * cols, np.int64)
+    stack[0] = sr * cols + sc
+    seen[sr, sc] = True
+    top = 1
+    n_moves = 8 if any_diagonal else 4
+    while top > 0:
+        top -= 1
+        u = stack[top]
+        r = u // cols
+        c = u - r * cols
+        for k in range(n_moves):
+            nr = r + _DR[k]
+            nc = c + _DC[k]
+            if 0 <= nr < rows and 0 <= nc < cols and passable[nr, nc] and not seen[nr, nc]:
+                seen[nr, nc] = True
+                stack[top] = nr * cols + nc
+                top += 1
+    return seen

@@ -1,0 +1,224 @@
+"""Visibility-graph planner: any-angle shortest paths around polygonal obstacles.
+
+Steps
+-----
+1. Trace the contours of the map's obstacles (``base_blocked``) with OpenCV.
+2. Simplify each contour by Douglas-Peucker (``simplify_cells`` tolerance).
+3. Keep the convex vertices (the obstacle wedge spans less than 180 degrees) and inflate them by
+   the robot radius: ring each with points on its offset arc (every ``arc_step_deg``, at the
+   radius plus a margin), snapped to passable cell centres of the configuration space.
+4. Join start, goal and the vertices by every straight segment that does not head into the
+   obstacle at a vertex end and passes the same line-of-sight test as Theta* on the configuration
+   space, then run Dijkstra.
+
+On a map of polygonal obstacles this gives the Euclidean shortest path up to the vertex
+placement (within about a cell per bend). Every edge is line-of-sight checked on the passable
+mask, so the path is never invalid, whatever the simplification did.
+
+Costs: with ``use_cost=True`` and a cost layer, each edge is weighted by its sampled cost
+integral, giving the cheapest path *through visibility-graph vertices* (not the cheapest path in
+general: where costs vary smoothly the optimum bends between obstacle corners). The default
+``use_cost=False`` plans the geometric shortest path. If the graph does not connect start and
+goal (a vertex could not be placed in a narrow passage), the planner falls back to ``thetastar``
+and says so in ``parameters["fallback"]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from heteronav.checks import in_range
+from heteronav.planning._los import CUT_EPS, TOUCH_EPS, segment_cost, segments_free
+from heteronav.planning._raw import Raw
+from heteronav.planning._sampling import graph_shortest_path
+from heteronav.planning.gridmap import GridMap
+
+#: Default Douglas-Peucker tolerance [cells].
+DEFAULT_SIMPLIFY_CELLS = 1.0
+#: Offsets tried beyond the robot radius when placing a vertex [cells].
+VERTEX_MARGINS_CELLS = (0.75, 1.25, 2.0, 3.0, 4.5)
+#: Default angular spacing of the vertices placed around a corner's offset arc [deg].
+DEFAULT_ARC_STEP_DEG = 22.5
+#: An edge may leave a vertex at most this far into the obstacle side: cos(angle to outward) >= -this.
+TANGENT_COS = 0.5
+
+
+def convex_vertices(blocked: np.ndarray, simplify_cells: float):
+    """Convex corners of the obstacles' simplified contours.
+
+    Parameters
+    ----------
+    blocked : (H, W) bool ndarray
+    simplify_cells : float
+        Douglas-Peucker tolerance [cells].
+
+    Returns
+    -------
+    corners : (V, 2) float ndarray
+        Corner cells (row, col).
+    bisector : (V, 2) float ndarray
+        Unit outward bisector (row, col) of each corner.
+    sides : (V, 2, 2) float ndarray
+        Unit vectors from the corner to its two polygon neighbours.
+    """
+    contours, _ = cv2.findContours(blocked.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    rows, cols = blocked.shape
+    corners, bis, sides = [], [], []
+    for cnt in contours:
+        poly = cv2.approxPolyDP(cnt, simplify_cells, True)[:, 0, ::-1].astype(np.float64)  # (row, col)
+        if len(poly) < 3:
+            # a speck or a thin segment: try its points with the four diagonal directions
+            for v in np.unique(cnt[:, 0, ::-1], axis=0).astype(np.float64)[:8]:
+                for d in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+                    u = np.array(d, np.float64) / math.sqrt(2.0)
+                    corners.append(v)
+                    bis.append(u)
+                    sides.append(np.zeros((2, 2)))  # no wedge: every edge counts as tangent
+            continue
+        prev = np.roll(poly, 1, axis=0)
+        nxt = np.roll(poly, -1, axis=0)
+        for v, a, b in zip(poly, prev, nxt):
+            ea, eb = a - v, b - v
+            na, nb = np.hypot(*ea), np.hypot(*eb)
+            if na == 0 or nb == 0:
+                continue
+            ea, eb = ea / na, eb / nb
+            u = -(ea + eb)
+            nu = np.hypot(*u)
+            if nu < 1e-6:
+                continue
+            u /= nu
+            # convex obstacle corner: just outside along the bisector is free
+            q = np.floor(v + 1.5 * u + 0.5).astype(int)
+            if 0 <= q[0] < rows and 0 <= q[1] < cols and blocked[q[0], q[1]]:
+                continue
+            corners.append(v)
+            bis.append(u)
+            sides.append(np.stack([ea, eb]))
+    if not corners:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2, 2))
+    return np.array(corners), np.array(bis), np.array(sides)
+
+
+def _perp_toward(e, u):
+    """Unit normal of direction ``e`` on the side of ``u``."""
+    n = np.array([-e[1], e[0]])
+    return n if n @ u >= 0 else -n
+
+
+def _place(passable, corners, bisector, sides, radius_cells, arc_step_rad):
+    """Ring each convex corner with vertices on its offset arc, in the configuration space.
+
+    The offset of a polygon corner by the robot radius is a circular arc from the normal of one
+    side to the normal of the other. The arc is replaced by points every ``arc_step_rad`` at
+    radius ``(r + margin) / cos(step / 2)`` (a circumscribed polygon, so its edges clear the arc),
+    each snapped to the nearest passable cell, trying larger margins where the first is blocked.
+
+    Returns
+    -------
+    points : (P, 2) float ndarray
+        Vertex cells (row, col).
+    outward : (P, 2) float ndarray
+        Unit direction from the corner to each vertex.
+    """
+    rows, cols = passable.shape
+    pts, outs = [], []
+    for v, u, sd in zip(corners, bisector, sides):
+        if not sd.any():
+            dirs = [u]
+        else:
+            na, nb = _perp_toward(sd[0], u), _perp_toward(sd[1], u)
+            ext = math.acos(float(np.clip(na @ nb, -1.0, 1.0)))
+            k = max(int(math.ceil(ext / arc_step_rad)), 1)
+            ang_a = math.atan2(na[1], na[0])
+            turn = math.atan2(na[0] * nb[1] - na[1] * nb[0], na @ nb)
+            dirs = [np.array([math.cos(ang_a + turn * t / k), math.sin(ang_a + turn * t / k)]) for t in range(k + 1)]
+            step = abs(turn) / k
+        scale = 1.0 / math.cos(min(step if sd.any() else 0.0, 1.2) / 2.0)
+        for d in dirs:
+            for margin in VERTEX_MARGINS_CELLS:
+                q = np.floor(v + d * ((radius_cells + margin) * scale) + 0.5).astype(np.int64)
+                if 0 <= q[0] < rows and 0 <= q[1] < cols and passable[q[0], q[1]]:
+                    pts.append(q)
+                    outs.append(d)
+                    break
+    if not pts:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    return np.array(pts, np.float64), np.array(outs, np.float64)
+
+
+def plan_visibility(gmap: GridMap, start, goal, *, simplify_cells: float = DEFAULT_SIMPLIFY_CELLS,
+                    arc_step_deg: float = DEFAULT_ARC_STEP_DEG, tangent_filter: bool = True,
+                    use_cost: bool = False, cut_corners: bool = False) -> Raw:
+    """Shortest path on the visibility graph of the inflated, simplified obstacle polygons.
+
+    Parameters
+    ----------
+    gmap : GridMap
+        Obstacles come from ``base_blocked``; line of sight is tested on ``passable`` (which
+        already carries the robot radius ``robot_radius_m``).
+    start, goal : (int, int)
+        Passable cells.
+    simplify_cells : float
+        Douglas-Peucker tolerance [cells], >= 0.
+    arc_step_deg : float
+        Angular spacing of the vertices around each corner's offset arc [deg], in (0, 90].
+    tangent_filter : bool
+        Drop edges that head into the obstacle at a vertex end (they cannot lie on a shortest
+        path); saves line-of-sight tests.
+    use_cost : bool
+        Weigh edges by the cost layer (see the module notes).
+    cut_corners : bool
+        Lenient line-of-sight test.
+
+    Returns
+    -------
+    Raw
+    """
+    tol = in_range("simplify_cells", simplify_cells, 0.0)
+    arc_step = in_range("arc_step_deg", arc_step_deg, 0.0, 90.0, low_open=True)
+    eps = -CUT_EPS if cut_corners else TOUCH_EPS
+    passable = gmap.passable
+    r_cells = gmap.robot_radius_m / gmap.resolution_m
+    has_cost = bool(use_cost) and gmap.cost is not None
+    params = {"simplify_cells": tol, "arc_step_deg": arc_step, "tangent_filter": bool(tangent_filter), "use_cost": has_cost,
+              "cut_corners": bool(cut_corners), "fallback": None}
+    s = np.array(start, np.float64)
+    g = np.array(goal, np.float64)
+    corners, bis, sides = convex_vertices(gmap.base_blocked, max(tol, 1e-3))
+    verts, outward = _place(passable, corners, bis, sides, r_cells, math.radians(arc_step))
+    if len(verts):
+        verts, first = np.unique(verts, axis=0, return_index=True)
+        outward = outward[first]
+    nodes = np.vstack([s[None], g[None], verts])
+    n = len(nodes)
+    params["vertices"] = n - 2
+    ii, jj = np.triu_indices(n, 1)
+    if tangent_filter and n > 2:
+        # an edge that heads into the obstacle at a vertex end cannot lie on a shortest path
+        ok = np.ones(len(ii), bool)
+        out_all = np.vstack([np.zeros((2, 2)), outward])
+        e = nodes[jj] - nodes[ii]
+        ne = np.maximum(np.hypot(*e.T), 1e-12)
+        for end, sign in ((ii, 1.0), (jj, -1.0)):
+            dot = sign * (e * out_all[end]).sum(axis=1) / ne
+            ok &= (end < 2) | (dot >= -TANGENT_COS)
+        ii, jj = ii[ok], jj[ok]
+    free = segments_free(passable, nodes[ii], nodes[jj], eps) if len(ii) else np.zeros(0, bool)
+    ii, jj = ii[free], jj[free]
+    if has_cost:
+        w = np.array([segment_cost(gmap.cost, *nodes[a], *nodes[b]) for a, b in zip(ii, jj)])
+    else:
+        w = np.hypot(*(nodes[ii] - nodes[jj]).T)
+    params["edges"] = int(len(ii))
+    seq, _ = graph_shortest_path(n, np.stack([ii, jj], axis=1), w, 0, 1)
+    if seq is None:
+        from heteronav.planning.thetastar import plan_thetastar
+
+        fb = plan_thetastar(gmap, start, goal, cut_corners=cut_corners, use_cost=use_cost)
+        params["fallback"] = "thetastar"
+        return Raw(fb.cells, fb.cost_cells, n + fb.expanded, params, fb.proves_unreachable, fb.detail)
+    return Raw(nodes[seq], None, n, params)
