@@ -1,4 +1,4 @@
-"""Compiled grid searches: A* / Dijkstra and Theta*, over a binary heap with lazy deletion.
+"""Compiled grid searches: A* / Dijkstra and Lazy Theta*, over a binary heap with lazy deletion.
 
 Moves: 4- or 8-connected. A diagonal step costs sqrt(2) (times the mean cost of its two cells) and,
 unless ``cut_corners``, needs both orthogonal neighbours passable (the MovingAI rule). Ties in
@@ -195,9 +195,21 @@ def grid_search(passable, cost, has_cost, sr, sc, gr, gc, diagonal, cut_corners,
     return np.empty((0, 2), np.int64), np.inf, expanded
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _link_cost(cost, has_cost, ar, ac, br, bc):
+    if has_cost:
+        return segment_cost(cost, float(ar), float(ac), float(br), float(bc))
+    return math.sqrt((br - ar) ** 2 + (bc - ac) ** 2)
+
+
 @njit(cache=True, nogil=True)
 def theta_star(passable, cost, has_cost, sr, sc, gr, gc, cut_corners, eps):
-    """Basic Theta* on an 8-connected grid: a node's parent may be any visible ancestor.
+    """Lazy Theta* (Nash, Koenig & Tovey 2010) on an 8-connected grid.
+
+    A node generated from ``u`` takes ``parent(u)`` as its parent *assuming* line of sight; the
+    sight line is checked once, when the node is expanded, and if it is blocked the node falls back
+    to its best expanded grid neighbour. The result equals basic Theta*'s in quality with one
+    line-of-sight test per expansion instead of eight.
 
     Parameters
     ----------
@@ -242,6 +254,38 @@ def theta_star(passable, cost, has_cost, sr, sc, gr, gc, cut_corners, eps):
         size -= 1
         if closed[u]:
             continue
+        r = u // cols
+        c = u - r * cols
+        p = parent[u]
+        pr = p // cols
+        pc = p - pr * cols
+        if p != u and not segment_free(passable, float(pr), float(pc), float(r), float(c), eps):
+            # no sight line: fall back to the best expanded grid neighbour
+            best_g = np.inf
+            best_p = -1
+            for k in range(8):
+                nr = r + _DR[k]
+                nc = c + _DC[k]
+                if nr < 0 or nr >= rows or nc < 0 or nc >= cols or not passable[nr, nc]:
+                    continue
+                v = nr * cols + nc
+                if not closed[v]:
+                    continue
+                step = 1.0
+                if k >= 4:
+                    if not cut_corners and not (passable[nr, c] and passable[r, nc]):
+                        continue
+                    step = SQRT2
+                if has_cost:
+                    step = step * 0.5 * (cost[r, c] + cost[nr, nc])
+                if g[v] + step < best_g:
+                    best_g = g[v] + step
+                    best_p = v
+            g[u] = best_g
+            parent[u] = best_p
+            p = best_p
+            pr = p // cols
+            pc = p - pr * cols
         closed[u] = True
         expanded += 1
         if u == goal:
@@ -251,11 +295,6 @@ def theta_star(passable, cost, has_cost, sr, sc, gr, gc, cut_corners, eps):
                 out[0, 1] = sc
                 return out, 0.0, expanded
             return _trace(parent, cols, start, goal), g[goal], expanded
-        r = u // cols
-        c = u - r * cols
-        p = parent[u]
-        pr = p // cols
-        pc = p - pr * cols
         for k in range(8):
             nr = r + _DR[k]
             nc = c + _DC[k]
@@ -266,26 +305,12 @@ def theta_star(passable, cost, has_cost, sr, sc, gr, gc, cut_corners, eps):
             v = nr * cols + nc
             if closed[v]:
                 continue
-            step = 1.0
-            if k >= 4:
-                if not cut_corners and not (passable[nr, c] and passable[r, nc]):
-                    continue
-                step = SQRT2
-            # path 2: straight from the parent, if visible
-            if p != u and segment_free(passable, float(pr), float(pc), float(nr), float(nc), eps):
-                if has_cost:
-                    gv = g[p] + segment_cost(cost, float(pr), float(pc), float(nr), float(nc))
-                else:
-                    gv = g[p] + math.sqrt((nr - pr) ** 2 + (nc - pc) ** 2)
-                via = p
-            else:
-                if has_cost:
-                    step = step * 0.5 * (cost[r, c] + cost[nr, nc])
-                gv = g[u] + step
-                via = u
+            if k >= 4 and not cut_corners and not (passable[nr, c] and passable[r, nc]):
+                continue
+            gv = g[p] + _link_cost(cost, has_cost, pr, pc, nr, nc)
             if gv < g[v]:
                 g[v] = gv
-                parent[v] = via
+                parent[v] = p
                 if size >= hf.shape[0]:
                     hf, hg, hn = _grow(hf, hg, hn)
                 _push(hf, hg, hn, size, gv + h_scale * _h(nr, nc, gr, gc, True, True), gv, v)
@@ -323,3 +348,84 @@ def label_reachable(passable, sr, sc, any_diagonal):
                 stack[top] = nr * cols + nc
                 top += 1
     return seen
+
+
+@njit(cache=True, nogil=True)
+def lazy_graph_astar(nodes, indptr, indices, passable, eps, source, target):
+    """A* on a geometric graph whose edges are line-of-sight checked only when popped.
+
+    The queue holds edges (u -> v) keyed by ``g(u) + |uv| + |v target|``. When one is popped and
+    ``v`` is still open, its segment is tested; a blocked edge is discarded, a free one settles
+    ``v``. With the Euclidean (consistent) heuristic the first free edge popped into ``v`` is
+    optimal, so the result equals eager A* on the checked graph with far fewer tests.
+
+    Parameters
+    ----------
+    nodes : (N, 2) float ndarray
+        Positions (row, col) [cells].
+    indptr, indices : int ndarrays
+        Candidate edges in CSR form (both directions).
+    passable : (H, W) bool ndarray
+    eps : float
+        Line-of-sight square growth.
+    source, target : int
+
+    Returns
+    -------
+    seq : (K,) int64 ndarray
+        Node sequence source -> target; empty when disconnected.
+    length : float
+    tests : int
+        Line-of-sight tests run.
+    """
+    n = nodes.shape[0]
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, np.int64)
+    closed = np.zeros(n, np.bool_)
+    hf = np.empty(_INITIAL_HEAP, np.float64)
+    hg = np.empty(_INITIAL_HEAP, np.float64)
+    hn = np.empty(_INITIAL_HEAP, np.int64)
+    tr, tc = nodes[target, 0], nodes[target, 1]
+    _push(hf, hg, hn, 0, 0.0, 0.0, source * n + source)
+    size = 1
+    tests = 0
+    while size > 0:
+        f = hf[0]
+        gv = hg[0]
+        e = _pop(hf, hg, hn, size)
+        size -= 1
+        u = e // n
+        v = e - u * n
+        if closed[v]:
+            continue
+        if u != v:
+            tests += 1
+            if not segment_free(passable, nodes[u, 0], nodes[u, 1], nodes[v, 0], nodes[v, 1], eps):
+                continue
+        closed[v] = True
+        g[v] = gv
+        parent[v] = u
+        if v == target:
+            break
+        for k in range(indptr[v], indptr[v + 1]):
+            w = indices[k]
+            if closed[w]:
+                continue
+            gw = gv + math.hypot(nodes[w, 0] - nodes[v, 0], nodes[w, 1] - nodes[v, 1])
+            if size >= hf.shape[0]:
+                hf, hg, hn = _grow(hf, hg, hn)
+            _push(hf, hg, hn, size, gw + math.hypot(tr - nodes[w, 0], tc - nodes[w, 1]), gw, v * n + w)
+            size += 1
+    if not closed[target]:
+        return np.empty(0, np.int64), np.inf, tests
+    cnt = 1
+    x = target
+    while x != source:
+        x = parent[x]
+        cnt += 1
+    seq = np.empty(cnt, np.int64)
+    x = target
+    for k in range(cnt - 1, -1, -1):
+        seq[k] = x
+        x = parent[x]
+    return seq, g[target], tests

@@ -1,4 +1,4 @@
-"""Theta*: any-angle A* whose nodes may take any visible ancestor as parent."""
+"""Theta* (the lazy variant): any-angle A* whose nodes may take any visible ancestor as parent."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from heteronav.planning.gridmap import GridMap
 _EMPTY_COST = np.zeros((1, 1))
 
 
-def plan_thetastar(gmap: GridMap, start, goal, *, cut_corners: bool = False, use_cost: bool = True) -> Raw:
-    """Basic Theta* (Nash et al. 2007) on the 8-connected grid, with line-of-sight checks.
+def plan_thetastar(gmap: GridMap, start, goal, *, cut_corners: bool = False, use_cost: bool = False) -> Raw:
+    """Lazy Theta* (Nash et al. 2010) on the 8-connected grid, with line-of-sight checks.
 
     Parameters
     ----------
@@ -25,7 +25,8 @@ def plan_thetastar(gmap: GridMap, start, goal, *, cut_corners: bool = False, use
         may not touch any blocked cell, corners included).
     use_cost : bool
         With a cost layer, charge each segment its sampled cost integral (the path is then
-        cheap but not guaranteed cheapest: Theta* is optimal only for uniform cost).
+        cheap but not guaranteed cheapest, and planning is much slower). Default False: Theta*
+        plans geometric any-angle paths on the passable mask.
 
     Returns
     -------

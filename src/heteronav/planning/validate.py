@@ -128,6 +128,18 @@ def supercover(p0, p1, count_touches: bool = True) -> np.ndarray:
     return cells[order]
 
 
+def _merge_collinear(pts: np.ndarray) -> np.ndarray:
+    """Drop interior waypoints that continue a straight run in the same direction (same supercover)."""
+    if len(pts) < 3:
+        return pts
+    d = np.diff(pts, axis=0)
+    cross = d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0]
+    dot = (d[:-1] * d[1:]).sum(axis=1)
+    straight = (cross == 0) & (dot > 0)
+    keep = np.concatenate([[True], ~straight, [True]])
+    return pts[keep]
+
+
 class Validator:
     """Reusable checker for many paths on one map (builds the hazard index once).
 
@@ -174,7 +186,8 @@ class Validator:
         if pts.shape[0] == 0:
             return Validation(False, 0, 0, 0, float("nan"), 0.0, float("nan"), float("nan"), 0,
                               self.robot_radius_m)
-        pieces = [supercover(a, b, self.count_corner_touches) for a, b in zip(pts[:-1], pts[1:])]
+        runs = _merge_collinear(pts)
+        pieces = [supercover(a, b, self.count_corner_touches) for a, b in zip(runs[:-1], runs[1:])]
         if not pieces:
             pieces = [supercover(pts[0], pts[0], self.count_corner_touches)]
         touched = np.concatenate(pieces)

@@ -8,8 +8,9 @@ Steps
    the robot radius: ring each with points on its offset arc (every ``arc_step_deg``, at the
    radius plus a margin), snapped to passable cell centres of the configuration space.
 4. Join start, goal and the vertices by every straight segment that does not head into the
-   obstacle at a vertex end and passes the same line-of-sight test as Theta* on the configuration
-   space, then run Dijkstra.
+   obstacle at a vertex end, and search the graph with A* (Euclidean heuristic), testing an
+   edge's line of sight (the same test as Theta*, on the configuration space) only when the search
+   pops it. With a cost layer (``use_cost=True``) every edge is tested and weighed, then Dijkstra.
 
 On a map of polygonal obstacles this gives the Euclidean shortest path up to the vertex
 placement (within about a cell per bend). Every edge is line-of-sight checked on the passable
@@ -31,6 +32,7 @@ import cv2
 import numpy as np
 
 from heteronav.checks import in_range
+from heteronav.planning._gridsearch import lazy_graph_astar
 from heteronav.planning._los import CUT_EPS, TOUCH_EPS, segment_cost, segments_free
 from heteronav.planning._raw import Raw
 from heteronav.planning._sampling import graph_shortest_path
@@ -38,8 +40,8 @@ from heteronav.planning.gridmap import GridMap
 
 #: Default Douglas-Peucker tolerance [cells].
 DEFAULT_SIMPLIFY_CELLS = 1.0
-#: Offsets tried beyond the robot radius when placing a vertex [cells].
-VERTEX_MARGINS_CELLS = (0.75, 1.25, 2.0, 3.0, 4.5)
+#: Offsets tried beyond the robot radius plus the simplification tolerance when placing a vertex [cells].
+VERTEX_MARGINS_CELLS = (0.25, 0.75, 1.25, 2.0, 3.0, 4.5)
 #: Default angular spacing of the vertices placed around a corner's offset arc [deg].
 DEFAULT_ARC_STEP_DEG = 22.5
 #: An edge may leave a vertex at most this far into the obstacle side: cos(angle to outward) >= -this.
@@ -109,7 +111,7 @@ def _perp_toward(e, u):
     return n if n @ u >= 0 else -n
 
 
-def _place(passable, corners, bisector, sides, radius_cells, arc_step_rad):
+def _place(passable, corners, bisector, sides, radius_cells, arc_step_rad, tolerance_cells):
     """Ring each convex corner with vertices on its offset arc, in the configuration space.
 
     The offset of a polygon corner by the robot radius is a circular arc from the normal of one
@@ -140,7 +142,7 @@ def _place(passable, corners, bisector, sides, radius_cells, arc_step_rad):
         scale = 1.0 / math.cos(min(step if sd.any() else 0.0, 1.2) / 2.0)
         for d in dirs:
             for margin in VERTEX_MARGINS_CELLS:
-                q = np.floor(v + d * ((radius_cells + margin) * scale) + 0.5).astype(np.int64)
+                q = np.floor(v + d * ((radius_cells + tolerance_cells + margin) * scale) + 0.5).astype(np.int64)
                 if 0 <= q[0] < rows and 0 <= q[1] < cols and passable[q[0], q[1]]:
                     pts.append(q)
                     outs.append(d)
@@ -189,7 +191,7 @@ def plan_visibility(gmap: GridMap, start, goal, *, simplify_cells: float = DEFAU
     s = np.array(start, np.float64)
     g = np.array(goal, np.float64)
     corners, bis, sides = convex_vertices(gmap.base_blocked, max(tol, 1e-3))
-    verts, outward = _place(passable, corners, bis, sides, r_cells, math.radians(arc_step))
+    verts, outward = _place(passable, corners, bis, sides, r_cells, math.radians(arc_step), tol)
     if len(verts):
         verts, first = np.unique(verts, axis=0, return_index=True)
         outward = outward[first]
@@ -207,14 +209,21 @@ def plan_visibility(gmap: GridMap, start, goal, *, simplify_cells: float = DEFAU
             dot = sign * (e * out_all[end]).sum(axis=1) / ne
             ok &= (end < 2) | (dot >= -TANGENT_COS)
         ii, jj = ii[ok], jj[ok]
-    free = segments_free(passable, nodes[ii], nodes[jj], eps) if len(ii) else np.zeros(0, bool)
-    ii, jj = ii[free], jj[free]
     if has_cost:
+        free = segments_free(passable, nodes[ii], nodes[jj], eps) if len(ii) else np.zeros(0, bool)
+        ii, jj = ii[free], jj[free]
         w = np.array([segment_cost(gmap.cost, *nodes[a], *nodes[b]) for a, b in zip(ii, jj)])
+        params["edges_checked"] = int(len(free))
+        seq, _ = graph_shortest_path(n, np.stack([ii, jj], axis=1), w, 0, 1)
     else:
-        w = np.hypot(*(nodes[ii] - nodes[jj]).T)
-    params["edges"] = int(len(ii))
-    seq, _ = graph_shortest_path(n, np.stack([ii, jj], axis=1), w, 0, 1)
+        # geometric lengths: lazy A*, testing line of sight only on edges it pops
+        order = np.argsort(np.concatenate([ii, jj]), kind="stable")
+        src = np.concatenate([ii, jj])[order]
+        dst = np.concatenate([jj, ii])[order].astype(np.int64)
+        indptr = np.searchsorted(src, np.arange(n + 1)).astype(np.int64)
+        found, _, tests = lazy_graph_astar(nodes, indptr, dst, passable, eps, 0, 1)
+        params["edges_checked"] = int(tests)
+        seq = found.tolist() if len(found) else None
     if seq is None:
         from heteronav.planning.thetastar import plan_thetastar
 

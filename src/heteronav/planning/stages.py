@@ -1,0 +1,190 @@
+"""Stage functions behind the CLI: load inputs, compute, write outputs atomically, return a summary.
+
+Library code under them never touches files; these are the only planning functions that do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path as FsPath
+
+import numpy as np
+
+from heteronav.errors import InputError
+from heteronav.io.atomic import atomic_dir, write_image, write_json, write_text
+from heteronav.planning.api import plan
+from heteronav.planning.gridmap import GridMap
+from heteronav.planning.mapio import read_movingai_map, read_occupancy_image, read_terrain_map
+from heteronav.planning.overlay import draw_path
+from heteronav.planning.validate import validate
+from heteronav.progress import ProgressHook
+
+MAP_KINDS = ("terrain", "occupancy", "movingai")
+
+
+@dataclass(frozen=True)
+class PlanOutcome:
+    """What :func:`run_plan` did: whether a path was found, its summary and the files written."""
+
+    found: bool
+    summary: dict
+    files: tuple[FsPath, ...]
+
+
+def load_map(path, kind: str, resolution_m: float = 1.0, threshold: float = 127.0) -> GridMap:
+    """Load a map file of the given kind (``terrain`` .npz, ``occupancy`` image, ``movingai`` .map)."""
+    if kind == "terrain":
+        return read_terrain_map(path)
+    if kind == "occupancy":
+        return read_occupancy_image(path, resolution_m, threshold)
+    if kind == "movingai":
+        return read_movingai_map(path)
+    raise InputError(f"kind: expected one of {', '.join(MAP_KINDS)}, got {kind!r}")
+
+
+def path_csv(path) -> str:
+    """CSV text of a path: one row per waypoint, ``row,col,x_m,y_m``."""
+    lines = ["row,col,x_m,y_m"]
+    for (r, c), (x, y) in zip(path.cells, path.xy_m):
+        lines.append(f"{r:.6f},{c:.6f},{x:.6f},{y:.6f}")
+    return "\n".join(lines) + "\n"
+
+
+def run_plan(map_path, kind: str, start, goal, planner: str, out_dir, *, robot_radius_m: float = 0.0,
+             resolution_m: float = 1.0, threshold: float = 127.0, options: dict | None = None) -> PlanOutcome:
+    """Plan on a map file and write ``path.json``, ``path.csv`` and ``overlay.png`` into ``out_dir``.
+
+    Parameters
+    ----------
+    map_path : path
+    kind : {"terrain", "occupancy", "movingai"}
+    start, goal : (int, int) or WorldXY
+    planner : str
+    out_dir : path
+        Created if needed; files appear only when everything succeeded.
+    robot_radius_m : float
+        Inflation radius [m].
+    resolution_m, threshold : float
+        For occupancy images: cell size [m] and the obstacle grey level.
+    options : dict, optional
+        Planner options.
+
+    Returns
+    -------
+    PlanOutcome
+        With ``found=False`` when the planner returned ``NoPath``: ``path.json`` then records the
+        reason, and no CSV or overlay path is drawn.
+    """
+    gmap = load_map(map_path, kind, resolution_m, threshold)
+    if robot_radius_m:
+        gmap = gmap.inflate(robot_radius_m)
+    res = plan(gmap, start, goal, planner=planner, **(options or {}))
+    doc = {"map": str(map_path), "map_kind": kind, "grid": gmap.grid.to_dict(), "robot_radius_m": gmap.robot_radius_m}
+    doc.update(res.to_dict())
+    if res:
+        doc["validation"] = validate(res, gmap).to_dict()
+    written = []
+    with atomic_dir(out_dir) as tmp:
+        write_json(tmp / "path.json", doc)
+        written.append("path.json")
+        if res:
+            write_text(tmp / "path.csv", path_csv(res))
+            written.append("path.csv")
+        write_image(tmp / "overlay.png", draw_path(gmap, res.cells if res else None))
+        written.append("overlay.png")
+    out = FsPath(out_dir)
+    summary = {k: doc[k] for k in ("found", "planner") if k in doc}
+    if res:
+        summary.update({"length_m": res.length_m, "time_s": res.time_s, "valid": doc["validation"]["valid"]})
+    else:
+        summary.update({"reason": res.reason.value, "detail": res.detail})
+    return PlanOutcome(bool(res), summary, tuple(out / w for w in written))
+
+
+def movingai_markdown(doc: dict) -> str:
+    """A readable table of a MovingAI benchmark document."""
+    any_angle = doc["maps"] and "mean_length_ratio" in doc["maps"][0]
+    head = "| map | queries | mismatches | max abs error | mean time (ms) | max time (ms) | invalid |"
+    sep = "|---|---|---|---|---|---|---|"
+    if any_angle:
+        head += " mean ratio | max ratio |"
+        sep += "---|---|"
+    rows = [f"# MovingAI benchmark: {doc['planner']}", "",
+            f"Rules: {doc['rules']}; tolerance {doc['tolerance_rel']:g} x max(1, optimal length); "
+            f"limit: {doc['limit'] or 'all scenarios'}.", "", head, sep]
+    for e in doc["maps"]:
+        line = (f"| {e['map']} | {e['queries']} | {e['mismatches']} | {e['max_abs_error']:.2e} | "
+                f"{1000 * e['mean_time_s']:.2f} | {1000 * e['max_time_s']:.2f} | {e['invalid_paths']} |")
+        if any_angle:
+            line += f" {e['mean_length_ratio']:.4f} | {e['max_length_ratio']:.4f} |"
+        rows.append(line)
+    rows += ["", f"Total: {doc['total_queries']} queries, {doc['total_mismatches']} mismatches, "
+                 f"{doc['total_invalid_paths']} invalid paths."]
+    return "\n".join(rows) + "\n"
+
+
+def run_bench_movingai(paths, planner: str, limit: int | None, json_out, md_out=None,
+                       progress: ProgressHook | None = None) -> dict:
+    """Run the MovingAI benchmark and write its JSON (and optionally Markdown) atomically."""
+    from heteronav.planning.bench import bench_movingai
+
+    doc = bench_movingai(paths, planner, limit, progress)
+    write_json(json_out, doc)
+    if md_out is not None:
+        write_text(md_out, movingai_markdown(doc))
+    return doc
+
+
+def planners_markdown(doc: dict) -> str:
+    """A readable table of a scene benchmark document."""
+    def fmt(v, spec):
+        return "-" if v is None else format(v, spec)
+
+    rows = [f"# Planners on scene `{doc['scene']}`", "",
+            f"Grid {doc['grid']['shape'][0]}x{doc['grid']['shape'][1]} at {doc['grid']['resolution_m']:g} m/cell; "
+            f"robot radius {doc['robot_radius_m']:.3f} m. Validity is checked against the true hazards; "
+            "`occupancy` = what a 2-D top view shows (boxes, walls), `terrain` = the depth-aware map.", "",
+            "| planner | input | time (s) | length (m) | valid | hazard cells crossed | collisions at radius |",
+            "|---|---|---|---|---|---|---|"]
+    for e in doc["planners"]:
+        rows.append(f"| {e['planner']} | {e['input']} | {fmt(e['time_s'], '.3f')} | {fmt(e['length_m'], '.3f')} | "
+                    f"{e['valid']} | {fmt(e.get('hazard_cells_crossed'), 'd')} | "
+                    f"{fmt(e.get('collisions_at_radius'), 'd')} |")
+    if doc.get("anchors"):
+        rows += ["", "Anchors (their own rules):", "",
+                 "| anchor | input | rules | time (s) | length (m) | valid | hazard cells crossed |",
+                 "|---|---|---|---|---|---|---|"]
+        for e in doc["anchors"]:
+            rows.append(f"| {e['planner']} | {e['input']} | {e['rules']} | {e['time_s']:.3f} | "
+                        f"{fmt(e.get('length_m'), '.3f')} | {e.get('valid', '-')} | "
+                        f"{fmt(e.get('hazard_cells_crossed'), 'd')} |")
+    return "\n".join(rows) + "\n"
+
+
+def run_bench_planners(scene_name: str, json_out, md_out=None, seed: int | None = None, anchors: bool = True,
+                       progress: ProgressHook | None = None) -> dict:
+    """Run every planner on a built-in scene and write the JSON (and optionally Markdown) atomically."""
+    from heteronav.planning.bench import bench_planners
+    from heteronav.sim import load_scene
+
+    scene = load_scene(scene_name, seed=seed)
+    doc = bench_planners(scene, anchors=anchors, progress=progress)
+    write_json(json_out, doc)
+    if md_out is not None:
+        write_text(md_out, planners_markdown(doc))
+    return doc
+
+
+def parse_pair(text: str, name: str, integer: bool) -> tuple:
+    """Parse ``"A,B"`` into two numbers (ints when ``integer``)."""
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        vals = tuple(int(p) for p in parts) if integer else tuple(float(p) for p in parts)
+    except ValueError:
+        kind = "integers R,C" if integer else "numbers X,Y"
+        raise InputError(f"{name}: expected two {kind}, got {text!r}") from None
+    if not integer and not all(np.isfinite(vals)):
+        raise InputError(f"{name}: expected finite numbers, got {text!r}")
+    return vals
