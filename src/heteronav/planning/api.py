@@ -10,7 +10,7 @@ import numpy as np
 
 from heteronav.errors import InputError
 from heteronav.planning._gridsearch import label_reachable
-from heteronav.planning._los import segment_cost
+from heteronav.planning._los import CUT_EPS, TOUCH_EPS, segment_cost, segments_free
 from heteronav.planning._raw import Raw
 from heteronav.planning.gridmap import GridMap
 from heteronav.planning.result import NoPath, NoPathReason, Path
@@ -33,6 +33,14 @@ def _registry() -> dict[str, Callable]:
 
 #: Names accepted by :func:`plan`, in the order the benchmarks report them.
 PLANNERS = ("dijkstra", "astar", "thetastar", "visibility", "prm", "rrtstar", "dp", "image")
+
+
+def _path_free(gmap: GridMap, cells: np.ndarray, cut_corners: bool) -> bool:
+    if len(cells) < 2:
+        return bool(gmap.passable[int(round(cells[0, 0])), int(round(cells[0, 1]))]) if len(cells) else False
+    eps = -CUT_EPS if cut_corners else TOUCH_EPS
+    return bool(np.all(segments_free(gmap.passable, np.ascontiguousarray(cells[:-1]),
+                                     np.ascontiguousarray(cells[1:]), eps)))
 
 
 def plan(map: GridMap, start, goal, planner: str = "astar", **options) -> Path | NoPath:
@@ -103,6 +111,11 @@ def plan(map: GridMap, start, goal, planner: str = "astar", **options) -> Path |
         return NoPath(planner, NoPathReason.NOT_FOUND, raw.detail or "the planner found no path",
                       elapsed, raw.expanded, raw.params)
     cells = np.asarray(raw.cells, dtype=np.float64).reshape(-1, 2)
+    if not _path_free(map, cells, bool(raw.params.get("cut_corners", False))):
+        # a safety net: a planner must never hand back a path through its own obstacles
+        return NoPath(planner, NoPathReason.NOT_FOUND,
+                      "the planner's path failed the final line-of-sight check and was withheld",
+                      elapsed, raw.expanded, raw.params)
     res = map.resolution_m
     d = np.diff(cells, axis=0)
     length_cells = float(np.hypot(d[:, 0], d[:, 1]).sum())

@@ -95,7 +95,7 @@ def plan_dp(gmap: GridMap, start, goal, *, block_cells: int = DEFAULT_BLOCK_CELL
     bh, bw = free.shape
     sb = (start[0] // block, start[1] // block)
     gb = (goal[0] // block, goal[1] // block)
-    if sb == gb:
+    if sb == gb and free[sb]:
         return Raw(np.array([start, goal], np.float64), None, 1, params)
     if not (free[sb] and free[gb]):
         return Raw(None, None, 0, params,

@@ -30,6 +30,7 @@ import math
 
 import cv2
 import numpy as np
+from numba import njit
 
 from heteronav.checks import in_range
 from heteronav.planning._gridsearch import lazy_graph_astar
@@ -42,10 +43,12 @@ from heteronav.planning.gridmap import GridMap
 DEFAULT_SIMPLIFY_CELLS = 1.0
 #: Offsets tried beyond the robot radius plus the simplification tolerance when placing a vertex [cells].
 VERTEX_MARGINS_CELLS = (0.25, 0.75, 1.25, 2.0, 3.0, 4.5)
+#: Grid corner cells are added as vertices automatically up to this many.
+AUTO_GRID_CORNERS = 600
 #: Default angular spacing of the vertices placed around a corner's offset arc [deg].
 DEFAULT_ARC_STEP_DEG = 22.5
 #: An edge may leave a vertex at most this far into the obstacle side: cos(angle to outward) >= -this.
-TANGENT_COS = 0.5
+TANGENT_COS = 0.75
 
 
 def convex_vertices(blocked: np.ndarray, simplify_cells: float):
@@ -105,6 +108,50 @@ def convex_vertices(blocked: np.ndarray, simplify_cells: float):
     return np.array(corners), np.array(bis), np.array(sides)
 
 
+@njit(cache=True, nogil=True)
+def grid_corner_cells(passable, cap):
+    """Free cells at a convex corner of the configuration-space obstacles (at most ``cap + 1``).
+
+    A cell qualifies for a diagonal direction (dr, dc) when the diagonal neighbour is blocked (or
+    off the map) and both orthogonal neighbours it shares with that diagonal are free. Any-angle
+    paths on the grid bend only at such cells. The scan stops after ``cap + 1`` hits, so a caller
+    can tell "more than cap" cheaply.
+
+    Returns
+    -------
+    cells : (K, 2) float ndarray
+        (row, col).
+    outward : (K, 2) float ndarray
+        Unit direction away from the blocked diagonal neighbour.
+    """
+    h, w = passable.shape
+    cells = np.empty((cap + 1, 2))
+    outs = np.empty((cap + 1, 2))
+    k = 0
+    inv = 1.0 / math.sqrt(2.0)
+    for r in range(h):
+        for c in range(w):
+            if not passable[r, c]:
+                continue
+            for dr in (-1, 1):
+                for dc in (-1, 1):
+                    nr, nc = r + dr, c + dc
+                    vert = 0 <= nr < h and passable[nr, c]
+                    horz = 0 <= nc < w and passable[r, nc]
+                    if not (vert and horz):
+                        continue
+                    if passable[nr, nc]:
+                        continue
+                    cells[k, 0] = r
+                    cells[k, 1] = c
+                    outs[k, 0] = -dr * inv
+                    outs[k, 1] = -dc * inv
+                    k += 1
+                    if k > cap:
+                        return cells[:k], outs[:k]
+    return cells[:k], outs[:k]
+
+
 def _perp_toward(e, u):
     """Unit normal of direction ``e`` on the side of ``u``."""
     n = np.array([-e[1], e[0]])
@@ -154,7 +201,7 @@ def _place(passable, corners, bisector, sides, radius_cells, arc_step_rad, toler
 
 def plan_visibility(gmap: GridMap, start, goal, *, simplify_cells: float = DEFAULT_SIMPLIFY_CELLS,
                     arc_step_deg: float = DEFAULT_ARC_STEP_DEG, tangent_filter: bool = True,
-                    use_cost: bool = False, cut_corners: bool = False) -> Raw:
+                    grid_corners: bool | None = None, use_cost: bool = False, cut_corners: bool = False) -> Raw:
     """Shortest path on the visibility graph of the inflated, simplified obstacle polygons.
 
     Parameters
@@ -171,6 +218,12 @@ def plan_visibility(gmap: GridMap, start, goal, *, simplify_cells: float = DEFAU
     tangent_filter : bool
         Drop edges that head into the obstacle at a vertex end (they cannot lie on a shortest
         path); saves line-of-sight tests.
+    grid_corners : bool, optional
+        Also use every convex corner cell of the configuration space as a vertex
+        (:func:`grid_corner_cells`). This makes the result at least as short as the octile
+        optimum on cluttered maps whose obstacles are not polygons at the simplification scale,
+        at a cost quadratic in their number. Default: only when there are at most
+        :data:`AUTO_GRID_CORNERS` of them.
     use_cost : bool
         Weigh edges by the cost layer (see the module notes).
     cut_corners : bool
@@ -192,9 +245,18 @@ def plan_visibility(gmap: GridMap, start, goal, *, simplify_cells: float = DEFAU
     g = np.array(goal, np.float64)
     corners, bis, sides = convex_vertices(gmap.base_blocked, max(tol, 1e-3))
     verts, outward = _place(passable, corners, bis, sides, r_cells, math.radians(arc_step), tol)
+    cap = AUTO_GRID_CORNERS if grid_corners is None else (min(passable.size * 4, 1 << 21) if grid_corners else 0)
+    gc_cells, gc_out = grid_corner_cells(passable, cap)
+    use_gc = len(gc_cells) <= AUTO_GRID_CORNERS if grid_corners is None else bool(grid_corners)
+    params["grid_corners"] = use_gc
+    if use_gc and len(gc_cells):
+        verts = np.vstack([verts, gc_cells]) if len(verts) else gc_cells
+        outward = np.vstack([outward, gc_out]) if len(outward) else gc_out
     if len(verts):
-        verts, first = np.unique(verts, axis=0, return_index=True)
+        verts, first, counts = np.unique(verts, axis=0, return_index=True, return_counts=True)
         outward = outward[first]
+        # a cell reached from several corners has no single outward side: do not filter its edges
+        outward[counts > 1] = 0.0
     nodes = np.vstack([s[None], g[None], verts])
     n = len(nodes)
     params["vertices"] = n - 2
