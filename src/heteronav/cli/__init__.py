@@ -20,6 +20,7 @@ app = typer.Typer(
 from heteronav.cli import sim_commands  # noqa: E402,F401
 from heteronav.cli import vehicle_commands  # noqa: E402,F401
 from heteronav.cli import plan_commands  # noqa: E402,F401
+from heteronav.cli import mission_commands  # noqa: E402,F401
 
 
 def main() -> None:

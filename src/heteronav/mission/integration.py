@@ -1,0 +1,159 @@
+"""The mission's glue to each subsystem: one function per step, on :class:`MissionState`.
+
+Kept apart from :mod:`heteronav.mission.pipeline` so that the pipeline reads as the list of steps,
+and each subsystem's call is in one place.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from heteronav.errors import HeteronavError, InputError
+
+#: The UGV turns in place toward the path before tracking it, until its heading error is below this.
+PRE_ROTATION_TOL_RAD = np.deg2rad(3.0)
+#: Turn rate of the pre-rotation [rad/s].
+PRE_ROTATION_RATE_RAD_S = 1.0
+#: Control rate of the UGV simulation [Hz].
+UGV_RATE_HZ = 50.0
+#: Virtual top-view camera for the image planner's disparity input: ground disparity [px].
+TOP_VIEW_GROUND_DISPARITY_PX = 40.0
+
+
+def robot_radius_m(scene) -> float:
+    """The UGV's circumscribed radius: half its footprint's diagonal [m]."""
+    u = scene.config.ugv
+    return float(np.hypot(u.length_m, u.width_m) / 2)
+
+
+def clear_footprint(terrain, footprint_xy: np.ndarray, margin_m: float):
+    """A copy of ``terrain`` where the UGV's own footprint (plus a margin) is free ground.
+
+    The estimated map sees the UGV as a box-shaped obstacle; the robot is where it stands, so its
+    cells must not block its own start.
+    """
+    import cv2
+
+    g = terrain.grid
+    c = footprint_xy.mean(axis=0)
+    grown = c + (footprint_xy - c) * (1 + 2 * margin_m / max(np.linalg.norm(footprint_xy[0] - footprint_xy[2]), 1e-9))
+    rc = g.world_to_cell(grown)
+    poly = np.round(rc[:, ::-1]).astype(np.int32)
+    mask = np.zeros(g.shape, np.uint8)
+    cv2.fillPoly(mask, [poly], 1)
+    m = mask.astype(bool)
+    hazard, unknown, cost = terrain.hazard.copy(), terrain.unknown.copy(), terrain.cost.copy()
+    hazard[m] = False
+    unknown[m] = False
+    cost[m] = 1.0
+    return dataclasses.replace(terrain, hazard=hazard, unknown=unknown, cost=cost)
+
+
+def planning_map(st):
+    """The estimated terrain, with the UGV's footprint freed, inflated by the UGV's radius."""
+    from heteronav.mission.pipeline import FOOTPRINT_MARGIN_M
+    from heteronav.planning import GridMap
+
+    terrain = clear_footprint(st.terrain, st.start.footprint_xy, FOOTPRINT_MARGIN_M)
+    return GridMap.from_terrain(terrain).inflate(robot_radius_m(st.scene))
+
+
+def _top_view_disparity(st) -> tuple[np.ndarray, float, float]:
+    """A top-view disparity for the image planner, from the estimated elevation.
+
+    It is the disparity a virtual nadir stereo rig over the map would measure, ``d = f B / (A - z)``
+    with ``f = A / resolution`` and ``B`` such that the ground (z = 0) has
+    :data:`TOP_VIEW_GROUND_DISPARITY_PX`: the same information as the elevation, in the thesis's form.
+    """
+    g = st.terrain.grid
+    altitude = g.cols * g.resolution_m / (2 * np.tan(np.deg2rad(30.0)))
+    f = altitude / g.resolution_m
+    b = TOP_VIEW_GROUND_DISPARITY_PX * g.resolution_m
+    z = np.where(np.isfinite(st.terrain.elevation), st.terrain.elevation, 0.0)
+    return (f * b / (altitude - z)).astype(np.float32), f, b
+
+
+def run_planner(st, name: str, seed: int):
+    """Plan with one planner from the detected start to the detected goal; a :class:`PlanRow`."""
+    from heteronav.mission.pipeline import PlanRow
+    from heteronav.planning import GridMap, WorldXY, plan
+
+    start = WorldXY(*map(float, st.start.xy_m))
+    goal = WorldXY(*map(float, st.goal_xy))
+    opts: dict = {"rng": seed} if name in ("prm", "rrtstar") else {}
+    gmap = st.plan_map
+    if name == "image":
+        disp, f, b = _top_view_disparity(st)
+        free = np.zeros(st.terrain.grid.shape, bool)
+        gmap = GridMap(st.terrain.grid, ~free, free).inflate(robot_radius_m(st.scene))
+        opts = {"image": st.mosaic.image, "disparity": disp, "focal_px": f, "baseline_m": b}
+    t0 = time.perf_counter()
+    try:
+        res = plan(gmap, start, goal, planner=name, **opts)
+    except HeteronavError as exc:
+        return PlanRow(name, False, time.perf_counter() - t0, reason=str(exc))
+    if not res:
+        return PlanRow(name, False, res.time_s, reason=f"{res.reason.value}: {res.detail}")
+    return PlanRow(name, True, res.time_s, res.length_m, xy_m=res.xy_m, reason="")
+
+
+def validate_rows(st) -> None:
+    """Check every found path against the true hazards at the UGV's radius (independent checker)."""
+    from heteronav.planning import Validator
+
+    t = st.scene.truth.terrain
+    v = Validator(np.asarray(t.blocked, bool), t.grid.resolution_m, robot_radius_m(st.scene), t.elevation, t.slope_rad)
+    for row in st.plans:
+        if row.found:
+            cells = t.grid.world_to_cell(row.xy_m)
+            res = v.check(cells)
+            row.valid = bool(res.valid)
+            row.hazard_cells_crossed = int(res.hazard_cells_crossed)
+            row.min_clearance_m = float(res.min_clearance_m)
+
+
+def drive_path(st, speed_m_s: float) -> None:
+    """Turn in place toward the path, then track it with eq. 2.14 at ``speed_m_s``."""
+    from heteronav.geometry import wrap_angle
+    from heteronav.vehicles.trajectory import SpeedLimits, time_parameterise
+    from heteronav.vehicles.ugv import unicycle_step
+    from heteronav.vehicles.ugv_control import TrackingGains
+    from heteronav.vehicles.ugv_sim import UgvSimConfig, simulate_ugv, tracking_metrics
+
+    u = st.scene.truth.ugv
+    traj = time_parameterise(st.chosen.xy_m, SpeedLimits(v_max_m_s=speed_m_s))
+    pose = np.array([u.x_m, u.y_m, u.yaw_rad])
+    dt = 1.0 / UGV_RATE_HZ
+    turned = [pose.copy()]
+    for _ in range(int(2 * np.pi / (PRE_ROTATION_RATE_RAD_S * dt)) + 1):
+        err = wrap_angle(traj.heading_rad[0] - pose[2])
+        if abs(err) < PRE_ROTATION_TOL_RAD:
+            break
+        w = np.sign(err) * min(PRE_ROTATION_RATE_RAD_S, abs(err) / dt)
+        pose = unicycle_step(pose, 0.0, w, dt)
+        turned.append(pose.copy())
+    run = simulate_ugv(traj, TrackingGains(), config=UgvSimConfig(rate_hz=UGV_RATE_HZ), initial_pose=pose)
+    st.ugv_trajectory = traj
+    st.ugv_run = run
+    st.ugv_pre_rotation = np.array(turned)
+    st.ugv_metrics = tracking_metrics(run, traj)
+    goal = st.scene.truth.goal
+    st.reached_goal = bool(np.hypot(*(run.pose[-1, :2] - goal.xy)) <= goal.radius_m)
+    if run.status.value != "ok":
+        raise InputError(f"drive: the UGV left the path ({run.status.value}); "
+                         f"RMS cross-track error {st.ugv_metrics.rms_cross_track_m:.3f} m before it stopped")
+
+
+def stitch_survey(st, method: str):
+    raise HeteronavError("stitch: the stitching subsystem is not merged yet")
+
+
+def terrain_from_pairs(st):
+    raise HeteronavError("terrain: the terrain-mapping subsystem is not merged yet")
+
+
+def land_on_ugv(st):
+    raise HeteronavError("land: the landing subsystem is not merged yet")
