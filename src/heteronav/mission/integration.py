@@ -19,6 +19,8 @@ PRE_ROTATION_TOL_RAD = np.deg2rad(3.0)
 PRE_ROTATION_RATE_RAD_S = 1.0
 #: Control rate of the UGV simulation [Hz].
 UGV_RATE_HZ = 50.0
+#: Stereo search range: terrain may rise up to this fraction of the camera's height above the datum.
+MAX_RELIEF_FRACTION = 0.4
 #: Virtual top-view camera for the image planner's disparity input: ground disparity [px].
 TOP_VIEW_GROUND_DISPARITY_PX = 40.0
 
@@ -148,11 +150,38 @@ def drive_path(st, speed_m_s: float) -> None:
 
 
 def stitch_survey(st, method: str):
-    raise HeteronavError("stitch: the stitching subsystem is not merged yet")
+    """Stitch the survey's shots (telemetry poses) into a mosaic on the scene's grid."""
+    from heteronav.mapping.frames import Frame, TelemetrySigma
+    from heteronav.mapping.stitch import stitch
+
+    noise = st.scene.config.noise
+    frames = [Frame(f.view.image, st.camera, f.telemetry.world_from_camera(), f.shot.name) for f in st.frames]
+    sigma = TelemetrySigma(noise.gps_sigma_m, noise.altitude_sigma_m, noise.attitude_sigma_deg)
+    mosaic = stitch(frames, method, sigma=sigma, grid=st.scene.grid, rng=st.scene.config.seed)
+    if not any(p.placed for p in mosaic.frames):
+        raise InputError(f"stitch: no frame could be placed by the {method!r} method")
+    return mosaic
 
 
 def terrain_from_pairs(st):
-    raise HeteronavError("terrain: the terrain-mapping subsystem is not merged yet")
+    """Disparity of every stereo pair (the stereo module's survey preset), fused into a terrain map
+    on the scene's grid through the telemetry poses; returns (map, one pair's disparity)."""
+    from heteronav.mapping.terrain_build import build_terrain_map
+    from heteronav.perception.stereo import disparity
+
+    disps, Ks, baselines, poses = [], [], [], []
+    for spec, pair in st.pairs:
+        # search range from the rig and the flight height: terrain up to MAX_RELIEF_FRACTION of it
+        z_cam = st.telemetry[spec.left].z_m
+        d_max = int(np.ceil(pair.focal_px * pair.baseline_m / ((1 - MAX_RELIEF_FRACTION) * z_cam))) + 2
+        d = disparity(pair.left.image, pair.right.image, preset="survey", max_disp=d_max,
+                      focal_px=pair.focal_px, baseline_m=pair.baseline_m)
+        disps.append(d.disparity_px)
+        Ks.append(st.camera.K)
+        baselines.append(pair.baseline_m)
+        poses.append(st.telemetry[spec.left].world_from_camera())
+    terrain = build_terrain_map(disps, Ks, baselines, poses, st.scene.grid, st.scene.config.hazard)
+    return terrain, disps[len(disps) // 2]
 
 
 def land_on_ugv(st):
