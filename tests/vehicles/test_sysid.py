@@ -120,3 +120,67 @@ def test_cli_sysid_and_ugv(short_log, tmp_path):
     assert m["rms_cross_track_m"] < 0.02 and {"max_cross_track_m", "final_error_m"} <= set(m)
     r = runner.invoke(app, ["ugv", "track", "--slip", "1.5", "--json", str(tmp_path / "bad.json")])
     assert r.exit_code == 2 and not (tmp_path / "bad.json").exists()
+
+
+def test_log_has_attitude_set_points_and_old_logs_still_read(short_log, tmp_path):
+    log, path = short_log
+    back = read_log(path)
+    assert back.attitude_reference_rad is not None
+    assert np.allclose(back.attitude_reference_rad, log.attitude_reference_rad, atol=1e-6)
+    # A log without the new columns (e.g. from a Tello) still fits; the notes say what was skipped.
+    lines = path.read_text().splitlines()
+    hdr = next(i for i, ln in enumerate(lines) if not ln.startswith("#"))
+    names = lines[hdr].split(",")
+    keep = [i for i, n in enumerate(names) if n not in ("roll_ref_deg", "pitch_ref_deg")]
+    old = tmp_path / "old.csv"
+    old.write_text("\n".join([",".join(names[i] for i in keep)]
+                             + [",".join(r.split(",")[i] for i in keep) for r in lines[hdr + 1:]]))
+    res = identify(read_log(old))
+    assert any("roll_ref_deg" in n and "inner_loop" in n for n in res.table["notes"])
+    assert "inner_loop" not in res.table["outputs"][3]["models"]
+
+
+@pytest.fixture(scope="module")
+def full_log():
+    # The thesis's length (50 s at 1 kHz): the 90 % attitude target is stated for it.
+    return generate_log(duration_s=50.0, rate_hz=1000.0, rng=3)
+
+
+def test_inner_loop_recovers_controller_gains_and_fits_attitude(full_log):
+    # Ground truth: the logging flight's attitude PD (kp = wn^2, kd = 2 wn per axis).
+    from heteronav.vehicles.control.pid import CascadedPidGains
+
+    res = identify(full_log)
+    g = CascadedPidGains()
+    m = res.models["inner_loop"]
+    assert np.allclose(m["kp_per_s2"][:2], [g.roll.kp, g.pitch.kp], rtol=0.05)
+    assert np.allclose(m["kd_per_s"][:2], [g.roll.kd, g.pitch.kd], rtol=0.05)
+    # Yaw's gains are not recovered (its small torque authority is disturbed by the dither and by
+    # the roll/pitch demand sharing the motors); its fit is still checked below.
+    for o in res.table["outputs"][3:]:
+        fit = o["models"]["inner_loop"]
+        assert fit["free_run_fit_pct"] > 90 and fit["prediction_fit_pct"] > 90, o["output"]
+
+
+def test_unhold_removes_sample_and_hold():
+    from heteronav.vehicles.sysid.greybox import unhold
+
+    t = np.arange(0.0, 1.0, 1e-3)
+    held = np.repeat(np.sin(2 * np.pi * t[::30]), 30)[: len(t)][:, None]
+    back = unhold(t, held)[:, 0]
+    inner = slice(0, len(t) - 30)
+    # Linear interpolation error bound: h^2 / 8 max|f''| with h = 30 ms.
+    assert np.max(np.abs(back[inner] - np.sin(2 * np.pi * t[inner]))) <= 0.03 ** 2 / 8 * (2 * np.pi) ** 2
+    assert np.max(np.abs(held[inner, 0] - np.sin(2 * np.pi * t[inner]))) > 0.1
+
+
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_grey_box_drag_within_5_pct_over_seeds(seed, full_log):
+    from heteronav.vehicles.sysid.greybox import estimate_grey_box, true_grey_box_values
+
+    log = full_log if seed == 3 else generate_log(duration_s=50.0, rate_hz=1000.0, rng=seed)
+    truth = true_grey_box_values(log.truth)
+    est = estimate_grey_box(log.t_s, log.motors_rad_s, log.outputs, log.gyro_rad_s, log.accel_m_s2,
+                            log.truth["mass_kg"], log.truth["arm_m"], log.truth["inertia_kg_m2"][2])
+    for e in est:
+        assert abs(e.estimate - truth[e.name]) / truth[e.name] < 0.05, (seed, e.name, e.estimate)

@@ -14,10 +14,16 @@ gyro_x/y/z_deg_s   deg/s     body rates (FLU) from the IMU gyroscope            
 acc_x/y/z_m_s2     m/s^2     specific force (FLU), accelerometer                         no
 x/y/z_ref_m        m         position set point of the flight controller                 no
 yaw_ref_deg        deg       yaw set point                                               no
+roll_ref_deg       deg       roll set point of the inner (attitude) loop                 no
+pitch_ref_deg      deg       pitch set point of the inner (attitude) loop                no
 =================  ========  =========================================================  ========
 
-Without the gyro/accelerometer columns the grey-box fit is skipped; without the reference
-columns the closed-loop (reference-to-output) models are skipped. A real log in this format (e.g.
+Without the gyro/accelerometer columns the grey-box fit is skipped; without the position
+reference columns the closed-loop (reference-to-output) models are skipped; without
+``roll_ref_deg`` and ``pitch_ref_deg`` (plus ``yaw_ref_deg``) the inner-loop models (attitude set
+point -> attitude, the only ones that reach 90 % free-run fit on the attitude) are skipped, and
+``identify`` says so in its notes. The attitude set points are what the position loop asks of the
+attitude loop; PX4 logs them (``vehicle_attitude_setpoint``), a Tello's SDK does not. A real log in this format (e.g.
 from a Tello's SDK state stream, converted to these units) is fitted the same way.
 
 Sensor model of the simulator (stated, not measured; see ``docs/vehicles.md``):
@@ -44,7 +50,7 @@ from heteronav.errors import InputError
 from heteronav.io.atomic import write_text
 from heteronav.progress import ProgressHook
 from heteronav.vehicles.control.closed_loop import simulate_closed_loop
-from heteronav.vehicles.control.pid import CascadedPid
+from heteronav.vehicles.control.pid import CascadedPid, CascadedPidGains
 from heteronav.vehicles.quadrotor import QuadrotorParams, hover_state
 
 MOTOR_COLUMNS = ("motor1_rad_s", "motor2_rad_s", "motor3_rad_s", "motor4_rad_s")
@@ -53,14 +59,20 @@ ATTITUDE_COLUMNS = ("roll_deg", "pitch_deg", "yaw_deg")
 GYRO_COLUMNS = ("gyro_x_deg_s", "gyro_y_deg_s", "gyro_z_deg_s")
 ACCEL_COLUMNS = ("acc_x_m_s2", "acc_y_m_s2", "acc_z_m_s2")
 REFERENCE_COLUMNS = ("x_ref_m", "y_ref_m", "z_ref_m", "yaw_ref_deg")
+#: Inner-loop set points; with ``yaw_ref_deg`` they form the attitude reference (roll, pitch, yaw).
+ATTITUDE_REFERENCE_COLUMNS = ("roll_ref_deg", "pitch_ref_deg")
 REQUIRED_COLUMNS = ("t_s", *MOTOR_COLUMNS, *POSITION_COLUMNS, *ATTITUDE_COLUMNS)
-ALL_COLUMNS = (*REQUIRED_COLUMNS, *GYRO_COLUMNS, *ACCEL_COLUMNS, *REFERENCE_COLUMNS)
+ALL_COLUMNS = (*REQUIRED_COLUMNS, *GYRO_COLUMNS, *ACCEL_COLUMNS, *REFERENCE_COLUMNS, *ATTITUDE_REFERENCE_COLUMNS)
 #: The six identified outputs, named as in fit.json.
 OUTPUT_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
 #: Fewest samples a log may have.
 MIN_LOG_SAMPLES = 100
 #: Scenarios :func:`generate_log` knows.
 SCENARIOS = ("hover-step",)
+#: Velocity filter of the logging flight's position loop, in camera periods: a 20 ms filter on
+#: 30 Hz held fixes turns every new fix into a velocity spike that drives the tilt set point to
+#: its limit (19 % of the time in the seed-0 log) and saturates the motors.
+VELOCITY_FILTER_CAMERA_PERIODS = 3.0
 #: Log format tag in the first metadata line.
 LOG_FORMAT = "heteronav flight log v1"
 
@@ -111,6 +123,8 @@ class FlightLog:
     gyro_rad_s, accel_m_s2 : (N, 3) ndarray or None
     reference : (N, 4) ndarray or None
         x, y, z [m], yaw [rad].
+    attitude_reference_rad : (N, 3) ndarray or None
+        Inner-loop set points roll, pitch, yaw [rad] (yaw is the reference's yaw).
     truth : dict or None
         True :class:`QuadrotorParams` fields when the log comes from the simulator.
     metadata : dict
@@ -122,6 +136,7 @@ class FlightLog:
     gyro_rad_s: np.ndarray | None = None
     accel_m_s2: np.ndarray | None = None
     reference: np.ndarray | None = None
+    attitude_reference_rad: np.ndarray | None = None
     truth: dict | None = None
     metadata: dict | None = None
 
@@ -180,7 +195,9 @@ def generate_log(scenario: str = "hover-step", duration_s: float = 50.0, rate_hz
     A cascaded PID flies on the *measured* position (camera) and attitude (IMU); the reference
     steps 1 m in x, y and z at 1 s (section 4.2.4), then jumps to random set points every 1.5-4 s.
     A random binary motor-speed dither of ``dither_rad_s`` (20 ms hold) is added to the commands
-    as external excitation.
+    as external excitation. The PID's position-derivative filter is
+    ``VELOCITY_FILTER_CAMERA_PERIODS`` camera periods (0.1 s at 30 Hz), as a flight controller fed
+    by held camera fixes needs. The inner loop's set points are logged (``roll_ref_deg``, ...).
 
     Parameters
     ----------
@@ -214,7 +231,8 @@ def generate_log(scenario: str = "hover-step", duration_s: float = 50.0, rate_hz
     rng = np.random.default_rng(rng)
     ref = _hover_step_reference(duration, rng)
     dither = _dither(duration, dither_rad_s, 0.02, rng) if dither_rad_s > 0 else None
-    controller = CascadedPid(params, dt_s=dt)
+    gains = CascadedPidGains(derivative_filter_s=VELOCITY_FILTER_CAMERA_PERIODS / noise.camera_rate_hz)
+    controller = CascadedPid(params, gains, dt_s=dt)
     if progress is not None:
         progress(0, 1, "simulating flight")
     run = simulate_closed_loop(controller, ref, duration - dt, params, hover_state(params, (0.0, 0.0, 1.0)),
@@ -242,7 +260,8 @@ def generate_log(scenario: str = "hover-step", duration_s: float = 50.0, rate_hz
     outputs = np.column_stack([meas[:, 0:3], meas[:, 6:9]])
     truth = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(params).items()}
     return FlightLog(t_s=run.t_s, motors_rad_s=motors, outputs=outputs, gyro_rad_s=meas[:, 9:12].copy(),
-                     accel_m_s2=acc, reference=run.info["reference"].copy(), truth=truth,
+                     accel_m_s2=acc, reference=run.info["reference"].copy(),
+                     attitude_reference_rad=run.info["attitude_reference_rad"].copy(), truth=truth,
                      metadata={"scenario": scenario, "noise": asdict(noise), "dither_rad_s": dither_rad_s})
 
 
@@ -259,6 +278,9 @@ def log_to_csv_text(log: FlightLog) -> str:
     if log.reference is not None:
         cols.append(np.column_stack([log.reference[:, 0:3], np.degrees(log.reference[:, 3])]))
         names += REFERENCE_COLUMNS
+        if log.attitude_reference_rad is not None:
+            cols.append(np.degrees(log.attitude_reference_rad[:, 0:2]))
+            names += ATTITUDE_REFERENCE_COLUMNS
     buf = io.StringIO()
     buf.write(f"# {LOG_FORMAT}\n")
     if log.metadata:
@@ -332,8 +354,13 @@ def read_log(path, min_samples: int = MIN_LOG_SAMPLES) -> FlightLog:
     outputs = np.column_stack([take(POSITION_COLUMNS), np.unwrap(np.radians(take(ATTITUDE_COLUMNS)), axis=0)])
     gyro = take(GYRO_COLUMNS)
     ref = take(REFERENCE_COLUMNS)
+    att_ref = take(ATTITUDE_REFERENCE_COLUMNS)
     if ref is not None:
         ref = np.column_stack([ref[:, 0:3], np.radians(ref[:, 3])])
+        if att_ref is not None:
+            att_ref = np.column_stack([np.radians(att_ref), ref[:, 3]])
+    if ref is None:
+        att_ref = None
     truth, metadata = None, {}
     for m in meta_lines:
         key, _, value = m.partition(":")
@@ -348,4 +375,4 @@ def read_log(path, min_samples: int = MIN_LOG_SAMPLES) -> FlightLog:
                 metadata = parsed
     return FlightLog(t_s=t, motors_rad_s=take(MOTOR_COLUMNS), outputs=outputs,
                      gyro_rad_s=None if gyro is None else np.radians(gyro), accel_m_s2=take(ACCEL_COLUMNS),
-                     reference=ref, truth=truth, metadata=metadata)
+                     reference=ref, attitude_reference_rad=att_ref, truth=truth, metadata=metadata)

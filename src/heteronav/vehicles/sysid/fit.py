@@ -6,6 +6,11 @@ attitude double integrator). So besides the thesis's motor-speed-to-output model
 
 * the **closed loop**, from the controller's set points (external, independent of the sensor
   noise) to each output: ARX per output and an N4SID state-space model;
+* the **inner closed loop**, from the attitude set points (logged ``roll_ref_deg``,
+  ``pitch_ref_deg``, ``yaw_ref_deg``) to the attitude: MISO ARX and N4SID (linear), and the
+  structured model of :mod:`.inner_loop` (rate loop plus exact Euler kinematics). Only these reach
+  90 % free-run fit on roll and pitch: from the position set points, roll and pitch are mostly
+  the camera noise's response through the position loop;
 * the **sub-block** from motor speeds to body rates (gyro), which is a single integrator;
 * the **grey-box** physical parameters (:mod:`.greybox`).
 
@@ -25,6 +30,9 @@ from heteronav.progress import ProgressHook
 from heteronav.vehicles.logs import OUTPUT_NAMES, FlightLog
 from heteronav.vehicles.sysid.arx import ArxModel, fit_arx, predict_arx, simulate_arx
 from heteronav.vehicles.sysid.greybox import estimate_grey_box, true_grey_box_values
+from heteronav.vehicles.sysid.inner_loop import (
+    fit_inner_loop, predict_inner_loop, simulate_inner_loop, smoothed_state,
+)
 from heteronav.vehicles.sysid.metrics import fit_percent
 from heteronav.vehicles.sysid.n4sid import StateSpaceModel, initial_state, n4sid, predict_ss, simulate_ss
 
@@ -43,8 +51,9 @@ class SysidConfig:
         ``k`` of the k-step-ahead fit [s].
     arx_orders : (int, int, int)
         ``(na, nb, nk)`` of the ARX models.
-    n4sid_order_reference, n4sid_order_motor : int
-        States of the closed-loop and of the thesis-style (4-state) N4SID models.
+    n4sid_order_reference, n4sid_order_motor, n4sid_order_attitude : int
+        States of the closed-loop, of the thesis-style (4-state) and of the inner-loop (attitude
+        set point -> attitude) N4SID models.
     n4sid_block_rows : int
     """
 
@@ -54,6 +63,7 @@ class SysidConfig:
     arx_orders: tuple[int, int, int] = (4, 4, 1)
     n4sid_order_reference: int = 12
     n4sid_order_motor: int = 4
+    n4sid_order_attitude: int = 6
     n4sid_block_rows: int = 10
 
     def __post_init__(self) -> None:
@@ -91,6 +101,27 @@ def _score_ss(model: StateSpaceModel, y, u, split, k):
     return fit_percent(y[split:], free), fit_percent(y[split:], pred), free
 
 
+def _score_inner_loop(log: FlightLog, factor: int, split: int, k: int, y_att):
+    """Fit the structured inner loop on the estimation part; free-run and k-step fit on the rest.
+
+    Simulated at the log rate, then block-averaged like the measurements.
+    """
+    s0 = split * factor
+    n_blocks = len(y_att)
+    model = fit_inner_loop(log.t_s[:s0], log.outputs[:s0, 3:6], log.gyro_rad_s[:s0], log.attitude_reference_rad[:s0])
+    att_s, rates_s = smoothed_state(log.t_s, log.outputs[:, 3:6], log.gyro_rad_s)
+    ref = log.attitude_reference_rad
+    free_fine = simulate_inner_loop(model, ref[s0:n_blocks * factor], att_s[s0], rates_s[s0])
+    free = decimate(free_fine, factor)
+    blocks = np.arange(split, n_blocks)
+    # From the measured state at the last sample before block j - k, over blocks j - k .. j; the
+    # last f predicted samples are block j.
+    starts = (blocks - k) * factor - 1
+    pred_fine = predict_inner_loop(model, att_s, rates_s, ref, starts, (k + 1) * factor)
+    pred = pred_fine[:, -factor:].mean(axis=1)
+    return fit_percent(y_att[split:], free), fit_percent(y_att[split:], pred), free
+
+
 def identify(log: FlightLog, config: SysidConfig = SysidConfig(), progress: ProgressHook | None = None) -> SysidResult:
     """Fit every model the log supports and score them on the validation part.
 
@@ -122,7 +153,8 @@ def identify(log: FlightLog, config: SysidConfig = SysidConfig(), progress: Prog
     if split < 10 * (na + 4 * nb) or len(t) - split < 10:
         raise InputError(f"log: expected more samples for ARX orders {config.arx_orders} at "
                          f"{config.model_rate_hz:g} Hz, got {len(t)} after decimation")
-    steps = [s for s in ("arx_motor", "n4sid_motor", "arx_reference", "n4sid_reference", "rates", "grey_box")]
+    steps = ["arx_motor", "n4sid_motor", "arx_reference", "n4sid_reference", "arx_attitude_ref",
+             "n4sid_attitude_ref", "inner_loop", "rates", "grey_box"]
     done = 0
 
     def tick(label):
@@ -136,13 +168,15 @@ def identify(log: FlightLog, config: SysidConfig = SysidConfig(), progress: Prog
     validation: dict = {}
     notes = []
 
-    def record(name, free_fit, pred_fit, free):
-        for i, out in enumerate(OUTPUT_NAMES):
+    def record(name, free_fit, pred_fit, free, outputs=OUTPUT_NAMES):
+        for i, out in enumerate(outputs):
             per_output[out][name] = {
                 "free_run_fit_pct": None if not np.isfinite(free_fit[i]) else float(free_fit[i]),
                 "prediction_fit_pct": None if not np.isfinite(pred_fit[i]) else float(pred_fit[i]),
             }
-        validation[name] = {"t_s": t[split:], "measured": y[split:], "free_run": free}
+        full = np.full((len(t) - split, len(OUTPUT_NAMES)), np.nan)
+        full[:, [OUTPUT_NAMES.index(o) for o in outputs]] = free
+        validation[name] = {"t_s": t[split:], "measured": y[split:], "free_run": full}
 
     # 1. Thesis style: motor speeds -> outputs (biased and unstable under feedback; kept to show it).
     arx_m = [fit_arx(y[:split, i], w[:split], na, nb, nk) for i in range(6)]
@@ -167,6 +201,32 @@ def identify(log: FlightLog, config: SysidConfig = SysidConfig(), progress: Prog
         notes.append("no reference columns: closed-loop (reference -> output) models skipped")
         tick("skip")
         tick("skip")
+    att_names = OUTPUT_NAMES[3:6]
+    if log.attitude_reference_rad is not None:
+        ra = decimate(log.attitude_reference_rad, factor)
+        ya = y[:, 3:6]
+        arx_a = [fit_arx(ya[:split, i], ra[:split], na, nb, nk) for i in range(3)]
+        record("arx_attitude_ref", *_score_arx(arx_a, ya, ra, split, k), outputs=att_names)
+        models["arx_attitude_ref"] = {out: m.as_dict() for out, m in zip(att_names, arx_a)}
+        tick("ARX attitude set point -> attitude")
+        ss_a = n4sid(ya[:split], ra[:split], config.n4sid_order_attitude, config.n4sid_block_rows, dt)
+        record("n4sid_attitude_ref", *_score_ss(ss_a, ya, ra, split, k), outputs=att_names)
+        models["n4sid_attitude_ref"] = ss_a.as_dict()
+        tick("N4SID attitude set point -> attitude")
+        if log.gyro_rad_s is not None:
+            record("inner_loop", *_score_inner_loop(log, factor, split, k, ya), outputs=att_names)
+            models["inner_loop"] = fit_inner_loop(log.t_s[:split * factor], log.outputs[:split * factor, 3:6],
+                                                  log.gyro_rad_s[:split * factor],
+                                                  log.attitude_reference_rad[:split * factor]).as_dict()
+        else:
+            notes.append("no gyro columns: the structured inner-loop model is skipped")
+        tick("inner loop")
+    else:
+        notes.append("no roll_ref_deg / pitch_ref_deg columns (attitude set points): the inner-loop models "
+                     "arx_attitude_ref, n4sid_attitude_ref and inner_loop are skipped; they are the only "
+                     "models that reach 90 % free-run fit on roll and pitch from closed-loop data")
+        for _ in range(3):
+            tick("skip")
     sub_blocks = []
     if log.gyro_rad_s is not None:
         g = decimate(log.gyro_rad_s, factor)

@@ -5,7 +5,9 @@ known, so no iterative optimisation is needed:
 
 * accelerometer (specific force in the body frame), with the mass known (weighed):
   ``m f_b = k sum(w_i^2) e_z - sum_j d_j v_j R_j'`` -> ``k`` and the drag ``d_x, d_y, d_z``; the
-  world velocity ``v`` comes from the smoothed derivative of the camera position;
+  world velocity ``v`` comes from the smoothed derivative of the camera position, after the
+  sample-and-hold of the camera fixes is undone (:func:`unhold`: the fixes are placed at their
+  arrival times, which removes the half-period lag);
 * gyroscope, differentiated: ``dp/dt = (l k / J_x) (w4^2 - w2^2) + ((J_y - J_z) / J_x) q r``,
   ``dq/dt = (l k / J_y) (w3^2 - w1^2) + ((J_z - J_x) / J_y) p r`` -> ``J_x, J_y`` (with ``k``
   from the first step and the arm ``l`` known); ``dr/dt = (b / J_z)(-w1^2 + w2^2 - w3^2 + w4^2)
@@ -63,6 +65,40 @@ class GreyBoxParameter:
     identifiable: bool = True
 
 
+def unhold(t_s, held) -> np.ndarray:
+    """Undo a sample-and-hold: linear interpolation through the samples where a new value arrives.
+
+    A camera fix taken at ``t`` and held until the next one lags the true position by half a
+    camera period on average (17 ms at 30 Hz); differentiated, that lag biased the drag low by
+    about 1 % (seed-0 log). Interpolating between the fixes at their arrival times removes the lag (to second order
+    in the fix spacing). A signal that changes at every sample is returned unchanged.
+
+    Parameters
+    ----------
+    t_s : (N,) array_like
+        Sample times [s].
+    held : (N, d) array_like
+        Held signal (e.g. positions [m]).
+
+    Returns
+    -------
+    (N, d) ndarray
+
+    Examples
+    --------
+    >>> t = np.arange(6.0)
+    >>> unhold(t, np.array([[0.0], [0.0], [2.0], [2.0], [4.0], [4.0]]))[:, 0].tolist()
+    [0.0, 1.0, 2.0, 3.0, 4.0, 4.0]
+    """
+    t = np.asarray(t_s, float)
+    x = np.asarray(held, float)
+    new = np.r_[True, np.any(np.diff(x, axis=0) != 0, axis=1)]
+    idx = np.flatnonzero(new)
+    if len(idx) < 2:
+        return x.copy()
+    return np.column_stack([np.interp(t, t[idx], x[idx, j]) for j in range(x.shape[1])])
+
+
 def _lstsq_with_std(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     scale = np.linalg.norm(A, axis=0)
     scale[scale == 0] = 1.0
@@ -116,19 +152,21 @@ def estimate_grey_box(t_s, motors_rad_s, outputs, gyro_rad_s, accel_m_s2, mass_k
         return savgol_filter(x, w, SG_ORDER, axis=0)
 
     # --- thrust and drag from the accelerometer -------------------------------------------------
-    vel = np.gradient(smooth(outputs[:, 0:3], wc), dt, axis=0)
-    # Smooth everything with the camera window so that v, f and w^2 share one filter.
-    f = smooth(np.asarray(accel_m_s2, float), wc)
-    sum_w2 = smooth(w2.sum(axis=1), wc)
-    att = smooth(outputs[:, 3:6], wc)
+    vel = np.gradient(smooth(unhold(t, np.asarray(outputs, float)[:, 0:3]), wc), dt, axis=0)
+    # The regression is written in the world frame, where the drag is diagonal, and every product
+    # of signals (R f_b, sum(w^2) R e_z) is formed at the full rate *before* smoothing: each column
+    # then goes through the same linear filter, which commutes with the linear model. (Rotating
+    # smoothed signals by a smoothed attitude does not commute with the filter and, with the
+    # attitude jitter of a noisy closed loop, biased the drag by several per cent.)
+    R = np.array([rotation_from_rpy(*a) for a in np.asarray(outputs, float)[:, 3:6]])  # world_from_body
+    f_world = smooth(np.einsum("nij,nj->ni", R, np.asarray(accel_m_s2, float)), wc)  # R f_b = a + g e_z
+    thrust_dir = smooth(w2.sum(axis=1)[:, None] * R[:, :, 2], wc)  # sum(w^2) R e_z
     rows_a, rhs_a = [], []
-    R = np.array([rotation_from_rpy(*a) for a in att])  # (N, 3, 3) world_from_body
-    # m f_b = k sum_w2 e_z - R' D v  ->  columns: k, dx, dy, dz
+    # m R f_b = k sum(w^2) R e_z - D v  ->  columns: k, dx, dy, dz
     for axis in range(3):
-        col_k = sum_w2 * (1.0 if axis == 2 else 0.0)
-        cols_d = [-R[:, j, axis] * vel[:, j] for j in range(3)]  # (R' e_j)_axis = R[j, axis]
-        rows_a.append(np.column_stack([col_k, *cols_d]))
-        rhs_a.append(mass_kg * f[:, axis])
+        cols_d = [-vel[:, axis] if j == axis else np.zeros(len(t)) for j in range(3)]
+        rows_a.append(np.column_stack([thrust_dir[:, axis], *cols_d]))
+        rhs_a.append(mass_kg * f_world[:, axis])
     trim = slice(wc, len(t) - wc)
     A1 = np.vstack([r[trim] for r in rows_a])
     b1 = np.concatenate([r[trim] for r in rhs_a])
