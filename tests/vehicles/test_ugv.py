@@ -12,7 +12,8 @@ from heteronav.vehicles.ugv import (
     wheel_speeds_from_twist,
 )
 from heteronav.vehicles.ugv_control import (
-    ParkingGains, PurePursuitParams, TrackingGains, parking_control, pure_pursuit_control,
+    ParkingGains, PolarParkingGains, PurePursuitParams, TrackingGains, parking_control, polar_parking_control,
+    pure_pursuit_control,
     robot_frame_error, tracking_control,
 )
 from heteronav.vehicles.ugv_sim import RunStatus, UgvSimConfig, simulate_parking, simulate_ugv, tracking_metrics
@@ -237,3 +238,42 @@ def test_simulate_errors(fig8):
         UgvSimConfig(rate_hz=0)
     with pytest.raises(InputError, match="initial_pose"):
         simulate_ugv(fig8, initial_pose=[0, 0])
+
+
+# --- parking: eq. 2.15 against the polar-coordinate law ---------------------------------------------
+
+def test_thesis_parking_law_converges_only_as_t_to_minus_quarter():
+    # Sideways 0.4 m offset: the lateral error decays algebraically, e2 ~ t^(-1/4) (averaged
+    # de2/dt ~ -c e2^5), so no (k1, k2) reaches the goal in 60 s.
+    for k1, k2 in [(0.5, 1.0), (2.0, 1.0), (0.5, 4.0)]:
+        run = simulate_parking([0.0, 0.0, 0.0], [0.0, 0.4, 0.0], ParkingGains(k1, k2), duration_s=60.0, rate_hz=20.0)
+        assert np.hypot(*run.pose[-1, :2]) > 0.3, (k1, k2)
+    run = simulate_parking([0.0, 0.0, 0.0], [0.0, 0.4, 0.0], ParkingGains(), duration_s=3000.0, rate_hz=20.0)
+    d = np.hypot(run.pose[:, 0], run.pose[:, 1])
+    # Log-log slope of the (period-averaged) distance between 300 s and 3000 s.
+    late = [np.mean(d[(run.t_s > t0) & (run.t_s < t0 + 2 * np.pi)]) for t0 in (300.0, 3000.0 - 2 * np.pi)]
+    slope = np.log(late[1] / late[0]) / np.log(3000.0 / 300.0)
+    assert -0.3 < slope < -0.2
+    assert d[-1] < d[0]  # it does converge, just slowly
+
+
+@settings(max_examples=25, deadline=None)
+@given(r=st.floats(0.05, 2.0), bearing=st.floats(-np.pi, np.pi), heading=st.floats(-np.pi, np.pi),
+       goal_heading=st.floats(-np.pi, np.pi))
+def test_polar_parking_reaches_goal_pose_from_any_start(r, bearing, heading, goal_heading):
+    goal = np.array([0.3, -0.2, goal_heading])
+    start = [goal[0] + r * np.cos(bearing), goal[1] + r * np.sin(bearing), heading]
+    run = simulate_parking(goal, start, PolarParkingGains(), duration_s=60.0, rate_hz=50.0)
+    assert np.hypot(*(run.pose[-1, :2] - goal[:2])) < 0.01
+    assert abs(robot_frame_error(run.pose[-1], goal)[2]) < np.radians(1.0)
+
+
+def test_polar_parking_sideways_and_errors():
+    run = simulate_parking([0.0, 0.0, 0.0], [0.0, 0.4, 0.0], PolarParkingGains(), duration_s=60.0)
+    assert np.hypot(*run.pose[-1, :2]) < 1e-3 and abs(run.pose[-1, 2]) < 1e-3
+    v, w = polar_parking_control([1.0, 0.0, 0.0], [0.0, 0.0, 0.0])  # goal straight behind: reverse
+    assert v == pytest.approx(-0.5) and w == pytest.approx(0.0)
+    with pytest.raises(InputError, match="k_beta_per_s"):
+        PolarParkingGains(k_beta_per_s=0.1)
+    with pytest.raises(InputError, match="k_alpha_per_s"):
+        PolarParkingGains(k_rho_per_s=1.0, k_alpha_per_s=0.5)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from heteronav.checks import as_array, positive
+from heteronav.errors import InputError
 from heteronav.geometry import wrap_angle
 
 
@@ -64,6 +65,39 @@ class ParkingGains:
     def __post_init__(self) -> None:
         positive("k1_per_s", self.k1_per_s)
         positive("k2_per_s", self.k2_per_s)
+
+
+@dataclass(frozen=True)
+class PolarParkingGains:
+    """Gains of the polar-coordinate parking law (Astolfi 1999; Siegwart et al., *Autonomous
+    Mobile Robots*, 2nd ed., sec. 3.6.2.4), the converging alternative to eq. 2.15.
+
+    ``v = k_rho rho``, ``omega = k_alpha alpha + k_beta beta``. Locally exponentially stable when
+    ``k_rho > 0``, ``k_beta < 0`` and ``k_alpha - k_rho > 0``; Siegwart's strong condition
+    ``k_alpha + 5/3 k_beta - 2/pi k_rho > 0`` keeps ``alpha`` from leaving its half-plane, so the
+    robot never has to reverse its direction of travel. The defaults meet both.
+
+    Parameters
+    ----------
+    k_rho_per_s : float
+        Distance gain [1/s].
+    k_alpha_per_s : float
+        Bearing gain [1/s].
+    k_beta_per_s : float
+        Goal-heading gain [1/s] (negative).
+    """
+
+    k_rho_per_s: float = 0.5
+    k_alpha_per_s: float = 2.0
+    k_beta_per_s: float = -0.5
+
+    def __post_init__(self) -> None:
+        positive("k_rho_per_s", self.k_rho_per_s)
+        if self.k_beta_per_s >= 0:
+            raise InputError(f"k_beta_per_s: expected < 0, got {self.k_beta_per_s}")
+        if self.k_alpha_per_s <= self.k_rho_per_s:
+            raise InputError(f"k_alpha_per_s: expected > k_rho_per_s = {self.k_rho_per_s}, "
+                             f"got {self.k_alpha_per_s}")
 
 
 @dataclass(frozen=True)
@@ -148,6 +182,13 @@ def parking_control(pose, goal_pose, t_s: float, gains: ParkingGains = ParkingGa
     goal. The ``e2^2 sin(t)`` term keeps the robot turning while it is beside the goal so that the
     lateral error (which a unicycle cannot remove directly) is converted into along-track error.
 
+    This is a smooth time-varying stabiliser (of the Samson / Pomet kind), and such laws converge
+    only algebraically: averaging over the ``sin(t)`` period, the lateral error obeys
+    ``de2/dt ~ -c e2^5``, so ``e2 ~ t^(-1/4)``, whatever ``k1`` and ``k2`` (the ``e2^2`` term has
+    no gain). From a 0.4 m sideways offset it is at 0.24 m after 600 s and 0.17 m after 3000 s
+    (``tests/vehicles/test_ugv.py`` measures the exponent). Use :func:`polar_parking_control` to
+    actually park.
+
     Parameters
     ----------
     pose : (3,) array_like
@@ -164,6 +205,50 @@ def parking_control(pose, goal_pose, t_s: float, gains: ParkingGains = ParkingGa
     """
     e1, e2, e3 = robot_frame_error(pose, as_array("goal_pose", goal_pose, (3,)))
     return float(-gains.k1_per_s * e1), float(-gains.k2_per_s * e3 + e2 ** 2 * np.sin(t_s))
+
+
+def polar_parking_control(pose, goal_pose, gains: PolarParkingGains = PolarParkingGains()) -> tuple[float, float]:
+    """Polar-coordinate parking law: exponential convergence to the goal pose, also from the side.
+
+    With the goal at ``(x_g, y_g, theta_g)``: ``rho`` is the distance to it, ``alpha`` the bearing
+    of the goal from the robot's heading, and ``beta = theta_g - theta - alpha``; then
+    ``v = k_rho rho`` and ``omega = k_alpha alpha + k_beta beta``. When the goal lies behind
+    (``|alpha| > pi/2``) the robot drives backwards: the same law for the reversed robot
+    (heading ``theta + pi`` and goal heading ``theta_g + pi``) with ``v`` negated.
+
+    Parameters
+    ----------
+    pose : (3,) array_like
+        Measured pose ``(x_m, y_m, heading_rad)``.
+    goal_pose : (3,) array_like
+        Parking pose ``(x_m, y_m, heading_rad)``.
+    gains : PolarParkingGains
+
+    Returns
+    -------
+    v_m_s, omega_rad_s : float
+
+    Examples
+    --------
+    >>> v, w = polar_parking_control([-1.0, 0.0, 0.0], [0.0, 0.0, 0.0])  # straight ahead
+    >>> round(v, 3), round(w, 3)
+    (0.5, 0.0)
+    """
+    p = as_array("pose", pose, (3,))
+    g = as_array("goal_pose", goal_pose, (3,))
+    dx, dy = g[0] - p[0], g[1] - p[1]
+    rho = float(np.hypot(dx, dy))
+    if rho < 1e-12:
+        return 0.0, 0.0
+    bearing = np.arctan2(dy, dx)
+    alpha = wrap_angle(bearing - p[2])
+    sign = 1.0
+    if abs(alpha) > np.pi / 2:  # goal behind: drive backwards
+        sign = -1.0
+        alpha = wrap_angle(bearing - (p[2] + np.pi))
+    beta = wrap_angle(g[2] - p[2] - alpha)
+    return (float(sign * gains.k_rho_per_s * rho),
+            float(gains.k_alpha_per_s * alpha + gains.k_beta_per_s * beta))
 
 
 def nearest_path_index(xy_m, path_xy_m: np.ndarray, s_m: np.ndarray, start: int, window_m: float) -> int:

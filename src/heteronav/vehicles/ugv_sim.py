@@ -20,7 +20,8 @@ from heteronav.geometry import wrap_angle
 from heteronav.vehicles.trajectory import Trajectory
 from heteronav.vehicles.ugv import DiffDriveParams, apply_drive, unicycle_step
 from heteronav.vehicles.ugv_control import (
-    ParkingGains, PurePursuitParams, TrackingGains, nearest_path_index, parking_control,
+    ParkingGains, PolarParkingGains, PurePursuitParams, TrackingGains, nearest_path_index, parking_control,
+    polar_parking_control,
     pure_pursuit_control, tracking_control,
 )
 
@@ -206,16 +207,18 @@ def simulate_ugv(trajectory: Trajectory, controller: Controller = TrackingGains(
     return UgvRun(t_s=np.arange(n) * dt, pose=poses[:n], command=cmds[:n], status=status)
 
 
-def simulate_parking(goal_pose, initial_pose, gains: ParkingGains = ParkingGains(),
+def simulate_parking(goal_pose, initial_pose, gains: ParkingGains | PolarParkingGains = ParkingGains(),
                      params: DiffDriveParams = DiffDriveParams(), duration_s: float = 30.0,
                      rate_hz: float = 50.0) -> UgvRun:
-    """Drive to a parking pose with the law of eq. 2.15 (no noise, no delay).
+    """Drive to a parking pose (no noise, no delay).
 
     Parameters
     ----------
     goal_pose, initial_pose : (3,) array_like
         ``(x_m, y_m, heading_rad)``.
-    gains : ParkingGains
+    gains : ParkingGains or PolarParkingGains
+        :class:`ParkingGains` drive the law of eq. 2.15 (converges as ``t^(-1/4)`` from a sideways
+        offset); :class:`PolarParkingGains` the polar-coordinate law (exponential).
     params : DiffDriveParams
     duration_s, rate_hz : float
         Length of the run [s] and control rate [Hz].
@@ -233,7 +236,10 @@ def simulate_parking(goal_pose, initial_pose, gains: ParkingGains = ParkingGains
     cmds = np.empty((n, 2))
     for k in range(n):
         poses[k] = pose
-        v, w = parking_control(pose, goal, k * dt, gains)
+        if isinstance(gains, PolarParkingGains):
+            v, w = polar_parking_control(pose, goal, gains)
+        else:
+            v, w = parking_control(pose, goal, k * dt, gains)
         cmds[k] = (v, w)
         pose = unicycle_step(pose, *apply_drive(v, w, params), dt)
     return UgvRun(t_s=np.arange(n) * dt, pose=poses, command=cmds, status=RunStatus.OK)
