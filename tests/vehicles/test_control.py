@@ -71,3 +71,50 @@ def test_discretize_matches_exponential():
 def test_lqr_controller_errors():
     with pytest.raises(InputError, match="reference_gain"):
         LqrController(design_hover_lqr(P), P, reference_gain="x")
+
+
+def _exact_model(dt_s=0.01):
+    # The hover linearisation, discretised, posing as a perfectly identified model.
+    from heteronav.vehicles.control.lqr import hover_output_matrix
+    from heteronav.vehicles.quadrotor import hover_motor_speed_rad_s, linearize_hover
+    from heteronav.vehicles.sysid.n4sid import StateSpaceModel
+
+    import scipy.linalg
+
+    A, B = discretize(*linearize_hover(P), dt_s)
+    C = hover_output_matrix()
+    # Steady-state Kalman predictor gain for small process and measurement noise.
+    S = scipy.linalg.solve_discrete_are(A.T, C.T, 1e-4 * np.eye(12), 1e-4 * np.eye(6))
+    K = A @ S @ C.T @ np.linalg.inv(C @ S @ C.T + 1e-4 * np.eye(6))
+    return StateSpaceModel(A=A, B=B, C=C, D=np.zeros((6, 4)), K=K,
+                           u_mean=np.full(4, hover_motor_speed_rad_s(P)), y_mean=np.zeros(6), dt_s=dt_s)
+
+
+def test_identified_lqr_tracks_step_with_an_exact_model():
+    from heteronav.vehicles.control.identified_lqr import IdentifiedLqrController, design_identified_lqr
+
+    model = _exact_model()
+    d = design_identified_lqr(model)
+    assert np.all(np.abs(d.closed_loop_poles) < 1)
+    # The plant is the nonlinear model; the predictor corrects the linear model's drift.
+    run = simulate_closed_loop(IdentifiedLqrController(model, d, P), step_reference((1, 1, 2, 0)), 12.0, P,
+                               plant_substeps=10)
+    assert run.status.value == "ok"
+    assert np.allclose(run.states[-1, :3], [1, 1, 2], atol=0.05)
+
+
+def test_identified_lqr_errors():
+    from heteronav.vehicles.control.identified_lqr import design_identified_lqr
+    from heteronav.vehicles.sysid.n4sid import StateSpaceModel
+
+    m = _exact_model()
+    bad = StateSpaceModel(A=m.A, B=m.B[:, :3], C=m.C, D=m.D[:, :3], K=m.K, u_mean=m.u_mean[:3], y_mean=m.y_mean, dt_s=0.01)
+    with pytest.raises(InputError, match="model"):
+        design_identified_lqr(bad)
+
+
+def test_step_metrics_never_rising_response():
+    t = np.linspace(0, 5, 501)
+    m = step_metrics(t, -0.5 * t, 0.0, 1.0)  # goes the wrong way
+    assert np.isnan(m.rise_time_s) and np.isnan(m.settling_time_s) and m.overshoot_pct == 0.0
+    assert m.steady_state_error == pytest.approx(1.0 + 2.5)

@@ -72,6 +72,11 @@ def step_metrics(t_s, y, initial: float, target: float) -> StepMetrics:
     if step == 0:
         raise InputError("target: expected a value different from initial")
     z = (yy - float(initial)) / step
+    if not np.any(z >= RISE_LIMITS[1]):
+        # Never rose (step_info cannot index a crossing that does not exist).
+        return StepMetrics(rise_time_s=float("nan"), settling_time_s=float("nan"),
+                           overshoot_pct=max(0.0, 100.0 * (float(np.max(z)) - 1.0)),
+                           steady_state_error=float(abs(step * (1.0 - z[-1]))))
     info = control.step_info(z, timepts=t - t[0], final_output=1.0, SettlingTimeThreshold=SETTLING_BAND,
                              RiseTimeLimits=RISE_LIMITS)
     # step_info reports a never-reached rise as 0 or nan depending on the data; guard it.

@@ -28,6 +28,7 @@ from heteronav.checks import in_range
 from heteronav.errors import InputError
 from heteronav.progress import ProgressHook
 from heteronav.vehicles.logs import OUTPUT_NAMES, FlightLog
+from heteronav.vehicles.quadrotor import QuadrotorParams, simulate_open_loop
 from heteronav.vehicles.sysid.arx import ArxModel, fit_arx, predict_arx, simulate_arx
 from heteronav.vehicles.sysid.greybox import estimate_grey_box, true_grey_box_values
 from heteronav.vehicles.sysid.inner_loop import (
@@ -120,6 +121,55 @@ def _score_inner_loop(log: FlightLog, factor: int, split: int, k: int, y_att):
     pred_fine = predict_inner_loop(model, att_s, rates_s, ref, starts, (k + 1) * factor)
     pred = pred_fine[:, -factor:].mean(axis=1)
     return fit_percent(y_att[split:], free), fit_percent(y_att[split:], pred), free
+
+
+def grey_box_params(estimates, mass_kg: float, arm_m: float, jz_kg_m2: float | None) -> QuadrotorParams:
+    """A :class:`QuadrotorParams` from grey-box estimates (``J_z`` = 1 when unknown: only
+    ``b / J_z`` matters for the yaw rate). Motor limits are opened: the logged speeds are applied."""
+    e = {g.name: g.estimate for g in estimates}
+    jz = 1.0 if jz_kg_m2 is None else float(jz_kg_m2)
+    k = e["thrust_coeff_n_s2"]
+    return QuadrotorParams(mass_kg=mass_kg, arm_m=arm_m, inertia_kg_m2=(e["jx_kg_m2"], e["jy_kg_m2"], jz),
+                           thrust_coeff_n_s2=k, torque_ratio_m=e["yaw_coeff_over_jz"] * jz / k,
+                           drag_n_s_m=(e["drag_x_n_s_m"], e["drag_y_n_s_m"], e["drag_z_n_s_m"]),
+                           max_motor_speed_rad_s=1e6)
+
+
+def _measured_states(log: FlightLog) -> np.ndarray:
+    """Full 16-states from the log: un-held, smoothed position and its derivative, smoothed
+    attitude and gyro, and the logged motor speeds (initial states for the grey-box model)."""
+    from scipy.signal import savgol_filter
+
+    from heteronav.vehicles.sysid.greybox import CAMERA_WINDOW_S, SG_ORDER, _window, unhold
+
+    dt = 1.0 / log.rate_hz
+    wc = _window(log.rate_hz, CAMERA_WINDOW_S)
+    pos = savgol_filter(unhold(log.t_s, log.outputs[:, 0:3]), wc, SG_ORDER, axis=0)
+    att, rates = smoothed_state(log.t_s, log.outputs[:, 3:6], log.gyro_rad_s)
+    return np.column_stack([pos, np.gradient(pos, dt, axis=0), att, rates, log.motors_rad_s])
+
+
+def _score_grey_box(log: FlightLog, estimates, mass, arm, jz, factor: int, split: int, k: int, y):
+    """Free-run and k-step fit of the grey-box model driven by the logged motor speeds."""
+    params = grey_box_params(estimates, mass, arm, jz)
+    dt = 1.0 / log.rate_hz
+    x = _measured_states(log)
+    s0 = split * factor
+    n = len(y) * factor
+    out_idx = [0, 1, 2, 6, 7, 8]
+    run = simulate_open_loop(x[s0], log.motors_rad_s[s0:n - 1], dt, params)
+    fine = np.full((n - s0, 6), np.nan)
+    fine[: len(run.states)] = run.states[:, out_idx]
+    if run.status.value != "ok":
+        fine[len(run.states) - 1:] = np.nan
+    free = decimate(fine, factor)
+    pred = np.empty((len(y) - split, 6))
+    for row, j in enumerate(range(split, len(y))):
+        start = (j - k) * factor - 1
+        r = simulate_open_loop(x[start], log.motors_rad_s[start:(j + 1) * factor - 1], dt, params)
+        seg = r.states[1:, out_idx][-factor:]
+        pred[row] = seg.mean(axis=0) if r.status.value == "ok" and len(seg) == factor else np.nan
+    return fit_percent(y[split:], free), fit_percent(y[split:], pred), free
 
 
 def identify(log: FlightLog, config: SysidConfig = SysidConfig(), progress: ProgressHook | None = None) -> SysidResult:
@@ -263,6 +313,12 @@ def identify(log: FlightLog, config: SysidConfig = SysidConfig(), progress: Prog
                     entry["true"] = tv[e.name]
                     entry["error_pct"] = 100.0 * (e.estimate - tv[e.name]) / tv[e.name]
                 grey.append(entry)
+            # The grey box as a model on the same inputs as the black boxes (thesis 4.2.2-4.2.4):
+            # re-estimated on the estimation part only, then simulated from the motor speeds.
+            s0 = split * factor
+            est_e = estimate_grey_box(log.t_s[:s0], log.motors_rad_s[:s0], log.outputs[:s0], log.gyro_rad_s[:s0],
+                                      log.accel_m_s2[:s0], float(mass), float(arm), jz)
+            record("grey_box_model", *_score_grey_box(log, est_e, float(mass), float(arm), jz, factor, split, k, y))
     else:
         notes.append("no gyro/accelerometer columns: grey box skipped")
     tick("grey box")
