@@ -205,7 +205,7 @@ def sysid() -> None:
         cells = [f"{f(o['models'][m]['free_run_fit_pct'])} / {f(o['models'][m]['prediction_fit_pct'])}"
                  if m in o["models"] else "-" for m in models]
         md.append(f"| {o['output']} | " + " | ".join(cells) + " |")
-    md += ["\n## Motor speed -> body rate sub-blocks (ARX 1,1,1)\n", "| output | pole | free-run % | prediction % |", "|---|---|---|---|"]
+    md += ["\n## Motor speed -> body rate sub-blocks (ARX 1,1,1 at 500 Hz)\n", "| output | pole | free-run % | prediction % |", "|---|---|---|---|"]
     md += [f"| {s['output']} | {s['pole']:.4f} | {s['free_run_fit_pct']:.1f} | {s['prediction_fit_pct']:.1f} |" for s in t["sub_blocks"]]
     md += ["\n## Grey box (least squares)\n", "| parameter | estimate | true | error % |", "|---|---|---|---|"]
     md += [f"| {g['name']}{'' if g['identifiable'] else ' (needs Jz)'} | {g['estimate']:.4g} | {g['true']:.4g} | {g['error_pct']:+.2f} |" for g in t["grey_box"]]

@@ -56,6 +56,8 @@ class SysidConfig:
         States of the closed-loop, of the thesis-style (4-state) and of the inner-loop (attitude
         set point -> attitude) N4SID models.
     n4sid_block_rows : int
+    sub_block_rate_hz : float
+        Rate of the motor-speed -> body-rate sub-block fits [Hz] (capped at the log rate).
     """
 
     model_rate_hz: float = 50.0
@@ -66,11 +68,13 @@ class SysidConfig:
     n4sid_order_motor: int = 4
     n4sid_order_attitude: int = 6
     n4sid_block_rows: int = 10
+    sub_block_rate_hz: float = 500.0
 
     def __post_init__(self) -> None:
         in_range("model_rate_hz", self.model_rate_hz, 0.0, low_open=True)
         in_range("estimation_fraction", self.estimation_fraction, 0.1, 0.95)
         in_range("prediction_horizon_s", self.prediction_horizon_s, 0.0, low_open=True)
+        in_range("sub_block_rate_hz", self.sub_block_rate_hz, 0.0, low_open=True)
 
 
 @dataclass(frozen=True)
@@ -279,18 +283,23 @@ def identify(log: FlightLog, config: SysidConfig = SysidConfig(), progress: Prog
             tick("skip")
     sub_blocks = []
     if log.gyro_rad_s is not None:
-        g = decimate(log.gyro_rad_s, factor)
-        w2 = w ** 2
+        # The rate loop is fast (poles near 20 rad/s, 20 ms dither): fit the integrators near the
+        # log rate, where block averaging does not smear the input (at 50 Hz the pole came out 0.9).
+        fs = max(int(round(log.rate_hz / config.sub_block_rate_hz)), 1)
+        g = decimate(log.gyro_rad_s, fs)
+        w2 = decimate(log.motors_rad_s ** 2, fs)
+        split_s = int(config.estimation_fraction * len(g))
+        k_s = max(int(round(config.prediction_horizon_s * log.rate_hz / fs)), 1)
         # p from w4^2 - w2^2, q from w3^2 - w1^2, r from the yaw combination: integrators.
         drives = np.column_stack([w2[:, 3] - w2[:, 1], w2[:, 2] - w2[:, 0], -w2[:, 0] + w2[:, 1] - w2[:, 2] + w2[:, 3]])
         for i, name in enumerate(("p", "q", "r")):
-            m = fit_arx(g[:split, i], drives[:split, i:i + 1], 1, 1, 1)
-            free = simulate_arx(m, drives[split - 1:, i:i + 1], g[split - 1:split, i])
-            pred = predict_arx(m, g[:, i], drives[:, i:i + 1], k)[split:]
+            m = fit_arx(g[:split_s, i], drives[:split_s, i:i + 1], 1, 1, 1)
+            free = simulate_arx(m, drives[split_s - 1:, i:i + 1], g[split_s - 1:split_s, i])
+            pred = predict_arx(m, g[:, i], drives[:, i:i + 1], k_s)[split_s:]
             sub_blocks.append({"output": name, "input": ["w4^2-w2^2", "w3^2-w1^2", "yaw mix"][i],
-                               "pole": float(m.poles[0]),
-                               "free_run_fit_pct": float(fit_percent(g[split:, i], free)),
-                               "prediction_fit_pct": float(fit_percent(g[split:, i], pred))})
+                               "pole": float(m.poles[0]), "rate_hz": log.rate_hz / fs,
+                               "free_run_fit_pct": float(fit_percent(g[split_s:, i], free)),
+                               "prediction_fit_pct": float(fit_percent(g[split_s:, i], pred))})
             models[f"rate_{name}"] = m.as_dict()
     tick("motor -> body-rate sub-blocks")
     grey = None
