@@ -3,11 +3,12 @@
 The model of :mod:`heteronav.vehicles.quadrotor` is linear in its parameters once the signals are
 known, so no iterative optimisation is needed:
 
-* accelerometer (specific force in the body frame), with the mass known (weighed):
-  ``m f_b = k sum(w_i^2) e_z - sum_j d_j v_j R_j'`` -> ``k`` and the drag ``d_x, d_y, d_z``; the
-  world velocity ``v`` comes from the smoothed derivative of the camera position, after the
-  sample-and-hold of the camera fixes is undone (:func:`unhold`: the fixes are placed at their
-  arrival times, which removes the half-period lag);
+* accelerometer (specific force ``f_b`` in the body frame), with the mass known (weighed), in the
+  world frame where the drag is diagonal: ``m R f_b = k sum(w_i^2) R e_z - D v`` -> ``k`` and
+  ``d_x, d_y, d_z``. It is integrated between pairs of camera fixes ``DRAG_SEGMENT_S`` apart, so
+  the velocity becomes a position difference that the fixes measure without lag or
+  differentiation, and the camera noise's errors-in-variables attenuation of ``D`` is removed from
+  the normal equations (noise variance from the fixes' second differences);
 * gyroscope, differentiated: ``dp/dt = (l k / J_x) (w4^2 - w2^2) + ((J_y - J_z) / J_x) q r``,
   ``dq/dt = (l k / J_y) (w3^2 - w1^2) + ((J_z - J_x) / J_y) p r`` -> ``J_x, J_y`` (with ``k``
   from the first step and the arm ``l`` known); ``dr/dt = (b / J_z)(-w1^2 + w2^2 - w3^2 + w4^2)
@@ -19,8 +20,8 @@ the ratio, and ``b`` given ``J_z`` (which needs a bench measurement or a CAD mod
 inertia ``J_r`` is far below the data's resolution (its torque is ~1e-3 of the control torque)
 and is not estimated.
 
-Every signal is smoothed by the **same** Savitzky-Golay filter and derivatives are central
-differences of the smoothed signals. The filters then commute with the (linear) model, so the
+For the gyroscope equations every signal is smoothed by the **same** Savitzky-Golay filter and
+derivatives are central differences of the smoothed signals. The filters then commute with the (linear) model, so the
 smoothing neither lags nor biases the estimate. (A Savitzky-Golay *derivative* filter has a
 different frequency response from the smoothing one and biased ``J`` by 3.5 % here.)
 """
@@ -37,8 +38,11 @@ from heteronav.geometry import rotation_from_rpy
 
 #: Savitzky-Golay window for IMU signals [s] and polynomial order.
 IMU_WINDOW_S = 0.05
-#: Savitzky-Golay window for camera positions [s] (fixes are noisier and come at ~30 Hz).
+#: Savitzky-Golay window for camera positions [s] (fixes are noisier and come at ~30 Hz); used
+#: for initial states and the sample-count check.
 CAMERA_WINDOW_S = 1.0
+#: Span between the two camera fixes of one integrated thrust/drag equation [s].
+DRAG_SEGMENT_S = 2.0
 SG_ORDER = 3
 
 
@@ -63,6 +67,12 @@ class GreyBoxParameter:
     std: float
     unit: str
     identifiable: bool = True
+
+
+def fix_indices(held) -> np.ndarray:
+    """Indices of the samples where a held signal (N, d) takes a new value (always includes 0)."""
+    x = np.asarray(held, float)
+    return np.flatnonzero(np.r_[True, np.any(np.diff(x, axis=0) != 0, axis=1)])
 
 
 def unhold(t_s, held) -> np.ndarray:
@@ -92,8 +102,7 @@ def unhold(t_s, held) -> np.ndarray:
     """
     t = np.asarray(t_s, float)
     x = np.asarray(held, float)
-    new = np.r_[True, np.any(np.diff(x, axis=0) != 0, axis=1)]
-    idx = np.flatnonzero(new)
+    idx = fix_indices(x)
     if len(idx) < 2:
         return x.copy()
     return np.column_stack([np.interp(t, t[idx], x[idx, j]) for j in range(x.shape[1])])
@@ -151,26 +160,49 @@ def estimate_grey_box(t_s, motors_rad_s, outputs, gyro_rad_s, accel_m_s2, mass_k
     def smooth(x, w):
         return savgol_filter(x, w, SG_ORDER, axis=0)
 
-    # --- thrust and drag from the accelerometer -------------------------------------------------
-    vel = np.gradient(smooth(unhold(t, np.asarray(outputs, float)[:, 0:3]), wc), dt, axis=0)
-    # The regression is written in the world frame, where the drag is diagonal, and every product
-    # of signals (R f_b, sum(w^2) R e_z) is formed at the full rate *before* smoothing: each column
-    # then goes through the same linear filter, which commutes with the linear model. (Rotating
-    # smoothed signals by a smoothed attitude does not commute with the filter and, with the
-    # attitude jitter of a noisy closed loop, biased the drag by several per cent.)
-    R = np.array([rotation_from_rpy(*a) for a in np.asarray(outputs, float)[:, 3:6]])  # world_from_body
-    f_world = smooth(np.einsum("nij,nj->ni", R, np.asarray(accel_m_s2, float)), wc)  # R f_b = a + g e_z
-    thrust_dir = smooth(w2.sum(axis=1)[:, None] * R[:, :, 2], wc)  # sum(w^2) R e_z
+    # --- thrust and drag from the accelerometer, integrated between camera fixes ----------------
+    # In the world frame the drag is diagonal: m R f_b = k sum(w^2) R e_z - D v. Integrated from
+    # one camera fix to a later one, the velocity becomes a position difference, which the fixes
+    # measure without any lag or differentiation:
+    #   m int R f_b dt = k int sum(w^2) R e_z dt - D (pos(t_b) - pos(t_a)).
+    # The integrals of the 1 kHz signals are exact up to the trapezoid rule; only the position
+    # difference carries camera noise. The accelerometer noise (in the integrated left side) limits
+    # the drag's precision to about 1.5 % rms per 50 s log; shorter segments let the camera noise
+    # dominate, longer ones leave fewer independent equations.
+    out_arr = np.asarray(outputs, float)
+    R = np.array([rotation_from_rpy(*a) for a in out_arr[:, 3:6]])  # world_from_body
+    f_world = np.einsum("nij,nj->ni", R, np.asarray(accel_m_s2, float))  # R f_b = a + g e_z
+    thrust_dir = w2.sum(axis=1)[:, None] * R[:, :, 2]  # sum(w^2) R e_z
+
+    def cumulative(x):
+        return np.vstack([np.zeros((1, x.shape[1])), np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t)[:, None], axis=0)])
+
+    F, T = cumulative(f_world), cumulative(thrust_dir)
+    fixes = fix_indices(out_arr[:, 0:3])
+    fix_dt = float(np.median(np.diff(t[fixes]))) if len(fixes) > 1 else dt
+    lag = max(int(round(DRAG_SEGMENT_S / fix_dt)), 1)
+    ia, ib = fixes[:-lag], fixes[lag:]
+    if len(ia) < 8:
+        raise InputError(f"log: expected more camera fixes for the grey-box fit, got {len(fixes)}")
     rows_a, rhs_a = [], []
-    # m R f_b = k sum(w^2) R e_z - D v  ->  columns: k, dx, dy, dz
     for axis in range(3):
-        cols_d = [-vel[:, axis] if j == axis else np.zeros(len(t)) for j in range(3)]
-        rows_a.append(np.column_stack([thrust_dir[:, axis], *cols_d]))
-        rhs_a.append(mass_kg * f_world[:, axis])
-    trim = slice(wc, len(t) - wc)
-    A1 = np.vstack([r[trim] for r in rows_a])
-    b1 = np.concatenate([r[trim] for r in rhs_a])
-    th1, sd1 = _lstsq_with_std(A1, b1)
+        dpos = out_arr[ib, axis] - out_arr[ia, axis]
+        cols_d = [-dpos if j == axis else np.zeros(len(ia)) for j in range(3)]
+        rows_a.append(np.column_stack([T[ib, axis] - T[ia, axis], *cols_d]))
+        rhs_a.append(mass_kg * (F[ib, axis] - F[ia, axis]))
+    A1 = np.vstack(rows_a)
+    b1 = np.concatenate(rhs_a)
+    _, sd1 = _lstsq_with_std(A1, b1)
+    # Errors-in-variables compensation: the camera noise in each position difference (variance
+    # 2 sigma^2, with sigma^2 from the second differences of the fixes, where the motion's share is
+    # a few per cent) inflates the drag columns' sums of squares and attenuates D by
+    # 2 sigma^2 / var(dpos), about 1 % in z. Subtract it from the normal equations.
+    sigma2 = np.var(np.diff(out_arr[fixes, 0:3], 2, axis=0), axis=0) / 6.0 if len(fixes) > 3 else np.zeros(3)
+    scale = np.linalg.norm(A1, axis=0)
+    scale[scale == 0] = 1.0
+    As = A1 / scale
+    normal = As.T @ As - np.diag(np.r_[0.0, len(ia) * 2.0 * sigma2] / scale ** 2)
+    th1 = np.linalg.solve(normal, As.T @ b1) / scale
     k_hat = th1[0]
 
     # --- inertia from the gyroscope -----------------------------------------------------------
