@@ -205,6 +205,14 @@ def sysid() -> None:
         cells = [f"{f(o['models'][m]['free_run_fit_pct'])} / {f(o['models'][m]['prediction_fit_pct'])}"
                  if m in o["models"] else "-" for m in models]
         md.append(f"| {o['output']} | " + " | ".join(cells) + " |")
+    md += ["", "Why: the thesis's motor-speed models (`arx_motor`, `n4sid_motor`) are the failing baseline. Motor speeds -> "
+           "outputs is open-loop unstable (integrators), and under feedback the motor speeds are correlated with the sensor "
+           "noise, so a free run drifts or diverges. `grey_box_model` is the physical model with the grey-box parameters "
+           "(estimated on the same 80 %) driven by the same motor speeds: it drifts too in free run, for the same reason, "
+           "but predicts 0.2 s ahead better than either black box on every output. From the position set points "
+           "(`*_reference`) the positions fit, but roll and pitch do not: in closed loop they are mostly the camera "
+           "noise's response through the position loop. From the logged attitude set points (the inner loop's "
+           "references) the attitude fits: `inner_loop` (rate loop plus exact Euler kinematics) is >= 90 % on all three."]
     md += ["\n## Motor speed -> body rate sub-blocks (ARX 1,1,1 at 500 Hz)\n", "| output | pole | free-run % | prediction % |", "|---|---|---|---|"]
     md += [f"| {s['output']} | {s['pole']:.4f} | {s['free_run_fit_pct']:.1f} | {s['prediction_fit_pct']:.1f} |" for s in t["sub_blocks"]]
     md += ["\n## Grey box (least squares)\n", "| parameter | estimate | true | error % |", "|---|---|---|---|"]
