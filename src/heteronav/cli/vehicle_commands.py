@@ -99,4 +99,6 @@ def sysid_fit(
         write_json(staging / "models.json", result.models)
         for name, v in result.validation.items():
             write_image(staging / f"plot_{name}.png", plot_validation(v["t_s"], v["measured"], v["free_run"], name))
+    for note in result.table["notes"]:
+        console.print(f"note: {note}")
     console.print(f"fit table, models and {len(result.validation)} plots -> {out}")
