@@ -109,7 +109,8 @@ def _score_ss(model: StateSpaceModel, y, u, split, k):
 def _score_inner_loop(log: FlightLog, factor: int, split: int, k: int, y_att):
     """Fit the structured inner loop on the estimation part; free-run and k-step fit on the rest.
 
-    Simulated at the log rate, then block-averaged like the measurements.
+    Simulated at the log rate, then block-averaged like the measurements. Returns the two fits,
+    the free run and the model.
     """
     s0 = split * factor
     n_blocks = len(y_att)
@@ -124,7 +125,7 @@ def _score_inner_loop(log: FlightLog, factor: int, split: int, k: int, y_att):
     starts = (blocks - k) * factor - 1
     pred_fine = predict_inner_loop(model, att_s, rates_s, ref, starts, (k + 1) * factor)
     pred = pred_fine[:, -factor:].mean(axis=1)
-    return fit_percent(y_att[split:], free), fit_percent(y_att[split:], pred), free
+    return fit_percent(y_att[split:], free), fit_percent(y_att[split:], pred), free, model
 
 
 def grey_box_params(estimates, mass_kg: float, arm_m: float, jz_kg_m2: float | None) -> QuadrotorParams:
@@ -268,10 +269,9 @@ def identify(log: FlightLog, config: SysidConfig = SysidConfig(), progress: Prog
         models["n4sid_attitude_ref"] = ss_a.as_dict()
         tick("N4SID attitude set point -> attitude")
         if log.gyro_rad_s is not None:
-            record("inner_loop", *_score_inner_loop(log, factor, split, k, ya), outputs=att_names)
-            models["inner_loop"] = fit_inner_loop(log.t_s[:split * factor], log.outputs[:split * factor, 3:6],
-                                                  log.gyro_rad_s[:split * factor],
-                                                  log.attitude_reference_rad[:split * factor]).as_dict()
+            *scores, inner = _score_inner_loop(log, factor, split, k, ya)
+            record("inner_loop", *scores, outputs=att_names)
+            models["inner_loop"] = inner.as_dict()
         else:
             notes.append("no gyro columns: the structured inner-loop model is skipped")
         tick("inner loop")
