@@ -82,6 +82,8 @@ def bench_movingai_map(map_path, planner: str = "astar", limit: int | None = Non
     times, errors, ratios = [], [], []
     mismatches = invalid = no_path = 0
     label = f"{p.stem} ({planner})"
+    if scen:
+        plan(gmap, scen[0].start, scen[0].goal, planner=planner)  # warm-up: load the compiled code
     if progress:
         progress(0, len(scen), label)
     for k, s in enumerate(scen):

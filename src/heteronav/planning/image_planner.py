@@ -11,8 +11,10 @@ Steps (thesis letter in brackets)
    to terrain slope, ``atan(|grad(f B / d)|)``, and scales ``max_slope_deg`` to grey 255, so gentle
    hills and pits whose disparity changes by a pixel or two still give strong borders.
 3. (b) Corners (FAST by default; Harris or Shi-Tomasi) on both edge maps.
-4. (c) Borders: probabilistic Hough line segments on both edge maps; segment end points closer
-   than ``merge_distance_px`` are merged into their mean.
+4. (c) Borders: probabilistic Hough line segments on the image's edges, and on the disparity's
+   edges either Hough segments (thesis) or, by default, the edge contours simplified into closed
+   polygons (round hills and pits otherwise leave gaps between chords); end points closer than
+   ``merge_distance_px`` are merged into their mean.
 5. (g) Waypoints: start, goal, the corners and the merged line ends. Two waypoints are joined when
    their segment crosses no border line, by the line-intersection test of eqs. 4.3-4.6 (a crossing
    when both lambdas lie in [0, 1]). We add a margin the thesis lacks: the segment must also keep
@@ -44,6 +46,11 @@ CORNER_METHODS = ("fast", "harris", "shi-tomasi")
 #: Thesis stereo settings (sec. 5.2.1): colour-map interval omega [px] and window size [px].
 THESIS_OMEGA_PX = 50.0
 THESIS_WINDOW_PX = 10
+#: Douglas-Peucker tolerance of the disparity contour borders [px].
+CONTOUR_TOLERANCE_PX = 2.0
+#: Waypoints are pushed at least this far off every border [px] (a waypoint on a border line would
+#: make every segment through it "cross" that line at lambda = 0 or 1).
+MIN_WAYPOINT_OFFSET_PX = 2.0
 #: Pushing a waypoint away from a border: steps tried.
 _PUSH_ITERATIONS = 4
 
@@ -187,6 +194,28 @@ def detect_borders(edges: np.ndarray, threshold: int, min_length_px: float, max_
     return np.stack([y0, x0, y1, x1], axis=1).astype(np.float64)
 
 
+def detect_contour_borders(edges: np.ndarray, tolerance_px: float, min_length_px: float) -> np.ndarray:
+    """(L, 4) segments (r0, c0, r1, c1) of the edge map's contours, simplified by Douglas-Peucker.
+
+    Unlike Hough segments, consecutive segments share their end points, so a round border (a hill
+    or a pit in the disparity) comes out closed.
+    """
+    contours, _ = cv2.findContours((edges > 0).astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    segs = []
+    for cnt in contours:
+        if cv2.arcLength(cnt, True) < min_length_px:
+            continue
+        poly = cv2.approxPolyDP(cnt, tolerance_px, True)[:, 0, ::-1].astype(np.float64)
+        if len(poly) < 2:
+            continue
+        nxt = np.roll(poly, -1, axis=0)
+        segs.append(np.hstack([poly, nxt]))
+    if not segs:
+        return np.zeros((0, 4))
+    out = np.vstack(segs)
+    return out[np.hypot(out[:, 0] - out[:, 2], out[:, 1] - out[:, 3]) > 0]
+
+
 def merge_endpoints(lines: np.ndarray, merge_distance_px: float) -> np.ndarray:
     """Replace end points closer than ``merge_distance_px`` (transitively) by their mean."""
     if len(lines) == 0 or merge_distance_px <= 0:
@@ -246,7 +275,8 @@ def plan_image(gmap: GridMap, start, goal, *, image=None, disparity=None, focal_
                corner_method: str = "fast", fast_threshold: int = 20, max_corners: int = 150,
                corner_quality: float = 0.01, corner_min_distance_px: float = 15.0, hough_threshold: int = 30,
                hough_min_length_px: float = 40.0, hough_max_gap_px: float = 5.0,
-               disparity_hough_threshold: int = 10, disparity_hough_min_length_px: float = 10.0,
+               disparity_borders: str = "contours", disparity_hough_threshold: int = 10,
+               disparity_hough_min_length_px: float = 10.0,
                merge_distance_px: float = 10.0,
                clearance_px: float | None = None, start_clear_radius_px: float | None = None) -> Raw:
     """The thesis's image-based planner (see the module notes for the steps).
@@ -286,6 +316,9 @@ def plan_image(gmap: GridMap, start, goal, *, image=None, disparity=None, focal_
     hough_min_length_px, hough_max_gap_px : float
         Shortest segment and largest gap [px] of the image's Hough lines (long, so that ground
         texture gives none).
+    disparity_borders : {"contours", "hough"}
+        Borders on the disparity edges: closed Douglas-Peucker polygons of the edge contours (our
+        default: round hills and pits stay closed) or Hough segments as on the image (thesis).
     disparity_hough_threshold : int
         Votes for a Hough line on the disparity edges.
     disparity_hough_min_length_px : float
@@ -317,6 +350,8 @@ def plan_image(gmap: GridMap, start, goal, *, image=None, disparity=None, focal_
         raise InputError(f"prefilter: expected one of {', '.join(PREFILTERS)}, got {prefilter!r}")
     if corner_method not in CORNER_METHODS:
         raise InputError(f"corner_method: expected one of {', '.join(CORNER_METHODS)}, got {corner_method!r}")
+    if disparity_borders not in ("contours", "hough"):
+        raise InputError(f"disparity_borders: expected 'contours' or 'hough', got {disparity_borders!r}")
     if disparity_mode not in ("slope", "colormap"):
         raise InputError(f"disparity_mode: expected 'slope' or 'colormap', got {disparity_mode!r}")
     if disparity_mode == "slope":
@@ -339,19 +374,23 @@ def plan_image(gmap: GridMap, start, goal, *, image=None, disparity=None, focal_
               "fast_threshold": int(fast_threshold), "max_corners": int(max_corners),
               "hough_threshold": int(hough_threshold), "hough_min_length_px": hough_min_length_px,
               "hough_max_gap_px": hough_max_gap_px, "disparity_hough_threshold": int(disparity_hough_threshold),
-              "disparity_hough_min_length_px": disparity_hough_min_length_px, "merge_distance_px": merge_distance_px,
+              "disparity_hough_min_length_px": disparity_hough_min_length_px, "disparity_borders": disparity_borders, "merge_distance_px": merge_distance_px,
               "clearance_px": clearance, "start_clear_radius_px": start_clear}
 
     grey = cv2.cvtColor(img.astype(np.uint8), cv2.COLOR_RGB2GRAY)
     dimg = disparity_image(disp, disparity_mode, float(omega_px), int(window_px), focal_px, baseline_m,
                            gmap.resolution_m, float(max_slope_deg))
     corners, lines = [], []
-    for src, blur, votes, min_len in ((grey, blur_sigma_px, hough_threshold, hough_min_length_px),
-                                      (dimg, 0.0, disparity_hough_threshold, disparity_hough_min_length_px)):
+    for src, blur, votes, min_len, how in ((grey, blur_sigma_px, hough_threshold, hough_min_length_px, "hough"),
+                                           (dimg, 0.0, disparity_hough_threshold, disparity_hough_min_length_px,
+                                            disparity_borders)):
         edges = edge_map(src, prefilter, canny_low, canny_high, blur)
         corners.append(detect_corners(edges, corner_method, fast_threshold, int(max_corners), corner_quality,
                                       corner_min_distance_px))
-        lines.append(detect_borders(edges, votes, min_len, hough_max_gap_px))
+        if how == "hough":
+            lines.append(detect_borders(edges, votes, min_len, hough_max_gap_px))
+        else:
+            lines.append(detect_contour_borders(edges, CONTOUR_TOLERANCE_PX, min_len))
     L = merge_endpoints(np.vstack(lines), merge_distance_px)
     s = np.array(start, np.float64)
     g = np.array(goal, np.float64)
@@ -366,7 +405,7 @@ def plan_image(gmap: GridMap, start, goal, *, image=None, disparity=None, focal_
     for end in (s, g):
         if len(cand):
             cand = cand[np.hypot(cand[:, 0] - end[0], cand[:, 1] - end[1]) > start_clear]
-    cand = _push_away(cand, L, clearance, gmap.shape)
+    cand = _push_away(cand, L, max(clearance, MIN_WAYPOINT_OFFSET_PX), gmap.shape)
     if len(cand):
         cand = np.unique(np.round(cand, 1), axis=0)
     nodes = np.vstack([s[None], g[None], cand])

@@ -20,8 +20,8 @@ Costs: with ``use_cost=True`` and a cost layer, each edge is weighted by its sam
 integral, giving the cheapest path *through visibility-graph vertices* (not the cheapest path in
 general: where costs vary smoothly the optimum bends between obstacle corners). The default
 ``use_cost=False`` plans the geometric shortest path. If the graph does not connect start and
-goal (a vertex could not be placed in a narrow passage), the planner falls back to ``thetastar``
-and says so in ``parameters["fallback"]``.
+goal (a vertex could not be placed in a narrow passage), or would exceed ``max_vertices`` vertices,
+the planner falls back to ``thetastar`` and says so in ``parameters["fallback"]``.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from heteronav.checks import in_range
+from heteronav.checks import in_range, positive
 from heteronav.planning._gridsearch import lazy_graph_astar
 from heteronav.planning._los import CUT_EPS, TOUCH_EPS, segment_cost, segments_free
 from heteronav.planning._raw import Raw
@@ -43,6 +43,8 @@ from heteronav.planning.gridmap import GridMap
 DEFAULT_SIMPLIFY_CELLS = 1.0
 #: Offsets tried beyond the robot radius plus the simplification tolerance when placing a vertex [cells].
 VERTEX_MARGINS_CELLS = (0.25, 0.75, 1.25, 2.0, 3.0, 4.5)
+#: Largest visibility graph built before falling back to Theta*.
+DEFAULT_MAX_VERTICES = 3000
 #: Grid corner cells are added as vertices automatically up to this many.
 AUTO_GRID_CORNERS = 600
 #: Default angular spacing of the vertices placed around a corner's offset arc [deg].
@@ -51,7 +53,7 @@ DEFAULT_ARC_STEP_DEG = 22.5
 TANGENT_COS = 0.75
 
 
-def convex_vertices(blocked: np.ndarray, simplify_cells: float):
+def convex_vertices(blocked: np.ndarray, simplify_cells: float, max_contours: int | None = None):
     """Convex corners of the obstacles' simplified contours.
 
     Parameters
@@ -59,6 +61,8 @@ def convex_vertices(blocked: np.ndarray, simplify_cells: float):
     blocked : (H, W) bool ndarray
     simplify_cells : float
         Douglas-Peucker tolerance [cells].
+    max_contours : int, optional
+        Give up (return None) when the obstacles have more contours than this.
 
     Returns
     -------
@@ -70,6 +74,8 @@ def convex_vertices(blocked: np.ndarray, simplify_cells: float):
         Unit vectors from the corner to its two polygon neighbours.
     """
     contours, _ = cv2.findContours(blocked.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    if max_contours is not None and len(contours) > max_contours:
+        return None
     rows, cols = blocked.shape
     corners, bis, sides = [], [], []
     for cnt in contours:
@@ -152,6 +158,50 @@ def grid_corner_cells(passable, cap):
     return cells[:k], outs[:k]
 
 
+@njit(cache=True, nogil=True)
+def candidate_edges(nodes, outward, tangent_cos, use_filter):
+    """All node pairs that pass the tangent filter, as a symmetric CSR adjacency.
+
+    Nodes 0 and 1 (start and goal) are never filtered; a zero ``outward`` row disables the filter
+    at that vertex.
+
+    Returns
+    -------
+    indptr : (N + 1,) int64 ndarray
+    indices : (E,) int64 ndarray
+    """
+    n = nodes.shape[0]
+    deg = np.zeros(n, np.int64)
+    for twice in range(2):
+        if twice == 1:
+            indptr = np.zeros(n + 1, np.int64)
+            for i in range(n):
+                indptr[i + 1] = indptr[i] + deg[i]
+            indices = np.empty(indptr[n], np.int64)
+            fill = indptr[:-1].copy()
+        for i in range(n):
+            for j in range(i + 1, n):
+                if use_filter:
+                    er = nodes[j, 0] - nodes[i, 0]
+                    ec = nodes[j, 1] - nodes[i, 1]
+                    ne = math.sqrt(er * er + ec * ec)
+                    if ne == 0.0:
+                        continue
+                    if i >= 2 and (er * outward[i, 0] + ec * outward[i, 1]) / ne < -tangent_cos:
+                        continue
+                    if j >= 2 and -(er * outward[j, 0] + ec * outward[j, 1]) / ne < -tangent_cos:
+                        continue
+                if twice == 0:
+                    deg[i] += 1
+                    deg[j] += 1
+                else:
+                    indices[fill[i]] = j
+                    fill[i] += 1
+                    indices[fill[j]] = i
+                    fill[j] += 1
+    return indptr, indices
+
+
 def _perp_toward(e, u):
     """Unit normal of direction ``e`` on the side of ``u``."""
     n = np.array([-e[1], e[0]])
@@ -199,9 +249,18 @@ def _place(passable, corners, bisector, sides, radius_cells, arc_step_rad, toler
     return np.array(pts, np.float64), np.array(outs, np.float64)
 
 
+def _fallback(gmap, start, goal, cut_corners, use_cost, params, why, expanded=0) -> Raw:
+    from heteronav.planning.thetastar import plan_thetastar
+
+    fb = plan_thetastar(gmap, start, goal, cut_corners=cut_corners, use_cost=use_cost)
+    params["fallback"] = why
+    return Raw(fb.cells, fb.cost_cells, expanded + fb.expanded, params, fb.proves_unreachable, fb.detail)
+
+
 def plan_visibility(gmap: GridMap, start, goal, *, simplify_cells: float = DEFAULT_SIMPLIFY_CELLS,
                     arc_step_deg: float = DEFAULT_ARC_STEP_DEG, tangent_filter: bool = True,
-                    grid_corners: bool | None = None, use_cost: bool = False, cut_corners: bool = False) -> Raw:
+                    grid_corners: bool | None = None, max_vertices: int = DEFAULT_MAX_VERTICES,
+                    use_cost: bool = False, cut_corners: bool = False) -> Raw:
     """Shortest path on the visibility graph of the inflated, simplified obstacle polygons.
 
     Parameters
@@ -224,6 +283,10 @@ def plan_visibility(gmap: GridMap, start, goal, *, simplify_cells: float = DEFAU
         optimum on cluttered maps whose obstacles are not polygons at the simplification scale,
         at a cost quadratic in their number. Default: only when there are at most
         :data:`AUTO_GRID_CORNERS` of them.
+    max_vertices : int
+        Above this many vertices (maps of many small obstacles, e.g. random noise) the graph
+        would be too large: the planner falls back to ``thetastar`` and says so in
+        ``parameters["fallback"]``.
     use_cost : bool
         Weigh edges by the cost layer (see the module notes).
     cut_corners : bool
@@ -234,16 +297,22 @@ def plan_visibility(gmap: GridMap, start, goal, *, simplify_cells: float = DEFAU
     Raw
     """
     tol = in_range("simplify_cells", simplify_cells, 0.0)
+    max_vertices = int(positive("max_vertices", max_vertices))
     arc_step = in_range("arc_step_deg", arc_step_deg, 0.0, 90.0, low_open=True)
     eps = -CUT_EPS if cut_corners else TOUCH_EPS
     passable = gmap.passable
     r_cells = gmap.robot_radius_m / gmap.resolution_m
     has_cost = bool(use_cost) and gmap.cost is not None
-    params = {"simplify_cells": tol, "arc_step_deg": arc_step, "tangent_filter": bool(tangent_filter), "use_cost": has_cost,
+    params = {"simplify_cells": tol, "arc_step_deg": arc_step, "tangent_filter": bool(tangent_filter),
+              "max_vertices": max_vertices, "use_cost": has_cost,
               "cut_corners": bool(cut_corners), "fallback": None}
     s = np.array(start, np.float64)
     g = np.array(goal, np.float64)
-    corners, bis, sides = convex_vertices(gmap.base_blocked, max(tol, 1e-3))
+    found = convex_vertices(gmap.base_blocked, max(tol, 1e-3), max_contours=max_vertices // 2)
+    if found is None:
+        return _fallback(gmap, start, goal, cut_corners, use_cost, params,
+                         f"thetastar (more than {max_vertices // 2} obstacle contours)")
+    corners, bis, sides = found
     verts, outward = _place(passable, corners, bis, sides, r_cells, math.radians(arc_step), tol)
     cap = AUTO_GRID_CORNERS if grid_corners is None else (min(passable.size * 4, 1 << 21) if grid_corners else 0)
     gc_cells, gc_out = grid_corner_cells(passable, cap)
@@ -260,18 +329,15 @@ def plan_visibility(gmap: GridMap, start, goal, *, simplify_cells: float = DEFAU
     nodes = np.vstack([s[None], g[None], verts])
     n = len(nodes)
     params["vertices"] = n - 2
-    ii, jj = np.triu_indices(n, 1)
-    if tangent_filter and n > 2:
-        # an edge that heads into the obstacle at a vertex end cannot lie on a shortest path
-        ok = np.ones(len(ii), bool)
-        out_all = np.vstack([np.zeros((2, 2)), outward])
-        e = nodes[jj] - nodes[ii]
-        ne = np.maximum(np.hypot(*e.T), 1e-12)
-        for end, sign in ((ii, 1.0), (jj, -1.0)):
-            dot = sign * (e * out_all[end]).sum(axis=1) / ne
-            ok &= (end < 2) | (dot >= -TANGENT_COS)
-        ii, jj = ii[ok], jj[ok]
+    if n > max_vertices:
+        return _fallback(gmap, start, goal, cut_corners, use_cost, params,
+                         f"thetastar (graph of {n} vertices exceeds max_vertices={max_vertices})")
+    out_all = np.vstack([np.zeros((2, 2)), outward]) if len(outward) else np.zeros((2, 2))
+    indptr, indices = candidate_edges(nodes, np.ascontiguousarray(out_all), TANGENT_COS, bool(tangent_filter))
     if has_cost:
+        src = np.repeat(np.arange(n), np.diff(indptr))
+        keep = src < indices
+        ii, jj = src[keep], indices[keep]
         free = segments_free(passable, nodes[ii], nodes[jj], eps) if len(ii) else np.zeros(0, bool)
         ii, jj = ii[free], jj[free]
         w = np.array([segment_cost(gmap.cost, *nodes[a], *nodes[b]) for a, b in zip(ii, jj)])
@@ -279,17 +345,10 @@ def plan_visibility(gmap: GridMap, start, goal, *, simplify_cells: float = DEFAU
         seq, _ = graph_shortest_path(n, np.stack([ii, jj], axis=1), w, 0, 1)
     else:
         # geometric lengths: lazy A*, testing line of sight only on edges it pops
-        order = np.argsort(np.concatenate([ii, jj]), kind="stable")
-        src = np.concatenate([ii, jj])[order]
-        dst = np.concatenate([jj, ii])[order].astype(np.int64)
-        indptr = np.searchsorted(src, np.arange(n + 1)).astype(np.int64)
-        found, _, tests = lazy_graph_astar(nodes, indptr, dst, passable, eps, 0, 1)
+        found, _, tests = lazy_graph_astar(nodes, indptr, indices, passable, eps, 0, 1)
         params["edges_checked"] = int(tests)
         seq = found.tolist() if len(found) else None
     if seq is None:
-        from heteronav.planning.thetastar import plan_thetastar
-
-        fb = plan_thetastar(gmap, start, goal, cut_corners=cut_corners, use_cost=use_cost)
-        params["fallback"] = "thetastar"
-        return Raw(fb.cells, fb.cost_cells, n + fb.expanded, params, fb.proves_unreachable, fb.detail)
+        return _fallback(gmap, start, goal, cut_corners, use_cost, params,
+                         "thetastar (the visibility graph does not connect start and goal)", n)
     return Raw(nodes[seq], None, n, params)
