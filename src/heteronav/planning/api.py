@@ -101,6 +101,10 @@ def plan(map: GridMap, start, goal, planner: str = "astar", **options) -> Path |
             why = "an obstacle" if map.base_blocked[rc] else f"the robot-radius margin ({map.robot_radius_m:g} m)"
             return NoPath(planner, blocked, f"{label} cell {rc} lies in {why}", parameters=options)
     t0 = time.perf_counter()
+    if s == g:
+        cells = np.array([s], np.float64)
+        return Path(planner, cells, map.grid.cell_to_world(cells), 0.0, 0.0, time.perf_counter() - t0, 0,
+                    {"start_is_goal": True})
     raw: Raw = fn(map, s, g, **options)
     elapsed = time.perf_counter() - t0
     if raw.cells is None:
