@@ -97,6 +97,16 @@ def _h(r, c, gr, gc, diagonal, euclid):
     return dr + dc
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _hd(r, c, gr, gc, diagonal, diag_cost):
+    dr = abs(r - gr)
+    dc = abs(c - gc)
+    if diagonal:
+        lo = min(dr, dc)
+        return (max(dr, dc) - lo) + diag_cost * lo
+    return dr + dc
+
+
 @njit(cache=True, nogil=True)
 def _trace(parent, cols, start, goal):
     n = 1
@@ -114,9 +124,67 @@ def _trace(parent, cols, start, goal):
     return out
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _kpush(hk, hn, size, key, n):
+    i = size
+    while i > 0:
+        p = (i - 1) >> 1
+        if key < hk[p]:
+            hk[i] = hk[p]
+            hn[i] = hn[p]
+            i = p
+        else:
+            break
+    hk[i] = key
+    hn[i] = n
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _kpop(hk, hn, size):
+    top = hn[0]
+    last = size - 1
+    key, n = hk[last], hn[last]
+    i = 0
+    while True:
+        child = 2 * i + 1
+        if child >= last:
+            break
+        if child + 1 < last and hk[child + 1] < hk[child]:
+            child += 1
+        if hk[child] < key:
+            hk[i] = hk[child]
+            hn[i] = hn[child]
+            i = child
+        else:
+            break
+    if last > 0:
+        hk[i] = key
+        hn[i] = n
+    return top
+
+
 @njit(cache=True, nogil=True)
-def grid_search(passable, cost, has_cost, sr, sc, gr, gc, diagonal, cut_corners, h_weight, h_scale):
+def _kgrow(hk, hn):
+    m = hk.shape[0] * 2
+    nk = np.empty(m, np.float64)
+    nn = np.empty(m, np.int64)
+    nk[: hk.shape[0]] = hk
+    nn[: hk.shape[0]] = hn
+    return nk, nn
+
+
+#: Tie-break weight: a heap key is ``f - TIE_BREAK * g``, so equal-f nodes with larger g pop first.
+#: It is far below the smallest gap between distinct octile f values on maps up to ~10^4 cells wide.
+TIE_BREAK = 1e-12
+
+
+@njit(cache=True, nogil=True)
+def grid_search(passable, cost, has_cost, sr, sc, gr, gc, diagonal, cut_corners, h_weight, h_scale,
+                diag_cost=SQRT2):
     """A* (``h_weight`` = 1) or Dijkstra (``h_weight`` = 0) on a grid.
+
+    The grid is padded with a blocked border so that moves need no bounds checks; a binary heap
+    with lazy deletion holds ``(f - TIE_BREAK * g, node)``.
 
     Parameters
     ----------
@@ -129,6 +197,8 @@ def grid_search(passable, cost, has_cost, sr, sc, gr, gc, diagonal, cut_corners,
         8-connected moves; allow diagonals past a blocked orthogonal neighbour.
     h_weight, h_scale : float
         Heuristic weight, and the smallest cost (keeps the heuristic admissible).
+    diag_cost : float
+        Length of a diagonal step, in [1, 2] (sqrt(2) for octile distances).
 
     Returns
     -------
@@ -140,59 +210,85 @@ def grid_search(passable, cost, has_cost, sr, sc, gr, gc, diagonal, cut_corners,
         Nodes expanded.
     """
     rows, cols = passable.shape
-    n_cells = rows * cols
+    wp = cols + 2
+    n_cells = (rows + 2) * wp
+    free = np.zeros(n_cells, np.bool_)
+    for i in range(rows):
+        base = (i + 1) * wp + 1
+        for j in range(cols):
+            free[base + j] = passable[i, j]
+    cp = np.empty(1, np.float64)
+    if has_cost:
+        cp = np.zeros(n_cells, np.float64)
+        for i in range(rows):
+            base = (i + 1) * wp + 1
+            for j in range(cols):
+                cp[base + j] = cost[i, j]
     g = np.full(n_cells, np.inf)
-    parent = np.full(n_cells, -1, np.int64)
+    parent = np.empty(n_cells, np.int32)  # read only along the final path, where it is always set
     closed = np.zeros(n_cells, np.bool_)
-    hf = np.empty(_INITIAL_HEAP, np.float64)
-    hg = np.empty(_INITIAL_HEAP, np.float64)
+    hk = np.empty(_INITIAL_HEAP, np.float64)
     hn = np.empty(_INITIAL_HEAP, np.int64)
-    start = sr * cols + sc
-    goal = gr * cols + gc
+    off = np.array([-wp, wp, -1, 1, -wp - 1, -wp + 1, wp - 1, wp + 1], np.int64)
+    # orthogonal neighbours of each diagonal move (k = 4..7): vertical then horizontal offsets
+    ov = np.array([0, 0, 0, 0, -wp, -wp, wp, wp], np.int64)
+    oh = np.array([0, 0, 0, 0, -1, 1, -1, 1], np.int64)
+    start = (sr + 1) * wp + sc + 1
+    goal = (gr + 1) * wp + gc + 1
     g[start] = 0.0
     hw = h_weight * h_scale
-    _push(hf, hg, hn, 0, hw * _h(sr, sc, gr, gc, diagonal, False), 0.0, start)
+    _kpush(hk, hn, 0, hw * _hd(sr, sc, gr, gc, diagonal, diag_cost), start)
     size = 1
     expanded = 0
     n_moves = 8 if diagonal else 4
     while size > 0:
-        u = _pop(hf, hg, hn, size)
+        u = _kpop(hk, hn, size)
         size -= 1
         if closed[u]:
             continue
         closed[u] = True
         expanded += 1
         if u == goal:
-            return _trace(parent, cols, start, goal), g[goal], expanded
-        r = u // cols
-        c = u - r * cols
+            break
+        r = u // wp - 1
+        c = u - (r + 1) * wp - 1
         gu = g[u]
         for k in range(n_moves):
-            nr = r + _DR[k]
-            nc = c + _DC[k]
-            if nr < 0 or nr >= rows or nc < 0 or nc >= cols:
+            v = u + off[k]
+            if not free[v] or closed[v]:
                 continue
-            if not passable[nr, nc]:
-                continue
-            v = nr * cols + nc
-            if closed[v]:
-                continue
-            step = 1.0
             if k >= 4:
-                if not cut_corners and not (passable[nr, c] and passable[r, nc]):
+                if not cut_corners and not (free[u + ov[k]] and free[u + oh[k]]):
                     continue
-                step = SQRT2
+                step = diag_cost
+            else:
+                step = 1.0
             if has_cost:
-                step = step * 0.5 * (cost[r, c] + cost[nr, nc])
+                step = step * 0.5 * (cp[u] + cp[v])
             gv = gu + step
             if gv < g[v]:
                 g[v] = gv
                 parent[v] = u
-                if size >= hf.shape[0]:
-                    hf, hg, hn = _grow(hf, hg, hn)
-                _push(hf, hg, hn, size, gv + hw * _h(nr, nc, gr, gc, diagonal, False), gv, v)
+                if size >= hk.shape[0]:
+                    hk, hn = _kgrow(hk, hn)
+                nr = r + _DR[k]
+                nc = c + _DC[k]
+                _kpush(hk, hn, size, gv + hw * _hd(nr, nc, gr, gc, diagonal, diag_cost) - TIE_BREAK * gv, v)
                 size += 1
-    return np.empty((0, 2), np.int64), np.inf, expanded
+    if not closed[goal]:
+        return np.empty((0, 2), np.int64), np.inf, expanded
+    cnt = 1
+    v = goal
+    while v != start:
+        v = parent[v]
+        cnt += 1
+    out = np.empty((cnt, 2), np.int64)
+    v = goal
+    for k in range(cnt - 1, -1, -1):
+        out[k, 0] = v // wp - 1
+        out[k, 1] = v - (v // wp) * wp - 1
+        v = parent[v]
+    return out, g[goal], expanded
 
 
 @njit(cache=True, nogil=True, inline="always")
