@@ -188,8 +188,8 @@ def _compose(cfg: SceneConfig, grid: GridSpec, rng, ugv: UGVState, goal: Goal, o
     return elev, surface, labels, pit_inside
 
 
-def _paint(cfg: SceneConfig, agrid: GridSpec, rng, ugv: UGVState, goal: Goal, obstacles) -> np.ndarray:
-    """Albedo on the (possibly finer) albedo grid."""
+def _paint(cfg: SceneConfig, agrid: GridSpec, rng, ugv: UGVState, goal: Goal, obstacles) -> tuple[np.ndarray, np.ndarray]:
+    """Albedo on the (possibly finer) albedo grid: (without the UGV, with the UGV's roof)."""
     albedo = tex.ground_texture(agrid.shape, agrid.resolution_m, cfg.texture, cfg.texture_scale_m, rng)
     for i, o in enumerate(obstacles):
         if o.kind not in ("box", "wall"):
@@ -204,10 +204,11 @@ def _paint(cfg: SceneConfig, agrid: GridSpec, rng, ugv: UGVState, goal: Goal, ob
     r = np.hypot(X - goal.x_m, Y - goal.y_m)
     albedo[sl][r <= goal.radius_m] = tex.GOAL_RING_RGB
     albedo[sl][r <= 0.75 * goal.radius_m] = tex.GOAL_FILL_RGB
+    ground = albedo.copy()
     sl, X, Y = _window(agrid, ugv.x_m, ugv.y_m, 0.5 * np.hypot(ugv.spec.length_m, ugv.spec.width_m))
     a, b = _rect_local(X, Y, ugv.x_m, ugv.y_m, ugv.yaw_rad)
     albedo[sl][(np.abs(a) <= ugv.spec.length_m / 2) & (np.abs(b) <= ugv.spec.width_m / 2)] = tex.UGV_ROOF_RGB
-    return albedo
+    return ground, albedo
 
 
 def sample_decal(decal: np.ndarray, params: np.ndarray, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -256,18 +257,19 @@ def generate_scene(config: SceneConfig, texture_supersample: int = 1) -> Scene:
             continue
         ugv, goal, obstacles = placed
         elev, surface, labels, pit_inside = _compose(config, grid, rng, ugv, goal, obstacles)
-        terrain = terrain_map_from_elevation(elev, grid, config.hazard, extra_hazard=pit_inside)
+        solid = (labels == LABELS["box"]) | (labels == LABELS["wall"])
+        terrain = terrain_map_from_elevation(elev, grid, config.hazard, extra_hazard=pit_inside | solid)
         if not _connected(terrain.hazard, grid, ugv, goal):
             continue
         ss = max(int(texture_supersample), 1)
         agrid = GridSpec((grid.rows * ss, grid.cols * ss), grid.resolution_m / ss,
                          (grid.origin_xy[0] - grid.resolution_m / 2 + grid.resolution_m / (2 * ss),
                           grid.origin_xy[1] + grid.resolution_m / 2 - grid.resolution_m / (2 * ss)))
-        albedo = _paint(config, agrid, rng, ugv, goal, obstacles)
+        ground_albedo, albedo = _paint(config, agrid, rng, ugv, goal, obstacles)
         decal = tex.aruco_decal(ugv.spec.marker_id)
         ortho = _orthophoto(albedo, grid, decal, ugv)
         truth = SceneTruth(terrain, labels, ugv, goal, ortho, tuple(obstacles))
-        return Scene(config, grid, surface.astype(np.float32), albedo, agrid, decal, truth)
+        return Scene(config, grid, surface.astype(np.float32), albedo, agrid, decal, truth, ground_albedo)
     raise SceneGenerationError(
         f"config: no valid layout for scene {config.name!r} in {MAX_LAYOUT_TRIES} tries "
         "(too many or too large obstacles for the area, or the goal cannot be reached)")
@@ -295,3 +297,28 @@ def _orthophoto(albedo: np.ndarray, grid: GridSpec, decal: np.ndarray, ugv: UGVS
     sub = ortho[sl]
     sub[inside] = vals[inside][:, None]
     return ortho
+
+
+def flat_scene(config: SceneConfig | None = None, ground_z_m: float = 0.0, albedo: np.ndarray | None = None) -> Scene:
+    """A flat plane at height ``ground_z_m`` with the config's ground texture (or ``albedo``).
+
+    No obstacles, no UGV on the surface and no marker: a reference world for tests and calibration
+    targets. ``albedo`` (H, W, 3) uint8, if given, must match the config's grid shape.
+    """
+    cfg = config or SceneConfig(name="flat", width_m=2.5, height_m=2.5)
+    grid = GridSpec.covering(cfg.width_m, cfg.height_m, cfg.resolution_m)
+    rng = np.random.default_rng(cfg.seed)
+    if albedo is None:
+        albedo = tex.ground_texture(grid.shape, grid.resolution_m, cfg.texture, cfg.texture_scale_m, rng)
+    elif albedo.shape[:2] != grid.shape or albedo.ndim != 3:
+        from heteronav.errors import InputError
+
+        raise InputError(f"albedo: expected shape {grid.shape + (3,)}, got {albedo.shape}")
+    elev = np.full(grid.shape, ground_z_m, np.float32)
+    terrain = terrain_map_from_elevation(elev, grid, cfg.hazard)
+    cx, cy = grid.cell_to_world(np.array([[grid.rows / 2, grid.cols / 2]]))[0]
+    ugv = UGVState(float(cx), float(cy), 0.0, cfg.ugv)
+    goal = Goal(float(cx), float(cy), cfg.goal_radius_m)
+    truth = SceneTruth(terrain, np.zeros(grid.shape, np.uint8), ugv, goal, albedo, ())
+    no_marker = np.zeros((0, 0), np.uint8)
+    return Scene(cfg, grid, elev, albedo, grid, no_marker, truth, albedo)
