@@ -3,7 +3,7 @@
 Writes ``benchmarks/results/planning_scene_<name>.json`` / ``.md`` per scene and
 ``planning_scenes.md``, a summary beside the thesis's MATLAB timings.
 
-Run: ``.venv/bin/python benchmarks/planning_scenes.py [scene ...]``
+Run: ``.venv/bin/python benchmarks/planning_scenes_bench.py [scene ...]``
 """
 
 from __future__ import annotations

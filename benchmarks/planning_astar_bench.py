@@ -6,7 +6,7 @@ on this shared machine hits them alike); the minimum and the median wall time ar
 anchors play by other rules (stated per row); our A* is also run under pyastar2d's rules
 (corner cutting, diagonal cost 1) for a like-for-like time.
 
-Run: ``.venv/bin/python benchmarks/planning_astar_speed.py``
+Run: ``.venv/bin/python benchmarks/planning_astar_bench.py``
 """
 
 from __future__ import annotations

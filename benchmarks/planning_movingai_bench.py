@@ -5,7 +5,7 @@ A* and Dijkstra solve every scenario (they must reproduce every optimal length: 
 map and report their length ratio to the octile optimum. Writes
 ``benchmarks/results/planning_movingai_<planner>.json`` and ``.md``.
 
-Run: ``.venv/bin/python benchmarks/planning_movingai.py [planner ...]``
+Run: ``.venv/bin/python benchmarks/planning_movingai_bench.py [planner ...]``
 """
 
 from __future__ import annotations
