@@ -5,7 +5,8 @@ A* and Dijkstra solve every scenario (they must reproduce every optimal length: 
 map and report their length ratio to the octile optimum. Writes
 ``benchmarks/results/planning_movingai_<planner>.json`` and ``.md``.
 
-Run: ``.venv/bin/python benchmarks/planning_movingai_bench.py [planner ...]``
+Run: ``.venv/bin/python benchmarks/planning_movingai_bench.py [--limit=N] [planner ...]``
+(``--limit=N`` also caps A* and Dijkstra to the N longest scenarios per map).
 """
 
 from __future__ import annotations
@@ -20,13 +21,16 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "movingai"
 ANY_ANGLE_LIMIT = 100
 
 
-def main(planners) -> None:
+def main(planners, exact_limit=None) -> None:
     data = DATA if DATA.is_dir() else Path("/work/shared/data/movingai")
     for planner in planners:
-        limit = None if planner in ("astar", "dijkstra") else ANY_ANGLE_LIMIT
+        limit = exact_limit if planner in ("astar", "dijkstra") else ANY_ANGLE_LIMIT
         run_bench_movingai([data], planner, limit, RESULTS / f"planning_movingai_{planner}.json",
                            RESULTS / f"planning_movingai_{planner}.md")
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or ["astar", "dijkstra", "thetastar", "visibility"])
+    args = sys.argv[1:]
+    lim = [int(a.split("=", 1)[1]) for a in args if a.startswith("--limit=")]
+    names = [a for a in args if not a.startswith("--limit=")]
+    main(names or ["astar", "dijkstra", "thetastar", "visibility"], lim[0] if lim else None)
