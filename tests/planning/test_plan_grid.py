@@ -145,3 +145,13 @@ def test_start_equals_goal():
     for planner in ("astar", "thetastar", "visibility", "dp"):
         p = plan(m, (2, 2), (2, 2), planner=planner)
         assert p and p.length_m == pytest.approx(0.0)
+
+
+def test_diagonal_cost_option_changes_the_rule_not_the_reported_length():
+    m = GridMap.from_blocked(np.zeros((10, 10), bool))
+    p = plan(m, (0, 0), (6, 9), planner="astar", diagonal_cost=1.0, cut_corners=True)
+    assert p.cost == pytest.approx(9.0)  # Chebyshev: 9 moves at cost 1
+    assert p.length_cells >= math.hypot(6, 9)  # the polyline is still measured in the plane
+    assert p.parameters["diagonal_cost"] == 1.0
+    with pytest.raises(ValueError, match="diagonal_cost"):
+        plan(m, (0, 0), (6, 9), diagonal_cost=2.5)

@@ -51,7 +51,7 @@ def draw_path(gmap: GridMap, cells: np.ndarray | None, background: np.ndarray | 
     if cells is not None and len(cells):
         thick = max(1, int(round(min(h, w) / 300)))
         pts = np.round(np.asarray(cells)[:, ::-1]).astype(np.int32).reshape(-1, 1, 2)
-        cv2.polylines(img, [pts], False, PATH_RGB, thick, lineType=cv2.LINE_AA)
+        cv2.polylines(img, [pts], False, PATH_RGB, thick, lineType=cv2.LINE_AA if thick > 1 else cv2.LINE_8)
         rad = max(2, 2 * thick)
         cv2.circle(img, tuple(int(v) for v in pts[0, 0]), rad, START_RGB, -1)
         cv2.circle(img, tuple(int(v) for v in pts[-1, 0]), rad, GOAL_RGB, -1)
