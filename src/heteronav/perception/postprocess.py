@@ -35,6 +35,9 @@ class PostProcess:
         Fill holes along each row with the smaller (background) of the nearest valid neighbours.
     median_size_px : int
         Odd window of the NaN-aware median filter (0 = off; the thesis uses 5).
+    subpixel_window_px : int
+        Odd window of the Lucas-Kanade sub-pixel refinement (0 = off), run last; see
+        :func:`heteronav.perception.subpixel.refine_subpixel`.
     """
 
     lr_max_diff_px: float | None = 1.0
@@ -42,6 +45,7 @@ class PostProcess:
     speckle_max_diff_px: float = 1.0
     fill: bool = True
     median_size_px: int = MEDIAN_SIZE_PX
+    subpixel_window_px: int = 0
 
     def __post_init__(self) -> None:
         if self.lr_max_diff_px is not None:
@@ -51,6 +55,9 @@ class PostProcess:
         positive("speckle_max_diff_px", self.speckle_max_diff_px)
         if self.median_size_px < 0 or (self.median_size_px and self.median_size_px % 2 == 0):
             raise InputError(f"median_size_px: expected 0 or an odd size, got {self.median_size_px}")
+        if self.subpixel_window_px < 0 or (self.subpixel_window_px and (self.subpixel_window_px % 2 == 0
+                                                                       or self.subpixel_window_px < 3)):
+            raise InputError(f"subpixel_window_px: expected 0 or an odd size >= 3, got {self.subpixel_window_px}")
 
 
 #: No post-processing at all: the matcher's raw output.
@@ -290,10 +297,12 @@ def median_filter(disp: np.ndarray, size_px: int = MEDIAN_SIZE_PX) -> np.ndarray
     return _nanmedian(d, int(size_px))
 
 
-def postprocess(left_disp: np.ndarray, right_disp: np.ndarray | None, steps: PostProcess) -> np.ndarray:
-    """Apply the steps of ``steps`` in order: LR check, speckles, fill, median.
+def postprocess(left_disp: np.ndarray, right_disp: np.ndarray | None, steps: PostProcess,
+                left: np.ndarray | None = None, right: np.ndarray | None = None) -> np.ndarray:
+    """Apply the steps of ``steps`` in order: LR check, speckles, fill, median, sub-pixel refinement.
 
-    The LR check is skipped when ``right_disp`` is None.
+    The LR check is skipped when ``right_disp`` is None; the refinement needs the grey images
+    ``left`` and ``right`` (H, W) and is skipped without them.
     """
     d = _as_disp("left_disp", left_disp)
     if steps.lr_max_diff_px is not None and right_disp is not None:
@@ -304,6 +313,10 @@ def postprocess(left_disp: np.ndarray, right_disp: np.ndarray | None, steps: Pos
         d = fill_holes(d)
     if steps.median_size_px:
         d = median_filter(d, steps.median_size_px)
+    if steps.subpixel_window_px and left is not None and right is not None:
+        from heteronav.perception.subpixel import refine_subpixel
+
+        d = refine_subpixel(d, left, right, steps.subpixel_window_px)
     return d
 
 

@@ -40,7 +40,8 @@ METHODS = ("sad", "bm", "sgbm", "sgm", "classifier", "cnn")
 #: The method used when none is named.
 DEFAULT_METHOD = "sgbm"
 #: Named presets: settings that fill in whatever the caller did not pass.
-PRESETS = {"thesis": {"method": "sad", **THESIS_PRESET}}
+PRESETS = {"thesis": {"method": "sad", **THESIS_PRESET},
+           "survey": {"method": "sgbm", "post": PostProcess(subpixel_window_px=7)}}
 
 _OPTIONS = {"sad": SADOptions, "bm": BMOptions, "sgbm": SGBMOptions, "sgm": SGMOptions}
 #: Default post-processing per method (the learned methods use the thesis's median only).
@@ -158,7 +159,8 @@ def disparity(left, right, method: str | None = None, max_disp: int | None = Non
     focal_px, baseline_m : float, optional
         The rig, kept on the result for :meth:`Disparity.depth_m`.
     preset : str, optional
-        A name in :data:`PRESETS` (``"thesis"``); its values fill in what is not passed.
+        A name in :data:`PRESETS`: ``"thesis"`` (SAD, omega = 50, window 10) or ``"survey"`` (SGBM
+        with sub-pixel refinement, for elevation); its values fill in what is not passed.
     **options
         Method options (fields of the method's options dataclass, or of the learned model).
 
@@ -186,8 +188,10 @@ def disparity(left, right, method: str | None = None, max_disp: int | None = Non
         p = dict(PRESETS[preset])
         method = method or p.pop("method")
         p.pop("method", None)
-        max_disp = max_disp if max_disp is not None else p.pop("max_disp")
+        max_disp = max_disp if max_disp is not None else p.pop("max_disp", None)
         p.pop("max_disp", None)
+        post = post if post is not None else p.pop("post", None)
+        p.pop("post", None)
         options = {**p, **options}
     method = DEFAULT_METHOD if method is None else method
     if method not in METHODS:
@@ -235,6 +239,7 @@ def disparity(left, right, method: str | None = None, max_disp: int | None = Non
             dl, dr = match_bm(_as_uint8(lim), _as_uint8(rim), min_disp, max_disp, opts, want_right)
         else:
             dl, dr = match_sgbm(_as_uint8(lim), _as_uint8(rim), min_disp, max_disp, opts, want_right)
-    d = postprocess(dl, dr, steps)
+    grey = (_grey_float(lim), _grey_float(rim)) if steps.subpixel_window_px else (None, None)
+    d = postprocess(dl, dr, steps, *grey)
     return Disparity(d, method, min_disp, max_disp, None if focal_px is None else float(focal_px),
                      None if baseline_m is None else float(baseline_m), time.perf_counter() - t0)
