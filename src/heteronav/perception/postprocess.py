@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numba as nb
 import numpy as np
 
@@ -246,13 +247,13 @@ def fill_holes(disp: np.ndarray) -> np.ndarray:
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, parallel=True)
 def _nanmedian(d, size):
     h, w = d.shape
     k = size // 2
     out = np.empty_like(d)
-    buf = np.empty(size * size, np.float32)
-    for r in range(h):
+    for r in nb.prange(h):
+        buf = np.empty(size * size, np.float32)
         for c in range(w):
             if not np.isfinite(d[r, c]):
                 out[r, c] = np.nan
@@ -262,10 +263,14 @@ def _nanmedian(d, size):
                 for cc in range(max(c - k, 0), min(c + k + 1, w)):
                     v = d[rr, cc]
                     if np.isfinite(v):
-                        buf[n] = v
+                        # insertion into the sorted prefix buf[:n]
+                        j = n
+                        while j > 0 and buf[j - 1] > v:
+                            buf[j] = buf[j - 1]
+                            j -= 1
+                        buf[j] = v
                         n += 1
-            s = np.sort(buf[:n])
-            out[r, c] = s[n // 2] if n % 2 == 1 else 0.5 * (s[n // 2 - 1] + s[n // 2])
+            out[r, c] = buf[n // 2] if n % 2 == 1 else 0.5 * (buf[n // 2 - 1] + buf[n // 2])
     return out
 
 
@@ -294,6 +299,8 @@ def median_filter(disp: np.ndarray, size_px: int = MEDIAN_SIZE_PX) -> np.ndarray
     d = _as_disp("disp", disp)
     if int(size_px) <= 0 or int(size_px) % 2 == 0:
         raise InputError(f"size_px: expected an odd positive size, got {size_px}")
+    if int(size_px) in (3, 5) and np.isfinite(d).all():
+        return cv2.medianBlur(d, int(size_px))  # OpenCV float median (3, 5 only); it replicates the edge, so the outer 2 px may differ
     return _nanmedian(d, int(size_px))
 
 
