@@ -30,10 +30,12 @@ class BMOptions:
 class SGBMOptions:
     """StereoSGBM parameters (OpenCV names); P1 and P2 are per channel and per window pixel.
 
-    ``p1``/``p2`` multiply ``channels * block_size**2`` as in OpenCV's samples.
+    ``p1``/``p2`` multiply ``channels * block_size**2`` as in OpenCV's samples. Defaults from a grid
+    over block size (3, 5, 7), p1 (4, 8), p2 (32, 64, 128) and uniqueness (5, 10) on the 8 shared
+    Middlebury scenes with the default post-processing (mean bad-2 3.07 % at block 3 vs 3.28 % at 5).
     """
 
-    block_size: int = 5
+    block_size: int = 3
     p1: int = 8
     p2: int = 32
     uniqueness_ratio: int = 10
