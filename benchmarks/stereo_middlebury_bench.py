@@ -2,7 +2,8 @@
 
 Anchors: OpenCV StereoBM (block 9) and StereoSGBM (block 5, P1 = 8 n^2, P2 = 32 n^2, grey), called as
 OpenCV's samples call them, with no post-processing (the settings of ../shared/data/README.md).
-Ours: SAD (thesis preset and tuned), BM/SGBM tuned with our post-processing, census-SGM.
+Ours: SAD (thesis preset and tuned), BM/SGBM tuned with our post-processing, census-SGM, the shipped
+logistic-regression patch classifier and the shipped CNN (both trained on 4 of these scenes).
 Target (issue 4): best method's mean bad-2 <= 75 % of the SGBM anchor's; default method <= 0.3 s
 for a 450x375 pair (cones).
 Run: ``.venv/bin/python benchmarks/stereo_middlebury_bench.py`` (writes results/stereo_middlebury.*).
@@ -55,7 +56,13 @@ METHODS = {
     "sgbm": lambda s: disparity(s.left, s.right, "sgbm", s.max_disp_px).disparity_px,
     "sgm_raw": lambda s: disparity(s.left, s.right, "sgm", s.max_disp_px, post=RAW).disparity_px,
     "sgm": lambda s: disparity(s.left, s.right, "sgm", s.max_disp_px).disparity_px,
+    "classifier": lambda s: disparity(s.left, s.right, "classifier", s.max_disp_px).disparity_px,
+    "cnn": lambda s: disparity(s.left, s.right, "cnn", s.max_disp_px).disparity_px,
 }
+#: Scenes the learned methods were trained on (their figures on these are not a test).
+LEARNED_TRAIN = ("barn1", "bull", "poster", "sawtooth")
+CNN_TIME_TARGET_S = 5.0
+THESIS_CNN_BAD2 = (0.22, 0.39)
 
 
 def main() -> None:
@@ -77,6 +84,9 @@ def main() -> None:
                                                                               "density", "mse", "rmse", "time_s")}
         results[name] = {"scenes": rows, "mean": mean}
     anchor_bad2 = results["opencv_sgbm_anchor"]["mean"]["bad2"]
+    for n in ("classifier", "cnn"):
+        unseen = [r for r in results[n]["scenes"] if r["scene"] not in LEARNED_TRAIN]
+        results[n]["mean_unseen"] = {k: round(float(np.mean([r[k] for r in unseen])), 5) for k in ("bad2", "mse", "time_s")}
     ours_names = [n for n in results if not n.endswith("_anchor")]
     best = min(ours_names, key=lambda n: results[n]["mean"]["bad2"])
     ratio = results[best]["mean"]["bad2"] / anchor_bad2
@@ -110,10 +120,16 @@ def main() -> None:
                   f"**{ratio:.2f} x** the OpenCV SGBM anchor's {100 * anchor_bad2:.2f} % (target <= {RATIO_TARGET}); "
                   f"{ratio_tuned:.2f} x our tuned SGBM with post-processing.",
               f"Default method `{DEFAULT_METHOD}`: median {default_s:.3f} s for the 450x375 cones pair "
-              f"(target <= {DEFAULT_TIME_TARGET_S} s), {TIME_REPEATS} runs."]
+              f"(target <= {DEFAULT_TIME_TARGET_S} s), {TIME_REPEATS} runs.",
+              f"Learned methods were trained on {', '.join(LEARNED_TRAIN)}; on the other four scenes the CNN's mean "
+              f"bad-2 is {100 * results['cnn']['mean_unseen']['bad2']:.2f} % (thesis's CNN: "
+              f"{THESIS_CNN_BAD2[0]:.2f}-{THESIS_CNN_BAD2[1]:.2f}), {results['cnn']['mean_unseen']['time_s']:.2f} s per "
+              f"pair (target <= {CNN_TIME_TARGET_S} s); the classifier's {100 * results['classifier']['mean_unseen']['bad2']:.2f} %."]
     write_results("stereo_middlebury", data, "\n".join(lines) + "\n")
     print("\n".join(lines))
     assert ratio <= RATIO_TARGET, f"best/anchor bad-2 ratio {ratio:.3f} > {RATIO_TARGET}"
+    assert results["cnn"]["mean_unseen"]["bad2"] < THESIS_CNN_BAD2[0]
+    assert max(r["time_s"] for r in results["cnn"]["scenes"]) <= CNN_TIME_TARGET_S
     assert default_s <= DEFAULT_TIME_TARGET_S, f"default method took {default_s:.3f} s > {DEFAULT_TIME_TARGET_S} s"
 
 

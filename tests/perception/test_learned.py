@@ -76,8 +76,6 @@ def test_shipped_model_on_tsukuba_crop(tsukuba):
 
 def test_learned_method_errors(planes_pair):
     left, right, _ = planes_pair
-    with pytest.raises(InputError, match="cnn"):
-        disparity(left, right, "cnn", 16)
     with pytest.raises(InputError, match="window"):
         disparity(left, right, "classifier", 16, window=5)
     with pytest.raises(InputError, match="model"):

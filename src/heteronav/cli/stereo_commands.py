@@ -114,3 +114,20 @@ def eval_sim_cmd(
     if json_out is not None:
         write_json(json_out, res.to_dict())
         console.print(f"wrote {json_out}")
+
+
+@stereo_app.command("train-cnn")
+@cli_errors
+def train_cnn_cmd(
+    data_dir: Path = typer.Argument(..., help="Folder holding the Middlebury 2001 scenes (../shared/data/stereo)."),
+    out: Path = typer.Option(..., "--out", help="Output network (.onnx); the training log goes beside it (.json)."),
+    seed: int = typer.Option(0, help="Seed of the sampling and the weights."),
+) -> None:
+    """Train the FC-DCNN-like stereo network (needs the extra `train`) and export it to ONNX."""
+    from heteronav.perception.stage import train_cnn_files
+
+    if out.suffix.lower() != ".onnx":
+        raise InputError(f"--out: expected an .onnx file name, got {out.name!r}")
+    with progress_bar() as hook:
+        net, log = train_cnn_files(data_dir, out, seed, hook)
+    console.print(f"wrote {net} and its training log {log}")

@@ -321,10 +321,16 @@ def match_learned(method: str, left: np.ndarray, right: np.ndarray, min_disp: in
     Raises
     ------
     InputError
-        For the ``cnn`` method (not built yet), unknown options or a model of the wrong type.
+        For unknown options or a model of the wrong type. ``method="cnn"`` is passed on to
+        :func:`heteronav.perception.cnn.match_cnn` (option ``network``: an ONNX path).
     """
     if method == "cnn":
-        raise InputError("method: 'cnn' is not available yet in this build (see docs/stereo.md)")
+        from heteronav.perception.cnn import match_cnn
+
+        network = options.pop("network", None)
+        if options:
+            raise InputError(f"{sorted(options)[0]}: not an option of method 'cnn' (options: network)")
+        return match_cnn(left, right, min_disp, max_disp, want_right, network)
     if options:
         raise InputError(f"{sorted(options)[0]}: not an option of method 'classifier' (options: model)")
     if model is None:

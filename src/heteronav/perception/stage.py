@@ -75,3 +75,29 @@ def run_eval(data_dir, method: str | None = None, json_out=None, progress: Progr
     if json_out is not None:
         write_json(json_out, {"data_dir": str(data_dir), "method": name, "scenes": rows, "mean": mean})
     return rows, mean
+
+
+def train_cnn_files(data_dir, out, rng=0, progress: ProgressHook | None = None) -> tuple[Path, Path]:
+    """Train the stereo CNN on the training scenes under ``data_dir``; write ``out`` (.onnx) and its log (.json).
+
+    Raises
+    ------
+    InputError
+        If ``out`` is not an .onnx name or a training scene is missing.
+    MissingExtraError
+        Without PyTorch and onnx (extra ``train``).
+    """
+    from dataclasses import asdict
+
+    from heteronav.perception.cnn_train import CNN_TRAIN_SCENES, export_onnx, train_cnn
+    from heteronav.perception.evaluate import load_scene_dir
+
+    out = Path(out)
+    if out.suffix.lower() != ".onnx":
+        raise InputError(f"--out: expected an .onnx file name, got {out.name!r}")
+    scenes = [load_scene_dir(Path(data_dir) / name) for name in CNN_TRAIN_SCENES]
+    net, log = train_cnn(scenes, rng=rng, progress=progress)
+    export_onnx(net, out)
+    log_path = out.with_suffix(".json")
+    write_json(log_path, {"trained_on": list(CNN_TRAIN_SCENES), "seed": rng, **asdict(log)})
+    return out, log_path

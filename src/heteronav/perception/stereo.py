@@ -51,7 +51,7 @@ DEFAULT_POST = {
     "sgbm": PostProcess(lr_max_diff_px=1.0, speckle_size_px=100, fill=True, median_size_px=5),
     "sgm": PostProcess(lr_max_diff_px=1.0, speckle_size_px=100, fill=True, median_size_px=5),
     "classifier": PostProcess(lr_max_diff_px=None, speckle_size_px=0, fill=False, median_size_px=5),
-    "cnn": PostProcess(lr_max_diff_px=1.0, speckle_size_px=100, fill=True, median_size_px=5),
+    "cnn": PostProcess(lr_max_diff_px=1.0, speckle_size_px=100, fill=True, median_size_px=5),  # FC-DCNN: LR + fill + median
 }
 
 
