@@ -102,3 +102,18 @@ def test_stereo_eval_table_and_json(small_scene, tmp_path):
 def test_stereo_eval_missing_folder(tmp_path):
     res = run("stereo", "eval", str(tmp_path / "none"), ok=False)
     assert res.returncode != 0 and "data_dir" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_stereo_eval_sim_one_pair(tmp_path):
+    out = tmp_path / "sim.json"
+    res = run("stereo", "eval-sim", "lab", "--pairs", "1", "--json", str(out))
+    assert "flat" in res.stdout and "elevation RMSE" in res.stdout
+    data = json.loads(out.read_text())
+    assert data["n_pairs"] == 1 and data["flat"]["elev_rmse_cm"] <= 1.0
+
+
+def test_stereo_eval_sim_bad_input():
+    res = run("stereo", "eval-sim", "lab", "--pairs", "0", ok=False)
+    assert res.returncode != 0 and "--pairs" in res.stderr and "Traceback" not in res.stderr
+    res = run("stereo", "eval-sim", "lab", "--method", "nope", ok=False)
+    assert res.returncode != 0 and "--method" in res.stderr

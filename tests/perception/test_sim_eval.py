@@ -28,6 +28,7 @@ def test_relief_checks_are_for_hills_and_pits_only(lab_eval, lab_scene):
     assert {c.kind for c in lab_eval.reliefs} <= kinds
     assert len(lab_eval.reliefs) == sum(o.kind in ("hill", "pit") and abs(o.height_m) >= 0.05
                                         for o in lab_scene.truth.obstacles)
+    assert any(np.isfinite(c.true_relief_m) for c in lab_eval.reliefs)  # the first pair sees a pit
     for c in lab_eval.reliefs:
         if np.isfinite(c.true_relief_m):  # seen in this pair
             assert c.detected, c
