@@ -75,3 +75,16 @@ def test_postprocess_steps_and_validation():
         PostProcess(subpixel_window_px=2)
     with pytest.raises(InputError, match="lr_max_diff_px"):
         PostProcess(lr_max_diff_px=-1)
+
+
+def test_shape_errors_name_the_argument():
+    from heteronav.perception.subpixel import refine_subpixel
+
+    with pytest.raises(InputError, match="disp"):
+        fill_holes(np.zeros(3))
+    with pytest.raises(InputError, match="disp"):
+        median_filter(np.zeros((2, 2, 2)))
+    with pytest.raises(InputError, match="left"):
+        refine_subpixel(np.zeros((4, 4)), np.zeros((4, 5)), np.zeros((4, 4)))
+    with pytest.raises(InputError, match="window_px"):
+        refine_subpixel(np.zeros((4, 4)), np.zeros((4, 4)), np.zeros((4, 4)), 4)

@@ -164,7 +164,7 @@ def disparity_metrics(estimate: np.ndarray, truth: np.ndarray) -> dict:
     --------
     >>> gt = np.array([[1.0, 2.0, np.nan, 4.0]])
     >>> m = disparity_metrics(np.array([[1.0, 5.0, 3.0, np.nan]]), gt)
-    >>> round(m["bad2"], 3), m["density"], round(m["bad2_est"], 2), m["mse"]
+    >>> round(m["bad2"], 3), round(m["density"], 3), round(m["bad2_est"], 2), m["mse"]
     (0.667, 0.667, 0.5, 4.5)
     """
     est = np.asarray(estimate, np.float64)

@@ -179,7 +179,7 @@ def disparity(left, right, method: str | None = None, max_disp: int | None = Non
     >>> right = rng.integers(0, 255, (40, 60)).astype(np.uint8)
     >>> left = np.roll(right, 4, axis=1)
     >>> d = disparity(left, right, "sad", max_disp=8)
-    >>> float(np.nanmedian(d.disparity_px[:, 10:]))
+    >>> round(float(np.nanmedian(d.disparity_px[:, 10:])), 2)
     4.0
     """
     if preset is not None:
