@@ -57,3 +57,14 @@ def test_training_a_tiny_network_lowers_the_loss(planes_pair, tmp_path):
     export_onnx(net, tmp_path / "n.onnx")
     d = disparity(left, right, "cnn", 16, network=tmp_path / "n.onnx").disparity_px
     assert d.shape == left.shape and np.isfinite(d).all()
+
+
+def test_missing_torch_names_the_extra(monkeypatch):
+    import sys
+
+    from heteronav.errors import MissingExtraError
+    from heteronav.perception.cnn_train import build_network
+
+    monkeypatch.setitem(sys.modules, "torch", None)  # makes `import torch` fail
+    with pytest.raises(MissingExtraError, match=r"heteronav\[train\]"):
+        build_network(2, 4)

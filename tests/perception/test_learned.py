@@ -80,3 +80,15 @@ def test_learned_method_errors(planes_pair):
         disparity(left, right, "classifier", 16, window=5)
     with pytest.raises(InputError, match="model"):
         disparity(left, right, "classifier", 16, model="gnb")
+
+
+def test_missing_sklearn_names_the_extra(monkeypatch):
+    import sys
+
+    from heteronav.errors import MissingExtraError
+    from heteronav.perception.learned import make_classifier
+
+    monkeypatch.setitem(sys.modules, "sklearn", None)
+    monkeypatch.setitem(sys.modules, "sklearn.ensemble", None)
+    with pytest.raises(MissingExtraError, match=r"heteronav\[learn\]"):
+        make_classifier("gnb")
