@@ -21,6 +21,7 @@ from heteronav.cli import sim_commands  # noqa: E402,F401
 from heteronav.cli import vehicle_commands  # noqa: E402,F401
 from heteronav.cli import plan_commands  # noqa: E402,F401
 from heteronav.cli import mission_commands  # noqa: E402,F401
+from heteronav.cli import stereo_commands  # noqa: E402,F401
 
 
 def main() -> None:
