@@ -1,0 +1,115 @@
+"""Warping placed frames onto a ground grid and blending them (OpenCV ``cv2.detail`` blenders)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from heteronav.errors import InputError
+from heteronav.geometry.grid import GridSpec
+
+BLENDERS = ("feather", "multiband", "none")
+
+#: Feather blender sharpness (OpenCV's default is 0.02; larger = narrower seams).
+FEATHER_SHARPNESS = 0.02
+#: Bands of the multi-band blender.
+MULTIBAND_BANDS = 5
+
+
+def pixel_from_world(grid: GridSpec) -> np.ndarray:
+    """(3, 3) affine: world (x, y, 1) [m] -> raster pixel (col, row, 1) of ``grid``."""
+    return np.linalg.inv(grid.world_from_pixel_matrix())
+
+
+def _roi(H: np.ndarray, size_wh: tuple[int, int], grid: GridSpec) -> tuple[int, int, int, int] | None:
+    w, h = size_wh
+    c = np.array([[0, 0, 1], [w - 1, 0, 1], [w - 1, h - 1, 1], [0, h - 1, 1]], float) @ H.T
+    if np.any(c[:, 2] <= 0):
+        return None
+    c = c[:, :2] / c[:, 2:3]
+    x0, y0 = np.floor(c.min(0)).astype(int)
+    x1, y1 = np.ceil(c.max(0)).astype(int) + 1
+    x0, y0 = max(x0, 0), max(y0, 0)
+    x1, y1 = min(x1, grid.cols), min(y1, grid.rows)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return int(x0), int(y0), int(x1 - x0), int(y1 - y0)
+
+
+def warp_to_grid(image: np.ndarray, ground_from_image: np.ndarray, grid: GridSpec):
+    """Warp one (H, W, 3) uint8 RGB image onto ``grid``, cropped to its footprint.
+
+    Returns
+    -------
+    (tile, mask, (x0, y0)) or None
+        ``tile`` (h, w, 3) uint8, ``mask`` (h, w) uint8 (255 inside the image) and the tile's top-left
+        raster pixel; None if the image does not reach the grid.
+    """
+    H = pixel_from_world(grid) @ ground_from_image
+    roi = _roi(H, (image.shape[1], image.shape[0]), grid)
+    if roi is None:
+        return None
+    x0, y0, w, h = roi
+    Ht = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1.0]]) @ H
+    tile = cv2.warpPerspective(image, Ht, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    ones = np.full(image.shape[:2], 255, np.uint8)
+    mask = cv2.warpPerspective(ones, Ht, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
+    mask = cv2.erode(mask, np.ones((3, 3), np.uint8))  # drop the interpolated rim
+    return tile, mask, (x0, y0)
+
+
+def blend_tiles(tiles, grid: GridSpec, blender: str = "feather", exposure: bool = False):
+    """Blend warped tiles into one (rows, cols, 3) uint8 RGB mosaic and its (rows, cols) bool coverage.
+
+    Parameters
+    ----------
+    tiles : list of (tile, mask, (x0, y0))
+        From :func:`warp_to_grid`.
+    grid : GridSpec
+    blender : {"feather", "multiband", "none"}
+        ``none`` lets later tiles overwrite earlier ones.
+    exposure : bool
+        Gain compensation (``cv2.detail.GainCompensator`` in blocks) before blending.
+
+    Raises
+    ------
+    InputError
+        For an unknown blender.
+    """
+    if blender not in BLENDERS:
+        raise InputError(f"blend: expected one of {', '.join(BLENDERS)}, got {blender!r}")
+    rows, cols = grid.shape
+    coverage = np.zeros((rows, cols), bool)
+    if not tiles:
+        return np.zeros((rows, cols, 3), np.uint8), coverage
+    imgs = [cv2.cvtColor(t[0], cv2.COLOR_RGB2BGR) for t in tiles]
+    masks = [t[1] for t in tiles]
+    corners = [tuple(int(v) for v in t[2]) for t in tiles]
+    if exposure and len(tiles) > 1:
+        comp = cv2.detail.ExposureCompensator_createDefault(cv2.detail.ExposureCompensator_GAIN_BLOCKS)
+        comp.feed(corners=corners, images=[cv2.UMat(i) for i in imgs], masks=[cv2.UMat(m) for m in masks])
+        for k in range(len(imgs)):
+            imgs[k] = comp.apply(k, corners[k], imgs[k], masks[k])
+            imgs[k] = imgs[k].get() if isinstance(imgs[k], cv2.UMat) else imgs[k]
+    for (x0, y0), m in zip(corners, masks):
+        coverage[y0:y0 + m.shape[0], x0:x0 + m.shape[1]] |= m > 0
+    if blender == "none":
+        out = np.zeros((rows, cols, 3), np.uint8)
+        for img, m, (x0, y0) in zip(imgs, masks, corners):
+            region = out[y0:y0 + m.shape[0], x0:x0 + m.shape[1]]
+            region[m > 0] = img[m > 0]
+        return cv2.cvtColor(out, cv2.COLOR_BGR2RGB), coverage
+    if blender == "feather":
+        b = cv2.detail.FeatherBlender(FEATHER_SHARPNESS)
+    else:
+        b = cv2.detail.MultiBandBlender(0, MULTIBAND_BANDS)
+    b.prepare((0, 0, cols, rows))
+    for img, m, c in zip(imgs, masks, corners):
+        b.feed(img.astype(np.int16), m, c)
+    res, res_mask = b.blend(None, None)
+    res = np.clip(res, 0, 255).astype(np.uint8)
+    res[res_mask == 0] = 0
+    return cv2.cvtColor(res, cv2.COLOR_BGR2RGB), coverage
+
+
+__all__ = ["BLENDERS", "blend_tiles", "pixel_from_world", "warp_to_grid"]

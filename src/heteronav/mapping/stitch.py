@@ -1,0 +1,151 @@
+"""Stitching: one call from frames to a ground-referenced mosaic.
+
+>>> # mosaic = stitch(frames, method="hybrid")     # doctest: +SKIP
+>>> # mosaic.image, mosaic.grid.resolution_m, [p.reason for p in mosaic.frames if not p.placed]
+
+A :class:`Mosaic` is an RGB image on a north-up :class:`~heteronav.geometry.grid.GridSpec` (metres
+per pixel and origin, world ENU) with a :class:`~heteronav.mapping.register.Placement` per frame:
+placed or not, and why. See :mod:`heteronav.mapping.register` for the three methods.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from heteronav.errors import InputError
+from heteronav.geometry.grid import GridSpec
+from heteronav.geometry.homography import apply_homography
+from heteronav.mapping.blend import blend_tiles, pixel_from_world, warp_to_grid
+from heteronav.mapping.frames import Frame, TelemetrySigma
+from heteronav.mapping.register import Placement, Registration, RegistrationConfig, register_frames
+from heteronav.progress import ProgressHook
+
+#: Largest mosaic side [px]; a finer requested resolution is coarsened to fit.
+MAX_MOSAIC_SIDE_PX = 6000
+
+
+@dataclass(frozen=True)
+class Mosaic:
+    """A stitched ground image.
+
+    Attributes
+    ----------
+    image : (rows, cols, 3) uint8 ndarray
+        RGB, north-up; black outside ``coverage``.
+    coverage : (rows, cols) bool ndarray
+    grid : GridSpec
+        Resolution [m/px] and origin (world x, y of pixel (0, 0)'s centre). When ``georeferenced``
+        is False (feature-only, no telemetry) the "world" is the anchor image's pixel frame.
+    frames : tuple of Placement
+    method : str
+    georeferenced : bool
+    seconds : float
+        Registration plus compositing time [s].
+    registration : Registration
+    """
+
+    image: np.ndarray
+    coverage: np.ndarray
+    grid: GridSpec
+    frames: tuple[Placement, ...]
+    method: str
+    georeferenced: bool
+    seconds: float
+    registration: Registration
+
+    @property
+    def n_placed(self) -> int:
+        return sum(p.placed for p in self.frames)
+
+    def mosaic_from_image(self, index: int) -> np.ndarray | None:
+        """(3, 3) homography from frame ``index``'s pixels to mosaic pixels (col, row); None if not placed."""
+        p = self.frames[index]
+        return None if p.ground_from_image is None else pixel_from_world(self.grid) @ p.ground_from_image
+
+    def to_json(self) -> dict:
+        return {"method": self.method, "georeferenced": self.georeferenced, "grid": self.grid.to_dict(),
+                "frames_total": len(self.frames), "frames_placed": self.n_placed, "seconds": self.seconds,
+                "convention": "ground_from_image maps image pixel (u, v, 1) to world ground (x, y, 1) [m, ENU]; "
+                              "mosaic pixel (col, row) = grid affine^-1 (x, y)",
+                "frames": [dict(p.to_dict(), mosaic_from_image=None if (m := self.mosaic_from_image(k)) is None
+                                else m.tolist()) for k, p in enumerate(self.frames)]}
+
+
+def mosaic_grid(frames: list[Frame], placements, resolution_m: float | None = None) -> GridSpec:
+    """North-up grid covering every placed frame; resolution = the finest frame's ground sampling by default."""
+    pts, gsds = [], []
+    for f, p in zip(frames, placements):
+        if not p.placed:
+            continue
+        w, h = f.camera.width - 1, f.camera.height - 1
+        c = apply_homography(p.ground_from_image, np.array([[0, 0], [w, 0], [w, h], [0, h], [w / 2, h / 2],
+                                                           [w / 2 + 1, h / 2], [w / 2, h / 2 + 1]], float))
+        pts.append(c[:4])
+        gsds.append(np.sqrt(abs(np.cross(c[5] - c[4], c[6] - c[4]))))
+    if not pts:
+        return GridSpec((1, 1), resolution_m or 1.0, (0.0, 0.0))
+    pts = np.concatenate(pts)
+    res = float(resolution_m) if resolution_m else float(np.median(gsds))
+    x0, y0 = pts.min(0)
+    x1, y1 = pts.max(0)
+    side = max(x1 - x0, y1 - y0)
+    res = max(res, side / MAX_MOSAIC_SIDE_PX)
+    cols, rows = int(np.ceil((x1 - x0) / res)) + 1, int(np.ceil((y1 - y0) / res)) + 1
+    return GridSpec((rows, cols), res, (x0 + res / 2, y1 - res / 2))
+
+
+def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationConfig | None = None,
+           sigma: TelemetrySigma | None = None, grid: GridSpec | None = None, resolution_m: float | None = None,
+           blend: str = "feather", exposure: bool = False, rng=None,
+           progress: ProgressHook | None = None) -> Mosaic:
+    """Stitch frames into a ground mosaic.
+
+    Parameters
+    ----------
+    frames : list of Frame
+    method : {"pose", "features", "hybrid"}
+        ``pose``: telemetry only (thesis 3.2.1); ``features``: image matching only, tied to the ground by
+        one similarity to the telemetry; ``hybrid``: telemetry prior refined by features.
+    config : RegistrationConfig, optional
+    sigma : TelemetrySigma, optional
+        The telemetry's stated error (hybrid).
+    grid : GridSpec, optional
+        Output grid; default: covering the placed frames (see :func:`mosaic_grid`).
+    resolution_m : float, optional
+        Output resolution [m/px] when ``grid`` is not given.
+    blend : {"feather", "multiband", "none"}
+    exposure : bool
+        Gain compensation before blending.
+    rng : Generator or int, optional
+    progress : ProgressHook, optional
+
+    Returns
+    -------
+    Mosaic
+
+    Raises
+    ------
+    InputError
+        For an unknown method or blender, or no frames.
+    """
+    t0 = time.perf_counter()
+    if blend not in ("feather", "multiband", "none"):
+        raise InputError(f"blend: expected feather, multiband or none, got {blend!r}")
+    reg = register_frames(frames, method, config=config, sigma=sigma, rng=rng, progress=progress)
+    g = grid or mosaic_grid(frames, reg.placements, resolution_m)
+    tiles = []
+    for k, (f, p) in enumerate(zip(frames, reg.placements)):
+        if p.placed:
+            t = warp_to_grid(f.image, p.ground_from_image, g)
+            if t is not None:
+                tiles.append(t)
+        if progress:
+            progress(k + 1, len(frames), "warping")
+    img, cov = blend_tiles(tiles, g, blend, exposure)
+    return Mosaic(img, cov, g, reg.placements, method, reg.georeferenced, time.perf_counter() - t0, reg)
+
+
+__all__ = ["MAX_MOSAIC_SIDE_PX", "Mosaic", "mosaic_grid", "stitch"]
