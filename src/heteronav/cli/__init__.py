@@ -18,6 +18,7 @@ app = typer.Typer(
 
 # Subcommand modules register themselves on `app` when imported. One line per module.
 from heteronav.cli import sim_commands  # noqa: E402,F401
+from heteronav.cli import mapping_commands  # noqa: E402,F401
 
 
 def main() -> None:

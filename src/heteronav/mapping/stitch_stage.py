@@ -1,0 +1,156 @@
+"""The stitching stage: load a survey folder, stitch, evaluate against the truth, write outputs.
+
+A survey folder is either the simulator's (``images/``, ``telemetry.csv``, ``camera.json``, and
+``truth/`` for evaluation) or a folder of real JPEGs whose EXIF/XMP tags give the telemetry (see
+:mod:`heteronav.io.exif`).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from heteronav.errors import InputError
+from heteronav.geometry.camera import Camera
+from heteronav.geometry.grid import GridSpec
+from heteronav.io.atomic import atomic_dir, read_image, write_image, write_json
+from heteronav.mapping.evaluate import FIELD_TOLERANCE_M, LAB_TOLERANCE_M, flat_ground_points, registration_errors
+from heteronav.mapping.frames import Frame, TelemetrySigma
+from heteronav.mapping.stitch import Mosaic, stitch
+from heteronav.progress import ProgressHook
+
+JPEG_SUFFIXES = (".jpg", ".jpeg")
+#: Real images are downscaled to at most this width before stitching [px].
+MAX_REAL_WIDTH_PX = 1200
+#: Scenes at least this wide use the field success tolerance [m].
+FIELD_SCALE_WIDTH_M = 10.0
+#: Default stated error of real (consumer GNSS + IMU) telemetry.
+REAL_TELEMETRY_SIGMA = TelemetrySigma(gps_sigma_m=3.0, altitude_sigma_m=2.0, attitude_sigma_deg=3.0)
+
+
+@dataclass(frozen=True)
+class Survey:
+    """Frames of a survey folder, with the truth when it is a simulated one."""
+
+    frames: list[Frame]
+    sigma: TelemetrySigma
+    kind: str  # "sim" or "jpeg"
+    truth_poses: list | None = None
+    truth_dir: Path | None = None
+
+
+def load_sim_survey(path: Path) -> Survey:
+    """Frames of a simulator survey folder (undistorting the images if the camera has distortion)."""
+    from heteronav.io.telemetry import read_telemetry_csv
+
+    try:
+        camera = Camera.from_dict(json.loads((path / "camera.json").read_text()))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"survey_dir: cannot read camera.json ({exc})") from None
+    records = read_telemetry_csv(path / "telemetry.csv")
+    ideal = Camera(camera.width, camera.height, camera.K, np.zeros(5))
+    frames = []
+    for r in records:
+        img = read_image(path / "images" / r.image, "image")
+        if np.any(camera.dist):
+            img = cv2.undistort(img, camera.K, camera.dist)
+        frames.append(Frame(img, ideal, r.world_from_camera(), r.image))
+    sigma = TelemetrySigma()
+    truth_poses = None
+    scene_json = path / "truth" / "scene.json"
+    if scene_json.is_file():
+        noise = json.loads(scene_json.read_text()).get("config", {}).get("noise", {})
+        if noise:
+            sigma = TelemetrySigma(noise["gps_sigma_m"], noise["altitude_sigma_m"], noise["attitude_sigma_deg"])
+        poses = path / "truth" / "poses.csv"
+        if poses.is_file():
+            by_name = {t.image: t.world_from_camera() for t in read_telemetry_csv(poses)}
+            truth_poses = [by_name.get(r.image) for r in records]
+    return Survey(frames, sigma, "sim", truth_poses, path / "truth" if scene_json.is_file() else None)
+
+
+def load_jpeg_survey(path: Path, max_width_px: int = MAX_REAL_WIDTH_PX) -> Survey:
+    """Frames of a folder of JPEGs with EXIF GPS and senseFly/DJI XMP attitude (downscaled)."""
+    from heteronav.io.exif import read_image_tags, telemetry_from_tags
+
+    files = sorted(p for p in path.iterdir() if p.suffix.lower() in JPEG_SUFFIXES)
+    if not files:
+        raise InputError(f"survey_dir: {str(path)!r} has neither telemetry.csv nor JPEG images")
+    tags = [read_image_tags(f) for f in files]
+    records = telemetry_from_tags(tags, [f.name for f in files])
+    frames = []
+    for f, t, r in zip(files, tags, records):
+        img = read_image(f, "image")
+        h, w = img.shape[:2]
+        fpx = t.focal_px(w)
+        if not np.isfinite(fpx):
+            raise InputError(f"image: {f.name} has no focal length / focal-plane resolution in EXIF")
+        cam = Camera(w, h, np.array([[fpx, 0, (w - 1) / 2], [0, fpx, (h - 1) / 2], [0, 0, 1.0]]), np.zeros(5))
+        if w > max_width_px:
+            s = max_width_px / w
+            nw, nh = int(round(w * s)), int(round(h * s))
+            img = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA)
+            cam = cam.with_size(nw, nh)
+        frames.append(Frame(img, cam, r.world_from_camera(), f.name))
+    return Survey(frames, REAL_TELEMETRY_SIGMA, "jpeg")
+
+
+def load_survey(survey_dir) -> Survey:
+    """A simulator survey folder or a folder of JPEGs (see the module docstring)."""
+    path = Path(survey_dir)
+    if not path.is_dir():
+        raise InputError(f"survey_dir: no such directory {str(path)!r}")
+    if (path / "telemetry.csv").is_file():
+        return load_sim_survey(path)
+    return load_jpeg_survey(path)
+
+
+def evaluate_mosaic(mosaic: Mosaic, survey: Survey, step_m: float | None = None):
+    """Registration errors of a mosaic of a simulated survey against its truth folder."""
+    if survey.truth_dir is None or survey.truth_poses is None or any(p is None for p in survey.truth_poses):
+        raise InputError("eval: the survey has no truth/ folder (only simulated surveys can be evaluated)")
+    t = survey.truth_dir
+    info = json.loads((t / "scene.json").read_text())
+    grid = GridSpec.from_dict(info["grid"])
+    surface = np.load(t / "surface.npy")
+    elevation = np.load(t / "elevation.npy")
+    hazard = read_image(t / "hazard.png", "hazard", grey=True) > 127
+    width_m = grid.cols * grid.resolution_m
+    tol = FIELD_TOLERANCE_M if width_m >= FIELD_SCALE_WIDTH_M else LAB_TOLERANCE_M
+    pts = flat_ground_points(surface, elevation, hazard, grid, step_m or width_m / 50)
+    return registration_errors(mosaic.frames, survey.truth_poses, [f.camera for f in survey.frames], pts,
+                               mosaic.grid.resolution_m, tol, mosaic.registration.seconds)
+
+
+@dataclass(frozen=True)
+class StitchResult:
+    out_dir: Path
+    placed: int
+    frames: int
+    seconds: float
+    evaluation: dict | None
+
+
+def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = False, blend: str = "feather",
+               exposure: bool = False, resolution_m: float | None = None, rng=0,
+               progress: ProgressHook | None = None) -> StitchResult:
+    """Stitch a survey folder and write ``mosaic.png``, ``mosaic.json`` and (``evaluate``) ``eval.json``."""
+    survey = load_survey(survey_dir)
+    if evaluate and survey.kind != "sim":
+        raise InputError("--eval: only a simulated survey folder (with truth/) can be evaluated")
+    mosaic = stitch(survey.frames, method, sigma=survey.sigma, resolution_m=resolution_m, blend=blend,
+                    exposure=exposure, rng=rng, progress=progress)
+    ev = evaluate_mosaic(mosaic, survey).to_dict() if evaluate else None
+    with atomic_dir(out_dir) as stage:
+        write_image(stage / "mosaic.png", mosaic.image)
+        write_json(stage / "mosaic.json", dict(mosaic.to_json(), sigma=survey.sigma.__dict__, source=survey.kind))
+        if ev is not None:
+            write_json(stage / "eval.json", dict(ev, method=method))
+    return StitchResult(Path(out_dir), mosaic.n_placed, len(mosaic.frames), mosaic.seconds, ev)
+
+
+__all__ = ["Survey", "StitchResult", "evaluate_mosaic", "load_jpeg_survey", "load_sim_survey", "load_survey", "run_stitch"]

@@ -1,0 +1,174 @@
+"""The terrain stage: stereo pairs of a survey folder -> TerrainMap (+ evaluation against truth/)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from heteronav.errors import InputError
+from heteronav.geometry.camera import Camera
+from heteronav.geometry.grid import GridSpec
+from heteronav.io.atomic import atomic_dir, read_image, write_image, write_json
+from heteronav.mapping._sgbm import sgbm_disparity
+from heteronav.mapping.terrain import HazardRules, TerrainMap
+from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_map
+
+#: Default map resolution as a multiple of the survey's ground sampling distance.
+CELLS_PER_GSD = 4.0
+#: A pit or hill counts as detected when the map flags this share of its central disc.
+DETECTED_SHARE = 0.25
+DISPARITY_SOURCES = ("sgbm", "truth")
+
+
+def evaluate_terrain(tm: TerrainMap, truth_dir: Path) -> dict:
+    """Elevation RMSE on flat ground and over hazards, hazard recall/precision, smallest pit/hill found.
+
+    The truth (fine grid) is block-averaged onto the map's grid; a map cell is a true hazard when
+    at least half its truth cells are. Errors use cells the map knows; recall counts unknown map
+    cells as missed, ``recall_blocked`` counts them as caught (planners avoid unknown cells).
+    """
+    import cv2
+
+    info = json.loads((truth_dir / "scene.json").read_text())
+    tgrid = GridSpec.from_dict(info["grid"])
+    elev_t = np.load(truth_dir / "surface.npy").astype(np.float32)
+    haz_t = (read_image(truth_dir / "hazard.png", "hazard", grey=True) > 127).astype(np.float32)
+    xy = tm.grid.xy_mesh()
+    rc = tgrid.world_to_cell(np.stack([xy[0].ravel(), xy[1].ravel()], 1))
+    f = tm.grid.resolution_m / tgrid.resolution_m
+    k = max(int(round(f)), 1)
+    smooth_e = cv2.blur(elev_t, (k, k)) if k > 1 else elev_t
+    smooth_h = cv2.blur(haz_t, (k, k)) if k > 1 else haz_t
+    r = np.clip(np.round(rc[:, 0]).astype(int), 0, tgrid.rows - 1)
+    c = np.clip(np.round(rc[:, 1]).astype(int), 0, tgrid.cols - 1)
+    et = smooth_e[r, c].reshape(tm.grid.shape)
+    ht = (smooth_h[r, c] >= 0.5).reshape(tm.grid.shape)
+    known = ~tm.unknown
+    err = tm.elevation - et
+    flat, haz = known & ~ht, known & ht
+    rmse = lambda m: float(np.sqrt(np.nanmean(err[m] ** 2))) if m.any() else None  # noqa: E731
+    tp = int((tm.hazard & ht).sum())
+    recall = tp / max(int(ht.sum()), 1)
+    precision = tp / max(int(tm.hazard.sum()), 1)
+    recall_blocked = int((tm.blocked & ht).sum()) / max(int(ht.sum()), 1)
+    found = {"pit": [], "hill": []}
+    missed = {"pit": [], "hill": []}
+    for o in info.get("obstacles", []):
+        if o["kind"] not in found:
+            continue
+        X, Y = xy
+        disc = np.hypot(X - o["x_m"], Y - o["y_m"]) <= 0.35 * o["size_m"][0]
+        if not disc.any():
+            continue
+        share = float(tm.hazard[disc].mean())
+        (found if share >= DETECTED_SHARE else missed)[o["kind"]].append(abs(o["height_m"]))
+    return {"rmse_flat_m": rmse(flat), "rmse_hazard_m": rmse(haz), "hazard_recall": recall,
+            "hazard_precision": precision, "hazard_recall_blocked": recall_blocked,
+            "known_share": float(known.mean()),
+            "shallowest_pit_detected_m": min(found["pit"]) if found["pit"] else None,
+            "lowest_hill_detected_m": min(found["hill"]) if found["hill"] else None,
+            "pits_detected": len(found["pit"]), "pits_missed": len(missed["pit"]),
+            "hills_detected": len(found["hill"]), "hills_missed": len(missed["hill"]),
+            "missed_pit_depths_m": missed["pit"], "missed_hill_heights_m": missed["hill"]}
+
+
+@dataclass(frozen=True)
+class TerrainResult:
+    out_dir: Path
+    pairs: int
+    terrain: TerrainMap
+    evaluation: dict | None
+
+
+def hazard_picture(tm: TerrainMap) -> np.ndarray:
+    """(rows, cols, 3) uint8 RGB: grey shaded elevation, red hazards, blue unknown."""
+    z = np.nan_to_num(tm.elevation, nan=float(np.nanmedian(tm.elevation)))
+    lo, hi = np.percentile(z, [1, 99])
+    g = np.clip((z - lo) / max(hi - lo, 1e-9) * 200 + 30, 0, 255).astype(np.uint8)
+    img = np.stack([g, g, g], -1)
+    img[tm.hazard] = (220, 40, 40)
+    img[tm.unknown] = (40, 60, 200)
+    return img
+
+
+def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str = "sgbm", poses: str = "telemetry",
+                resolution_m: float | None = None, rules: HazardRules | None = None) -> TerrainResult:
+    """Build the terrain map of a simulated survey folder's ``stereo/`` pairs and write it.
+
+    Outputs: ``terrain.npz`` (:meth:`TerrainMap.save_npz`), ``hazard.png``, ``terrain.json`` and,
+    with ``evaluate``, ``eval.json``. ``disparity="truth"`` uses the simulator's exact disparity
+    (to validate the geometry apart from matching); ``poses="truth"`` uses ``truth/poses.csv``.
+    """
+    from heteronav.io.telemetry import read_telemetry_csv
+
+    path = Path(survey_dir)
+    if not (path / "stereo" / "rig.json").is_file():
+        raise InputError(f"survey_dir: {str(path)!r} has no stereo/rig.json (not a survey folder with stereo pairs)")
+    if disparity not in DISPARITY_SOURCES:
+        raise InputError(f"disparity: expected sgbm or truth, got {disparity!r}")
+    if poses not in ("telemetry", "truth"):
+        raise InputError(f"poses: expected telemetry or truth, got {poses!r}")
+    rig = json.loads((path / "stereo" / "rig.json").read_text())
+    camera = Camera.from_dict(json.loads((path / "camera.json").read_text()))
+    tel_file = path / ("telemetry.csv" if poses == "telemetry" else "truth/poses.csv")
+    by_name = {t.image: t for t in read_telemetry_csv(tel_file)}
+    scene_json = path / "truth" / "scene.json"
+    info = json.loads(scene_json.read_text()) if scene_json.is_file() else {}
+    if rules is None:
+        rules = HazardRules(**info["hazard_rules"]) if "hazard_rules" in info else HazardRules()
+    disps, Ks, bs, ps = [], [], [], []
+    for p in rig["pairs"]:
+        if p.get("right_shot") is not None:
+            continue  # consecutive-shot pairs: the right pose is a second shot; only rig pairs are used
+        tel = by_name.get(p["left_shot"])
+        if tel is None:
+            raise InputError(f"telemetry: no record for {p['left_shot']}")
+        if disparity == "truth":
+            d = np.load(path / "stereo" / f"{p['name']}_disparity.npy")
+        else:
+            left = read_image(path / "stereo" / f"{p['name']}_left.png", "left")
+            right = read_image(path / "stereo" / f"{p['name']}_right.png", "right")
+            agl = tel.z_m
+            dmax = rig["focal_px"] * p["baseline_m"] / max(agl * 0.5, 1e-6)
+            d = sgbm_disparity(left, right, int(np.ceil(dmax)))
+        disps.append(d)
+        Ks.append(camera.K)
+        bs.append(p["baseline_m"])
+        ps.append(tel.world_from_camera())
+    if not disps:
+        raise InputError("survey_dir: no rig stereo pair in stereo/rig.json")
+    if "grid" in info:
+        tg = GridSpec.from_dict(info["grid"])
+        x0, x1, y0, y1 = tg.extent_xy
+    else:
+        xs = [q.translation[0] for q in ps]
+        ys = [q.translation[1] for q in ps]
+        x0, x1, y0, y1 = min(xs) - 1, max(xs) + 1, min(ys) - 1, max(ys) + 1
+    if resolution_m is None:
+        agl = float(np.median([q.translation[2] for q in ps]))
+        resolution_m = CELLS_PER_GSD * agl / camera.fx
+        if "grid" in info:  # snap to a whole number of truth cells
+            resolution_m = max(round(resolution_m / tg.resolution_m), 1) * tg.resolution_m
+    cols, rows = int(round((x1 - x0) / resolution_m)), int(round((y1 - y0) / resolution_m))
+    grid = GridSpec((rows, cols), resolution_m, (x0 + resolution_m / 2, y1 - resolution_m / 2))
+    window = 4 * max((o["size_m"][0] for o in info.get("obstacles", []) if o["kind"] == "pit"), default=0.15)
+    tm = build_terrain_map(disps, Ks, bs, ps, grid, rules, TerrainBuildConfig(ground_window_m=max(window, 0.3)))
+    ev = evaluate_terrain(tm, path / "truth") if evaluate else None
+    if evaluate and not scene_json.is_file():
+        raise InputError("--eval: the survey has no truth/ folder")
+    with atomic_dir(out_dir) as stage:
+        tm.save_npz(stage / "terrain.npz")
+        write_image(stage / "hazard.png", hazard_picture(tm))
+        write_json(stage / "terrain.json", {"grid": grid.to_dict(), "pairs": len(disps), "disparity": disparity,
+                                            "poses": poses, "hazard_share": float(tm.hazard.mean()),
+                                            "unknown_share": float(tm.unknown.mean()),
+                                            "rules": rules.__dict__})
+        if ev is not None:
+            write_json(stage / "eval.json", dict(ev, disparity=disparity, poses=poses))
+    return TerrainResult(Path(out_dir), len(disps), tm, ev)
+
+
+__all__ = ["DISPARITY_SOURCES", "TerrainResult", "evaluate_terrain", "hazard_picture", "run_terrain"]

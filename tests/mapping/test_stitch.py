@@ -1,0 +1,150 @@
+"""Stitching against the simulator's truth (small 320x240 renders to stay fast)."""
+
+import numpy as np
+import pytest
+
+from heteronav.errors import InputError
+from heteronav.geometry.camera import Camera
+from heteronav.geometry.homography import apply_homography, image_from_ground
+from heteronav.geometry.pose import world_from_nadir_camera
+from heteronav.mapping.evaluate import flat_ground_points, registration_errors
+from heteronav.mapping.frames import Frame, TelemetrySigma
+from heteronav.mapping.register import RegistrationConfig, prior_ground_from_image, refine_placements, register_frames
+from heteronav.mapping.stitch import stitch
+
+SIZE = {"camera.width_px": 320, "camera.height_px": 240}
+CONFIG = RegistrationConfig(max_features=1000)
+
+
+def _survey(texture="grass", **noise):
+    from heteronav.sim import load_scene
+    from heteronav.sim.survey import noisy_telemetry, plan_survey, render_shots, scene_camera
+
+    s = load_scene("lab", texture=texture, **SIZE, **{f"noise.{k}": v for k, v in noise.items()})
+    cam = scene_camera(s)
+    gen = np.random.default_rng(3)
+    shots = plan_survey(s, cam, s.config.survey, rng=gen)
+    tel = noisy_telemetry(shots, s.config.noise, rng=gen)
+    frames = [Frame(f.view.image, cam, f.telemetry.world_from_camera(), f.shot.name)
+              for f in render_shots(s, cam, shots, tel, rng=gen)]
+    t = s.truth
+    pts = flat_ground_points(s.surface_m, t.terrain.elevation, t.terrain.hazard, s.grid, 0.05)
+    n = s.config.noise
+    return dict(frames=frames, truth=[sh.world_from_camera() for sh in shots], pts=pts, cam=cam,
+                sigma=TelemetrySigma(n.gps_sigma_m, n.altitude_sigma_m, n.attitude_sigma_deg),
+                gsd=s.config.survey.altitude_m / cam.fx)
+
+
+@pytest.fixture(scope="module")
+def textured():
+    return _survey()
+
+
+@pytest.fixture(scope="module")
+def uniform():
+    return _survey("uniform")
+
+
+def _eval(sv, method, tol=0.02):
+    reg = register_frames(sv["frames"], method, config=CONFIG, sigma=sv["sigma"], rng=0)
+    return reg, registration_errors(reg.placements, sv["truth"], [sv["cam"]] * len(sv["frames"]), sv["pts"],
+                                    sv["gsd"], tol)
+
+
+def test_pose_homography_matches_projection():
+    # the pose method's homography must map pixels to where the camera's rays meet the ground plane
+    K = np.array([[400.0, 0, 160], [0, 400.0, 120], [0, 0, 1]])
+    cam = Camera(320, 240, K, np.zeros(5))
+    pose = world_from_nadir_camera([1.0, 2.0, 1.8], 0.05, -0.08, 1.2)
+    G = prior_ground_from_image(Frame(np.zeros((240, 320, 3), np.uint8), cam, pose), 0.1)
+    xyz = np.array([[1.2, 2.1, 0.1], [0.7, 1.6, 0.1], [1.5, 2.4, 0.1]])
+    uv, _ = cam.project(pose, xyz)
+    assert np.allclose(apply_homography(G, uv), xyz[:, :2], atol=1e-9)
+    assert np.allclose(np.linalg.inv(G) / np.linalg.inv(G)[2, 2],
+                       image_from_ground(K, pose, 0.1) / image_from_ground(K, pose, 0.1)[2, 2])
+
+
+def test_pose_with_exact_telemetry_is_exact(textured):
+    frames = [Frame(f.image, f.camera, t, f.name) for f, t in zip(textured["frames"], textured["truth"])]
+    reg = register_frames(frames, "pose")
+    e = registration_errors(reg.placements, textured["truth"], [textured["cam"]] * len(frames), textured["pts"],
+                            textured["gsd"], 0.02)
+    # only the ground's +-1 cm undulation (parallax) remains
+    assert e.placed == len(frames) and e.rms_m < 0.004 and e.success_rate == 1.0
+
+
+def test_features_and_hybrid_on_texture(textured):
+    _, pose = _eval(textured, "pose")
+    reg_f, feat = _eval(textured, "features")
+    reg_h, hyb = _eval(textured, "hybrid")
+    assert pose.placed == feat.placed == hyb.placed == 12
+    assert feat.rms_m < 0.015 and feat.success_rate >= 0.9
+    assert hyb.rms_m <= min(pose.rms_m, feat.rms_m) * 1.1 + 1e-4
+    assert all(p.source == "features" for p in reg_f.placements)
+    assert sum(p.source == "refined" for p in reg_h.placements) >= 10
+
+
+def test_features_fail_loudly_on_uniform(uniform):
+    reg, e = _eval(uniform, "features")
+    assert e.placed < 12
+    for p in reg.placements:
+        if not p.placed:
+            assert p.reason and p.ground_from_image is None
+    _, hyb = _eval(uniform, "hybrid")
+    assert hyb.placed == 12  # hybrid falls back to the telemetry prior
+
+
+def test_gated_hybrid_keeps_prior_when_stated_error_is_zero(textured):
+    # with a claimed-perfect telemetry, any feature correction exceeds the gate -> the prior is kept
+    reg = register_frames(textured["frames"], "hybrid", config=CONFIG, sigma=TelemetrySigma(0, 0, 0), rng=0)
+    pose = register_frames(textured["frames"], "pose")
+    kept = [p for p in reg.placements if p.source == "telemetry"]
+    assert kept and all("gate" in p.reason or "kept" in p.reason for p in kept)
+    for a, b in zip(reg.placements, pose.placements):
+        if a.source == "telemetry":
+            assert np.allclose(a.ground_from_image, b.ground_from_image)
+
+
+def test_refinement_jacobian_and_identity():
+    # refining already consistent placements must not move them
+    rng = np.random.default_rng(0)
+    K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
+    cam = Camera(320, 240, K, np.zeros(5))
+    img = np.zeros((240, 320, 3), np.uint8)
+    poses = [world_from_nadir_camera([x, 0.0, 2.0], 0, 0, np.pi / 2) for x in (0.0, 0.5)]
+    frames = [Frame(img, cam, p) for p in poses]
+    G = {k: prior_ground_from_image(f) for k, f in enumerate(frames)}
+    xy = rng.uniform([-0.3, -0.5], [0.8, 0.5], (40, 2))
+    uv = [apply_homography(np.linalg.inv(G[k]), xy) for k in range(2)]
+    from heteronav.mapping.register import PairMatch
+
+    pair = PairMatch(0, 1, np.linalg.inv(G[0]) @ G[1], uv[0], uv[1], 40)
+    out = refine_placements(frames, G, [pair], {0}, {0: 0.005, 1: 0.005})
+    assert np.allclose(out[1] / out[1][2, 2], G[1] / G[1][2, 2], atol=1e-8)
+
+
+def test_stitch_mosaic_matches_orthophoto_grid(textured):
+    m = stitch(textured["frames"][:4], "pose", resolution_m=0.01)
+    assert m.image.shape[:2] == m.grid.shape and m.coverage.mean() > 0.3
+    assert m.grid.resolution_m == pytest.approx(0.01)
+    assert len(m.to_json()["frames"]) == 4 and m.n_placed == 4
+
+
+def test_bad_input(textured):
+    with pytest.raises(InputError, match="method"):
+        register_frames(textured["frames"], "magic")
+    with pytest.raises(InputError, match="frames"):
+        register_frames([], "pose")
+    with pytest.raises(InputError, match="blend"):
+        stitch(textured["frames"][:2], "pose", blend="smudge")
+    with pytest.raises(InputError, match="detector"):
+        RegistrationConfig(detector="surf")
+    f = textured["frames"][0]
+    with pytest.raises(InputError, match="image"):
+        Frame(f.image[:10], f.camera, None)
+
+
+def test_frame_without_telemetry_is_not_placed_by_pose(textured):
+    f = textured["frames"][0]
+    reg = register_frames([Frame(f.image, f.camera, None, "x")], "pose")
+    assert not reg.placements[0].placed and reg.placements[0].reason == "no telemetry"
