@@ -88,3 +88,31 @@ def terrain_cmd(
         e = res.evaluation
         console.print(f"elevation RMSE flat {100 * e['rmse_flat_m']:.2f} cm; hazard recall {e['hazard_recall']:.2f}, "
                       f"precision {e['hazard_precision']:.2f} -> {res.out_dir}/eval.json")
+
+
+calibrate_app = typer.Typer(help="Camera calibration.", no_args_is_help=True)
+app.add_typer(calibrate_app, name="calibrate")
+
+
+@calibrate_app.command("dlt")
+@cli_errors
+def calibrate_dlt_cmd(
+    points: Path = typer.Argument(..., help="CSV with header X,Y,Z,u,v: world points and their pixels."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the result as JSON to this file."),
+) -> None:
+    """DLT calibration (thesis 3.1.3): K, R, t and the reprojection error from >= 6 known points."""
+    import numpy as np
+
+    from heteronav.io.atomic import write_json
+    from heteronav.perception.calibration import calibrate_dlt, read_points_csv
+
+    X, uv = read_points_csv(points)
+    res = calibrate_dlt(X, uv)
+    with np.printoptions(precision=4, suppress=True):
+        console.print(f"K =\n{res.K}")
+        console.print(f"R (camera_from_world) =\n{res.R}")
+        console.print(f"t = {res.t}; camera centre (world) = {res.camera_centre}")
+    console.print(f"reprojection error: RMS {res.rms_px:.3f} px, max {res.max_px:.3f} px over {res.n_points} points")
+    if out is not None:
+        write_json(out, res.to_dict())
+        console.print(f"wrote {out}")

@@ -1,0 +1,1 @@
+"""Perception: stereo, calibration, structure from motion, markers."""
