@@ -96,7 +96,7 @@ class RegistrationConfig:
     min_inliers: int = 15
     min_inlier_ratio: float = 0.3
     ransac_px: float = 3.0
-    min_spread: float = 0.02
+    min_spread: float = 0.08
     max_scale_change: float = 2.0
     max_pairs_window: int = 4
     refine: bool = True
