@@ -116,3 +116,22 @@ def calibrate_dlt_cmd(
     if out is not None:
         write_json(out, res.to_dict())
         console.print(f"wrote {out}")
+
+
+@app.command("sfm")
+@cli_errors
+def sfm_cmd(
+    image_dir: Path = typer.Argument(..., help="Folder of images (the first two in name order are used)."),
+    out: Path = typer.Option(..., "--out", help="Output directory."),
+    calib: Optional[Path] = typer.Option(None, "--calib", help="camera.json (K) or a Middlebury *_par.txt file."),
+    pair: Optional[str] = typer.Option(None, "--pair", help="Two image names to use, comma-separated."),
+) -> None:
+    """Two-view SfM: cameras.json, points.ply and summary.json (errors against *_par.txt when given)."""
+    from heteronav.perception.sfm_stage import run_sfm
+
+    res = run_sfm(image_dir, out, calib=calib, pair=pair)
+    console.print(f"{res['images'][0]} + {res['images'][1]}: {res['points']} points, reprojection "
+                  f"{res['reproj_after_px']:.3f} px after BA -> {out}/points.ply")
+    if "rot_err_deg" in res:
+        console.print(f"against the calibration: rotation error {res['rot_err_deg']:.2f} deg, "
+                      f"translation direction error {res['dir_err_deg']:.2f} deg")
