@@ -91,3 +91,42 @@ def test_bad_input(tmp_path):
     p.write_text("X,Y,u,v\n")
     with pytest.raises(InputError, match="lacks column"):
         read_points_csv(p)
+
+
+def _board_views(n_views=10, seed=0):
+    from heteronav.geometry.camera import Camera
+    from heteronav.geometry.pose import world_from_nadir_camera
+    from heteronav.sim import flat_scene
+    from heteronav.sim.config import SceneConfig
+    from heteronav.sim.render import render
+
+    res, sq, nx, ny = 0.002, 0.08, 8, 6
+    cfg = SceneConfig(name="board", width_m=1.2, height_m=1.0, resolution_m=res)
+    rows, cols = cfg.grid_shape
+    img = np.full((rows, cols, 3), 255, np.uint8)
+    x0, y0 = (cols - nx * sq / res) / 2, (rows - ny * sq / res) / 2
+    r, c = np.mgrid[0:rows, 0:cols]
+    i = np.floor((c - x0) / (sq / res)).astype(int)
+    j = np.floor((r - y0) / (sq / res)).astype(int)
+    img[(i >= 0) & (i < nx) & (j >= 0) & (j < ny) & ((i + j) % 2 == 0)] = 0
+    scene = flat_scene(cfg, 0.0, albedo=img)
+    cam = Camera.from_fov(640, 480, 60.0)
+    rng = np.random.default_rng(seed)
+    views = []
+    for _ in range(n_views):
+        roll, pitch = rng.uniform(-0.35, 0.35, 2)
+        xyz = [0.6 + rng.uniform(-0.1, 0.1), 0.5 + rng.uniform(-0.1, 0.1), rng.uniform(0.8, 1.1)]
+        views.append(render(scene, cam, world_from_nadir_camera(xyz, roll, pitch, np.pi / 2 + rng.uniform(-0.5, 0.5))).image)
+    return views, cam, (nx - 1, ny - 1), sq
+
+
+def test_checkerboard_recovers_the_renderer_camera():
+    from heteronav.perception.calibration import calibrate_checkerboard
+
+    views, cam, pattern, sq = _board_views()
+    r = calibrate_checkerboard(views, pattern, sq, fix_distortion=True)
+    assert len(r.used) >= 4 and r.rms_px < 0.2
+    assert r.K[0, 0] == pytest.approx(cam.fx, rel=5e-3) and r.K[1, 1] == pytest.approx(cam.fy, rel=5e-3)
+    assert r.K[0, 2] == pytest.approx(cam.K[0, 2], abs=2.0) and r.K[1, 2] == pytest.approx(cam.K[1, 2], abs=2.0)
+    with pytest.raises(InputError, match="at least 3"):
+        calibrate_checkerboard([np.zeros((480, 640, 3), np.uint8)] * 3, pattern, sq)

@@ -212,3 +212,90 @@ def read_points_csv(path) -> tuple[np.ndarray, np.ndarray]:
 
 __all__ = ["DLTResult", "DLT_MIN_POINTS", "calibrate_dlt", "decompose_projection", "dlt_matrix", "dlt_projection",
            "read_points_csv", "reprojection_errors"]
+
+
+# ------------------------------------------------------------------------------------------------
+# checkerboard calibration (OpenCV)
+
+
+@dataclass(frozen=True)
+class CheckerboardResult:
+    """OpenCV checkerboard calibration.
+
+    Attributes
+    ----------
+    K : (3, 3) ndarray
+    dist : (5,) ndarray
+        (k1, k2, p1, p2, k3).
+    rms_px : float
+        OpenCV's RMS reprojection error [px].
+    used : tuple of int
+        Indices of the images whose board was found.
+    rejected : tuple of int
+        Indices of the images without a detected board.
+    """
+
+    K: np.ndarray
+    dist: np.ndarray
+    rms_px: float
+    used: tuple[int, ...]
+    rejected: tuple[int, ...]
+
+
+def checkerboard_object_points(pattern: tuple[int, int], square_m: float) -> np.ndarray:
+    """(cols * rows, 3) board-frame corners [m] on z = 0, in OpenCV's detection order (row by row)."""
+    cols, rows = pattern
+    g = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2).astype(np.float64) * square_m
+    return np.c_[g, np.zeros(len(g))]
+
+
+def calibrate_checkerboard(images, pattern: tuple[int, int], square_m: float,
+                           fix_distortion: bool = False) -> CheckerboardResult:
+    """Calibrate a camera from views of a checkerboard.
+
+    Parameters
+    ----------
+    images : list of (H, W, 3) or (H, W) uint8 ndarray
+    pattern : (int, int)
+        Inner corners per row and per column, e.g. (7, 5) for an 8 x 6 board.
+    square_m : float
+        Side of one square [m].
+    fix_distortion : bool
+        Estimate no lens distortion (for a known pinhole camera).
+
+    Raises
+    ------
+    InputError
+        If fewer than 3 views show the board, or the images differ in size.
+    """
+    import cv2
+
+    from heteronav.checks import positive
+
+    positive("square_m", square_m)
+    obj = checkerboard_object_points(pattern, square_m).astype(np.float32)
+    objs, imgs_pts, used, rejected = [], [], [], []
+    size = None
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
+    for k, img in enumerate(images):
+        g = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
+        if size is None:
+            size = g.shape[::-1]
+        elif g.shape[::-1] != size:
+            raise InputError(f"images: image {k} is {g.shape[1]}x{g.shape[0]}, expected {size[0]}x{size[1]}")
+        ok, corners = cv2.findChessboardCorners(g, pattern, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        if not ok:
+            rejected.append(k)
+            continue
+        corners = cv2.cornerSubPix(g, corners, (5, 5), (-1, -1), crit)
+        objs.append(obj)
+        imgs_pts.append(corners)
+        used.append(k)
+    if len(used) < 3:
+        raise InputError(f"images: the board was found in {len(used)} view(s); calibration needs at least 3")
+    flags = cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3 if fix_distortion else 0
+    rms, K, dist, _, _ = cv2.calibrateCamera(objs, imgs_pts, size, None, None, flags=flags)
+    return CheckerboardResult(K, np.asarray(dist, float).ravel()[:5], float(rms), tuple(used), tuple(rejected))
+
+
+__all__ += ["CheckerboardResult", "calibrate_checkerboard", "checkerboard_object_points"]
