@@ -100,3 +100,17 @@ def test_bad_input(survey, tmp_path):
     with pytest.raises(InputError, match="baseline_m"):
         points_from_disparity(np.ones((2, 2)), np.eye(3), -1.0, world_from_nadir_camera([0, 0, 1], 0, 0, 0))
     assert not (tmp_path / "x").exists() or not any((tmp_path / "x").iterdir())
+
+
+def test_geotiff_needs_the_geo_extra(survey, tmp_path):
+    try:
+        import rasterio  # noqa: F401
+    except ImportError:
+        from heteronav.errors import MissingExtraError
+
+        with pytest.raises(MissingExtraError, match=r"heteronav\[geo\]"):
+            run_terrain(survey, tmp_path / "g", disparity="truth", geotiff=True)
+        assert not (tmp_path / "g").exists() or not any((tmp_path / "g").iterdir())
+    else:
+        run_terrain(survey, tmp_path / "g", disparity="truth", geotiff=True)
+        assert (tmp_path / "g" / "terrain.tif").is_file()

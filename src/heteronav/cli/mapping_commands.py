@@ -71,6 +71,7 @@ def terrain_cmd(
                                               help="sgbm (OpenCV) or truth (the simulator's exact disparity)."),
     poses: PoseSource = typer.Option(PoseSource.telemetry, "--poses", help="telemetry or truth camera poses."),
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Map resolution [m/cell]."),
+    geotiff: bool = typer.Option(False, "--geotiff", help="Also write terrain.tif (needs the 'geo' extra)."),
 ) -> None:
     """Build the terrain map (terrain.npz, hazard.png; eval.json with --eval) from a survey's stereo pairs."""
     from heteronav.checks import positive
@@ -79,7 +80,7 @@ def terrain_cmd(
     if resolution is not None:
         positive("--resolution", resolution)
     res = run_terrain(survey_dir, out, evaluate=evaluate, disparity=disparity.value, poses=poses.value,
-                      resolution_m=resolution)
+                      resolution_m=resolution, geotiff=geotiff)
     g = res.terrain.grid
     console.print(f"terrain from {res.pairs} pairs: {g.cols}x{g.rows} cells at {100 * g.resolution_m:.2f} cm, "
                   f"{100 * res.terrain.hazard.mean():.1f} % hazard, {100 * res.terrain.unknown.mean():.1f} % unknown "

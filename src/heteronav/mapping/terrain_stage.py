@@ -83,6 +83,39 @@ class TerrainResult:
     evaluation: dict | None
 
 
+def write_geotiff(tm: TerrainMap, path) -> Path:
+    """Write the elevation, hazard and unknown layers as a 3-band float32 GeoTIFF (``geo`` extra).
+
+    The raster is in the map's local ENU metres (no CRS is attached: the world frame is local);
+    the affine transform places cell edges exactly like :class:`GridSpec`.
+
+    Raises
+    ------
+    MissingExtraError
+        If rasterio is not installed (``pip install 'heteronav[geo]'``).
+    """
+    try:
+        import rasterio
+        from rasterio.transform import from_origin
+    except ImportError:
+        from heteronav.errors import MissingExtraError
+
+        raise MissingExtraError("rasterio", "geo") from None
+    from heteronav.io.atomic import atomic_path
+
+    g = tm.grid
+    x_min, _, _, y_max = g.extent_xy
+    data = np.stack([tm.elevation, tm.hazard.astype(np.float32), tm.unknown.astype(np.float32)]).astype(np.float32)
+    with atomic_path(path) as tmp:
+        with rasterio.open(tmp, "w", driver="GTiff", height=g.rows, width=g.cols, count=3, dtype="float32",
+                           transform=from_origin(x_min, y_max, g.resolution_m, g.resolution_m), nodata=np.nan) as ds:
+            ds.write(data)
+            ds.set_band_description(1, "elevation_m")
+            ds.set_band_description(2, "hazard")
+            ds.set_band_description(3, "unknown")
+    return Path(path)
+
+
 def hazard_picture(tm: TerrainMap) -> np.ndarray:
     """(rows, cols, 3) uint8 RGB: grey shaded elevation, red hazards, blue unknown."""
     z = np.nan_to_num(tm.elevation, nan=float(np.nanmedian(tm.elevation)))
@@ -95,13 +128,22 @@ def hazard_picture(tm: TerrainMap) -> np.ndarray:
 
 
 def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str = "sgbm", poses: str = "telemetry",
-                resolution_m: float | None = None, rules: HazardRules | None = None) -> TerrainResult:
+                resolution_m: float | None = None, rules: HazardRules | None = None,
+                geotiff: bool = False) -> TerrainResult:
     """Build the terrain map of a simulated survey folder's ``stereo/`` pairs and write it.
 
     Outputs: ``terrain.npz`` (:meth:`TerrainMap.save_npz`), ``hazard.png``, ``terrain.json`` and,
     with ``evaluate``, ``eval.json``. ``disparity="truth"`` uses the simulator's exact disparity
     (to validate the geometry apart from matching); ``poses="truth"`` uses ``truth/poses.csv``.
+    ``geotiff`` also writes ``terrain.tif`` (needs the ``geo`` extra; checked before any work).
     """
+    if geotiff:
+        try:
+            import rasterio  # noqa: F401
+        except ImportError:
+            from heteronav.errors import MissingExtraError
+
+            raise MissingExtraError("rasterio", "geo") from None
     from heteronav.io.telemetry import read_telemetry_csv
 
     path = Path(survey_dir)
@@ -162,6 +204,8 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     with atomic_dir(out_dir) as stage:
         tm.save_npz(stage / "terrain.npz")
         write_image(stage / "hazard.png", hazard_picture(tm))
+        if geotiff:
+            write_geotiff(tm, stage / "terrain.tif")
         write_json(stage / "terrain.json", {"grid": grid.to_dict(), "pairs": len(disps), "disparity": disparity,
                                             "poses": poses, "hazard_share": float(tm.hazard.mean()),
                                             "unknown_share": float(tm.unknown.mean()),
@@ -171,4 +215,4 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     return TerrainResult(Path(out_dir), len(disps), tm, ev)
 
 
-__all__ = ["DISPARITY_SOURCES", "TerrainResult", "evaluate_terrain", "hazard_picture", "run_terrain"]
+__all__ = ["DISPARITY_SOURCES", "TerrainResult", "evaluate_terrain", "hazard_picture", "run_terrain", "write_geotiff"]
