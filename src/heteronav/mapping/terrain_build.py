@@ -42,12 +42,16 @@ class TerrainBuildConfig:
         Disparities below this are ignored (far or invalid) [px].
     max_points_per_pair : int
         Points kept per pair (an even subsample) to bound memory.
+    median_cells : int
+        Side of a median filter applied to the fused elevation before the derivatives (1 = none, default 3); it
+        removes isolated matching errors, which would otherwise read as steps.
     """
 
     min_points: int = 3
     ground_window_m: float = 0.6
     min_disparity_px: float = 0.5
     max_points_per_pair: int = 400_000
+    median_cells: int = 3
 
     def __post_init__(self) -> None:
         if int(self.min_points) < 1:
@@ -200,6 +204,11 @@ def build_terrain_map(disparities, Ks, baselines_m, poses, grid: GridSpec, rules
     elev, _ = fuse_elevation(pts, grid, config.min_points)
     if not np.isfinite(elev).any():
         raise InputError("disparities: no valid point falls on the grid")
+    if config.median_cells > 1:
+        known = np.isfinite(elev)
+        idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
+        elev = ndimage.median_filter(elev[tuple(idx)], size=int(config.median_cells), mode="nearest")
+        elev[~known] = np.nan
     pits = pit_mask(elev, grid, rules, config.ground_window_m)
     return terrain_map_from_elevation(elev, grid, rules, extra_hazard=pits)
 
