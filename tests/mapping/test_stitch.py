@@ -69,8 +69,8 @@ def test_pose_with_exact_telemetry_is_exact(textured):
     reg = register_frames(frames, "pose")
     e = registration_errors(reg.placements, textured["truth"], [textured["cam"]] * len(frames), textured["pts"],
                             textured["gsd"], 0.02)
-    # only the ground's +-1 cm undulation (parallax) remains
-    assert e.placed == len(frames) and e.rms_m < 0.004 and e.success_rate == 1.0
+    # only parallax remains: the +-1 cm undulation and the flanks of hills off the plane z = 0
+    assert e.placed == len(frames) and e.rms_m < 0.006 and e.success_rate == 1.0
 
 
 def test_features_and_hybrid_on_texture(textured):

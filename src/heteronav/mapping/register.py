@@ -207,7 +207,8 @@ def _frame_gsd_m(frame: Frame, G: np.ndarray) -> float:
     """Ground sampling distance [m/px] at the image centre of a placement."""
     c = np.array([[frame.camera.width / 2, frame.camera.height / 2]])
     p = apply_homography(G, np.r_[c, c + [1, 0], c + [0, 1]])
-    return float(np.sqrt(abs(np.cross(p[1] - p[0], p[2] - p[0]))))
+    a, b = p[1] - p[0], p[2] - p[0]
+    return float(np.sqrt(abs(a[0] * b[1] - a[1] * b[0])))
 
 
 def _stated_sigma_m(frame: Frame, sigma: TelemetrySigma, ground_z_m: float) -> float:

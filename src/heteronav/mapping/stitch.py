@@ -84,7 +84,8 @@ def mosaic_grid(frames: list[Frame], placements, resolution_m: float | None = No
         c = apply_homography(p.ground_from_image, np.array([[0, 0], [w, 0], [w, h], [0, h], [w / 2, h / 2],
                                                            [w / 2 + 1, h / 2], [w / 2, h / 2 + 1]], float))
         pts.append(c[:4])
-        gsds.append(np.sqrt(abs(np.cross(c[5] - c[4], c[6] - c[4]))))
+        a, b = c[5] - c[4], c[6] - c[4]
+        gsds.append(np.sqrt(abs(a[0] * b[1] - a[1] * b[0])))
     if not pts:
         return GridSpec((1, 1), resolution_m or 1.0, (0.0, 0.0))
     pts = np.concatenate(pts)
