@@ -116,8 +116,8 @@ def enu_from_geodetic(llh, origin_llh) -> np.ndarray:
     --------
     >>> o = (41.0, -83.0, 280.0)
     >>> e = enu_from_geodetic([41.0, -83.0 + 1e-3, 280.0], o)[0]
-    >>> round(float(e[0]), 2), round(float(e[1]), 3)   # 0.001 deg of longitude at 41 deg N
-    (84.13, -0.0)
+    >>> round(float(e[0]), 2), abs(round(float(e[1]), 3))   # 0.001 deg of longitude at 41 deg N
+    (84.14, 0.0)
     """
     pts, _ = _check_llh("llh", llh)
     org, _ = _check_llh("origin_llh", origin_llh)

@@ -1,7 +1,9 @@
 """Stitching: one call from frames to a ground-referenced mosaic.
 
->>> # mosaic = stitch(frames, method="hybrid")     # doctest: +SKIP
->>> # mosaic.image, mosaic.grid.resolution_m, [p.reason for p in mosaic.frames if not p.placed]
+Usage::
+
+    mosaic = stitch(frames, method="hybrid")
+    mosaic.image, mosaic.grid.resolution_m, [p.reason for p in mosaic.frames if not p.placed]
 
 A :class:`Mosaic` is an RGB image on a north-up :class:`~heteronav.geometry.grid.GridSpec` (metres
 per pixel and origin, world ENU) with a :class:`~heteronav.mapping.register.Placement` per frame:
