@@ -46,8 +46,45 @@ def dlt_rows():
     return rows
 
 
+def sim_depth_comparison() -> dict:
+    """SfM depth (two consecutive survey shots, scale from the telemetry baseline) vs stereo depth (SGBM
+    on the 6 cm rig pair of the first shot), both against the renderer's exact depth, at the SfM points."""
+    from heteronav.mapping._sgbm import sgbm_disparity
+    from heteronav.sim import load_scene
+    from heteronav.sim.render import render, render_stereo
+    from heteronav.sim.survey import noisy_telemetry, plan_survey, scene_camera
+
+    scene = load_scene("lab")
+    cam = scene_camera(scene)
+    gen = np.random.default_rng(0)
+    shots = plan_survey(scene, cam, scene.config.survey, rng=gen)
+    tel = noisy_telemetry(shots, scene.config.noise, rng=gen)
+    a, b = shots[0], shots[1]
+    v0 = render(scene, cam, a.world_from_camera())
+    v1 = render(scene, cam, b.world_from_camera())
+    r = two_view(v0.image, v1.image, cam.K, rng=0)
+    baseline = float(np.linalg.norm(tel[1].xyz - tel[0].xyz))
+    px = np.round(r.uv0).astype(int)
+    z_true = v0.depth_m[px[:, 1], px[:, 0]]
+    z_sfm = r.points[:, 2] * baseline
+    z_sfm_true_scale = r.points[:, 2] * float(np.linalg.norm(b.xyz_m - a.xyz_m))
+    st = render_stereo(scene, cam, a.world_from_camera(), scene.config.survey.baseline_m)
+    d = sgbm_disparity(st.left.image, st.right.image, 64)[px[:, 1], px[:, 0]]
+    z_st = cam.fx * scene.config.survey.baseline_m / d
+    ok = np.isfinite(z_st)
+    rel = lambda z: float(np.median(np.abs(z - z_true) / z_true))  # noqa: E731
+    true_rel_R, _ = relative_pose(*(lambda p: (p.rotation.T, -p.rotation.T @ p.translation))(a.world_from_camera()),
+                                   *(lambda p: (p.rotation.T, -p.rotation.T @ p.translation))(b.world_from_camera()))
+    return {"shots": [a.name, b.name], "sfm_points": len(z_sfm), "sfm_baseline_m": baseline,
+            "sfm_median_rel_depth_err": rel(z_sfm), "sfm_true_scale_median_rel_depth_err": rel(z_sfm_true_scale),
+            "sfm_rot_err_deg": rotation_error_deg(r.R, true_rel_R),
+            "stereo_rig_baseline_m": scene.config.survey.baseline_m, "stereo_valid_share": float(ok.mean()),
+            "stereo_median_rel_depth_err": float(np.median(np.abs(z_st[ok] - z_true[ok]) / z_true[ok]))}
+
+
 def main() -> int:
     dlt = dlt_rows()
+    sim = sim_depth_comparison()
     pairs = []
     if DATA.is_dir():
         par = read_temple_par(DATA / "templeSR_par.txt")
@@ -87,7 +124,17 @@ def main() -> int:
                    f"{np.median([p['rot_err_deg'] for p in ok]):.2f} deg, median direction error "
                    f"{np.median([p['dir_err_deg'] for p in ok]):.2f} deg, median reprojection after BA "
                    f"{np.median([p['reproj_after_px'] for p in ok]):.3f} px."]
-    write_results("mapping_sfm", {"machine": machine(), "dlt": dlt, "temple_pairs": pairs}, "\n".join(md) + "\n")
+    md += ["", "## SfM depth vs stereo depth on a simulated monocular survey (lab, 960x720)", "",
+           f"Two consecutive shots ({sim['shots'][0]}, {sim['shots'][1]}), {sim['sfm_points']} SfM points, scale from "
+           f"the telemetry baseline ({sim['sfm_baseline_m']:.3f} m): median relative depth error "
+           f"{100 * sim['sfm_median_rel_depth_err']:.2f} % (GPS sigma 2 cm on a 26 cm baseline sets the scale); "
+           f"{100 * sim['sfm_true_scale_median_rel_depth_err']:.2f} % with the true baseline "
+           f"(rotation error {sim['sfm_rot_err_deg']:.2f} deg). "
+           f"SGBM on the {100 * sim['stereo_rig_baseline_m']:.0f} cm rig pair at the same pixels: "
+           f"{100 * sim['stereo_median_rel_depth_err']:.2f} % ({100 * sim['stereo_valid_share']:.0f} % valid). "
+           "Truth: the renderer's depth."]
+    write_results("mapping_sfm", {"machine": machine(), "dlt": dlt, "temple_pairs": pairs, "sim_depth": sim},
+                  "\n".join(md) + "\n")
     print("\n".join(md))
     return 0
 
