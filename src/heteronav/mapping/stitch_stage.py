@@ -43,10 +43,11 @@ class Survey:
     truth_dir: Path | None = None
 
 
-def load_sim_survey(path: Path) -> Survey:
+def load_sim_survey(path) -> Survey:
     """Frames of a simulator survey folder (undistorting the images if the camera has distortion)."""
     from heteronav.io.telemetry import read_telemetry_csv
 
+    path = Path(path)
     try:
         camera = Camera.from_dict(json.loads((path / "camera.json").read_text()))
     except (OSError, json.JSONDecodeError) as exc:
@@ -73,10 +74,11 @@ def load_sim_survey(path: Path) -> Survey:
     return Survey(frames, sigma, "sim", truth_poses, path / "truth" if scene_json.is_file() else None)
 
 
-def load_jpeg_survey(path: Path, max_width_px: int = MAX_REAL_WIDTH_PX) -> Survey:
+def load_jpeg_survey(path, max_width_px: int = MAX_REAL_WIDTH_PX) -> Survey:
     """Frames of a folder of JPEGs with EXIF GPS and senseFly/DJI XMP attitude (downscaled)."""
     from heteronav.io.exif import read_image_tags, telemetry_from_tags
 
+    path = Path(path)
     files = sorted(p for p in path.iterdir() if p.suffix.lower() in JPEG_SUFFIXES)
     if not files:
         raise InputError(f"survey_dir: {str(path)!r} has neither telemetry.csv nor JPEG images")
