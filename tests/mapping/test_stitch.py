@@ -30,7 +30,7 @@ def _survey(texture="grass", **noise):
     t = s.truth
     pts = flat_ground_points(s.surface_m, t.terrain.elevation, t.terrain.hazard, s.grid, 0.05)
     n = s.config.noise
-    return dict(frames=frames, truth=[sh.world_from_camera() for sh in shots], pts=pts, cam=cam,
+    return dict(frames=frames, truth=[sh.world_from_camera() for sh in shots], pts=pts, cam=cam, scene=s,
                 sigma=TelemetrySigma(n.gps_sigma_m, n.altitude_sigma_m, n.attitude_sigma_deg),
                 gsd=s.config.survey.altitude_m / cam.fx)
 
@@ -148,3 +148,26 @@ def test_frame_without_telemetry_is_not_placed_by_pose(textured):
     f = textured["frames"][0]
     reg = register_frames([Frame(f.image, f.camera, None, "x")], "pose")
     assert not reg.placements[0].placed and reg.placements[0].reason == "no telemetry"
+
+
+@pytest.mark.parametrize("blend,exposure", [("feather", False), ("multiband", True), ("none", False)])
+def test_mosaic_from_true_poses_matches_the_orthophoto(textured, blend, exposure):
+    # stitched with exact poses, the mosaic must look like the true top view where the ground is flat
+    s = textured["scene"]
+    frames = [Frame(f.image, f.camera, t, f.name) for f, t in zip(textured["frames"], textured["truth"])]
+    m = stitch(frames, "pose", resolution_m=0.01, blend=blend, exposure=exposure)
+    x, y = m.grid.xy_mesh()
+    rc = s.grid.world_to_index(np.stack([x.ravel(), y.ravel()], 1))
+    inside = s.grid.contains(rc)
+    cov = m.coverage.ravel() & inside
+    idx = rc[cov]
+    flat = ~s.truth.terrain.hazard[idx[:, 0], idx[:, 1]] & (s.truth.labels[idx[:, 0], idx[:, 1]] == 0)
+    ortho = s.truth.orthophoto[idx[flat, 0], idx[flat, 1]].astype(float)
+    mos = m.image.reshape(-1, 3)[cov][flat].astype(float)
+    # 1 cm mosaic cells vs the 1.7 mm orthophoto sampled at their centres: texture aliasing leaves some error
+    assert cov.mean() > 0.5
+    err = np.median(np.abs(mos - ortho))
+    assert err < 10  # measured 6-7 grey levels
+    # and a mosaic shifted by 5 cm is clearly worse (the check can fail)
+    shifted = s.truth.orthophoto[np.clip(idx[flat, 0] + 30, 0, s.grid.rows - 1), idx[flat, 1]].astype(float)
+    assert np.median(np.abs(mos - shifted)) > 2 * err  # measured 19
