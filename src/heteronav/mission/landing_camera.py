@@ -24,7 +24,6 @@ import cv2
 import numpy as np
 
 from heteronav.checks import in_range, positive
-from heteronav.errors import InputError
 from heteronav.geometry import Camera, Pose, project_points
 from heteronav.perception.markers import DetectionError, detect_marker
 from heteronav.sim.config import UGVSpec
@@ -263,10 +262,3 @@ def marker_measurement(obs: MarkerObservation, camera: Camera,
     R[:3, :3] = cov_world
     R[3, 3] = YAW_SIGMA_RAD ** 2
     return np.r_[p_world, heading], R
-
-
-def check_roi(roi, camera: Camera) -> None:
-    """Raise InputError unless ``roi`` lies inside the image."""
-    u0, v0, w, h = roi
-    if u0 < 0 or v0 < 0 or w <= 0 or h <= 0 or u0 + w > camera.width or v0 + h > camera.height:
-        raise InputError(f"roi: expected a window inside {camera.width}x{camera.height}, got {roi}")
