@@ -19,6 +19,7 @@ app = typer.Typer(
 # Subcommand modules register themselves on `app` when imported. One line per module.
 from heteronav.cli import sim_commands  # noqa: E402,F401
 from heteronav.cli import vehicle_commands  # noqa: E402,F401
+from heteronav.cli import landing_commands  # noqa: E402,F401
 
 
 def main() -> None:

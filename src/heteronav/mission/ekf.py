@@ -137,8 +137,8 @@ class EkfConfig:
         Longest single prediction step [s]; longer horizons (dropouts) are split.
     """
 
-    accel_sigma_m_s2: float = 0.5
-    yaw_accel_sigma_rad_s2: float = 1.0
+    accel_sigma_m_s2: float = 0.3
+    yaw_accel_sigma_rad_s2: float = 0.5
     position_sigma_m: float = 0.005
     height_sigma_m: float = 0.02
     init_speed_sigma_m_s: float = 0.6
