@@ -6,5 +6,6 @@ Landing modules: :mod:`~heteronav.mission.ekf` (unicycle EKF, eqs. 4.34-4.36),
 :mod:`~heteronav.mission.landing_camera` (render, ROI and detection, eq. 4.33),
 :mod:`~heteronav.mission.landing` (the closed-loop landing simulation),
 :mod:`~heteronav.mission.landing_paths` (UGV paths for the evaluation),
-:mod:`~heteronav.mission.landing_eval` (Monte Carlo) and :mod:`~heteronav.mission.landing_plot`.
+:mod:`~heteronav.mission.landing_eval` (Monte Carlo), :mod:`~heteronav.mission.landing_plot` and
+:mod:`~heteronav.mission.landing_stage` (the ``heteronav land`` stage). Design: ``docs/landing.md``.
 """
