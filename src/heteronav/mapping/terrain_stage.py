@@ -30,22 +30,38 @@ def evaluate_terrain(tm: TerrainMap, truth_dir: Path) -> dict:
     at least half its truth cells are. Errors use cells the map knows; recall counts unknown map
     cells as missed, ``recall_blocked`` counts them as caught (planners avoid unknown cells).
     """
-    import cv2
-
     info = json.loads((truth_dir / "scene.json").read_text())
     tgrid = GridSpec.from_dict(info["grid"])
     elev_t = np.load(truth_dir / "surface.npy").astype(np.float32)
-    haz_t = (read_image(truth_dir / "hazard.png", "hazard", grey=True) > 127).astype(np.float32)
+    haz_t = read_image(truth_dir / "hazard.png", "hazard", grey=True) > 127
+    return evaluate_terrain_arrays(tm, elev_t, haz_t, tgrid, info.get("obstacles", []))
+
+
+def truth_on_grid(grid: GridSpec, truth_grid: GridSpec, truth_surface_m: np.ndarray, truth_hazard: np.ndarray):
+    """The truth (fine grid) block-averaged onto ``grid``: (elevation [m], hazard) each (H, W).
+
+    A cell is a true hazard when at least half its truth cells are.
+    """
+    import cv2
+
+    xy = grid.xy_mesh()
+    rc = truth_grid.world_to_cell(np.stack([xy[0].ravel(), xy[1].ravel()], 1))
+    k = max(int(round(grid.resolution_m / truth_grid.resolution_m)), 1)
+    e = np.asarray(truth_surface_m, np.float32)
+    h = np.asarray(truth_hazard, np.float32)
+    smooth_e = cv2.blur(e, (k, k)) if k > 1 else e
+    smooth_h = cv2.blur(h, (k, k)) if k > 1 else h
+    r = np.clip(np.round(rc[:, 0]).astype(int), 0, truth_grid.rows - 1)
+    c = np.clip(np.round(rc[:, 1]).astype(int), 0, truth_grid.cols - 1)
+    return smooth_e[r, c].reshape(grid.shape), (smooth_h[r, c] >= 0.5).reshape(grid.shape)
+
+
+def evaluate_terrain_arrays(tm: TerrainMap, truth_surface_m: np.ndarray, truth_hazard: np.ndarray,
+                            truth_grid: GridSpec, obstacles: list[dict]) -> dict:
+    """:func:`evaluate_terrain` on arrays: the truth's surface [m], hazard mask and grid, and the
+    obstacles as in ``scene.json`` (``kind``, ``x_m``, ``y_m``, ``size_m``, ``height_m``)."""
+    et, ht = truth_on_grid(tm.grid, truth_grid, truth_surface_m, truth_hazard)
     xy = tm.grid.xy_mesh()
-    rc = tgrid.world_to_cell(np.stack([xy[0].ravel(), xy[1].ravel()], 1))
-    f = tm.grid.resolution_m / tgrid.resolution_m
-    k = max(int(round(f)), 1)
-    smooth_e = cv2.blur(elev_t, (k, k)) if k > 1 else elev_t
-    smooth_h = cv2.blur(haz_t, (k, k)) if k > 1 else haz_t
-    r = np.clip(np.round(rc[:, 0]).astype(int), 0, tgrid.rows - 1)
-    c = np.clip(np.round(rc[:, 1]).astype(int), 0, tgrid.cols - 1)
-    et = smooth_e[r, c].reshape(tm.grid.shape)
-    ht = (smooth_h[r, c] >= 0.5).reshape(tm.grid.shape)
     known = ~tm.unknown
     err = tm.elevation - et
     flat, haz = known & ~ht, known & ht
@@ -56,7 +72,7 @@ def evaluate_terrain(tm: TerrainMap, truth_dir: Path) -> dict:
     recall_blocked = int((tm.blocked & ht).sum()) / max(int(ht.sum()), 1)
     found = {"pit": [], "hill": []}
     missed = {"pit": [], "hill": []}
-    for o in info.get("obstacles", []):
+    for o in obstacles:
         if o["kind"] not in found:
             continue
         X, Y = xy

@@ -21,6 +21,8 @@ PRE_ROTATION_RATE_RAD_S = 1.0
 UGV_RATE_HZ = 50.0
 #: Stereo search range: terrain may rise up to this fraction of the camera's height above the datum.
 MAX_RELIEF_FRACTION = 0.4
+#: Terrain cells are about this many ground sampling distances of the survey wide.
+TERRAIN_CELL_GSD = 4.0
 #: Virtual top-view camera for the image planner's disparity input: ground disparity [px].
 TOP_VIEW_GROUND_DISPARITY_PX = 40.0
 
@@ -31,22 +33,17 @@ def robot_radius_m(scene) -> float:
     return float(np.hypot(u.length_m, u.width_m) / 2)
 
 
-def clear_footprint(terrain, footprint_xy: np.ndarray, margin_m: float):
-    """A copy of ``terrain`` where the UGV's own footprint (plus a margin) is free ground.
+def clear_footprint(terrain, centre_xy: np.ndarray, radius_m: float):
+    """A copy of ``terrain`` where the disc of ``radius_m`` around the UGV is free ground.
 
-    The estimated map sees the UGV as a box-shaped obstacle; the robot is where it stands, so its
-    cells must not block its own start.
+    The estimated map sees the UGV itself as a box-shaped obstacle, and its step hazard spreads a
+    few centimetres past the footprint. The robot is where it stands, so everything within its
+    circumscribed disc (plus a margin) is its own body and must not block its start. The scenes keep
+    true obstacles farther than that from the UGV.
     """
-    import cv2
-
     g = terrain.grid
-    c = footprint_xy.mean(axis=0)
-    grown = c + (footprint_xy - c) * (1 + 2 * margin_m / max(np.linalg.norm(footprint_xy[0] - footprint_xy[2]), 1e-9))
-    rc = g.world_to_cell(grown)
-    poly = np.round(rc[:, ::-1]).astype(np.int32)
-    mask = np.zeros(g.shape, np.uint8)
-    cv2.fillPoly(mask, [poly], 1)
-    m = mask.astype(bool)
+    X, Y = g.xy_mesh()
+    m = np.hypot(X - centre_xy[0], Y - centre_xy[1]) <= radius_m
     hazard, unknown, cost = terrain.hazard.copy(), terrain.unknown.copy(), terrain.cost.copy()
     hazard[m] = False
     unknown[m] = False
@@ -54,13 +51,55 @@ def clear_footprint(terrain, footprint_xy: np.ndarray, margin_m: float):
     return dataclasses.replace(terrain, hazard=hazard, unknown=unknown, cost=cost)
 
 
+def locate_ugv(st):
+    """The UGV's start from its marker in the survey frames: (StartEstimate, frame name)."""
+    from heteronav.perception.markers import DetectionError, detect_marker, ugv_from_marker_pose
+
+    spec = st.scene.config.ugv
+    centre = np.array([(st.camera.width - 1) / 2, (st.camera.height - 1) / 2])
+    best = None
+    ambiguous = []
+    for fr in st.frames:
+        try:
+            det = detect_marker(fr.view.image, spec.marker_id, camera=st.camera, marker_size_m=spec.marker_size_m)
+        except DetectionError as exc:
+            if "ambiguous" in str(exc):
+                ambiguous.append(fr.shot.name)
+            continue
+        off = float(np.hypot(*(det.centre_uv - centre)))
+        if best is None or off < best[0]:
+            best = (off, det, fr)
+    if best is None:
+        why = f"ambiguous in {', '.join(ambiguous)}" if ambiguous else "not seen"
+        raise DetectionError(f"detect: the UGV's marker id {spec.marker_id} is {why} in all {len(st.frames)} frames")
+    _, det, fr = best
+    world_from_marker = fr.telemetry.world_from_camera() @ det.camera_from_marker
+    return ugv_from_marker_pose(world_from_marker, spec.length_m, spec.width_m), fr.shot.name
+
+
 def planning_map(st):
     """The estimated terrain, with the UGV's footprint freed, inflated by the UGV's radius."""
     from heteronav.mission.pipeline import FOOTPRINT_MARGIN_M
     from heteronav.planning import GridMap
 
-    terrain = clear_footprint(st.terrain, st.start.footprint_xy, FOOTPRINT_MARGIN_M)
-    return GridMap.from_terrain(terrain).inflate(robot_radius_m(st.scene))
+    r = robot_radius_m(st.scene)
+    terrain = clear_footprint(st.terrain, st.start.xy_m, r + FOOTPRINT_MARGIN_M)
+    terrain = known_goal(terrain, st.goal_xy, st.goal_radius_m)
+    return GridMap.from_terrain(terrain).inflate(r)
+
+
+def known_goal(terrain, goal_xy: np.ndarray, radius_m: float):
+    """A copy of ``terrain`` where unknown cells inside the detected goal circle are known ground.
+
+    The goal is an evenly painted disc: stereo finds no texture on it and leaves it unknown, but the
+    detector has just seen it painted flat on the ground. Hazards there are kept.
+    """
+    X, Y = terrain.grid.xy_mesh()
+    m = (np.hypot(X - goal_xy[0], Y - goal_xy[1]) <= radius_m) & terrain.unknown
+    unknown, cost = terrain.unknown.copy(), terrain.cost.copy()
+    unknown[m] = False
+    cost[m & ~terrain.hazard] = 1.0
+    return dataclasses.replace(terrain, unknown=unknown, cost=cost)
 
 
 def _top_view_disparity(st) -> tuple[np.ndarray, float, float]:
@@ -80,6 +119,8 @@ def _top_view_disparity(st) -> tuple[np.ndarray, float, float]:
 
 def run_planner(st, name: str, seed: int):
     """Plan with one planner from the detected start to the detected goal; a :class:`PlanRow`."""
+    import cv2
+
     from heteronav.mission.pipeline import PlanRow
     from heteronav.planning import GridMap, WorldXY, plan
 
@@ -91,7 +132,9 @@ def run_planner(st, name: str, seed: int):
         disp, f, b = _top_view_disparity(st)
         free = np.zeros(st.terrain.grid.shape, bool)
         gmap = GridMap(st.terrain.grid, ~free, free).inflate(robot_radius_m(st.scene))
-        opts = {"image": st.mosaic.image, "disparity": disp, "focal_px": f, "baseline_m": b}
+        g = st.terrain.grid
+        top = cv2.resize(st.mosaic.image, (g.cols, g.rows), interpolation=cv2.INTER_AREA)
+        opts = {"image": top, "disparity": disp, "focal_px": f, "baseline_m": b}
     t0 = time.perf_counter()
     try:
         res = plan(gmap, start, goal, planner=name, **opts)
@@ -180,9 +223,38 @@ def terrain_from_pairs(st):
         Ks.append(st.camera.K)
         baselines.append(pair.baseline_m)
         poses.append(st.telemetry[spec.left].world_from_camera())
-    terrain = build_terrain_map(disps, Ks, baselines, poses, st.scene.grid, st.scene.config.hazard)
+    terrain = build_terrain_map(disps, Ks, baselines, poses, terrain_grid(st), st.scene.config.hazard)
     return terrain, disps[len(disps) // 2]
 
 
+def terrain_grid(st):
+    """The terrain map's grid: the scene's extent, with cells of about :data:`TERRAIN_CELL_GSD`
+    ground sampling distances of the survey (a whole multiple of the scene's cell), so that every
+    cell collects several stereo points from every pair that sees it."""
+    from heteronav.geometry.grid import GridSpec
+
+    g = st.scene.grid
+    agl = st.scene.config.survey.altitude_m - float(np.nanmedian(st.scene.truth.terrain.elevation))
+    gsd = agl / st.camera.fx
+    k = max(int(round(TERRAIN_CELL_GSD * gsd / g.resolution_m)), 1)
+    return GridSpec.covering(g.cols * g.resolution_m, g.rows * g.resolution_m, k * g.resolution_m)
+
+
 def land_on_ugv(st):
-    raise HeteronavError("land: the landing subsystem is not merged yet")
+    """The UAV returns over the UGV's detected start and lands on it while it drives its path.
+
+    The landing starts with the drive (t = 0), at the landing controller's search height above the
+    detected start, so the UGV is usually moving when the UAV touches down.
+    """
+    from heteronav.mission.landing import LandingConfig, simulate_landing
+
+    cfg = LandingConfig()
+    start = np.array([st.start.xy_m[0], st.start.xy_m[1], cfg.fsm.search_height_m + _ground_height(st)])
+    res = simulate_landing(st.scene, st.ugv_run, start, rng=st.scene.config.seed, config=cfg)
+    return res
+
+
+def _ground_height(st) -> float:
+    z = st.scene.truth.terrain.elevation
+    rc = st.scene.grid.world_to_index(st.start.xy_m[None])[0]
+    return float(z[rc[0], rc[1]]) if st.scene.grid.contains(rc[None])[0] else 0.0

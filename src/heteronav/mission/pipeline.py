@@ -24,8 +24,9 @@ from heteronav.progress import ProgressHook
 COMPARED_PLANNERS = ("astar", "dijkstra", "thetastar", "visibility", "prm", "rrtstar", "dp", "image")
 DEFAULT_PLANNER = "visibility"
 DEFAULT_OUT = Path("out/mission")
-#: Extra clearance around the detected UGV footprint that is not an obstacle in the estimated map [m].
-FOOTPRINT_MARGIN_M = 0.03
+#: Beyond its circumscribed radius, this much around the detected UGV is its own body, not an
+#: obstacle, in the estimated map [m].
+FOOTPRINT_MARGIN_M = 0.05
 #: Seeds of the sampling planners in the comparison (they take ``rng``).
 SAMPLING_SEED = 0
 
@@ -111,6 +112,7 @@ class MissionState:
     reached_goal: bool | None = None
     landing: object = None
     ugv_pre_rotation: np.ndarray | None = None
+    start_frame: str = ""
 
 
 class Mission:
@@ -158,25 +160,35 @@ class Mission:
         """Disparity of every stereo pair, then the fused elevation and its hazards."""
         from heteronav.mission.integration import terrain_from_pairs
 
-        self.state.terrain, self.state.disparity_preview = terrain_from_pairs(self.state)
-
-    def detect(self) -> None:
-        """The UGV's marker and the goal circle on the mosaic, in world metres."""
-        from heteronav.perception.markers import detect_goal, detect_marker, goal_on_map, ugv_on_map
+        from heteronav.mapping.terrain_stage import evaluate_terrain_arrays
 
         st = self.state
-        spec = st.scene.config.ugv
-        mosaic, grid = st.mosaic.image, st.mosaic.grid
-        try:
-            det = detect_marker(mosaic, spec.marker_id)
-        except Exception as exc:
-            raise type(exc)(f"detect: {exc}") from None
-        st.start = ugv_on_map(det, grid, spec.length_m, spec.width_m)
+        st.terrain, st.disparity_preview = terrain_from_pairs(st)
+        truth = st.scene.truth
+        ev = evaluate_terrain_arrays(st.terrain, st.scene.surface_m, truth.terrain.blocked, st.scene.grid,
+                                     [o.to_dict() for o in truth.obstacles])
+        st.terrain_eval = {k: v for k, v in ev.items() if not isinstance(v, list)}
+
+    def detect(self) -> None:
+        """The UGV from its marker in the survey frames, the goal circle on the mosaic (world metres).
+
+        The marker sits on the UGV's roof, above the ground plane the mosaic is registered to, so on
+        the mosaic it is blurred by parallax between overlapping frames. It is therefore found in
+        the single frames, its pose recovered by ``solvePnP`` and mapped to the world through that
+        frame's telemetry; the frame that sees it nearest its centre is used. The goal is painted on
+        the ground, so the mosaic shows it sharply.
+        """
+        from heteronav.mission.integration import locate_ugv
+        from heteronav.perception.markers import DetectionError, detect_goal, goal_on_map
+
+        st = self.state
+        st.start, st.start_frame = locate_ugv(st)
+        grid = st.mosaic.grid
         radius_px = _goal_radius_range_px(st.scene.config.goal_radius_m, grid.resolution_m)
         try:
-            circle = detect_goal(mosaic, radius_px)
-        except Exception as exc:
-            raise type(exc)(f"detect: {exc}") from None
+            circle = detect_goal(st.mosaic.image, radius_px)
+        except DetectionError as exc:
+            raise DetectionError(f"detect: on the mosaic, {exc}") from None
         st.goal_xy, st.goal_radius_m = goal_on_map(circle, grid)
 
     def plan(self) -> None:

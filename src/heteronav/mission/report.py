@@ -46,7 +46,8 @@ def _metrics(mission, records, seconds: float) -> dict:
                                                     "duration_s": float(st.ugv_run.t_s[-1])}
     land = st.landing
     m["landing"] = None if land is None else {"success": bool(land.success), "error_m": float(land.error_m),
-                                              "time_s": float(land.time_s), "status": str(getattr(land, "status", ""))}
+                                              "time_s": float(land.time_s), "status": str(land.status.value),
+                                              "reason": land.reason, "ugv_speed_m_s": float(land.ugv_speed_m_s)}
     return m
 
 
@@ -167,15 +168,19 @@ def render_html(mission, records, metrics: dict) -> str:
                    colorbar_label="m")
         parts.append(_figure(F.png(fig), "Left: disparity of one pair. Right: the fused elevation map.", "elevation"))
         if truth is not None:
+            from heteronav.mapping.terrain_stage import truth_on_grid
+
+            _, true_hz = truth_on_grid(st.terrain.grid, truth.terrain.grid, st.scene.surface_m, truth.terrain.blocked)
             fig, axes = F.figure(3, 5, 4.5)
             F.show_map(axes[0], np.where(st.terrain.hazard, 0, 1), st.terrain.grid, "estimated hazards", cmap="gray")
             F.show_map(axes[1], np.where(truth.terrain.blocked, 0, 1), truth.terrain.grid, "true hazards", cmap="gray")
-            F.show_map(axes[2], F.hazard_comparison_rgb(st.terrain.hazard, truth.terrain.blocked, st.terrain.unknown),
+            F.show_map(axes[2], F.hazard_comparison_rgb(st.terrain.hazard, true_hz, st.terrain.unknown),
                        st.terrain.grid, "agreement")
             parts.append(_figure(F.png(fig), "Hazards: estimated, true, and their agreement (dark red = both, "
                                  "orange = false alarm, magenta = missed, grey = unknown).", "hazards"))
         if st.terrain_eval:
-            parts.append(_table(list(st.terrain_eval), [[_fmt(v) for v in st.terrain_eval.values()]]))
+            parts.append("<p>Terrain map against the truth:</p>" + _table(
+                ["measure", "value"], [[html.escape(k), _fmt(v, ".4f")] for k, v in st.terrain_eval.items()]))
     else:
         parts.append(_missing("terrain map", records, "terrain"))
 
@@ -221,14 +226,17 @@ def render_html(mission, records, metrics: dict) -> str:
         parts.append(_missing("drive", records, "drive"))
 
     parts.append("<h2>Landing</h2>")
-    if st.landing is not None and hasattr(st.landing, "plot_png"):
+    if st.landing is not None:
+        import cv2
+
+        from heteronav.mission.landing_plot import plot_landing
+
         lm = metrics["landing"]
-        parts.append(f"<p>Landed: {_fmt(lm['success'])}, error {_fmt(lm['error_m'], '.3f')} m after "
-                     f"{_fmt(lm['time_s'], '.1f')} s.</p>")
-        parts.append(_figure(st.landing.plot_png(), "The UAV's landing on the UGV.", "landing"))
-    elif st.landing is not None:
-        lm = metrics["landing"]
-        parts.append(f"<p>Landed: {_fmt(lm['success'])}, error {_fmt(lm['error_m'], '.3f')} m.</p>")
+        parts.append(f"<p>Landed: {_fmt(lm['success'])} ({html.escape(st.landing.reason)}), error "
+                     f"{_fmt(lm['error_m'], '.3f')} m after {_fmt(lm['time_s'], '.1f')} s, UGV speed at contact "
+                     f"{_fmt(st.landing.ugv_speed_m_s, '.2f')} m/s.</p>")
+        ok, buf = cv2.imencode(".png", cv2.cvtColor(plot_landing(st.landing), cv2.COLOR_RGB2BGR))
+        parts.append(_figure(buf.tobytes(), "The UAV's landing on the UGV: tracks and altitude over time.", "landing"))
     else:
         parts.append(_missing("landing", records, "land"))
     body = "\n".join(parts)

@@ -258,6 +258,29 @@ class StartEstimate:
     footprint_xy: np.ndarray
 
 
+def _footprint(xy: np.ndarray, yaw: float, length_m: float, width_m: float) -> np.ndarray:
+    fwd = np.array([np.cos(yaw), np.sin(yaw)])
+    left = np.array([-fwd[1], fwd[0]])
+    hl, hw = length_m / 2, width_m / 2
+    return np.array([xy + hl * fwd + hw * left, xy + hl * fwd - hw * left, xy - hl * fwd - hw * left,
+                     xy - hl * fwd + hw * left])
+
+
+def ugv_from_marker_pose(world_from_marker: Pose, length_m: float, width_m: float) -> StartEstimate:
+    """The UGV on the ground from its marker's 3-D pose in the world (e.g. a single frame's
+    ``camera_from_marker`` composed with that frame's ``world_from_camera``).
+
+    The marker's y axis (toward its top edge) is the UGV's forward direction. Unlike a detection on a
+    ground-plane mosaic, this has no parallax error from the roof's height.
+    """
+    positive("length_m", length_m)
+    positive("width_m", width_m)
+    xy = world_from_marker.translation[:2].copy()
+    fwd = world_from_marker.rotation[:, 1]
+    yaw = float(np.arctan2(fwd[1], fwd[0]))
+    return StartEstimate(xy, yaw, _footprint(xy, yaw, length_m, width_m))
+
+
 def ugv_on_map(detection: MarkerDetection, grid: GridSpec, length_m: float, width_m: float) -> StartEstimate:
     """The UGV's position, heading and footprint on a north-up map from its marker.
 
@@ -270,11 +293,7 @@ def ugv_on_map(detection: MarkerDetection, grid: GridSpec, length_m: float, widt
     xy = grid.cell_to_world(detection.centre_uv[None, ::-1])[0]
     fwd_xy = np.array([detection.up_uv[0], -detection.up_uv[1]])  # image v grows southward
     yaw = float(np.arctan2(fwd_xy[1], fwd_xy[0]))
-    fwd = np.array([np.cos(yaw), np.sin(yaw)])
-    left = np.array([-fwd[1], fwd[0]])
-    hl, hw = length_m / 2, width_m / 2
-    fp = np.array([xy + hl * fwd + hw * left, xy + hl * fwd - hw * left, xy - hl * fwd - hw * left, xy - hl * fwd + hw * left])
-    return StartEstimate(xy, yaw, fp)
+    return StartEstimate(xy, yaw, _footprint(xy, yaw, length_m, width_m))
 
 
 def goal_on_map(circle: CircleDetection, grid: GridSpec) -> tuple[np.ndarray, float]:
