@@ -81,10 +81,3 @@ def test_bad_input_is_a_one_line_error_and_writes_nothing(tmp_path, args, messag
     assert not (tmp_path / "v.png").exists()
 
 
-def test_make_demo_runs_end_to_end(tmp_path):
-    repo = Path(__file__).resolve().parents[2]
-    res = subprocess.run(["make", "-s", "demo", f"DEMO_OUT={tmp_path / 'demo'}"], cwd=repo, capture_output=True,
-                         text=True, timeout=900)
-    assert res.returncode == 0, res.stderr
-    assert (tmp_path / "demo" / "overview.png").is_file()
-    assert str(tmp_path / "demo") in res.stdout

@@ -119,13 +119,7 @@ def render_cmd(
 @cli_errors
 def demo(out: Path = typer.Option(Path("out/demo"), "--out", help="Output directory."),
          scene: str = typer.Option("lab", help="Built-in scene.")) -> None:
-    """The main job on the built-in default scene: today, a survey with its ground truth."""
-    from heteronav.sim.stage import write_survey
+    """The main job on the built-in default scene: the full mission, then the path of its report."""
+    from heteronav.cli.mission_commands import mission
 
-    s = _load(scene, None, None)
-    with progress_bar() as hook:
-        res = write_survey(s, out, progress=hook)
-    console.print(f"demo: survey of '{s.name}' with {res.n_shots} shots and {res.n_pairs} stereo pairs "
-                  f"in {res.seconds:.1f} s")
-    for key, rel in res.files.items():
-        console.print(f"  {key:11s} {res.out_dir / rel}")
+    mission(scene=scene, out=out, planner="visibility", seed=None, stitch="hybrid", land=True)

@@ -21,6 +21,8 @@ PRE_ROTATION_RATE_RAD_S = 1.0
 UGV_RATE_HZ = 50.0
 #: Stereo search range: terrain may rise up to this fraction of the camera's height above the datum.
 MAX_RELIEF_FRACTION = 0.4
+#: Planning keeps this many terrain cells of extra clearance, for the estimated map's edge error.
+MAP_ERROR_CELLS = 3
 #: Terrain cells are about this many ground sampling distances of the survey wide.
 TERRAIN_CELL_GSD = 4.0
 #: Virtual top-view camera for the image planner's disparity input: ground disparity [px].
@@ -85,7 +87,13 @@ def planning_map(st):
     r = robot_radius_m(st.scene)
     terrain = clear_footprint(st.terrain, st.start.xy_m, r + FOOTPRINT_MARGIN_M)
     terrain = known_goal(terrain, st.goal_xy, st.goal_radius_m)
-    return GridMap.from_terrain(terrain).inflate(r)
+    return GridMap.from_terrain(terrain).inflate(r + planning_margin_m(st))
+
+
+def planning_margin_m(st) -> float:
+    """Safety margin added to the UGV's radius when planning on the estimated map [m]:
+    :data:`MAP_ERROR_CELLS` terrain cells, for the map's edge error (stereo edges, pose noise)."""
+    return MAP_ERROR_CELLS * st.terrain.grid.resolution_m
 
 
 def known_goal(terrain, goal_xy: np.ndarray, radius_m: float):
@@ -131,7 +139,7 @@ def run_planner(st, name: str, seed: int):
     if name == "image":
         disp, f, b = _top_view_disparity(st)
         free = np.zeros(st.terrain.grid.shape, bool)
-        gmap = GridMap(st.terrain.grid, ~free, free).inflate(robot_radius_m(st.scene))
+        gmap = GridMap(st.terrain.grid, ~free, free).inflate(robot_radius_m(st.scene) + planning_margin_m(st))
         g = st.terrain.grid
         top = cv2.resize(st.mosaic.image, (g.cols, g.rows), interpolation=cv2.INTER_AREA)
         opts = {"image": top, "disparity": disp, "focal_px": f, "baseline_m": b}

@@ -92,6 +92,14 @@ figure{margin:.8em 0} figure img{max-width:100%;border:1px solid #ddd} figcaptio
 """
 
 
+#: Marks the body with how many figures decoded, for a browser test (the page works without it).
+COUNT_FIGURES_JS = """
+const imgs = Array.from(document.images);
+document.body.dataset.figuresTotal = imgs.length;
+document.body.dataset.figuresLoaded = imgs.filter(i => i.complete && i.naturalWidth > 0).length;
+"""
+
+
 def _table(headers: list[str], rows: list[list]) -> str:
     th = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
@@ -241,7 +249,7 @@ def render_html(mission, records, metrics: dict) -> str:
         parts.append(_missing("landing", records, "land"))
     body = "\n".join(parts)
     return (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>heteronav mission report</title>"
-            f"<style>{CSS}</style></head><body>{body}</body></html>\n")
+            f"<style>{CSS}</style></head><body>{body}<script>{COUNT_FIGURES_JS}</script></body></html>\n")
 
 
 __all__ = ["render_html", "write_outputs"]
