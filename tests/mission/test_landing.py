@@ -142,6 +142,7 @@ def test_monte_carlo_study_reports_its_statistics(lab_scene):
     d = study.as_dict()
     assert d["trials"] == 1 and len(d["per_trial"]) == 1
     assert d["success_rate"] == 1.0 and d["median_error_m"] < 0.03
-    assert d["per_trial"][0]["ugv_speed_m_s"] == pytest.approx(0.1)
+    assert d["per_trial"][0]["ugv_speed_m_s"] == 0.1
+    assert d["per_trial"][0]["ugv_speed_at_touchdown_m_s"] == pytest.approx(0.1, abs=1e-6)
     with pytest.raises(InputError, match="n_trials"):
         run_trials(lab_scene, 0, 0.1, "curved", rng=3, config=cfg)

@@ -358,7 +358,7 @@ class LandingResult:
             "success": self.success, "status": self.status.value, "reason": self.reason,
             "error_m": None if not math.isfinite(self.error_m) else self.error_m, "time_s": self.time_s,
             "sink_speed_m_s": self.sink_speed_m_s, "slide_speed_m_s": self.slide_speed_m_s,
-            "ugv_speed_m_s": self.ugv_speed_m_s, "aborts": self.aborts, "frames": self.frames,
+            "ugv_speed_at_touchdown_m_s": self.ugv_speed_m_s, "aborts": self.aborts, "frames": self.frames,
             "detections": self.detections, "rejected": self.rejected, "pixels_rendered": self.pixels_rendered,
             "runtime_s": self.runtime_s,
             "transitions": [{"t_s": tr.t_s, "from": tr.source.value, "to": tr.target.value, "reason": tr.reason}
