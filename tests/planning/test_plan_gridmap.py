@@ -78,3 +78,19 @@ def test_cell_of_cells_and_world():
         m.cell_of((1, 2, 3), "goal")
     with pytest.raises(ValueError, match="x_m"):
         WorldXY(float("nan"), 0.0)
+
+
+def test_planning_docstring_examples_run():
+    """The Examples sections of the planning modules are doctests; run them here."""
+    import doctest
+
+    import heteronav.planning.api as api
+    import heteronav.planning.gridmap as gm
+    import heteronav.planning.mapio as mio
+    import heteronav.planning.prm as prm
+    import heteronav.planning.validate as val
+
+    for mod in (api, gm, mio, prm, val):
+        res = doctest.testmod(mod, optionflags=doctest.NORMALIZE_WHITESPACE)
+        assert res.failed == 0, mod.__name__
+        assert res.attempted > 0, mod.__name__

@@ -27,7 +27,7 @@ def prm_radius_cells(n: int, free_cells: float, d: int = 2) -> float:
     Examples
     --------
     >>> round(prm_radius_cells(100, 10000.0), 2)
-    29.65
+    29.66
     """
     zeta = math.pi if d == 2 else math.pi ** (d / 2) / math.gamma(d / 2 + 1)
     gamma = 2.0 * (1.0 + 1.0 / d) ** (1.0 / d) * (free_cells / zeta) ** (1.0 / d)
