@@ -83,14 +83,10 @@ def test_cell_of_cells_and_world():
 def test_planning_docstring_examples_run():
     """The Examples sections of the planning modules are doctests; run them here."""
     import doctest
+    import importlib
 
-    import heteronav.planning.api as api
-    import heteronav.planning.gridmap as gm
-    import heteronav.planning.mapio as mio
-    import heteronav.planning.prm as prm
-    import heteronav.planning.validate as val
-
-    for mod in (api, gm, mio, prm, val):
+    for name in ("api", "gridmap", "mapio", "prm", "validate"):
+        mod = importlib.import_module(f"heteronav.planning.{name}")
         res = doctest.testmod(mod, optionflags=doctest.NORMALIZE_WHITESPACE)
         assert res.failed == 0, mod.__name__
         assert res.attempted > 0, mod.__name__
