@@ -1,0 +1,138 @@
+"""Mapping commands: ``stitch``, ``terrain``, ``calibrate dlt`` and ``sfm``."""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from heteronav.cli import app
+from heteronav.cli._ui import cli_errors, console, progress_bar
+
+
+class StitchMethod(str, Enum):
+    pose = "pose"
+    features = "features"
+    hybrid = "hybrid"
+
+
+class Blend(str, Enum):
+    feather = "feather"
+    multiband = "multiband"
+    none = "none"
+
+
+@app.command("stitch")
+@cli_errors
+def stitch_cmd(
+    survey_dir: Path = typer.Argument(..., help="Simulated survey folder, or a folder of JPEGs with EXIF/XMP."),
+    out: Path = typer.Option(..., "--out", help="Output directory."),
+    method: StitchMethod = typer.Option(StitchMethod.hybrid, "--method", help="pose, features or hybrid."),
+    evaluate: bool = typer.Option(False, "--eval", help="Write eval.json against the survey's truth/."),
+    blend: Blend = typer.Option(Blend.feather, "--blend", help="feather, multiband or none."),
+    exposure: bool = typer.Option(False, "--exposure", help="Gain compensation before blending."),
+    resolution: Optional[float] = typer.Option(None, "--resolution", help="Mosaic resolution [m/px]."),
+) -> None:
+    """Stitch a survey into a ground mosaic (mosaic.png, mosaic.json; eval.json with --eval)."""
+    from heteronav.checks import positive
+    from heteronav.mapping.stitch_stage import run_stitch
+
+    if resolution is not None:
+        positive("--resolution", resolution)
+    with progress_bar() as hook:
+        res = run_stitch(survey_dir, out, method.value, evaluate=evaluate, blend=blend.value, exposure=exposure,
+                         resolution_m=resolution, progress=hook)
+    console.print(f"{method.value}: placed {res.placed}/{res.frames} frames in {res.seconds:.1f} s -> {res.out_dir}/mosaic.png")
+    if res.evaluation:
+        e = res.evaluation
+        rms = "n/a" if e["rms_m"] is None else f"{100 * e['rms_m']:.2f} cm"
+        console.print(f"registration RMS {rms}, success {100 * e['success_rate']:.0f} % -> {res.out_dir}/eval.json")
+
+
+class DisparitySource(str, Enum):
+    sgbm = "sgbm"
+    truth = "truth"
+
+
+class PoseSource(str, Enum):
+    telemetry = "telemetry"
+    truth = "truth"
+
+
+@app.command("terrain")
+@cli_errors
+def terrain_cmd(
+    survey_dir: Path = typer.Argument(..., help="Simulated survey folder with stereo/ pairs."),
+    out: Path = typer.Option(..., "--out", help="Output directory."),
+    evaluate: bool = typer.Option(False, "--eval", help="Write eval.json against the survey's truth/."),
+    disparity: DisparitySource = typer.Option(DisparitySource.sgbm, "--disparity",
+                                              help="sgbm (OpenCV) or truth (the simulator's exact disparity)."),
+    poses: PoseSource = typer.Option(PoseSource.telemetry, "--poses", help="telemetry or truth camera poses."),
+    resolution: Optional[float] = typer.Option(None, "--resolution", help="Map resolution [m/cell]."),
+    geotiff: bool = typer.Option(False, "--geotiff", help="Also write terrain.tif (needs the 'geo' extra)."),
+) -> None:
+    """Build the terrain map (terrain.npz, hazard.png; eval.json with --eval) from a survey's stereo pairs."""
+    from heteronav.checks import positive
+    from heteronav.mapping.terrain_stage import run_terrain
+
+    if resolution is not None:
+        positive("--resolution", resolution)
+    res = run_terrain(survey_dir, out, evaluate=evaluate, disparity=disparity.value, poses=poses.value,
+                      resolution_m=resolution, geotiff=geotiff)
+    g = res.terrain.grid
+    console.print(f"terrain from {res.pairs} pairs: {g.cols}x{g.rows} cells at {100 * g.resolution_m:.2f} cm, "
+                  f"{100 * res.terrain.hazard.mean():.1f} % hazard, {100 * res.terrain.unknown.mean():.1f} % unknown "
+                  f"-> {res.out_dir}/terrain.npz")
+    if res.evaluation:
+        e = res.evaluation
+        console.print(f"elevation RMSE flat {100 * e['rmse_flat_m']:.2f} cm; hazard recall {e['hazard_recall']:.2f}, "
+                      f"precision {e['hazard_precision']:.2f} -> {res.out_dir}/eval.json")
+
+
+calibrate_app = typer.Typer(help="Camera calibration.", no_args_is_help=True)
+app.add_typer(calibrate_app, name="calibrate")
+
+
+@calibrate_app.command("dlt")
+@cli_errors
+def calibrate_dlt_cmd(
+    points: Path = typer.Argument(..., help="CSV with header X,Y,Z,u,v: world points and their pixels."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the result as JSON to this file."),
+) -> None:
+    """DLT calibration (thesis 3.1.3): K, R, t and the reprojection error from >= 6 known points."""
+    import numpy as np
+
+    from heteronav.io.atomic import write_json
+    from heteronav.perception.calibration import calibrate_dlt, read_points_csv
+
+    X, uv = read_points_csv(points)
+    res = calibrate_dlt(X, uv)
+    with np.printoptions(precision=4, suppress=True):
+        console.print(f"K =\n{res.K}")
+        console.print(f"R (camera_from_world) =\n{res.R}")
+        console.print(f"t = {res.t}; camera centre (world) = {res.camera_centre}")
+    console.print(f"reprojection error: RMS {res.rms_px:.3f} px, max {res.max_px:.3f} px over {res.n_points} points")
+    if out is not None:
+        write_json(out, res.to_dict())
+        console.print(f"wrote {out}")
+
+
+@app.command("sfm")
+@cli_errors
+def sfm_cmd(
+    image_dir: Path = typer.Argument(..., help="Folder of images (the first two in name order are used)."),
+    out: Path = typer.Option(..., "--out", help="Output directory."),
+    calib: Optional[Path] = typer.Option(None, "--calib", help="camera.json (K) or a Middlebury *_par.txt file."),
+    pair: Optional[str] = typer.Option(None, "--pair", help="Two image names to use, comma-separated."),
+) -> None:
+    """Two-view SfM: cameras.json, points.ply and summary.json (errors against *_par.txt when given)."""
+    from heteronav.perception.sfm_stage import run_sfm
+
+    res = run_sfm(image_dir, out, calib=calib, pair=pair)
+    console.print(f"{res['images'][0]} + {res['images'][1]}: {res['points']} points, reprojection "
+                  f"{res['reproj_after_px']:.3f} px after BA -> {out}/points.ply")
+    if "rot_err_deg" in res:
+        console.print(f"against the calibration: rotation error {res['rot_err_deg']:.2f} deg, "
+                      f"translation direction error {res['dir_err_deg']:.2f} deg")
