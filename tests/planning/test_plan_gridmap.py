@@ -78,3 +78,15 @@ def test_cell_of_cells_and_world():
         m.cell_of((1, 2, 3), "goal")
     with pytest.raises(ValueError, match="x_m"):
         WorldXY(float("nan"), 0.0)
+
+
+def test_planning_docstring_examples_run():
+    """The Examples sections of the planning modules are doctests; run them here."""
+    import doctest
+    import importlib
+
+    for name in ("api", "gridmap", "mapio", "prm", "validate"):
+        mod = importlib.import_module(f"heteronav.planning.{name}")
+        res = doctest.testmod(mod, optionflags=doctest.NORMALIZE_WHITESPACE)
+        assert res.failed == 0, mod.__name__
+        assert res.attempted > 0, mod.__name__
