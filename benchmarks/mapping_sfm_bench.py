@@ -49,7 +49,7 @@ def dlt_rows():
 def sim_depth_comparison() -> dict:
     """SfM depth (two consecutive survey shots, scale from the telemetry baseline) vs stereo depth (SGBM
     on the 6 cm rig pair of the first shot), both against the renderer's exact depth, at the SfM points."""
-    from heteronav.mapping._sgbm import sgbm_disparity
+    from heteronav.perception.stereo import disparity
     from heteronav.sim import load_scene
     from heteronav.sim.render import render, render_stereo
     from heteronav.sim.survey import noisy_telemetry, plan_survey, scene_camera
@@ -69,7 +69,7 @@ def sim_depth_comparison() -> dict:
     z_sfm = r.points[:, 2] * baseline
     z_sfm_true_scale = r.points[:, 2] * float(np.linalg.norm(b.xyz_m - a.xyz_m))
     st = render_stereo(scene, cam, a.world_from_camera(), scene.config.survey.baseline_m)
-    d = sgbm_disparity(st.left.image, st.right.image, 64)[px[:, 1], px[:, 0]]
+    d = disparity(st.left.image, st.right.image, preset="survey", max_disp=64).disparity_px[px[:, 1], px[:, 0]]
     z_st = cam.fx * scene.config.survey.baseline_m / d
     ok = np.isfinite(z_st)
     rel = lambda z: float(np.median(np.abs(z - z_true) / z_true))  # noqa: E731

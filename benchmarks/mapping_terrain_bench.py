@@ -18,7 +18,7 @@ from heteronav.mapping.terrain_stage import run_terrain  # noqa: E402
 from heteronav.sim import load_scene  # noqa: E402
 from heteronav.sim.stage import write_survey  # noqa: E402
 
-VARIANTS = [("truth", "truth"), ("truth", "telemetry"), ("sgbm", "truth"), ("sgbm", "telemetry")]
+VARIANTS = [("truth", "truth"), ("truth", "telemetry"), ("stereo", "truth"), ("stereo", "telemetry")]
 
 
 def main() -> int:

@@ -8,7 +8,6 @@ import pytest
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
 from heteronav.geometry.pose import world_from_nadir_camera
-from heteronav.mapping._sgbm import sgbm_disparity
 from heteronav.mapping.terrain import HazardRules
 from heteronav.mapping.terrain_build import build_terrain_map, fuse_elevation, points_from_disparity
 from heteronav.mapping.terrain_stage import run_terrain
@@ -70,24 +69,9 @@ def test_terrain_from_exact_disparity(survey, tmp_path):
     assert np.all(np.isinf(tm.cost[tm.unknown]))
 
 
-def test_terrain_with_sgbm(survey, tmp_path):
-    e = run_terrain(survey, tmp_path / "s", evaluate=True, disparity="sgbm").evaluation
+def test_terrain_with_stereo(survey, tmp_path):
+    e = run_terrain(survey, tmp_path / "s", evaluate=True, disparity="stereo").evaluation
     assert e["rmse_flat_m"] < 0.03 and e["hazard_recall"] > 0.6
-
-
-def test_sgbm_disparity_on_a_flat_pair():
-    from heteronav.sim import flat_scene
-    from heteronav.sim.config import SceneConfig
-    from heteronav.sim.render import render_stereo
-    from heteronav.geometry.camera import Camera
-
-    s = flat_scene(SceneConfig(name="flat", width_m=2.0, height_m=2.0, resolution_m=0.002), 0.0)
-    cam = Camera.from_fov(200, 150, 60.0)
-    st = render_stereo(s, cam, world_from_nadir_camera([1.0, 1.0, 1.0], 0, 0, np.pi / 2), 0.05)
-    d = sgbm_disparity(st.left.image, st.right.image, 32)
-    ok = np.isfinite(d) & np.isfinite(st.disparity_px)
-    assert d.dtype == np.float32 and ok.mean() > 0.5
-    assert np.median(np.abs(d[ok] - st.disparity_px[ok])) < 0.5
 
 
 def test_bad_input(survey, tmp_path):

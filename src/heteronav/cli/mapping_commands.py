@@ -52,7 +52,7 @@ def stitch_cmd(
 
 
 class DisparitySource(str, Enum):
-    sgbm = "sgbm"
+    stereo = "stereo"
     truth = "truth"
 
 
@@ -67,8 +67,8 @@ def terrain_cmd(
     survey_dir: Path = typer.Argument(..., help="Simulated survey folder with stereo/ pairs."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
     evaluate: bool = typer.Option(False, "--eval", help="Write eval.json against the survey's truth/."),
-    disparity: DisparitySource = typer.Option(DisparitySource.sgbm, "--disparity",
-                                              help="sgbm (OpenCV) or truth (the simulator's exact disparity)."),
+    disparity: DisparitySource = typer.Option(DisparitySource.stereo, "--disparity",
+                                              help="stereo (the stereo module, survey preset) or truth (the simulator's exact disparity)."),
     poses: PoseSource = typer.Option(PoseSource.telemetry, "--poses", help="telemetry or truth camera poses."),
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Map resolution [m/cell]."),
     geotiff: bool = typer.Option(False, "--geotiff", help="Also write terrain.tif (needs the 'geo' extra)."),

@@ -12,7 +12,6 @@ from heteronav.errors import InputError
 from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
 from heteronav.io.atomic import atomic_dir, read_image, write_image, write_json
-from heteronav.mapping._sgbm import sgbm_disparity
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_map
 
@@ -20,7 +19,9 @@ from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_ma
 CELLS_PER_GSD = 4.0
 #: A pit or hill counts as detected when the map flags this share of its central disc.
 DETECTED_SHARE = 0.25
-DISPARITY_SOURCES = ("sgbm", "truth")
+#: ``stereo``: the stereo module's ``survey`` preset (SGBM + sub-pixel refinement); ``truth``: the
+#: simulator's exact disparity, to test the geometry apart from matching.
+DISPARITY_SOURCES = ("stereo", "truth")
 
 
 def evaluate_terrain(tm: TerrainMap, truth_dir: Path) -> dict:
@@ -143,7 +144,7 @@ def hazard_picture(tm: TerrainMap) -> np.ndarray:
     return img
 
 
-def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str = "sgbm", poses: str = "telemetry",
+def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str = "stereo", poses: str = "telemetry",
                 resolution_m: float | None = None, rules: HazardRules | None = None,
                 geotiff: bool = False) -> TerrainResult:
     """Build the terrain map of a simulated survey folder's ``stereo/`` pairs and write it.
@@ -166,7 +167,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     if not (path / "stereo" / "rig.json").is_file():
         raise InputError(f"survey_dir: {str(path)!r} has no stereo/rig.json (not a survey folder with stereo pairs)")
     if disparity not in DISPARITY_SOURCES:
-        raise InputError(f"disparity: expected sgbm or truth, got {disparity!r}")
+        raise InputError(f"disparity: expected stereo or truth, got {disparity!r}")
     if poses not in ("telemetry", "truth"):
         raise InputError(f"poses: expected telemetry or truth, got {poses!r}")
     rig = json.loads((path / "stereo" / "rig.json").read_text())
@@ -191,7 +192,9 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             right = read_image(path / "stereo" / f"{p['name']}_right.png", "right")
             agl = tel.z_m
             dmax = rig["focal_px"] * p["baseline_m"] / max(agl * 0.5, 1e-6)
-            d = sgbm_disparity(left, right, int(np.ceil(dmax)))
+            from heteronav.perception.stereo import disparity as stereo_disparity
+
+            d = stereo_disparity(left, right, preset="survey", max_disp=int(np.ceil(dmax))).disparity_px
         disps.append(d)
         Ks.append(camera.K)
         bs.append(p["baseline_m"])
