@@ -1,4 +1,4 @@
-"""The landing plot, drawn with OpenCV (matplotlib is not a dependency).
+"""The landing plot, drawn with OpenCV (it needs no plotting library).
 
 Left: top view of the UAV's and the UGV's tracks (world x, y; north up) with the touchdown point.
 Right: the UAV's altitude and the roof's height over time, over a strip coloured by the state
