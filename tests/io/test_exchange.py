@@ -41,3 +41,23 @@ def test_csv_and_errors():
         path_geojson(np.zeros((3, 3)))
     with pytest.raises(InputError, match="lat_deg"):
         Home(95.0, 0.0)
+
+
+def test_rgb_geotiff_round_trip_or_a_clear_missing_extra(tmp_path):
+    from heteronav.errors import MissingExtraError
+    from heteronav.geometry import GridSpec
+    from heteronav.io.geotiff import write_rgb_geotiff
+
+    grid = GridSpec.covering(2.0, 1.0, 0.1)
+    img = np.random.default_rng(0).integers(0, 255, grid.shape + (3,)).astype(np.uint8)
+    try:
+        import rasterio
+    except ImportError:
+        with pytest.raises(MissingExtraError, match=r"heteronav\[geo\]"):
+            write_rgb_geotiff(img, grid, tmp_path / "m.tif")
+        assert not (tmp_path / "m.tif").exists()
+        return
+    write_rgb_geotiff(img, grid, tmp_path / "m.tif")
+    with rasterio.open(tmp_path / "m.tif") as ds:
+        assert np.array_equal(np.moveaxis(ds.read(), 0, 2), img)
+        assert ds.transform.c == pytest.approx(0.0) and ds.transform.f == pytest.approx(1.0)

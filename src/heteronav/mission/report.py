@@ -74,9 +74,29 @@ def write_outputs(mission, records, out: Path, seconds: float) -> dict:
         write_json(out / "path.geojson", path_geojson(st.chosen.xy_m, home, props))
         write_text(out / "path.csv", path_csv(st.chosen.xy_m, home))
         write_json(out / "path.plan", qgc_plan(st.chosen.xy_m, home, speed_m_s=mission._ugv_speed()))
+    metrics["exports"] = {"geotiff": _geotiffs(st, out)}
     write_json(out / "metrics.json", metrics)
     write_text(out / "report.html", render_html(mission, records, metrics))
     return metrics
+
+
+def _geotiffs(st, out: Path) -> str:
+    """Write ``terrain.tif`` and ``mosaic.tif`` when the ``geo`` extra is installed; say what happened."""
+    from heteronav.errors import MissingExtraError
+    from heteronav.io.geotiff import write_rgb_geotiff
+    from heteronav.mapping.terrain_stage import write_geotiff
+
+    written = []
+    try:
+        if st.terrain is not None:
+            write_geotiff(st.terrain, out / "terrain.tif")
+            written.append("terrain.tif")
+        if st.mosaic is not None:
+            write_rgb_geotiff(st.mosaic.image, st.mosaic.grid, out / "mosaic.tif")
+            written.append("mosaic.tif")
+    except MissingExtraError as exc:
+        return f"skipped: {exc}"
+    return ", ".join(written) if written else "nothing to write"
 
 
 # --- the page -----------------------------------------------------------------------------------
