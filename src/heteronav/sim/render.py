@@ -26,6 +26,8 @@ from heteronav.sim.texture import UGV_ROOF_RGB
 SKIP_WINDOW_CELLS = 33
 #: False-position refinement iterations after a crossing is bracketed.
 REFINE_ITERS = 40
+#: ... or until the ray is this close to the surface, vertically [m].
+REFINE_TOL_M = 1e-7
 #: Colour outside the scene's extent (the renderer treats it as flat ground at the edge height).
 OUTSIDE_RGB = (30, 30, 30)
 
@@ -190,6 +192,10 @@ def _raycast(surface, hmax, sx0, sy0, sres, skip_m, zmin, zmax, albedo, ax0, ay0
                         xm = cam_c[0] + m * dx
                         ym = cam_c[1] + m * dy
                         fm = cam_c[2] + m * dz - _bilinear_height(surface, sx0, sy0, sres, xm, ym)
+                        if abs(fm) < REFINE_TOL_M:
+                            a = m
+                            b = m
+                            break
                         if fm > 0.0:
                             a, fa = m, fm
                             if side == 1:
