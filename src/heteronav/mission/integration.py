@@ -23,6 +23,8 @@ UGV_RATE_HZ = 50.0
 MAX_RELIEF_FRACTION = 0.4
 #: Planning keeps this many terrain cells of extra clearance, for the estimated map's edge error.
 MAP_ERROR_CELLS = 3
+#: Mosaic pixels are about this many ground sampling distances of the survey wide.
+MOSAIC_CELL_GSD = 1.5
 #: Terrain cells are about this many ground sampling distances of the survey wide.
 TERRAIN_CELL_GSD = 4.0
 #: Virtual top-view camera for the image planner's disparity input: ground disparity [px].
@@ -208,7 +210,7 @@ def stitch_survey(st, method: str):
     noise = st.scene.config.noise
     frames = [Frame(f.view.image, st.camera, f.telemetry.world_from_camera(), f.shot.name) for f in st.frames]
     sigma = TelemetrySigma(noise.gps_sigma_m, noise.altitude_sigma_m, noise.attitude_sigma_deg)
-    mosaic = stitch(frames, method, sigma=sigma, grid=st.scene.grid, rng=st.scene.config.seed)
+    mosaic = stitch(frames, method, sigma=sigma, grid=_grid_of_gsd(st, MOSAIC_CELL_GSD), rng=st.scene.config.seed)
     if not any(p.placed for p in mosaic.frames):
         raise InputError(f"stitch: no frame could be placed by the {method!r} method")
     return mosaic
@@ -236,15 +238,20 @@ def terrain_from_pairs(st):
 
 
 def terrain_grid(st):
-    """The terrain map's grid: the scene's extent, with cells of about :data:`TERRAIN_CELL_GSD`
-    ground sampling distances of the survey (a whole multiple of the scene's cell), so that every
-    cell collects several stereo points from every pair that sees it."""
+    """The terrain map's grid: cells of about :data:`TERRAIN_CELL_GSD` ground sampling distances, so
+    that every cell collects several stereo points from every pair that sees it."""
+    return _grid_of_gsd(st, TERRAIN_CELL_GSD)
+
+
+def _grid_of_gsd(st, n_gsd: float):
+    """The scene's extent with cells of about ``n_gsd`` ground sampling distances of the survey,
+    rounded to a whole multiple of the scene's own cell."""
     from heteronav.geometry.grid import GridSpec
 
     g = st.scene.grid
     agl = st.scene.config.survey.altitude_m - float(np.nanmedian(st.scene.truth.terrain.elevation))
     gsd = agl / st.camera.fx
-    k = max(int(round(TERRAIN_CELL_GSD * gsd / g.resolution_m)), 1)
+    k = max(int(round(n_gsd * gsd / g.resolution_m)), 1)
     return GridSpec.covering(g.cols * g.resolution_m, g.rows * g.resolution_m, k * g.resolution_m)
 
 
