@@ -97,3 +97,27 @@ def test_calibrate_dlt_cli(tmp_path):
     f.write_text("X,Y,Z,u,v\n1,2,3,4,5\n")
     r = run("calibrate", "dlt", str(f), ok=False)
     assert r.returncode != 0 and "at least 6" in r.stderr and "Traceback" not in r.stderr
+
+
+TEMPLE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "sfm" / "templeSparseRing"
+
+
+@pytest.mark.skipif(not TEMPLE.is_dir(), reason="../shared/data/sfm/templeSparseRing is not present")
+def test_sfm_incremental_cli(tmp_path):
+    imgs = tmp_path / "imgs"
+    imgs.mkdir()
+    for n in ("templeSR0007.png", "templeSR0008.png", "templeSR0009.png", "templeSR0010.png"):
+        shutil.copy(TEMPLE / n, imgs / n)
+    res = run("sfm", str(imgs), "--calib", str(TEMPLE / "templeSR_par.txt"), "--out", str(tmp_path / "o"))
+    assert "registered 4/4 views" in res.stdout
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["method"] == "incremental" and s["registered"] == 4
+    assert s["against_calibration"]["centre_err_max"] < 0.01
+    cams = json.loads((tmp_path / "o" / "cameras.json").read_text())["cameras"]
+    assert len(cams) == 4 and all(c["registered"] and len(c["R"]) == 3 for c in cams)
+    assert (tmp_path / "o" / "points.ply").read_text().startswith("ply\n")
+
+
+def test_sfm_cli_bad_input(tmp_path):
+    res = run("sfm", str(tmp_path / "missing"), "--out", str(tmp_path / "o"), ok=False)
+    assert res.returncode != 0 and "image_dir" in res.stderr

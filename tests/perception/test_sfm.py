@@ -55,8 +55,8 @@ def test_temple_pair_against_calibration():
 
 @needs_temple
 def test_sfm_stage_writes_outputs(tmp_path):
-    s = run_sfm(TEMPLE, tmp_path / "o", calib=TEMPLE / "templeSR_par.txt")
-    assert s["points"] > 30 and "rot_err_deg" in s
+    s = run_sfm(TEMPLE, tmp_path / "o", calib=TEMPLE / "templeSR_par.txt", pair="templeSR0001.png,templeSR0002.png")
+    assert s["method"] == "two-view" and s["points"] > 30 and "rot_err_deg" in s
     ply = (tmp_path / "o" / "points.ply").read_text().splitlines()
     assert ply[0] == "ply" and f"element vertex {s['points']}" in ply
     cams = json.loads((tmp_path / "o" / "cameras.json").read_text())["cameras"]

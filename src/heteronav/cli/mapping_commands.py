@@ -122,17 +122,33 @@ def calibrate_dlt_cmd(
 @app.command("sfm")
 @cli_errors
 def sfm_cmd(
-    image_dir: Path = typer.Argument(..., help="Folder of images (the first two in name order are used)."),
+    image_dir: Path = typer.Argument(..., help="Folder of images (all of them, in name order; two-view for two)."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
     calib: Optional[Path] = typer.Option(None, "--calib", help="camera.json (K) or a Middlebury *_par.txt file."),
-    pair: Optional[str] = typer.Option(None, "--pair", help="Two image names to use, comma-separated."),
+    pair: Optional[str] = typer.Option(None, "--pair", help="Two image names: two-view SfM of just these."),
 ) -> None:
-    """Two-view SfM: cameras.json, points.ply and summary.json (errors against *_par.txt when given)."""
+    """SfM: cameras.json, points.ply and summary.json (errors against *_par.txt when given).
+
+    More than two images run the incremental multi-view loop; two (or --pair) run two-view SfM.
+    """
     from heteronav.perception.sfm_stage import run_sfm
 
-    res = run_sfm(image_dir, out, calib=calib, pair=pair)
-    console.print(f"{res['images'][0]} + {res['images'][1]}: {res['points']} points, reprojection "
-                  f"{res['reproj_after_px']:.3f} px after BA -> {out}/points.ply")
-    if "rot_err_deg" in res:
-        console.print(f"against the calibration: rotation error {res['rot_err_deg']:.2f} deg, "
-                      f"translation direction error {res['dir_err_deg']:.2f} deg")
+    with progress_bar() as hook:
+        res = run_sfm(image_dir, out, calib=calib, pair=pair, progress=hook)
+    if res["method"] == "two-view":
+        console.print(f"{res['images'][0]} + {res['images'][1]}: {res['points']} points, reprojection "
+                      f"{res['reproj_after_px']:.3f} px after BA -> {out}/points.ply")
+        if "rot_err_deg" in res:
+            console.print(f"against the calibration: rotation error {res['rot_err_deg']:.2f} deg, "
+                          f"translation direction error {res['dir_err_deg']:.2f} deg")
+        return
+    console.print(f"registered {res['registered']}/{res['views']} views, {res['points']} points, reprojection "
+                  f"{res['reproj_px']:.3f} px -> {out}/points.ply")
+    for name, st in res["status"].items():
+        if not st["registered"]:
+            console.print(f"  {name}: not registered ({st['reason']})")
+    if "against_calibration" in res:
+        e = res["against_calibration"]
+        console.print(f"against the calibration: camera centres {1000 * e['centre_err_mean']:.1f} mm mean, "
+                      f"{1000 * e['centre_err_max']:.1f} mm max; rotations {e['rot_err_deg_mean']:.2f} deg mean, "
+                      f"{e['rot_err_deg_max']:.2f} deg max")

@@ -1,4 +1,5 @@
-"""The SfM stage: read two images and a calibration, reconstruct, write cameras, points and a summary."""
+"""The SfM stage: read images and a calibration, reconstruct (two-view for two images, the incremental loop
+for more), write cameras, points and a summary."""
 
 from __future__ import annotations
 
@@ -11,12 +12,20 @@ from heteronav.errors import InputError
 from heteronav.io.atomic import atomic_dir, read_image, write_json, write_text
 from heteronav.perception.sfm import (direction_error_deg, ply_text, read_temple_par, relative_pose, rotation_error_deg,
                                       two_view)
+from heteronav.perception.sfm_incremental import evaluate_against, incremental_sfm
+from heteronav.progress import ProgressHook
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
 
-def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0) -> dict:
-    """Two-view reconstruction of a folder's first two images (or ``pair``); returns the summary dict."""
+def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
+            progress: ProgressHook | None = None) -> dict:
+    """Reconstruct a folder of images; returns the summary dict.
+
+    Two images, or ``pair``: two-view SfM. More: the incremental loop over all of them
+    (:func:`heteronav.perception.sfm_incremental.incremental_sfm`), with every view's registration
+    status in ``cameras.json`` and ``summary.json``.
+    """
     d = Path(image_dir)
     if not d.is_dir():
         raise InputError(f"image_dir: no such directory {str(d)!r}")
@@ -28,29 +37,32 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0) -
     else:
         if len(names) < 2:
             raise InputError(f"image_dir: {str(d)!r} holds fewer than two images")
-        chosen = names[:2]
+        chosen = names
     imgs = [read_image(d / n, "image") for n in chosen]
     truth = None
     if calib is None:
         h, w = imgs[0].shape[:2]
         f = 1.2 * max(w, h)  # no calibration: a 45-degree guess, stated in the summary
-        Ks = [np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]])] * 2
+        Ks = [np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]])] * len(chosen)
         source = "guess (focal = 1.2 x image size)"
     elif Path(calib).suffix == ".json":
         try:
             K = np.asarray(json.loads(Path(calib).read_text())["K"], float)
         except (OSError, KeyError, json.JSONDecodeError) as exc:
             raise InputError(f"--calib: cannot read K from {str(calib)!r} ({exc})") from None
-        Ks, source = [K, K], str(calib)
+        Ks, source = [K] * len(chosen), str(calib)
     else:
         par = read_temple_par(calib)
-        if any(n not in par for n in chosen):
-            raise InputError(f"--calib: {Path(calib).name} has no entry for {chosen}")
+        missing = [n for n in chosen if n not in par]
+        if missing:
+            raise InputError(f"--calib: {Path(calib).name} has no entry for {missing}")
         Ks = [par[n][0] for n in chosen]
         truth = [par[n] for n in chosen]
         source = str(calib)
+    if len(chosen) > 2:
+        return _run_incremental(chosen, imgs, Ks, source, truth, out_dir, rng, progress)
     r = two_view(imgs[0], imgs[1], Ks[0], Ks[1], rng=rng)
-    summary = {"images": chosen, "calibration": source, "matches": r.n_matches, "inliers": r.n_inliers,
+    summary = {"method": "two-view", "images": chosen, "calibration": source, "matches": r.n_matches, "inliers": r.n_inliers,
                "points": len(r.points), "reproj_before_px": r.reproj_before_px, "reproj_after_px": r.reproj_after_px,
                "frame": "camera 0 = world, baseline = 1 (scale unknown)"}
     if truth is not None:
@@ -59,6 +71,38 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0) -
     cameras = {"convention": "x_cam = R X + t (camera_from_world); world = camera 0",
                "cameras": [{"image": chosen[0], "K": Ks[0].tolist(), "R": np.eye(3).tolist(), "t": [0.0, 0.0, 0.0]},
                            {"image": chosen[1], "K": Ks[1].tolist(), "R": r.R.tolist(), "t": r.t.tolist()}]}
+    with atomic_dir(out_dir) as stage:
+        write_json(stage / "cameras.json", cameras)
+        write_text(stage / "points.ply", ply_text(r.points, r.colours))
+        write_json(stage / "summary.json", summary)
+    return summary
+
+
+def _run_incremental(names, imgs, Ks, source, truth, out_dir, rng, progress) -> dict:
+    r = incremental_sfm(imgs, np.array(Ks), rng=rng, progress=progress)
+    summary = {"method": "incremental", "images": names, "calibration": source,
+               "registered": int(r.registered.sum()), "views": len(names), "verified_pairs": r.n_verified_pairs,
+               "points": len(r.points), "observations": len(r.obs_view), "reproj_px": r.reproj_px,
+               "registration_order": [names[v] for v in r.order],
+               "status": {n: {"registered": s.registered, "reason": s.reason, "inliers": s.n_inliers,
+                              "reproj_px": None if not s.registered else s.reproj_px}
+                          for n, s in zip(names, r.status)},
+               "frame": "world = first camera of the initial pair, its baseline = 1 (similarity unknown)"}
+    if truth is not None:
+        e = evaluate_against(r, np.array([tr[1] for tr in truth]), np.array([tr[2] for tr in truth]))
+        summary["against_calibration"] = {
+            "alignment": "Umeyama similarity of the camera centres; rotations after the best world rotation",
+            "centre_err_mean": e["centre_err_mean"], "centre_err_max": e["centre_err_max"],
+            "rot_err_deg_mean": e["rot_err_deg_mean"], "rot_err_deg_max": e["rot_err_deg_max"],
+            "units": "calibration units (templeSR: metres)"}
+    cams = []
+    for n, K, s, R, t in zip(names, Ks, r.status, r.R, r.t):
+        c = {"image": n, "K": np.asarray(K).tolist(), "registered": s.registered, "reason": s.reason}
+        if s.registered:
+            c.update(R=R.tolist(), t=t.tolist())
+        cams.append(c)
+    cameras = {"convention": "x_cam = R X + t (camera_from_world); world = first camera of the initial pair",
+               "cameras": cams}
     with atomic_dir(out_dir) as stage:
         write_json(stage / "cameras.json", cameras)
         write_text(stage / "points.ply", ply_text(r.points, r.colours))
