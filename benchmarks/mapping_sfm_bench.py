@@ -1,4 +1,5 @@
-"""Two-view SfM on templeSparseRing (consecutive views), and the DLT on synthetic and thesis points.
+"""SfM on templeSparseRing: two-view on consecutive pairs and the incremental multi-view loop on all 16 views;
+the DLT on synthetic points; SfM depth against stereo depth on a simulated survey.
 
 Writes ``results/mapping_sfm.json`` and ``.md``. Data: Seitz et al., CVPR 2006 (Middlebury multi-view).
 """
@@ -19,6 +20,7 @@ from heteronav.geometry.rotations import rotation_from_rpy  # noqa: E402
 from heteronav.io.atomic import read_image  # noqa: E402
 from heteronav.perception.calibration import calibrate_dlt  # noqa: E402
 from heteronav.perception.sfm import direction_error_deg, read_temple_par, relative_pose, rotation_error_deg, two_view  # noqa: E402
+from heteronav.perception.sfm_incremental import evaluate_against, incremental_sfm  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "sfm" / "templeSparseRing"
 
@@ -82,12 +84,36 @@ def sim_depth_comparison() -> dict:
             "stereo_median_rel_depth_err": float(np.median(np.abs(z_st[ok] - z_true[ok]) / z_true[ok]))}
 
 
+def temple_incremental(par) -> dict:
+    """The incremental loop on all views, against the calibration (seconds include feature matching)."""
+    names = sorted(par)
+    t0 = time.perf_counter()
+    r = incremental_sfm([read_image(DATA / n) for n in names], np.array([par[n][0] for n in names]), rng=0)
+    seconds = time.perf_counter() - t0
+    e = evaluate_against(r, np.array([par[n][1] for n in names]), np.array([par[n][2] for n in names]))
+    per_view = []
+    for k, (n, st) in enumerate(zip(names, r.status)):
+        row = {"view": n, "registered": st.registered, "how": st.reason, "inliers": st.n_inliers}
+        if st.registered:
+            j = e["views"].index(k)
+            row.update(reproj_px=st.reproj_px, centre_err_m=e["centre_err"][j], rot_err_deg=e["rot_err_deg"][j])
+        per_view.append(row)
+    return {"views": len(names), "registered": int(r.registered.sum()), "verified_pairs": r.n_verified_pairs,
+            "points": len(r.points), "observations": len(r.obs_view), "reproj_px": r.reproj_px,
+            "centre_err_mean_m": e["centre_err_mean"], "centre_err_max_m": e["centre_err_max"],
+            "rot_err_deg_mean": e["rot_err_deg_mean"], "rot_err_deg_max": e["rot_err_deg_max"],
+            "seconds": seconds, "per_view": per_view,
+            "reference_pycolmap_not_measured_here": {"registered": 13, "reproj_px": 0.22, "centre_err_m": "~0.002"}}
+
+
 def main() -> int:
     dlt = dlt_rows()
     sim = sim_depth_comparison()
     pairs = []
+    inc = None
     if DATA.is_dir():
         par = read_temple_par(DATA / "templeSR_par.txt")
+        inc = temple_incremental(par)
         names = sorted(par)
         for a in range(len(names) - 1):
             n0, n1 = names[a], names[a + 1]
@@ -106,7 +132,7 @@ def main() -> int:
             row["seconds"] = time.perf_counter() - t_start
             pairs.append(row)
     ok = [p for p in pairs if p["ok"]]
-    md = ["# Calibration and two-view SfM", "", "## DLT (synthetic, 50 trials per row)", "",
+    md = ["# Calibration and SfM (two-view and incremental multi-view)", "", "## DLT (synthetic, 50 trials per row)", "",
           "| points | noise (px) | median fx error | median rotation error | median reprojection RMS |", "|---|---|---|---|---|"]
     md += [f"| {r['points']} | {r['noise_px']} | {r['fx_err_pct_median']:.3f} % | {r['rot_err_deg_median']:.3f} deg | "
            f"{r['reproj_rms_px_median']:.3f} px |" for r in dlt]
@@ -124,6 +150,31 @@ def main() -> int:
                    f"{np.median([p['rot_err_deg'] for p in ok]):.2f} deg, median direction error "
                    f"{np.median([p['dir_err_deg'] for p in ok]):.2f} deg, median reprojection after BA "
                    f"{np.median([p['reproj_after_px'] for p in ok]):.3f} px."]
+    if inc is not None:
+        two = (f"{len(ok)}/{len(pairs)} pairs, median {np.median([p['rot_err_deg'] for p in ok]):.2f} deg relative "
+               f"rotation error, median {np.median([p['reproj_after_px'] for p in ok]):.3f} px") if ok else "no pair"
+        md += ["", "## templeSparseRing, incremental multi-view SfM (all 16 views, K fixed from the calibration)", "",
+               "SIFT (contrast threshold 0.01) + ratio test + five-point RANSAC on all 120 pairs, union-find tracks, "
+               "initial pair with a median parallax of at least 16 deg, PnP RANSAC registration, triangulation with "
+               "cheirality/parallax/reprojection filters, global sparse BA after every view. Errors after a "
+               "similarity (Umeyama) alignment of the camera centres; rotations after the best world rotation. "
+               f"Run time {inc['seconds']:.0f} s (machine details in the JSON).", "",
+               "| method | registered | reprojection | camera-centre error mean / max | rotation error mean / max |",
+               "|---|---|---|---|---|",
+               f"| incremental (ours, measured) | {inc['registered']}/{inc['views']} | {inc['reproj_px']:.3f} px | "
+               f"{1000 * inc['centre_err_mean_m']:.2f} / {1000 * inc['centre_err_max_m']:.2f} mm | "
+               f"{inc['rot_err_deg_mean']:.2f} / {inc['rot_err_deg_max']:.2f} deg |",
+               f"| two-view (ours, consecutive pairs above) | {two} | | relative only (scale unknown) | |",
+               "| pycolmap (reference given in the issue, **not measured here**) | 13/16 | 0.22 px | within ~2 mm | n/a |",
+               "", f"{inc['points']} points, {inc['observations']} observations, {inc['verified_pairs']} verified pairs.",
+               "", "| view | registered | how | inliers | reprojection | centre error | rotation error |",
+               "|---|---|---|---|---|---|---|"]
+        for v in inc["per_view"]:
+            if v["registered"]:
+                md.append(f"| {v['view']} | yes | {v['how']} | {v['inliers']} | {v['reproj_px']:.3f} px | "
+                          f"{1000 * v['centre_err_m']:.2f} mm | {v['rot_err_deg']:.2f} deg |")
+            else:
+                md.append(f"| {v['view']} | no | {v['how']} | {v['inliers']} | | | |")
     md += ["", "## SfM depth vs stereo depth on a simulated monocular survey (lab, 960x720)", "",
            f"Two consecutive shots ({sim['shots'][0]}, {sim['shots'][1]}), {sim['sfm_points']} SfM points, scale from "
            f"the telemetry baseline ({sim['sfm_baseline_m']:.3f} m): median relative depth error "
@@ -133,7 +184,8 @@ def main() -> int:
            f"SGBM on the {100 * sim['stereo_rig_baseline_m']:.0f} cm rig pair at the same pixels: "
            f"{100 * sim['stereo_median_rel_depth_err']:.2f} % ({100 * sim['stereo_valid_share']:.0f} % valid). "
            "Truth: the renderer's depth."]
-    write_results("mapping_sfm", {"machine": machine(), "dlt": dlt, "temple_pairs": pairs, "sim_depth": sim},
+    write_results("mapping_sfm", {"machine": machine(), "dlt": dlt, "temple_pairs": pairs, "temple_incremental": inc,
+                                  "sim_depth": sim},
                   "\n".join(md) + "\n")
     print("\n".join(md))
     return 0

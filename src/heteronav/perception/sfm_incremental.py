@@ -43,7 +43,8 @@ class IncrementalConfig:
     contrast_threshold: float = 0.01    # SIFT contrast threshold (OpenCV's default 0.04 finds too few on dark scenes)
     essential_px: float = 1.0           # essential-matrix RANSAC threshold [px]
     min_pair_inliers: int = 20          # verified matches for a pair to count
-    init_min_angle_deg: float = 3.0     # median triangulation angle of the initial pair [deg]
+    init_min_angle_deg: float = 16.0    # median triangulation angle of the initial pair [deg] (COLMAP's default);
+    #                                     halved up to twice when no pair reaches it
     min_track_angle_deg: float = 1.5    # parallax of a newly triangulated track [deg]
     pnp_px: float = 2.0                 # PnP RANSAC threshold [px]
     min_pnp_inliers: int = 12           # 2D-3D inliers to register a view
@@ -506,22 +507,27 @@ def reconstruct(keypoints, matches: dict, Ks, *, config: IncrementalConfig = Inc
 
     # 2. initial pair: most inliers among those with enough parallax
     init = None
-    for (i, j) in sorted(verified, key=lambda p: -len(verified[p])):
-        R, t = rel_pose[(i, j)]
-        st.R[i], st.t[i], st.R[j], st.t[j] = np.eye(3), np.zeros(3), R, t
-        cand = [(ti, triangulate_track(ti, [i, j])) for ti in tracks_of_view[i] if j in tracks[ti]]
-        good = [(ti, X) for ti, X in cand if X is not None]
-        if len(good) >= cfg.min_pair_inliers:
-            rays_i = np.array([X for _, X in good])
-            rays_j = rays_i + R.T @ t
-            c = np.sum(rays_i * rays_j, 1) / (np.linalg.norm(rays_i, axis=1) * np.linalg.norm(rays_j, axis=1))
-            if np.median(np.rad2deg(np.arccos(np.clip(c, -1, 1)))) >= cfg.init_min_angle_deg:
-                init = (i, j, good)
-                break
-        st.R[[i, j]], st.t[[i, j]] = np.nan, np.nan
+    by_inliers = sorted(verified, key=lambda p: -len(verified[p]))
+    for min_angle in cfg.init_min_angle_deg / np.array([1, 2, 4]):
+        for (i, j) in by_inliers:
+            R, t = rel_pose[(i, j)]
+            st.R[i], st.t[i], st.R[j], st.t[j] = np.eye(3), np.zeros(3), R, t
+            cand = [(ti, triangulate_track(ti, [i, j])) for ti in tracks_of_view[i] if j in tracks[ti]]
+            good = [(ti, X) for ti, X in cand if X is not None]
+            st.R[[i, j]], st.t[[i, j]] = np.nan, np.nan
+            if len(good) >= cfg.min_pair_inliers:
+                rays_i = np.array([X for _, X in good])
+                rays_j = rays_i + R.T @ t
+                c = np.sum(rays_i * rays_j, 1) / (np.linalg.norm(rays_i, axis=1) * np.linalg.norm(rays_j, axis=1))
+                if np.median(np.rad2deg(np.arccos(np.clip(c, -1, 1)))) >= min_angle:
+                    init = (i, j, good)
+                    st.R[i], st.t[i], st.R[j], st.t[j] = np.eye(3), np.zeros(3), R, t
+                    break
+        if init is not None:
+            break
     if init is None:
         raise InputError(f"images: no verified pair has {cfg.min_pair_inliers} triangulable tracks with a median "
-                         f"parallax of {cfg.init_min_angle_deg} deg to start the reconstruction")
+                         f"parallax of {cfg.init_min_angle_deg / 4:g} deg to start the reconstruction")
     i0, j0, good = init
     for ti, X in good:
         add_point(ti, X)
