@@ -278,6 +278,13 @@ def umeyama(src: np.ndarray, dst: np.ndarray):
     Returns
     -------
     s : float, R : (3, 3) ndarray, t : (3,) ndarray
+
+    Examples
+    --------
+    >>> a = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> s, R, t = umeyama(a, 2 * a + [1, 2, 3])
+    >>> round(s, 6), np.allclose(R, np.eye(3)), np.allclose(t, [1, 2, 3])
+    (2.0, True, True)
     """
     mu_s, mu_d = src.mean(0), dst.mean(0)
     a, b = src - mu_s, dst - mu_d
