@@ -154,7 +154,13 @@ def detect_features(image: np.ndarray, max_features: int = 8000, contrast_thresh
 
 
 def ratio_matches(desc_a: np.ndarray, desc_b: np.ndarray, ratio: float = 0.8) -> np.ndarray:
-    """Mutual-free nearest-neighbour matches passing Lowe's ratio test: (M, 2) int (index in a, index in b)."""
+    """Nearest-neighbour matches (not checked for mutuality) passing Lowe's ratio test.
+
+    Returns
+    -------
+    (M, 2) int ndarray
+        Index in ``desc_a``, index in ``desc_b``.
+    """
     if len(desc_a) < 2 or len(desc_b) < 2:
         return np.zeros((0, 2), int)
     knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(desc_a, desc_b, k=2)
