@@ -114,3 +114,26 @@ def test_temple_consecutive_views_align_with_the_calibration():
     assert r.reproj_px < 0.5
     assert e["centre_err_max"] < 0.01                # metres; cameras are ~0.6 m from the temple
     assert e["rot_err_deg_max"] < 3.0
+
+
+def test_view_with_too_few_3d_points_for_pnp_is_placed_by_relative_pose():
+    rng = np.random.default_rng(3)
+    poses = [_look_at(6 * np.array([np.cos(a), np.sin(a), 0.3])) for a in np.deg2rad([0, 30, 60])]
+    A, B, C = rng.uniform(-1, 1, (200, 3)), rng.uniform(-1, 1, (200, 3)), rng.uniform(-1, 1, (8, 3))
+    seen = [np.r_[A, C], np.r_[A, B, C], np.r_[B, C]]      # only the 8 points of C are in all three views
+    kps = []
+    for (R, t), X in zip(poses, seen):
+        p = (X @ R.T + t) @ K.T
+        kps.append(p[:, :2] / p[:, 2:] + rng.normal(0, 0.1, (len(X), 2)))
+    c0, c1, c2 = np.arange(200, 208), np.arange(400, 408), np.arange(200, 208)
+    matches = {(0, 1): np.r_[np.c_[np.arange(200), np.arange(200)], np.c_[c0, c1]],
+               (1, 2): np.r_[np.c_[np.arange(200, 400), np.arange(200)], np.c_[c1, c2]],
+               (0, 2): np.c_[c0, c2]}
+    r = reconstruct(kps, matches, np.repeat(K[None], 3, 0), rng=0)
+    assert r.registered.all(), [s.reason for s in r.status]
+    assert sorted(s.reason for s in r.status) == ["initial pair", "initial pair", "relative pose + scale"]
+    e = evaluate_against(r, np.array([p[0] for p in poses]), np.array([p[1] for p in poses]))
+    # loose: the two halves are tied by only 8 tracks, and the trf/lsmr BA converges slowly along that
+    # weak direction (about 2000 evaluations reach 2 mm / 0.08 deg; the default 200 stop near 8 cm / 1.5 deg)
+    assert r.reproj_px < 0.2
+    assert e["centre_err_max"] < 0.12 and e["rot_err_deg_max"] < 2.0   # 2 % of the 6 m camera distance
