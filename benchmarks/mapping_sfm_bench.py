@@ -48,7 +48,7 @@ def dlt_rows():
     return rows
 
 
-def sim_depth_comparison() -> dict:
+def sim_depth_comparison(ransac_px: float = 1.0) -> dict:
     """SfM depth (two consecutive survey shots, scale from the telemetry baseline) vs stereo depth (SGBM
     on the 6 cm rig pair of the first shot), both against the renderer's exact depth, at the SfM points."""
     from heteronav.perception.stereo import disparity
@@ -64,7 +64,7 @@ def sim_depth_comparison() -> dict:
     a, b = shots[0], shots[1]
     v0 = render(scene, cam, a.world_from_camera())
     v1 = render(scene, cam, b.world_from_camera())
-    r = two_view(v0.image, v1.image, cam.K, rng=0)
+    r = two_view(v0.image, v1.image, cam.K, rng=0, ransac_px=ransac_px)
     baseline = float(np.linalg.norm(tel[1].xyz - tel[0].xyz))
     px = np.round(r.uv0).astype(int)
     z_true = v0.depth_m[px[:, 1], px[:, 0]]
@@ -77,7 +77,7 @@ def sim_depth_comparison() -> dict:
     rel = lambda z: float(np.median(np.abs(z - z_true) / z_true))  # noqa: E731
     true_rel_R, _ = relative_pose(*(lambda p: (p.rotation.T, -p.rotation.T @ p.translation))(a.world_from_camera()),
                                    *(lambda p: (p.rotation.T, -p.rotation.T @ p.translation))(b.world_from_camera()))
-    return {"shots": [a.name, b.name], "sfm_points": len(z_sfm), "sfm_baseline_m": baseline,
+    return {"ransac_px": ransac_px, "shots": [a.name, b.name], "sfm_points": len(z_sfm), "sfm_baseline_m": baseline,
             "sfm_median_rel_depth_err": rel(z_sfm), "sfm_true_scale_median_rel_depth_err": rel(z_sfm_true_scale),
             "sfm_rot_err_deg": rotation_error_deg(r.R, true_rel_R),
             "stereo_rig_baseline_m": scene.config.survey.baseline_m, "stereo_valid_share": float(ok.mean()),
@@ -108,7 +108,8 @@ def temple_incremental(par) -> dict:
 
 def main() -> int:
     dlt = dlt_rows()
-    sim = sim_depth_comparison()
+    sims = [sim_depth_comparison(px) for px in (1.0, 0.5)]
+    sim = sims[0]
     pairs = []
     inc = None
     if DATA.is_dir():
@@ -176,16 +177,21 @@ def main() -> int:
             else:
                 md.append(f"| {v['view']} | no | {v['how']} | {v['inliers']} | | | |")
     md += ["", "## SfM depth vs stereo depth on a simulated monocular survey (lab, 960x720)", "",
-           f"Two consecutive shots ({sim['shots'][0]}, {sim['shots'][1]}), {sim['sfm_points']} SfM points, scale from "
-           f"the telemetry baseline ({sim['sfm_baseline_m']:.3f} m): median relative depth error "
-           f"{100 * sim['sfm_median_rel_depth_err']:.2f} % (GPS sigma 2 cm on a 26 cm baseline sets the scale); "
-           f"{100 * sim['sfm_true_scale_median_rel_depth_err']:.2f} % with the true baseline "
-           f"(rotation error {sim['sfm_rot_err_deg']:.2f} deg). "
-           f"SGBM on the {100 * sim['stereo_rig_baseline_m']:.0f} cm rig pair at the same pixels: "
-           f"{100 * sim['stereo_median_rel_depth_err']:.2f} % ({100 * sim['stereo_valid_share']:.0f} % valid). "
-           "Truth: the renderer's depth."]
+           f"Two consecutive shots ({sim['shots'][0]}, {sim['shots'][1]}); SfM scale from the telemetry baseline "
+           f"({sim['sfm_baseline_m']:.3f} m, GPS sigma 2 cm) or the true one. Stereo: the {100 * sim['stereo_rig_baseline_m']:.0f} cm "
+           "rig pair (survey preset) at the same pixels. Truth: the renderer's depth.", "",
+           "| five-point RANSAC threshold | SfM points | rotation error | SfM depth error (telemetry scale) | "
+           "SfM depth error (true scale) | stereo depth error | stereo valid |", "|---|---|---|---|---|---|---|"]
+    for v in sims:
+        md.append(f"| {v['ransac_px']:g} px | {v['sfm_points']} | {v['sfm_rot_err_deg']:.2f} deg | "
+                  f"{100 * v['sfm_median_rel_depth_err']:.2f} % | {100 * v['sfm_true_scale_median_rel_depth_err']:.2f} % | "
+                  f"{100 * v['stereo_median_rel_depth_err']:.2f} % | {100 * v['stereo_valid_share']:.0f} % |")
+    md += ["", "The lab seen from above is nearly a plane, which is degenerate for the essential matrix: at the "
+           "default 1 px threshold RANSAC here settles on a wrong motion (forward instead of sideways), at 0.5 px on "
+           "the right one. Two-view SfM over flat terrain needs a homography check (or the telemetry's motion as a "
+           "prior); stereo from a calibrated rig has no such failure mode."]
     write_results("mapping_sfm", {"machine": machine(), "dlt": dlt, "temple_pairs": pairs, "temple_incremental": inc,
-                                  "sim_depth": sim},
+                                  "sim_depth": sims},
                   "\n".join(md) + "\n")
     print("\n".join(md))
     return 0
