@@ -22,9 +22,16 @@ def test_scene_has_every_hazard_kind_and_one_hill_and_pit_across_the_line(name):
     assert (labels == LABELS["hill"]).any() and (labels == LABELS["pit"]).any()
     # a depth-blind planner following the line would cross true hazards
     assert s.truth.terrain.hazard[r, c].any()
-    # and those hazards do not show in the image: the hills' and pits' albedo is the ground's own
     on_line = [o for o in s.truth.obstacles if o.on_line]
     assert {o.kind for o in on_line} == {"hill", "pit"}
+    # and they do not show in the image: hills and pits wear the ground's texture, with the
+    # ground's mean colour and the ground's contrast
+    lab, ortho = s.truth.labels, s.truth.orthophoto.astype(float)
+    ground = ortho[lab == LABELS["ground"]]
+    for kind in ("hill", "pit"):
+        relief = ortho[lab == LABELS[kind]]
+        assert np.abs(relief.mean(axis=0) - ground.mean(axis=0)).max() < 25, kind
+        assert np.all(np.abs(relief.std(axis=0) / ground.std(axis=0) - 1) < 0.3), kind
 
 
 def test_thesis_sized_top_views():

@@ -128,7 +128,7 @@ class Mission:
             if name not in PLANNERS:
                 raise InputError(f"--planner: expected one of {', '.join(PLANNERS)}, got {name!r}")
         if config.stitch_method not in ("pose", "features", "hybrid"):
-            raise InputError(f"stitch_method: expected pose, features or hybrid, got {config.stitch_method!r}")
+            raise InputError(f"--stitch: expected pose, features or hybrid, got {config.stitch_method!r}")
         self.config = config
         self.progress = progress
         self.state = MissionState()
@@ -276,9 +276,9 @@ def run_mission(config: MissionConfig = MissionConfig(), out_dir=DEFAULT_OUT,
     from heteronav.io.atomic import atomic_dir, ensure_writable_dir
     from heteronav.mission.report import write_outputs
 
+    mission = Mission(config, progress)  # checks the config before anything is created
     ensure_writable_dir(out_dir, "--out")
     t0 = time.perf_counter()
-    mission = Mission(config, progress)
     records = mission.run()
     with atomic_dir(out_dir, "--out") as stage_dir:
         metrics = write_outputs(mission, records, stage_dir, time.perf_counter() - t0)

@@ -114,12 +114,12 @@ def write_view(scene: Scene, xyz_m, rpy_deg, out_file, *, rng=None) -> dict[str,
     pose = world_from_nadir_camera(np.asarray(xyz_m, float), *np.deg2rad(np.asarray(rpy_deg, float)))
     view = render(scene, camera, pose, noise_sigma=scene.config.camera.noise_sigma, rng=rng)
     out = Path(out_file)
-    depth_npy = out.with_name(out.stem + "_depth.npy")
-    depth_png = out.with_name(out.stem + "_depth.png")
-    write_image(out, view.image)
-    write_npy(depth_npy, view.depth_m)
-    write_image(depth_png, colourise(view.depth_m))
-    return {"image": str(out), "depth": str(depth_npy), "depth_preview": str(depth_png)}
+    names = {"image": out.name, "depth": out.stem + "_depth.npy", "depth_preview": out.stem + "_depth.png"}
+    with atomic_dir(out.parent if str(out.parent) else Path("."), "--out") as stage:  # all three or none
+        write_image(stage / names["image"], view.image)
+        write_npy(stage / names["depth"], view.depth_m)
+        write_image(stage / names["depth_preview"], colourise(view.depth_m))
+    return {k: str(out.with_name(v)) for k, v in names.items()}
 
 
 def survey_overrides(texture: str | None = None, overlap: float | None = None, gps_sigma_m: float | None = None,
