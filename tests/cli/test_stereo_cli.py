@@ -63,7 +63,7 @@ def test_disparity_npy(small_scene, tmp_path):
 @pytest.mark.parametrize("args,message", [
     (["--max-disp", "0"], "--max-disp"),
     (["--method", "magic"], "--method"),
-    (["--out-bad"], None),
+    (["--min-disp", "-1"], "min_disp"),
 ])
 def test_disparity_bad_input(small_scene, tmp_path, args, message):
     d, _ = small_scene

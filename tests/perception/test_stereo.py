@@ -39,8 +39,7 @@ def test_min_disp_range_is_searched(planes_pair):
 
 def test_thesis_preset_is_sad_omega_50_window_10(planes_pair):
     left, right, gt = planes_pair
-    big = np.pad(left, ((0, 0), (0, 0)), mode="edge")
-    res = disparity(big, right, preset="thesis")
+    res = disparity(left, right, preset="thesis")
     assert res.method == "sad" and res.max_disp_px == 50
     assert np.nanmedian(np.abs(res.disparity_px - gt)[10:-10, 25:-10]) < 0.5
 

@@ -170,34 +170,45 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
         raise InputError(f"disparity: expected stereo or truth, got {disparity!r}")
     if poses not in ("telemetry", "truth"):
         raise InputError(f"poses: expected telemetry or truth, got {poses!r}")
-    rig = json.loads((path / "stereo" / "rig.json").read_text())
-    camera = Camera.from_dict(json.loads((path / "camera.json").read_text()))
+    scene_json = path / "truth" / "scene.json"
+    if evaluate and not scene_json.is_file():
+        raise InputError("--eval: the survey has no truth/ folder")
+    try:
+        rig = json.loads((path / "stereo" / "rig.json").read_text(encoding="utf-8"))
+        focal_px = float(rig["focal_px"])
+        pairs = [(p["name"], p["left_shot"], float(p["baseline_m"]), p.get("right_shot")) for p in rig["pairs"]]
+        camera = Camera.from_dict(json.loads((path / "camera.json").read_text(encoding="utf-8")))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"survey_dir: cannot read stereo/rig.json or camera.json ({type(exc).__name__}: {exc})") from None
     tel_file = path / ("telemetry.csv" if poses == "telemetry" else "truth/poses.csv")
     by_name = {t.image: t for t in read_telemetry_csv(tel_file)}
-    scene_json = path / "truth" / "scene.json"
     info = json.loads(scene_json.read_text()) if scene_json.is_file() else {}
     if rules is None:
         rules = HazardRules(**info["hazard_rules"]) if "hazard_rules" in info else HazardRules()
     disps, Ks, bs, ps = [], [], [], []
-    for p in rig["pairs"]:
-        if p.get("right_shot") is not None:
+    for name, left_shot, baseline_m, right_shot in pairs:
+        if right_shot is not None:
             continue  # consecutive-shot pairs: the right pose is a second shot; only rig pairs are used
-        tel = by_name.get(p["left_shot"])
+        tel = by_name.get(left_shot)
         if tel is None:
-            raise InputError(f"telemetry: no record for {p['left_shot']}")
+            raise InputError(f"telemetry: no record for {left_shot}")
         if disparity == "truth":
-            d = np.load(path / "stereo" / f"{p['name']}_disparity.npy")
+            f = path / "stereo" / f"{name}_disparity.npy"
+            try:
+                d = np.load(f, allow_pickle=False)
+            except (OSError, ValueError) as exc:
+                raise InputError(f"stereo/{f.name}: cannot read ({exc})") from None
         else:
-            left = read_image(path / "stereo" / f"{p['name']}_left.png", "left")
-            right = read_image(path / "stereo" / f"{p['name']}_right.png", "right")
+            left = read_image(path / "stereo" / f"{name}_left.png", "left")
+            right = read_image(path / "stereo" / f"{name}_right.png", "right")
             agl = tel.z_m
-            dmax = rig["focal_px"] * p["baseline_m"] / max(agl * 0.5, 1e-6)
+            dmax = focal_px * baseline_m / max(agl * 0.5, 1e-6)
             from heteronav.perception.stereo import disparity as stereo_disparity
 
             d = stereo_disparity(left, right, preset="survey", max_disp=int(np.ceil(dmax))).disparity_px
         disps.append(d)
         Ks.append(camera.K)
-        bs.append(p["baseline_m"])
+        bs.append(baseline_m)
         ps.append(tel.world_from_camera())
     if not disps:
         raise InputError("survey_dir: no rig stereo pair in stereo/rig.json")
@@ -218,8 +229,6 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     window = 4 * max((o["size_m"][0] for o in info.get("obstacles", []) if o["kind"] == "pit"), default=0.15)
     tm = build_terrain_map(disps, Ks, bs, ps, grid, rules, TerrainBuildConfig(ground_window_m=max(window, 0.3)))
     ev = evaluate_terrain(tm, path / "truth") if evaluate else None
-    if evaluate and not scene_json.is_file():
-        raise InputError("--eval: the survey has no truth/ folder")
     with atomic_dir(out_dir) as stage:
         tm.save_npz(stage / "terrain.npz")
         write_image(stage / "hazard.png", hazard_picture(tm))

@@ -189,6 +189,10 @@ def read_points_csv(path) -> tuple[np.ndarray, np.ndarray]:
     if not p.is_file():
         raise InputError(f"points: no such file {str(p)!r}")
     cols = ("X", "Y", "Z", "u", "v")
+    try:
+        p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"points: {p.name} is not UTF-8 text") from None
     with open(p, newline="", encoding="utf-8") as fh:
         reader = csv.DictReader(fh)
         missing = [c for c in cols if c not in (reader.fieldnames or [])]

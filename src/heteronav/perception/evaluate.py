@@ -112,16 +112,19 @@ def load_scene_dir(folder) -> StereoScene:
     try:
         meta = json.loads(mp.read_text(encoding="utf-8"))
         left_name, right_name, gt_name = meta["left"], meta["right"], meta["disparity_left"]
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        scale = float(meta.get("disparity_scale", 1.0))
+        max_disp = meta.get("max_disparity")
+        max_disp = None if max_disp is None else float(max_disp)
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(f"meta.json: malformed in {str(d)!r} ({exc})") from None
     left = read_image(d / left_name, "left")
     right = read_image(d / right_name, "right")
     if left.shape != right.shape:
         raise InputError(f"right: {right_name} is {right.shape[:2]}, left is {left.shape[:2]}")
-    gt = read_ground_truth(d / gt_name, float(meta.get("disparity_scale", 1.0)), meta.get("invalid"))
+    gt = read_ground_truth(d / gt_name, scale, meta.get("invalid"))
     if gt.shape != left.shape[:2]:
         raise InputError(f"disparity_left: {gt_name} is {gt.shape}, the images are {left.shape[:2]}")
-    top = meta.get("max_disparity") or float(np.nanmax(gt))
+    top = max_disp or float(np.nanmax(gt))
     return StereoScene(str(meta.get("name", d.name)), left, right, gt, int(np.ceil(top)))
 
 

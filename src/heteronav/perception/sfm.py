@@ -218,7 +218,10 @@ def read_temple_par(path) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]
     p = Path(path)
     if not p.is_file():
         raise InputError(f"calib: no such file {str(p)!r}")
-    lines = p.read_text().split("\n")
+    try:
+        lines = p.read_text(encoding="utf-8").split("\n")
+    except UnicodeDecodeError:
+        raise InputError(f"calib: {p.name} is not UTF-8 text") from None
     out = {}
     for k, line in enumerate(lines[1:], start=2):
         f = line.split()

@@ -48,7 +48,7 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
     elif Path(calib).suffix == ".json":
         try:
             K = np.asarray(json.loads(Path(calib).read_text())["K"], float)
-        except (OSError, KeyError, json.JSONDecodeError) as exc:
+        except (OSError, UnicodeDecodeError, KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
             raise InputError(f"--calib: cannot read K from {str(calib)!r} ({exc})") from None
         Ks, source = [K] * len(chosen), str(calib)
     else:
