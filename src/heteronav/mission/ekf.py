@@ -245,8 +245,8 @@ class UnicycleEkf:
             Its covariance [m^2, rad^2].
         """
         self._require()
-        z = np.asarray(measurement, float)
-        R = np.asarray(measurement_cov, float)
+        z = finite("measurement", as_array("measurement", measurement, (4,)))
+        R = finite("measurement_cov", as_array("measurement_cov", measurement_cov, (4, 4)))
         innov = z - H_MATRIX @ self.state
         innov[3] = wrap_angle(innov[3])
         S = H_MATRIX @ self.covariance @ H_MATRIX.T + R

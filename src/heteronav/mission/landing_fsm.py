@@ -22,8 +22,9 @@ The rules, with the thresholds of :class:`FsmConfig`:
 * **descend** -> **land** at the safety height, with a fresh detection, an error of at most
   ``land_error_m`` and a relative speed of at most ``land_rel_speed_m_s``; if that does not happen
   within ``commit_timeout_s`` at the safety height it aborts.
-* **land** descends at ``land_rate_m_s`` to touchdown. Above ``marker_visible_height_m`` (the
-  lowest height at which the whole marker still fits in the image) a stale detection or an error
+* **land** descends at ``land_rate_m_s`` to touchdown. Above ``marker_visible_height_m`` (0.35 m,
+  where the detector becomes unreliable; the decal itself stops fitting in the default image at
+  0.20 m, ``landing_camera.marker_visible_height_m``) a stale detection or an error
   above ``abort_error_m`` aborts. Below it the descent is committed: it was entered only with a
   fresh lock at the safety height, and the last ``marker_visible_height_m`` are flown on the
   filter's prediction.

@@ -102,7 +102,8 @@ class TrackingMetrics:
     Attributes
     ----------
     rms_cross_track_m, max_cross_track_m : float
-        RMS and maximum distance from the robot to the nearest path sample ahead of its progress [m].
+        RMS and maximum distance from the robot to the path: to the polyline segments on either side
+        of the nearest path sample ahead of its progress [m].
     rms_heading_error_rad, max_heading_error_rad : float
         Heading error against the path tangent at that sample [rad].
     final_error_m : float
@@ -173,7 +174,7 @@ def simulate_ugv(trajectory: Trajectory, controller: Controller = TrackingGains(
     n = int(np.ceil((trajectory.duration_s + config.extra_time_s) / dt)) + 1
     pose = (np.array([*trajectory.xy_m[0], trajectory.heading_rad[0]]) if initial_pose is None
             else as_array("initial_pose", initial_pose, (3,)).copy())
-    delay_steps = int(round(config.delay_s / dt))
+    delay_steps = min(int(round(config.delay_s / dt)), n)  # a longer delay is the same as never acting
     queue: deque[tuple[float, float]] = deque([(0.0, 0.0)] * delay_steps)
     poses = np.empty((n, 3))
     cmds = np.empty((n, 2))
@@ -250,11 +251,9 @@ def tracking_metrics(run: UgvRun, trajectory: Trajectory) -> TrackingMetrics:
 
     The nearest path sample is searched forward from the previous one (within
     ``METRIC_SEARCH_WINDOW_M``), so a self-crossing path is matched branch by branch. Cross-track
-    error is measured to the sampled path (spacing ``~1 cm``): to the polyline through the samples
-    it is at most ``spacing^2 / (8 R)`` smaller, negligible here.
+    error is the distance to the two polyline segments that meet at that sample.
     """
     path, s = trajectory.xy_m, trajectory.s_m
-    # Tangent heading of every sample.
     cross = np.empty(len(run.t_s))
     head = np.empty(len(run.t_s))
     idx = 0
