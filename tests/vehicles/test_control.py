@@ -32,6 +32,18 @@ def test_thesis_pi_position_loop_is_unstable():
     # Eq. 4.31: PI on a double integrator: s^3 + Kp s + Ki has a right-half-plane root for any Kp, Ki > 0.
     for kp, ki in [(1.0, 0.1), (4.0, 1.0), (9.0, 2.0)]:
         assert np.max(np.roots([1, 0, kp, ki]).real) > 0
+    # and on the nonlinear model: the cascade with a PI-only x loop oscillates with growing amplitude
+    # after a 1 m step, while the same gains with the D term settle
+    import dataclasses
+
+    from heteronav.vehicles.control.pid import CascadedPidGains, PidAxisGains
+
+    pi_only = dataclasses.replace(CascadedPidGains(), x=PidAxisGains(kp=9.0, ki=1.0, kd=0.0))
+    x = simulate_closed_loop(CascadedPid(P, pi_only), step_reference((1, 0, 1, 0)), 20.0, P).states[:, 0]
+    q = len(x) // 4
+    assert np.abs(x[-q:] - 1).max() > 1.5 * np.abs(x[:q] - 1).max() > 1.0
+    x_pid = simulate_closed_loop(CascadedPid(P), step_reference((1, 0, 1, 0)), 20.0, P).states[:, 0]
+    assert np.abs(x_pid[-q:] - 1).max() < 0.02
 
 
 def test_pid_step_reaches_target():
