@@ -155,3 +155,39 @@ def test_diagonal_cost_option_changes_the_rule_not_the_reported_length():
     assert p.parameters["diagonal_cost"] == 1.0
     with pytest.raises(ValueError, match="diagonal_cost"):
         plan(m, (0, 0), (6, 9), diagonal_cost=2.5)
+
+
+@pytest.mark.parametrize("diagonal,cut,diag_cost", [(True, False, math.sqrt(2)), (True, True, 1.0), (False, False, 1.0)])
+def test_open_list_growth_does_not_change_the_result(diagonal, cut, diag_cost):
+    """The compiled search doubles its heap and tie stack when full; start them tiny to force it."""
+    from heteronav.planning._gridsearch import grid_search
+
+    rng = np.random.default_rng(3)
+    b = rng.random((90, 110)) < 0.3
+    b[0, 0] = b[-1, -1] = False
+    free = ~b
+    cost = 1.0 + 3.0 * rng.random(b.shape)
+    for has_cost, h_weight in ((False, 1.0), (True, 1.0), (True, 0.0)):
+        args = (free, cost, has_cost, 0, 0, 89, 109, diagonal, cut, h_weight, 1.0, diag_cost)
+        big = grid_search(*args)
+        small = grid_search(*args, 16)
+        if not big[0].shape[0]:
+            assert not small[0].shape[0]
+            continue
+        assert small[1] == pytest.approx(big[1], abs=1e-9)
+        if not has_cost and diag_cost != 1.0:
+            assert big[1] == pytest.approx(reference_length(free, (0, 0), (89, 109), diagonal, cut), abs=1e-9)
+
+
+def test_ties_are_expanded_deepest_first_on_open_maps():
+    """With octile ties broken last-in-first-out, A* on an empty map expands little more than its path."""
+    m = GridMap.from_blocked(np.zeros((400, 400), bool))
+    for goal in ((399, 399), (399, 170), (13, 398)):
+        p = plan(m, (0, 0), goal, planner="astar")
+        assert p.length_cells == pytest.approx(reference_octile(goal), abs=1e-9)
+        assert p.nodes_expanded <= 1.1 * len(p.cells)
+
+
+def reference_octile(goal):
+    lo, hi = sorted(goal)
+    return (hi - lo) + math.sqrt(2) * lo

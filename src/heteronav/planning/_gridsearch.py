@@ -1,8 +1,9 @@
 """Compiled grid searches: A* / Dijkstra and Lazy Theta*, over a binary heap with lazy deletion.
 
 Moves: 4- or 8-connected. A diagonal step costs sqrt(2) (times the mean cost of its two cells) and,
-unless ``cut_corners``, needs both orthogonal neighbours passable (the MovingAI rule). Ties in
-f are broken toward larger g, which expands fewer nodes on open maps.
+unless ``cut_corners``, needs both orthogonal neighbours passable (the MovingAI rule). In A* and
+Dijkstra, ties in f go on a last-in-first-out stack beside the heap, so the newest (deepest) node
+of a tie is expanded first: on open maps the search runs straight to the goal.
 
 These functions trust their inputs; :mod:`heteronav.planning.api` checks them.
 """
@@ -97,16 +98,6 @@ def _h(r, c, gr, gc, diagonal, euclid):
     return dr + dc
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _hd(r, c, gr, gc, diagonal, diag_cost):
-    dr = abs(r - gr)
-    dc = abs(c - gc)
-    if diagonal:
-        lo = min(dr, dc)
-        return (max(dr, dc) - lo) + diag_cost * lo
-    return dr + dc
-
-
 @njit(cache=True, nogil=True)
 def _trace(parent, cols, start, goal):
     n = 1
@@ -124,67 +115,132 @@ def _trace(parent, cols, start, goal):
     return out
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _kpush(hk, hn, size, key, n):
-    i = size
-    while i > 0:
-        p = (i - 1) >> 1
-        if key < hk[p]:
-            hk[i] = hk[p]
-            hn[i] = hn[p]
-            i = p
-        else:
-            break
-    hk[i] = key
-    hn[i] = n
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _kpop(hk, hn, size):
-    top = hn[0]
-    last = size - 1
-    key, n = hk[last], hn[last]
-    i = 0
-    while True:
-        child = 2 * i + 1
-        if child >= last:
-            break
-        if child + 1 < last and hk[child + 1] < hk[child]:
-            child += 1
-        if hk[child] < key:
-            hk[i] = hk[child]
-            hn[i] = hn[child]
-            i = child
-        else:
-            break
-    if last > 0:
-        hk[i] = key
-        hn[i] = n
-    return top
+#: Relative width of the tie band: a node whose key is within ``TIE_BAND * key`` of the key last
+#: taken from the heap goes on the LIFO tie stack instead. It is far below the smallest gap between
+#: distinct octile f values (about 1 / (2 sqrt(2) W) on a map W cells wide), so on cost-free maps
+#: it only reorders true ties.
+TIE_BAND = 1e-10
+_INITIAL_OPEN = 1 << 16
 
 
 @njit(cache=True, nogil=True)
-def _kgrow(hk, hn):
-    m = hk.shape[0] * 2
-    nk = np.empty(m, np.float64)
-    nn = np.empty(m, np.int64)
-    nk[: hk.shape[0]] = hk
-    nn[: hk.shape[0]] = hn
-    return nk, nn
+def _search_core(g, parent, closed, cp, has_cost, hk, hn, size, stack, top, band_top, wp, goal, gr1, gc1,
+                 n_moves, cut_corners, hw, diag_cost, expanded):
+    """The A* loop over a padded grid; returns when done or when the open lists are nearly full.
+
+    ``g`` holds -1 on blocked and border cells, so one load tells "blocked" and "no better". The
+    open list is a binary heap keyed by f plus a LIFO stack for nodes whose f ties (within
+    :data:`TIE_BAND`) with the last heap key: ties are then expanded newest (deepest) first, which
+    on open maps runs straight to the goal, and at O(1) cost.
+
+    Returns
+    -------
+    status : int
+        1 goal settled, 0 open list exhausted, 2 open lists need more room.
+    size, top : int
+        Heap and stack sizes.
+    band_top : float
+        Upper key of the current tie band.
+    expanded : int
+    """
+    cap = hk.shape[0]
+    scap = stack.shape[0]
+    while size > 0 or top > 0:
+        if size + 8 > cap or top + 8 > scap:
+            return 2, size, top, band_top, expanded
+        if top > 0:
+            top -= 1
+            u = stack[top]
+        else:
+            u = hn[0]
+            band_top = hk[0] + TIE_BAND * abs(hk[0])
+            last = size - 1
+            key = hk[last]
+            node = hn[last]
+            i = 0
+            while True:
+                child = 2 * i + 1
+                if child >= last:
+                    break
+                if child + 1 < last and hk[child + 1] < hk[child]:
+                    child += 1
+                if hk[child] < key:
+                    hk[i] = hk[child]
+                    hn[i] = hn[child]
+                    i = child
+                else:
+                    break
+            hk[i] = key
+            hn[i] = node
+            size = last
+        if closed[u]:
+            continue
+        closed[u] = True
+        expanded += 1
+        if u == goal:
+            return 1, size, top, band_top, expanded
+        gu = g[u]
+        ur = u // wp
+        uc = u - ur * wp
+        for k in range(n_moves):
+            dr = (-1, 1, 0, 0, -1, -1, 1, 1)[k]
+            dc = (0, 0, -1, 1, -1, 1, -1, 1)[k]
+            v = u + dr * wp + dc
+            if k >= 4:
+                if not cut_corners and not (g[u + dr * wp] >= 0.0 and g[u + dc] >= 0.0):
+                    continue
+                step = diag_cost
+            else:
+                step = 1.0
+            if has_cost:
+                step = step * 0.5 * (cp[u] + cp[v])
+            gv = gu + step
+            if gv < g[v]:  # false on blocked cells (g = -1) and on settled ones
+                g[v] = gv
+                parent[v] = u
+                ar = abs(ur + dr - gr1)
+                ac = abs(uc + dc - gc1)
+                if n_moves == 8:
+                    lo = min(ar, ac)
+                    h = (max(ar, ac) - lo) + diag_cost * lo
+                else:
+                    h = ar + ac
+                f = gv + hw * h
+                if f <= band_top:
+                    stack[top] = v
+                    top += 1
+                    continue
+                j = size
+                while j > 0:
+                    p = (j - 1) >> 1
+                    if f < hk[p]:
+                        hk[j] = hk[p]
+                        hn[j] = hn[p]
+                        j = p
+                    else:
+                        break
+                hk[j] = f
+                hn[j] = v
+                size += 1
+    return 0, size, top, band_top, expanded
 
 
-#: Tie-break weight: a heap key is ``f - TIE_BREAK * g``, so equal-f nodes with larger g pop first.
-#: It is far below the smallest gap between distinct octile f values on maps up to ~10^4 cells wide.
-TIE_BREAK = 1e-12
+@njit(cache=True, nogil=True)
+def _doubled(a, n):
+    out = np.empty(2 * a.shape[0], a.dtype)
+    out[:n] = a[:n]
+    return out
 
 
 @njit(cache=True, nogil=True)
 def grid_search(passable, cost, has_cost, sr, sc, gr, gc, diagonal, cut_corners, h_weight, h_scale,
-                diag_cost=SQRT2):
+                diag_cost=SQRT2, initial_open=_INITIAL_OPEN):
     """A* (``h_weight`` = 1) or Dijkstra (``h_weight`` = 0) on a grid.
 
-    The grid is padded with a blocked border so that moves need no bounds checks; a binary heap
-    with lazy deletion holds ``(f - TIE_BREAK * g, node)``.
+    The grid is padded with a blocked border so that moves need no bounds checks. The open list is
+    a binary heap with lazy deletion keyed by f, plus a LIFO stack for f ties (see
+    :func:`_search_core`); costs are exact in float64 and the path is optimal up to the relative
+    :data:`TIE_BAND` in key order.
 
     Parameters
     ----------
@@ -199,6 +255,8 @@ def grid_search(passable, cost, has_cost, sr, sc, gr, gc, diagonal, cut_corners,
         Heuristic weight, and the smallest cost (keeps the heuristic admissible).
     diag_cost : float
         Length of a diagonal step, in [1, 2] (sqrt(2) for octile distances).
+    initial_open : int
+        Starting capacity of the heap and of the tie stack (each doubles when full), >= 16.
 
     Returns
     -------
@@ -212,11 +270,12 @@ def grid_search(passable, cost, has_cost, sr, sc, gr, gc, diagonal, cut_corners,
     rows, cols = passable.shape
     wp = cols + 2
     n_cells = (rows + 2) * wp
-    free = np.zeros(n_cells, np.bool_)
+    g = np.full(n_cells, -1.0)
     for i in range(rows):
         base = (i + 1) * wp + 1
         for j in range(cols):
-            free[base + j] = passable[i, j]
+            if passable[i, j]:
+                g[base + j] = np.inf
     cp = np.empty(1, np.float64)
     if has_cost:
         cp = np.zeros(n_cells, np.float64)
@@ -224,58 +283,32 @@ def grid_search(passable, cost, has_cost, sr, sc, gr, gc, diagonal, cut_corners,
             base = (i + 1) * wp + 1
             for j in range(cols):
                 cp[base + j] = cost[i, j]
-    g = np.full(n_cells, np.inf)
-    parent = np.empty(n_cells, np.int32)  # read only along the final path, where it is always set
+    parent = np.empty(n_cells, np.int64)  # read only along the final path, where it is always set
     closed = np.zeros(n_cells, np.bool_)
-    hk = np.empty(_INITIAL_HEAP, np.float64)
-    hn = np.empty(_INITIAL_HEAP, np.int64)
-    off = np.array([-wp, wp, -1, 1, -wp - 1, -wp + 1, wp - 1, wp + 1], np.int64)
-    # orthogonal neighbours of each diagonal move (k = 4..7): vertical then horizontal offsets
-    ov = np.array([0, 0, 0, 0, -wp, -wp, wp, wp], np.int64)
-    oh = np.array([0, 0, 0, 0, -1, 1, -1, 1], np.int64)
+    cap = max(initial_open, 16)
+    hk = np.empty(cap, np.float64)
+    hn = np.empty(cap, np.int64)
+    stack = np.empty(cap, np.int64)
     start = (sr + 1) * wp + sc + 1
     goal = (gr + 1) * wp + gc + 1
     g[start] = 0.0
     hw = h_weight * h_scale
-    _kpush(hk, hn, 0, hw * _hd(sr, sc, gr, gc, diagonal, diag_cost), start)
-    size = 1
-    expanded = 0
+    hk[0] = 0.0
+    hn[0] = start
+    size, top, band_top, expanded = 1, 0, -np.inf, 0
     n_moves = 8 if diagonal else 4
-    while size > 0:
-        u = _kpop(hk, hn, size)
-        size -= 1
-        if closed[u]:
-            continue
-        closed[u] = True
-        expanded += 1
-        if u == goal:
+    while True:
+        status, size, top, band_top, expanded = _search_core(
+            g, parent, closed, cp, has_cost, hk, hn, size, stack, top, band_top, wp, goal, gr + 1, gc + 1,
+            n_moves, cut_corners, hw, diag_cost, expanded)
+        if status != 2:
             break
-        r = u // wp - 1
-        c = u - (r + 1) * wp - 1
-        gu = g[u]
-        for k in range(n_moves):
-            v = u + off[k]
-            if not free[v] or closed[v]:
-                continue
-            if k >= 4:
-                if not cut_corners and not (free[u + ov[k]] and free[u + oh[k]]):
-                    continue
-                step = diag_cost
-            else:
-                step = 1.0
-            if has_cost:
-                step = step * 0.5 * (cp[u] + cp[v])
-            gv = gu + step
-            if gv < g[v]:
-                g[v] = gv
-                parent[v] = u
-                if size >= hk.shape[0]:
-                    hk, hn = _kgrow(hk, hn)
-                nr = r + _DR[k]
-                nc = c + _DC[k]
-                _kpush(hk, hn, size, gv + hw * _hd(nr, nc, gr, gc, diagonal, diag_cost) - TIE_BREAK * gv, v)
-                size += 1
-    if not closed[goal]:
+        if size + 8 > hk.shape[0]:
+            hk = _doubled(hk, size)
+            hn = _doubled(hn, size)
+        if top + 8 > stack.shape[0]:
+            stack = _doubled(stack, top)
+    if status == 0:
         return np.empty((0, 2), np.int64), np.inf, expanded
     cnt = 1
     v = goal
