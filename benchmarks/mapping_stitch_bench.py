@@ -3,6 +3,9 @@
 Writes ``results/mapping_stitch.json`` and ``.md``. Surveys are rendered in memory at 480x360 to keep
 the run short on a shared 2-core machine; registration error is measured as in
 :mod:`heteronav.mapping.evaluate` (true ground points through each frame's estimated transform).
+Every case is flown with ``len(SEEDS)`` seeds (a new telemetry-noise and sensor-noise draw each) and
+the figures are pooled: one 12-frame survey shares one draw of the telemetry's mean error, so a
+single seed's success rate is mostly luck.
 """
 
 from __future__ import annotations
@@ -37,13 +40,15 @@ CASES = [
 ]
 METHODS = ("pose", "features", "hybrid")
 CONFIG = RegistrationConfig(max_features=1500)
-SEED = 7
+SEEDS = (7, 8, 9, 10, 11)
+SEED = SEEDS[0]
 
 
-def run_case(label, name, overrides):
+def run_case(label, name, overrides, seed=SEED):
+    """One survey of one case: every method's registration errors (dicts) for ``seed``."""
     s = load_scene(name, **{**SIZE, **overrides})
     cam = scene_camera(s)
-    gen = np.random.default_rng(SEED)
+    gen = np.random.default_rng(seed)
     shots = plan_survey(s, cam, s.config.survey, rng=gen)
     tel = noisy_telemetry(shots, s.config.noise, rng=gen)
     frames = [Frame(f.view.image, cam, f.telemetry.world_from_camera(), f.shot.name)
@@ -55,10 +60,11 @@ def run_case(label, name, overrides):
     n = s.config.noise
     sigma = TelemetrySigma(n.gps_sigma_m, n.altitude_sigma_m, n.attitude_sigma_deg)
     gsd = (s.config.survey.altitude_m - float(np.median(t.terrain.elevation))) / cam.fx
-    row = {"case": label, "scene": name, "overrides": overrides, "frames": len(frames), "tolerance_m": tol}
+    row = {"case": label, "scene": name, "overrides": overrides, "seed": seed, "frames": len(frames),
+           "tolerance_m": tol}
     for m in METHODS:
         t0 = time.perf_counter()
-        reg = register_frames(frames, m, config=CONFIG, sigma=sigma, rng=SEED)
+        reg = register_frames(frames, m, config=CONFIG, sigma=sigma, rng=seed)
         dt = time.perf_counter() - t0
         e = registration_errors(reg.placements, [sh.world_from_camera() for sh in shots], [cam] * len(frames), pts,
                                 gsd, tol, dt)
@@ -100,17 +106,39 @@ def fmt(d):
             f"{d['placed']}/{d['frames']}, {d['seconds_per_frame']:.2f} s/fr")
 
 
+def pool(runs: list[dict]) -> dict:
+    """One method's figures over the seeds: RMS pooled in quadrature, worst max, success over all frames."""
+    frames = sum(r["frames"] for r in runs)
+    placed = sum(r["placed"] for r in runs)
+    rms = [r["rms_m"] for r in runs if r["rms_m"] is not None]
+    return {"frames": frames, "placed": placed,
+            "rms_m": float(np.sqrt(np.mean(np.square(rms)))) if rms else None,
+            "max_m": max(r["max_m"] for r in runs if r["max_m"] is not None) if rms else None,
+            "success_rate": float(sum(r["success_rate"] * r["frames"] for r in runs) / frames),
+            "seconds_per_frame": float(np.mean([r["seconds_per_frame"] for r in runs])),
+            "per_seed_rms_m": [r["rms_m"] for r in runs],
+            "per_seed_success_rate": [r["success_rate"] for r in runs]}
+
+
 def main() -> int:
     rows = []
     for label, name, ov in CASES:
-        rows.append(run_case(label, name, ov))
-        print(label, {m: fmt(rows[-1][m]) for m in METHODS}, flush=True)
+        runs = [run_case(label, name, ov, seed) for seed in SEEDS]
+        row = {k: runs[0][k] for k in ("case", "scene", "overrides", "tolerance_m")}
+        row["seeds"] = list(SEEDS)
+        for m in METHODS:
+            row[m] = pool([r[m] for r in runs])
+        row["runs"] = runs
+        rows.append(row)
+        print(label, {m: fmt(row[m]) for m in METHODS}, flush=True)
     sen = run_seneca()
     best_ok = []
     md = ["# Stitching: pose vs features vs hybrid", "",
           "Each cell: RMS / max registration error, success rate (frames placed with per-frame RMS within "
-          "2 cm lab / 1 m outdoor), frames placed, registration time per frame. Surveys rendered at 480x360, "
-          "seed 7; SIFT with 1500 features.", "",
+          "2 cm lab / 1 m outdoor), frames placed, registration time per frame, pooled over "
+          f"{len(SEEDS)} surveys per case (seeds {SEEDS[0]}-{SEEDS[-1]}: RMS in quadrature, the worst max, "
+          "success over all frames). Surveys rendered at 480x360; SIFT with 1500 features; hybrid refines "
+          "camera poses (`hybrid_model=\"pose\"`).", "",
           "| case | pose | features | hybrid | hybrid best or equal? |", "|---|---|---|---|---|"]
     for r in rows:
         rms = {m: (r[m]["rms_m"] if r[m]["rms_m"] is not None and r[m]["placed"] == r[m]["frames"] else np.inf)
@@ -122,7 +150,18 @@ def main() -> int:
         r["hybrid_best_or_equal"] = bool(ok)
         md.append(f"| {r['case']} | {fmt(r['pose'])} | {fmt(r['features'])} | {fmt(r['hybrid'])} | "
                   f"{'yes' if ok else 'NO'} |")
-    md += ["", "'Equal' allows 10 % on RMS (and needs a success rate at least the better of the two).", ""]
+    md += ["", "'Equal' allows 10 % on RMS (and needs a success rate at least the better of the two).", "",
+           "## Per survey", "", "RMS [cm] of pose / features / hybrid on each seed's survey ('-': no frame "
+           "placed).", "", "| case | " + " | ".join(f"seed {k}" for k in SEEDS) + " |",
+           "|---|" + "---|" * len(SEEDS)]
+
+    def cm(v):
+        return "-" if v is None else f"{100 * v:.1f}"
+
+    for r in rows:
+        cells = [" / ".join(cm(r[m]["per_seed_rms_m"][n]) for m in METHODS) for n in range(len(SEEDS))]
+        md.append(f"| {r['case']} | " + " | ".join(cells) + " |")
+    md.append("")
     if sen:
         md += ["## Seneca (real, no truth)", "",
                f"Placed: pose {sen['pose']['placed']}/5, features {sen['features']['placed']}/5, "

@@ -78,8 +78,15 @@ def test_read_log_errors(short_log, tmp_path):
     rows[10] = ",".join(["nan"] + rows[10].split(",")[1:])
     nan = tmp_path / "nan.csv"
     nan.write_text("\n".join([lines[hdr], *rows]))
-    with pytest.raises(InputError, match=f"NaN.*row.*{10 + 2}"):
+    with pytest.raises(InputError, match=f"NaN.*line.*\\b{10 + 2}\\b"):
         read_log(nan)
+    # with the metadata lines and a blank line kept, the reported number is still the file's line
+    nan_meta = tmp_path / "nan_meta.csv"
+    nan_meta.write_text("\n".join([*lines[:hdr + 1], "", *rows]))
+    expected = hdr + 1 + 1 + 10 + 1  # metadata + header, the blank line, ten good rows, then the NaN row
+    assert nan_meta.read_text().splitlines()[expected - 1].startswith("nan")
+    with pytest.raises(InputError, match=f"line\\(s\\) {expected}\\b"):
+        read_log(nan_meta)
     rows = lines[hdr + 1:]
     rows[20], rows[21] = rows[21], rows[20]
     nm = tmp_path / "nm.csv"

@@ -32,12 +32,14 @@ from scipy.sparse import coo_matrix
 from heteronav.errors import InputError
 from heteronav.geometry.homography import apply_homography, image_from_ground
 from heteronav.mapping.frames import Frame, TelemetrySigma
+from heteronav.mapping.pose_refine import refine_poses
 from heteronav.progress import ProgressHook
 
 METHODS = ("pose", "features", "hybrid")
 #: Joint refinements with at most this many parameters use a dense Jacobian (faster when small).
 DENSE_REFINE_MAX_PARAMS = 800
 DETECTORS = ("sift", "orb", "akaze")
+HYBRID_MODELS = ("pose", "homography")
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,11 @@ class RegistrationConfig:
         Hybrid: keypoint size ratios must agree with the prior's scale within this factor.
     ground_z_m : float
         Height of the ground plane in the world frame [m].
+    hybrid_model : str
+        Hybrid's joint refinement: ``"pose"`` (default) refines each frame's camera pose, 6
+        parameters (:func:`heteronav.mapping.pose_refine.refine_poses`); ``"homography"`` refines a
+        free 8-parameter homography per frame, as ``features`` does. Either way the group is then
+        tied to the ground by one similarity fitted to the telemetry priors.
     """
 
     detector: str = "sift"
@@ -108,8 +115,11 @@ class RegistrationConfig:
     angle_tolerance_deg: float = 20.0
     scale_tolerance: float = 1.6
     ground_z_m: float = 0.0
+    hybrid_model: str = "pose"
 
     def __post_init__(self) -> None:
+        if self.hybrid_model not in HYBRID_MODELS:
+            raise InputError(f"hybrid_model: expected one of {', '.join(HYBRID_MODELS)}, got {self.hybrid_model!r}")
         if self.detector not in DETECTORS:
             raise InputError(f"detector: expected one of {', '.join(DETECTORS)}, got {self.detector!r}")
         if not 0 < self.ratio < 1:
@@ -651,7 +661,7 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
         pl = _place_features(frames, pairs, priors, n_pairs, n_inl, config, gen, _why_alone)
         georef = bool(priors) and any(p.placed for p in pl)
         return Registration(method, tuple(pl), tuple(pairs), georef, time.perf_counter() - t0, failures)
-    pl = _place_hybrid(frames, pairs, priors, stated, gsd, n_pairs, n_inl, config, gen, _why_alone)
+    pl = _place_hybrid(frames, pairs, priors, stated, gsd, sigma, n_pairs, n_inl, config, gen, _why_alone)
     return Registration(method, tuple(pl), tuple(pairs), True, time.perf_counter() - t0, failures)
 
 
@@ -720,7 +730,8 @@ def _place_features(frames, pairs, priors, n_pairs, n_inl, config, gen, why_alon
     return out
 
 
-def _place_hybrid(frames, pairs, priors, stated, gsd, n_pairs, n_inl, config, gen, why_alone) -> list[Placement]:
+def _place_hybrid(frames, pairs, priors, stated, gsd, sigma, n_pairs, n_inl, config, gen,
+                  why_alone) -> list[Placement]:
     G: dict[int, np.ndarray] = {}
     src: dict[int, str] = {}
     reason: dict[int, str] = {}
@@ -730,7 +741,20 @@ def _place_hybrid(frames, pairs, priors, stated, gsd, n_pairs, n_inl, config, ge
             if k in priors:
                 G[k], src[k], reason[k] = priors[k], "telemetry", f"kept telemetry prior: {why_alone(k)}"
             continue
-        Gg, georef = _place_group(frames, group, pairs, priors, n_inl, config, gen)
+        if config.refine and config.hybrid_model == "pose" and all(k in priors for k in group):
+            # every frame has a pose: refine the poses themselves (6 per frame) against their priors
+            members = set(group)
+            Gg = refine_poses({k: frames[k].camera.K for k in group},
+                              {k: frames[k].world_from_camera for k in group},
+                              [p for p in pairs if p.i in members and p.j in members], sigma, gsd,
+                              config.feature_sigma_px, config.ground_z_m, rng=gen)
+            src_pts = np.concatenate([apply_homography(Gg[k], _control_points(frames[k])) for k in group])
+            dst_pts = np.concatenate([apply_homography(priors[k], _control_points(frames[k])) for k in group])
+            S = _similarity_fit(src_pts, dst_pts)
+            Gg = {k: (S @ v) / (S @ v)[2, 2] for k, v in Gg.items()}
+            georef = True
+        else:
+            Gg, georef = _place_group(frames, group, pairs, priors, n_inl, config, gen)
         if not georef:
             for k in group:
                 if k in priors:

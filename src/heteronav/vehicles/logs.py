@@ -303,8 +303,8 @@ def read_log(path, min_samples: int = MIN_LOG_SAMPLES) -> FlightLog:
     ------
     InputError
         No such file; missing required columns (named); non-numeric cells; NaN rows (the first
-        few row numbers are reported, counting the header as row 1); non-monotonic time (the first
-        offending row); fewer than ``min_samples`` rows.
+        few are reported by their line number in the file, metadata and blank lines included);
+        non-monotonic time (the first offending line); fewer than ``min_samples`` rows.
     """
     p = Path(path)
     if not p.is_file():
@@ -324,28 +324,30 @@ def read_log(path, min_samples: int = MIN_LOG_SAMPLES) -> FlightLog:
     missing = [c for c in REQUIRED_COLUMNS if c not in header]
     if missing:
         raise InputError(f"log: missing required column(s) {', '.join(missing)} in {str(p)!r}")
-    rows = [ln for ln in lines[body_start:] if ln.strip()]
+    line_no = [i + 1 for i in range(body_start, len(lines)) if lines[i].strip()]  # 1-based file lines
+    rows = [lines[i - 1] for i in line_no]
     try:
         data = np.array([[float(v) if v.strip() else np.nan for v in ln.split(",")] for ln in rows], dtype=float)
     except ValueError as exc:
         raise InputError(f"log: non-numeric value in {str(p)!r} ({exc})") from None
     if data.ndim != 2 or data.shape[0] == 0 or data.shape[1] != len(header):
         bad = next((i for i, ln in enumerate(rows) if len(ln.split(",")) != len(header)), 0)
-        raise InputError(f"log: row {body_start + bad + 1} has a different number of fields than the header")
+        where = f"line {line_no[bad]}" if rows else "the body"
+        raise InputError(f"log: {where} has a different number of fields than the header")
     used = [c for c in ALL_COLUMNS if c in header]
     col = {c: header.index(c) for c in used}
     nan_rows = np.flatnonzero(~np.all(np.isfinite(data[:, [col[c] for c in used]]), axis=1))
     if len(nan_rows):
-        shown = ", ".join(str(body_start + r + 1) for r in nan_rows[:5])
+        shown = ", ".join(str(line_no[r]) for r in nan_rows[:5])
         more = f" and {len(nan_rows) - 5} more" if len(nan_rows) > 5 else ""
-        raise InputError(f"log: NaN or empty values in {len(nan_rows)} row(s): {shown}{more}")
+        raise InputError(f"log: NaN or empty values in {len(nan_rows)} row(s), at line(s) {shown}{more}")
     if len(data) < min_samples:
         raise InputError(f"log: expected at least {min_samples} samples, got {len(data)}")
     t = data[:, col["t_s"]]
     bad_t = np.flatnonzero(np.diff(t) <= 0)
     if len(bad_t):
         r = bad_t[0] + 1
-        raise InputError(f"log: t_s is not strictly increasing at row {body_start + r + 1} "
+        raise InputError(f"log: t_s is not strictly increasing at line {line_no[r]} "
                          f"({t[r - 1]:g} then {t[r]:g})")
 
     def take(names):
