@@ -191,3 +191,24 @@ def test_grey_box_drag_within_5_pct_over_seeds(seed, full_log):
                             log.truth["mass_kg"], log.truth["arm_m"], log.truth["inertia_kg_m2"][2])
     for e in est:
         assert abs(e.estimate - truth[e.name]) / truth[e.name] < 0.05, (seed, e.name, e.estimate)
+
+
+def test_cli_refuses_unbounded_or_unwritable_runs_before_the_work(tmp_path):
+    """Absurd lengths and unwritable outputs are one-line errors up front; nothing is written."""
+    runner = CliRunner()
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    cases = [
+        (["ugv", "track", "--speed", "1e-9", "--json", str(tmp_path / "u.json")], "--speed"),
+        (["ugv", "track", "--json", str(blocker / "u.json")], "--json"),
+        (["ugv", "track", "--json", str(tmp_path)], "--json"),
+        (["sysid", "log", "--duration-s", "1e12", "--out", str(tmp_path / "l.csv")], "duration_s"),
+        (["sysid", "log", "--duration-s", "0.05", "--out", str(tmp_path / "l.csv")], "at least"),
+        (["sysid", "log", "--out", str(blocker / "l.csv")], "--out"),
+        (["land", "--trials", "1", "--json", str(blocker / "l.json")], "--json"),
+    ]
+    for args, needle in cases:
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2, (args, r.output)
+        assert needle in r.output and "Traceback" not in r.output, (args, r.output)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]

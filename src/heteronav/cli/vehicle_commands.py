@@ -29,8 +29,9 @@ def ugv_track(
     json_out: Path = typer.Option(..., "--json", help="Where to write the metrics JSON."),
 ) -> None:
     """Drive a path in simulation and report tracking errors."""
+    from heteronav.checks import in_range
     from heteronav.errors import InputError
-    from heteronav.io.atomic import write_json
+    from heteronav.io.atomic import ensure_writable_file, write_json
     from heteronav.vehicles.trajectory import SpeedLimits, figure_eight_path, time_parameterise
     from heteronav.vehicles.ugv import DiffDriveParams
     from heteronav.vehicles.ugv_control import PurePursuitParams, TrackingGains
@@ -38,6 +39,8 @@ def ugv_track(
 
     if controller not in ("tracking", "pursuit"):
         raise InputError(f"--controller: expected 'tracking' or 'pursuit', got {controller!r}")
+    in_range("--speed", speed, 0.01, 5.0)  # m/s: below 1 cm/s a lap takes hours of simulation
+    ensure_writable_file(json_out, "--json")
     if path == "figure8":
         pts = figure_eight_path()
     else:
@@ -70,8 +73,10 @@ def sysid_log(
     seed: int = typer.Option(0, "--seed", help="Random seed."),
 ) -> None:
     """Simulate an identification flight and write its log (CSV, documented columns)."""
+    from heteronav.io.atomic import ensure_writable_file
     from heteronav.vehicles.logs import generate_log, write_log
 
+    ensure_writable_file(out, "--out")
     with progress_bar() as hook:
         log = generate_log(scenario, duration_s, rate_hz, rng=seed, progress=hook)
     write_log(out, log)

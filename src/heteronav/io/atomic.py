@@ -37,6 +37,23 @@ def ensure_writable_dir(path: str | os.PathLike, name: str = "out") -> Path:
     return p
 
 
+def ensure_writable_file(path: str | os.PathLike, name: str = "out") -> Path:
+    """Check, before any long work, that a file can later be written at ``path``.
+
+    Creates the parent folder if needed; nothing is written at ``path`` itself.
+
+    Raises
+    ------
+    InputError
+        If the parent folder cannot be created or written, or ``path`` is a folder.
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{name}: {str(p)!r} is a directory, expected a file name")
+    ensure_writable_dir(p.parent if str(p.parent) else ".", name)
+    return p
+
+
 @contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds.

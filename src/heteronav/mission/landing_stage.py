@@ -61,6 +61,7 @@ def land_stage(trials: int, ugv_speed_m_s: float, path: str = "straight", seed: 
     InputError
         Naming the option (``--trials``, ``--ugv-speed``, ``--path``, ``--seed``, ``--frame-rate``).
     """
+    from heteronav.io.atomic import ensure_writable_file
     from heteronav.sim.scenes import load_scene
 
     if isinstance(trials, bool) or not isinstance(trials, int) or not 1 <= trials <= MAX_TRIALS:
@@ -72,8 +73,8 @@ def land_stage(trials: int, ugv_speed_m_s: float, path: str = "straight", seed: 
         raise InputError(f"--seed: expected a non-negative integer, got {seed!r}")
     in_range("--frame-rate", frame_rate_hz, 1.0, 120.0)
     for name, p in (("--json", json_out), ("--plot", plot_out)):
-        if p is not None and Path(p).is_dir():
-            raise InputError(f"{name}: {str(p)!r} is a directory; expected a file path")
+        if p is not None:
+            ensure_writable_file(p, name)  # before the trials, not after them
     if plot_out is not None and Path(plot_out).suffix.lower() != ".png":
         raise InputError(f"--plot: expected a .png path, got {str(plot_out)!r}")
     scene = load_scene(scene_name)

@@ -67,6 +67,9 @@ ALL_COLUMNS = (*REQUIRED_COLUMNS, *GYRO_COLUMNS, *ACCEL_COLUMNS, *REFERENCE_COLU
 OUTPUT_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
 #: Fewest samples a log may have.
 MIN_LOG_SAMPLES = 100
+#: Longest and fastest log :func:`generate_log` simulates [s], [Hz].
+MAX_LOG_DURATION_S = 3600.0
+MAX_LOG_RATE_HZ = 10_000.0
 #: Scenarios :func:`generate_log` knows.
 SCENARIOS = ("hover-step",)
 #: Velocity filter of the logging flight's position loop, in camera periods: a 20 ms filter on
@@ -221,12 +224,17 @@ def generate_log(scenario: str = "hover-step", duration_s: float = 50.0, rate_hz
     Raises
     ------
     InputError
-        For an unknown scenario, or if the simulated flight diverged.
+        For an unknown scenario, a duration or rate out of range (at most ``MAX_LOG_DURATION_S``,
+        ``MAX_LOG_RATE_HZ``, and at least ``MIN_LOG_SAMPLES`` samples), or if the flight diverged.
     """
     if scenario not in SCENARIOS:
         raise InputError(f"scenario: expected one of {', '.join(SCENARIOS)}, got {scenario!r}")
-    duration = positive("duration_s", duration_s)
-    dt = 1.0 / positive("rate_hz", rate_hz)
+    duration = in_range("duration_s", duration_s, 0.0, MAX_LOG_DURATION_S, low_open=True)
+    rate = in_range("rate_hz", rate_hz, 0.0, MAX_LOG_RATE_HZ, low_open=True)
+    if duration * rate < MIN_LOG_SAMPLES:
+        raise InputError(f"duration_s: {duration:g} s at {rate:g} Hz gives {int(duration * rate)} samples; "
+                         f"a log needs at least {MIN_LOG_SAMPLES}")
+    dt = 1.0 / rate
     in_range("dither_rad_s", dither_rad_s, 0.0)
     rng = np.random.default_rng(rng)
     ref = _hover_step_reference(duration, rng)
