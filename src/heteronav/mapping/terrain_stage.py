@@ -111,26 +111,10 @@ def write_geotiff(tm: TerrainMap, path) -> Path:
     MissingExtraError
         If rasterio is not installed (``pip install 'heteronav[geo]'``).
     """
-    try:
-        import rasterio
-        from rasterio.transform import from_origin
-    except ImportError:
-        from heteronav.errors import MissingExtraError
+    from heteronav.io.geotiff import write_bands_geotiff
 
-        raise MissingExtraError("rasterio", "geo") from None
-    from heteronav.io.atomic import atomic_path
-
-    g = tm.grid
-    x_min, _, _, y_max = g.extent_xy
-    data = np.stack([tm.elevation, tm.hazard.astype(np.float32), tm.unknown.astype(np.float32)]).astype(np.float32)
-    with atomic_path(path) as tmp:
-        with rasterio.open(tmp, "w", driver="GTiff", height=g.rows, width=g.cols, count=3, dtype="float32",
-                           transform=from_origin(x_min, y_max, g.resolution_m, g.resolution_m), nodata=np.nan) as ds:
-            ds.write(data)
-            ds.set_band_description(1, "elevation_m")
-            ds.set_band_description(2, "hazard")
-            ds.set_band_description(3, "unknown")
-    return Path(path)
+    data = np.stack([tm.elevation, tm.hazard.astype(np.float32), tm.unknown.astype(np.float32)])
+    return write_bands_geotiff(data, tm.grid, path, ("elevation_m", "hazard", "unknown"), nodata=np.nan)
 
 
 def hazard_picture(tm: TerrainMap) -> np.ndarray:
@@ -155,12 +139,9 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     ``geotiff`` also writes ``terrain.tif`` (needs the ``geo`` extra; checked before any work).
     """
     if geotiff:
-        try:
-            import rasterio  # noqa: F401
-        except ImportError:
-            from heteronav.errors import MissingExtraError
+        from heteronav.io.geotiff import require_rasterio
 
-            raise MissingExtraError("rasterio", "geo") from None
+        require_rasterio()  # before any work
     from heteronav.io.telemetry import read_telemetry_csv
 
     path = Path(survey_dir)
