@@ -171,3 +171,21 @@ def test_mosaic_from_true_poses_matches_the_orthophoto(textured, blend, exposure
     # and a mosaic shifted by 5 cm is clearly worse (the check can fail)
     shifted = s.truth.orthophoto[np.clip(idx[flat, 0] + 30, 0, s.grid.rows - 1), idx[flat, 1]].astype(float)
     assert np.median(np.abs(mos - shifted)) > 2 * err  # measured 19
+
+
+@pytest.mark.parametrize("text", ['{"width": 10}', "not json", b"\xff\xfe"])
+def test_malformed_camera_json_is_a_one_line_error(tmp_path, text):
+    """Both survey readers (stitch and terrain) report a broken camera.json by name."""
+    from heteronav.mapping.stitch_stage import load_sim_survey
+    from heteronav.mapping.terrain_stage import run_terrain
+
+    (tmp_path / "stereo").mkdir()
+    (tmp_path / "stereo" / "rig.json").write_text('{"focal_px": 100, "pairs": []}')
+    if isinstance(text, bytes):
+        (tmp_path / "camera.json").write_bytes(text)
+    else:
+        (tmp_path / "camera.json").write_text(text)
+    for call in (lambda: load_sim_survey(tmp_path), lambda: run_terrain(tmp_path, tmp_path / "out")):
+        with pytest.raises(InputError, match="survey_dir: cannot read camera.json"):
+            call()
+    assert not (tmp_path / "out").exists()

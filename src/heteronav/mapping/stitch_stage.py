@@ -43,15 +43,26 @@ class Survey:
     truth_dir: Path | None = None
 
 
+def read_camera_json(folder) -> Camera:
+    """The camera of a simulator survey folder (``camera.json``).
+
+    Raises
+    ------
+    InputError
+        Naming ``survey_dir``, if the file is missing, not UTF-8 JSON, or not a camera.
+    """
+    try:
+        return Camera.from_dict(json.loads((Path(folder) / "camera.json").read_text(encoding="utf-8")))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"survey_dir: cannot read camera.json ({type(exc).__name__}: {exc})") from None
+
+
 def load_sim_survey(path) -> Survey:
     """Frames of a simulator survey folder (undistorting the images if the camera has distortion)."""
     from heteronav.io.telemetry import read_telemetry_csv
 
     path = Path(path)
-    try:
-        camera = Camera.from_dict(json.loads((path / "camera.json").read_text()))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(f"survey_dir: cannot read camera.json ({exc})") from None
+    camera = read_camera_json(path)
     records = read_telemetry_csv(path / "telemetry.csv")
     ideal = Camera(camera.width, camera.height, camera.K, np.zeros(5))
     frames = []

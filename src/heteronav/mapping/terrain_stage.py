@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.errors import InputError
-from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
 from heteronav.io.atomic import atomic_dir, read_image, write_image, write_json
+from heteronav.mapping.stitch_stage import read_camera_json
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_map
 
@@ -158,9 +158,9 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
         rig = json.loads((path / "stereo" / "rig.json").read_text(encoding="utf-8"))
         focal_px = float(rig["focal_px"])
         pairs = [(p["name"], p["left_shot"], float(p["baseline_m"]), p.get("right_shot")) for p in rig["pairs"]]
-        camera = Camera.from_dict(json.loads((path / "camera.json").read_text(encoding="utf-8")))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"survey_dir: cannot read stereo/rig.json or camera.json ({type(exc).__name__}: {exc})") from None
+        raise InputError(f"survey_dir: cannot read stereo/rig.json ({type(exc).__name__}: {exc})") from None
+    camera = read_camera_json(path)
     tel_file = path / ("telemetry.csv" if poses == "telemetry" else "truth/poses.csv")
     by_name = {t.image: t for t in read_telemetry_csv(tel_file)}
     info = json.loads(scene_json.read_text()) if scene_json.is_file() else {}
