@@ -71,9 +71,14 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
     cameras = {"convention": "x_cam = R X + t (camera_from_world); world = camera 0",
                "cameras": [{"image": chosen[0], "K": Ks[0].tolist(), "R": np.eye(3).tolist(), "t": [0.0, 0.0, 0.0]},
                            {"image": chosen[1], "K": Ks[1].tolist(), "R": r.R.tolist(), "t": r.t.tolist()}]}
+    return _write_outputs(out_dir, cameras, r.points, r.colours, summary)
+
+
+def _write_outputs(out_dir, cameras: dict, points: np.ndarray, colours, summary: dict) -> dict:
+    """cameras.json, points.ply and summary.json, all or none; returns ``summary``."""
     with atomic_dir(out_dir) as stage:
         write_json(stage / "cameras.json", cameras)
-        write_text(stage / "points.ply", ply_text(r.points, r.colours))
+        write_text(stage / "points.ply", ply_text(points, colours))
         write_json(stage / "summary.json", summary)
     return summary
 
@@ -103,11 +108,7 @@ def _run_incremental(names, imgs, Ks, source, truth, out_dir, rng, progress) -> 
         cams.append(c)
     cameras = {"convention": "x_cam = R X + t (camera_from_world); world = first camera of the initial pair",
                "cameras": cams}
-    with atomic_dir(out_dir) as stage:
-        write_json(stage / "cameras.json", cameras)
-        write_text(stage / "points.ply", ply_text(r.points, r.colours))
-        write_json(stage / "summary.json", summary)
-    return summary
+    return _write_outputs(out_dir, cameras, r.points, r.colours, summary)
 
 
 __all__ = ["run_sfm"]
