@@ -52,7 +52,7 @@ def runners(gmap, s, g):
     def ours(**opts):
         def run():
             p = plan(gmap, s, g, **opts)
-            return p.cells, p.length_cells, p.nodes_expanded
+            return p.cells, p.length_cells, p.nodes_expanded, p.time_s
         return run
 
     out = [("heteronav astar", "8-connected, octile, no corner cutting", ours(planner="astar")),
@@ -62,7 +62,7 @@ def runners(gmap, s, g):
     for fn in anc.available_anchors(grid_only=True):
         def run(fn=fn):
             r = fn(gmap, s, g)
-            return r.cells, r.length_cells, None
+            return r.cells, r.length_cells, None, r.time_s
         probe = fn(gmap, s, g)
         out.append((probe.name, probe.rules, run))
     return out
@@ -73,6 +73,7 @@ def main() -> dict:
     for name, gmap, s, g in maps():
         runs = runners(gmap, s, g)
         times = {n: [] for n, _, _ in runs}
+        inner = {n: [] for n, _, _ in runs}
         last = {}
         for n, _, fn in runs:
             fn()  # warm-up
@@ -81,13 +82,15 @@ def main() -> dict:
                 t0 = time.perf_counter()
                 last[n] = fn()
                 times[n].append(time.perf_counter() - t0)
+                inner[n].append(last[n][3])
         entry = {"map": name, "shape": list(gmap.shape), "start": list(s), "goal": list(g), "results": []}
         for n, rules, _ in runs:
-            cells, length, nodes = last[n]
+            cells, length, nodes, _ = last[n]
             cut = "corners cut" in rules
             v = validate(cells, gmap, count_corner_touches=not cut) if cells is not None else None
             entry["results"].append({"planner": n, "rules": rules, "min_time_s": min(times[n]),
-                                     "median_time_s": statistics.median(times[n]), "length_cells": length,
+                                     "median_time_s": statistics.median(times[n]),
+                                     "min_search_time_s": min(inner[n]), "length_cells": length,
                                      "nodes_expanded": nodes, "valid_under_its_rules": None if v is None else v.valid})
         rows.append(entry)
     doc = {"benchmark": "astar_speed", "repeats": REPEATS, "machine": f"{platform.machine()}, "
@@ -96,14 +99,17 @@ def main() -> dict:
     RESULTS.mkdir(exist_ok=True)
     write_json(RESULTS / "planning_astar_speed.json", doc)
     lines = ["# A* on 1500 x 1500 maps", "", f"Minimum and median of {REPEATS} interleaved runs after a warm-up; "
-             f"{doc['machine']}; the machine is shared (2 cores, other jobs running), so the minimum is the "
-             "better estimate of each planner's own speed.", ""]
+             f"{doc['machine']}, 2 cores; where other jobs run, the minimum is the better estimate of each "
+             "planner's own speed. Every time is of the whole call a user makes: ours is `plan()` (checks, "
+             "search, the final line-of-sight check of the path); pyastar2d's includes building its float32 "
+             "weight array from the map (about 7 ms on these maps), skimage's its cost array. 'Search only' is each "
+             "planner's own timer: ours around the compiled search, the anchors' around their library call.", ""]
     for e in rows:
-        lines += [f"## {e['map']}", "", "| planner | rules | min time (s) | median time (s) | length (cells) | valid |",
-                  "|---|---|---|---|---|---|"]
+        lines += [f"## {e['map']}", "", "| planner | rules | min time (s) | median time (s) | min search only (s) | "
+                  "length (cells) | valid |", "|---|---|---|---|---|---|---|"]
         for r in e["results"]:
             lines.append(f"| {r['planner']} | {r['rules']} | {r['min_time_s']:.3f} | {r['median_time_s']:.3f} | "
-                         f"{r['length_cells']:.2f} | {r['valid_under_its_rules']} |")
+                         f"{r['min_search_time_s']:.3f} | {r['length_cells']:.2f} | {r['valid_under_its_rules']} |")
         lines.append("")
     write_text(RESULTS / "planning_astar_speed.md", "\n".join(lines))
     return doc

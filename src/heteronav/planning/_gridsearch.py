@@ -123,6 +123,46 @@ TIE_BAND = 1e-10
 _INITIAL_OPEN = 1 << 16
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _kpush(hk, hn, size, key, n):
+    """Push ``(key, n)`` on the key-ordered binary heap ``hk``/``hn`` of ``size`` entries."""
+    i = size
+    while i > 0:
+        p = (i - 1) >> 1
+        if key < hk[p]:
+            hk[i] = hk[p]
+            hn[i] = hn[p]
+            i = p
+        else:
+            break
+    hk[i] = key
+    hn[i] = n
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _kpop(hk, hn, size):
+    """Remove and return the node of the smallest key; ``size`` is the size before removal."""
+    top = hn[0]
+    last = size - 1
+    key, n = hk[last], hn[last]
+    i = 0
+    while True:
+        child = 2 * i + 1
+        if child >= last:
+            break
+        if child + 1 < last and hk[child + 1] < hk[child]:
+            child += 1
+        if hk[child] < key:
+            hk[i] = hk[child]
+            hn[i] = hn[child]
+            i = child
+        else:
+            break
+    hk[i] = key
+    hn[i] = n
+    return top
+
+
 @njit(cache=True, nogil=True)
 def _search_core(g, parent, closed, cp, has_cost, hk, hn, size, stack, top, band_top, wp, goal, gr1, gc1,
                  n_moves, cut_corners, hw, diag_cost, expanded):
@@ -152,27 +192,9 @@ def _search_core(g, parent, closed, cp, has_cost, hk, hn, size, stack, top, band
             top -= 1
             u = stack[top]
         else:
-            u = hn[0]
             band_top = hk[0] + TIE_BAND * abs(hk[0])
-            last = size - 1
-            key = hk[last]
-            node = hn[last]
-            i = 0
-            while True:
-                child = 2 * i + 1
-                if child >= last:
-                    break
-                if child + 1 < last and hk[child + 1] < hk[child]:
-                    child += 1
-                if hk[child] < key:
-                    hk[i] = hk[child]
-                    hn[i] = hn[child]
-                    i = child
-                else:
-                    break
-            hk[i] = key
-            hn[i] = node
-            size = last
+            u = _kpop(hk, hn, size)
+            size -= 1
         if closed[u]:
             continue
         closed[u] = True
@@ -210,17 +232,7 @@ def _search_core(g, parent, closed, cp, has_cost, hk, hn, size, stack, top, band
                     stack[top] = v
                     top += 1
                     continue
-                j = size
-                while j > 0:
-                    p = (j - 1) >> 1
-                    if f < hk[p]:
-                        hk[j] = hk[p]
-                        hn[j] = hn[p]
-                        j = p
-                    else:
-                        break
-                hk[j] = f
-                hn[j] = v
+                _kpush(hk, hn, size, f, v)
                 size += 1
     return 0, size, top, band_top, expanded
 
