@@ -12,9 +12,12 @@ Every method returns, per frame, a ``ground_from_image`` homography (3, 3): imag
   telemetry of the placed frames (it has no absolute information of its own).
 - ``hybrid``: the telemetry homography is the prior. It picks the pairs to match (footprints that
   overlap), restricts each match to a search radius around the predicted position and to the
-  predicted rotation and scale of the keypoints, and anchors the joint refinement with a prior
-  term weighted by the stated telemetry error. A frame whose refinement fails, or moves more than
-  ``gate_sigmas`` stated sigmas from its prior, keeps its prior.
+  predicted rotation and scale of the keypoints. When every frame of a matched group has a pose,
+  the poses themselves are refined (6 parameters a frame, priors weighted by the stated telemetry
+  error, the group's mean tilt held at the telemetry's: :mod:`heteronav.mapping.pose_refine`);
+  otherwise free homographies are, as in ``features``. Either way one similarity to the priors ties
+  the group to the ground. A frame whose refinement fails, or moves more than ``gate_sigmas``
+  stated sigmas from its prior, keeps its prior.
 """
 
 from __future__ import annotations
@@ -702,14 +705,20 @@ def _place_group(frames, group: list[int], pairs, priors, n_inl, config, gen) ->
     if not georef or root not in priors:
         return G, False
     base = priors[root]
-    src = np.concatenate([apply_homography(base @ G[k], _control_points(frames[k])) for k in georef])
+    return _tied_to_priors(frames, {k: base @ Gk for k, Gk in G.items()}, georef, priors), True
+
+
+def _tied_to_priors(frames, G: dict[int, np.ndarray], georef: list[int], priors) -> dict[int, np.ndarray]:
+    """``S @ G[k]`` for every k, with the similarity ``S`` fitted from the placements of the frames
+    ``georef`` to their priors at the image corners and centres."""
+    src = np.concatenate([apply_homography(G[k], _control_points(frames[k])) for k in georef])
     dst = np.concatenate([apply_homography(priors[k], _control_points(frames[k])) for k in georef])
-    S = _similarity_fit(src, dst) @ base
+    S = _similarity_fit(src, dst)
     out = {}
     for k, Gk in G.items():
         Gk = S @ Gk
         out[k] = Gk / Gk[2, 2]
-    return out, True
+    return out
 
 
 def _place_features(frames, pairs, priors, n_pairs, n_inl, config, gen, why_alone) -> list[Placement]:
@@ -732,6 +741,7 @@ def _place_features(frames, pairs, priors, n_pairs, n_inl, config, gen, why_alon
 
 def _place_hybrid(frames, pairs, priors, stated, gsd, sigma, n_pairs, n_inl, config, gen,
                   why_alone) -> list[Placement]:
+    """Each connected group refined (poses, or free homographies), tied to its priors, gated per frame."""
     G: dict[int, np.ndarray] = {}
     src: dict[int, str] = {}
     reason: dict[int, str] = {}
@@ -746,13 +756,9 @@ def _place_hybrid(frames, pairs, priors, stated, gsd, sigma, n_pairs, n_inl, con
             members = set(group)
             Gg = refine_poses({k: frames[k].camera.K for k in group},
                               {k: frames[k].world_from_camera for k in group},
-                              [p for p in pairs if p.i in members and p.j in members], sigma, gsd,
+                              [p for p in pairs if p.i in members and p.j in members], sigma,
                               config.feature_sigma_px, config.ground_z_m, rng=gen)
-            src_pts = np.concatenate([apply_homography(Gg[k], _control_points(frames[k])) for k in group])
-            dst_pts = np.concatenate([apply_homography(priors[k], _control_points(frames[k])) for k in group])
-            S = _similarity_fit(src_pts, dst_pts)
-            Gg = {k: (S @ v) / (S @ v)[2, 2] for k, v in Gg.items()}
-            georef = True
+            Gg, georef = _tied_to_priors(frames, Gg, group, priors), True
         else:
             Gg, georef = _place_group(frames, group, pairs, priors, n_inl, config, gen)
         if not georef:

@@ -1,0 +1,161 @@
+"""Hybrid stitching's joint refinement of camera poses over a ground plane.
+
+Each frame's placement is the homography of a full camera pose (rotation and centre), not a free
+8-parameter homography: ``ground_from_image = (K [r1 r2 z r3 + t])^-1`` with ``camera_from_world =
+(R^T, -R^T C)``. The unknowns are 6 per frame, a rotation vector applied in the world frame
+(``R = exp(w) R_telemetry``) and a shift of the centre, and the residuals are
+
+* for every inlier match of a pair, the symmetric transfer error: each end carried through the
+  two frames' ground homographies into the other image, minus the matched pixel, divided by
+  ``sqrt(2) feature_sigma_px`` [px];
+* the telemetry prior of every frame: rotation vector / attitude sigma, horizontal shift / GPS
+  sigma, vertical shift / altitude sigma;
+* the mean tilt correction over the group (the x and y of ``w``), held at zero with a weight of
+  ``MEAN_TILT_WEIGHT`` frames' priors.
+
+This is the model the telemetry error really has: 6 degrees of freedom a frame, where a free
+homography has 8. Two frames that see one ground point at different obliquities disagree about it
+unless their tilts are right, so the matches fix each frame's tilt *relative* to the others. The
+tilt of the whole group is different: on the lab survey (1.75 m up, 6-8 cm hills and pits, boxes)
+the matches pull it 0.75 deg away from the truth even when the centres are exact, because relief
+parallax looks like a common tilt. So the group's mean tilt is left to the telemetry (the mean of
+N priors), and the group is then tied to the ground by one similarity fitted to the prior
+footprints, as ``features`` is.
+
+A first version used ground-metre residuals, or a Huber loss from the start: the first is biased
+(shrinking the footprints shrinks every residual), the second crawls (tens of sigmas off, every
+residual sits in the loss's linear tail). Both are recorded in ``docs/mapping.md``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+from scipy.spatial.transform import Rotation
+
+from heteronav.geometry.pose import Pose
+from heteronav.mapping.frames import TelemetrySigma
+
+#: Smallest prior sigmas used, so that a stated error of zero still leaves a well-posed problem.
+MIN_POSITION_SIGMA_M = 1e-3
+MIN_ATTITUDE_SIGMA_RAD = np.deg2rad(0.01)
+#: Weight of the held mean tilt, relative to one frame's attitude prior.
+MEAN_TILT_WEIGHT = 100.0
+
+
+def ground_from_pose(K: np.ndarray, R: np.ndarray, C: np.ndarray, ground_z_m: float) -> np.ndarray:
+    """(3, 3) homography image pixel -> ground (x, y) [m] of a camera ``R`` (world_from_camera), centre ``C``.
+
+    Parameters
+    ----------
+    K : (3, 3) ndarray
+        Camera matrix [px].
+    R : (3, 3) ndarray
+        Rotation world <- camera (OpenCV camera axes).
+    C : (3,) ndarray
+        Camera centre in the world frame (ENU) [m].
+    ground_z_m : float
+        Height of the ground plane [m].
+    """
+    Rc = R.T
+    t = -Rc @ C
+    M = np.column_stack([Rc[:, 0], Rc[:, 1], ground_z_m * Rc[:, 2] + t])
+    G = np.linalg.inv(K @ M)
+    return G / G[2, 2]
+
+
+def _apply(G: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    p = uv @ G[:, :2].T + G[:, 2]
+    return p[:, :2] / p[:, 2:3]
+
+
+def refine_poses(Ks: dict[int, np.ndarray], poses: dict[int, Pose], pairs, sigma: TelemetrySigma,
+                 feature_sigma_px: float = 1.0, ground_z_m: float = 0.0, max_per_pair: int = 80,
+                 rng=None) -> dict[int, np.ndarray]:
+    """Refine every frame's camera pose jointly from its telemetry prior and the pairs' matches.
+
+    Parameters
+    ----------
+    Ks : dict of int to (3, 3) ndarray
+        Camera matrix of each frame [px].
+    poses : dict of int to Pose
+        Telemetry ``world_from_camera`` of each frame (the prior and the starting point).
+    pairs : list of PairMatch
+        Accepted pairs with inlier pixels ``uv_i``, ``uv_j`` (N, 2) [px]; pairs with a frame not in
+        ``poses`` are ignored.
+    sigma : TelemetrySigma
+        The telemetry's stated 1-sigma errors (floored at 1 mm and 0.01 deg).
+    feature_sigma_px : float
+        1-sigma error of a matched keypoint [px].
+    ground_z_m : float
+        Height of the ground plane [m].
+    max_per_pair : int
+        At most this many matches of a pair are used (a seeded random subset).
+    rng : Generator or int, optional
+
+    Returns
+    -------
+    dict of int to (3, 3) ndarray
+        Refined ``ground_from_image`` homography of every frame in ``poses``; the group's mean tilt
+        is the telemetry's (see the module notes).
+    """
+    keys = sorted(poses)
+    col = {k: 6 * n for n, k in enumerate(keys)}
+    gen = np.random.default_rng(rng)
+    R0 = {k: poses[k].rotation for k in keys}
+    C0 = {k: poses[k].translation for k in keys}
+    blocks = []
+    for p in pairs:
+        if p.i not in col or p.j not in col:
+            continue
+        idx = np.arange(len(p.uv_i))
+        if len(idx) > max_per_pair:
+            idx = gen.choice(idx, max_per_pair, replace=False)
+        blocks.append((p.i, p.j, np.asarray(p.uv_i, float)[idx], np.asarray(p.uv_j, float)[idx],
+                       1.0 / (np.sqrt(2.0) * feature_sigma_px)))
+    w_att = 1.0 / max(np.deg2rad(sigma.attitude_sigma_deg), MIN_ATTITUDE_SIGMA_RAD)
+    w_xy = 1.0 / max(sigma.gps_sigma_m, MIN_POSITION_SIGMA_M)
+    w_z = 1.0 / max(sigma.altitude_sigma_m, MIN_POSITION_SIGMA_M)
+    w_prior = np.array([w_att, w_att, w_att, w_xy, w_xy, w_z])
+    n_match = sum(4 * len(b[2]) for b in blocks)
+    n_res = n_match + 6 * len(keys) + 2
+
+    def homographies(x):
+        out = {}
+        for k in keys:
+            d = x[col[k]:col[k] + 6]
+            R = Rotation.from_rotvec(d[:3]).as_matrix() @ R0[k]
+            out[k] = ground_from_pose(Ks[k], R, C0[k] + d[3:], ground_z_m)
+        return out
+
+    def residuals(x):
+        G = homographies(x)
+        Gi = {k: np.linalg.inv(v) for k, v in G.items()}
+        out = []
+        for i, j, ui, uj, w in blocks:  # symmetric transfer error [px]
+            out.append(((_apply(Gi[j] @ G[i], ui) - uj) * w).ravel())
+            out.append(((_apply(Gi[i] @ G[j], uj) - ui) * w).ravel())
+        out.append((x.reshape(-1, 6) * w_prior).ravel())
+        out.append(x.reshape(-1, 6)[:, :2].mean(0) * (w_att * MEAN_TILT_WEIGHT * np.sqrt(len(keys))))
+        return np.concatenate(out)
+
+    sparsity = lil_matrix((n_res, 6 * len(keys)), dtype=np.int8)
+    r0 = 0
+    for i, j, ui, _, _ in blocks:
+        n = 4 * len(ui)
+        sparsity[r0:r0 + n, col[i]:col[i] + 6] = 1
+        sparsity[r0:r0 + n, col[j]:col[j] + 6] = 1
+        r0 += n
+    for k in keys:
+        sparsity[n_match + col[k]:n_match + col[k] + 6, col[k]:col[k] + 6] = 1
+        sparsity[n_res - 2:n_res, col[k]:col[k] + 2] = 1
+    # Plain least squares first: from a start tens of sigmas off, a robust loss would see every
+    # residual in its linear tail and crawl. Then a Huber pass (3 sigma) from there, against outliers.
+    x = least_squares(residuals, np.zeros(6 * len(keys)), jac_sparsity=sparsity, method="trf", max_nfev=100).x
+    x = least_squares(residuals, x, jac_sparsity=sparsity, method="trf", loss="huber", f_scale=3.0,
+                      max_nfev=50).x
+    return homographies(x)
+
+
+__all__ = ["ground_from_pose", "refine_poses"]

@@ -1,0 +1,116 @@
+"""Hybrid stitching's pose refinement, on synthetic planar scenes with exact truth."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from scipy.spatial.transform import Rotation
+
+from heteronav.geometry.camera import Camera
+from heteronav.geometry.pose import world_from_nadir_camera
+from heteronav.mapping.frames import TelemetrySigma
+from heteronav.mapping.pose_refine import ground_from_pose, refine_poses
+from heteronav.mapping.register import PairMatch, RegistrationConfig, shift_m
+
+CAM = Camera.from_fov(480, 360, 60.0)
+
+
+def _apply(G, uv):
+    p = np.c_[uv, np.ones(len(uv))] @ G.T
+    return p[:, :2] / p[:, 2:3]
+
+
+@settings(max_examples=40, deadline=None)
+@given(x=st.floats(-5, 5), y=st.floats(-5, 5), h=st.floats(1.0, 30.0), roll=st.floats(-0.2, 0.2),
+       pitch=st.floats(-0.2, 0.2), yaw=st.floats(-3.1, 3.1), z=st.floats(-0.5, 0.5))
+def test_ground_from_pose_inverts_the_camera_projection(x, y, h, roll, pitch, yaw, z):
+    """Pixels of ground points projected by the camera model come back to those points."""
+    pose = world_from_nadir_camera([x, y, z + h], roll, pitch, yaw)
+    rng = np.random.default_rng(0)
+    uv = rng.uniform([0, 0], [CAM.width - 1, CAM.height - 1], (20, 2))
+    # independent: back-project each pixel's ray to the plane z with the camera's own unproject
+    rays = CAM.unproject(pose, uv, np.ones(len(uv))) - pose.translation
+    lam = (z - pose.translation[2]) / rays[:, 2]
+    truth = pose.translation[:2] + lam[:, None] * rays[:, :2]
+    G = ground_from_pose(CAM.K, pose.rotation, pose.translation, z)
+    np.testing.assert_allclose(_apply(G, uv), truth, atol=1e-6 * h)
+
+
+def _survey(rng, n_rows=2, n_cols=4, h=10.0, spacing=3.0):
+    poses = []
+    for r in range(n_rows):
+        for c in range(n_cols):
+            poses.append(world_from_nadir_camera([c * spacing, r * spacing, h], *rng.normal(0, 0.01, 2), 0.1))
+    return poses
+
+
+def _matches(poses, rng, noise_px):
+    """Exact plane-induced matches between every overlapping pair (plus pixel noise)."""
+    pairs = []
+    for i in range(len(poses)):
+        for j in range(i + 1, len(poses)):
+            Gi = ground_from_pose(CAM.K, poses[i].rotation, poses[i].translation, 0.0)
+            Gj = ground_from_pose(CAM.K, poses[j].rotation, poses[j].translation, 0.0)
+            uv_i = rng.uniform([0, 0], [CAM.width - 1, CAM.height - 1], (400, 2))
+            uv_j = _apply(np.linalg.inv(Gj) @ Gi, uv_i)
+            ok = (uv_j[:, 0] >= 0) & (uv_j[:, 0] < CAM.width) & (uv_j[:, 1] >= 0) & (uv_j[:, 1] < CAM.height)
+            if ok.sum() < 40:
+                continue
+            pairs.append(PairMatch(i, j, np.eye(3), uv_i[ok] + rng.normal(0, noise_px, (ok.sum(), 2)),
+                                   uv_j[ok] + rng.normal(0, noise_px, (ok.sum(), 2)), int(ok.sum())))
+    return pairs
+
+
+def _tilted(poses, rng, sigma_deg, zero_mean_tilt):
+    """Telemetry attitudes: the truth turned by a random world-frame rotation vector per frame."""
+    w = rng.normal(0, np.deg2rad(sigma_deg), (len(poses), 3))
+    if zero_mean_tilt:
+        w[:, :2] -= w[:, :2].mean(0)
+    return [type(p)(Rotation.from_rotvec(wk).as_matrix() @ p.rotation, p.translation.copy(), p.to_frame,
+                    p.from_frame) for p, wk in zip(poses, w)], w
+
+
+class _F:  # shift_m needs only the frame's camera
+    camera = CAM
+
+
+def _refine_survey(seed, zero_mean_tilt):
+    rng = np.random.default_rng(seed)
+    truth = _survey(rng)
+    noisy, w = _tilted(truth, rng, 2.0, zero_mean_tilt)
+    pairs = _matches(truth, rng, 0.3)
+    G = refine_poses({k: CAM.K for k in range(len(truth))}, dict(enumerate(noisy)), pairs,
+                     TelemetrySigma(0.0, 0.0, 2.0), feature_sigma_px=0.3, rng=seed)
+
+    def err(k, Gk):
+        return shift_m(Gk, ground_from_pose(CAM.K, truth[k].rotation, truth[k].translation, 0.0), _F)
+
+    before = [err(k, ground_from_pose(CAM.K, p.rotation, p.translation, 0.0)) for k, p in enumerate(noisy)]
+    return np.array(before), np.array([err(k, G[k]) for k in range(len(truth))]), w
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_matches_recover_each_frames_tilt_relative_to_the_group(seed):
+    """Flat scene, exact centres, 2 deg attitude errors whose mean tilt is zero: the matches fix
+    every frame (tilts relative to the group, and every yaw)."""
+    before, after, _ = _refine_survey(seed, zero_mean_tilt=True)
+    assert np.median(before) > 0.2  # 2 deg at 10 m: tens of centimetres
+    assert after.max() < 0.05 * np.median(before)
+
+
+def test_the_group_mean_tilt_stays_with_the_telemetry():
+    """The mean tilt error is not corrected (relief makes it unreliable): what is left after the
+    refinement is about the common tilt's ground shift, H tan(mean tilt)."""
+    before, after, w = _refine_survey(4, zero_mean_tilt=False)
+    common = 10.0 * np.tan(np.linalg.norm(w[:, :2].mean(0)))
+    assert common > 0.05
+    assert after.max() < np.median(before)
+    assert np.median(after) == pytest.approx(common, rel=0.5)
+
+
+def test_pose_model_is_an_option_with_a_clear_error():
+    assert RegistrationConfig().hybrid_model == "pose"
+    assert RegistrationConfig(hybrid_model="homography").hybrid_model == "homography"
+    with pytest.raises(Exception, match="hybrid_model"):
+        RegistrationConfig(hybrid_model="affine")
