@@ -22,9 +22,10 @@ parallax looks like a common tilt. So the group's mean tilt is left to the telem
 N priors), and the group is then tied to the ground by one similarity fitted to the prior
 footprints, as ``features`` is.
 
-A first version used ground-metre residuals, or a Huber loss from the start: the first is biased
-(shrinking the footprints shrinks every residual), the second crawls (tens of sigmas off, every
-residual sits in the loss's linear tail). Both are recorded in ``docs/mapping.md``.
+Robustness comes from trimming (matches beyond ``OUTLIER_SIGMAS`` after a solve are dropped and
+the problem solved again), not from a robust loss: a Huber loss crawls here. Ground-metre residuals
+were tried too and are biased (shrinking the footprints shrinks every residual). Both are recorded
+in ``docs/mapping.md``.
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ from heteronav.mapping.frames import TelemetrySigma
 #: Smallest prior sigmas used, so that a stated error of zero still leaves a well-posed problem.
 MIN_POSITION_SIGMA_M = 1e-3
 MIN_ATTITUDE_SIGMA_RAD = np.deg2rad(0.01)
+#: Matches whose transfer error exceeds this many sigmas after a solve are dropped.
+OUTLIER_SIGMAS = 3.0
 #: Weight of the held mean tilt, relative to one frame's attitude prior.
 MEAN_TILT_WEIGHT = 100.0
 
@@ -118,8 +121,7 @@ def refine_poses(Ks: dict[int, np.ndarray], poses: dict[int, Pose], pairs, sigma
     w_xy = 1.0 / max(sigma.gps_sigma_m, MIN_POSITION_SIGMA_M)
     w_z = 1.0 / max(sigma.altitude_sigma_m, MIN_POSITION_SIGMA_M)
     w_prior = np.array([w_att, w_att, w_att, w_xy, w_xy, w_z])
-    n_match = sum(4 * len(b[2]) for b in blocks)
-    n_res = n_match + 6 * len(keys) + 2
+    n_par = 6 * len(keys)
 
     def homographies(x):
         out = {}
@@ -129,33 +131,45 @@ def refine_poses(Ks: dict[int, np.ndarray], poses: dict[int, Pose], pairs, sigma
             out[k] = ground_from_pose(Ks[k], R, C0[k] + d[3:], ground_z_m)
         return out
 
-    def residuals(x):
+    def match_residuals(x, blocks):
+        """Per block, the (n, 4) symmetric transfer errors in sigmas."""
         G = homographies(x)
         Gi = {k: np.linalg.inv(v) for k, v in G.items()}
-        out = []
-        for i, j, ui, uj, w in blocks:  # symmetric transfer error [px]
-            out.append(((_apply(Gi[j] @ G[i], ui) - uj) * w).ravel())
-            out.append(((_apply(Gi[i] @ G[j], uj) - ui) * w).ravel())
-        out.append((x.reshape(-1, 6) * w_prior).ravel())
-        out.append(x.reshape(-1, 6)[:, :2].mean(0) * (w_att * MEAN_TILT_WEIGHT * np.sqrt(len(keys))))
-        return np.concatenate(out)
+        return [np.c_[_apply(Gi[j] @ G[i], ui) - uj, _apply(Gi[i] @ G[j], uj) - ui] * w
+                for i, j, ui, uj, w in blocks]
 
-    sparsity = lil_matrix((n_res, 6 * len(keys)), dtype=np.int8)
-    r0 = 0
-    for i, j, ui, _, _ in blocks:
-        n = 4 * len(ui)
-        sparsity[r0:r0 + n, col[i]:col[i] + 6] = 1
-        sparsity[r0:r0 + n, col[j]:col[j] + 6] = 1
-        r0 += n
-    for k in keys:
-        sparsity[n_match + col[k]:n_match + col[k] + 6, col[k]:col[k] + 6] = 1
-        sparsity[n_res - 2:n_res, col[k]:col[k] + 2] = 1
-    # Plain least squares first: from a start tens of sigmas off, a robust loss would see every
-    # residual in its linear tail and crawl. Then a Huber pass (3 sigma) from there, against outliers.
-    x = least_squares(residuals, np.zeros(6 * len(keys)), jac_sparsity=sparsity, method="trf", max_nfev=100).x
-    x = least_squares(residuals, x, jac_sparsity=sparsity, method="trf", loss="huber", f_scale=3.0,
-                      max_nfev=50).x
+    def solve(x0, blocks, max_nfev):
+        n_match = sum(4 * len(b[2]) for b in blocks)
+        n_res = n_match + n_par + 2
+
+        def residuals(x):
+            out = [r.ravel() for r in match_residuals(x, blocks)]
+            out.append((x.reshape(-1, 6) * w_prior).ravel())
+            out.append(x.reshape(-1, 6)[:, :2].mean(0) * (w_att * MEAN_TILT_WEIGHT * np.sqrt(len(keys))))
+            return np.concatenate(out)
+
+        sparsity = lil_matrix((n_res, n_par), dtype=np.int8)
+        r0 = 0
+        for i, j, ui, _, _ in blocks:
+            n = 4 * len(ui)
+            sparsity[r0:r0 + n, col[i]:col[i] + 6] = 1
+            sparsity[r0:r0 + n, col[j]:col[j] + 6] = 1
+            r0 += n
+        for k in keys:
+            sparsity[n_match + col[k]:n_match + col[k] + 6, col[k]:col[k] + 6] = 1
+            sparsity[n_res - 2:n_res, col[k]:col[k] + 2] = 1
+        return least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", max_nfev=max_nfev).x
+
+    # Plain least squares, then up to two rounds that drop the matches beyond OUTLIER_SIGMAS and
+    # solve again from there. (A Huber loss from the start crawls: tens of sigmas off, every residual
+    # sits in its linear tail; even from the converged start it used all of 50 evaluations.)
+    x = solve(np.zeros(n_par), blocks, 100)
+    for _ in range(2):
+        keep = [np.abs(r).max(axis=1) <= OUTLIER_SIGMAS for r in match_residuals(x, blocks)]
+        if all(k.all() for k in keep):
+            break
+        blocks = [(i, j, ui[k], uj[k], w) for (i, j, ui, uj, w), k in zip(blocks, keep) if k.any()]
+        x = solve(x, blocks, 50)
     return homographies(x)
-
 
 __all__ = ["ground_from_pose", "refine_poses"]
