@@ -114,3 +114,18 @@ def test_pose_model_is_an_option_with_a_clear_error():
     assert RegistrationConfig(hybrid_model="homography").hybrid_model == "homography"
     with pytest.raises(Exception, match="hybrid_model"):
         RegistrationConfig(hybrid_model="affine")
+
+
+def test_analytic_jacobian_reaches_the_finite_difference_solution():
+    """The chain-rule Jacobian and scipy's finite differences converge to the same poses."""
+    rng = np.random.default_rng(5)
+    truth = _survey(rng, n_rows=2, n_cols=2)
+    noisy, _ = _tilted(truth, rng, 1.0, zero_mean_tilt=False)
+    pairs = _matches(truth, rng, 0.5)
+    args = ({k: CAM.K for k in range(len(truth))}, dict(enumerate(noisy)), pairs, TelemetrySigma(0.05, 0.02, 1.0))
+    a = refine_poses(*args, feature_sigma_px=0.5, rng=0)
+    b = refine_poses(*args, feature_sigma_px=0.5, rng=0, jacobian="numeric")
+    for k in a:
+        assert shift_m(a[k], b[k], _F) < 1e-4  # metres at 10 m altitude
+    with pytest.raises(Exception, match="jacobian"):
+        refine_poses(*args, jacobian="magic")

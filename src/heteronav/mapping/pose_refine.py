@@ -32,15 +32,20 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
+from scipy.sparse import coo_matrix
 from scipy.spatial.transform import Rotation
 
+from heteronav.errors import InputError
 from heteronav.geometry.pose import Pose
 from heteronav.mapping.frames import TelemetrySigma
 
 #: Smallest prior sigmas used, so that a stated error of zero still leaves a well-posed problem.
 MIN_POSITION_SIGMA_M = 1e-3
 MIN_ATTITUDE_SIGMA_RAD = np.deg2rad(0.01)
+#: Problems with at most this many unknowns use a dense Jacobian; larger ones sparse LSMR.
+DENSE_MAX_PARAMS = 600
+#: Central-difference step of the 3x3 pose homographies' derivatives [rad, m].
+_FD_STEP = 1e-6
 #: Matches whose transfer error exceeds this many sigmas after a solve are dropped.
 OUTLIER_SIGMAS = 3.0
 #: Weight of the held mean tilt, relative to one frame's attitude prior.
@@ -75,7 +80,7 @@ def _apply(G: np.ndarray, uv: np.ndarray) -> np.ndarray:
 
 def refine_poses(Ks: dict[int, np.ndarray], poses: dict[int, Pose], pairs, sigma: TelemetrySigma,
                  feature_sigma_px: float = 1.0, ground_z_m: float = 0.0, max_per_pair: int = 80,
-                 rng=None) -> dict[int, np.ndarray]:
+                 rng=None, jacobian: str = "analytic") -> dict[int, np.ndarray]:
     """Refine every frame's camera pose jointly from its telemetry prior and the pairs' matches.
 
     Parameters
@@ -96,6 +101,8 @@ def refine_poses(Ks: dict[int, np.ndarray], poses: dict[int, Pose], pairs, sigma
     max_per_pair : int
         At most this many matches of a pair are used (a seeded random subset).
     rng : Generator or int, optional
+    jacobian : {"analytic", "numeric"}
+        The chain-rule Jacobian (default), or scipy's finite differences (slow; a check).
 
     Returns
     -------
@@ -103,6 +110,8 @@ def refine_poses(Ks: dict[int, np.ndarray], poses: dict[int, Pose], pairs, sigma
         Refined ``ground_from_image`` homography of every frame in ``poses``; the group's mean tilt
         is the telemetry's (see the module notes).
     """
+    if jacobian not in ("analytic", "numeric"):
+        raise InputError(f"jacobian: expected 'analytic' or 'numeric', got {jacobian!r}")
     keys = sorted(poses)
     col = {k: 6 * n for n, k in enumerate(keys)}
     gen = np.random.default_rng(rng)
@@ -123,13 +132,12 @@ def refine_poses(Ks: dict[int, np.ndarray], poses: dict[int, Pose], pairs, sigma
     w_prior = np.array([w_att, w_att, w_att, w_xy, w_xy, w_z])
     n_par = 6 * len(keys)
 
+    def g_of(k, d):
+        R = Rotation.from_rotvec(d[:3]).as_matrix() @ R0[k]
+        return ground_from_pose(Ks[k], R, C0[k] + d[3:], ground_z_m)
+
     def homographies(x):
-        out = {}
-        for k in keys:
-            d = x[col[k]:col[k] + 6]
-            R = Rotation.from_rotvec(d[:3]).as_matrix() @ R0[k]
-            out[k] = ground_from_pose(Ks[k], R, C0[k] + d[3:], ground_z_m)
-        return out
+        return {k: g_of(k, x[col[k]:col[k] + 6]) for k in keys}
 
     def match_residuals(x, blocks):
         """Per block, the (n, 4) symmetric transfer errors in sigmas."""
@@ -141,24 +149,61 @@ def refine_poses(Ks: dict[int, np.ndarray], poses: dict[int, Pose], pairs, sigma
     def solve(x0, blocks, max_nfev):
         n_match = sum(4 * len(b[2]) for b in blocks)
         n_res = n_match + n_par + 2
+        w_mean = w_att * MEAN_TILT_WEIGHT * np.sqrt(len(keys))
+        homog = [(np.c_[ui, np.ones(len(ui))], np.c_[uj, np.ones(len(uj))]) for _, _, ui, uj, _ in blocks]
 
         def residuals(x):
             out = [r.ravel() for r in match_residuals(x, blocks)]
             out.append((x.reshape(-1, 6) * w_prior).ravel())
-            out.append(x.reshape(-1, 6)[:, :2].mean(0) * (w_att * MEAN_TILT_WEIGHT * np.sqrt(len(keys))))
+            out.append(x.reshape(-1, 6)[:, :2].mean(0) * w_mean)
             return np.concatenate(out)
 
-        sparsity = lil_matrix((n_res, n_par), dtype=np.int8)
-        r0 = 0
-        for i, j, ui, _, _ in blocks:
-            n = 4 * len(ui)
-            sparsity[r0:r0 + n, col[i]:col[i] + 6] = 1
-            sparsity[r0:r0 + n, col[j]:col[j] + 6] = 1
-            r0 += n
-        for k in keys:
-            sparsity[n_match + col[k]:n_match + col[k] + 6, col[k]:col[k] + 6] = 1
-            sparsity[n_res - 2:n_res, col[k]:col[k] + 2] = 1
-        return least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", max_nfev=max_nfev).x
+        def jac(x):
+            # d G_k / d param by central differences of the 3x3 (cheap), then the chain rule through
+            # the transfer homographies and the projective division, analytically and vectorised
+            G = homographies(x)
+            Gi = {k: np.linalg.inv(v) for k, v in G.items()}
+            dG = {}
+            for k in keys:
+                d = x[col[k]:col[k] + 6]
+                e = np.eye(6) * _FD_STEP
+                dG[k] = np.stack([(g_of(k, d + e[p]) - g_of(k, d - e[p])) / (2 * _FD_STEP) for p in range(6)])
+            rows, cols, vals = [], [], []
+            r0 = 0
+            for (i, j, ui, uj, w), (hi, hj) in zip(blocks, homog):
+                n = len(ui)
+                idx = r0 + np.arange(4 * n).reshape(n, 4)
+                H1 = Gi[j] @ G[i]  # image i -> image j
+                H2 = Gi[i] @ G[j]
+                for c0, uh, H, own, other in ((0, hi, H1, i, j), (2, hj, H2, j, i)):
+                    q = uh @ H.T
+                    pr = q[:, :2] / q[:, 2:3]
+                    Ginv_other = Gi[other]
+                    for frame, dH in ((own, Ginv_other @ dG[own]), (other, -Ginv_other @ dG[other] @ H)):
+                        dq = np.einsum("nk,pak->pna", uh, dH)  # (6, n, 3)
+                        dpi = (dq[:, :, :2] - pr[None] * dq[:, :, 2:3]) / q[None, :, 2:3] * w  # (6, n, 2)
+                        rr = np.broadcast_to(idx[None, :, c0:c0 + 2], (6, n, 2))
+                        cc = np.broadcast_to((col[frame] + np.arange(6))[:, None, None], (6, n, 2))
+                        rows.append(rr.ravel())
+                        cols.append(cc.ravel())
+                        vals.append(dpi.ravel())
+                r0 += 4 * n
+            pr_rows = n_match + np.arange(n_par)
+            rows.append(pr_rows)
+            cols.append(np.arange(n_par))
+            vals.append(np.tile(w_prior, len(keys)))
+            for a in range(2):
+                rows.append(np.full(len(keys), n_res - 2 + a))
+                cols.append(np.array([col[k] + a for k in keys]))
+                vals.append(np.full(len(keys), w_mean / len(keys)))
+            J = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                           shape=(n_res, n_par)).tocsr()
+            return J.toarray() if dense else J
+
+        dense = n_par <= DENSE_MAX_PARAMS
+        analytic = jacobian == "analytic"
+        return least_squares(residuals, x0, jac=jac if analytic else "2-point", method="trf",
+                             max_nfev=max_nfev, tr_solver="exact" if dense or not analytic else "lsmr").x
 
     # Plain least squares, then up to two rounds that drop the matches beyond OUTLIER_SIGMAS and
     # solve again from there. (A Huber loss from the start crawls: tens of sigmas off, every residual
