@@ -189,3 +189,17 @@ def test_malformed_camera_json_is_a_one_line_error(tmp_path, text):
         with pytest.raises(InputError, match="survey_dir: cannot read camera.json"):
             call()
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("radius_px", [15.0, 400.0])
+def test_dense_guided_matching_equals_the_kd_tree_path(textured, radius_px):
+    """The all-pairs path (wide GNSS-sized priors) gives the k-d tree path's matches."""
+    from heteronav.mapping.register import _guided_matches, detect_features
+
+    fr = textured["frames"]
+    fi, fj = detect_features(fr[0].image, CONFIG), detect_features(fr[1].image, CONFIG)
+    H = np.linalg.inv(prior_ground_from_image(fr[1])) @ prior_ground_from_image(fr[0])
+    a = {tuple(m) for m in _guided_matches(fi, fj, H, radius_px, CONFIG, dense=False)}
+    b = {tuple(m) for m in _guided_matches(fi, fj, H, radius_px, CONFIG, dense=True)}
+    assert len(a) > 20
+    assert len(a ^ b) <= 0.02 * len(a | b)

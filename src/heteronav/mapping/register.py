@@ -42,6 +42,8 @@ METHODS = ("pose", "features", "hybrid")
 #: Joint refinements with at most this many parameters use a dense Jacobian (faster when small).
 DENSE_REFINE_MAX_PARAMS = 800
 DETECTORS = ("sift", "orb", "akaze")
+#: Guided matching tests all keypoint pairs at once above this share (search disc / image j's extent).
+DENSE_GUIDED_AREA_SHARE = 0.25
 HYBRID_MODELS = ("pose", "homography")
 
 
@@ -288,24 +290,46 @@ def _ratio_matches(fi: _Features, fj: _Features, ratio: float) -> np.ndarray:
     return np.array(out, int).reshape(-1, 2)
 
 
+def _masked_ratio_matches(fi: _Features, fj: _Features, qi: np.ndarray, tj: np.ndarray, ratio: float) -> np.ndarray:
+    """The ratio test among the allowed candidate pairs ``(qi, tj)``, by OpenCV's matcher with a mask."""
+    mask = np.zeros((len(fi.uv), len(fj.uv)), np.uint8)
+    mask[qi, tj] = 1
+    matcher = cv2.BFMatcher(cv2.NORM_HAMMING if fi.binary else cv2.NORM_L2)
+    out = []
+    for m in matcher.knnMatch(fi.desc, fj.desc, k=2, mask=mask):
+        if len(m) == 1 or (len(m) == 2 and m[0].distance < ratio * m[1].distance):
+            out.append((m[0].queryIdx, m[0].trainIdx))
+    return np.array(out, int).reshape(-1, 2)
+
+
 def _guided_matches(fi: _Features, fj: _Features, H_j_from_i: np.ndarray, radius_px: float,
-                    config: RegistrationConfig) -> np.ndarray:
+                    config: RegistrationConfig, dense: bool | None = None) -> np.ndarray:
     """Ratio-test matches among candidates that agree with the prior.
 
     A candidate of i's keypoint lies within ``radius_px`` of its predicted position in j, with an
     orientation within ``angle_tolerance_deg`` of the prior's rotation and a size within
     ``scale_tolerance`` of the prior's scale. The ratio test compares the best and second-best
-    candidate (a keypoint with one candidate passes if the radius holds one).
+    candidate (a keypoint with one candidate passes if the radius holds one). Small radii gather
+    candidates with a k-d tree; a radius whose disc covers more than ``DENSE_GUIDED_AREA_SHARE`` of
+    j's keypoint extent (``dense``, decided automatically when None) tests all pairs at once and runs
+    the ratio test in OpenCV's matcher under a mask of the allowed pairs: the same result, faster.
     """
     if fi.desc is None or fj.desc is None or len(fi.uv) == 0 or len(fj.uv) == 0:
         return np.zeros((0, 2), int)
     pred = apply_homography(H_j_from_i, fi.uv)
-    lists = cKDTree(fj.uv).query_ball_point(pred, r=radius_px)
-    counts = np.fromiter((len(x) for x in lists), int, len(lists))
-    if counts.sum() == 0:
+    if dense is None:
+        # the radius reaches past most of image j (a GNSS-sized prior): test every pair at once
+        dense = np.pi * radius_px ** 2 > DENSE_GUIDED_AREA_SHARE * float(np.prod(np.ptp(fj.uv, axis=0)))
+    if dense:
+        d2 = (pred[:, 0:1] - fj.uv[None, :, 0]) ** 2 + (pred[:, 1:2] - fj.uv[None, :, 1]) ** 2
+        qi, tj = np.nonzero(d2 <= radius_px ** 2)
+    else:
+        lists = cKDTree(fj.uv).query_ball_point(pred, r=radius_px)
+        counts = np.fromiter((len(x) for x in lists), int, len(lists))
+        qi = np.repeat(np.arange(len(fi.uv)), counts)
+        tj = np.fromiter((t for x in lists for t in x), int, int(counts.sum()))
+    if len(qi) == 0:
         return np.zeros((0, 2), int)
-    qi = np.repeat(np.arange(len(fi.uv)), counts)
-    tj = np.fromiter((t for x in lists for t in x), int, int(counts.sum()))
     eps = 2.0
     step = apply_homography(H_j_from_i, fi.uv + [eps, 0.0]) - pred
     ang = np.rad2deg(np.arctan2(step[:, 1], step[:, 0]))
@@ -318,6 +342,8 @@ def _guided_matches(fi: _Features, fj: _Features, H_j_from_i: np.ndarray, radius
     qi, tj = qi[ok], tj[ok]
     if len(qi) == 0:
         return np.zeros((0, 2), int)
+    if dense:
+        return _masked_ratio_matches(fi, fj, qi, tj, config.ratio)
     dist = _descriptor_distance(fi.desc[qi], fj.desc[tj], fi.binary)
     order = np.lexsort((dist, qi))
     qi, tj, dist = qi[order], tj[order], dist[order]
