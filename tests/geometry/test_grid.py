@@ -37,3 +37,18 @@ def test_rejects_bad_grid():
         GridSpec((3, 3), 0.0)
     with pytest.raises(InputError, match="shape"):
         GridSpec((0, 3), 1.0)
+
+
+def test_clamped_index_agrees_with_the_landing_ground_lookup():
+    """The vectorised and the scalar (landing) nearest-cell lookups pick the same cell."""
+    from heteronav.mission.landing import _Ground
+    from heteronav.sim import load_scene
+
+    scene = load_scene("lab")
+    ground = _Ground(scene)
+    rng = np.random.default_rng(0)
+    x0, x1, y0, y1 = scene.grid.extent_xy
+    xy = rng.uniform([x0 - 0.2, y0 - 0.2], [x1 + 0.2, y1 + 0.2], (500, 2))
+    r, c = scene.grid.clamped_index(xy)
+    z = np.where(np.isfinite(scene.truth.terrain.elevation), scene.truth.terrain.elevation, 0.0)
+    assert np.array_equal(z[r, c], [ground(x, y) for x, y in xy])

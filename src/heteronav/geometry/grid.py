@@ -78,6 +78,18 @@ class GridSpec:
         """(N, 2) world (x, y) to the integer (N, 2) cell (row, col) containing each point."""
         return np.floor(self.world_to_cell(xy) + 0.5).astype(np.int64)
 
+    def clamped_index(self, xy) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) rows and (N,) cols of the cells containing world (x, y) points, clamped to the grid.
+
+        Examples
+        --------
+        >>> g = GridSpec((2, 3), 1.0, (0.0, 1.0))
+        >>> [a.tolist() for a in g.clamped_index([[0.2, 0.9], [9.0, -9.0]])]
+        [[0, 1], [0, 2]]
+        """
+        rc = self.world_to_index(np.asarray(xy, float).reshape(-1, 2))
+        return np.clip(rc[:, 0], 0, self.rows - 1), np.clip(rc[:, 1], 0, self.cols - 1)
+
     def contains(self, rc) -> np.ndarray:
         """(N,) bool: integer cells inside the grid."""
         rc = np.asarray(rc)

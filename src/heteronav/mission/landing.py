@@ -367,7 +367,11 @@ class LandingResult:
 
 
 class _Ground:
-    """Ground height under a point, as the renderer places the UGV (nearest cell, no UGV)."""
+    """Ground height under a point, as the renderer places the UGV (nearest cell, no UGV).
+
+    The scalar twin of :meth:`GridSpec.clamped_index` (called every simulation step, where NumPy's
+    per-call overhead would dominate).
+    """
 
     def __init__(self, scene: Scene) -> None:
         z = scene.truth.terrain.elevation
@@ -377,8 +381,8 @@ class _Ground:
         self.rows, self.cols = g.rows, g.cols
 
     def __call__(self, x: float, y: float) -> float:
-        r = min(max(round((self.y0 - y) / self.res), 0), self.rows - 1)
-        c = min(max(round((x - self.x0) / self.res), 0), self.cols - 1)
+        r = min(max(math.floor((self.y0 - y) / self.res + 0.5), 0), self.rows - 1)
+        c = min(max(math.floor((x - self.x0) / self.res + 0.5), 0), self.cols - 1)
         return float(self.z[r, c])
 
 

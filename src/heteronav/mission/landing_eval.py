@@ -139,8 +139,8 @@ def run_trials(scene: Scene, n_trials: int, speed_m_s: float, path: str = "strai
         r = START_OFFSET_M * math.sqrt(gen.uniform())
         a = gen.uniform(-math.pi, math.pi)
         xy = p0[:2] + r * np.array([math.cos(a), math.sin(a)])
-        rc = scene.grid.world_to_index(xy[None])[0]
-        z0 = float(np.nan_to_num(ground[np.clip(rc[0], 0, scene.grid.rows - 1), np.clip(rc[1], 0, scene.grid.cols - 1)]))
+        r, c = scene.grid.clamped_index(xy)
+        z0 = float(np.nan_to_num(ground[r[0], c[0]]))
         yaw = gen.uniform(-math.pi, math.pi)
         res = simulate_landing(scene, motion, [xy[0], xy[1], z0 + START_HEIGHT_M], gen, config, yaw, skip=skip)
         trials.append(Trial(i, path, speed, res))

@@ -65,9 +65,7 @@ def _clear(poses: np.ndarray, scene: Scene, clearance: np.ndarray, need_m: float
     inside = (poses[:, 0] > x0) & (poses[:, 0] < x1) & (poses[:, 1] > y0) & (poses[:, 1] < y1)
     if not inside.any():
         return True
-    idx = scene.grid.world_to_index(poses[inside, :2])
-    r = np.clip(idx[:, 0], 0, scene.grid.rows - 1)
-    c = np.clip(idx[:, 1], 0, scene.grid.cols - 1)
+    r, c = scene.grid.clamped_index(poses[inside, :2])
     return bool(np.all(clearance[r, c] >= need_m))
 
 
