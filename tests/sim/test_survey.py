@@ -68,3 +68,21 @@ def test_bad_survey_specs_are_errors(lab_scene, change, match):
     spec = lab_scene.config.survey.__class__(**change)
     with pytest.raises(InputError, match=match):
         plan_survey(lab_scene, scene_camera(lab_scene), spec)
+
+
+def test_rig_pairs_reusing_the_survey_shots_are_identical():
+    """A distortion-free, noise-free shot is the rig's left view: reusing it changes nothing."""
+    from heteronav.sim import load_scene
+    from heteronav.sim.survey import plan_survey, render_pairs, render_shots, scene_camera, stereo_pairs
+    from heteronav.sim.survey import noisy_telemetry
+
+    s = load_scene("lab", **{"camera.width_px": 160, "camera.height_px": 120})
+    cam = scene_camera(s)
+    shots = plan_survey(s, cam, s.config.survey, rng=0)[:3]
+    frames = list(render_shots(s, cam, shots, noisy_telemetry(shots, s.config.noise, rng=0), rng=0))
+    pairs = stereo_pairs(shots, s.config.survey)
+    fresh = list(render_pairs(s, cam, shots, pairs, rng=0))
+    reused = list(render_pairs(s, cam, shots, pairs, rng=0, left_views={f.shot.index: f.view for f in frames}))
+    for (_, a), (_, b) in zip(fresh, reused):
+        assert np.array_equal(a.left.image, b.left.image) and np.array_equal(a.right.image, b.right.image)
+        assert np.array_equal(a.disparity_px, b.disparity_px)

@@ -148,7 +148,9 @@ class Mission:
         st.telemetry = noisy_telemetry(st.shots, st.scene.config.noise, rng=gen)
         st.frames = list(render_shots(st.scene, st.camera, st.shots, st.telemetry, rng=gen))
         pairs = stereo_pairs(st.shots, st.scene.config.survey)
-        st.pairs = list(render_pairs(st.scene, st.camera, st.shots, pairs, rng=gen))
+        # the rig's left camera is the survey camera: without lens distortion its view is the shot
+        reuse = None if np.any(st.camera.dist) else {f.shot.index: f.view for f in st.frames}
+        st.pairs = list(render_pairs(st.scene, st.camera, st.shots, pairs, rng=gen, left_views=reuse))
 
     def stitch(self) -> None:
         """Stitch the shots into a north-up mosaic on the scene's grid."""

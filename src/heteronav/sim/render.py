@@ -400,15 +400,24 @@ def right_camera_pose(world_from_left: Pose, baseline_m: float) -> Pose:
 
 
 def render_stereo(scene: Scene, camera: Camera, world_from_left: Pose, baseline_m: float, *,
-                  noise_sigma: float = 0.0, rng=None, skip: np.ndarray | None = None) -> StereoRendered:
-    """Render a rectified pair (no lens distortion) and the exact left disparity ``f B / Z``."""
+                  noise_sigma: float = 0.0, rng=None, skip: np.ndarray | None = None,
+                  left: Rendered | None = None) -> StereoRendered:
+    """Render a rectified pair (no lens distortion) and the exact left disparity ``f B / Z``.
+
+    ``left``, if given, is an existing render of this camera at ``world_from_left`` (e.g. the survey
+    shot itself), used as the left view instead of rendering it again.
+    """
     positive("baseline_m", baseline_m)
     if np.any(camera.dist):
         raise InputError("camera: stereo pairs are rendered rectified; pass a camera without distortion")
     if skip is None:
         skip = skip_map(scene)
     gen = np.random.default_rng(rng)
-    left = render(scene, camera, world_from_left, noise_sigma=noise_sigma, rng=gen, skip=skip)
+    if left is None:
+        left = render(scene, camera, world_from_left, noise_sigma=noise_sigma, rng=gen, skip=skip)
+    elif left.depth_m.shape != (camera.height, camera.width):
+        raise InputError(f"left: a {left.depth_m.shape[1]}x{left.depth_m.shape[0]} render does not fit the "
+                         f"{camera.width}x{camera.height} camera")
     right = render(scene, camera, right_camera_pose(world_from_left, baseline_m), noise_sigma=noise_sigma,
                    rng=gen, skip=skip)
     disp = (camera.fx * baseline_m / left.depth_m).astype(np.float32)

@@ -198,8 +198,13 @@ def render_shots(scene: Scene, camera: Camera, shots: list[Shot], telemetry: lis
 
 
 def render_pairs(scene: Scene, camera: Camera, shots: list[Shot], pairs: list[StereoPairSpec], *,
-                 noise_sigma: float = 0.0, rng=None, progress: ProgressHook | None = None) -> Iterator[tuple[StereoPairSpec, StereoRendered]]:
-    """Render each stereo pair (rectified, distortion-free) with its exact left disparity."""
+                 noise_sigma: float = 0.0, rng=None, progress: ProgressHook | None = None,
+                 left_views: dict | None = None) -> Iterator[tuple[StereoPairSpec, StereoRendered]]:
+    """Render each stereo pair (rectified, distortion-free) with its exact left disparity.
+
+    ``left_views`` maps a shot index to that shot's existing render, reused as the pair's left view;
+    pass it only when those renders are distortion-free and carry the same noise setting.
+    """
     gen = np.random.default_rng(rng)
     skip = skip_map(scene)
     ideal = Camera(camera.width, camera.height, camera.K, np.zeros(5))
@@ -207,6 +212,8 @@ def render_pairs(scene: Scene, camera: Camera, shots: list[Shot], pairs: list[St
         progress(0, len(pairs), "rendering stereo pairs")
     for i, p in enumerate(pairs):
         pose = shots[p.left].world_from_camera()
-        yield p, render_stereo(scene, ideal, pose, p.baseline_m, noise_sigma=noise_sigma, rng=gen, skip=skip)
+        left = (left_views or {}).get(p.left)
+        yield p, render_stereo(scene, ideal, pose, p.baseline_m, noise_sigma=noise_sigma, rng=gen, skip=skip,
+                               left=left)
         if progress:
             progress(i + 1, len(pairs), "rendering stereo pairs")
