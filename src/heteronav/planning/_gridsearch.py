@@ -99,7 +99,9 @@ def _h(r, c, gr, gc, diagonal, euclid):
 
 
 @njit(cache=True, nogil=True)
-def _trace(parent, cols, start, goal):
+def _trace(parent, cols, start, goal, pad=0):
+    """(K, 2) cells (row, col) from ``start`` to ``goal`` along ``parent``, on a grid ``cols`` wide
+    whose flat indices include a border of ``pad`` cells (subtracted from the output)."""
     n = 1
     v = goal
     while v != start:
@@ -108,8 +110,8 @@ def _trace(parent, cols, start, goal):
     out = np.empty((n, 2), np.int64)
     v = goal
     for k in range(n - 1, -1, -1):
-        out[k, 0] = v // cols
-        out[k, 1] = v - (v // cols) * cols
+        out[k, 0] = v // cols - pad
+        out[k, 1] = v - (v // cols) * cols - pad
         if k > 0:
             v = parent[v]
     return out
@@ -322,18 +324,7 @@ def grid_search(passable, cost, has_cost, sr, sc, gr, gc, diagonal, cut_corners,
             stack = _doubled(stack, top)
     if status == 0:
         return np.empty((0, 2), np.int64), np.inf, expanded
-    cnt = 1
-    v = goal
-    while v != start:
-        v = parent[v]
-        cnt += 1
-    out = np.empty((cnt, 2), np.int64)
-    v = goal
-    for k in range(cnt - 1, -1, -1):
-        out[k, 0] = v // wp - 1
-        out[k, 1] = v - (v // wp) * wp - 1
-        v = parent[v]
-    return out, g[goal], expanded
+    return _trace(parent, wp, start, goal, 1), g[goal], expanded
 
 
 @njit(cache=True, nogil=True, inline="always")
