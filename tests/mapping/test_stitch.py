@@ -203,3 +203,10 @@ def test_dense_guided_matching_equals_the_kd_tree_path(textured, radius_px):
     b = {tuple(m) for m in _guided_matches(fi, fj, H, radius_px, CONFIG, dense=True)}
     assert len(a) > 20
     assert len(a ^ b) <= 0.02 * len(a | b)
+
+
+@pytest.mark.parametrize("field,value", [("feature_sigma_px", 0.0), ("scale_tolerance", 0.9), ("min_spread", 1.5),
+                                         ("gate_sigmas", -1.0), ("search_floor_px", -2.0)])
+def test_registration_config_rejects_values_that_would_break_matching(field, value):
+    with pytest.raises(InputError, match=field):
+        RegistrationConfig(**{field: value})

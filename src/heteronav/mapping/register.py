@@ -32,6 +32,7 @@ from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 from scipy.sparse import coo_matrix
 
+from heteronav.checks import in_range, positive
 from heteronav.errors import InputError
 from heteronav.geometry.homography import apply_homography, image_from_ground
 from heteronav.mapping.frames import Frame, TelemetrySigma
@@ -44,6 +45,8 @@ DENSE_REFINE_MAX_PARAMS = 800
 DETECTORS = ("sift", "orb", "akaze")
 #: Guided matching tests all keypoint pairs at once above this share (search disc / image j's extent).
 DENSE_GUIDED_AREA_SHARE = 0.25
+#: ... but only while the keypoint pairs number at most this (the all-pairs arrays stay ~100 MB).
+DENSE_GUIDED_MAX_PAIRS = 9_000_000
 HYBRID_MODELS = ("pose", "homography")
 
 
@@ -132,6 +135,14 @@ class RegistrationConfig:
         for name in ("min_matches", "min_inliers", "max_features", "feature_max_side_px"):
             if int(getattr(self, name)) < 4:
                 raise InputError(f"{name}: expected an integer >= 4, got {getattr(self, name)}")
+        for name in ("ransac_px", "feature_sigma_px", "gate_sigmas", "search_sigmas", "angle_tolerance_deg"):
+            positive(name, getattr(self, name))
+        in_range("scale_tolerance", self.scale_tolerance, 1.0, low_open=True)
+        in_range("max_scale_change", self.max_scale_change, 1.0, low_open=True)
+        for name in ("min_inlier_ratio", "min_spread"):
+            in_range(name, getattr(self, name), 0.0, 1.0)
+        for name in ("search_floor_px", "gate_floor_px"):
+            in_range(name, getattr(self, name), 0.0)
 
 
 @dataclass(frozen=True)
@@ -318,8 +329,10 @@ def _guided_matches(fi: _Features, fj: _Features, H_j_from_i: np.ndarray, radius
         return np.zeros((0, 2), int)
     pred = apply_homography(H_j_from_i, fi.uv)
     if dense is None:
-        # the radius reaches past most of image j (a GNSS-sized prior): test every pair at once
-        dense = np.pi * radius_px ** 2 > DENSE_GUIDED_AREA_SHARE * float(np.prod(np.ptp(fj.uv, axis=0)))
+        # the radius reaches past most of image j (a GNSS-sized prior): test every pair at once,
+        # unless the all-pairs arrays would be large (huge max_features)
+        dense = (np.pi * radius_px ** 2 > DENSE_GUIDED_AREA_SHARE * float(np.prod(np.ptp(fj.uv, axis=0)))
+                 and len(fi.uv) * len(fj.uv) <= DENSE_GUIDED_MAX_PAIRS)
     if dense:
         d2 = (pred[:, 0:1] - fj.uv[None, :, 0]) ** 2 + (pred[:, 1:2] - fj.uv[None, :, 1]) ** 2
         qi, tj = np.nonzero(d2 <= radius_px ** 2)
