@@ -19,12 +19,19 @@ from heteronav.planning.stages import run_bench_movingai
 RESULTS = Path(__file__).resolve().parent / "results"
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "movingai"
 ANY_ANGLE_LIMIT = 100
+#: Dijkstra's default: the N longest scenarios per map (all of them take about an hour here).
+DIJKSTRA_LIMIT = 300
 
 
 def main(planners, exact_limit=None) -> None:
     data = DATA if DATA.is_dir() else Path("/work/shared/data/movingai")
     for planner in planners:
-        limit = exact_limit if planner in ("astar", "dijkstra") else ANY_ANGLE_LIMIT
+        if planner == "astar":
+            limit = exact_limit
+        elif planner == "dijkstra":
+            limit = exact_limit if exact_limit is not None else DIJKSTRA_LIMIT
+        else:
+            limit = ANY_ANGLE_LIMIT
         run_bench_movingai([data], planner, limit, RESULTS / f"planning_movingai_{planner}.json",
                            RESULTS / f"planning_movingai_{planner}.md")
 

@@ -92,6 +92,28 @@ def positive(name: str, value: float) -> float:
     return in_range(name, value, 0.0, None, low_open=True)
 
 
+def whole_number(name: str, value, low: int = 1, high: int | None = None) -> int:
+    """Check that a scalar is a whole number in ``[low, high]`` and return it as an int.
+
+    Examples
+    --------
+    >>> whole_number("k", 8.0)
+    8
+    """
+    if isinstance(value, (bool, np.bool_)):
+        raise InputError(f"{name}: expected a whole number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a whole number, got {value!r}") from None
+    if not np.isfinite(v) or v != int(v):
+        raise InputError(f"{name}: expected a whole number, got {value!r}")
+    if v < low or (high is not None and v > high):
+        span = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise InputError(f"{name}: expected a whole number {span}, got {value!r}")
+    return int(v)
+
+
 def image(name: str, value, channels: int | None = None) -> np.ndarray:
     """Check an image array: 2-D (H, W) or 3-D (H, W, C) with optional fixed C."""
     arr = np.asarray(value)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from heteronav.planning import GridMap, plan
+from heteronav.planning import validate, GridMap, plan
 from heteronav.planning import anchors as anc
 from heteronav.planning.overlay import PATH_RGB, draw_path
 
@@ -30,9 +30,15 @@ def test_pyastar2d_anchor_runs(small_map):
     assert r.time_s >= 0 and "corners cut" in r.rules
 
 
-def test_missing_and_available_are_consistent():
-    names = {f.__name__ for f in anc.available_anchors()}
-    assert ("run_pyastar2d" in names) == ("pyastar2d" not in anc.missing_anchors())
+def test_every_available_anchor_runs_and_is_valid_under_its_rules(small_map):
+    """Each installed anchor plans the small map end to end; a missing one is reported as such."""
+    available = anc.available_anchors(grid_only=True)
+    for fn in available:
+        r = fn(small_map, (15, 2), (15, 28))
+        assert r.cells is not None and tuple(r.cells[0]) == (15, 2) and tuple(r.cells[-1]) == (15, 28), r.name
+        assert validate(r.cells, small_map, count_corner_touches="corners cut" not in r.rules).valid, r.name
+    names = {f.__name__ for f in available}
+    assert ("run_pyastar2d" in names) != ("pyastar2d" in anc.missing_anchors())
 
 
 def test_overlay_draws_the_path(small_map):

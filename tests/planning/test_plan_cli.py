@@ -122,3 +122,25 @@ def test_bench_movingai_bad_input(tmp_path):
     assert not (tmp_path / "x.json").exists()
     r = runner.invoke(app, ["bench", "movingai", str(tmp_path), "--limit", "0", "--json", str(tmp_path / "x.json")])
     assert r.exit_code == 2 and "--limit" in r.output
+
+
+def test_bench_checks_both_outputs_before_running(tmp_path, movingai_dir):
+    """An unwritable --md is refused up front, and no --json is left behind."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    js = tmp_path / "b.json"
+    r = run(["bench", "movingai", str(movingai_dir / "arena.map"), "--limit", "1", "--json", str(js),
+             "--md", str(blocker / "b.md")])
+    assert r.exit_code == 2 and "--md" in r.output and "Traceback" not in r.output
+    assert not js.exists()
+    r = run(["bench", "planners", "--scene", "lab", "--json", str(blocker / "p.json")])
+    assert r.exit_code == 2 and "--json" in r.output
+
+
+def test_plan_option_flags_accept_words_and_reject_nonsense(tmp_path, movingai_dir):
+    base = ["plan", "--map", str(movingai_dir / "arena.map"), "--movingai", "--start", "3,3", "--goal", "10,10"]
+    r = run(base + ["--option", "cut_corners=no", "--out", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "a" / "path.json").read_text())["parameters"]["cut_corners"] is False
+    r = run(base + ["--option", "cut_corners=maybe", "--out", str(tmp_path / "b")])
+    assert r.exit_code == 2 and "cut_corners" in r.output and not (tmp_path / "b").exists()

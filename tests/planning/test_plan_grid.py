@@ -138,6 +138,13 @@ def test_bad_arguments_raise():
         plan(m, (0, 0), (1, 1), connectivity=6)
     with pytest.raises(ValueError, match="map: expected a GridMap"):
         plan(np.zeros((5, 5)), (0, 0), (1, 1))
+    with pytest.raises(ValueError, match="cut_corners: expected true or false"):
+        plan(m, (0, 0), (1, 1), cut_corners="no")  # a non-empty string is not "true"
+    assert plan(m, (0, 0), (1, 1), cut_corners=0).parameters["cut_corners"] is False
+    for planner, option, value in (("dp", "block_cells", 0.5), ("prm", "k", 0.5), ("prm", "n_samples", 2.5),
+                                   ("rrtstar", "n_iterations", 1e11), ("visibility", "max_vertices", 1)):
+        with pytest.raises(ValueError, match=option):
+            plan(m, (0, 0), (4, 4), planner=planner, **{option: value})
 
 
 def test_start_equals_goal():

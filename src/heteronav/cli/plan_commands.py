@@ -16,8 +16,8 @@ app.add_typer(bench_app, name="bench")
 
 def _option_value(text: str):
     low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
+    if low in ("true", "yes", "on", "false", "no", "off"):
+        return low in ("true", "yes", "on")
     if low == "none":
         return None
     for conv in (int, float):

@@ -522,7 +522,6 @@ def lazy_graph_astar(nodes, indptr, indices, passable, eps, source, target):
     size = 1
     tests = 0
     while size > 0:
-        f = hf[0]
         gv = hg[0]
         e = _pop(hf, hg, hn, size)
         size -= 1

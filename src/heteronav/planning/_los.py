@@ -19,6 +19,16 @@ TOUCH_EPS = 1e-6
 CUT_EPS = 1e-9
 
 
+def sight_eps(cut_corners: bool) -> float:
+    """The square growth of the line-of-sight test for a planner's rules: ``TOUCH_EPS`` (grazing a
+    blocked cell's corner blocks the sight line) or, with ``cut_corners``, ``-CUT_EPS`` (squares
+    shrink, so a line may pass between two diagonal obstacles)."""
+    return -CUT_EPS if cut_corners else TOUCH_EPS
+
+#: An empty cost layer, passed to the compiled searches when a map has none.
+EMPTY_COST = np.zeros((1, 1))
+
+
 @njit(cache=True, nogil=True)
 def segment_free(passable, r0, c0, r1, c1, eps):
     """Whether the segment (r0, c0)-(r1, c1) touches only passable cells.

@@ -10,7 +10,7 @@ import numpy as np
 
 from heteronav.errors import InputError
 from heteronav.planning._gridsearch import label_reachable
-from heteronav.planning._los import CUT_EPS, TOUCH_EPS, segment_cost, segments_free
+from heteronav.planning._los import segment_cost, segments_free, sight_eps
 from heteronav.planning._raw import Raw
 from heteronav.planning.gridmap import GridMap
 from heteronav.planning.result import NoPath, NoPathReason, Path
@@ -38,9 +38,21 @@ PLANNERS = ("dijkstra", "astar", "thetastar", "visibility", "prm", "rrtstar", "d
 def _path_free(gmap: GridMap, cells: np.ndarray, cut_corners: bool) -> bool:
     if len(cells) < 2:
         return bool(gmap.passable[int(round(cells[0, 0])), int(round(cells[0, 1]))]) if len(cells) else False
-    eps = -CUT_EPS if cut_corners else TOUCH_EPS
+    eps = sight_eps(cut_corners)
     return bool(np.all(segments_free(gmap.passable, np.ascontiguousarray(cells[:-1]),
                                      np.ascontiguousarray(cells[1:]), eps)))
+
+
+def _as_declared_type(name: str, value, default):
+    """An option's value checked against the kind of its default: a flag must be a bool (or 0/1),
+    so that a string such as ``"no"`` is not taken for true."""
+    if isinstance(default, bool):
+        if isinstance(value, (bool, np.bool_)):
+            return bool(value)
+        if isinstance(value, (int, float, np.integer, np.floating)) and value in (0, 1):
+            return bool(value)
+        raise InputError(f"{name}: expected true or false, got {value!r}")
+    return value
 
 
 def plan(map: GridMap, start, goal, planner: str = "astar", **options) -> Path | NoPath:
@@ -91,6 +103,8 @@ def plan(map: GridMap, start, goal, planner: str = "astar", **options) -> Path |
     for key in options:
         if key not in names:
             raise InputError(f"{key}: not an option of planner {planner!r} (options: {', '.join(sorted(names))})")
+    options = {key: _as_declared_type(key, value, next(p for p in accepted if p.name == key).default)
+               for key, value in options.items()}
     s = map.cell_of(start, "start")
     g = map.cell_of(goal, "goal")
     for rc, off, blocked, label in ((s, NoPathReason.START_OFF_MAP, NoPathReason.START_BLOCKED, "start"),

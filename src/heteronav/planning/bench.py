@@ -4,7 +4,6 @@ built-in scene. :mod:`heteronav.planning.stages` writes their results.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path as FsPath
 
@@ -275,9 +274,3 @@ def bench_planners(scene, top_view=None, anchors: bool = True, progress: Progres
                           "hazard_cells_crossed counts true hazard cells under the path's centre line",
             "planners": entries, "anchors": anchor_entries}
 
-
-def time_call(fn, *args, **kwargs):
-    """(result, seconds) of one call."""
-    t0 = time.perf_counter()
-    out = fn(*args, **kwargs)
-    return out, time.perf_counter() - t0

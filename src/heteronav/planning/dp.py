@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from heteronav.checks import in_range, positive
+from heteronav.checks import in_range, whole_number
 from heteronav.planning._raw import Raw
 from heteronav.planning._sampling import graph_shortest_path
 from heteronav.planning.gridmap import GridMap
@@ -87,7 +87,7 @@ def plan_dp(gmap: GridMap, start, goal, *, block_cells: int = DEFAULT_BLOCK_CELL
     Raw
         Start cell, the centres of the blocks on the optimal block path, goal cell.
     """
-    block = int(positive("block_cells", block_cells))
+    block = whole_number("block_cells", block_cells)
     wv = in_range("value_weight", value_weight, 0.0)
     values = gmap.elevation if gmap.elevation is not None else np.zeros(gmap.shape, np.float32)
     mean, free, centre = block_means(values, gmap.passable, block)

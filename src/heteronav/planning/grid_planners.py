@@ -7,10 +7,10 @@ import numpy as np
 from heteronav.checks import in_range
 from heteronav.errors import InputError
 from heteronav.planning._gridsearch import SQRT2, grid_search
+from heteronav.planning._los import EMPTY_COST
 from heteronav.planning._raw import Raw
 from heteronav.planning.gridmap import GridMap
 
-_EMPTY_COST = np.zeros((1, 1))
 
 
 def _connectivity(connectivity) -> bool:
@@ -23,7 +23,7 @@ def _run(gmap: GridMap, start, goal, connectivity, cut_corners, use_cost, h_weig
     diagonal = _connectivity(connectivity)
     diag = in_range("diagonal_cost", diagonal_cost, 1.0, 2.0)
     has_cost = bool(use_cost) and gmap.cost is not None
-    cost = gmap.cost if has_cost else _EMPTY_COST
+    cost = gmap.cost if has_cost else EMPTY_COST
     h_scale = gmap.min_cost if has_cost else 1.0
     params = {"connectivity": int(connectivity), "cut_corners": bool(cut_corners), "use_cost": has_cost}
     if diag != SQRT2:

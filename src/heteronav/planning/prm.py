@@ -13,12 +13,15 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
-from heteronav.checks import positive
+from heteronav.checks import positive, whole_number
 from heteronav.errors import InputError
-from heteronav.planning._los import CUT_EPS, TOUCH_EPS, segments_free
+from heteronav.planning._los import segments_free, sight_eps
 from heteronav.planning._raw import Raw
 from heteronav.planning._sampling import as_rng, graph_shortest_path
 from heteronav.planning.gridmap import GridMap
+
+#: Most samples a run may ask for (memory is allocated up front).
+MAX_SAMPLES = 10_000_000
 
 
 def prm_radius_cells(n: int, free_cells: float, d: int = 2) -> float:
@@ -62,10 +65,10 @@ def plan_prm(gmap: GridMap, start, goal, *, n_samples: int = 500, connection: st
         Shortest roadmap path; ``cells=None`` when the roadmap does not connect start and goal.
     """
     gen = as_rng(rng)
-    n_samples = int(positive("n_samples", n_samples))
+    n_samples = whole_number("n_samples", n_samples, 1, MAX_SAMPLES)
     if connection not in ("k", "radius"):
         raise InputError(f"connection: expected 'k' or 'radius', got {connection!r}")
-    k = int(positive("k", k))
+    k = whole_number("k", k)
     free = np.flatnonzero(gmap.passable.ravel())
     n = min(n_samples, free.size)
     pick = gen.choice(free.size, size=n, replace=False)
@@ -84,7 +87,7 @@ def plan_prm(gmap: GridMap, start, goal, *, n_samples: int = 500, connection: st
         pairs = tree.query_pairs(radius, output_type="ndarray")
     pairs = np.unique(np.sort(pairs, axis=1), axis=0) if len(pairs) else np.zeros((0, 2), np.int64)
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-    eps = -CUT_EPS if cut_corners else TOUCH_EPS
+    eps = sight_eps(cut_corners)
     ok = segments_free(gmap.passable, nodes[pairs[:, 0]], nodes[pairs[:, 1]], eps) if len(pairs) else np.zeros(0, bool)
     edges = pairs[ok]
     w = np.hypot(*(nodes[edges[:, 0]] - nodes[edges[:, 1]]).T) if len(edges) else np.zeros(0)

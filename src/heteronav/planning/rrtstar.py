@@ -7,11 +7,14 @@ import math
 
 import numpy as np
 
-from heteronav.checks import in_range, positive
-from heteronav.planning._los import CUT_EPS, TOUCH_EPS, segment_free
+from heteronav.checks import in_range, positive, whole_number
+from heteronav.planning._los import segment_free, sight_eps
 from heteronav.planning._raw import Raw
 from heteronav.planning._sampling import as_rng
 from heteronav.planning.gridmap import GridMap
+
+#: Most iterations a run may ask for (memory is allocated up front).
+MAX_ITERATIONS = 10_000_000
 
 
 def plan_rrtstar(gmap: GridMap, start, goal, *, n_iterations: int = 2000, step_cells: float = 10.0,
@@ -44,11 +47,11 @@ def plan_rrtstar(gmap: GridMap, start, goal, *, n_iterations: int = 2000, step_c
         until ``n_iterations``); ``cells=None`` if the tree never reached the goal.
     """
     gen = as_rng(rng)
-    n_iter = int(positive("n_iterations", n_iterations))
+    n_iter = whole_number("n_iterations", n_iterations, 1, MAX_ITERATIONS)
     step = positive("step_cells", step_cells)
     bias = in_range("goal_bias", goal_bias, 0.0, 1.0, high_open=True)
     rf = positive("radius_factor", radius_factor)
-    eps = -CUT_EPS if cut_corners else TOUCH_EPS
+    eps = sight_eps(cut_corners)
     passable = gmap.passable
     rows, cols = passable.shape
     free_cells = float(passable.sum())
@@ -119,8 +122,6 @@ def plan_rrtstar(gmap: GridMap, start, goal, *, n_iterations: int = 2000, step_c
         if segment_free(passable, nodes[j, 0], nodes[j, 1], goal_pt[0], goal_pt[1], eps):
             best_goal_parent, best_goal_cost = int(j), cost[j] + dg_all[j]
             break
-    if tuple(start) == tuple(goal):
-        return Raw(np.array([start], np.float64), 0.0, n, params)
     if best_goal_parent < 0:
         return Raw(None, None, n, params, detail=f"the tree of {n} nodes did not reach the goal (try more iterations)")
     seq = [best_goal_parent]

@@ -11,7 +11,7 @@ from pathlib import Path as FsPath
 import numpy as np
 
 from heteronav.errors import InputError
-from heteronav.io.atomic import atomic_dir, write_image, write_json, write_text
+from heteronav.io.atomic import atomic_dir, ensure_writable_file, write_image, write_json, write_text
 from heteronav.planning.api import plan
 from heteronav.planning.gridmap import GridMap
 from heteronav.planning.mapio import read_movingai_map, read_occupancy_image, read_terrain_map
@@ -128,10 +128,24 @@ def run_bench_movingai(paths, planner: str, limit: int | None, json_out, md_out=
     """Run the MovingAI benchmark and write its JSON (and optionally Markdown) atomically."""
     from heteronav.planning.bench import bench_movingai
 
+    _check_outputs(json_out, md_out)
     doc = bench_movingai(paths, planner, limit, progress)
-    write_json(json_out, doc)
+    return _write_results(doc, json_out, md_out, movingai_markdown)
+
+
+def _check_outputs(json_out, md_out) -> None:
+    """Both result files can be written: checked before a run that may take an hour."""
+    ensure_writable_file(json_out, "--json")
     if md_out is not None:
-        write_text(md_out, movingai_markdown(doc))
+        ensure_writable_file(md_out, "--md")
+
+
+def _write_results(doc: dict, json_out, md_out, markdown) -> dict:
+    """The JSON and, if asked, its Markdown table (rendered first, so a failure writes neither)."""
+    text = markdown(doc) if md_out is not None else None
+    write_json(json_out, doc)
+    if text is not None:
+        write_text(md_out, text)
     return doc
 
 
@@ -167,12 +181,10 @@ def run_bench_planners(scene_name: str, json_out, md_out=None, seed: int | None 
     from heteronav.planning.bench import bench_planners
     from heteronav.sim import load_scene
 
+    _check_outputs(json_out, md_out)
     scene = load_scene(scene_name, seed=seed)
     doc = bench_planners(scene, anchors=anchors, progress=progress)
-    write_json(json_out, doc)
-    if md_out is not None:
-        write_text(md_out, planners_markdown(doc))
-    return doc
+    return _write_results(doc, json_out, md_out, planners_markdown)
 
 
 def parse_pair(text: str, name: str, integer: bool) -> tuple:

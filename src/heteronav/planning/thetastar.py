@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from heteronav.planning._gridsearch import theta_star
-from heteronav.planning._los import CUT_EPS, TOUCH_EPS
+from heteronav.planning._los import EMPTY_COST, sight_eps
 from heteronav.planning._raw import Raw
 from heteronav.planning.gridmap import GridMap
 
-_EMPTY_COST = np.zeros((1, 1))
 
 
 def plan_thetastar(gmap: GridMap, start, goal, *, cut_corners: bool = False, use_cost: bool = False) -> Raw:
@@ -34,8 +33,8 @@ def plan_thetastar(gmap: GridMap, start, goal, *, cut_corners: bool = False, use
         Waypoints at the path's turning points (cell centres).
     """
     has_cost = bool(use_cost) and gmap.cost is not None
-    cost = gmap.cost if has_cost else _EMPTY_COST
-    eps = -CUT_EPS if cut_corners else TOUCH_EPS
+    cost = gmap.cost if has_cost else EMPTY_COST
+    eps = sight_eps(cut_corners)
     params = {"cut_corners": bool(cut_corners), "use_cost": has_cost}
     path, g_goal, expanded = theta_star(gmap.passable, cost, has_cost, start[0], start[1], goal[0], goal[1],
                                         bool(cut_corners), eps)

@@ -32,9 +32,9 @@ import cv2
 import numpy as np
 from numba import njit
 
-from heteronav.checks import in_range, positive
+from heteronav.checks import in_range, whole_number
 from heteronav.planning._gridsearch import lazy_graph_astar
-from heteronav.planning._los import CUT_EPS, TOUCH_EPS, segment_cost, segments_free
+from heteronav.planning._los import segment_cost, segments_free, sight_eps
 from heteronav.planning._raw import Raw
 from heteronav.planning._sampling import graph_shortest_path
 from heteronav.planning.gridmap import GridMap
@@ -297,9 +297,9 @@ def plan_visibility(gmap: GridMap, start, goal, *, simplify_cells: float = DEFAU
     Raw
     """
     tol = in_range("simplify_cells", simplify_cells, 0.0)
-    max_vertices = int(positive("max_vertices", max_vertices))
+    max_vertices = whole_number("max_vertices", max_vertices, 2)
     arc_step = in_range("arc_step_deg", arc_step_deg, 0.0, 90.0, low_open=True)
-    eps = -CUT_EPS if cut_corners else TOUCH_EPS
+    eps = sight_eps(cut_corners)
     passable = gmap.passable
     r_cells = gmap.robot_radius_m / gmap.resolution_m
     has_cost = bool(use_cost) and gmap.cost is not None

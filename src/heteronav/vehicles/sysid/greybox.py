@@ -155,7 +155,6 @@ def estimate_grey_box(t_s, motors_rad_s, outputs, gyro_rad_s, accel_m_s2, mass_k
     dt = 1.0 / rate
     w2 = np.asarray(motors_rad_s, float) ** 2
     wi = _window(rate, IMU_WINDOW_S)
-    wc = _window(rate, CAMERA_WINDOW_S)
 
     def smooth(x, w):
         return savgol_filter(x, w, SG_ORDER, axis=0)
