@@ -210,3 +210,26 @@ def test_dense_guided_matching_equals_the_kd_tree_path(textured, radius_px):
 def test_registration_config_rejects_values_that_would_break_matching(field, value):
     with pytest.raises(InputError, match=field):
         RegistrationConfig(**{field: value})
+
+
+def test_broken_truth_scene_json_is_a_one_line_error(tmp_path):
+    """stitch and terrain name a malformed truth/scene.json instead of raising a KeyError/JSON traceback."""
+    from heteronav.mapping.stitch_stage import load_truth, read_scene_json
+
+    (tmp_path / "truth").mkdir()
+    for text in ("{not json", '{"config": {}}', '{"grid": {"shape": "x"}}'):
+        (tmp_path / "truth" / "scene.json").write_text(text)
+        with pytest.raises(InputError, match="truth/scene.json"):
+            read_scene_json(tmp_path / "truth")
+    with pytest.raises(InputError, match="truth/scene.json"):
+        load_truth(tmp_path)
+
+
+def test_hybrid_says_why_a_frame_without_telemetry_is_not_placed(textured):
+    frames = list(textured["frames"][:4])
+    f = frames[1]
+    frames[1] = Frame(f.image, f.camera, None, f.name)
+    reg = register_frames(frames, "hybrid", config=CONFIG, rng=0)
+    p = reg.placements[1]
+    assert not p.placed and "no telemetry" in p.reason and "features" in p.reason
+    assert all(q.placed for k, q in enumerate(reg.placements) if k != 1)

@@ -42,7 +42,9 @@ from heteronav.mapping.frames import TelemetrySigma
 #: Smallest prior sigmas used, so that a stated error of zero still leaves a well-posed problem.
 MIN_POSITION_SIGMA_M = 1e-3
 MIN_ATTITUDE_SIGMA_RAD = np.deg2rad(0.01)
-#: Problems with at most this many unknowns use a dense Jacobian; larger ones sparse LSMR.
+#: Problems with at most this many unknowns use a dense Jacobian and an exact trust-region solve;
+#: larger ones sparse LSMR. LSMR is faster per step on a 12-frame survey but converges less tightly
+#: (2.5 mm from the finite-difference solution on the 4-frame test, against < 0.1 mm).
 DENSE_MAX_PARAMS = 600
 #: Central-difference step of the 3x3 pose homographies' derivatives [rad, m].
 _FD_STEP = 1e-6

@@ -12,11 +12,12 @@ Every method returns, per frame, a ``ground_from_image`` homography (3, 3): imag
   telemetry of the placed frames (it has no absolute information of its own).
 - ``hybrid``: the telemetry homography is the prior. It picks the pairs to match (footprints that
   overlap), restricts each match to a search radius around the predicted position and to the
-  predicted rotation and scale of the keypoints. When every frame of a matched group has a pose,
-  the poses themselves are refined (6 parameters a frame, priors weighted by the stated telemetry
-  error, the group's mean tilt held at the telemetry's: :mod:`heteronav.mapping.pose_refine`);
-  otherwise free homographies are, as in ``features``. Either way one similarity to the priors ties
-  the group to the ground. A frame whose refinement fails, or moves more than ``gate_sigmas``
+  predicted rotation and scale of the keypoints; only frames with a pose take part (a frame without
+  one is not placed; ``features`` can place it). Each matched group's poses are then refined (6
+  parameters a frame, priors weighted by the stated telemetry error, the group's mean tilt held at
+  the telemetry's: :mod:`heteronav.mapping.pose_refine`), or with ``hybrid_model="homography"``
+  free homographies, as in ``features``. Either way one similarity to the priors ties the group to
+  the ground. A frame whose refinement fails, or moves more than ``gate_sigmas``
   stated sigmas from its prior, keeps its prior.
 """
 
@@ -75,7 +76,8 @@ class RegistrationConfig:
     min_spread : float
         Smallest area of the inliers' convex hull, as a share of the image, to accept a pair.
     max_scale_change : float
-        A pair's homography may scale areas by at most this factor (and at least its inverse).
+        A pair's homography may scale lengths by at most this factor (areas by its square), and
+        by at least its inverse.
     max_pairs_window : int
         ``features`` with more than 30 frames matches only frames this many apart in sequence.
     refine : bool
@@ -429,11 +431,6 @@ def _homog(uv: np.ndarray) -> np.ndarray:
     return np.c_[uv, np.ones(len(uv))]
 
 
-def _apply_many(H: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    p = uv @ H[:, :2].T + H[:, 2]
-    return p[:, :2] / p[:, 2:3]
-
-
 def refine_placements(frames: list[Frame], G_init: dict[int, np.ndarray], pairs: list[PairMatch],
                       fixed: set[int], scale: dict[int, float], priors: dict[int, np.ndarray] | None = None,
                       prior_sigma: dict[int, float] | None = None, max_per_pair: int = 80, rng=None) -> dict[int, np.ndarray]:
@@ -441,8 +438,8 @@ def refine_placements(frames: list[Frame], G_init: dict[int, np.ndarray], pairs:
 
     Residuals: for each inlier match ``(uv_i, uv_j)``, ``(G_i uv_i - G_j uv_j) / scale`` (in the
     output frame's units, divided by the 1-sigma match error ``scale``), and, for frames with a
-    prior, ``(G_i p - G_prior p) / prior_sigma`` at the image corners and centre. The Jacobian's
-    Jacobian is analytic and sparse (trust-region reflective, LSMR), with a Huber loss at 3 sigma.
+    prior, ``(G_i p - G_prior p) / prior_sigma`` at the image corners and centre. The Jacobian
+    is analytic and sparse (trust-region reflective, LSMR), with a Huber loss at 3 sigma.
     """
     free = [k for k in sorted(G_init) if k not in fixed]
     if not free:
@@ -790,26 +787,17 @@ def _place_hybrid(frames, pairs, priors, stated, gsd, sigma, n_pairs, n_inl, con
             if k in priors:
                 G[k], src[k], reason[k] = priors[k], "telemetry", f"kept telemetry prior: {why_alone(k)}"
             continue
-        if config.refine and config.hybrid_model == "pose" and all(k in priors for k in group):
-            # every frame has a pose: refine the poses themselves (6 per frame) against their priors
+        # hybrid pairs only frames with a pose, so every frame of a group has a prior
+        if config.refine and config.hybrid_model == "pose":
             members = set(group)
             Gg = refine_poses({k: frames[k].camera.K for k in group},
                               {k: frames[k].world_from_camera for k in group},
                               [p for p in pairs if p.i in members and p.j in members], sigma,
                               config.feature_sigma_px, config.ground_z_m, rng=gen)
-            Gg, georef = _tied_to_priors(frames, Gg, group, priors), True
+            Gg = _tied_to_priors(frames, Gg, group, priors)
         else:
-            Gg, georef = _place_group(frames, group, pairs, priors, n_inl, config, gen)
-        if not georef:
-            for k in group:
-                if k in priors:
-                    G[k], src[k] = priors[k], "telemetry"
-                    reason[k] = "kept telemetry prior: its matched group has no anchor with telemetry"
-            continue
+            Gg, _ = _place_group(frames, group, pairs, priors, n_inl, config, gen)
         for k in group:
-            if k not in priors:
-                G[k], src[k] = Gg[k], "features"
-                continue
             gate = config.gate_sigmas * stated[k] + config.gate_floor_px * gsd[k]
             d = shift_m(Gg[k], priors[k], frames[k])
             if d > gate:
@@ -820,7 +808,8 @@ def _place_hybrid(frames, pairs, priors, stated, gsd, sigma, n_pairs, n_inl, con
     out = []
     for k, f in enumerate(frames):
         if k not in G:
-            out.append(Placement(f.name, False, None, "none", f"no telemetry and not matched: {why_alone(k)}"))
+            out.append(Placement(f.name, False, None, "none",
+                                 "no telemetry: hybrid matches only frames with a pose (features can place it)"))
             continue
         shift = shift_m(G[k], priors[k], f) if k in priors else float("nan")
         out.append(Placement(f.name, True, G[k], src[k], reason.get(k, ""), int(n_pairs[k]), int(n_inl[k]), shift))

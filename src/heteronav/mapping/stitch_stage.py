@@ -17,7 +17,7 @@ import numpy as np
 from heteronav.errors import InputError
 from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
-from heteronav.io.atomic import atomic_dir, read_image, write_image, write_json
+from heteronav.io.atomic import atomic_dir, ensure_writable_dir, read_image, write_image, write_json
 from heteronav.mapping.evaluate import FIELD_TOLERANCE_M, LAB_TOLERANCE_M, flat_ground_points, registration_errors
 from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.stitch import Mosaic, stitch
@@ -57,6 +57,53 @@ def read_camera_json(folder) -> Camera:
         raise InputError(f"survey_dir: cannot read camera.json ({type(exc).__name__}: {exc})") from None
 
 
+def read_scene_json(truth_dir) -> dict:
+    """The simulator's ``truth/scene.json`` of a survey folder.
+
+    Raises
+    ------
+    InputError
+        Naming ``survey_dir``, if it is missing, not UTF-8 JSON, or not an object with a ``grid``.
+    """
+    try:
+        info = json.loads((Path(truth_dir) / "scene.json").read_text(encoding="utf-8"))
+        GridSpec.from_dict(info["grid"])
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"survey_dir: cannot read truth/scene.json ({type(exc).__name__}: {exc})") from None
+    return info
+
+
+@dataclass(frozen=True)
+class Truth:
+    """The truth arrays of a simulated survey (see :func:`load_truth`)."""
+
+    info: dict
+    grid: GridSpec
+    surface: np.ndarray
+    elevation: np.ndarray
+    hazard: np.ndarray
+
+
+def load_truth(truth_dir) -> Truth:
+    """scene.json, surface.npy, elevation.npy and hazard.png of a survey's ``truth/`` folder.
+
+    Raises
+    ------
+    InputError
+        Naming the file that is missing or unreadable.
+    """
+    t = Path(truth_dir)
+    info = read_scene_json(t)
+    arrays = {}
+    for name in ("surface", "elevation"):
+        try:
+            arrays[name] = np.load(t / f"{name}.npy", allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise InputError(f"truth/{name}.npy: cannot read ({exc})") from None
+    hazard = read_image(t / "hazard.png", "truth/hazard.png", grey=True) > 127
+    return Truth(info, GridSpec.from_dict(info["grid"]), arrays["surface"], arrays["elevation"], hazard)
+
+
 def load_sim_survey(path) -> Survey:
     """Frames of a simulator survey folder (undistorting the images if the camera has distortion)."""
     from heteronav.io.telemetry import read_telemetry_csv
@@ -75,9 +122,13 @@ def load_sim_survey(path) -> Survey:
     truth_poses = None
     scene_json = path / "truth" / "scene.json"
     if scene_json.is_file():
-        noise = json.loads(scene_json.read_text()).get("config", {}).get("noise", {})
+        noise = read_scene_json(path / "truth").get("config", {}).get("noise", {})
         if noise:
-            sigma = TelemetrySigma(noise["gps_sigma_m"], noise["altitude_sigma_m"], noise["attitude_sigma_deg"])
+            try:
+                sigma = TelemetrySigma(float(noise["gps_sigma_m"]), float(noise["altitude_sigma_m"]),
+                                       float(noise["attitude_sigma_deg"]))
+            except (KeyError, TypeError, ValueError) as exc:
+                raise InputError(f"survey_dir: truth/scene.json has a malformed noise config ({exc!r})") from None
         poses = path / "truth" / "poses.csv"
         if poses.is_file():
             by_name = {t.image: t.world_from_camera() for t in read_telemetry_csv(poses)}
@@ -122,16 +173,16 @@ def load_survey(survey_dir) -> Survey:
     return load_jpeg_survey(path)
 
 
-def evaluate_mosaic(mosaic: Mosaic, survey: Survey, step_m: float | None = None):
-    """Registration errors of a mosaic of a simulated survey against its truth folder."""
+def _check_evaluable(survey: Survey) -> Truth:
     if survey.truth_dir is None or survey.truth_poses is None or any(p is None for p in survey.truth_poses):
-        raise InputError("eval: the survey has no truth/ folder (only simulated surveys can be evaluated)")
-    t = survey.truth_dir
-    info = json.loads((t / "scene.json").read_text())
-    grid = GridSpec.from_dict(info["grid"])
-    surface = np.load(t / "surface.npy")
-    elevation = np.load(t / "elevation.npy")
-    hazard = read_image(t / "hazard.png", "hazard", grey=True) > 127
+        raise InputError("--eval: the survey has no truth/ folder (only simulated surveys can be evaluated)")
+    return load_truth(survey.truth_dir)
+
+
+def evaluate_mosaic(mosaic: Mosaic, survey: Survey, step_m: float | None = None, truth: Truth | None = None):
+    """Registration errors of a mosaic of a simulated survey against its truth folder."""
+    truth = truth or _check_evaluable(survey)
+    grid, surface, elevation, hazard = truth.grid, truth.surface, truth.elevation, truth.hazard
     width_m = grid.cols * grid.resolution_m
     tol = FIELD_TOLERANCE_M if width_m >= FIELD_SCALE_WIDTH_M else LAB_TOLERANCE_M
     pts = flat_ground_points(surface, elevation, hazard, grid, step_m or width_m / 50)
@@ -153,12 +204,16 @@ def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = 
                progress: ProgressHook | None = None) -> StitchResult:
     """Stitch a survey folder and write ``mosaic.png``, ``mosaic.json`` and (``evaluate``) ``eval.json``."""
     survey = load_survey(survey_dir)
-    if evaluate and survey.kind != "sim":
-        raise InputError("--eval: only a simulated survey folder (with truth/) can be evaluated")
+    truth = None
+    if evaluate:
+        if survey.kind != "sim":
+            raise InputError("--eval: only a simulated survey folder (with truth/) can be evaluated")
+        truth = _check_evaluable(survey)  # before the stitching, not after it
+    ensure_writable_dir(out_dir, "--out")
     mosaic = stitch(survey.frames, method, sigma=survey.sigma, resolution_m=resolution_m, blend=blend,
                     exposure=exposure, rng=rng, progress=progress)
-    ev = evaluate_mosaic(mosaic, survey).to_dict() if evaluate else None
-    with atomic_dir(out_dir) as stage:
+    ev = evaluate_mosaic(mosaic, survey, truth=truth).to_dict() if evaluate else None
+    with atomic_dir(out_dir, "--out") as stage:
         write_image(stage / "mosaic.png", mosaic.image)
         write_json(stage / "mosaic.json", dict(mosaic.to_json(), sigma=survey.sigma.__dict__, source=survey.kind))
         if ev is not None:

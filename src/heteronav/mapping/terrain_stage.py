@@ -10,8 +10,8 @@ import numpy as np
 
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
-from heteronav.io.atomic import atomic_dir, read_image, write_image, write_json
-from heteronav.mapping.stitch_stage import read_camera_json
+from heteronav.io.atomic import atomic_dir, ensure_writable_dir, read_image, write_image, write_json
+from heteronav.mapping.stitch_stage import Truth, load_truth, read_camera_json, read_scene_json
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_map
 
@@ -24,18 +24,15 @@ DETECTED_SHARE = 0.25
 DISPARITY_SOURCES = ("stereo", "truth")
 
 
-def evaluate_terrain(tm: TerrainMap, truth_dir: Path) -> dict:
+def evaluate_terrain(tm: TerrainMap, truth_dir: Path, truth: Truth | None = None) -> dict:
     """Elevation RMSE on flat ground and over hazards, hazard recall/precision, smallest pit/hill found.
 
     The truth (fine grid) is block-averaged onto the map's grid; a map cell is a true hazard when
     at least half its truth cells are. Errors use cells the map knows; recall counts unknown map
     cells as missed, ``recall_blocked`` counts them as caught (planners avoid unknown cells).
     """
-    info = json.loads((truth_dir / "scene.json").read_text())
-    tgrid = GridSpec.from_dict(info["grid"])
-    elev_t = np.load(truth_dir / "surface.npy").astype(np.float32)
-    haz_t = read_image(truth_dir / "hazard.png", "hazard", grey=True) > 127
-    return evaluate_terrain_arrays(tm, elev_t, haz_t, tgrid, info.get("obstacles", []))
+    t = truth if truth is not None else load_truth(truth_dir)
+    return evaluate_terrain_arrays(tm, t.surface.astype(np.float32), t.hazard, t.grid, t.info.get("obstacles", []))
 
 
 def truth_on_grid(grid: GridSpec, truth_grid: GridSpec, truth_surface_m: np.ndarray, truth_hazard: np.ndarray):
@@ -154,6 +151,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     scene_json = path / "truth" / "scene.json"
     if evaluate and not scene_json.is_file():
         raise InputError("--eval: the survey has no truth/ folder")
+    truth = load_truth(path / "truth") if evaluate else None  # a broken truth folder fails before the work
     try:
         rig = json.loads((path / "stereo" / "rig.json").read_text(encoding="utf-8"))
         focal_px = float(rig["focal_px"])
@@ -161,11 +159,15 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(f"survey_dir: cannot read stereo/rig.json ({type(exc).__name__}: {exc})") from None
     camera = read_camera_json(path)
+    ensure_writable_dir(out_dir, "--out")  # before the disparity work
     tel_file = path / ("telemetry.csv" if poses == "telemetry" else "truth/poses.csv")
     by_name = {t.image: t for t in read_telemetry_csv(tel_file)}
-    info = json.loads(scene_json.read_text()) if scene_json.is_file() else {}
+    info = read_scene_json(path / "truth") if scene_json.is_file() else {}
     if rules is None:
-        rules = HazardRules(**info["hazard_rules"]) if "hazard_rules" in info else HazardRules()
+        try:
+            rules = HazardRules(**info["hazard_rules"]) if "hazard_rules" in info else HazardRules()
+        except TypeError as exc:
+            raise InputError(f"survey_dir: truth/scene.json has malformed hazard_rules ({exc})") from None
     disps, Ks, bs, ps = [], [], [], []
     for name, left_shot, baseline_m, right_shot in pairs:
         if right_shot is not None:
@@ -209,8 +211,8 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     grid = GridSpec((rows, cols), resolution_m, (x0 + resolution_m / 2, y1 - resolution_m / 2))
     window = 4 * max((o["size_m"][0] for o in info.get("obstacles", []) if o["kind"] == "pit"), default=0.15)
     tm = build_terrain_map(disps, Ks, bs, ps, grid, rules, TerrainBuildConfig(ground_window_m=max(window, 0.3)))
-    ev = evaluate_terrain(tm, path / "truth") if evaluate else None
-    with atomic_dir(out_dir) as stage:
+    ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
+    with atomic_dir(out_dir, "--out") as stage:
         tm.save_npz(stage / "terrain.npz")
         write_image(stage / "hazard.png", hazard_picture(tm))
         if geotiff:
