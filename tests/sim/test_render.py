@@ -152,3 +152,9 @@ def test_moving_ugv_is_drawn_where_it_is_and_its_marker_is_found_there(lab_scene
     # the UGV is no longer at its old place: the ground there has the ground's depth
     old = render(s, cam, world_from_nadir_camera([u.x_m, u.y_m, 1.2], 0.0, 0.0, 1.0), ugv=moved)
     assert np.nanmin(old.depth_m[200:280, 280:360]) > 1.2 - u.spec.height_m / 2
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_non_finite_camera_position_is_an_error(flat, bad):
+    with pytest.raises(InputError, match="world_from_camera: the camera position must be finite"):
+        render(flat, CAM, world_from_nadir_camera([bad, 3.0, 2.0], 0, 0, 0))

@@ -14,6 +14,7 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    rich_markup_mode=None,  # help texts use [m], [deg], [px] for units: not Rich markup
 )
 
 # Subcommand modules register themselves on `app` when imported. One line per module.

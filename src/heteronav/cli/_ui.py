@@ -25,7 +25,7 @@ def fail(message: str, code: int = 2) -> None:
 
 
 def cli_errors(func: Callable) -> Callable:
-    """Decorator: turn heteronav's own errors (and unreadable-file errors) into one-line exits."""
+    """Decorator: turn heteronav's own errors (and any OSError) into one-line exits with code 2."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
@@ -33,8 +33,9 @@ def cli_errors(func: Callable) -> Callable:
             return func(*args, **kwargs)
         except HeteronavError as exc:
             fail(str(exc))
-        except (FileNotFoundError, PermissionError, IsADirectoryError) as exc:
-            fail(f"{exc.filename}: {exc.strerror}")
+        except OSError as exc:  # any file-system or device error: one line, no traceback
+            reason = exc.strerror or str(exc) or type(exc).__name__
+            fail(f"{reason}: {exc.filename}" if exc.filename is not None else reason)
         except KeyboardInterrupt:
             fail("interrupted; no partial outputs were kept", 130)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from enum import Enum
 from pathlib import Path
 from typing import Optional
@@ -37,6 +38,9 @@ def _floats(name: str, text: str, n: int) -> list[float]:
         raise InputError(f"{name}: expected {n} comma-separated numbers, got {text!r}") from None
     if len(vals) != n:
         raise InputError(f"{name}: expected {n} comma-separated numbers, got {len(vals)}")
+    bad = [t.strip() for t, v in zip(text.split(","), vals) if not math.isfinite(v)]
+    if bad:
+        raise InputError(f"{name}: expected finite numbers, got {bad[0]!r} in {text!r}")
     return vals
 
 
@@ -103,13 +107,14 @@ def render_cmd(
     seed: Optional[int] = typer.Option(None, help="Scene seed."),
 ) -> None:
     """Render one view of a scene from a UAV pose, with its depth map."""
-    from heteronav.io.atomic import ensure_writable_dir
+    from heteronav.io.atomic import ensure_writable_file
     from heteronav.sim.stage import write_view
 
     vals = _floats("--pose", pose, 6)
     if out.suffix.lower() not in (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp"):
         raise InputError(f"--out: expected an image file name (.png, .jpg, .tif), got {out.name!r}")
-    ensure_writable_dir(out.parent if str(out.parent) else Path("."), "--out")
+    for target in (out, out.with_name(out.stem + "_depth.npy"), out.with_name(out.stem + "_depth.png")):
+        ensure_writable_file(target, "--out")  # all three names, before the render
     s = _load(scene, seed, None)
     files = write_view(s, vals[:3], vals[3:], out)
     console.print(f"wrote {files['image']} and its depth {files['depth']} ({files['depth_preview']})")

@@ -34,6 +34,12 @@ def ensure_writable_dir(path: str | os.PathLike, name: str = "out") -> Path:
         raise InputError(f"{name}: cannot create directory {str(p)!r} ({exc.strerror})") from None
     if not p.is_dir() or not os.access(p, os.W_OK | os.X_OK):
         raise InputError(f"{name}: directory {str(p)!r} is not writable")
+    try:  # os.access says yes to root everywhere, and to read-only or special file systems: really try
+        fd, probe = tempfile.mkstemp(prefix=".probe.", dir=p)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise InputError(f"{name}: cannot write in directory {str(p)!r} ({exc.strerror})") from None
     return p
 
 
@@ -146,20 +152,56 @@ def write_image(path, image: np.ndarray) -> Path:
 
 @contextmanager
 def atomic_dir(path: str | os.PathLike, name: str = "out") -> Iterator[Path]:
-    """Build a folder's new contents in a hidden sibling; move them into ``path`` on success.
+    """Build a folder's new contents in a hidden staging folder inside ``path``; move them into place
+    on success.
 
-    Files already in ``path`` that the block does not produce are kept. On failure nothing under
-    ``path`` changes.
+    Staging inside ``path`` keeps every move on one filesystem (a rename). Before anything is moved,
+    every target name is checked: if one is an existing folder (or a folder's place is taken by a
+    file) nothing is moved. Files already in ``path`` that the block does not produce are kept; the
+    staging folder is always removed.
+
+    Raises
+    ------
+    InputError
+        Naming ``name``, if ``path`` cannot be written, a target name is taken by a folder, or any
+        OS error occurs while staging or moving (the message names the final file, never the staging
+        folder).
     """
     final = ensure_writable_dir(path, name)
-    staging = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
     try:
-        yield staging
-        for src in sorted(staging.rglob("*")):
-            if src.is_file():
-                dst = final / src.relative_to(staging)
+        staging = Path(tempfile.mkdtemp(prefix=".staging.", dir=final))
+    except OSError as exc:
+        raise InputError(f"{name}: cannot write in {str(final)!r} ({exc.strerror})") from None
+
+    def public(p) -> str:
+        """``p`` with the staging folder replaced by ``final``: what the user asked for."""
+        if p is None:
+            return str(final)
+        try:
+            return str(final / Path(p).relative_to(staging))
+        except ValueError:
+            return str(p)
+
+    try:
+        try:
+            yield staging
+        except OSError as exc:
+            raise InputError(f"{name}: cannot write {public(exc.filename)!r} ({exc.strerror or exc})") from None
+        moves = [(src, final / src.relative_to(staging)) for src in sorted(staging.rglob("*")) if src.is_file()]
+        for src, dst in moves:  # check every target before moving any
+            rel = dst.relative_to(final)
+            if dst.is_dir():
+                raise InputError(f"{name}: cannot write {str(rel)!r}: {str(dst)!r} is a directory")
+            for parent in list(rel.parents)[:-1]:
+                if (final / parent).exists() and not (final / parent).is_dir():
+                    raise InputError(f"{name}: cannot write {str(rel)!r}: "
+                                     f"{str(final / parent)!r} is not a directory")
+        try:
+            for src, dst in moves:
                 dst.parent.mkdir(parents=True, exist_ok=True)
                 os.replace(src, dst)
+        except OSError as exc:
+            raise InputError(f"{name}: cannot move {public(exc.filename)!r} into place ({exc.strerror or exc})") from None
     finally:
         shutil.rmtree(staging, ignore_errors=True)
 

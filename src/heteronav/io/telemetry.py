@@ -66,13 +66,18 @@ def read_telemetry_csv(path) -> list[Telemetry]:
     Raises
     ------
     InputError
-        If the file is missing, lacks a column, or has a non-numeric, NaN or infinite value (the
+        If the file is missing or not UTF-8 text, lacks a column, or has a non-numeric, NaN or infinite value (the
         message names the line and column), or time goes backwards.
     """
     p = Path(path)
     if not p.is_file():
         raise InputError(f"telemetry: no such file {str(p)!r}")
-    with open(p, newline="", encoding="utf-8") as fh:
+    try:
+        with open(p, newline="", encoding="utf-8") as fh:
+            text = fh.read()
+    except UnicodeDecodeError as exc:
+        raise InputError(f"telemetry: {p.name} is not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+    with io.StringIO(text, newline="") as fh:
         reader = csv.DictReader(fh)
         missing = [c for c in TELEMETRY_COLUMNS if c not in (reader.fieldnames or [])]
         if missing:

@@ -11,6 +11,8 @@ import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from heteronav.checks import in_range, positive
 from heteronav.errors import InputError
 from heteronav.mapping.terrain import HazardRules
@@ -104,6 +106,8 @@ class SceneConfig:
     hazard: HazardRules = field(default_factory=HazardRules)
 
     def __post_init__(self) -> None:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise InputError(f"seed: expected an integer >= 0, got {self.seed!r}")
         for name in ("width_m", "height_m", "resolution_m", "texture_scale_m", "goal_radius_m"):
             positive(name, getattr(self, name))
         if self.texture not in ("grass", "uniform"):
@@ -160,7 +164,7 @@ def _build(cls, data: dict, where: str):
         if dataclasses.is_dataclass(hint):
             kwargs[key] = _build(hint, value, path)
         elif typing.get_origin(hint) is tuple:
-            kwargs[key] = tuple(float(v) for v in value)
+            kwargs[key] = _number_tuple(path, value, typing.get_args(hint))
         elif hint in (int, float, str):
             try:
                 kwargs[key] = hint(value)
@@ -169,6 +173,21 @@ def _build(cls, data: dict, where: str):
         else:
             kwargs[key] = value
     return cls(**kwargs)
+
+
+def _number_tuple(path: str, value, args: tuple) -> tuple[float, ...]:
+    """``value`` (a list or tuple of numbers) as a tuple of floats, of the length the type hint fixes."""
+    n = None if not args or Ellipsis in args else len(args)
+    what = f"a list of {n} numbers" if n is not None else "a list of numbers"
+    if not isinstance(value, (list, tuple)):
+        raise InputError(f"{path}: expected {what}, got {value!r}")
+    try:
+        vals = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise InputError(f"{path}: expected {what}, got {value!r}") from None
+    if n is not None and len(vals) != n:
+        raise InputError(f"{path}: expected {what}, got {len(vals)}")
+    return vals
 
 
 def config_from_dict(data: dict, base: SceneConfig | None = None) -> SceneConfig:
@@ -195,7 +214,10 @@ def load_config(path) -> SceneConfig:
     p = Path(path)
     if not p.is_file():
         raise InputError(f"config: no such file {str(p)!r}")
-    text = p.read_text(encoding="utf-8")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"config: {p.name!r} is not UTF-8 text (byte {exc.start}: {exc.reason})") from None
     try:
         if p.suffix in (".yaml", ".yml"):
             import yaml
@@ -212,5 +234,14 @@ def load_config(path) -> SceneConfig:
     except InputError:
         raise
     except Exception as exc:  # parser errors of either format
-        raise InputError(f"config: cannot parse {p.name!r} ({type(exc).__name__}: {exc})") from None
+        raise InputError(f"config: cannot parse {p.name!r} ({_one_line(exc)})") from None
     return config_from_dict(data)
+
+
+def _one_line(exc: Exception) -> str:
+    """A parser error on one line: YAML's problem and position, or the message with its breaks joined."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None)
+    if mark is not None and problem:
+        return f"{type(exc).__name__}: {problem} at line {mark.line + 1}, column {mark.column + 1}"
+    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"

@@ -317,10 +317,13 @@ def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma
     Raises
     ------
     InputError
-        If the camera is below the terrain directly beneath it.
+        If the camera position is not finite or is below the terrain directly beneath it.
     """
     if world_from_camera.from_frame != "camera":
         raise InputError(f"world_from_camera: expected a pose of frame 'camera', got {world_from_camera.name}")
+    if not np.all(np.isfinite(world_from_camera.translation)):
+        raise InputError("world_from_camera: the camera position must be finite, got "
+                         f"{world_from_camera.translation.tolist()}")
     g, ag = scene.grid, scene.albedo_grid
     c = world_from_camera.translation
     moving = ugv is not None

@@ -78,7 +78,7 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
     shots = plan_survey(scene, camera, cfg.survey, rng=gen)
     telemetry = noisy_telemetry(shots, cfg.noise, rng=gen)
     pairs = stereo_pairs(shots, cfg.survey)
-    with atomic_dir(out_dir) as stage:
+    with atomic_dir(out_dir, "--out") as stage:
         for frame in render_shots(scene, camera, shots, telemetry, noise_sigma=cfg.camera.noise_sigma, rng=gen,
                                   progress=progress):
             write_image(stage / "images" / frame.shot.name, frame.view.image)
