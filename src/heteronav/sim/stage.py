@@ -17,7 +17,7 @@ from heteronav.io.atomic import atomic_dir, write_image, write_json, write_npy, 
 from heteronav.io.telemetry import telemetry_csv
 from heteronav.progress import ProgressHook
 from heteronav.sim.pictures import colourise, footprint_xy, overview_picture
-from heteronav.sim.render import render
+from heteronav.sim.render import render, render_stereo, skip_map
 from heteronav.sim.scene import Scene
 from heteronav.sim.survey import noisy_telemetry, plan_survey, render_pairs, render_shots, scene_camera, stereo_pairs
 
@@ -78,18 +78,17 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
     shots = plan_survey(scene, camera, cfg.survey, rng=gen)
     telemetry = noisy_telemetry(shots, cfg.noise, rng=gen)
     pairs = stereo_pairs(shots, cfg.survey)
+    # Without lens distortion the rig's left camera is the survey camera, so a rig pair's left view
+    # is the shot itself: render only its right view, right after the shot (nothing is held).
+    reuse = cfg.survey.stereo == "rig" and not np.any(camera.dist)
+    pair_of = {p.left: p for p in pairs} if reuse else {}
+    skip = skip_map(scene) if reuse else None
     with atomic_dir(out_dir, "--out") as stage:
-        for frame in render_shots(scene, camera, shots, telemetry, noise_sigma=cfg.camera.noise_sigma, rng=gen,
-                                  progress=progress):
-            write_image(stage / "images" / frame.shot.name, frame.view.image)
-        write_text(stage / "telemetry.csv", telemetry_csv(telemetry))
-        write_text(stage / "truth" / "poses.csv", telemetry_csv([s.truth() for s in shots]))
-        write_json(stage / "camera.json", camera.to_dict())
         rig = {"focal_px": camera.fx, "mode": cfg.survey.stereo,
                "convention": "left pixel (u, v) matches right pixel (u - d, v); d = f B / Z; NaN = no terrain",
                "pairs": []}
-        for p, st in render_pairs(scene, camera, shots, pairs, noise_sigma=cfg.camera.noise_sigma, rng=gen,
-                                  progress=progress):
+
+        def write_pair(p, st):
             stem = f"pair_{p.index:04d}"
             write_image(stage / "stereo" / f"{stem}_left.png", st.left.image)
             write_image(stage / "stereo" / f"{stem}_right.png", st.right.image)
@@ -97,6 +96,22 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
             rig["pairs"].append({"name": stem, "left_shot": shots[p.left].name,
                                  "right_shot": None if p.right < 0 else shots[p.right].name,
                                  "baseline_m": p.baseline_m})
+
+        for frame in render_shots(scene, camera, shots, telemetry, noise_sigma=cfg.camera.noise_sigma, rng=gen,
+                                  progress=progress):
+            write_image(stage / "images" / frame.shot.name, frame.view.image)
+            p = pair_of.get(frame.shot.index)
+            if p is not None:
+                write_pair(p, render_stereo(scene, camera, frame.shot.world_from_camera(), p.baseline_m,
+                                            noise_sigma=cfg.camera.noise_sigma, rng=gen, skip=skip, left=frame.view))
+        write_text(stage / "telemetry.csv", telemetry_csv(telemetry))
+        write_text(stage / "truth" / "poses.csv", telemetry_csv([s.truth() for s in shots]))
+        write_json(stage / "camera.json", camera.to_dict())
+        rest = [p for p in pairs if p.left not in pair_of]
+        for p, st in render_pairs(scene, camera, shots, rest, noise_sigma=cfg.camera.noise_sigma, rng=gen,
+                                  progress=progress):
+            write_pair(p, st)
+        rig["pairs"].sort(key=lambda e: e["name"])
         write_json(stage / "stereo" / "rig.json", rig)
         files = write_truth(scene, stage / "truth")
         fps = [footprint_xy(camera, s.world_from_camera()) for s in shots]
