@@ -50,10 +50,11 @@ def ugv() -> None:
     write_json(OUT / "vehicles_ugv.json", {"path": "figure-eight 2 m x 1 m", "path_length_m": traj.length_m,
                                             "v_max_m_s": 0.3, "rate_hz": 50.0, "seed": 0, "rows": rows})
     md = ["# UGV tracking, figure-eight at 0.3 m/s, 50 Hz\n",
-          "| controller | variant | RMS cross-track [cm] | max [cm] | RMS heading [deg] | final [cm] | status |",
-          "|---|---|---|---|---|---|---|"]
+          "| controller | variant | RMS cross-track [cm] | max [cm] | RMS heading [deg] | final [cm] | progress [%] | status |",
+          "|---|---|---|---|---|---|---|---|"]
     md += [f"| {r['controller']} | {r['variant']} | {100 * r['rms_cross_track_m']:.2f} | {100 * r['max_cross_track_m']:.2f} | "
-           f"{r['rms_heading_error_deg']:.2f} | {100 * r['final_error_m']:.2f} | {r['status']} |" for r in rows]
+           f"{r['rms_heading_error_deg']:.2f} | {100 * r['final_error_m']:.2f} | {100 * r['progress_fraction']:.1f} | "
+           f"{r['status']} |" for r in rows]
     write_text(OUT / "vehicles_ugv.md", "\n".join(md) + "\n")
 
 

@@ -11,6 +11,7 @@ from heteronav.mission.landing_camera import LandingCameraConfig
 from heteronav.mission.landing_eval import run_trials
 from heteronav.mission.landing_fsm import STATE_CODES, FlightState
 from heteronav.mission.landing_plot import plot_landing
+from heteronav.mission.landing_stage import land_stage
 from heteronav.sim.render import skip_map
 from heteronav.vehicles.control.pid import CascadedPidGains, PidAxisGains
 
@@ -146,3 +147,19 @@ def test_monte_carlo_study_reports_its_statistics(lab_scene):
     assert d["per_trial"][0]["ugv_speed_at_touchdown_m_s"] == pytest.approx(0.1, abs=1e-6)
     with pytest.raises(InputError, match="n_trials"):
         run_trials(lab_scene, 0, 0.1, "curved", rng=3, config=cfg)
+
+
+def test_latency_longer_than_a_frame_still_lands(lab_scene, skip):
+    # 0.1 s latency at 15 frames/s (a 67 ms period): two detections in flight, each applied at its
+    # capture time. (Latency plus a frame period must stay under the FSM's max_blind_s, 0.2 s.)
+    cfg = dataclasses.replace(FAST, camera=LandingCameraConfig(frame_rate_hz=15.0, latency_s=0.1))
+    res = simulate_landing(lab_scene, straight(0.0), [0.8, 0.3, 1.5], rng=4, config=cfg, skip=skip)
+    assert res.status is LandingStatus.LANDED, res.reason
+
+
+def test_land_stage_runs_at_60_frames_per_second(tmp_path):
+    # Used to fail: the default 30 ms latency exceeds the 16.7 ms frame period.
+    out = land_stage(1, 0.0, seed=1, frame_rate_hz=60.0, json_out=tmp_path / "l.json")
+    d = out.study.as_dict()
+    assert d["success_rate"] == 1.0 and d["median_error_m"] < 0.03
+    assert out.json_path.is_file()

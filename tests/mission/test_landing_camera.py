@@ -83,4 +83,10 @@ def test_config_errors_name_the_field():
     with pytest.raises(InputError, match="dropout_prob"):
         LandingCameraConfig(dropout_prob=1.0)
     with pytest.raises(InputError, match="latency_s"):
-        LandingCameraConfig(latency_s=0.1)
+        LandingCameraConfig(latency_s=-0.01)
+
+
+def test_latency_may_exceed_the_frame_period():
+    # 30 ms latency at 60 frames/s: two detections are in flight at once (landing.py's FIFO).
+    assert LandingCameraConfig(frame_rate_hz=60.0).latency_s == pytest.approx(0.03)
+    assert LandingCameraConfig(frame_rate_hz=15.0, latency_s=0.2).latency_s == pytest.approx(0.2)

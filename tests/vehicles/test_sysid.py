@@ -99,6 +99,24 @@ def test_read_log_errors(short_log, tmp_path):
         read_log(few)
     with pytest.raises(InputError, match="no such file"):
         read_log(tmp_path / "nope.csv")
+    # a short row and a long row: named by line, not reported as a numpy shape error
+    for name, change in (("short", lambda r: ",".join(r.split(",")[:-2])), ("long", lambda r: r + ",0")):
+        rows = lines[hdr + 1:]
+        rows[30] = change(rows[30])
+        ragged = tmp_path / f"{name}.csv"
+        ragged.write_text("\n".join([lines[hdr], *rows]))
+        with pytest.raises(InputError, match=f"line {30 + 2} has a different number of fields than the header"):
+            read_log(ragged)
+    rows = lines[hdr + 1:]
+    rows[40] = ",".join(["abc"] + rows[40].split(",")[1:])
+    text = tmp_path / "text.csv"
+    text.write_text("\n".join([lines[hdr], *rows]))
+    with pytest.raises(InputError, match=f"non-numeric value at line {40 + 2}\\b"):
+        read_log(text)
+    header_only = tmp_path / "header_only.csv"
+    header_only.write_text(lines[hdr] + "\n")
+    with pytest.raises(InputError, match="at least .* got 0"):
+        read_log(header_only)
 
 
 def test_grey_box_close_to_truth(short_log):
@@ -206,6 +224,9 @@ def test_cli_refuses_unbounded_or_unwritable_runs_before_the_work(tmp_path):
         (["sysid", "log", "--duration-s", "0.05", "--out", str(tmp_path / "l.csv")], "at least"),
         (["sysid", "log", "--out", str(blocker / "l.csv")], "--out"),
         (["land", "--trials", "1", "--json", str(blocker / "l.json")], "--json"),
+        # --out is checked before the log is read: the missing log is not what is reported
+        (["sysid", "fit", str(tmp_path / "none.csv"), "--out", str(blocker / "fit")], "--out"),
+        (["sysid", "fit", str(tmp_path / "none.csv"), "--out", str(blocker)], "--out"),
     ]
     for args, needle in cases:
         r = runner.invoke(app, args)

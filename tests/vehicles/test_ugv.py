@@ -200,14 +200,31 @@ def fig8():
 @pytest.mark.parametrize("controller", [TrackingGains(), PurePursuitParams()])
 def test_ideal_tracking_under_2cm(fig8, controller):
     m = tracking_metrics(simulate_ugv(fig8, controller), fig8)
-    assert m.status is RunStatus.OK
+    assert m.status is RunStatus.OK and m.progress_fraction > 0.99
     assert m.rms_cross_track_m < 0.02 and m.final_error_m < 0.02
+    assert m.as_dict()["progress_fraction"] == m.progress_fraction
 
 
 def test_tracking_recovers_from_offset(fig8):
     run = simulate_ugv(fig8, TrackingGains(), initial_pose=[0.0, 0.1, 0.3])
     m = tracking_metrics(run, fig8)
-    assert m.status is RunStatus.OK and m.final_error_m < 0.02
+    assert m.status is RunStatus.OK and m.final_error_m < 0.02 and m.progress_fraction > 0.99
+
+
+@pytest.mark.parametrize("controller", [TrackingGains(), PurePursuitParams()])
+@pytest.mark.parametrize("how", ["frozen wheels", "endless delay"])
+def test_robot_that_cannot_move_is_incomplete(fig8, controller, how):
+    # The figure of eight is closed and fits inside the divergence radius: a robot parked at the
+    # start is never "diverged", is at the path's end point, and sees zero cross-track error. Only
+    # the progress along the path tells it apart from a perfect run.
+    if how == "frozen wheels":
+        run = simulate_ugv(fig8, controller, params=DiffDriveParams(max_wheel_speed_rad_s=1e-9))
+    else:
+        run = simulate_ugv(fig8, controller, config=UgvSimConfig(delay_s=1e9))
+    assert run.status is RunStatus.OK
+    m = tracking_metrics(run, fig8)
+    assert m.status is RunStatus.INCOMPLETE and m.progress_fraction < 0.05
+    assert m.as_dict()["status"] == "incomplete"
 
 
 def test_degradations_increase_error(fig8):
@@ -277,3 +294,45 @@ def test_polar_parking_sideways_and_errors():
         PolarParkingGains(k_beta_per_s=0.1)
     with pytest.raises(InputError, match="k_alpha_per_s"):
         PolarParkingGains(k_rho_per_s=1.0, k_alpha_per_s=0.5)
+
+
+# --- ugv track --path CSV ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("name, body, needle", [
+    ("nan", "x_m,y_m\n0,0\nnan,1\n2,2\n", "NaN or infinite coordinate in waypoint 2"),
+    ("header_only", "x_m,y_m\n", "no waypoints after the header row"),
+    ("three_columns", "x_m,y_m\n0,0,0\n1,0,0\n", "expected shape (N, 2)"),
+    ("one_point", "x_m,y_m\n0,0\n", "at least 2 distinct waypoints"),
+])
+def test_ugv_track_bad_path_csv_names_the_option_and_file(tmp_path, name, body, needle):
+    import warnings
+
+    from typer.testing import CliRunner
+
+    from heteronav.cli import app
+
+    csv = tmp_path / f"{name}.csv"
+    csv.write_text(body)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's "input contained no data" must not leak
+        r = CliRunner().invoke(app, ["ugv", "track", "--path", str(csv), "--json", str(tmp_path / "u.json")])
+    assert r.exit_code == 2, r.output
+    out = " ".join(r.output.split())  # rich may wrap long lines
+    assert out.startswith(f"error: --path: {str(csv)!r}:") and needle in out, r.output
+    assert "path_xy_m" not in out and "Warning" not in out and "Traceback" not in out
+    assert not (tmp_path / "u.json").exists()
+
+
+def test_ugv_track_reads_a_path_csv(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from heteronav.cli import app
+
+    csv = tmp_path / "l.csv"
+    csv.write_text("x_m,y_m\n0,0\n1,0\n1,1\n")
+    r = CliRunner().invoke(app, ["ugv", "track", "--path", str(csv), "--json", str(tmp_path / "u.json")])
+    assert r.exit_code == 0, r.output
+    m = json.loads((tmp_path / "u.json").read_text())
+    assert m["status"] == "ok" and m["progress_fraction"] > 0.99

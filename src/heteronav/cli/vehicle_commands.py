@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -41,17 +42,30 @@ def ugv_track(
         raise InputError(f"--controller: expected 'tracking' or 'pursuit', got {controller!r}")
     in_range("--speed", speed, 0.01, 5.0)  # m/s: below 1 cm/s a lap takes hours of simulation
     ensure_writable_file(json_out, "--json")
+    limits = SpeedLimits(v_max_m_s=speed)
     if path == "figure8":
-        pts = figure_eight_path()
+        traj = time_parameterise(figure_eight_path(), limits)
     else:
         p = Path(path)
         if not p.is_file():
             raise InputError(f"--path: no such file {path!r}")
         try:
-            pts = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
+            with warnings.catch_warnings():  # a header-only file: numpy warns, then returns an empty array
+                warnings.simplefilter("ignore", UserWarning)
+                pts = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
         except ValueError as exc:
             raise InputError(f"--path: cannot read {path!r} as x_m,y_m CSV ({exc})") from None
-    traj = time_parameterise(pts, SpeedLimits(v_max_m_s=speed))
+        if pts.size == 0:
+            raise InputError(f"--path: {path!r}: no waypoints after the header row")
+        bad = np.flatnonzero(~np.all(np.isfinite(pts), axis=1))
+        if len(bad):
+            raise InputError(f"--path: {path!r}: NaN or infinite coordinate in waypoint {bad[0] + 1} "
+                             f"({len(bad)} such waypoint(s))")
+        try:
+            traj = time_parameterise(pts, limits)
+        except InputError as exc:
+            msg = str(exc).removeprefix("path_xy_m: ")
+            raise InputError(f"--path: {path!r}: {msg}") from None
     cfg = UgvSimConfig(pose_noise_m=noise_m, heading_noise_rad=np.radians(100.0 * noise_m), delay_s=delay_s)
     ctrl = TrackingGains() if controller == "tracking" else PurePursuitParams()
     run = simulate_ugv(traj, ctrl, DiffDriveParams(slip_fraction=slip), cfg, rng=seed)
@@ -60,7 +74,8 @@ def ugv_track(
                     "slip": slip, "path_length_m": traj.length_m, "duration_s": traj.duration_s})
     write_json(json_out, metrics)
     console.print(f"rms cross-track {metrics['rms_cross_track_m'] * 100:.2f} cm, final error "
-                  f"{metrics['final_error_m'] * 100:.2f} cm ({metrics['status']}) -> {json_out}")
+                  f"{metrics['final_error_m'] * 100:.2f} cm, progress {metrics['progress_fraction'] * 100:.1f} % "
+                  f"({metrics['status']}) -> {json_out}")
 
 
 @sysid_app.command("log")
@@ -90,16 +105,17 @@ def sysid_fit(
     out: Path = typer.Option(..., "--out", help="Output directory (fit.json, models.json, plots)."),
 ) -> None:
     """Identify black-box and grey-box models from a log; write the fit table, models and plots."""
-    from heteronav.io.atomic import atomic_dir, write_image, write_json
+    from heteronav.io.atomic import atomic_dir, ensure_writable_dir, write_image, write_json
     from heteronav.vehicles.logs import read_log
     from heteronav.vehicles.sysid import identify
     from heteronav.vehicles.sysid.plot import plot_validation
 
+    ensure_writable_dir(out, "--out")  # before reading the log and fitting, not after
     log = read_log(log_path)
     with progress_bar() as hook:
         result = identify(log, progress=hook)
     table = {"log": str(log_path), **result.table}
-    with atomic_dir(out) as staging:
+    with atomic_dir(out, "--out") as staging:
         write_json(staging / "fit.json", table)
         write_json(staging / "models.json", result.models)
         for name, v in result.validation.items():

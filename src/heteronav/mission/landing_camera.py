@@ -60,7 +60,8 @@ class LandingCameraConfig:
     frame_rate_hz : float
         Frames per second.
     latency_s : float
-        From exposure to the detection being available to the filter [s].
+        From exposure to the detection being available to the filter [s]; may exceed the frame
+        period (several detections are then in flight at once).
     noise_sigma : float
         Sensor noise [grey levels].
     dropout_prob : float
@@ -97,7 +98,9 @@ class LandingCameraConfig:
                      "min_render_height_m"):
             positive(name, getattr(self, name))
         in_range("hfov_deg", self.hfov_deg, 0.0, 170.0, low_open=True)
-        in_range("latency_s", self.latency_s, 0.0, 1.0 / self.frame_rate_hz)
+        # Any latency, also longer than a frame period: the simulation keeps detections in flight in a
+        # FIFO (``pending`` in ``simulate_landing``) and applies each at its capture time.
+        in_range("latency_s", self.latency_s, 0.0)
         in_range("noise_sigma", self.noise_sigma, 0.0)
         in_range("dropout_prob", self.dropout_prob, 0.0, 1.0, high_open=True)
 

@@ -129,6 +129,9 @@ class Mission:
                 raise InputError(f"--planner: expected one of {', '.join(PLANNERS)}, got {name!r}")
         if config.stitch_method not in ("pose", "features", "hybrid"):
             raise InputError(f"--stitch: expected pose, features or hybrid, got {config.stitch_method!r}")
+        seed = config.seed
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise InputError(f"--seed: expected a non-negative integer, got {seed!r}")
         self.config = config
         self.progress = progress
         self.state = MissionState()

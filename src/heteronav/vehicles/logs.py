@@ -310,7 +310,8 @@ def read_log(path, min_samples: int = MIN_LOG_SAMPLES) -> FlightLog:
     Raises
     ------
     InputError
-        No such file; missing required columns (named); non-numeric cells; NaN rows (the first
+        No such file; missing required columns (named); a row whose field count differs from
+        the header's, or a non-numeric cell (the line is named); NaN rows (the first
         few are reported by their line number in the file, metadata and blank lines included);
         non-monotonic time (the first offending line); fewer than ``min_samples`` rows.
     """
@@ -333,15 +334,18 @@ def read_log(path, min_samples: int = MIN_LOG_SAMPLES) -> FlightLog:
     if missing:
         raise InputError(f"log: missing required column(s) {', '.join(missing)} in {str(p)!r}")
     line_no = [i + 1 for i in range(body_start, len(lines)) if lines[i].strip()]  # 1-based file lines
-    rows = [lines[i - 1] for i in line_no]
-    try:
-        data = np.array([[float(v) if v.strip() else np.nan for v in ln.split(",")] for ln in rows], dtype=float)
-    except ValueError as exc:
-        raise InputError(f"log: non-numeric value in {str(p)!r} ({exc})") from None
-    if data.ndim != 2 or data.shape[0] == 0 or data.shape[1] != len(header):
-        bad = next((i for i, ln in enumerate(rows) if len(ln.split(",")) != len(header)), 0)
-        where = f"line {line_no[bad]}" if rows else "the body"
-        raise InputError(f"log: {where} has a different number of fields than the header")
+    fields = [lines[i - 1].split(",") for i in line_no]
+    # Field counts first: np.array on ragged rows would fail with an unhelpful shape error.
+    for n, row in zip(line_no, fields):
+        if len(row) != len(header):
+            raise InputError(f"log: line {n} has a different number of fields than the header "
+                             f"({len(row)} instead of {len(header)})")
+    data = np.empty((len(fields), len(header)))
+    for r, (n, row) in enumerate(zip(line_no, fields)):
+        try:
+            data[r] = [float(v) if v.strip() else np.nan for v in row]
+        except ValueError as exc:
+            raise InputError(f"log: non-numeric value at line {n} of {str(p)!r} ({exc})") from None
     used = [c for c in ALL_COLUMNS if c in header]
     col = {c: header.index(c) for c in used}
     nan_rows = np.flatnonzero(~np.all(np.isfinite(data[:, [col[c] for c in used]]), axis=1))

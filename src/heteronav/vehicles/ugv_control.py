@@ -13,7 +13,7 @@ With this sign (actual minus reference) the control law of eq. 2.14,
     u2 = -u1_ref (sin(e3) / e3) e2 - k2 e3 + u2_ref
 
 makes ``V = (e1^2 + e2^2) / 2 + e3^2 / 2`` a Lyapunov function: ``dV/dt = -k1 e1^2 - k2 e3^2``
-(tested in ``tests/vehicles/test_ugv_control.py``).
+(tested in ``tests/vehicles/test_ugv.py``, ``test_tracking_control_lyapunov_decreases``).
 """
 
 from __future__ import annotations

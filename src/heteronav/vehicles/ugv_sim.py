@@ -28,12 +28,17 @@ from heteronav.vehicles.ugv_control import (
 #: Look-ahead window when matching the driven track to the path for the metrics [m].
 METRIC_SEARCH_WINDOW_M = 0.5
 
+#: A run that got less than this fraction of the way along the path is reported ``incomplete``.
+MIN_PROGRESS_FRACTION = 0.99
+
 
 class RunStatus(str, Enum):
     """How a simulation ended."""
 
     OK = "ok"
     DIVERGED = "diverged"
+    #: Only in :class:`TrackingMetrics`: the run ended without reaching the end of the path.
+    INCOMPLETE = "incomplete"
 
 
 @dataclass(frozen=True)
@@ -111,6 +116,12 @@ class TrackingMetrics:
     final_heading_error_rad : float
         Heading error at the end, against the path's final tangent [rad].
     status : RunStatus
+        The run's status, or ``incomplete`` for a run that did not diverge but whose
+        ``progress_fraction`` is below ``MIN_PROGRESS_FRACTION``.
+    progress_fraction : float
+        Furthest arc length matched along the path, as a fraction of the path's length, in
+        ``[0, 1]``. The match only advances (within ``METRIC_SEARCH_WINDOW_M`` of the previous
+        one), so on a closed path a robot that stays at the start scores 0, not 1.
     """
 
     rms_cross_track_m: float
@@ -120,6 +131,7 @@ class TrackingMetrics:
     final_error_m: float
     final_heading_error_rad: float
     status: RunStatus
+    progress_fraction: float = 1.0
 
     def as_dict(self) -> dict:
         """JSON-ready dict, heading errors also in degrees."""
@@ -131,6 +143,7 @@ class TrackingMetrics:
             "final_error_m": self.final_error_m,
             "final_heading_error_deg": float(np.degrees(self.final_heading_error_rad)),
             "status": self.status.value,
+            "progress_fraction": self.progress_fraction,
         }
 
 
@@ -251,7 +264,10 @@ def tracking_metrics(run: UgvRun, trajectory: Trajectory) -> TrackingMetrics:
 
     The nearest path sample is searched forward from the previous one (within
     ``METRIC_SEARCH_WINDOW_M``), so a self-crossing path is matched branch by branch. Cross-track
-    error is the distance to the two polyline segments that meet at that sample.
+    error is the distance to the two polyline segments that meet at that sample. Because the match
+    never moves back, the last matched sample is also the furthest one: its arc length over the
+    path's length is ``progress_fraction``, and a run that did not diverge but got less than
+    ``MIN_PROGRESS_FRACTION`` of the way is reported ``incomplete``.
     """
     path, s = trajectory.xy_m, trajectory.s_m
     cross = np.empty(len(run.t_s))
@@ -273,6 +289,10 @@ def tracking_metrics(run: UgvRun, trajectory: Trajectory) -> TrackingMetrics:
         cross[k] = dist_fwd
         head[k] = abs(wrap_angle(p[2] - trajectory.heading_rad[idx]))
     final = run.pose[-1]
+    progress = float(s[idx] / s[-1]) if s[-1] > 0 else 1.0
+    status = run.status
+    if status is RunStatus.OK and progress < MIN_PROGRESS_FRACTION:
+        status = RunStatus.INCOMPLETE
     return TrackingMetrics(
         rms_cross_track_m=float(np.sqrt(np.mean(cross ** 2))),
         max_cross_track_m=float(np.max(cross)),
@@ -280,5 +300,6 @@ def tracking_metrics(run: UgvRun, trajectory: Trajectory) -> TrackingMetrics:
         max_heading_error_rad=float(np.max(head)),
         final_error_m=float(np.hypot(*(final[:2] - path[-1]))),
         final_heading_error_rad=float(abs(wrap_angle(final[2] - trajectory.heading_rad[-1]))),
-        status=run.status,
+        status=status,
+        progress_fraction=progress,
     )
