@@ -197,9 +197,11 @@ def drive_path(st, speed_m_s: float) -> None:
     st.ugv_metrics = tracking_metrics(run, traj)
     goal = st.scene.truth.goal
     st.reached_goal = bool(np.hypot(*(run.pose[-1, :2] - goal.xy)) <= goal.radius_m)
-    if run.status.value != "ok":
-        raise InputError(f"drive: the UGV left the path ({run.status.value}); "
-                         f"RMS cross-track error {st.ugv_metrics.rms_cross_track_m:.3f} m before it stopped")
+    status = st.ugv_metrics.status.value  # the run's own status, or "incomplete" if it fell short of the end
+    if status != "ok":
+        raise InputError(f"drive: the UGV did not complete the path ({status}, "
+                         f"{100 * st.ugv_metrics.progress_fraction:.0f} % of it); "
+                         f"RMS cross-track error {st.ugv_metrics.rms_cross_track_m:.3f} m")
 
 
 def stitch_survey(st, method: str):
