@@ -52,13 +52,15 @@ def main() -> None:
                      "frame_s_median": round(med, 4), "frame_s_best": round(best, 4),
                      "tilted_frame_s_median": round(med_tilt, 4), "distorted_frame_s_median": round(med_dist, 4),
                      "stereo_pair_s_median": round(med_stereo, 4), "shots": len(shots),
-                     "meets_target": med <= TARGET_S})
+                     "meets_target": max(med, med_tilt, med_dist) <= TARGET_S})
     data = {"benchmark": "sim_render", "frame": "960x720 RGB + depth", "target_s": TARGET_S, "machine": machine(),
             "results": rows}
     lines = ["# Renderer speed (960x720 RGB + depth per frame)", "",
-             f"Target: at most {TARGET_S} s per frame on 2 cores. Median of {REPEATS} after a warm-up. "
+             f"Target: at most {TARGET_S} s per frame (nadir, tilted and distorted) on 2 cores. Median of {REPEATS} "
+             "after a warm-up. "
              f"Load average at start: {data['machine']['load_avg_1m_at_start']}.", "",
-             "| scene | grid | generate (s) | nadir frame (s) | tilted (s) | distorted (s) | stereo pair (s) | shots | target met |",
+             "| scene | grid (rows x cols) | generate (s) | nadir frame (s) | tilted (s) | distorted (s) | stereo pair (s) "
+             "| shots | every frame kind within target |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['scene']} | {r['grid'][0]}x{r['grid'][1]} | {r['generate_s']} | {r['frame_s_median']} | "
