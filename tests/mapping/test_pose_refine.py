@@ -129,3 +129,26 @@ def test_analytic_jacobian_reaches_the_finite_difference_solution():
         assert shift_m(a[k], b[k], _F) < 1e-4  # metres at 10 m altitude
     with pytest.raises(Exception, match="jacobian"):
         refine_poses(*args, jacobian="magic")
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_gross_outlier_matches_are_trimmed(monkeypatch, sparse):
+    """20 % of matches swapped for random pixels: the trimmed rounds still recover every frame
+    (on the dense exact solver, and on the sparse LSMR path used for large surveys)."""
+    import heteronav.mapping.pose_refine as pr
+
+    if sparse:
+        monkeypatch.setattr(pr, "DENSE_MAX_PARAMS", 0)
+    rng = np.random.default_rng(11)
+    truth = _survey(rng, n_rows=3, n_cols=5)
+    noisy, _ = _tilted(truth, rng, 1.0, zero_mean_tilt=True)
+    pairs = []
+    for p in _matches(truth, rng, 0.3):
+        bad = rng.random(len(p.uv_j)) < 0.2
+        uv_j = p.uv_j.copy()
+        uv_j[bad] = rng.uniform([0, 0], [CAM.width - 1, CAM.height - 1], (int(bad.sum()), 2))
+        pairs.append(PairMatch(p.i, p.j, p.H_i_from_j, p.uv_i, uv_j, p.n_matches))
+    G = refine_poses({k: CAM.K for k in range(len(truth))}, dict(enumerate(noisy)), pairs,
+                     TelemetrySigma(0.0, 0.0, 1.0), feature_sigma_px=0.3, rng=0)
+    err = [shift_m(G[k], ground_from_pose(CAM.K, t.rotation, t.translation, 0.0), _F) for k, t in enumerate(truth)]
+    assert max(err) < 0.05  # metres at 10 m; 1 deg untreated is ~17 cm

@@ -50,6 +50,8 @@ DENSE_MAX_PARAMS = 600
 _FD_STEP = 1e-6
 #: Matches whose transfer error exceeds this many sigmas after a solve are dropped.
 OUTLIER_SIGMAS = 3.0
+#: Most trim-and-solve rounds after the first solve.
+TRIM_ROUNDS = 5
 #: Weight of the held mean tilt, relative to one frame's attitude prior.
 MEAN_TILT_WEIGHT = 100.0
 
@@ -207,12 +209,17 @@ def refine_poses(Ks: dict[int, np.ndarray], poses: dict[int, Pose], pairs, sigma
         return least_squares(residuals, x0, jac=jac if analytic else "2-point", method="trf",
                              max_nfev=max_nfev, tr_solver="exact" if dense or not analytic else "lsmr").x
 
-    # Plain least squares, then up to two rounds that drop the matches beyond OUTLIER_SIGMAS and
-    # solve again from there. (A Huber loss from the start crawls: tens of sigmas off, every residual
-    # sits in its linear tail; even from the converged start it used all of 50 evaluations.)
+    # Plain least squares, then rounds that drop the matches beyond a threshold and solve again from
+    # there. The threshold starts at 3 robust sigmas of the current residuals (median absolute
+    # deviation), so gross outliers cannot drag the first solution far enough to condemn good matches,
+    # and shrinks to OUTLIER_SIGMAS. (A Huber loss from the start crawls: tens of sigmas off, every
+    # residual sits in its linear tail; even from the converged start it used all of 50 evaluations.)
     x = solve(np.zeros(n_par), blocks, 100)
-    for _ in range(2):
-        keep = [np.abs(r).max(axis=1) <= OUTLIER_SIGMAS for r in match_residuals(x, blocks)]
+    for _ in range(TRIM_ROUNDS):
+        worst = [np.abs(r).max(axis=1) for r in match_residuals(x, blocks)]
+        spread = 1.4826 * float(np.median(np.concatenate(worst))) if worst else 0.0
+        limit = max(OUTLIER_SIGMAS, 3.0 * spread)
+        keep = [w <= limit for w in worst]
         if all(k.all() for k in keep):
             break
         blocks = [(i, j, ui[k], uj[k], w) for (i, j, ui, uj, w), k in zip(blocks, keep) if k.any()]
