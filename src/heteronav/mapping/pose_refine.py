@@ -22,7 +22,8 @@ parallax looks like a common tilt. So the group's mean tilt is left to the telem
 N priors), and the group is then tied to the ground by one similarity fitted to the prior
 footprints, as ``features`` is.
 
-Robustness comes from trimming (matches beyond ``OUTLIER_SIGMAS`` after a solve are dropped and
+Robustness comes from trimming (matches beyond a threshold that shrinks from 3 robust sigmas of the
+residuals to ``OUTLIER_SIGMAS`` are dropped after each solve and
 the problem solved again), not from a robust loss: a Huber loss crawls here. Ground-metre residuals
 were tried too and are biased (shrinking the footprints shrinks every residual). Both are recorded
 in ``docs/mapping.md``.
