@@ -19,8 +19,8 @@ import time
 from _common import machine, write_results
 
 from heteronav.mission.landing import LandingConfig
-from heteronav.mission.landing_camera import LandingCameraConfig
-from heteronav.mission.landing_eval import run_trials
+from heteronav.mission.landing.measurement import LandingCameraConfig
+from heteronav.mission.landing.trials import run_trials
 from heteronav.sim.scenes import load_scene
 
 SEED = 2026

@@ -12,7 +12,7 @@ import tempfile
 import time
 
 from _common import machine, write_results
-from heteronav.mission.pipeline import MissionConfig, run_mission
+from heteronav.mission.run import run_mission
 
 TARGET_S = 60.0
 
@@ -20,10 +20,10 @@ TARGET_S = 60.0
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        run_mission(MissionConfig(), f"{tmp}/warmup")
+        run_mission("lab", f"{tmp}/warmup")
         cold = time.perf_counter() - t
         t = time.perf_counter()
-        res = run_mission(MissionConfig(), f"{tmp}/run")
+        res = run_mission("lab", f"{tmp}/run")
         warm = time.perf_counter() - t
     m = res.metrics
     data = {"benchmark": "mission", "scene": m["scene"], "target_s": TARGET_S, "machine": machine(),

@@ -41,7 +41,7 @@ def test_rejects_bad_grid():
 
 def test_clamped_index_agrees_with_the_landing_ground_lookup():
     """The vectorised and the scalar (landing) nearest-cell lookups pick the same cell."""
-    from heteronav.mission.landing import _Ground
+    from heteronav.mission.landing.world import _Ground
     from heteronav.sim import load_scene
 
     scene = load_scene("lab")

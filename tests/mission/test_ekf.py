@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from heteronav.errors import InputError
 from heteronav.geometry import wrap_angle
-from heteronav.mission.ekf import OMEGA, THETA, V, EkfConfig, UnicycleEkf, unicycle_jacobian, unicycle_predict
+from heteronav.estimation.ekf import OMEGA, THETA, V, EkfConfig, UnicycleEkf, unicycle_jacobian, unicycle_predict
 from heteronav.vehicles.ugv import unicycle_step
 
 R_MEAS = np.diag([0.003 ** 2, 0.003 ** 2, 0.005 ** 2, np.radians(3.0) ** 2])

@@ -7,11 +7,11 @@ import pytest
 
 from heteronav.errors import InputError
 from heteronav.mission.landing import LandingConfig, LandingStatus, UgvMotion, simulate_landing
-from heteronav.mission.landing_camera import LandingCameraConfig
-from heteronav.mission.landing_eval import run_trials
-from heteronav.mission.landing_fsm import STATE_CODES, FlightState
-from heteronav.mission.landing_plot import plot_landing
-from heteronav.mission.landing_stage import land_stage
+from heteronav.mission.landing.measurement import LandingCameraConfig
+from heteronav.mission.landing.trials import run_trials
+from heteronav.mission.landing.fsm import STATE_CODES, FlightState
+from heteronav.mission.landing.plot import plot_landing
+from heteronav.mission.landing.stage import land_stage
 from heteronav.sim.render import skip_map
 from heteronav.vehicles.control.pid import CascadedPidGains, PidAxisGains
 

@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 
 from heteronav.geometry import Camera, project_points, world_from_nadir_camera
-from heteronav.mission.landing_camera import (
-    LandingCameraConfig, crop_camera, detection_downscale, marker_measurement, marker_visible_height_m, observe,
+from heteronav.mission.landing.measurement import (
+    LandingCameraConfig, crop_camera, detection_downscale, marker_measurement, marker_visible_height_m,
     predict_roi, scaled_camera,
 )
 from heteronav.errors import InputError
+from heteronav.mission.landing.world import observe
 from heteronav.sim.render import render, skip_map
 from heteronav.sim.scene import UGVState
 

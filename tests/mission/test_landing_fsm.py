@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from heteronav.errors import InputError
-from heteronav.mission.landing_fsm import HEIGHT_TOLERANCE_M, FlightState, FsmConfig, FsmInputs, LandingFsm
+from heteronav.mission.landing.fsm import HEIGHT_TOLERANCE_M, FlightState, FsmConfig, FsmInputs, LandingFsm
 
 C = FsmConfig()
 DT = 0.01

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from heteronav.errors import InputError
-from heteronav.mission.landing_paths import (
+from heteronav.mission.landing.world import (
     WEAVE_AMPLITUDE_RAD, hazard_clearance_m, path_poses, random_ugv_motion,
 )
 from heteronav.sim.scene import LABELS

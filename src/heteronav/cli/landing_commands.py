@@ -23,7 +23,7 @@ def land(
     plot: Path = typer.Option(None, "--plot", help="Landing plot of trial 0 (PNG); default beside --json."),
 ) -> None:
     """Fly N vision-based landings on the UGV in the lab scene and report success, error and time."""
-    from heteronav.mission.landing_stage import land_stage
+    from heteronav.mission.landing.stage import land_stage
 
     if plot is None and json_out is not None:
         plot = json_out.with_name(json_out.stem + "_plot.png")

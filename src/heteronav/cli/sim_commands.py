@@ -127,4 +127,5 @@ def demo(out: Path = typer.Option(Path("out/demo"), "--out", help="Output direct
     """The main job on the built-in default scene: the full mission, then the path of its report."""
     from heteronav.cli.mission_commands import mission
 
-    mission(scene=scene, out=out, planner="visibility", seed=None, stitch="hybrid", land=True)
+    mission(scene=scene, survey=None, out=out, config=None, print_config=False, camera=None, start_m=None,
+            start_latlon=None, goal_m=None, goal_latlon=None, planner=None, seed=None, stitch=None, land=None)

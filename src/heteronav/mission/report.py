@@ -19,65 +19,64 @@ def _b64(png: bytes) -> str:
     return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
 
 
-def _metrics(mission, records, seconds: float) -> dict:
-    st, cfg = mission.state, mission.config
-    m: dict = {
-        "scene": cfg.scene, "seed": None if st.scene is None else st.scene.config.seed,
-        "planner": cfg.planner, "total_s": round(seconds, 3),
-        "stages": {r.name: round(r.seconds, 4) for r in records},
-        "stage_status": [r.to_dict() for r in records],
-    }
-    m["planners"] = [r.to_dict() for r in st.plans]
-    chosen = st.chosen
-    m["path"] = None if chosen is None else {"planner": chosen.planner, "valid": chosen.valid,
-                                             "hazard_cells_crossed": chosen.hazard_cells_crossed,
-                                             "length_m": chosen.length_m, "min_clearance_m": chosen.min_clearance_m}
-    if st.start is not None and st.scene is not None:
-        t = st.scene.truth
-        m["detection"] = {"start_error_m": float(np.hypot(*(st.start.xy_m - t.ugv.xy))),
-                          "start_heading_error_deg": float(np.rad2deg(abs(np.angle(np.exp(1j * (st.start.yaw_rad - t.ugv.yaw_rad)))))),
-                          "goal_error_m": None if st.goal_xy is None else float(np.hypot(*(st.goal_xy - t.goal.xy)))}
-    if st.mosaic is not None:
-        m["stitch"] = {"method": cfg.stitch_method, "frames": len(st.frames),
-                       "placed": int(sum(1 for p in st.mosaic.frames if getattr(p, "placed", True)))}
-    if st.terrain_eval:
-        m["terrain"] = st.terrain_eval
-    m["ugv"] = None if st.ugv_metrics is None else {**st.ugv_metrics.as_dict(), "reached_goal": st.reached_goal,
-                                                    "duration_s": float(st.ugv_run.t_s[-1])}
-    land = st.landing
+def mission_metrics(inputs, outputs, scored, records, seconds: float, title: str, truth_note: str) -> dict:
+    """``metrics.json``: timings, every planner, the chosen path, detections, terrain, drive, landing.
+
+    The truth fields (``valid``, ``hazard_cells_crossed``, ``min_clearance_m``, the detection and
+    terrain errors, the drive against the true track) are present only when ``scored`` is.
+    """
+    out = outputs
+    m: dict = {"mission": title, "survey": str(inputs.survey.root), "survey_kind": inputs.survey.kind,
+               "planner": inputs.config.planning.planner, "total_s": round(seconds, 3),
+               "stages": {r.name: round(r.seconds, 4) for r in records},
+               "stage_status": [r.to_dict() for r in records],
+               "scored": scored is not None, "not_scored": None if scored is not None else truth_note}
+    paths = scored.paths if scored is not None else {}
+    m["planners"] = [{**r.to_dict(), **paths.get(r.planner, {})} for r in out.plans]
+    c = out.chosen
+    if c is None:
+        m["path"] = None
+    else:
+        m["path"] = {"planner": c.planner, "length_m": c.length_m, "map": out.terrain_source, **paths.get(c.planner, {})}
+    d = out.detections
+    if d is not None:
+        m["detection"] = {"start_xy_m": [float(v) for v in d.start_xy_m], "start_source": d.start_source,
+                          "start_frame": d.start_frame, "goal_xy_m": [float(v) for v in d.goal_xy_m],
+                          "goal_radius_m": d.goal_radius_m, "goal_source": d.goal_source, "notes": list(d.notes),
+                          **(scored.detection if scored is not None and scored.detection else {})}
+    if out.mosaic is not None:
+        m["stitch"] = {"method": inputs.config.stitch.method, "frames": len(out.mosaic.frames),
+                       "placed": int(out.mosaic.n_placed)}
+    m["terrain"] = {"source": out.terrain_source, **(scored.terrain or {})} if scored is not None else \
+        ({"source": out.terrain_source} if out.terrain is not None else None)
+    if out.drive is not None:
+        est = out.drive_metrics
+        m["ugv"] = scored.ugv if scored is not None and scored.ugv else {
+            "estimated": None if est is None else {**est.as_dict(), "reached_goal": out.reached_goal_estimated}}
+        m["ugv"] = {**m["ugv"], "speed_m_s": out.speed_m_s, "marker_fixes_accepted": out.drive.fixes_accepted,
+                    "marker_fixes_refused": out.drive.fixes_refused}
+    else:
+        m["ugv"] = None
+    land = out.landing
     m["landing"] = None if land is None else {"success": bool(land.success), "error_m": float(land.error_m),
                                               "time_s": float(land.time_s), "status": str(land.status.value),
                                               "reason": land.reason, "ugv_speed_m_s": float(land.ugv_speed_m_s)}
     return m
 
 
-def write_outputs(mission, records, out: Path, seconds: float) -> dict:
-    """Write every output into ``out`` (a staging folder); return the metrics."""
-    from heteronav.io.exchange import path_csv, path_geojson, qgc_plan
-
-    st = mission.state
-    metrics = _metrics(mission, records, seconds)
-    if st.frames:
-        for fr in st.frames:
-            write_image(out / "survey" / "images" / fr.shot.name, fr.view.image)
-        from heteronav.io.telemetry import telemetry_csv
-
-        write_text(out / "survey" / "telemetry.csv", telemetry_csv(st.telemetry))
+def write_outputs(out: Path, inputs, outputs, metrics: dict, truth=None, true_track=None) -> None:
+    """Write every output of a mission into ``out`` (a staging folder)."""
+    st = outputs
     if st.mosaic is not None:
         write_image(out / "mosaic.png", st.mosaic.image)
     if st.terrain is not None:
         st.terrain.save_npz(out / "terrain.npz")
         write_image(out / "hazard.png", (st.terrain.hazard * 255).astype(np.uint8))
-    if st.chosen is not None:
-        home = mission.config.home
-        props = {"planner": st.chosen.planner, "length_m": st.chosen.length_m, "valid": st.chosen.valid}
-        write_json(out / "path.geojson", path_geojson(st.chosen.xy_m, home, props))
-        write_text(out / "path.csv", path_csv(st.chosen.xy_m, home))
-        write_json(out / "path.plan", qgc_plan(st.chosen.xy_m, home, speed_m_s=mission._ugv_speed()))
+    for name, content in st.exports.items():
+        (write_json if isinstance(content, dict) else write_text)(out / name, content)
     metrics["exports"] = {"geotiff": _geotiffs(st, out)}
     write_json(out / "metrics.json", metrics)
-    write_text(out / "report.html", render_html(mission, records, metrics))
-    return metrics
+    write_text(out / "report.html", render_html(inputs, outputs, metrics, truth, true_track))
 
 
 def _geotiffs(st, out: Path) -> str:
@@ -146,45 +145,58 @@ def _missing(what: str, records, needed: str) -> str:
     return f"<p class='note'>No {html.escape(what)}: {html.escape(why)}</p>"
 
 
-def render_html(mission, records, metrics: dict) -> str:
-    """The report page as one HTML string with embedded PNG figures."""
+def render_html(inputs, outputs, metrics: dict, truth=None, true_track=None) -> str:
+    """The report page as one HTML string with embedded PNG figures; ``truth`` (a
+    :class:`~heteronav.mission.scoring.MissionTruth`) adds the true UGV, goal and hazards."""
     from heteronav.mission import figures as F
 
-    st, cfg = mission.state, mission.config
-    parts = [f"<h1>heteronav mission: scene <code>{html.escape(cfg.scene)}</code></h1>"]
-    ok = sum(r.status == "ok" for r in records)
-    parts.append(f"<p>{ok} of {len(records)} stages succeeded in {metrics['total_s']:.1f} s. "
-                 f"Chosen planner: <b>{html.escape(cfg.planner)}</b>.</p>")
+    st, cfg = outputs, inputs.config
+    parts = [f"<h1>heteronav mission: {html.escape(metrics['mission'])}</h1>"]
+    ok = sum(r["status"] == "ok" for r in metrics["stage_status"])
+    parts.append(f"<p>{ok} of {len(metrics['stage_status'])} stages succeeded in {metrics['total_s']:.1f} s. "
+                 f"Chosen planner: <b>{html.escape(cfg.planning.planner)}</b>. Survey: "
+                 f"<code>{html.escape(metrics['survey'])}</code> ({html.escape(metrics['survey_kind'])}, "
+                 f"{len(inputs.survey)} shots, {len(inputs.survey.pairs)} stereo pairs).</p>")
+    if metrics.get("not_scored"):
+        parts.append(f"<p class='note'>Not scored: {html.escape(metrics['not_scored'])}</p>")
     parts.append("<h2>Stages</h2>" + _table(["stage", "status", "seconds", "message"], [
-        [r.name, f"<span class='{r.status}'>{r.status}</span>", f"{r.seconds:.2f}", html.escape(r.message)]
-        for r in records]))
-    fig, (ax,) = F.figure(1, 7, 0.45 * len(records) + 1)
-    F.timings(ax, [r.name for r in records], [r.seconds for r in records], [r.status for r in records])
+        [html.escape(r["name"]), f"<span class='{r['status']}'>{r['status']}</span>", f"{r['seconds']:.2f}",
+         html.escape(r["message"])] for r in metrics["stage_status"]]))
+    recs = metrics["stage_status"]
+    fig, (ax,) = F.figure(1, 7, 0.45 * len(recs) + 1)
+    F.timings(ax, [r["name"] for r in recs], [r["seconds"] for r in recs], [r["status"] for r in recs])
     parts.append(_figure(F.png(fig), "Time per stage.", "stage timings"))
 
-    truth = st.scene.truth if st.scene is not None else None
     parts.append("<h2>Mosaic, start and goal</h2>")
+    d = st.detections
     if st.mosaic is not None:
         fig, axes = F.figure(1, 8, 7)
-        F.show_map(axes[0], st.mosaic.image, st.mosaic.grid, f"{cfg.stitch_method} mosaic")
-        if st.start is not None:
-            F.draw_start_goal(axes[0], st.start.footprint_xy, st.start.xy_m, st.start.yaw_rad, st.goal_xy,
-                              st.goal_radius_m, colour="yellow", label_prefix="detected ")
+        F.show_map(axes[0], st.mosaic.image, st.mosaic.grid, f"{cfg.stitch.method} mosaic")
+        if d is not None:
+            F.draw_start_goal(axes[0], d.start_footprint_xy_m, d.start_xy_m, d.start_yaw_rad if d.start_yaw_known
+                              else None, d.goal_xy_m, d.goal_radius_m, colour="yellow", label_prefix="detected ")
         if truth is not None:
-            F.draw_start_goal(axes[0], truth.ugv.footprint(), None, None, truth.goal.xy, truth.goal.radius_m,
-                              colour="cyan", label_prefix="true ")
+            from heteronav.perception.markers import ugv_footprint
+
+            fp = ugv_footprint(truth.ugv_xy_m, truth.ugv_yaw_rad, cfg.ugv.length_m, cfg.ugv.width_m)
+            F.draw_start_goal(axes[0], fp, None, None, truth.goal_xy_m, truth.goal_radius_m, colour="cyan",
+                              label_prefix="true ")
         axes[0].legend(loc="upper right", fontsize=7)
-        parts.append(_figure(F.png(fig), "The stitched mosaic with the detected UGV and goal (yellow) and the true "
-                             "ones (cyan).", "mosaic"))
-        if "detection" in metrics:
-            d = metrics["detection"]
-            parts.append(f"<p>Start error {_fmt(d['start_error_m'])} m, heading error "
-                         f"{_fmt(d['start_heading_error_deg'], '.1f')}°, goal error {_fmt(d['goal_error_m'])} m.</p>")
+        parts.append(_figure(F.png(fig), "The stitched mosaic with the detected UGV and goal (yellow) and, where the "
+                             "truth exists, the true ones (cyan).", "mosaic"))
+        if d is not None:
+            md = metrics.get("detection", {})
+            parts.append(f"<p>Start from the {html.escape(d.start_source)}, goal from the {html.escape(d.goal_source)}."
+                         + (f" Start error {_fmt(md.get('start_error_m'))} m, heading error "
+                            f"{_fmt(md.get('start_heading_error_deg'), '.1f')}°, goal error "
+                            f"{_fmt(md.get('goal_error_m'))} m." if "start_error_m" in md else "") + "</p>")
+            for n in d.notes:
+                parts.append(f"<p class='note'>{html.escape(n)}</p>")
     else:
-        parts.append(_missing("mosaic", records, "stitch"))
+        parts.append(_missing("mosaic", outputs.records, "stitch"))
 
     parts.append("<h2>Disparity and elevation</h2>")
-    if st.terrain is not None:
+    if st.terrain is not None and st.terrain_source == "rig stereo":
         fig, axes = F.figure(2, 6, 5)
         if st.disparity_preview is not None:
             axes[0].imshow(st.disparity_preview, cmap="viridis")
@@ -198,66 +210,82 @@ def render_html(mission, records, metrics: dict) -> str:
         if truth is not None:
             from heteronav.mapping.terrain_stage import truth_on_grid
 
-            _, true_hz = truth_on_grid(st.terrain.grid, truth.terrain.grid, st.scene.surface_m, truth.terrain.blocked)
+            _, true_hz = truth_on_grid(st.terrain.grid, truth.grid, truth.surface, truth.hazard)
             fig, axes = F.figure(3, 5, 4.5)
             F.show_map(axes[0], np.where(st.terrain.hazard, 0, 1), st.terrain.grid, "estimated hazards", cmap="gray")
-            F.show_map(axes[1], np.where(truth.terrain.blocked, 0, 1), truth.terrain.grid, "true hazards", cmap="gray")
+            F.show_map(axes[1], np.where(truth.hazard, 0, 1), truth.grid, "true hazards", cmap="gray")
             F.show_map(axes[2], F.hazard_comparison_rgb(st.terrain.hazard, true_hz, st.terrain.unknown),
                        st.terrain.grid, "agreement")
             parts.append(_figure(F.png(fig), "Hazards: estimated, true, and their agreement (dark red = both, "
                                  "orange = false alarm, magenta = missed, grey = unknown).", "hazards"))
-        if st.terrain_eval:
+        te = metrics.get("terrain") or {}
+        if len(te) > 1:
             parts.append("<p>Terrain map against the truth:</p>" + _table(
-                ["measure", "value"], [[html.escape(k), _fmt(v, ".4f")] for k, v in st.terrain_eval.items()]))
+                ["measure", "value"], [[html.escape(k), _fmt(v, ".4f") if not isinstance(v, str) else html.escape(v)]
+                                       for k, v in te.items()]))
     else:
-        parts.append(_missing("terrain map", records, "terrain"))
+        parts.append(_missing("terrain map", outputs.records, "terrain"))
 
     parts.append("<h2>Planners</h2>")
     if st.plans:
-        rows = [[html.escape(r.planner) + (" (driven)" if r.planner == cfg.planner else ""), _fmt(r.found),
-                 _fmt(r.time_s, ".4f"), _fmt(r.length_m), _fmt(r.valid) if r.found else "-",
-                 _fmt(r.hazard_cells_crossed), _fmt(r.min_clearance_m), html.escape(r.reason)] for r in st.plans]
+        by = {p["planner"]: p for p in metrics["planners"]}
+        rows = [[html.escape(r.planner) + (" (driven)" if r.planner == cfg.planning.planner else ""), _fmt(r.found),
+                 _fmt(r.time_s, ".4f"), _fmt(r.length_m), _fmt(by[r.planner].get("valid")) if r.found else "-",
+                 _fmt(by[r.planner].get("hazard_cells_crossed")), _fmt(by[r.planner].get("min_clearance_m")),
+                 html.escape(r.input), html.escape(r.reason)] for r in st.plans]
+        parts.append(f"<p>Planning map: {html.escape(st.terrain_source)}.</p>")
         parts.append(_table(["planner", "found", "time (s)", "length (m)", "valid (truth)", "hazard cells crossed",
-                             "min clearance (m)", "reason"], rows))
+                             "min clearance (m)", "input", "reason"], rows))
         if st.mosaic is not None:
             fig, axes = F.figure(1, 8, 7)
             F.show_map(axes[0], st.mosaic.image, st.mosaic.grid, "paths on the mosaic")
             if truth is not None:
-                hz = np.ma.masked_where(~truth.terrain.blocked, truth.terrain.blocked)
-                axes[0].imshow(hz, extent=F.extent(truth.terrain.grid), cmap="autumn", alpha=0.35)
-            F.draw_paths(axes[0], [(r.planner, r.xy_m, r.valid) for r in st.plans if r.found])
-            parts.append(_figure(F.png(fig), "Every planner's path over the mosaic, true hazards tinted; dashed = "
-                                 "crosses a true hazard at the UGV's radius.", "paths"))
+                hz = np.ma.masked_where(~truth.hazard, truth.hazard)
+                axes[0].imshow(hz, extent=F.extent(truth.grid), cmap="autumn", alpha=0.35)
+            F.draw_paths(axes[0], [(r.planner, r.xy_m, by[r.planner].get("valid", True)) for r in st.plans if r.found])
+            parts.append(_figure(F.png(fig), "Every planner's path over the mosaic, true hazards tinted where the truth "
+                                 "exists; dashed = crosses a true hazard at the UGV's radius.", "paths"))
     else:
-        parts.append(_missing("plans", records, "plan"))
+        parts.append(_missing("plans", outputs.records, "plan"))
 
     parts.append("<h2>UGV drive</h2>")
-    if st.ugv_run is not None:
-        um = metrics["ugv"]
-        parts.append(f"<p>RMS cross-track error {_fmt(um['rms_cross_track_m'], '.4f')} m, max "
-                     f"{_fmt(um['max_cross_track_m'], '.4f')} m; final error {_fmt(um['final_error_m'], '.3f')} m; "
-                     f"reached the goal: {_fmt(um['reached_goal'])}.</p>")
+    if st.drive is not None:
+        um = metrics["ugv"] or {}
+        est = um.get("estimated") or {}
+        if "rms_cross_track_m" in um:
+            parts.append(f"<p>Against the truth: RMS cross-track error {_fmt(um['rms_cross_track_m'], '.4f')} m, max "
+                         f"{_fmt(um['max_cross_track_m'], '.4f')} m; final error {_fmt(um['final_error_m'], '.3f')} m; "
+                         f"reached the goal: {_fmt(um['reached_goal'])}. Pose estimate error RMS "
+                         f"{_fmt(um['pose_estimate_error_rms_m'], '.4f')} m.</p>")
+        parts.append(f"<p>As estimated (marker fixes and wheel odometry): RMS cross-track error "
+                     f"{_fmt(est.get('rms_cross_track_m'), '.4f')} m; reached the goal: "
+                     f"{_fmt(est.get('reached_goal'))}.</p>")
         fig, axes = F.figure(1, 7, 6)
         ax = axes[0]
-        ax.plot(st.ugv_trajectory.xy_m[:, 0], st.ugv_trajectory.xy_m[:, 1], "k--", lw=1, label="plan")
-        ax.plot(st.ugv_run.pose[:, 0], st.ugv_run.pose[:, 1], "-", color="#e41a1c", lw=1.5, label="driven")
-        if truth is not None:
-            import matplotlib.pyplot as plt
+        traj = st.drive.trajectory
+        ax.plot(traj.xy_m[:, 0], traj.xy_m[:, 1], "k--", lw=1, label="plan")
+        ax.plot(st.drive.estimated_pose[:, 0], st.drive.estimated_pose[:, 1], "-", color="#377eb8", lw=1.2,
+                label="estimated")
+        if true_track is not None:
+            tt = true_track
+            ax.plot(tt[:, 0], tt[:, 1], "-", color="#e41a1c", lw=1.2, label="true")
+        import matplotlib.pyplot as plt
 
-            ax.add_patch(plt.Circle(truth.goal.xy, truth.goal.radius_m, fill=False, color="g", label="goal"))
+        ax.add_patch(plt.Circle(d.goal_xy_m, d.goal_radius_m, fill=False, color="g", label="goal (detected)"))
         ax.set_aspect("equal")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.legend(fontsize=8)
-        parts.append(_figure(F.png(fig), "The UGV's driven track against the plan.", "ugv track"))
+        parts.append(_figure(F.png(fig), "The UGV's track against the plan: as estimated and, where the truth exists, "
+                             "as driven.", "ugv track"))
     else:
-        parts.append(_missing("drive", records, "drive"))
+        parts.append(_missing("drive", outputs.records, "drive"))
 
     parts.append("<h2>Landing</h2>")
     if st.landing is not None:
         import cv2
 
-        from heteronav.mission.landing_plot import plot_landing
+        from heteronav.mission.landing.plot import plot_landing
 
         lm = metrics["landing"]
         parts.append(f"<p>Landed: {_fmt(lm['success'])} ({html.escape(st.landing.reason)}), error "
@@ -266,10 +294,10 @@ def render_html(mission, records, metrics: dict) -> str:
         ok, buf = cv2.imencode(".png", cv2.cvtColor(plot_landing(st.landing), cv2.COLOR_RGB2BGR))
         parts.append(_figure(buf.tobytes(), "The UAV's landing on the UGV: tracks and altitude over time.", "landing"))
     else:
-        parts.append(_missing("landing", records, "land"))
+        parts.append(_missing("landing", outputs.records, "land"))
     body = "\n".join(parts)
     return (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>heteronav mission report</title>"
             f"<style>{CSS}</style></head><body>{body}<script>{COUNT_FIGURES_JS}</script></body></html>\n")
 
 
-__all__ = ["render_html", "write_outputs"]
+__all__ = ["mission_metrics", "render_html", "write_outputs"]

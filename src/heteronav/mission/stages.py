@@ -16,6 +16,10 @@ from heteronav.errors import HeteronavError
 from heteronav.progress import ProgressHook
 
 
+class StepSkipped(HeteronavError):
+    """A step that cannot run on these inputs (no depth source, no robot link); not a failure."""
+
+
 @dataclass(frozen=True)
 class Stage:
     """A named step with the names of the stages whose outputs it needs."""
@@ -28,7 +32,8 @@ class Stage:
 
 @dataclass
 class StageRecord:
-    """How a stage went: ``status`` is ``ok``, ``failed`` or ``skipped``."""
+    """How a stage went: ``status`` is ``ok``, ``failed`` or ``skipped`` (a step that cannot run on
+    these inputs, or one that needs a step that did not succeed)."""
 
     name: str
     status: str
@@ -56,6 +61,8 @@ def run_stages(stages: Sequence[Stage], progress: ProgressHook | None = None) ->
             try:
                 st.run()
                 rec = StageRecord(st.name, "ok", time.perf_counter() - t0)
+            except StepSkipped as exc:
+                rec = StageRecord(st.name, "skipped", time.perf_counter() - t0, str(exc))
             except HeteronavError as exc:
                 rec = StageRecord(st.name, "failed", time.perf_counter() - t0, str(exc))
             except Exception as exc:  # a bug must not lose the report of what succeeded

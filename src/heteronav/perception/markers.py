@@ -258,6 +258,11 @@ class StartEstimate:
     footprint_xy: np.ndarray
 
 
+def ugv_footprint(xy: np.ndarray, yaw: float, length_m: float, width_m: float) -> np.ndarray:
+    """(4, 2) corners [m] of a ``length_m`` x ``width_m`` body centred at ``xy`` with heading ``yaw``."""
+    return _footprint(np.asarray(xy, float), float(yaw), length_m, width_m)
+
+
 def _footprint(xy: np.ndarray, yaw: float, length_m: float, width_m: float) -> np.ndarray:
     fwd = np.array([np.cos(yaw), np.sin(yaw)])
     left = np.array([-fwd[1], fwd[0]])

@@ -7,14 +7,13 @@ An unknown key anywhere in a config file is an :class:`~heteronav.errors.InputEr
 from __future__ import annotations
 
 import dataclasses
-import typing
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from heteronav.checks import in_range, positive
 from heteronav.errors import InputError
+from heteronav.io.config_file import build_strict, deep_merge, read_config_file
 from heteronav.mapping.terrain import HazardRules
 
 Range = tuple[float, float]
@@ -149,99 +148,18 @@ class SceneConfig:
 
 
 def _build(cls, data: dict, where: str):
-    if not isinstance(data, dict):
-        raise InputError(f"{where or 'config'}: expected a table of keys, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise InputError(f"{where + '.' if where else ''}{unknown[0]}: unknown key in scene config "
-                         f"(known: {', '.join(sorted(known))})")
-    kwargs = {}
-    for key, value in data.items():
-        hint = hints[key]
-        path = f"{where}.{key}" if where else key
-        if dataclasses.is_dataclass(hint):
-            kwargs[key] = _build(hint, value, path)
-        elif typing.get_origin(hint) is tuple:
-            kwargs[key] = _number_tuple(path, value, typing.get_args(hint))
-        elif hint in (int, float, str):
-            try:
-                kwargs[key] = hint(value)
-            except (TypeError, ValueError):
-                raise InputError(f"{path}: expected {hint.__name__}, got {value!r}") from None
-        else:
-            kwargs[key] = value
-    return cls(**kwargs)
-
-
-def _number_tuple(path: str, value, args: tuple) -> tuple[float, ...]:
-    """``value`` (a list or tuple of numbers) as a tuple of floats, of the length the type hint fixes."""
-    n = None if not args or Ellipsis in args else len(args)
-    what = f"a list of {n} numbers" if n is not None else "a list of numbers"
-    if not isinstance(value, (list, tuple)):
-        raise InputError(f"{path}: expected {what}, got {value!r}")
-    try:
-        vals = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise InputError(f"{path}: expected {what}, got {value!r}") from None
-    if n is not None and len(vals) != n:
-        raise InputError(f"{path}: expected {what}, got {len(vals)}")
-    return vals
+    return build_strict(cls, data, where, "scene config")
 
 
 def config_from_dict(data: dict, base: SceneConfig | None = None) -> SceneConfig:
     """Build a :class:`SceneConfig` from a plain dict; keys not given keep ``base``'s values."""
     if base is not None:
-        merged = _deep_merge(base.to_dict(), data)
+        merged = deep_merge(base.to_dict(), data)
     else:
         merged = data
     return _build(SceneConfig, merged, "")
 
 
-def _deep_merge(base: dict, override: dict) -> dict:
-    out = dict(base)
-    for k, v in override.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _deep_merge(out[k], v)
-        else:
-            out[k] = v
-    return out
-
-
 def load_config(path) -> SceneConfig:
     """Load a scene config from a ``.yaml``/``.yml`` or ``.toml`` file (strict keys)."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"config: no such file {str(p)!r}")
-    try:
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise InputError(f"config: {p.name!r} is not UTF-8 text (byte {exc.start}: {exc.reason})") from None
-    try:
-        if p.suffix in (".yaml", ".yml"):
-            import yaml
-
-            data = yaml.safe_load(text) or {}
-        elif p.suffix == ".toml":
-            try:
-                import tomllib
-            except ModuleNotFoundError:  # Python 3.10
-                import tomli as tomllib
-            data = tomllib.loads(text)
-        else:
-            raise InputError(f"config: expected a .yaml, .yml or .toml file, got {p.name!r}")
-    except InputError:
-        raise
-    except Exception as exc:  # parser errors of either format
-        raise InputError(f"config: cannot parse {p.name!r} ({_one_line(exc)})") from None
-    return config_from_dict(data)
-
-
-def _one_line(exc: Exception) -> str:
-    """A parser error on one line: YAML's problem and position, or the message with its breaks joined."""
-    mark = getattr(exc, "problem_mark", None)
-    problem = getattr(exc, "problem", None)
-    if mark is not None and problem:
-        return f"{type(exc).__name__}: {problem} at line {mark.line + 1}, column {mark.column + 1}"
-    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+    return config_from_dict(read_config_file(path, "config"))

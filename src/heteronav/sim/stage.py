@@ -47,7 +47,8 @@ def write_truth(scene: Scene, truth_dir: Path) -> dict[str, str]:
             "scene": "truth/scene.json"}
 
 
-def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | None = None) -> SurveyResult:
+def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | None = None,
+                 team: dict | None = None) -> SurveyResult:
     """Fly the scene's survey and write it to ``out_dir``.
 
     Layout::
@@ -69,6 +70,9 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
     rng : Generator or int, optional
         Seeds the attitude jitter, telemetry noise and sensor noise; default: ``scene.config.seed``.
     progress : ProgressHook, optional
+    team : dict, optional
+        What the team states about its robots and sensors, written as ``team.json`` (see
+        :mod:`heteronav.io.survey_folder`).
     """
     t0 = time.perf_counter()
     seed = scene.config.seed if rng is None else rng
@@ -107,6 +111,8 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
         write_text(stage / "telemetry.csv", telemetry_csv(telemetry))
         write_text(stage / "truth" / "poses.csv", telemetry_csv([s.truth() for s in shots]))
         write_json(stage / "camera.json", camera.to_dict())
+        if team is not None:
+            write_json(stage / "team.json", team)
         rest = [p for p in pairs if p.left not in pair_of]
         for p, st in render_pairs(scene, camera, shots, rest, noise_sigma=cfg.camera.noise_sigma, rng=gen,
                                   progress=progress):

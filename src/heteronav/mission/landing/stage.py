@@ -9,11 +9,11 @@ from pathlib import Path
 from heteronav.checks import in_range
 from heteronav.errors import InputError
 from heteronav.io.atomic import write_image, write_json
-from heteronav.mission.landing import LandingConfig
-from heteronav.mission.landing_camera import LandingCameraConfig
-from heteronav.mission.landing_eval import MAX_TRIALS, LandingStudy, run_trials
-from heteronav.mission.landing_paths import PATH_KINDS
-from heteronav.mission.landing_plot import plot_landing
+from heteronav.mission.landing.loop import LandingConfig
+from heteronav.mission.landing.measurement import LandingCameraConfig
+from heteronav.mission.landing.plot import plot_landing
+from heteronav.mission.landing.trials import MAX_TRIALS, LandingStudy, run_trials
+from heteronav.mission.landing.world import PATH_KINDS
 from heteronav.progress import ProgressHook
 
 #: Fastest UGV the stage accepts [m/s].
@@ -62,7 +62,7 @@ def land_stage(trials: int, ugv_speed_m_s: float, path: str = "straight", seed: 
         Naming the option (``--trials``, ``--ugv-speed``, ``--path``, ``--seed``, ``--frame-rate``).
     """
     from heteronav.io.atomic import ensure_writable_file
-    from heteronav.sim.scenes import load_scene
+    from heteronav.mission.landing.world import load_scene
 
     if isinstance(trials, bool) or not isinstance(trials, int) or not 1 <= trials <= MAX_TRIALS:
         raise InputError(f"--trials: expected an integer in [1, {MAX_TRIALS}], got {trials!r}")

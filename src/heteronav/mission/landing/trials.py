@@ -1,7 +1,7 @@
 """Monte Carlo evaluation of the landing: seeds x UGV speeds x path kinds.
 
 Each trial draws, from its own child of the study's random generator: a hazard-clear UGV path
-(:func:`~heteronav.mission.landing_paths.random_ugv_motion`), the UAV's start (hovering
+(:func:`~heteronav.mission.landing.world.random_ugv_motion`), the UAV's start (hovering
 ``START_HEIGHT_M`` above the ground, within ``START_OFFSET_M`` of the UGV, at a random heading),
 and every noise of the landing run. Trials are independent and reproducible from
 ``(seed, trial index)``.
@@ -16,11 +16,9 @@ import numpy as np
 
 from heteronav.checks import in_range
 from heteronav.errors import InputError
-from heteronav.mission.landing import LandingConfig, LandingResult, simulate_landing
-from heteronav.mission.landing_paths import PATH_KINDS, hazard_clearance_m, random_ugv_motion
+from heteronav.mission.landing.loop import LandingConfig, LandingResult
+from heteronav.mission.landing.world import PATH_KINDS, Scene, hazard_clearance_m, random_ugv_motion, simulate_landing, skip_map
 from heteronav.progress import ProgressHook
-from heteronav.sim.render import skip_map
-from heteronav.sim.scene import Scene
 
 #: The UAV returns from its survey at the lab's flight height [m above the ground datum].
 START_HEIGHT_M = 1.5

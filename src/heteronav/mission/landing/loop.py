@@ -5,9 +5,9 @@ Each control period (``control_rate_hz``, 500 Hz by default) the quadrotor model
 (:class:`heteronav.vehicles.control.CascadedPid`) on the UAV's own navigation estimate. At the
 camera's frame rate the simulator renders the true downward view from the true pose, the marker
 is detected, and eq. 4.33's image error becomes a measurement of the marker in the navigation
-frame (:mod:`~heteronav.mission.landing_camera`). The unicycle EKF (:mod:`~heteronav.mission.ekf`)
+frame (:mod:`~heteronav.mission.landing.measurement`). The unicycle EKF (:mod:`~heteronav.estimation.ekf`)
 filters the detections and predicts through dropouts; the state machine
-(:mod:`~heteronav.mission.landing_fsm`) decides the height. The horizontal set point is the
+(:mod:`~heteronav.mission.landing.fsm`) decides the height. The horizontal set point is the
 predicted marker, shifted by the PID's own velocity and acceleration gains so that the loop tracks
 a moving target without lag::
 
@@ -38,14 +38,12 @@ import numpy as np
 from heteronav.checks import as_array, finite, in_range, positive
 from heteronav.errors import InputError
 from heteronav.geometry import world_from_nadir_camera
-from heteronav.mission.ekf import OMEGA, PZ, V, EkfConfig, UnicycleEkf, target_kinematics
-from heteronav.mission.landing_camera import (
-    LandingCameraConfig, detection_downscale, marker_measurement, observe, predict_roi,
+from heteronav.estimation.ekf import OMEGA, PZ, V, EkfConfig, UnicycleEkf, target_kinematics
+from heteronav.mission.landing.fsm import STATE_CODES, FlightState, FsmConfig, FsmInputs, LandingFsm, Transition
+from heteronav.mission.landing.measurement import (
+    LandingCameraConfig, detection_downscale, marker_measurement, predict_roi,
 )
-from heteronav.mission.landing_fsm import STATE_CODES, FlightState, FsmConfig, FsmInputs, LandingFsm, Transition
 from heteronav.progress import ProgressHook
-from heteronav.sim.render import skip_map
-from heteronav.sim.scene import Scene, UGVState
 from heteronav.vehicles.control.pid import CascadedPid, CascadedPidGains, PidAxisGains
 from heteronav.vehicles.quadrotor import MAX_TILT_RAD, QuadrotorParams, _diverged, _rk4_step, hover_state
 from heteronav.vehicles.trajectory import Trajectory
@@ -323,7 +321,7 @@ class LandingResult:
         Wall-clock time of the simulation [s].
     log : (N, len(LOG_COLUMNS)) ndarray
         State log at ``log_rate_hz``; columns :data:`LOG_COLUMNS` (state as the index in
-        :data:`~heteronav.mission.landing_fsm.STATE_CODES`).
+        :data:`~heteronav.mission.landing.fsm.STATE_CODES`).
     transitions : tuple of Transition
     """
 
@@ -366,26 +364,6 @@ class LandingResult:
         }
 
 
-class _Ground:
-    """Ground height under a point, as the renderer places the UGV (nearest cell, no UGV).
-
-    The scalar twin of :meth:`GridSpec.clamped_index` (called every simulation step, where NumPy's
-    per-call overhead would dominate).
-    """
-
-    def __init__(self, scene: Scene) -> None:
-        z = scene.truth.terrain.elevation
-        self.z = np.where(np.isfinite(z), z, 0.0)
-        g = scene.grid
-        self.x0, self.y0, self.res = g.origin_xy[0], g.origin_xy[1], g.resolution_m
-        self.rows, self.cols = g.rows, g.cols
-
-    def __call__(self, x: float, y: float) -> float:
-        r = min(max(math.floor((self.y0 - y) / self.res + 0.5), 0), self.rows - 1)
-        c = min(max(math.floor((x - self.x0) / self.res + 0.5), 0), self.cols - 1)
-        return float(self.z[r, c])
-
-
 def _in_roof(d_xy: np.ndarray, yaw: float, half_l: float, half_w: float) -> bool:
     c, s = math.cos(yaw), math.sin(yaw)
     fwd = d_xy[0] * c + d_xy[1] * s
@@ -397,16 +375,23 @@ def _occluded(t: float, intervals) -> bool:
     return any(a <= t < b for a, b in intervals)
 
 
-def simulate_landing(scene: Scene, ugv_motion, uav_start_xyz, rng=None, config: LandingConfig = LandingConfig(),
-                     uav_start_yaw_rad: float = 0.0, skip: np.ndarray | None = None,
-                     progress: ProgressHook | None = None) -> LandingResult:
-    """Fly one vision-based landing on the (possibly moving) UGV.
+def fly_landing(world, ugv_motion, uav_start_xyz, rng=None, config: LandingConfig = LandingConfig(),
+                uav_start_yaw_rad: float = 0.0, progress: ProgressHook | None = None) -> LandingResult:
+    """Fly one vision-based landing on the (possibly moving) UGV, in whatever world ``world`` is.
+
+    The loop sees the world only through three members, so the same loop serves the simulator
+    (:class:`heteronav.mission.landing.world.SimLandingWorld`) and a robot link:
+
+    - ``world.ugv_spec``: the UGV's body and marker (``length_m``, ``width_m``, ``height_m``,
+      ``marker_id``, ``marker_size_m``);
+    - ``world.ground(x, y) -> float``: ground height under a point [m, world];
+    - ``world.observe(camera, world_from_camera, ugv_pose, roi, rng, downscale, camera_config)``
+      ``-> (MarkerObservation or None, pixels)``: one camera frame from the UAV's true pose.
 
     Parameters
     ----------
-    scene : Scene
-        The world the camera sees (e.g. ``load_scene("lab")``); the UGV is drawn where
-        ``ugv_motion`` puts it, not where the scene placed it.
+    world : object
+        See above.
     ugv_motion : UgvMotion, Trajectory or UgvRun
         The UGV's true motion from ``t = 0``; it stays at its last pose after the end.
     uav_start_xyz : (3,) array_like
@@ -416,8 +401,6 @@ def simulate_landing(scene: Scene, ugv_motion, uav_start_xyz, rng=None, config: 
     config : LandingConfig
     uav_start_yaw_rad : float
         The UAV's heading, held through the landing [rad].
-    skip : ndarray, optional
-        ``skip_map(scene, ground_only=True)``, to share between runs on one scene.
     progress : ProgressHook, optional
         Called with the simulated time in whole seconds.
 
@@ -435,13 +418,11 @@ def simulate_landing(scene: Scene, ugv_motion, uav_start_xyz, rng=None, config: 
     motion = UgvMotion.coerce(ugv_motion)
     start = finite("uav_start_xyz", as_array("uav_start_xyz", uav_start_xyz, (3,)))
     yaw0 = in_range("uav_start_yaw_rad", uav_start_yaw_rad, -4 * np.pi, 4 * np.pi)
-    ground = _Ground(scene)
-    spec = scene.truth.ugv.spec
+    ground = world.ground
+    spec = world.ugv_spec
     if start[2] <= ground(start[0], start[1]) + spec.height_m + config.fsm.safety_height_m:
         raise InputError(f"uav_start_xyz: z = {start[2]:.3f} m must be above the UGV roof plus the safety height")
     rng = np.random.default_rng(rng)
-    if skip is None:
-        skip = skip_map(scene, ground_only=True)
     wall0 = time.perf_counter()
 
     c, fc, tc = config, config.fsm, config.touchdown
@@ -503,11 +484,10 @@ def simulate_landing(scene: Scene, ugv_motion, uav_start_xyz, rng=None, config: 
                 if c.camera.roi and ekf.initialized and t - last_det <= c.camera.roi_max_age_s:
                     s_pred = ekf.extrapolate(t)
                     roi = predict_roi(camera, wfc_nav, s_pred[:3], ekf.position_std_m, spec, c.camera)
-                ugv_state = UGVState(float(ugv_pose[0]), float(ugv_pose[1]), float(ugv_pose[2]), spec)
                 depth_pred = meas[2] - (ekf.state[PZ] if ekf.initialized else marker_z_prior)
                 try:
-                    obs, npx = observe(scene, camera, wfc_true, ugv_state, skip, c.camera, roi, rng,
-                                       detection_downscale(camera, spec, depth_pred))
+                    obs, npx = world.observe(camera, wfc_true, ugv_pose, roi, rng,
+                                             detection_downscale(camera, spec, depth_pred), c.camera)
                 except InputError:  # the camera is at the UGV's roof: nothing to render
                     obs, npx = None, 0
                 pixels += npx
@@ -629,4 +609,4 @@ def config_dict(config: LandingConfig) -> dict:
 
 
 __all__ = ["BatteryConfig", "COL", "LANDING_GAINS", "LOG_COLUMNS", "LandingConfig", "LandingResult", "LandingStatus",
-           "NavNoiseConfig", "TouchdownConfig", "UgvMotion", "config_dict", "simulate_landing"]
+           "NavNoiseConfig", "TouchdownConfig", "UgvMotion", "config_dict", "fly_landing"]

@@ -11,8 +11,8 @@ import cv2
 import numpy as np
 
 from heteronav.errors import InputError
-from heteronav.mission.landing import LandingResult
-from heteronav.mission.landing_fsm import STATE_CODES
+from heteronav.mission.landing.loop import LandingResult
+from heteronav.mission.landing.fsm import STATE_CODES
 
 #: Panel size [px] and margin [px].
 PANEL_PX = 480

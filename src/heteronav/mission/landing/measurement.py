@@ -1,4 +1,6 @@
-"""The UAV's downward camera during the landing: render, region of interest, marker measurement.
+"""The UAV's downward camera during the landing: region of interest, marker measurement.
+
+The rendering of the view itself is the simulated world's (:mod:`heteronav.mission.landing.world`).
 
 Frames (see ``docs/landing.md``): the world and the UAV's navigation frame are ENU; the camera
 frame is OpenCV's (x right, y down, z along the optical axis), mounted nadir on the FLU body
@@ -19,16 +21,16 @@ sees less of the scene, never something else.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from heteronav.checks import in_range, positive
 from heteronav.geometry import Camera, Pose, project_points
-from heteronav.perception.markers import DetectionError, detect_marker
-from heteronav.sim.config import UGVSpec
-from heteronav.sim.render import render
-from heteronav.sim.scene import Scene, UGVState
+
+if TYPE_CHECKING:
+    from heteronav.sim.config import UGVSpec
 
 #: Cells of the rendered marker decal (6 marker cells and one quiet-zone cell each side).
 DECAL_CELLS = 8
@@ -190,44 +192,6 @@ def detection_downscale(camera: Camera, spec: UGVSpec, depth_m: float) -> int:
         return 1
     side_px = camera.fx * spec.marker_size_m / depth_m
     return max(int(np.ceil(side_px / DETECT_MAX_MARKER_PX)), 1)
-
-
-def observe(scene: Scene, camera: Camera, world_from_camera: Pose, ugv: UGVState, skip: np.ndarray,
-            config: LandingCameraConfig, roi: tuple[int, int, int, int] | None,
-            rng: np.random.Generator, downscale: int = 1) -> tuple[MarkerObservation | None, int]:
-    """Render the true view (or its window) and detect the UGV's marker.
-
-    ``downscale`` (see :func:`detection_downscale`) shrinks the view by that integer factor before
-    detection (area averaging); the pose is solved with the equally scaled camera.
-
-    Returns
-    -------
-    observation : MarkerObservation or None
-        None when the marker is absent, ambiguous or cut by the window's edge.
-    pixels : int
-        Pixels rendered.
-    """
-    cam = camera if roi is None else crop_camera(camera, *roi)
-    u0, v0 = (0, 0) if roi is None else roi[:2]
-    view = render(scene, cam, world_from_camera, noise_sigma=config.noise_sigma, rng=rng, skip=skip, ugv=ugv)
-    pixels = cam.width * cam.height
-    image, det_cam, f = view.image, cam, int(downscale)
-    if f > 1 and min(cam.width, cam.height) // f >= MIN_DETECT_SIDE_PX:
-        image = cv2.resize(image, (cam.width // f, cam.height // f), interpolation=cv2.INTER_AREA)
-        det_cam = scaled_camera(cam, f)
-    else:
-        f = 1
-    try:
-        det = detect_marker(image, ugv.spec.marker_id, camera=det_cam, marker_size_m=ugv.spec.marker_size_m)
-    except DetectionError:
-        return None, pixels
-    # Pixel centres: a downscaled pixel j covers full pixels f j .. f j + f - 1, centre f j + (f - 1) / 2.
-    centre = det.centre_uv * f + (f - 1) / 2.0 + np.array([u0, v0], float)
-    error = centre - camera.K[:2, 2]
-    depth = float(det.camera_from_marker.translation[2])
-    if not np.isfinite(depth) or depth <= 0:
-        return None, pixels
-    return MarkerObservation(centre, error, depth, det.camera_from_marker, pixels), pixels
 
 
 def marker_measurement(obs: MarkerObservation, camera: Camera,

@@ -1,0 +1,502 @@
+"""The mission's steps, each a function of the inputs and the earlier steps' products.
+
+No step reads the simulator's truth. The drive and the landing act through a *world* (the robots,
+real or simulated: see :mod:`heteronav.mission.world`), which they only command and observe.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from heteronav.errors import HeteronavError, InputError
+from heteronav.mission.inputs import MissionInputs
+from heteronav.mission.stages import StepSkipped
+
+#: The UGV turns in place toward the path before tracking it, until its heading error is below this.
+PRE_ROTATION_TOL_RAD = np.deg2rad(3.0)
+#: Turn rate of the pre-rotation [rad/s].
+PRE_ROTATION_RATE_RAD_S = 1.0
+#: Virtual top-view camera for the image planner's disparity input: ground disparity [px].
+TOP_VIEW_GROUND_DISPARITY_PX = 40.0
+#: 1-sigma error of the survey's marker detection, as a start pose for the UGV's estimator [m, rad].
+START_SIGMA_M = 0.03
+START_SIGMA_RAD = np.deg2rad(5.0)
+#: A start given as a point has an unknown heading.
+UNKNOWN_HEADING_SIGMA_RAD = np.pi
+#: The drive stops when its estimated pose leaves the time reference by more than this [m], or
+#: this long after the trajectory's end [s].
+DRIVE_DIVERGENCE_M = 1.0
+DRIVE_EXTRA_TIME_S = 2.0
+
+
+@dataclass(frozen=True)
+class PlanRow:
+    """One planner's result on the estimated map. The truth fields (``valid``,
+    ``hazard_cells_crossed``, ``min_clearance_m``) are filled by scoring, when truth exists."""
+
+    planner: str
+    found: bool
+    time_s: float
+    length_m: float | None = None
+    reason: str = ""
+    xy_m: np.ndarray | None = None
+    input: str = "terrain (estimated)"
+
+    def to_dict(self) -> dict:
+        return {"planner": self.planner, "found": self.found, "time_s": self.time_s, "length_m": self.length_m,
+                "reason": self.reason, "input": self.input}
+
+
+@dataclass(frozen=True)
+class Detections:
+    """Start and goal in world metres, and where each came from (``marker``, ``circle``, ``option``)."""
+
+    start_xy_m: np.ndarray
+    start_yaw_rad: float
+    start_yaw_known: bool
+    start_source: str
+    start_frame: str
+    start_footprint_xy_m: np.ndarray | None
+    goal_xy_m: np.ndarray
+    goal_radius_m: float
+    goal_source: str
+    notes: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class DriveRecord:
+    """The drive as the team observed it: estimated poses, commands, and how it ended.
+
+    Attributes
+    ----------
+    t_s : (N,) ndarray
+    estimated_pose : (N, 3) ndarray
+        The estimator's pose (x, y, theta) at each control period [m, m, rad].
+    command : (N, 2) ndarray
+        Commanded (v [m/s], omega [rad/s]).
+    pre_rotation_steps : int
+        Control periods spent turning in place before the tracking started.
+    status : str
+        ``ok``, ``diverged`` (the estimate left the reference) or ``incomplete``.
+    fixes_accepted, fixes_refused : int
+    trajectory : Trajectory
+    """
+
+    t_s: np.ndarray
+    estimated_pose: np.ndarray
+    command: np.ndarray
+    pre_rotation_steps: int
+    status: str
+    fixes_accepted: int
+    fixes_refused: int
+    trajectory: object
+
+
+# --- grids --------------------------------------------------------------------------------------
+
+def survey_extent(inputs: MissionInputs) -> tuple[float, float, float, float]:
+    """(x0, x1, y0, y1) [m]: the bounding box of every shot's ground footprint (plane z = 0)."""
+    from heteronav.io.survey_folder import ground_footprint
+
+    pts = []
+    for cam, rec in zip(inputs.survey.cameras, inputs.survey.telemetry):
+        fp = ground_footprint(cam, rec)
+        if fp is not None:
+            pts.append(fp)
+    if not pts:
+        raise InputError("survey: no shot's footprint reaches the ground")
+    p = np.concatenate(pts)
+    return float(p[:, 0].min()), float(p[:, 0].max()), float(p[:, 1].min()), float(p[:, 1].max())
+
+
+def survey_gsd_m(inputs: MissionInputs) -> float:
+    """The survey's median ground sampling distance [m/px]: height over focal length."""
+    z = np.array([r.z_m for r in inputs.survey.telemetry])
+    f = np.array([c.fx for c in inputs.survey.cameras])
+    return float(np.median(np.maximum(z, 1e-6) / f))
+
+
+def grid_of_gsd(inputs: MissionInputs, n_gsd: float):
+    """A north-up grid over the survey's footprints with cells of ``n_gsd`` ground sampling distances."""
+    from heteronav.geometry.grid import GridSpec
+
+    x0, x1, y0, y1 = survey_extent(inputs)
+    res = n_gsd * survey_gsd_m(inputs)
+    cols, rows = max(int(math.ceil((x1 - x0) / res)), 1), max(int(math.ceil((y1 - y0) / res)), 1)
+    if rows * cols > 64_000_000:
+        raise InputError(f"survey: a {cols} x {rows} map is too large; raise stitch.mosaic_cell_gsd / terrain.cell_gsd")
+    return GridSpec((rows, cols), res, (x0 + res / 2, y1 - res / 2))
+
+
+def terrain_grid(inputs: MissionInputs):
+    return grid_of_gsd(inputs, inputs.config.terrain.cell_gsd)
+
+
+# --- stitch -------------------------------------------------------------------------------------
+
+def survey_frames(inputs: MissionInputs) -> list:
+    """The shots as stitching frames: undistorted images, ideal cameras, telemetry poses."""
+    import cv2
+
+    from heteronav.geometry.camera import Camera
+    from heteronav.mapping.frames import Frame
+
+    frames = []
+    for i, rec in enumerate(inputs.survey.telemetry):
+        cam = inputs.survey.cameras[i]
+        img = inputs.survey.image(i)
+        if np.any(cam.dist):
+            img = cv2.undistort(img, cam.K, cam.dist)
+            cam = Camera(cam.width, cam.height, cam.K, np.zeros(5))
+        frames.append(Frame(img, cam, rec.world_from_camera(), rec.image))
+    return frames
+
+
+def stitch_step(inputs: MissionInputs, progress=None):
+    """The survey's shots stitched into a north-up mosaic over their footprints."""
+    from heteronav.mapping.stitch import stitch
+
+    cfg = inputs.config
+    grid = grid_of_gsd(inputs, cfg.stitch.mosaic_cell_gsd)
+    mosaic = stitch(survey_frames(inputs), cfg.stitch.method, sigma=inputs.telemetry_sigma, grid=grid, rng=cfg.seed,
+                    progress=progress)
+    if not any(p.placed for p in mosaic.frames):
+        raise InputError(f"stitch: no frame could be placed by the {cfg.stitch.method!r} method")
+    return mosaic
+
+
+# --- terrain ------------------------------------------------------------------------------------
+
+def terrain_step(inputs: MissionInputs):
+    """Disparity of every rig pair (the stereo module's ``survey`` preset) fused into a terrain map
+    through the telemetry poses; returns (TerrainMap, one pair's disparity).
+
+    Raises
+    ------
+    StepSkipped
+        When the survey has no depth source (no rig pairs).
+    """
+    from heteronav.mapping.terrain_build import build_terrain_map
+    from heteronav.perception.stereo import disparity
+
+    sf = inputs.survey
+    if not sf.pairs:
+        raise StepSkipped("terrain: the survey has no stereo pairs (no depth source); planning uses the "
+                          "mosaic's coverage as its map")
+    by_name = {r.image: r for r in sf.telemetry}
+    cam_of = {r.image: sf.cameras[i] for i, r in enumerate(sf.telemetry)}
+    disps, Ks, baselines, poses = [], [], [], []
+    for pair in sf.pairs:
+        rec = by_name[pair.left_shot]
+        left, right = sf.pair_images(pair)
+        d_max = int(np.ceil(pair.focal_px * pair.baseline_m
+                            / ((1 - inputs.config.terrain.max_relief_fraction) * rec.z_m))) + 2
+        d = disparity(left, right, preset="survey", max_disp=d_max, focal_px=pair.focal_px,
+                      baseline_m=pair.baseline_m)
+        disps.append(d.disparity_px)
+        Ks.append(cam_of[pair.left_shot].K)
+        baselines.append(pair.baseline_m)
+        poses.append(rec.world_from_camera())
+    terrain = build_terrain_map(disps, Ks, baselines, poses, terrain_grid(inputs), inputs.config.hazard.rules())
+    return terrain, disps[len(disps) // 2]
+
+
+def coverage_map(inputs: MissionInputs, mosaic):
+    """The planning map without depth: the mosaic's covered cells are free ground, the rest unknown.
+
+    Nothing is known about relief, so obstacles that only depth reveals are not in it: the report
+    says so."""
+    import cv2
+
+    from heteronav.mapping.terrain import TerrainMap
+
+    g = terrain_grid(inputs)
+    cov = cv2.resize(mosaic.coverage.astype(np.uint8), (g.cols, g.rows), interpolation=cv2.INTER_NEAREST) > 0
+    z = np.where(cov, 0.0, np.nan).astype(np.float32)
+    zeros = np.zeros(g.shape, np.float32)
+    return TerrainMap(grid=g, elevation=z, slope_rad=zeros, step_m=zeros, roughness_m=zeros,
+                      hazard=np.zeros(g.shape, bool), unknown=~cov, cost=np.where(cov, 1.0, np.inf).astype(np.float32),
+                      rules=inputs.config.hazard.rules())
+
+
+# --- detect -------------------------------------------------------------------------------------
+
+def locate_ugv(inputs: MissionInputs):
+    """The UGV from its marker in the single shots: (StartEstimate, frame name).
+
+    The marker sits on the UGV's roof, above the ground plane the mosaic is registered to, so it is
+    found in the single frames, its pose recovered by ``solvePnP`` and mapped to the world through
+    that frame's telemetry; the frame that sees it nearest its centre is used.
+    """
+    from heteronav.perception.markers import DetectionError, detect_marker, ugv_from_marker_pose
+
+    u = inputs.config.ugv
+    sf = inputs.survey
+    best = None
+    ambiguous = []
+    for i, rec in enumerate(sf.telemetry):
+        cam = sf.cameras[i]
+        centre = np.array([(cam.width - 1) / 2, (cam.height - 1) / 2])
+        try:
+            det = detect_marker(sf.image(i), u.marker_id, dictionary=u.marker_dictionary, camera=cam,
+                                marker_size_m=u.marker_size_m)
+        except DetectionError as exc:
+            if "ambiguous" in str(exc):
+                ambiguous.append(rec.image)
+            continue
+        off = float(np.hypot(*(det.centre_uv - centre)))
+        if best is None or off < best[0]:
+            best = (off, det, rec)
+    if best is None:
+        why = f"ambiguous in {', '.join(ambiguous)}" if ambiguous else "not seen"
+        raise DetectionError(f"detect: the UGV's marker id {u.marker_id} is {why} in all {len(sf)} frames")
+    _, det, rec = best
+    world_from_marker = rec.world_from_camera() @ det.camera_from_marker
+    return ugv_from_marker_pose(world_from_marker, u.length_m, u.width_m), rec.image
+
+
+def goal_radius_range_px(goal_radius_m: float, m_per_px: float) -> tuple[float, float]:
+    """Search radii for the goal circle: the thesis's 10-40 px, widened to the configured goal."""
+    r = goal_radius_m / m_per_px
+    return (max(min(10.0, 0.5 * r), 3.0), max(40.0, 1.3 * r))
+
+
+def detect_step(inputs: MissionInputs, mosaic) -> Detections:
+    """Start from the UGV's marker, goal from the goal circle on the mosaic; each falls back to the
+    user's option when it is not seen, and is an error when neither exists."""
+    from heteronav.perception.markers import DetectionError, detect_goal, goal_on_map
+
+    notes = []
+    try:
+        start, frame = locate_ugv(inputs)
+        s_xy, s_yaw, s_known, s_src, s_fp = start.xy_m, float(start.yaw_rad), True, "marker", start.footprint_xy
+    except DetectionError as exc:
+        if inputs.start_xy_m is None:
+            raise DetectionError(f"{exc}; give the start with --start-m or --start-latlon") from None
+        notes.append(f"start from the option ({exc})")
+        s_xy, s_yaw, s_known, s_src, s_fp, frame = inputs.start_xy_m, 0.0, False, "option", None, ""
+    try:
+        circle = detect_goal(mosaic.image, goal_radius_range_px(inputs.config.goal.radius_m, mosaic.grid.resolution_m))
+        g_xy, g_r = goal_on_map(circle, mosaic.grid)
+        g_src = "circle"
+    except DetectionError as exc:
+        if inputs.goal_xy_m is None:
+            raise DetectionError(f"detect: on the mosaic, {exc}; give the goal with --goal-m or --goal-latlon") from None
+        notes.append(f"goal from the option (on the mosaic, {exc})")
+        g_xy, g_r, g_src = inputs.goal_xy_m, inputs.config.goal.radius_m, "option"
+    return Detections(np.asarray(s_xy, float), s_yaw, s_known, s_src, frame, s_fp, np.asarray(g_xy, float), float(g_r),
+                      g_src, tuple(notes))
+
+
+# --- plan ---------------------------------------------------------------------------------------
+
+def clear_footprint(terrain, centre_xy: np.ndarray, radius_m: float):
+    """A copy of ``terrain`` where the disc of ``radius_m`` around the UGV is free ground.
+
+    The estimated map sees the UGV itself as a box-shaped obstacle, and its step hazard spreads a
+    few centimetres past the footprint. The robot is where it stands, so everything within its
+    circumscribed disc (plus a margin) is its own body and must not block its start.
+    """
+    X, Y = terrain.grid.xy_mesh()
+    m = np.hypot(X - centre_xy[0], Y - centre_xy[1]) <= radius_m
+    hazard, unknown, cost = terrain.hazard.copy(), terrain.unknown.copy(), terrain.cost.copy()
+    hazard[m] = False
+    unknown[m] = False
+    cost[m] = 1.0
+    return dataclasses.replace(terrain, hazard=hazard, unknown=unknown, cost=cost)
+
+
+def known_goal(terrain, goal_xy: np.ndarray, radius_m: float):
+    """A copy of ``terrain`` where unknown cells inside the detected goal circle are known ground.
+
+    The goal is an evenly painted disc: stereo finds no texture on it and leaves it unknown, but the
+    detector has just seen it painted flat on the ground. Hazards there are kept.
+    """
+    X, Y = terrain.grid.xy_mesh()
+    m = (np.hypot(X - goal_xy[0], Y - goal_xy[1]) <= radius_m) & terrain.unknown
+    unknown, cost = terrain.unknown.copy(), terrain.cost.copy()
+    unknown[m] = False
+    cost[m & ~terrain.hazard] = 1.0
+    return dataclasses.replace(terrain, unknown=unknown, cost=cost)
+
+
+def planning_margin_m(inputs: MissionInputs, terrain) -> float:
+    """Safety margin added to the UGV's radius on the estimated map [m]."""
+    return inputs.config.planning.margin_cells * terrain.grid.resolution_m
+
+
+def planning_map(inputs: MissionInputs, terrain, det: Detections):
+    """The estimated terrain, with the UGV's footprint freed, inflated by the UGV's radius + margin."""
+    from heteronav.planning import GridMap
+
+    r = inputs.config.ugv.radius_m
+    t = clear_footprint(terrain, det.start_xy_m, r + inputs.config.planning.footprint_margin_m)
+    t = known_goal(t, det.goal_xy_m, det.goal_radius_m)
+    return GridMap.from_terrain(t).inflate(r + planning_margin_m(inputs, terrain))
+
+
+def top_view_disparity(terrain) -> tuple[np.ndarray, float, float]:
+    """A top-view disparity for the image planner, from the estimated elevation.
+
+    It is the disparity a virtual nadir stereo rig over the map would measure, ``d = f B / (A - z)``
+    with ``f = A / resolution`` and ``B`` such that the ground (z = 0) has
+    :data:`TOP_VIEW_GROUND_DISPARITY_PX`: the same information as the elevation, in the thesis's form.
+    """
+    g = terrain.grid
+    altitude = g.cols * g.resolution_m / (2 * np.tan(np.deg2rad(30.0)))
+    f = altitude / g.resolution_m
+    b = TOP_VIEW_GROUND_DISPARITY_PX * g.resolution_m
+    z = np.where(np.isfinite(terrain.elevation), terrain.elevation, 0.0)
+    return (f * b / (altitude - z)).astype(np.float32), f, b
+
+
+def run_planner(inputs: MissionInputs, terrain, plan_map, mosaic, det: Detections, name: str,
+                map_input: str) -> PlanRow:
+    """Plan with one planner from the start to the goal; a :class:`PlanRow`."""
+    import cv2
+
+    from heteronav.planning import GridMap, WorldXY, plan
+
+    start = WorldXY(*map(float, det.start_xy_m))
+    goal = WorldXY(*map(float, det.goal_xy_m))
+    seed = inputs.config.planning.sampling_seed
+    opts: dict = {"rng": seed} if name in ("prm", "rrtstar") else {}
+    gmap = plan_map
+    what = map_input
+    if name == "image":
+        disp, f, b = top_view_disparity(terrain)
+        g = terrain.grid
+        free = np.zeros(g.shape, bool)
+        gmap = GridMap(g, ~free, free).inflate(inputs.config.ugv.radius_m + planning_margin_m(inputs, terrain))
+        top = cv2.resize(mosaic.image, (g.cols, g.rows), interpolation=cv2.INTER_AREA)
+        opts = {"image": top, "disparity": disp, "focal_px": f, "baseline_m": b}
+        what = "mosaic + disparity"
+    t0 = time.perf_counter()
+    try:
+        res = plan(gmap, start, goal, planner=name, **opts)
+    except HeteronavError as exc:
+        return PlanRow(name, False, time.perf_counter() - t0, reason=str(exc), input=what)
+    if not res:
+        return PlanRow(name, False, res.time_s, reason=f"{res.reason.value}: {res.detail}", input=what)
+    return PlanRow(name, True, res.time_s, res.length_m, "", res.xy_m, what)
+
+
+def plan_step(inputs: MissionInputs, terrain, mosaic, det: Detections, map_input: str):
+    """Every compared planner on the map; returns (plan_map, rows, chosen row)."""
+    cfg = inputs.config.planning
+    plan_map = planning_map(inputs, terrain, det)
+    rows = [run_planner(inputs, terrain, plan_map, mosaic, det, name, map_input)
+            for name in dict.fromkeys((*cfg.compare, cfg.planner))]
+    chosen = next(r for r in rows if r.planner == cfg.planner)
+    if not chosen.found:
+        raise InputError(f"plan: the chosen planner {cfg.planner!r} found no path ({chosen.reason})")
+    return plan_map, rows, chosen
+
+
+# --- drive --------------------------------------------------------------------------------------
+
+def ugv_speed_m_s(inputs: MissionInputs, extent) -> float:
+    """The configured speed, else 0.3 m/s at lab scale (a mapped area under 5 m wide), else 1 m/s."""
+    s = inputs.config.drive.speed_m_s
+    if s is not None:
+        return float(s)
+    return 0.3 if extent[1] - extent[0] < 5.0 else 1.0
+
+
+def drive_step(inputs: MissionInputs, link, path_xy_m: np.ndarray, det: Detections, speed_m_s: float) -> DriveRecord:
+    """Turn in place toward the path, then track it with eq. 2.14, on the *estimated* pose.
+
+    ``link`` is the UGV as the team reaches it: ``link.step(v, omega, dt)`` applies a command for
+    one period, ``link.odometry()`` returns the wheel odometry's measured (v, omega) over it, and
+    ``link.fixes()`` the marker fixes (:class:`~heteronav.estimation.ugv_pose.MarkerFix`) that have
+    arrived. The estimator (:class:`~heteronav.estimation.ugv_pose.UgvPoseEstimator`) fuses them;
+    the controller sees only its estimate.
+    """
+    from heteronav.estimation.ugv_pose import OdometryNoise, UgvPoseEstimator
+    from heteronav.geometry import wrap_angle
+    from heteronav.vehicles.trajectory import SpeedLimits, time_parameterise
+    from heteronav.vehicles.ugv_control import TrackingGains, tracking_control
+
+    d = inputs.config.drive
+    dt = 1.0 / d.rate_hz
+    traj = time_parameterise(path_xy_m, SpeedLimits(v_max_m_s=speed_m_s))
+    yaw_sigma = START_SIGMA_RAD if det.start_yaw_known else UNKNOWN_HEADING_SIGMA_RAD
+    est = UgvPoseEstimator([det.start_xy_m[0], det.start_xy_m[1], det.start_yaw_rad],
+                           [START_SIGMA_M, START_SIGMA_M, yaw_sigma],
+                           OdometryNoise(d.odometry_speed_noise_m_s, np.deg2rad(d.odometry_yaw_rate_noise_deg_s),
+                                         d.odometry_scale_sigma, d.odometry_yaw_scale_sigma))
+    ts, poses, cmds = [], [], []
+    t = 0.0
+
+    def tick(v: float, w: float) -> None:
+        nonlocal t
+        ts.append(t)
+        poses.append(est.pose)
+        cmds.append((v, w))
+        link.step(v, w, dt)
+        vm, wm = link.odometry()
+        est.predict(vm, wm, dt)
+        for fix in link.fixes():
+            est.update(fix)
+        t += dt
+
+    # pre-rotation: turn in place until the estimated heading points along the path
+    n_pre = 0
+    max_pre = int(2 * np.pi / (PRE_ROTATION_RATE_RAD_S * dt)) + int(2.0 / dt)
+    while n_pre < max_pre:
+        err = wrap_angle(traj.heading_rad[0] - est.pose[2])
+        if abs(err) < PRE_ROTATION_TOL_RAD:
+            break
+        tick(0.0, float(np.sign(err) * min(PRE_ROTATION_RATE_RAD_S, abs(err) / dt)))
+        n_pre += 1
+    gains = TrackingGains()
+    t_track0 = t
+    n = int(np.ceil((traj.duration_s + DRIVE_EXTRA_TIME_S) / dt)) + 1
+    status = "ok"
+    for _ in range(n):
+        ref = traj.sample(t - t_track0)
+        pose = est.pose
+        if np.hypot(*(pose[:2] - ref[:2])) > DRIVE_DIVERGENCE_M or not np.all(np.isfinite(pose)):
+            status = "diverged"
+            break
+        v, w = tracking_control(pose, ref, gains)
+        tick(float(v), float(w))
+    ts.append(t)
+    poses.append(est.pose)
+    cmds.append((0.0, 0.0))
+    link.step(0.0, 0.0, 0.0)
+    return DriveRecord(np.array(ts), np.array(poses), np.array(cmds), n_pre, status, est.accepted, est.refused, traj)
+
+
+def estimated_tracking(record: DriveRecord):
+    """Tracking metrics of the drive against the path, from the estimated poses (what the team sees)."""
+    from heteronav.vehicles.ugv_sim import RunStatus, UgvRun, tracking_metrics
+
+    k = record.pre_rotation_steps
+    run = UgvRun(record.t_s[k:] - record.t_s[k], record.estimated_pose[k:], record.command[k:],
+                 RunStatus.DIVERGED if record.status == "diverged" else RunStatus.OK)
+    return tracking_metrics(run, record.trajectory)
+
+
+# --- land ---------------------------------------------------------------------------------------
+
+def ground_height_m(terrain, xy_m: np.ndarray) -> float:
+    """The estimated ground height near ``xy_m``: the median known elevation within 3 cells, or 0."""
+    if terrain is None:
+        return 0.0
+    g = terrain.grid
+    rc = np.round(g.world_to_cell(np.asarray(xy_m, float)[None])[0]).astype(int)
+    r0, c0 = rc
+    win = terrain.elevation[max(r0 - 3, 0):r0 + 4, max(c0 - 3, 0):c0 + 4]
+    known = win[np.isfinite(win)] if win.size else win
+    return float(np.median(known)) if known.size else 0.0
+
+
+__all__ = ["DriveRecord", "Detections", "PlanRow", "StepSkipped", "coverage_map", "detect_step", "drive_step",
+           "estimated_tracking", "grid_of_gsd", "ground_height_m", "plan_step", "stitch_step", "survey_extent",
+           "terrain_step", "ugv_speed_m_s"]

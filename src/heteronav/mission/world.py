@@ -1,0 +1,165 @@
+"""The robots the mission commands: a *world* gives the drive a UGV link and the landing a UAV.
+
+A world is any object with
+
+- ``ugv_link(settings, start_hint) -> link``: the UGV as the team reaches it. The link has
+  ``step(v, omega, dt)`` (apply a twist command for one period), ``odometry() -> (v, omega)``
+  (the wheel odometry's measurement over that period) and ``fixes() -> list[MarkerFix]`` (the
+  UAV's marker fixes of the UGV that have arrived);
+- ``land(uav_start_xyz, rng) -> LandingResult``: the UAV returns and lands on the UGV while it
+  drives what the link was commanded;
+- ``truth_track() -> (t_s, pose)``: only for scoring, the UGV's true track.
+
+:class:`SimWorld` is the simulator's world: it moves the true UGV with the skid-steer model
+(slip, saturation) and produces the sensors' readings from the truth with the stated noise model:
+
+* **wheel odometry**: the achieved twist times a constant scale error drawn once per run
+  (1-sigma ``drive.odometry_scale_sigma`` on the speed, ``drive.odometry_yaw_scale_sigma`` on the
+  yaw rate) plus white noise per sample (``drive.odometry_speed_noise_m_s``,
+  ``drive.odometry_yaw_rate_noise_deg_s``): integrated, it drifts without bound;
+* **marker fixes**: the UAV, hovering over the area at ``drive.uav_height_m`` (default the
+  survey's median height), sees the UGV's marker at ``drive.marker_rate_hz``; a share
+  ``drive.marker_dropout`` of frames is lost; a fix is the true pose plus Gaussian error
+  (``drive.marker_sigma_fraction`` x the camera's height above the roof per axis,
+  ``drive.marker_yaw_sigma_deg`` in heading) and arrives ``drive.marker_latency_s`` after capture.
+
+This is the only module of :mod:`heteronav.mission` that imports the simulator (the landing's own
+simulated world is :mod:`heteronav.mission.landing.world`).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from heteronav.errors import InputError
+from heteronav.estimation.ugv_pose import MarkerFix
+
+
+class SimUgvLink:
+    """The simulated UGV behind a link: true pose, odometry and marker fixes (module docstring)."""
+
+    def __init__(self, scene, settings, uav_height_m: float, rng) -> None:
+        from heteronav.vehicles.ugv import DiffDriveParams
+
+        self.rng = np.random.default_rng(rng)
+        u = scene.truth.ugv
+        self.pose = np.array([u.x_m, u.y_m, u.yaw_rad], float)
+        self.params = DiffDriveParams()
+        self.s = settings
+        self.scale_v = 1.0 + self.rng.normal(0.0, settings.odometry_scale_sigma)
+        self.scale_w = 1.0 + self.rng.normal(0.0, settings.odometry_yaw_scale_sigma)
+        self.sigma_fix = settings.marker_sigma_fraction * max(uav_height_m - u.spec.height_m, 0.1)
+        self.sigma_fix_yaw = np.deg2rad(settings.marker_yaw_sigma_deg)
+        self.t = 0.0
+        self.next_frame = 0.0
+        self.pending: deque = deque()
+        self._odo = (0.0, 0.0)
+        self.track_t = [0.0]
+        self.track = [self.pose.copy()]
+        self.commands: list[tuple[float, float]] = []
+
+    def step(self, v: float, w: float, dt: float) -> None:
+        from heteronav.vehicles.ugv import apply_drive, unicycle_step
+
+        if dt <= 0:
+            return
+        v_real, w_real = apply_drive(float(v), float(w), self.params)
+        self.pose = unicycle_step(self.pose, v_real, w_real, dt)
+        self.t += dt
+        s = self.s
+        self._odo = (v_real * self.scale_v + self.rng.normal(0.0, s.odometry_speed_noise_m_s),
+                     w_real * self.scale_w + self.rng.normal(0.0, np.deg2rad(s.odometry_yaw_rate_noise_deg_s)))
+        self.track_t.append(self.t)
+        self.track.append(self.pose.copy())
+        self.commands.append((float(v), float(w)))
+        while self.t >= self.next_frame - 1e-12:
+            self.next_frame += 1.0 / s.marker_rate_hz
+            if self.rng.random() < s.marker_dropout:
+                continue
+            z = self.pose + np.array([*self.rng.normal(0.0, self.sigma_fix, 2), self.rng.normal(0.0, self.sigma_fix_yaw)])
+            self.pending.append((self.t + s.marker_latency_s, MarkerFix(self.t, z, self.sigma_fix, self.sigma_fix_yaw)))
+
+    def odometry(self) -> tuple[float, float]:
+        return self._odo
+
+    def fixes(self) -> list[MarkerFix]:
+        out = []
+        while self.pending and self.pending[0][0] <= self.t + 1e-12:
+            out.append(self.pending.popleft()[1])
+        return out
+
+
+class SimWorld:
+    """The simulator's robots in a scene (see the module docstring).
+
+    Parameters
+    ----------
+    scene : Scene
+    rng : Generator or int
+        Seeds the sensors' noise and the landing.
+    """
+
+    def __init__(self, scene, rng=0) -> None:
+        self.scene = scene
+        self.rng = np.random.default_rng(rng)
+        self.link: SimUgvLink | None = None
+
+    @classmethod
+    def from_truth_dir(cls, truth_dir, rng=0) -> "SimWorld":
+        """The world behind a simulated survey folder: its scene regenerated from ``truth/scene.json``."""
+        from heteronav.mapping.stitch_stage import read_scene_json
+        from heteronav.sim import load_scene
+        from heteronav.sim.config import config_from_dict
+
+        info = read_scene_json(truth_dir)
+        if "config" not in info:
+            raise InputError("truth/scene.json: has no scene config to rebuild the simulated world from")
+        return cls(load_scene(config_from_dict(info["config"])), rng)
+
+    def ugv_link(self, settings, uav_height_m: float) -> SimUgvLink:
+        self.link = SimUgvLink(self.scene, settings, uav_height_m, self.rng.integers(2 ** 63))
+        return self.link
+
+    def truth_track(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.link is None:
+            raise InputError("world: the UGV has not been driven")
+        return np.array(self.link.track_t), np.array(self.link.track)
+
+    def land(self, uav_start_xyz, rng=None, config=None):
+        """The UAV lands on the UGV while it replays its true track (from ``t = 0``)."""
+        from heteronav.mission.landing import LandingConfig, UgvMotion, simulate_landing
+
+        t, pose = self.truth_track()
+        motion = UgvMotion(t, pose)
+        return simulate_landing(self.scene, motion, uav_start_xyz, rng=self.rng if rng is None else rng,
+                                config=config or LandingConfig())
+
+
+def simulate_survey(scene_name: str, seed: int | None, out_dir, *, rng=None, progress=None, overrides=None):
+    """Fly the built-in scene's survey into ``out_dir`` (a survey folder with ``truth/`` and the team's
+    ``team.json``); returns the scene."""
+    from heteronav.sim import load_scene
+    from heteronav.sim.stage import write_survey
+
+    scene = load_scene(scene_name, seed, **(overrides or {}))
+    write_survey(scene, out_dir, rng=rng, progress=progress, team=team_of(scene))
+    return scene
+
+
+def team_of(scene) -> dict:
+    """What a team flying this scene states about its robots and sensors (``team.json``)."""
+    u = scene.config.ugv
+    n = scene.config.noise
+    return {
+        "ugv": {"length_m": u.length_m, "width_m": u.width_m, "height_m": u.height_m,
+                "marker_dictionary": "DICT_4X4_50", "marker_id": u.marker_id, "marker_size_m": u.marker_size_m},
+        "goal": {"radius_m": scene.config.goal_radius_m},
+        "hazard": {k: float(v) for k, v in vars(scene.truth.terrain.rules).items()},
+        "sensors": {"gps_sigma_m": n.gps_sigma_m, "altitude_sigma_m": n.altitude_sigma_m,
+                    "attitude_sigma_deg": n.attitude_sigma_deg},
+    }
+
+
+__all__ = ["SimUgvLink", "SimWorld", "simulate_survey", "team_of"]
