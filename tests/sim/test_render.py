@@ -158,3 +158,23 @@ def test_moving_ugv_is_drawn_where_it_is_and_its_marker_is_found_there(lab_scene
 def test_a_non_finite_camera_position_is_an_error(flat, bad):
     with pytest.raises(InputError, match="world_from_camera: the camera position must be finite"):
         render(flat, CAM, world_from_nadir_camera([bad, 3.0, 2.0], 0, 0, 0))
+
+
+def test_cached_rays_render_pixel_identical_to_uncached(flat):
+    from heteronav.sim.render import _ray_cache, camera_rays, clear_ray_cache
+
+    clear_ray_cache()
+    cam = Camera.from_fov(200, 150, 65.0, [-0.15, 0.03, 0.001, -0.001, 0.0])  # distortion: undistortPoints path
+    poses = [world_from_nadir_camera([2.0 + 0.3 * k, 3.0, 2.0], 0.04 * k, -0.03, 1.2 + 0.2 * k) for k in range(3)]
+    for pose in poses:
+        a = render(flat, cam, pose, cache_rays=True)
+        b = render(flat, cam, pose, cache_rays=False)
+        assert np.array_equal(a.image, b.image)
+        assert np.array_equal(a.depth_m, b.depth_m, equal_nan=True)
+    # one entry for that camera, reused (the same array object), never writable
+    assert camera_rays(cam) is camera_rays(cam)
+    assert not camera_rays(cam).flags.writeable
+    # a different camera (other K) gets its own rays, not the cached ones
+    other = Camera.from_fov(200, 150, 50.0)
+    assert not np.allclose(camera_rays(other), camera_rays(cam))
+    assert len(_ray_cache) == 2

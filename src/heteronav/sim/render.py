@@ -9,6 +9,8 @@ black colour. Lighting is ambient only (no shading): relief is invisible in one 
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numba as nb
@@ -30,6 +32,11 @@ REFINE_ITERS = 40
 REFINE_TOL_M = 1e-7
 #: Colour outside the scene's extent (the renderer treats it as flat ground at the edge height).
 OUTSIDE_RGB = (30, 30, 30)
+#: Cameras whose rays :func:`camera_rays` keeps (least recently used dropped first).
+RAY_CACHE_SIZE = 4
+
+_ray_cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
+_ray_lock = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -280,15 +287,52 @@ def _surface(scene: Scene, ground_only: bool) -> np.ndarray:
     return np.where(np.isfinite(z), z, 0.0).astype(np.float32)
 
 
-def world_rays(camera: Camera, world_from_camera: Pose) -> np.ndarray:
-    """(H, W, 3) ray directions in the world frame, scaled so that their camera-frame z is 1."""
-    rays_cam = normalized_rays(camera.K, camera.dist, camera.pixel_grid())
+def _ray_key(camera: Camera) -> tuple:
+    return (camera.width, camera.height, camera.K.tobytes(), camera.dist.tobytes())
+
+
+def camera_rays(camera: Camera, *, cache: bool = True) -> np.ndarray:
+    """(H*W, 3) camera-frame rays ``(x/z, y/z, 1)`` of every pixel centre, row-major.
+
+    The rays depend only on the camera (K, distortion, size), yet undistorting every pixel is a
+    large part of a frame's cost; with ``cache`` they are computed once per camera and kept (the
+    last :data:`RAY_CACHE_SIZE` cameras, read-only arrays, about 16.6 MB each at 960x720).
+    """
+    if not cache:
+        return normalized_rays(camera.K, camera.dist, camera.pixel_grid())
+    key = _ray_key(camera)
+    with _ray_lock:
+        rays = _ray_cache.get(key)
+        if rays is not None:
+            _ray_cache.move_to_end(key)
+            return rays
+    rays = normalized_rays(camera.K, camera.dist, camera.pixel_grid())
+    rays.setflags(write=False)
+    with _ray_lock:
+        _ray_cache[key] = rays
+        while len(_ray_cache) > RAY_CACHE_SIZE:
+            _ray_cache.popitem(last=False)
+    return rays
+
+
+def clear_ray_cache() -> None:
+    """Forget every cached camera's rays."""
+    with _ray_lock:
+        _ray_cache.clear()
+
+
+def world_rays(camera: Camera, world_from_camera: Pose, *, cache: bool = True) -> np.ndarray:
+    """(H, W, 3) ray directions in the world frame, scaled so that their camera-frame z is 1.
+
+    ``cache``: take the camera-frame rays from :func:`camera_rays`' cache (the same numbers).
+    """
+    rays_cam = camera_rays(camera, cache=cache)
     return (rays_cam @ world_from_camera.rotation.T).reshape(camera.height, camera.width, 3)
 
 
 def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma: float = 0.0,
            rng: np.random.Generator | int | None = None, skip: np.ndarray | None = None,
-           ugv: UGVState | None = None) -> Rendered:
+           ugv: UGVState | None = None, cache_rays: bool = True) -> Rendered:
     """Render the scene from a camera pose.
 
     Parameters
@@ -309,6 +353,9 @@ def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma
         Draw the UGV at this pose instead of where the scene placed it (a moving UGV): the ground
         without the UGV is rendered, and the UGV as a box with its marker on the roof, its bottom at
         the ground height under its centre.
+    cache_rays : bool
+        Reuse the camera's pixel rays across frames (:func:`camera_rays`); False recomputes them
+        (the same image, pixel for pixel; kept for the benchmark and the test that checks it).
 
     Returns
     -------
@@ -348,7 +395,7 @@ def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma
                   z0 + ugv.spec.height_m]
         n = float(scene.decal.shape[0]) if scene.decal.size else 0.0
         bp[9:16] = [ugv.x_m, ugv.y_m, cy, sy, ugv.spec.marker_size_m / 6.0, z0 + ugv.spec.height_m, n]
-    rays = world_rays(camera, world_from_camera)
+    rays = world_rays(camera, world_from_camera, cache=cache_rays)
     out_rgb = np.empty((camera.height, camera.width, 3), np.uint8)
     out_depth = np.empty((camera.height, camera.width), np.float32)
     x_min, x_max, y_min, y_max = g.extent_xy
