@@ -1,0 +1,107 @@
+"""Per-frame and per-pair tasks for :mod:`heteronav.parallel`: disparity and features.
+
+Each task is a module-level function of one small item (an index, a path, a tuple of paths and
+numbers) and keyword arguments common to every task, so any :class:`~heteronav.parallel.Executor`
+can ship it to a worker process or a Dask worker. Tasks read their inputs from files and either
+return a small result or write their product through :mod:`heteronav.io.atomic` (a temporary name,
+then a rename: a product that exists is complete). The survey's rendering tasks are in
+:mod:`heteronav.sim.survey_tasks`.
+
+- :func:`pair_disparity_task`: the disparity of one rig pair from its two image files, with the
+  stereo module's ``survey`` preset (as the terrain stage and the mission's terrain step).
+- :func:`frame_features_task`: SIFT keypoints and descriptors of one frame, saved as ``.npz``;
+  :func:`load_features` reads them back.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from heteronav.errors import InputError
+from heteronav.io.atomic import atomic_path, read_image, write_npy
+
+
+# --- disparity -----------------------------------------------------------------------------------
+
+def pair_disparity_task(item, *, out_dir: str | None = None) -> np.ndarray | str:
+    """Disparity of one rectified rig pair from its files (the stereo module's ``survey`` preset).
+
+    Parameters
+    ----------
+    item : (left_path, right_path, max_disp, focal_px, baseline_m)
+        The pair's image files, the largest disparity to search [px] and the rig [px, m].
+    out_dir : str, optional
+        Write the disparity to ``out_dir/<left stem>_disparity.npy`` (atomically) and return that
+        path instead of the array.
+
+    Returns
+    -------
+    (H, W) float32 ndarray or str
+        Left disparity [px], NaN where invalid; or the file it was written to.
+    """
+    from heteronav.perception.stereo import disparity
+
+    left_path, right_path, max_disp, focal_px, baseline_m = item
+    left = read_image(left_path, "left")
+    right = read_image(right_path, "right")
+    d = disparity(left, right, preset="survey", max_disp=int(max_disp), focal_px=float(focal_px),
+                  baseline_m=float(baseline_m)).disparity_px.astype(np.float32)
+    if out_dir is None:
+        return d
+    stem = Path(left_path).stem.removesuffix("_left")
+    return str(write_npy(Path(out_dir) / f"{stem}_disparity.npy", d))
+
+
+# --- features ------------------------------------------------------------------------------------
+
+def frame_features_task(image_path, *, out_dir: str, config=None) -> dict:
+    """SIFT (or the configured detector's) keypoints and descriptors of one frame, saved as ``.npz``.
+
+    Parameters
+    ----------
+    image_path : str
+        The frame's image file (already undistorted).
+    out_dir : str
+        Written as ``out_dir/<image stem>.npz`` (atomically) with ``uv`` (N, 2) full-resolution
+        pixels (u, v), ``desc`` (N, D) descriptors, ``angle_deg`` (N,), ``size_px`` (N,) and
+        ``binary``.
+    config : RegistrationConfig, optional
+        The stitcher's detector settings; default :class:`~heteronav.mapping.register.RegistrationConfig`.
+
+    Returns
+    -------
+    dict
+        ``{"image": name, "features": npz path, "n": keypoints}``.
+    """
+    from heteronav.mapping.register import RegistrationConfig, detect_features
+
+    config = config or RegistrationConfig()
+    f = detect_features(read_image(image_path, "image"), config)
+    out = Path(out_dir) / f"{Path(image_path).stem}.npz"
+    desc = f.desc if f.desc is not None else np.zeros((0, 0), np.float32)
+    with atomic_path(out) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, uv=f.uv, desc=desc, angle_deg=f.angle_deg, size_px=f.size_px, binary=f.binary)
+    return {"image": Path(image_path).name, "features": str(out), "n": int(len(f.uv))}
+
+
+def load_features(path):
+    """The features of :func:`frame_features_task`'s ``.npz`` file, as the stitcher's feature record.
+
+    Raises
+    ------
+    InputError
+        Naming the file, if it cannot be read.
+    """
+    from heteronav.mapping.register import _Features
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            desc = z["desc"] if z["desc"].size else None
+            return _Features(z["uv"], desc, z["angle_deg"], z["size_px"], bool(z["binary"]))
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputError(f"features: cannot read {str(path)!r} ({exc})") from None
+
+
+__all__ = ["frame_features_task", "load_features", "pair_disparity_task"]
