@@ -12,6 +12,11 @@ from heteronav.cli import app
 from heteronav.cli._ui import cli_errors, console, progress_bar
 
 
+WORKERS_HELP = "Worker processes for the per-frame / per-pair work (default: every core; 1 = this process)."
+SCHEDULER_HELP = "tcp://HOST:PORT of a running Dask scheduler to run the tasks on (needs the 'dask' extra)."
+DASK_HELP = "Run the tasks on a local Dask cluster of --workers processes (needs the 'dask' extra)."
+
+
 class StitchMethod(str, Enum):
     pose = "pose"
     features = "features"
@@ -34,16 +39,20 @@ def stitch_cmd(
     blend: Blend = typer.Option(Blend.feather, "--blend", help="feather, multiband or none."),
     exposure: bool = typer.Option(False, "--exposure", help="Gain compensation before blending."),
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Mosaic resolution [m/px]."),
+    workers: Optional[int] = typer.Option(None, "--workers", help=WORKERS_HELP),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help=SCHEDULER_HELP),
+    dask: bool = typer.Option(False, "--dask", help=DASK_HELP),
 ) -> None:
     """Stitch a survey into a ground mosaic (mosaic.png, mosaic.json; eval.json with --eval)."""
     from heteronav.checks import positive
     from heteronav.mapping.stitch_stage import run_stitch
+    from heteronav.parallel import make_executor
 
     if resolution is not None:
         positive("--resolution", resolution)
-    with progress_bar() as hook:
+    with progress_bar() as hook, make_executor(workers, scheduler, "dask" if dask else "auto") as ex:
         res = run_stitch(survey_dir, out, method.value, evaluate=evaluate, blend=blend.value, exposure=exposure,
-                         resolution_m=resolution, progress=hook)
+                         resolution_m=resolution, progress=hook, executor=ex)
     console.print(f"{method.value}: placed {res.placed}/{res.frames} frames in {res.seconds:.1f} s -> {res.out_dir}/mosaic.png")
     if res.evaluation:
         e = res.evaluation
@@ -72,15 +81,20 @@ def terrain_cmd(
     poses: PoseSource = typer.Option(PoseSource.telemetry, "--poses", help="telemetry or truth camera poses."),
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Map resolution [m/cell]."),
     geotiff: bool = typer.Option(False, "--geotiff", help="Also write terrain.tif (needs the 'geo' extra)."),
+    workers: Optional[int] = typer.Option(None, "--workers", help=WORKERS_HELP),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help=SCHEDULER_HELP),
+    dask: bool = typer.Option(False, "--dask", help=DASK_HELP),
 ) -> None:
     """Build the terrain map (terrain.npz, hazard.png; eval.json with --eval) from a survey's stereo pairs."""
     from heteronav.checks import positive
     from heteronav.mapping.terrain_stage import run_terrain
+    from heteronav.parallel import make_executor
 
     if resolution is not None:
         positive("--resolution", resolution)
-    res = run_terrain(survey_dir, out, evaluate=evaluate, disparity=disparity.value, poses=poses.value,
-                      resolution_m=resolution, geotiff=geotiff)
+    with progress_bar() as hook, make_executor(workers, scheduler, "dask" if dask else "auto") as ex:
+        res = run_terrain(survey_dir, out, evaluate=evaluate, disparity=disparity.value, poses=poses.value,
+                          resolution_m=resolution, geotiff=geotiff, executor=ex, progress=hook)
     g = res.terrain.grid
     console.print(f"terrain from {res.pairs} pairs: {g.cols}x{g.rows} cells at {100 * g.resolution_m:.2f} cm, "
                   f"{100 * res.terrain.hazard.mean():.1f} % hazard, {100 * res.terrain.unknown.mean():.1f} % unknown "

@@ -613,7 +613,7 @@ def _candidate_pairs(frames: list[Frame], priors: dict[int, np.ndarray], method:
 
 def register_frames(frames: list[Frame], method: str = "hybrid", *, config: RegistrationConfig | None = None,
                     sigma: TelemetrySigma | None = None, rng=None,
-                    progress: ProgressHook | None = None) -> Registration:
+                    progress: ProgressHook | None = None, executor=None) -> Registration:
     """Place every frame on the ground plane.
 
     Parameters
@@ -627,6 +627,8 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
     rng : Generator or int, optional
         Seeds RANSAC and the subsampling of matches.
     progress : ProgressHook, optional
+    executor : heteronav.parallel.Executor, optional
+        Where the per-frame feature detection runs (default: this process).
 
     Returns
     -------
@@ -654,11 +656,10 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
     priors = {k: G for k, f in enumerate(frames) if (G := prior_ground_from_image(f, config.ground_z_m)) is not None}
     stated = {k: _stated_sigma_m(frames[k], sigma, config.ground_z_m) for k in priors}
     gsd = {k: _frame_gsd_m(frames[k], priors[k]) for k in priors}
-    feats = []
-    for k, f in enumerate(frames):
-        feats.append(detect_features(f.image, config))
-        if progress:
-            progress(k + 1, n, "detecting features")
+    from heteronav.parallel import run_map
+
+    feats = run_map(executor, detect_features, [f.image for f in frames], label="detecting features",
+                    names=[f.name for f in frames], progress=progress, config=config)
     inflate = {k: config.search_sigmas * stated[k] for k in priors}
     cand = _candidate_pairs(frames, priors, method, config, inflate)
     pairs: list[PairMatch] = []

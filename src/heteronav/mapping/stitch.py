@@ -103,7 +103,7 @@ def mosaic_grid(frames: list[Frame], placements, resolution_m: float | None = No
 def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationConfig | None = None,
            sigma: TelemetrySigma | None = None, grid: GridSpec | None = None, resolution_m: float | None = None,
            blend: str = "feather", exposure: bool = False, rng=None,
-           progress: ProgressHook | None = None) -> Mosaic:
+           progress: ProgressHook | None = None, executor=None) -> Mosaic:
     """Stitch frames into a ground mosaic.
 
     Parameters
@@ -124,6 +124,8 @@ def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationC
         Gain compensation before blending.
     rng : Generator or int, optional
     progress : ProgressHook, optional
+    executor : heteronav.parallel.Executor, optional
+        Where the per-frame feature detection runs (default: this process).
 
     Returns
     -------
@@ -137,7 +139,7 @@ def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationC
     t0 = time.perf_counter()
     if blend not in ("feather", "multiband", "none"):
         raise InputError(f"blend: expected feather, multiband or none, got {blend!r}")
-    reg = register_frames(frames, method, config=config, sigma=sigma, rng=rng, progress=progress)
+    reg = register_frames(frames, method, config=config, sigma=sigma, rng=rng, progress=progress, executor=executor)
     g = grid or mosaic_grid(frames, reg.placements, resolution_m)
     tiles = []
     for k, (f, p) in enumerate(zip(frames, reg.placements)):

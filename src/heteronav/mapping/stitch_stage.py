@@ -201,8 +201,11 @@ class StitchResult:
 
 def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = False, blend: str = "feather",
                exposure: bool = False, resolution_m: float | None = None, rng=0,
-               progress: ProgressHook | None = None) -> StitchResult:
-    """Stitch a survey folder and write ``mosaic.png``, ``mosaic.json`` and (``evaluate``) ``eval.json``."""
+               progress: ProgressHook | None = None, executor=None) -> StitchResult:
+    """Stitch a survey folder and write ``mosaic.png``, ``mosaic.json`` and (``evaluate``) ``eval.json``.
+
+    ``executor`` (a :class:`heteronav.parallel.Executor`) runs the per-frame work; default this process.
+    """
     survey = load_survey(survey_dir)
     truth = None
     if evaluate:
@@ -211,7 +214,7 @@ def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = 
         truth = _check_evaluable(survey)  # before the stitching, not after it
     ensure_writable_dir(out_dir, "--out")
     mosaic = stitch(survey.frames, method, sigma=survey.sigma, resolution_m=resolution_m, blend=blend,
-                    exposure=exposure, rng=rng, progress=progress)
+                    exposure=exposure, rng=rng, progress=progress, executor=executor)
     ev = evaluate_mosaic(mosaic, survey, truth=truth).to_dict() if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
         write_image(stage / "mosaic.png", mosaic.image)

@@ -127,13 +127,15 @@ def hazard_picture(tm: TerrainMap) -> np.ndarray:
 
 def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str = "stereo", poses: str = "telemetry",
                 resolution_m: float | None = None, rules: HazardRules | None = None,
-                geotiff: bool = False) -> TerrainResult:
+                geotiff: bool = False, executor=None, progress=None) -> TerrainResult:
     """Build the terrain map of a simulated survey folder's ``stereo/`` pairs and write it.
 
     Outputs: ``terrain.npz`` (:meth:`TerrainMap.save_npz`), ``hazard.png``, ``terrain.json`` and,
     with ``evaluate``, ``eval.json``. ``disparity="truth"`` uses the simulator's exact disparity
     (to validate the geometry apart from matching); ``poses="truth"`` uses ``truth/poses.csv``.
     ``geotiff`` also writes ``terrain.tif`` (needs the ``geo`` extra; checked before any work).
+    ``executor`` (a :class:`heteronav.parallel.Executor`) computes the pairs' disparities, one task
+    per pair (:func:`heteronav.mapping.parallel_tasks.pair_disparity_task`); default this process.
     """
     if geotiff:
         from heteronav.io.geotiff import require_rasterio
@@ -169,6 +171,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
         except TypeError as exc:
             raise InputError(f"survey_dir: truth/scene.json has malformed hazard_rules ({exc})") from None
     disps, Ks, bs, ps = [], [], [], []
+    stereo_jobs = []  # (position in disps, pair_disparity_task item)
     for name, left_shot, baseline_m, right_shot in pairs:
         if right_shot is not None:
             continue  # consecutive-shot pairs: the right pose is a second shot; only rig pairs are used
@@ -182,19 +185,25 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             except (OSError, ValueError) as exc:
                 raise InputError(f"stereo/{f.name}: cannot read ({exc})") from None
         else:
-            left = read_image(path / "stereo" / f"{name}_left.png", "left")
-            right = read_image(path / "stereo" / f"{name}_right.png", "right")
-            agl = tel.z_m
-            dmax = focal_px * baseline_m / max(agl * 0.5, 1e-6)
-            from heteronav.perception.stereo import disparity as stereo_disparity
-
-            d = stereo_disparity(left, right, preset="survey", max_disp=int(np.ceil(dmax))).disparity_px
+            dmax = focal_px * baseline_m / max(tel.z_m * 0.5, 1e-6)
+            stereo_jobs.append((len(disps), (str(path / "stereo" / f"{name}_left.png"),
+                                             str(path / "stereo" / f"{name}_right.png"),
+                                             int(np.ceil(dmax)), focal_px, baseline_m)))
+            d = None  # computed below, one task per pair
         disps.append(d)
         Ks.append(camera.K)
         bs.append(baseline_m)
         ps.append(tel.world_from_camera())
     if not disps:
         raise InputError("survey_dir: no rig stereo pair in stereo/rig.json")
+    if stereo_jobs:
+        from heteronav.mapping.parallel_tasks import pair_disparity_task
+        from heteronav.parallel import run_map
+
+        for (k, _), d in zip(stereo_jobs, run_map(executor, pair_disparity_task, [j for _, j in stereo_jobs],
+                                                  label="disparity", names=[Path(j[0]).name for _, j in stereo_jobs],
+                                                  progress=progress)):
+            disps[k] = d
     if "grid" in info:
         tg = GridSpec.from_dict(info["grid"])
         x0, x1, y0, y1 = tg.extent_xy
