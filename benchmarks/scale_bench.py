@@ -1,0 +1,370 @@
+"""Scaling: time, peak memory and frames/s per stage, on 1 and 2 workers (process pool and Dask).
+
+Surveys: the lab (12 shots) and the first 24, 48 and 96 shots of the ``field`` scene's survey
+(rendered once with the executor and cached under ``out/scale_bench/``; the smaller ones are
+subsets of the 96-shot folder, hard-linked). Stages, each in a fresh subprocess so its peak memory
+is its own:
+
+- ``render``: the survey's shots and rig pairs written by :func:`heteronav.sim.survey_tasks.render_survey_folder`
+  (field 24 and lab), with the renderer's ray cache on and off (per-frame time, side by side);
+- ``features``: SIFT per frame to ``.npz`` (:func:`heteronav.mapping.parallel_tasks.frame_features_task`);
+- ``disparity``: the survey preset per rig pair (:func:`heteronav.mapping.parallel_tasks.pair_disparity_task`);
+- ``stitch``: ``run_stitch`` (hybrid) as ``heteronav stitch`` runs it, on 24/48/96 field shots, for the
+  growth exponent;
+- ``terrain``: ``run_terrain`` as ``heteronav terrain`` runs it.
+
+Executors: ``pool1`` / ``pool2`` (spawn process pool, 1 thread per worker), ``dask1`` / ``dask2``
+(``LocalCluster`` on 127.0.0.1). Each case starts its executor and runs one tiny warm-up map
+(worker start and imports: the *cold* cost, reported apart), then times the stage (*warm*).
+Peak RSS is the largest sum of the resident memory of the case's process and all its children
+(psutil, sampled every 50 ms), else ``getrusage`` (self + largest child).
+
+Run: ``.venv/bin/python benchmarks/scale_bench.py`` (about 10 minutes on a loaded 2-core machine;
+``--quick`` skips the 96-shot stitch and the Dask rows). Writes ``results/scale.json`` and ``.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from _common import machine, write_results
+
+HERE = Path(__file__).resolve().parent
+CACHE = HERE.parent / "out" / "scale_bench"
+FIELD_SIZES = (24, 48, 96)
+
+
+# --- surveys --------------------------------------------------------------------------------------
+
+def _link(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
+def subset_survey(src: Path, dst: Path, n: int) -> Path:
+    """The first ``n`` shots of survey folder ``src`` (and their rig pairs) as folder ``dst``."""
+    if (dst / "stereo" / "rig.json").is_file():
+        return dst
+    tmp = dst.with_name(dst.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    lines = (src / "telemetry.csv").read_text().splitlines()
+    keep = [ln.split(",")[0] for ln in lines[1: n + 1]]
+    (tmp / "truth").mkdir(parents=True)
+    (tmp / "telemetry.csv").write_text("\n".join(lines[: n + 1]) + "\n")
+    poses = (src / "truth" / "poses.csv").read_text().splitlines()
+    (tmp / "truth" / "poses.csv").write_text("\n".join(poses[: n + 1]) + "\n")
+    for f in (src / "truth").iterdir():
+        if f.name != "poses.csv":
+            _link(f, tmp / "truth" / f.name)
+    _link(src / "camera.json", tmp / "camera.json")
+    for name in keep:
+        _link(src / "images" / name, tmp / "images" / name)
+    rig = json.loads((src / "stereo" / "rig.json").read_text())
+    rig["pairs"] = [p for p in rig["pairs"] if p["left_shot"] in set(keep)]
+    for p in rig["pairs"]:
+        for suffix in ("_left.png", "_right.png", "_disparity.npy"):
+            _link(src / "stereo" / f"{p['name']}{suffix}", tmp / "stereo" / f"{p['name']}{suffix}")
+    (tmp / "stereo" / "rig.json").write_text(json.dumps(rig, indent=1))
+    tmp.rename(dst)
+    return dst
+
+
+def prepare(workers: int = 2) -> dict[str, Path]:
+    """Render (once) the lab survey and the 96-shot field survey; hard-link the 24 / 48 subsets."""
+    from heteronav.parallel import make_executor
+    from heteronav.sim import load_scene
+    from heteronav.sim.survey_tasks import render_survey_folder
+
+    out = {}
+    for name, n in (("lab", None), ("field", max(FIELD_SIZES))):
+        folder = CACHE / (name if n is None else f"{name}_{n}")
+        if not (folder / "stereo" / "rig.json").is_file():
+            print(f"rendering {folder} (once; cached) ...", flush=True)
+            with make_executor(workers=workers, backend="pool") as ex:
+                render_survey_folder(load_scene(name), folder, executor=ex, max_shots=n)
+        out[name if n is None else f"field_{n}"] = folder
+    for n in FIELD_SIZES[:-1]:
+        out[f"field_{n}"] = subset_survey(out[f"field_{max(FIELD_SIZES)}"], CACHE / f"field_{n}", n)
+    return out
+
+
+# --- one case (run in a subprocess) ----------------------------------------------------------------
+
+class PeakRSS:
+    """Largest total RSS [bytes] of this process and its children while the block runs."""
+
+    def __init__(self) -> None:
+        self.peak = 0
+        self._stop = threading.Event()
+        try:
+            import psutil
+
+            self._proc = psutil.Process()
+        except ImportError:
+            self._proc = None
+
+    def _total(self) -> int:
+        total = 0
+        for p in [self._proc, *self._proc.children(recursive=True)]:
+            try:
+                total += p.memory_info().rss
+            except Exception:  # noqa: BLE001: a child that just exited
+                pass
+        return total
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.05):
+            self.peak = max(self.peak, self._total())
+
+    def __enter__(self):
+        if self._proc is not None:
+            self.peak = self._total()
+            self._t = threading.Thread(target=self._run, daemon=True)
+            self._t.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._proc is not None:
+            self._stop.set()
+            self._t.join()
+            self.peak = max(self.peak, self._total())
+        else:
+            self_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+            child_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+            self.peak = (self_kb + child_kb) * 1024
+
+    @property
+    def method(self) -> str:
+        return "psutil tree sum" if self._proc is not None else "getrusage self + largest child"
+
+
+def _warm(_):
+    """Tiny warm-up task: imports what the stages use in the worker."""
+    import cv2  # noqa: F401
+
+    import heteronav.mapping.parallel_tasks  # noqa: F401
+    import heteronav.perception.stereo  # noqa: F401
+    import heteronav.sim.render  # noqa: F401
+    return os.getpid()
+
+
+def _executor(name: str):
+    from heteronav.parallel import make_executor
+
+    backend, workers = name[:-1], int(name[-1])
+    return make_executor(workers=workers, backend={"pool": "pool", "dask": "dask", "serial": "serial"}[backend])
+
+
+def run_case(case: dict) -> dict:
+    from heteronav.parallel import run_map
+
+    stage, survey, exname = case["stage"], Path(case["survey"]), case["executor"]
+    work = CACHE / "work" / f"{stage}_{survey.name}_{exname}"
+    shutil.rmtree(work, ignore_errors=True)
+    with PeakRSS() as mem:
+        t0 = time.perf_counter()
+        ex = _executor(exname)
+        ex.map(_warm, list(range(2 * ex.workers)), label="warm-up")
+        cold_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        n = 0
+        if stage == "features":
+            imgs = sorted(str(p) for p in (survey / "images").glob("*.png"))
+            from heteronav.mapping.parallel_tasks import frame_features_task
+
+            run_map(ex, frame_features_task, imgs, label="features", out_dir=str(work))
+            n = len(imgs)
+        elif stage == "disparity":
+            from heteronav.mapping.parallel_tasks import pair_disparity_task
+
+            rig = json.loads((survey / "stereo" / "rig.json").read_text())
+            tel = {ln.split(",")[0]: float(ln.split(",")[4]) for ln in (survey / "telemetry.csv").read_text().splitlines()[1:]}
+            items = [(str(survey / "stereo" / f"{p['name']}_left.png"), str(survey / "stereo" / f"{p['name']}_right.png"),
+                      int(np.ceil(rig["focal_px"] * p["baseline_m"] / (0.5 * tel[p["left_shot"]]))), rig["focal_px"],
+                      p["baseline_m"]) for p in rig["pairs"]]
+            run_map(ex, pair_disparity_task, items, label="disparity", out_dir=str(work))
+            n = len(items)
+        elif stage == "stitch":
+            from heteronav.mapping.stitch_stage import run_stitch
+
+            n = run_stitch(survey, work, "hybrid", executor=ex).frames
+        elif stage == "terrain":
+            from heteronav.mapping.terrain_stage import run_terrain
+
+            n = run_terrain(survey, work, executor=ex).pairs
+        elif stage == "render":
+            from heteronav.sim import load_scene
+            from heteronav.sim.survey_tasks import render_survey_folder
+
+            scene = load_scene(case["scene"])
+            t1 = time.perf_counter()  # the scene's generation is not the renderer's
+            n = render_survey_folder(scene, work, executor=ex, max_shots=case.get("max_shots")).n_shots
+        else:
+            raise SystemExit(f"unknown stage {stage}")
+        warm_s = time.perf_counter() - t1
+        ex.close()
+    shutil.rmtree(work, ignore_errors=True)
+    return {**case, "survey": survey.name, "frames": n, "cold_start_s": round(cold_s, 3), "seconds": round(warm_s, 3),
+            "frames_per_s": round(n / warm_s, 3), "peak_rss_mb": round(mem.peak / 2**20, 1), "rss_method": mem.method}
+
+
+def _subprocess_case(case: dict) -> dict:
+    print(f"  {case['stage']:9s} {Path(case['survey']).name:9s} {case['executor']} ...", end=" ", flush=True)
+    res = subprocess.run([sys.executable, __file__, "--case", json.dumps(case)], capture_output=True, text=True,
+                         cwd=HERE, timeout=1800)
+    if res.returncode != 0:
+        print("FAILED")
+        return {**case, "survey": Path(case["survey"]).name, "error": res.stderr.strip().splitlines()[-1:]}
+    row = json.loads(res.stdout.strip().splitlines()[-1])
+    print(f"{row['seconds']:.1f} s, {row['frames_per_s']:.2f} frames/s, {row['peak_rss_mb']:.0f} MB", flush=True)
+    return row
+
+
+# --- the ray cache, in-process ---------------------------------------------------------------------
+
+def ray_cache_rows(repeats: int = 5) -> list[dict]:
+    """Median per-frame render time [s] with and without the ray cache, same frames, same process."""
+    import statistics
+
+    from heteronav.geometry import Camera
+    from heteronav.sim import load_scene
+    from heteronav.sim.render import clear_ray_cache, render, skip_map
+    from heteronav.sim.survey import plan_survey, scene_camera
+
+    rows = []
+    for name in ("lab", "field"):
+        scene = load_scene(name)
+        cam = scene_camera(scene)
+        skip = skip_map(scene)
+        shots = plan_survey(scene, cam, scene.config.survey)
+        poses = [s.world_from_camera() for s in shots[:repeats]]
+        for label, c in (("ideal", cam), ("distorted", Camera.from_fov(cam.width, cam.height,
+                                                                       np.rad2deg(cam.hfov_rad), [-0.15, 0.04, 0, 0, 0]))):
+            render(scene, c, poses[0], skip=skip)  # warm-up: JIT and the cache's first fill
+            times = {}
+            for cached in (False, True):
+                t = []
+                for p in poses:
+                    if not cached:
+                        clear_ray_cache()
+                    t0 = time.perf_counter()
+                    render(scene, c, p, skip=skip, cache_rays=cached)
+                    t.append(time.perf_counter() - t0)
+                times[cached] = statistics.median(t)
+            rows.append({"scene": name, "camera": label, "size": f"{c.width}x{c.height}",
+                         "uncached_s": round(times[False], 4), "cached_s": round(times[True], 4),
+                         "speedup": round(times[False] / times[True], 3)})
+            print(f"  rays {name} {label}: {times[False]:.3f} s -> {times[True]:.3f} s", flush=True)
+    return rows
+
+
+# --- report ----------------------------------------------------------------------------------------
+
+def _efficiency(rows, stage, survey, a, b):
+    r = {x["executor"]: x for x in rows if x["stage"] == stage and x["survey"] == survey and "seconds" in x}
+    if a in r and b in r:
+        return round(r[a]["seconds"] / (2 * r[b]["seconds"]), 3)
+    return None
+
+
+def _exponent(rows, stage, executor):
+    pts = [(x["frames"], x["seconds"]) for x in rows
+           if x["stage"] == stage and x["executor"] == executor and x["survey"].startswith("field_") and "seconds" in x]
+    if len(pts) < 2:
+        return None
+    n, t = np.log(np.array(pts, float)).T
+    return round(float(np.polyfit(n, t, 1)[0]), 3)
+
+
+def main(quick: bool) -> None:
+    t_all = time.perf_counter()
+    m = machine()
+    surveys = prepare()
+    executors = ["pool1", "pool2"] + ([] if quick else ["dask1", "dask2"])
+    cases = []
+    for ex in executors:
+        cases.append({"stage": "render", "survey": str(CACHE / "field_24"), "scene": "field", "max_shots": 24, "executor": ex})
+        for st in ("features", "disparity"):
+            cases.append({"stage": st, "survey": str(surveys["field_24"]), "executor": ex})
+    for ex in ("pool1", "pool2"):
+        for st in ("features", "disparity", "terrain"):
+            cases.append({"stage": st, "survey": str(surveys["lab"]), "executor": ex})
+    for n in FIELD_SIZES:
+        for st in ("features", "disparity", "terrain") + (("stitch",) if not (quick and n == max(FIELD_SIZES)) else ()):
+            if n == 24 and st in ("features", "disparity"):
+                continue  # already above
+            cases.append({"stage": st, "survey": str(surveys[f"field_{n}"]), "executor": "pool2"})
+    cases.append({"stage": "stitch", "survey": str(surveys["lab"]), "executor": "pool2"})
+    cases.append({"stage": "stitch", "survey": str(surveys["field_24"]), "executor": "pool1"})
+    print("ray cache:", flush=True)
+    rays = ray_cache_rows()
+    print("stages:", flush=True)
+    rows = [_subprocess_case(c) for c in cases]
+    eff = {f"{st}/{sv}/{kind}": _efficiency(rows, st, sv, f"{kind}1", f"{kind}2")
+           for st in ("render", "features", "disparity", "terrain", "stitch") for sv in ("field_24", "lab")
+           for kind in ("pool", "dask")}
+    eff = {k: v for k, v in eff.items() if v is not None}
+    expo = {st: _exponent(rows, st, "pool2") for st in ("features", "disparity", "terrain", "stitch")}
+    data = {"benchmark": "scale", "machine": m, "quick": quick, "total_s": round(time.perf_counter() - t_all, 1),
+            "ray_cache": rays, "cases": rows, "parallel_efficiency": eff, "growth_exponent_pool2": expo}
+    lines = ["# Scaling: time, peak memory and frames/s per stage, 1 and 2 workers", "",
+             f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start "
+             "(**shared with other jobs while measured: timings are noisy and pessimistic**; rerun on a quiet "
+             "machine with `.venv/bin/python benchmarks/scale_bench.py`). "
+             f"Whole run: {data['total_s']} s. Frames are 960x720 (lab and field cameras).", "",
+             "Each row is one subprocess: *cold* = executor start + a warm-up map (worker spawn, imports); "
+             "*warm* = the stage itself. Peak RSS = largest sum over the process and its workers "
+             f"({rows[0].get('rss_method', '?') if rows else '?'}). `pool1`/`pool2`: spawn process pool with 1 or 2 "
+             "worker processes, 1 OpenCV/numba thread each; `dask1`/`dask2`: Dask LocalCluster on 127.0.0.1.", "",
+             "## Renderer ray cache (per-frame render time, same process, median of 5 frames)", "",
+             "| scene | camera | size | rays recomputed (s) | rays cached (s) | speed-up |", "|---|---|---|---|---|---|"]
+    for r in rays:
+        lines.append(f"| {r['scene']} | {r['camera']} | {r['size']} | {r['uncached_s']} | {r['cached_s']} | {r['speedup']}x |")
+    lines += ["", "## Stages", "",
+              "| stage | survey | executor | frames | cold (s) | warm (s) | frames/s | peak RSS (MB) |",
+              "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['stage']} | {r['survey']} | {r['executor']} | failed: {r['error']} | | | | |")
+        else:
+            lines.append(f"| {r['stage']} | {r['survey']} | {r['executor']} | {r['frames']} | {r['cold_start_s']} | "
+                         f"{r['seconds']} | {r['frames_per_s']} | {r['peak_rss_mb']} |")
+    lines += ["", "## Parallel efficiency on 2 workers (T1 / (2 T2), warm times; target 0.8)", "",
+              "| stage / survey / executor | efficiency |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in eff.items()]
+    lines += ["", "## Growth with the number of frames (field 24 / 48 / 96 shots, pool2)", "",
+              "Exponent b of a least-squares fit time ~ frames^b (1 = linear).", "",
+              "| stage | exponent |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in expo.items()]
+    lines += ["", "Not measured here: the full 288-shot field mission (40 min today) and the issue's 4x-area field; "
+              "the 24/48/96-shot subsets of the field survey stand in for survey growth."]
+    write_results("scale", data, "\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--case", help=argparse.SUPPRESS)
+    ap.add_argument("--quick", action="store_true", help="skip the 96-shot stitch and the Dask rows")
+    ap.add_argument("--prepare-only", action="store_true", help="render the cached surveys and stop")
+    a = ap.parse_args()
+    if a.case:
+        print(json.dumps(run_case(json.loads(a.case))))
+    elif a.prepare_only:
+        print(prepare())
+    else:
+        main(a.quick)
