@@ -32,6 +32,7 @@ import logging
 import multiprocessing as mp
 import os
 import re
+from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -235,45 +236,49 @@ class PoolExecutor(Executor):
         names = _task_names(names, len(items), label)
         n = len(items)
         results: list = [None] * n
-        done = [False] * n
         deaths = [0] * n
+        todo = deque(range(n))
         finished = 0
+        window = 2 * self.workers  # tasks handed to the pool at a time: memory stays flat
         if progress:
             progress(0, n, label)
-        while finished < n:
+        while todo:
             pool = self._get_pool()
-            todo = [k for k in range(n) if not done[k]]
-            try:
-                futs = {pool.submit(fn, items[k], **common): k for k in todo}
-            except BrokenProcessPool:
-                futs = {}
-            broken = not futs
-            pending = set(futs)
-            while pending and not broken:
-                ready, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for f in sorted(ready, key=lambda f: futs[f]):
-                    k = futs[f]
+            inflight: dict = {}
+            broken = False
+            while (todo or inflight) and not broken:
+                try:
+                    while todo and len(inflight) < window:
+                        k = todo.popleft()
+                        inflight[pool.submit(fn, items[k], **common)] = k
+                except BrokenProcessPool:
+                    todo.appendleft(k)
+                    broken = True
+                    break
+                ready, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+                for f in sorted(ready, key=inflight.get):
                     exc = f.exception()
                     if isinstance(exc, BrokenProcessPool):
                         broken = True
                         continue
+                    k = inflight.pop(f)
                     if exc is not None:
                         self._drop_pool()
                         raise TaskError(names[k], exc) from exc
                     results[k] = f.result()
-                    done[k] = True
                     finished += 1
                     if progress:
                         progress(finished, n, label)
             if broken:
-                # A worker died: the pool is unusable. Every unfinished task is suspect once; the
+                # A worker died and the pool is unusable: the tasks that were in it are suspect. The
                 # pool is rebuilt and they are resubmitted, at most `retries` times each.
                 self._drop_pool()
-                for k in todo:
-                    if not done[k]:
-                        deaths[k] += 1
-                        if deaths[k] > self.retries:
-                            raise WorkerDiedError(names[k], deaths[k])
+                lost = sorted(inflight.values())
+                for k in lost:
+                    deaths[k] += 1
+                    if deaths[k] > self.retries:
+                        raise WorkerDiedError(names[k], deaths[k])
+                todo.extendleft(reversed(lost))
         return results
 
     def close(self) -> None:
