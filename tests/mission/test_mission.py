@@ -24,12 +24,15 @@ def demo_dir(tmp_path_factory):
 def test_demo_mission_succeeds_against_the_truth(demo_dir):
     m = json.loads((demo_dir / "metrics.json").read_text())
     assert all(s["status"] == "ok" for s in m["stage_status"]), m["stage_status"]
-    assert set(m["stages"]) == {"survey", "stitch", "terrain", "detect", "plan", "validate", "drive", "land"}
+    assert set(m["stages"]) == {"survey", "stitch", "terrain", "detect", "plan", "drive", "land", "score"}
+    assert m["scored"] and (demo_dir / "survey" / "truth" / "scene.json").is_file()
     # the driven path is valid against the simulator's true hazards
     assert m["path"]["planner"] == "visibility" and m["path"]["valid"] and m["path"]["hazard_cells_crossed"] == 0
     assert m["detection"]["start_error_m"] < 0.03 and m["detection"]["goal_error_m"] < 0.03
     assert m["terrain"]["rmse_flat_m"] < 0.02 and m["terrain"]["hazard_recall"] > 0.6
-    assert m["ugv"]["reached_goal"] and m["ugv"]["rms_cross_track_m"] < 0.02
+    # the UGV drives on its estimated pose; the error is measured on its true track
+    assert m["ugv"]["reached_goal"] and m["ugv"]["rms_cross_track_m"] < 0.03
+    assert m["ugv"]["estimated"]["reached_goal"] and m["ugv"]["marker_fixes_accepted"] > 0
     assert m["landing"]["success"] and m["landing"]["error_m"] < 0.05
     by_name = {p["planner"]: p for p in m["planners"]}
     assert {"astar", "dijkstra", "thetastar", "visibility", "prm", "rrtstar", "dp", "image"} <= set(by_name)

@@ -126,16 +126,17 @@ class UgvPoseEstimator:
             self.refused += 1
             return False
         entries = list(self._hist)
-        # the state at the capture time: the last history entry taken at or before it
+        # the state at the capture time: now, or the last history entry taken at or before it
         idx = None
-        for i in range(len(entries) - 1, -1, -1):
-            if entries[i][0] <= fix.t_capture_s + 1e-9:
-                idx = i
-                break
-        if idx is None:
-            if fix.t_capture_s < self.t - 1e-9:
+        if fix.t_capture_s < self.t - 1e-9:
+            for i in range(len(entries) - 1, -1, -1):
+                if entries[i][0] <= fix.t_capture_s + 1e-9:
+                    idx = i
+                    break
+            if idx is None:  # older than the history
                 self.refused += 1
                 return False
+        if idx is None:
             res = self._update(self.x, self.P, fix)
             if res is None:
                 self.refused += 1

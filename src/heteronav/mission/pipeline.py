@@ -130,7 +130,8 @@ def run_pipeline(inputs: MissionInputs, world=None, progress: ProgressHook | Non
         d = w.detections
         z0 = steps.ground_height_m(w.terrain if w.terrain_source == "rig stereo" else None, d.start_xy_m)
         start = np.array([d.start_xy_m[0], d.start_xy_m[1], lc.fsm.search_height_m + z0])
-        w.landing = world.land(start, rng=cfg.seed, config=lc)
+        # the UAV arrives over the start as the UGV, turned toward its path, starts to track it
+        w.landing = world.land(start, rng=cfg.seed, config=lc, from_index=w.drive.pre_rotation_steps)
 
     stages = [Stage("stitch", stitch), Stage("terrain", terrain), Stage("detect", detect, ("stitch",)),
               Stage("plan", plan, ("stitch", "detect")), Stage("drive", drive, ("plan",))]

@@ -6,8 +6,8 @@ A world is any object with
   ``step(v, omega, dt)`` (apply a twist command for one period), ``odometry() -> (v, omega)``
   (the wheel odometry's measurement over that period) and ``fixes() -> list[MarkerFix]`` (the
   UAV's marker fixes of the UGV that have arrived);
-- ``land(uav_start_xyz, rng) -> LandingResult``: the UAV returns and lands on the UGV while it
-  drives what the link was commanded;
+- ``land(uav_start_xyz, rng, config, from_index) -> LandingResult``: the UAV returns and lands on
+  the UGV while it drives what the link was commanded, from control period ``from_index`` on;
 - ``truth_track() -> (t_s, pose)``: only for scoring, the UGV's true track.
 
 :class:`SimWorld` is the simulator's world: it moves the true UGV with the skid-steer model
@@ -127,12 +127,14 @@ class SimWorld:
             raise InputError("world: the UGV has not been driven")
         return np.array(self.link.track_t), np.array(self.link.track)
 
-    def land(self, uav_start_xyz, rng=None, config=None):
-        """The UAV lands on the UGV while it replays its true track (from ``t = 0``)."""
+    def land(self, uav_start_xyz, rng=None, config=None, from_index: int = 0):
+        """The UAV lands on the UGV while it replays its true track from sample ``from_index`` on
+        (the landing's ``t = 0``)."""
         from heteronav.mission.landing import LandingConfig, UgvMotion, simulate_landing
 
         t, pose = self.truth_track()
-        motion = UgvMotion(t, pose)
+        k = min(max(int(from_index), 0), len(t) - 2)
+        motion = UgvMotion(t[k:] - t[k], pose[k:])
         return simulate_landing(self.scene, motion, uav_start_xyz, rng=self.rng if rng is None else rng,
                                 config=config or LandingConfig())
 

@@ -39,6 +39,7 @@ from heteronav.checks import as_array, finite, in_range, positive
 from heteronav.errors import InputError
 from heteronav.geometry import world_from_nadir_camera
 from heteronav.estimation.ekf import OMEGA, PZ, V, EkfConfig, UnicycleEkf, target_kinematics
+from heteronav.mission.landing.guidance import lead_setpoint, spiral_setpoint
 from heteronav.mission.landing.fsm import STATE_CODES, FlightState, FsmConfig, FsmInputs, LandingFsm, Transition
 from heteronav.mission.landing.measurement import (
     LandingCameraConfig, detection_downscale, marker_measurement, predict_roi,
@@ -536,19 +537,15 @@ def fly_landing(world, ugv_motion, uav_start_xyz, rng=None, config: LandingConfi
         if out.state is FlightState.SEARCH or not ekf.initialized:
             if ekf.initialized and t - last_det <= c.search_follow_s:
                 anchor = p_m[:2].copy()
-                ref_xy = anchor + np.array([kx * v_m[0] + a_m[0] / c.gains.x.kp, ky * v_m[1] + a_m[1] / c.gains.y.kp])
+                ref_xy = lead_setpoint(anchor, v_m, a_m, kx, ky, c.gains.x.kp, c.gains.y.kp)
                 spiral_t0 = None
             else:
                 if spiral_t0 is None:
                     spiral_t0 = t
-                tau = t - spiral_t0
-                b = c.spiral_pitch_m / (2 * np.pi)
-                phi = math.sqrt(2.0 * c.spiral_speed_m_s * tau / b) if tau > 0 else 0.0
-                ref_xy = anchor + b * phi * np.array([math.cos(phi), math.sin(phi)])
+                ref_xy = spiral_setpoint(anchor, t - spiral_t0, c.spiral_pitch_m, c.spiral_speed_m_s)
         else:
             spiral_t0 = None
-            ref_xy = np.array([p_m[0] + kx * v_m[0] + a_m[0] / c.gains.x.kp,
-                               p_m[1] + ky * v_m[1] + a_m[1] / c.gains.y.kp])
+            ref_xy = lead_setpoint(p_m, v_m, a_m, kx, ky, c.gains.x.kp, c.gains.y.kp)
         ref = np.array([ref_xy[0], ref_xy[1], marker_z + h_ref + kz * h_rate, yaw0])
         if k % log_every == 0:
             est = s_now if ekf.initialized else np.full(6, np.nan)
