@@ -102,7 +102,7 @@ def run_mission_on_survey(survey_dir, out_dir=DEFAULT_OUT, *, file_data: dict | 
     read_survey_folder(survey_dir, camera_file=camera_file)  # every check before any output
     ensure_writable_dir(out_dir, "--out")
     with atomic_dir(out_dir, "--out") as stage:
-        res = _run_on_folder(Path(survey_dir), stage, title=f"survey {Path(survey_dir).name}", file_data=file_data,
+        res = _run_on_folder(Path(survey_dir), stage, title=f"survey folder {Path(survey_dir).name}", file_data=file_data,
                              options=options, world=world, points=dict(start_m=start_m, start_latlon=start_latlon,
                              goal_m=goal_m, goal_latlon=goal_latlon), progress=progress, t0=t0,
                              camera_file=camera_file, rebuild_world=world is None)
