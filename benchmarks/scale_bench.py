@@ -20,7 +20,7 @@ Peak RSS is the largest sum of the resident memory of the case's process and all
 (psutil, sampled every 50 ms), else ``getrusage`` (self + largest child).
 
 Run: ``.venv/bin/python benchmarks/scale_bench.py`` (about 10 minutes on a loaded 2-core machine;
-``--quick`` skips the 96-shot stitch and the Dask rows). Writes ``results/scale.json`` and ``.md``.
+``--quick`` skips the 96-shot stitch). Writes ``results/scale.json`` and ``.md``.
 """
 
 from __future__ import annotations
@@ -290,14 +290,14 @@ def _exponent(rows, stage, executor):
     return round(float(np.polyfit(n, t, 1)[0]), 3)
 
 
-def main(quick: bool) -> None:
+def main(quick: bool, resume: bool = False) -> None:
     t_all = time.perf_counter()
     m = machine()
     surveys = prepare()
-    executors = ["pool1", "pool2"] + ([] if quick else ["dask1", "dask2"])
     cases = []
-    for ex in executors:
+    for ex in ("pool1", "pool2"):
         cases.append({"stage": "render", "survey": str(CACHE / "field_24"), "scene": "field", "max_shots": 24, "executor": ex})
+    for ex in ("pool1", "pool2", "dask1", "dask2"):
         for st in ("features", "disparity"):
             cases.append({"stage": st, "survey": str(surveys["field_24"]), "executor": ex})
     for ex in ("pool1", "pool2"):
@@ -310,10 +310,17 @@ def main(quick: bool) -> None:
             cases.append({"stage": st, "survey": str(surveys[f"field_{n}"]), "executor": "pool2"})
     cases.append({"stage": "stitch", "survey": str(surveys["lab"]), "executor": "pool2"})
     cases.append({"stage": "stitch", "survey": str(surveys["field_24"]), "executor": "pool1"})
-    print("ray cache:", flush=True)
-    rays = ray_cache_rows()
+    partial = CACHE / "partial.json"
+    if resume and partial.is_file():
+        saved = json.loads(partial.read_text())
+        rays, rows = saved["ray_cache"], saved["cases"]
+    else:
+        print("ray cache:", flush=True)
+        rays, rows = ray_cache_rows(), []
     print("stages:", flush=True)
-    rows = [_subprocess_case(c) for c in cases]
+    for c in cases[len(rows):]:
+        rows.append(_subprocess_case(c))
+        partial.write_text(json.dumps({"ray_cache": rays, "cases": rows}))  # a crash loses nothing measured
     eff = {f"{st}/{sv}/{kind}": _efficiency(rows, st, sv, f"{kind}1", f"{kind}2")
            for st in ("render", "features", "disparity", "terrain", "stitch") for sv in ("field_24", "lab")
            for kind in ("pool", "dask")}
@@ -359,7 +366,8 @@ def main(quick: bool) -> None:
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--case", help=argparse.SUPPRESS)
-    ap.add_argument("--quick", action="store_true", help="skip the 96-shot stitch and the Dask rows")
+    ap.add_argument("--quick", action="store_true", help="skip the 96-shot stitch")
+    ap.add_argument("--resume", action="store_true", help="keep the rows of an interrupted run (out/scale_bench/partial.json)")
     ap.add_argument("--prepare-only", action="store_true", help="render the cached surveys and stop")
     a = ap.parse_args()
     if a.case:
@@ -367,4 +375,4 @@ if __name__ == "__main__":
     elif a.prepare_only:
         print(prepare())
     else:
-        main(a.quick)
+        main(a.quick, a.resume)
