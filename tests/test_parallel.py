@@ -8,6 +8,8 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from heteronav.errors import InputError, MissingExtraError
 from heteronav.parallel import (PoolExecutor, SerialExecutor, TaskError, WorkerDiedError, check_scheduler_address,
@@ -73,6 +75,19 @@ def test_pool_results_in_task_order(pool):
     assert pool.map(slow_square, ITEMS, offset=5, progress=lambda d, t, l: seen.append(d)) == EXPECTED
     assert sorted(seen) == seen and seen[-1] == len(ITEMS)
     assert pool.workers == 2 and pool.kind == "pool"
+
+
+def scaled(x, *, factor):
+    time.sleep(0.001 * (x % 5))  # finish out of order
+    return factor * x
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(xs=st.lists(st.integers(-1000, 1000), max_size=12), factor=st.integers(-3, 3))
+def test_pool_and_serial_equal_the_plain_loop(pool, xs, factor):
+    expected = [factor * x for x in xs]
+    assert SerialExecutor().map(scaled, xs, factor=factor) == expected
+    assert pool.map(scaled, xs, factor=factor) == expected
 
 
 def test_pool_names_the_failing_task(pool):

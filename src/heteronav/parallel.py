@@ -128,7 +128,7 @@ class Executor:
         Raises
         ------
         TaskError
-            When a task raises (the first one to fail, by task order among those that failed).
+            When a task raises (the first failure seen; the other tasks are not waited for).
         WorkerDiedError
             When a task's worker died more often than the executor retries.
         """
@@ -175,7 +175,6 @@ class SerialExecutor(Executor):
 
 def _limit_threads(threads: int) -> None:
     """Pool initializer: at most ``threads`` OpenCV and numba threads in this worker."""
-    os.environ["HETERONAV_WORKER_THREADS"] = str(threads)
     try:
         import cv2
 
