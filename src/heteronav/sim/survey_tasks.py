@@ -154,6 +154,8 @@ def render_survey_folder(scene, out_dir, *, executor: Executor | None = None, ma
                        scene_file=str(scene_file), stage_dir=str(stage), noise_sigma=cfg.camera.noise_sigma,
                        seed=seed)
         scene_file.unlink()
+        for leftover in stage.rglob(".*.tmp*"):  # a temporary file of a worker that was killed mid-write
+            leftover.unlink()
         rig = {"focal_px": camera.fx, "mode": cfg.survey.stereo,
                "convention": "left pixel (u, v) matches right pixel (u - d, v); d = f B / Z; NaN = no terrain",
                "pairs": sorted((d["pair"] for d in done if d["pair"] is not None), key=lambda e: e["name"])}
