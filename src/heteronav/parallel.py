@@ -313,7 +313,8 @@ class DaskExecutor(Executor):
         installed and see the same paths as this machine (a shared file system).
     workers : int, optional
         Without ``scheduler``: start a ``LocalCluster`` of this many worker processes (default every
-        core), one thread each, listening on 127.0.0.1 only.
+        core), one task thread each, listening on 127.0.0.1 only; numba and OpenCV get
+        ``cpu_count() // workers`` threads in each.
     connect_timeout_s : float
         How long a scheduler may take to answer.
 
@@ -346,7 +347,9 @@ class DaskExecutor(Executor):
         if n < 1:
             raise InputError(f"--workers: expected an integer >= 1, got {workers}")
         self.workers = n
+        threads = str(max(1, cpu_count() // n))  # numba's and OpenCV's threads per worker (as the pool)
         self._cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                 env={"NUMBA_NUM_THREADS": threads, "OPENCV_FOR_THREADS_NUM": threads},
                                                  host="127.0.0.1", dashboard_address=None,
                                                  scheduler_port=0, silence_logs=logging.CRITICAL,
                                                  timeout=f"{CLUSTER_START_TIMEOUT_S}s")
