@@ -14,7 +14,8 @@ is its own:
 - ``terrain``: ``run_terrain`` as ``heteronav terrain`` runs it.
 
 Executors: ``pool1`` / ``pool2`` (spawn process pool, 1 thread per worker), ``dask1`` / ``dask2``
-(``LocalCluster`` on 127.0.0.1). Each case starts its executor and runs one tiny warm-up map
+(``LocalCluster`` on 127.0.0.1), each worker with one numba / OpenCV thread, so that one worker is one
+core and the efficiency T1 / (2 T2) compares one core with two. Each case starts its executor and runs one tiny warm-up map
 (worker start and imports: the *cold* cost, reported apart), then times the stage (*warm*).
 Peak RSS is the largest sum of the resident memory of the case's process and all its children
 (psutil, sampled every 50 ms), else ``getrusage`` (self + largest child).
@@ -163,10 +164,13 @@ def _warm(_):
 
 
 def _executor(name: str):
-    from heteronav.parallel import make_executor
+    """``pool1`` / ``pool2`` / ``dask1`` / ``dask2``: 1 or 2 workers of one thread each (so 1 worker = 1 core)."""
+    from heteronav.parallel import DaskExecutor, PoolExecutor
 
     backend, workers = name[:-1], int(name[-1])
-    return make_executor(workers=workers, backend={"pool": "pool", "dask": "dask", "serial": "serial"}[backend])
+    if backend == "pool":
+        return PoolExecutor(workers, threads_per_worker=1)
+    return DaskExecutor(workers=workers, threads_per_worker=1)
 
 
 def run_case(case: dict) -> dict:

@@ -315,6 +315,8 @@ class DaskExecutor(Executor):
         Without ``scheduler``: start a ``LocalCluster`` of this many worker processes (default every
         core), one task thread each, listening on 127.0.0.1 only; numba and OpenCV get
         ``cpu_count() // workers`` threads in each.
+    threads_per_worker : int, optional
+        numba / OpenCV threads in each LocalCluster worker; default ``max(1, cpu_count() // workers)``.
     connect_timeout_s : float
         How long a scheduler may take to answer.
 
@@ -329,7 +331,7 @@ class DaskExecutor(Executor):
     kind = "dask"
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None, *,
-                 connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+                 threads_per_worker: int | None = None, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
         distributed = _require_distributed()
         self._cluster = None
         self._client = None
@@ -347,7 +349,7 @@ class DaskExecutor(Executor):
         if n < 1:
             raise InputError(f"--workers: expected an integer >= 1, got {workers}")
         self.workers = n
-        threads = str(max(1, cpu_count() // n))  # numba's and OpenCV's threads per worker (as the pool)
+        threads = str(max(1, cpu_count() // n) if threads_per_worker is None else int(threads_per_worker))
         self._cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                                  env={"NUMBA_NUM_THREADS": threads, "OPENCV_FOR_THREADS_NUM": threads},
                                                  host="127.0.0.1", dashboard_address=None,
