@@ -1,6 +1,7 @@
 """Per-frame / per-pair tasks: the same products on any executor, equal to the direct calls, and a
 failed run leaves no half survey; stitch and terrain give identical outputs with 1 and 2 workers."""
 
+import dataclasses
 import hashlib
 import json
 import shutil
@@ -102,14 +103,18 @@ def test_a_failing_shot_is_named_and_leaves_no_survey(scene, tmp_path, monkeypat
 
 
 def test_render_survey_folder_bad_input(scene, tmp_path):
-    from heteronav.sim import load_scene
     from heteronav.sim.survey_tasks import render_survey_folder
 
     with pytest.raises(InputError, match="^max_shots"):
         render_survey_folder(scene, tmp_path / "a", max_shots=0)
-    distorted = load_scene("lab", **SMALL, **{"camera.dist": (-0.1, 0.0, 0.0, 0.0, 0.0)})
+    # the same scene with a distorted camera, or frame-pair stereo (only the config is read first)
+    distorted = dataclasses.replace(scene, config=scene.config.replace(**{"camera.dist": (-0.1, 0.0, 0.0, 0.0, 0.0)}))
     with pytest.raises(InputError, match="^scene"):
         render_survey_folder(distorted, tmp_path / "b")
+    shots = dataclasses.replace(scene, config=scene.config.replace(**{"survey.stereo": "shots"}))
+    with pytest.raises(InputError, match="^scene"):
+        render_survey_folder(shots, tmp_path / "c")
+    assert not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
 
 
 def test_pair_disparity_task_equals_the_stereo_module(survey, tmp_path):
