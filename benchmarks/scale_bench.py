@@ -246,7 +246,7 @@ def ray_cache_rows(repeats: int = 5) -> list[dict]:
 
     from heteronav.geometry import Camera
     from heteronav.sim import load_scene
-    from heteronav.sim.render import clear_ray_cache, render, skip_map
+    from heteronav.sim.render import camera_rays, clear_ray_cache, render, skip_map
     from heteronav.sim.survey import plan_survey, scene_camera
 
     rows = []
@@ -269,9 +269,15 @@ def ray_cache_rows(repeats: int = 5) -> list[dict]:
                     render(scene, c, p, skip=skip, cache_rays=cached)
                     t.append(time.perf_counter() - t0)
                 times[cached] = statistics.median(t)
+            rays_t = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                camera_rays(c, cache=False)
+                rays_t.append(time.perf_counter() - t0)
             rows.append({"scene": name, "camera": label, "size": f"{c.width}x{c.height}",
                          "uncached_s": round(times[False], 4), "cached_s": round(times[True], 4),
-                         "speedup": round(times[False] / times[True], 3)})
+                         "speedup": round(times[False] / times[True], 3),
+                         "rays_alone_s": round(statistics.median(rays_t), 4)})
             print(f"  rays {name} {label}: {times[False]:.3f} s -> {times[True]:.3f} s", flush=True)
     return rows
 
@@ -296,6 +302,7 @@ def _exponent(rows, stage, executor):
 
 def main(quick: bool, resume: bool = False) -> None:
     t_all = time.perf_counter()
+    t_all_wall = time.time()
     m = machine()
     surveys = prepare()
     cases = []
@@ -324,27 +331,38 @@ def main(quick: bool, resume: bool = False) -> None:
     print("stages:", flush=True)
     for c in cases[len(rows):]:
         rows.append(_subprocess_case(c))
-        partial.write_text(json.dumps({"ray_cache": rays, "cases": rows}))  # a crash loses nothing measured
+        partial.write_text(json.dumps({"ray_cache": rays, "cases": rows, "planned": len(cases),
+                                       "started": t_all_wall}))  # a crash loses nothing measured
+    report(rays, rows, quick, round(time.perf_counter() - t_all, 1), m, len(cases))
+
+
+def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned: int) -> None:
+    """Write results/scale.json and .md from the measured rows."""
     eff = {f"{st}/{sv}/{kind}": _efficiency(rows, st, sv, f"{kind}1", f"{kind}2")
            for st in ("render", "features", "disparity", "terrain", "stitch") for sv in ("field_24", "lab")
            for kind in ("pool", "dask")}
     eff = {k: v for k, v in eff.items() if v is not None}
     expo = {st: _exponent(rows, st, "pool2") for st in ("features", "disparity", "terrain", "stitch")}
-    data = {"benchmark": "scale", "machine": m, "quick": quick, "total_s": round(time.perf_counter() - t_all, 1),
+    data = {"benchmark": "scale", "machine": m, "quick": quick, "total_s": total_s, "cases_planned": planned,
             "ray_cache": rays, "cases": rows, "parallel_efficiency": eff, "growth_exponent_pool2": expo}
     lines = ["# Scaling: time, peak memory and frames/s per stage, 1 and 2 workers", "",
              f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start "
              "(**shared with other jobs while measured: timings are noisy and pessimistic**; rerun on a quiet "
              "machine with `.venv/bin/python benchmarks/scale_bench.py`). "
-             f"Whole run: {data['total_s']} s. Frames are 960x720 (lab and field cameras).", "",
+             f"Whole run: {data['total_s']} s; {len(rows)} of {planned} planned cases measured. "
+             "Frames are 960x720 (lab and field cameras).", "",
              "Each row is one subprocess: *cold* = executor start + a warm-up map (worker spawn, imports); "
              "*warm* = the stage itself. Peak RSS = largest sum over the process and its workers "
              f"({rows[0].get('rss_method', '?') if rows else '?'}). `pool1`/`pool2`: spawn process pool with 1 or 2 "
              "worker processes, 1 OpenCV/numba thread each; `dask1`/`dask2`: Dask LocalCluster on 127.0.0.1.", "",
              "## Renderer ray cache (per-frame render time, same process, median of 5 frames)", "",
-             "| scene | camera | size | rays recomputed (s) | rays cached (s) | speed-up |", "|---|---|---|---|---|---|"]
+             "| scene | camera | size | rays recomputed (s) | rays cached (s) | speed-up | the rays alone (s) |",
+             "|---|---|---|---|---|---|---|"]
     for r in rays:
-        lines.append(f"| {r['scene']} | {r['camera']} | {r['size']} | {r['uncached_s']} | {r['cached_s']} | {r['speedup']}x |")
+        lines.append(f"| {r['scene']} | {r['camera']} | {r['size']} | {r['uncached_s']} | {r['cached_s']} | "
+                     f"{r['speedup']}x | {r.get('rays_alone_s', 'n/a')} |")
+    lines += ["", "The saving per frame is the time of the rays alone (undistorting every pixel); the whole-frame "
+              "columns are noisy on a shared machine."]
     lines += ["", "## Stages", "",
               "| stage | survey | executor | frames | cold (s) | warm (s) | frames/s | peak RSS (MB) |",
               "|---|---|---|---|---|---|---|---|"]
@@ -372,10 +390,15 @@ if __name__ == "__main__":
     ap.add_argument("--case", help=argparse.SUPPRESS)
     ap.add_argument("--quick", action="store_true", help="skip the 96-shot stitch")
     ap.add_argument("--resume", action="store_true", help="keep the rows of an interrupted run (out/scale_bench/partial.json)")
+    ap.add_argument("--report-only", action="store_true", help="write the report from out/scale_bench/partial.json")
     ap.add_argument("--prepare-only", action="store_true", help="render the cached surveys and stop")
     a = ap.parse_args()
     if a.case:
         print(json.dumps(run_case(json.loads(a.case))))
+    elif a.report_only:
+        saved = json.loads((CACHE / "partial.json").read_text())
+        report(saved["ray_cache"], saved["cases"], a.quick, round(time.time() - saved.get("started", time.time()), 1),
+               machine(), saved.get("planned", len(saved["cases"])))
     elif a.prepare_only:
         print(prepare())
     else:
