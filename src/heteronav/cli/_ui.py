@@ -1,4 +1,9 @@
-"""Terminal helpers shared by every command: one-line errors and a rich progress hook."""
+"""Terminal helpers shared by every command: one-line errors and a rich progress hook.
+
+User data (paths, messages, values) never passes through Rich's markup parser: both consoles have
+markup off, so a ``[`` in a path prints literally and ``pip install 'heteronav[geo]'`` keeps its
+``[geo]``. Colour is given with ``styled()`` (Rich ``Text`` objects), never with markup tags.
+"""
 
 from __future__ import annotations
 
@@ -10,34 +15,68 @@ from contextlib import contextmanager
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.text import Text
 
 from heteronav.errors import HeteronavError
 from heteronav.progress import ProgressHook
 
-console = Console()
-err_console = Console(stderr=True)
+console = Console(markup=False, highlight=False, emoji=False)
+err_console = Console(stderr=True, markup=False, highlight=False, emoji=False)
+
+
+def styled(*parts: str | tuple[str, str]) -> Text:
+    """A line from plain strings and ``(text, style)`` pairs, e.g. ``styled("  ", ("ok", "green"))``.
+
+    Nothing in ``parts`` is parsed as markup.
+    """
+    return Text.assemble(*parts)
 
 
 def fail(message: str, code: int = 2) -> None:
-    """Print ``error: message`` on one line to stderr and exit with ``code``."""
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    """Print ``error: message`` on one line to stderr and exit with ``code``.
+
+    ``message`` is printed literally (no markup) with its line breaks folded, so it stays one line.
+    """
+    one_line = " ".join(str(message).split())
+    err_console.print(styled(("error:", "bold red"), " ", one_line), soft_wrap=True)
     raise typer.Exit(code)
 
 
+def _interrupted_message(terminated: bool) -> str:
+    from heteronav.io.atomic import published
+
+    what = "terminated" if terminated else "interrupted"
+    done = published()
+    if not done:
+        return f"{what}; no output was written (every output folder and file was left as it was)"
+    return f"{what}; completed before the interrupt: {', '.join(done)}; nothing else was written"
+
+
 def cli_errors(func: Callable) -> Callable:
-    """Decorator: turn heteronav's own errors (and any OSError) into one-line exits with code 2."""
+    """Decorator: turn heteronav's own errors (and any OSError) into one-line exits with code 2.
+
+    Also: SIGTERM becomes an interrupt for the command's duration (exit 143, Ctrl-C exits 130), and
+    the message says which outputs were completed; a ``force=True`` keyword (the command's
+    ``--force``) sets ``heteronav.io.atomic.overwrite`` for the call.
+    """
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
-        try:
-            return func(*args, **kwargs)
+        from heteronav.io.atomic import Terminated, overwrite, reset_journal, sigterm_as_interrupt
+
+        reset_journal()
+        try:  # a command's --force (its ``force`` parameter) lets its output folders replace foreign ones
+            with sigterm_as_interrupt(), overwrite(kwargs.get("force") is True):
+                return func(*args, **kwargs)
         except HeteronavError as exc:
             fail(str(exc))
         except OSError as exc:  # any file-system or device error: one line, no traceback
             reason = exc.strerror or str(exc) or type(exc).__name__
             fail(f"{reason}: {exc.filename}" if exc.filename is not None else reason)
+        except Terminated:
+            fail(_interrupted_message(True), 143)
         except KeyboardInterrupt:
-            fail("interrupted; no partial outputs were kept", 130)
+            fail(_interrupted_message(False), 130)
 
     return wrapper
 

@@ -29,6 +29,7 @@ class Blend(str, Enum):
 def stitch_cmd(
     survey_dir: Path = typer.Argument(..., help="Simulated survey folder, or a folder of JPEGs with EXIF/XMP."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
     method: StitchMethod = typer.Option(StitchMethod.hybrid, "--method", help="pose, features or hybrid."),
     evaluate: bool = typer.Option(False, "--eval", help="Write eval.json against the survey's truth/."),
     blend: Blend = typer.Option(Blend.feather, "--blend", help="feather, multiband or none."),
@@ -66,6 +67,7 @@ class PoseSource(str, Enum):
 def terrain_cmd(
     survey_dir: Path = typer.Argument(..., help="Simulated survey folder with stereo/ pairs."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
     evaluate: bool = typer.Option(False, "--eval", help="Write eval.json against the survey's truth/."),
     disparity: DisparitySource = typer.Option(DisparitySource.stereo, "--disparity",
                                               help="stereo (the stereo module, survey preset) or truth (the simulator's exact disparity)."),
@@ -124,6 +126,7 @@ def calibrate_dlt_cmd(
 def sfm_cmd(
     image_dir: Path = typer.Argument(..., help="Folder of images (all of them, in name order; two-view for two)."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
     calib: Optional[Path] = typer.Option(None, "--calib", help="camera.json (K) or a Middlebury *_par.txt file."),
     pair: Optional[str] = typer.Option(None, "--pair", help="Two image names: two-view SfM of just these."),
 ) -> None:

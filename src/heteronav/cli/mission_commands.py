@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from heteronav.cli import app
-from heteronav.cli._ui import cli_errors, console, progress_bar
+from heteronav.cli._ui import cli_errors, console, progress_bar, styled
 
 
 @app.command()
@@ -16,6 +16,7 @@ from heteronav.cli._ui import cli_errors, console, progress_bar
 def mission(
     scene: str = typer.Option("lab", help="Built-in scene (see `heteronav scene list`)."),
     out: Path = typer.Option(Path("out/mission"), "--out", help="Output directory."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
     planner: str = typer.Option("visibility", help="Planner whose path the UGV drives."),
     seed: Optional[int] = typer.Option(None, help="Scene and noise seed (default: the scene's own)."),
     stitch: str = typer.Option("hybrid", help="Stitching method: pose, features or hybrid."),
@@ -29,8 +30,8 @@ def mission(
         res = run_mission(cfg, out, progress=hook)
     failed = [s for s in res.metrics["stage_status"] if s["status"] != "ok"]
     for s in res.metrics["stage_status"]:
-        mark = {"ok": "[green]ok[/]", "failed": "[red]failed[/]", "skipped": "[yellow]skipped[/]"}[s["status"]]
-        console.print(f"  {s['name']:9s} {mark:>20s} {s['seconds']:7.2f} s  {s['message']}")
+        colour = {"ok": "green", "failed": "red", "skipped": "yellow"}[s["status"]]
+        console.print(styled(f"  {s['name']:9s} ", (f"{s['status']:>7s}", colour), f" {s['seconds']:7.2f} s  {s['message']}"))
     p = res.metrics.get("path")
     if p:
         console.print(f"path ({p['planner']}): {p['length_m']:.2f} m, valid against the truth: {p['valid']}")

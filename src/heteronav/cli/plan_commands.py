@@ -51,6 +51,7 @@ def plan_command(
     goal_m: str = typer.Option(None, "--goal-m", help="Goal in world metres X,Y (instead of --goal)."),
     planner: str = typer.Option("astar", "--planner", help="dijkstra, astar, thetastar, visibility, prm, rrtstar, dp."),
     out: Path = typer.Option(..., "--out", help="Output directory (path.json, path.csv, overlay.png)."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
     robot_radius_m: float = typer.Option(0.0, "--robot-radius", help="Robot radius [m] to inflate obstacles by."),
     resolution_m: float = typer.Option(1.0, "--resolution", help="Cell size [m] of an occupancy image."),
     threshold: float = typer.Option(127.0, "--threshold", help="Grey level at or below which a pixel is an obstacle."),

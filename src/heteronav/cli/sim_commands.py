@@ -77,6 +77,7 @@ def scene_show(scene: str = typer.Argument(..., help="Scene name (see `scene lis
 def survey(
     scene: str = typer.Argument("lab", help="Built-in scene name (see `heteronav scene list`)."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
     seed: Optional[int] = typer.Option(None, help="Scene and noise seed (default: the scene's own)."),
     texture: Optional[Texture] = typer.Option(None, help="Ground texture (default: the scene's)."),
     overlap: Optional[float] = typer.Option(None, help="Forward overlap, a fraction in (0, 1)."),
@@ -123,8 +124,9 @@ def render_cmd(
 @app.command()
 @cli_errors
 def demo(out: Path = typer.Option(Path("out/demo"), "--out", help="Output directory."),
-         scene: str = typer.Option("lab", help="Built-in scene.")) -> None:
+         scene: str = typer.Option("lab", help="Built-in scene."),
+         force: bool = typer.Option(False, "--force", help="Replace --out even if heteronav did not write it.")) -> None:
     """The main job on the built-in default scene: the full mission, then the path of its report."""
     from heteronav.cli.mission_commands import mission
 
-    mission(scene=scene, out=out, planner="visibility", seed=None, stitch="hybrid", land=True)
+    mission(scene=scene, out=out, planner="visibility", seed=None, stitch="hybrid", land=True, force=force)

@@ -103,14 +103,15 @@ def sysid_log(
 def sysid_fit(
     log_path: Path = typer.Argument(..., help="Flight log CSV."),
     out: Path = typer.Option(..., "--out", help="Output directory (fit.json, models.json, plots)."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
 ) -> None:
     """Identify black-box and grey-box models from a log; write the fit table, models and plots."""
-    from heteronav.io.atomic import atomic_dir, ensure_writable_dir, write_image, write_json
+    from heteronav.io.atomic import atomic_dir, ensure_output_dir, write_image, write_json
     from heteronav.vehicles.logs import read_log
     from heteronav.vehicles.sysid import identify
     from heteronav.vehicles.sysid.plot import plot_validation
 
-    ensure_writable_dir(out, "--out")  # before reading the log and fitting, not after
+    ensure_output_dir(out, "--out")  # before reading the log and fitting, not after
     log = read_log(log_path)
     with progress_bar() as hook:
         result = identify(log, progress=hook)

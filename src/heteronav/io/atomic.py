@@ -1,14 +1,38 @@
-"""Atomic writes: every output goes to a temporary name in the same folder, then is renamed.
+"""Outputs that are complete or absent.
 
-A failed or interrupted run therefore never leaves a half-written file under the final name.
+Two kinds of output, two guarantees:
+
+- **A folder** (``atomic_dir``): the whole output is staged in a hidden sibling folder on the same
+  file system, ``.<name>.heteronav-staging.<pid>.<random>/out``, and published with **one** rename:
+  ``rename(2)`` when the target does not exist, otherwise Linux's ``renameat2(RENAME_EXCHANGE)``,
+  which swaps the new folder and the previous one in one step (elsewhere: two renames, and a killed
+  run's previous folder is put back by the next run). A previous output is replaced as a whole, so
+  reruns never mix files of two runs. Every output folder holds a marker file (``MARKER``); a
+  non-empty target without it is refused unless ``force``.
+- **A single file** (``atomic_path`` and the ``write_*`` helpers): a temporary file beside the
+  target, flushed and ``fsync``-ed, then renamed onto it.
+
+Every write is checked: bytes go through ``os.write`` in a loop (a short or failed write raises), the
+size on disk is compared with what was written, and an OS error (a full disk: ENOSPC) becomes one
+``InputError`` line naming the *target*, never the staging file. SIGTERM is turned into
+``Terminated`` (a ``KeyboardInterrupt``) while staging, so an interrupt and a kill clean up the same
+way; SIGINT and SIGTERM are held back during the publishing rename. Staging folders and temporary
+files left by a killed run (their names carry the owner's pid) are removed by the next run that
+writes there. A FIFO, device or socket is never replaced by a file. ``published()`` lists what this
+process has completed, so an interrupted command can say exactly what was kept.
 """
 
 from __future__ import annotations
 
+import contextvars
+import errno
 import json
 import os
-import shutil
+import signal
+import socket
+import stat
 import tempfile
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -18,28 +42,120 @@ import numpy as np
 
 from heteronav.errors import InputError
 
+#: Name of the marker file written into every output folder; a folder holding it may be replaced.
+MARKER = ".heteronav-output"
+#: Part of the name of every staging folder and temporary file, followed by the owner's pid.
+STAGING_TAG = ".heteronav-staging."
+TEMP_TAG = ".heteronav-tmp."
+#: Largest image ``read_image`` decodes by default [pixels]; checked from the file's header.
+DEFAULT_MAX_PIXELS = 100_000_000
+
+_force: contextvars.ContextVar[bool] = contextvars.ContextVar("heteronav_force", default=False)
+_published: list[str] = []
+_stagings: dict[str, tuple[Path, str]] = {}  # staging folder -> (final folder, argument name)
+_cleaned: set[str] = set()  # folders whose leftovers this process already removed
+_os_write = os.write  # the one low-level write; tests replace it to simulate a full disk
+_marker_text = "heteronav output folder: replaced as a whole by the next run that writes here\n"
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised in place of the default SIGTERM action while heteronav stages an output."""
+
+
+# -------------------------------------------------------------------------------------------------
+# policy and journal
+
+
+@contextmanager
+def overwrite(force: bool = True) -> Iterator[None]:
+    """Within the block, ``atomic_dir`` and ``ensure_output_dir`` replace non-heteronav folders too.
+
+    The CLI's ``--force``; ``atomic_dir(..., force=...)`` overrides it per call.
+    """
+    token = _force.set(bool(force))
+    try:
+        yield
+    finally:
+        _force.reset(token)
+
+
+def published() -> list[str]:
+    """The outputs (folders and files) this process completed since ``reset_journal()``, in order."""
+    return list(_published)
+
+
+def reset_journal() -> None:
+    """Forget the outputs listed by ``published()`` (the CLI calls it when a command starts)."""
+    _published.clear()
+
+
+# -------------------------------------------------------------------------------------------------
+# checks
+
+
+def _kind(mode: int) -> str | None:
+    """A human name for a file that is neither a regular file nor a folder (None for those)."""
+    for test, what in ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return what
+    return None
+
+
+def _lstat(p: Path) -> os.stat_result | None:
+    try:
+        return os.stat(p)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise InputError(f"{p}: cannot be inspected ({exc.strerror})") from None
+
+
+def _not_special(p: Path, name: str) -> os.stat_result | None:
+    st = _lstat(p)
+    if st is not None and _kind(st.st_mode):
+        raise InputError(f"{name}: {str(p)!r} is {_kind(st.st_mode)}; heteronav never replaces it")
+    return st
+
+
+def _nearest_existing(p: Path) -> Path:
+    q = p.absolute()
+    while not q.exists() and q != q.parent:
+        q = q.parent
+    return q
+
+
+def _probe(folder: Path, name: str, what: str) -> None:
+    if not folder.is_dir():
+        raise InputError(f"{name}: {str(folder)!r} is not a directory")
+    try:  # os.access says yes to root everywhere, and to read-only file systems: really try
+        fd, probe = tempfile.mkstemp(prefix=f".probe{TEMP_TAG}{os.getpid()}.", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise InputError(f"{name}: cannot write in directory {str(what)!r} ({exc.strerror})") from None
+
 
 def ensure_writable_dir(path: str | os.PathLike, name: str = "out") -> Path:
-    """Create ``path`` if needed and check that files can be written in it.
+    """Create the folder ``path`` if needed and check that files can be written in it.
+
+    For a folder that *receives files* (e.g. the folder of a single-file output). A folder that *is*
+    an output, replaced as a whole, is checked with ``ensure_output_dir`` instead.
 
     Raises
     ------
     InputError
-        If the folder cannot be created or is not writable.
+        If ``path`` is a file, FIFO or device, or cannot be created or written.
     """
     p = Path(path)
+    _not_special(p, name)
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{name}: cannot create directory {str(p)!r} ({exc.strerror})") from None
     if not p.is_dir() or not os.access(p, os.W_OK | os.X_OK):
         raise InputError(f"{name}: directory {str(p)!r} is not writable")
-    try:  # os.access says yes to root everywhere, and to read-only or special file systems: really try
-        fd, probe = tempfile.mkstemp(prefix=".probe.", dir=p)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise InputError(f"{name}: cannot write in directory {str(p)!r} ({exc.strerror})") from None
+    _probe(p, name, str(p))
     return p
 
 
@@ -51,36 +167,329 @@ def ensure_writable_file(path: str | os.PathLike, name: str = "out") -> Path:
     Raises
     ------
     InputError
-        If the parent folder cannot be created or written, or ``path`` is a folder.
+        If the parent folder cannot be created or written, or ``path`` is a folder, FIFO or device.
     """
     p = Path(path)
+    _not_special(p, name)
     if p.is_dir():
         raise InputError(f"{name}: {str(p)!r} is a directory, expected a file name")
     ensure_writable_dir(p.parent if str(p.parent) else ".", name)
     return p
 
 
+def _is_output_dir(p: Path) -> bool:
+    return (p / MARKER).is_file()
+
+
+def _guarded(p: Path) -> bool:
+    """Folders never replaced, even with ``force``: the root, the home folder, the working folder and
+    its ancestors."""
+    real = Path(os.path.realpath(p))
+    cwd = Path(os.path.realpath(os.getcwd()))
+    home = Path(os.path.realpath(os.path.expanduser("~")))
+    return real == real.parent or real == home or real == cwd or real in cwd.parents
+
+
+def _force_hint(name: str) -> str:
+    return "--force" if name.startswith("--") else "force=True"
+
+
+def _check_replaceable(final: Path, name: str, force: bool) -> None:
+    st = _not_special(final, name)
+    if st is None:
+        return
+    if not stat.S_ISDIR(st.st_mode):
+        raise InputError(f"{name}: {str(final)!r} is a file, expected a directory")
+    if _guarded(final):
+        raise InputError(f"{name}: {str(final)!r} is the working, home or root directory (or contains the "
+                         f"working directory); give a folder of its own")
+    if _is_output_dir(final) or force:
+        return
+    try:
+        empty = next(os.scandir(final), None) is None
+    except OSError as exc:
+        raise InputError(f"{name}: cannot read directory {str(final)!r} ({exc.strerror})") from None
+    if not empty:
+        raise InputError(f"{name}: {str(final)!r} is not empty and is not an earlier heteronav output; "
+                         f"nothing was written (give an empty or new folder, or {_force_hint(name)} to replace it)")
+
+
+def _resolve_out(path: str | os.PathLike) -> Path:
+    """The output folder's real place: a symlink to a folder is followed, so the link survives."""
+    p = Path(path)
+    return Path(os.path.realpath(p)) if p.is_symlink() else p.absolute()
+
+
+def ensure_output_dir(path: str | os.PathLike, name: str = "out", force: bool | None = None) -> Path:
+    """Check, before any long work, that ``atomic_dir(path, name, force=force)`` will be able to
+    publish there. Nothing is created.
+
+    Raises
+    ------
+    InputError
+        Naming ``name``: ``path`` is a file, FIFO or device; a non-empty folder that is not an
+        earlier heteronav output (unless ``force``); or its parent cannot be written.
+    """
+    final = _resolve_out(path)
+    _check_replaceable(final, name, _force.get() if force is None else force)
+    parent = _nearest_existing(final.parent)
+    _probe(parent, name, str(final.parent))
+    return Path(path)
+
+
+# -------------------------------------------------------------------------------------------------
+# leftovers of killed runs
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _owner_dead(owner: dict) -> bool:
+    return owner.get("host") == socket.gethostname() and not _pid_alive(int(owner.get("pid", -1)))
+
+
+def clean_leftovers(folder: str | os.PathLike) -> list[str]:
+    """Remove the staging folders and temporary files of killed heteronav runs in ``folder``.
+
+    A staging folder is recognised by its name (``STAGING_TAG``) and its ``owner.json`` (pid, host);
+    it is removed only when that process is gone. If a killed run had already moved the previous
+    output aside (the two-rename fallback) and its target is missing, the previous output is put back.
+    Temporary files (``TEMP_TAG``) are recognised by the pid in their name. Returns the removed names.
+    """
+    removed: list[str] = []
+    try:
+        entries = [e for e in os.scandir(folder) if STAGING_TAG in e.name or TEMP_TAG in e.name]
+    except OSError:
+        return removed
+    for e in entries:
+        p = Path(e.path)
+        try:
+            if STAGING_TAG in e.name and e.is_dir(follow_symlinks=False):
+                owner = json.loads((p / "owner.json").read_text(encoding="utf-8"))
+                if not _owner_dead(owner):
+                    continue
+                target = Path(owner["target"])
+                if (p / "old").is_dir() and not target.exists():
+                    os.rename(p / "old", target)
+                _rmtree(p)
+                removed.append(e.name)
+            elif TEMP_TAG in e.name and e.is_file(follow_symlinks=False):
+                pid = int(e.name.split(TEMP_TAG, 1)[1].split(".", 1)[0])
+                if not _pid_alive(pid):
+                    p.unlink()
+                    removed.append(e.name)
+        except (OSError, ValueError, KeyError, TypeError):
+            continue  # not ours after all, or a concurrent cleaner: leave it
+    return removed
+
+
+def _rmtree(p: Path) -> None:
+    import shutil
+
+    shutil.rmtree(p, ignore_errors=True)
+
+
+# -------------------------------------------------------------------------------------------------
+# signals
+
+
 @contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+def _sigterm_raises() -> Iterator[None]:
+    """Turn SIGTERM into ``Terminated`` for the block (main thread only, default handler only)."""
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGTERM) != signal.SIG_DFL:
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated()
+
+    signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Public form of the SIGTERM conversion, for a whole command (the CLI wraps each command)."""
+    with _sigterm_raises():
+        yield
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back during a publishing rename; they are delivered right after."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+# -------------------------------------------------------------------------------------------------
+# checked low-level writes
+
+
+def _public(p: str | os.PathLike | None) -> str | None:
+    """``p`` with a staging folder replaced by the final folder: what the user asked for."""
+    if p is None:
+        return None
+    s = str(p)
+    for staging, (final, _) in _stagings.items():
+        if s == staging or s.startswith(staging + os.sep):
+            return str(final) + s[len(staging):]
+    if TEMP_TAG in Path(s).name:  # our own temporary file: name its target
+        head = Path(s).name.split(TEMP_TAG, 1)[0]
+        return str(Path(s).with_name(head[1:] if head.startswith(".") else head))
+    return s
+
+
+def _write_error(target: Path | str, exc: OSError) -> InputError:
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return InputError(f"{_public(target)}: cannot write ({reason})")
+
+
+def _in_staging(p: Path) -> bool:
+    s = str(p.absolute())
+    return any(s.startswith(k + os.sep) for k in _stagings)
+
+
+def _write_all(fd: int, data) -> int:
+    """Write every byte of ``data`` to ``fd``; a write that makes no progress is a full disk."""
+    view = memoryview(data).cast("B")
+    total = len(view)
+    while len(view):
+        n = _os_write(fd, view)
+        if n <= 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        view = view[n:]
+    return total
+
+
+class _Sink:
+    """A minimal binary file object over a descriptor whose every write is checked."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self.written = 0
+
+    def write(self, data) -> int:
+        n = _write_all(self.fd, data)
+        self.written += n
+        return n
+
+    def flush(self) -> None:
+        pass
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike, *, allow_empty: bool = False) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds.
 
-    The temporary name keeps the suffix, so writers that pick a format by extension still work.
+    The temporary name keeps the suffix, so writers that pick a format by extension still work; it
+    carries the pid, so a killed run's file is removed by the next run. After the block the file must
+    exist and (unless ``allow_empty``) hold at least one byte; it is ``fsync``-ed before the rename.
+    Inside an ``atomic_dir`` staging folder the block writes straight to ``path`` (the folder is
+    published as a whole).
+
+    Raises
+    ------
+    InputError
+        Naming the target (never the temporary file) for any OS error, an empty result, or a FIFO or
+        device at ``path``.
     """
     final = Path(path)
+    staged = _in_staging(final)
     try:
         final.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{final.stem}.", suffix=f".tmp{final.suffix}", dir=final.parent)
+    except OSError as exc:
+        raise InputError(f"{_public(final)}: cannot write there ({exc.strerror})") from None
+    if staged:
+        try:
+            yield final
+        except OSError as exc:
+            raise _write_error(final, exc) from None
+        _verify(final, final, allow_empty)
+        return
+    _not_special(final, str(final))
+    if str(final.parent.absolute()) not in _cleaned:  # once per folder and process
+        _cleaned.add(str(final.parent.absolute()))
+        clean_leftovers(final.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{final.name}{TEMP_TAG}{os.getpid()}.", suffix=f".tmp{final.suffix}",
+                                   dir=final.parent)
     except OSError as exc:
         raise InputError(f"{final}: cannot write there ({exc.strerror})") from None
     os.close(fd)
     tmp_path = Path(tmp)
-    os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
     try:
-        yield tmp_path
-        os.replace(tmp_path, final)
+        os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
+        with _sigterm_raises():
+            try:
+                yield tmp_path
+            except OSError as exc:
+                raise _write_error(final, exc) from None
+            _verify(tmp_path, final, allow_empty)
+            _fsync_file(tmp_path, final)
+            with _signals_held():
+                _not_special(final, str(final))
+                try:
+                    os.replace(tmp_path, final)
+                except OSError as exc:
+                    raise _write_error(final, exc) from None
+                _published.append(str(final))
+        _fsync_dir(final.parent)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def _verify(written: Path, final: Path, allow_empty: bool, expected: int | None = None) -> None:
+    try:
+        size = os.stat(written).st_size
+    except OSError as exc:
+        raise _write_error(final, exc) from None
+    if expected is not None and size != expected:
+        raise InputError(f"{_public(final)}: cannot write ({size} of {expected} bytes reached the disk)")
+    if size == 0 and not allow_empty:
+        raise InputError(f"{_public(final)}: cannot write (the file is empty after writing; is the disk full?)")
+
+
+def _fsync_file(p: Path, final: Path) -> None:
+    try:
+        fd = os.open(p, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError as exc:
+        raise _write_error(final, exc) from None
 
 
 def _umask() -> int:
@@ -89,16 +498,34 @@ def _umask() -> int:
     return mask
 
 
+def _write_checked(path, data=None, fill=None) -> Path:
+    """Write ``data`` (bytes-like), or what ``fill(sink)`` writes into a file object, to ``path``
+    atomically; every write is checked and the size on disk compared with the bytes written."""
+    final = Path(path)
+    with atomic_path(final, allow_empty=True) as tmp:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+        sink = _Sink(fd)
+        try:
+            if fill is not None:
+                fill(sink)
+            else:
+                sink.write(data)
+        except OSError as exc:
+            raise _write_error(final, exc) from None
+        finally:
+            os.close(fd)
+        _verify(tmp, final, True, sink.written)
+    return final
+
+
 def write_bytes(path, data: bytes) -> Path:
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
-    return Path(path)
+    """Write ``data`` atomically; every byte is checked to reach the file."""
+    return _write_checked(path, data)
 
 
 def write_text(path, text: str) -> Path:
-    with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-    return Path(path)
+    """Write ``text`` as UTF-8, atomically and checked."""
+    return _write_checked(path, text.encode("utf-8"))
 
 
 def _json_default(obj):
@@ -128,92 +555,351 @@ def _finite_json(obj):
 
 def write_json(path, obj) -> Path:
     """Write ``obj`` as indented, strictly valid JSON: NumPy scalars and arrays are converted, and
-    NaN or infinite numbers become ``null``."""
+    NaN or infinite numbers become ``null``.
+
+    >>> import tempfile, json, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> json.loads(write_json(d / "m.json", {"a": float("nan"), "b": np.int64(2)}).read_text())
+    {'a': None, 'b': 2}
+    """
     return write_text(path, json.dumps(_finite_json(obj), indent=2, default=_json_default, allow_nan=False) + "\n")
 
 
 def write_npy(path, array: np.ndarray) -> Path:
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.save(fh, np.asarray(array))
-    return Path(path)
+    """Write ``array`` as a ``.npy`` file, atomically; the bytes written are checked."""
+    arr = np.asarray(array)
+    if arr.dtype.hasobject:
+        raise InputError("array: object arrays are not written (they need pickle)")
+    return _write_checked(path, fill=lambda sink: np.save(sink, arr, allow_pickle=False))
 
 
 def write_image(path, image: np.ndarray) -> Path:
-    """Write an image with OpenCV. ``image`` is (H, W) grey or (H, W, 3) **RGB** (converted to BGR)."""
+    """Write an image. ``image`` is (H, W) grey or (H, W, 3) **RGB** (converted to BGR); the format
+    follows the suffix. It is encoded in memory and written with checked writes, so a full disk is an
+    error, never an empty or truncated file."""
     img = np.asarray(image)
     if img.ndim == 3 and img.shape[2] == 3:
         img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
-    with atomic_path(path) as tmp:
-        if not cv2.imwrite(str(tmp), img):
-            raise InputError(f"path: OpenCV could not write an image to {str(path)!r}")
-    return Path(path)
+    ext = Path(path).suffix.lower() or ".png"
+    try:
+        ok, buf = cv2.imencode(ext, img)
+    except cv2.error:
+        ok, buf = False, None
+    if not ok or buf is None or buf.size == 0:
+        raise InputError(f"path: OpenCV could not encode an image for {_public(path)!r}")
+    return _write_checked(path, buf)
+
+
+# -------------------------------------------------------------------------------------------------
+# folders
+
+
+def _renameat2_exchange():
+    """libc's ``renameat2`` with RENAME_EXCHANGE, or None where it does not exist."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+
+    def exchange(a: Path, b: Path) -> None:
+        AT_FDCWD, RENAME_EXCHANGE = -100, 2
+        if fn(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) != 0:
+            e = ctypes.get_errno()
+            raise OSError(e, os.strerror(e), str(b))
+
+    return exchange
+
+
+_exchange = _renameat2_exchange()
+
+
+def _publish(stage: Path, final: Path, wrapper: Path) -> None:
+    """Move the staged folder onto ``final`` in one step (the previous folder ends in ``wrapper``)."""
+    if not os.path.lexists(final):
+        try:
+            os.rename(stage, final)
+            return
+        except OSError as exc:
+            if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY):
+                raise
+    if _exchange is not None:
+        try:
+            _exchange(stage, final)  # stage now holds the previous output; removed with the wrapper
+            return
+        except OSError as exc:
+            if exc.errno not in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
+                raise
+    old = wrapper / "old"  # fallback: two renames; a killed run's previous folder is restored later
+    os.rename(final, old)
+    try:
+        os.rename(stage, final)
+    except OSError:
+        os.rename(old, final)
+        raise
 
 
 @contextmanager
-def atomic_dir(path: str | os.PathLike, name: str = "out") -> Iterator[Path]:
-    """Build a folder's new contents in a hidden staging folder inside ``path``; move them into place
-    on success.
+def atomic_dir(path: str | os.PathLike, name: str = "out", *, force: bool | None = None) -> Iterator[Path]:
+    """Stage a whole output folder and publish it at ``path`` with one rename if the block succeeds.
 
-    Staging inside ``path`` keeps every move on one filesystem (a rename). Before anything is moved,
-    every target name is checked: if one is an existing folder (or a folder's place is taken by a
-    file) nothing is moved. Files already in ``path`` that the block does not produce are kept; the
-    staging folder is always removed.
+    The block writes into the yielded staging folder (a sibling of ``path``, same file system),
+    which already holds the marker file. On success the staging folder replaces ``path`` as a whole:
+    a previous heteronav output there is gone, files of two runs never mix. On any error, interrupt
+    or SIGTERM, ``path`` is left exactly as it was and the staging folder is removed.
+
+    Parameters
+    ----------
+    path : path-like
+        The output folder. A symlink to a folder is followed (the link stays).
+    name : str
+        The argument (or CLI option) named in error messages.
+    force : bool, optional
+        Replace a non-empty folder that is not an earlier heteronav output. Default: the
+        ``overwrite()`` context (False).
 
     Raises
     ------
     InputError
-        Naming ``name``, if ``path`` cannot be written, a target name is taken by a folder, or any
-        OS error occurs while staging or moving (the message names the final file, never the staging
-        folder).
+        Naming ``name``: ``path`` is a file, FIFO or device, a foreign non-empty folder (without
+        ``force``), the working or home folder; or any OS error while staging or publishing (the
+        message names the final file, never the staging folder).
     """
-    final = ensure_writable_dir(path, name)
+    final = _resolve_out(path)
+    force = _force.get() if force is None else force
+    _check_replaceable(final, name, force)
+    parent = final.parent
     try:
-        staging = Path(tempfile.mkdtemp(prefix=".staging.", dir=final))
+        parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InputError(f"{name}: cannot write in {str(final)!r} ({exc.strerror})") from None
-
-    def public(p) -> str:
-        """``p`` with the staging folder replaced by ``final``: what the user asked for."""
-        if p is None:
-            return str(final)
-        try:
-            return str(final / Path(p).relative_to(staging))
-        except ValueError:
-            return str(p)
-
+        raise InputError(f"{name}: cannot create directory {str(parent)!r} ({exc.strerror})") from None
+    _probe(parent, name, str(parent))
+    clean_leftovers(parent)
     try:
-        try:
-            yield staging
-        except OSError as exc:
-            raise InputError(f"{name}: cannot write {public(exc.filename)!r} ({exc.strerror or exc})") from None
-        moves = [(src, final / src.relative_to(staging)) for src in sorted(staging.rglob("*")) if src.is_file()]
-        for src, dst in moves:  # check every target before moving any
-            rel = dst.relative_to(final)
-            if dst.is_dir():
-                raise InputError(f"{name}: cannot write {str(rel)!r}: {str(dst)!r} is a directory")
-            for parent in list(rel.parents)[:-1]:
-                if (final / parent).exists() and not (final / parent).is_dir():
-                    raise InputError(f"{name}: cannot write {str(rel)!r}: "
-                                     f"{str(final / parent)!r} is not a directory")
-        try:
-            for src, dst in moves:
-                dst.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(src, dst)
-        except OSError as exc:
-            raise InputError(f"{name}: cannot move {public(exc.filename)!r} into place ({exc.strerror or exc})") from None
+        wrapper = Path(tempfile.mkdtemp(prefix=f".{final.name}{STAGING_TAG}{os.getpid()}.", dir=parent))
+    except OSError as exc:
+        raise InputError(f"{name}: cannot write in {str(parent)!r} ({exc.strerror})") from None
+    stage = wrapper / "out"
+    key = str(stage)
+    try:
+        (wrapper / "owner.json").write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
+                                                        "target": str(final)}), encoding="utf-8")
+        stage.mkdir(mode=0o777)
+        (stage / MARKER).write_text(_marker_text, encoding="utf-8")
+    except OSError as exc:
+        _rmtree(wrapper)
+        raise InputError(f"{name}: cannot write in {str(parent)!r} ({exc.strerror})") from None
+    _stagings[key] = (final, name)
+    try:
+        with _sigterm_raises():
+            try:
+                yield stage
+            except OSError as exc:
+                raise InputError(f"{name}: cannot write {_public(exc.filename) or str(final)!r} "
+                                 f"({exc.strerror or exc})") from None
+            with _signals_held():
+                _check_replaceable(final, name, force)  # again: the folder may have changed meanwhile
+                try:
+                    _publish(stage, final, wrapper)
+                except OSError as exc:
+                    raise InputError(f"{name}: cannot publish {str(final)!r} ({exc.strerror or exc}); "
+                                     f"it was left as it was") from None
+                _published.append(str(final))
     finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        _stagings.pop(key, None)
+        _rmtree(wrapper)
 
 
-def read_image(path, name: str = "image", grey: bool = False) -> np.ndarray:
-    """Read an image file as RGB (H, W, 3) uint8 or grey (H, W); raise InputError if unreadable."""
+@contextmanager
+def atomic_files(folder: str | os.PathLike, name: str = "out") -> Iterator[Path]:
+    """Stage a few files that go *into* an existing folder (which is not itself an output), and move
+    them in together: all of them or none.
+
+    The moves are renames on one file system with SIGINT / SIGTERM held back; if one fails, the
+    files already moved are taken out again and the previous versions put back.
+
+    Raises
+    ------
+    InputError
+        Naming ``name``, as ``atomic_dir``; also when a target name is a folder, FIFO or device.
+    """
+    dest = Path(folder).absolute()
+    ensure_writable_dir(dest, name)
+    clean_leftovers(dest)
+    try:
+        wrapper = Path(tempfile.mkdtemp(prefix=f".files{STAGING_TAG}{os.getpid()}.", dir=dest))
+    except OSError as exc:
+        raise InputError(f"{name}: cannot write in {str(dest)!r} ({exc.strerror})") from None
+    stage = wrapper / "out"
+    key = str(stage)
+    try:
+        (wrapper / "owner.json").write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
+                                                        "target": str(wrapper / "none")}), encoding="utf-8")
+        stage.mkdir()
+    except OSError as exc:
+        _rmtree(wrapper)
+        raise InputError(f"{name}: cannot write in {str(dest)!r} ({exc.strerror})") from None
+    _stagings[key] = (dest, name)
+    try:
+        with _sigterm_raises():
+            try:
+                yield stage
+            except OSError as exc:
+                raise InputError(f"{name}: cannot write {_public(exc.filename) or str(dest)!r} "
+                                 f"({exc.strerror or exc})") from None
+            srcs = sorted(p for p in stage.rglob("*") if p.is_file())
+            moves = [(s, dest / s.relative_to(stage)) for s in srcs]
+            for _, dst in moves:  # check every target before moving any
+                st = _not_special(dst, name)
+                if st is not None and stat.S_ISDIR(st.st_mode):
+                    raise InputError(f"{name}: cannot write {str(dst.relative_to(dest))!r}: {str(dst)!r} is a directory")
+                for par in list(dst.relative_to(dest).parents)[:-1]:
+                    if (dest / par).exists() and not (dest / par).is_dir():
+                        raise InputError(f"{name}: cannot write {str(dst.relative_to(dest))!r}: "
+                                         f"{str(dest / par)!r} is not a directory")
+            with _signals_held():
+                done: list[tuple[Path, Path | None]] = []
+                try:
+                    for i, (src, dst) in enumerate(moves):
+                        dst.parent.mkdir(parents=True, exist_ok=True)
+                        backup = None
+                        if dst.exists():
+                            backup = wrapper / f"prev{i}"
+                            os.link(dst, backup)
+                        os.replace(src, dst)
+                        done.append((dst, backup))
+                except OSError as exc:
+                    for dst, backup in reversed(done):
+                        if backup is not None:
+                            os.replace(backup, dst)
+                        else:
+                            dst.unlink(missing_ok=True)
+                    raise InputError(f"{name}: cannot move {_public(exc.filename) or str(dest)!r} into place "
+                                     f"({exc.strerror or exc}); nothing was changed") from None
+                _published.extend(str(dst) for _, dst in moves)
+    finally:
+        _stagings.pop(key, None)
+        _rmtree(wrapper)
+
+
+# -------------------------------------------------------------------------------------------------
+# reading
+
+
+def _png_size(head: bytes) -> tuple[int, int] | None:
+    if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR" and len(head) >= 24:
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    return None
+
+
+def _jpeg_size(fh) -> tuple[int, int] | None:
+    """Width and height from a JPEG's first start-of-frame segment (markers C0-CF but C4, C8, CC)."""
+    fh.seek(2)
+    for _ in range(10000):  # bounded: a damaged file cannot loop forever
+        b = fh.read(1)
+        while b == b"\xff":
+            b = fh.read(1)
+        if not b:
+            return None
+        marker = b[0]
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+            continue
+        seg = fh.read(2)
+        if len(seg) < 2:
+            return None
+        length = int.from_bytes(seg, "big")
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+            sof = fh.read(5)
+            if len(sof) < 5:
+                return None
+            return int.from_bytes(sof[3:5], "big"), int.from_bytes(sof[1:3], "big")
+        if marker == 0xD9 or length < 2:
+            return None
+        fh.seek(length - 2, 1)
+        # next marker must start with 0xFF; anything else is damage
+        b = fh.read(1)
+        if b != b"\xff":
+            return None
+        fh.seek(-1, 1)
+    return None
+
+
+class _TooBig(Exception):
+    pass
+
+
+def image_size(path: str | os.PathLike) -> tuple[int, int] | None:
+    """(width, height) [px] of an image file from its header alone, or None if no header is known.
+
+    PNG and JPEG headers are parsed here (a few bytes); other formats through Pillow's lazy open
+    (Pillow comes with matplotlib). The pixels are never decoded.
+    """
+    with open(path, "rb") as fh:
+        head = fh.read(32)
+        size = _png_size(head)
+        if size is None and head[:2] == b"\xff\xd8":
+            size = _jpeg_size(fh)
+    if size is not None:
+        return size
+    try:
+        from PIL import Image
+    except ImportError:  # pragma: no cover
+        return None
+    try:
+        with Image.open(path) as im:
+            w, h = im.size
+    except Image.DecompressionBombError as exc:
+        raise _TooBig(str(exc)) from None
+    except Exception:  # noqa: BLE001 - any failure to parse a header means "unknown", decided below
+        return None
+    return int(w), int(h)
+
+
+def read_image(path, name: str = "image", grey: bool = False, max_pixels: int | None = None) -> np.ndarray:
+    """Read an image file as RGB (H, W, 3) uint8 or grey (H, W).
+
+    Parameters
+    ----------
+    path : path-like
+    name : str
+        The argument named in error messages.
+    grey : bool
+    max_pixels : int, optional
+        Largest width x height decoded (default ``DEFAULT_MAX_PIXELS``, 100 megapixels). Checked from
+        the header before any pixel is decoded; a file whose header is not understood is decoded only
+        if it is smaller than ``max_pixels`` bytes.
+
+    Raises
+    ------
+    InputError
+        Naming ``name``: no such file, too many pixels, or not readable as an image.
+    """
+    limit = DEFAULT_MAX_PIXELS if max_pixels is None else int(max_pixels)
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{name}: no such file {str(p)!r}")
-    img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
-    if img is None:
+    try:
+        size = image_size(p)
+    except _TooBig:
+        raise InputError(f"{name}: {str(p)!r} declares more than {limit} pixels") from None
+    except OSError as exc:
+        raise InputError(f"{name}: cannot read {str(p)!r} ({exc.strerror})") from None
+    if size is not None:
+        w, h = size
+        if w <= 0 or h <= 0:
+            raise InputError(f"{name}: {str(p)!r} declares an empty image ({w} x {h} px)")
+        if w * h > limit:
+            raise InputError(f"{name}: {str(p)!r} is {w} x {h} px, over the limit of {limit} pixels")
+    elif p.stat().st_size > limit:
+        raise InputError(f"{name}: cannot read {str(p)!r} as an image (unknown header)")
+    try:
+        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
+    except cv2.error:
+        img = None
+    if img is None or img.size == 0:
         raise InputError(f"{name}: cannot read {str(p)!r} as an image")
     return img if grey else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-
-

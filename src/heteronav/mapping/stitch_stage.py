@@ -17,7 +17,7 @@ import numpy as np
 from heteronav.errors import InputError
 from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
-from heteronav.io.atomic import atomic_dir, ensure_writable_dir, read_image, write_image, write_json
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
 from heteronav.mapping.evaluate import FIELD_TOLERANCE_M, LAB_TOLERANCE_M, flat_ground_points, registration_errors
 from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.stitch import Mosaic, stitch
@@ -209,7 +209,7 @@ def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = 
         if survey.kind != "sim":
             raise InputError("--eval: only a simulated survey folder (with truth/) can be evaluated")
         truth = _check_evaluable(survey)  # before the stitching, not after it
-    ensure_writable_dir(out_dir, "--out")
+    ensure_output_dir(out_dir, "--out")
     mosaic = stitch(survey.frames, method, sigma=survey.sigma, resolution_m=resolution_m, blend=blend,
                     exposure=exposure, rng=rng, progress=progress)
     ev = evaluate_mosaic(mosaic, survey, truth=truth).to_dict() if evaluate else None

@@ -10,7 +10,7 @@ import numpy as np
 
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
-from heteronav.io.atomic import atomic_dir, ensure_writable_dir, read_image, write_image, write_json
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
 from heteronav.mapping.stitch_stage import Truth, load_truth, read_camera_json, read_scene_json
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_map
@@ -159,7 +159,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(f"survey_dir: cannot read stereo/rig.json ({type(exc).__name__}: {exc})") from None
     camera = read_camera_json(path)
-    ensure_writable_dir(out_dir, "--out")  # before the disparity work
+    ensure_output_dir(out_dir, "--out")  # before the disparity work
     tel_file = path / ("telemetry.csv" if poses == "telemetry" else "truth/poses.csv")
     by_name = {t.image: t for t in read_telemetry_csv(tel_file)}
     info = read_scene_json(path / "truth") if scene_json.is_file() else {}

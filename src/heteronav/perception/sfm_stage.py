@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.errors import InputError
-from heteronav.io.atomic import atomic_dir, ensure_writable_dir, read_image, write_json, write_text
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_json, write_text
 from heteronav.perception.sfm import (direction_error_deg, ply_text, read_temple_par, relative_pose, rotation_error_deg,
                                       two_view)
 from heteronav.perception.sfm_incremental import evaluate_against, incremental_sfm
@@ -59,7 +59,7 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
         Ks = [par[n][0] for n in chosen]
         truth = [par[n] for n in chosen]
         source = str(calib)
-    ensure_writable_dir(out_dir, "--out")  # before the reconstruction
+    ensure_output_dir(out_dir, "--out")  # before the reconstruction
     if len(chosen) > 2:
         return _run_incremental(chosen, imgs, Ks, source, truth, out_dir, rng, progress)
     r = two_view(imgs[0], imgs[1], Ks[0], Ks[1], rng=rng)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.geometry.pose import world_from_nadir_camera
-from heteronav.io.atomic import atomic_dir, write_image, write_json, write_npy, write_text
+from heteronav.io.atomic import atomic_dir, atomic_files, write_image, write_json, write_npy, write_text
 from heteronav.io.telemetry import telemetry_csv
 from heteronav.progress import ProgressHook
 from heteronav.sim.pictures import colourise, footprint_xy, overview_picture
@@ -130,7 +130,7 @@ def write_view(scene: Scene, xyz_m, rpy_deg, out_file, *, rng=None) -> dict[str,
     view = render(scene, camera, pose, noise_sigma=scene.config.camera.noise_sigma, rng=rng)
     out = Path(out_file)
     names = {"image": out.name, "depth": out.stem + "_depth.npy", "depth_preview": out.stem + "_depth.png"}
-    with atomic_dir(out.parent if str(out.parent) else Path("."), "--out") as stage:  # all three or none
+    with atomic_files(out.parent if str(out.parent) else Path("."), "--out") as stage:  # all three or none
         write_image(stage / names["image"], view.image)
         write_npy(stage / names["depth"], view.depth_m)
         write_image(stage / names["depth_preview"], colourise(view.depth_m))
