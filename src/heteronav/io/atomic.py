@@ -102,17 +102,17 @@ def _kind(mode: int) -> str | None:
     return None
 
 
-def _lstat(p: Path) -> os.stat_result | None:
+def _lstat(p: Path, name: str) -> os.stat_result | None:
     try:
         return os.stat(p)
-    except FileNotFoundError:
-        return None
+    except (FileNotFoundError, NotADirectoryError):
+        return None  # absent (a file in the way of a parent is reported when it is created)
     except OSError as exc:
-        raise InputError(f"{p}: cannot be inspected ({exc.strerror})") from None
+        raise InputError(f"{name}: cannot inspect {str(p)!r} ({exc.strerror})") from None
 
 
 def _not_special(p: Path, name: str) -> os.stat_result | None:
-    st = _lstat(p)
+    st = _lstat(p, name)
     if st is not None and _kind(st.st_mode):
         raise InputError(f"{name}: {str(p)!r} is {_kind(st.st_mode)}; heteronav never replaces it")
     return st
