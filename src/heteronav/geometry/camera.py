@@ -15,9 +15,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from heteronav.checks import as_array, in_range, positive
+from heteronav.checks import as_array, finite, in_range, positive, whole_number
 from heteronav.errors import InputError
 from heteronav.geometry.pose import Pose
+
+
+#: Largest image side accepted for a camera [px].
+MAX_SIDE_PX = 100_000
 
 
 def _distort_normalized(xn: np.ndarray, yn: np.ndarray, dist: np.ndarray):
@@ -120,20 +124,23 @@ class Camera:
     dist: np.ndarray
 
     def __post_init__(self) -> None:
-        if int(self.width) <= 0 or int(self.height) <= 0:
-            raise InputError(f"size: expected positive width and height, got {self.width}x{self.height}")
-        K = as_array("K", self.K, (3, 3))
+        width = whole_number("size", self.width, 1, MAX_SIDE_PX)
+        height = whole_number("size", self.height, 1, MAX_SIDE_PX)
+        K = finite("K", as_array("K", self.K, (3, 3)))
         if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0, 0, 1]):
             raise InputError("K: expected fx > 0, fy > 0 and last row (0, 0, 1)")
         dist = np.zeros(5)
-        d = np.asarray(self.dist, float).ravel()
+        try:
+            d = np.asarray(self.dist, float).ravel()
+        except (TypeError, ValueError):
+            raise InputError(f"dist: expected up to 5 numbers (k1, k2, p1, p2, k3), got {self.dist!r}") from None
         if d.size > 5:
             raise InputError(f"dist: expected up to 5 coefficients (k1, k2, p1, p2, k3), got {d.size}")
-        dist[: d.size] = d
+        dist[: d.size] = finite("dist", d)
+        object.__setattr__(self, "width", width)
+        object.__setattr__(self, "height", height)
         for a in (K, dist):
             a.setflags(write=False)
-        object.__setattr__(self, "width", int(self.width))
-        object.__setattr__(self, "height", int(self.height))
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "dist", dist)
 
@@ -204,7 +211,19 @@ class Camera:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Camera":
+        """The camera of a ``camera.json`` document: ``width``, ``height`` [px], ``K`` (3 x 3) and
+        optional ``dist``. Every field is checked (whole sizes, finite K and dist).
+
+        Raises
+        ------
+        InputError
+            Naming ``camera`` and the field.
+        """
+        if not isinstance(d, dict):
+            raise InputError(f"camera: expected a JSON object, got {type(d).__name__}")
         try:
-            return cls(int(d["width"]), int(d["height"]), np.asarray(d["K"], float), np.asarray(d.get("dist", [0] * 5), float))
+            return cls(d["width"], d["height"], d["K"], d.get("dist", [0] * 5))
         except KeyError as exc:
             raise InputError(f"camera: missing key {exc.args[0]!r}") from None
+        except InputError as exc:
+            raise InputError(f"camera: {exc}") from None

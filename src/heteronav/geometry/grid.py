@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from heteronav.checks import as_array, positive
+from heteronav.checks import as_array, in_range, positive, whole_number
 from heteronav.errors import InputError
 
 
@@ -34,12 +34,16 @@ class GridSpec:
     origin_xy: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
-        if len(self.shape) != 2 or min(self.shape) <= 0:
+        if len(self.shape) != 2:
             raise InputError(f"shape: expected (rows, cols) > 0, got {self.shape}")
+        rows, cols = (whole_number("shape", n, 1) for n in self.shape)
         positive("resolution_m", self.resolution_m)
-        object.__setattr__(self, "shape", (int(self.shape[0]), int(self.shape[1])))
+        if len(self.origin_xy) != 2:
+            raise InputError(f"origin_xy: expected (x, y) [m], got {self.origin_xy}")
+        x0, y0 = (in_range("origin_xy", v) for v in self.origin_xy)
+        object.__setattr__(self, "shape", (rows, cols))
         object.__setattr__(self, "resolution_m", float(self.resolution_m))
-        object.__setattr__(self, "origin_xy", (float(self.origin_xy[0]), float(self.origin_xy[1])))
+        object.__setattr__(self, "origin_xy", (x0, y0))
 
     @classmethod
     def covering(cls, width_m: float, height_m: float, resolution_m: float) -> "GridSpec":

@@ -15,6 +15,9 @@ from heteronav.checks import positive
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
 
+#: Largest terrain map read from a file [cells per layer]: 16 million (4000 x 4000).
+MAX_CELLS = 16_000_000
+
 
 @dataclass(frozen=True)
 class HazardRules:
@@ -107,16 +110,49 @@ class TerrainMap:
                                     self.rules.slope_window_m, self.rules.pit_depth_m, self.rules.slope_cost_weight]))
 
     @classmethod
-    def load_npz(cls, path) -> "TerrainMap":
-        """Read a map written by :meth:`save_npz`."""
+    def load_npz(cls, path, max_cells: int = MAX_CELLS) -> "TerrainMap":
+        """Read a map written by :meth:`save_npz`, checking it before anything large is allocated.
+
+        Every array's declared size is checked from its header (at most ``max_cells`` cells per
+        layer), every layer must have the grid's shape, the grid and rules must be finite and in
+        range, and ``cost`` must be >= 1 or infinite.
+
+        Raises
+        ------
+        InputError
+            Naming ``map``, the file and the field.
+        """
+        from heteronav.checks import finite, whole_number
+        from heteronav.io.arrays import read_npz
+
+        where = repr(str(path))
+        layers = ("elevation", "slope_rad", "step_m", "roughness_m", "hazard", "unknown", "cost")
+        need = dict.fromkeys(layers, 2) | {"shape": 1, "resolution_m": 0, "origin_xy": 1, "rules": 1}
+        d = read_npz(path, "map", need, max_bytes=8 * int(max_cells) + 4096, max_total_bytes=64 * int(max_cells) + 4096)
         try:
-            d = np.load(path)
-            grid = GridSpec(tuple(d["shape"]), float(d["resolution_m"]), tuple(d["origin_xy"]))
-            rules = HazardRules(*[float(v) for v in d["rules"]])
-            return cls(grid, d["elevation"], d["slope_rad"], d["step_m"], d["roughness_m"], d["hazard"],
-                       d["unknown"], d["cost"], rules)
-        except (OSError, KeyError, ValueError) as exc:
-            raise InputError(f"map: cannot read terrain map {str(path)!r} ({exc})") from None
+            if d["shape"].shape != (2,) or d["origin_xy"].shape != (2,) or d["rules"].shape != (6,):
+                raise InputError("shape, origin_xy and rules: expected 2, 2 and 6 values")
+            shape = (whole_number("shape", d["shape"][0]), whole_number("shape", d["shape"][1]))
+            if shape[0] * shape[1] > max_cells:
+                raise InputError(f"shape: {shape[0]} x {shape[1]} cells, over the limit of {max_cells}")
+            grid = GridSpec(shape, positive("resolution_m", d["resolution_m"]),
+                            tuple(finite("origin_xy", d["origin_xy"].astype(float))))
+            rules = HazardRules(*[float(v) for v in finite("rules", d["rules"].astype(float))])
+            for k in layers:
+                if d[k].shape != shape:
+                    raise InputError(f"{k}: expected shape {shape}, got {d[k].shape}")
+                want = np.bool_ if k in ("hazard", "unknown") else np.floating
+                if not np.issubdtype(d[k].dtype, want):
+                    raise InputError(f"{k}: expected {'bool' if want is np.bool_ else 'float'} cells, got {d[k].dtype}")
+            cost = d["cost"]
+            if np.any(np.isnan(cost)) or np.any(cost < 1):
+                raise InputError("cost: expected values >= 1 or inf, got NaN or less than 1")
+        except InputError as exc:
+            raise InputError(f"map: {where}: {exc}") from None
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"map: {where}: malformed terrain map ({exc})") from None
+        return cls(grid, d["elevation"], d["slope_rad"], d["step_m"], d["roughness_m"], d["hazard"],
+                   d["unknown"], cost, rules)
 
 
 def slope_step_roughness(elevation: np.ndarray, resolution_m: float, rules: HazardRules):
