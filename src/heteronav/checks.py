@@ -124,3 +124,18 @@ def image(name: str, value, channels: int | None = None) -> np.ndarray:
         if c != channels:
             raise InputError(f"{name}: expected {channels} channel(s), got {c}")
     return arr
+
+
+def as_rng(name: str, rng) -> np.random.Generator:
+    """A ``numpy.random.Generator`` from a Generator, a seed (a whole number >= 0) or None.
+
+    Examples
+    --------
+    >>> as_rng("rng", 3).integers(10) == np.random.default_rng(3).integers(10)
+    True
+    """
+    if rng is None or isinstance(rng, np.random.Generator):
+        return np.random.default_rng(rng)
+    if isinstance(rng, np.random.SeedSequence):
+        return np.random.default_rng(rng)
+    return np.random.default_rng(whole_number(name, rng, 0))

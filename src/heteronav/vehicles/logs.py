@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from heteronav.checks import in_range, positive
+from heteronav.checks import as_rng, in_range, positive
 from heteronav.errors import InputError
 from heteronav.io.atomic import write_text
 from heteronav.progress import ProgressHook
@@ -236,7 +236,7 @@ def generate_log(scenario: str = "hover-step", duration_s: float = 50.0, rate_hz
                          f"a log needs at least {MIN_LOG_SAMPLES}")
     dt = 1.0 / rate
     in_range("dither_rad_s", dither_rad_s, 0.0)
-    rng = np.random.default_rng(rng)
+    rng = as_rng("rng", rng)
     ref = _hover_step_reference(duration, rng)
     dither = _dither(duration, dither_rad_s, 0.02, rng) if dither_rad_s > 0 else None
     gains = CascadedPidGains(derivative_filter_s=VELOCITY_FILTER_CAMERA_PERIODS / noise.camera_rate_hz)
@@ -299,6 +299,10 @@ def log_to_csv_text(log: FlightLog) -> str:
     return buf.getvalue()
 
 
+#: Largest magnitude of any value in a log (metres, degrees, seconds): beyond it a row is damage.
+MAX_LOG_VALUE = 1e6
+
+
 def write_log(path, log: FlightLog) -> Path:
     """Write a log atomically as CSV."""
     return write_text(path, log_to_csv_text(log))
@@ -355,7 +359,13 @@ def read_log(path, min_samples: int = MIN_LOG_SAMPLES) -> FlightLog:
         raise InputError(f"log: NaN or empty values in {len(nan_rows)} row(s), at line(s) {shown}{more}")
     if len(data) < min_samples:
         raise InputError(f"log: expected at least {min_samples} samples, got {len(data)}")
+    huge = np.flatnonzero(np.any(np.abs(data[:, [col[c] for c in used]]) > MAX_LOG_VALUE, axis=1))
+    if len(huge):
+        raise InputError(f"log: a value beyond +-{MAX_LOG_VALUE:g} at line {line_no[huge[0]]} of {str(p)!r} "
+                         f"({len(huge)} such row(s))")
     t = data[:, col["t_s"]]
+    if len(t) and t[-1] - t[0] > MAX_LOG_DURATION_S:
+        raise InputError(f"log: t_s spans {t[-1] - t[0]:g} s, over the limit of {MAX_LOG_DURATION_S:g} s")
     bad_t = np.flatnonzero(np.diff(t) <= 0)
     if len(bad_t):
         r = bad_t[0] + 1

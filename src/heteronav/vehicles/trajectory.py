@@ -24,6 +24,8 @@ from heteronav.errors import InputError
 
 #: Default arc-length spacing of trajectory samples [m].
 DEFAULT_SPACING_M = 0.01
+#: Most samples a resampled path may have (bounds memory: a waypoint at 1e12 m is an error).
+MAX_PATH_SAMPLES = 10_000_000
 #: Arc length over which heading steps at polyline vertices are spread [m].
 DEFAULT_TURN_SMOOTHING_M = 0.05
 #: Floor on the speed while integrating time over a sample [m/s] (avoids 0/0 at rest ends).
@@ -138,6 +140,10 @@ def resample_path(path_xy_m, spacing_m: float = DEFAULT_SPACING_M) -> np.ndarray
     if len(pts) < 2:
         raise InputError("path_xy_m: expected at least 2 distinct waypoints")
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    n_samples = float(np.sum(np.ceil(seg / spacing_m)))
+    if not n_samples <= MAX_PATH_SAMPLES:
+        raise InputError(f"path_xy_m: the path is {seg.sum():.4g} m long; at {spacing_m:g} m spacing that is "
+                         f"{n_samples:.3g} samples, over the limit of {MAX_PATH_SAMPLES}")
     # Split every segment into equal parts no longer than ``spacing_m``: vertices are kept (corners
     # are not cut) and no two samples are closer than half a spacing unless the segment is shorter.
     parts = np.maximum(np.ceil(seg / spacing_m).astype(int), 1)
