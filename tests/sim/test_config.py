@@ -24,7 +24,7 @@ def test_unknown_key_is_an_error(tmp_path):
 def test_bad_values_are_errors(tmp_path):
     with pytest.raises(InputError, match="survey.overlap"):
         config_from_dict({"survey": {"overlap": 1.5}})
-    with pytest.raises(InputError, match="n_boxes: expected int"):
+    with pytest.raises(InputError, match="n_boxes: expected a whole number"):
         config_from_dict({"n_boxes": "many"})
     (tmp_path / "c.yaml").write_text("name: [unclosed\n")
     with pytest.raises(InputError, match="cannot parse"):

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from heteronav.checks import in_range, positive
+from heteronav.checks import in_range, positive, whole_number
 from heteronav.errors import InputError
 from heteronav.mapping.terrain import HazardRules
 
@@ -120,6 +120,7 @@ class SceneConfig:
         for name in ("n_hills", "n_pits", "n_boxes", "n_walls"):
             if int(getattr(self, name)) < 0:
                 raise InputError(f"{name}: expected a count >= 0, got {getattr(self, name)}")
+        check_bounds(self)
 
     @property
     def grid_shape(self) -> tuple[int, int]:
@@ -148,6 +149,66 @@ class SceneConfig:
         return dataclasses.asdict(self)
 
 
+#: Bounds that keep a scene's generation finite and its grid in memory.
+MAX_OBSTACLES = 200  # per kind (hills, pits, boxes, walls)
+MAX_GRID_CELLS = 25_000_000  # terrain grid rows x cols
+MAX_IMAGE_SIDE_PX = 20_000
+
+
+def check_bounds(cfg: "SceneConfig") -> None:
+    """Check every count, length, range and size of a scene config (called by ``SceneConfig``).
+
+    Counts are whole numbers in [0, ``MAX_OBSTACLES``]; lengths, heights and radii finite and > 0
+    (margins and sigmas >= 0); each ``(low, high)`` range finite with 0 < low <= high; the terrain
+    grid at most ``MAX_GRID_CELLS`` cells; the camera at most ``MAX_IMAGE_SIDE_PX`` a side.
+
+    Raises
+    ------
+    InputError
+        Naming the field, e.g. ``n_hills: expected a whole number in [0, 200], got 1000000000``.
+    """
+    for name in ("n_hills", "n_pits", "n_boxes", "n_walls"):
+        whole_number(name, getattr(cfg, name), 0, MAX_OBSTACLES)
+    for name in ("hill_height_m", "hill_radius_m", "pit_depth_m", "pit_radius_m", "box_size_m", "box_height_m",
+                 "wall_length_m"):
+        r = getattr(cfg, name)
+        if len(r) != 2 or not all(np.isfinite(r)) or not 0 < r[0] <= r[1]:
+            raise InputError(f"{name}: expected finite (low, high) with 0 < low <= high, got {r!r}")
+    for name in ("wall_thickness_m", "wall_height_m", "undulation_wavelength_m"):
+        positive(name, getattr(cfg, name))
+    for name in ("undulation_m", "min_start_goal_m", "clearance_m"):
+        in_range(name, getattr(cfg, name), 0.0)
+    rows, cols = (cfg.height_m / cfg.resolution_m, cfg.width_m / cfg.resolution_m)
+    if not rows * cols <= MAX_GRID_CELLS:
+        raise InputError(f"resolution_m: {cfg.resolution_m:g} m over {cfg.width_m:g} x {cfg.height_m:g} m gives "
+                         f"{rows * cols:.3g} cells, over the limit of {MAX_GRID_CELLS}")
+    if round(rows) < 2 or round(cols) < 2:
+        raise InputError(f"resolution_m: {cfg.resolution_m:g} m leaves fewer than 2 x 2 cells on a "
+                         f"{cfg.width_m:g} x {cfg.height_m:g} m scene")
+    u = cfg.ugv
+    for name in ("length_m", "width_m", "height_m", "marker_size_m", "wheel_radius_m", "track_width_m"):
+        positive(f"ugv.{name}", getattr(u, name))
+    whole_number("ugv.marker_id", u.marker_id, 0, 49)  # DICT_4X4_50
+    c = cfg.camera
+    whole_number("camera.width_px", c.width_px, 2, MAX_IMAGE_SIDE_PX)
+    whole_number("camera.height_px", c.height_px, 2, MAX_IMAGE_SIDE_PX)
+    in_range("camera.hfov_deg", c.hfov_deg, 0.0, 179.0, low_open=True)
+    in_range("camera.noise_sigma", c.noise_sigma, 0.0, 255.0)
+    if not all(np.isfinite(c.dist)):
+        raise InputError(f"camera.dist: expected finite coefficients, got {c.dist!r}")
+    s = cfg.survey
+    for name in ("baseline_m", "speed_m_s"):
+        positive(f"survey.{name}", getattr(s, name))
+    for name in ("attitude_jitter_deg", "margin_m"):
+        in_range(f"survey.{name}", getattr(s, name), 0.0)
+    in_range("survey.yaw_deg", s.yaw_deg)
+    n = cfg.noise
+    for name in ("gps_sigma_m", "altitude_sigma_m", "attitude_sigma_deg"):
+        in_range(f"noise.{name}", getattr(n, name), 0.0)
+    if not all(np.isfinite(n.bias_xyz_m)) or not all(np.isfinite(n.bias_rpy_deg)):
+        raise InputError("noise.bias_xyz_m / bias_rpy_deg: expected finite numbers")
+
+
 def _build(cls, data: dict, where: str):
     if not isinstance(data, dict):
         raise InputError(f"{where or 'config'}: expected a table of keys, got {type(data).__name__}")
@@ -165,11 +226,16 @@ def _build(cls, data: dict, where: str):
             kwargs[key] = _build(hint, value, path)
         elif typing.get_origin(hint) is tuple:
             kwargs[key] = _number_tuple(path, value, typing.get_args(hint))
-        elif hint in (int, float, str):
-            try:
-                kwargs[key] = hint(value)
-            except (TypeError, ValueError):
-                raise InputError(f"{path}: expected {hint.__name__}, got {value!r}") from None
+        elif hint is int:  # 2.7 is an error, not 2; True is not 1
+            kwargs[key] = whole_number(path, value, -(2**63))
+        elif hint is float:
+            if isinstance(value, (bool, np.bool_)):
+                raise InputError(f"{path}: expected a number, got {value!r}")
+            kwargs[key] = in_range(path, value)  # finite: NaN and inf are errors
+        elif hint is str:
+            if not isinstance(value, str):
+                raise InputError(f"{path}: expected a string, got {value!r}")
+            kwargs[key] = value
         else:
             kwargs[key] = value
     return cls(**kwargs)
@@ -181,10 +247,14 @@ def _number_tuple(path: str, value, args: tuple) -> tuple[float, ...]:
     what = f"a list of {n} numbers" if n is not None else "a list of numbers"
     if not isinstance(value, (list, tuple)):
         raise InputError(f"{path}: expected {what}, got {value!r}")
+    if any(isinstance(v, (bool, np.bool_)) for v in value):
+        raise InputError(f"{path}: expected {what}, got {value!r}")
     try:
         vals = tuple(float(v) for v in value)
     except (TypeError, ValueError):
         raise InputError(f"{path}: expected {what}, got {value!r}") from None
+    if not all(np.isfinite(vals)):
+        raise InputError(f"{path}: expected finite numbers, got {value!r}")
     if n is not None and len(vals) != n:
         raise InputError(f"{path}: expected {what}, got {len(vals)}")
     return vals
