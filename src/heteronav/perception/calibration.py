@@ -28,6 +28,9 @@ from heteronav.errors import InputError
 
 #: Fewest points of the DLT (11 unknowns, 2 equations per point).
 DLT_MIN_POINTS = 6
+#: Largest coordinate magnitudes accepted: beyond them the normal equations overflow.
+MAX_ABS_WORLD = 1e12
+MAX_ABS_PX = 1e7
 
 
 def _normaliser(p: np.ndarray) -> np.ndarray:
@@ -88,6 +91,10 @@ def dlt_projection(points_world, uv, normalise: bool = True) -> np.ndarray:
     x = as_array("uv", uv, (None, 2))
     finite("points_world", X)
     finite("uv", x)
+    for name, arr, limit in (("points_world", X, MAX_ABS_WORLD), ("uv", x, MAX_ABS_PX)):
+        if arr.size and np.abs(arr).max() > limit:
+            raise InputError(f"{name}: a coordinate of magnitude {np.abs(arr).max():.3g} exceeds {limit:g}; "
+                             f"rescale the units")
     if len(X) != len(x):
         raise InputError(f"uv: expected {len(X)} pixels (one per world point), got {len(x)}")
     if len(X) < DLT_MIN_POINTS:
@@ -100,10 +107,16 @@ def dlt_projection(points_world, uv, normalise: bool = True) -> np.ndarray:
         xn = (np.c_[x, np.ones(len(x))] @ T2.T)[:, :2]
     else:
         T3, T2, Xn, xn = np.eye(4), np.eye(3), X, x
-    _, s, Vt = np.linalg.svd(dlt_matrix(Xn, xn))
-    M = Vt[-1].reshape(3, 4)
-    M = np.linalg.inv(T2) @ M @ T3
-    M = M / np.linalg.norm(M[2, :3])
+    try:
+        _, s, Vt = np.linalg.svd(dlt_matrix(Xn, xn))
+        M = Vt[-1].reshape(3, 4)
+        M = np.linalg.inv(T2) @ M @ T3
+    except np.linalg.LinAlgError:
+        raise InputError("points_world: degenerate point set; the DLT has no solution") from None
+    scale = np.linalg.norm(M[2, :3])
+    if not np.all(np.isfinite(M)) or not np.isfinite(scale) or scale == 0:
+        raise InputError("points_world: degenerate point set; the DLT has no solution")
+    M = M / scale
     # points in front of the camera: positive depth for the majority
     depth = np.c_[X, np.ones(len(X))] @ M[2]
     if np.median(depth) < 0:
