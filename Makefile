@@ -18,10 +18,11 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/heteronav demo --out $(DEMO_OUT)
 
-# pytest exits 5 when it collects no tests; that is reported, not failed.
+# Every test, the slow ones included (-m "slow or not slow" overrides any marker filter), and the
+# doctests of the package. pytest's exit 5 (no test collected) is a failure like any other.
 test: $(STAMP)
-	@$(PY) -m pytest -q -n 2; rc=$$?; \
-	if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; exit 0; fi; exit $$rc
+	$(PY) -m pytest -q -n 2 -m "slow or not slow" --durations=15 tests
+	$(PY) -m pytest -q -p no:cacheprovider --doctest-modules src/heteronav
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py

@@ -131,7 +131,7 @@ def as_rng(name: str, rng) -> np.random.Generator:
 
     Examples
     --------
-    >>> as_rng("rng", 3).integers(10) == np.random.default_rng(3).integers(10)
+    >>> bool(as_rng("rng", 3).integers(10) == np.random.default_rng(3).integers(10))
     True
     """
     if rng is None or isinstance(rng, np.random.Generator):

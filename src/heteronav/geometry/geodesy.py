@@ -27,7 +27,7 @@ WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
 _INVERSE_ITERATIONS = 6
 
 
-def _check_llh(name: str, llh) -> np.ndarray:
+def _check_llh(name: str, llh) -> tuple[np.ndarray, bool]:
     arr = np.asarray(llh, dtype=np.float64)
     single = arr.ndim == 1
     arr = as_array(name, np.atleast_2d(arr), (None, 3))

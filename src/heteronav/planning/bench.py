@@ -180,7 +180,7 @@ def scene_maps(scene, robot_radius_m: float | None = None) -> SceneMaps:
 
 
 #: (planner, input, options) run by :func:`bench_planners`, in report order.
-SCENE_RUNS = (
+SCENE_RUNS: tuple[tuple[str, str, dict[str, object]], ...] = (
     ("astar", "occupancy", {}), ("prm", "occupancy", {"rng": 0}), ("dijkstra", "occupancy", {}),
     ("thetastar", "occupancy", {}), ("rrtstar", "occupancy", {"rng": 0}),
     ("astar", "terrain", {}), ("dijkstra", "terrain", {}), ("thetastar", "terrain", {}),

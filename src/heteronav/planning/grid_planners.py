@@ -25,7 +25,7 @@ def _run(gmap: GridMap, start, goal, connectivity, cut_corners, use_cost, h_weig
     has_cost = bool(use_cost) and gmap.cost is not None
     cost = gmap.cost if has_cost else EMPTY_COST
     h_scale = gmap.min_cost if has_cost else 1.0
-    params = {"connectivity": int(connectivity), "cut_corners": bool(cut_corners), "use_cost": has_cost}
+    params: dict[str, int | float | bool] = {"connectivity": int(connectivity), "cut_corners": bool(cut_corners), "use_cost": has_cost}
     if diag != SQRT2:
         params["diagonal_cost"] = diag
     path, g_goal, expanded = grid_search(gmap.passable, cost, has_cost, start[0], start[1], goal[0], goal[1],

@@ -125,7 +125,7 @@ def accepted_pairs(nodes, lines, clearance):
 # ---------------------------------------------------------------- vision steps
 def edge_map(grey: np.ndarray, prefilter: str, canny_low: float, canny_high: float, blur_sigma_px: float) -> np.ndarray:
     """(H, W) uint8 edge map (0 or 255) of a grey image (step a)."""
-    g = grey.astype(np.float32)
+    g: np.ndarray = grey.astype(np.float32)
     if blur_sigma_px > 0:
         g = cv2.GaussianBlur(g, (0, 0), blur_sigma_px)
     if prefilter == "canny":
@@ -144,7 +144,7 @@ def edge_map(grey: np.ndarray, prefilter: str, canny_low: float, canny_high: flo
 def disparity_image(disparity: np.ndarray, mode: str, omega_px: float, window_px: int, focal_px: float | None,
                     baseline_m: float | None, resolution_m: float, max_slope_deg: float) -> np.ndarray:
     """(H, W) uint8 image of the disparity map for the detectors (step f); see the module notes."""
-    d = np.asarray(disparity, np.float64)
+    d: np.ndarray = np.asarray(disparity, np.float64)
     valid = np.isfinite(d) & (d > 0)
     if not valid.any():
         raise InputError("disparity: no valid (finite, > 0) value")
@@ -155,6 +155,8 @@ def disparity_image(disparity: np.ndarray, mode: str, omega_px: float, window_px
     if mode == "colormap":
         u = (d - fill) / omega_px + 0.5
         return np.clip(u * 255.0, 0, 255).astype(np.uint8)
+    if focal_px is None or baseline_m is None:
+        raise InputError(f"focal_px, baseline_m: mode {mode!r} needs both, got {focal_px!r} and {baseline_m!r}")
     depth_m = focal_px * baseline_m / d
     gy, gx = np.gradient(depth_m, resolution_m)
     slope_deg = np.degrees(np.arctan(np.hypot(gx, gy)))
@@ -165,7 +167,8 @@ def detect_corners(img: np.ndarray, method: str, fast_threshold: int, max_corner
                    min_distance_px: float) -> np.ndarray:
     """(K, 2) corners (row, col) of a uint8 image (step b), strongest first, at most ``max_corners``."""
     if method == "fast":
-        kps = cv2.FastFeatureDetector_create(threshold=int(fast_threshold), nonmaxSuppression=True).detect(img)
+        kps = cv2.FastFeatureDetector_create(  # type: ignore[attr-defined]
+            threshold=int(fast_threshold), nonmaxSuppression=True).detect(img)
         kps = sorted(kps, key=lambda k: -k.response)
         pts = np.array([[k.pt[1], k.pt[0]] for k in kps], np.float64).reshape(-1, 2)
         # keep strongest with a minimum spacing

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -53,7 +54,7 @@ class Path:
     nodes_expanded: int
     parameters: dict = field(default_factory=dict)
 
-    def __bool__(self) -> bool:
+    def __bool__(self) -> Literal[True]:  # Literal: type checkers narrow ``Path | NoPath`` on ``if res``
         return True
 
     @property
@@ -97,7 +98,7 @@ class NoPath:
     nodes_expanded: int = 0
     parameters: dict = field(default_factory=dict)
 
-    def __bool__(self) -> bool:
+    def __bool__(self) -> Literal[False]:
         return False
 
     def to_dict(self) -> dict:

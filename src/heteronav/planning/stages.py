@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path as FsPath
+from typing import Any
 
 import numpy as np
 
@@ -79,7 +80,7 @@ def run_plan(map_path, kind: str, start, goal, planner: str, out_dir, *, robot_r
     if robot_radius_m:
         gmap = gmap.inflate(robot_radius_m)
     res = plan(gmap, start, goal, planner=planner, **(options or {}))
-    doc = {"map": str(map_path), "map_kind": kind, "grid": gmap.grid.to_dict(), "robot_radius_m": gmap.robot_radius_m}
+    doc: dict[str, Any] = {"map": str(map_path), "map_kind": kind, "grid": gmap.grid.to_dict(), "robot_radius_m": gmap.robot_radius_m}
     doc.update(res.to_dict())
     if res:
         doc["validation"] = validate(res, gmap).to_dict()
@@ -93,7 +94,7 @@ def run_plan(map_path, kind: str, start, goal, planner: str, out_dir, *, robot_r
         write_image(tmp / "overlay.png", draw_path(gmap, res.cells if res else None))
         written.append("overlay.png")
     out = FsPath(out_dir)
-    summary = {k: doc[k] for k in ("found", "planner") if k in doc}
+    summary: dict[str, object] = {k: doc[k] for k in ("found", "planner") if k in doc}
     if res:
         summary.update({"length_m": res.length_m, "time_s": res.time_s, "valid": doc["validation"]["valid"]})
     else:
