@@ -17,6 +17,7 @@ import numpy as np
 from heteronav.errors import InputError
 from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
+from heteronav.io.arrays import read_npy
 from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
 from heteronav.mapping.evaluate import FIELD_TOLERANCE_M, LAB_TOLERANCE_M, flat_ground_points, registration_errors
 from heteronav.mapping.frames import Frame, TelemetrySigma
@@ -96,10 +97,7 @@ def load_truth(truth_dir) -> Truth:
     info = read_scene_json(t)
     arrays = {}
     for name in ("surface", "elevation"):
-        try:
-            arrays[name] = np.load(t / f"{name}.npy", allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise InputError(f"truth/{name}.npy: cannot read ({exc})") from None
+        arrays[name] = read_npy(t / f"{name}.npy", f"truth/{name}.npy", ndim=2)  # sizes checked first
     hazard = read_image(t / "hazard.png", "truth/hazard.png", grey=True) > 127
     return Truth(info, GridSpec.from_dict(info["grid"]), arrays["surface"], arrays["elevation"], hazard)
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
+from heteronav.io.arrays import read_npy
 from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
 from heteronav.mapping.stitch_stage import Truth, load_truth, read_camera_json, read_scene_json
 from heteronav.mapping.terrain import HazardRules, TerrainMap
@@ -177,10 +178,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             raise InputError(f"telemetry: no record for {left_shot}")
         if disparity == "truth":
             f = path / "stereo" / f"{name}_disparity.npy"
-            try:
-                d = np.load(f, allow_pickle=False)
-            except (OSError, ValueError) as exc:
-                raise InputError(f"stereo/{f.name}: cannot read ({exc})") from None
+            d = read_npy(f, f"stereo/{f.name}", ndim=2)  # declared size checked before reading
         else:
             left = read_image(path / "stereo" / f"{name}_left.png", "left")
             right = read_image(path / "stereo" / f"{name}_right.png", "right")

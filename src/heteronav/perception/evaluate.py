@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from heteronav.errors import InputError
+from heteronav.io.arrays import read_npy
 from heteronav.io.atomic import read_image
 from heteronav.perception.pfm import read_pfm
 from heteronav.progress import ProgressHook
@@ -76,10 +77,7 @@ def read_ground_truth(path, scale: float = 1.0, invalid: float | None = None) ->
     if ext == ".pfm":
         raw = read_pfm(p, "ground truth").astype(np.float64)
     elif ext == ".npy":
-        try:
-            raw = np.load(p, allow_pickle=False).astype(np.float64)
-        except (ValueError, OSError) as exc:
-            raise InputError(f"ground truth: cannot read {str(p)!r} as .npy ({exc})") from None
+        raw = read_npy(p, "ground truth").astype(np.float64)  # declared size checked before reading
         if raw.ndim != 2:
             raise InputError(f"ground truth: expected a (H, W) array in {str(p)!r}, got {raw.shape}")
     elif ext in (".pgm", ".png", ".ppm", ".tif", ".tiff"):

@@ -61,6 +61,8 @@ def parse_movingai_map(text: str, name: str = "map") -> np.ndarray:
         h, w = int(header["height"]), int(header["width"])
     except (KeyError, ValueError):
         raise InputError(f"{name}: not a MovingAI map (missing 'height'/'width'/'map' header)") from None
+    if h < 1 or w < 1:
+        raise InputError(f"{name}: expected height and width >= 1, got {h} x {w}")
     rows = lines[i + 1:i + 1 + h]
     if len(rows) != h or any(len(r) < w for r in rows):
         raise InputError(f"{name}: expected {h} rows of {w} characters after the header")
