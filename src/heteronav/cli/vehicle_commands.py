@@ -88,9 +88,11 @@ def sysid_log(
     seed: int = typer.Option(0, "--seed", help="Random seed."),
 ) -> None:
     """Simulate an identification flight and write its log (CSV, documented columns)."""
+    from heteronav.checks import whole_number
     from heteronav.io.atomic import ensure_writable_file
     from heteronav.vehicles.logs import generate_log, write_log
 
+    whole_number("--seed", seed, 0)
     ensure_writable_file(out, "--out")
     with progress_bar() as hook:
         log = generate_log(scenario, duration_s, rate_hz, rng=seed, progress=hook)

@@ -190,22 +190,7 @@ def calibrate_dlt(points_world, uv, normalise: bool = True) -> DLTResult:
     return DLTResult(M, K, R, t, float(np.sqrt(np.mean(e ** 2))), float(e.max()), len(e))
 
 
-def read_points_csv(path) -> tuple[np.ndarray, np.ndarray]:
-    """Read ``X,Y,Z,u,v`` rows (a header line with those names) from a CSV file.
-
-    Raises
-    ------
-    InputError
-        Missing file or column, or a non-numeric / non-finite value (naming the line).
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"points: no such file {str(p)!r}")
-    cols = ("X", "Y", "Z", "u", "v")
-    try:
-        p.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise InputError(f"points: {p.name} is not UTF-8 text") from None
+def _points_rows(p: Path, cols: tuple[str, ...]) -> list[list[float]]:
     with open(p, newline="", encoding="utf-8") as fh:
         reader = csv.DictReader(fh)
         missing = [c for c in cols if c not in (reader.fieldnames or [])]
@@ -223,6 +208,29 @@ def read_points_csv(path) -> tuple[np.ndarray, np.ndarray]:
                     raise InputError(f"points: line {line}, column {c}: {row[c]} is not finite")
                 vals.append(v)
             rows.append(vals)
+    return rows
+
+
+def read_points_csv(path) -> tuple[np.ndarray, np.ndarray]:
+    """Read ``X,Y,Z,u,v`` rows (a header line with those names) from a CSV file.
+
+    Raises
+    ------
+    InputError
+        Missing file or column, or a non-numeric / non-finite value (naming the line).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"points: no such file {str(p)!r}")
+    cols = ("X", "Y", "Z", "u", "v")
+    try:
+        p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"points: {p.name} is not UTF-8 text") from None
+    try:
+        rows = _points_rows(p, cols)
+    except csv.Error as exc:
+        raise InputError(f"points: {p.name} is not a readable CSV ({exc})") from None
     a = np.array(rows, float).reshape(-1, 5)
     return a[:, :3], a[:, 3:]
 

@@ -50,6 +50,8 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
             K = np.asarray(json.loads(Path(calib).read_text())["K"], float)
         except (OSError, UnicodeDecodeError, KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
             raise InputError(f"--calib: cannot read K from {str(calib)!r} ({exc})") from None
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise InputError(f"--calib: K in {str(calib)!r} must be a finite 3 x 3 matrix with fx, fy > 0")
         Ks, source = [K] * len(chosen), str(calib)
     else:
         par = read_temple_par(calib)

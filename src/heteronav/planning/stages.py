@@ -85,7 +85,7 @@ def run_plan(map_path, kind: str, start, goal, planner: str, out_dir, *, robot_r
     if res:
         doc["validation"] = validate(res, gmap).to_dict()
     written = []
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, "--out") as tmp:
         write_json(tmp / "path.json", doc)
         written.append("path.json")
         if res:
