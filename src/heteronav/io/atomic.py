@@ -450,20 +450,20 @@ def atomic_path(path: str | os.PathLike, *, allow_empty: bool = False) -> Iterat
     tmp_path = Path(tmp)
     try:
         os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
-        with _sigterm_raises():
-            try:
-                yield tmp_path
-            except OSError as exc:
-                raise _write_error(final, exc) from None
-            _verify(tmp_path, final, allow_empty)
-            _fsync_file(tmp_path, final)
-            with _signals_held():
-                _not_special(final, str(final))
-                try:
-                    os.replace(tmp_path, final)
-                except OSError as exc:
-                    raise _write_error(final, exc) from None
-                _published.append(str(final))
+        # No signal handling here: the rename is atomic, and a temporary file left by a kill carries
+        # its pid, so the next run that writes in this folder removes it.
+        try:
+            yield tmp_path
+        except OSError as exc:
+            raise _write_error(final, exc) from None
+        _verify(tmp_path, final, allow_empty)
+        _fsync_file(tmp_path, final)
+        _not_special(final, str(final))
+        try:
+            os.replace(tmp_path, final)
+        except OSError as exc:
+            raise _write_error(final, exc) from None
+        _published.append(str(final))
         _fsync_dir(final.parent)
     finally:
         if tmp_path.exists():
