@@ -300,3 +300,33 @@ def test_read_image_checks_the_pixel_count_from_the_header_before_decoding(tmp_p
     with pytest.raises(InputError, match="5 px, over the limit of 19"):
         read_image(small, "map", max_pixels=19)
     assert read_image(small, "map", grey=True, max_pixels=20).shape == (5, 4)
+
+
+def test_a_symlinked_out_replaces_the_folder_it_points_to_and_keeps_the_link(tmp_path):
+    real = tmp_path / "real"
+    with atomic_dir(real) as stage:
+        write_text(stage / "one.txt", "1")
+    link = tmp_path / "link"
+    link.symlink_to(real)
+    with atomic_dir(link) as stage:
+        write_text(stage / "two.txt", "2")
+    assert link.is_symlink() and _tree(real) == [MARKER, "two.txt"] and _tree(link) == [MARKER, "two.txt"]
+
+
+def test_an_interrupt_message_lists_what_was_completed(tmp_path):
+    import typer
+    from typer.testing import CliRunner
+
+    from heteronav.cli._ui import cli_errors
+
+    app = typer.Typer()
+
+    @app.command()
+    @cli_errors
+    def cmd() -> None:
+        write_text(tmp_path / "a.json", "{}")
+        raise KeyboardInterrupt
+
+    res = CliRunner().invoke(app, [])
+    assert res.exit_code == 130
+    assert res.output.strip() == f"error: interrupted; completed before the interrupt: {tmp_path / 'a.json'}; nothing else was written"
