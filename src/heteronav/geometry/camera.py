@@ -11,9 +11,11 @@ is a thin typed layer over them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from heteronav.checks import as_array, finite, in_range, positive, whole_number
 from heteronav.errors import InputError
@@ -24,7 +26,7 @@ from heteronav.geometry.pose import Pose
 MAX_SIDE_PX = 100_000
 
 
-def _distort_normalized(xn: np.ndarray, yn: np.ndarray, dist: np.ndarray):
+def _distort_normalized(xn: np.ndarray, yn: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Apply OpenCV's radial-tangential model (k1, k2, p1, p2, k3) to normalised coordinates."""
     k1, k2, p1, p2, k3 = dist
     r2 = xn * xn + yn * yn
@@ -34,7 +36,7 @@ def _distort_normalized(xn: np.ndarray, yn: np.ndarray, dist: np.ndarray):
     return xd, yd
 
 
-def project_points(K: np.ndarray, dist: np.ndarray, camera_from_world: Pose, points_world) -> tuple[np.ndarray, np.ndarray]:
+def project_points(K: np.ndarray, dist: np.ndarray, camera_from_world: Pose, points_world: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Project world points to pixels.
 
     Parameters
@@ -68,7 +70,7 @@ def project_points(K: np.ndarray, dist: np.ndarray, camera_from_world: Pose, poi
     return np.stack([u, v], axis=1), z
 
 
-def unproject_pixels(K: np.ndarray, dist: np.ndarray, uv, depth) -> np.ndarray:
+def unproject_pixels(K: np.ndarray, dist: np.ndarray, uv: ArrayLike, depth: ArrayLike) -> np.ndarray:
     """Back-project pixels with known depth into the camera frame.
 
     Parameters
@@ -145,7 +147,7 @@ class Camera:
         object.__setattr__(self, "dist", dist)
 
     @classmethod
-    def from_fov(cls, width: int, height: int, hfov_deg: float, dist=None) -> "Camera":
+    def from_fov(cls, width: int, height: int, hfov_deg: float, dist: ArrayLike | None = None) -> "Camera":
         """Square-pixel camera with horizontal field of view ``hfov_deg`` and centred principal point.
 
         Examples
@@ -157,10 +159,10 @@ class Camera:
         hfov = np.deg2rad(in_range("hfov_deg", hfov_deg, 0.0, 180.0, low_open=True, high_open=True))
         f = (width / 2.0) / np.tan(hfov / 2.0)
         K = np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
-        return cls(width, height, K, np.zeros(5) if dist is None else dist)
+        return cls(width, height, K, np.zeros(5) if dist is None else np.asarray(dist, float))
 
     @classmethod
-    def from_calibration(cls, K, dist, size) -> "Camera":
+    def from_calibration(cls, K: ArrayLike, dist: ArrayLike, size: tuple[int, int]) -> "Camera":
         """Camera from a calibration: ``K`` (3, 3), ``dist`` (<= 5,), ``size`` = (width, height)."""
         w, h = size
         return cls(int(w), int(h), np.asarray(K, float), np.asarray(dist, float))
@@ -181,11 +183,11 @@ class Camera:
     def vfov_rad(self) -> float:
         return float(2 * np.arctan2(self.height / 2.0, self.fy))
 
-    def project(self, world_from_camera: Pose, points_world) -> tuple[np.ndarray, np.ndarray]:
+    def project(self, world_from_camera: Pose, points_world: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Project (N, 3) world points; returns (N, 2) pixels (u, v) and (N,) depth [m]."""
         return project_points(self.K, self.dist, world_from_camera.inverse(), points_world)
 
-    def unproject(self, world_from_camera: Pose, uv, depth) -> np.ndarray:
+    def unproject(self, world_from_camera: Pose, uv: ArrayLike, depth: ArrayLike) -> np.ndarray:
         """Back-project (N, 2) pixels with depth [m] to (N, 3) world points."""
         return world_from_camera.apply(unproject_pixels(self.K, self.dist, uv, depth))
 
@@ -205,12 +207,12 @@ class Camera:
         K[1, 2] = (self.K[1, 2] + 0.5) * sy - 0.5
         return Camera(width, height, K, self.dist)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {"width": self.width, "height": self.height, "K": self.K.tolist(), "dist": self.dist.tolist(),
                 "hfov_deg": float(np.rad2deg(self.hfov_rad))}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Camera":
+    def from_dict(cls, d: dict[str, Any]) -> "Camera":
         """The camera of a ``camera.json`` document: ``width``, ``height`` [px], ``K`` (3 x 3) and
         optional ``dist``. Every field is checked (whole sizes, finite K and dist).
 

@@ -12,6 +12,7 @@ a flat-earth approximation; the inverse uses Bowring's iteration and round-trips
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from heteronav.checks import as_array, finite
 from heteronav.errors import InputError
@@ -27,7 +28,7 @@ WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
 _INVERSE_ITERATIONS = 6
 
 
-def _check_llh(name: str, llh) -> tuple[np.ndarray, bool]:
+def _check_llh(name: str, llh: ArrayLike) -> tuple[np.ndarray, bool]:
     arr = np.asarray(llh, dtype=np.float64)
     single = arr.ndim == 1
     arr = as_array(name, np.atleast_2d(arr), (None, 3))
@@ -37,7 +38,7 @@ def _check_llh(name: str, llh) -> tuple[np.ndarray, bool]:
     return arr, single
 
 
-def ecef_from_geodetic(lat_deg, lon_deg, h_m) -> np.ndarray:
+def ecef_from_geodetic(lat_deg: ArrayLike, lon_deg: ArrayLike, h_m: ArrayLike) -> np.ndarray:
     """Earth-centred, earth-fixed coordinates [m] of geodetic points.
 
     Parameters
@@ -67,7 +68,7 @@ def ecef_from_geodetic(lat_deg, lon_deg, h_m) -> np.ndarray:
     return np.stack([x, y, z], axis=1)
 
 
-def geodetic_from_ecef(xyz) -> np.ndarray:
+def geodetic_from_ecef(xyz: ArrayLike) -> np.ndarray:
     """Inverse of :func:`ecef_from_geodetic`: (N, 3) ECEF [m] -> (N, 3) lat [deg], lon [deg], h [m]."""
     p = np.atleast_2d(np.asarray(xyz, float))
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
@@ -92,7 +93,7 @@ def enu_rotation(lat0_deg: float, lon0_deg: float) -> np.ndarray:
     return np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
 
 
-def enu_from_geodetic(llh, origin_llh) -> np.ndarray:
+def enu_from_geodetic(llh: ArrayLike, origin_llh: ArrayLike) -> np.ndarray:
     """Local ENU metres of geodetic points relative to a reference point.
 
     Parameters
@@ -128,7 +129,7 @@ def enu_from_geodetic(llh, origin_llh) -> np.ndarray:
     return (ecef - ecef0) @ enu_rotation(org[0, 0], org[0, 1]).T
 
 
-def geodetic_from_enu(enu, origin_llh) -> np.ndarray:
+def geodetic_from_enu(enu: ArrayLike, origin_llh: ArrayLike) -> np.ndarray:
     """Inverse of :func:`enu_from_geodetic`: (N, 3) ENU [m] -> (N, 3) lat [deg], lon [deg], h [m]."""
     e = as_array("enu", np.atleast_2d(np.asarray(enu, float)), (None, 3))
     finite("enu", e)

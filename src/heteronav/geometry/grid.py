@@ -8,8 +8,10 @@ Rows therefore grow southward (-y) and columns eastward (+x), so the raster disp
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from heteronav.checks import as_array, in_range, positive, whole_number
 from heteronav.errors import InputError
@@ -66,23 +68,23 @@ class GridSpec:
         r, (x0, y0) = self.resolution_m, self.origin_xy
         return (x0 - r / 2, x0 + (self.cols - 0.5) * r, y0 - (self.rows - 0.5) * r, y0 + r / 2)
 
-    def cell_to_world(self, rc) -> np.ndarray:
+    def cell_to_world(self, rc: ArrayLike) -> np.ndarray:
         """(N, 2) cells (row, col), float allowed, to (N, 2) world (x, y) [m]."""
         rc = as_array("rc", rc, (None, 2))
         return np.stack([self.origin_xy[0] + rc[:, 1] * self.resolution_m,
                          self.origin_xy[1] - rc[:, 0] * self.resolution_m], axis=1)
 
-    def world_to_cell(self, xy) -> np.ndarray:
+    def world_to_cell(self, xy: ArrayLike) -> np.ndarray:
         """(N, 2) world (x, y) [m] to fractional (N, 2) cells (row, col)."""
         xy = as_array("xy", xy, (None, 2))
         return np.stack([(self.origin_xy[1] - xy[:, 1]) / self.resolution_m,
                          (xy[:, 0] - self.origin_xy[0]) / self.resolution_m], axis=1)
 
-    def world_to_index(self, xy) -> np.ndarray:
+    def world_to_index(self, xy: ArrayLike) -> np.ndarray:
         """(N, 2) world (x, y) to the integer (N, 2) cell (row, col) containing each point."""
         return np.floor(self.world_to_cell(xy) + 0.5).astype(np.int64)
 
-    def clamped_index(self, xy) -> tuple[np.ndarray, np.ndarray]:
+    def clamped_index(self, xy: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(N,) rows and (N,) cols of the cells containing world (x, y) points, clamped to the grid.
 
         Examples
@@ -94,7 +96,7 @@ class GridSpec:
         rc = self.world_to_index(np.asarray(xy, float).reshape(-1, 2))
         return np.clip(rc[:, 0], 0, self.rows - 1), np.clip(rc[:, 1], 0, self.cols - 1)
 
-    def contains(self, rc) -> np.ndarray:
+    def contains(self, rc: ArrayLike) -> np.ndarray:
         """(N,) bool: integer cells inside the grid."""
         rc = np.asarray(rc)
         return (rc[:, 0] >= 0) & (rc[:, 0] < self.rows) & (rc[:, 1] >= 0) & (rc[:, 1] < self.cols)
@@ -111,9 +113,9 @@ class GridSpec:
         y = y0 - np.arange(self.rows) * r
         return np.meshgrid(x, y)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {"shape": list(self.shape), "resolution_m": self.resolution_m, "origin_xy": list(self.origin_xy)}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "GridSpec":
+    def from_dict(cls, d: dict[str, Any]) -> "GridSpec":
         return cls(tuple(d["shape"]), d["resolution_m"], tuple(d["origin_xy"]))

@@ -9,13 +9,14 @@ image pixels. Lens distortion is not part of a homography: undistort first.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from heteronav.checks import as_array
 from heteronav.geometry.grid import GridSpec
 from heteronav.geometry.pose import Pose
 
 
-def image_from_ground(K, world_from_camera: Pose, ground_z_m: float = 0.0) -> np.ndarray:
+def image_from_ground(K: ArrayLike, world_from_camera: Pose, ground_z_m: float = 0.0) -> np.ndarray:
     """(3, 3) homography from world ground coordinates (x, y, 1) [m] to image pixels (u, v, 1).
 
     Examples
@@ -34,12 +35,12 @@ def image_from_ground(K, world_from_camera: Pose, ground_z_m: float = 0.0) -> np
     return K @ M
 
 
-def image_from_map(K, world_from_camera: Pose, grid: GridSpec, ground_z_m: float = 0.0) -> np.ndarray:
+def image_from_map(K: ArrayLike, world_from_camera: Pose, grid: GridSpec, ground_z_m: float = 0.0) -> np.ndarray:
     """(3, 3) homography from map pixels (col, row, 1) of ``grid`` to image pixels (u, v, 1)."""
     return image_from_ground(K, world_from_camera, ground_z_m) @ grid.world_from_pixel_matrix()
 
 
-def apply_homography(H, uv) -> np.ndarray:
+def apply_homography(H: ArrayLike, uv: ArrayLike) -> np.ndarray:
     """Apply a (3, 3) homography to (N, 2) points."""
     H = as_array("H", H, (3, 3))
     uv = as_array("uv", uv, (None, 2))

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from heteronav.checks import as_array
 from heteronav.errors import InputError
@@ -51,7 +52,7 @@ class Pose:
         return f"{self.to_frame}_from_{self.from_frame}"
 
     @classmethod
-    def from_rpy(cls, xyz_m, roll_rad: float, pitch_rad: float, yaw_rad: float,
+    def from_rpy(cls, xyz_m: ArrayLike, roll_rad: float, pitch_rad: float, yaw_rad: float,
                  to_frame: str = "world", from_frame: str = "body") -> "Pose":
         """Pose from a position [m] and Z-Y-X Euler angles [rad]."""
         return cls(rotation_from_rpy(roll_rad, pitch_rad, yaw_rad), np.asarray(xyz_m, float),
@@ -81,7 +82,7 @@ class Pose:
         return Pose(self.rotation @ other.rotation, self.rotation @ other.translation + self.translation,
                     self.to_frame, other.from_frame)
 
-    def apply(self, points) -> np.ndarray:
+    def apply(self, points: ArrayLike) -> np.ndarray:
         """Map (N, 3) or (3,) points from ``from_frame`` into ``to_frame``."""
         p = np.asarray(points, float)
         if p.shape[-1] != 3:
@@ -99,7 +100,7 @@ def body_from_nadir_camera() -> Pose:
     return Pose(R_BODY_CAMERA_NADIR, np.zeros(3), "body", "camera")
 
 
-def world_from_nadir_camera(xyz_m, roll_rad: float, pitch_rad: float, yaw_rad: float) -> Pose:
+def world_from_nadir_camera(xyz_m: ArrayLike, roll_rad: float, pitch_rad: float, yaw_rad: float) -> Pose:
     """``world_from_camera`` for a nadir camera on a UAV at ``xyz_m`` with attitude (roll, pitch, yaw).
 
     Examples

@@ -7,7 +7,10 @@ frame: ``v_world = R @ v_body``. Angles are radians. This is the aerospace/ROS c
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from heteronav.checks import as_array
 from heteronav.errors import InputError
@@ -53,7 +56,7 @@ def rotation_from_rpy(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.n
     return rot_z(yaw_rad) @ rot_y(pitch_rad) @ rot_x(roll_rad)
 
 
-def rpy_from_rotation(R) -> tuple[float, float, float]:
+def rpy_from_rotation(R: ArrayLike) -> tuple[float, float, float]:
     """Inverse of :func:`rotation_from_rpy`: ``(roll, pitch, yaw)`` in radians.
 
     Pitch is returned in [-pi/2, pi/2]; roll and yaw in (-pi, pi]. At pitch = +-pi/2 (gimbal lock)
@@ -78,7 +81,7 @@ def rpy_from_rotation(R) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
-def wrap_angle(angle_rad):
+def wrap_angle(angle_rad: ArrayLike) -> Any:
     """Wrap angles to (-pi, pi]."""
     a = np.mod(np.asarray(angle_rad) + np.pi, 2 * np.pi) - np.pi
     a = np.where(a == -np.pi, np.pi, a)
