@@ -330,3 +330,15 @@ def test_an_interrupt_message_lists_what_was_completed(tmp_path):
     res = CliRunner().invoke(app, [])
     assert res.exit_code == 130
     assert res.output.strip() == f"error: interrupted; completed before the interrupt: {tmp_path / 'a.json'}; nothing else was written"
+
+
+def test_an_error_in_a_nested_output_names_the_public_path(tmp_path, monkeypatch):
+    _full_disk(monkeypatch)
+    out = tmp_path / "mission"
+    with pytest.raises(InputError) as info:
+        with atomic_dir(out, "--out") as stage:
+            with atomic_dir(stage / "survey", "--out") as inner:
+                write_text(inner / "telemetry.csv", "x")
+    msg = str(info.value)
+    assert str(out.absolute() / "survey" / "telemetry.csv") in msg and STAGING_TAG not in msg
+    assert list(tmp_path.iterdir()) == []

@@ -348,9 +348,13 @@ def _public(p: str | os.PathLike | None) -> str | None:
     if p is None:
         return None
     s = str(p)
-    for staging, (final, _) in _stagings.items():
-        if s == staging or s.startswith(staging + os.sep):
-            return str(final) + s[len(staging):]
+    for _ in range(len(_stagings)):  # a staging folder may sit inside another (a survey inside a mission)
+        for staging, (final, _name) in sorted(_stagings.items(), key=lambda kv: -len(kv[0])):  # innermost first
+            if s == staging or s.startswith(staging + os.sep):
+                s = str(final) + s[len(staging):]
+                break
+        else:
+            break
     if TEMP_TAG in Path(s).name:  # our own temporary file: name its target
         head = Path(s).name.split(TEMP_TAG, 1)[0]
         return str(Path(s).with_name(head[1:] if head.startswith(".") else head))
