@@ -321,3 +321,31 @@ def test_seeds(seed):
         _named(exc, "rng")
         return
     assert isinstance(g, np.random.Generator) and float(seed) == int(seed) >= 0
+
+
+_OBSTACLE = {"kind": "pit", "x_m": 1.0, "y_m": 1.0, "yaw_deg": 0.0, "size_m": [0.1, 0.1], "height_m": -0.05}
+
+
+@FUZZ
+@given(key=st.sampled_from(["kind", "x_m", "y_m", "size_m", "height_m"]),
+       value=st.one_of(st.none(), ANY_FLOAT, st.lists(ANY_FLOAT, max_size=3), st.text(max_size=3), st.just("drop")))
+def test_scene_json_obstacles(tmp_path, key, value):
+    """A scene.json obstacle without ``size_m`` (or with NaN, a string...) is a named error."""
+    from heteronav.geometry.grid import GridSpec
+    from heteronav.mapping.stitch_stage import read_scene_json
+
+    o = dict(_OBSTACLE)
+    if value == "drop":
+        del o[key]
+    else:
+        o[key] = value
+    doc = {"grid": GridSpec((10, 10), 0.1, (0.05, 0.95)).to_dict(), "obstacles": [_OBSTACLE, o]}
+    (tmp_path / "scene.json").write_text(json.dumps(doc))
+    try:
+        info = read_scene_json(tmp_path)
+    except InputError as exc:
+        _named(exc, "survey_dir:")
+        return
+    ob = info["obstacles"][1]  # accepted: then every field the readers use is sound
+    assert isinstance(ob["kind"], str) and all(math.isfinite(v) and v > 0 for v in ob["size_m"])
+    assert math.isfinite(ob["x_m"]) and math.isfinite(ob["y_m"])

@@ -71,7 +71,31 @@ def read_scene_json(truth_dir) -> dict:
         GridSpec.from_dict(info["grid"])
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(f"survey_dir: cannot read truth/scene.json ({type(exc).__name__}: {exc})") from None
+    _check_obstacles(info.get("obstacles", []))
     return info
+
+
+def _check_obstacles(obstacles) -> None:
+    """Each obstacle of ``scene.json``: a ``kind``, finite ``x_m``, ``y_m``, ``height_m`` and a
+    ``size_m`` of two finite numbers > 0 (the readers use them without further checks)."""
+    where = "survey_dir: truth/scene.json"
+    if not isinstance(obstacles, list):
+        raise InputError(f"{where}: 'obstacles' must be a list")
+    for k, o in enumerate(obstacles):
+        if not isinstance(o, dict) or not isinstance(o.get("kind"), str):
+            raise InputError(f"{where}: obstacle {k} must be an object with a 'kind'")
+        size = o.get("size_m")
+        if (not isinstance(size, list) or len(size) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v > 0
+                           for v in size)):
+            raise InputError(f"{where}: obstacle {k} ({o['kind']}): 'size_m' must be two numbers > 0, got {size!r}")
+        for key in ("x_m", "y_m", "height_m"):
+            v = o.get(key)
+            if key in o and not (isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)):
+                raise InputError(f"{where}: obstacle {k} ({o['kind']}): '{key}' must be a finite number, got {v!r}")
+        for key in ("x_m", "y_m"):
+            if key not in o:
+                raise InputError(f"{where}: obstacle {k} ({o['kind']}): missing '{key}'")
 
 
 @dataclass(frozen=True)
