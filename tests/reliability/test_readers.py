@@ -349,3 +349,18 @@ def test_scene_json_obstacles(tmp_path, key, value):
     ob = info["obstacles"][1]  # accepted: then every field the readers use is sound
     assert isinstance(ob["kind"], str) and all(math.isfinite(v) and v > 0 for v in ob["size_m"])
     assert math.isfinite(ob["x_m"]) and math.isfinite(ob["y_m"])
+
+
+def test_a_requested_mosaic_resolution_is_never_silently_coarsened():
+    from types import SimpleNamespace
+
+    from heteronav.mapping.stitch import MAX_MOSAIC_SIDE_PX, mosaic_grid
+
+    frame = SimpleNamespace(camera=SimpleNamespace(width=101, height=101))
+    place = SimpleNamespace(placed=True, ground_from_image=np.diag([0.01, -0.01, 1.0]))  # 1 m x 1 m, 1 cm/px
+    auto = mosaic_grid([frame], [place])
+    assert auto.resolution_m == pytest.approx(0.01)
+    assert mosaic_grid([frame], [place], resolution_m=0.005).resolution_m == 0.005
+    fine = 0.5 / MAX_MOSAIC_SIDE_PX  # would be 2 x the side limit
+    with pytest.raises(InputError, match="^resolution_m: .*over the limit"):
+        mosaic_grid([frame], [place], resolution_m=fine)

@@ -95,7 +95,10 @@ def mosaic_grid(frames: list[Frame], placements, resolution_m: float | None = No
     x0, y0 = pts.min(0)
     x1, y1 = pts.max(0)
     side = max(x1 - x0, y1 - y0)
-    res = max(res, side / MAX_MOSAIC_SIDE_PX)
+    if resolution_m and res < side / MAX_MOSAIC_SIDE_PX:  # a requested resolution is never silently changed
+        raise InputError(f"resolution_m: {res:g} m/px over {side:g} m gives {side / res:.0f} px a side, over the "
+                         f"limit of {MAX_MOSAIC_SIDE_PX}; use at least {side / MAX_MOSAIC_SIDE_PX:.3g} m/px")
+    res = max(res, side / MAX_MOSAIC_SIDE_PX)  # the automatic resolution (median GSD) is capped
     cols, rows = int(np.ceil((x1 - x0) / res)) + 1, int(np.ceil((y1 - y0) / res)) + 1
     return GridSpec((rows, cols), res, (x0 + res / 2, y1 - res / 2))
 
