@@ -198,3 +198,27 @@ def test_sigterm_during_a_survey_leaves_out_as_before_and_says_so(tmp_path):
     assert err.strip().splitlines() == ["error: terminated; no output was written (every output folder and file "
                                         "was left as it was)"]
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no --out, no staging folder
+
+
+@pytest.mark.slow
+def test_small_hostile_inputs_stay_far_below_2_gb(tmp_path):
+    """The issue's resource cases in a child process: a 30000 x 30000 PNG header and a 1 KB .npz
+    that declares 16 GiB are refused from their headers; the child's peak memory stays < 2 GB."""
+    import io
+    import resource
+    import zipfile
+
+    png = _bomb(tmp_path / "bomb.png", 30000, 30000)
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False, "shape": (65536, 32768)})
+    npz = tmp_path / "huge.npz"
+    with zipfile.ZipFile(npz, "w") as zf:
+        zf.writestr("elevation.npy", b"\x93NUMPY\x01\x00" + buf.getvalue()[8:])
+    exe = Path(sys.executable).with_name("heteronav")
+    for path, kind in ((png, "--occupancy"), (npz, "--terrain")):
+        r = subprocess.run([str(exe), "plan", "--map", str(path), kind, "--start", "0,0", "--goal", "1,1",
+                            "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and r.stderr.startswith("error: map:") and "Traceback" not in r.stderr, r.stderr
+    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # Linux: KiB, the largest child so far
+    assert peak_kib < 2 * 1024 * 1024, peak_kib
+    assert not (tmp_path / "o").exists()
