@@ -74,7 +74,7 @@ def test_survey_with_and_without_truth_gives_the_same_path_csv(lab_survey, tmp_p
     r = CliRunner()
     a = r.invoke(app, ["mission", "--survey", str(lab_survey), "--out", str(tmp_path / "a"), "--no-land"])
     b = r.invoke(app, ["mission", "--survey", str(bare), "--out", str(tmp_path / "b"), "--no-land"])
-    assert a.exit_code == 0, a.output
+    assert a.exit_code == 0 and b.exit_code == 0, a.output + b.output
     assert (tmp_path / "a" / "path.csv").read_text() == (tmp_path / "b" / "path.csv").read_text()
     ma = json.loads((tmp_path / "a" / "metrics.json").read_text())
     mb = json.loads((tmp_path / "b" / "metrics.json").read_text())

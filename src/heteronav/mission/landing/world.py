@@ -30,13 +30,13 @@ from heteronav.errors import InputError
 from heteronav.geometry import Camera, Pose
 from heteronav.mission.landing.loop import LandingConfig, LandingResult, UgvMotion, fly_landing
 from heteronav.mission.landing.measurement import (
-    DETECT_MAX_MARKER_PX, MIN_DETECT_SIDE_PX, LandingCameraConfig, MarkerObservation, crop_camera, scaled_camera,
+    MIN_DETECT_SIDE_PX, LandingCameraConfig, MarkerObservation, crop_camera, scaled_camera,
 )
 from heteronav.perception.markers import DetectionError, detect_marker
 from heteronav.progress import ProgressHook
 from heteronav.sim.render import render, skip_map
 from heteronav.sim.scene import LABELS, Scene, UGVState
-from heteronav.sim.scenes import load_scene
+from heteronav.sim.scenes import load_scene  # noqa: F401  (re-exported for the trials and the land stage)
 
 #: Path kinds.
 PATH_KINDS = ("straight", "curved")
