@@ -123,7 +123,7 @@ class PeakRSS:
         for p in [self._proc, *self._proc.children(recursive=True)]:
             try:
                 total += p.memory_info().rss
-            except Exception:  # noqa: BLE001: a child that just exited
+            except Exception:  # noqa: BLE001 (a child that just exited)
                 pass
         return total
 

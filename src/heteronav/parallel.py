@@ -163,7 +163,7 @@ class SerialExecutor(Executor):
         for k, item in enumerate(items):
             try:
                 out.append(fn(item, **common))
-            except Exception as exc:  # noqa: BLE001: re-raised, named
+            except Exception as exc:  # noqa: BLE001 (re-raised, named)
                 raise TaskError(names[k], exc) from exc
             if progress:
                 progress(k + 1, len(items), label)

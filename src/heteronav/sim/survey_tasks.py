@@ -32,7 +32,7 @@ def _load_scene_file(path: str):
         from heteronav.sim.render import skip_map
 
         with open(path, "rb") as fh:
-            scene = pickle.load(fh)  # noqa: S301: our own file, written by render_survey_folder
+            scene = pickle.load(fh)  # noqa: S301 (our own file, written by render_survey_folder)
         _SCENES.clear()  # one scene per worker at a time: memory stays at one scene
         hit = _SCENES[key] = (scene, skip_map(scene))
     return hit
