@@ -22,6 +22,18 @@ class Texture(str, Enum):
     uniform = "uniform"
 
 
+class StereoMode(str, Enum):
+    rig = "rig"
+    shots = "shots"
+    none = "none"
+
+
+class CameraChoice(str, Enum):
+    scene = "scene"
+    tello = "tello"
+    dji = "dji"
+
+
 def _load(scene: str, seed: Optional[int], config: Optional[Path], **overrides):
     from heteronav.sim import load_config, load_scene
 
@@ -84,18 +96,32 @@ def survey(
     gps_sigma: Optional[float] = typer.Option(None, help="Telemetry GPS noise sigma [m]."),
     attitude_sigma: Optional[float] = typer.Option(None, help="Telemetry attitude noise sigma [deg]."),
     config: Optional[Path] = typer.Option(None, help="Scene config file (.yaml or .toml) instead of a name."),
+    stereo: Optional[StereoMode] = typer.Option(
+        None, help="rig: a second camera beside each shot; shots: consecutive rectified shots; none: one "
+                   "camera, ordinary shots only (default: the scene's, rig)."),
+    camera: Optional[CameraChoice] = typer.Option(
+        None, help="Camera: the scene's own, a Tello-like (960x720, 82.6 deg diagonal) or a DJI-like "
+                   "(1368x912, 84 deg diagonal), both with lens distortion (default: tello with "
+                   "--stereo none, else the scene's)."),
+    attitude_jitter: Optional[float] = typer.Option(
+        None, help="True attitude wobble of the airframe, sigma per angle [deg] (not with --stereo shots)."),
 ) -> None:
     """Fly a lawnmower survey over a scene and write images, telemetry, stereo pairs and the truth."""
     from heteronav.sim.stage import survey_overrides, write_survey
 
     if overlap is not None and not 0 < overlap < 1:
         raise InputError(f"--overlap: expected a value in (0, 1), got {overlap}")
+    if attitude_jitter is not None and not 0 <= attitude_jitter <= 30:
+        raise InputError(f"--attitude-jitter: expected a value in [0, 30] deg, got {attitude_jitter}")
     s = _load(scene, seed, config, **survey_overrides(texture.value if texture else None, overlap, gps_sigma,
-                                                      attitude_sigma, altitude))
+                                                      attitude_sigma, altitude,
+                                                      stereo.value if stereo else None,
+                                                      camera.value if camera else None, attitude_jitter))
     with progress_bar() as hook:
         res = write_survey(s, out, rng=seed, progress=hook)
     console.print(f"survey of {s.name}: {res.n_shots} shots, {res.n_pairs} stereo pairs in {res.seconds:.1f} s")
-    console.print(f"outputs in {res.out_dir}/: images/, telemetry.csv, camera.json, stereo/, truth/, overview.png")
+    stereo_dir = "stereo/, " if "stereo" in res.files else ""
+    console.print(f"outputs in {res.out_dir}/: images/, telemetry.csv, camera.json, {stereo_dir}truth/, overview.png")
 
 
 @app.command("render")

@@ -19,6 +19,9 @@ from heteronav.mapping.terrain import HazardRules
 
 Range = tuple[float, float]
 
+#: Survey stereo modes: a rig camera beside every shot, consecutive rectified shots, or one camera.
+STEREO_MODES = ("rig", "shots", "none")
+
 
 @dataclass(frozen=True)
 class UGVSpec:
@@ -44,9 +47,48 @@ class CameraSpec:
     noise_sigma: float = 0.0  # sensor noise, grey levels (0-255)
 
 
+def _hfov_from_diagonal(width_px: int, height_px: int, dfov_deg: float) -> float:
+    """Horizontal field of view [deg] of a square-pixel pinhole with diagonal field of view ``dfov_deg``."""
+    half = np.tan(np.deg2rad(dfov_deg) / 2) * width_px / np.hypot(width_px, height_px)
+    return float(np.rad2deg(2 * np.arctan(half)))
+
+
+#: Real-camera-like presets for ``heteronav survey --camera NAME``. The field of view a vendor states
+#: is the **diagonal** one (DJI's convention for the Tello's 82.6 deg and the Phantom 4's 84 deg); the
+#: horizontal one follows from the image's aspect ratio. Distortion is a mild barrel, of the size
+#: published calibrations of such lenses report (k1 about -0.1 at these focal lengths).
+CAMERA_PRESETS: dict[str, CameraSpec] = {
+    # DJI/Ryze Tello: 960x720 video frames, 82.6 deg diagonal (70.3 deg horizontal)
+    "tello": CameraSpec(960, 720, _hfov_from_diagonal(960, 720, 82.6), (-0.10, 0.05, 0.0, 0.0, 0.0)),
+    # DJI Phantom-4-like: 3:2 sensor at a quarter of its 5472x3648 stills, 84 deg diagonal
+    "dji": CameraSpec(1368, 912, _hfov_from_diagonal(1368, 912, 84.0), (-0.06, 0.02, 0.0, 0.0, 0.0)),
+}
+
+
+def camera_preset(name: str) -> CameraSpec:
+    """The :data:`CAMERA_PRESETS` entry ``name`` (``tello`` or ``dji``).
+
+    Raises
+    ------
+    InputError
+        Naming ``camera`` for an unknown preset.
+    """
+    if name not in CAMERA_PRESETS:
+        raise InputError(f"camera: expected one of {', '.join(sorted(CAMERA_PRESETS))}, got {name!r}")
+    return CAMERA_PRESETS[name]
+
+
 @dataclass(frozen=True)
 class SurveySpec:
-    """A lawnmower survey flight. ``stereo`` is ``"rig"`` (fixed baseline) or ``"shots"`` (consecutive)."""
+    """A lawnmower survey flight.
+
+    ``stereo`` is ``"rig"`` (a fixed-baseline second camera beside every shot), ``"shots"``
+    (consecutive shots rendered as rectified pairs; needs zero attitude jitter) or ``"none"`` (one
+    camera: ordinary shots only, as a real single-camera drone takes them; depth then comes from
+    motion stereo, :mod:`heteronav.mapping.motion_stereo`). With ``"none"`` the shots along a line
+    are spaced by ``(1 - overlap)`` footprints even where the line is shorter than a footprint (at
+    least three a line), so every shot has partners with a useful baseline.
+    """
 
     altitude_m: float = 1.75
     overlap: float = 0.8  # forward overlap, fraction of the footprint
@@ -115,8 +157,8 @@ class SceneConfig:
         in_range("survey.overlap", self.survey.overlap, 0.0, 1.0, low_open=True, high_open=True)
         in_range("survey.side_overlap", self.survey.side_overlap, 0.0, 1.0, low_open=True, high_open=True)
         positive("survey.altitude_m", self.survey.altitude_m)
-        if self.survey.stereo not in ("rig", "shots"):
-            raise InputError(f"survey.stereo: expected 'rig' or 'shots', got {self.survey.stereo!r}")
+        if self.survey.stereo not in STEREO_MODES:
+            raise InputError(f"survey.stereo: expected 'rig', 'shots' or 'none', got {self.survey.stereo!r}")
         for name in ("n_hills", "n_pits", "n_boxes", "n_walls"):
             if int(getattr(self, name)) < 0:
                 raise InputError(f"{name}: expected a count >= 0, got {getattr(self, name)}")

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from heteronav.checks import in_range
 from heteronav.geometry.pose import world_from_nadir_camera
 from heteronav.io.atomic import atomic_dir, write_image, write_json, write_npy, write_text
 from heteronav.io.telemetry import telemetry_csv
@@ -57,6 +58,7 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
         camera.json                intrinsics of the shots
         stereo/pair_NNNN_left.png, pair_NNNN_right.png, pair_NNNN_disparity.npy (float32 px, NaN = none)
         stereo/rig.json            focal_px, baselines and which shots each pair uses
+                                   (no stereo/ folder for a single-camera survey, ``stereo="none"``)
         truth/                     elevation.npy, surface.npy, hazard.png, labels.png, orthophoto.png,
                                    scene.json, poses.csv (true poses, same header as telemetry.csv)
         overview.png               orthophoto, true hazards, UGV, goal and the shot footprints
@@ -112,13 +114,16 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
                                   progress=progress):
             write_pair(p, st)
         rig["pairs"].sort(key=lambda e: e["name"])
-        write_json(stage / "stereo" / "rig.json", rig)
+        if cfg.survey.stereo != "none":
+            write_json(stage / "stereo" / "rig.json", rig)
         files = write_truth(scene, stage / "truth")
         fps = [footprint_xy(camera, s.world_from_camera()) for s in shots]
         centres = np.array([s.xyz_m[:2] for s in shots])
         write_image(stage / "overview.png", overview_picture(scene, fps, centres))
         files.update({"images": "images/", "telemetry": "telemetry.csv", "camera": "camera.json",
-                      "stereo": "stereo/", "overview": "overview.png"})
+                      "overview": "overview.png"})
+        if cfg.survey.stereo != "none":
+            files["stereo"] = "stereo/"
     return SurveyResult(Path(out_dir), len(shots), len(pairs), time.perf_counter() - t0, files)
 
 
@@ -138,9 +143,27 @@ def write_view(scene: Scene, xyz_m, rpy_deg, out_file, *, rng=None) -> dict[str,
 
 
 def survey_overrides(texture: str | None = None, overlap: float | None = None, gps_sigma_m: float | None = None,
-                     attitude_sigma_deg: float | None = None, altitude_m: float | None = None) -> dict:
-    """Config overrides for the CLI's survey flags (``None`` = keep the scene's value)."""
+                     attitude_sigma_deg: float | None = None, altitude_m: float | None = None,
+                     stereo: str | None = None, camera: str | None = None,
+                     attitude_jitter_deg: float | None = None) -> dict:
+    """Config overrides for the CLI's survey flags (``None`` = keep the scene's value).
+
+    ``camera`` is a preset of :data:`heteronav.sim.config.CAMERA_PRESETS` (``tello``, ``dji``) or
+    ``scene`` (the scene's own camera). With ``stereo="none"`` and no ``camera`` the survey flies
+    the Tello-like camera (the thesis's single-camera drone), lens distortion included.
+    """
+    from heteronav.sim.config import camera_preset
+
     out: dict = {}
+    if stereo is not None:
+        out["survey.stereo"] = stereo
+    if camera is None and stereo == "none":
+        camera = "tello"
+    if camera is not None and camera != "scene":
+        out["camera"] = camera_preset(camera)
+    if attitude_jitter_deg is not None:
+        in_range("attitude_jitter_deg", attitude_jitter_deg, 0.0, 30.0)
+        out["survey.attitude_jitter_deg"] = attitude_jitter_deg
     if texture is not None:
         out["texture"] = texture
     if overlap is not None:

@@ -1,7 +1,8 @@
 """Survey flights: a lawnmower pattern over a scene, true poses, noisy telemetry, stereo pairs.
 
 Flight lines run along the camera's +x axis (image right), so two shots of one line, or a shot and
-its rig partner, form a rectified stereo pair. With the default yaw of 90 deg (north) the camera's
+its rig partner, form a rectified stereo pair. A single-camera survey (``stereo="none"``) renders
+only the shots, with the true attitude jitter and the camera's lens distortion. With the default yaw of 90 deg (north) the camera's
 x axis points east and images are north-up, like the map.
 """
 
@@ -84,6 +85,21 @@ def _centres(lo: float, hi: float, footprint: float, overlap: float) -> np.ndarr
     return np.linspace(lo + footprint / 2, hi - footprint / 2, n)
 
 
+#: Fewest shots a flight line of a single-camera (``stereo="none"``) survey takes.
+MIN_SHOTS_PER_LINE = 3
+
+
+def _motion_centres(lo: float, hi: float, footprint: float, overlap: float) -> np.ndarray:
+    """Shot centres of a single-camera line: spaced at most ``(1 - overlap)`` footprints, at least
+    :data:`MIN_SHOTS_PER_LINE` of them, centred on the line, so each shot has stereo partners."""
+    step = footprint * (1 - overlap)
+    span = max(hi - lo - footprint, 0.0)
+    n = max(int(np.ceil(span / step - 1e-9)) + 1, MIN_SHOTS_PER_LINE)
+    mid = (lo + hi) / 2
+    half = max(span, (n - 1) * step) / 2
+    return np.linspace(mid - half, mid + half, n)
+
+
 def plan_survey(scene: Scene, camera: Camera, spec: SurveySpec, rng=None) -> list[Shot]:
     """Shots of a serpentine lawnmower flight covering the scene.
 
@@ -118,7 +134,7 @@ def plan_survey(scene: Scene, camera: Camera, spec: SurveySpec, rng=None) -> lis
     agl = spec.altitude_m - float(np.median(scene.truth.terrain.elevation))
     w = 2 * agl * np.tan(camera.hfov_rad / 2)
     h = 2 * agl * np.tan(camera.vfov_rad / 2)
-    along = _centres(a.min(), a.max(), w, spec.overlap)
+    along = (_motion_centres if spec.stereo == "none" else _centres)(a.min(), a.max(), w, spec.overlap)
     across = _centres(b.min(), b.max(), h, spec.side_overlap)[::-1]  # start at the far (top) strip
     shots: list[Shot] = []
     t, prev = 0.0, None
@@ -138,7 +154,10 @@ def plan_survey(scene: Scene, camera: Camera, spec: SurveySpec, rng=None) -> lis
 
 
 def stereo_pairs(shots: list[Shot], spec: SurveySpec) -> list[StereoPairSpec]:
-    """Stereo pairs of a survey: one per shot with the rig, or consecutive shots of a strip."""
+    """Stereo pairs of a survey: one per shot with the rig, consecutive shots of a strip, or none
+    (``stereo="none"``: a single-camera survey renders no pairs; motion stereo chooses its own)."""
+    if spec.stereo == "none":
+        return []
     if spec.stereo == "rig":
         return [StereoPairSpec(i, s.index, -1, spec.baseline_m) for i, s in enumerate(shots)]
     yaw = np.deg2rad(spec.yaw_deg)
