@@ -75,6 +75,10 @@ class TerrainMap:
         Traversal cost >= 1 per metre on safe cells; inf on hazard and unknown cells.
     rules : HazardRules
         The limits the hazard was derived with.
+    variance_m2 : (H, W) float32 ndarray or None
+        Variance of each cell's elevation from the fusion [m^2] (inverse-variance fusion of the
+        stereo points' depth errors, as elevation_mapping keeps it); NaN where unknown; None for a
+        map that has no such layer (the truth, a map from an elevation raster).
     """
 
     grid: GridSpec
@@ -86,6 +90,7 @@ class TerrainMap:
     unknown: np.ndarray
     cost: np.ndarray
     rules: HazardRules = field(default_factory=HazardRules)
+    variance_m2: np.ndarray | None = None
 
     @property
     def blocked(self) -> np.ndarray:
@@ -96,10 +101,11 @@ class TerrainMap:
         """Write every layer and the grid to ``path`` (.npz), atomically."""
         from heteronav.io.atomic import atomic_path
 
+        extra = {} if self.variance_m2 is None else {"variance_m2": self.variance_m2}
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez_compressed(
-                    fh, elevation=self.elevation, slope_rad=self.slope_rad, step_m=self.step_m,
+                    fh, **extra, elevation=self.elevation, slope_rad=self.slope_rad, step_m=self.step_m,
                     roughness_m=self.roughness_m, hazard=self.hazard, unknown=self.unknown, cost=self.cost,
                     shape=np.array(self.grid.shape), resolution_m=self.grid.resolution_m,
                     origin_xy=np.array(self.grid.origin_xy),
@@ -113,8 +119,9 @@ class TerrainMap:
             d = np.load(path)
             grid = GridSpec(tuple(d["shape"]), float(d["resolution_m"]), tuple(d["origin_xy"]))
             rules = HazardRules(*[float(v) for v in d["rules"]])
+            variance = d["variance_m2"] if "variance_m2" in d.files else None
             return cls(grid, d["elevation"], d["slope_rad"], d["step_m"], d["roughness_m"], d["hazard"],
-                       d["unknown"], d["cost"], rules)
+                       d["unknown"], d["cost"], rules, variance)
         except (OSError, KeyError, ValueError) as exc:
             raise InputError(f"map: cannot read terrain map {str(path)!r} ({exc})") from None
 
@@ -135,7 +142,8 @@ def slope_step_roughness(elevation: np.ndarray, resolution_m: float, rules: Haza
 
 
 def terrain_map_from_elevation(elevation, grid: GridSpec, rules: HazardRules | None = None,
-                               extra_hazard: np.ndarray | None = None, unknown: np.ndarray | None = None) -> TerrainMap:
+                               extra_hazard: np.ndarray | None = None, unknown: np.ndarray | None = None,
+                               variance_m2: np.ndarray | None = None) -> TerrainMap:
     """Derive slope, step, roughness, hazard and cost from an elevation grid.
 
     Parameters
@@ -151,6 +159,8 @@ def terrain_map_from_elevation(elevation, grid: GridSpec, rules: HazardRules | N
         Cells that are hazards for a reason elevation alone cannot show (e.g. inside a known pit).
     unknown : (H, W) bool ndarray, optional
         Extra unknown cells, in addition to NaN elevation.
+    variance_m2 : (H, W) array_like, optional
+        The elevation's variance [m^2], kept as the map's ``variance_m2`` layer (NaN where unknown).
 
     Returns
     -------
@@ -185,4 +195,10 @@ def terrain_map_from_elevation(elevation, grid: GridSpec, rules: HazardRules | N
     cost[hazard | unk] = np.inf
     elev_out = z.astype(np.float32)
     elev_out[unk] = np.nan
-    return TerrainMap(grid, elev_out, slope, step, rough, hazard, unk, cost, rules)
+    var = None
+    if variance_m2 is not None:
+        var = np.asarray(variance_m2, np.float32).copy()
+        if var.shape != grid.shape:
+            raise InputError(f"variance_m2: expected shape {grid.shape}, got {var.shape}")
+        var[unk] = np.nan
+    return TerrainMap(grid, elev_out, slope, step, rough, hazard, unk, cost, rules, var)

@@ -45,6 +45,17 @@ class TerrainBuildConfig:
     median_cells : int
         Side of a median filter applied to the fused elevation before the derivatives (1 = none, default 3); it
         removes isolated matching errors, which would otherwise read as steps.
+    gate_sigma : float
+        Outlier gate of the fusion, in standard deviations (:func:`fuse_weighted`).
+    floor_sigma_m : float
+        Height standard deviation added to every point's for the gate [m].
+    sigma_d_px : float
+        Disparity error of a matched pixel [px] (sub-pixel SGBM), for the depth variance.
+    tie : bool
+        Tie overlapping pairs to each other (:func:`tie_pairs`) before fusing.
+    tie_offset_sigma_m, tie_slope_sigma : float
+        The tie's prior on each pair's height offset [m] and tilt [m/m]: the telemetry's stated
+        height error and ``tan`` of its attitude error (defaults: 2 cm, 0.2 deg).
     """
 
     min_points: int = 3
@@ -52,6 +63,12 @@ class TerrainBuildConfig:
     min_disparity_px: float = 0.5
     max_points_per_pair: int = 400_000
     median_cells: int = 3
+    gate_sigma: float = 3.0
+    floor_sigma_m: float = 0.003
+    sigma_d_px: float = 0.3
+    tie: bool = True
+    tie_offset_sigma_m: float = 0.02
+    tie_slope_sigma: float = 0.0035
 
     def __post_init__(self) -> None:
         if int(self.min_points) < 1:
@@ -196,21 +213,280 @@ def build_terrain_map(disparities, Ks, baselines_m, poses, grid: GridSpec, rules
     if not (len(Ks) == len(baselines_m) == len(poses) == n) or n == 0:
         raise InputError(f"disparities: expected equal, non-zero numbers of disparities, Ks, baselines and poses, "
                          f"got {n}, {len(Ks)}, {len(baselines_m)}, {len(poses)}")
-    pts = []
+    pts, variances = [], []
     for d, K, b, p in zip(disparities, Ks, baselines_m, poses):
         d = np.asarray(d)
         stride = max(int(np.ceil(np.sqrt(d.size / config.max_points_per_pair))), 1)
-        pts.append(points_from_disparity(d, K, b, p, config.min_disparity_px, stride))
-    elev, _ = fuse_elevation(pts, grid, config.min_points)
+        q = points_from_disparity(d, K, b, p, config.min_disparity_px, stride)
+        depth = p.inverse().apply(q)[:, 2]
+        pts.append(q)
+        variances.append(disparity_variance(depth, float(np.asarray(K)[0, 0]), b, config.sigma_d_px))
+    if config.tie and n > 1:
+        pivots = np.array([p.translation[:2] for p in poses])
+        tie = tie_pairs(pts, pivots, grid, config.tie_offset_sigma_m, config.tie_slope_sigma)
+        pts = [tie.apply(k, q, pivots[k]) for k, q in enumerate(pts)]
+    return build_terrain_from_points(pts, variances, grid, rules, config)
+
+
+def _cell_groups(cell: np.ndarray, z: np.ndarray):
+    """Sort points by (cell, z); return the sorted arrays, each group's start and size."""
+    order = np.lexsort((z, cell))
+    cell, z = cell[order], z[order]
+    starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]]) if len(cell) else np.zeros(0, int)
+    n = np.diff(np.r_[starts, len(cell)])
+    return order, cell, z, starts, n
+
+
+def fuse_weighted(points_list, variances_list, grid: GridSpec, min_points: int = 3, gate_sigma: float = 3.0,
+                  floor_sigma_m: float = 0.003) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse-variance fusion of stereo points into cells, with an outlier gate.
+
+    Each cell's robust centre is the median z of its points; a point is an outlier when it lies
+    more than ``gate_sigma * sqrt(var_i + floor_sigma_m^2)`` from it (the floor stands for the
+    relief inside a cell and the pose error, which no point's disparity error contains). The
+    inliers are averaged with weights ``1 / var_i``; the cell's variance is ``1 / sum(1 / var_i)``
+    (the measurement part only, as in elevation_mapping's fusion).
+
+    Parameters
+    ----------
+    points_list : list of (N_k, 3) ndarray
+        World points [m] of each pair.
+    variances_list : list of (N_k,) ndarray
+        Each point's height variance [m^2] (> 0).
+    grid : GridSpec
+    min_points : int
+        Fewest inliers for a known cell.
+    gate_sigma : float
+        Outlier gate in standard deviations.
+    floor_sigma_m : float
+        Standard deviation added in quadrature to each point's for the gate only [m].
+
+    Returns
+    -------
+    elevation : (rows, cols) float32 ndarray
+        Weighted mean z [m]; NaN where unknown.
+    variance : (rows, cols) float32 ndarray
+        Variance of that mean [m^2]; NaN where unknown.
+    count : (rows, cols) int32 ndarray
+        Inlier points per cell.
+    """
+    if len(points_list) != len(variances_list):
+        raise InputError(f"variances_list: expected one array per points array ({len(points_list)}), "
+                         f"got {len(variances_list)}")
+    elev = np.full(grid.shape, np.nan, np.float32)
+    var_out = np.full(grid.shape, np.nan, np.float32)
+    count = np.zeros(grid.shape, np.int32)
+    if not points_list:
+        return elev, var_out, count
+    pts = np.concatenate([np.asarray(p, float).reshape(-1, 3) for p in points_list])
+    var = np.concatenate([np.asarray(v, float).ravel() for v in variances_list])
+    if len(var) != len(pts):
+        raise InputError("variances_list: expected one variance per point")
+    if len(pts) == 0:
+        return elev, var_out, count
+    if not np.all(var > 0):
+        raise InputError("variances_list: expected positive variances")
+    rc = grid.world_to_index(pts[:, :2])
+    inside = grid.contains(rc) & np.isfinite(pts[:, 2])
+    rc, z, var = rc[inside], pts[inside, 2], var[inside]
+    order, cell, z, starts, n = _cell_groups(rc[:, 0] * grid.cols + rc[:, 1], z)
+    var = var[order]
+    med = 0.5 * (z[starts + (n - 1) // 2] + z[starts + n // 2])
+    group = np.repeat(np.arange(len(starts)), n)
+    keep = np.abs(z - med[group]) <= gate_sigma * np.sqrt(var + floor_sigma_m ** 2)
+    w = np.where(keep, 1.0 / var, 0.0)
+    sw = np.bincount(group, w, len(starts))
+    swz = np.bincount(group, w * z, len(starts))
+    nk = np.bincount(group, keep.astype(float), len(starts)).astype(int)
+    good = (nk >= min_points) & (sw > 0)
+    cells = cell[starts]
+    count.ravel()[cells] = nk
+    elev.ravel()[cells[good]] = swz[good] / sw[good]
+    var_out.ravel()[cells[good]] = 1.0 / sw[good]
+    return elev, var_out, count
+
+
+@dataclass(frozen=True)
+class PairTie:
+    """Per-pair height corrections from the overlaps: ``z' = z + offset + slope_xy . (xy - pivot_xy)``.
+
+    Attributes
+    ----------
+    offset_m : (K,) ndarray
+    slope_xy : (K, 2) ndarray
+        dz/dx, dz/dy of each pair's correction [m/m].
+    residual_before_m, residual_after_m : float
+        RMS height disagreement of overlapping pairs on shared tie cells, before and after [m].
+    links : int
+        Shared (cell, pair, pair) observations used.
+    """
+
+    offset_m: np.ndarray
+    slope_xy: np.ndarray
+    residual_before_m: float
+    residual_after_m: float
+    links: int
+
+    def apply(self, k: int, points: np.ndarray, pivot_xy) -> np.ndarray:
+        """Pair ``k``'s points with its correction applied (a copy)."""
+        p = np.array(points, float, copy=True)
+        d = p[:, :2] - np.asarray(pivot_xy, float)[None]
+        p[:, 2] += self.offset_m[k] + d @ self.slope_xy[k]
+        return p
+
+
+def tie_pairs(points_list, pivots_xy, grid: GridSpec, offset_sigma_m, slope_sigma, *, cell_m: float | None = None,
+              min_points: int = 8, rounds: int = 3) -> PairTie:
+    """Least-squares height offset and tilt per pair so that overlapping pairs agree on shared ground.
+
+    Each pair's points are reduced to a median height per tie cell (``cell_m``, default 6 map
+    cells). For every tie cell seen by two pairs ``k, l`` the equation
+    ``(z_k + a_k + s_k . d_k) - (z_l + a_l + s_l . d_l) = 0`` is added, ``d`` being the cell's
+    offset from each pair's pivot (its reference camera's ground position), and each pair's
+    correction has the prior ``a_k ~ N(0, offset_sigma_k^2)``, ``s_k ~ N(0, slope_sigma_k^2)`` (the
+    telemetry's stated height and tilt error), which fixes the gauge: the map keeps the mean height
+    its telemetry gives it, but the pairs no longer step against each other. Disagreements beyond
+    3 robust sigmas (relief edges seen with a lateral error) are dropped in up to ``rounds`` solves.
+
+    Parameters
+    ----------
+    points_list : list of (N_k, 3) ndarray
+        World points of each pair [m].
+    pivots_xy : (K, 2) array_like
+        Pivot of each pair's tilt [m].
+    grid : GridSpec
+        The map grid (the tie cells are multiples of its cells).
+    offset_sigma_m, slope_sigma : float or (K,) array_like
+        Prior standard deviations of the offset [m] and of each slope component [m/m] (> 0).
+    cell_m : float, optional
+    min_points : int
+        Fewest points of a pair in a tie cell for it to count.
+    rounds : int
+
+    Returns
+    -------
+    PairTie
+    """
+    K = len(points_list)
+    piv = np.asarray(pivots_xy, float).reshape(K, 2) if K else np.zeros((0, 2))
+    so = np.broadcast_to(np.asarray(offset_sigma_m, float), (K,))
+    ss = np.broadcast_to(np.asarray(slope_sigma, float), (K,))
+    if K and (np.any(so <= 0) or np.any(ss <= 0)):
+        raise InputError("offset_sigma_m: expected positive prior sigmas of the offset and the slope")
+    cell = float(cell_m) if cell_m is not None else 6 * grid.resolution_m
+    positive("cell_m", cell)
+    tie_grid = GridSpec((max(int(np.ceil(grid.rows * grid.resolution_m / cell)), 1),
+                         max(int(np.ceil(grid.cols * grid.resolution_m / cell)), 1)), cell,
+                        (grid.origin_xy[0] - grid.resolution_m / 2 + cell / 2,
+                         grid.origin_xy[1] + grid.resolution_m / 2 - cell / 2))
+    obs_cell, obs_pair, obs_z = [], [], []
+    for k, p in enumerate(points_list):
+        p = np.asarray(p, float).reshape(-1, 3)
+        if len(p) == 0:
+            continue
+        rc = tie_grid.world_to_index(p[:, :2])
+        inside = tie_grid.contains(rc)
+        if not inside.any():
+            continue
+        _, c, z, starts, n = _cell_groups(rc[inside, 0] * tie_grid.cols + rc[inside, 1], p[inside, 2])
+        ok = n >= min_points
+        med = 0.5 * (z[starts + (n - 1) // 2] + z[starts + n // 2])
+        obs_cell.append(c[starts][ok])
+        obs_pair.append(np.full(int(ok.sum()), k))
+        obs_z.append(med[ok])
+    zeros = PairTie(np.zeros(K), np.zeros((K, 2)), float("nan"), float("nan"), 0)
+    if not obs_cell:
+        return zeros
+    oc, op, oz = np.concatenate(obs_cell), np.concatenate(obs_pair), np.concatenate(obs_z)
+    order = np.lexsort((op, oc))
+    oc, op, oz = oc[order], op[order], oz[order]
+    starts = np.flatnonzero(np.r_[True, oc[1:] != oc[:-1]])
+    ends = np.r_[starts[1:], len(oc)]
+    ia, ib = [], []
+    for s0, e0 in zip(starts, ends):
+        if e0 - s0 < 2:
+            continue
+        idx = np.arange(s0, e0)
+        a, b = np.triu_indices(len(idx), 1)
+        ia.append(idx[a])
+        ib.append(idx[b])
+    if not ia:
+        return zeros
+    ia, ib = np.concatenate(ia), np.concatenate(ib)
+    cxy = tie_grid.cell_to_world(np.stack([oc // tie_grid.cols, oc % tie_grid.cols], 1).astype(float))
+    da, db = cxy[ia] - piv[op[ia]], cxy[ib] - piv[op[ib]]
+    rhs = -(oz[ia] - oz[ib])
+    from scipy import sparse
+    from scipy.sparse.linalg import spsolve
+
+    M = len(ia)
+    rows = np.repeat(np.arange(M), 6)
+    cols = np.stack([3 * op[ia], 3 * op[ia] + 1, 3 * op[ia] + 2, 3 * op[ib], 3 * op[ib] + 1, 3 * op[ib] + 2], 1).ravel()
+    vals = np.stack([np.ones(M), da[:, 0], da[:, 1], -np.ones(M), -db[:, 0], -db[:, 1]], 1).ravel()
+    A = sparse.csr_matrix((vals, (rows, cols)), shape=(M, 3 * K))
+    prior = np.stack([1 / so ** 2, 1 / ss ** 2, 1 / ss ** 2], 1).ravel()
+    before = float(np.sqrt(np.mean(rhs ** 2)))
+    w = np.ones(M)
+    # a disagreement's own noise: the two medians' scatter; robust scale from the data
+    x = np.zeros(3 * K)
+    for _ in range(max(int(rounds), 1)):
+        Aw = A.multiply(w[:, None]).tocsr()
+        N = (A.T @ Aw).tocsc() + sparse.diags(prior * _tie_noise_var(rhs - A @ x, w))
+        x = spsolve(N, A.T @ (w * rhs))
+        r = rhs - A @ x
+        scale = 1.4826 * np.median(np.abs(r[w > 0])) if np.any(w > 0) else 0.0
+        new_w = (np.abs(r) <= 3 * max(scale, 1e-4)).astype(float)
+        if np.array_equal(new_w, w):
+            break
+        w = new_w
+    r = rhs - A @ x
+    after = float(np.sqrt(np.mean(r[w > 0] ** 2))) if np.any(w > 0) else float("nan")
+    x = x.reshape(K, 3)
+    return PairTie(x[:, 0].copy(), x[:, 1:].copy(), before, after, int((w > 0).sum()))
+
+
+def _tie_noise_var(r: np.ndarray, w: np.ndarray) -> float:
+    """Variance of one tie equation's noise (robust, from the current residuals), floored at (1 mm)^2."""
+    rr = r[w > 0]
+    if len(rr) == 0:
+        return 1e-6
+    return max(float((1.4826 * np.median(np.abs(rr))) ** 2), 1e-6)
+
+
+def build_terrain_from_points(points_list, variances_list, grid: GridSpec, rules: HazardRules | None = None,
+                              config: TerrainBuildConfig | None = None) -> TerrainMap:
+    """A :class:`TerrainMap` from world points with per-point height variances (any stereo source).
+
+    Inverse-variance fusion with an outlier gate (:func:`fuse_weighted`), the optional median
+    filter, pits, and the layers of :func:`terrain_map_from_elevation`; the fused variance is the
+    map's ``variance_m2``.
+
+    Raises
+    ------
+    InputError
+        If no point falls on the grid.
+    """
+    rules = rules or HazardRules()
+    config = config or TerrainBuildConfig()
+    elev, var, _ = fuse_weighted(points_list, variances_list, grid, config.min_points, config.gate_sigma,
+                                 config.floor_sigma_m)
     if not np.isfinite(elev).any():
-        raise InputError("disparities: no valid point falls on the grid")
+        raise InputError("points_list: no valid point falls on the grid")
+    known = np.isfinite(elev)
     if config.median_cells > 1:
-        known = np.isfinite(elev)
         idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
         elev = ndimage.median_filter(elev[tuple(idx)], size=int(config.median_cells), mode="nearest")
         elev[~known] = np.nan
     pits = pit_mask(elev, grid, rules, config.ground_window_m)
-    return terrain_map_from_elevation(elev, grid, rules, extra_hazard=pits)
+    return terrain_map_from_elevation(elev, grid, rules, extra_hazard=pits, variance_m2=var)
 
 
-__all__ = ["TerrainBuildConfig", "build_terrain_map", "fuse_elevation", "pit_mask", "points_from_disparity"]
+def disparity_variance(depth_m: np.ndarray, focal_px: float, baseline_m: float, sigma_d_px) -> np.ndarray:
+    """Depth variance of stereo points: ``sigma_Z = Z^2 sigma_d / (f B)`` [m^2] (first-order error
+    propagation of ``Z = f B / d``); ``sigma_d_px`` is a scalar or one value per point [px]."""
+    z = np.asarray(depth_m, float)
+    return (z * z * np.asarray(sigma_d_px, float) / (focal_px * baseline_m)) ** 2
+
+
+__all__ = ["PairTie", "TerrainBuildConfig", "build_terrain_from_points", "build_terrain_map",
+           "disparity_variance", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "tie_pairs"]

@@ -125,10 +125,116 @@ def hazard_picture(tm: TerrainMap) -> np.ndarray:
     return img
 
 
+def _rules(info: dict, rules: HazardRules | None) -> HazardRules:
+    if rules is not None:
+        return rules
+    try:
+        return HazardRules(**info["hazard_rules"]) if "hazard_rules" in info else HazardRules()
+    except TypeError as exc:
+        raise InputError(f"survey_dir: truth/scene.json has malformed hazard_rules ({exc})") from None
+
+
+def _terrain_grid(info: dict, centres, camera, resolution_m: float | None) -> GridSpec:
+    """The map grid: the scene's extent (or the camera centres' plus 1 m), cells of
+    :data:`CELLS_PER_GSD` ground sampling distances snapped to whole truth cells."""
+    if "grid" in info:
+        tg = GridSpec.from_dict(info["grid"])
+        x0, x1, y0, y1 = tg.extent_xy
+    else:
+        xs = [c[0] for c in centres]
+        ys = [c[1] for c in centres]
+        x0, x1, y0, y1 = min(xs) - 1, max(xs) + 1, min(ys) - 1, max(ys) + 1
+    if resolution_m is None:
+        agl = float(np.median([c[2] for c in centres]))
+        resolution_m = CELLS_PER_GSD * agl / camera.fx
+        if "grid" in info:  # snap to a whole number of truth cells
+            resolution_m = max(round(resolution_m / tg.resolution_m), 1) * tg.resolution_m
+    cols, rows = int(round((x1 - x0) / resolution_m)), int(round((y1 - y0) / resolution_m))
+    return GridSpec((rows, cols), resolution_m, (x0 + resolution_m / 2, y1 - resolution_m / 2))
+
+
+def _ground_window(info: dict) -> float:
+    window = 4 * max((o["size_m"][0] for o in info.get("obstacles", []) if o["kind"] == "pit"), default=0.15)
+    return max(window, 0.3)
+
+
+def _telemetry_sigma(info: dict):
+    from heteronav.mapping.frames import TelemetrySigma
+
+    noise = info.get("config", {}).get("noise", {})
+    try:
+        return TelemetrySigma(float(noise["gps_sigma_m"]), float(noise["altitude_sigma_m"]),
+                              float(noise["attitude_sigma_deg"])) if noise else TelemetrySigma()
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"survey_dir: truth/scene.json has a malformed noise config ({exc!r})") from None
+
+
+def _build_config(info: dict, window: float) -> TerrainBuildConfig:
+    s = _telemetry_sigma(info)
+    return TerrainBuildConfig(ground_window_m=window, tie_offset_sigma_m=max(s.altitude_sigma_m, 1e-3),
+                              tie_slope_sigma=float(np.tan(np.deg2rad(max(s.attitude_sigma_deg, 0.01)))))
+
+
+def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resolution_m, rules, geotiff: bool,
+                       progress=None) -> "TerrainResult":
+    """The single-camera branch of :func:`run_terrain`: motion stereo on ``images/`` + telemetry."""
+    from heteronav.io.telemetry import read_telemetry_csv
+    from heteronav.mapping.motion_stereo import terrain_from_shots
+
+    scene_json = path / "truth" / "scene.json"
+    truth = load_truth(path / "truth") if evaluate else None
+    camera = read_camera_json(path)
+    ensure_writable_dir(out_dir, "--out")
+    records = read_telemetry_csv(path / "telemetry.csv")
+    if poses == "truth":
+        by_name = {t.image: t for t in read_telemetry_csv(path / "truth" / "poses.csv")}
+        missing = [r.image for r in records if r.image not in by_name]
+        if missing:
+            raise InputError(f"truth/poses.csv: no record for {missing[0]}")
+        records = [by_name[r.image] for r in records]
+    info = read_scene_json(path / "truth") if scene_json.is_file() else {}
+    rules = _rules(info, rules)
+    sigma = _telemetry_sigma(info)
+    if poses == "truth":
+        from heteronav.mapping.frames import TelemetrySigma
+
+        sigma = TelemetrySigma(1e-4, 1e-4, 0.01)
+    wfc = [r.world_from_camera() for r in records]
+    grid = _terrain_grid(info, [q.translation for q in wfc], camera, resolution_m)
+    names = [r.image for r in records]
+    cfg = _build_config(info, _ground_window(info))
+
+    def image(i):
+        return read_image(path / "images" / names[i], "image")
+
+    tm, report = terrain_from_shots(image, camera, wfc, grid, rules, sigma=sigma, names=names, build=cfg,
+                                    rng=info.get("config", {}).get("seed", 0), progress=progress)
+    ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
+    with atomic_dir(out_dir, "--out") as stage:
+        tm.save_npz(stage / "terrain.npz")
+        write_image(stage / "hazard.png", hazard_picture(tm))
+        if geotiff:
+            write_geotiff(tm, stage / "terrain.tif")
+        write_json(stage / "pairs.json", report)
+        write_json(stage / "terrain.json", {"grid": grid.to_dict(), "pairs": report["pairs_used"],
+                                            "source": "motion_stereo", "disparity": "stereo", "poses": poses,
+                                            "pairs_rejected": report["pairs_rejected"], "tie": report["tie"],
+                                            "hazard_share": float(tm.hazard.mean()),
+                                            "unknown_share": float(tm.unknown.mean()), "rules": rules.__dict__})
+        if ev is not None:
+            write_json(stage / "eval.json", dict(ev, disparity="stereo", poses=poses, source="motion_stereo"))
+    return TerrainResult(Path(out_dir), report["pairs_used"], tm, ev)
+
+
 def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str = "stereo", poses: str = "telemetry",
                 resolution_m: float | None = None, rules: HazardRules | None = None,
                 geotiff: bool = False) -> TerrainResult:
     """Build the terrain map of a simulated survey folder's ``stereo/`` pairs and write it.
+
+    A folder without rig pairs (a single-camera survey, ``survey --stereo none``) goes through
+    motion stereo (:func:`heteronav.mapping.motion_stereo.terrain_from_shots`) on its ``images/``
+    and ``telemetry.csv``, and also writes ``pairs.json``: every candidate pair, used or not, with
+    its reason.
 
     Outputs: ``terrain.npz`` (:meth:`TerrainMap.save_npz`), ``hazard.png``, ``terrain.json`` and,
     with ``evaluate``, ``eval.json``. ``disparity="truth"`` uses the simulator's exact disparity
@@ -142,8 +248,6 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     from heteronav.io.telemetry import read_telemetry_csv
 
     path = Path(survey_dir)
-    if not (path / "stereo" / "rig.json").is_file():
-        raise InputError(f"survey_dir: {str(path)!r} has no stereo/rig.json (not a survey folder with stereo pairs)")
     if disparity not in DISPARITY_SOURCES:
         raise InputError(f"disparity: expected stereo or truth, got {disparity!r}")
     if poses not in ("telemetry", "truth"):
@@ -151,6 +255,14 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     scene_json = path / "truth" / "scene.json"
     if evaluate and not scene_json.is_file():
         raise InputError("--eval: the survey has no truth/ folder")
+    if not (path / "stereo" / "rig.json").is_file():
+        if not (path / "telemetry.csv").is_file() or not (path / "images").is_dir():
+            raise InputError(f"survey_dir: {str(path)!r} has neither stereo/rig.json nor images/ and telemetry.csv "
+                             f"(not a survey folder)")
+        if disparity == "truth":
+            raise InputError("--disparity: 'truth' needs the simulator's stereo pairs; this is a single-camera survey")
+        return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
+                                  rules=rules, geotiff=geotiff)
     truth = load_truth(path / "truth") if evaluate else None  # a broken truth folder fails before the work
     try:
         rig = json.loads((path / "stereo" / "rig.json").read_text(encoding="utf-8"))
@@ -163,11 +275,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     tel_file = path / ("telemetry.csv" if poses == "telemetry" else "truth/poses.csv")
     by_name = {t.image: t for t in read_telemetry_csv(tel_file)}
     info = read_scene_json(path / "truth") if scene_json.is_file() else {}
-    if rules is None:
-        try:
-            rules = HazardRules(**info["hazard_rules"]) if "hazard_rules" in info else HazardRules()
-        except TypeError as exc:
-            raise InputError(f"survey_dir: truth/scene.json has malformed hazard_rules ({exc})") from None
+    rules = _rules(info, rules)
     disps, Ks, bs, ps = [], [], [], []
     for name, left_shot, baseline_m, right_shot in pairs:
         if right_shot is not None:
@@ -194,23 +302,13 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
         bs.append(baseline_m)
         ps.append(tel.world_from_camera())
     if not disps:
+        if (path / "telemetry.csv").is_file() and (path / "images").is_dir() and disparity == "stereo":
+            return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
+                                      rules=rules, geotiff=geotiff)
         raise InputError("survey_dir: no rig stereo pair in stereo/rig.json")
-    if "grid" in info:
-        tg = GridSpec.from_dict(info["grid"])
-        x0, x1, y0, y1 = tg.extent_xy
-    else:
-        xs = [q.translation[0] for q in ps]
-        ys = [q.translation[1] for q in ps]
-        x0, x1, y0, y1 = min(xs) - 1, max(xs) + 1, min(ys) - 1, max(ys) + 1
-    if resolution_m is None:
-        agl = float(np.median([q.translation[2] for q in ps]))
-        resolution_m = CELLS_PER_GSD * agl / camera.fx
-        if "grid" in info:  # snap to a whole number of truth cells
-            resolution_m = max(round(resolution_m / tg.resolution_m), 1) * tg.resolution_m
-    cols, rows = int(round((x1 - x0) / resolution_m)), int(round((y1 - y0) / resolution_m))
-    grid = GridSpec((rows, cols), resolution_m, (x0 + resolution_m / 2, y1 - resolution_m / 2))
-    window = 4 * max((o["size_m"][0] for o in info.get("obstacles", []) if o["kind"] == "pit"), default=0.15)
-    tm = build_terrain_map(disps, Ks, bs, ps, grid, rules, TerrainBuildConfig(ground_window_m=max(window, 0.3)))
+    grid = _terrain_grid(info, [q.translation for q in ps], camera, resolution_m)
+    window = _ground_window(info)
+    tm = build_terrain_map(disps, Ks, bs, ps, grid, rules, _build_config(info, window))
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
         tm.save_npz(stage / "terrain.npz")

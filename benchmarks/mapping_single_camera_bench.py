@@ -1,0 +1,129 @@
+"""Terrain from one moving camera (motion stereo) side by side with the rig, on the lab scene.
+
+Rows (each a survey rendered here, then ``run_terrain(..., evaluate=True)``):
+
+- ``rig``: the default lab survey (60 deg camera, 6 cm rig, telemetry 2 cm / 0.2 deg);
+- ``single, rig frames``: motion stereo on that same survey's ordinary shots (no rig pairs used);
+- ``single, tello``: ``survey --stereo none`` with the Tello-like camera (960x720, 82.6 deg
+  diagonal, lens distortion on), attitude jitter 1 deg, telemetry attitude sigma 1 deg, GPS 2 cm.
+
+Per-pair time, measured in this one run on the same 960x720 frames of the rig survey: the rig
+pipeline's disparity of a rig pair (survey preset, as the terrain stage calls it) against motion
+stereo's whole pair (features of both shots, five-point pose, rectification, disparity, points).
+Warm times: one warm-up call of each first. Writes ``results/mapping_single_camera.json`` / ``.md``.
+Takes a few minutes (three surveys are rendered).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine, write_results  # noqa: E402
+
+from heteronav.io.atomic import read_image  # noqa: E402
+from heteronav.io.telemetry import read_telemetry_csv  # noqa: E402
+from heteronav.mapping.frames import TelemetrySigma  # noqa: E402
+from heteronav.mapping.motion_stereo import pair_depth, select_pairs  # noqa: E402
+from heteronav.mapping.stitch_stage import read_camera_json  # noqa: E402
+from heteronav.mapping.terrain_stage import _run_single_camera, run_terrain  # noqa: E402
+from heteronav.perception.stereo import disparity  # noqa: E402
+from heteronav.sim import load_scene  # noqa: E402
+from heteronav.sim.stage import survey_overrides, write_survey  # noqa: E402
+
+KEYS = ("rmse_flat_m", "rmse_hazard_m", "hazard_recall", "hazard_precision", "known_share", "pits_missed",
+        "hills_missed", "shallowest_pit_detected_m", "lowest_hill_detected_m")
+
+
+def per_pair_times(survey: Path, n: int = 3) -> dict:
+    """Warm per-pair seconds: rig disparity vs motion stereo, on the same frames."""
+    cam = read_camera_json(survey)
+    rig = json.loads((survey / "stereo" / "rig.json").read_text())
+    recs = read_telemetry_csv(survey / "telemetry.csv")
+    poses = [r.world_from_camera() for r in recs]
+    rig_s = []
+    for k, p in enumerate(rig["pairs"][: n + 1]):
+        left = read_image(survey / "stereo" / f"{p['name']}_left.png")
+        right = read_image(survey / "stereo" / f"{p['name']}_right.png")
+        dmax = int(np.ceil(rig["focal_px"] * p["baseline_m"] / (0.5 * recs[0].z_m)))
+        t0 = time.perf_counter()
+        disparity(left, right, preset="survey", max_disp=dmax)
+        if k:  # the first call is the warm-up
+            rig_s.append(time.perf_counter() - t0)
+    sigma = TelemetrySigma()
+    chosen = [c for c in select_pairs(cam, poses) if c.reason is None][: n + 1]
+    ms_s = []
+    for k, c in enumerate(chosen):
+        a, b = read_image(survey / "images" / recs[c.i].image), read_image(survey / "images" / recs[c.j].image)
+        t0 = time.perf_counter()
+        pair_depth(a, b, cam, poses[c.i], poses[c.j], sigma, rng=0)
+        if k:
+            ms_s.append(time.perf_counter() - t0)
+    return {"rig_pair_s": float(np.median(rig_s)), "motion_pair_s": float(np.median(ms_s)),
+            "ratio": float(np.median(ms_s) / np.median(rig_s)), "pairs_timed": len(ms_s),
+            "size": f"{cam.width}x{cam.height}"}
+
+
+def main() -> int:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        t0 = time.perf_counter()
+        write_survey(load_scene("lab"), tmp / "rig")
+        render_rig = time.perf_counter() - t0
+        ov = survey_overrides(stereo="none", camera="tello", attitude_sigma_deg=1.0, gps_sigma_m=0.02,
+                              attitude_jitter_deg=1.0)
+        t0 = time.perf_counter()
+        write_survey(load_scene("lab", **ov), tmp / "single")
+        render_single = time.perf_counter() - t0
+        for label, fn in [("rig", lambda: run_terrain(tmp / "rig", tmp / "t_rig", evaluate=True)),
+                          ("single, rig frames (60 deg, no distortion, telemetry 0.2 deg)",
+                           lambda: _run_single_camera(tmp / "rig", tmp / "t_single_rigframes", evaluate=True,
+                                                      poses="telemetry", resolution_m=None, rules=None,
+                                                      geotiff=False)),
+                          ("single, tello (distortion, jitter 1 deg, telemetry 1 deg / 2 cm)",
+                           lambda: run_terrain(tmp / "single", tmp / "t_single", evaluate=True))]:
+            t0 = time.perf_counter()
+            res = fn()
+            secs = time.perf_counter() - t0
+            row = {k: res.evaluation[k] for k in KEYS}
+            row.update(label=label, pairs=res.pairs, seconds=secs, resolution_m=res.terrain.grid.resolution_m)
+            pj = res.out_dir / "pairs.json"
+            if pj.is_file():
+                rep = json.loads(pj.read_text())
+                row.update(pairs_rejected=rep["pairs_rejected"], tie=rep["tie"])
+            rows.append(row)
+            print(row, flush=True)
+        timing = per_pair_times(tmp / "rig")
+        print(timing, flush=True)
+    cm = lambda v: "-" if v is None else f"{100 * v:.2f} cm"  # noqa: E731
+    md = ["# Terrain from one moving camera vs the rig (lab scene)", "",
+          "Timings on the shared 2-core machine while other jobs ran (load average "
+          f"{machine()['load_avg_1m_at_start']} at start): rerun on a quiet machine for final figures.", "",
+          "| survey | pairs | RMSE flat | RMSE hazards | hazard recall | precision | known | pits / hills missed | "
+          "shallowest pit found | lowest hill found | map time |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        md.append(f"| {r['label']} | {r['pairs']} | {cm(r['rmse_flat_m'])} | {cm(r['rmse_hazard_m'])} | "
+                  f"{r['hazard_recall']:.2f} | {r['hazard_precision']:.2f} | {100 * r['known_share']:.0f} % | "
+                  f"{r['pits_missed']} / {r['hills_missed']} | {cm(r['shallowest_pit_detected_m'])} | "
+                  f"{cm(r['lowest_hill_detected_m'])} | {r['seconds']:.0f} s |")
+    md += ["", f"Per pair at {timing['size']} on the same frames (warm, median of {timing['pairs_timed']}): rig "
+           f"disparity {timing['rig_pair_s']:.2f} s, motion stereo {timing['motion_pair_s']:.2f} s "
+           f"(ratio {timing['ratio']:.2f}; target <= 1.5).", "",
+           f"Rendering (not in the map times): rig survey {render_rig:.0f} s, single-camera survey {render_single:.0f} s.",
+           "", "Targets (issue 12): single camera flat RMSE <= 1.5 cm, every pit and hill >= 6 cm found; hazard "
+           "recall >= 0.95 and precision >= 0.8 on both."]
+    write_results("mapping_single_camera", {"machine": machine(), "rows": rows, "per_pair": timing},
+                  "\n".join(md) + "\n")
+    print("\n".join(md))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,570 @@
+"""Depth from one moving camera: motion stereo on ordinary survey shots -> terrain map.
+
+The default path, per pair of shots (and why):
+
+1. **Pairs from the telemetry footprints** (:func:`select_pairs`): two shots pair when their
+   ground footprints (at ``ground_z_m``) overlap by at least ``min_overlap`` of a footprint and
+   their baseline-to-height ratio lies in ``[min_b_over_h, max_b_over_h]``; each shot keeps its
+   ``max_partners`` best partners (ratio nearest ``target_b_over_h``). A short baseline makes
+   depth noisy (``sigma_Z = Z^2 sigma_d / (f B)``), a long one leaves little overlap and strong
+   perspective change. Every candidate with some overlap that fails says why.
+2. **Relative pose from features** (:func:`relative_pose`): SIFT matches (ratio test), pixels
+   undistorted with the real lens model, five-point essential matrix in RANSAC
+   (``cv2.findEssentialMat``), ``cv2.recoverPose``. The telemetry is the prior and the check: the
+   rotation and the baseline direction must agree with it within 5 stated sigmas, or the pair is
+   dropped with its reason. Features fix the relative rotation to a few hundredths of a degree,
+   which rectification needs (1 deg of telemetry attitude error is about 15 px of epipolar error).
+3. **Scale from the telemetry**: the baseline length is the telemetry baseline projected on the
+   features' direction. The scale error (GPS error / baseline) mostly moves the pair's ground up
+   or down; the tie below removes that step between pairs.
+4. **Rectify with the lens model** (:mod:`heteronav.perception.rectify`: ``cv2.stereoRectify``,
+   ``initUndistortRectifyMap``), disparity with the stereo module's ``survey`` preset over the
+   range the triangulated features span, reproject to 3-D in the reference camera, move to the
+   world by its telemetry pose.
+5. **Fusion** (:mod:`heteronav.mapping.terrain_build`): each pair's points get the height variance
+   ``(Z^2 sigma_d / (f B))^2``; pairs are tied to each other by a least-squares height offset and
+   tilt on their overlaps (:func:`~heteronav.mapping.terrain_build.tie_pairs`), then fused with
+   inverse-variance weights and an outlier gate into a map with a variance layer.
+
+Pose from a multi-view reconstruction (all shots at once) is the alternative the issue names; it
+is not this module's default because a two-view pose is local (one bad pair cannot bend the map)
+and the tie already makes pairs agree on the ground.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from heteronav.checks import in_range, positive
+from heteronav.errors import InputError
+from heteronav.geometry.camera import Camera
+from heteronav.geometry.grid import GridSpec
+from heteronav.geometry.pose import Pose
+from heteronav.mapping.frames import TelemetrySigma
+from heteronav.mapping.terrain import HazardRules, TerrainMap
+from heteronav.perception.postprocess import PostProcess
+from heteronav.mapping.terrain_build import (TerrainBuildConfig, build_terrain_from_points, disparity_variance,
+                                             tie_pairs)
+from heteronav.progress import ProgressHook
+
+#: Post-processing of motion-stereo disparities: the survey preset's sub-pixel refinement and
+#: left-right check, but no hole filling (a filled hole is a guess, and other pairs see the ground).
+MATCH_POST = PostProcess(subpixel_window_px=7, fill=False)
+
+#: Reasons a candidate pair is not used (the per-pair report's ``reason`` field).
+REASONS = ("too_little_overlap", "baseline_too_short", "baseline_too_long", "too_few_matches",
+           "pose_disagrees_with_telemetry", "no_disparity")
+
+
+@dataclass(frozen=True)
+class MotionStereoConfig:
+    """Settings of motion stereo.
+
+    Parameters
+    ----------
+    min_overlap : float
+        Least shared share of a footprint for a pair (default 0.5).
+    min_b_over_h, max_b_over_h, target_b_over_h : float
+        Allowed and preferred baseline-to-height ratios (defaults 0.08, 0.45, 0.25).
+    max_partners : int
+        Most pairs a shot takes part in (default 3).
+    max_features : int
+        SIFT keypoints per image (default 4000).
+    ratio : float
+        Lowe's ratio test (default 0.75).
+    ransac_px : float
+        Essential-matrix RANSAC threshold [px] (default 1.0).
+    min_inliers : int
+        Fewest essential-matrix inliers for a pair (default 40).
+    gate_sigma : float
+        Telemetry check: largest disagreement in stated sigmas (default 5), plus ``gate_floor_deg``.
+    gate_floor_deg : float
+        Added to the telemetry check's angle gates [deg] (default 1).
+    disparity_margin : float
+        The disparity search spans the features' depth range (2nd to 98th percentile) widened by
+        this fraction (default 0.08).
+    """
+
+    min_overlap: float = 0.5
+    min_b_over_h: float = 0.08
+    max_b_over_h: float = 0.45
+    target_b_over_h: float = 0.25
+    max_partners: int = 3
+    max_features: int = 4000
+    ratio: float = 0.75
+    ransac_px: float = 1.0
+    min_inliers: int = 40
+    gate_sigma: float = 5.0
+    gate_floor_deg: float = 1.0
+    disparity_margin: float = 0.08
+
+    def __post_init__(self) -> None:
+        in_range("min_overlap", self.min_overlap, 0.0, 1.0)
+        positive("min_b_over_h", self.min_b_over_h)
+        if not self.min_b_over_h < self.max_b_over_h:
+            raise InputError(f"max_b_over_h: expected more than min_b_over_h {self.min_b_over_h}, "
+                             f"got {self.max_b_over_h}")
+        if int(self.max_partners) < 1:
+            raise InputError(f"max_partners: expected >= 1, got {self.max_partners}")
+        in_range("ratio", self.ratio, 0.0, 1.0, low_open=True, high_open=True)
+        positive("ransac_px", self.ransac_px)
+
+
+@dataclass(frozen=True)
+class PairCandidate:
+    """A candidate pair of shots ``i < j``: footprint overlap (share of a footprint), baseline [m],
+    height above ground [m], and why it is not used (None = selected)."""
+
+    i: int
+    j: int
+    overlap: float
+    baseline_m: float
+    height_m: float
+    reason: str | None = None
+    detail: str = ""
+
+    @property
+    def b_over_h(self) -> float:
+        return self.baseline_m / max(self.height_m, 1e-9)
+
+    def to_dict(self, names=None) -> dict:
+        d = {"i": self.i, "j": self.j, "overlap": round(self.overlap, 4), "baseline_m": round(self.baseline_m, 5),
+             "b_over_h": round(self.b_over_h, 4), "reason": self.reason, "detail": self.detail}
+        if names is not None:
+            d["shots"] = [names[self.i], names[self.j]]
+        return d
+
+
+def footprint(camera: Camera, world_from_camera: Pose, ground_z_m: float = 0.0) -> np.ndarray:
+    """(4, 2) ground polygon [m] of the image corners on the plane ``z = ground_z_m`` (ENU)."""
+    w, h = camera.width - 1, camera.height - 1
+    corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
+    from heteronav.geometry.camera import normalized_rays
+
+    rays = world_from_camera.rotation @ normalized_rays(camera.K, camera.dist, corners).T
+    c = world_from_camera.translation
+    s = (ground_z_m - c[2]) / np.where(np.abs(rays[2]) > 1e-9, rays[2], -1e-9)
+    s = np.where(s > 0, s, np.nan)
+    return (c[:2, None] + rays[:2] * s).T
+
+
+def _overlap_share(a: np.ndarray, b: np.ndarray) -> float:
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        return 0.0
+    pa, pb = a.astype(np.float32), b.astype(np.float32)
+    inter, _ = cv2.intersectConvexConvex(cv2.convexHull(pa), cv2.convexHull(pb))
+    area = min(cv2.contourArea(cv2.convexHull(pa)), cv2.contourArea(cv2.convexHull(pb)))
+    return float(inter / area) if area > 0 else 0.0
+
+
+def select_pairs(camera: Camera, poses: list[Pose], ground_z_m: float = 0.0,
+                 config: MotionStereoConfig | None = None) -> list[PairCandidate]:
+    """Candidate pairs from the telemetry footprints; selected ones have ``reason=None``.
+
+    Parameters
+    ----------
+    camera : Camera
+    poses : list of Pose
+        Telemetry ``world_from_camera`` of each shot.
+    ground_z_m : float
+        Height of the ground plane the footprints are taken on [m].
+    config : MotionStereoConfig, optional
+
+    Returns
+    -------
+    list of PairCandidate
+        Every pair ``i < j`` whose footprints overlap at all: selected (``reason=None``), or with
+        the reason it is not (``too_little_overlap``, ``baseline_too_short``,
+        ``baseline_too_long``; a pair that passes but is not among either shot's
+        ``max_partners`` best is left out of the list).
+    """
+    cfg = config or MotionStereoConfig()
+    fps = [footprint(camera, p, ground_z_m) for p in poses]
+    ok, bad = [], []
+    for i in range(len(poses)):
+        for j in range(i + 1, len(poses)):
+            ov = _overlap_share(fps[i], fps[j])
+            if ov <= 0:
+                continue
+            ci, cj = poses[i].translation, poses[j].translation
+            b = float(np.linalg.norm(cj - ci))
+            h = float(0.5 * (ci[2] + cj[2]) - ground_z_m)
+            c = PairCandidate(i, j, ov, b, h)
+            if ov < cfg.min_overlap:
+                bad.append(_with(c, "too_little_overlap", f"footprint overlap {ov:.2f} < {cfg.min_overlap:g}"))
+            elif c.b_over_h < cfg.min_b_over_h:
+                bad.append(_with(c, "baseline_too_short",
+                                 f"baseline/height {c.b_over_h:.3f} < {cfg.min_b_over_h:g} ({b:.3f} m at {h:.2f} m)"))
+            elif c.b_over_h > cfg.max_b_over_h:
+                bad.append(_with(c, "baseline_too_long", f"baseline/height {c.b_over_h:.3f} > {cfg.max_b_over_h:g}"))
+            else:
+                ok.append(c)
+    ok.sort(key=lambda c: (abs(c.b_over_h - cfg.target_b_over_h) - 0.1 * c.overlap, c.i, c.j))
+    degree = np.zeros(len(poses), int)
+    chosen = []
+    for c in ok:
+        if degree[c.i] < cfg.max_partners and degree[c.j] < cfg.max_partners:
+            chosen.append(c)
+            degree[c.i] += 1
+            degree[c.j] += 1
+    return sorted(chosen + bad, key=lambda c: (c.i, c.j))
+
+
+def _with(c: PairCandidate, reason: str, detail: str) -> PairCandidate:
+    return PairCandidate(c.i, c.j, c.overlap, c.baseline_m, c.height_m, reason, detail)
+
+
+@dataclass(frozen=True)
+class Features:
+    """Keypoints (N, 2) [px, (u, v)] and their descriptors (N, D) of one image."""
+
+    uv: np.ndarray
+    descriptors: np.ndarray
+
+
+def detect_features(image: np.ndarray, max_features: int = 4000) -> Features:
+    """SIFT keypoints of an RGB or grey uint8 image (the one place this module detects features)."""
+    grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
+    sift = cv2.SIFT_create(nfeatures=int(max_features))
+    kp, desc = sift.detectAndCompute(grey, None)
+    if desc is None:
+        return Features(np.zeros((0, 2)), np.zeros((0, 128), np.float32))
+    return Features(np.array([k.pt for k in kp], float), desc)
+
+
+def match_features(a: Features, b: Features, ratio: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
+    """Matches by Lowe's ratio test (mutual best): ``(uv_a, uv_b)`` each (M, 2) [px]."""
+    if len(a.uv) < 2 or len(b.uv) < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    m = cv2.BFMatcher(cv2.NORM_L2)
+    knn = m.knnMatch(a.descriptors, b.descriptors, k=2)
+    good = [p[0] for p in knn if len(p) == 2 and p[0].distance < ratio * p[1].distance]
+    if not good:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    ia = np.array([g.queryIdx for g in good])
+    ib = np.array([g.trainIdx for g in good])
+    # mutual: keep one match per keypoint of b (the closest)
+    order = np.argsort([g.distance for g in good])
+    _, first = np.unique(ib[order], return_index=True)
+    keep = order[first]
+    return a.uv[ia[keep]], b.uv[ib[keep]]
+
+
+def _rotation_angle_deg(R: np.ndarray) -> float:
+    return float(np.rad2deg(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    c = float(a @ b / max(np.linalg.norm(a) * np.linalg.norm(b), 1e-12))
+    return float(np.rad2deg(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+@dataclass(frozen=True)
+class RelativePose:
+    """A pair's relative pose from features, checked against the telemetry.
+
+    ``second_from_first`` is None when the pair failed; ``reason`` says why. ``points_first`` are
+    the inliers triangulated in the first camera [m] (scaled by the telemetry baseline).
+    """
+
+    second_from_first: Pose | None
+    reason: str | None
+    detail: str
+    matches: int
+    inliers: int
+    rotation_diff_deg: float = float("nan")
+    direction_diff_deg: float = float("nan")
+    points_first: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+
+def relative_pose(uv1: np.ndarray, uv2: np.ndarray, camera: Camera, prior: Pose,
+                  sigma: TelemetrySigma, config: MotionStereoConfig | None = None, rng=None) -> RelativePose:
+    """Five-point relative pose of two shots of ``camera``, with the telemetry as prior and check.
+
+    Parameters
+    ----------
+    uv1, uv2 : (M, 2) ndarray
+        Matched pixels (distorted, as captured) in the first and second image.
+    camera : Camera
+        Intrinsics and distortion of both shots.
+    prior : Pose
+        ``camera2_from_camera1`` from the telemetry; its translation's length is the scale.
+    sigma : TelemetrySigma
+        The telemetry's stated error, for the check's gates.
+    config : MotionStereoConfig, optional
+    rng : Generator or int, optional
+        Seeds OpenCV's RANSAC (``cv2.setRNGSeed``).
+
+    Returns
+    -------
+    RelativePose
+    """
+    cfg = config or MotionStereoConfig()
+    n = len(uv1)
+    if n < max(cfg.min_inliers, 5):
+        return RelativePose(None, "too_few_matches", f"{n} matches < {cfg.min_inliers}", n, 0)
+    gen = np.random.default_rng(rng)
+    cv2.setRNGSeed(int(gen.integers(0, 2 ** 31 - 1)))
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+    n1 = cv2.undistortPoints(uv1.reshape(-1, 1, 2).astype(np.float64), camera.K, camera.dist, None, None, None, crit).reshape(-1, 2)
+    n2 = cv2.undistortPoints(uv2.reshape(-1, 1, 2).astype(np.float64), camera.K, camera.dist, None, None, None, crit).reshape(-1, 2)
+    f = 0.5 * (camera.fx + camera.fy)
+    E, mask = cv2.findEssentialMat(n1, n2, np.eye(3), method=cv2.RANSAC, prob=0.9999, threshold=cfg.ransac_px / f)
+    if E is None or E.shape != (3, 3):
+        return RelativePose(None, "too_few_matches", "no essential matrix", n, 0)
+    inl, R, t, mask2 = cv2.recoverPose(E, n1, n2, np.eye(3), mask=mask.copy())
+    inl = int(inl)
+    if inl < cfg.min_inliers:
+        return RelativePose(None, "too_few_matches", f"{inl} essential-matrix inliers < {cfg.min_inliers}", n, inl)
+    t = t.ravel()
+    baseline = float(np.linalg.norm(prior.translation))
+    d_rot = _rotation_angle_deg(R @ prior.rotation.T)
+    d_dir = _angle_deg(t, prior.translation)
+    gate_rot = cfg.gate_sigma * np.sqrt(2) * sigma.attitude_sigma_deg + cfg.gate_floor_deg
+    b_sig = np.hypot(np.sqrt(2) * sigma.gps_sigma_m, np.sqrt(2) * sigma.altitude_sigma_m)
+    gate_dir = (np.rad2deg(np.arctan2(cfg.gate_sigma * b_sig, max(baseline, 1e-9)))
+                + cfg.gate_sigma * np.sqrt(2) * sigma.attitude_sigma_deg + cfg.gate_floor_deg)
+    if d_rot > gate_rot or d_dir > gate_dir:
+        return RelativePose(None, "pose_disagrees_with_telemetry",
+                            f"rotation {d_rot:.2f} deg (gate {gate_rot:.2f}), baseline direction {d_dir:.2f} deg "
+                            f"(gate {gate_dir:.2f}) from the telemetry's", n, inl, d_rot, d_dir)
+    scale = float(t @ prior.translation)  # the telemetry baseline along the features' direction
+    if scale <= 0:
+        return RelativePose(None, "pose_disagrees_with_telemetry", "baseline points against the telemetry's",
+                            n, inl, d_rot, d_dir)
+    pose = Pose(R, t * scale, "camera2", "camera1")
+    good = mask2.ravel() > 0
+    P1 = np.hstack([np.eye(3), np.zeros((3, 1))])
+    P2 = np.hstack([R, (t * scale).reshape(3, 1)])
+    X = cv2.triangulatePoints(P1, P2, n1[good].T, n2[good].T)
+    X = (X[:3] / X[3]).T
+    X = X[X[:, 2] > 0]
+    return RelativePose(pose, None, "", n, inl, d_rot, d_dir, X)
+
+
+@dataclass(frozen=True)
+class PairDepth:
+    """World points of one motion-stereo pair, their height variances, and the pair's diagnostics."""
+
+    points: np.ndarray
+    variances: np.ndarray
+    pivot_xy: np.ndarray
+    report: dict
+    seconds: float
+
+
+def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Pose, pose2: Pose,
+               sigma: TelemetrySigma, *, features=None, config: MotionStereoConfig | None = None,
+               build: TerrainBuildConfig | None = None, rng=None) -> PairDepth | RelativePose:
+    """Motion stereo of two shots: relative pose, rectification, disparity, world points.
+
+    Parameters
+    ----------
+    image1, image2 : (H, W, 3) uint8 ndarray
+        The shots as captured (with lens distortion).
+    camera : Camera
+    pose1, pose2 : Pose
+        Telemetry ``world_from_camera`` of the two shots.
+    sigma : TelemetrySigma
+    features : (Features, Features), optional
+        Precomputed :func:`detect_features` of the two images.
+    config : MotionStereoConfig, optional
+    build : TerrainBuildConfig, optional
+        For ``sigma_d_px``, ``min_disparity_px`` and the point budget.
+    rng : Generator or int, optional
+
+    Returns
+    -------
+    PairDepth
+        On success; or the failed :class:`RelativePose` (its ``reason`` names the failure).
+    """
+    from heteronav.perception.rectify import rectify_pair
+    from heteronav.perception.stereo import disparity
+
+    cfg = config or MotionStereoConfig()
+    bcfg = build or TerrainBuildConfig()
+    t0 = time.perf_counter()
+    f1, f2 = features if features is not None else (detect_features(image1, cfg.max_features),
+                                                     detect_features(image2, cfg.max_features))
+    uv1, uv2 = match_features(f1, f2, cfg.ratio)
+    prior = pose2.inverse() @ pose1
+    prior = Pose(prior.rotation, prior.translation, "camera2", "camera1")
+    rel = relative_pose(uv1, uv2, camera, prior, sigma, cfg, rng)
+    if rel.second_from_first is None:
+        return rel
+    rect = rectify_pair(camera, camera, rel.second_from_first)
+    ref_img, other_img = (image1, image2) if rect.reference == 0 else (image2, image1)
+    ref_pose = pose1 if rect.reference == 0 else pose2
+    left, right = rect.remap(ref_img, other_img)
+    # disparity range from the features' depths (in the first camera; close enough for the range)
+    z = rel.points_first[:, 2]
+    z = z[np.isfinite(z)]
+    if len(z) < 10:
+        return RelativePose(None, "too_few_matches", "too few triangulated features", rel.matches, rel.inliers)
+    z_lo, z_hi = np.percentile(z, [2, 98])
+    fb = rect.focal_px * rect.baseline_m
+    d_lo = max(int(np.floor(fb / (z_hi * (1 + cfg.disparity_margin)))), 0)
+    d_hi = int(np.ceil(fb / max(z_lo * (1 - cfg.disparity_margin), 1e-6))) + 1
+    width = left.shape[1]
+    if d_hi >= width - 16:
+        return RelativePose(None, "baseline_too_long", f"disparity up to {d_hi} px for an image {width} px wide",
+                            rel.matches, rel.inliers)
+    d_lo = min(d_lo, d_hi - 16)
+    d = disparity(left, right, preset="survey", min_disp=d_lo, max_disp=d_hi, focal_px=rect.focal_px,
+                  baseline_m=rect.baseline_m, post=MATCH_POST).disparity_px
+    d = _mask_unmatchable(d, rect)
+    d = rect.untranspose(d)
+    if not np.isfinite(d).any():
+        return RelativePose(None, "no_disparity", "the stereo module found no disparity", rel.matches, rel.inliers)
+    stride = max(int(np.ceil(np.sqrt(d.size / bcfg.max_points_per_pair))), 1)
+    cam_pts, dd = rect.points_from_disparity(d, bcfg.min_disparity_px, stride)
+    pts = ref_pose.apply(cam_pts)
+    depth = rect.focal_px * rect.baseline_m / dd
+    var = disparity_variance(depth, rect.focal_px, rect.baseline_m, bcfg.sigma_d_px)
+    rep = {"reason": None, "matches": rel.matches, "inliers": rel.inliers,
+           "rotation_vs_telemetry_deg": round(rel.rotation_diff_deg, 4),
+           "direction_vs_telemetry_deg": round(rel.direction_diff_deg, 4),
+           "baseline_m": round(rect.baseline_m, 5), "vertical": rect.vertical, "disparity_range_px": [d_lo, d_hi],
+           "valid_share": float(np.isfinite(d).mean()), "points": int(len(pts))}
+    return PairDepth(pts, var, ref_pose.translation[:2].copy(), rep, time.perf_counter() - t0)
+
+
+def _mask_unmatchable(d: np.ndarray, rect) -> np.ndarray:
+    """NaN where a disparity (matching layout) points outside either view's valid rectified area."""
+    x1, y1, x2, y2 = rect.maps
+    w, h = rect.size
+    ok1 = (x1 >= 0) & (x1 <= w - 1) & (y1 >= 0) & (y1 <= h - 1)
+    ok2 = (x2 >= 0) & (x2 <= w - 1) & (y2 >= 0) & (y2 <= h - 1)
+    if rect.vertical:
+        ok1, ok2 = ok1.T, ok2.T
+    d = np.array(d, np.float32, copy=True)
+    rows, cols = np.mgrid[0:d.shape[0], 0:d.shape[1]]
+    fin = np.isfinite(d)
+    uc = np.full(d.shape, -1, int)
+    uc[fin] = np.round(cols[fin] - d[fin]).astype(int)
+    inside = fin & (uc >= 0) & (uc < d.shape[1])
+    good = np.zeros(d.shape, bool)
+    good[inside] = ok2[rows[inside], uc[inside]]
+    d[~(good & ok1)] = np.nan
+    return d
+
+
+def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec,
+                       hazard_rules: HazardRules | None = None, *, sigma: TelemetrySigma | None = None,
+                       names: list[str] | None = None, ground_z_m: float = 0.0,
+                       config: MotionStereoConfig | None = None, build: TerrainBuildConfig | None = None,
+                       rng=None, progress: ProgressHook | None = None) -> tuple[TerrainMap, dict]:
+    """A terrain map from the ordinary shots of one moving camera (the single-camera path).
+
+    Parameters
+    ----------
+    images : sequence of (H, W, 3) uint8 ndarray
+        The shots as captured (with lens distortion), or a callable ``i -> image`` (loaded lazily).
+    camera : Camera
+        Their intrinsics and distortion.
+    poses : list of Pose
+        Telemetry ``world_from_camera`` of each shot (ENU, OpenCV camera axes).
+    grid : GridSpec
+        Output grid.
+    hazard_rules : HazardRules, optional
+    sigma : TelemetrySigma, optional
+        The telemetry's stated error (gates of the pose check; the tie's priors).
+    names : list of str, optional
+        Shot names for the report.
+    ground_z_m : float
+        Ground height for the footprints of the pair selection [m].
+    config : MotionStereoConfig, optional
+    build : TerrainBuildConfig, optional
+    rng : Generator or int, optional
+    progress : ProgressHook, optional
+
+    Returns
+    -------
+    terrain : TerrainMap
+        With ``variance_m2``.
+    report : dict
+        ``pairs`` (every candidate: shots, overlap, baseline, ``reason`` = None when used, else one
+        of :data:`REASONS`, and the pose check's figures), ``pairs_used``, ``pairs_rejected`` (counts by
+        reason), ``tie`` (RMS disagreement of overlapping pairs before / after) and ``seconds_per_pair``.
+
+    Raises
+    ------
+    InputError
+        If the lists differ in length, or no pair gives depth (the report's reasons say why).
+    """
+    cfg = config or MotionStereoConfig()
+    bcfg = build or TerrainBuildConfig()
+    sigma = sigma or TelemetrySigma()
+    n = len(poses)
+    get = images if callable(images) else (lambda i: images[i])
+    if not callable(images) and len(images) != n:
+        raise InputError(f"images: expected one image per pose ({n}), got {len(images)}")
+    if names is not None and len(names) != n:
+        raise InputError(f"names: expected one name per pose ({n}), got {len(names)}")
+    names = names or [f"shot_{i}" for i in range(n)]
+    gen = np.random.default_rng(rng)
+    cands = select_pairs(camera, poses, ground_z_m, cfg)
+    chosen = [c for c in cands if c.reason is None]
+    report_pairs = [c.to_dict(names) for c in cands if c.reason is not None]
+    cache: dict[int, tuple[np.ndarray, Features]] = {}
+
+    def shot(i):
+        if i not in cache:
+            img = get(i)
+            cache[i] = (img, detect_features(img, cfg.max_features))
+        return cache[i]
+
+    pts, variances, pivots, secs, heights = [], [], [], [], []
+    if progress:
+        progress(0, len(chosen), "motion stereo pairs")
+    for k, c in enumerate(chosen):
+        t0 = time.perf_counter()
+        (im1, f1), (im2, f2) = shot(c.i), shot(c.j)
+        res = pair_depth(im1, im2, camera, poses[c.i], poses[c.j], sigma, features=(f1, f2), config=cfg, build=bcfg,
+                         rng=gen)
+        entry = c.to_dict(names)
+        if isinstance(res, PairDepth):
+            entry.update(res.report)
+            pts.append(res.points)
+            variances.append(res.variances)
+            pivots.append(res.pivot_xy)
+            heights.append(c.height_m)
+            secs.append(time.perf_counter() - t0)
+        else:
+            entry.update({"reason": res.reason, "detail": res.detail, "matches": res.matches,
+                          "inliers": res.inliers})
+        report_pairs.append(entry)
+        if progress:
+            progress(k + 1, len(chosen), "motion stereo pairs")
+    report_pairs.sort(key=lambda e: (e["i"], e["j"]))
+    counts: dict[str, int] = {}
+    for e in report_pairs:
+        if e["reason"] is not None:
+            counts[e["reason"]] = counts.get(e["reason"], 0) + 1
+    report = {"pairs": report_pairs, "pairs_used": len(pts), "pairs_rejected": counts,
+              "seconds_per_pair": float(np.mean(secs)) if secs else None, "tie": None}
+    if not pts:
+        why = ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) or "no two shots overlap"
+        raise InputError(f"images: no pair of shots gave depth ({why})")
+    if bcfg.tie and len(pts) > 1:
+        # prior height error of a pair: altitude error plus the depth-scale error (baseline error / baseline)
+        b = np.array([e["baseline_m"] for e in report_pairs if e["reason"] is None])
+        h = np.array(heights)
+        b_sig = np.sqrt(2) * sigma.gps_sigma_m
+        off = np.sqrt(sigma.altitude_sigma_m ** 2 + (h * b_sig / b) ** 2) + 1e-3
+        slope = np.tan(np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)))
+        tie = tie_pairs(pts, np.array(pivots), grid, off, slope)
+        pts = [tie.apply(k, q, pivots[k]) for k, q in enumerate(pts)]
+        report["tie"] = {"rms_before_m": tie.residual_before_m, "rms_after_m": tie.residual_after_m,
+                         "links": tie.links, "offsets_m": [round(float(v), 5) for v in tie.offset_m]}
+    tm = build_terrain_from_points(pts, variances, grid, hazard_rules, bcfg)
+    return tm, report
+
+
+__all__ = ["Features", "MotionStereoConfig", "PairCandidate", "PairDepth", "REASONS", "RelativePose",
+           "detect_features", "footprint", "match_features", "pair_depth", "relative_pose", "select_pairs",
+           "terrain_from_shots"]
