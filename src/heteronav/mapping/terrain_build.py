@@ -336,7 +336,7 @@ class PairTie:
 
 
 def tie_pairs(points_list, pivots_xy, grid: GridSpec, offset_sigma_m, slope_sigma, *, cell_m: float | None = None,
-              min_points: int = 8, rounds: int = 3) -> PairTie:
+              min_points: int = 8, rounds: int = 6) -> PairTie:
     """Least-squares height offset and tilt per pair so that overlapping pairs agree on shared ground.
 
     Each pair's points are reduced to a median height per tie cell (``cell_m``, default 6 map
@@ -427,18 +427,19 @@ def tie_pairs(points_list, pivots_xy, grid: GridSpec, offset_sigma_m, slope_sigm
     prior = np.stack([1 / so ** 2, 1 / ss ** 2, 1 / ss ** 2], 1).ravel()
     before = float(np.sqrt(np.mean(rhs ** 2)))
     w = np.ones(M)
-    # a disagreement's own noise: the two medians' scatter; robust scale from the data
     x = np.zeros(3 * K)
+    noise = 1e-4  # variance of one tie equation [m^2]; re-estimated from the residuals each round
     for _ in range(max(int(rounds), 1)):
         Aw = A.multiply(w[:, None]).tocsr()
-        N = (A.T @ Aw).tocsc() + sparse.diags(prior * _tie_noise_var(rhs - A @ x, w))
+        N = (A.T @ Aw).tocsc() + sparse.diags(prior * noise)
         x = spsolve(N, A.T @ (w * rhs))
         r = rhs - A @ x
-        scale = 1.4826 * np.median(np.abs(r[w > 0])) if np.any(w > 0) else 0.0
+        new_noise = _tie_noise_var(r, w)
+        scale = np.sqrt(new_noise)
         new_w = (np.abs(r) <= 3 * max(scale, 1e-4)).astype(float)
-        if np.array_equal(new_w, w):
+        if np.array_equal(new_w, w) and abs(new_noise - noise) <= 0.1 * noise:
             break
-        w = new_w
+        w, noise = new_w, new_noise
     r = rhs - A @ x
     after = float(np.sqrt(np.mean(r[w > 0] ** 2))) if np.any(w > 0) else float("nan")
     x = x.reshape(K, 3)

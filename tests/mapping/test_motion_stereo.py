@@ -1,0 +1,187 @@
+"""Motion stereo: pair selection, fusion weights, the pair tie, and the single-camera terrain stage."""
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from heteronav.errors import InputError
+from heteronav.geometry.camera import Camera
+from heteronav.geometry.grid import GridSpec
+from heteronav.geometry.pose import world_from_nadir_camera
+from heteronav.mapping.motion_stereo import REASONS, MotionStereoConfig, footprint, select_pairs
+from heteronav.mapping.terrain_build import fuse_weighted, tie_pairs
+
+CAM = Camera.from_fov(320, 240, 70.0)
+
+#: A small single-camera scene: 2 m x 2 m at 5 mm cells, 320x240 shots with distortion.
+SMALL = """
+name: small
+seed: 5
+width_m: 2.0
+height_m: 2.0
+resolution_m: 0.005
+n_hills: 1
+hill_height_m: [0.08, 0.10]
+hill_radius_m: [0.12, 0.14]
+n_pits: 1
+pit_depth_m: [0.08, 0.10]
+pit_radius_m: [0.12, 0.14]
+n_boxes: 1
+box_size_m: [0.10, 0.14]
+n_walls: 0
+min_start_goal_m: 1.2
+clearance_m: 0.2
+camera: {width_px: 320, height_px: 240, hfov_deg: 70.0, dist: [-0.1, 0.05, 0, 0, 0]}
+survey: {altitude_m: 1.2, overlap: 0.75, side_overlap: 0.6, attitude_jitter_deg: 1.0}
+noise: {gps_sigma_m: 0.005, altitude_sigma_m: 0.003, attitude_sigma_deg: 0.3}
+"""
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(st.floats(0, 3), st.floats(0, 3), st.floats(1.5, 2.0), st.floats(-0.05, 0.05)),
+                min_size=2, max_size=9),
+       st.integers(1, 3))
+def test_selected_pairs_meet_the_thresholds_and_every_rejection_is_named(shots, partners):
+    cfg = MotionStereoConfig(max_partners=partners)
+    poses = [world_from_nadir_camera(np.array([x, y, z]), 0.0, t, np.pi / 2 + t) for x, y, z, t in shots]
+    cands = select_pairs(CAM, poses, 0.0, cfg)
+    degree = np.zeros(len(poses), int)
+    for c in cands:
+        assert 0 <= c.i < c.j < len(poses)
+        assert c.baseline_m == pytest.approx(np.linalg.norm(poses[c.j].translation - poses[c.i].translation))
+        if c.reason is None:
+            assert c.overlap >= cfg.min_overlap and cfg.min_b_over_h <= c.b_over_h <= cfg.max_b_over_h
+            degree[[c.i, c.j]] += 1
+        else:
+            assert c.reason in REASONS and c.detail
+            assert {"too_little_overlap": c.overlap < cfg.min_overlap,
+                    "baseline_too_short": c.b_over_h < cfg.min_b_over_h,
+                    "baseline_too_long": c.b_over_h > cfg.max_b_over_h}[c.reason]
+    assert degree.max(initial=0) <= partners
+    # symmetric in the order of the shots: the same unordered pairs come out reversed
+    rev = select_pairs(CAM, poses[::-1], 0.0, cfg)
+    n = len(poses) - 1
+    assert {(c.i, c.j, c.reason) for c in cands if c.reason} == {(n - c.j, n - c.i, c.reason) for c in rev if c.reason}
+
+
+def test_footprint_of_a_nadir_camera_matches_the_field_of_view():
+    fp = footprint(CAM, world_from_nadir_camera(np.array([1.0, 2.0, 2.0]), 0, 0, np.pi / 2), 0.0)
+    w = 2 * 2.0 * (CAM.width - 1) / 2 / CAM.fx
+    assert np.ptp(fp[:, 0]) == pytest.approx(w, rel=1e-9)
+    assert fp[:, 0].mean() == pytest.approx(1.0) and fp[:, 1].mean() == pytest.approx(2.0)
+
+
+def test_fusion_weights_are_inverse_variance_and_the_gate_drops_outliers():
+    grid = GridSpec((2, 2), 0.1, (0.05, 0.15))  # cells centred at x 0.05, 0.15 and y 0.15, 0.05
+    a = np.array([[0.05, 0.15, 0.100], [0.05, 0.15, 0.104], [0.05, 0.15, 0.50]])  # last: an outlier
+    va = np.array([1e-6, 4e-6, 1e-6])
+    elev, var, count = fuse_weighted([a[:2], a[2:]], [va[:2], va[2:]], grid, min_points=2, gate_sigma=3,
+                                     floor_sigma_m=0.003)
+    w = np.array([1e6, 0.25e6])
+    assert elev[0, 0] == pytest.approx((0.100 * w[0] + 0.104 * w[1]) / w.sum(), abs=1e-7)
+    assert var[0, 0] == pytest.approx(1 / w.sum(), rel=1e-6)
+    assert count[0, 0] == 2 and np.isnan(elev[1, 1])
+    with pytest.raises(InputError, match="^variances_list"):
+        fuse_weighted([a], [va[:2]], grid)
+
+
+def test_tie_recovers_known_pair_offsets_and_tilts():
+    rng = np.random.default_rng(3)
+    grid = GridSpec((200, 200), 0.01, (0.005, 1.995))
+    def ground(x, y):
+        return 0.02 * np.sin(3 * x) * np.cos(2 * y)
+    K = 6
+    centres = np.array([[0.5, 0.5], [1.0, 0.5], [1.5, 0.5], [0.5, 1.2], [1.0, 1.2], [1.5, 1.2]])
+    off = rng.normal(0, 0.05, K)
+    tilt = rng.normal(0, 0.01, (K, 2))
+    pts = []
+    for k in range(K):
+        xy = centres[k] + rng.uniform(-0.45, 0.45, (20000, 2))
+        z = ground(*xy.T) + off[k] + (xy - centres[k]) @ tilt[k] + rng.normal(0, 0.001, len(xy))
+        pts.append(np.c_[xy, z])
+    tie = tie_pairs(pts, centres, grid, 0.05, 0.01)
+    fixed = [tie.apply(k, p, centres[k]) for k, p in enumerate(pts)]
+    # the overlaps fix every pair relative to the others; one common plane (the mean offset and tilt,
+    # a gauge the priors set) is left: remove it by one least-squares plane over all pairs
+    allp = np.concatenate(fixed)
+    A = np.c_[np.ones(len(allp)), allp[:, :2]]
+    coef, *_ = np.linalg.lstsq(A, allp[:, 2] - ground(*allp[:, :2].T), rcond=None)
+    for p in fixed:
+        e = p[:, 2] - ground(*p[:, :2].T) - np.c_[np.ones(len(p)), p[:, :2]] @ coef
+        assert np.sqrt(np.mean(e ** 2)) < 0.0015
+    total_tilt = tilt + tie.slope_xy
+    assert np.abs(total_tilt - total_tilt.mean(axis=0)).max() < 1e-3
+    # and the common plane is the mean of the errors, as the equal priors ask
+    assert np.allclose(total_tilt.mean(axis=0), 0.0, atol=0.01)
+    assert tie.residual_after_m < 0.2 * tie.residual_before_m
+    before = [np.sqrt(np.mean((p[:, 2] - ground(*p[:, :2].T) - np.mean(off)) ** 2)) for p in pts]
+    assert max(before) > 0.02  # the test starts from a real patchwork
+
+
+@pytest.fixture(scope="module")
+def small_survey(tmp_path_factory):
+    from heteronav.sim import load_config, load_scene
+    from heteronav.sim.stage import write_survey
+
+    d = tmp_path_factory.mktemp("ms")
+    (d / "small.yaml").write_text(SMALL)
+    scene = load_scene(load_config(d / "small.yaml").replace(**{"survey.stereo": "none"}))
+    write_survey(scene, d / "survey")
+    return d
+
+
+@pytest.mark.slow
+def test_survey_stereo_none_cli_writes_shots_only(small_survey, tmp_path):
+    from heteronav.cli import app
+
+    res = CliRunner().invoke(app, ["survey", "--config", str(small_survey / "small.yaml"), "--stereo", "none",
+                                   "--camera", "scene", "--attitude-sigma", "0.5", "--gps-sigma", "0.01",
+                                   "--out", str(tmp_path / "s")])
+    assert res.exit_code == 0, res.output
+    out = tmp_path / "s"
+    assert not (out / "stereo").exists() and (out / "truth" / "poses.csv").is_file()
+    info = json.loads((out / "truth" / "scene.json").read_text())
+    assert info["config"]["survey"]["stereo"] == "none" and info["config"]["noise"]["attitude_sigma_deg"] == 0.5
+    assert json.loads((out / "camera.json").read_text())["dist"][0] == pytest.approx(-0.1)
+    shots = sorted((out / "images").glob("shot_*.png"))
+    assert len(shots) >= 6
+    # the true poses carry the configured attitude jitter (not a level camera)
+    rows = [line.split(",") for line in (out / "truth" / "poses.csv").read_text().splitlines()[1:]]
+    roll = np.array([float(r[5]) for r in rows])
+    assert np.abs(roll).max() > 0.1
+
+
+@pytest.mark.slow
+def test_single_camera_terrain_writes_eval_and_pair_reasons(small_survey, tmp_path):
+    from heteronav.mapping.terrain_stage import run_terrain
+
+    res = run_terrain(small_survey / "survey", tmp_path / "t", evaluate=True)
+    ev = json.loads((tmp_path / "t" / "eval.json").read_text())
+    for key in ("rmse_flat_m", "pits_missed", "hills_missed", "hazard_recall", "hazard_precision"):
+        assert key in ev
+    assert ev["source"] == "motion_stereo"
+    # 320x240 shots at 1.2 m: 7 mm ground pixels, about 1 cm depth noise per point before fusion
+    assert ev["rmse_flat_m"] < 0.03
+    assert ev["pits_missed"] == 0 and ev["hills_missed"] == 0
+    rep = json.loads((tmp_path / "t" / "pairs.json").read_text())
+    assert rep["pairs_used"] == res.pairs >= 3
+    assert all(p["reason"] is None or p["reason"] in REASONS for p in rep["pairs"])
+    assert np.isfinite(res.terrain.variance_m2[~res.terrain.unknown]).all()
+
+
+def test_pairs_with_too_short_baselines_are_a_named_error(small_survey, tmp_path):
+    from heteronav.cli import app
+    from heteronav.mapping.motion_stereo import terrain_from_shots
+
+    cam = Camera.from_fov(320, 240, 70.0)
+    poses = [world_from_nadir_camera(np.array([0.8 + 0.01 * k, 0.8, 1.2]), 0, 0, np.pi / 2) for k in range(3)]
+    img = np.zeros((240, 320, 3), np.uint8)
+    grid = GridSpec((100, 100), 0.016, (0.008, 1.592))
+    with pytest.raises(InputError, match=r"^images: no pair of shots gave depth \(3 baseline_too_short\)"):
+        terrain_from_shots([img] * 3, cam, poses, grid)
+    res = CliRunner().invoke(app, ["terrain", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")])
+    assert res.exit_code != 0 and "Traceback" not in res.output
