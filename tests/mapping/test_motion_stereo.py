@@ -185,3 +185,24 @@ def test_pairs_with_too_short_baselines_are_a_named_error(small_survey, tmp_path
         terrain_from_shots([img] * 3, cam, poses, grid)
     res = CliRunner().invoke(app, ["terrain", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")])
     assert res.exit_code != 0 and "Traceback" not in res.output
+
+
+def test_rotation_averaging_makes_the_cameras_agree_with_the_relative_rotations():
+    from scipy.spatial.transform import Rotation
+
+    from heteronav.mapping.motion_stereo import average_rotations
+
+    rng = np.random.default_rng(1)
+    true = [Rotation.from_euler("zyx", [90 + rng.normal(0, 2), rng.normal(0, 2), 180 + rng.normal(0, 2)],
+                                degrees=True).as_matrix() for _ in range(6)]
+    noisy = [Rotation.from_rotvec(rng.normal(0, np.deg2rad(1.0), 3)).as_matrix() @ R for R in true]
+    pairs = [(i, j, true[j].T @ true[i]) for i, j in [(0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (0, 3), (1, 4)]]
+    out = average_rotations(noisy, pairs, np.deg2rad(1.0), np.deg2rad(0.01))
+
+    def rel_err(Rs):
+        return max(np.rad2deg(Rotation.from_matrix(Rs[j].T @ Rs[i] @ R.T).magnitude()) for i, j, R in pairs)
+
+    assert rel_err(noisy) > 1.0 and rel_err(out) < 0.05
+    # what is left is one rotation common to all cameras: the mean of the telemetry's errors
+    common = [Rotation.from_matrix(o @ t.T).as_rotvec() for o, t in zip(out, true)]
+    assert np.ptp(np.array(common), axis=0).max() < np.deg2rad(0.05)

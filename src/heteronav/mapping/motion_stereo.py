@@ -355,11 +355,65 @@ class PairDepth:
     pivot_xy: np.ndarray
     report: dict
     seconds: float
+    centre_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+def pair_relative_pose(image1, image2, camera: Camera, pose1: Pose, pose2: Pose, sigma: TelemetrySigma, *,
+                       features=None, config: MotionStereoConfig | None = None, rng=None) -> RelativePose:
+    """Features, matches and :func:`relative_pose` of two shots, the telemetry poses as prior."""
+    cfg = config or MotionStereoConfig()
+    f1, f2 = features if features is not None else (detect_features(image1, cfg.max_features),
+                                                     detect_features(image2, cfg.max_features))
+    uv1, uv2 = match_features(f1, f2, cfg.ratio)
+    prior = pose2.inverse() @ pose1
+    prior = Pose(prior.rotation, prior.translation, "camera2", "camera1")
+    return relative_pose(uv1, uv2, camera, prior, sigma, cfg, rng)
+
+
+def average_rotations(rotations: list[np.ndarray], pairs: list[tuple[int, int, np.ndarray]], prior_sigma_rad: float,
+                      relative_sigma_rad: float = np.deg2rad(0.1)) -> list[np.ndarray]:
+    """World rotations of the cameras from their telemetry and the pairs' relative rotations.
+
+    Small-angle least squares: each camera gets a world-frame correction ``d_i``
+    (``R_i' = exp([d_i]) R_i``) with the prior ``d_i ~ N(0, prior_sigma^2)``; each pair
+    ``(i, j, R_ji)`` (``R_ji`` = camera j from camera i, from the features) adds
+    ``d_j - d_i = -log(R_j R_ji R_i^T)`` with ``relative_sigma``. The features fix the cameras'
+    rotations relative to each other; their common rotation stays the telemetry's mean.
+
+    Parameters
+    ----------
+    rotations : list of (3, 3) ndarray
+        Telemetry ``R_world_camera`` of each camera.
+    pairs : list of (int, int, (3, 3) ndarray)
+    prior_sigma_rad, relative_sigma_rad : float
+
+    Returns
+    -------
+    list of (3, 3) ndarray
+    """
+    from scipy.spatial.transform import Rotation
+
+    n = len(rotations)
+    if not pairs or n == 0:
+        return [np.asarray(r, float) for r in rotations]
+    A = np.zeros((3 * len(pairs) + 3 * n, 3 * n))
+    b = np.zeros(3 * len(pairs) + 3 * n)
+    for k, (i, j, R_ji) in enumerate(pairs):
+        M = rotations[j] @ R_ji @ rotations[i].T
+        rv = Rotation.from_matrix(M).as_rotvec()
+        rows = slice(3 * k, 3 * k + 3)
+        A[rows, 3 * j:3 * j + 3] = np.eye(3) / relative_sigma_rad
+        A[rows, 3 * i:3 * i + 3] = -np.eye(3) / relative_sigma_rad
+        b[rows] = -rv / relative_sigma_rad
+    A[3 * len(pairs):, :] = np.eye(3 * n) / prior_sigma_rad
+    d = np.linalg.lstsq(A, b, rcond=None)[0].reshape(n, 3)
+    return [Rotation.from_rotvec(d[i]).as_matrix() @ rotations[i] for i in range(n)]
 
 
 def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Pose, pose2: Pose,
                sigma: TelemetrySigma, *, features=None, config: MotionStereoConfig | None = None,
-               build: TerrainBuildConfig | None = None, rng=None) -> PairDepth | RelativePose:
+               build: TerrainBuildConfig | None = None, rng=None,
+               relative: RelativePose | None = None) -> PairDepth | RelativePose:
     """Motion stereo of two shots: relative pose, rectification, disparity, world points.
 
     Parameters
@@ -376,6 +430,8 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
     build : TerrainBuildConfig, optional
         For ``sigma_d_px``, ``min_disparity_px`` and the point budget.
     rng : Generator or int, optional
+    relative : RelativePose, optional
+        The pair's relative pose when already computed (:func:`pair_relative_pose`).
 
     Returns
     -------
@@ -388,12 +444,10 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
     cfg = config or MotionStereoConfig()
     bcfg = build or TerrainBuildConfig()
     t0 = time.perf_counter()
-    f1, f2 = features if features is not None else (detect_features(image1, cfg.max_features),
-                                                     detect_features(image2, cfg.max_features))
-    uv1, uv2 = match_features(f1, f2, cfg.ratio)
-    prior = pose2.inverse() @ pose1
-    prior = Pose(prior.rotation, prior.translation, "camera2", "camera1")
-    rel = relative_pose(uv1, uv2, camera, prior, sigma, cfg, rng)
+    if relative is None:
+        rel = pair_relative_pose(image1, image2, camera, pose1, pose2, sigma, features=features, config=cfg, rng=rng)
+    else:
+        rel = relative
     if rel.second_from_first is None:
         return rel
     rect = rectify_pair(camera, camera, rel.second_from_first)
@@ -430,7 +484,8 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
            "direction_vs_telemetry_deg": round(rel.direction_diff_deg, 4),
            "baseline_m": round(rect.baseline_m, 5), "vertical": rect.vertical, "disparity_range_px": [d_lo, d_hi],
            "valid_share": float(np.isfinite(d).mean()), "points": int(len(pts))}
-    return PairDepth(pts, var, ref_pose.translation[:2].copy(), rep, time.perf_counter() - t0)
+    return PairDepth(pts, var, ref_pose.translation[:2].copy(), rep, time.perf_counter() - t0,
+                     ref_pose.translation.copy())
 
 
 def _mask_unmatchable(d: np.ndarray, rect) -> np.ndarray:
@@ -518,28 +573,44 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
             cache[i] = (img, detect_features(img, cfg.max_features))
         return cache[i]
 
-    pts, variances, pivots, secs, heights = [], [], [], [], []
+    pts, variances, pivots, secs, heights, centres = [], [], [], [], [], []
     if progress:
-        progress(0, len(chosen), "motion stereo pairs")
-    for k, c in enumerate(chosen):
+        progress(0, 2 * len(chosen), "motion stereo pairs")
+    rels = []
+    for k, c in enumerate(chosen):  # 1. relative poses from features, checked against the telemetry
         t0 = time.perf_counter()
         (im1, f1), (im2, f2) = shot(c.i), shot(c.j)
-        res = pair_depth(im1, im2, camera, poses[c.i], poses[c.j], sigma, features=(f1, f2), config=cfg, build=bcfg,
-                         rng=gen)
+        rels.append(pair_relative_pose(im1, im2, camera, poses[c.i], poses[c.j], sigma, features=(f1, f2),
+                                       config=cfg, rng=gen))
+        secs.append(time.perf_counter() - t0)
+        if progress:
+            progress(k + 1, 2 * len(chosen), "motion stereo pairs")
+    # 2. the cameras' rotations: telemetry attitude + the pairs' relative rotations
+    good = [(c.i, c.j, r.second_from_first.rotation) for c, r in zip(chosen, rels) if r.second_from_first is not None]
+    rot = average_rotations([p.rotation for p in poses], good, np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)))
+    refined = [Pose(R, p.translation, p.to_frame, p.from_frame) for R, p in zip(rot, poses)]
+    for k, (c, rel) in enumerate(zip(chosen, rels)):  # 3. rectified depth of each pair
+        t0 = time.perf_counter()
+        (im1, f1), (im2, f2) = shot(c.i), shot(c.j)
+        res = pair_depth(im1, im2, camera, refined[c.i], refined[c.j], sigma, config=cfg, build=bcfg, rng=gen,
+                         relative=rel)
         entry = c.to_dict(names)
         if isinstance(res, PairDepth):
             entry.update(res.report)
             pts.append(res.points)
             variances.append(res.variances)
             pivots.append(res.pivot_xy)
+            centres.append(res.centre_m)
             heights.append(c.height_m)
-            secs.append(time.perf_counter() - t0)
+            secs[k] += time.perf_counter() - t0
         else:
             entry.update({"reason": res.reason, "detail": res.detail, "matches": res.matches,
                           "inliers": res.inliers})
+            secs[k] = None
         report_pairs.append(entry)
         if progress:
-            progress(k + 1, len(chosen), "motion stereo pairs")
+            progress(len(chosen) + k + 1, 2 * len(chosen), "motion stereo pairs")
+    secs = [v for v in secs if v is not None]
     report_pairs.sort(key=lambda e: (e["i"], e["j"]))
     counts: dict[str, int] = {}
     for e in report_pairs:
@@ -558,7 +629,7 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         off = np.sqrt(sigma.altitude_sigma_m ** 2 + (h * b_sig / b) ** 2) + 1e-3
         slope = np.tan(np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)))
         tie = tie_pairs(pts, np.array(pivots), grid, off, slope)
-        pts = [tie.apply(k, q, pivots[k]) for k, q in enumerate(pts)]
+        pts = [tie.apply_scaled(k, q, centres[k]) for k, q in enumerate(pts)]
         report["tie"] = {"rms_before_m": tie.residual_before_m, "rms_after_m": tie.residual_after_m,
                          "links": tie.links, "offsets_m": [round(float(v), 5) for v in tie.offset_m]}
     tm = build_terrain_from_points(pts, variances, grid, hazard_rules, bcfg)
@@ -566,5 +637,5 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
 
 
 __all__ = ["Features", "MotionStereoConfig", "PairCandidate", "PairDepth", "REASONS", "RelativePose",
-           "detect_features", "footprint", "match_features", "pair_depth", "relative_pose", "select_pairs",
+           "average_rotations", "detect_features", "footprint", "match_features", "pair_depth", "pair_relative_pose", "relative_pose", "select_pairs",
            "terrain_from_shots"]

@@ -16,6 +16,7 @@ Pure functions over arrays; the survey-folder stage is :mod:`heteronav.mapping.t
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +57,13 @@ class TerrainBuildConfig:
     tie_offset_sigma_m, tie_slope_sigma : float
         The tie's prior on each pair's height offset [m] and tilt [m/m]: the telemetry's stated
         height error and ``tan`` of its attitude error (defaults: 2 cm, 0.2 deg).
+    raised : bool
+        Also mark cells more than ``max_step_m`` above the local ground (:func:`raised_mask`).
+    shadow : bool
+        Unknown cells next to a hazard (its stereo shadow) are hazards too (:func:`shadow_mask`);
+        they stay ``unknown``.
+    dilate_cells : int
+        Grow the hazard by this many cells over known ground (0 = off).
     """
 
     min_points: int = 3
@@ -69,6 +77,9 @@ class TerrainBuildConfig:
     tie: bool = True
     tie_offset_sigma_m: float = 0.02
     tie_slope_sigma: float = 0.0035
+    raised: bool = True
+    shadow: bool = True
+    dilate_cells: int = 0
 
     def __post_init__(self) -> None:
         if int(self.min_points) < 1:
@@ -177,6 +188,27 @@ def pit_mask(elevation: np.ndarray, grid: GridSpec, rules: HazardRules, ground_w
     ground = ndimage.zoom(coarse, (z.shape[0] / coarse.shape[0], z.shape[1] / coarse.shape[1]), order=1)
     ground = ground[: z.shape[0], : z.shape[1]]
     return known & (ground - z > rules.pit_depth_m)
+
+
+def raised_mask(elevation: np.ndarray, grid: GridSpec, rules: HazardRules, ground_window_m: float) -> np.ndarray:
+    """Cells more than ``rules.max_step_m`` above the median of their surroundings (NaN-aware):
+    the flat tops of boxes and walls, which neither the slope nor the step rule sees away from
+    their edges (the mirror of :func:`pit_mask`)."""
+    z = elevation.astype(np.float64)
+    known = np.isfinite(z)
+    if not known.any():
+        return np.zeros(z.shape, bool)
+    return known & (z - _local_ground(z, known, grid, ground_window_m) > rules.max_step_m)
+
+
+def _local_ground(z: np.ndarray, known: np.ndarray, grid: GridSpec, ground_window_m: float) -> np.ndarray:
+    idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
+    filled = z[tuple(idx)]
+    win = max(int(round(ground_window_m / grid.resolution_m)) | 1, 3)
+    step = max(win // 15, 1)
+    coarse = ndimage.median_filter(filled[::step, ::step], size=max(win // step, 3), mode="nearest")
+    ground = ndimage.zoom(coarse, (z.shape[0] / coarse.shape[0], z.shape[1] / coarse.shape[1]), order=1)
+    return ground[: z.shape[0], : z.shape[1]]
 
 
 def build_terrain_map(disparities, Ks, baselines_m, poses, grid: GridSpec, rules: HazardRules | None = None,
@@ -334,6 +366,21 @@ class PairTie:
         p[:, 2] += self.offset_m[k] + d @ self.slope_xy[k]
         return p
 
+    def apply_scaled(self, k: int, points: np.ndarray, centre_m) -> np.ndarray:
+        """Pair ``k``'s points with its tilt applied about the camera's ground point and its offset
+        applied as a **depth scale** about the camera centre ``centre_m`` (a copy).
+
+        For one moving camera the offset is mostly a scale error (the telemetry baseline's), which
+        also stretches the points sideways in proportion to their distance from the nadir; scaling
+        about the camera, ``p' = C + (1 + s)(p - C)`` with ``s = -offset / mean depth``, undoes both.
+        """
+        c = np.asarray(centre_m, float)
+        p = np.array(points, float, copy=True)
+        p[:, 2] += (p[:, :2] - c[None, :2]) @ self.slope_xy[k]
+        depth = float(np.median(c[2] - p[:, 2])) if len(p) else 1.0
+        s = -self.offset_m[k] / max(depth, 1e-6)
+        return c[None] + (1.0 + s) * (p - c[None])
+
 
 def tie_pairs(points_list, pivots_xy, grid: GridSpec, offset_sigma_m, slope_sigma, *, cell_m: float | None = None,
               min_points: int = 8, rounds: int = 6) -> PairTie:
@@ -478,8 +525,30 @@ def build_terrain_from_points(points_list, variances_list, grid: GridSpec, rules
         idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
         elev = ndimage.median_filter(elev[tuple(idx)], size=int(config.median_cells), mode="nearest")
         elev[~known] = np.nan
-    pits = pit_mask(elev, grid, rules, config.ground_window_m)
-    return terrain_map_from_elevation(elev, grid, rules, extra_hazard=pits, variance_m2=var)
+    extra = pit_mask(elev, grid, rules, config.ground_window_m)
+    if config.raised:
+        extra |= raised_mask(elev, grid, rules, config.ground_window_m)
+    tm = terrain_map_from_elevation(elev, grid, rules, extra_hazard=extra, variance_m2=var)
+    hazard = tm.hazard
+    if config.dilate_cells > 0:
+        hazard = ndimage.binary_dilation(hazard, iterations=int(config.dilate_cells)) & ~tm.unknown
+    if config.shadow:
+        hazard = hazard | shadow_mask(hazard, tm.unknown, grid, rules)
+    if hazard is tm.hazard:
+        return tm
+    cost = tm.cost.copy()
+    cost[hazard] = np.inf
+    return dataclasses.replace(tm, hazard=hazard, cost=cost)
+
+
+def shadow_mask(hazard: np.ndarray, unknown: np.ndarray, grid: GridSpec, rules: HazardRules) -> np.ndarray:
+    """Unknown cells within ``rules.step_window_m`` of a hazard, reached through unknown cells: the
+    stereo shadow of a step (the side of a box no pair sees) is part of the obstacle."""
+    reach = max(int(round(rules.step_window_m / grid.resolution_m)), 1)
+    grown = hazard.copy()
+    for _ in range(reach):
+        grown = ndimage.binary_dilation(grown) & (grown | unknown)
+    return grown & unknown
 
 
 def disparity_variance(depth_m: np.ndarray, focal_px: float, baseline_m: float, sigma_d_px) -> np.ndarray:

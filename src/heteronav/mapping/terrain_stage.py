@@ -19,6 +19,9 @@ from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_ma
 CELLS_PER_GSD = 4.0
 #: A pit or hill counts as detected when the map flags this share of its central disc.
 DETECTED_SHARE = 0.25
+#: Margin around the UGV's circumscribed disc left out of the hazard scores [m] (the mission's
+#: ``FOOTPRINT_MARGIN_M``).
+UGV_MARGIN_M = 0.05
 #: ``stereo``: the stereo module's ``survey`` preset (SGBM + sub-pixel refinement); ``truth``: the
 #: simulator's exact disparity, to test the geometry apart from matching.
 DISPARITY_SOURCES = ("stereo", "truth")
@@ -32,7 +35,8 @@ def evaluate_terrain(tm: TerrainMap, truth_dir: Path, truth: Truth | None = None
     cells as missed, ``recall_blocked`` counts them as caught (planners avoid unknown cells).
     """
     t = truth if truth is not None else load_truth(truth_dir)
-    return evaluate_terrain_arrays(tm, t.surface.astype(np.float32), t.hazard, t.grid, t.info.get("obstacles", []))
+    return evaluate_terrain_arrays(tm, t.surface.astype(np.float32), t.hazard, t.grid, t.info.get("obstacles", []),
+                                   ugv=t.info.get("ugv"))
 
 
 def truth_on_grid(grid: GridSpec, truth_grid: GridSpec, truth_surface_m: np.ndarray, truth_hazard: np.ndarray):
@@ -54,20 +58,38 @@ def truth_on_grid(grid: GridSpec, truth_grid: GridSpec, truth_surface_m: np.ndar
     return smooth_e[r, c].reshape(grid.shape), (smooth_h[r, c] >= 0.5).reshape(grid.shape)
 
 
+def ugv_disc(grid: GridSpec, ugv: dict | None) -> np.ndarray:
+    """(H, W) bool: the UGV's circumscribed disc plus :data:`UGV_MARGIN_M` (what the mission clears
+    as the robot's own body, ``mission.integration.clear_footprint``); all False without a UGV."""
+    if not ugv:
+        return np.zeros(grid.shape, bool)
+    X, Y = grid.xy_mesh()
+    r = 0.5 * float(np.hypot(ugv["length_m"], ugv["width_m"])) + UGV_MARGIN_M
+    return np.hypot(X - ugv["x_m"], Y - ugv["y_m"]) <= r
+
+
 def evaluate_terrain_arrays(tm: TerrainMap, truth_surface_m: np.ndarray, truth_hazard: np.ndarray,
-                            truth_grid: GridSpec, obstacles: list[dict]) -> dict:
+                            truth_grid: GridSpec, obstacles: list[dict], ugv: dict | None = None) -> dict:
     """:func:`evaluate_terrain` on arrays: the truth's surface [m], hazard mask and grid, and the
-    obstacles as in ``scene.json`` (``kind``, ``x_m``, ``y_m``, ``size_m``, ``height_m``)."""
+    obstacles as in ``scene.json`` (``kind``, ``x_m``, ``y_m``, ``size_m``, ``height_m``).
+
+    With ``ugv`` (``scene.json``'s ``ugv``: ``x_m``, ``y_m``, ``length_m``, ``width_m``) the UGV's
+    disc (:func:`ugv_disc`) is left out of the hazard recall and precision: the truth has no hazard
+    there (the robot is not an obstacle to itself) while every map from images sees a box, and the
+    mission clears that disc; ``hazard_precision_incl_ugv`` keeps it.
+    """
     et, ht = truth_on_grid(tm.grid, truth_grid, truth_surface_m, truth_hazard)
     xy = tm.grid.xy_mesh()
     known = ~tm.unknown
     err = tm.elevation - et
     flat, haz = known & ~ht, known & ht
     rmse = lambda m: float(np.sqrt(np.nanmean(err[m] ** 2))) if m.any() else None  # noqa: E731
-    tp = int((tm.hazard & ht).sum())
-    recall = tp / max(int(ht.sum()), 1)
-    precision = tp / max(int(tm.hazard.sum()), 1)
-    recall_blocked = int((tm.blocked & ht).sum()) / max(int(ht.sum()), 1)
+    scored = ~ugv_disc(tm.grid, ugv)
+    tp = int((tm.hazard & ht & scored).sum())
+    recall = tp / max(int((ht & scored).sum()), 1)
+    precision = tp / max(int((tm.hazard & scored).sum()), 1)
+    precision_all = int((tm.hazard & ht).sum()) / max(int(tm.hazard.sum()), 1)
+    recall_blocked = int((tm.blocked & ht & scored).sum()) / max(int((ht & scored).sum()), 1)
     found = {"pit": [], "hill": []}
     missed = {"pit": [], "hill": []}
     for o in obstacles:
@@ -81,6 +103,7 @@ def evaluate_terrain_arrays(tm: TerrainMap, truth_surface_m: np.ndarray, truth_h
         (found if share >= DETECTED_SHARE else missed)[o["kind"]].append(abs(o["height_m"]))
     return {"rmse_flat_m": rmse(flat), "rmse_hazard_m": rmse(haz), "hazard_recall": recall,
             "hazard_precision": precision, "hazard_recall_blocked": recall_blocked,
+            "hazard_precision_incl_ugv": precision_all, "ugv_excluded": bool(ugv),
             "known_share": float(known.mean()),
             "shallowest_pit_detected_m": min(found["pit"]) if found["pit"] else None,
             "lowest_hill_detected_m": min(found["hill"]) if found["hill"] else None,
@@ -294,9 +317,10 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             right = read_image(path / "stereo" / f"{name}_right.png", "right")
             agl = tel.z_m
             dmax = focal_px * baseline_m / max(agl * 0.5, 1e-6)
+            from heteronav.mapping.motion_stereo import MATCH_POST
             from heteronav.perception.stereo import disparity as stereo_disparity
 
-            d = stereo_disparity(left, right, preset="survey", max_disp=int(np.ceil(dmax))).disparity_px
+            d = stereo_disparity(left, right, preset="survey", max_disp=int(np.ceil(dmax)), post=MATCH_POST).disparity_px
         disps.append(d)
         Ks.append(camera.K)
         bs.append(baseline_m)
