@@ -52,18 +52,27 @@ class StitchSettings:
         in_range("stitch.mosaic_cell_gsd", self.mosaic_cell_gsd, 0.25, 20.0)
 
 
+#: Depth sources of the mission's terrain step (``terrain.source``).
+TERRAIN_SOURCES = ("auto", "rig", "motion", "none")
+
+
 @dataclass(frozen=True)
 class TerrainSettings:
     """``cell_gsd``: terrain cells in ground sampling distances (several stereo points per cell from
     every pair); ``max_relief_fraction``: the stereo search covers terrain up to this fraction of
-    the camera's height above the datum."""
+    the camera's height above the datum; ``source``: ``rig`` (the survey's rig pairs), ``motion``
+    (motion stereo on the single shots, :func:`heteronav.mapping.motion_stereo.terrain_from_shots`),
+    ``none``, or ``auto`` (rig pairs when the survey has them, else motion stereo)."""
 
     cell_gsd: float = 4.0
     max_relief_fraction: float = 0.4
+    source: str = "auto"
 
     def __post_init__(self) -> None:
         in_range("terrain.cell_gsd", self.cell_gsd, 0.5, 50.0)
         in_range("terrain.max_relief_fraction", self.max_relief_fraction, 0.01, 0.9)
+        if self.source not in TERRAIN_SOURCES:
+            raise InputError(f"terrain.source: expected one of {', '.join(TERRAIN_SOURCES)}, got {self.source!r}")
 
 
 @dataclass(frozen=True)

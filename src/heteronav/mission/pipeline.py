@@ -94,7 +94,7 @@ def run_pipeline(inputs: MissionInputs, world=None, progress: ProgressHook | Non
 
     def terrain() -> None:
         w.terrain, w.disparity_preview = steps.terrain_step(inputs)
-        w.terrain_source = "rig stereo"
+        w.terrain_source = steps.terrain_source_name(inputs)
 
     def detect() -> None:
         w.detections = steps.detect_step(inputs, w.mosaic)

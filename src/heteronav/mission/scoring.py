@@ -98,7 +98,7 @@ def score(outputs, truth: MissionTruth, robot_radius_m: float, world=None) -> Mi
                "goal_error_m": float(np.hypot(*(d.goal_xy_m - truth.goal_xy_m))),
                "start_source": d.start_source, "goal_source": d.goal_source}
     terr = None
-    if outputs.terrain is not None and outputs.terrain_source == "rig stereo":
+    if outputs.terrain is not None and outputs.terrain_source in ("rig stereo", "motion stereo"):
         from heteronav.mapping.terrain_stage import evaluate_terrain_arrays
 
         ev = evaluate_terrain_arrays(outputs.terrain, truth.surface.astype(np.float32), truth.hazard, truth.grid,

@@ -185,6 +185,11 @@ def terrain_step(inputs: MissionInputs):
     from heteronav.perception.stereo import disparity
 
     sf = inputs.survey
+    source = inputs.config.terrain.source
+    if source == "none":
+        raise StepSkipped("terrain: terrain.source is none; planning uses the mosaic's coverage as its map")
+    if source == "motion" or (source == "auto" and not sf.pairs and len(sf.telemetry) >= 2):
+        return motion_terrain_step(inputs)
     if not sf.pairs:
         raise StepSkipped("terrain: the survey has no stereo pairs (no depth source); planning uses the "
                           "mosaic's coverage as its map")
@@ -204,6 +209,39 @@ def terrain_step(inputs: MissionInputs):
         poses.append(rec.world_from_camera())
     terrain = build_terrain_map(disps, Ks, baselines, poses, terrain_grid(inputs), inputs.config.hazard.rules())
     return terrain, disps[len(disps) // 2]
+
+
+def motion_terrain_step(inputs: MissionInputs):
+    """Motion stereo on the survey's single shots (one moving camera) fused into a terrain map;
+    returns (TerrainMap, None). The per-pair report is logged on the map's source line.
+
+    Raises
+    ------
+    StepSkipped
+        When the shots do not share one camera, or no pair gives depth (the reasons in the message).
+    """
+    from heteronav.mapping.motion_stereo import terrain_from_shots
+
+    sf = inputs.survey
+    cam = sf.cameras[0]
+    if any(not np.array_equal(c.K, cam.K) or not np.array_equal(c.dist, cam.dist) for c in sf.cameras):
+        raise StepSkipped("terrain: motion stereo needs one camera for all shots")
+    poses = [r.world_from_camera() for r in sf.telemetry]
+    try:
+        terrain, _report = terrain_from_shots(sf.image, cam, poses, terrain_grid(inputs),
+                                              inputs.config.hazard.rules(), sigma=inputs.telemetry_sigma,
+                                              names=[r.image for r in sf.telemetry], rng=inputs.config.seed)
+    except InputError as exc:
+        raise StepSkipped(f"terrain: motion stereo gave no depth ({exc})") from None
+    return terrain, None
+
+
+def terrain_source_name(inputs: MissionInputs) -> str:
+    """What :func:`terrain_step` uses on these inputs: ``rig stereo`` or ``motion stereo``."""
+    source = inputs.config.terrain.source
+    if source == "motion" or (source == "auto" and not inputs.survey.pairs):
+        return "motion stereo"
+    return "rig stereo"
 
 
 def coverage_map(inputs: MissionInputs, mosaic):
@@ -499,4 +537,4 @@ def ground_height_m(terrain, xy_m: np.ndarray) -> float:
 
 __all__ = ["DriveRecord", "Detections", "PlanRow", "StepSkipped", "coverage_map", "detect_step", "drive_step",
            "estimated_tracking", "grid_of_gsd", "ground_height_m", "plan_step", "stitch_step", "survey_extent",
-           "terrain_step", "ugv_speed_m_s"]
+           "terrain_step", "motion_terrain_step", "terrain_source_name", "ugv_speed_m_s"]
