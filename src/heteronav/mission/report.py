@@ -196,7 +196,7 @@ def render_html(inputs, outputs, metrics: dict, truth=None, true_track=None) -> 
         parts.append(_missing("mosaic", outputs.records, "stitch"))
 
     parts.append("<h2>Disparity and elevation</h2>")
-    if st.terrain is not None and st.terrain_source == "rig stereo":
+    if st.terrain is not None and st.terrain_source in ("rig stereo", "motion stereo"):
         fig, axes = F.figure(2, 6, 5)
         if st.disparity_preview is not None:
             axes[0].imshow(st.disparity_preview, cmap="viridis")
