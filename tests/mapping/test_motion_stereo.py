@@ -36,7 +36,7 @@ n_walls: 0
 min_start_goal_m: 1.2
 clearance_m: 0.2
 camera: {width_px: 320, height_px: 240, hfov_deg: 70.0, dist: [-0.1, 0.05, 0, 0, 0]}
-survey: {altitude_m: 1.2, overlap: 0.75, side_overlap: 0.6, attitude_jitter_deg: 1.0}
+survey: {altitude_m: 1.2, overlap: 0.75, side_overlap: 0.45, attitude_jitter_deg: 1.0}
 noise: {gps_sigma_m: 0.005, altitude_sigma_m: 0.003, attitude_sigma_deg: 0.3}
 """
 

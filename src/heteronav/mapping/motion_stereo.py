@@ -85,8 +85,8 @@ class MotionStereoConfig:
     gate_floor_deg : float
         Added to the telemetry check's angle gates [deg] (default 1).
     disparity_margin : float
-        The disparity search spans the features' depth range (2nd to 98th percentile) widened by
-        this fraction (default 0.08).
+        The disparity search spans the features' depth range (2nd to 98th percentile of those
+        within 0.5-2 times their median depth) widened by this fraction (default 0.08).
     """
 
     min_overlap: float = 0.5
@@ -459,6 +459,8 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
     z = z[np.isfinite(z)]
     if len(z) < 10:
         return RelativePose(None, "too_few_matches", "too few triangulated features", rel.matches, rel.inliers)
+    zm = float(np.median(z))
+    z = z[(z > 0.5 * zm) & (z < 2.0 * zm)]  # a few mistriangulated features must not set the range
     z_lo, z_hi = np.percentile(z, [2, 98])
     fb = rect.focal_px * rect.baseline_m
     d_lo = max(int(np.floor(fb / (z_hi * (1 + cfg.disparity_margin)))), 0)

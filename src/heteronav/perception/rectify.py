@@ -141,7 +141,8 @@ def rectify_pair(camera1: Camera, camera2: Camera, second_from_first: Pose, alph
     second_from_first : Pose
         ``camera2_from_camera1``: ``p_2 = R p_1 + t`` [m] (its translation sets the baseline and the scale).
     alpha : float
-        ``cv2.stereoRectify``'s free scaling: 0 keeps only valid pixels, 1 keeps every source pixel.
+        ``cv2.stereoRectify``'s free scaling (its rotations do not depend on it; the new camera
+        matrix is ours: the sensor's mean focal length, the optical axes centred).
 
     Returns
     -------
@@ -165,14 +166,23 @@ def rectify_pair(camera1: Camera, camera2: Camera, second_from_first: Pose, alph
     size = (camera1.width, camera1.height)
     R = as_array("rotation", pose.rotation, (3, 3)).astype(np.float64)
     t = pose.translation.astype(np.float64).reshape(3, 1)
-    R1, R2, P1, P2, _Q, _roi1, _roi2 = cv2.stereoRectify(
+    R1, R2, _P1, _P2, _Q, _roi1, _roi2 = cv2.stereoRectify(
         cam_a.K, cam_a.dist, cam_b.K, cam_b.dist, size, R, t, flags=cv2.CALIB_ZERO_DISPARITY, alpha=float(alpha))
-    # OpenCV decides horizontal vs vertical the same way (the larger of |t_x|, |t_y|); make sure.
-    got_vertical = abs(P2[1, 3]) > abs(P2[0, 3])
-    if got_vertical != vertical:
-        vertical = got_vertical
-    x1, y1 = cv2.initUndistortRectifyMap(cam_a.K, cam_a.dist, R1, P1, size, cv2.CV_32FC1)
-    x2, y2 = cv2.initUndistortRectifyMap(cam_b.K, cam_b.dist, R2, P2, size, cv2.CV_32FC1)
+    # OpenCV's own new camera matrix shrinks to its valid rectangle, which for a baseline at an
+    # angle to the image axes (a diagonal pair) collapses (focal lengths of 10^4-10^5 px). Keep the
+    # sensor's focal length instead, and centre the two views' optical axes in the rectified image.
+    f = 0.25 * (cam_a.fx + cam_a.fy + cam_b.fx + cam_b.fy)
+    axes = []
+    for cam, Rk in ((cam_a, R1), (cam_b, R2)):
+        ray = Rk @ np.linalg.solve(cam.K, np.array([cam.K[0, 2], cam.K[1, 2], 1.0]))
+        axes.append(ray[:2] / ray[2])
+    mx, my = np.mean(axes, axis=0)
+    K_new = np.array([[f, 0.0, (size[0] - 1) / 2 - f * mx], [0.0, f, (size[1] - 1) / 2 - f * my], [0.0, 0.0, 1.0]])
+    t_rect = R2 @ t.ravel()  # the baseline in the rectified frame: along x, or along y when vertical
+    vertical = bool(abs(t_rect[1]) > abs(t_rect[0]))
+    x1, y1 = cv2.initUndistortRectifyMap(cam_a.K, cam_a.dist, R1, K_new, size, cv2.CV_32FC1)
+    x2, y2 = cv2.initUndistortRectifyMap(cam_b.K, cam_b.dist, R2, K_new, size, cv2.CV_32FC1)
+    P1 = K_new
     return Rectification(1 if swap else 0, vertical, R1, R2, float(P1[0, 0]), float(P1[0, 2]), float(P1[1, 2]),
                          baseline, size, (x1, y1, x2, y2))
 
