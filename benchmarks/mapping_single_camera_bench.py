@@ -11,7 +11,8 @@ Per-pair time, measured in this one run on the same 960x720 frames of the rig su
 pipeline's disparity of a rig pair (survey preset, as the terrain stage calls it) against motion
 stereo's whole pair (features of both shots, five-point pose, rectification, disparity, points).
 Warm times: one warm-up call of each first. Writes ``results/mapping_single_camera.json`` / ``.md``.
-Takes a few minutes (three surveys are rendered).
+Two more lab layouts (seeds 1, 2) are flown with the single camera, since its height gauge is
+one draw of the GPS noise. Takes several minutes (five surveys are rendered).
 """
 
 from __future__ import annotations
@@ -36,6 +37,9 @@ from heteronav.mapping.terrain_stage import _run_single_camera, run_terrain  # n
 from heteronav.perception.stereo import disparity  # noqa: E402
 from heteronav.sim import load_scene  # noqa: E402
 from heteronav.sim.stage import survey_overrides, write_survey  # noqa: E402
+
+#: Further lab layouts (scene seeds) flown with the single camera.
+EXTRA_SEEDS = (1, 2)
 
 KEYS = ("rmse_flat_m", "rmse_hazard_m", "hazard_recall", "hazard_precision", "known_share", "pits_missed",
         "hills_missed", "shallowest_pit_detected_m", "lowest_hill_detected_m")
@@ -82,13 +86,18 @@ def main() -> int:
         t0 = time.perf_counter()
         write_survey(load_scene("lab", **ov), tmp / "single")
         render_single = time.perf_counter() - t0
+        extra = []
+        for seed in EXTRA_SEEDS:  # the single camera's height gauge is one draw of the GPS: more seeds
+            write_survey(load_scene("lab", seed, **ov), tmp / f"single_{seed}")
+            extra.append((f"single, tello, lab seed {seed}",
+                          lambda seed=seed: run_terrain(tmp / f"single_{seed}", tmp / f"t_single_{seed}", evaluate=True)))
         for label, fn in [("rig", lambda: run_terrain(tmp / "rig", tmp / "t_rig", evaluate=True)),
                           ("single, rig frames (60 deg, no distortion, telemetry 0.2 deg)",
                            lambda: _run_single_camera(tmp / "rig", tmp / "t_single_rigframes", evaluate=True,
                                                       poses="telemetry", resolution_m=None, rules=None,
                                                       geotiff=False)),
                           ("single, tello (distortion, jitter 1 deg, telemetry 1 deg / 2 cm)",
-                           lambda: run_terrain(tmp / "single", tmp / "t_single", evaluate=True))]:
+                           lambda: run_terrain(tmp / "single", tmp / "t_single", evaluate=True))] + extra:
             t0 = time.perf_counter()
             res = fn()
             secs = time.perf_counter() - t0

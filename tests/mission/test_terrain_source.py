@@ -19,11 +19,13 @@ def test_source_name_follows_the_survey(monkeypatch):
 
     from heteronav.mission.steps import terrain_source_name
 
-    def inputs(source, pairs):
+    def inputs(source, pairs, kind="folder"):
         return SimpleNamespace(config=SimpleNamespace(terrain=TerrainSettings(source=source)),
-                               survey=SimpleNamespace(pairs=pairs))
+                               survey=SimpleNamespace(pairs=pairs, kind=kind, telemetry=(1, 2, 3)))
 
     assert terrain_source_name(inputs("auto", ())) == "motion stereo"
+    assert terrain_source_name(inputs("auto", (), "jpeg")) == "rig stereo"  # then skipped: no rig pairs
+    assert terrain_source_name(inputs("motion", (), "jpeg")) == "motion stereo"
     assert terrain_source_name(inputs("auto", ("p",))) == "rig stereo"
     assert terrain_source_name(inputs("motion", ("p",))) == "motion stereo"
     assert terrain_source_name(inputs("rig", ("p",))) == "rig stereo"

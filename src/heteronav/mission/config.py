@@ -62,7 +62,8 @@ class TerrainSettings:
     every pair); ``max_relief_fraction``: the stereo search covers terrain up to this fraction of
     the camera's height above the datum; ``source``: ``rig`` (the survey's rig pairs), ``motion``
     (motion stereo on the single shots, :func:`heteronav.mapping.motion_stereo.terrain_from_shots`),
-    ``none``, or ``auto`` (rig pairs when the survey has them, else motion stereo)."""
+    ``none``, or ``auto`` (rig pairs when the survey has them, else motion stereo on a heteronav
+    folder, whose ``camera.json`` carries the lens model; geotagged JPEGs stay without depth)."""
 
     cell_gsd: float = 4.0
     max_relief_fraction: float = 0.4

@@ -188,7 +188,7 @@ def terrain_step(inputs: MissionInputs):
     source = inputs.config.terrain.source
     if source == "none":
         raise StepSkipped("terrain: terrain.source is none; planning uses the mosaic's coverage as its map")
-    if source == "motion" or (source == "auto" and not sf.pairs and len(sf.telemetry) >= 2):
+    if terrain_source_name(inputs) == "motion stereo":
         return motion_terrain_step(inputs)
     if not sf.pairs:
         raise StepSkipped("terrain: the survey has no stereo pairs (no depth source); planning uses the "
@@ -237,9 +237,14 @@ def motion_terrain_step(inputs: MissionInputs):
 
 
 def terrain_source_name(inputs: MissionInputs) -> str:
-    """What :func:`terrain_step` uses on these inputs: ``rig stereo`` or ``motion stereo``."""
+    """What :func:`terrain_step` uses on these inputs: ``rig stereo`` or ``motion stereo``.
+
+    ``auto`` takes motion stereo only for a heteronav-layout folder without rig pairs: its
+    ``camera.json`` is a calibration with the lens model, which rectification needs; geotagged
+    JPEGs (intrinsics from EXIF, no distortion) need ``terrain.source = "motion"`` to try it."""
     source = inputs.config.terrain.source
-    if source == "motion" or (source == "auto" and not inputs.survey.pairs):
+    sf = inputs.survey
+    if source == "motion" or (source == "auto" and not sf.pairs and sf.kind == "folder" and len(sf.telemetry) >= 2):
         return "motion stereo"
     return "rig stereo"
 
