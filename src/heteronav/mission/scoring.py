@@ -101,8 +101,11 @@ def score(outputs, truth: MissionTruth, robot_radius_m: float, world=None) -> Mi
     if outputs.terrain is not None and outputs.terrain_source in ("rig stereo", "motion stereo"):
         from heteronav.mapping.terrain_stage import evaluate_terrain_arrays
 
+        # the UGV's own disc is left out of the hazard scores, as `terrain --eval` does (its radius: robot_radius_m)
+        ugv = {"x_m": float(truth.ugv_xy_m[0]), "y_m": float(truth.ugv_xy_m[1]), "length_m": 2 * robot_radius_m,
+               "width_m": 0.0}
         ev = evaluate_terrain_arrays(outputs.terrain, truth.surface.astype(np.float32), truth.hazard, truth.grid,
-                                     truth.obstacles)
+                                     truth.obstacles, ugv=ugv)
         terr = {k: val for k, val in ev.items() if not isinstance(val, list)}
     ugv = None
     if outputs.drive is not None and world is not None:

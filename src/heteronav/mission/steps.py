@@ -181,6 +181,7 @@ def terrain_step(inputs: MissionInputs):
     StepSkipped
         When the survey has no depth source (no rig pairs).
     """
+    from heteronav.mapping.motion_stereo import MATCH_POST
     from heteronav.mapping.terrain_build import build_terrain_map
     from heteronav.perception.stereo import disparity
 
@@ -202,7 +203,7 @@ def terrain_step(inputs: MissionInputs):
         d_max = int(np.ceil(pair.focal_px * pair.baseline_m
                             / ((1 - inputs.config.terrain.max_relief_fraction) * rec.z_m))) + 2
         d = disparity(left, right, preset="survey", max_disp=d_max, focal_px=pair.focal_px,
-                      baseline_m=pair.baseline_m)
+                      baseline_m=pair.baseline_m, post=MATCH_POST)  # no hole filling: a filled hole is a guess
         disps.append(d.disparity_px)
         Ks.append(cam_of[pair.left_shot].K)
         baselines.append(pair.baseline_m)
