@@ -206,3 +206,44 @@ def test_rotation_averaging_makes_the_cameras_agree_with_the_relative_rotations(
     # what is left is one rotation common to all cameras: the mean of the telemetry's errors
     common = [Rotation.from_matrix(o @ t.T).as_rotvec() for o, t in zip(out, true)]
     assert np.ptp(np.array(common), axis=0).max() < np.deg2rad(0.05)
+
+
+def _synthetic_matches(rng, a, b, cam):
+    pts = np.c_[rng.uniform(0.2, 1.8, 400), rng.uniform(0.3, 1.7, 400), rng.normal(0, 0.05, 400)]
+    ua, _ = cam.project(a, pts)
+    ub, _ = cam.project(b, pts)
+    ok = np.all(np.isfinite(ua), 1) & np.all(np.isfinite(ub), 1)
+    ok &= (ua[:, 0] >= 0) & (ua[:, 0] < cam.width) & (ua[:, 1] >= 0) & (ua[:, 1] < cam.height)
+    ok &= (ub[:, 0] >= 0) & (ub[:, 0] < cam.width) & (ub[:, 1] >= 0) & (ub[:, 1] < cam.height)
+    return ua[ok] + rng.normal(0, 0.2, ua[ok].shape), ub[ok] + rng.normal(0, 0.2, ub[ok].shape)
+
+
+def test_relative_pose_recovers_the_truth_and_flags_contradicting_telemetry():
+    from heteronav.geometry.pose import Pose
+    from heteronav.mapping.frames import TelemetrySigma
+    from heteronav.mapping.motion_stereo import relative_pose
+    from scipy.spatial.transform import Rotation
+
+    cam = Camera.from_fov(640, 480, 70.0, np.array([-0.1, 0.05, 0, 0, 0]))
+    rng = np.random.default_rng(2)
+    a = world_from_nadir_camera(np.array([0.8, 1.0, 1.75]), 0.01, -0.01, np.pi / 2)
+    b = world_from_nadir_camera(np.array([1.25, 1.02, 1.76]), -0.012, 0.008, np.pi / 2 + 0.02)
+    ua, ub = _synthetic_matches(rng, a, b, cam)
+    truth = b.inverse() @ a
+    sigma = TelemetrySigma(0.02, 0.01, 1.0)
+    # the telemetry: the truth with 1 deg of rotation error and 2 cm of baseline error
+    noisy = Pose(Rotation.from_rotvec([0.0, 0.012, 0.0]).as_matrix() @ truth.rotation,
+                 truth.translation + [0.02, 0.0, 0.0], "camera2", "camera1")
+    rel = relative_pose(ua, ub, cam, noisy, sigma, rng=0)
+    assert rel.reason is None
+    err = np.rad2deg(Rotation.from_matrix(rel.second_from_first.rotation @ truth.rotation.T).magnitude())
+    assert err < 0.1  # the features fix the rotation far better than the telemetry's 1 deg
+    t, tt = rel.second_from_first.translation, truth.translation
+    assert np.rad2deg(np.arccos(t @ tt / np.linalg.norm(t) / np.linalg.norm(tt))) < 1.0
+    # telemetry whose yaw is 180 deg off (a flipped leg) is refused with its reason
+    flipped = Pose(Rotation.from_rotvec([0, 0, np.pi]).as_matrix() @ truth.rotation, truth.translation,
+                   "camera2", "camera1")
+    bad = relative_pose(ua, ub, cam, flipped, sigma, rng=0)
+    assert bad.second_from_first is None and bad.reason == "pose_disagrees_with_telemetry" and "rotation" in bad.detail
+    few = relative_pose(ua[:10], ub[:10], cam, noisy, sigma, rng=0)
+    assert few.reason == "too_few_matches"

@@ -55,6 +55,11 @@ from heteronav.progress import ProgressHook
 #: left-right check, but no hole filling (a filled hole is a guess, and other pairs see the ground).
 MATCH_POST = PostProcess(subpixel_window_px=7, fill=False)
 
+#: Robust estimator of the essential matrix: OpenCV's USAC with local optimisation
+#: (``USAC_ACCURATE``); plain RANSAC returns the best minimal-sample model, 0.28 deg off on a
+#: synthetic near-planar pair where this is within 0.1 deg.
+ESSENTIAL_METHOD = cv2.USAC_ACCURATE
+
 #: Reasons a candidate pair is not used (the per-pair report's ``reason`` field).
 REASONS = ("too_little_overlap", "baseline_too_short", "baseline_too_long", "too_few_matches",
            "pose_disagrees_with_telemetry", "no_disparity")
@@ -313,7 +318,7 @@ def relative_pose(uv1: np.ndarray, uv2: np.ndarray, camera: Camera, prior: Pose,
     n1 = cv2.undistortPoints(uv1.reshape(-1, 1, 2).astype(np.float64), camera.K, camera.dist, None, None, None, crit).reshape(-1, 2)
     n2 = cv2.undistortPoints(uv2.reshape(-1, 1, 2).astype(np.float64), camera.K, camera.dist, None, None, None, crit).reshape(-1, 2)
     f = 0.5 * (camera.fx + camera.fy)
-    E, mask = cv2.findEssentialMat(n1, n2, np.eye(3), method=cv2.RANSAC, prob=0.9999, threshold=cfg.ransac_px / f)
+    E, mask = cv2.findEssentialMat(n1, n2, np.eye(3), method=ESSENTIAL_METHOD, prob=0.9999, threshold=cfg.ransac_px / f)
     if E is None or E.shape != (3, 3):
         return RelativePose(None, "too_few_matches", "no essential matrix", n, 0)
     inl, R, t, mask2 = cv2.recoverPose(E, n1, n2, np.eye(3), mask=mask.copy())
