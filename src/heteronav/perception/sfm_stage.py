@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.errors import InputError
-from heteronav.io.atomic import atomic_dir, ensure_writable_dir, read_image, write_json, write_text
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_json, write_text
 from heteronav.perception.sfm import (direction_error_deg, ply_text, read_temple_par, relative_pose, rotation_error_deg,
                                       two_view)
 from heteronav.perception.sfm_incremental import evaluate_against, incremental_sfm
@@ -50,6 +50,8 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
             K = np.asarray(json.loads(Path(calib).read_text())["K"], float)
         except (OSError, UnicodeDecodeError, KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
             raise InputError(f"--calib: cannot read K from {str(calib)!r} ({exc})") from None
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise InputError(f"--calib: K in {str(calib)!r} must be a finite 3 x 3 matrix with fx, fy > 0")
         Ks, source = [K] * len(chosen), str(calib)
     else:
         par = read_temple_par(calib)
@@ -59,7 +61,7 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
         Ks = [par[n][0] for n in chosen]
         truth = [par[n] for n in chosen]
         source = str(calib)
-    ensure_writable_dir(out_dir, "--out")  # before the reconstruction
+    ensure_output_dir(out_dir, "--out")  # before the reconstruction
     if len(chosen) > 2:
         return _run_incremental(chosen, imgs, Ks, source, truth, out_dir, rng, progress)
     r = two_view(imgs[0], imgs[1], Ks[0], Ks[1], rng=rng)
