@@ -1,5 +1,6 @@
-"""SfM on templeSparseRing: two-view on consecutive pairs and the incremental multi-view loop on all 16 views;
-the DLT on synthetic points; SfM depth against stereo depth on a simulated survey.
+"""SfM on templeSparseRing: two-view on consecutive pairs, and multi-view on all 16 views with pycolmap, through
+``heteronav sfm``'s stage and run directly (same settings, same seeds) side by side; the DLT on synthetic
+points; SfM depth against stereo depth on a simulated survey.
 
 Writes ``results/mapping_sfm.json`` and ``.md``. Data: Seitz et al., CVPR 2006 (Middlebury multi-view).
 """
@@ -20,7 +21,7 @@ from heteronav.geometry.rotations import rotation_from_rpy  # noqa: E402
 from heteronav.io.atomic import read_image  # noqa: E402
 from heteronav.perception.calibration import calibrate_dlt  # noqa: E402
 from heteronav.perception.sfm import direction_error_deg, read_temple_par, relative_pose, rotation_error_deg, two_view  # noqa: E402
-from heteronav.perception.sfm_incremental import evaluate_against, incremental_sfm  # noqa: E402
+from heteronav.perception.sfm_multiview import MultiViewResult, ViewStatus, evaluate_against  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "sfm" / "templeSparseRing"
 
@@ -84,26 +85,94 @@ def sim_depth_comparison(ransac_px: float = 1.0) -> dict:
             "stereo_median_rel_depth_err": float(np.median(np.abs(z_st[ok] - z_true[ok]) / z_true[ok]))}
 
 
-def temple_incremental(par) -> dict:
-    """The incremental loop on all views, against the calibration (seconds include feature matching)."""
+SEEDS = (0, 1, 2)
+
+
+def _direct_colmap(par, names, seed: int, refine_focal: bool) -> tuple[dict, float]:
+    """pycolmap's own pipeline, called directly: one shared PINHOLE camera from the calibration."""
+    import shutil
+    import tempfile
+
+    import pycolmap
+
+    K = par[names[0]][0]
+    work = Path(tempfile.mkdtemp(prefix="sfm_bench_"))
+    try:
+        t0 = time.process_time()
+        pycolmap.set_random_seed(seed)
+        ro = pycolmap.ImageReaderOptions()
+        ro.camera_model = "PINHOLE"
+        ro.camera_params = f"{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}"
+        ext = pycolmap.FeatureExtractionOptions()
+        ext.num_threads = 1
+        pycolmap.extract_features(str(work / "db.db"), str(DATA), image_names=names,
+                                  camera_mode=pycolmap.CameraMode.SINGLE, reader_options=ro, extraction_options=ext,
+                                  device=pycolmap.Device.cpu)
+        mo = pycolmap.FeatureMatchingOptions()
+        mo.num_threads = 1
+        pycolmap.match_exhaustive(str(work / "db.db"), matching_options=mo, device=pycolmap.Device.cpu)
+        opts = pycolmap.IncrementalPipelineOptions()
+        opts.random_seed, opts.num_threads = seed, 1
+        opts.ba_refine_focal_length = refine_focal
+        opts.mapper.abs_pose_refine_focal_length = refine_focal
+        (work / "sparse").mkdir()
+        recs = pycolmap.incremental_mapping(str(work / "db.db"), str(DATA), str(work / "sparse"), opts)
+        cpu = time.process_time() - t0
+        rec = max(recs.values(), key=lambda r: r.num_reg_images())
+        V = len(names)
+        R, t = np.full((V, 3, 3), np.nan), np.full((V, 3), np.nan)
+        by = {im.name: im for im in rec.images.values() if im.has_pose}
+        for k, n in enumerate(names):
+            if n in by:
+                pose = by[n].cam_from_world() if callable(by[n].cam_from_world) else by[n].cam_from_world
+                R[k], t[k] = pose.rotation.matrix(), np.asarray(pose.translation)
+        st = tuple(ViewStatus(n in by, "") for n in names)
+        r = MultiViewResult(R, t, st, np.zeros((0, 3)), np.zeros((0, 3), np.uint8),
+                            float(rec.compute_mean_reprojection_error()), 0, len(recs), 0)
+        e = evaluate_against(r, np.array([par[n][1] for n in names]), np.array([par[n][2] for n in names]))
+        return dict(e, reproj_px=r.reproj_px, models=len(recs)), cpu
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def temple_multiview(par) -> dict:
+    """All 16 views: ``heteronav sfm``'s stage (pycolmap, K fixed per image) against pycolmap called directly
+    with the same settings, and pycolmap's default (focal length refined), over the same seeds."""
+    import tempfile
+
+    from heteronav.perception.sfm_stage import run_sfm
+
     names = sorted(par)
-    t0 = time.perf_counter()
-    r = incremental_sfm([read_image(DATA / n) for n in names], np.array([par[n][0] for n in names]), rng=0)
-    seconds = time.perf_counter() - t0
-    e = evaluate_against(r, np.array([par[n][1] for n in names]), np.array([par[n][2] for n in names]))
-    per_view = []
-    for k, (n, st) in enumerate(zip(names, r.status)):
-        row = {"view": n, "registered": st.registered, "how": st.reason, "inliers": st.n_inliers}
-        if st.registered:
-            j = e["views"].index(k)
-            row.update(reproj_px=st.reproj_px, centre_err_m=e["centre_err"][j], rot_err_deg=e["rot_err_deg"][j])
-        per_view.append(row)
-    return {"views": len(names), "registered": int(r.registered.sum()), "verified_pairs": r.n_verified_pairs,
-            "points": len(r.points), "observations": len(r.obs_view), "reproj_px": r.reproj_px,
-            "centre_err_mean_m": e["centre_err_mean"], "centre_err_max_m": e["centre_err_max"],
-            "rot_err_deg_mean": e["rot_err_deg_mean"], "rot_err_deg_max": e["rot_err_deg_max"],
-            "seconds": seconds, "per_view": per_view,
-            "reference_pycolmap_not_measured_here": {"registered": 13, "reproj_px": 0.22, "centre_err_m": "~0.002"}}
+    rows = []
+    for seed in SEEDS:
+        with tempfile.TemporaryDirectory() as out:
+            t0 = time.process_time()
+            s = run_sfm(DATA, Path(out) / "o", calib=DATA / "templeSR_par.txt", rng=seed)
+            cpu = time.process_time() - t0
+        a = s["against_calibration"]
+        rows.append({"engine": "heteronav sfm (pycolmap, K fixed)", "seed": seed, "registered": s["registered"],
+                     "models": s["models"], "reproj_px": s["reproj_px"], "centre_err_mean_m": a["centre_err_mean"],
+                     "centre_err_max_m": a["centre_err_max"], "rot_err_deg_mean": a["rot_err_deg_mean"],
+                     "cpu_s": cpu,
+                     "unregistered": {n: v["reason"] for n, v in s["status"].items() if not v["registered"]}})
+        for refine, label in ((False, "pycolmap direct, K fixed"), (True, "pycolmap direct, default (focal refined)")):
+            # the heteronav stage seeds COLMAP with a draw from default_rng(seed); use the same draw here
+            e, cpu = _direct_colmap(par, names, int(np.random.default_rng(seed).integers(0, 2 ** 31 - 1)), refine)
+            rows.append({"engine": label, "seed": seed, "registered": e["registered"], "models": e["models"],
+                         "reproj_px": e["reproj_px"], "centre_err_mean_m": e["centre_err_mean"],
+                         "centre_err_max_m": e["centre_err_max"], "rot_err_deg_mean": e["rot_err_deg_mean"],
+                         "cpu_s": cpu})
+    summary = {}
+    for label in dict.fromkeys(r["engine"] for r in rows):
+        rs = [r for r in rows if r["engine"] == label]
+        summary[label] = {"centre_err_mean_m": float(np.mean([r["centre_err_mean_m"] for r in rs])),
+                          "registered_mean": float(np.mean([r["registered"] for r in rs])),
+                          "cpu_s_mean": float(np.mean([r["cpu_s"] for r in rs]))}
+    return {"views": len(names), "seeds": list(SEEDS), "rows": rows, "summary": summary,
+            "removed_home_made_incremental": {
+                "last_measured_here": {"registered": 16, "centre_err_mean_mm": 1.57, "centre_err_max_mm": 5.00,
+                                       "seconds": 25, "note": "tuned on this data set"},
+                "issue_12_unseen_31_view_ring": {"centre_err_mean_mm": 8.6, "pycolmap_mm": 1.2, "cpu_ratio": 7}}}
 
 
 def main() -> int:
@@ -114,7 +183,7 @@ def main() -> int:
     inc = None
     if DATA.is_dir():
         par = read_temple_par(DATA / "templeSR_par.txt")
-        inc = temple_incremental(par)
+        inc = temple_multiview(par)
         names = sorted(par)
         for a in range(len(names) - 1):
             n0, n1 = names[a], names[a + 1]
@@ -133,7 +202,7 @@ def main() -> int:
             row["seconds"] = time.perf_counter() - t_start
             pairs.append(row)
     ok = [p for p in pairs if p["ok"]]
-    md = ["# Calibration and SfM (two-view and incremental multi-view)", "", "## DLT (synthetic, 50 trials per row)", "",
+    md = ["# Calibration and SfM (two-view, and multi-view with pycolmap)", "", "## DLT (synthetic, 50 trials per row)", "",
           "| points | noise (px) | median fx error | median rotation error | median reprojection RMS |", "|---|---|---|---|---|"]
     md += [f"| {r['points']} | {r['noise_px']} | {r['fx_err_pct_median']:.3f} % | {r['rot_err_deg_median']:.3f} deg | "
            f"{r['reproj_rms_px_median']:.3f} px |" for r in dlt]
@@ -152,30 +221,33 @@ def main() -> int:
                    f"{np.median([p['dir_err_deg'] for p in ok]):.2f} deg, median reprojection after BA "
                    f"{np.median([p['reproj_after_px'] for p in ok]):.3f} px."]
     if inc is not None:
-        two = (f"{len(ok)}/{len(pairs)} pairs, median {np.median([p['rot_err_deg'] for p in ok]):.2f} deg relative "
-               f"rotation error, median {np.median([p['reproj_after_px'] for p in ok]):.3f} px") if ok else "no pair"
-        md += ["", "## templeSparseRing, incremental multi-view SfM (all 16 views, K fixed from the calibration)", "",
-               "SIFT (contrast threshold 0.01) + ratio test + five-point RANSAC on all 120 pairs, union-find tracks, "
-               "initial pair with a median parallax of at least 16 deg, PnP RANSAC registration, triangulation with "
-               "cheirality/parallax/reprojection filters, global sparse BA after every view. Errors after a "
-               "similarity (Umeyama) alignment of the camera centres; rotations after the best world rotation. "
-               f"Run time {inc['seconds']:.0f} s (machine details in the JSON).", "",
-               "| method | registered | reprojection | camera-centre error mean / max | rotation error mean / max |",
-               "|---|---|---|---|---|",
-               f"| incremental (ours, measured) | {inc['registered']}/{inc['views']} | {inc['reproj_px']:.3f} px | "
-               f"{1000 * inc['centre_err_mean_m']:.2f} / {1000 * inc['centre_err_max_m']:.2f} mm | "
-               f"{inc['rot_err_deg_mean']:.2f} / {inc['rot_err_deg_max']:.2f} deg |",
-               f"| two-view (ours, consecutive pairs above) | {two} | | relative only (scale unknown) | |",
-               "| pycolmap (reference given in the issue, **not measured here**) | 13/16 | 0.22 px | within ~2 mm | n/a |",
-               "", f"{inc['points']} points, {inc['observations']} observations, {inc['verified_pairs']} verified pairs.",
-               "", "| view | registered | how | inliers | reprojection | centre error | rotation error |",
-               "|---|---|---|---|---|---|---|"]
-        for v in inc["per_view"]:
-            if v["registered"]:
-                md.append(f"| {v['view']} | yes | {v['how']} | {v['inliers']} | {v['reproj_px']:.3f} px | "
-                          f"{1000 * v['centre_err_m']:.2f} mm | {v['rot_err_deg']:.2f} deg |")
-            else:
-                md.append(f"| {v['view']} | no | {v['how']} | {v['inliers']} | | | |")
+        md += ["", "## templeSparseRing, multi-view SfM (all 16 views, K fixed from the calibration)", "",
+               "`heteronav sfm`'s stage (COLMAP through pycolmap: SIFT, exhaustive matching, incremental mapper, "
+               "one fixed PINHOLE camera per image) against pycolmap's pipeline called directly with the same "
+               "settings and seed (one shared camera), and against pycolmap's default, which refines the focal "
+               "length. Single-threaded, CPU seconds. Errors after a similarity (Umeyama) alignment of the camera "
+               "centres; rotations after the best world rotation. Measured on a loaded 2-core machine shared by "
+               "several jobs: compare the columns with each other, not with another run.", "",
+               "| engine | seed | registered | models | reprojection | centre error mean / max | rotation error mean | CPU |",
+               "|---|---|---|---|---|---|---|---|"]
+        for r in inc["rows"]:
+            md.append(f"| {r['engine']} | {r['seed']} | {r['registered']}/{inc['views']} | {r['models']} | "
+                      f"{r['reproj_px']:.3f} px | {1000 * r['centre_err_mean_m']:.2f} / {1000 * r['centre_err_max_m']:.2f} mm | "
+                      f"{r['rot_err_deg_mean']:.2f} deg | {r['cpu_s']:.1f} s |")
+        md += ["", "Mean over the seeds:", "", "| engine | registered | centre error mean | CPU |", "|---|---|---|---|"]
+        for label, v in inc["summary"].items():
+            md.append(f"| {label} | {v['registered_mean']:.1f}/{inc['views']} | {1000 * v['centre_err_mean_m']:.2f} mm | "
+                      f"{v['cpu_s_mean']:.1f} s |")
+        un = inc["rows"][0].get("unregistered", {})
+        if un:
+            md += ["", "Views the heteronav stage left out (seed 0), with the reason it reports: "
+                   + "; ".join(f"{n}: {why}" for n, why in un.items()) + "."]
+        md += ["", "The home-made incremental SfM (`perception/sfm_incremental.py`) is removed. The only multi-view "
+               "data here is templeSparseRing, on which it was tuned (last run: 16/16 views, 1.57 mm mean / 5.00 mm "
+               "max centre error, 25 s). On data it was not tuned on (issue 12: an unseen 31-view calibrated ring) "
+               "it registered as many views as pycolmap with centres 7x further from the truth (8.6 mm against "
+               "1.2 mm mean) at about 7x the CPU time, so it did not earn its place. The two-view pipeline above "
+               "stays as the thesis's faithful baseline."]
     md += ["", "## SfM depth vs stereo depth on a simulated monocular survey (lab, 960x720)", "",
            f"Two consecutive shots ({sim['shots'][0]}, {sim['shots'][1]}); SfM scale from the telemetry baseline "
            f"({sim['sfm_baseline_m']:.3f} m, GPS sigma 2 cm) or the true one. Stereo: the {100 * sim['stereo_rig_baseline_m']:.0f} cm "
@@ -190,7 +262,7 @@ def main() -> int:
            "default 1 px threshold RANSAC here settles on a wrong motion (forward instead of sideways), at 0.5 px on "
            "the right one. Two-view SfM over flat terrain needs a homography check (or the telemetry's motion as a "
            "prior); stereo from a calibrated rig has no such failure mode."]
-    write_results("mapping_sfm", {"machine": machine(), "dlt": dlt, "temple_pairs": pairs, "temple_incremental": inc,
+    write_results("mapping_sfm", {"machine": machine(), "dlt": dlt, "temple_pairs": pairs, "temple_multiview": inc,
                                   "sim_depth": sims},
                   "\n".join(md) + "\n")
     print("\n".join(md))

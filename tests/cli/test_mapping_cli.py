@@ -103,7 +103,8 @@ TEMPLE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "sfm" 
 
 
 @pytest.mark.skipif(not TEMPLE.is_dir(), reason="../shared/data/sfm/templeSparseRing is not present")
-def test_sfm_incremental_cli(tmp_path):
+def test_sfm_multiview_cli_runs_pycolmap(tmp_path):
+    pytest.importorskip("pycolmap", reason="the sfm extra (pycolmap) is not installed")
     imgs = tmp_path / "imgs"
     imgs.mkdir()
     for n in ("templeSR0007.png", "templeSR0008.png", "templeSR0009.png", "templeSR0010.png"):
@@ -111,7 +112,7 @@ def test_sfm_incremental_cli(tmp_path):
     res = run("sfm", str(imgs), "--calib", str(TEMPLE / "templeSR_par.txt"), "--out", str(tmp_path / "o"))
     assert "registered 4/4 views" in res.stdout
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
-    assert s["method"] == "incremental" and s["registered"] == 4
+    assert s["method"] == "colmap" and s["registered"] == 4
     assert s["against_calibration"]["centre_err_max"] < 0.01
     cams = json.loads((tmp_path / "o" / "cameras.json").read_text())["cameras"]
     assert len(cams) == 4 and all(c["registered"] and len(c["R"]) == 3 for c in cams)

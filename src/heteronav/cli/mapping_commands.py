@@ -129,7 +129,8 @@ def sfm_cmd(
 ) -> None:
     """SfM: cameras.json, points.ply and summary.json (errors against *_par.txt when given).
 
-    More than two images run the incremental multi-view loop; two (or --pair) run two-view SfM.
+    More than two images run COLMAP's incremental mapper through pycolmap with the calibration's
+    intrinsics fixed (the sfm extra); two (or --pair) run the thesis's two-view SfM.
     """
     from heteronav.perception.sfm_stage import run_sfm
 
@@ -142,8 +143,8 @@ def sfm_cmd(
             console.print(f"against the calibration: rotation error {res['rot_err_deg']:.2f} deg, "
                           f"translation direction error {res['dir_err_deg']:.2f} deg")
         return
-    console.print(f"registered {res['registered']}/{res['views']} views, {res['points']} points, reprojection "
-                  f"{res['reproj_px']:.3f} px -> {out}/points.ply")
+    console.print(f"registered {res['registered']}/{res['views']} views ({res['engine']}), {res['points']} points, "
+                  f"reprojection {res['reproj_px']:.3f} px -> {out}/points.ply")
     for name, st in res["status"].items():
         if not st["registered"]:
             console.print(f"  {name}: not registered ({st['reason']})")

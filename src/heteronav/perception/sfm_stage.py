@@ -1,5 +1,5 @@
-"""The SfM stage: read images and a calibration, reconstruct (two-view for two images, the incremental loop
-for more), write cameras, points and a summary."""
+"""The SfM stage: read images and a calibration, reconstruct (two-view for two images, COLMAP's incremental
+mapper through pycolmap for more), write cameras, points and a summary."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from heteronav.errors import InputError
 from heteronav.io.atomic import atomic_dir, ensure_writable_dir, read_image, write_json, write_text
 from heteronav.perception.sfm import (direction_error_deg, ply_text, read_temple_par, relative_pose, rotation_error_deg,
                                       two_view)
-from heteronav.perception.sfm_incremental import evaluate_against, incremental_sfm
+from heteronav.perception.sfm_multiview import colmap_sfm, evaluate_against, require_pycolmap
 from heteronav.progress import ProgressHook
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
@@ -22,9 +22,14 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
             progress: ProgressHook | None = None) -> dict:
     """Reconstruct a folder of images; returns the summary dict.
 
-    Two images, or ``pair``: two-view SfM. More: the incremental loop over all of them
-    (:func:`heteronav.perception.sfm_incremental.incremental_sfm`), with every view's registration
-    status in ``cameras.json`` and ``summary.json``.
+    Two images, or ``pair``: the thesis's two-view SfM (the faithful baseline). More: COLMAP's
+    incremental mapper with the intrinsics fixed (:func:`heteronav.perception.sfm_multiview.colmap_sfm`,
+    the ``sfm`` extra), with every view's registration status in ``cameras.json`` and ``summary.json``.
+
+    Raises
+    ------
+    MissingExtraError
+        For more than two images without pycolmap (checked before any image is read).
     """
     d = Path(image_dir)
     if not d.is_dir():
@@ -38,6 +43,8 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
         if len(names) < 2:
             raise InputError(f"image_dir: {str(d)!r} holds fewer than two images")
         chosen = names
+    if len(chosen) > 2:
+        require_pycolmap()
     imgs = [read_image(d / n, "image") for n in chosen]
     truth = None
     if calib is None:
@@ -61,7 +68,7 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
         source = str(calib)
     ensure_writable_dir(out_dir, "--out")  # before the reconstruction
     if len(chosen) > 2:
-        return _run_incremental(chosen, imgs, Ks, source, truth, out_dir, rng, progress)
+        return _run_multiview(d, chosen, Ks, source, truth, out_dir, rng, progress)
     r = two_view(imgs[0], imgs[1], Ks[0], Ks[1], rng=rng)
     summary = {"method": "two-view", "images": chosen, "calibration": source, "matches": r.n_matches, "inliers": r.n_inliers,
                "points": len(r.points), "reproj_before_px": r.reproj_before_px, "reproj_after_px": r.reproj_after_px,
@@ -84,16 +91,17 @@ def _write_outputs(out_dir, cameras: dict, points: np.ndarray, colours, summary:
     return summary
 
 
-def _run_incremental(names, imgs, Ks, source, truth, out_dir, rng, progress) -> dict:
-    r = incremental_sfm(imgs, np.array(Ks), rng=rng, progress=progress)
-    summary = {"method": "incremental", "images": names, "calibration": source,
+def _run_multiview(image_dir, names, Ks, source, truth, out_dir, rng, progress) -> dict:
+    r = colmap_sfm(image_dir, names, np.array(Ks), rng=rng, progress=progress)
+    summary = {"method": "colmap", "engine": "pycolmap (COLMAP incremental mapper, intrinsics fixed)",
+               "images": names, "calibration": source,
                "registered": int(r.registered.sum()), "views": len(names), "verified_pairs": r.n_verified_pairs,
-               "points": len(r.points), "observations": len(r.obs_view), "reproj_px": r.reproj_px,
-               "registration_order": [names[v] for v in r.order],
-               "status": {n: {"registered": s.registered, "reason": s.reason, "inliers": s.n_inliers,
+               "models": r.n_models, "points": len(r.points), "observations": r.n_observations,
+               "reproj_px": r.reproj_px,
+               "status": {n: {"registered": s.registered, "reason": s.reason, "points": s.n_points,
                               "reproj_px": None if not s.registered else s.reproj_px}
                           for n, s in zip(names, r.status)},
-               "frame": "world = first camera of the initial pair, its baseline = 1 (similarity unknown)"}
+               "frame": "COLMAP's world (similarity unknown); the largest model when it split"}
     if truth is not None:
         e = evaluate_against(r, np.array([tr[1] for tr in truth]), np.array([tr[2] for tr in truth]))
         summary["against_calibration"] = {
@@ -107,8 +115,7 @@ def _run_incremental(names, imgs, Ks, source, truth, out_dir, rng, progress) -> 
         if s.registered:
             c.update(R=R.tolist(), t=t.tolist())
         cams.append(c)
-    cameras = {"convention": "x_cam = R X + t (camera_from_world); world = first camera of the initial pair",
-               "cameras": cams}
+    cameras = {"convention": "x_cam = R X + t (camera_from_world); COLMAP's world", "cameras": cams}
     return _write_outputs(out_dir, cameras, r.points, r.colours, summary)
 
 

@@ -1,0 +1,88 @@
+"""Multi-view SfM through pycolmap: the wrapper's inputs, outputs, georeferencing and bad input."""
+
+import builtins
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from heteronav.errors import InputError, MissingExtraError
+from heteronav.geometry.rotations import rotation_from_rpy
+from heteronav.perception.sfm import read_temple_par
+from heteronav.perception.sfm_multiview import MultiViewResult, ViewStatus, colmap_sfm, evaluate_against, umeyama
+
+TEMPLE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "sfm" / "templeSparseRing"
+needs_temple = pytest.mark.skipif(not TEMPLE.is_dir(), reason="../shared/data/sfm/templeSparseRing is not present")
+
+
+def test_umeyama_recovers_a_similarity():
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(10, 3))
+    R = rotation_from_rpy(0.3, -0.2, 1.1)
+    s, R2, t2 = umeyama(A, 2.5 * A @ R.T + [1, -2, 3])
+    assert s == pytest.approx(2.5) and np.allclose(R2, R) and np.allclose(t2, [1, -2, 3])
+
+
+def test_evaluate_against_ignores_the_gauge_and_sees_a_moved_camera():
+    rng = np.random.default_rng(1)
+    V = 6
+    R_true = np.array([rotation_from_rpy(*rng.uniform(-1, 1, 3)) for _ in range(V)])
+    t_true = rng.normal(size=(V, 3))
+    # the same cameras in another world: x_new = 3 Q x + c  =>  R' = R Q^T, t' = 3 t - R Q^T c
+    Q, c = rotation_from_rpy(0.4, 0.1, -0.7), np.array([5.0, -1, 2])
+    R_est = R_true @ Q.T
+    t_est = 3 * t_true - np.einsum("vij,j->vi", R_est, c)
+    st = tuple(ViewStatus(True, "registered") for _ in range(V))
+    r = MultiViewResult(R_est, t_est, st, np.zeros((0, 3)), np.zeros((0, 3), np.uint8), 0.0, 0, 1, 0)
+    e = evaluate_against(r, R_true, t_true)
+    assert e["centre_err_max"] < 1e-9 and e["rot_err_deg_max"] < 1e-6 and e["scale"] == pytest.approx(1 / 3)
+    t_bad = t_est.copy()
+    t_bad[2] += [0.3, 0, 0]               # camera 2 moved
+    assert evaluate_against(MultiViewResult(R_est, t_bad, st, r.points, r.colours, 0.0, 0, 1, 0), R_true,
+                            t_true)["centre_err_max"] > 0.01
+
+
+def test_missing_pycolmap_names_the_extra(monkeypatch, tmp_path):
+    real = builtins.__import__
+
+    def fake(name, *a, **k):
+        if name == "pycolmap":
+            raise ImportError("no pycolmap")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", fake)
+    with pytest.raises(MissingExtraError, match=r"heteronav\[sfm\]"):
+        colmap_sfm(tmp_path, ["a.png", "b.png"], np.repeat(np.eye(3)[None], 2, 0))
+
+
+def test_bad_input_is_named(tmp_path):
+    pytest.importorskip("pycolmap", reason="the sfm extra (pycolmap) is not installed")
+    K = np.repeat(np.eye(3)[None], 2, 0)
+    with pytest.raises(InputError, match="^names"):
+        colmap_sfm(tmp_path, ["a.png"], K[:1])
+    with pytest.raises(InputError, match="^names"):
+        colmap_sfm(tmp_path, ["a.png", "b.png"], K)              # not on disk
+    with pytest.raises(InputError, match="^Ks"):
+        colmap_sfm(tmp_path, ["a.png", "b.png"], np.eye(3))
+
+
+@needs_temple
+@pytest.mark.slow
+def test_temple_arc_matches_the_calibration_and_georeferences_onto_centres():
+    pytest.importorskip("pycolmap", reason="the sfm extra (pycolmap) is not installed")
+    par = read_temple_par(TEMPLE / "templeSR_par.txt")
+    names = sorted(par)[5:10]                       # 0006-0010: one arc of the ring, 23 deg apart
+    Ks = np.array([par[n][0] for n in names])
+    R_true, t_true = np.array([par[n][1] for n in names]), np.array([par[n][2] for n in names])
+    r = colmap_sfm(TEMPLE, names, Ks, rng=0)
+    e = evaluate_against(r, R_true, t_true)
+    assert e["registered"] == 5, [s.reason for s in r.status]
+    assert r.reproj_px < 0.5 and not r.georeferenced
+    assert e["centre_err_max"] < 0.01                # metres; cameras are ~0.6 m from the temple
+    assert e["rot_err_deg_max"] < 3.0
+    # the telemetry prior: true centres with 2 mm noise; the model lands on them (no free gauge left)
+    C = -np.einsum("vji,vj->vi", R_true, t_true)
+    noisy = C + np.random.default_rng(0).normal(0, 0.002, C.shape)
+    g = colmap_sfm(TEMPLE, names, Ks, centres=noisy, rng=0)
+    assert g.georeferenced
+    assert np.max(np.linalg.norm(g.centres() - C, axis=1)) < 0.01
