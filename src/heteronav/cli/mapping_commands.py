@@ -34,6 +34,8 @@ def stitch_cmd(
     blend: Blend = typer.Option(Blend.feather, "--blend", help="feather, multiband or none."),
     exposure: bool = typer.Option(False, "--exposure", help="Gain compensation before blending."),
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Mosaic resolution [m/px]."),
+    camera: Optional[Path] = typer.Option(None, "--camera",
+                                          help="camera.json (width, height, K, dist) for JPEGs without usable lens EXIF."),
 ) -> None:
     """Stitch a survey into a ground mosaic (mosaic.png, mosaic.json; eval.json with --eval)."""
     from heteronav.checks import positive
@@ -43,7 +45,7 @@ def stitch_cmd(
         positive("--resolution", resolution)
     with progress_bar() as hook:
         res = run_stitch(survey_dir, out, method.value, evaluate=evaluate, blend=blend.value, exposure=exposure,
-                         resolution_m=resolution, progress=hook)
+                         resolution_m=resolution, camera=camera, progress=hook)
     console.print(f"{method.value}: placed {res.placed}/{res.frames} frames in {res.seconds:.1f} s -> {res.out_dir}/mosaic.png")
     if res.evaluation:
         e = res.evaluation

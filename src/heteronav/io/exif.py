@@ -18,6 +18,22 @@ Attitude conventions of the sources:
 
 Our body frame is FLU with ENU yaw (0 = east, counter-clockwise), so ``yaw = 90 deg - heading``,
 ``pitch_flu = -pitch_ned`` and ``roll_flu = roll_ned``.
+
+Focal length in pixels (:func:`focal_px_from_tags`), the first of these that the tags allow:
+
+1. ``FocalLength`` [mm] x ``FocalPlaneXResolution`` [px per ``FocalPlaneResolutionUnit``], at the
+   EXIF image width, scaled to the real width (resized images);
+2. ``FocalLengthIn35mmFilm`` with the **diagonal** convention of CIPA DC-008 (Exif 2.3):
+   the equivalent focal length is the one that gives the same diagonal field of view on a
+   36 x 24 mm frame, whose diagonal is 43.27 mm, so ``f_px = f35 * hypot(W, H) / 43.27``. The
+   36 mm-width rule (``f_px = f35 * W / 36``) agrees only for 3:2 sensors; on a 4:3 sensor it is 4 %
+   short. Checked on the Seneca camera (Canon PowerShot ELPH 300 HS, 4.3 mm, advertised as 24 mm
+   equivalent): the diagonal rule reproduces its focal-plane focal length within 0.1 %;
+3. ``FocalLength`` and the sensor width of the ``Model`` tag in :data:`SENSOR_WIDTH_MM`;
+4. otherwise an :class:`~heteronav.errors.InputError` that names the tags tried and says how to
+   pass the intrinsics (``--camera camera.json``).
+
+A truncated or damaged EXIF block raises an ``InputError`` naming the file, never a ``struct.error``.
 """
 
 from __future__ import annotations
@@ -38,6 +54,23 @@ _TAG_MAKE, _TAG_MODEL = 0x010F, 0x0110
 _TAG_FOCAL_MM, _TAG_WIDTH, _TAG_HEIGHT = 0x920A, 0xA002, 0xA003
 _TAG_FP_XRES, _TAG_FP_UNIT = 0xA20E, 0xA210
 _TAG_DATETIME = 0x9003
+_TAG_FOCAL_35MM = 0xA405
+#: Diagonal of the 36 x 24 mm frame [mm], the reference of ``FocalLengthIn35mmFilm`` (CIPA DC-008).
+FULL_FRAME_DIAGONAL_MM = 43.27
+#: Sensor width [mm] of common drone cameras by their EXIF ``Model`` tag (from the makers' data sheets:
+#: 1-inch 13.2 x 8.8 mm, 1/2.3-inch 6.17 x 4.55 mm, 1/2-inch 6.4 x 4.8 mm).
+SENSOR_WIDTH_MM = {
+    "FC6310": 13.2,    # DJI Phantom 4 Pro, 1 inch
+    "FC6310S": 13.2,   # DJI Phantom 4 Pro V2.0
+    "L1D-20c": 13.2,   # DJI Mavic 2 Pro (Hasselblad), 1 inch
+    "FC330": 6.17,     # DJI Phantom 4, 1/2.3 inch
+    "FC300X": 6.17,    # DJI Phantom 3 Professional, 1/2.3 inch
+    "FC300S": 6.17,    # DJI Phantom 3 Advanced, 1/2.3 inch
+    "FC220": 6.17,     # DJI Mavic Pro, 1/2.3 inch
+    "FC2103": 6.17,    # DJI Mavic Air, 1/2.3 inch
+    "FC7203": 6.17,    # DJI Mavic Mini, 1/2.3 inch
+    "FC3170": 6.4,     # DJI Mavic Air 2, 1/2 inch
+}
 #: FocalPlaneResolutionUnit codes -> millimetres per unit.
 _FP_UNIT_MM = {2: 25.4, 3: 10.0, 4: 1.0, 5: 1e-3}
 #: Pitch of DJI's gimbal when looking straight down [deg].
@@ -64,6 +97,8 @@ class ImageTags:
         EXIF focal-plane resolution [px/mm] at ``exif_width_px``; NaN if absent.
     exif_width_px, exif_height_px : int
         Image size stated in EXIF (0 if absent); may differ from the real size if resized.
+    focal_35mm : float
+        ``FocalLengthIn35mmFilm`` [mm]; NaN if absent or 0 (unknown).
     source : str
         ``"sensefly"``, ``"dji"`` or ``"exif"`` (GPS only, no attitude).
     make, model : str
@@ -84,6 +119,7 @@ class ImageTags:
     make: str = ""
     model: str = ""
     datetime: str = ""
+    focal_35mm: float = float("nan")
 
     def focal_px(self, width_px: int) -> float:
         """Focal length [px] for an image actually ``width_px`` wide (scales a resized image's EXIF)."""
@@ -210,7 +246,13 @@ def read_image_tags(path) -> ImageTags:
     xmp: dict[str, str] = {}
     for seg in jpeg_app1_segments(data):
         if seg.startswith(b"Exif\x00\x00"):
-            exif = parse_exif(seg)
+            try:
+                exif = parse_exif(seg)
+            except (struct.error, IndexError, TypeError, ValueError, OverflowError) as exc:
+                if isinstance(exc, InputError):
+                    raise InputError(f"image: {p.name}: {str(exc).removeprefix('image: ')}") from None
+                raise InputError(f"image: {p.name} has a truncated or damaged EXIF block "
+                                 f"({type(exc).__name__}: {exc})") from None
         elif seg.startswith(b"http://ns.adobe.com/xap/1.0/"):
             xmp.update(parse_xmp(seg))
     gps = exif["gps"]
@@ -250,12 +292,69 @@ def read_image_tags(path) -> ImageTags:
     ex, i0 = exif["exif"], exif["ifd0"]
     focal = float(ex[_TAG_FOCAL_MM][0]) if _TAG_FOCAL_MM in ex else float("nan")
     fp = float("nan")
-    if _TAG_FP_XRES in ex:
-        unit_mm = _FP_UNIT_MM.get(int(ex.get(_TAG_FP_UNIT, [2])[0]), 25.4)
-        fp = float(ex[_TAG_FP_XRES][0]) / unit_mm
-    return ImageTags(lat, lon, alt, agl, heading, pitch, roll, focal, fp,
-                     int(ex.get(_TAG_WIDTH, [0])[0]), int(ex.get(_TAG_HEIGHT, [0])[0]), source,
-                     str(i0.get(_TAG_MAKE, "")), str(i0.get(_TAG_MODEL, "")), str(ex.get(_TAG_DATETIME, "")))
+    try:
+        if _TAG_FP_XRES in ex:
+            unit_mm = _FP_UNIT_MM.get(int(ex.get(_TAG_FP_UNIT, [2])[0]), 25.4)
+            fp = float(ex[_TAG_FP_XRES][0]) / unit_mm
+        f35 = float(ex[_TAG_FOCAL_35MM][0]) if _TAG_FOCAL_35MM in ex else float("nan")
+        size = int(ex.get(_TAG_WIDTH, [0])[0]), int(ex.get(_TAG_HEIGHT, [0])[0])
+    except (IndexError, TypeError, ValueError) as exc:
+        raise InputError(f"image: {p.name} has a malformed EXIF lens or size tag ({exc})") from None
+    if not (np.isfinite(focal) and focal > 0):
+        focal = float("nan")
+    if not (np.isfinite(fp) and fp > 0):
+        fp = float("nan")
+    if not (np.isfinite(f35) and f35 > 0):
+        f35 = float("nan")
+    return ImageTags(lat, lon, alt, agl, heading, pitch, roll, focal, fp, size[0], size[1], source,
+                     str(i0.get(_TAG_MAKE, "")), str(i0.get(_TAG_MODEL, "")), str(ex.get(_TAG_DATETIME, "")), f35)
+
+
+def focal_px_from_tags(tags: ImageTags, width_px: int, height_px: int, name: str = "image") -> tuple[float, str]:
+    """Focal length [px] of an image ``width_px`` x ``height_px`` (as stored) from its lens tags.
+
+    Parameters
+    ----------
+    tags : ImageTags
+    width_px, height_px : int
+        Real size of the image [px] (may be a resized copy of the one the EXIF describes).
+    name : str
+        File name for the error message.
+
+    Returns
+    -------
+    focal_px : float
+        Focal length [px] at ``width_px``.
+    source : str
+        Which rule gave it: ``"FocalLength x FocalPlaneXResolution"``,
+        ``"FocalLengthIn35mmFilm (43.27 mm diagonal)"`` or ``"FocalLength + sensor table (MODEL)"``.
+
+    Raises
+    ------
+    InputError
+        If no rule applies; the message names every tag tried and ``--camera camera.json``.
+
+    Examples
+    --------
+    >>> t = ImageTags(0, 0, 0, 0, 0, 0, 0, focal_35mm=24.0, exif_width_px=4000, exif_height_px=3000)
+    >>> round(focal_px_from_tags(t, 4000, 3000)[0], 1)  # 24 mm * 5000 px / 43.27 mm
+    2773.3
+    """
+    w_e, h_e = (tags.exif_width_px, tags.exif_height_px) if tags.exif_width_px and tags.exif_height_px \
+        else (width_px, height_px)
+    scale = width_px / w_e
+    if np.isfinite(tags.focal_mm) and np.isfinite(tags.focal_plane_px_per_mm):
+        return tags.focal_mm * tags.focal_plane_px_per_mm * scale, "FocalLength x FocalPlaneXResolution"
+    if np.isfinite(tags.focal_35mm):
+        return (tags.focal_35mm * float(np.hypot(w_e, h_e)) / FULL_FRAME_DIAGONAL_MM * scale,
+                "FocalLengthIn35mmFilm (43.27 mm diagonal)")
+    sensor = SENSOR_WIDTH_MM.get(tags.model.strip())
+    if np.isfinite(tags.focal_mm) and sensor is not None:
+        return tags.focal_mm / sensor * w_e * scale, f"FocalLength + sensor table ({tags.model.strip()})"
+    raise InputError(
+        f"image: {name} has no usable focal length (tried FocalLength + FocalPlaneXResolution, "
+        f"FocalLengthIn35mmFilm, FocalLength + the sensor table for model {tags.model.strip() or '(none)'!r}); "
+        "pass the intrinsics with --camera camera.json")
 
 
 def telemetry_from_tags(tags: list[ImageTags], names: list[str], origin_llh=None):
@@ -307,5 +406,5 @@ def telemetry_from_tags(tags: list[ImageTags], names: list[str], origin_llh=None
     return out
 
 
-__all__ = ["DJI_NADIR_PITCH_DEG", "ImageTags", "jpeg_app1_segments", "parse_exif", "parse_xmp", "read_image_tags",
+__all__ = ["DJI_NADIR_PITCH_DEG", "FULL_FRAME_DIAGONAL_MM", "ImageTags", "SENSOR_WIDTH_MM", "focal_px_from_tags", "jpeg_app1_segments", "parse_exif", "parse_xmp", "read_image_tags",
            "telemetry_from_tags"]

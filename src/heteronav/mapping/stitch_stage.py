@@ -136,9 +136,38 @@ def load_sim_survey(path) -> Survey:
     return Survey(frames, sigma, "sim", truth_poses, path / "truth" if scene_json.is_file() else None)
 
 
-def load_jpeg_survey(path, max_width_px: int = MAX_REAL_WIDTH_PX) -> Survey:
-    """Frames of a folder of JPEGs with EXIF GPS and senseFly/DJI XMP attitude (downscaled)."""
-    from heteronav.io.exif import read_image_tags, telemetry_from_tags
+def read_camera_file(path, option: str = "--camera") -> Camera:
+    """A ``camera.json`` file (:meth:`Camera.to_dict`'s keys: width, height, K, dist).
+
+    Raises
+    ------
+    InputError
+        Naming ``option`` if the file is missing, not UTF-8 JSON, or not a camera.
+    """
+    try:
+        return Camera.from_dict(json.loads(Path(path).read_text(encoding="utf-8")))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{option}: cannot read a camera from {str(path)!r} ({type(exc).__name__}: {exc})") from None
+
+
+def _camera_for(camera: Camera, w: int, h: int, name: str) -> Camera:
+    """The given camera at an image's real size (same aspect ratio: a resized copy)."""
+    if (camera.width, camera.height) == (w, h):
+        return camera
+    if abs(camera.width / camera.height - w / h) > 0.01 * w / h:
+        raise InputError(f"--camera: the camera is {camera.width}x{camera.height} but {name} is {w}x{h} "
+                         "(a different aspect ratio)")
+    return camera.with_size(w, h)
+
+
+def load_jpeg_survey(path, max_width_px: int = MAX_REAL_WIDTH_PX, camera: Camera | None = None) -> Survey:
+    """Frames of a folder of JPEGs with EXIF GPS and senseFly/DJI XMP attitude (downscaled).
+
+    The intrinsics come from ``camera`` when given (undistorting the images when it has
+    distortion), else from each image's lens tags (:func:`heteronav.io.exif.focal_px_from_tags`:
+    focal-plane resolution, the 35 mm equivalent, or the sensor table), principal point at the centre.
+    """
+    from heteronav.io.exif import focal_px_from_tags, read_image_tags, telemetry_from_tags
 
     path = Path(path)
     files = sorted(p for p in path.iterdir() if p.suffix.lower() in JPEG_SUFFIXES)
@@ -150,10 +179,14 @@ def load_jpeg_survey(path, max_width_px: int = MAX_REAL_WIDTH_PX) -> Survey:
     for f, t, r in zip(files, tags, records):
         img = read_image(f, "image")
         h, w = img.shape[:2]
-        fpx = t.focal_px(w)
-        if not np.isfinite(fpx):
-            raise InputError(f"image: {f.name} has no focal length / focal-plane resolution in EXIF")
-        cam = Camera(w, h, np.array([[fpx, 0, (w - 1) / 2], [0, fpx, (h - 1) / 2], [0, 0, 1.0]]), np.zeros(5))
+        if camera is not None:
+            cam = _camera_for(camera, w, h, f.name)
+            if np.any(cam.dist):
+                img = cv2.undistort(img, cam.K, cam.dist)
+                cam = Camera(w, h, cam.K, np.zeros(5))
+        else:
+            fpx, _ = focal_px_from_tags(t, w, h, f.name)
+            cam = Camera(w, h, np.array([[fpx, 0, (w - 1) / 2], [0, fpx, (h - 1) / 2], [0, 0, 1.0]]), np.zeros(5))
         if w > max_width_px:
             s = max_width_px / w
             nw, nh = int(round(w * s)), int(round(h * s))
@@ -163,14 +196,22 @@ def load_jpeg_survey(path, max_width_px: int = MAX_REAL_WIDTH_PX) -> Survey:
     return Survey(frames, REAL_TELEMETRY_SIGMA, "jpeg")
 
 
-def load_survey(survey_dir) -> Survey:
-    """A simulator survey folder or a folder of JPEGs (see the module docstring)."""
+def load_survey(survey_dir, camera=None) -> Survey:
+    """A simulator survey folder or a folder of JPEGs (see the module docstring).
+
+    ``camera`` (a :class:`Camera` or a path to a camera.json) overrides the JPEGs' EXIF intrinsics;
+    a simulator folder brings its own camera.json.
+    """
     path = Path(survey_dir)
     if not path.is_dir():
         raise InputError(f"survey_dir: no such directory {str(path)!r}")
+    if camera is not None and not isinstance(camera, Camera):
+        camera = read_camera_file(camera)
     if (path / "telemetry.csv").is_file():
+        if camera is not None:
+            raise InputError("--camera: a simulated survey folder brings its own camera.json")
         return load_sim_survey(path)
-    return load_jpeg_survey(path)
+    return load_jpeg_survey(path, camera=camera)
 
 
 def _check_evaluable(survey: Survey) -> Truth:
@@ -200,10 +241,14 @@ class StitchResult:
 
 
 def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = False, blend: str = "feather",
-               exposure: bool = False, resolution_m: float | None = None, rng=0,
+               exposure: bool = False, resolution_m: float | None = None, camera=None, rng=0,
                progress: ProgressHook | None = None) -> StitchResult:
-    """Stitch a survey folder and write ``mosaic.png``, ``mosaic.json`` and (``evaluate``) ``eval.json``."""
-    survey = load_survey(survey_dir)
+    """Stitch a survey folder and write ``mosaic.png``, ``mosaic.json`` and (``evaluate``) ``eval.json``.
+
+    ``camera``: a camera.json path (or :class:`Camera`) for JPEG folders whose EXIF has no usable
+    focal length.
+    """
+    survey = load_survey(survey_dir, camera)
     truth = None
     if evaluate:
         if survey.kind != "sim":
@@ -221,4 +266,4 @@ def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = 
     return StitchResult(Path(out_dir), mosaic.n_placed, len(mosaic.frames), mosaic.seconds, ev)
 
 
-__all__ = ["Survey", "StitchResult", "evaluate_mosaic", "load_jpeg_survey", "load_sim_survey", "load_survey", "run_stitch"]
+__all__ = ["Survey", "StitchResult", "evaluate_mosaic", "load_jpeg_survey", "read_camera_file", "load_sim_survey", "load_survey", "run_stitch"]
