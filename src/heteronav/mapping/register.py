@@ -24,8 +24,7 @@ Every method returns, per frame, a ``ground_from_image`` homography (3, 3): imag
 from __future__ import annotations
 
 import time
-from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -37,7 +36,9 @@ from heteronav.checks import in_range, positive
 from heteronav.errors import InputError
 from heteronav.geometry.homography import apply_homography, image_from_ground
 from heteronav.mapping.frames import Frame, TelemetrySigma
+from heteronav.mapping.graph import components, spanning_order
 from heteronav.mapping.pose_refine import refine_poses
+from heteronav.mapping.telemetry_check import TelemetryCheck, check_telemetry, corrected_pose
 from heteronav.progress import ProgressHook
 
 METHODS = ("pose", "features", "hybrid")
@@ -103,6 +104,12 @@ class RegistrationConfig:
         parameters (:func:`heteronav.mapping.pose_refine.refine_poses`); ``"homography"`` refines a
         free 8-parameter homography per frame, as ``features`` does. Either way the group is then
         tied to the ground by one similarity fitted to the telemetry priors.
+    check_telemetry : bool
+        ``features`` and ``hybrid``: compare each frame's feature placement with its telemetry and flag
+        yaw, position and height disagreements (:mod:`heteronav.mapping.telemetry_check`). Hybrid
+        then corrects the flagged frames' telemetry with the images' evidence (a 180 deg yaw flip
+        when the features confirm it) and registers again; features leaves them out of the tie to
+        the ground.
     """
 
     detector: str = "sift"
@@ -126,6 +133,7 @@ class RegistrationConfig:
     scale_tolerance: float = 1.6
     ground_z_m: float = 0.0
     hybrid_model: str = "pose"
+    check_telemetry: bool = True
 
     def __post_init__(self) -> None:
         if self.hybrid_model not in HYBRID_MODELS:
@@ -169,6 +177,11 @@ class Placement:
     prior_shift_m : float
         Hybrid and features: largest distance between this placement and the telemetry prior at the
         image corners and centre [m]; NaN without a prior.
+    flags : tuple of str
+        Where the telemetry contradicts the images (a yaw flag contains ``yaw``, a position flag
+        ``gps``, a height flag ``altitude``), and what was done about it.
+    width, height : int
+        Size [px] of the image that ``ground_from_image`` applies to.
     """
 
     name: str
@@ -179,10 +192,14 @@ class Placement:
     n_pairs: int = 0
     n_inliers: int = 0
     prior_shift_m: float = float("nan")
+    flags: tuple = ()
+    width: int = 0
+    height: int = 0
 
     def to_dict(self) -> dict:
         return {"name": self.name, "placed": self.placed, "source": self.source, "reason": self.reason,
                 "ground_from_image": None if self.ground_from_image is None else self.ground_from_image.tolist(),
+                "width": self.width, "height": self.height, "flags": list(self.flags),
                 "n_pairs": self.n_pairs, "n_inliers": self.n_inliers,
                 "prior_shift_m": None if not np.isfinite(self.prior_shift_m) else self.prior_shift_m}
 
@@ -209,6 +226,19 @@ class Registration:
     georeferenced: bool = True
     seconds: float = 0.0
     pair_failures: dict = field(default_factory=dict)
+    check: TelemetryCheck | None = None
+
+    def counts(self) -> dict:
+        """Frames refined by features, placed on telemetry alone, unplaced, and flagged (by kind)."""
+        pl = self.placements
+        flagged = [p for p in pl if p.flags]
+        return {"frames": len(pl), "placed": sum(p.placed for p in pl),
+                "refined_by_features": sum(p.placed and p.source in ("refined", "features") for p in pl),
+                "telemetry_only": sum(p.placed and p.source == "telemetry" for p in pl),
+                "not_placed": sum(not p.placed for p in pl), "flagged": len(flagged),
+                "flagged_yaw": sum(any("yaw" in f for f in p.flags) for p in pl),
+                "flagged_gps": sum(any(f.startswith("gps") for f in p.flags) for p in pl),
+                "flagged_altitude": sum(any(f.startswith("altitude") for f in p.flags) for p in pl)}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -534,25 +564,17 @@ def refine_placements(frames: list[Frame], G_init: dict[int, np.ndarray], pairs:
 
 
 def _spanning_init(n: int, root: int, pairs: list[PairMatch], G_root: np.ndarray) -> dict[int, np.ndarray]:
-    """Homographies of the root's connected component by breadth-first composition along the strongest edges."""
-    adj: dict[int, list[tuple[int, int, np.ndarray]]] = {k: [] for k in range(n)}
-    for p in pairs:
-        adj[p.i].append((len(p.uv_i), p.j, p.H_i_from_j))
-        adj[p.j].append((len(p.uv_i), p.i, np.linalg.inv(p.H_i_from_j)))
-    G = {root: G_root}
-    queue = deque([root])
-    while queue:  # Prim-like: always expand along the strongest edge out of the placed set
-        best = None
-        for a in G:
-            for w, b, H_a_from_b in adj[a]:
-                if b not in G and (best is None or w > best[0]):
-                    best = (w, a, b, H_a_from_b)
-        if best is None:
+    """Homographies of the root's connected component, composed along the strongest pairs (Prim)."""
+    G: dict[int, np.ndarray] = {}
+    edges = [(len(p.uv_i), p.i, p.j, p.H_i_from_j) for p in pairs]
+    for r, a, b, H_a_from_b, rev in spanning_order(range(n), edges, root=root):
+        if r != root:
             break
-        _, a, b, H = best
-        Gb = G[a] @ H
+        if a is None:
+            G[b] = G_root
+            continue
+        Gb = G[a] @ (np.linalg.inv(H_a_from_b) if rev else H_a_from_b)
         G[b] = Gb / Gb[2, 2]
-        queue.append(b)
     return G
 
 
@@ -648,20 +670,55 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
     gen = np.random.default_rng(rng)
     if method == "pose":
         pl = _register_pose(frames, config)
-        return Registration(method, tuple(pl), (), True, time.perf_counter() - t0)
-
-    n = len(frames)
-    priors = {k: G for k, f in enumerate(frames) if (G := prior_ground_from_image(f, config.ground_z_m)) is not None}
-    stated = {k: _stated_sigma_m(frames[k], sigma, config.ground_z_m) for k in priors}
-    gsd = {k: _frame_gsd_m(frames[k], priors[k]) for k in priors}
+        return Registration(method, _sized(frames, pl), (), True, time.perf_counter() - t0)
     feats = []
     for k, f in enumerate(frames):
         feats.append(detect_features(f.image, config))
         if progress:
-            progress(k + 1, n, "detecting features")
+            progress(k + 1, len(frames), "detecting features")
+    reg = _register_matched(frames, method, feats, config, sigma, gen, progress)
+    if not config.check_telemetry or reg.check is None or not reg.check.flagged:
+        return replace(reg, seconds=time.perf_counter() - t0)
+    chk = reg.check
+    notes = {k: list(v) for k, v in chk.flags.items() if v}
+    if method == "features":
+        # the flagged frames' telemetry stays out of the tie to the ground (their images still place them)
+        reg = _register_matched(frames, method, feats, replace(config, check_telemetry=False), sigma, gen, None,
+                                exclude_from_tie=set(notes))
+        for k in notes:
+            notes[k].append("left out of the tie to the ground")
+    else:
+        # correct the flagged frames' telemetry with the images' evidence and register again
+        fixed = list(frames)
+        for k in notes:
+            f = frames[k]
+            # the flipped-yaw hypothesis, when the features confirm it, turns the yaw by exactly 180 deg
+            yaw = np.pi if k in chk.flipped else (chk.yaw_rad[k] if any("yaw" in x for x in notes[k]) else 0.0)
+            shift = chk.shift_m[k] if any(x.startswith("gps") for x in notes[k]) else (0.0, 0.0)
+            ls = chk.log_scale[k] if any(x.startswith("altitude") for x in notes[k]) else 0.0
+            fixed[k] = replace(f, world_from_camera=corrected_pose(f.world_from_camera, yaw_rad=yaw, shift_xy_m=shift,
+                                                                   log_scale=ls, ground_z_m=config.ground_z_m))
+            notes[k].append("telemetry corrected from the images"
+                            + (" (yaw turned by 180 deg)" if k in chk.flipped else ""))
+        reg = _register_matched(fixed, method, feats, replace(config, check_telemetry=False), sigma, gen, None)
+    pl = tuple(replace(p, flags=tuple(notes.get(k, ()))) for k, p in enumerate(reg.placements))
+    return replace(reg, placements=pl, check=chk, seconds=time.perf_counter() - t0)
+
+
+def _sized(frames: list[Frame], placements) -> tuple[Placement, ...]:
+    return tuple(replace(p, width=f.camera.width, height=f.camera.height) for f, p in zip(frames, placements))
+
+
+def _register_matched(frames, method, feats, config, sigma, gen, progress, exclude_from_tie=frozenset()) -> Registration:
+    """Pair matching and placement of ``features`` / ``hybrid`` (features already detected)."""
+    n = len(frames)
+    priors = {k: G for k, f in enumerate(frames) if (G := prior_ground_from_image(f, config.ground_z_m)) is not None}
+    stated = {k: _stated_sigma_m(frames[k], sigma, config.ground_z_m) for k in priors}
+    gsd = {k: _frame_gsd_m(frames[k], priors[k]) for k in priors}
     inflate = {k: config.search_sigmas * stated[k] for k in priors}
     cand = _candidate_pairs(frames, priors, method, config, inflate)
     pairs: list[PairMatch] = []
+    evidence = []  # (i, j, H_i_from_j, weight) fitted to features alone: the telemetry check's input
     failures: dict[str, str] = {}
     for c, (i, j) in enumerate(cand):
         Hp, rad = None, None
@@ -670,9 +727,15 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
             rad_m = config.search_sigmas * np.hypot(stated[i], stated[j])
             rad = max(rad_m / gsd[j], config.search_floor_px)
         pm, why = match_pair(feats[i], feats[j], frames[i], frames[j], config, Hp, rad, rng=gen)
+        if pm is None and method == "hybrid" and config.check_telemetry:
+            # the prior found nothing: do the images, matched without it, contradict the telemetry?
+            free, _ = match_pair(feats[i], feats[j], frames[i], frames[j], config, rng=gen)
+            if free is not None:
+                evidence.append((i, j, free.H_i_from_j, len(free.uv_i)))
         if pm is None:
             failures[f"{frames[i].name}|{frames[j].name}"] = why
         else:
+            evidence.append((i, j, pm.H_i_from_j, len(pm.uv_i)))
             if method == "hybrid":
                 # the pair must agree with the two priors to within their stated errors
                 Gj_via_i = priors[i] @ pm.H_i_from_j
@@ -685,6 +748,11 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
             pairs.append(PairMatch(i, j, pm.H_i_from_j, pm.uv_i, pm.uv_j, pm.n_matches))
         if progress:
             progress(c + 1, len(cand), "matching pairs")
+    chk = None
+    if config.check_telemetry and evidence:
+        chk = check_telemetry(frames, priors, evidence, stated, gsd, sigma, gate_sigmas=config.gate_sigmas,
+                              gate_floor_px=config.gate_floor_px, feature_sigma_px=config.feature_sigma_px,
+                              ground_z_m=config.ground_z_m)
     n_pairs = np.zeros(n, int)
     n_inl = np.zeros(n, int)
     for p in pairs:
@@ -697,51 +765,42 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
         return mine[0] if mine else "no overlapping frame to match"
 
     if method == "features":
-        pl = _place_features(frames, pairs, priors, n_pairs, n_inl, config, gen, _why_alone)
-        georef = bool(priors) and any(p.placed for p in pl)
-        return Registration(method, tuple(pl), tuple(pairs), georef, time.perf_counter() - t0, failures)
+        tie = {k: G for k, G in priors.items() if k not in exclude_from_tie}
+        pl = _place_features(frames, pairs, priors, tie, n_pairs, n_inl, config, gen, _why_alone)
+        georef = bool(tie) and any(p.placed for p in pl)
+        return Registration(method, _sized(frames, pl), tuple(pairs), georef, 0.0, failures, chk)
     pl = _place_hybrid(frames, pairs, priors, stated, gsd, sigma, n_pairs, n_inl, config, gen, _why_alone)
-    return Registration(method, tuple(pl), tuple(pairs), True, time.perf_counter() - t0, failures)
+    return Registration(method, _sized(frames, pl), tuple(pairs), True, 0.0, failures, chk)
 
 
 def _components(n: int, pairs: list[PairMatch]) -> list[list[int]]:
     """Connected groups of frames in the pair graph (singletons included), largest first."""
-    parent = list(range(n))
-
-    def find(a: int) -> int:
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
-
-    for p in pairs:
-        parent[find(p.i)] = find(p.j)
-    groups: dict[int, list[int]] = {}
-    for k in range(n):
-        groups.setdefault(find(k), []).append(k)
-    return sorted(groups.values(), key=len, reverse=True)
+    return components(n, [(p.i, p.j) for p in pairs])
 
 
-def _place_group(frames, group: list[int], pairs, priors, n_inl, config, gen) -> tuple[dict[int, np.ndarray], bool]:
+def _place_group(frames, group: list[int], pairs, priors, n_inl, config, gen,
+                 tie=None) -> tuple[dict[int, np.ndarray], bool]:
     """Relative placement of one connected group, tied to the ground by a similarity to its priors.
 
     The group's best-connected frame is the anchor (identity); the others are composed along the
     strongest pairs and refined jointly in anchor pixels (the anchor fixed, so no scale collapse).
     Then ``ground = S @ prior_anchor @ relative``, with the similarity ``S`` (scale, rotation,
     shift) fitted over the corners and centres of every frame of the group that has a prior.
+    ``tie`` (default ``priors``) holds the priors the similarity is fitted to.
     Returns the placements and whether they are georeferenced.
     """
+    tie = priors if tie is None else tie
     members = set(group)
     sub = [p for p in pairs if p.i in members and p.j in members]
     root = max(group, key=lambda k: n_inl[k])
     G = _spanning_init(len(frames), root, sub, np.eye(3))
     if config.refine and len(G) > 1:
         G = refine_placements(frames, G, sub, {root}, {k: config.feature_sigma_px for k in G}, rng=gen)
-    georef = [k for k in G if k in priors]
+    georef = [k for k in G if k in tie]
     if not georef or root not in priors:
         return G, False
     base = priors[root]
-    return _tied_to_priors(frames, {k: base @ Gk for k, Gk in G.items()}, georef, priors), True
+    return _tied_to_priors(frames, {k: base @ Gk for k, Gk in G.items()}, georef, tie), True
 
 
 def _tied_to_priors(frames, G: dict[int, np.ndarray], georef: list[int], priors) -> dict[int, np.ndarray]:
@@ -757,11 +816,11 @@ def _tied_to_priors(frames, G: dict[int, np.ndarray], georef: list[int], priors)
     return out
 
 
-def _place_features(frames, pairs, priors, n_pairs, n_inl, config, gen, why_alone) -> list[Placement]:
+def _place_features(frames, pairs, priors, tie, n_pairs, n_inl, config, gen, why_alone) -> list[Placement]:
     if not pairs:
         return [Placement(f.name, False, None, "none", f"not matched: {why_alone(k)}") for k, f in enumerate(frames)]
     main = _components(len(frames), pairs)[0]
-    G, _ = _place_group(frames, main, pairs, priors, n_inl, config, gen)
+    G, _ = _place_group(frames, main, pairs, priors, n_inl, config, gen, tie)
     out = []
     for k, f in enumerate(frames):
         if k in G:
