@@ -46,7 +46,9 @@ def stitch_cmd(
     with progress_bar() as hook:
         res = run_stitch(survey_dir, out, method.value, evaluate=evaluate, blend=blend.value, exposure=exposure,
                          resolution_m=resolution, camera=camera, progress=hook)
-    console.print(f"{method.value}: placed {res.placed}/{res.frames} frames in {res.seconds:.1f} s -> {res.out_dir}/mosaic.png")
+    console.print(f"{res.summary} in {res.seconds:.1f} s -> {res.out_dir}/mosaic.png")
+    for name, flags in (res.flags or {}).items():
+        console.print(f"  {name}: " + "; ".join(flags))
     if res.evaluation:
         e = res.evaluation
         rms = "n/a" if e["rms_m"] is None else f"{100 * e['rms_m']:.2f} cm"

@@ -62,6 +62,25 @@ class Mosaic:
     def n_placed(self) -> int:
         return sum(p.placed for p in self.frames)
 
+    def counts(self) -> dict:
+        """Frames placed, refined by features, placed on telemetry alone, and flagged (yaw / gps / altitude)."""
+        return self.registration.counts()
+
+    @property
+    def telemetry_flags(self) -> dict[str, list[str]]:
+        """Frame name -> its flags, for every frame whose telemetry contradicts the images."""
+        return {p.name: list(p.flags) for p in self.frames if p.flags}
+
+    def summary_line(self) -> str:
+        """One line: placed frames, how (features / telemetry alone), and the telemetry flags."""
+        c = self.counts()
+        line = (f"{self.method}: placed {c['placed']}/{c['frames']} frames ({c['refined_by_features']} refined by "
+                f"features, {c['telemetry_only']} on telemetry alone)")
+        if c["flagged"]:
+            kinds = [f"{c['flagged_' + k]} {k}" for k in ("yaw", "gps", "altitude") if c["flagged_" + k]]
+            line += f"; telemetry contradicts the images in {c['flagged']} frames ({', '.join(kinds)})"
+        return line
+
     def mosaic_from_image(self, index: int) -> np.ndarray | None:
         """(3, 3) homography from frame ``index``'s pixels to mosaic pixels (col, row); None if not placed."""
         p = self.frames[index]
@@ -70,8 +89,11 @@ class Mosaic:
     def to_json(self) -> dict:
         return {"method": self.method, "georeferenced": self.georeferenced, "grid": self.grid.to_dict(),
                 "frames_total": len(self.frames), "frames_placed": self.n_placed, "seconds": self.seconds,
-                "convention": "ground_from_image maps image pixel (u, v, 1) to world ground (x, y, 1) [m, ENU]; "
-                              "mosaic pixel (col, row) = grid affine^-1 (x, y)",
+                "counts": self.counts(), "summary": self.summary_line(),
+                "convention": "ground_from_image maps image pixel (u, v, 1) of an image width x height "
+                              "(frames[i].width, .height) to world ground (x, y, 1) [m, ENU]; "
+                              "mosaic pixel (col, row) = grid affine^-1 (x, y); frames[i].flags: where the telemetry "
+                              "contradicts the images (yaw, gps, altitude) and what was done",
                 "frames": [dict(p.to_dict(), mosaic_from_image=None if (m := self.mosaic_from_image(k)) is None
                                 else m.tolist()) for k, p in enumerate(self.frames)]}
 

@@ -238,6 +238,8 @@ class StitchResult:
     frames: int
     seconds: float
     evaluation: dict | None
+    summary: str = ""
+    flags: dict | None = None
 
 
 def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = False, blend: str = "feather",
@@ -263,7 +265,8 @@ def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = 
         write_json(stage / "mosaic.json", dict(mosaic.to_json(), sigma=survey.sigma.__dict__, source=survey.kind))
         if ev is not None:
             write_json(stage / "eval.json", dict(ev, method=method))
-    return StitchResult(Path(out_dir), mosaic.n_placed, len(mosaic.frames), mosaic.seconds, ev)
+    return StitchResult(Path(out_dir), mosaic.n_placed, len(mosaic.frames), mosaic.seconds, ev,
+                        mosaic.summary_line(), mosaic.telemetry_flags)
 
 
 __all__ = ["Survey", "StitchResult", "evaluate_mosaic", "load_jpeg_survey", "read_camera_file", "load_sim_survey", "load_survey", "run_stitch"]

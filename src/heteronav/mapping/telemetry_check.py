@@ -203,7 +203,7 @@ def check_telemetry(frames: list[Frame], priors: dict[int, np.ndarray], pairs, s
             flip = abs(abs(deg) - 180.0) < FLIP_TOLERANCE_DEG
             if flip:
                 flipped.add(k)
-            f.append(f"yaw: telemetry yaw disagrees with the images by {deg:+.0f} deg"
+            f.append(f"yaw: telemetry yaw disagrees with the images by {-deg:+.0f} deg"
                      + (" (flipped-yaw hypothesis confirmed by features)" if flip else ""))
         d = float(np.linalg.norm(shift[k]))
         if d > gate[k]:
