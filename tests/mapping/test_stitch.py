@@ -96,13 +96,24 @@ def test_features_fail_loudly_on_uniform(uniform):
 
 def test_gated_hybrid_keeps_prior_when_stated_error_is_zero(textured):
     # with a claimed-perfect telemetry, any feature correction exceeds the gate -> the prior is kept
-    reg = register_frames(textured["frames"], "hybrid", config=CONFIG, sigma=TelemetrySigma(0, 0, 0), rng=0)
+    cfg = RegistrationConfig(max_features=1000, check_telemetry=False)
+    reg = register_frames(textured["frames"], "hybrid", config=cfg, sigma=TelemetrySigma(0, 0, 0), rng=0)
     pose = register_frames(textured["frames"], "pose")
     kept = [p for p in reg.placements if p.source == "telemetry"]
     assert kept and all("gate" in p.reason or "kept" in p.reason for p in kept)
     for a, b in zip(reg.placements, pose.placements):
         if a.source == "telemetry":
             assert np.allclose(a.ground_from_image, b.ground_from_image)
+    # with the telemetry check on, the same claim is contradicted by the images: every frame whose
+    # placement differs from the raw telemetry says so in its flags (never a silent change)
+    reg = register_frames(textured["frames"], "hybrid", config=CONFIG, sigma=TelemetrySigma(0, 0, 0), rng=0)
+    assert any(p.flags for p in reg.placements)
+    for a, b in zip(reg.placements, pose.placements):
+        if a.source == "telemetry" and not a.flags:
+            assert np.allclose(a.ground_from_image, b.ground_from_image)
+        if a.flags:
+            assert any(f.split(":")[0] in ("yaw", "gps", "altitude") for f in a.flags)
+            assert "telemetry corrected from the images" in a.flags
 
 
 def test_refinement_jacobian_and_identity():
