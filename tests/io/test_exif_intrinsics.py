@@ -145,5 +145,5 @@ def test_stitch_without_lens_tags_asks_for_a_camera_file_and_uses_it(tmp_path):
     res = run_stitch(d, tmp_path / "out", "pose", camera=cam)      # same aspect, scaled to 320x240
     assert res.placed == 3
     cam.write_text("{}")
-    with pytest.raises(InputError, match="^--camera"):
+    with pytest.raises(InputError, match="^camera.json"):
         run_stitch(d, tmp_path / "out2", "pose", camera=cam)

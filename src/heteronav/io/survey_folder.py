@@ -438,12 +438,10 @@ def _cameras_for(paths: list[Path], cam_override: Camera | None, max_width_px: i
 
 
 def _exif_camera(p: Path, w: int, h: int) -> Camera:
-    from heteronav.io.exif import read_image_tags
+    from heteronav.io.exif import focal_px_from_tags, read_image_tags
 
-    tags = read_image_tags(p)
-    fpx = tags.focal_px(w)
-    if not np.isfinite(fpx) or fpx <= 0:
-        raise InputError(f"image: {p.name} has no usable focal length in EXIF; pass --camera camera.json")
+    # focal-plane resolution, else the 35 mm equivalent, else the sensor table; else a named error
+    fpx, _ = focal_px_from_tags(read_image_tags(p), w, h, p.name)
     return Camera(w, h, np.array([[fpx, 0, (w - 1) / 2], [0, fpx, (h - 1) / 2], [0, 0, 1.0]]), np.zeros(5))
 
 

@@ -136,20 +136,6 @@ def load_sim_survey(path) -> Survey:
     return Survey(frames, sigma, "sim", truth_poses, path / "truth" if scene_json.is_file() else None)
 
 
-def read_camera_file(path, option: str = "--camera") -> Camera:
-    """A ``camera.json`` file (:meth:`Camera.to_dict`'s keys: width, height, K, dist).
-
-    Raises
-    ------
-    InputError
-        Naming ``option`` if the file is missing, not UTF-8 JSON, or not a camera.
-    """
-    try:
-        return Camera.from_dict(json.loads(Path(path).read_text(encoding="utf-8")))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"{option}: cannot read a camera from {str(path)!r} ({type(exc).__name__}: {exc})") from None
-
-
 def _camera_for(camera: Camera, w: int, h: int, name: str) -> Camera:
     """The given camera at an image's real size (same aspect ratio: a resized copy)."""
     if (camera.width, camera.height) == (w, h):
@@ -206,6 +192,8 @@ def load_survey(survey_dir, camera=None) -> Survey:
     if not path.is_dir():
         raise InputError(f"survey_dir: no such directory {str(path)!r}")
     if camera is not None and not isinstance(camera, Camera):
+        from heteronav.io.survey_folder import read_camera_file
+
         camera = read_camera_file(camera)
     if (path / "telemetry.csv").is_file():
         if camera is not None:
@@ -269,4 +257,4 @@ def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = 
                         mosaic.summary_line(), mosaic.telemetry_flags)
 
 
-__all__ = ["Survey", "StitchResult", "evaluate_mosaic", "load_jpeg_survey", "read_camera_file", "load_sim_survey", "load_survey", "run_stitch"]
+__all__ = ["Survey", "StitchResult", "evaluate_mosaic", "load_jpeg_survey", "load_sim_survey", "load_survey", "run_stitch"]
