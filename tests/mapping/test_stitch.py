@@ -205,7 +205,7 @@ def test_malformed_camera_json_is_a_one_line_error(tmp_path, text):
 @pytest.mark.parametrize("radius_px", [15.0, 400.0])
 def test_dense_guided_matching_equals_the_kd_tree_path(textured, radius_px):
     """The all-pairs path (wide GNSS-sized priors) gives the k-d tree path's matches."""
-    from heteronav.mapping.register import _guided_matches, detect_features
+    from heteronav.mapping.pair_match import detect_features, guided_matches as _guided_matches
 
     fr = textured["frames"]
     fi, fj = detect_features(fr[0].image, CONFIG), detect_features(fr[1].image, CONFIG)

@@ -12,8 +12,10 @@ from heteronav.geometry.camera import Camera
 from heteronav.geometry.pose import world_from_nadir_camera
 from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.graph import components, spanning_order
-from heteronav.mapping.register import (RegistrationConfig, _frame_gsd_m, _stated_sigma_m, prior_ground_from_image,
-                                        register_frames)
+from heteronav.mapping.priors import frame_gsd_m as _frame_gsd_m
+from heteronav.mapping.priors import prior_ground_from_image
+from heteronav.mapping.priors import stated_sigma_m as _stated_sigma_m
+from heteronav.mapping.register import RegistrationConfig, register_frames
 from heteronav.mapping.telemetry_check import check_telemetry
 
 CAM = Camera.from_fov(64, 48, 60.0)

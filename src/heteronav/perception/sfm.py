@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from heteronav.checks import as_array
 from heteronav.errors import InputError
+from heteronav.perception.features import detect, ratio_matches
 
 #: Fewest inlier correspondences of a usable pair.
 MIN_PAIR_INLIERS = 30
@@ -57,16 +58,11 @@ class TwoViewResult:
 
 
 def match_features(img0: np.ndarray, img1: np.ndarray, ratio: float = 0.8, max_features: int = 8000):
-    """SIFT keypoints + ratio test: (M, 2) matched pixels in each image."""
-    grey = [cv2.cvtColor(i, cv2.COLOR_RGB2GRAY) if i.ndim == 3 else i for i in (img0, img1)]
-    sift = cv2.SIFT_create(nfeatures=max_features)
-    (k0, d0), (k1, d1) = (sift.detectAndCompute(g, None) for g in grey)
-    if d0 is None or d1 is None:
-        return np.zeros((0, 2)), np.zeros((0, 2))
-    knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d0, d1, k=2)
-    good = [m[0] for m in knn if len(m) == 2 and m[0].distance < ratio * m[1].distance]
-    return (np.array([k0[m.queryIdx].pt for m in good]).reshape(-1, 2),
-            np.array([k1[m.trainIdx].pt for m in good]).reshape(-1, 2))
+    """SIFT keypoints + ratio test (:mod:`heteronav.perception.features`): (M, 2) matched pixels in each image."""
+    f0 = detect(img0, detector="sift", max_features=max_features)
+    f1 = detect(img1, detector="sift", max_features=max_features)
+    m = ratio_matches(f0, f1, ratio)
+    return f0.uv[m[:, 0]].reshape(-1, 2), f1.uv[m[:, 1]].reshape(-1, 2)
 
 
 def triangulate(K0, K1, R, t, uv0, uv1) -> np.ndarray:
