@@ -127,6 +127,9 @@ def test_stitch_accepts_dji_jpegs_with_only_the_35mm_tag(tmp_path):
     res = run_stitch(d, tmp_path / "out", "pose")
     assert res.placed == 3
     mj = json.loads((tmp_path / "out" / "mosaic.json").read_text())
+    assert all(f["width"] == 320 and f["height"] == 240 and f["flags"] == [] for f in mj["frames"])
+    assert res.summary == "pose: placed 3/3 frames (0 refined by features, 3 on telemetry alone)"
+    assert mj["counts"]["telemetry_only"] == 3 and mj["summary"] == res.summary
     G = np.array(mj["frames"][0]["ground_from_image"])
     # ground sampling = height / focal: 30 m / (24 mm * 400 px / 43.27 mm)
     gsd = np.linalg.norm((G @ [161, 120, 1])[:2] / (G @ [161, 120, 1])[2] - (G @ [160, 120, 1])[:2] / (G @ [160, 120, 1])[2])
