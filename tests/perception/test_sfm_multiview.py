@@ -9,18 +9,10 @@ import pytest
 from heteronav.errors import InputError, MissingExtraError
 from heteronav.geometry.rotations import rotation_from_rpy
 from heteronav.perception.sfm import read_temple_par
-from heteronav.perception.sfm_multiview import MultiViewResult, ViewStatus, colmap_sfm, evaluate_against, umeyama
+from heteronav.perception.sfm_multiview import MultiViewResult, ViewStatus, colmap_sfm, evaluate_against
 
 TEMPLE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "sfm" / "templeSparseRing"
 needs_temple = pytest.mark.skipif(not TEMPLE.is_dir(), reason="../shared/data/sfm/templeSparseRing is not present")
-
-
-def test_umeyama_recovers_a_similarity():
-    rng = np.random.default_rng(0)
-    A = rng.normal(size=(10, 3))
-    R = rotation_from_rpy(0.3, -0.2, 1.1)
-    s, R2, t2 = umeyama(A, 2.5 * A @ R.T + [1, -2, 3])
-    assert s == pytest.approx(2.5) and np.allclose(R2, R) and np.allclose(t2, [1, -2, 3])
 
 
 def test_evaluate_against_ignores_the_gauge_and_sees_a_moved_camera():

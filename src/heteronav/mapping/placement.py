@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from heteronav.geometry.homography import apply_homography
+from heteronav.geometry.similarity import similarity_matrix
 from heteronav.mapping.frames import Frame
 from heteronav.mapping.graph import components, spanning_order
 from heteronav.mapping.homography_refine import refine_placements
@@ -88,16 +89,7 @@ def spanning_init(n: int, root: int, pairs: list[PairMatch], G_root: np.ndarray)
 
 def similarity_fit(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """(3, 3) similarity minimising |S src - dst|^2 (Umeyama, no reflection) for (N, 2) points."""
-    ms, md = src.mean(0), dst.mean(0)
-    a, b = src - ms, dst - md
-    U, s, Vt = np.linalg.svd(b.T @ a / len(src))
-    D = np.diag([1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    c = float(np.trace(np.diag(s) @ D) / max((a ** 2).sum() / len(src), 1e-300))
-    S = np.eye(3)
-    S[:2, :2] = c * R
-    S[:2, 2] = md - c * R @ ms
-    return S
+    return similarity_matrix(src, dst)
 
 
 def register_pose(frames: list[Frame], config: RegistrationConfig) -> list[Placement]:

@@ -33,6 +33,7 @@ import numpy as np
 
 from heteronav.checks import as_array
 from heteronav.errors import InputError, MissingExtraError
+from heteronav.geometry.similarity import umeyama
 from heteronav.perception.sfm import rotation_error_deg
 from heteronav.progress import ProgressHook
 
@@ -148,35 +149,6 @@ class MultiViewResult:
     def centres(self) -> np.ndarray:
         """(V, 3) camera centres in the world, ``C = -R^T t`` (NaN when unregistered)."""
         return -np.einsum("vji,vj->vi", self.R, self.t)
-
-
-def umeyama(src: np.ndarray, dst: np.ndarray):
-    """Similarity ``dst ≈ s R src + t`` by least squares (Umeyama 1991).
-
-    Parameters
-    ----------
-    src, dst : (N, 3) ndarray, N >= 3
-
-    Returns
-    -------
-    s : float, R : (3, 3) ndarray, t : (3,) ndarray
-
-    Examples
-    --------
-    >>> a = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
-    >>> s, R, t = umeyama(a, 2 * a + [1, 2, 3])
-    >>> round(s, 6), np.allclose(R, np.eye(3)), np.allclose(t, [1, 2, 3])
-    (2.0, True, True)
-    """
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    a, b = src - mu_s, dst - mu_d
-    U, D, Vt = np.linalg.svd(b.T @ a / len(src))
-    S = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        S[2, 2] = -1
-    R = U @ S @ Vt
-    s = float(np.trace(np.diag(D) @ S) / (a ** 2).sum(1).mean())
-    return s, R, mu_d - s * R @ mu_s
 
 
 def evaluate_against(result, R_true: np.ndarray, t_true: np.ndarray) -> dict:
