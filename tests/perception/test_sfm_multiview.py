@@ -1,6 +1,7 @@
 """Multi-view SfM through pycolmap: the wrapper's inputs, outputs, georeferencing and bad input."""
 
 import builtins
+import json
 from pathlib import Path
 
 import numpy as np
@@ -78,3 +79,39 @@ def test_temple_arc_matches_the_calibration_and_georeferences_onto_centres():
     g = colmap_sfm(TEMPLE, names, Ks, centres=noisy, rng=0)
     assert g.georeferenced
     assert np.max(np.linalg.norm(g.centres() - C, axis=1)) < 0.01
+
+
+@needs_temple
+@pytest.mark.slow
+def test_stage_on_geotagged_jpegs_uses_exif_focal_and_gps(tmp_path):
+    """Temple views as JPEGs with lens and GPS EXIF: the stage takes K from the EXIF and lands the model on
+    the GPS centres (the true centres x 100, as local ENU metres)."""
+    pytest.importorskip("pycolmap", reason="the sfm extra (pycolmap) is not installed")
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "io"))
+    from exif_writer import RATIONAL, SHORT, gps_entries, tiff_bytes, write_jpeg
+
+    from heteronav.geometry.geodesy import enu_from_geodetic, geodetic_from_enu
+    from heteronav.io.atomic import read_image
+    from heteronav.perception.sfm_stage import run_sfm
+
+    par = read_temple_par(TEMPLE / "templeSR_par.txt")
+    names = sorted(par)[5:10]
+    C = np.array([-par[n][1].T @ par[n][2] for n in names]) * 100.0
+    origin = np.array([41.0, -83.0, 200.0])
+    llh = geodetic_from_enu(C, origin)
+    d = tmp_path / "jpg"
+    d.mkdir()
+    for n, p in zip(names, llh):
+        lens = [(0x920A, RATIONAL, [4.0]), (0xA20E, RATIONAL, [1520.4 / 4.0 * 25.4]), (0xA210, SHORT, [2]),
+                (0xA002, SHORT, [640]), (0xA003, SHORT, [480])]
+        write_jpeg(d / n.replace(".png", ".jpg"), read_image(TEMPLE / n), tiff_bytes([], lens, gps_entries(*p)))
+    s = run_sfm(d, tmp_path / "out", rng=0)
+    assert s["calibration"].startswith("EXIF: FocalLength x FocalPlaneXResolution")
+    assert s["registered"] == 5 and s["georeferenced"]
+    cams = json.loads((tmp_path / "out" / "cameras.json").read_text())["cameras"]
+    est = np.array([-np.array(c["R"]).T @ np.array(c["t"]) for c in cams])
+    # the GPS the stage read, in its frame (ENU at the first image)
+    gps = enu_from_geodetic(llh, llh[0])
+    assert np.max(np.linalg.norm(est - gps, axis=1)) < 0.03 * np.ptp(gps, axis=0).max()

@@ -26,6 +26,11 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
     incremental mapper with the intrinsics fixed (:func:`heteronav.perception.sfm_multiview.colmap_sfm`,
     the ``sfm`` extra), with every view's registration status in ``cameras.json`` and ``summary.json``.
 
+    JPEGs: without ``calib`` the intrinsics come from each image's lens EXIF
+    (:func:`heteronav.io.exif.focal_px_from_tags`) when every image has them; when every image has
+    an EXIF GPS position, the multi-view model is moved onto those centres (local ENU metres at the
+    first image) by a similarity, and the summary says ``georeferenced``.
+
     Raises
     ------
     MissingExtraError
@@ -47,7 +52,10 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
         require_pycolmap()
     imgs = [read_image(d / n, "image") for n in chosen]
     truth = None
-    if calib is None:
+    tags = _jpeg_tags(d, chosen)
+    if calib is None and tags is not None and (ks := _exif_Ks(tags, imgs, chosen)) is not None:
+        Ks, source = ks
+    elif calib is None:
         h, w = imgs[0].shape[:2]
         f = 1.2 * max(w, h)  # no calibration: a 45-degree guess, stated in the summary
         Ks = [np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]])] * len(chosen)
@@ -68,7 +76,7 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
         source = str(calib)
     ensure_writable_dir(out_dir, "--out")  # before the reconstruction
     if len(chosen) > 2:
-        return _run_multiview(d, chosen, Ks, source, truth, out_dir, rng, progress)
+        return _run_multiview(d, chosen, Ks, source, truth, out_dir, rng, progress, _gps_centres(tags))
     r = two_view(imgs[0], imgs[1], Ks[0], Ks[1], rng=rng)
     summary = {"method": "two-view", "images": chosen, "calibration": source, "matches": r.n_matches, "inliers": r.n_inliers,
                "points": len(r.points), "reproj_before_px": r.reproj_before_px, "reproj_after_px": r.reproj_after_px,
@@ -91,8 +99,46 @@ def _write_outputs(out_dir, cameras: dict, points: np.ndarray, colours, summary:
     return summary
 
 
-def _run_multiview(image_dir, names, Ks, source, truth, out_dir, rng, progress) -> dict:
-    r = colmap_sfm(image_dir, names, np.array(Ks), rng=rng, progress=progress)
+def _jpeg_tags(d: Path, names: list[str]):
+    """EXIF/XMP tags of every image when all are JPEGs with a GPS position, else None."""
+    from heteronav.io.exif import read_image_tags
+
+    if not all(Path(n).suffix.lower() in (".jpg", ".jpeg") for n in names):
+        return None
+    try:
+        return [read_image_tags(d / n) for n in names]
+    except InputError:
+        return None
+
+
+def _exif_Ks(tags, imgs, names):
+    """Per-image K from the lens EXIF (principal point at the centre), or None when a tag is missing."""
+    from heteronav.io.exif import focal_px_from_tags
+
+    Ks, rules = [], set()
+    for t, im, n in zip(tags, imgs, names):
+        h, w = im.shape[:2]
+        try:
+            f, rule = focal_px_from_tags(t, w, h, n)
+        except InputError:
+            return None
+        rules.add(rule)
+        Ks.append(np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]]))
+    return Ks, "EXIF: " + ", ".join(sorted(rules))
+
+
+def _gps_centres(tags):
+    """(V, 3) local ENU centres [m] at the first image from EXIF GPS, or None."""
+    from heteronav.geometry.geodesy import enu_from_geodetic
+
+    if tags is None:
+        return None
+    llh = np.array([[t.lat_deg, t.lon_deg, t.gps_alt_m if np.isfinite(t.gps_alt_m) else 0.0] for t in tags])
+    return enu_from_geodetic(llh, llh[0])
+
+
+def _run_multiview(image_dir, names, Ks, source, truth, out_dir, rng, progress, centres=None) -> dict:
+    r = colmap_sfm(image_dir, names, np.array(Ks), centres=centres, rng=rng, progress=progress)
     summary = {"method": "colmap", "engine": "pycolmap (COLMAP incremental mapper, intrinsics fixed)",
                "images": names, "calibration": source,
                "registered": int(r.registered.sum()), "views": len(names), "verified_pairs": r.n_verified_pairs,
@@ -101,7 +147,9 @@ def _run_multiview(image_dir, names, Ks, source, truth, out_dir, rng, progress) 
                "status": {n: {"registered": s.registered, "reason": s.reason, "points": s.n_points,
                               "reproj_px": None if not s.registered else s.reproj_px}
                           for n, s in zip(names, r.status)},
-               "frame": "COLMAP's world (similarity unknown); the largest model when it split"}
+               "georeferenced": r.georeferenced,
+               "frame": ("local ENU metres at the first image (similarity to the EXIF GPS centres)" if r.georeferenced
+                         else "COLMAP's world (similarity unknown)") + "; the largest model when it split"}
     if truth is not None:
         e = evaluate_against(r, np.array([tr[1] for tr in truth]), np.array([tr[2] for tr in truth]))
         summary["against_calibration"] = {
@@ -115,7 +163,7 @@ def _run_multiview(image_dir, names, Ks, source, truth, out_dir, rng, progress) 
         if s.registered:
             c.update(R=R.tolist(), t=t.tolist())
         cams.append(c)
-    cameras = {"convention": "x_cam = R X + t (camera_from_world); COLMAP's world", "cameras": cams}
+    cameras = {"convention": "x_cam = R X + t (camera_from_world); world: " + summary["frame"], "cameras": cams}
     return _write_outputs(out_dir, cameras, r.points, r.colours, summary)
 
 
