@@ -187,6 +187,7 @@ class RoverEmulator:
         self.uploads_completed = 0
         self.uploads_failed = 0
         self._upload: _Upload | None = None
+        self._gcs = (255, 0)  # the ground station that sent the last MISSION_COUNT
         self._last_done_count: int | None = None
         self._plan = None  # the drive in progress
         self._lock = threading.Lock()
@@ -318,7 +319,7 @@ class RoverEmulator:
             handler(msg)
 
     def _ack(self, result: int) -> None:
-        self._send("mission_ack_send", 255, 0, result, 0)
+        self._send("mission_ack_send", *self._gcs, result, 0)
 
     def _on_mission_count(self, msg) -> None:
         if getattr(msg, "mission_type", 0) != 0:
@@ -326,6 +327,7 @@ class RoverEmulator:
                        self._mu.mavlink.MAV_MISSION_UNSUPPORTED, msg.mission_type)
             return
         n = int(msg.count)
+        self._gcs = (msg.get_srcSystem(), msg.get_srcComponent())
         if self._upload is not None and self._upload.count == n and self._upload.pos == 0:
             self._request()  # a resent MISSION_COUNT: request the first item again
             return
@@ -351,7 +353,7 @@ class RoverEmulator:
         if self.faults.request_beyond and up.pos == up.count - 1:
             seq = up.count
         up.last_request = self.clock()
-        self._send("mission_request_int_send", 255, 0, seq, 0)
+        self._send("mission_request_int_send", *self._gcs, seq, 0)
 
     def _on_mission_item_int(self, msg) -> None:
         up = self._upload
@@ -419,6 +421,7 @@ class RoverEmulator:
         pass  # the end of a download
 
     def _on_mission_clear_all(self, msg) -> None:
+        self._gcs = (msg.get_srcSystem(), msg.get_srcComponent())
         self.mission = []
         self._ack(0)
 
