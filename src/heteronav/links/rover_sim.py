@@ -502,7 +502,7 @@ class RoverEmulator:
         if not nav:
             return None
         pts = np.array([self.pose[:2], *[self._enu(it.x, it.y) for it in nav]])
-        return self._make_plan(pts, "auto", [it.seq for it in nav], [max(it.param2, 0.05) for it in nav])
+        return self._make_plan(pts, "auto", [it.seq for it in nav], [max(it.param2, 0.01) for it in nav])
 
     def _step(self, dt: float) -> None:
         self.t_sim += dt
@@ -582,4 +582,21 @@ def serve_rover(conn: str, config: RoverSimConfig = RoverSimConfig(), duration_s
     return emu
 
 
-__all__ = ["RoverEmulator", "RoverFaults", "RoverSimConfig", "serve_rover"]
+
+
+
+def rover_config_for_scene(scene: str, **overrides) -> RoverSimConfig:
+    """A :class:`RoverSimConfig` with the rover at the built-in scene's UGV start pose.
+
+    Parameters
+    ----------
+    scene : str
+        Built-in scene name (``heteronav scene list``).
+    **overrides
+        Other :class:`RoverSimConfig` fields.
+    """
+    from heteronav.sim.scenes import load_scene
+
+    u = load_scene(scene).truth.ugv
+    return RoverSimConfig(start_pose=(float(u.x_m), float(u.y_m), float(u.yaw_rad)), **overrides)
+__all__ = ["RoverEmulator", "RoverFaults", "RoverSimConfig", "rover_config_for_scene", "serve_rover"]

@@ -1,0 +1,27 @@
+"""The emulator commands: they start, serve, stop, and refuse bad options in one line."""
+
+from typer.testing import CliRunner
+
+from heteronav.cli import app
+
+from .conftest import LINK_HOST
+
+runner = CliRunner()
+
+
+def test_rover_sim_serves_and_stops():
+    res = runner.invoke(app, ["rover-sim", "--mavlink", f"udpin:{LINK_HOST}:0", "--duration", "0.2"])
+    assert res.exit_code == 0, res.output
+    assert "rover-sim: scene 'lab'" in res.output
+
+
+def test_rover_sim_bad_connection():
+    res = runner.invoke(app, ["rover-sim", "--mavlink", "nonsense", "--duration", "0.2"])
+    assert res.exit_code == 2 and "mavlink:" in res.output and "Traceback" not in res.output
+
+
+def test_tello_sim_serves_and_bad_port():
+    res = runner.invoke(app, ["tello-sim", "--host", LINK_HOST, "--port", "0", "--duration", "0.2"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["tello-sim", "--host", LINK_HOST, "--port", "70000", "--duration", "0.2"])
+    assert res.exit_code == 2 and "port:" in res.output
