@@ -627,6 +627,11 @@ def drive_over_mavlink(conn: str, path_xy_m, home: Home, mode: str = "auto", spe
                             f"(reached {len(link.status.reached)})")
         if mode == "guided":
             link.set_mode("HOLD")
+        # the position that came with the last waypoint may predate it: take two fresh reports
+        for _ in range(2):
+            msg = link.recv(("GLOBAL_POSITION_INT",), max(2.0, timeout_s))
+            if msg is not None:
+                track.append((msg.lat / DEG_E7, msg.lon / DEG_E7))
     finally:
         link.close()
     if track:
