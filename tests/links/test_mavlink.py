@@ -185,3 +185,24 @@ def test_drive_reaches_the_goal(mode):
 def test_deg_e7_quantisation():
     assert deg_e7(41.0347606) == 410347606
     assert abs(deg_e7(-83.3054654) / DEG_E7 + 83.3054654) < 1e-7
+
+
+def test_mission_world_drives_and_returns_a_drive_record():
+    from heteronav.links.mission_world import parse_ugv_spec, ugv_world
+    from heteronav.mission.steps import StepSkipped
+
+    with pytest.raises(InputError, match=r"^--ugv:"):
+        parse_ugv_spec("tello:1")
+    xy = path(6, 1.5)
+    emu = emulator(start_pose=(0.0, 0.0, 0.5))
+    try:
+        world = ugv_world(f"mavlink:udpout:{LINK_HOST}:{emu.port}", timeout_s=0.1, drive_timeout_s=30.0)
+        rec = world.drive_path(xy, 0.4, HOME)
+    finally:
+        emu.stop()
+    assert rec.status == "ok" and np.all(np.diff(rec.t_s) >= 0)
+    assert np.hypot(*(rec.estimated_pose[-1, :2] - xy[-1])) <= 0.05
+    # the reported heading is the emulator's own (ENU yaw), within the report's 0.01 deg
+    assert abs(np.angle(np.exp(1j * (rec.estimated_pose[-1, 2] - emu.pose[2])))) < 1e-3
+    with pytest.raises(StepSkipped, match=r"^land:"):
+        world.land()

@@ -47,6 +47,8 @@ def mission(
     seed: Optional[int] = typer.Option(None, help="Scene and noise seed (default: the scene's own)."),
     stitch: Optional[str] = typer.Option(None, help="Stitching method: pose, features or hybrid (default hybrid)."),
     land: Optional[bool] = typer.Option(None, help="Land the UAV on the UGV at the end (default yes)."),
+    ugv: Optional[str] = typer.Option(None, "--ugv", help="Drive a real UGV: mavlink:CONN (e.g. "
+                                                          "mavlink:udpout:127.0.0.1:14561, an ArduPilot rover)."),
 ) -> None:
     """Map, detect, plan with every planner, drive the UGV, land the UAV, write report.html.
 
@@ -74,15 +76,20 @@ def mission(
         options.setdefault("landing", {})["enabled"] = land
     points = dict(start_m=_pair("--start-m", start_m), start_latlon=_pair("--start-latlon", start_latlon),
                   goal_m=_pair("--goal-m", goal_m), goal_latlon=_pair("--goal-latlon", goal_latlon))
+    world = None
+    if ugv is not None:
+        from heteronav.links.mission_world import ugv_world
+
+        world = ugv_world(ugv)
     with progress_bar() as hook:
         if survey is not None:
             res = run_mission_on_survey(survey, out, file_data=file_data, options=options, camera_file=camera,
-                                        progress=hook, **points)
+                                        progress=hook, world=world, **points)
         else:
             if camera is not None:
                 raise InputError("--camera: only with --survey (a simulated survey writes its own camera.json)")
             res = run_mission(scene or "lab", out, seed=seed, file_data=file_data, options=options, progress=hook,
-                              **points)
+                              world=world, **points)
     m = res.metrics
     failed = [s for s in m["stage_status"] if s["status"] == "failed"]
     for s in m["stage_status"]:

@@ -498,6 +498,12 @@ class MavlinkLink:
             POSITION_ONLY_MASK, deg_e7(lat_deg), deg_e7(lon_deg), 0.0, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
+def _report(msg) -> tuple[float, float, float, float]:
+    """(lat_deg, lon_deg, ENU yaw rad or NaN, time_boot s) of a GLOBAL_POSITION_INT."""
+    yaw = math.nan if msg.hdg == 65535 else math.radians(90.0 - msg.hdg / 100.0)
+    return msg.lat / DEG_E7, msg.lon / DEG_E7, yaw, msg.time_boot_ms / 1000.0
+
+
 def _enum_name(mu, enum: str, value: int) -> str:
     entry = mu.mavlink.enums.get(enum, {}).get(int(value))
     return entry.name if entry is not None else f"{enum} {value}"
@@ -516,6 +522,11 @@ class MavlinkDriveResult:
         the mission items).
     track_xy_m : (N, 2) ndarray
         Positions from ``GLOBAL_POSITION_INT``, world ENU [m].
+    track_yaw_rad : (N,) ndarray
+        Headings from the same reports as ENU yaw (0 = east, counter-clockwise) [rad]; NaN where
+        the report has none.
+    track_t_s : (N,) ndarray
+        The reports' ``time_boot_ms`` [s] (the vehicle's clock).
     final_xy_m : (2,) ndarray
         The last reported position [m].
     goal_error_m : float
@@ -529,6 +540,8 @@ class MavlinkDriveResult:
     mode: str
     reached: tuple[int, ...]
     track_xy_m: np.ndarray
+    track_yaw_rad: np.ndarray
+    track_t_s: np.ndarray
     final_xy_m: np.ndarray
     goal_error_m: float
     upload: UploadStats | None
@@ -599,7 +612,7 @@ def drive_over_mavlink(conn: str, path_xy_m, home: Home, mode: str = "auto", spe
         while time.monotonic() < deadline:
             msg = link.recv(("GLOBAL_POSITION_INT", "MISSION_ITEM_REACHED"), 0.2)
             if msg is not None and msg.get_type() == "GLOBAL_POSITION_INT":
-                track.append((msg.lat / DEG_E7, msg.lon / DEG_E7))
+                track.append(_report(msg))
             if mode == "auto":
                 if progress is not None and msg is not None and msg.get_type() == "MISSION_ITEM_REACHED":
                     progress(len(link.status.reached), n, "drive")
@@ -608,7 +621,7 @@ def drive_over_mavlink(conn: str, path_xy_m, home: Home, mode: str = "auto", spe
                 continue
             # GUIDED: one target at a time
             if track:
-                lat, lon = track[-1]
+                lat, lon = track[-1][:2]
                 pos = enu_from_geodetic(np.array([[lat, lon, home.height_m]]), home.llh())[0, :2]
                 if np.hypot(*(pos - xy[wp])) <= acceptance_radius_m:
                     link.status.reached.append(wp + 1)
@@ -631,16 +644,18 @@ def drive_over_mavlink(conn: str, path_xy_m, home: Home, mode: str = "auto", spe
         for _ in range(2):
             msg = link.recv(("GLOBAL_POSITION_INT",), max(2.0, timeout_s))
             if msg is not None:
-                track.append((msg.lat / DEG_E7, msg.lon / DEG_E7))
+                track.append(_report(msg))
     finally:
         link.close()
-    if track:
-        llh = np.array([[a, b, home.height_m] for a, b in track])
+    rep = np.array(track, float).reshape(-1, 4)
+    if len(rep):
+        llh = np.c_[rep[:, :2], np.full(len(rep), home.height_m)]
         track_xy = enu_from_geodetic(llh, home.llh())[:, :2]
     else:
         track_xy = np.zeros((0, 2))
     final = track_xy[-1] if len(track_xy) else np.full(2, np.nan)
-    return MavlinkDriveResult(mode=mode, reached=tuple(link.status.reached), track_xy_m=track_xy, final_xy_m=final,
+    return MavlinkDriveResult(mode=mode, reached=tuple(link.status.reached), track_xy_m=track_xy,
+                              track_yaw_rad=rep[:, 2], track_t_s=rep[:, 3], final_xy_m=final,
                               goal_error_m=float(np.hypot(*(final - xy[-1]))), upload=upload,
                               elapsed_s=time.monotonic() - t0)
 

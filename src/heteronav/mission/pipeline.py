@@ -111,8 +111,11 @@ def run_pipeline(inputs: MissionInputs, world=None, progress: ProgressHook | Non
         if world is None:
             raise steps.StepSkipped("drive: no UGV to drive (no simulated world behind the survey and no --ugv link)")
         w.speed_m_s = steps.ugv_speed_m_s(inputs, steps.survey_extent(inputs))
-        link = world.ugv_link(cfg.drive, uav_height_m(inputs))
-        w.drive = steps.drive_step(inputs, link, w.chosen.xy_m, w.detections, w.speed_m_s)
+        if hasattr(world, "drive_path"):  # a rover that drives the path itself (heteronav.links.mission_world)
+            w.drive = world.drive_path(w.chosen.xy_m, w.speed_m_s, inputs.home)
+        else:
+            link = world.ugv_link(cfg.drive, uav_height_m(inputs))
+            w.drive = steps.drive_step(inputs, link, w.chosen.xy_m, w.detections, w.speed_m_s)
         w.drive_metrics = steps.estimated_tracking(w.drive)
         goal = w.detections.goal_xy_m
         w.reached_goal_estimated = bool(np.hypot(*(w.drive.estimated_pose[-1, :2] - goal)) <= w.detections.goal_radius_m)

@@ -37,7 +37,7 @@ def _check_seed(seed) -> None:
 
 def run_mission(scene: str = "lab", out_dir=DEFAULT_OUT, *, seed: int | None = None, file_data: dict | None = None,
                 options: dict | None = None, start_m=None, start_latlon=None, goal_m=None, goal_latlon=None,
-                progress: ProgressHook | None = None) -> MissionResult:
+                progress: ProgressHook | None = None, world=None) -> MissionResult:
     """Simulate the built-in ``scene``'s survey into ``out_dir/survey`` and run the mission on it.
 
     Parameters
@@ -52,6 +52,9 @@ def run_mission(scene: str = "lab", out_dir=DEFAULT_OUT, *, seed: int | None = N
     start_m, start_latlon, goal_m, goal_latlon : (2,) array_like, optional
         A start or goal to use when the marker or the goal circle is not seen.
     progress : ProgressHook, optional
+    world : object, optional
+        Other robots to drive and land (e.g. :class:`heteronav.links.mission_world.MavlinkUgvWorld`);
+        default the simulated ones of the scene.
 
     Returns
     -------
@@ -78,7 +81,7 @@ def run_mission(scene: str = "lab", out_dir=DEFAULT_OUT, *, seed: int | None = N
         sim_scene = simulate_survey(scene, seed, stage / "survey", progress=progress)
         survey_s = time.perf_counter() - t_s
         res = _run_on_folder(stage / "survey", stage, title=f"scene {scene}", file_data=file_data, options=opts,
-                             world=SimWorld(sim_scene, rng=the_seed), points=dict(start_m=start_m,
+                             world=world if world is not None else SimWorld(sim_scene, rng=the_seed), points=dict(start_m=start_m,
                              start_latlon=start_latlon, goal_m=goal_m, goal_latlon=goal_latlon),
                              progress=progress, t0=t0, extra_records=[("survey", survey_s)],
                              survey_label=str(Path(out_dir) / "survey"))
@@ -129,7 +132,8 @@ def _run_on_folder(survey_dir: Path, stage: Path, *, title: str, file_data, opti
     records = [StageRecord(n, "ok", s) for n, s in extra_records] + list(outputs.records)
     if truth is not None:
         t_s = time.perf_counter()
-        scored = score(outputs, truth, inputs.config.ugv.radius_m, world if outputs.drive is not None else None)
+        scored = score(outputs, truth, inputs.config.ugv.radius_m,
+                       world if outputs.drive is not None and hasattr(world, "truth_track") else None)
         records.append(StageRecord("score", "ok", time.perf_counter() - t_s))
         note = ""
         if outputs.drive is not None and world is not None and hasattr(world, "truth_track"):
