@@ -25,3 +25,9 @@ def test_tello_sim_serves_and_bad_port():
     assert res.exit_code == 0, res.output
     res = runner.invoke(app, ["tello-sim", "--host", LINK_HOST, "--port", "70000", "--duration", "0.2"])
     assert res.exit_code == 2 and "port:" in res.output
+
+
+def test_land_uav_bad_spec():
+    for bad, msg in (("bogus", "--uav: expected tello:HOST"), ("tello:127.0.0.1:x", "--uav: the port")):
+        res = runner.invoke(app, ["land", "--uav", bad])
+        assert res.exit_code == 2 and msg in res.output

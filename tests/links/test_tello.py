@@ -310,3 +310,35 @@ def test_wrong_host_or_port_is_named():
         TelloClient("", 8889)
     with pytest.raises(InputError, match=r"^port:"):
         TelloClient(LINK_HOST, 70000, state_port=0, video_port=None, local_host=LINK_HOST)
+
+
+@pytest.mark.slow
+def test_landing_loop_over_the_link_closes_on_the_marker(lab_scene):
+    """Over the link (lockstep emulator, H.264 frames, rc set points) the UAV closes on the marker.
+
+    The truth is the emulator's own state; the loop only sees frames and state packets.
+    """
+    from heteronav.links.tello_landing import land_over_tello
+    from heteronav.mission.landing import LandingConfig, UgvMotion
+    from heteronav.mission.landing.measurement import LandingCameraConfig
+
+    u = lab_scene.truth.ugv
+    motion = UgvMotion.stationary([u.x_m, u.y_m, u.yaw_rad], 10.0)
+    start = (u.x_m + 0.25, u.y_m - 0.1, 1.5)
+    vport, sport = free_udp_port(), free_udp_port()
+    emu = TelloEmulator(lab_scene, LINK_HOST, 0, sport, vport,
+                        TelloSimConfig(start_xyz=start, lockstep=True, video_fps=15.0, battery_start=19),
+                        rng=1, ugv_motion=motion)
+    cfg = LandingConfig(camera=LandingCameraConfig(frame_rate_hz=15.0), max_time_s=2.0)
+    with TelloClient(LINK_HOST, emu.port, state_port=sport, video_port=vport, local_host=LINK_HOST,
+                     timeout_s=5.0, retries=0) as c:
+        emu.start()
+        try:
+            c.connect()
+            c.streamon()
+            res = land_over_tello(c, u.spec, cfg, lockstep=True)
+        finally:
+            emu.stop()
+    assert res.frames == 30 and res.detections >= 20
+    assert np.hypot(*(emu.x[:2] - [u.x_m, u.y_m])) < 0.06  # from 27 cm away
+    assert emu.t_sim == pytest.approx(2.0, abs=0.1)  # lockstep: one frame period per rc command

@@ -21,8 +21,20 @@ def land(
     frame_rate: float = typer.Option(30.0, "--frame-rate", help="Camera frames per second."),
     json_out: Path = typer.Option(None, "--json", help="Write success_rate, median_error_m and per-trial entries."),
     plot: Path = typer.Option(None, "--plot", help="Landing plot of trial 0 (PNG); default beside --json."),
+    uav: str = typer.Option(None, "--uav", help="Fly a real drone instead: tello:HOST[:PORT] (e.g. a "
+                                                "heteronav tello-sim on tello:127.0.0.1:8889)."),
+    state_port: int = typer.Option(8890, "--state-port", help="With --uav: local port for the drone's state."),
+    video_port: int = typer.Option(11111, "--video-port", help="With --uav: local port for the drone's video."),
 ) -> None:
     """Fly N vision-based landings on the UGV in the lab scene and report success, error and time."""
+    if uav is not None:
+        from heteronav.links.tello_landing import land_tello
+
+        with progress_bar() as hook:
+            r = land_tello(uav, state_port=state_port, video_port=video_port, progress=hook)
+        console.print(f"landing over the link: {r.ended} after {r.time_s:.2f} s, {r.frames} frames, "
+                      f"{r.detections} detections")
+        return
     from heteronav.mission.landing.stage import land_stage
 
     if plot is None and json_out is not None:

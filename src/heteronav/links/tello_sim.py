@@ -12,7 +12,8 @@ lands by itself after 15 s (wall clock) without a command.
 The flight: the 6-DoF quadrotor model (:mod:`heteronav.vehicles.quadrotor`, RK4) under the
 cascaded PID, whose position set point is a carrot that the SDK commands move: toward a ``go``
 target at its speed, or at the ``rc`` velocity (100 = :data:`RC_FULL_SPEED_M_S`, yaw
-:data:`RC_FULL_YAW_RATE_RAD_S`) with the PID's velocity feed-forward. Frames: the world is ENU;
+:data:`RC_FULL_YAW_RATE_RAD_S`; the velocity set point follows a command at most at
+:data:`RC_MAX_ACCEL_M_S2`) with the PID's velocity feed-forward. Frames: the world is ENU;
 ``go``/moves are in the body frame (x forward, y left, z up), as FLU in ``docs/conventions.md``.
 
 Time: the model steps at ``rate_hz`` in simulated time, which runs ``time_scale`` times as fast
@@ -42,6 +43,11 @@ from heteronav.vehicles.quadrotor import QuadrotorParams, _rk4_step, hover_state
 #: rc 100 on a, b or c commands this speed [m/s]; on d this yaw rate [rad/s].
 RC_FULL_SPEED_M_S = 1.0
 RC_FULL_YAW_RATE_RAD_S = math.radians(100.0)
+#: The drone's velocity set point follows an rc command at most this fast [m/s^2] (about 12 deg of tilt).
+RC_MAX_ACCEL_M_S2 = 2.0
+#: Under rc the position set point stays within this of the drone [m]: the loop acts as a velocity
+#: loop (no overshoot from a set point that ran ahead) that holds its position when the sticks are centred.
+RC_LEASH_M = 0.05
 #: Take-off height above the ground [m], landing sink rate [m/s].
 TAKEOFF_HEIGHT_M = 0.8
 LAND_SPEED_M_S = 0.5
@@ -77,6 +83,13 @@ class TelloSimConfig:
         Battery at start [%].
     noise_sigma : float
         Sensor noise of the rendered frames [grey levels].
+    start_xyz : (float, float, float), optional
+        Start hovering here instead (world ENU [m]), as a UAV back from its survey; heights (``h``)
+        are then above the ground under this point.
+    lockstep : bool
+        While streaming and no move is in progress, advance the model by one video frame period per
+        ``rc`` command received, then send state and that frame (a test bench's faster-than-real-time
+        mode; the protocol is unchanged, only its pacing).
     """
 
     start_xy_m: tuple[float, float] | None = None
@@ -89,6 +102,8 @@ class TelloSimConfig:
     hfov_deg: float = 70.0
     battery_start: int = 87
     noise_sigma: float = 2.0
+    start_xyz: tuple[float, float, float] | None = None
+    lockstep: bool = False
 
     def __post_init__(self) -> None:
         for name in ("rate_hz", "time_scale", "video_fps", "width_px", "height_px", "hfov_deg"):
@@ -129,8 +144,10 @@ class TelloEmulator:
 
     def __init__(self, scene: Scene, host: str, port: int, state_port: int, video_port: int = 11111,
                  config: TelloSimConfig = TelloSimConfig(), rng=None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, ugv_motion=None) -> None:
         self.scene = scene
+        self.ugv_motion = ugv_motion
+        self.touchdown: dict | None = None
         self.config = config
         self.host = check_host("host", host)
         self.state_port = check_port("state_port", state_port)
@@ -152,15 +169,26 @@ class TelloEmulator:
         self._packed = self.params.packed()
         self.dt = 1.0 / config.rate_hz
         self.pid = CascadedPid(self.params, EMULATOR_GAINS, self.dt)
+        if ugv_motion is not None:
+            self.ugv_pose = np.asarray(ugv_motion.pose_at(0.0), float)
         sx, sy = config.start_xy_m if config.start_xy_m is not None else (u.x_m + 0.6, u.y_m)
+        if config.start_xyz is not None:
+            sx, sy = config.start_xyz[:2]
         self.x = hover_state(self.params, (sx, sy, self.ground_height(sx, sy)), config.start_yaw_rad)
         self.yaw0 = config.start_yaw_rad
         self.takeoff_z = float(self.x[2])
-        self.ref = np.array([sx, sy, self.x[2], config.start_yaw_rad])
         self.flying = False
+        if config.start_xyz is not None:
+            self.x = hover_state(self.params, config.start_xyz, config.start_yaw_rad)
+            self.flying = True
+            self.pid.reset(self.x)
+        self.ref = np.array([*self.x[:3], config.start_yaw_rad])
+        self._lock_budget = 0.0
+        self.v_ref = np.zeros(3)  # the rc velocity set point, slew-limited
+        self.rc_wall: list[float] = []
         self.sdk_mode = False
         self.streaming = False
-        self.mode = "landed"  # landed | takeoff | hover | move | rc | land
+        self.mode = "hover" if self.flying else "landed"  # landed | takeoff | hover | move | rc | land
         self.rc_cmd = (0, 0, 0, 0)
         self.target = None
         self.move_speed = 0.5
@@ -240,6 +268,17 @@ class TelloEmulator:
             except OSError:
                 return
             self._on_datagram(data, addr)
+        if self.config.lockstep and self.streaming and self.pending_reply is None:
+            self._wall0 = self.clock() - self.t_sim / self.config.time_scale  # the free clock waits
+            if self._lock_budget > 1e-9:
+                n = int(round(self._lock_budget / self.dt))
+                self._lock_budget = 0.0
+                for _ in range(n):
+                    self._step()
+                self._next_state = self.t_sim  # state, then the frame, at the end of every period
+                self._next_frame = self.t_sim
+                self._emit()
+            return
         target = (self.clock() - self._wall0) * self.config.time_scale
         steps = 0
         while self.t_sim + self.dt <= target and steps < 400:
@@ -295,6 +334,9 @@ class TelloEmulator:
             self.rc_cmd = vals
             if self.flying and self.mode in ("hover", "rc"):
                 self.mode = "rc"
+            if self.config.lockstep:
+                self._lock_budget += 1.0 / self.config.video_fps
+                self.rc_wall.append(self.clock())
             return None  # no reply
         if cmd == "emergency":
             self.flying = False
@@ -389,6 +431,7 @@ class TelloEmulator:
         return answers.get(what, f"unknown command: {what}?")
 
     def _hold(self) -> None:
+        self.v_ref = np.zeros(3)
         self.ref = np.array([self.x[0], self.x[1], self.x[2], self.ref[3]])
         self.mode = "hover"
         self.rc_cmd = (0, 0, 0, 0)
@@ -397,6 +440,8 @@ class TelloEmulator:
     def _step(self) -> None:
         dt = self.dt
         self.t_sim += dt
+        if self.ugv_motion is not None:
+            self.ugv_pose = np.asarray(self.ugv_motion.pose_at(self.t_sim), float)
         x = self.x
         if not self.flying:
             return
@@ -406,14 +451,20 @@ class TelloEmulator:
             a, b, c, d = self.rc_cmd
             yaw = x[8]
             fwd, left = b / 100 * RC_FULL_SPEED_M_S, -a / 100 * RC_FULL_SPEED_M_S
-            v = np.array([math.cos(yaw) * fwd - math.sin(yaw) * left, math.sin(yaw) * fwd + math.cos(yaw) * left,
-                          c / 100 * RC_FULL_SPEED_M_S])
+            v_cmd = np.array([math.cos(yaw) * fwd - math.sin(yaw) * left, math.sin(yaw) * fwd + math.cos(yaw) * left,
+                              c / 100 * RC_FULL_SPEED_M_S])
+            dv = v_cmd - self.v_ref
+            n_dv = float(np.linalg.norm(dv))
+            if n_dv > RC_MAX_ACCEL_M_S2 * dt:
+                dv *= RC_MAX_ACCEL_M_S2 * dt / n_dv
+            self.v_ref = self.v_ref + dv
+            v = self.v_ref
             self.ref[:3] += v * dt
             self.ref[3] -= d / 100 * RC_FULL_YAW_RATE_RAD_S * dt
-            lag = self.ref[:3] - x[:3]  # keep the carrot near the drone (no wind-up against a wall)
+            lag = self.ref[:3] - x[:3]  # a short leash: a velocity loop that still holds its position at rest
             n = float(np.linalg.norm(lag))
-            if n > 0.5:
-                self.ref[:3] = x[:3] + lag * 0.5 / n
+            if n > RC_LEASH_M:
+                self.ref[:3] = x[:3] + lag * RC_LEASH_M / n
             ff = self.kff * v
         elif self.mode == "move":
             d = self.target[:3] - self.ref[:3]
@@ -439,6 +490,8 @@ class TelloEmulator:
         ref[:3] += ff
         w = self.pid(self.t_sim, x, ref)
         nx = _rk4_step(x, w, self._packed, dt)
+        if self.mode == "rc" and self._contact(nx):
+            return
         floor = self.ground_height(nx[0], nx[1])
         if nx[2] <= floor and (self.mode in ("land",) or nx[5] < 0):
             nx = hover_state(self.params, (nx[0], nx[1], floor), nx[8])
@@ -447,6 +500,50 @@ class TelloEmulator:
                 self.mode = "landed"
                 self._done()
         self.x = nx
+
+    def _contact(self, nx: np.ndarray) -> bool:
+        """Touchdown under rc (a descent onto the roof or the ground): motors off, the truth recorded."""
+        from heteronav.mission.landing.loop import LandingStatus, TouchdownConfig
+
+        tc = TouchdownConfig()
+        spec = self.scene.truth.ugv.spec
+        bottom = nx[2] - tc.bottom_offset_m
+        g = self.scene.grid
+        ux, uy, uyaw = self.ugv_pose
+        r_ = min(max(int(math.floor((g.origin_xy[1] - uy) / g.resolution_m + 0.5)), 0), g.rows - 1)
+        c_ = min(max(int(math.floor((ux - g.origin_xy[0]) / g.resolution_m + 0.5)), 0), g.cols - 1)
+        zu = float(self._ground_z[r_, c_]) if np.isfinite(self._ground_z[r_, c_]) else 0.0
+        roof = zu + spec.height_m
+        d = nx[0:2] - self.ugv_pose[:2]
+        cy, sy = math.cos(uyaw), math.sin(uyaw)
+        fwd, left = d[0] * cy + d[1] * sy, -d[0] * sy + d[1] * cy
+        r = tc.radius_m
+        hl, hw = spec.length_m / 2, spec.width_m / 2
+        over = abs(fwd) <= hl + r and abs(left) <= hw + r
+        ground = self.ground_height(nx[0], nx[1]) if not over else roof
+        if not ((over and bottom <= roof) or (not over and bottom <= ground)):
+            return False
+        v_ugv = np.zeros(2)
+        if self.ugv_motion is not None:
+            v_ugv = np.asarray(self.ugv_motion.velocity_at(self.t_sim), float)
+        err = float(np.hypot(*d))
+        sink, slide = float(-nx[5]), float(np.hypot(*(nx[3:5] - v_ugv)))
+        tilt = max(abs(nx[6]), abs(nx[7]))
+        if not over:
+            status = LandingStatus.MISSED
+        elif not (abs(fwd) <= hl - r and abs(left) <= hw - r):
+            status = LandingStatus.MISSED
+        elif sink > tc.max_vertical_speed_m_s or slide > tc.max_horizontal_speed_m_s or tilt > tc.max_tilt_rad:
+            status = LandingStatus.HARD
+        else:
+            status = LandingStatus.LANDED
+        self.touchdown = {"status": status.value, "success": status is LandingStatus.LANDED,
+                          "error_m": err if over else math.nan, "time_s": self.t_sim, "sink_m_s": sink,
+                          "slide_m_s": slide, "ugv_speed_m_s": float(np.hypot(*v_ugv))}
+        self.x = hover_state(self.params, (nx[0], nx[1], (roof if over else ground) + tc.bottom_offset_m), nx[8])
+        self.flying = False
+        self.mode = "landed"
+        return True
 
     def _done(self) -> None:
         if self.mode != "landed":

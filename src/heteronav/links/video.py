@@ -58,11 +58,12 @@ class H264Encoder:
         Nominal frame rate [Hz].
     gop : int
         Frames between key frames.
-    bitrate : int
-        Target bit rate [bit/s].
+    crf : int
+        x264's constant rate factor (0 lossless .. 51; 18-23 look clean): constant quality, so a
+        moving marker stays as sharp as a still one.
     """
 
-    def __init__(self, width_px: int, height_px: int, fps: float = 30.0, gop: int = 15, bitrate: int = 1_500_000):
+    def __init__(self, width_px: int, height_px: int, fps: float = 30.0, gop: int = 15, crf: int = 18):
         av = _av()
         if width_px % 2 or height_px % 2 or width_px <= 0 or height_px <= 0:
             raise InputError(f"width_px, height_px: expected positive even sizes, got {width_px} x {height_px}")
@@ -74,8 +75,7 @@ class H264Encoder:
         codec.time_base = Fraction(1, 1000)
         codec.framerate = Fraction(int(round(fps * 1000)), 1000)
         codec.gop_size = int(gop)
-        codec.bit_rate = int(bitrate)
-        codec.options = {"preset": "ultrafast", "tune": "zerolatency", "repeat-headers": "1",
+        codec.options = {"preset": "ultrafast", "tune": "zerolatency", "repeat-headers": "1", "crf": str(int(crf)),
                          "x264-params": f"keyint={int(gop)}:min-keyint={int(gop)}:scenecut=0:repeat-headers=1"}
         codec.open()
         self._codec = codec
