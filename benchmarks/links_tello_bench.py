@@ -82,7 +82,7 @@ def over_link(scene, motion, start, yaw, seed, cfg):
                                        battery_start=19), rng=seed, ugv_motion=motion)
     t0 = time.perf_counter()
     with TelloClient(HOST, emu.port, state_port=sport, video_port=vport, local_host=HOST, timeout_s=5.0,
-                     retries=0) as c:
+                     retries=2) as c:
         emu.start()
         try:
             c.connect()

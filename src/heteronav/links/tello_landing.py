@@ -6,14 +6,16 @@ measurement goes through the UAV's navigation estimate into the same unicycle EK
 (:mod:`heteronav.mission.landing.fsm`), and the set point becomes an ``rc`` velocity command, held
 until the next frame:
 
-    v_xy = v_marker + k (p_marker - p_uav)
+    v_xy = ff(v_marker) + k (p_marker - p_uav)        (ff: a soft dead band, 5-10 cm/s)
     v_z  = h_rate + k (z_marker + h_ref - z_uav)          (k = gain_per_s, 1 /s)
 
 The navigation estimate is what the link provides: attitude from the state packets (whole
 degrees), height ``h`` (whole cm), and horizontal dead reckoning on a velocity estimate: the
 ``rc`` velocity sent, followed at the drone's acceleration limit, and kept within the state's
 ``vgx, vgy`` (whole dm/s, too coarse alone for the state machine's 8 cm/s relative-speed test). The marker is measured through the same estimate,
-so a common drift cancels in the relative control, as in process.
+so a common drift cancels in the relative control, as in process. The state machine's relative
+speed is the slope of the measured marker offsets over the last 0.5 s (:func:`_relative_speed`),
+which no navigation error enters.
 
 Pacing: with ``lockstep`` (the emulator's test-bench mode) the time is the frame count over the
 frame rate; otherwise the wall clock. The landing ends when the state machine is in ``land`` and
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +46,10 @@ SETTLE_FRAMES = 5
 #: The drone's velocity follows its set point with about this time constant [s] (the emulator's
 #: velocity loop and attitude response; a real Tello's is of the same order).
 VELOCITY_LAG_S = 0.2
+#: Window of the relative-speed fit [s].
+REL_WINDOW_S = 0.5
+#: Soft dead band of the velocity feed-forward [m/s].
+FF_DEADBAND_M_S = 0.05
 #: The state packets give roll, pitch and yaw in whole degrees.
 ATTITUDE_QUANTUM_RAD = math.radians(1.0)
 
@@ -74,6 +81,36 @@ class TelloLandingResult:
     states: list = field(default_factory=list)
     step_wall_s: list = field(default_factory=list)
     transitions: list = field(default_factory=list)
+
+
+def _relative_speed(hist, t: float) -> float:
+    """Speed of the marker relative to the UAV [m/s]: the slope of a least-squares line through the
+    marker's measured offsets (marker minus UAV, navigation frame) of the last ``REL_WINDOW_S``.
+
+    The offset comes from the camera and the attitude alone, so neither the dead reckoning's error
+    nor the filter's velocity noise enters; NaN with fewer than 4 detections in the window.
+    """
+    pts = [(a, x, y) for a, x, y in hist if t - a <= REL_WINDOW_S]
+    if len(pts) < 4:
+        return math.nan
+    a = np.array(pts)
+    tt = a[:, 0] - a[:, 0].mean()
+    den = float(tt @ tt)
+    if den <= 0:
+        return math.nan
+    return float(math.hypot(tt @ a[:, 1] / den, tt @ a[:, 2] / den))
+
+
+def _feed_forward(v_m: np.ndarray) -> np.ndarray:
+    """The marker's estimated velocity through a soft dead band: none below ``FF_DEADBAND_M_S``, all
+    of it above twice that, linear between.
+
+    Over the link the filter's velocity carries the noise of whole-degree attitudes and of the dead
+    reckoning; fed forward in full it shakes the UAV at the frame rate. A parked UGV then gets no
+    feed-forward, a moving one (0.1 m/s and faster) all of it.
+    """
+    n = float(np.hypot(*v_m))
+    return v_m * min(max((n - FF_DEADBAND_M_S) / FF_DEADBAND_M_S, 0.0), 1.0)
 
 
 def _observe(image: np.ndarray, camera, spec) -> MarkerObservation | None:
@@ -140,6 +177,7 @@ def land_over_tello(client, ugv_spec, config: LandingConfig = LandingConfig(), l
     v_cmd = np.zeros(3)
     v_est = np.zeros(2)
     v_sp = np.zeros(2)
+    rel_hist: deque = deque(maxlen=64)
     last_det = -math.inf
     anchor = np.zeros(2)
     spiral_t0 = None
@@ -199,6 +237,7 @@ def land_over_tello(client, ugv_spec, config: LandingConfig = LandingConfig(), l
             detections += 1
             wfc_nav = world_from_nadir_camera(np.array([nav_xy[0], nav_xy[1], z_nav]), roll, pitch, yaw)
             zm, R = marker_measurement(obs, camera, wfc_nav)
+            rel_hist.append((t, zm[0] - nav_xy[0], zm[1] - nav_xy[1]))
             # the state's whole-degree attitude: a uniform error of +-0.5 deg, seen at the marker's depth
             R = R.copy()
             R[:2, :2] += np.eye(2) * (obs.depth_m * ATTITUDE_QUANTUM_RAD / math.sqrt(12.0)) ** 2
@@ -218,7 +257,9 @@ def land_over_tello(client, ugv_spec, config: LandingConfig = LandingConfig(), l
             p_m, v_m, _a_m = target_kinematics(s_now)
             marker_z = s_now[PZ]
             err = math.hypot(nav_xy[0] - p_m[0], nav_xy[1] - p_m[1])
-            rel = math.hypot(meas_v[0] - v_m[0], meas_v[1] - v_m[1])
+            rel = _relative_speed(rel_hist, t)
+            if not math.isfinite(rel):
+                rel = math.hypot(meas_v[0] - v_m[0], meas_v[1] - v_m[1])
             fin = FsmInputs(t, z_nav - marker_z, t - last_det, err, rel, abs(s_now[V]), abs(s_now[OMEGA]),
                             ekf.position_std_m, battery)
         else:
@@ -240,7 +281,7 @@ def land_over_tello(client, ugv_spec, config: LandingConfig = LandingConfig(), l
         if out.state is FlightState.SEARCH or not ekf.initialized:
             if ekf.initialized and t - last_det <= c.search_follow_s:
                 anchor = p_m[:2].copy()
-                v_xy = v_m[:2] + k_xy * (anchor - nav_xy)
+                v_xy = _feed_forward(v_m[:2]) + k_xy * (anchor - nav_xy)
                 spiral_t0 = None
             else:
                 if spiral_t0 is None:
@@ -254,7 +295,7 @@ def land_over_tello(client, ugv_spec, config: LandingConfig = LandingConfig(), l
                 v_xy = k_xy * (ref_xy - nav_xy)
         else:
             spiral_t0 = None
-            v_xy = v_m[:2] + k_xy * (p_m[:2] - nav_xy)
+            v_xy = _feed_forward(v_m[:2]) + k_xy * (p_m[:2] - nav_xy)
         v_z = h_rate + k_z * (marker_z + h_ref - z_nav)
         v_cmd = np.clip(np.array([v_xy[0], v_xy[1], v_z]), -vmax, vmax)
         # --- ended? ---
