@@ -81,7 +81,8 @@ def run_mission(scene: str = "lab", out_dir=DEFAULT_OUT, *, seed: int | None = N
         sim_scene = simulate_survey(scene, seed, stage / "survey", progress=progress)
         survey_s = time.perf_counter() - t_s
         res = _run_on_folder(stage / "survey", stage, title=f"scene {scene}", file_data=file_data, options=opts,
-                             world=world if world is not None else SimWorld(sim_scene, rng=the_seed), points=dict(start_m=start_m,
+                             world=world if world is not None else SimWorld(sim_scene, rng=the_seed),
+                             points=dict(start_m=start_m,
                              start_latlon=start_latlon, goal_m=goal_m, goal_latlon=goal_latlon),
                              progress=progress, t0=t0, extra_records=[("survey", survey_s)],
                              survey_label=str(Path(out_dir) / "survey"))
@@ -105,7 +106,7 @@ def run_mission_on_survey(survey_dir, out_dir=DEFAULT_OUT, *, file_data: dict | 
     read_survey_folder(survey_dir, camera_file=camera_file)  # every check before any output
     ensure_writable_dir(out_dir, "--out")
     with atomic_dir(out_dir, "--out") as stage:
-        res = _run_on_folder(Path(survey_dir), stage, title=f"survey {Path(survey_dir).name}", file_data=file_data,
+        res = _run_on_folder(Path(survey_dir), stage, title=f"survey folder {Path(survey_dir).name}", file_data=file_data,
                              options=options, world=world, points=dict(start_m=start_m, start_latlon=start_latlon,
                              goal_m=goal_m, goal_latlon=goal_latlon), progress=progress, t0=t0,
                              camera_file=camera_file, rebuild_world=world is None)
