@@ -97,6 +97,39 @@ def over_link(scene, motion, start, yaw, seed, cfg):
             "states": {s: res.states.count(s) for s in set(res.states)}}
 
 
+def report(info, args, rtt, rows) -> None:
+    def stats(key):
+        ok = [r[key] for r in rows if r[key]["success"]]
+        e = [r["error_m"] for r in ok]
+        return {"success_rate": len(ok) / len(rows), "median_error_m": float(np.median(e)) if e else None}
+
+    data = {"machine": info, "trials_planned": args.trials, "trials": len(rows), "ugv_speed_m_s": args.speed, "fps": FPS,
+            "command_rtt_ms": {"median": 1e3 * float(np.median(rtt)), "p95": 1e3 * float(np.percentile(rtt, 95))},
+            "in_process": stats("in_process"), "link": stats("link"), "per_trial": rows}
+    steps = [r["link"]["step_wall_ms_median"] for r in rows]
+    fmt = (lambda v: "-" if v is None else f"{100 * v:.1f} cm")
+    md = ["# Tello link (benchmarks/links_tello_bench.py)", "",
+          f"Measured on a shared, loaded 2-core machine (load {info['load_avg_1m_at_start']} at start). Loopback only.",
+          "", f"- `command` -> `ok` round trip: median {data['command_rtt_ms']['median']:.2f} ms, "
+          f"95th percentile {data['command_rtt_ms']['p95']:.2f} ms (50 commands).",
+          f"- lockstep step over the link (rc -> emulator step + render + H.264 -> decoded frame and state): "
+          f"median {np.median(steps):.0f} ms wall per frame; in simulated time the link holds each command for "
+          f"one frame period ({1e3 / FPS:.0f} ms).", "",
+          f"## Landings: {len(rows)} of {args.trials} seeded trials done, UGV {args.speed} m/s straight, {FPS:g} frames/s, limit "
+          f"{MAX_TIME_S:g} s", "", "| | success | median error |", "|---|---|---|",
+          f"| in process | {100 * data['in_process']['success_rate']:.0f} % | {fmt(data['in_process']['median_error_m'])} |",
+          f"| over the link | {100 * data['link']['success_rate']:.0f} % | {fmt(data['link']['median_error_m'])} |", "",
+          "| trial | in process | link | link ended | link states (frames) | link final distance |",
+          "|---|---|---|---|---|---|"]
+    for r in rows:
+        ip, lk = r["in_process"], r["link"]
+        md.append(f"| {r['trial']} | {ip['status']} {fmt(ip['error_m'] if ip['success'] else None)} | {lk['status']} | "
+                  f"{lk['ended']} | {lk['states']} | {100 * lk['final_distance_m']:.1f} cm |")
+    md.append("")
+    write_results("links_tello", data, "\n".join(md))
+    print("\n".join(md[-len(rows) - 1:]))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=3)
@@ -117,37 +150,8 @@ def main() -> int:
                                                 "error_m": inproc.error_m, "time_s": inproc.time_s},
                      "link": link})
         print(i, rows[-1]["in_process"]["status"], link["status"], link["ended"], flush=True)
+        report(info, args, rtt, rows)  # after every trial, so a stopped run keeps what it measured
 
-    def stats(key):
-        ok = [r[key] for r in rows if r[key]["success"]]
-        e = [r["error_m"] for r in ok]
-        return {"success_rate": len(ok) / len(rows), "median_error_m": float(np.median(e)) if e else None}
-
-    data = {"machine": info, "trials": args.trials, "ugv_speed_m_s": args.speed, "fps": FPS,
-            "command_rtt_ms": {"median": 1e3 * float(np.median(rtt)), "p95": 1e3 * float(np.percentile(rtt, 95))},
-            "in_process": stats("in_process"), "link": stats("link"), "per_trial": rows}
-    steps = [r["link"]["step_wall_ms_median"] for r in rows]
-    fmt = (lambda v: "-" if v is None else f"{100 * v:.1f} cm")
-    md = ["# Tello link (benchmarks/links_tello_bench.py)", "",
-          f"Measured on a shared, loaded 2-core machine (load {info['load_avg_1m_at_start']} at start). Loopback only.",
-          "", f"- `command` -> `ok` round trip: median {data['command_rtt_ms']['median']:.2f} ms, "
-          f"95th percentile {data['command_rtt_ms']['p95']:.2f} ms (50 commands).",
-          f"- lockstep step over the link (rc -> emulator step + render + H.264 -> decoded frame and state): "
-          f"median {np.median(steps):.0f} ms wall per frame; in simulated time the link holds each command for "
-          f"one frame period ({1e3 / FPS:.0f} ms).", "",
-          f"## Landings: {args.trials} seeded trials, UGV {args.speed} m/s straight, {FPS:g} frames/s, limit "
-          f"{MAX_TIME_S:g} s", "", "| | success | median error |", "|---|---|---|",
-          f"| in process | {100 * data['in_process']['success_rate']:.0f} % | {fmt(data['in_process']['median_error_m'])} |",
-          f"| over the link | {100 * data['link']['success_rate']:.0f} % | {fmt(data['link']['median_error_m'])} |", "",
-          "| trial | in process | link | link ended | link states (frames) | link final distance |",
-          "|---|---|---|---|---|---|"]
-    for r in rows:
-        ip, lk = r["in_process"], r["link"]
-        md.append(f"| {r['trial']} | {ip['status']} {fmt(ip['error_m'] if ip['success'] else None)} | {lk['status']} | "
-                  f"{lk['ended']} | {lk['states']} | {100 * lk['final_distance_m']:.1f} cm |")
-    md.append("")
-    write_results("links_tello", data, "\n".join(md))
-    print("\n".join(md))
     return 0
 
 

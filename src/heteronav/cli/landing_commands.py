@@ -27,7 +27,7 @@ def land(
     video_port: int = typer.Option(11111, "--video-port", help="With --uav: local port for the drone's video."),
 ) -> None:
     """Fly N vision-based landings on the UGV in the lab scene and report success, error and time."""
-    if uav is not None:
+    if isinstance(uav, str):  # (not None, nor typer's OptionInfo when called as a function)
         from heteronav.links.tello_landing import land_tello
 
         with progress_bar() as hook:

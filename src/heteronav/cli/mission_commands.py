@@ -77,7 +77,7 @@ def mission(
     points = dict(start_m=_pair("--start-m", start_m), start_latlon=_pair("--start-latlon", start_latlon),
                   goal_m=_pair("--goal-m", goal_m), goal_latlon=_pair("--goal-latlon", goal_latlon))
     world = None
-    if ugv is not None:
+    if isinstance(ugv, str):  # `demo` calls this function directly, leaving --ugv at typer's OptionInfo
         from heteronav.links.mission_world import ugv_world
 
         world = ugv_world(ugv)
