@@ -8,8 +8,10 @@ the lab scene, 320 x 240 camera at 15 frames/s, battery 19 %, 20 s limit. Per st
 from an rc command to the next decoded frame and state is the link's latency; in simulated time the
 link adds a hold of one frame period (1/15 s) on the command.
 
-Writes benchmarks/results/links_tello.{json,md}. Rendering full frames dominates: about 0.1-0.4 s
-per frame on the shared machine, so the default is 3 trials (``--trials 20`` for the issue's 20).
+Writes benchmarks/results/links_tello.{json,md} (a parked UGV) or links_tello_ugv<V>.{json,md},
+after every trial. Rendering full frames dominates (0.1-0.4 s per frame on the shared machine), so
+the default is 3 trials; ``--trials 20`` for the issue's 20 (about 10 minutes for a parked UGV
+on a quiet machine, more for a moving one).
 Usage: python benchmarks/links_tello_bench.py [--trials N] [--speed V]
 """
 
@@ -123,10 +125,12 @@ def report(info, args, rtt, rows) -> None:
           "|---|---|---|---|---|---|"]
     for r in rows:
         ip, lk = r["in_process"], r["link"]
-        md.append(f"| {r['trial']} | {ip['status']} {fmt(ip['error_m'] if ip['success'] else None)} | {lk['status']} | "
+        md.append(f"| {r['trial']} | {ip['status']} {fmt(ip['error_m'] if ip['success'] else None)} | {lk['status']} "
+                  f"{fmt(lk['error_m'] if lk['success'] else None)} | "
                   f"{lk['ended']} | {lk['states']} | {100 * lk['final_distance_m']:.1f} cm |")
     md.append("")
-    write_results("links_tello", data, "\n".join(md))
+    name = "links_tello" if args.speed == 0 else f"links_tello_ugv{args.speed:g}"
+    write_results(name, data, "\n".join(md))
     print("\n".join(md[-len(rows) - 1:]))
 
 
