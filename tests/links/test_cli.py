@@ -24,7 +24,7 @@ def test_tello_sim_serves_and_bad_port():
     res = runner.invoke(app, ["tello-sim", "--host", LINK_HOST, "--port", "0", "--duration", "0.2"])
     assert res.exit_code == 0, res.output
     res = runner.invoke(app, ["tello-sim", "--host", LINK_HOST, "--port", "70000", "--duration", "0.2"])
-    assert res.exit_code == 2 and "port:" in res.output
+    assert res.exit_code == 2 and "--port: expected a port in 0-65535" in res.output
 
 
 def test_land_uav_bad_spec():

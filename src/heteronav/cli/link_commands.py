@@ -20,8 +20,13 @@ def tello_sim(
     duration: float = typer.Option(None, "--duration", help="Stop after this many wall seconds (default: Ctrl-C)."),
 ) -> None:
     """Serve an emulated DJI Tello (SDK 2.0/3.0 over UDP) flying the simulator's quadrotor."""
+    from heteronav.links.errors import check_host, check_port
     from heteronav.links.tello_sim import TelloSimConfig, serve_tello
     from heteronav.sim.scenes import load_scene
+
+    check_host("--host", host)  # every option before the scene is built
+    for name, value in (("--port", port), ("--state-port", state_port), ("--video-port", video_port)):
+        check_port(name, value)
 
     def ready(emu) -> None:
         console.print(f"tello-sim: scene {scene!r}, commands on {emu.host}:{emu.port}, state -> :{state_port}, "
