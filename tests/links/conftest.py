@@ -13,9 +13,6 @@ import socket
 
 import pytest
 
-pytest.importorskip("pymavlink", reason="the robots extra (pymavlink) is not installed")
-pytest.importorskip("av", reason="the robots extra (av) is not installed")
-
 #: The only host the link tests talk to.
 LINK_HOST = "127.0.0.1"
 

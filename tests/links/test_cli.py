@@ -1,5 +1,6 @@
 """The emulator commands: they start, serve, stop, and refuse bad options in one line."""
 
+import pytest
 from typer.testing import CliRunner
 
 from heteronav.cli import app
@@ -10,12 +11,14 @@ runner = CliRunner()
 
 
 def test_rover_sim_serves_and_stops():
+    pytest.importorskip("pymavlink", reason="the robots extra (pymavlink) is not installed")
     res = runner.invoke(app, ["rover-sim", "--mavlink", f"udpin:{LINK_HOST}:0", "--duration", "0.2"])
     assert res.exit_code == 0, res.output
     assert "rover-sim: scene 'lab'" in res.output
 
 
 def test_rover_sim_bad_connection():
+    pytest.importorskip("pymavlink", reason="the robots extra (pymavlink) is not installed")
     res = runner.invoke(app, ["rover-sim", "--mavlink", "nonsense", "--duration", "0.2"])
     assert res.exit_code == 2 and "mavlink:" in res.output and "Traceback" not in res.output
 

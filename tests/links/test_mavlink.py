@@ -15,6 +15,8 @@ from heteronav.links.rover_sim import RoverEmulator, RoverFaults, RoverSimConfig
 
 from .conftest import CONFIGURED_HOSTS, LINK_HOST
 
+pymavlink_module = pytest.importorskip("pymavlink", reason="the robots extra (pymavlink) is not installed")
+
 HOME = Home()
 FAST = dict(protocol_timeout_s=0.08, protocol_retries=5)
 

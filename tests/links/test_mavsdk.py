@@ -13,6 +13,8 @@ from heteronav.links.rover_sim import RoverEmulator, RoverSimConfig
 
 from .conftest import LINK_HOST
 
+pymavlink_module = pytest.importorskip("pymavlink", reason="the robots extra (pymavlink) is not installed")
+
 mavsdk = pytest.importorskip("mavsdk", reason="mavsdk (the robots-test extra) is not installed")
 
 HOME = Home()

@@ -17,6 +17,8 @@ from heteronav.links.tello_sim import TelloEmulator, TelloSimConfig
 
 from .conftest import CONFIGURED_HOSTS, LINK_HOST, free_udp_port
 
+av_module = pytest.importorskip("av", reason="the robots extra (av) is not installed")
+
 SDK20 = ("pitch:1;roll:-2;yaw:45;vgx:3;vgy:0;vgz:-1;templ:60;temph:62;tof:85;h:80;bat:87;baro:101.23;"
          "time:12;agx:-3.00;agy:4.00;agz:-998.00;\r\n")
 SDK30 = "mid:-1;x:-100;y:-100;z:-100;mpry:0,0,0;" + SDK20

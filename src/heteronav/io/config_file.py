@@ -7,6 +7,7 @@ Shared by the scene configs (:mod:`heteronav.sim.config`) and the mission config
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from pathlib import Path
 
@@ -86,6 +87,8 @@ def _number_tuple(path: str, value, args: tuple) -> tuple:
         raise InputError(f"{path}: expected {what}, got {value!r}") from None
     if n is not None and len(vals) != n:
         raise InputError(f"{path}: expected {what}, got {len(vals)}")
+    if item is float and not all(math.isfinite(v) for v in vals):
+        raise InputError(f"{path}: expected finite numbers, got {value!r}")
     return vals
 
 
@@ -131,6 +134,8 @@ def build_strict(cls, data: dict, where: str = "", what: str = "config"):
                 raise InputError(f"{path}: expected {hint.__name__}, got {value!r}") from None
             if hint is int and isinstance(value, float) and value != int(value):
                 raise InputError(f"{path}: expected a whole number, got {value!r}")
+            if hint is float and not math.isfinite(kwargs[key]):  # NaN / inf: never a meaningful setting
+                raise InputError(f"{path}: expected a finite number, got {value!r}")
         else:
             kwargs[key] = value
     return cls(**kwargs)

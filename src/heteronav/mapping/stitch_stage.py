@@ -17,7 +17,8 @@ import numpy as np
 from heteronav.errors import InputError
 from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
-from heteronav.io.atomic import atomic_dir, ensure_writable_dir, read_image, write_image, write_json
+from heteronav.io.arrays import read_npy
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
 from heteronav.mapping.evaluate import FIELD_TOLERANCE_M, LAB_TOLERANCE_M, flat_ground_points, registration_errors
 from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.stitch import Mosaic, stitch
@@ -70,7 +71,31 @@ def read_scene_json(truth_dir) -> dict:
         GridSpec.from_dict(info["grid"])
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(f"survey_dir: cannot read truth/scene.json ({type(exc).__name__}: {exc})") from None
+    _check_obstacles(info.get("obstacles", []))
     return info
+
+
+def _check_obstacles(obstacles) -> None:
+    """Each obstacle of ``scene.json``: a ``kind``, finite ``x_m``, ``y_m``, ``height_m`` and a
+    ``size_m`` of two finite numbers > 0 (the readers use them without further checks)."""
+    where = "survey_dir: truth/scene.json"
+    if not isinstance(obstacles, list):
+        raise InputError(f"{where}: 'obstacles' must be a list")
+    for k, o in enumerate(obstacles):
+        if not isinstance(o, dict) or not isinstance(o.get("kind"), str):
+            raise InputError(f"{where}: obstacle {k} must be an object with a 'kind'")
+        size = o.get("size_m")
+        if (not isinstance(size, list) or len(size) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v > 0
+                           for v in size)):
+            raise InputError(f"{where}: obstacle {k} ({o['kind']}): 'size_m' must be two numbers > 0, got {size!r}")
+        for key in ("x_m", "y_m", "height_m"):
+            v = o.get(key)
+            if key in o and not (isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)):
+                raise InputError(f"{where}: obstacle {k} ({o['kind']}): '{key}' must be a finite number, got {v!r}")
+        for key in ("x_m", "y_m"):
+            if key not in o:
+                raise InputError(f"{where}: obstacle {k} ({o['kind']}): missing '{key}'")
 
 
 @dataclass(frozen=True)
@@ -96,10 +121,7 @@ def load_truth(truth_dir) -> Truth:
     info = read_scene_json(t)
     arrays = {}
     for name in ("surface", "elevation"):
-        try:
-            arrays[name] = np.load(t / f"{name}.npy", allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise InputError(f"truth/{name}.npy: cannot read ({exc})") from None
+        arrays[name] = read_npy(t / f"{name}.npy", f"truth/{name}.npy", ndim=2)  # sizes checked first
     hazard = read_image(t / "hazard.png", "truth/hazard.png", grey=True) > 127
     return Truth(info, GridSpec.from_dict(info["grid"]), arrays["surface"], arrays["elevation"], hazard)
 
@@ -209,7 +231,7 @@ def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = 
         if survey.kind != "sim":
             raise InputError("--eval: only a simulated survey folder (with truth/) can be evaluated")
         truth = _check_evaluable(survey)  # before the stitching, not after it
-    ensure_writable_dir(out_dir, "--out")
+    ensure_output_dir(out_dir, "--out")
     mosaic = stitch(survey.frames, method, sigma=survey.sigma, resolution_m=resolution_m, blend=blend,
                     exposure=exposure, rng=rng, progress=progress)
     ev = evaluate_mosaic(mosaic, survey, truth=truth).to_dict() if evaluate else None
