@@ -97,9 +97,8 @@ def client(port, **kw):
 def test_retry_then_reply_and_min_interval():
     drone = FakeDrone(lambda text, n: None if n == 1 else ["ok"])  # drops the first try
     try:
-        with client(drone.port) as c:
+        with client(drone.port, timeout_s=0.5) as c:
             c.connect()
-            c.send("battery?") if False else None
         assert [t for _, t in drone.got] == ["command", "command"]
     finally:
         drone.close()
@@ -343,4 +342,4 @@ def test_landing_loop_over_the_link_closes_on_the_marker(lab_scene):
             emu.stop()
     assert res.frames == 30 and res.detections >= 15
     assert np.hypot(*(emu.x[:2] - [u.x_m, u.y_m])) < 0.10  # from 27 cm away
-    assert emu.t_sim == pytest.approx(2.0, abs=0.1)  # lockstep: one frame period per rc command
+    assert len(emu.rc_wall) == res.frames + 1  # lockstep: a frame per rc command (and the first rc)

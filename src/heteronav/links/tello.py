@@ -237,6 +237,8 @@ class TelloClient:
             self.state_sock = self._bind(local_host, check_port("state_port", state_port))
             self.video_sock = None if video_port is None else self._bind(local_host, check_port("video_port",
                                                                                                   video_port))
+            if self.video_sock is not None:  # room for a few key frames while the decoder is busy
+                self.video_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         except OSError as exc:
             self.close()
             raise LinkError(f"tello connect: cannot bind a local UDP port: {exc.strerror or exc}") from None
