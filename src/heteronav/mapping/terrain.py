@@ -78,6 +78,10 @@ class TerrainMap:
         Traversal cost >= 1 per metre on safe cells; inf on hazard and unknown cells.
     rules : HazardRules
         The limits the hazard was derived with.
+    variance_m2 : (H, W) float32 ndarray or None
+        Variance of each cell's elevation from the fusion [m^2] (inverse-variance fusion of the
+        stereo points' depth errors, as elevation_mapping keeps it); NaN where unknown; None for a
+        map that has no such layer (the truth, a map from an elevation raster).
     """
 
     grid: GridSpec
@@ -89,6 +93,7 @@ class TerrainMap:
     unknown: np.ndarray
     cost: np.ndarray
     rules: HazardRules = field(default_factory=HazardRules)
+    variance_m2: np.ndarray | None = None
 
     @property
     def blocked(self) -> np.ndarray:
@@ -99,10 +104,11 @@ class TerrainMap:
         """Write every layer and the grid to ``path`` (.npz), atomically."""
         from heteronav.io.atomic import atomic_path
 
+        extra = {} if self.variance_m2 is None else {"variance_m2": self.variance_m2}
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez_compressed(
-                    fh, elevation=self.elevation, slope_rad=self.slope_rad, step_m=self.step_m,
+                    fh, **extra, elevation=self.elevation, slope_rad=self.slope_rad, step_m=self.step_m,
                     roughness_m=self.roughness_m, hazard=self.hazard, unknown=self.unknown, cost=self.cost,
                     shape=np.array(self.grid.shape), resolution_m=self.grid.resolution_m,
                     origin_xy=np.array(self.grid.origin_xy),
@@ -147,12 +153,15 @@ class TerrainMap:
             cost = d["cost"]
             if np.any(np.isnan(cost)) or np.any(cost < 1):
                 raise InputError("cost: expected values >= 1 or inf, got NaN or less than 1")
+            variance = d.get("variance_m2")
+            if variance is not None and (variance.shape != shape or not np.issubdtype(variance.dtype, np.floating)):
+                raise InputError(f"variance_m2: expected float cells of shape {shape}, got {variance.dtype} {variance.shape}")
         except InputError as exc:
             raise InputError(f"map: {where}: {exc}") from None
         except (TypeError, ValueError) as exc:
             raise InputError(f"map: {where}: malformed terrain map ({exc})") from None
         return cls(grid, d["elevation"], d["slope_rad"], d["step_m"], d["roughness_m"], d["hazard"],
-                   d["unknown"], cost, rules)
+                   d["unknown"], cost, rules, variance)
 
 
 def slope_step_roughness(elevation: np.ndarray, resolution_m: float, rules: HazardRules):
@@ -171,7 +180,8 @@ def slope_step_roughness(elevation: np.ndarray, resolution_m: float, rules: Haza
 
 
 def terrain_map_from_elevation(elevation, grid: GridSpec, rules: HazardRules | None = None,
-                               extra_hazard: np.ndarray | None = None, unknown: np.ndarray | None = None) -> TerrainMap:
+                               extra_hazard: np.ndarray | None = None, unknown: np.ndarray | None = None,
+                               variance_m2: np.ndarray | None = None) -> TerrainMap:
     """Derive slope, step, roughness, hazard and cost from an elevation grid.
 
     Parameters
@@ -187,6 +197,8 @@ def terrain_map_from_elevation(elevation, grid: GridSpec, rules: HazardRules | N
         Cells that are hazards for a reason elevation alone cannot show (e.g. inside a known pit).
     unknown : (H, W) bool ndarray, optional
         Extra unknown cells, in addition to NaN elevation.
+    variance_m2 : (H, W) array_like, optional
+        The elevation's variance [m^2], kept as the map's ``variance_m2`` layer (NaN where unknown).
 
     Returns
     -------
@@ -221,4 +233,10 @@ def terrain_map_from_elevation(elevation, grid: GridSpec, rules: HazardRules | N
     cost[hazard | unk] = np.inf
     elev_out = z.astype(np.float32)
     elev_out[unk] = np.nan
-    return TerrainMap(grid, elev_out, slope, step, rough, hazard, unk, cost, rules)
+    var = None
+    if variance_m2 is not None:
+        var = np.asarray(variance_m2, np.float32).copy()
+        if var.shape != grid.shape:
+            raise InputError(f"variance_m2: expected shape {grid.shape}, got {var.shape}")
+        var[unk] = np.nan
+    return TerrainMap(grid, elev_out, slope, step, rough, hazard, unk, cost, rules, var)

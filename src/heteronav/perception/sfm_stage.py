@@ -1,5 +1,5 @@
-"""The SfM stage: read images and a calibration, reconstruct (two-view for two images, the incremental loop
-for more), write cameras, points and a summary."""
+"""The SfM stage: read images and a calibration, reconstruct (two-view for two images, COLMAP's incremental
+mapper through pycolmap for more), write cameras, points and a summary."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from heteronav.errors import InputError
 from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_json, write_text
 from heteronav.perception.sfm import (direction_error_deg, ply_text, read_temple_par, relative_pose, rotation_error_deg,
                                       two_view)
-from heteronav.perception.sfm_incremental import evaluate_against, incremental_sfm
+from heteronav.perception.sfm_multiview import colmap_sfm, evaluate_against, require_pycolmap
 from heteronav.progress import ProgressHook
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
@@ -22,9 +22,19 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
             progress: ProgressHook | None = None) -> dict:
     """Reconstruct a folder of images; returns the summary dict.
 
-    Two images, or ``pair``: two-view SfM. More: the incremental loop over all of them
-    (:func:`heteronav.perception.sfm_incremental.incremental_sfm`), with every view's registration
-    status in ``cameras.json`` and ``summary.json``.
+    Two images, or ``pair``: the thesis's two-view SfM (the faithful baseline). More: COLMAP's
+    incremental mapper with the intrinsics fixed (:func:`heteronav.perception.sfm_multiview.colmap_sfm`,
+    the ``sfm`` extra), with every view's registration status in ``cameras.json`` and ``summary.json``.
+
+    JPEGs: without ``calib`` the intrinsics come from each image's lens EXIF
+    (:func:`heteronav.io.exif.focal_px_from_tags`) when every image has them; when every image has
+    an EXIF GPS position, the multi-view model is moved onto those centres (local ENU metres at the
+    first image) by a similarity, and the summary says ``georeferenced``.
+
+    Raises
+    ------
+    MissingExtraError
+        For more than two images without pycolmap (checked before any image is read).
     """
     d = Path(image_dir)
     if not d.is_dir():
@@ -38,9 +48,14 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
         if len(names) < 2:
             raise InputError(f"image_dir: {str(d)!r} holds fewer than two images")
         chosen = names
+    if len(chosen) > 2:
+        require_pycolmap()
     imgs = [read_image(d / n, "image") for n in chosen]
     truth = None
-    if calib is None:
+    tags = _jpeg_tags(d, chosen)
+    if calib is None and tags is not None and (ks := _exif_Ks(tags, imgs, chosen)) is not None:
+        Ks, source = ks
+    elif calib is None:
         h, w = imgs[0].shape[:2]
         f = 1.2 * max(w, h)  # no calibration: a 45-degree guess, stated in the summary
         Ks = [np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]])] * len(chosen)
@@ -63,7 +78,7 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
         source = str(calib)
     ensure_output_dir(out_dir, "--out")  # before the reconstruction
     if len(chosen) > 2:
-        return _run_incremental(chosen, imgs, Ks, source, truth, out_dir, rng, progress)
+        return _run_multiview(d, chosen, Ks, source, truth, out_dir, rng, progress, _gps_centres(tags))
     r = two_view(imgs[0], imgs[1], Ks[0], Ks[1], rng=rng)
     summary = {"method": "two-view", "images": chosen, "calibration": source, "matches": r.n_matches, "inliers": r.n_inliers,
                "points": len(r.points), "reproj_before_px": r.reproj_before_px, "reproj_after_px": r.reproj_after_px,
@@ -86,16 +101,57 @@ def _write_outputs(out_dir, cameras: dict, points: np.ndarray, colours, summary:
     return summary
 
 
-def _run_incremental(names, imgs, Ks, source, truth, out_dir, rng, progress) -> dict:
-    r = incremental_sfm(imgs, np.array(Ks), rng=rng, progress=progress)
-    summary = {"method": "incremental", "images": names, "calibration": source,
+def _jpeg_tags(d: Path, names: list[str]):
+    """EXIF/XMP tags of every image when all are JPEGs with a GPS position, else None."""
+    from heteronav.io.exif import read_image_tags
+
+    if not all(Path(n).suffix.lower() in (".jpg", ".jpeg") for n in names):
+        return None
+    try:
+        return [read_image_tags(d / n) for n in names]
+    except InputError:
+        return None
+
+
+def _exif_Ks(tags, imgs, names):
+    """Per-image K from the lens EXIF (principal point at the centre), or None when a tag is missing."""
+    from heteronav.io.exif import focal_px_from_tags
+
+    Ks, rules = [], set()
+    for t, im, n in zip(tags, imgs, names):
+        h, w = im.shape[:2]
+        try:
+            f, rule = focal_px_from_tags(t, w, h, n)
+        except InputError:
+            return None
+        rules.add(rule)
+        Ks.append(np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]]))
+    return Ks, "EXIF: " + ", ".join(sorted(rules))
+
+
+def _gps_centres(tags):
+    """(V, 3) local ENU centres [m] at the first image from EXIF GPS, or None."""
+    from heteronav.geometry.geodesy import enu_from_geodetic
+
+    if tags is None:
+        return None
+    llh = np.array([[t.lat_deg, t.lon_deg, t.gps_alt_m if np.isfinite(t.gps_alt_m) else 0.0] for t in tags])
+    return enu_from_geodetic(llh, llh[0])
+
+
+def _run_multiview(image_dir, names, Ks, source, truth, out_dir, rng, progress, centres=None) -> dict:
+    r = colmap_sfm(image_dir, names, np.array(Ks), centres=centres, rng=rng, progress=progress)
+    summary = {"method": "colmap", "engine": "pycolmap (COLMAP incremental mapper, intrinsics fixed)",
+               "images": names, "calibration": source,
                "registered": int(r.registered.sum()), "views": len(names), "verified_pairs": r.n_verified_pairs,
-               "points": len(r.points), "observations": len(r.obs_view), "reproj_px": r.reproj_px,
-               "registration_order": [names[v] for v in r.order],
-               "status": {n: {"registered": s.registered, "reason": s.reason, "inliers": s.n_inliers,
+               "models": r.n_models, "points": len(r.points), "observations": r.n_observations,
+               "reproj_px": r.reproj_px,
+               "status": {n: {"registered": s.registered, "reason": s.reason, "points": s.n_points,
                               "reproj_px": None if not s.registered else s.reproj_px}
                           for n, s in zip(names, r.status)},
-               "frame": "world = first camera of the initial pair, its baseline = 1 (similarity unknown)"}
+               "georeferenced": r.georeferenced,
+               "frame": ("local ENU metres at the first image (similarity to the EXIF GPS centres)" if r.georeferenced
+                         else "COLMAP's world (similarity unknown)") + "; the largest model when it split"}
     if truth is not None:
         e = evaluate_against(r, np.array([tr[1] for tr in truth]), np.array([tr[2] for tr in truth]))
         summary["against_calibration"] = {
@@ -109,8 +165,7 @@ def _run_incremental(names, imgs, Ks, source, truth, out_dir, rng, progress) -> 
         if s.registered:
             c.update(R=R.tolist(), t=t.tolist())
         cams.append(c)
-    cameras = {"convention": "x_cam = R X + t (camera_from_world); world = first camera of the initial pair",
-               "cameras": cams}
+    cameras = {"convention": "x_cam = R X + t (camera_from_world); world: " + summary["frame"], "cameras": cams}
     return _write_outputs(out_dir, cameras, r.points, r.colours, summary)
 
 
