@@ -108,7 +108,8 @@ def test_retry_then_reply_and_min_interval():
             for _ in range(4):
                 c.send("command")
         gaps = np.diff([t for t, _ in drone.got])
-        assert np.all(gaps >= 0.099)
+        # paced at the sender: 0.1 s apart (unpaced they would be ~0.1 ms); arrival times add a few ms of jitter
+        assert np.all(gaps >= 0.09)
     finally:
         drone.close()
 
