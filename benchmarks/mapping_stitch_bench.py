@@ -138,7 +138,9 @@ def main() -> int:
           "2 cm lab / 1 m outdoor), frames placed, registration time per frame, pooled over "
           f"{len(SEEDS)} surveys per case (seeds {SEEDS[0]}-{SEEDS[-1]}: RMS in quadrature, the worst max, "
           "success over all frames). Surveys rendered at 480x360; SIFT with 1500 features; hybrid refines "
-          "camera poses (`hybrid_model=\"pose\"`).", "",
+          "camera poses (`hybrid_model=\"pose\"`). Telemetry check on (`check_telemetry=True`). Times are "
+          f"wall-clock on a machine whose 1-minute load average was {machine()['load_avg_1m_at_start']} at the start "
+          f"({machine()['cpus']} CPUs): compare them within one run only.", "",
           "| case | pose | features | hybrid | hybrid best or equal? |", "|---|---|---|---|---|"]
     for r in rows:
         rms = {m: (r[m]["rms_m"] if r[m]["rms_m"] is not None and r[m]["placed"] == r[m]["frames"] else np.inf)
