@@ -10,7 +10,8 @@ import numpy as np
 
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
-from heteronav.io.atomic import atomic_dir, ensure_writable_dir, read_image, write_image, write_json
+from heteronav.io.arrays import read_npy
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
 from heteronav.mapping.stitch_stage import Truth, load_truth, read_camera_json, read_scene_json
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_map
@@ -19,6 +20,9 @@ from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_ma
 CELLS_PER_GSD = 4.0
 #: A pit or hill counts as detected when the map flags this share of its central disc.
 DETECTED_SHARE = 0.25
+#: Margin around the UGV's circumscribed disc left out of the hazard scores [m] (the mission's
+#: ``FOOTPRINT_MARGIN_M``).
+UGV_MARGIN_M = 0.05
 #: ``stereo``: the stereo module's ``survey`` preset (SGBM + sub-pixel refinement); ``truth``: the
 #: simulator's exact disparity, to test the geometry apart from matching.
 DISPARITY_SOURCES = ("stereo", "truth")
@@ -32,7 +36,8 @@ def evaluate_terrain(tm: TerrainMap, truth_dir: Path, truth: Truth | None = None
     cells as missed, ``recall_blocked`` counts them as caught (planners avoid unknown cells).
     """
     t = truth if truth is not None else load_truth(truth_dir)
-    return evaluate_terrain_arrays(tm, t.surface.astype(np.float32), t.hazard, t.grid, t.info.get("obstacles", []))
+    return evaluate_terrain_arrays(tm, t.surface.astype(np.float32), t.hazard, t.grid, t.info.get("obstacles", []),
+                                   ugv=t.info.get("ugv"))
 
 
 def truth_on_grid(grid: GridSpec, truth_grid: GridSpec, truth_surface_m: np.ndarray, truth_hazard: np.ndarray):
@@ -54,20 +59,38 @@ def truth_on_grid(grid: GridSpec, truth_grid: GridSpec, truth_surface_m: np.ndar
     return smooth_e[r, c].reshape(grid.shape), (smooth_h[r, c] >= 0.5).reshape(grid.shape)
 
 
+def ugv_disc(grid: GridSpec, ugv: dict | None) -> np.ndarray:
+    """(H, W) bool: the UGV's circumscribed disc plus :data:`UGV_MARGIN_M` (what the mission clears
+    as the robot's own body, ``mission.integration.clear_footprint``); all False without a UGV."""
+    if not ugv:
+        return np.zeros(grid.shape, bool)
+    X, Y = grid.xy_mesh()
+    r = 0.5 * float(np.hypot(ugv["length_m"], ugv["width_m"])) + UGV_MARGIN_M
+    return np.hypot(X - ugv["x_m"], Y - ugv["y_m"]) <= r
+
+
 def evaluate_terrain_arrays(tm: TerrainMap, truth_surface_m: np.ndarray, truth_hazard: np.ndarray,
-                            truth_grid: GridSpec, obstacles: list[dict]) -> dict:
+                            truth_grid: GridSpec, obstacles: list[dict], ugv: dict | None = None) -> dict:
     """:func:`evaluate_terrain` on arrays: the truth's surface [m], hazard mask and grid, and the
-    obstacles as in ``scene.json`` (``kind``, ``x_m``, ``y_m``, ``size_m``, ``height_m``)."""
+    obstacles as in ``scene.json`` (``kind``, ``x_m``, ``y_m``, ``size_m``, ``height_m``).
+
+    With ``ugv`` (``scene.json``'s ``ugv``: ``x_m``, ``y_m``, ``length_m``, ``width_m``) the UGV's
+    disc (:func:`ugv_disc`) is left out of the hazard recall and precision: the truth has no hazard
+    there (the robot is not an obstacle to itself) while every map from images sees a box, and the
+    mission clears that disc; ``hazard_precision_incl_ugv`` keeps it.
+    """
     et, ht = truth_on_grid(tm.grid, truth_grid, truth_surface_m, truth_hazard)
     xy = tm.grid.xy_mesh()
     known = ~tm.unknown
     err = tm.elevation - et
     flat, haz = known & ~ht, known & ht
     rmse = lambda m: float(np.sqrt(np.nanmean(err[m] ** 2))) if m.any() else None  # noqa: E731
-    tp = int((tm.hazard & ht).sum())
-    recall = tp / max(int(ht.sum()), 1)
-    precision = tp / max(int(tm.hazard.sum()), 1)
-    recall_blocked = int((tm.blocked & ht).sum()) / max(int(ht.sum()), 1)
+    scored = ~ugv_disc(tm.grid, ugv)
+    tp = int((tm.hazard & ht & scored).sum())
+    recall = tp / max(int((ht & scored).sum()), 1)
+    precision = tp / max(int((tm.hazard & scored).sum()), 1)
+    precision_all = int((tm.hazard & ht).sum()) / max(int(tm.hazard.sum()), 1)
+    recall_blocked = int((tm.blocked & ht & scored).sum()) / max(int((ht & scored).sum()), 1)
     found = {"pit": [], "hill": []}
     missed = {"pit": [], "hill": []}
     for o in obstacles:
@@ -81,6 +104,7 @@ def evaluate_terrain_arrays(tm: TerrainMap, truth_surface_m: np.ndarray, truth_h
         (found if share >= DETECTED_SHARE else missed)[o["kind"]].append(abs(o["height_m"]))
     return {"rmse_flat_m": rmse(flat), "rmse_hazard_m": rmse(haz), "hazard_recall": recall,
             "hazard_precision": precision, "hazard_recall_blocked": recall_blocked,
+            "hazard_precision_incl_ugv": precision_all, "ugv_excluded": bool(ugv),
             "known_share": float(known.mean()),
             "shallowest_pit_detected_m": min(found["pit"]) if found["pit"] else None,
             "lowest_hill_detected_m": min(found["hill"]) if found["hill"] else None,
@@ -125,10 +149,116 @@ def hazard_picture(tm: TerrainMap) -> np.ndarray:
     return img
 
 
+def _rules(info: dict, rules: HazardRules | None) -> HazardRules:
+    if rules is not None:
+        return rules
+    try:
+        return HazardRules(**info["hazard_rules"]) if "hazard_rules" in info else HazardRules()
+    except TypeError as exc:
+        raise InputError(f"survey_dir: truth/scene.json has malformed hazard_rules ({exc})") from None
+
+
+def _terrain_grid(info: dict, centres, camera, resolution_m: float | None) -> GridSpec:
+    """The map grid: the scene's extent (or the camera centres' plus 1 m), cells of
+    :data:`CELLS_PER_GSD` ground sampling distances snapped to whole truth cells."""
+    if "grid" in info:
+        tg = GridSpec.from_dict(info["grid"])
+        x0, x1, y0, y1 = tg.extent_xy
+    else:
+        xs = [c[0] for c in centres]
+        ys = [c[1] for c in centres]
+        x0, x1, y0, y1 = min(xs) - 1, max(xs) + 1, min(ys) - 1, max(ys) + 1
+    if resolution_m is None:
+        agl = float(np.median([c[2] for c in centres]))
+        resolution_m = CELLS_PER_GSD * agl / camera.fx
+        if "grid" in info:  # snap to a whole number of truth cells
+            resolution_m = max(round(resolution_m / tg.resolution_m), 1) * tg.resolution_m
+    cols, rows = int(round((x1 - x0) / resolution_m)), int(round((y1 - y0) / resolution_m))
+    return GridSpec((rows, cols), resolution_m, (x0 + resolution_m / 2, y1 - resolution_m / 2))
+
+
+def _ground_window(info: dict) -> float:
+    window = 4 * max((o["size_m"][0] for o in info.get("obstacles", []) if o["kind"] == "pit"), default=0.15)
+    return max(window, 0.3)
+
+
+def _telemetry_sigma(info: dict):
+    from heteronav.mapping.frames import TelemetrySigma
+
+    noise = info.get("config", {}).get("noise", {})
+    try:
+        return TelemetrySigma(float(noise["gps_sigma_m"]), float(noise["altitude_sigma_m"]),
+                              float(noise["attitude_sigma_deg"])) if noise else TelemetrySigma()
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"survey_dir: truth/scene.json has a malformed noise config ({exc!r})") from None
+
+
+def _build_config(info: dict, window: float) -> TerrainBuildConfig:
+    s = _telemetry_sigma(info)
+    return TerrainBuildConfig(ground_window_m=window, tie_offset_sigma_m=max(s.altitude_sigma_m, 1e-3),
+                              tie_slope_sigma=float(np.tan(np.deg2rad(max(s.attitude_sigma_deg, 0.01)))))
+
+
+def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resolution_m, rules, geotiff: bool,
+                       progress=None) -> "TerrainResult":
+    """The single-camera branch of :func:`run_terrain`: motion stereo on ``images/`` + telemetry."""
+    from heteronav.io.telemetry import read_telemetry_csv
+    from heteronav.mapping.motion_stereo import terrain_from_shots
+
+    scene_json = path / "truth" / "scene.json"
+    truth = load_truth(path / "truth") if evaluate else None
+    camera = read_camera_json(path)
+    ensure_writable_dir(out_dir, "--out")
+    records = read_telemetry_csv(path / "telemetry.csv")
+    if poses == "truth":
+        by_name = {t.image: t for t in read_telemetry_csv(path / "truth" / "poses.csv")}
+        missing = [r.image for r in records if r.image not in by_name]
+        if missing:
+            raise InputError(f"truth/poses.csv: no record for {missing[0]}")
+        records = [by_name[r.image] for r in records]
+    info = read_scene_json(path / "truth") if scene_json.is_file() else {}
+    rules = _rules(info, rules)
+    sigma = _telemetry_sigma(info)
+    if poses == "truth":
+        from heteronav.mapping.frames import TelemetrySigma
+
+        sigma = TelemetrySigma(1e-4, 1e-4, 0.01)
+    wfc = [r.world_from_camera() for r in records]
+    grid = _terrain_grid(info, [q.translation for q in wfc], camera, resolution_m)
+    names = [r.image for r in records]
+    cfg = _build_config(info, _ground_window(info))
+
+    def image(i):
+        return read_image(path / "images" / names[i], "image")
+
+    tm, report = terrain_from_shots(image, camera, wfc, grid, rules, sigma=sigma, names=names, build=cfg,
+                                    rng=info.get("config", {}).get("seed", 0), progress=progress)
+    ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
+    with atomic_dir(out_dir, "--out") as stage:
+        tm.save_npz(stage / "terrain.npz")
+        write_image(stage / "hazard.png", hazard_picture(tm))
+        if geotiff:
+            write_geotiff(tm, stage / "terrain.tif")
+        write_json(stage / "pairs.json", report)
+        write_json(stage / "terrain.json", {"grid": grid.to_dict(), "pairs": report["pairs_used"],
+                                            "source": "motion_stereo", "disparity": "stereo", "poses": poses,
+                                            "pairs_rejected": report["pairs_rejected"], "tie": report["tie"],
+                                            "hazard_share": float(tm.hazard.mean()),
+                                            "unknown_share": float(tm.unknown.mean()), "rules": rules.__dict__})
+        if ev is not None:
+            write_json(stage / "eval.json", dict(ev, disparity="stereo", poses=poses, source="motion_stereo"))
+    return TerrainResult(Path(out_dir), report["pairs_used"], tm, ev)
+
+
 def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str = "stereo", poses: str = "telemetry",
                 resolution_m: float | None = None, rules: HazardRules | None = None,
                 geotiff: bool = False) -> TerrainResult:
     """Build the terrain map of a simulated survey folder's ``stereo/`` pairs and write it.
+
+    A folder without rig pairs (a single-camera survey, ``survey --stereo none``) goes through
+    motion stereo (:func:`heteronav.mapping.motion_stereo.terrain_from_shots`) on its ``images/``
+    and ``telemetry.csv``, and also writes ``pairs.json``: every candidate pair, used or not, with
+    its reason.
 
     Outputs: ``terrain.npz`` (:meth:`TerrainMap.save_npz`), ``hazard.png``, ``terrain.json`` and,
     with ``evaluate``, ``eval.json``. ``disparity="truth"`` uses the simulator's exact disparity
@@ -142,8 +272,6 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     from heteronav.io.telemetry import read_telemetry_csv
 
     path = Path(survey_dir)
-    if not (path / "stereo" / "rig.json").is_file():
-        raise InputError(f"survey_dir: {str(path)!r} has no stereo/rig.json (not a survey folder with stereo pairs)")
     if disparity not in DISPARITY_SOURCES:
         raise InputError(f"disparity: expected stereo or truth, got {disparity!r}")
     if poses not in ("telemetry", "truth"):
@@ -151,6 +279,14 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     scene_json = path / "truth" / "scene.json"
     if evaluate and not scene_json.is_file():
         raise InputError("--eval: the survey has no truth/ folder")
+    if not (path / "stereo" / "rig.json").is_file():
+        if not (path / "telemetry.csv").is_file() or not (path / "images").is_dir():
+            raise InputError(f"survey_dir: {str(path)!r} has neither stereo/rig.json nor images/ and telemetry.csv "
+                             f"(not a survey folder)")
+        if disparity == "truth":
+            raise InputError("--disparity: 'truth' needs the simulator's stereo pairs; this is a single-camera survey")
+        return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
+                                  rules=rules, geotiff=geotiff)
     truth = load_truth(path / "truth") if evaluate else None  # a broken truth folder fails before the work
     try:
         rig = json.loads((path / "stereo" / "rig.json").read_text(encoding="utf-8"))
@@ -159,15 +295,11 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(f"survey_dir: cannot read stereo/rig.json ({type(exc).__name__}: {exc})") from None
     camera = read_camera_json(path)
-    ensure_writable_dir(out_dir, "--out")  # before the disparity work
+    ensure_output_dir(out_dir, "--out")  # before the disparity work
     tel_file = path / ("telemetry.csv" if poses == "telemetry" else "truth/poses.csv")
     by_name = {t.image: t for t in read_telemetry_csv(tel_file)}
     info = read_scene_json(path / "truth") if scene_json.is_file() else {}
-    if rules is None:
-        try:
-            rules = HazardRules(**info["hazard_rules"]) if "hazard_rules" in info else HazardRules()
-        except TypeError as exc:
-            raise InputError(f"survey_dir: truth/scene.json has malformed hazard_rules ({exc})") from None
+    rules = _rules(info, rules)
     disps, Ks, bs, ps = [], [], [], []
     for name, left_shot, baseline_m, right_shot in pairs:
         if right_shot is not None:
@@ -177,40 +309,28 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             raise InputError(f"telemetry: no record for {left_shot}")
         if disparity == "truth":
             f = path / "stereo" / f"{name}_disparity.npy"
-            try:
-                d = np.load(f, allow_pickle=False)
-            except (OSError, ValueError) as exc:
-                raise InputError(f"stereo/{f.name}: cannot read ({exc})") from None
+            d = read_npy(f, f"stereo/{f.name}", ndim=2)  # declared size checked before reading
         else:
             left = read_image(path / "stereo" / f"{name}_left.png", "left")
             right = read_image(path / "stereo" / f"{name}_right.png", "right")
             agl = tel.z_m
             dmax = focal_px * baseline_m / max(agl * 0.5, 1e-6)
+            from heteronav.mapping.motion_stereo import MATCH_POST
             from heteronav.perception.stereo import disparity as stereo_disparity
 
-            d = stereo_disparity(left, right, preset="survey", max_disp=int(np.ceil(dmax))).disparity_px
+            d = stereo_disparity(left, right, preset="survey", max_disp=int(np.ceil(dmax)), post=MATCH_POST).disparity_px
         disps.append(d)
         Ks.append(camera.K)
         bs.append(baseline_m)
         ps.append(tel.world_from_camera())
     if not disps:
+        if (path / "telemetry.csv").is_file() and (path / "images").is_dir() and disparity == "stereo":
+            return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
+                                      rules=rules, geotiff=geotiff)
         raise InputError("survey_dir: no rig stereo pair in stereo/rig.json")
-    if "grid" in info:
-        tg = GridSpec.from_dict(info["grid"])
-        x0, x1, y0, y1 = tg.extent_xy
-    else:
-        xs = [q.translation[0] for q in ps]
-        ys = [q.translation[1] for q in ps]
-        x0, x1, y0, y1 = min(xs) - 1, max(xs) + 1, min(ys) - 1, max(ys) + 1
-    if resolution_m is None:
-        agl = float(np.median([q.translation[2] for q in ps]))
-        resolution_m = CELLS_PER_GSD * agl / camera.fx
-        if "grid" in info:  # snap to a whole number of truth cells
-            resolution_m = max(round(resolution_m / tg.resolution_m), 1) * tg.resolution_m
-    cols, rows = int(round((x1 - x0) / resolution_m)), int(round((y1 - y0) / resolution_m))
-    grid = GridSpec((rows, cols), resolution_m, (x0 + resolution_m / 2, y1 - resolution_m / 2))
-    window = 4 * max((o["size_m"][0] for o in info.get("obstacles", []) if o["kind"] == "pit"), default=0.15)
-    tm = build_terrain_map(disps, Ks, bs, ps, grid, rules, TerrainBuildConfig(ground_window_m=max(window, 0.3)))
+    grid = _terrain_grid(info, [q.translation for q in ps], camera, resolution_m)
+    window = _ground_window(info)
+    tm = build_terrain_map(disps, Ks, bs, ps, grid, rules, _build_config(info, window))
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
         tm.save_npz(stage / "terrain.npz")
