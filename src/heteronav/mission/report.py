@@ -45,8 +45,8 @@ def mission_metrics(inputs, outputs, scored, records, seconds: float, title: str
                           "goal_radius_m": d.goal_radius_m, "goal_source": d.goal_source, "notes": list(d.notes),
                           **(scored.detection if scored is not None and scored.detection else {})}
     if out.mosaic is not None:
-        m["stitch"] = {"method": inputs.config.stitch.method, "frames": len(out.mosaic.frames),
-                       "placed": int(out.mosaic.n_placed)}
+        m["stitch"] = {"method": inputs.config.stitch.method, **out.mosaic.counts(),
+                       "summary": out.mosaic.summary_line(), "telemetry_flags": out.mosaic.telemetry_flags}
     m["terrain"] = {"source": out.terrain_source, **(scored.terrain or {})} if scored is not None else \
         ({"source": out.terrain_source} if out.terrain is not None else None)
     if out.drive is not None:
@@ -184,6 +184,11 @@ def render_html(inputs, outputs, metrics: dict, truth=None, true_track=None) -> 
         axes[0].legend(loc="upper right", fontsize=7)
         parts.append(_figure(F.png(fig), "The stitched mosaic with the detected UGV and goal (yellow) and, where the "
                              "truth exists, the true ones (cyan).", "mosaic"))
+        parts.append(f"<p>Stitching: {html.escape(st.mosaic.summary_line())}.</p>")
+        flags = st.mosaic.telemetry_flags
+        if flags:
+            parts.append("<p class='note'>Telemetry that contradicts the images:</p>" + _table(
+                ["frame", "flags"], [[html.escape(k), html.escape("; ".join(v))] for k, v in flags.items()]))
         if d is not None:
             md = metrics.get("detection", {})
             parts.append(f"<p>Start from the {html.escape(d.start_source)}, goal from the {html.escape(d.goal_source)}."
