@@ -132,6 +132,10 @@ def test_pair_disparity_task_equals_the_stereo_module(survey, tmp_path):
     truth = np.load(survey / "stereo" / "pair_0002_disparity.npy")
     ok = np.isfinite(d) & np.isfinite(truth)
     assert np.median(np.abs(d[ok] - truth[ok])) < 0.5
+    from heteronav.mapping.motion_stereo import MATCH_POST  # what the terrain stage passes
+
+    ref_post = disparity(read_image(left), read_image(right), preset="survey", max_disp=40, post=MATCH_POST).disparity_px
+    assert np.array_equal(pair_disparity_task(item, post=MATCH_POST), ref_post.astype(np.float32), equal_nan=True)
     path = pair_disparity_task(item, out_dir=str(tmp_path))
     assert Path(path).name == "pair_0002_disparity.npy" and np.array_equal(np.load(path), d, equal_nan=True)
 
@@ -139,7 +143,8 @@ def test_pair_disparity_task_equals_the_stereo_module(survey, tmp_path):
 def test_frame_features_task_round_trips_the_detector(survey, tmp_path):
     from heteronav.io.atomic import read_image
     from heteronav.mapping.parallel_tasks import frame_features_task, load_features
-    from heteronav.mapping.register import RegistrationConfig, detect_features
+    from heteronav.mapping.pair_match import detect_features
+    from heteronav.mapping.register_config import RegistrationConfig
 
     img = survey / "images" / "shot_0001.png"
     res = frame_features_task(str(img), out_dir=str(tmp_path))

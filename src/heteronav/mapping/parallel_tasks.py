@@ -25,7 +25,7 @@ from heteronav.io.atomic import atomic_path, read_image, write_npy
 
 # --- disparity -----------------------------------------------------------------------------------
 
-def pair_disparity_task(item, *, out_dir: str | None = None) -> np.ndarray | str:
+def pair_disparity_task(item, *, out_dir: str | None = None, post=None) -> np.ndarray | str:
     """Disparity of one rectified rig pair from its files (the stereo module's ``survey`` preset).
 
     Parameters
@@ -35,6 +35,9 @@ def pair_disparity_task(item, *, out_dir: str | None = None) -> np.ndarray | str
     out_dir : str, optional
         Write the disparity to ``out_dir/<left stem>_disparity.npy`` (atomically) and return that
         path instead of the array.
+    post : PostProcess, optional
+        The stereo module's post-processing (the terrain stage passes
+        :data:`heteronav.mapping.motion_stereo.MATCH_POST`); default the preset's.
 
     Returns
     -------
@@ -47,7 +50,7 @@ def pair_disparity_task(item, *, out_dir: str | None = None) -> np.ndarray | str
     left = read_image(left_path, "left")
     right = read_image(right_path, "right")
     d = disparity(left, right, preset="survey", max_disp=int(max_disp), focal_px=float(focal_px),
-                  baseline_m=float(baseline_m)).disparity_px.astype(np.float32)
+                  baseline_m=float(baseline_m), post=post).disparity_px.astype(np.float32)
     if out_dir is None:
         return d
     stem = Path(left_path).stem.removesuffix("_left")
@@ -68,14 +71,15 @@ def frame_features_task(image_path, *, out_dir: str, config=None) -> dict:
         pixels (u, v), ``desc`` (N, D) descriptors, ``angle_deg`` (N,), ``size_px`` (N,) and
         ``binary``.
     config : RegistrationConfig, optional
-        The stitcher's detector settings; default :class:`~heteronav.mapping.register.RegistrationConfig`.
+        The stitcher's detector settings; default :class:`~heteronav.mapping.register_config.RegistrationConfig`.
 
     Returns
     -------
     dict
         ``{"image": name, "features": npz path, "n": keypoints}``.
     """
-    from heteronav.mapping.register import RegistrationConfig, detect_features
+    from heteronav.mapping.pair_match import detect_features
+    from heteronav.mapping.register_config import RegistrationConfig
 
     config = config or RegistrationConfig()
     f = detect_features(read_image(image_path, "image"), config)
@@ -94,12 +98,12 @@ def load_features(path):
     InputError
         Naming the file, if it cannot be read.
     """
-    from heteronav.mapping.register import _Features
+    from heteronav.perception.features import Features
 
     try:
         with np.load(path, allow_pickle=False) as z:
             desc = z["desc"] if z["desc"].size else None
-            return _Features(z["uv"], desc, z["angle_deg"], z["size_px"], bool(z["binary"]))
+            return Features(z["uv"], desc, z["angle_deg"], z["size_px"], bool(z["binary"]))
     except (OSError, KeyError, ValueError) as exc:
         raise InputError(f"features: cannot read {str(path)!r} ({exc})") from None
 
