@@ -10,6 +10,7 @@ import typer
 
 from heteronav.cli import app
 from heteronav.cli._ui import cli_errors, console, progress_bar
+from heteronav.errors import InputError
 
 
 class StitchMethod(str, Enum):
@@ -64,7 +65,7 @@ class PoseSource(str, Enum):
 @app.command("terrain")
 @cli_errors
 def terrain_cmd(
-    survey_dir: Path = typer.Argument(..., help="Simulated survey folder with stereo/ pairs."),
+    survey_dir: Optional[Path] = typer.Argument(None, help="Simulated survey folder with stereo/ pairs (or --dem FILE)."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
     evaluate: bool = typer.Option(False, "--eval", help="Write eval.json against the survey's truth/."),
     disparity: DisparitySource = typer.Option(DisparitySource.stereo, "--disparity",
@@ -72,10 +73,26 @@ def terrain_cmd(
     poses: PoseSource = typer.Option(PoseSource.telemetry, "--poses", help="telemetry or truth camera poses."),
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Map resolution [m/cell]."),
     geotiff: bool = typer.Option(False, "--geotiff", help="Also write terrain.tif (needs the 'geo' extra)."),
+    # --- DEM input (issue 17) ---
+    dem: Optional[Path] = typer.Option(None, "--dem", help="Build the map from a DEM (GeoTIFF, .asc, or .npy with --resolution) instead of a survey."),
+    crs: Optional[str] = typer.Option(None, "--crs", help="CRS of a DEM file that has none."),
+    config: Optional[Path] = typer.Option(None, "--config", help="YAML/TOML file of hazard rules for --dem."),
+    max_slope_deg: Optional[float] = typer.Option(None, "--max-slope-deg", help="DEM hazard: steepest slope [deg]."),
+    max_step_m: Optional[float] = typer.Option(None, "--max-step-m", help="DEM hazard: highest step [m]."),
+    step_window_m: Optional[float] = typer.Option(None, "--step-window-m", help="DEM hazard: step window [m]."),
+    slope_window_m: Optional[float] = typer.Option(None, "--slope-window-m", help="DEM hazard: slope smoothing sigma [m]."),
 ) -> None:
-    """Build the terrain map (terrain.npz, hazard.png; eval.json with --eval) from a survey's stereo pairs."""
+    """Build the terrain map (terrain.npz, hazard.png; eval.json with --eval) from a survey's stereo pairs or a DEM."""
     from heteronav.checks import positive
     from heteronav.mapping.terrain_stage import run_terrain
+
+    if dem is not None:
+        _terrain_dem(dem, survey_dir, out, resolution, crs, config, geotiff,
+                     dict(max_slope_deg=max_slope_deg, max_step_m=max_step_m, step_window_m=step_window_m,
+                          slope_window_m=slope_window_m))
+        return
+    if survey_dir is None:
+        raise InputError("survey_dir: give a survey folder (or --dem FILE)")
 
     if resolution is not None:
         positive("--resolution", resolution)
@@ -89,6 +106,19 @@ def terrain_cmd(
         e = res.evaluation
         console.print(f"elevation RMSE flat {100 * e['rmse_flat_m']:.2f} cm; hazard recall {e['hazard_recall']:.2f}, "
                       f"precision {e['hazard_precision']:.2f} -> {res.out_dir}/eval.json")
+
+
+def _terrain_dem(dem, survey_dir, out, resolution, crs, config, geotiff, rules) -> None:
+    """``terrain --dem``: the DEM's terrain layers by the hazard rules (run_terrain_dem), printed."""
+    from heteronav.mapping.dem_stage import run_terrain_dem
+
+    if survey_dir is not None:
+        raise InputError("--dem: give either a survey folder or --dem, not both")
+    res = run_terrain_dem(dem, out, resolution_m=resolution, crs=crs, config=config, geotiff=geotiff, **rules)
+    g = res.terrain.grid
+    console.print(f"terrain from DEM {dem}: {g.cols}x{g.rows} cells at {g.resolution_m:g} m, "
+                  f"{100 * res.terrain.hazard.mean():.1f} % hazard, {100 * res.terrain.unknown.mean():.1f} % unknown "
+                  f"-> {', '.join(str(res.out_dir / f) for f in res.files)}")
 
 
 calibrate_app = typer.Typer(help="Camera calibration.", no_args_is_help=True)

@@ -41,7 +41,7 @@ def _options(pairs: list[str]) -> dict:
 @app.command("plan")
 @cli_errors
 def plan_command(
-    map_file: Path = typer.Option(..., "--map", help="Map file: terrain .npz, occupancy image or MovingAI .map."),
+    map_file: Path = typer.Option(None, "--map", help="Map file: terrain .npz, occupancy image or MovingAI .map."),
     terrain: bool = typer.Option(False, "--terrain", help="The map is a terrain map (.npz from TerrainMap.save_npz)."),
     occupancy: bool = typer.Option(False, "--occupancy", help="The map is an occupancy image (dark = obstacle)."),
     movingai: bool = typer.Option(False, "--movingai", help="The map is a MovingAI .map file."),
@@ -52,13 +52,35 @@ def plan_command(
     planner: str = typer.Option("astar", "--planner", help="dijkstra, astar, thetastar, visibility, prm, rrtstar, dp."),
     out: Path = typer.Option(..., "--out", help="Output directory (path.json, path.csv, overlay.png)."),
     robot_radius_m: float = typer.Option(0.0, "--robot-radius", help="Robot radius [m] to inflate obstacles by."),
-    resolution_m: float = typer.Option(1.0, "--resolution", help="Cell size [m] of an occupancy image."),
+    resolution_m: float = typer.Option(None, "--resolution", help="Cell size [m] of an occupancy image (default 1) or a .npy DEM."),
     threshold: float = typer.Option(127.0, "--threshold", help="Grey level at or below which a pixel is an obstacle."),
     option: list[str] = typer.Option([], "--option", help="Planner option KEY=VALUE (repeatable), e.g. rng=3."),
+    # --- DEM maps (issue 17) ---
+    dem: Path = typer.Option(None, "--dem", help="DEM: GeoTIFF, ESRI ASCII grid (.asc) or .npy (with --resolution); instead of --map."),
+    start_latlon: str = typer.Option(None, "--start-latlon", help="Start as WGS84 LAT,LON [deg] (DEM with a CRS)."),
+    goal_latlon: str = typer.Option(None, "--goal-latlon", help="Goal as WGS84 LAT,LON [deg]."),
+    crs: str = typer.Option(None, "--crs", help="CRS of a DEM file that has none, e.g. EPSG:32617."),
+    config: Path = typer.Option(None, "--config", help="YAML/TOML file of hazard rules (max_slope_deg, ...)."),
+    max_slope_deg: float = typer.Option(None, "--max-slope-deg", help="DEM hazard: steepest slope [deg] (default 20)."),
+    max_step_m: float = typer.Option(None, "--max-step-m", help="DEM hazard: highest step [m] (default: a 35 deg rise over the step window)."),
+    step_window_m: float = typer.Option(None, "--step-window-m", help="DEM hazard: step window [m] (default 2 cells)."),
+    slope_window_m: float = typer.Option(None, "--slope-window-m", help="DEM hazard: slope smoothing sigma [m] (default 1 cell)."),
 ) -> None:
-    """Plan a path on a map and write path.json, path.csv and overlay.png."""
+    """Plan a path on a map or a DEM and write path.json, path.csv and overlay.png (DEM: also GeoJSON)."""
     from heteronav.planning.gridmap import WorldXY
     from heteronav.planning.stages import parse_pair, run_plan
+
+    if dem is not None:
+        _plan_dem(dem, map_file, start, goal, start_m, goal_m, start_latlon, goal_latlon, planner, out,
+                  robot_radius_m, resolution_m, crs, config, option,
+                  dict(max_slope_deg=max_slope_deg, max_step_m=max_step_m, step_window_m=step_window_m,
+                       slope_window_m=slope_window_m))
+        return
+    if map_file is None:
+        raise InputError("--map: give a map file (or --dem FILE)")
+    if start_latlon is not None or goal_latlon is not None:
+        raise InputError("--start-latlon/--goal-latlon: only with --dem (a map with a CRS)")
+    resolution_m = 1.0 if resolution_m is None else resolution_m
 
     kinds = [k for k, flag in (("terrain", terrain), ("occupancy", occupancy), ("movingai", movingai)) if flag]
     if len(kinds) != 1:
@@ -77,6 +99,13 @@ def plan_command(
     g = endpoint(goal, goal_m, "goal")
     res = run_plan(map_file, kinds[0], s, g, planner, out, robot_radius_m=robot_radius_m,
                    resolution_m=resolution_m, threshold=threshold, options=_options(option))
+    _print_plan(res)
+
+
+def _print_plan(res) -> None:
+    """One line for the outcome, preceded by a note when the planner fell back to another."""
+    if res.summary.get("fallback"):
+        console.print(f"note: {res.summary['planner']} fell back to {res.summary['fallback']}")
     if res.found:
         sm = res.summary
         console.print(f"plan: {sm['planner']} found a path of {sm['length_m']:.3f} m in {sm['time_s']:.3f} s "
@@ -85,6 +114,41 @@ def plan_command(
         console.print(f"plan: no path ({res.summary['reason']}: {res.summary['detail']}); "
                       f"wrote {', '.join(str(f) for f in res.files)}")
         raise typer.Exit(1)
+
+
+def _plan_dem(dem, map_file, start, goal, start_m, goal_m, start_latlon, goal_latlon, planner, out,
+              robot_radius_m, resolution_m, crs, config, option, rules) -> None:
+    """``plan --dem``: parse the endpoints (cell, map metres or lat/lon), call run_plan_dem, print."""
+    from heteronav.io.dem import LatLon
+    from heteronav.planning.gridmap import WorldXY
+    from heteronav.planning.stages import parse_pair, run_plan_dem
+
+    if map_file is not None:
+        raise InputError("--dem: give either --map or --dem, not both")
+
+    def endpoint(cell, metres, latlon, label):
+        given = [v is not None for v in (cell, metres, latlon)]
+        if sum(given) != 1:
+            raise InputError(f"--{label}: give exactly one of --{label} R,C, --{label}-m X,Y or --{label}-latlon LAT,LON")
+        if cell is not None:
+            return parse_pair(cell, f"--{label}", integer=True)
+        if metres is not None:
+            return WorldXY(*parse_pair(metres, f"--{label}-m", integer=False))
+        return LatLon(*parse_pair(latlon, f"--{label}-latlon", integer=False))
+
+    s = endpoint(start, start_m, start_latlon, "start")
+    g = endpoint(goal, goal_m, goal_latlon, "goal")
+    with progress_bar() as hook:
+        if hook:
+            hook(0, 1, f"plan {planner} on DEM")
+        res = run_plan_dem(dem, s, g, planner, out, resolution_m=resolution_m, crs=crs, config=config,
+                           robot_radius_m=robot_radius_m, options=_options(option), **rules)
+        if hook:
+            hook(1, 1, f"plan {planner} on DEM")
+    sm = res.summary
+    console.print(f"dem: {sm['grid_shape'][0]}x{sm['grid_shape'][1]} cells at {sm['resolution_m']:g} m, "
+                  f"{100 * sm['hazard_fraction']:.1f} % hazard, {100 * sm['unknown_fraction']:.1f} % unknown")
+    _print_plan(res)
 
 
 @bench_app.command("movingai")

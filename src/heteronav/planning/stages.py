@@ -11,7 +11,7 @@ from pathlib import Path as FsPath
 import numpy as np
 
 from heteronav.errors import InputError
-from heteronav.io.atomic import atomic_dir, ensure_writable_file, write_image, write_json, write_text
+from heteronav.io.atomic import atomic_dir, ensure_writable_dir, ensure_writable_file, write_image, write_json, write_text
 from heteronav.planning.api import plan
 from heteronav.planning.gridmap import GridMap
 from heteronav.planning.mapio import read_movingai_map, read_occupancy_image, read_terrain_map
@@ -94,6 +94,95 @@ def run_plan(map_path, kind: str, start, goal, planner: str, out_dir, *, robot_r
         written.append("overlay.png")
     out = FsPath(out_dir)
     summary = {k: doc[k] for k in ("found", "planner") if k in doc}
+    if res:
+        summary.update({"length_m": res.length_m, "time_s": res.time_s, "valid": doc["validation"]["valid"]})
+    else:
+        summary.update({"reason": res.reason.value, "detail": res.detail})
+    summary["fallback"] = res.parameters.get("fallback")
+    return PlanOutcome(bool(res), summary, tuple(out / w for w in written))
+
+
+def _dem_endpoint(dem, point, name: str):
+    """A cell (row, col), WorldXY in the DEM's map metres, or LatLon -> what :func:`plan` takes."""
+    from heteronav.io.dem import LatLon, latlon_to_map
+    from heteronav.planning.gridmap import WorldXY
+
+    if isinstance(point, LatLon):
+        return WorldXY(*latlon_to_map(dem, point.lat_deg, point.lon_deg, f"--{name}-latlon"))
+    return point
+
+
+def run_plan_dem(dem_path, start, goal, planner: str, out_dir, *, resolution_m: float | None = None,
+                 crs: str | None = None, config=None, robot_radius_m: float = 0.0, use_cost: bool = True,
+                 options: dict | None = None, **rules) -> PlanOutcome:
+    """Plan on a DEM file: terrain layers by the hazard rules, then :func:`plan`, then the files.
+
+    Writes ``path.json`` (as :func:`run_plan`, plus the DEM, its CRS and the rules), ``path.csv``,
+    ``overlay.png`` and, for a path found, ``path_crs.geojson`` (the DEM's CRS) and
+    ``path.geojson`` (WGS84, RFC 7946; only when the DEM has a CRS).
+
+    Parameters
+    ----------
+    dem_path : path
+        GeoTIFF, ESRI ASCII grid or ``.npy`` (:func:`heteronav.io.dem.read_dem`).
+    start, goal : (int, int), WorldXY or LatLon
+        A cell (row, col), a point in the DEM's map coordinates [m] or WGS84 lat/lon [deg].
+    planner : str
+    out_dir : path
+    resolution_m : float, optional
+        Cell size [m] of a ``.npy``.
+    crs : str, optional
+        CRS for a file without one.
+    config : path, optional
+        YAML/TOML hazard rules (:func:`heteronav.mapping.dem_stage.read_rules_config`).
+    robot_radius_m : float
+        Inflation radius [m].
+    use_cost : bool
+        Plan on the slope cost layer (default) or on uniform cost.
+    options : dict, optional
+        Planner options.
+    **rules
+        HazardRules fields from the command line (None = not given).
+    """
+    from heteronav.io.dem import path_geojson_crs, read_dem
+    from heteronav.mapping.dem_stage import rules_for, terrain_from_dem
+
+    if planner == "image":
+        raise InputError("--planner: the image planner needs a top view and its disparity, which a DEM has not")
+    ensure_writable_dir(out_dir, "--out")
+    dem = read_dem(dem_path, resolution_m, crs)
+    hz = rules_for(dem, config, **rules)
+    tm = terrain_from_dem(dem, hz)
+    gmap = GridMap.from_terrain(tm, use_cost=use_cost)
+    if robot_radius_m:
+        gmap = gmap.inflate(robot_radius_m)
+    s, g = _dem_endpoint(dem, start, "start"), _dem_endpoint(dem, goal, "goal")
+    res = plan(gmap, s, g, planner=planner, **(options or {}))
+    doc = {"map": str(dem_path), "map_kind": "dem", "dem": dem.to_dict(), "grid": gmap.grid.to_dict(),
+           "rules": {k: getattr(hz, k) for k in hz.__dataclass_fields__}, "robot_radius_m": gmap.robot_radius_m,
+           "frame": "waypoints_xy_m are the DEM's map coordinates (easting, northing) [m] in its CRS"}
+    doc.update(res.to_dict())
+    if res:
+        doc["validation"] = validate(res, gmap).to_dict()
+    written = []
+    with atomic_dir(out_dir, "--out") as tmp:
+        write_json(tmp / "path.json", doc)
+        written.append("path.json")
+        if res:
+            write_text(tmp / "path.csv", path_csv(res))
+            props = {"planner": res.planner, "length_m": res.length_m}
+            write_json(tmp / "path_crs.geojson", path_geojson_crs(res.xy_m, dem.crs, props))
+            written.append("path.csv")
+            written.append("path_crs.geojson")
+            if dem.crs is not None:
+                write_json(tmp / "path.geojson", path_geojson_crs(res.xy_m, dem.crs, props, to_wgs84=True))
+                written.append("path.geojson")
+        write_image(tmp / "overlay.png", draw_path(gmap, res.cells if res else None))
+        written.append("overlay.png")
+    out = FsPath(out_dir)
+    summary = {"found": bool(res), "planner": res.planner, "fallback": res.parameters.get("fallback"),
+               "grid_shape": list(gmap.grid.shape), "resolution_m": gmap.grid.resolution_m,
+               "hazard_fraction": float(tm.hazard.mean()), "unknown_fraction": float(tm.unknown.mean())}
     if res:
         summary.update({"length_m": res.length_m, "time_s": res.time_s, "valid": doc["validation"]["valid"]})
     else:
