@@ -305,7 +305,8 @@ def write_log(path, log: FlightLog) -> Path:
 
 
 def read_log(path, min_samples: int = MIN_LOG_SAMPLES) -> FlightLog:
-    """Read and validate a flight log CSV.
+    """Read and validate a flight log: CSV, or a PX4 ULog (``.ulg``) or ArduPilot dataflash (``.bin``)
+    through :mod:`heteronav.vehicles.log_formats` (the ``logs`` extra; its table maps the topics).
 
     Raises
     ------
@@ -318,6 +319,13 @@ def read_log(path, min_samples: int = MIN_LOG_SAMPLES) -> FlightLog:
     p = Path(path)
     if not p.is_file():
         raise InputError(f"log: no such file {str(p)!r}")
+    if p.suffix.lower() in (".ulg", ".bin"):
+        from heteronav.vehicles.log_formats import read_dataflash, read_ulog
+
+        log = read_ulog(p) if p.suffix.lower() == ".ulg" else read_dataflash(p)
+        if len(log.t_s) < min_samples:
+            raise InputError(f"log: expected at least {min_samples} samples, got {len(log.t_s)}")
+        return log
     meta_lines, header, body_start = [], None, 0
     lines = p.read_text(encoding="utf-8", errors="replace").splitlines()
     for i, line in enumerate(lines):
