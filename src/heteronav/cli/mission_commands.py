@@ -47,6 +47,8 @@ def mission(
     seed: Optional[int] = typer.Option(None, help="Scene and noise seed (default: the scene's own)."),
     stitch: Optional[str] = typer.Option(None, help="Stitching method: pose, features or hybrid (default hybrid)."),
     land: Optional[bool] = typer.Option(None, help="Land the UAV on the UGV at the end (default yes)."),
+    rerun: Optional[Path] = typer.Option(None, "--rerun", help="Also record the whole mission to this Rerun .rrd "
+                                                               "file (the 'viz' extra)."),
 ) -> None:
     """Map, detect, plan with every planner, drive the UGV, land the UAV, write report.html.
 
@@ -64,6 +66,10 @@ def mission(
 
     if survey is not None and (scene is not None or seed is not None):
         raise InputError("--survey: runs on a flown survey; --scene and --seed are for simulated ones")
+    if rerun is not None:  # checked before the work
+        from heteronav.viz.rerun_log import check_recording_path
+
+        check_recording_path(rerun)
     file_data = read_config_file(config, "--config") if config is not None else None
     options: dict = {}
     if planner is not None:
@@ -95,5 +101,11 @@ def mission(
     if m.get("not_scored"):
         console.print(f"not scored: {m['not_scored']}", markup=False, highlight=False)
     console.print(f"report: {res.report.resolve()}", markup=False, highlight=False, soft_wrap=True)
+    if rerun is not None:
+        from heteronav.viz.rerun_log import record_mission
+
+        rec = record_mission(res.outputs, survey if survey is not None else res.out_dir / "survey", rerun)
+        console.print(f"rerun: {len(rec['entities'])} entities, {rec['bytes'] / 1e6:.1f} MB -> {rerun}", markup=False,
+                      highlight=False, soft_wrap=True)
     if failed:
         raise typer.Exit(1)

@@ -1,0 +1,1 @@
+"""Visualisation outputs for external viewers: Rerun recordings (the ``viz`` extra)."""
