@@ -89,6 +89,11 @@ def test_bag_round_trips_into_a_survey_folder(tmp_path, compressed, odometry):
     cam = json.loads((tmp_path / "survey" / "camera.json").read_text())
     np.testing.assert_allclose(cam["K"], truth["K"])
     assert cam["width"] == W and cam["height"] == H and cam["dist"][0] == pytest.approx(0.1)
+    # The folder is one the mission reads (heteronav layout).
+    from heteronav.io.survey_folder import read_survey_folder
+
+    sf = read_survey_folder(tmp_path / "survey", check_overlap=False)
+    assert len(sf.telemetry) == len(recs) and sf.cameras[0].width == W
     for k, r in enumerate(recs):
         np.testing.assert_array_equal(read_image(tmp_path / "survey" / "images" / r.image), truth["images"][k])
         j = int(np.argmin(np.abs(truth["t_pose"] - truth["t_img"][k])))  # the nearest pose, 4 ms away

@@ -163,3 +163,32 @@ def test_terrain_dem_writes_layers_in_the_dem_crs(tmp_path, jacksboro):
     np.testing.assert_array_equal(hazard.astype(bool), tm.hazard)
     # Steeper limit -> more hazard than the default 20 deg map of the same DEM.
     assert tm.hazard.sum() > jacksboro["terrain"].hazard.sum()
+
+
+def test_grid_map_height_map_as_a_npy_dem(tmp_path, shared_data):
+    """ANYbotics grid_map's demo terrain: grey 0..255 is -0.5..1.0 m at 0.02 m per pixel (its README)."""
+    import cv2
+
+    png = shared_data / "terrain" / "grid_map_terrain.png"
+    if not png.is_file():
+        pytest.skip(f"{png} is missing")
+    grey = cv2.imread(str(png), cv2.IMREAD_GRAYSCALE).astype(np.float64)
+    z = -0.5 + 1.5 * grey / 255.0
+    f = tmp_path / "grid_map.npy"
+    np.save(f, z)
+    from heteronav.io.dem import read_dem
+    from heteronav.mapping.dem_stage import dem_hazard_rules, terrain_from_dem
+
+    tm = terrain_from_dem(read_dem(f, resolution_m=0.02), dem_hazard_rules(0.02))
+    lab, _ = ndimage.label(~tm.blocked)
+    big = lab == np.argmax(np.bincount(lab.ravel())[1:]) + 1
+    r, c = np.nonzero(big)
+    s, g = (int(r[np.argmin(r + c)]), int(c[np.argmin(r + c)])), (int(r[np.argmax(r + c)]), int(c[np.argmax(r + c)]))
+    out = tmp_path / "o"
+    res = run(["plan", "--dem", f, "--resolution", "0.02", "--start", f"{s[0]},{s[1]}", "--goal", f"{g[0]},{g[1]}",
+               "--planner", "thetastar", "--out", out])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "path.json").read_text())
+    assert doc["found"] and doc["validation"]["valid"]
+    cells = np.rint(np.asarray(doc["waypoints_cells"])).astype(int)
+    assert not tm.blocked[cells[:, 0], cells[:, 1]].any() and 0 < tm.hazard.mean() < 0.9
