@@ -192,3 +192,26 @@ def test_grid_map_height_map_as_a_npy_dem(tmp_path, shared_data):
     assert doc["found"] and doc["validation"]["valid"]
     cells = np.rint(np.asarray(doc["waypoints_cells"])).astype(int)
     assert not tm.blocked[cells[:, 0], cells[:, 1]].any() and 0 < tm.hazard.mean() < 0.9
+
+
+def test_elevation_files_given_as_other_map_kinds_point_to_dem(tmp_path):
+    import cv2
+
+    np.save(tmp_path / "z.npy", np.zeros((10, 10)))
+    cv2.imwrite(str(tmp_path / "z16.png"), (np.arange(100).reshape(10, 10) * 600).astype(np.uint16))
+    for args in (["--map", tmp_path / "z.npy", "--terrain"], ["--map", tmp_path / "z.npy", "--occupancy"],
+                 ["--map", tmp_path / "z16.png", "--occupancy"]):
+        r = run(["plan", *args, "--start", "1,1", "--goal", "5,5", "--out", tmp_path / "o"])
+        assert r.exit_code == 2 and "--dem" in r.output and "Traceback" not in r.output, r.output
+
+
+def test_fallback_note_on_a_map_too(tmp_path):
+    import cv2
+
+    img = np.full((60, 60), 255, np.uint8)
+    img[10:50:4, 10:50:4] = 0  # many small obstacles
+    cv2.imwrite(str(tmp_path / "occ.png"), img)
+    r = run(["plan", "--map", tmp_path / "occ.png", "--occupancy", "--start", "1,1", "--goal", "58,58",
+             "--planner", "visibility", "--option", "max_vertices=8", "--out", tmp_path / "o"])
+    assert r.exit_code == 0, r.output
+    assert "note: visibility fell back to thetastar" in r.output

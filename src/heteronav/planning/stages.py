@@ -32,7 +32,16 @@ class PlanOutcome:
 
 
 def load_map(path, kind: str, resolution_m: float = 1.0, threshold: float = 127.0) -> GridMap:
-    """Load a map file of the given kind (``terrain`` .npz, ``occupancy`` image, ``movingai`` .map)."""
+    """Load a map file of the given kind (``terrain`` .npz, ``occupancy`` image, ``movingai`` .map).
+
+    Raises
+    ------
+    InputError
+        Also for a file of the wrong kind that a user would try: a DEM (GeoTIFF, ESRI ASCII, .npy)
+        given as a terrain map or an occupancy image, or a 16-bit elevation image as occupancy;
+        the message points to ``--dem``.
+    """
+    _refuse_dem_as_map(FsPath(path), kind)
     if kind == "terrain":
         return read_terrain_map(path)
     if kind == "occupancy":
@@ -40,6 +49,22 @@ def load_map(path, kind: str, resolution_m: float = 1.0, threshold: float = 127.
     if kind == "movingai":
         return read_movingai_map(path)
     raise InputError(f"kind: expected one of {', '.join(MAP_KINDS)}, got {kind!r}")
+
+
+def _refuse_dem_as_map(p: FsPath, kind: str) -> None:
+    suffix = p.suffix.lower()
+    if kind == "terrain" and p.is_file() and suffix != ".npz":
+        raise InputError(f"--map: {p.name} is not a terrain map .npz (TerrainMap.save_npz); "
+                         "for an elevation model (GeoTIFF, .asc, .npy) use --dem FILE")
+    if kind == "occupancy" and suffix in (".npy", ".tif", ".tiff", ".asc"):
+        raise InputError(f"--map: {p.name} looks like an elevation model, not an occupancy image; use --dem FILE")
+    if kind == "occupancy" and p.is_file():
+        import cv2
+
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        if img is not None and img.dtype != np.uint8:
+            raise InputError(f"--map: {p.name} is a {img.dtype} image (an elevation raster?), not an 8-bit "
+                             "occupancy image; save its heights as .npy and plan with --dem FILE --resolution M")
 
 
 def path_csv(path) -> str:
