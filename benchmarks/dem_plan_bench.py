@@ -91,14 +91,15 @@ def run_one(dem_path, planner, options, s, g, out):
 
     t0 = time.perf_counter()
     try:
-        run_plan_dem(dem_path, s, g, planner, out, options=options)
+        res = run_plan_dem(dem_path, s, g, planner, out, options=options)
     except InputError as exc:
         return {"planner": planner, "applies": False, "why_not": str(exc), "total_s": time.perf_counter() - t0}
     total = time.perf_counter() - t0
     doc = json.loads((Path(out) / "path.json").read_text())
     row = {"planner": planner, "applies": True, "found": doc["found"], "total_s": total, "plan_s": doc["time_s"],
            "valid": doc.get("validation", {}).get("valid"), "length_m": doc.get("length_m"),
-           "fallback": doc["parameters"].get("fallback"), "options": options}
+           "fallback": doc["parameters"].get("fallback"), "options": options,
+           "stage_timings_s": res.summary["stage_timings_s"]}
     if not doc["found"]:
         row["why_not"] = f"{doc['reason']}: {doc['detail']}"
     return row
@@ -131,17 +132,22 @@ def main(quick: bool = False) -> int:
           f"and resampled to {size} x {size} cells; default DEM hazard rules (20 deg slope); "
           f"{100 * hazard:.1f} % hazard; start {s}, goal {g} (opposite corners of the largest free region). "
           "`total` = the whole `plan --dem` stage (read, layers, plan, validate, write files incl. the "
-          "overlay PNG); `plan` = the planner alone, warm (numba compiled on the real DEM first). "
+          "overlay PNG), split into its parts; `plan` = the planner alone, warm (numba compiled on the real DEM first). "
           f"Measured on a loaded shared machine ({info['cpus']} CPUs, load {info['load_avg_1m_at_start']}): "
           "rerun on a quiet one for final figures.\n",
-          "| planner | found | valid | plan (s) | total (s) | length (km) | note |", "|---|---|---|---|---|---|---|"]
+          "| planner | found | valid | plan (s) | total (s) | read / layers / validate / write (s) | length (km) | note |",
+          "|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        st = r.get("stage_timings_s") or {}
+        parts = " / ".join(f(st.get(k)) for k in ("read_s", "layers_s", "validate_s", "write_s")) if st else "-"
         note = r.get("why_not") or (f"fell back to {r['fallback']}" if r.get("fallback") else "")
         if r.get("options"):
             note = (note + "; " if note else "") + "options " + ", ".join(f"{k}={v}" for k, v in r["options"].items())
         md.append(f"| {r['planner']} | {r.get('found', '-')} | {r.get('valid', '-')} | {f(r.get('plan_s'))} | "
-                  f"{f(r['total_s'])} | {f(None if r.get('length_m') is None else r['length_m'] / 1000, '.2f')} | {note} |")
-    md += ["", "Cold first calls (numba compile included) on the real 438 x 416 DEM:", "",
+                  f"{f(r['total_s'])} | {parts} | {f(None if r.get('length_m') is None else r['length_m'] / 1000, '.2f')} "
+                  f"| {note} |")
+    md += ["", "First calls in the process, on the real 438 x 416 DEM (numba compiles here unless its on-disk "
+           "cache already holds the code, so these are an upper bound of the warm-up, not always a compile):", "",
            "| planner | found | plan (s) | total (s) |", "|---|---|---|---|"]
     for r in cold:
         md.append(f"| {r['planner']} | {r.get('found', '-')} | {f(r.get('plan_s'))} | {f(r['total_s'])} |")

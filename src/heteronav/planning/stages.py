@@ -174,21 +174,36 @@ def run_plan_dem(dem_path, start, goal, planner: str, out_dir, *, resolution_m: 
 
     if planner == "image":
         raise InputError("--planner: the image planner needs a top view and its disparity, which a DEM has not")
+    import time
+
     ensure_writable_dir(out_dir, "--out")
+    clock = [time.perf_counter()]
+    timings: dict[str, float] = {}
+
+    def lap(name):
+        now = time.perf_counter()
+        timings[name] = now - clock[0]
+        clock[0] = now
+
     dem = read_dem(dem_path, resolution_m, crs)
+    lap("read_s")
     hz = rules_for(dem, config, **rules)
     tm = terrain_from_dem(dem, hz)
     gmap = GridMap.from_terrain(tm, use_cost=use_cost)
     if robot_radius_m:
         gmap = gmap.inflate(robot_radius_m)
+    lap("layers_s")
     s, g = _dem_endpoint(dem, start, "start"), _dem_endpoint(dem, goal, "goal")
     res = plan(gmap, s, g, planner=planner, **(options or {}))
+    lap("plan_s")
     doc = {"map": str(dem_path), "map_kind": "dem", "dem": dem.to_dict(), "grid": gmap.grid.to_dict(),
            "rules": {k: getattr(hz, k) for k in hz.__dataclass_fields__}, "robot_radius_m": gmap.robot_radius_m,
            "frame": "waypoints_xy_m are the DEM's map coordinates (easting, northing) [m] in its CRS"}
     doc.update(res.to_dict())
     if res:
         doc["validation"] = validate(res, gmap).to_dict()
+    lap("validate_s")
+    doc["stage_timings_s"] = timings  # write_s is measured after the files are written (summary only)
     written = []
     with atomic_dir(out_dir, "--out") as tmp:
         write_json(tmp / "path.json", doc)
@@ -204,8 +219,10 @@ def run_plan_dem(dem_path, start, goal, planner: str, out_dir, *, resolution_m: 
                 written.append("path.geojson")
         write_image(tmp / "overlay.png", draw_path(gmap, res.cells if res else None))
         written.append("overlay.png")
+    lap("write_s")
     out = FsPath(out_dir)
     summary = {"found": bool(res), "planner": res.planner, "fallback": res.parameters.get("fallback"),
+               "stage_timings_s": dict(timings),
                "grid_shape": list(gmap.grid.shape), "resolution_m": gmap.grid.resolution_m,
                "hazard_fraction": float(tm.hazard.mean()), "unknown_fraction": float(tm.unknown.mean())}
     if res:
