@@ -153,3 +153,34 @@ def test_rules_defaults_config_and_command_line_precedence(tmp_path):
     bad.write_text("max_slope_deg: steep\n")
     with pytest.raises(InputError, match="^max_slope_deg: expected a number"):
         read_rules_config(bad)
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 10_000), planner=st.sampled_from(["astar", "thetastar"]))
+def test_dem_paths_never_cross_a_hazard_nor_beat_the_straight_line(tmp_path_factory, seed, planner):
+    """Property: on random hilly DEMs, a found path avoids every hazard/unknown cell and is no shorter
+    than the straight line between its ends."""
+    from scipy import ndimage
+
+    from heteronav.planning.api import plan
+    from heteronav.planning.gridmap import GridMap
+    from heteronav.planning.validate import validate
+
+    rng = np.random.default_rng(seed)
+    z = ndimage.gaussian_filter(rng.normal(0.0, 30.0, (48, 48)), 3.0)
+    z[rng.random(z.shape) < 0.02] = np.nan
+    f = tmp_path_factory.mktemp("prop") / "z.npy"
+    np.save(f, z)
+    dem = read_dem(f, resolution_m=5.0)
+    tm = terrain_from_dem(dem, dem_hazard_rules(5.0))
+    free = np.argwhere(~tm.blocked)
+    if len(free) < 2:
+        return
+    s, g = free[rng.integers(len(free))], free[rng.integers(len(free))]
+    res = plan(GridMap.from_terrain(tm), tuple(int(v) for v in s), tuple(int(v) for v in g), planner=planner)
+    if not res:
+        return
+    assert validate(res, GridMap.from_terrain(tm)).valid
+    cells = np.rint(res.cells).astype(int)
+    assert not tm.blocked[cells[:, 0], cells[:, 1]].any()
+    assert res.length_m >= 5.0 * np.hypot(*(g - s)) - 1e-9

@@ -196,7 +196,13 @@ def _read_raster(p: Path, crs_override: str | None) -> Dem:
 
 
 def utm_epsg(lon_deg: float, lat_deg: float) -> int:
-    """EPSG code of the WGS84 UTM zone containing (lon, lat) [deg] (326zz north, 327zz south)."""
+    """EPSG code of the WGS84 UTM zone containing (lon, lat) [deg] (326zz north, 327zz south).
+
+    Examples
+    --------
+    >>> utm_epsg(-84.25, 36.6), utm_epsg(2.35, 48.86), utm_epsg(151.2, -33.9)
+    (32616, 32631, 32756)
+    """
     zone = int(math.floor((lon_deg + 180.0) / 6.0)) % 60 + 1
     return (32600 if lat_deg >= 0 else 32700) + zone
 

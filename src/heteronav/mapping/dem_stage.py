@@ -36,6 +36,12 @@ def dem_hazard_rules(resolution_m: float, **overrides) -> HazardRules:
     ------
     InputError
         On an unknown field or a bad value (the field is named).
+
+    Examples
+    --------
+    >>> r = dem_hazard_rules(10.0, max_slope_deg=15)
+    >>> r.max_slope_deg, r.step_window_m, round(r.max_step_m, 3)
+    (15.0, 20.0, 14.004)
     """
     names = {f.name for f in fields(HazardRules)}
     unknown = sorted(set(overrides) - names)
