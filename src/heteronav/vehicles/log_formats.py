@@ -129,9 +129,10 @@ def _assemble(path: Path, t_esc: np.ndarray, rpm: np.ndarray, topics: dict, fmt:
     """
     from heteronav.vehicles.logs import MIN_LOG_SAMPLES, FlightLog
 
-    for need in ("pos_ned", "rpy_enu"):
+    for need, what in (("pos_ned", "position (vehicle_local_position / XKF1)"),
+                       ("rpy_enu", "attitude (vehicle_attitude / ATT)")):
         if need not in topics:
-            raise InputError(f"log: {path.name} has no {need.split('_')[0]} data ({fmt}); see the table in "
+            raise InputError(f"log: {path.name} has no {what} data ({fmt}); see the table in "
                              "heteronav.vehicles.log_formats")
     spans = [(t.min(), t.max()) for t, _ in topics.values()]
     lo, hi = max(s[0] for s in spans), min(s[1] for s in spans)
@@ -257,11 +258,11 @@ def read_dataflash(path) -> "FlightLog":  # noqa: F821
     if not len(esc):
         raise InputError(f"log: {p.name} has no ESC messages (the rotor speeds)")
     by_inst = [esc[esc[:, 1] == i] for i in range(4)]
-    n = min(len(b) for b in by_inst)
-    if n == 0:
+    if min(len(b) for b in by_inst) == 0:
         raise InputError(f"log: {p.name}: ESC messages for fewer than 4 instances")
-    t_esc = by_inst[0][:n, 0] / 1e6
-    rpm = np.column_stack([b[:n, 2] for b in by_inst])
+    # Each ESC instance has its own time stamps: instances 1-3 are interpolated onto instance 0's.
+    t_esc = by_inst[0][:, 0] / 1e6
+    rpm = np.column_stack([by_inst[0][:, 2]] + [_interp(t_esc, b[:, 0] / 1e6, b[:, 2])[:, 0] for b in by_inst[1:]])
     topics = {}
     xkf = arr["XKF1"][arr["XKF1"][:, 1] == 0]
     if len(xkf):
