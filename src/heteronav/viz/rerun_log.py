@@ -21,13 +21,15 @@ world/paths/<planner>          each planner's path in 3-D on the terrain     t_m
 world/ugv                      the UGV's estimated position while driving    t_map + drive t
 world/ugv/track                the whole estimated driven track              end of the drive
 world/uav                      the UAV during the landing                    t_land + landing t
+                               (t_land: the UGV starts tracking its path)
 world/uav/trajectory           the whole landing trajectory                  end of the landing
 world/uav/ugv_during_landing   the UGV's roof during the landing             t_land + landing t
 =============================  ===========================================  =================
 
 The timeline ``mission_time`` [s] runs through the stages in order: the survey's own time stamps,
 then ``t_map`` (one second after the last shot) for every map product and plan, then the drive
-from ``t_map``, then the landing after the drive. Shots are JPEG-encoded at quality 85 and reduced
+from ``t_map``; the landing runs during the drive, from the moment the UGV (turned toward its path)
+starts to track it, as the mission simulates it. Shots are JPEG-encoded at quality 85 and reduced
 by an integer factor to at most 640 px wide (K scaled with them), which keeps the default mission's
 recording to a few megabytes.
 """
@@ -189,9 +191,12 @@ def record_mission(outputs, survey, path) -> dict:
                     rc = tm.grid.world_to_cell(xy)
                     log(f"map/paths/{row.planner}", rr.LineStrips2D([rc[:, ::-1] + 0.5], labels=[row.planner]))
         # --- the drive ---
-        t_end = t_map
+        t_end = t_land = t_map
         drive = outputs.drive
         if drive is not None and len(drive.t_s):
+            # The UAV arrives over the start as the UGV, turned toward its path, starts to track it.
+            k = min(int(getattr(drive, "pre_rotation_steps", 0)), len(drive.t_s) - 1)
+            t_land = t_map + float(drive.t_s[k]) - float(drive.t_s[0])
             pose = np.asarray(drive.estimated_pose, float)
             t = t_map + np.asarray(drive.t_s, float) - float(drive.t_s[0])
             pts = _on_terrain(tm, pose[:, :2], 0.05)
@@ -207,7 +212,7 @@ def record_mission(outputs, survey, path) -> dict:
             from heteronav.mission.landing.loop import COL
 
             lg = np.asarray(landing.log, float)
-            t = t_end + lg[:, COL["t_s"]] - lg[0, COL["t_s"]]
+            t = t_land + lg[:, COL["t_s"]] - lg[0, COL["t_s"]]
             uav = lg[:, [COL["uav_x_m"], COL["uav_y_m"], COL["uav_z_m"]]]
             ugv = lg[:, [COL["ugv_x_m"], COL["ugv_y_m"], COL["roof_z_m"]]]
             rec.send_columns("world/uav", indexes=[rr.TimeColumn(TIMELINE, duration=t)],
