@@ -52,7 +52,7 @@ def fake_outputs():
              PlanRow("dp", False, 0.01, reason="not_found"))
     t = np.linspace(0.0, 4.0, 41)
     pose = np.column_stack([0.2 + 0.4 * t, 0.2 + 0.25 * t, np.full_like(t, 0.56)])
-    drive = DriveRecord(t, pose, np.zeros((len(t), 2)), 0, "ok", 3, 0, None)
+    drive = DriveRecord(t, pose, np.zeros((len(t), 2)), 5, "ok", 3, 0, None)  # 5 periods turning in place
     log = np.zeros((20, len(LOG_COLUMNS)))
     log[:, COL["t_s"]] = np.linspace(0.0, 2.0, 20)
     log[:, COL["uav_z_m"]] = np.linspace(1.5, 0.2, 20)
@@ -92,8 +92,12 @@ def test_recording_reads_back_with_every_entity_and_the_camera_poses(tmp_path):
     assert len(pos) == len(pose)
     np.testing.assert_allclose(np.asarray(pos[-1]).ravel()[:2], pose[-1, :2], atol=1e-6)
     uav = rec.view(index=TIMELINE, contents="/world/uav").select().read_all()
-    zs = [np.ravel(p)[2] for p in uav.column("/world/uav:Points3D:positions").to_pylist() if p is not None]
-    np.testing.assert_allclose(zs, log[:, 3], atol=1e-6)
+    rows = [(tt, p) for tt, p in zip(uav.column(TIMELINE).to_pylist(), uav.column("/world/uav:Points3D:positions")
+                                     .to_pylist()) if p is not None]
+    np.testing.assert_allclose([np.ravel(p)[2] for _, p in rows], log[:, 3], atol=1e-6)
+    # The landing starts when the UGV starts tracking: t_map (last shot + 1 s) + the 5 turning periods.
+    t_map = recs[-1].t_s + 1.0
+    assert rows[0][0].total_seconds() == pytest.approx(t_map + 0.5)
 
 
 def test_bad_recording_paths_fail_before_any_work(tmp_path):
