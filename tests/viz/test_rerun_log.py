@@ -22,6 +22,11 @@ from heteronav.viz.rerun_log import TIMELINE, check_recording_path, record_missi
 W, H = 64, 48
 
 
+def seconds(column) -> list:
+    """A duration timeline column (nanoseconds) as float seconds."""
+    return [None if v is None else v / 1e9 for v in column.cast("int64").to_pylist()]
+
+
 def tiny_survey(root, rng):
     rng = np.random.default_rng(rng)
     cam = Camera.from_fov(W, H, np.radians(60.0))
@@ -78,11 +83,11 @@ def test_recording_reads_back_with_every_entity_and_the_camera_poses(tmp_path):
     assert [c.name for c in rec.schema().index_columns()].count(TIMELINE) == 1
     # The camera pose of shot 1 in the world frame: the telemetry's position at the telemetry's time.
     table = rec.view(index=TIMELINE, contents="/world/shots/shot_0001").select().read_all()
-    t_col = table.column(TIMELINE).to_pylist()
+    t_col = seconds(table.column(TIMELINE))
     tr = table.column("/world/shots/shot_0001:Transform3D:translation").to_pylist()
     row = next(i for i, v in enumerate(tr) if v is not None)
     np.testing.assert_allclose(np.ravel(tr[row]), [recs[1].x_m, recs[1].y_m, recs[1].z_m], atol=1e-6)
-    assert t_col[row].total_seconds() == pytest.approx(recs[1].t_s)
+    assert t_col[row] == pytest.approx(recs[1].t_s)
     R = np.asarray(table.column("/world/shots/shot_0001:Transform3D:mat3x3").to_pylist()[row], float).reshape(3, 3)
     # Rerun stores a Mat3x3 column-major: the flat list read row by row is R transposed.
     np.testing.assert_allclose(R.T, recs[1].world_from_camera().rotation, atol=1e-6)
@@ -92,12 +97,12 @@ def test_recording_reads_back_with_every_entity_and_the_camera_poses(tmp_path):
     assert len(pos) == len(pose)
     np.testing.assert_allclose(np.asarray(pos[-1]).ravel()[:2], pose[-1, :2], atol=1e-6)
     uav = rec.view(index=TIMELINE, contents="/world/uav").select().read_all()
-    rows = [(tt, p) for tt, p in zip(uav.column(TIMELINE).to_pylist(), uav.column("/world/uav:Points3D:positions")
+    rows = [(tt, p) for tt, p in zip(seconds(uav.column(TIMELINE)), uav.column("/world/uav:Points3D:positions")
                                      .to_pylist()) if p is not None]
     np.testing.assert_allclose([np.ravel(p)[2] for _, p in rows], log[:, 3], atol=1e-6)
     # The landing starts when the UGV starts tracking: t_map (last shot + 1 s) + the 5 turning periods.
     t_map = recs[-1].t_s + 1.0
-    assert rows[0][0].total_seconds() == pytest.approx(t_map + 0.5)
+    assert rows[0][0] == pytest.approx(t_map + 0.5)
 
 
 def test_bad_recording_paths_fail_before_any_work(tmp_path):
