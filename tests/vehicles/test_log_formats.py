@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 
 from heteronav.cli import app
 from heteronav.errors import InputError
-from heteronav.vehicles.logs import generate_log, read_log, write_log
+from heteronav.vehicles.logs import generate_log, read_log, with_vehicle_metadata, write_log
 from heteronav.vehicles.sysid import identify
 
 pytest.importorskip("pyulog", reason="the logs extra (pyulog) is not installed")
@@ -92,12 +92,23 @@ def _numbers(doc, path=""):
 @pytest.mark.slow
 @pytest.mark.slow
 def test_ulog_and_dataflash_identify_the_csv_model_within_1_percent(logs):
-    _, d = logs
+    flights, d = logs
     for name, csv in (("flight.ulg", "flight_ulg.csv"), ("flight.bin", "flight_bin.csv")):
-        want = _numbers(identify(read_log(d / csv)).models)
+        ref = identify(read_log(d / csv))  # the CSV carries the simulator's truth: mass, arm, inertia
+        want = _numbers(ref.models)
         assert len(want) > 10
-        got = _numbers(identify(read_log(d / name)).models)
+        # An autopilot log does not: they are given as on the command line (--mass-kg, --arm-m, --jz).
+        truth = flights[name].truth
+        log = with_vehicle_metadata(read_log(d / name), mass_kg=truth["mass_kg"], arm_m=truth["arm_m"],
+                                    jz_kg_m2=truth["inertia_kg_m2"][2])
+        res = identify(log)
+        got = _numbers(res.models)
         assert got.keys() == want.keys()
+        grey_want = {g["name"]: g["estimate"] for g in ref.table["grey_box"]}
+        grey_got = {g["name"]: g["estimate"] for g in res.table["grey_box"]}
+        assert grey_got.keys() == grey_want.keys() and len(grey_want) >= 4
+        for k, v in grey_want.items():
+            assert abs(grey_got[k] - v) <= 0.01 * abs(v), (name, k, v, grey_got[k])
         for key, a in want.items():
             b = got[key]
             assert np.linalg.norm(b - a) <= 0.01 * np.linalg.norm(a) + 1e-12, (name, key, a, b)
@@ -108,6 +119,9 @@ def test_sysid_fit_cli_reads_ulog_and_bad_files_are_one_line(logs, tmp_path):
     runner = CliRunner()
     r = runner.invoke(app, ["sysid", "fit", str(d / "flight.ulg"), "--out", str(tmp_path / "fit")])
     assert r.exit_code == 0, r.output
+    assert "grey box skipped" in r.output  # no mass or arm in a ULog
+    r = runner.invoke(app, ["sysid", "fit", str(d / "flight.ulg"), "--mass-kg", "-1", "--out", str(tmp_path / "f3")])
+    assert r.exit_code == 2 and "--mass-kg" in r.output
     assert json.loads((tmp_path / "fit" / "fit.json").read_text())["outputs"][0]["output"] == "x"
     bad = tmp_path / "bad.ulg"
     bad.write_bytes(b"not a ulog at all")

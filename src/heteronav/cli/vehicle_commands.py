@@ -101,17 +101,20 @@ def sysid_log(
 @sysid_app.command("fit")
 @cli_errors
 def sysid_fit(
-    log_path: Path = typer.Argument(..., help="Flight log CSV."),
+    log_path: Path = typer.Argument(..., help="Flight log: CSV, PX4 ULog (.ulg) or ArduPilot dataflash (.bin)."),
     out: Path = typer.Option(..., "--out", help="Output directory (fit.json, models.json, plots)."),
+    mass_kg: float = typer.Option(None, "--mass-kg", help="Vehicle mass [kg] for the grey-box fit (autopilot logs do not carry it)."),
+    arm_m: float = typer.Option(None, "--arm-m", help="Rotor arm length [m] for the grey-box fit."),
+    jz_kg_m2: float = typer.Option(None, "--jz", help="Yaw inertia [kg m^2], optional for the grey-box fit."),
 ) -> None:
     """Identify black-box and grey-box models from a log; write the fit table, models and plots."""
     from heteronav.io.atomic import atomic_dir, ensure_writable_dir, write_image, write_json
-    from heteronav.vehicles.logs import read_log
+    from heteronav.vehicles.logs import read_log, with_vehicle_metadata
     from heteronav.vehicles.sysid import identify
     from heteronav.vehicles.sysid.plot import plot_validation
 
     ensure_writable_dir(out, "--out")  # before reading the log and fitting, not after
-    log = read_log(log_path)
+    log = with_vehicle_metadata(read_log(log_path), mass_kg=mass_kg, arm_m=arm_m, jz_kg_m2=jz_kg_m2)
     with progress_bar() as hook:
         result = identify(log, progress=hook)
     table = {"log": str(log_path), **result.table}

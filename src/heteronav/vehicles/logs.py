@@ -273,6 +273,26 @@ def generate_log(scenario: str = "hover-step", duration_s: float = 50.0, rate_hz
                      metadata={"scenario": scenario, "noise": asdict(noise), "dither_rad_s": dither_rad_s})
 
 
+def with_vehicle_metadata(log: FlightLog, *, mass_kg: float | None = None, arm_m: float | None = None,
+                          jz_kg_m2: float | None = None) -> FlightLog:
+    """The log with the vehicle's mass [kg], arm [m] and yaw inertia [kg m^2] in its metadata (the
+    grey-box fit reads them there; PX4 and ArduPilot logs do not carry them). None leaves a value.
+
+    Raises
+    ------
+    InputError
+        On a non-positive value (``--mass-kg``, ``--arm-m``, ``--jz``).
+    """
+    from dataclasses import replace
+
+    extra = {}
+    for key, flag, v in (("mass_kg", "--mass-kg", mass_kg), ("arm_m", "--arm-m", arm_m), ("jz_kg_m2", "--jz", jz_kg_m2)):
+        if v is not None:
+            positive(flag, v)
+            extra[key] = float(v)
+    return replace(log, metadata={**(log.metadata or {}), **extra}) if extra else log
+
+
 def log_to_csv_text(log: FlightLog) -> str:
     """Serialise a log in the documented CSV format (degrees at this boundary)."""
     cols = [log.t_s[:, None], log.motors_rad_s, log.outputs[:, 0:3], np.degrees(log.outputs[:, 3:6])]
