@@ -128,6 +128,10 @@ def test_bad_inputs_name_the_argument(tmp_path):
         read_dem(f, resolution_m=1.0)
     with pytest.raises(InputError, match="^--crs"):
         read_dem(f, crs="EPSG:32618")
+    with rasterio.open(tmp_path / "plain.tif", "w", driver="GTiff", height=4, width=4, count=1, dtype="float32") as ds:
+        ds.write(np.zeros((4, 4), np.float32), 1)
+    with pytest.raises(InputError, match="^--dem: plain.tif has no georeference"):
+        read_dem(tmp_path / "plain.tif")
     np.save(tmp_path / "v.npy", np.zeros(5))
     with pytest.raises(InputError, match="^--dem: expected a 2-D"):
         read_dem(tmp_path / "v.npy", resolution_m=1.0)

@@ -171,6 +171,9 @@ def _read_raster(p: Path, crs_override: str | None) -> Dem:
         raise InputError(f"--dem: cannot read {p.name} as a raster ({exc})") from None
     z = np.ma.filled(band.astype(np.float32), np.nan)
     z = _check_elevation(z, p)
+    if transform.is_identity:
+        raise InputError(f"--dem: {p.name} has no georeference (no geotransform); save its heights as .npy "
+                         "and give --resolution")
     if transform.b != 0 or transform.d != 0:
         raise InputError(f"--dem: {p.name} is a rotated raster; warp it north-up first (gdalwarp)")
     if transform.e >= 0:
