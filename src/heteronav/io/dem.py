@@ -163,10 +163,14 @@ def _check_elevation(z, p: Path) -> np.ndarray:
 
 def _read_raster(p: Path, crs_override: str | None) -> Dem:
     rasterio = _require_rasterio()
+    import warnings
+
     try:
-        with rasterio.open(p) as ds:
-            band = ds.read(1, masked=True)
-            transform, file_crs = ds.transform, ds.crs
+        with warnings.catch_warnings():  # a missing geotransform gets our own one-line error below
+            warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
+            with rasterio.open(p) as ds:
+                band = ds.read(1, masked=True)
+                transform, file_crs = ds.transform, ds.crs
     except rasterio.errors.RasterioIOError as exc:
         raise InputError(f"--dem: cannot read {p.name} as a raster ({exc})") from None
     z = np.ma.filled(band.astype(np.float32), np.nan)
