@@ -90,6 +90,7 @@ def _pick(connections, types, given: str | None, option: str) -> str:
 
 
 def _stamp_s(header) -> float:
+    """``header.stamp`` [s] (rosbags gives ROS 1 times the ROS 2 fields sec, nanosec too)."""
     return float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
 
 
@@ -186,8 +187,10 @@ def import_bag(bag_path, out_dir, *, image_topic: str | None = None, pose_topic:
         camera = None
         for c, _, raw in reader.messages(connections=by_topic[ct]):
             m = reader.deserialize(raw, c.msgtype)
-            dist = list(m.d)[:5] + [0.0] * max(0, 5 - len(m.d))
-            camera = Camera(int(m.width), int(m.height), np.asarray(m.k, float).reshape(3, 3), np.asarray(dist, float))
+            k = m.k if hasattr(m, "k") else m.K  # ROS 2 names them k, d; ROS 1 K, D
+            d = list(m.d if hasattr(m, "d") else m.D)
+            dist = d[:5] + [0.0] * max(0, 5 - len(d))
+            camera = Camera(int(m.width), int(m.height), np.asarray(k, float).reshape(3, 3), np.asarray(dist, float))
             break
         if camera is None:
             raise InputError(f"--camera-topic: topic {ct!r} has no messages")
