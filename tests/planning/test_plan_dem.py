@@ -141,11 +141,21 @@ def test_plan_dem_errors_are_one_line(tmp_path):
          "--start: give exactly one"),
         (["--dem", tmp_path / "nope.tif", "--start", "1,1", "--goal", "6,6"], "--dem: no such file"),
         (["--start", "1,1", "--goal", "6,6"], "--map: give a map file"),
+        (["--dem", tmp_path / "z.npy", "--resolution", "1", "--terrain", "--start", "1,1", "--goal", "6,6"],
+         "--dem: a DEM is its own map kind"),
     ]
     for extra, msg in cases:
         r = run(["plan", *extra, "--out", tmp_path / "o"])
         assert r.exit_code == 2, r.output
         assert msg in r.output and "Traceback" not in r.output
+
+
+def test_terrain_dem_errors_are_one_line(tmp_path):
+    np.save(tmp_path / "z.npy", np.zeros((8, 8)))
+    r = run(["terrain", str(tmp_path), "--dem", tmp_path / "z.npy", "--resolution", "1", "--out", tmp_path / "t"])
+    assert r.exit_code == 2 and "--dem: give either a survey folder or --dem" in r.output
+    r = run(["terrain", "--dem", tmp_path / "z.npy", "--resolution", "1", "--max-slope-deg", "95", "--out", tmp_path / "t"])
+    assert r.exit_code == 2 and "max_slope_deg" in r.output and "Traceback" not in r.output
 
 
 def test_terrain_dem_writes_layers_in_the_dem_crs(tmp_path, jacksboro):

@@ -71,6 +71,8 @@ def plan_command(
     from heteronav.planning.stages import parse_pair, run_plan
 
     if dem is not None:
+        if terrain or occupancy or movingai:
+            raise InputError("--dem: a DEM is its own map kind; drop --terrain/--occupancy/--movingai")
         _plan_dem(dem, map_file, start, goal, start_m, goal_m, start_latlon, goal_latlon, planner, out,
                   robot_radius_m, resolution_m, crs, config, option,
                   dict(max_slope_deg=max_slope_deg, max_step_m=max_step_m, step_window_m=step_window_m,
