@@ -63,7 +63,10 @@ def fake_outputs():
     log[:, COL["uav_z_m"]] = np.linspace(1.5, 0.2, 20)
     log[:, COL["uav_x_m"]], log[:, COL["ugv_x_m"]] = 1.8, 1.8
     landing = types.SimpleNamespace(log=log, status=types.SimpleNamespace(value="landed"))
-    return MissionOutputs(records=(), mosaic=mosaic, terrain=tm, disparity_preview=np.ones((10, 12), np.float32),
+    from heteronav.mission.stages import StageRecord
+
+    records = (StageRecord("stitch", "ok", 1.0), StageRecord("land", "failed", 0.5, "missed"))
+    return MissionOutputs(records=records, mosaic=mosaic, terrain=tm, disparity_preview=np.ones((10, 12), np.float32),
                           plans=plans, drive=drive, landing=landing), pose, log
 
 
@@ -79,6 +82,11 @@ def test_recording_reads_back_with_every_entity_and_the_camera_poses(tmp_path):
             "/world/paths/thetastar", "/world/ugv", "/world/ugv/track", "/world/uav", "/world/uav/trajectory"}
     assert want <= entities, want - entities
     assert "/world/paths/dp" not in entities  # no path found, nothing drawn
+    for entity, want_text in (("/log/plans/dp", "dp: no path (not_found)"), ("/log/plans/astar", "astar: 2.000 m"),
+                              ("/log/stages/land", "land: failed in 0.50 s missed")):
+        texts = rec.view(index=TIMELINE, contents=entity).select().read_all()
+        said = [t for t in texts.column(f"{entity}:TextLog:text").to_pylist() if t is not None]
+        assert len(said) == 1 and want_text in str(said[0]), said
     assert {f"/{e}" for e in summary["entities"]} <= entities and summary["bytes"] == path.stat().st_size
     assert [c.name for c in rec.schema().index_columns()].count(TIMELINE) == 1
     # The camera pose of shot 1 in the world frame: the telemetry's position at the telemetry's time.

@@ -24,6 +24,8 @@ world/uav                      the UAV during the landing                    t_l
                                (t_land: the UGV starts tracking its path)
 world/uav/trajectory           the whole landing trajectory                  end of the landing
 world/uav/ugv_during_landing   the UGV's roof during the landing             t_land + landing t
+log/stages/<stage>,            text: each stage's status, each planner's     t_map
+log/plans/<planner>            result or its reason for no path
 =============================  ===========================================  =================
 
 The timeline ``mission_time`` [s] runs through the stages in order: the survey's own time stamps,
@@ -183,7 +185,13 @@ def record_mission(outputs, survey, path) -> dict:
                 if len(rc) else np.zeros((0, 3), np.uint8)
             log("world/terrain", rr.Points3D(np.column_stack([xy, z[rr_[keep], cc_[keep]]]), colors=colors,
                                              radii=0.35 * step * tm.grid.resolution_m))
+        for r in outputs.records:
+            level = {"ok": "INFO", "skipped": "WARN", "failed": "ERROR"}.get(r.status, "INFO")
+            log(f"log/stages/{r.name}", rr.TextLog(f"{r.name}: {r.status} in {r.seconds:.2f} s {r.message}".strip(), level=level))
         for row in outputs.plans:
+            text = (f"{row.planner}: {row.length_m:.3f} m in {row.time_s:.3f} s" if row.found
+                    else f"{row.planner}: no path ({row.reason})")
+            log(f"log/plans/{row.planner}", rr.TextLog(text, level="INFO" if row.found else "WARN"))
             if row.found and row.xy_m is not None and len(row.xy_m) >= 2:
                 xy = np.asarray(row.xy_m, float)
                 log(f"world/paths/{row.planner}", rr.LineStrips3D([_on_terrain(tm, xy, 0.02)], labels=[row.planner]))
