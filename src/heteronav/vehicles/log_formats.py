@@ -32,10 +32,14 @@ optional groups (gyro/accel, references) are used only when all their topics are
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from heteronav.errors import InputError, MissingExtraError
+
+if TYPE_CHECKING:  # logs imports this module lazily; the type is only named here
+    from heteronav.vehicles.logs import FlightLog
 
 #: heteronav motor k (front, right, back, left) = autopilot ESC index (0-based) MOTOR_FROM_ESC[k].
 MOTOR_FROM_ESC = (2, 0, 3, 1)
@@ -163,7 +167,7 @@ def _assemble(path: Path, t_esc: np.ndarray, rpm: np.ndarray, topics: dict, fmt:
                      metadata={"format": fmt, "source": str(path)})
 
 
-def read_ulog(path) -> "FlightLog":  # noqa: F821
+def read_ulog(path) -> FlightLog:
     """Read a PX4 ULog file (see the module table).
 
     Raises
@@ -218,7 +222,7 @@ def read_ulog(path) -> "FlightLog":  # noqa: F821
     return _assemble(p, t_esc, rpm, topics, "px4-ulog")
 
 
-def read_dataflash(path) -> "FlightLog":  # noqa: F821
+def read_dataflash(path) -> FlightLog:
     """Read an ArduPilot dataflash ``.bin`` log (see the module table).
 
     Raises
