@@ -88,9 +88,11 @@ def sysid_log(
     seed: int = typer.Option(0, "--seed", help="Random seed."),
 ) -> None:
     """Simulate an identification flight and write its log (CSV, documented columns)."""
+    from heteronav.checks import whole_number
     from heteronav.io.atomic import ensure_writable_file
     from heteronav.vehicles.logs import generate_log, write_log
 
+    whole_number("--seed", seed, 0)
     ensure_writable_file(out, "--out")
     with progress_bar() as hook:
         log = generate_log(scenario, duration_s, rate_hz, rng=seed, progress=hook)
@@ -106,14 +108,15 @@ def sysid_fit(
     mass_kg: float = typer.Option(None, "--mass-kg", help="Vehicle mass [kg] for the grey-box fit (autopilot logs do not carry it)."),
     arm_m: float = typer.Option(None, "--arm-m", help="Rotor arm length [m] for the grey-box fit."),
     jz_kg_m2: float = typer.Option(None, "--jz", help="Yaw inertia [kg m^2], optional for the grey-box fit."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
 ) -> None:
     """Identify black-box and grey-box models from a log; write the fit table, models and plots."""
-    from heteronav.io.atomic import atomic_dir, ensure_writable_dir, write_image, write_json
+    from heteronav.io.atomic import atomic_dir, ensure_output_dir, write_image, write_json
     from heteronav.vehicles.logs import read_log, with_vehicle_metadata
     from heteronav.vehicles.sysid import identify
     from heteronav.vehicles.sysid.plot import plot_validation
 
-    ensure_writable_dir(out, "--out")  # before reading the log and fitting, not after
+    ensure_output_dir(out, "--out")  # before reading the log and fitting, not after
     log = with_vehicle_metadata(read_log(log_path), mass_kg=mass_kg, arm_m=arm_m, jz_kg_m2=jz_kg_m2)
     with progress_bar() as hook:
         result = identify(log, progress=hook)
