@@ -20,6 +20,7 @@ def import_bag_command(
     pose_topic: Optional[str] = typer.Option(None, "--pose-topic", help="nav_msgs/Odometry or geometry_msgs/PoseStamped topic."),
     camera_topic: Optional[str] = typer.Option(None, "--camera-topic", help="sensor_msgs/CameraInfo topic."),
     tolerance: float = typer.Option(0.02, "--tolerance", help="Largest image-to-pose time stamp difference [s]."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
 ) -> None:
     """Turn a ROS bag's images, poses and camera info into a survey folder."""
     from heteronav.io.rosbag import import_bag

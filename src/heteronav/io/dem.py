@@ -124,11 +124,9 @@ def read_dem(path, resolution_m: float | None = None, crs: str | None = None) ->
             raise InputError("--resolution: a .npy DEM needs its cell size in metres (--resolution)")
         if not (np.isfinite(resolution_m) and resolution_m > 0):
             raise InputError(f"--resolution: expected a positive cell size [m], got {resolution_m}")
-        try:
-            z = np.load(p, allow_pickle=False)
-        except (ValueError, OSError) as exc:
-            raise InputError(f"--dem: cannot read {p.name} as a NumPy array ({exc})") from None
-        z = _check_elevation(z, p)
+        from heteronav.io.arrays import read_npy
+
+        z = _check_elevation(read_npy(p, "--dem"), p)  # header checked (size, no pickle) before the data
         rows, cols = z.shape
         grid = GridSpec((rows, cols), resolution_m, (0.5 * resolution_m, (rows - 0.5) * resolution_m))
         return Dem(z, grid, _crs_wkt(crs) if crs else None, str(p))

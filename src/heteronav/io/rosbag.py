@@ -36,7 +36,7 @@ import numpy as np
 from heteronav.errors import InputError, MissingExtraError
 from heteronav.geometry.camera import Camera
 from heteronav.geometry.rotations import rpy_from_rotation
-from heteronav.io.atomic import atomic_dir, ensure_writable_dir, write_image, write_json, write_text
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, write_image, write_json, write_text
 from heteronav.io.telemetry import Telemetry, telemetry_csv
 from heteronav.progress import ProgressHook
 
@@ -164,7 +164,7 @@ def import_bag(bag_path, out_dir, *, image_topic: str | None = None, pose_topic:
         raise InputError(f"bag: no such file or folder {str(p)!r}")
     if not (np.isfinite(tolerance_s) and tolerance_s >= 0):
         raise InputError(f"--tolerance: expected a non-negative number of seconds, got {tolerance_s}")
-    ensure_writable_dir(out_dir, "--out")
+    ensure_output_dir(out_dir, "--out")  # before the bag is read
     try:
         reader_cm = AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader = reader_cm.__enter__()

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.errors import InputError
-from heteronav.io.atomic import atomic_dir, ensure_writable_dir, write_image, write_json
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, write_image, write_json
 from heteronav.io.dem import Dem, read_dem
 from heteronav.mapping.terrain import HazardRules, TerrainMap, terrain_map_from_elevation
 
@@ -140,7 +140,7 @@ def run_terrain_dem(dem_path, out_dir, *, resolution_m: float | None = None, crs
     """
     from heteronav.mapping.terrain_stage import hazard_picture
 
-    ensure_writable_dir(out_dir, "--out")
+    ensure_output_dir(out_dir, "--out")  # before the DEM is read
     dem = read_dem(dem_path, resolution_m, crs)
     hz = rules_for(dem, config, **rules)
     tm = terrain_from_dem(dem, hz)

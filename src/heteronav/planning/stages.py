@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from heteronav.errors import InputError
-from heteronav.io.atomic import atomic_dir, ensure_writable_dir, ensure_writable_file, write_image, write_json, write_text
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, ensure_writable_file, write_image, write_json, write_text
 from heteronav.planning.api import plan
 from heteronav.planning.gridmap import GridMap
 from heteronav.planning.mapio import read_movingai_map, read_occupancy_image, read_terrain_map
@@ -177,7 +177,7 @@ def run_plan_dem(dem_path, start, goal, planner: str, out_dir, *, resolution_m: 
         raise InputError("--planner: the image planner needs a top view and its disparity, which a DEM has not")
     import time
 
-    ensure_writable_dir(out_dir, "--out")
+    ensure_output_dir(out_dir, "--out")  # before the DEM is read
     clock = [time.perf_counter()]
     timings: dict[str, float] = {}
 
@@ -197,7 +197,7 @@ def run_plan_dem(dem_path, start, goal, planner: str, out_dir, *, resolution_m: 
     s, g = _dem_endpoint(dem, start, "start"), _dem_endpoint(dem, goal, "goal")
     res = plan(gmap, s, g, planner=planner, **(options or {}))
     lap("plan_s")
-    doc = {"map": str(dem_path), "map_kind": "dem", "dem": dem.to_dict(), "grid": gmap.grid.to_dict(),
+    doc: dict[str, Any] = {"map": str(dem_path), "map_kind": "dem", "dem": dem.to_dict(), "grid": gmap.grid.to_dict(),
            "rules": {k: getattr(hz, k) for k in hz.__dataclass_fields__}, "robot_radius_m": gmap.robot_radius_m,
            "frame": "waypoints_xy_m are the DEM's map coordinates (easting, northing) [m] in its CRS"}
     doc.update(res.to_dict())
