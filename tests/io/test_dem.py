@@ -116,7 +116,7 @@ def test_geographic_dem_is_reprojected_to_utm_and_latlon_round_trips(tmp_path):
     assert isinstance(LatLon(1.0, 2.0).lat_deg, float)
 
 
-def test_bad_inputs_name_the_argument(tmp_path):
+def test_bad_inputs_name_the_argument(tmp_path, monkeypatch):
     with pytest.raises(InputError, match="^--dem: no such file"):
         read_dem(tmp_path / "none.tif")
     png = tmp_path / "h.png"
@@ -132,6 +132,13 @@ def test_bad_inputs_name_the_argument(tmp_path):
         ds.write(np.zeros((4, 4), np.float32), 1)
     with pytest.raises(InputError, match="^--dem: plain.tif has no georeference"):
         read_dem(tmp_path / "plain.tif")
+    import heteronav.io.dem as dem_module
+
+    big = write_tif(tmp_path / "big.tif", np.zeros((30, 40), np.float32), 0.0, 300.0, 10.0, "EPSG:32617")
+    monkeypatch.setattr(dem_module, "MAX_DEM_CELLS", 1000)
+    with pytest.raises(InputError, match="^--dem: big.tif has 40 x 30 cells, over the limit"):
+        read_dem(big)
+    monkeypatch.undo()
     np.save(tmp_path / "v.npy", np.zeros(5))
     with pytest.raises(InputError, match="^--dem: expected a 2-D"):
         read_dem(tmp_path / "v.npy", resolution_m=1.0)

@@ -35,6 +35,9 @@ from heteronav.geometry.grid import GridSpec
 RASTER_SUFFIXES = (".tif", ".tiff", ".asc")
 #: Relative tolerance for square cells.
 SQUARE_CELL_RTOL = 1e-6
+#: Largest DEM read [cells], checked from the file's header before any data is read: the terrain
+#: layers of a DEM take about 40 bytes a cell, so 100 M cells need about 4 GB.
+MAX_DEM_CELLS = 100_000_000
 
 
 @dataclass(frozen=True)
@@ -126,7 +129,8 @@ def read_dem(path, resolution_m: float | None = None, crs: str | None = None) ->
             raise InputError(f"--resolution: expected a positive cell size [m], got {resolution_m}")
         from heteronav.io.arrays import read_npy
 
-        z = _check_elevation(read_npy(p, "--dem"), p)  # header checked (size, no pickle) before the data
+        # header checked (size, no pickle) before the data: float64 at most MAX_DEM_CELLS
+        z = _check_elevation(read_npy(p, "--dem", max_bytes=8 * MAX_DEM_CELLS), p)
         rows, cols = z.shape
         grid = GridSpec((rows, cols), resolution_m, (0.5 * resolution_m, (rows - 0.5) * resolution_m))
         return Dem(z, grid, _crs_wkt(crs) if crs else None, str(p))
@@ -167,6 +171,9 @@ def _read_raster(p: Path, crs_override: str | None) -> Dem:
         with warnings.catch_warnings():  # a missing geotransform gets our own one-line error below
             warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
             with rasterio.open(p) as ds:
+                if ds.width * ds.height > MAX_DEM_CELLS:
+                    raise InputError(f"--dem: {p.name} has {ds.width} x {ds.height} cells, over the limit of "
+                                     f"{MAX_DEM_CELLS:,}; crop or resample it first")
                 band = ds.read(1, masked=True)
                 transform, file_crs = ds.transform, ds.crs
     except rasterio.errors.RasterioIOError as exc:
