@@ -59,13 +59,24 @@ def _refuse_dem_as_map(p: FsPath, kind: str) -> None:
                          "for an elevation model (GeoTIFF, .asc, .npy) use --dem FILE")
     if kind == "occupancy" and suffix in (".npy", ".tif", ".tiff", ".asc"):
         raise InputError(f"--map: {p.name} looks like an elevation model, not an occupancy image; use --dem FILE")
-    if kind == "occupancy" and p.is_file():
-        import cv2
+    if kind == "occupancy" and p.is_file() and _more_than_8_bits(p):
+        raise InputError(f"--map: {p.name} is an image of more than 8 bits a channel (an elevation raster?), not an "
+                         "8-bit occupancy image; save its heights as .npy and plan with --dem FILE --resolution M")
 
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if img is not None and img.dtype != np.uint8:
-            raise InputError(f"--map: {p.name} is a {img.dtype} image (an elevation raster?), not an 8-bit "
-                             "occupancy image; save its heights as .npy and plan with --dem FILE --resolution M")
+
+def _more_than_8_bits(p: FsPath) -> bool:
+    """From the header only (no pixel decoded): PNG's IHDR bit depth, else Pillow's lazy mode."""
+    with open(p, "rb") as fh:
+        head = fh.read(26)
+    if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR" and len(head) >= 25:
+        return head[24] > 8
+    try:
+        from PIL import Image
+
+        with Image.open(p) as im:
+            return im.mode in ("I", "F") or im.mode.startswith("I;16")
+    except Exception:  # noqa: BLE001 - an unreadable header is the image reader's error to report
+        return False
 
 
 def path_csv(path) -> str:
