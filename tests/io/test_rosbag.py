@@ -129,3 +129,25 @@ def test_unmatched_images_are_dropped_and_errors_name_the_option(tmp_path):
     assert r.exit_code == 2 and "bag: no such file" in r.output and "Traceback" not in r.output
     r = CliRunner().invoke(app, ["import-bag", str(tmp_path / "bag"), "--out", str(tmp_path / "f")])
     assert r.exit_code == 0 and "6 frames" in r.output, r.output
+
+
+def test_images_are_checked_against_the_camera_before_decoding():
+    import types
+
+    from heteronav.io.rosbag import decode_image
+
+    raw = types.SimpleNamespace(encoding="bgr8", width=4, height=3, step=12, data=np.arange(36, dtype=np.uint8))
+    rgb = decode_image(raw, "sensor_msgs/msg/Image", (4, 3))
+    np.testing.assert_array_equal(rgb[..., ::-1].ravel(), raw.data)  # bgr8 -> RGB
+    with pytest.raises(InputError, match="^--image-topic: a 4x3 image, the camera info says 8x6"):
+        decode_image(raw, "sensor_msgs/msg/Image", (8, 6))
+    short = types.SimpleNamespace(**{**raw.__dict__, "data": raw.data[:20]})
+    with pytest.raises(InputError, match="^--image-topic: an image's buffer"):
+        decode_image(short, "sensor_msgs/msg/Image", (4, 3))
+    # A PNG that declares 30000 x 30000 px is refused from its header, not decoded.
+    ok, png = cv2.imencode(".png", np.zeros((2, 2, 3), np.uint8))
+    bomb = bytearray(png.tobytes())
+    bomb[16:24] = (30000).to_bytes(4, "big") * 2
+    comp = types.SimpleNamespace(format="png", data=np.frombuffer(bytes(bomb), np.uint8))
+    with pytest.raises(InputError, match="^--image-topic: (a 30000x30000 image|cannot read a CompressedImage header)"):
+        decode_image(comp, "sensor_msgs/msg/CompressedImage", (32, 24))

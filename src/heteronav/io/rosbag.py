@@ -94,18 +94,36 @@ def _stamp_s(header) -> float:
     return float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
 
 
-def decode_image(msg, msgtype: str) -> np.ndarray:
-    """A ROS image message -> (H, W, 3) uint8 RGB.
+def decode_image(msg, msgtype: str, size_wh: tuple[int, int]) -> np.ndarray:
+    """A ROS image message -> (H, W, 3) uint8 RGB, checked against the camera's ``size_wh`` first.
+
+    A compressed image's size is read from its header (Pillow, lazily) and a raw image's from its
+    message fields, before any pixel is decoded or copied, so a frame that disagrees with the camera
+    info (or a decompression bomb) is refused without allocating it.
 
     Raises
     ------
     InputError
-        On an unsupported encoding or undecodable compressed data.
+        On a size other than the camera's, an unsupported encoding, a short buffer, or undecodable
+        compressed data.
     """
     import cv2
 
+    w_cam, h_cam = size_wh
     if msgtype.endswith("CompressedImage"):
-        img = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)
+        data = bytes(msg.data)
+        try:
+            import io
+
+            from PIL import Image
+
+            with Image.open(io.BytesIO(data)) as im:
+                w, h = im.size
+        except Exception:  # noqa: BLE001 - an unknown or hostile header is refused below
+            raise InputError(f"--image-topic: cannot read a CompressedImage header ({msg.format!r})") from None
+        if (w, h) != (w_cam, h_cam):
+            raise InputError(f"--image-topic: a {w}x{h} image, the camera info says {w_cam}x{h_cam}")
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
         if img is None:
             raise InputError(f"--image-topic: cannot decode a CompressedImage ({msg.format!r})")
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
@@ -113,7 +131,13 @@ def decode_image(msg, msgtype: str) -> np.ndarray:
     channels = {"rgb8": 3, "bgr8": 3, "mono8": 1, "rgba8": 4, "bgra8": 4}.get(enc)
     if channels is None:
         raise InputError(f"--image-topic: unsupported image encoding {msg.encoding!r} (rgb8, bgr8, mono8, rgba8, bgra8)")
-    buf = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)[:, :msg.width * channels]
+    if (int(msg.width), int(msg.height)) != (w_cam, h_cam):
+        raise InputError(f"--image-topic: a {msg.width}x{msg.height} image, the camera info says {w_cam}x{h_cam}")
+    if msg.step < msg.width * channels or len(msg.data) < msg.height * msg.step:
+        raise InputError(f"--image-topic: an image's buffer ({len(msg.data)} bytes, step {msg.step}) is shorter than "
+                         f"{msg.width}x{msg.height} {msg.encoding} needs")
+    buf = np.frombuffer(bytes(msg.data), np.uint8)[:msg.height * msg.step].reshape(msg.height, msg.step)
+    buf = buf[:, :msg.width * channels]
     img = buf.reshape(msg.height, msg.width, channels)
     if enc == "mono8":
         return np.repeat(img, 3, axis=2).copy()
@@ -208,10 +232,7 @@ def import_bag(bag_path, out_dir, *, image_topic: str | None = None, pose_topic:
                 if abs(pt_arr[best] - ts) > tolerance_s:
                     dropped += 1
                     continue
-                img = decode_image(m, c.msgtype)
-                if img.shape[:2] != (camera.height, camera.width):
-                    raise InputError(f"--image-topic: image {k} is {img.shape[1]}x{img.shape[0]}, the camera info "
-                                     f"says {camera.width}x{camera.height}")
+                img = decode_image(m, c.msgtype, (camera.width, camera.height))
                 t0 = ts if t0 is None else t0
                 name = f"frame_{len(records):04d}.png"
                 write_image(stage / "images" / name, img)
