@@ -181,10 +181,16 @@ def terrain_step(inputs: MissionInputs):
     StepSkipped
         When the survey has no depth source (no rig pairs).
     """
+    from heteronav.mapping.motion_stereo import MATCH_POST
     from heteronav.mapping.terrain_build import build_terrain_map
     from heteronav.perception.stereo import disparity
 
     sf = inputs.survey
+    source = inputs.config.terrain.source
+    if source == "none":
+        raise StepSkipped("terrain: terrain.source is none; planning uses the mosaic's coverage as its map")
+    if terrain_source_name(inputs) == "motion stereo":
+        return motion_terrain_step(inputs)
     if not sf.pairs:
         raise StepSkipped("terrain: the survey has no stereo pairs (no depth source); planning uses the "
                           "mosaic's coverage as its map")
@@ -197,13 +203,51 @@ def terrain_step(inputs: MissionInputs):
         d_max = int(np.ceil(pair.focal_px * pair.baseline_m
                             / ((1 - inputs.config.terrain.max_relief_fraction) * rec.z_m))) + 2
         d = disparity(left, right, preset="survey", max_disp=d_max, focal_px=pair.focal_px,
-                      baseline_m=pair.baseline_m)
+                      baseline_m=pair.baseline_m, post=MATCH_POST)  # no hole filling: a filled hole is a guess
         disps.append(d.disparity_px)
         Ks.append(cam_of[pair.left_shot].K)
         baselines.append(pair.baseline_m)
         poses.append(rec.world_from_camera())
     terrain = build_terrain_map(disps, Ks, baselines, poses, terrain_grid(inputs), inputs.config.hazard.rules())
     return terrain, disps[len(disps) // 2]
+
+
+def motion_terrain_step(inputs: MissionInputs):
+    """Motion stereo on the survey's single shots (one moving camera) fused into a terrain map;
+    returns (TerrainMap, None). The per-pair report is logged on the map's source line.
+
+    Raises
+    ------
+    StepSkipped
+        When the shots do not share one camera, or no pair gives depth (the reasons in the message).
+    """
+    from heteronav.mapping.motion_stereo import terrain_from_shots
+
+    sf = inputs.survey
+    cam = sf.cameras[0]
+    if any(not np.array_equal(c.K, cam.K) or not np.array_equal(c.dist, cam.dist) for c in sf.cameras):
+        raise StepSkipped("terrain: motion stereo needs one camera for all shots")
+    poses = [r.world_from_camera() for r in sf.telemetry]
+    try:
+        terrain, _report = terrain_from_shots(sf.image, cam, poses, terrain_grid(inputs),
+                                              inputs.config.hazard.rules(), sigma=inputs.telemetry_sigma,
+                                              names=[r.image for r in sf.telemetry], rng=inputs.config.seed)
+    except InputError as exc:
+        raise StepSkipped(f"terrain: motion stereo gave no depth ({exc})") from None
+    return terrain, None
+
+
+def terrain_source_name(inputs: MissionInputs) -> str:
+    """What :func:`terrain_step` uses on these inputs: ``rig stereo`` or ``motion stereo``.
+
+    ``auto`` takes motion stereo only for a heteronav-layout folder without rig pairs: its
+    ``camera.json`` is a calibration with the lens model, which rectification needs; geotagged
+    JPEGs (intrinsics from EXIF, no distortion) need ``terrain.source = "motion"`` to try it."""
+    source = inputs.config.terrain.source
+    sf = inputs.survey
+    if source == "motion" or (source == "auto" and not sf.pairs and sf.kind == "folder" and len(sf.telemetry) >= 2):
+        return "motion stereo"
+    return "rig stereo"
 
 
 def coverage_map(inputs: MissionInputs, mosaic):
@@ -499,4 +543,4 @@ def ground_height_m(terrain, xy_m: np.ndarray) -> float:
 
 __all__ = ["DriveRecord", "Detections", "PlanRow", "StepSkipped", "coverage_map", "detect_step", "drive_step",
            "estimated_tracking", "grid_of_gsd", "ground_height_m", "plan_step", "stitch_step", "survey_extent",
-           "terrain_step", "ugv_speed_m_s"]
+           "terrain_step", "motion_terrain_step", "terrain_source_name", "ugv_speed_m_s"]
