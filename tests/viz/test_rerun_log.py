@@ -50,7 +50,7 @@ def fake_outputs():
     yy, xx = np.mgrid[0:grid.rows, 0:grid.cols]
     z = 0.1 * np.exp(-((xx - 20) ** 2 + (yy - 15) ** 2) / 30.0)
     z[0, :5] = np.nan
-    tm = terrain_map_from_elevation(z, grid)
+    tm = terrain_map_from_elevation(z, grid, variance_m2=np.full(grid.shape, 1e-4))
     mosaic = types.SimpleNamespace(image=np.full((30, 40, 3), 90, np.uint8))
     plans = (PlanRow("astar", True, 0.01, 2.0, xy_m=np.array([[0.2, 0.2], [1.0, 0.8], [1.8, 1.2]])),
              PlanRow("thetastar", True, 0.01, 1.9, xy_m=np.array([[0.2, 0.2], [1.8, 1.2]])),
@@ -78,7 +78,7 @@ def test_recording_reads_back_with_every_entity_and_the_camera_poses(tmp_path):
     rec = dataframe.load_recording(path)
     entities = {c.entity_path for c in rec.schema().component_columns()}
     want = {"/world/shots/shot_0000", "/world/shots/shot_0002/image", "/map/mosaic", "/map/disparity", "/map/elevation",
-            "/map/hazard", "/map/paths/astar", "/map/paths/thetastar", "/world/terrain", "/world/paths/astar",
+            "/map/hazard", "/map/elevation_sigma", "/map/paths/astar", "/map/paths/thetastar", "/world/terrain", "/world/paths/astar",
             "/world/paths/thetastar", "/world/ugv", "/world/ugv/track", "/world/uav", "/world/uav/trajectory"}
     assert want <= entities, want - entities
     assert "/world/paths/dp" not in entities  # no path found, nothing drawn

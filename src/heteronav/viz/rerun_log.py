@@ -13,6 +13,8 @@ world/shots/<name>/image       Pinhole (K, OpenCV RDF axes) + JPEG shot      the
 map/mosaic                     the stitched mosaic (JPEG)                    t_map
 map/disparity                  one stereo pair's disparity [px]              t_map
 map/elevation                  estimated elevation [m] (NaN -> lowest)       t_map
+map/elevation_sigma            its standard deviation [m] (if the map has    t_map
+                               a variance layer; 0 where unknown)
 map/hazard                     0 free, 1 hazard, 2 unknown (segmentation)    t_map
 map/paths/<planner>            each planner's path, in map pixels (u, v)     t_map
                                (Rerun's pixel corner origin: u = col + 0.5)
@@ -171,6 +173,11 @@ def record_mission(outputs, survey, path) -> dict:
             known = np.isfinite(z)
             low = float(z[known].min()) if known.any() else 0.0
             log("map/elevation", rr.Image(np.where(known, z, low).astype(np.float32), color_model="L"))
+            var = getattr(tm, "variance_m2", None)
+            if var is not None:  # the fusion's elevation variance, when the map has one
+                v = np.asarray(var, np.float32)
+                log("map/elevation_sigma", rr.Image(np.sqrt(np.where(np.isfinite(v), v, 0.0)).astype(np.float32),
+                                                    color_model="L"))
             cls = np.zeros(tm.grid.shape, np.uint8)
             cls[tm.hazard] = 1
             cls[tm.unknown] = 2
