@@ -1,0 +1,481 @@
+"""D* Lite: incremental shortest paths on the planning grid (Koenig & Likhachev, AAAI 2002).
+
+The search runs backwards, from the goal towards the robot, so that the ``g`` values it keeps are
+costs-to-goal. When cells change (a newly seen obstacle, a cleared one, a new cost) only the
+vertices whose outgoing edges changed are made inconsistent, and the next search repairs the
+affected part of the tree instead of starting over. When the robot moves, the key modifier
+``k_m`` grows by the heuristic distance moved, so the queue's keys stay valid lower bounds without
+being recomputed ("optimized D* Lite", fig. 4 of the paper).
+
+The graph is exactly the one :func:`~heteronav.planning.grid_planners.plan_astar` searches, so the
+two give the same optimal costs (tested):
+
+* 8-connected moves on ``passable`` cells; a diagonal needs both orthogonal neighbours passable
+  (the MovingAI rule, ``cut_corners=False``).
+* A step costs its length (1 or sqrt(2) cells) times the mean of its two cells' costs (or its
+  length alone without a cost layer). Costs are in "cells x cost"; multiply by the resolution for
+  metres.
+* The heuristic is the octile distance times the smallest cost, which is consistent.
+
+Cells are ``(row, col)`` of the map (row 0 = north). The compiled core works on a grid padded with
+a blocked border (flat index ``(r + 1) * (W + 2) + c + 1``), so moves need no bounds checks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from heteronav.checks import as_array
+from heteronav.errors import InputError
+
+SQRT2 = math.sqrt(2.0)
+_INF = np.inf
+
+
+# ---------------------------------------------------------------------- heap with two-part keys
+@njit(cache=True, nogil=True, inline="always")
+def _less(a1, a2, b1, b2):
+    return a1 < b1 or (a1 == b1 and a2 < b2)
+
+
+@njit(cache=True, nogil=True)
+def _hpush(h1, h2, hn, size, k1, k2, n):
+    i = size
+    while i > 0:
+        p = (i - 1) >> 1
+        if _less(k1, k2, h1[p], h2[p]):
+            h1[i] = h1[p]
+            h2[i] = h2[p]
+            hn[i] = hn[p]
+            i = p
+        else:
+            break
+    h1[i] = k1
+    h2[i] = k2
+    hn[i] = n
+
+
+@njit(cache=True, nogil=True)
+def _hpop(h1, h2, hn, size):
+    """Drop the top entry of a heap of ``size`` entries (the caller reads it first)."""
+    last = size - 1
+    k1, k2, n = h1[last], h2[last], hn[last]
+    i = 0
+    while True:
+        child = 2 * i + 1
+        if child >= last:
+            break
+        if child + 1 < last and _less(h1[child + 1], h2[child + 1], h1[child], h2[child]):
+            child += 1
+        if _less(h1[child], h2[child], k1, k2):
+            h1[i] = h1[child]
+            h2[i] = h2[child]
+            hn[i] = hn[child]
+            i = child
+        else:
+            break
+    if last > 0:
+        h1[i] = k1
+        h2[i] = k2
+        hn[i] = n
+
+
+# ---------------------------------------------------------------------- graph
+@njit(cache=True, nogil=True, inline="always")
+def _edge(free, cp, has_cost, wp, u, k):
+    """Cost of the k-th move out of ``u`` (inf if either end is blocked or a corner is cut)."""
+    dr = (-1, 1, 0, 0, -1, -1, 1, 1)[k]
+    dc = (0, 0, -1, 1, -1, 1, -1, 1)[k]
+    v = u + dr * wp + dc
+    if not (free[u] and free[v]):
+        return _INF
+    step = 1.0
+    if k >= 4:
+        if not (free[u + dr * wp] and free[u + dc]):
+            return _INF
+        step = SQRT2
+    if has_cost:
+        step = step * 0.5 * (cp[u] + cp[v])
+    return step
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _h(wp, a, b, h_scale):
+    ar = a // wp
+    br = b // wp
+    dr = abs(ar - br)
+    dc = abs((a - ar * wp) - (b - br * wp))
+    lo = min(dr, dc)
+    return ((max(dr, dc) - lo) + SQRT2 * lo) * h_scale
+
+
+@njit(cache=True, nogil=True)
+def _best_succ(free, cp, has_cost, wp, g, u):
+    best = _INF
+    for k in range(8):
+        c = _edge(free, cp, has_cost, wp, u, k)
+        if c < _INF:
+            v = u + (-1, 1, 0, 0, -1, -1, 1, 1)[k] * wp + (0, 0, -1, 1, -1, 1, -1, 1)[k]
+            t = c + g[v]
+            if t < best:
+                best = t
+    return best
+
+
+@njit(cache=True, nogil=True)
+def _update_vertex(g, rhs, qk1, qk2, inq, h1, h2, hn, size, u, start, km, wp, h_scale):
+    """Put ``u`` on the queue with its current key if inconsistent, else take it off (lazily)."""
+    if g[u] != rhs[u]:
+        m = min(g[u], rhs[u])
+        k1 = m + _h(wp, start, u, h_scale) + km
+        k2 = m
+        if not (inq[u] and qk1[u] == k1 and qk2[u] == k2):
+            inq[u] = True
+            qk1[u] = k1
+            qk2[u] = k2
+            _hpush(h1, h2, hn, size, k1, k2, u)
+            size += 1
+    else:
+        inq[u] = False
+    return size
+
+
+@njit(cache=True, nogil=True)
+def _clean_top(qk1, qk2, inq, h1, h2, hn, size):
+    """Pop stale entries (of nodes no longer queued, or queued under another key) off the top."""
+    while size > 0:
+        n = hn[0]
+        if inq[n] and qk1[n] == h1[0] and qk2[n] == h2[0]:
+            break
+        _hpop(h1, h2, hn, size)
+        size -= 1
+    return size
+
+
+@njit(cache=True, nogil=True)
+def _compute(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, start, goal, km, h_scale):
+    """ComputeShortestPath. Returns (status, size, expanded): status 1 done, 2 the heap needs room."""
+    cap = h1.shape[0]
+    expanded = 0
+    while True:
+        if size + 20 > cap:
+            return 2, size, expanded
+        size = _clean_top(qk1, qk2, inq, h1, h2, hn, size)
+        ms = min(g[start], rhs[start])
+        ks1 = ms + _h(wp, start, start, h_scale) + km
+        if size == 0:
+            break
+        t1, t2 = h1[0], h2[0]
+        if not (_less(t1, t2, ks1, ms) or rhs[start] > g[start]):
+            break
+        u = hn[0]
+        m = min(g[u], rhs[u])
+        n1 = m + _h(wp, start, u, h_scale) + km
+        n2 = m
+        if _less(t1, t2, n1, n2):
+            # Stale key (the robot moved since it was queued): requeue under the new key.
+            _hpop(h1, h2, hn, size)
+            size -= 1
+            qk1[u] = n1
+            qk2[u] = n2
+            _hpush(h1, h2, hn, size, n1, n2, u)
+            size += 1
+            continue
+        _hpop(h1, h2, hn, size)
+        size -= 1
+        inq[u] = False
+        expanded += 1
+        if g[u] > rhs[u]:
+            g[u] = rhs[u]
+            for k in range(8):
+                # Edges are symmetric, so u's successors are its predecessors.
+                c = _edge(free, cp, has_cost, wp, u, k)
+                if c == _INF:
+                    continue
+                s = u + (-1, 1, 0, 0, -1, -1, 1, 1)[k] * wp + (0, 0, -1, 1, -1, 1, -1, 1)[k]
+                if s != goal and c + g[u] < rhs[s]:
+                    rhs[s] = c + g[u]
+                size = _update_vertex(g, rhs, qk1, qk2, inq, h1, h2, hn, size, s, start, km, wp, h_scale)
+        else:
+            g_old = g[u]
+            g[u] = _INF
+            for k in range(9):
+                if k == 8:
+                    s = u
+                    c = 0.0
+                else:
+                    c = _edge(free, cp, has_cost, wp, u, k)
+                    if c == _INF:
+                        continue
+                    s = u + (-1, 1, 0, 0, -1, -1, 1, 1)[k] * wp + (0, 0, -1, 1, -1, 1, -1, 1)[k]
+                if s != goal and (s == u or rhs[s] == c + g_old):
+                    rhs[s] = _best_succ(free, cp, has_cost, wp, g, s)
+                size = _update_vertex(g, rhs, qk1, qk2, inq, h1, h2, hn, size, s, start, km, wp, h_scale)
+    return 1, size, expanded
+
+
+@njit(cache=True, nogil=True)
+def _apply_changes(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, start, goal, km, h_scale,
+                   flat, new_free, new_cost):
+    """Set the changed cells, then recompute rhs of every vertex whose outgoing edges changed:
+    the cell itself and its 8 neighbours (a diagonal past a changed corner joins two of them)."""
+    for i in range(flat.shape[0]):
+        free[flat[i]] = new_free[i]
+        if has_cost:
+            cp[flat[i]] = new_cost[i]
+    for i in range(flat.shape[0]):
+        for k in range(9):
+            if k == 8:
+                u = flat[i]
+            else:
+                u = flat[i] + (-1, 1, 0, 0, -1, -1, 1, 1)[k] * wp + (0, 0, -1, 1, -1, 1, -1, 1)[k]
+            if u == goal:
+                continue
+            rhs[u] = _best_succ(free, cp, has_cost, wp, g, u) if free[u] else _INF
+            size = _update_vertex(g, rhs, qk1, qk2, inq, h1, h2, hn, size, u, start, km, wp, h_scale)
+            if size + 20 > h1.shape[0]:
+                return size, i  # caller grows the heap and resumes after cell i
+    return size, flat.shape[0]
+
+
+@njit(cache=True, nogil=True)
+def _extract(free, cp, has_cost, wp, g, start, goal, max_len):
+    """Greedy descent of ``c + g`` from the start: (K,) flat cells, or empty if it does not reach."""
+    out = np.empty(max_len, np.int64)
+    out[0] = start
+    n = 1
+    u = start
+    while u != goal:
+        if n >= max_len:
+            return out[:0]
+        best = _INF
+        nxt = -1
+        for k in range(8):
+            c = _edge(free, cp, has_cost, wp, u, k)
+            if c < _INF:
+                v = u + (-1, 1, 0, 0, -1, -1, 1, 1)[k] * wp + (0, 0, -1, 1, -1, 1, -1, 1)[k]
+                t = c + g[v]
+                if t < best:
+                    best = t
+                    nxt = v
+        if nxt < 0 or best == _INF:
+            return out[:0]
+        u = nxt
+        out[n] = u
+        n += 1
+    return out[:n]
+
+
+@njit(cache=True, nogil=True)
+def _path_cost(free, cp, has_cost, wp, path):
+    total = 0.0
+    for i in range(path.shape[0] - 1):
+        d = path[i + 1] - path[i]
+        for k in range(8):
+            if (-1, 1, 0, 0, -1, -1, 1, 1)[k] * wp + (0, 0, -1, 1, -1, 1, -1, 1)[k] == d:
+                total += _edge(free, cp, has_cost, wp, path[i], k)
+                break
+    return total
+
+
+class DStarLite:
+    """Incremental planner from a moving start to a fixed goal on a grid.
+
+    Parameters
+    ----------
+    passable : (H, W) bool array_like
+        Where the robot's centre may be (configuration space).
+    start, goal : (int, int)
+        Cells (row, col); both must lie on the grid.
+    cost : (H, W) float array_like, optional
+        Cost per cell length, finite and > 0 on passable cells; ``None`` for uniform cost 1.
+    h_scale : float, optional
+        Heuristic weight per octile cell; default the smallest cost on a passable cell, which
+        keeps the heuristic admissible as long as no later cost falls below it (a changed cost
+        below it raises).
+
+    Examples
+    --------
+    >>> free = np.ones((5, 5), bool)
+    >>> d = DStarLite(free, (0, 0), (4, 4))
+    >>> path, cost = d.plan()
+    >>> len(path), round(cost, 6)
+    (5, 5.656854)
+    >>> d.update_cells([[2, 2]], [False]); path, cost = d.plan(); round(cost, 6)
+    6.242641
+    """
+
+    def __init__(self, passable, start, goal, cost=None, h_scale: float | None = None) -> None:
+        free = np.asarray(passable)
+        if free.ndim != 2 or min(free.shape) == 0:
+            raise InputError(f"passable: expected a 2-D (H, W) mask, got shape {free.shape}")
+        self.shape = (int(free.shape[0]), int(free.shape[1]))
+        rows, cols = self.shape
+        self._wp = cols + 2
+        n = (rows + 2) * self._wp
+        self._free = np.zeros(n, np.bool_)
+        self._free.reshape(rows + 2, self._wp)[1:-1, 1:-1] = free.astype(bool)
+        self._has_cost = cost is not None
+        if self._has_cost:
+            c = as_array("cost", cost, self.shape)
+            ok = c[free.astype(bool)]
+            if ok.size and (not np.all(np.isfinite(ok)) or ok.min() <= 0):
+                raise InputError("cost: expected finite values > 0 on every passable cell")
+            self._cp = np.ones(n, np.float64)
+            self._cp.reshape(rows + 2, self._wp)[1:-1, 1:-1] = np.where(np.isfinite(c), c, 1.0)
+            self.h_scale = float(ok.min()) if (h_scale is None and ok.size) else float(h_scale or 1.0)
+        else:
+            self._cp = np.ones(1, np.float64)
+            self.h_scale = 1.0 if h_scale is None else float(h_scale)
+        self._goal = self._flat(goal, "goal")
+        self._start = self._flat(start, "start")
+        self._last = self._start
+        self.km = 0.0
+        self._g = np.full(n, np.inf)
+        self._rhs = np.full(n, np.inf)
+        self._qk1 = np.zeros(n)
+        self._qk2 = np.zeros(n)
+        self._inq = np.zeros(n, np.bool_)
+        cap = 1 << 12
+        self._h1, self._h2, self._hn = np.empty(cap), np.empty(cap), np.empty(cap, np.int64)
+        self._size = 0
+        self._rhs[self._goal] = 0.0
+        self._size = _update_vertex(self._g, self._rhs, self._qk1, self._qk2, self._inq, self._h1, self._h2,
+                                    self._hn, self._size, self._goal, self._start, self.km, self._wp, self.h_scale)
+        #: Vertices expanded by the last :meth:`plan` call.
+        self.expanded = 0
+
+    # ------------------------------------------------------------------ helpers
+    def _flat(self, rc, name: str) -> int:
+        try:
+            arr = np.asarray(rc, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise InputError(f"{name}: expected a cell (row, col), got {rc!r}") from None
+        if arr.size != 2 or not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
+            raise InputError(f"{name}: expected integer cell indices (row, col), got {rc!r}")
+        r, c = int(arr[0]), int(arr[1])
+        if not (0 <= r < self.shape[0] and 0 <= c < self.shape[1]):
+            raise InputError(f"{name}: cell ({r}, {c}) is off the {self.shape[0]} x {self.shape[1]} grid")
+        return (r + 1) * self._wp + c + 1
+
+    def _grow(self) -> None:
+        m = 2 * self._h1.shape[0]
+        for name in ("_h1", "_h2", "_hn"):
+            old = getattr(self, name)
+            new = np.empty(m, old.dtype)
+            new[: self._size] = old[: self._size]
+            setattr(self, name, new)
+
+    def _cells(self, flat: np.ndarray) -> np.ndarray:
+        r = flat // self._wp - 1
+        return np.stack([r, flat - (r + 1) * self._wp - 1], axis=1).astype(np.int64)
+
+    @property
+    def passable(self) -> np.ndarray:
+        """(H, W) bool: the planner's current map (a copy)."""
+        return self._free.reshape(self.shape[0] + 2, self._wp)[1:-1, 1:-1].copy()
+
+    @property
+    def cost(self) -> np.ndarray | None:
+        """(H, W) float64: the planner's current cost layer (a copy; 1 on blocked cells), or None."""
+        if not self._has_cost:
+            return None
+        return self._cp.reshape(self.shape[0] + 2, self._wp)[1:-1, 1:-1].copy()
+
+    @property
+    def start(self) -> tuple[int, int]:
+        rc = self._cells(np.array([self._start]))[0]
+        return int(rc[0]), int(rc[1])
+
+    # ------------------------------------------------------------------ public API
+    def move_start(self, start) -> None:
+        """The robot is now at cell ``start``: raise ``k_m`` by the heuristic distance moved."""
+        s = self._flat(start, "start")
+        if s != self._start:
+            self.km += _h(self._wp, self._last, s, self.h_scale)
+            self._last = s
+            self._start = s
+
+    def update_cells(self, cells, passable, cost=None) -> int:
+        """Change cells' passability (and cost); returns how many actually changed.
+
+        Parameters
+        ----------
+        cells : (N, 2) int array_like
+            Cells (row, col) on the grid.
+        passable : (N,) bool array_like
+            Their new passability.
+        cost : (N,) float array_like, optional
+            Their new cost (maps with a cost layer only); ``None`` keeps the old cost.
+        """
+        rc = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        pv = np.asarray(passable, dtype=bool).reshape(-1)
+        if pv.shape[0] != rc.shape[0]:
+            raise InputError(f"passable: expected {rc.shape[0]} values (one per cell), got {pv.shape[0]}")
+        if rc.size and (rc.min(axis=0) < 0).any() or rc.size and (rc.max(axis=0) >= self.shape).any():
+            raise InputError("cells: every cell must lie on the grid")
+        flat = (rc[:, 0] + 1) * self._wp + rc[:, 1] + 1
+        if self._has_cost:
+            cv = (self._cp[flat].copy() if cost is None
+                  else np.asarray(cost, dtype=np.float64).reshape(-1))
+            if cv.shape[0] != rc.shape[0]:
+                raise InputError(f"cost: expected {rc.shape[0]} values (one per cell), got {cv.shape[0]}")
+            if np.any(pv & ~(np.isfinite(cv) & (cv >= self.h_scale))):
+                raise InputError(f"cost: expected finite values >= {self.h_scale} (the heuristic's scale) "
+                                 "on passable cells")
+            cv = np.where(np.isfinite(cv), cv, 1.0)
+            changed = (self._free[flat] != pv) | (self._cp[flat] != cv)
+        else:
+            cv = np.ones(1)
+            changed = self._free[flat] != pv
+        flat, pv = flat[changed], pv[changed]
+        cv = cv[changed] if self._has_cost else np.ones(len(flat))
+        done = 0
+        while done < len(flat):
+            self._size, k = _apply_changes(self._free, self._cp, self._has_cost, self._wp, self._g, self._rhs,
+                                           self._qk1, self._qk2, self._inq, self._h1, self._h2, self._hn,
+                                           self._size, self._start, self._goal, self.km, self.h_scale,
+                                           flat[done:], pv[done:], cv[done:])
+            done += k
+            if done < len(flat):
+                self._grow()  # it stopped at cell `done` for room; redoing that cell is harmless
+        return int(len(flat))
+
+    def set_passable(self, passable) -> int:
+        """Replace the whole map; only the cells that differ are updated. Returns their count."""
+        new = as_array("passable", np.asarray(passable, dtype=float), self.shape) > 0.5
+        diff = np.argwhere(new != self.passable)
+        if len(diff):
+            self.update_cells(diff, new[diff[:, 0], diff[:, 1]])
+        return int(len(diff))
+
+    def plan(self) -> tuple[np.ndarray, float]:
+        """Repair the search and return the current optimal path.
+
+        Returns
+        -------
+        path : (K, 2) int64 ndarray
+            Cells (row, col) from the start to the goal; (0, 2) if the goal is unreachable.
+        cost : float
+            Its cost [cells x cost] (``inf`` when unreachable).
+        """
+        total = 0
+        while True:
+            status, self._size, exp = _compute(self._free, self._cp, self._has_cost, self._wp, self._g, self._rhs,
+                                               self._qk1, self._qk2, self._inq, self._h1, self._h2, self._hn,
+                                               self._size, self._start, self._goal, self.km, self.h_scale)
+            total += exp
+            if status == 1:
+                break
+            self._grow()
+        self.expanded = int(total)
+        if not (self._free[self._start] and self._rhs[self._start] < np.inf):
+            return np.zeros((0, 2), np.int64), float("inf")
+        flat = _extract(self._free, self._cp, self._has_cost, self._wp, self._g, self._start, self._goal,
+                        self._free.shape[0] + 1)
+        if flat.shape[0] == 0:
+            return np.zeros((0, 2), np.int64), float("inf")
+        return self._cells(flat), float(_path_cost(self._free, self._cp, self._has_cost, self._wp, flat))
