@@ -71,6 +71,19 @@ class TelemetryNoise:
 
 
 @dataclass(frozen=True)
+class MoversSpec:
+    """What changes after the survey (issue 14; see :mod:`heteronav.sim.movers`): ``count`` moving
+    obstacles (``vehicle_fraction`` of them vehicle-sized, the rest person-sized; ``motion`` one of
+    "mixed", "constant", "waypoints", "random_walk") and ``unseen_boxes`` static boxes the UAV's map
+    does not have. Sizes and speeds are full-scale and shrink with the scene's scale."""
+
+    count: int = 0
+    unseen_boxes: int = 0
+    vehicle_fraction: float = 0.2
+    motion: str = "mixed"
+
+
+@dataclass(frozen=True)
 class SceneConfig:
     """Everything needed to generate a scene deterministically from ``seed``."""
 
@@ -104,6 +117,7 @@ class SceneConfig:
     survey: SurveySpec = field(default_factory=SurveySpec)
     noise: TelemetryNoise = field(default_factory=TelemetryNoise)
     hazard: HazardRules = field(default_factory=HazardRules)
+    movers: MoversSpec = field(default_factory=MoversSpec)
 
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
@@ -117,6 +131,12 @@ class SceneConfig:
         positive("survey.altitude_m", self.survey.altitude_m)
         if self.survey.stereo not in ("rig", "shots"):
             raise InputError(f"survey.stereo: expected 'rig' or 'shots', got {self.survey.stereo!r}")
+        if self.movers.count < 0 or self.movers.unseen_boxes < 0:
+            raise InputError(f"movers: expected counts >= 0, got {self.movers.count}, {self.movers.unseen_boxes}")
+        in_range("movers.vehicle_fraction", self.movers.vehicle_fraction, 0.0, 1.0)
+        if self.movers.motion not in ("mixed", "constant", "waypoints", "random_walk"):
+            raise InputError(f"movers.motion: expected mixed, constant, waypoints or random_walk, "
+                             f"got {self.movers.motion!r}")
         for name in ("n_hills", "n_pits", "n_boxes", "n_walls"):
             if int(getattr(self, name)) < 0:
                 raise InputError(f"{name}: expected a count >= 0, got {getattr(self, name)}")

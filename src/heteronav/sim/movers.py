@@ -1,0 +1,322 @@
+"""What changes after the survey: moving obstacles and static boxes the UAV's map does not have.
+
+Movers are vertical cylinders (a person, or a vehicle treated as its circumscribed disc) with a
+trajectory sampled on a fixed time step and linearly interpolated between samples:
+
+* ``constant``: constant velocity, reflected off the scene's edges;
+* ``waypoints``: a patrol back and forth between two points at constant speed;
+* ``random_walk``: constant speed with the heading doing a random walk (Gaussian increments,
+  ``HEADING_DIFFUSION_RAD_SQRT_S`` per sqrt(s)), reflected off the edges.
+
+Movers ignore the terrain and the UGV (they walk over hills and through the robot alike): the UGV
+has to avoid them, they never avoid it. Each is aimed at the UGV's global path: it crosses a
+random point of the path at about the time the UGV would get there driving at its cruise speed
+(times a random factor in [0.5, 1.5]), so that most of them matter.
+
+Sizes and speeds are full-scale values (:data:`KINDS`) times the scene's scale
+(:func:`world_scale`): the scene's clearance over scene1's 0.9 m, the gap the scene keeps between
+obstacles, which is what a person has to fit through. The lab (0.35 m) is at scale 0.39: a person
+of radius 9.7 cm walking at 0.51 m/s.
+
+Unseen boxes are flat-topped prisms placed across the global path (away from the start and the
+goal) such that the start still connects to the goal around them.
+
+Everything is drawn from ``rng``; the truth (every trajectory, every box) is kept.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from heteronav.checks import in_range
+from heteronav.errors import InputError
+from heteronav.geometry.grid import GridSpec
+
+#: scene1's clearance [m]: scale 1.
+FULL_SCALE_CLEARANCE_M = 0.9
+#: Time step of the sampled trajectories [s] (before scaling time stays in seconds).
+TRAJECTORY_DT_S = 0.05
+#: Heading diffusion of the random walk [rad / sqrt(s)].
+HEADING_DIFFUSION_RAD_SQRT_S = 0.6
+
+
+@dataclass(frozen=True)
+class MoverKind:
+    """Full-scale size and speed of a kind of mover (radius, height [m], walking speed [m/s])."""
+
+    name: str
+    radius_m: float
+    height_m: float
+    speed_m_s: float
+
+
+#: A walking person (shoulder half-width with arm swing, 1.3 m/s) and a small vehicle (a golf cart
+#: as its circumscribed disc, 2.5 m/s: a slow drive across a site).
+KINDS = {"person": MoverKind("person", 0.3, 1.7, 1.3), "vehicle": MoverKind("vehicle", 0.8, 1.5, 2.5)}
+MOTIONS = ("constant", "waypoints", "random_walk")
+
+
+def world_scale(config) -> float:
+    """The scene's scale: its ``clearance_m`` over scene1's 0.9 m."""
+    return float(config.clearance_m) / FULL_SCALE_CLEARANCE_M
+
+
+@dataclass(frozen=True)
+class Mover:
+    """One moving obstacle and its true trajectory.
+
+    Attributes
+    ----------
+    kind : str
+        "person" or "vehicle".
+    motion : str
+        One of :data:`MOTIONS`, or "parked" (standing still).
+    radius_m, height_m : float
+        Cylinder radius and height [m] (scaled).
+    t_s : (K,) ndarray
+        Sample times [s], from 0, step :data:`TRAJECTORY_DT_S`.
+    xy_m : (K, 2) ndarray
+        Centre positions [m], world ENU. Beyond the last sample the mover stays put.
+    """
+
+    kind: str
+    motion: str
+    radius_m: float
+    height_m: float
+    t_s: np.ndarray
+    xy_m: np.ndarray
+
+    def position(self, t_s: float) -> np.ndarray:
+        """(2,) centre at time ``t_s`` [m] (linear between samples)."""
+        return np.array([np.interp(t_s, self.t_s, self.xy_m[:, 0]), np.interp(t_s, self.t_s, self.xy_m[:, 1])])
+
+    def velocity(self, t_s: float) -> np.ndarray:
+        """(2,) velocity at time ``t_s`` [m/s] (of the sample interval containing it)."""
+        if len(self.t_s) < 2 or t_s >= self.t_s[-1]:
+            return np.zeros(2)
+        k = int(np.clip(np.searchsorted(self.t_s, t_s, side="right") - 1, 0, len(self.t_s) - 2))
+        return (self.xy_m[k + 1] - self.xy_m[k]) / (self.t_s[k + 1] - self.t_s[k])
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "motion": self.motion, "radius_m": self.radius_m, "height_m": self.height_m,
+                "t_s": self.t_s.tolist(), "xy_m": self.xy_m.tolist()}
+
+
+@dataclass(frozen=True)
+class UnseenBox:
+    """A static box placed after the survey: centre [m], yaw [rad], (length, width) and height [m]."""
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    size_m: tuple[float, float]
+    height_m: float
+
+    def mask(self, grid: GridSpec) -> np.ndarray:
+        """(H, W) bool: cells whose centre lies inside the footprint."""
+        X, Y = grid.xy_mesh()
+        c, s = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
+        u = (X - self.x_m) * c + (Y - self.y_m) * s
+        v = -(X - self.x_m) * s + (Y - self.y_m) * c
+        return (np.abs(u) <= self.size_m[0] / 2) & (np.abs(v) <= self.size_m[1] / 2)
+
+    def to_dict(self) -> dict:
+        return {"x_m": self.x_m, "y_m": self.y_m, "yaw_deg": float(np.degrees(self.yaw_rad)),
+                "size_m": list(self.size_m), "height_m": self.height_m}
+
+
+def parked_mover(xy_m, config, kind: str = "person", duration_s: float = 1.0) -> Mover:
+    """A mover standing still at ``xy_m`` (e.g. on the goal, blocking it for good)."""
+    k = _kind(kind)
+    s = world_scale(config)
+    xy = np.asarray(xy_m, float).reshape(1, 2)
+    return Mover(kind, "parked", k.radius_m * s, k.height_m * s, np.array([0.0, duration_s]), np.repeat(xy, 2, 0))
+
+
+def _kind(name: str) -> MoverKind:
+    if name not in KINDS:
+        raise InputError(f"kind: expected one of {', '.join(KINDS)}, got {name!r}")
+    return KINDS[name]
+
+
+def _reflect(p: np.ndarray, lo: np.ndarray, hi: np.ndarray, d: np.ndarray):
+    """Reflect a position (and its direction) back into the box [lo, hi]."""
+    for a in range(2):
+        if p[a] < lo[a]:
+            p[a] = 2 * lo[a] - p[a]
+            d[a] = abs(d[a])
+        elif p[a] > hi[a]:
+            p[a] = 2 * hi[a] - p[a]
+            d[a] = -abs(d[a])
+    return p, d
+
+
+def _trajectory(motion: str, p0, heading, speed, duration_s, lo, hi, rng, patrol_to=None) -> np.ndarray:
+    n = int(np.ceil(duration_s / TRAJECTORY_DT_S)) + 1
+    xy = np.empty((n, 2))
+    p = np.array(p0, float)
+    d = np.array([np.cos(heading), np.sin(heading)])
+    dt = TRAJECTORY_DT_S
+    a, b = np.array(p0, float), (None if patrol_to is None else np.array(patrol_to, float))
+    for k in range(n):
+        xy[k] = p
+        if motion == "waypoints":
+            target = b
+            to = target - p
+            dist = float(np.hypot(*to))
+            if dist <= speed * dt:
+                p = target.copy()
+                a, b = b, a
+                continue
+            p = p + to / dist * speed * dt
+            continue
+        if motion == "random_walk":
+            th = np.arctan2(d[1], d[0]) + rng.normal(0.0, HEADING_DIFFUSION_RAD_SQRT_S * np.sqrt(dt))
+            d = np.array([np.cos(th), np.sin(th)])
+        p = p + d * speed * dt
+        p, d = _reflect(p, lo, hi, d)
+    return xy
+
+
+def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=None, *,
+                    vehicle_fraction: float | None = None, motion: str | None = None,
+                    duration_s: float | None = None, start_clearance_m: float | None = None) -> list[Mover]:
+    """Draw ``count`` movers that cross the UGV's global path.
+
+    Parameters
+    ----------
+    config : SceneConfig
+        Its extent, its scale (:func:`world_scale`) and its ``movers`` section (defaults for
+        ``vehicle_fraction`` and ``motion``).
+    path_xy_m : (N, 2) array_like
+        The UGV's global path [m].
+    ugv_speed_m_s : float
+        The UGV's cruise speed [m/s], to time the crossings.
+    count : int
+    rng : numpy.random.Generator or int, optional
+    vehicle_fraction : float, optional
+        Probability that a mover is a vehicle.
+    motion : str, optional
+        "mixed" (each mover draws one of :data:`MOTIONS`) or one of them.
+    duration_s : float, optional
+        Trajectory length [s]; default 3 times the path's duration at ``ugv_speed_m_s`` + 10 s.
+    start_clearance_m : float, optional
+        No mover starts within this distance of the path's start [m]; default 3 mover radii plus
+        the scene's clearance.
+
+    Returns
+    -------
+    list of Mover
+    """
+    gen = np.random.default_rng(rng)
+    if int(count) < 0:
+        raise InputError(f"count: expected >= 0, got {count}")
+    path = np.asarray(path_xy_m, float)
+    if path.ndim != 2 or path.shape[1] != 2 or len(path) < 2:
+        raise InputError(f"path_xy_m: expected an (N >= 2, 2) array, got shape {path.shape}")
+    in_range("ugv_speed_m_s", ugv_speed_m_s, 0.0, low_open=True)
+    spec = config.movers
+    vf = spec.vehicle_fraction if vehicle_fraction is None else float(vehicle_fraction)
+    mo = spec.motion if motion is None else motion
+    if mo != "mixed" and mo not in MOTIONS:
+        raise InputError(f"motion: expected mixed or one of {', '.join(MOTIONS)}, got {mo!r}")
+    scale = world_scale(config)
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    s = np.r_[0.0, np.cumsum(seg)]
+    length = float(s[-1])
+    dur = 3.0 * length / ugv_speed_m_s + 10.0 if duration_s is None else float(duration_s)
+    lo = np.array([0.0, 0.0])
+    hi = np.array([config.width_m, config.height_m])
+    out: list[Mover] = []
+    for _ in range(int(count)):
+        kind = KINDS["vehicle"] if gen.random() < vf else KINDS["person"]
+        m = MOTIONS[int(gen.integers(len(MOTIONS)))] if mo == "mixed" else mo
+        radius, height, speed = kind.radius_m * scale, kind.height_m * scale, kind.speed_m_s * scale
+        clear = 3 * radius + config.clearance_m if start_clearance_m is None else start_clearance_m
+        for _attempt in range(50):
+            sc = gen.uniform(0.25, 0.85) * length
+            cross = np.array([np.interp(sc, s, path[:, 0]), np.interp(sc, s, path[:, 1])])
+            t_cross = sc / ugv_speed_m_s * gen.uniform(0.5, 1.5)
+            heading = gen.uniform(-np.pi, np.pi)
+            p0 = cross - speed * t_cross * np.array([np.cos(heading), np.sin(heading)])
+            # Keep the start inside the scene (the walk from there is reflected at the edges anyway).
+            p0 = np.clip(p0, lo + radius, hi - radius)
+            if np.hypot(*(p0 - path[0])) > clear:
+                break
+        if m == "waypoints":
+            far = cross + (cross - p0)  # patrol through the crossing point, to its mirror image
+            far = np.clip(far, lo + radius, hi - radius)
+            xy = _trajectory(m, p0, heading, speed, dur, lo + radius, hi - radius, gen, patrol_to=far)
+        else:
+            xy = _trajectory(m, p0, heading, speed, dur, lo + radius, hi - radius, gen)
+        t = np.arange(len(xy)) * TRAJECTORY_DT_S
+        out.append(Mover(kind.name, m, float(radius), float(height), t, xy))
+    return out
+
+
+def unseen_boxes_for_path(config, grid: GridSpec, blocked, path_xy_m, count: int, robot_radius_m: float,
+                          start_xy, goal_xy, rng=None, keep_clear_m: float | None = None) -> list[UnseenBox]:
+    """Draw ``count`` static boxes across the global path, keeping the goal reachable.
+
+    Parameters
+    ----------
+    config : SceneConfig
+        ``box_size_m`` (the lower half of its range is used: boxes a survey could miss) and
+        ``clearance_m``.
+    grid : GridSpec
+        The grid ``blocked`` is on.
+    blocked : (H, W) bool array_like
+        Obstacles already there (true hazards).
+    path_xy_m : (N, 2) array_like
+        The global path [m].
+    count : int
+    robot_radius_m : float
+        The start must still connect to the goal for a disc of this radius.
+    start_xy, goal_xy : (2,) array_like
+        No box within ``keep_clear_m`` (default: robot radius + clearance + box size) of them.
+    rng : numpy.random.Generator or int, optional
+
+    Returns
+    -------
+    list of UnseenBox
+        Fewer than ``count`` if no valid place was found for some (never overlapping the start's
+        or the goal's clearance, never disconnecting them).
+    """
+    gen = np.random.default_rng(rng)
+    path = np.asarray(path_xy_m, float)
+    base = np.asarray(blocked, bool).copy()
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    s = np.r_[0.0, np.cumsum(seg)]
+    lo_size, hi_size = config.box_size_m
+    size_hi = lo_size + 0.5 * (hi_size - lo_size)
+    boxes: list[UnseenBox] = []
+    start_xy, goal_xy = np.asarray(start_xy, float), np.asarray(goal_xy, float)
+    for _ in range(int(count)):
+        for _attempt in range(40):
+            size = (float(gen.uniform(lo_size, size_hi)), float(gen.uniform(lo_size, size_hi)))
+            keep = robot_radius_m + config.clearance_m + max(size) if keep_clear_m is None else keep_clear_m
+            sc = gen.uniform(0.2, 0.8) * s[-1]
+            c = np.array([np.interp(sc, s, path[:, 0]), np.interp(sc, s, path[:, 1])])
+            c = c + gen.normal(0.0, 0.25 * max(size), 2)
+            if min(np.hypot(*(c - start_xy)), np.hypot(*(c - goal_xy))) < keep:
+                continue
+            box = UnseenBox(float(c[0]), float(c[1]), float(gen.uniform(0, np.pi)), size,
+                            float(gen.uniform(*config.box_height_m)))
+            trial = base | box.mask(grid)
+            if _connects(trial, grid, robot_radius_m, start_xy, goal_xy):
+                base = trial
+                boxes.append(box)
+                break
+    return boxes
+
+
+def _connects(blocked, grid: GridSpec, radius_m: float, a_xy, b_xy) -> bool:
+    clear = ndimage.distance_transform_edt(~blocked) * grid.resolution_m > radius_m
+    lab, _ = ndimage.label(clear)
+    (ra, ca), (rb, cb) = grid.world_to_index(np.array([a_xy, b_xy]))
+    if not (0 <= ra < grid.rows and 0 <= ca < grid.cols and 0 <= rb < grid.rows and 0 <= cb < grid.cols):
+        return False
+    return bool(lab[ra, ca] != 0 and lab[ra, ca] == lab[rb, cb])

@@ -1,0 +1,198 @@
+"""Rolling local costmap around the UGV, fed by its depth sensor and layered on the UAV's map.
+
+Layers, all on a square window of the drive grid (cell-aligned with it) centred on the robot:
+
+* **static**: the UAV terrain map's obstacles (hazard or unknown), cut out of the global map;
+* **obstacle**: a hit counter per cell. Each valid depth return whose height above the UAV
+  map's ground exceeds ``obstacle_height_m`` **marks** its cell (+1, saturating at ``max_hits``);
+  every cell its ray crosses before that, and the end cell of a ground return, is **cleared**
+  (-1, down to 0). A cell is occupied at ``occupied_hits`` or more, so one noisy return marks
+  nothing and a mover that walked away is cleared by the rays that now pass through its cells.
+  Invalid returns (NaN: out of range, no surface) neither mark nor clear.
+* **inflation**: ``distance_m``, the Euclidean distance from each cell centre to the nearest
+  static or occupied cell [m]; the robot's centre is safe where it exceeds the robot's radius,
+  and ``inflated`` blocks the cells within ``robot_radius_m + margin_m``.
+
+When the robot moves the window is re-centred on it (whole cells); counts of cells that leave the
+window are dropped (the global planner keeps what it was told, see
+:mod:`heteronav.vehicles.dynamic_drive`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from scipy import ndimage
+
+from heteronav.checks import positive
+from heteronav.errors import InputError
+from heteronav.geometry.grid import GridSpec
+
+
+@njit(cache=True, nogil=True)
+def _mark_clear(hits, r0, c0, x0, y0, res, ground, ox, oy, pts, valid, h_obs, max_hits):
+    """Update ``hits`` (a window whose cell (0, 0) is global cell (r0, c0)) with depth points."""
+    wr, wc = hits.shape
+    gr, gc = ground.shape
+    for i in range(pts.shape[0]):
+        if not valid[i]:
+            continue
+        px, py, pz = pts[i, 0], pts[i, 1], pts[i, 2]
+        c = int(math.floor((px - x0) / res + 0.5))
+        r = int(math.floor((y0 - py) / res + 0.5))
+        obstacle = False
+        if 0 <= r < gr and 0 <= c < gc:
+            g = ground[r, c]
+            obstacle = not (g == g) or pz - g > h_obs  # unknown ground: treat as an obstacle
+        # Clear along the ray in the ground plane, half a cell at a time, up to the end cell.
+        dx, dy = px - ox, py - oy
+        length = math.sqrt(dx * dx + dy * dy)
+        n = int(length / (0.5 * res)) + 1
+        last_r, last_c = -1, -1
+        for k in range(n):
+            t = k / n
+            qc = int(math.floor((ox + t * dx - x0) / res + 0.5)) - c0
+            qr = int(math.floor((y0 - (oy + t * dy)) / res + 0.5)) - r0
+            if qr == r - r0 and qc == c - c0:
+                break
+            if (qr != last_r or qc != last_c) and 0 <= qr < wr and 0 <= qc < wc:
+                if hits[qr, qc] > 0:
+                    hits[qr, qc] -= 1
+            last_r, last_c = qr, qc
+        er, ec = r - r0, c - c0
+        if 0 <= er < wr and 0 <= ec < wc:
+            if obstacle:
+                if hits[er, ec] < max_hits:
+                    hits[er, ec] += 1
+            elif hits[er, ec] > 0:
+                hits[er, ec] -= 1
+
+
+class LocalCostmap:
+    """A rolling window over the drive grid (see the module docstring).
+
+    Parameters
+    ----------
+    grid : GridSpec
+        The drive grid.
+    ground_m : (H, W) float array_like
+        The UAV map's elevation [m] (NaN unknown): the reference for a return's height.
+    static_blocked : (H, W) bool array_like
+        The UAV map's obstacles (hazard | unknown), not inflated.
+    size_m : float
+        Window side [m]; rounded up to an odd number of cells.
+    robot_radius_m : float
+        The UGV's circumscribed radius [m].
+    obstacle_height_m : float
+        A return this far above the mapped ground is an obstacle [m].
+    margin_m : float
+        Extra inflation beyond the robot's radius in :attr:`inflated` [m].
+    occupied_hits, max_hits : int
+        Hit count at which a cell is occupied, and its saturation.
+    """
+
+    def __init__(self, grid: GridSpec, ground_m, static_blocked, size_m: float, robot_radius_m: float,
+                 obstacle_height_m: float, margin_m: float = 0.0, occupied_hits: int = 2, max_hits: int = 5) -> None:
+        self.grid = grid
+        self.ground = np.ascontiguousarray(np.asarray(ground_m, np.float64))
+        self.static_blocked = np.asarray(static_blocked, bool)
+        for name, arr in (("ground_m", self.ground), ("static_blocked", self.static_blocked)):
+            if arr.shape != grid.shape:
+                raise InputError(f"{name}: expected shape {grid.shape} (the grid's), got {arr.shape}")
+        n = int(math.ceil(positive("size_m", size_m) / grid.resolution_m))
+        self.n = n + (1 - n % 2)
+        self.robot_radius_m = positive("robot_radius_m", robot_radius_m)
+        self.obstacle_height_m = positive("obstacle_height_m", obstacle_height_m)
+        self.margin_m = float(margin_m)
+        self.occupied_hits = int(occupied_hits)
+        self.max_hits = int(max_hits)
+        self.hits = np.zeros((self.n, self.n), np.int16)
+        self.r0 = 0
+        self.c0 = 0
+        self._placed = False
+        self._dist = None
+
+    # ------------------------------------------------------------------ window
+    def recentre(self, xy_m) -> None:
+        """Move the window so that its centre cell holds ``xy_m`` (counts kept where it overlaps)."""
+        rc = self.grid.world_to_index(np.asarray(xy_m, float).reshape(1, 2))[0]
+        r0, c0 = int(rc[0]) - self.n // 2, int(rc[1]) - self.n // 2
+        if self._placed and (r0, c0) == (self.r0, self.c0):
+            return
+        new = np.zeros_like(self.hits)
+        if self._placed:
+            dr, dc = r0 - self.r0, c0 - self.c0
+            n = self.n
+            if abs(dr) < n and abs(dc) < n:
+                new[max(0, -dr):n - max(0, dr), max(0, -dc):n - max(0, dc)] = \
+                    self.hits[max(0, dr):n - max(0, -dr), max(0, dc):n - max(0, -dc)]
+        self.hits, self.r0, self.c0, self._placed = new, r0, c0, True
+        self._dist = None
+
+    def window(self) -> tuple[slice, slice, slice, slice]:
+        """(rows, cols) slices of the global grid inside the window, and the matching window slices."""
+        g0r, g0c = max(self.r0, 0), max(self.c0, 0)
+        g1r, g1c = min(self.r0 + self.n, self.grid.rows), min(self.c0 + self.n, self.grid.cols)
+        return (slice(g0r, g1r), slice(g0c, g1c), slice(g0r - self.r0, g1r - self.r0),
+                slice(g0c - self.c0, g1c - self.c0))
+
+    # ------------------------------------------------------------------ layers
+    def update(self, points_m: np.ndarray, valid: np.ndarray, origin_xy) -> None:
+        """Mark and clear with one frame's points ((N, 3) world [m], (N,) valid) seen from ``origin_xy``."""
+        if not self._placed:
+            self.recentre(origin_xy)
+        pts = np.ascontiguousarray(points_m, np.float64)
+        _mark_clear(self.hits, self.r0, self.c0, self.grid.origin_xy[0], self.grid.origin_xy[1],
+                    self.grid.resolution_m, self.ground, float(origin_xy[0]), float(origin_xy[1]), pts,
+                    np.ascontiguousarray(valid, np.bool_), self.obstacle_height_m, self.max_hits)
+        self._dist = None
+
+    @property
+    def occupied(self) -> np.ndarray:
+        """(n, n) bool: cells the depth sensor holds occupied."""
+        return self.hits >= self.occupied_hits
+
+    def static_window(self) -> np.ndarray:
+        """(n, n) bool: the UAV map's obstacles in the window (off-map cells count as obstacles)."""
+        out = np.ones((self.n, self.n), bool)
+        gr, gc, wr, wc = self.window()
+        out[wr, wc] = self.static_blocked[gr, gc]
+        return out
+
+    @property
+    def distance_m(self) -> np.ndarray:
+        """(n, n) float: distance from each cell centre to the nearest static or occupied cell [m]."""
+        if self._dist is None:
+            blocked = self.static_window() | self.occupied
+            if blocked.any():
+                self._dist = ndimage.distance_transform_edt(~blocked) * self.grid.resolution_m
+            else:
+                self._dist = np.full(blocked.shape, np.inf)
+        return self._dist
+
+    @property
+    def inflated(self) -> np.ndarray:
+        """(n, n) bool: cells within ``robot_radius_m + margin_m`` of an obstacle."""
+        return self.distance_m <= self.robot_radius_m + self.margin_m
+
+    def occupied_inflated(self) -> np.ndarray:
+        """(n, n) bool: cells within ``robot_radius_m + margin_m`` of an *occupied* (sensed) cell."""
+        occ = self.occupied
+        if not occ.any():
+            return np.zeros_like(occ)
+        d = ndimage.distance_transform_edt(~occ) * self.grid.resolution_m
+        return d <= self.robot_radius_m + self.margin_m
+
+    def clearance_at(self, xy_m: np.ndarray) -> np.ndarray:
+        """(...,) distance [m] from world points (..., 2) to the nearest obstacle (0 off the window)."""
+        xy = np.asarray(xy_m, float)
+        res, (x0, y0) = self.grid.resolution_m, self.grid.origin_xy
+        c = np.floor((xy[..., 0] - x0) / res + 0.5).astype(np.int64) - self.c0
+        r = np.floor((y0 - xy[..., 1]) / res + 0.5).astype(np.int64) - self.r0
+        inside = (r >= 0) & (r < self.n) & (c >= 0) & (c < self.n)
+        d = self.distance_m
+        out = np.zeros(xy.shape[:-1])
+        out[inside] = d[r[inside], c[inside]]
+        return out

@@ -1,0 +1,225 @@
+"""Seeded trials of the dynamic drive on a built-in scene, against today's drive (library; no files).
+
+Trials are cheap: no UAV survey is flown or rendered per trial. Each scene gives **one planning
+map**, its *true* terrain map (hazard, elevation, cost) coarsened to a drive grid of about a sixth of
+the UGV's radius per cell (a block is blocked if any of its cells is a hazard; elevation and cost
+are block means). Per trial, the movers and the unseen boxes are drawn from the trial's seed
+(:mod:`heteronav.sim.movers`); the reactive drive and the baseline then drive the same world.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+
+import numpy as np
+from scipy import ndimage
+
+from heteronav.errors import InputError
+from heteronav.geometry.grid import GridSpec
+from heteronav.planning._gridsearch import SQRT2, grid_search
+from heteronav.progress import ProgressHook
+from heteronav.sim.depth_sensor import sensor_for_ugv
+from heteronav.sim.movers import movers_for_path, unseen_boxes_for_path, world_scale
+from heteronav.vehicles.dynamic_drive import (
+    DriveConfig, DriveResult, DriveStatus, DriveWorld, drive_dynamic, resample_polyline, smooth_path,
+)
+
+#: Drive-grid cells per UGV circumscribed radius.
+CELLS_PER_RADIUS = 6.0
+#: Settings the benchmark runs without ``--movers``.
+DEFAULT_MOVERS = (0, 2, 5, 10)
+DEFAULT_UNSEEN_BOXES = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class DriveBase:
+    """What every trial of a scene shares: the drive grid and the map, the start, the goal, the
+    global path on the map, the UGV, the sensor and the speed."""
+
+    world: DriveWorld
+    path_xy: np.ndarray
+    speed_m_s: float
+    config: object  # SceneConfig
+    uav_width_px_per_m: float
+
+
+def _block(a: np.ndarray, f: int, how: str) -> np.ndarray:
+    h, w = (a.shape[0] // f) * f, (a.shape[1] // f) * f
+    b = a[:h, :w].reshape(h // f, f, w // f, f)
+    if how == "any":
+        return b.any(axis=(1, 3))
+    with np.errstate(invalid="ignore"):
+        return np.nanmean(b.astype(np.float64), axis=(1, 3))
+
+
+def drive_base(scene, speed_m_s: float | None = None) -> DriveBase:
+    """The per-scene part of the trials (see the module docstring)."""
+    cfg = scene.config
+    truth = scene.truth
+    r = float(np.hypot(cfg.ugv.length_m, cfg.ugv.width_m) / 2)
+    fine = scene.grid
+    f0 = max(int(round(r / CELLS_PER_RADIUS / fine.resolution_m)), 1)
+    u, goal = truth.ugv, truth.goal
+    # Coarsening can close a narrow passage: take the coarsest grid (from about CELLS_PER_RADIUS
+    # cells per radius down) on which the start still connects to the goal.
+    for f in range(f0, 0, -1):
+        res = fine.resolution_m * f
+        rows, cols = fine.rows // f, fine.cols // f
+        origin = (fine.origin_xy[0] + (f - 1) / 2 * fine.resolution_m,
+                  fine.origin_xy[1] - (f - 1) / 2 * fine.resolution_m)
+        grid = GridSpec((rows, cols), res, origin)
+        blocked = _block(truth.terrain.hazard, f, "any")
+        dist = ndimage.distance_transform_edt(~blocked) * res
+        free = dist > r + res
+        X, Y = grid.xy_mesh()
+        free |= (np.hypot(X - u.x_m, Y - u.y_m) <= r + res) & ~blocked
+        (sr, sc), (gr, gc) = grid.world_to_index(np.array([[u.x_m, u.y_m], goal.xy]))
+        free[gr, gc] = free[gr, gc] or not blocked[gr, gc]
+        lab, _ = ndimage.label(free)
+        if lab[sr, sc] and lab[sr, sc] == lab[gr, gc]:
+            break
+    else:
+        raise InputError(f"scene: no path from the UGV to the goal of {cfg.name!r} for its circumscribed disc")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN blocks: hazards, set below
+        elev = _block(truth.terrain.elevation, f, "mean")
+        cost = np.asarray(truth.terrain.cost, np.float64)
+        cost = _block(np.where(np.isfinite(cost), cost, np.nan), f, "mean")
+    elev = np.where(np.isfinite(elev), elev, 0.0)
+    cost = np.where(np.isfinite(cost) & (cost >= 1.0), cost, 1.0)
+    speed = speed_m_s if speed_m_s is not None else (0.3 if cfg.width_m < 5 else 1.0)
+    scale = world_scale(cfg)
+    world = DriveWorld(grid, blocked, elev, blocked, elev, cost, (), (), np.array([u.x_m, u.y_m, u.yaw_rad]),
+                       goal.xy, goal.radius_m, cfg.ugv.length_m, cfg.ugv.width_m, scale)
+    cells, c, _ = grid_search(free, cost, True, sr, sc, gr, gc, True, False, 1.0, 1.0, SQRT2)
+    path = resample_polyline(grid.cell_to_world(smooth_path(cells, free)), 0.5 * res)
+    f_px = (cfg.camera.width_px / 2) / math.tan(math.radians(cfg.camera.hfov_deg) / 2)
+    return DriveBase(world, path, speed, cfg, f_px / cfg.survey.altitude_m)
+
+
+def trial_world(base: DriveBase, n_movers: int, n_boxes: int, rng) -> DriveWorld:
+    """The base world with ``n_movers`` movers and ``n_boxes`` unseen boxes drawn from ``rng``."""
+    gen = np.random.default_rng(rng)
+    w = base.world
+    boxes = unseen_boxes_for_path(base.config, w.grid, w.true_blocked, base.path_xy, n_boxes, w.robot_radius_m,
+                                  w.start_pose[:2], w.goal_xy, gen)
+    blocked = w.true_blocked.copy()
+    height = w.true_height_m.copy()
+    for b in boxes:
+        m = b.mask(w.grid)
+        blocked |= m
+        height[m] = height[m] + b.height_m
+    movers = movers_for_path(base.config, base.path_xy, base.speed_m_s, n_movers, gen)
+    return dataclasses.replace(w, true_blocked=blocked, true_height_m=height, movers=tuple(movers),
+                               unseen_boxes=tuple(boxes))
+
+
+def drive_configs(base: DriveBase, **overrides) -> tuple[DriveConfig, DriveConfig]:
+    """(reactive, baseline) configs for a scene."""
+    sensor = sensor_for_ugv(base.config.ugv, base.world.scale)
+    common = dict(speed_m_s=base.speed_m_s, sensor=sensor, uav_width_px_per_m=base.uav_width_px_per_m,
+                  uav_position_sigma_m=2.0 / base.uav_width_px_per_m)
+    common.update(overrides)
+    return DriveConfig(reactive=True, **common), DriveConfig(reactive=False, **common)
+
+
+def _rates(results: list[DriveResult]) -> dict:
+    n = len(results)
+    coll = [r for r in results if r.status is DriveStatus.COLLISION]
+    return {
+        "trials": n,
+        "collision_free_rate": (n - len(coll)) / n if n else float("nan"),
+        "static_collisions": sum(1 for r in coll if r.collision_with == "static"),
+        "mover_collisions": sum(1 for r in coll if r.collision_with == "mover"),
+        "reached_rate": sum(r.reached for r in results) / n if n else float("nan"),
+        "statuses": {s.value: sum(r.status is s for r in results) for s in DriveStatus},
+        "mean_time_s": float(np.mean([r.t_s[-1] for r in results])) if n else float("nan"),
+    }
+
+
+def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int = DEFAULT_UNSEEN_BOXES,
+                  seed: int = 0, progress: ProgressHook | None = None) -> dict:
+    """Run ``trials`` seeded trials per mover count, reactive drive and baseline on the same worlds.
+
+    Parameters
+    ----------
+    scene : Scene
+    trials : int
+        Trials per setting (>= 1).
+    movers : sequence of int
+        Mover counts, one setting each.
+    unseen_boxes : int
+        Static boxes the map lacks, per trial.
+    seed : int
+        Trial ``i`` of setting ``k`` draws from ``SeedSequence([seed, k, i])``.
+    progress : ProgressHook, optional
+
+    Returns
+    -------
+    dict
+        The issue's schema: ``settings`` (per mover count: ``movers``, ``trials``,
+        ``collision_free_rate``, ``static_collisions``, ``reached_rate`` and ``baseline`` with the
+        same fields, plus ``mover_collisions`` and ``statuses``) and ``replanning`` (``speedup`` =
+        median A* time over median D* Lite time, ``incremental_median_s``, ``astar_median_s``,
+        ``repairs``, ``cost_mismatches``), plus ``cycle`` (the reactive control cycle's median
+        and 95th-percentile wall time and the rate they give).
+    """
+    if int(trials) < 1:
+        raise InputError(f"trials: expected an integer >= 1, got {trials}")
+    counts = [int(k) for k in movers]
+    if not counts or min(counts) < 0:
+        raise InputError(f"movers: expected counts >= 0, got {list(movers)}")
+    if int(unseen_boxes) < 0:
+        raise InputError(f"unseen_boxes: expected >= 0, got {unseen_boxes}")
+    base = drive_base(scene)
+    reactive_cfg, baseline_cfg = drive_configs(base, compare_astar=True, snapshots=0)
+    settings, d_times, a_times, mismatches, cycles = [], [], [], 0, []
+    total = len(counts) * int(trials)
+    done = 0
+    if progress is not None:
+        progress(0, total, "trials")
+    for k in counts:
+        ours, theirs = [], []
+        for i in range(int(trials)):
+            seq = np.random.SeedSequence([int(seed), k, i])
+            w_seed, d_seed = seq.spawn(2)
+            world = trial_world(base, k, int(unseen_boxes), np.random.default_rng(w_seed))
+            res = drive_dynamic(world, reactive_cfg, np.random.default_rng(d_seed))
+            ours.append(res)
+            theirs.append(drive_dynamic(world, baseline_cfg, np.random.default_rng(d_seed)))
+            for rp in res.replans:
+                if rp.astar_s is not None:
+                    d_times.append(rp.dstar_s)
+                    a_times.append(rp.astar_s)
+                    same = (rp.cost == rp.astar_cost or
+                            abs(rp.cost - rp.astar_cost) <= 1e-9 * max(1.0, abs(rp.astar_cost)))
+                    mismatches += 0 if same else 1
+            cycles.extend(res.cycle_s.tolist())
+            done += 1
+            if progress is not None:
+                progress(done, total, "trials")
+        row = {"movers": k, **_rates(ours), "unseen_boxes": int(unseen_boxes), "baseline": _rates(theirs)}
+        row["baseline"]["movers"] = k
+        settings.append(row)
+    d_med = float(np.median(d_times)) if d_times else float("nan")
+    a_med = float(np.median(a_times)) if a_times else float("nan")
+    cyc = np.asarray(cycles)
+    return {
+        "scene": scene.name,
+        "drive_grid": {"shape": list(base.world.grid.shape), "resolution_m": base.world.grid.resolution_m},
+        "speed_m_s": base.speed_m_s,
+        "scale": base.world.scale,
+        "planning_map": "the scene's true terrain map, coarsened to the drive grid (no survey per trial)",
+        "seed": int(seed),
+        "settings": settings,
+        "replanning": {"speedup": a_med / d_med if d_times else float("nan"), "incremental_median_s": d_med,
+                       "astar_median_s": a_med, "repairs": len(d_times), "cost_mismatches": mismatches,
+                       "ratio_median": float(np.median(np.asarray(a_times) / np.asarray(d_times))) if d_times else
+                       float("nan")},
+        "cycle": {"median_s": float(np.median(cyc)) if cyc.size else float("nan"),
+                  "p95_s": float(np.percentile(cyc, 95)) if cyc.size else float("nan"),
+                  "median_hz": float(1.0 / np.median(cyc)) if cyc.size else float("nan"),
+                  "cycles": int(cyc.size)},
+    }

@@ -1,0 +1,592 @@
+"""The drive in a world that moves: depth sensor -> local costmap -> D* Lite -> DWA / eq. 2.14.
+
+One control cycle (``control_hz``, 10 Hz by default):
+
+1. **Truth checks** (the simulator's, not the robot's): the UGV's rectangular footprint against the
+   true static obstacles (the scene's hazards plus the unseen boxes) and against every mover's
+   disc; the goal (centre within the goal circle); the time limit.
+2. **Sensing**: a depth frame from the UGV's pose (:mod:`heteronav.sim.depth_sensor`) marks and
+   clears the rolling local costmap (:mod:`heteronav.vehicles.costmap`). A frame whose lower third
+   has fewer than ``min_valid_fraction`` valid pixels (e.g. all NaN) is unusable: the UGV stops
+   and waits, and after ``patience_s`` of unusable frames the drive ends ``blocked``.
+3. **Movers from above**: every ``1 / uav_rate_hz`` the UAV reports the movers it sees (those wider
+   than ``uav_min_width_px`` in its nadir camera at survey altitude) with position and velocity
+   noise (the figures of :mod:`heteronav.perception.motion`'s benchmark); the UGV predicts them at
+   constant velocity.
+4. **Global repair**: within the window, the D* Lite map becomes the UAV map's configuration space
+   minus the sensed obstacles inflated by the robot's radius (cells that left the window keep what
+   they were last told); only the cells that changed are repaired. No path for ``patience_s``
+   ends the drive ``blocked``.
+5. **Local control**: if the path ahead is clear of sensed obstacles and of the movers'
+   predictions, the eq. 2.14 tracker follows it; otherwise the DWA picks an arc; if no arc is safe
+   for ``patience_s`` (boxed in) the drive ends ``blocked``. The command goes through the
+   skid-steer's wheel saturation (:func:`heteronav.vehicles.ugv.apply_drive`) and the pose is
+   integrated exactly at ``physics_hz``.
+
+The **baseline** (``DriveConfig(reactive=False)``) is today's drive: the global path planned once
+on the UAV map, followed by the eq. 2.14 tracker, blind.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+from scipy import ndimage
+
+from heteronav.checks import in_range, positive
+from heteronav.errors import InputError
+from heteronav.geometry import wrap_angle
+from heteronav.geometry.grid import GridSpec
+from heteronav.planning._gridsearch import SQRT2, grid_search
+from heteronav.planning._los import segment_free, sight_eps
+from heteronav.planning.dstar_lite import DStarLite
+from heteronav.progress import ProgressHook
+from heteronav.sim.depth_sensor import DepthSensorSpec, frame_points, render_depth
+from heteronav.vehicles.costmap import LocalCostmap
+from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, dwa_command, path_ahead_is_free
+from heteronav.vehicles.ugv import DiffDriveParams, apply_drive, unicycle_step
+from heteronav.vehicles.ugv_control import TrackingGains, tracking_control
+
+
+class DriveStatus(str, Enum):
+    """How a drive ended."""
+
+    REACHED = "reached"
+    BLOCKED = "blocked"
+    TIMED_OUT = "timed_out"
+    COLLISION = "collision"
+
+
+@dataclass(frozen=True)
+class DriveWorld:
+    """The drive's world, all on one drive grid.
+
+    Attributes
+    ----------
+    grid : GridSpec
+    true_blocked : (H, W) bool ndarray
+        True static obstacles (the scene's hazards and the unseen boxes): collisions.
+    true_height_m : (H, W) float ndarray
+        Static surface height [m] the depth sensor sees (terrain plus every box).
+    map_blocked : (H, W) bool ndarray
+        The UAV map's obstacles (hazard | unknown), without the unseen boxes.
+    map_ground_m : (H, W) float ndarray
+        The UAV map's elevation [m].
+    map_cost : (H, W) float ndarray or None
+        Cost per cell length (>= 1) on the UAV map.
+    movers : tuple of Mover
+    unseen_boxes : tuple of UnseenBox
+    start_pose : (3,) ndarray
+    goal_xy : (2,) ndarray
+    goal_radius_m : float
+    length_m, width_m : float
+        The UGV's footprint [m].
+    scale : float
+        The scene's scale (sizes and speeds of movers, the sensor's ranges).
+    """
+
+    grid: GridSpec
+    true_blocked: np.ndarray
+    true_height_m: np.ndarray
+    map_blocked: np.ndarray
+    map_ground_m: np.ndarray
+    map_cost: np.ndarray | None
+    movers: tuple
+    unseen_boxes: tuple
+    start_pose: np.ndarray
+    goal_xy: np.ndarray
+    goal_radius_m: float
+    length_m: float
+    width_m: float
+    scale: float = 1.0
+
+    @property
+    def robot_radius_m(self) -> float:
+        return float(np.hypot(self.length_m, self.width_m) / 2)
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """Settings of :func:`drive_dynamic`.
+
+    Parameters
+    ----------
+    speed_m_s : float
+        Cruise speed [m/s].
+    reactive : bool
+        True: the whole loop above; False: the baseline (global path once, tracker, blind).
+    control_hz, physics_hz : float
+        Control-cycle and integration rates [Hz].
+    sensor : DepthSensorSpec
+    window_m : float or None
+        Side of the local costmap [m]; default twice the sensor's range plus the robot's diameter.
+    patience_s : float
+        How long the UGV waits (no path, boxed in, unusable depth) before ``blocked`` [s].
+    time_limit_s : float or None
+        Default: 3 x the initial path's length / speed + 20 s.
+    min_valid_fraction : float
+        Valid pixels needed in the lower third of a depth frame.
+    uav_movers : bool
+        Use the UAV's mover reports (step 3 above).
+    uav_rate_hz : float
+        Report rate [Hz].
+    uav_min_width_px : float
+        Movers narrower than this in the UAV image are not reported [px].
+    uav_width_px_per_m : float
+        UAV image pixels per metre on the ground (focal length / altitude) [px/m].
+    uav_position_sigma_m : float
+        Position noise of a report [m].
+    uav_velocity_sigma_frac : float
+        Velocity noise of a report, as a fraction of the speed (per axis).
+    obstacle_height_m : float or None
+        A return this far above the mapped ground is an obstacle [m]; default 3 map cells
+        (at least 2 cm at full scale).
+    compare_astar : bool
+        Also time A* from scratch on the same map at every repair (the benchmark's baseline).
+    snapshots : int
+        Keep up to this many costmap snapshots (for the report).
+    depth_hook : callable or None
+        ``depth_hook(depth_m (H, W)) -> (H, W)`` applied to every frame (fault injection in tests).
+    """
+
+    speed_m_s: float = 0.3
+    reactive: bool = True
+    control_hz: float = 10.0
+    physics_hz: float = 50.0
+    sensor: DepthSensorSpec = field(default_factory=DepthSensorSpec)
+    window_m: float | None = None
+    patience_s: float = 4.0
+    time_limit_s: float | None = None
+    min_valid_fraction: float = 0.3
+    uav_movers: bool = True
+    uav_rate_hz: float = 5.0
+    uav_min_width_px: float = 10.0
+    uav_width_px_per_m: float = 400.0
+    uav_position_sigma_m: float = 0.02
+    uav_velocity_sigma_frac: float = 0.1
+    obstacle_height_m: float | None = None
+    compare_astar: bool = False
+    snapshots: int = 6
+    depth_hook: object = None
+
+    def __post_init__(self) -> None:
+        for name in ("speed_m_s", "control_hz", "physics_hz", "patience_s", "uav_rate_hz"):
+            positive(name, getattr(self, name))
+        in_range("min_valid_fraction", self.min_valid_fraction, 0.0, 1.0)
+
+
+@dataclass
+class Replan:
+    """One repair of the global path: when, how many cells changed, timings [s] and costs."""
+
+    t_s: float
+    changed_cells: int
+    dstar_s: float
+    cost: float
+    astar_s: float | None = None
+    astar_cost: float | None = None
+    expanded: int = 0
+
+
+@dataclass
+class DriveResult:
+    """A drive's record.
+
+    Attributes
+    ----------
+    status : DriveStatus
+    reason : str
+        One line: why it ended.
+    t_s : (N,) ndarray
+    pose : (N, 3) ndarray
+    command : (N, 2) ndarray
+        Commanded twist per control cycle.
+    mode : (N,) ndarray of str
+        "track" (eq. 2.14), "dwa", "turn" or "stop".
+    movers_xy : (N, M, 2) ndarray
+        The movers' true positions at each cycle.
+    initial_path_xy : (K, 2) ndarray
+    paths : list of (K, 2) ndarray
+        The path after each replan that changed it.
+    replans : list of Replan
+    costmaps : list of dict
+        Snapshots: ``t_s``, ``r0``, ``c0`` (window origin cell) and ``occupied`` (n, n) bool.
+    collision_with : str or None
+        "static" or "mover".
+    min_mover_gap_m : float
+        Smallest distance between the footprint and a mover's disc (inf without movers) [m].
+    cycle_s : (C,) ndarray
+        Wall time of each reactive control cycle (sensing, costmap, repair, control) [s].
+    """
+
+    status: DriveStatus
+    reason: str
+    t_s: np.ndarray
+    pose: np.ndarray
+    command: np.ndarray
+    mode: np.ndarray
+    movers_xy: np.ndarray
+    initial_path_xy: np.ndarray
+    paths: list
+    replans: list
+    costmaps: list
+    collision_with: str | None
+    min_mover_gap_m: float
+    cycle_s: np.ndarray
+
+    @property
+    def reached(self) -> bool:
+        return self.status is DriveStatus.REACHED
+
+    def summary(self) -> dict:
+        """JSON-ready summary."""
+        return {"status": self.status.value, "reason": self.reason, "time_s": float(self.t_s[-1]),
+                "replans": len(self.replans), "collision_with": self.collision_with,
+                "min_mover_gap_m": self.min_mover_gap_m,
+                "path_length_m": float(np.sum(np.hypot(*np.diff(self.pose[:, :2], axis=0).T)))}
+
+
+# ---------------------------------------------------------------------- geometry helpers
+def _footprint_points(length_m: float, width_m: float, res_m: float) -> np.ndarray:
+    """(P, 2) body-frame sample points covering the footprint at half-cell spacing (edges included)."""
+    nl = max(int(np.ceil(length_m / (0.5 * res_m))), 1) + 1
+    nw = max(int(np.ceil(width_m / (0.5 * res_m))), 1) + 1
+    a, b = np.meshgrid(np.linspace(-length_m / 2, length_m / 2, nl), np.linspace(-width_m / 2, width_m / 2, nw))
+    return np.stack([a.reshape(-1), b.reshape(-1)], 1)
+
+
+def footprint_hits_static(pose, body_pts: np.ndarray, grid: GridSpec, blocked: np.ndarray) -> bool:
+    """Whether the footprint (body points ``body_pts``) at ``pose`` covers a blocked cell."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    xy = np.stack([pose[0] + c * body_pts[:, 0] - s * body_pts[:, 1],
+                   pose[1] + s * body_pts[:, 0] + c * body_pts[:, 1]], 1)
+    rc = grid.world_to_index(xy)
+    off = (rc[:, 0] < 0) | (rc[:, 0] >= grid.rows) | (rc[:, 1] < 0) | (rc[:, 1] >= grid.cols)
+    if off.any():
+        return True
+    return bool(blocked[rc[:, 0], rc[:, 1]].any())
+
+
+def footprint_gap(pose, length_m: float, width_m: float, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(M,) distance from the rectangular footprint at ``pose`` to each disc (negative inside) [m]."""
+    if len(radii) == 0:
+        return np.zeros(0)
+    d = centres - np.asarray(pose[:2])[None]
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    u = c * d[:, 0] + s * d[:, 1]
+    v = -s * d[:, 0] + c * d[:, 1]
+    du = np.maximum(np.abs(u) - length_m / 2, 0.0)
+    dv = np.maximum(np.abs(v) - width_m / 2, 0.0)
+    return np.hypot(du, dv) - radii
+
+
+def smooth_path(cells: np.ndarray, passable: np.ndarray) -> np.ndarray:
+    """Shortcut a cell path by line of sight on ``passable`` (the planners' segment rule)."""
+    if len(cells) <= 2:
+        return cells.astype(float)
+    eps = sight_eps(False)
+    out = [cells[0]]
+    i = 0
+    n = len(cells)
+    while i < n - 1:
+        j = n - 1
+        while j > i + 1 and not segment_free(passable, float(cells[i, 0]), float(cells[i, 1]),
+                                             float(cells[j, 0]), float(cells[j, 1]), eps):
+            j -= 1
+        out.append(cells[j])
+        i = j
+    return np.asarray(out, float)
+
+
+def resample_polyline(xy: np.ndarray, spacing_m: float) -> np.ndarray:
+    """(K, 2) points every ``spacing_m`` along a polyline (its end included)."""
+    if len(xy) < 2:
+        return np.asarray(xy, float)
+    seg = np.hypot(*np.diff(xy, axis=0).T)
+    s = np.r_[0.0, np.cumsum(seg)]
+    n = max(int(np.ceil(s[-1] / spacing_m)), 1)
+    q = np.linspace(0.0, s[-1], n + 1)
+    return np.stack([np.interp(q, s, xy[:, 0]), np.interp(q, s, xy[:, 1])], 1)
+
+
+class _PathFollower:
+    """A path with tangents and curvature, and the robot's progress along it."""
+
+    def __init__(self, xy: np.ndarray) -> None:
+        self.xy = xy
+        d = np.diff(xy, axis=0)
+        if len(d) == 0:
+            d = np.array([[1.0, 0.0]])
+        head = np.arctan2(d[:, 1], d[:, 0])
+        self.heading = np.r_[head, head[-1]]
+        seg = np.hypot(*d.T) if len(xy) > 1 else np.array([1.0])
+        self.s = np.r_[0.0, np.cumsum(seg)] if len(xy) > 1 else np.array([0.0])
+        dh = np.r_[0.0, np.diff(np.unwrap(self.heading))]
+        ds = np.r_[1.0, np.diff(self.s)]
+        kappa = dh / np.maximum(ds, 1e-9)
+        self.kappa = np.convolve(kappa, np.ones(5) / 5, mode="same")
+        self.i = 0
+
+    def update(self, xy, window_m: float) -> int:
+        stop = int(np.searchsorted(self.s, self.s[self.i] + window_m, side="right"))
+        seg = self.xy[self.i:max(stop, self.i + 1)]
+        self.i += int(np.argmin(np.sum((seg - xy[None]) ** 2, axis=1)))
+        return self.i
+
+    def point_at(self, ahead_m: float) -> int:
+        return min(int(np.searchsorted(self.s, self.s[self.i] + ahead_m)), len(self.s) - 1)
+
+
+# ---------------------------------------------------------------------- the drive
+def _mover_state(movers, t: float):
+    if not movers:
+        return np.zeros((0, 2)), np.zeros(0), np.zeros(0)
+    xy = np.array([m.position(t) for m in movers])
+    return xy, np.array([m.radius_m for m in movers]), np.array([m.height_m for m in movers])
+
+
+def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=None,
+                  progress: ProgressHook | None = None) -> DriveResult:
+    """Drive from ``world.start_pose`` to ``world.goal_xy`` (see the module docstring).
+
+    Parameters
+    ----------
+    world : DriveWorld
+    config : DriveConfig
+    rng : numpy.random.Generator or int, optional
+        Depth noise and the UAV reports' noise.
+    progress : ProgressHook, optional
+        Reports simulated time (in tenths of the time limit).
+
+    Returns
+    -------
+    DriveResult
+        ``status`` reached, blocked (no path, boxed in, or no usable depth, for ``patience_s``),
+        timed_out or collision; ``reason`` says which.
+
+    Raises
+    ------
+    InputError
+        If the start or the goal lies off the grid or on the UAV map's obstacles.
+    """
+    gen = np.random.default_rng(rng)
+    g = world.grid
+    res = g.resolution_m
+    r_robot = world.robot_radius_m
+    margin = res  # one cell of slack beyond the circumscribed radius
+    start = np.asarray(world.start_pose, float).copy()
+    goal_xy = np.asarray(world.goal_xy, float)
+    (sr, sc), (gr, gc) = g.world_to_index(np.array([start[:2], goal_xy]))
+    for name, (r, c) in (("start_pose", (sr, sc)), ("goal_xy", (gr, gc))):
+        if not (0 <= r < g.rows and 0 <= c < g.cols):
+            raise InputError(f"{name}: ({r}, {c}) is off the {g.rows} x {g.cols} drive grid")
+
+    # Configuration space of the UAV map; the robot's own disc and the goal circle are free.
+    dist = ndimage.distance_transform_edt(~world.map_blocked) * res
+    static_free = dist > r_robot + margin
+    X, Y = g.xy_mesh()
+    own = np.hypot(X - start[0], Y - start[1]) <= r_robot + margin
+    static_free |= own & ~world.map_blocked
+    static_free[gr, gc] = static_free[gr, gc] or not world.map_blocked[gr, gc]
+    if not static_free[gr, gc]:
+        raise InputError(f"goal_xy: ({goal_xy[0]:.3f}, {goal_xy[1]:.3f}) m lies on an obstacle of the map")
+    cost = world.map_cost
+    dstar = DStarLite(static_free, (sr, sc), (gr, gc), cost, h_scale=1.0 if cost is not None else None)
+    cells, c0 = dstar.plan()
+    if len(cells) == 0:
+        raise InputError("goal_xy: the UAV map gives no path from the start to the goal")
+    spacing = 0.5 * res
+
+    def world_path(cells_):
+        sm = smooth_path(cells_, dstar.passable)
+        return resample_polyline(g.cell_to_world(sm), spacing)
+
+    path_xy = world_path(cells)
+    initial_path = path_xy.copy()
+    follower = _PathFollower(path_xy)
+    path_len = float(follower.s[-1])
+    v_cruise = config.speed_m_s
+    limit = config.time_limit_s or (3.0 * path_len / v_cruise + 20.0)
+    dt = 1.0 / config.control_hz
+    n_sub = max(int(round(config.physics_hz / config.control_hz)), 1)
+    dts = dt / n_sub
+    params = DiffDriveParams(wheel_radius_m=0.05, track_width_m=world.width_m,
+                             max_wheel_speed_rad_s=2.0 * v_cruise / 0.05)
+    dwa = DwaParams.for_robot(v_cruise, r_robot)
+    gains = TrackingGains()
+    body = _footprint_points(world.length_m, world.width_m, res)
+    sensor = config.sensor
+    h_obs = config.obstacle_height_m or max(3 * res, 0.02 * world.scale)
+    window = config.window_m or (2 * sensor.max_range_m + 4 * r_robot)
+    cmap = LocalCostmap(g, world.map_ground_m, world.map_blocked, window, r_robot, h_obs, margin)
+    movers = list(world.movers)
+
+    pose = start.copy()
+    v_now, w_now = 0.0, 0.0
+    t = 0.0
+    ts, poses, cmds, modes, mxy_log = [], [], [], [], []
+    replans: list[Replan] = []
+    paths = [path_xy]
+    snaps: list[dict] = []
+    cycles: list[float] = []
+    status, reason, hit_with = None, "", None
+    min_gap = np.inf
+    no_path_s = boxed_s = blind_s = 0.0
+    pred = MoverPrediction.none()
+    next_uav = 0.0
+    has_path = True
+    step = 0
+    report_every = max(int(limit / dt / 10), 1)
+    while True:
+        mxy, mrad, mh = _mover_state(movers, t)
+        ts.append(t)
+        poses.append(pose.copy())
+        mxy_log.append(mxy)
+        # 1. Truth.
+        if len(mrad):
+            min_gap = min(min_gap, float(footprint_gap(pose, world.length_m, world.width_m, mxy, mrad).min()))
+        if np.hypot(*(pose[:2] - goal_xy)) <= world.goal_radius_m:
+            status, reason = DriveStatus.REACHED, "the UGV's centre is inside the goal circle"
+        elif footprint_hits_static(pose, body, g, world.true_blocked):
+            status, reason, hit_with = DriveStatus.COLLISION, "the footprint touched a static obstacle", "static"
+        elif len(mrad) and footprint_gap(pose, world.length_m, world.width_m, mxy, mrad).min() < 0:
+            status, reason, hit_with = DriveStatus.COLLISION, "a mover touched the footprint", "mover"
+        elif t >= limit:
+            status, reason = DriveStatus.TIMED_OUT, f"not at the goal after {limit:.1f} s"
+        if status is not None:
+            cmds.append((0.0, 0.0))
+            modes.append("stop")
+            break
+        if progress is not None and step % report_every == 0:
+            progress(min(int(10 * t / limit), 10), 10, "drive")
+        step += 1
+        t_cycle = time.perf_counter()
+        mode = "track"
+        if config.reactive:
+            # 2. Sensing.
+            frame = render_depth(sensor, pose, g, world.true_height_m, mxy, mrad, mh, gen, t)
+            depth = frame.depth_m
+            if config.depth_hook is not None:
+                depth = np.asarray(config.depth_hook(depth), np.float32)
+                frame = type(frame)(depth, frame.origin_m, frame.world_from_camera, frame.t_s)
+            low = depth[2 * depth.shape[0] // 3:]
+            usable = np.isfinite(low).mean() >= config.min_valid_fraction
+            cmap.recentre(pose[:2])
+            if usable:
+                blind_s = 0.0
+                pts, valid = frame_points(sensor, frame)
+                cmap.update(pts, valid, frame.origin_m[:2])
+            else:
+                blind_s += dt
+            # 3. Movers from above.
+            if config.uav_movers and t >= next_uav - 1e-9:
+                next_uav = t + 1.0 / config.uav_rate_hz
+                if len(mrad):
+                    seen = 2 * mrad * config.uav_width_px_per_m > config.uav_min_width_px
+                    vel = np.array([m.velocity(t) for m in movers])
+                    xy_obs = mxy + gen.normal(0.0, config.uav_position_sigma_m, mxy.shape)
+                    spd = np.hypot(*vel.T)[:, None]
+                    v_obs = vel + gen.normal(0.0, 1.0, vel.shape) * config.uav_velocity_sigma_frac * spd
+                    pred = MoverPrediction(xy_obs[seen], v_obs[seen], mrad[seen], t)
+            # 4. Global repair.
+            gsr, gsc, wsr, wsc = cmap.window()
+            want = static_free[gsr, gsc] & ~cmap.occupied_inflated()[wsr, wsc]
+            here = np.hypot(X[gsr, gsc] - pose[0], Y[gsr, gsc] - pose[1]) <= r_robot + margin
+            want |= here & static_free[gsr, gsc] | here & ~world.map_blocked[gsr, gsc]
+            cur = dstar._free.reshape(g.rows + 2, g.cols + 2)[1:-1, 1:-1][gsr, gsc]
+            diff = np.argwhere(want != cur)
+            rc = g.world_to_index(pose[None, :2])[0]
+            rc = (int(np.clip(rc[0], 0, g.rows - 1)), int(np.clip(rc[1], 0, g.cols - 1)))
+            if len(diff) or rc != dstar.start:
+                dstar.move_start(rc)
+                if len(diff):
+                    gcells = diff + np.array([gsr.start, gsc.start])
+                    t0 = time.perf_counter()
+                    dstar.update_cells(gcells, want[diff[:, 0], diff[:, 1]])
+                    cells, cst = dstar.plan()
+                    t_d = time.perf_counter() - t0
+                    rp = Replan(t, int(len(diff)), t_d, cst, expanded=dstar.expanded)
+                    if config.compare_astar and dstar._free[(rc[0] + 1) * (g.cols + 2) + rc[1] + 1]:
+                        free_now = dstar.passable
+                        cc = dstar.cost
+                        t0 = time.perf_counter()
+                        pa, ca, _ = grid_search(free_now, cc if cc is not None else np.empty((1, 1)),
+                                                cc is not None, rc[0], rc[1], gr, gc, True, False, 1.0, 1.0, SQRT2)
+                        rp.astar_s = time.perf_counter() - t0
+                        rp.astar_cost = float(ca)
+                    replans.append(rp)
+                    if len(snaps) < config.snapshots:
+                        snaps.append({"t_s": t, "r0": cmap.r0, "c0": cmap.c0, "occupied": cmap.occupied.copy()})
+                else:
+                    cells, cst = dstar.plan()
+                has_path = len(cells) > 0
+                if has_path:
+                    new_path = world_path(cells)
+                    if len(diff):
+                        paths.append(new_path)
+                    follower = _PathFollower(new_path)
+            no_path_s = 0.0 if has_path else no_path_s + dt
+        # 5. Control.
+        if config.reactive and blind_s > 0:
+            v_cmd, w_cmd, mode = 0.0, 0.0, "stop"
+            if blind_s >= config.patience_s:
+                status, reason = DriveStatus.BLOCKED, (f"the depth sensor gave no usable frame for "
+                                                       f"{blind_s:.1f} s (NaN or out of range)")
+        elif config.reactive and not has_path:
+            choice = dwa_command(pose, v_now, w_now, dt, pose[:2], np.zeros((0, 2)), cmap.clearance_at, pred, t,
+                                 r_robot, dwa)
+            # Hold still unless standing still is what collides.
+            v_cmd, w_cmd, mode = (0.0, 0.0, "stop") if choice.admissible else (choice.v_m_s, choice.omega_rad_s, "dwa")
+            if no_path_s >= config.patience_s:
+                status, reason = DriveStatus.BLOCKED, (f"no path to the goal for {no_path_s:.1f} s "
+                                                       "(the goal or every way to it is blocked)")
+        else:
+            follower.update(pose[:2], 4 * r_robot + v_cruise * dt)
+            i = follower.i
+            ahead = follower.xy[i:]
+            carrot = follower.xy[follower.point_at(max(2 * r_robot, v_cruise * 1.0))]
+            head_err = wrap_angle(follower.heading[i] - pose[2])
+            clear_fn = cmap.clearance_at if config.reactive else (lambda p: np.full(np.shape(p)[:-1], np.inf))
+            free = (not config.reactive) or path_ahead_is_free(pose, ahead, clear_fn, pred, t, v_cruise, r_robot, dwa)
+            to_goal = follower.s[-1] - follower.s[i]
+            if free and abs(head_err) > np.radians(60):
+                mode = "turn"
+                v_cmd, w_cmd = 0.0, float(np.sign(head_err) * min(dwa.omega_max_rad_s, 4 * abs(head_err)))
+            elif free:
+                v_ref = min(v_cruise, max(0.25 * v_cruise, 1.5 * to_goal))
+                ref = np.array([follower.xy[i, 0], follower.xy[i, 1], follower.heading[i], v_ref,
+                                v_ref * follower.kappa[i]])
+                v_cmd, w_cmd = tracking_control(pose, ref, gains)
+                v_cmd = float(np.clip(v_cmd, -dwa.v_reverse_m_s, v_cruise))
+            else:
+                mode = "dwa"
+                choice = dwa_command(pose, v_now, w_now, dt, carrot, ahead[:: max(len(ahead) // 40, 1)],
+                                     cmap.clearance_at, pred, t, r_robot, dwa)
+                v_cmd, w_cmd = choice.v_m_s, choice.omega_rad_s
+                boxed_s = 0.0 if choice.admissible else boxed_s + dt
+                if not choice.admissible and boxed_s >= config.patience_s:
+                    status, reason = DriveStatus.BLOCKED, (f"boxed in: no collision-free arc for {boxed_s:.1f} s")
+                    v_cmd, w_cmd = 0.0, 0.0
+            if mode != "dwa":
+                boxed_s = 0.0
+        if config.reactive:
+            cycles.append(time.perf_counter() - t_cycle)
+        cmds.append((v_cmd, w_cmd))
+        modes.append(mode)
+        if status is not None:
+            break
+        # Physics.
+        v_real, w_real = apply_drive(v_cmd, w_cmd, params)
+        for _ in range(n_sub):
+            pose = unicycle_step(pose, v_real, w_real, dts)
+        v_now, w_now = v_real, w_real
+        t += dt
+    if progress is not None:
+        progress(10, 10, "drive")
+    m = len(movers)
+    return DriveResult(status, reason, np.asarray(ts), np.asarray(poses), np.asarray(cmds, float), np.asarray(modes),
+                       np.asarray(mxy_log).reshape(len(ts), m, 2), initial_path, paths, replans, snaps, hit_with,
+                       float(min_gap), np.asarray(cycles))

@@ -1,0 +1,236 @@
+"""Local control around what the global path did not know: a dynamic window approach (DWA).
+
+Why DWA (Fox, Burgard & Thrun, IEEE RAM 1997) and not MPPI or regulated pure pursuit:
+
+* it searches the robot's **own velocity space**: every candidate is a constant twist ``(v, omega)``
+  reachable within one control period under the acceleration limits, driven along the exact arc
+  of the unicycle model (eq. 2.9, :func:`heteronav.vehicles.ugv.unicycle_step`), and it is
+  commanded through the same wheel saturation as the tracker, so it cannot ask the skid-steer
+  for what it cannot do;
+* each arc is checked against the costmap **and against the movers' predicted positions at the
+  same instants** (constant-velocity prediction), which is what a moving obstacle needs; regulated
+  pure pursuit only slows down near obstacles and never leaves the path;
+* it is cheap and deterministic: ~100 arcs x 15 instants, vectorised, well above 20 Hz on one core
+  (benchmarks/results/dynamic_*.md), while MPPI needs thousands of noisy rollouts per cycle and
+  an rng in the control loop.
+
+Hand-back to eq. 2.14: :func:`path_ahead_is_free` tells when the next stretch of the global path
+is clear of sensed obstacles and of the movers' predicted positions; then the tracking law of
+:func:`heteronav.vehicles.ugv_control.tracking_control` drives (with a reference taken on the path
+at the robot's progress point) and the DWA is idle.
+
+Frames: world ENU metres, poses ``(x_m, y_m, heading_rad)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from heteronav.checks import positive
+
+
+@dataclass(frozen=True)
+class DwaParams:
+    """Dynamic window settings.
+
+    Parameters
+    ----------
+    v_max_m_s : float
+        Forward speed limit [m/s].
+    v_reverse_m_s : float
+        Largest reverse speed [m/s] (>= 0), to back away from an approaching mover.
+    omega_max_rad_s : float
+        Yaw-rate limit [rad/s].
+    accel_m_s2, alpha_rad_s2 : float
+        Acceleration limits that bound the dynamic window [m/s^2], [rad/s^2].
+    horizon_s : float
+        Length of each simulated arc [s].
+    n_steps : int
+        Instants checked along an arc.
+    n_v, n_omega : int
+        Samples of the window in v and omega.
+    safety_m : float
+        Extra distance kept from obstacles and movers [m].
+    w_carrot, w_path, w_speed, w_clear : float
+        Weights of the score: distance from the arc's end to the carrot point and to the path
+        (per metre of ``v_max * horizon``), speed (fraction of ``v_max``), clearance (fraction of
+        ``clear_cap_m``).
+    clear_cap_m : float
+        Clearance beyond which more does not score [m].
+    """
+
+    v_max_m_s: float = 0.3
+    v_reverse_m_s: float = 0.1
+    omega_max_rad_s: float = 2.0
+    accel_m_s2: float = 1.0
+    alpha_rad_s2: float = 6.0
+    horizon_s: float = 2.0
+    n_steps: int = 12
+    n_v: int = 9
+    n_omega: int = 15
+    safety_m: float = 0.02
+    w_carrot: float = 1.0
+    w_path: float = 0.6
+    w_speed: float = 0.3
+    w_clear: float = 0.4
+    clear_cap_m: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("v_max_m_s", "omega_max_rad_s", "accel_m_s2", "alpha_rad_s2", "horizon_s", "clear_cap_m"):
+            positive(name, getattr(self, name))
+
+    @classmethod
+    def for_robot(cls, speed_m_s: float, robot_radius_m: float) -> "DwaParams":
+        """Defaults scaled to a robot's cruise speed and size."""
+        return cls(v_max_m_s=speed_m_s, v_reverse_m_s=0.4 * speed_m_s, accel_m_s2=3.0 * speed_m_s,
+                   safety_m=0.1 * robot_radius_m, clear_cap_m=0.6 * robot_radius_m)
+
+
+@dataclass(frozen=True)
+class MoverPrediction:
+    """Movers as the UGV knows them: positions [m] at ``t_s``, velocities [m/s] and radii [m]."""
+
+    xy_m: np.ndarray
+    v_m_s: np.ndarray
+    radius_m: np.ndarray
+    t_s: float
+
+    @classmethod
+    def none(cls) -> "MoverPrediction":
+        return cls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), 0.0)
+
+    def at(self, t_s) -> np.ndarray:
+        """(T, M, 2) predicted positions at times (T,) [s] (constant velocity)."""
+        tau = np.asarray(t_s, float).reshape(-1, 1, 1) - self.t_s
+        return self.xy_m[None] + tau * self.v_m_s[None]
+
+
+def arcs(pose, v: np.ndarray, w: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Poses along constant-twist arcs: (S, T, 3) for S twists ``(v, w)`` at T times [s] (exact eq. 2.9)."""
+    x0, y0, th0 = float(pose[0]), float(pose[1]), float(pose[2])
+    t = times[None, :]
+    dth = w[:, None] * t
+    chord = v[:, None] * t * np.sinc(dth / (2 * np.pi))
+    mid = th0 + dth / 2
+    return np.stack([x0 + chord * np.cos(mid), y0 + chord * np.sin(mid), th0 + dth], axis=-1)
+
+
+@dataclass(frozen=True)
+class DwaChoice:
+    """What :func:`dwa_command` chose: the twist, whether it is collision-free over the horizon,
+    and the first-collision time of the best arc if none is (inf when free)."""
+
+    v_m_s: float
+    omega_rad_s: float
+    admissible: bool
+    collision_time_s: float
+
+
+def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_xy: np.ndarray, clearance,
+                movers: MoverPrediction, t_now_s: float, robot_radius_m: float, params: DwaParams) -> DwaChoice:
+    """One DWA cycle.
+
+    Parameters
+    ----------
+    pose : (3,) array_like
+        Current pose.
+    v_now, w_now : float
+        Current twist [m/s], [rad/s].
+    dt_s : float
+        Control period [s]: the window is ``v_now +- accel dt`` and ``w_now +- alpha dt``.
+    carrot_xy : (2,) array_like
+        Point on the global path to head for [m].
+    path_xy : (N, 2) ndarray
+        Stretch of the global path ahead [m].
+    clearance : callable
+        ``clearance((..., 2) world points) -> (...,)`` distance to the nearest obstacle [m]
+        (e.g. :meth:`heteronav.vehicles.costmap.LocalCostmap.clearance_at`).
+    movers : MoverPrediction
+    t_now_s : float
+        Current time [s] (for the movers' prediction).
+    robot_radius_m : float
+        Circumscribed radius [m].
+    params : DwaParams
+
+    Returns
+    -------
+    DwaChoice
+        The best collision-free arc's twist; if every arc collides, the one whose first collision
+        comes last (``admissible`` False).
+    """
+    p = params
+    v_lo = max(-p.v_reverse_m_s, v_now - p.accel_m_s2 * dt_s)
+    v_hi = min(p.v_max_m_s, v_now + p.accel_m_s2 * dt_s)
+    w_lo = max(-p.omega_max_rad_s, w_now - p.alpha_rad_s2 * dt_s)
+    w_hi = min(p.omega_max_rad_s, w_now + p.alpha_rad_s2 * dt_s)
+    vs = np.unique(np.r_[np.linspace(v_lo, v_hi, p.n_v), np.clip(0.0, v_lo, v_hi)])
+    ws = np.unique(np.r_[np.linspace(w_lo, w_hi, p.n_omega), np.clip(0.0, w_lo, w_hi)])
+    V, W = np.meshgrid(vs, ws, indexing="ij")
+    V, W = V.reshape(-1), W.reshape(-1)
+    times = np.linspace(p.horizon_s / p.n_steps, p.horizon_s, p.n_steps)
+    traj = arcs(pose, V, W, times)  # (S, T, 3)
+    xy = traj[..., :2]
+    clear = clearance(xy) - robot_radius_m  # (S, T)
+    if len(movers.radius_m):
+        mp = movers.at(t_now_s + times)  # (T, M, 2)
+        d = np.hypot(xy[:, :, None, 0] - mp[None, :, :, 0], xy[:, :, None, 1] - mp[None, :, :, 1])
+        d = d - movers.radius_m[None, None, :] - robot_radius_m
+        clear = np.minimum(clear, d.min(axis=2))
+    hit = clear < p.safety_m
+    first = np.where(hit.any(axis=1), times[np.argmax(hit, axis=1)], np.inf)
+    ok = ~np.isfinite(first)
+    scale = max(p.v_max_m_s * p.horizon_s, 1e-9)
+    end = xy[:, -1]
+    d_carrot = np.hypot(*(end - np.asarray(carrot_xy, float)[None]).T) / scale
+    if len(path_xy):
+        d_path = np.min(np.hypot(end[:, None, 0] - path_xy[None, :, 0], end[:, None, 1] - path_xy[None, :, 1]),
+                        axis=1) / scale
+    else:
+        d_path = np.zeros(len(V))
+    score = (p.w_carrot * d_carrot + p.w_path * d_path - p.w_speed * V / p.v_max_m_s
+             - p.w_clear * np.clip(clear.min(axis=1), 0.0, p.clear_cap_m) / p.clear_cap_m)
+    if ok.any():
+        k = int(np.flatnonzero(ok)[np.argmin(score[ok])])
+        return DwaChoice(float(V[k]), float(W[k]), True, float("inf"))
+    latest = first.max()
+    cand = np.flatnonzero(first >= latest - 1e-12)
+    k = int(cand[np.argmin(score[cand])])
+    return DwaChoice(float(V[k]), float(W[k]), False, float(first[k]))
+
+
+def path_ahead_is_free(pose, path_xy: np.ndarray, clearance, movers: MoverPrediction, t_now_s: float,
+                       speed_m_s: float, robot_radius_m: float, params: DwaParams) -> bool:
+    """Whether the path ahead (``v_max * horizon`` of it, plus the robot's radius) is clear.
+
+    Clear means: every path point keeps ``robot_radius_m + safety_m`` from sensed and mapped
+    obstacles, and, with the robot driving along it at ``speed_m_s`` from now, no mover's
+    predicted position comes within ``robot_radius_m + radius + 2 safety_m`` of where the robot
+    would be at the same instant (with half a second of slack either way).
+    """
+    if len(path_xy) == 0:
+        return False
+    seg = np.hypot(*np.diff(np.vstack([np.asarray(pose, float)[None, :2], path_xy]), axis=0).T)
+    s = np.cumsum(seg)
+    reach = params.v_max_m_s * params.horizon_s + robot_radius_m
+    pts = path_xy[s <= reach]
+    if len(pts) == 0:
+        pts = path_xy[:1]
+        s = s[:1]
+    else:
+        s = s[s <= reach]
+    if np.any(clearance(pts) < robot_radius_m + params.safety_m):
+        return False
+    if len(movers.radius_m):
+        t_here = t_now_s + s / max(speed_m_s, 1e-9)
+        for dt in (-0.5, 0.0, 0.5):
+            mp = movers.at(np.maximum(t_here + dt, t_now_s))  # (P, M, 2)
+            d = np.hypot(pts[:, None, 0] - mp[:, :, 0], pts[:, None, 1] - mp[:, :, 1]) - movers.radius_m[None]
+            if np.any(d < robot_radius_m + 2 * params.safety_m):
+                return False
+        # Also whatever is right around the robot now.
+        d_now = np.hypot(*(movers.at([t_now_s])[0] - np.asarray(pose, float)[None, :2]).T) - movers.radius_m
+        if np.any(d_now < robot_radius_m + 2 * params.safety_m + params.v_max_m_s * 0.5):
+            return False
+    return True
