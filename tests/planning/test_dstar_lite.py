@@ -46,6 +46,7 @@ def test_dstar_matches_astar_after_changes(seed, density, use_cost, rows, cols):
             assert len(path) == 0 and c == np.inf
         else:
             assert c == pytest.approx(ref_c, rel=1e-9)
+            assert d.path_cost(path) == pytest.approx(ref_c, rel=1e-9)
             _check_path(path, d.passable, d.start, goal)
         # Move a few steps along the path, then change random cells (never the start or goal).
         if len(path) > 2:

@@ -433,6 +433,16 @@ class DStarLite:
             changed = self._free[flat] != pv
         flat, pv = flat[changed], pv[changed]
         cv = cv[changed] if self._has_cost else np.ones(len(flat))
+        return self._apply(flat, pv, cv)
+
+    def update_passable_fast(self, cells: np.ndarray, passable: np.ndarray) -> int:
+        """:meth:`update_cells` for trusted input: (N, 2) int64 cells on the grid that really
+        change, (N,) bool new passability, costs kept (the drive loop's hot path)."""
+        flat = (cells[:, 0] + 1) * self._wp + cells[:, 1] + 1
+        cv = self._cp[flat] if self._has_cost else np.ones(len(flat))
+        return self._apply(flat.astype(np.int64), np.asarray(passable, np.bool_), cv)
+
+    def _apply(self, flat: np.ndarray, pv: np.ndarray, cv: np.ndarray) -> int:
         done = 0
         while done < len(flat):
             self._size, k = _apply_changes(self._free, self._cp, self._has_cost, self._wp, self._g, self._rhs,
@@ -460,7 +470,8 @@ class DStarLite:
         path : (K, 2) int64 ndarray
             Cells (row, col) from the start to the goal; (0, 2) if the goal is unreachable.
         cost : float
-            Its cost [cells x cost] (``inf`` when unreachable).
+            Its cost [cells x cost], D* Lite's ``rhs`` at the start (``inf`` when unreachable);
+            :meth:`path_cost` re-adds it edge by edge.
         """
         total = 0
         while True:
@@ -478,4 +489,10 @@ class DStarLite:
                         self._free.shape[0] + 1)
         if flat.shape[0] == 0:
             return np.zeros((0, 2), np.int64), float("inf")
-        return self._cells(flat), float(_path_cost(self._free, self._cp, self._has_cost, self._wp, flat))
+        return self._cells(flat), float(self._rhs[self._start])
+
+    def path_cost(self, path) -> float:
+        """Cost of a cell path (K, 2) on the current map, summed edge by edge (inf if not a path)."""
+        rc = np.asarray(path, np.int64).reshape(-1, 2)
+        flat = (rc[:, 0] + 1) * self._wp + rc[:, 1] + 1
+        return float(_path_cost(self._free, self._cp, self._has_cost, self._wp, flat))

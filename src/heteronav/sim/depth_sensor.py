@@ -9,7 +9,7 @@ Model
   whose cells are a few centimetres.
 * **Depth** is the camera-frame z of the first surface a pixel's ray meets (docs/conventions.md),
   found by marching the ray in steps of half a map cell over the static height field (nearest
-  cell) and the movers' cylinders.
+  cell; beyond the grid's edge the edge cell's height goes on) and the movers' cylinders.
 * **Range.** Returns closer than ``min_range_m`` or farther than ``max_range_m`` are invalid (NaN),
   as a Kinect reports no depth there (0.5-4.5 m).
 * **Noise.** Gaussian along the depth with ``sigma = noise_coeff_per_m * z^2``: the structured
@@ -157,8 +157,9 @@ def _march(height, x0, y0, res, origin, dirs, t_max, step, mxy, mr, mz0, mz1, ou
             pz = origin[2] + t * dz
             c = int(math.floor((px - x0) / res + 0.5))
             r = int(math.floor((y0 - py) / res + 0.5))
-            if r < 0 or r >= rows or c < 0 or c >= cols:
-                break
+            # Beyond the grid the ground goes on at the height of the nearest edge cell.
+            r = min(max(r, 0), rows - 1)
+            c = min(max(c, 0), cols - 1)
             hit = pz <= height[r, c]
             if not hit:
                 for k in range(mxy.shape[0]):

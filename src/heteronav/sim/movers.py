@@ -14,9 +14,9 @@ random point of the path at about the time the UGV would get there driving at it
 (times a random factor in [0.5, 1.5]), so that most of them matter.
 
 Sizes and speeds are full-scale values (:data:`KINDS`) times the scene's scale
-(:func:`world_scale`): the scene's clearance over scene1's 0.9 m, the gap the scene keeps between
-obstacles, which is what a person has to fit through. The lab (0.35 m) is at scale 0.39: a person
-of radius 9.7 cm walking at 0.51 m/s.
+(:func:`world_scale`): the scene's shorter side over scene1's 15.18 m, at most 1 (scene1-3 and the
+field are full scale). The lab (2.5 m) is at scale 0.165, the thesis's model world: a person of
+radius 4.9 cm walking at 0.21 m/s, a vehicle of radius 13 cm at 0.41 m/s.
 
 Unseen boxes are flat-topped prisms placed across the global path (away from the start and the
 goal) such that the start still connects to the goal around them.
@@ -35,12 +35,12 @@ from heteronav.checks import in_range
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
 
-#: scene1's clearance [m]: scale 1.
-FULL_SCALE_CLEARANCE_M = 0.9
+#: scene1's side [m] (759 x 2 cm): scale 1.
+FULL_SCALE_SIDE_M = 15.18
 #: Time step of the sampled trajectories [s] (before scaling time stays in seconds).
 TRAJECTORY_DT_S = 0.05
 #: Heading diffusion of the random walk [rad / sqrt(s)].
-HEADING_DIFFUSION_RAD_SQRT_S = 0.6
+HEADING_DIFFUSION_RAD_SQRT_S = 0.3
 
 
 @dataclass(frozen=True)
@@ -60,8 +60,8 @@ MOTIONS = ("constant", "waypoints", "random_walk")
 
 
 def world_scale(config) -> float:
-    """The scene's scale: its ``clearance_m`` over scene1's 0.9 m."""
-    return float(config.clearance_m) / FULL_SCALE_CLEARANCE_M
+    """The scene's scale: its shorter side over scene1's 15.18 m, at most 1."""
+    return min(1.0, min(float(config.width_m), float(config.height_m)) / FULL_SCALE_SIDE_M)
 
 
 @dataclass(frozen=True)
@@ -320,3 +320,64 @@ def _connects(blocked, grid: GridSpec, radius_m: float, a_xy, b_xy) -> bool:
     if not (0 <= ra < grid.rows and 0 <= ca < grid.cols and 0 <= rb < grid.rows and 0 <= cb < grid.cols):
         return False
     return bool(lab[ra, ca] != 0 and lab[ra, ca] == lab[rb, cb])
+
+
+def scene_with_movers(scene, xy_m, radius_m, height_m, rng=None):
+    """A copy of ``scene`` with movers standing in it, for the UAV's camera (:func:`heteronav.sim.render.render`).
+
+    Each mover is a cylinder on the ground under its centre: the surface is raised to its top and
+    its top is painted with a random colour and a pattern of squares two thirds of its radius wide
+    (a person's or a cart's top has texture, so its flow is defined).
+
+    Parameters
+    ----------
+    scene : Scene
+    xy_m : (M, 2) array_like
+        Centres [m].
+    radius_m, height_m : (M,) array_like
+        Sizes [m].
+    rng : numpy.random.Generator or int, optional
+        Colours and patterns (pass the same seed for every frame of one sequence).
+
+    Returns
+    -------
+    Scene
+    """
+    import dataclasses as _dc
+
+    gen = np.random.default_rng(rng)
+    xy = np.asarray(xy_m, float).reshape(-1, 2)
+    rad = np.asarray(radius_m, float).reshape(-1)
+    hei = np.asarray(height_m, float).reshape(-1)
+    surface = scene.surface_m.copy()
+    albedo = scene.albedo.copy()
+    ground = scene.truth.terrain.elevation
+    for (x, y), r, h in zip(xy, rad, hei):
+        colour = gen.integers(40, 230, 3)
+        pattern_seed = int(gen.integers(1 << 30))
+        for grid, target in ((scene.grid, "surface"), (scene.albedo_grid, "albedo")):
+            (r0, c0), (r1, c1) = grid.world_to_index(np.array([[x - r, y + r], [x + r, y - r]]))
+            r0, c0 = max(r0, 0), max(c0, 0)
+            r1, c1 = min(r1 + 1, grid.rows), min(c1 + 1, grid.cols)
+            if r0 >= r1 or c0 >= c1:
+                continue
+            cx = grid.origin_xy[0] + np.arange(c0, c1) * grid.resolution_m
+            cy = grid.origin_xy[1] - np.arange(r0, r1) * grid.resolution_m
+            X, Y = np.meshgrid(cx, cy)
+            inside = np.hypot(X - x, Y - y) <= r
+            if target == "surface":
+                rc = scene.grid.world_to_index(np.array([[x, y]]))[0]
+                rc = np.clip(rc, 0, np.array(scene.grid.shape) - 1)
+                z0 = float(ground[rc[0], rc[1]]) if np.isfinite(ground[rc[0], rc[1]]) else 0.0
+                sub = surface[r0:r1, c0:c1]
+                sub[inside] = np.maximum(sub[inside], z0 + h)
+            else:
+                cell = max(r / 1.5, grid.resolution_m)
+                iu = np.floor((X - x) / cell).astype(np.int64)
+                iv = np.floor((Y - y) / cell).astype(np.int64)
+                pat = np.random.default_rng(pattern_seed).random((16, 16)) > 0.5
+                dark = pat[iu % 16, iv % 16]
+                sub = albedo[r0:r1, c0:c1]
+                val = np.where(dark[..., None], colour[None, None] // 3, colour[None, None])
+                sub[inside] = val[inside]
+    return _dc.replace(scene, surface_m=surface, albedo=albedo)

@@ -139,11 +139,33 @@ class LocalCostmap:
                 slice(g0c - self.c0, g1c - self.c0))
 
     # ------------------------------------------------------------------ layers
-    def update(self, points_m: np.ndarray, valid: np.ndarray, origin_xy) -> None:
-        """Mark and clear with one frame's points ((N, 3) world [m], (N,) valid) seen from ``origin_xy``."""
+    def update(self, points_m: np.ndarray, valid: np.ndarray, origin_xy, exclude_xy=None, exclude_radius_m=None) -> None:
+        """Mark and clear with one frame's points ((N, 3) world [m], (N,) valid) seen from ``origin_xy``.
+
+        ``exclude_xy`` (K, 2) and ``exclude_radius_m`` (K,): discs [m] of tracked movers. Returns
+        inside them are dropped and their cells reset, so the obstacle layer holds what is static
+        and the movers are handled by their predictions.
+        """
         if not self._placed:
             self.recentre(origin_xy)
         pts = np.ascontiguousarray(points_m, np.float64)
+        valid = np.asarray(valid, bool)
+        if exclude_xy is not None and len(exclude_xy):
+            ex = np.asarray(exclude_xy, float).reshape(-1, 2)
+            er = np.asarray(exclude_radius_m, float).reshape(-1)
+            d = np.hypot(pts[:, None, 0] - ex[None, :, 0], pts[:, None, 1] - ex[None, :, 1])
+            valid = valid & ~np.any(d <= er[None], axis=1)
+            res, (x0, y0) = self.grid.resolution_m, self.grid.origin_xy
+            cx = x0 + (np.arange(self.n) + self.c0) * res
+            cy = y0 - (np.arange(self.n) + self.r0) * res
+            for (mx, my), mr in zip(ex, er):
+                rows = np.abs(cy - my) <= mr
+                cols = np.abs(cx - mx) <= mr
+                if rows.any() and cols.any():
+                    sub = np.hypot(cx[cols][None, :] - mx, cy[rows][:, None] - my) <= mr
+                    block = self.hits[np.ix_(rows, cols)]
+                    block[sub] = 0
+                    self.hits[np.ix_(rows, cols)] = block
         _mark_clear(self.hits, self.r0, self.c0, self.grid.origin_xy[0], self.grid.origin_xy[1],
                     self.grid.resolution_m, self.ground, float(origin_xy[0]), float(origin_xy[1]), pts,
                     np.ascontiguousarray(valid, np.bool_), self.obstacle_height_m, self.max_hits)

@@ -27,7 +27,7 @@ from heteronav.vehicles.dynamic_drive import (
 )
 
 #: Drive-grid cells per UGV circumscribed radius.
-CELLS_PER_RADIUS = 6.0
+CELLS_PER_RADIUS = 10.0
 #: Settings the benchmark runs without ``--movers``.
 DEFAULT_MOVERS = (0, 2, 5, 10)
 DEFAULT_UNSEEN_BOXES = 2
@@ -103,7 +103,9 @@ def trial_world(base: DriveBase, n_movers: int, n_boxes: int, rng) -> DriveWorld
     """The base world with ``n_movers`` movers and ``n_boxes`` unseen boxes drawn from ``rng``."""
     gen = np.random.default_rng(rng)
     w = base.world
-    boxes = unseen_boxes_for_path(base.config, w.grid, w.true_blocked, base.path_xy, n_boxes, w.robot_radius_m,
+    # The goal must stay reachable by the planner's own rule (radius + one cell) with a cell of slack.
+    boxes = unseen_boxes_for_path(base.config, w.grid, w.true_blocked, base.path_xy, n_boxes,
+                                  w.robot_radius_m + 2 * w.grid.resolution_m,
                                   w.start_pose[:2], w.goal_xy, gen)
     blocked = w.true_blocked.copy()
     height = w.true_height_m.copy()

@@ -6,8 +6,8 @@ One control cycle (``control_hz``, 10 Hz by default):
    true static obstacles (the scene's hazards plus the unseen boxes) and against every mover's
    disc; the goal (centre within the goal circle); the time limit.
 2. **Sensing**: a depth frame from the UGV's pose (:mod:`heteronav.sim.depth_sensor`) marks and
-   clears the rolling local costmap (:mod:`heteronav.vehicles.costmap`). A frame whose lower third
-   has fewer than ``min_valid_fraction`` valid pixels (e.g. all NaN) is unusable: the UGV stops
+   clears the rolling local costmap (:mod:`heteronav.vehicles.costmap`). A frame with fewer than
+   ``min_valid_fraction`` valid pixels (e.g. all NaN) is unusable: the UGV stops
    and waits, and after ``patience_s`` of unusable frames the drive ends ``blocked``.
 3. **Movers from above**: every ``1 / uav_rate_hz`` the UAV reports the movers it sees (those wider
    than ``uav_min_width_px`` in its nadir camera at survey altitude) with position and velocity
@@ -29,6 +29,7 @@ on the UAV map, followed by the eq. 2.14 tracker, blind.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from enum import Enum
@@ -128,7 +129,8 @@ class DriveConfig:
     time_limit_s : float or None
         Default: 3 x the initial path's length / speed + 20 s.
     min_valid_fraction : float
-        Valid pixels needed in the lower third of a depth frame.
+        Fraction of valid pixels a depth frame needs to be used (an obstacle closer than the
+        minimum range blanks pixels too, so this is low).
     uav_movers : bool
         Use the UAV's mover reports (step 3 above).
     uav_rate_hz : float
@@ -160,7 +162,7 @@ class DriveConfig:
     window_m: float | None = None
     patience_s: float = 4.0
     time_limit_s: float | None = None
-    min_valid_fraction: float = 0.3
+    min_valid_fraction: float = 0.05
     uav_movers: bool = True
     uav_rate_hz: float = 5.0
     uav_min_width_px: float = 10.0
@@ -341,6 +343,15 @@ class _PathFollower:
 
 
 # ---------------------------------------------------------------------- the drive
+def _still_is_safe(pose, clearance, pred: MoverPrediction, t: float, r_robot: float, dwa: DwaParams) -> bool:
+    """Whether standing still for the DWA's horizon keeps clear of every predicted mover."""
+    if not len(pred.radius_m):
+        return True
+    times = t + np.linspace(0.0, dwa.horizon_s, dwa.n_steps + 1)
+    d = np.hypot(*(pred.at(times) - np.asarray(pose[:2])[None, None]).transpose(2, 0, 1))
+    return bool(np.all(d - pred.radius_m[None] - r_robot >= dwa.safety_m))
+
+
 def _mover_state(movers, t: float):
     if not movers:
         return np.zeros((0, 2)), np.zeros(0), np.zeros(0)
@@ -416,6 +427,9 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     params = DiffDriveParams(wheel_radius_m=0.05, track_width_m=world.width_m,
                              max_wheel_speed_rad_s=2.0 * v_cruise / 0.05)
     dwa = DwaParams.for_robot(v_cruise, r_robot)
+    # The costmap measures to cell centres: keep at least a cell more, so the rectangle never
+    # reaches into a blocked cell that the disc test passed.
+    dwa = dataclasses.replace(dwa, safety_m=max(dwa.safety_m, res))
     gains = TrackingGains()
     body = _footprint_points(world.length_m, world.width_m, res)
     sensor = config.sensor
@@ -466,22 +480,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
         t_cycle = time.perf_counter()
         mode = "track"
         if config.reactive:
-            # 2. Sensing.
-            frame = render_depth(sensor, pose, g, world.true_height_m, mxy, mrad, mh, gen, t)
-            depth = frame.depth_m
-            if config.depth_hook is not None:
-                depth = np.asarray(config.depth_hook(depth), np.float32)
-                frame = type(frame)(depth, frame.origin_m, frame.world_from_camera, frame.t_s)
-            low = depth[2 * depth.shape[0] // 3:]
-            usable = np.isfinite(low).mean() >= config.min_valid_fraction
-            cmap.recentre(pose[:2])
-            if usable:
-                blind_s = 0.0
-                pts, valid = frame_points(sensor, frame)
-                cmap.update(pts, valid, frame.origin_m[:2])
-            else:
-                blind_s += dt
-            # 3. Movers from above.
+            # 2. Movers from above (before sensing: their discs are kept out of the costmap).
             if config.uav_movers and t >= next_uav - 1e-9:
                 next_uav = t + 1.0 / config.uav_rate_hz
                 if len(mrad):
@@ -491,6 +490,24 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                     spd = np.hypot(*vel.T)[:, None]
                     v_obs = vel + gen.normal(0.0, 1.0, vel.shape) * config.uav_velocity_sigma_frac * spd
                     pred = MoverPrediction(xy_obs[seen], v_obs[seen], mrad[seen], t)
+            # 3. Sensing.
+            frame = render_depth(sensor, pose, g, world.true_height_m, mxy, mrad, mh, gen, t)
+            depth = frame.depth_m
+            if config.depth_hook is not None:
+                depth = np.asarray(config.depth_hook(depth), np.float32)
+                frame = type(frame)(depth, frame.origin_m, frame.world_from_camera, frame.t_s)
+            usable = np.isfinite(depth).mean() >= config.min_valid_fraction
+            cmap.recentre(pose[:2])
+            if usable:
+                blind_s = 0.0
+                pts, valid = frame_points(sensor, frame)
+                if len(pred.radius_m):
+                    cmap.update(pts, valid, frame.origin_m[:2], pred.at([t])[0],
+                                pred.radius_m + 2 * res + 0.3 * np.hypot(*pred.v_m_s.T))
+                else:
+                    cmap.update(pts, valid, frame.origin_m[:2])
+            else:
+                blind_s += dt
             # 4. Global repair.
             gsr, gsc, wsr, wsc = cmap.window()
             want = static_free[gsr, gsc] & ~cmap.occupied_inflated()[wsr, wsc]
@@ -505,7 +522,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                 if len(diff):
                     gcells = diff + np.array([gsr.start, gsc.start])
                     t0 = time.perf_counter()
-                    dstar.update_cells(gcells, want[diff[:, 0], diff[:, 1]])
+                    dstar.update_passable_fast(gcells, want[diff[:, 0], diff[:, 1]])
                     cells, cst = dstar.plan()
                     t_d = time.perf_counter() - t0
                     rp = Replan(t, int(len(diff)), t_d, cst, expanded=dstar.expanded)
@@ -531,15 +548,24 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             no_path_s = 0.0 if has_path else no_path_s + dt
         # 5. Control.
         if config.reactive and blind_s > 0:
+            # Blind (all NaN, or an obstacle closer than the minimum range fills the view): never
+            # drive; turn in place toward the path when the robot's disc is clear, to look again.
             v_cmd, w_cmd, mode = 0.0, 0.0, "stop"
+            if cmap.clearance_at(pose[None, :2])[0] > r_robot + dwa.safety_m:
+                follower.update(pose[:2], 4 * r_robot + v_cruise * dt)
+                err = wrap_angle(follower.heading[follower.i] - pose[2])
+                if abs(err) > 0.2:
+                    v_cmd, w_cmd, mode = 0.0, float(np.sign(err) * 0.5 * dwa.omega_max_rad_s), "turn"
             if blind_s >= config.patience_s:
                 status, reason = DriveStatus.BLOCKED, (f"the depth sensor gave no usable frame for "
                                                        f"{blind_s:.1f} s (NaN or out of range)")
         elif config.reactive and not has_path:
-            choice = dwa_command(pose, v_now, w_now, dt, pose[:2], np.zeros((0, 2)), cmap.clearance_at, pred, t,
-                                 r_robot, dwa)
-            # Hold still unless standing still is what collides.
-            v_cmd, w_cmd, mode = (0.0, 0.0, "stop") if choice.admissible else (choice.v_m_s, choice.omega_rad_s, "dwa")
+            # Hold still unless standing still is what collides; then take the DWA's best arc.
+            v_cmd, w_cmd, mode = 0.0, 0.0, "stop"
+            if not _still_is_safe(pose, cmap.clearance_at, pred, t, r_robot, dwa):
+                choice = dwa_command(pose, v_now, w_now, dt, pose[:2], np.zeros((0, 2)), cmap.clearance_at, pred,
+                                     t, r_robot, dwa)
+                v_cmd, w_cmd, mode = choice.v_m_s, choice.omega_rad_s, "dwa"
             if no_path_s >= config.patience_s:
                 status, reason = DriveStatus.BLOCKED, (f"no path to the goal for {no_path_s:.1f} s "
                                                        "(the goal or every way to it is blocked)")

@@ -59,6 +59,11 @@ class DwaParams:
         ``clear_cap_m``).
     clear_cap_m : float
         Clearance beyond which more does not score [m].
+    w_mover, mover_comfort_m : float
+        Penalty weight on how far the smallest predicted gap to a mover over the arc falls below
+        ``mover_comfort_m`` (fraction of it), so the robot keeps its distance before it must.
+    mover_safety_m : float
+        Distance kept from a mover's predicted disc [m] (movers turn and change speed).
     """
 
     v_max_m_s: float = 0.3
@@ -76,6 +81,9 @@ class DwaParams:
     w_speed: float = 0.3
     w_clear: float = 0.4
     clear_cap_m: float = 0.1
+    w_mover: float = 1.0
+    mover_comfort_m: float = 0.3
+    mover_safety_m: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("v_max_m_s", "omega_max_rad_s", "accel_m_s2", "alpha_rad_s2", "horizon_s", "clear_cap_m"):
@@ -84,8 +92,9 @@ class DwaParams:
     @classmethod
     def for_robot(cls, speed_m_s: float, robot_radius_m: float) -> "DwaParams":
         """Defaults scaled to a robot's cruise speed and size."""
-        return cls(v_max_m_s=speed_m_s, v_reverse_m_s=0.4 * speed_m_s, accel_m_s2=3.0 * speed_m_s,
-                   safety_m=0.1 * robot_radius_m, clear_cap_m=0.6 * robot_radius_m)
+        return cls(v_max_m_s=speed_m_s, v_reverse_m_s=0.6 * speed_m_s, accel_m_s2=3.0 * speed_m_s,
+                   safety_m=0.1 * robot_radius_m, clear_cap_m=0.6 * robot_radius_m,
+                   mover_comfort_m=2.0 * robot_radius_m, mover_safety_m=0.5 * robot_radius_m)
 
 
 @dataclass(frozen=True)
@@ -172,15 +181,21 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     times = np.linspace(p.horizon_s / p.n_steps, p.horizon_s, p.n_steps)
     traj = arcs(pose, V, W, times)  # (S, T, 3)
     xy = traj[..., :2]
-    clear = clearance(xy) - robot_radius_m  # (S, T)
+    static_clear = clearance(xy) - robot_radius_m  # (S, T)
+    clear = static_clear
+    mover_pen = np.zeros(len(V))
     if len(movers.radius_m):
         mp = movers.at(t_now_s + times)  # (T, M, 2)
         d = np.hypot(xy[:, :, None, 0] - mp[None, :, :, 0], xy[:, :, None, 1] - mp[None, :, :, 1])
-        d = d - movers.radius_m[None, None, :] - robot_radius_m
-        clear = np.minimum(clear, d.min(axis=2))
+        d = (d - movers.radius_m[None, None, :] - robot_radius_m).min(axis=2)
+        # A mover's gap counts against its own, larger margin (it may turn or speed up).
+        clear = np.minimum(clear, d - (p.mover_safety_m - p.safety_m))
+        mover_pen = np.clip(1.0 - d.min(axis=1) / p.mover_comfort_m, 0.0, 1.0)
     hit = clear < p.safety_m
     first = np.where(hit.any(axis=1), times[np.argmax(hit, axis=1)], np.inf)
     ok = ~np.isfinite(first)
+    # Standing still never drives into a static obstacle, whatever the costmap says.
+    static_ok = ~(static_clear < p.safety_m).any(axis=1) | ((V == 0.0) & (W == 0.0))
     scale = max(p.v_max_m_s * p.horizon_s, 1e-9)
     end = xy[:, -1]
     d_carrot = np.hypot(*(end - np.asarray(carrot_xy, float)[None]).T) / scale
@@ -190,13 +205,22 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     else:
         d_path = np.zeros(len(V))
     score = (p.w_carrot * d_carrot + p.w_path * d_path - p.w_speed * V / p.v_max_m_s
-             - p.w_clear * np.clip(clear.min(axis=1), 0.0, p.clear_cap_m) / p.clear_cap_m)
+             - p.w_clear * np.clip(clear.min(axis=1), 0.0, p.clear_cap_m) / p.clear_cap_m + p.w_mover * mover_pen)
     if ok.any():
         k = int(np.flatnonzero(ok)[np.argmin(score[ok])])
         return DwaChoice(float(V[k]), float(W[k]), True, float("inf"))
-    latest = first.max()
-    cand = np.flatnonzero(first >= latest - 1e-12)
-    k = int(cand[np.argmin(score[cand])])
+    # Every arc collides. Static obstacles come first: only arcs that stay clear of them (standing
+    # still always does) are considered; among those, the one whose collision with a mover comes
+    # last, and then the one that keeps the largest gap up to then.
+    cand_all = np.flatnonzero(static_ok)
+    if cand_all.size == 0:  # moving too fast to stop within the window: brake hardest
+        cand_all = np.flatnonzero(V <= V.min() + 1e-12)
+    latest = first[cand_all].max()
+    cand = cand_all[first[cand_all] >= latest - 1e-12]
+    upto = np.arange(len(times))[None, :] < np.argmax(hit[cand], axis=1)[:, None]
+    gap = np.where(upto, clear[cand], np.inf).min(axis=1)
+    gap = np.where(np.isfinite(gap), gap, clear[cand].min(axis=1))
+    k = int(cand[np.argmax(gap)])
     return DwaChoice(float(V[k]), float(W[k]), False, float(first[k]))
 
 
@@ -207,7 +231,8 @@ def path_ahead_is_free(pose, path_xy: np.ndarray, clearance, movers: MoverPredic
     Clear means: every path point keeps ``robot_radius_m + safety_m`` from sensed and mapped
     obstacles, and, with the robot driving along it at ``speed_m_s`` from now, no mover's
     predicted position comes within ``robot_radius_m + radius + 2 safety_m`` of where the robot
-    would be at the same instant (with half a second of slack either way).
+    would be at the same instant (with half a second of slack either way) nor is that close now
+    (``robot_radius_m + radius + mover_safety_m + safety_m``).
     """
     if len(path_xy) == 0:
         return False
@@ -227,10 +252,10 @@ def path_ahead_is_free(pose, path_xy: np.ndarray, clearance, movers: MoverPredic
         for dt in (-0.5, 0.0, 0.5):
             mp = movers.at(np.maximum(t_here + dt, t_now_s))  # (P, M, 2)
             d = np.hypot(pts[:, None, 0] - mp[:, :, 0], pts[:, None, 1] - mp[:, :, 1]) - movers.radius_m[None]
-            if np.any(d < robot_radius_m + 2 * params.safety_m):
+            if np.any(d < robot_radius_m + params.mover_safety_m + params.safety_m):
                 return False
         # Also whatever is right around the robot now.
         d_now = np.hypot(*(movers.at([t_now_s])[0] - np.asarray(pose, float)[None, :2]).T) - movers.radius_m
-        if np.any(d_now < robot_radius_m + 2 * params.safety_m + params.v_max_m_s * 0.5):
+        if np.any(d_now < robot_radius_m + params.mover_safety_m + params.safety_m):
             return False
     return True

@@ -1,0 +1,219 @@
+"""Movement seen from above: moving objects and their ground velocity from two UAV frames.
+
+Method (thesis future work, sections 6.1-6.2):
+
+1. **Ego-motion.** The camera moved between the frames; for the ground plane that motion is a
+   homography. It is estimated from the images themselves: Shi-Tomasi corners of frame 1 tracked
+   into frame 2 by pyramidal Lucas-Kanade, then ``cv2.findHomography`` with RANSAC, so corners on
+   movers (and on tall relief) are rejected as outliers. Frame 1 is warped by it onto frame 2.
+2. **Residual flow.** Dense Farneback flow from the warped frame 1 to frame 2 is what the ground
+   plane's motion does not explain: movers (and a little parallax of tall static relief).
+3. **Objects.** Pixels whose residual flow exceeds ``min_flow_px`` *and* whose two registered
+   frames differ are opened morphologically and grouped into connected components; components
+   smaller than ``min_area_px`` are dropped.
+4. **Ground velocity.** Farneback's flow is defined on its first image, so a component sits where
+   the object was. Its own displacement ``f`` is the median of pyramidal-LK tracks of the corners
+   inside it, the median of the faster half of those that move (dense flow smears a small object that moves about its own size). The
+   top of a tall object also shows the parallax ``q`` of its height (the camera moved), so it
+   went from ``p + q`` to ``p + f``; both go through frame 2's homography of the plane of the
+   object's top, ``ground_z_m + object_height_m`` (from the telemetry pose,
+   :func:`heteronav.geometry.homography.image_from_ground`; a nadir camera sees the top of a
+   person), and the displacement over ``dt_s`` is the velocity.
+5. **Static relief.** With frame 1's pose, a component whose motion is what a static point at
+   most ``max_static_height_m`` high would show (parallax along the camera's motion) is dropped.
+
+Frames are RGB uint8 (docs/conventions.md); pixels ``(u, v)``; ground positions world ENU [m].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from heteronav.checks import positive
+from heteronav.errors import InputError
+from heteronav.geometry.homography import apply_homography, image_from_ground
+from heteronav.geometry.pose import Pose
+
+
+@dataclass(frozen=True)
+class MovingObject:
+    """One moving object found in frame 2.
+
+    Attributes
+    ----------
+    centroid_uv : (2,) ndarray
+        Centroid in frame 2 [px].
+    xy_m : (2,) ndarray
+        Ground position (world ENU) under the centroid [m].
+    velocity_m_s : (2,) ndarray
+        Ground velocity (world ENU) [m/s].
+    area_px : int
+        Pixels in the component.
+    width_px : float
+        Equivalent diameter ``2 sqrt(area / pi)`` [px].
+    """
+
+    centroid_uv: np.ndarray
+    xy_m: np.ndarray
+    velocity_m_s: np.ndarray
+    area_px: int
+    width_px: float
+
+
+def _grey(img, name: str) -> np.ndarray:
+    a = np.asarray(img)
+    if a.ndim == 3 and a.shape[2] == 3 and a.dtype == np.uint8:
+        return cv2.cvtColor(a, cv2.COLOR_RGB2GRAY)
+    if a.ndim == 2 and a.dtype == np.uint8:
+        return a
+    raise InputError(f"{name}: expected an (H, W, 3) or (H, W) uint8 image, got {a.dtype} {a.shape}")
+
+
+def ego_homography(grey1: np.ndarray, grey2: np.ndarray, max_corners: int = 800) -> np.ndarray:
+    """(3, 3) homography frame 1 -> frame 2 pixels of the dominant (ground) plane, by LK + RANSAC.
+
+    Raises
+    ------
+    InputError
+        If fewer than 8 corners can be tracked (textureless or unrelated frames).
+    """
+    pts = cv2.goodFeaturesToTrack(grey1, max_corners, 0.01, 7)
+    if pts is None or len(pts) < 8:
+        raise InputError("frame1: too few corners to register the frames (textureless image?)")
+    nxt, st, _ = cv2.calcOpticalFlowPyrLK(grey1, grey2, pts, None, winSize=(21, 21), maxLevel=3)
+    ok = st.reshape(-1) == 1
+    if ok.sum() < 8:
+        raise InputError("frame2: too few corners tracked from frame1 (frames do not overlap?)")
+    H, _ = cv2.findHomography(pts[ok], nxt[ok], cv2.RANSAC, 1.5)
+    if H is None:
+        raise InputError("frame2: no ground-plane homography fits the tracked corners")
+    return H
+
+
+def _component_flow(warped: np.ndarray, g2: np.ndarray, sel: np.ndarray, min_flow_px: float):
+    """Median LK displacement [px] of the moving corners inside a component, or None."""
+    mask = cv2.dilate(sel.astype(np.uint8) * 255, np.ones((5, 5), np.uint8))
+    pts = cv2.goodFeaturesToTrack(warped, 60, 0.01, 3, mask=mask)
+    if pts is None or len(pts) < 3:
+        return None
+    nxt, st, _ = cv2.calcOpticalFlowPyrLK(warped, g2, pts, None, winSize=(15, 15), maxLevel=3)
+    d = (nxt - pts).reshape(-1, 2)[st.reshape(-1) == 1]
+    mag = np.hypot(d[:, 0], d[:, 1])
+    d, mag = d[mag > min_flow_px], mag[mag > min_flow_px]
+    if len(d) < 3:
+        return None
+    # Corners on the rim see part background and move less: keep the faster half.
+    return np.median(d[mag >= np.median(mag)], axis=0)
+
+
+def _parallax_px(K, pose1: Pose, pose2: Pose, H, uv2, ground_z_m: float, height_m: float) -> np.ndarray:
+    """Residual flow [px] (after the ground homography ``H``) of a static point ``height_m`` above
+    the ground point seen at frame-2 pixel ``uv2``."""
+    g = apply_homography(np.linalg.inv(image_from_ground(K, pose2, ground_z_m)), np.asarray(uv2, float)[None])[0]
+    P = np.array([g[0], g[1], ground_z_m + height_m])
+
+    def proj(pose: Pose):
+        cam = pose.rotation.T @ (P - pose.translation)
+        q = K @ cam
+        return q[:2] / q[2]
+
+    return proj(pose2) - apply_homography(H, proj(pose1)[None])[0]
+
+
+def detect_moving_objects(frame1, frame2, K, world_from_camera2: Pose, dt_s: float, *, ground_z_m: float = 0.0,
+                          object_height_m: float = 0.0, min_flow_px: float = 1.5, min_area_px: int = 30,
+                          diff_threshold: float = 12.0, world_from_camera1: Pose | None = None,
+                          max_static_height_m: float = 0.0, min_speed_m_s: float = 0.0) -> list[MovingObject]:
+    """Moving objects in ``frame2`` and their ground velocity (see the module docstring).
+
+    Parameters
+    ----------
+    frame1, frame2 : (H, W, 3) uint8 array_like
+        Consecutive RGB frames (undistorted) of a nadir camera.
+    K : (3, 3) array_like
+        Intrinsics.
+    world_from_camera2 : Pose
+        Frame 2's camera pose (telemetry), for the ground positions.
+    dt_s : float
+        Time between the frames [s], > 0.
+    ground_z_m : float
+        Height of the ground plane [m].
+    object_height_m : float
+        Height of the tracked top surface above the ground [m] (a person's height).
+    min_flow_px : float
+        Residual flow magnitude that counts as motion [px].
+    min_area_px : int
+        Smallest component kept [px].
+    diff_threshold : float
+        Grey-level difference between the registered frames that counts as change.
+    world_from_camera1 : Pose, optional
+        Frame 1's camera pose. With ``max_static_height_m`` > 0, a component whose residual flow
+        is what a static point up to that height would show (parallax: along the vector from
+        0 to the flow of a point ``max_static_height_m`` high at that place, within 1 px + 25 %)
+        is dropped as tall static relief.
+    max_static_height_m : float
+        Tallest static relief to explain away [m].
+    min_speed_m_s : float
+        Objects slower than this are not reported (residual parallax of relief) [m/s].
+
+    Returns
+    -------
+    list of MovingObject
+    """
+    g1, g2 = _grey(frame1, "frame1"), _grey(frame2, "frame2")
+    if g1.shape != g2.shape:
+        raise InputError(f"frame2: expected the shape of frame1 {g1.shape}, got {g2.shape}")
+    positive("dt_s", dt_s)
+    H = ego_homography(g1, g2)
+    h, w = g2.shape
+    warped = cv2.warpPerspective(g1, H, (w, h), flags=cv2.INTER_LINEAR)
+    valid = cv2.warpPerspective(np.full_like(g1, 255), H, (w, h), flags=cv2.INTER_NEAREST) > 0
+    valid = cv2.erode(valid.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    flow = cv2.calcOpticalFlowFarneback(warped, g2, None, 0.5, 4, 21, 4, 7, 1.5, 0)
+    mag = np.hypot(flow[..., 0], flow[..., 1])
+    diff = cv2.absdiff(warped, g2) > diff_threshold
+    diff = cv2.dilate(diff.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    mask = ((mag > min_flow_px) & diff & valid).astype(np.uint8)
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    ground_from_image = np.linalg.inv(image_from_ground(np.asarray(K, float), world_from_camera2,
+                                                        ground_z_m + object_height_m))
+    out: list[MovingObject] = []
+    for k in range(1, n):
+        area = int(stats[k, cv2.CC_STAT_AREA])
+        if area < min_area_px:
+            continue
+        sel = labels == k
+        c = cents[k]
+        # The object's own motion: corners of the registered frame 1 inside the component,
+        # tracked into frame 2 by pyramidal LK (Farneback's dense flow smears a small object
+        # moving its own size), the median of those that move.
+        f = _component_flow(warped, g2, sel, min_flow_px)
+        if f is None:
+            m = mag[sel]
+            core = m >= np.median(m)
+            f = np.array([np.median(flow[..., 0][sel][core]), np.median(flow[..., 1][sel][core])])
+        par_obj = np.zeros(2)
+        if world_from_camera1 is not None:
+            if max_static_height_m > 0:
+                par = _parallax_px(np.asarray(K, float), world_from_camera1, world_from_camera2, H, c, ground_z_m,
+                                   max_static_height_m)
+                pp = float(par @ par)
+                s_along = float(np.clip(f @ par / pp, 0.0, 1.0)) if pp > 0 else 0.0
+                if np.hypot(*(f - s_along * par)) <= 1.0 + 0.25 * np.sqrt(pp):
+                    continue
+            # The top of the object shows the parallax of its height too: take it out.
+            par_obj = _parallax_px(np.asarray(K, float), world_from_camera1, world_from_camera2, H, c, ground_z_m,
+                                   object_height_m) if object_height_m > 0 else np.zeros(2)
+        # Farneback's flow lives on its first image (frame 1 warped onto frame 2): the component
+        # sits where the object was, and the flow carries it to where it is in frame 2.
+        g_before, g_now = apply_homography(ground_from_image, np.array([c + par_obj, c + f]))
+        vel = (g_now - g_before) / dt_s
+        if np.hypot(*vel) < min_speed_m_s:
+            continue
+        out.append(MovingObject(np.asarray(c + f, float), g_now, vel, area,
+                                float(2 * np.sqrt(area / np.pi))))
+    return out
