@@ -25,6 +25,7 @@ from heteronav.cli import mission_commands  # noqa: E402,F401
 from heteronav.cli import stereo_commands  # noqa: E402,F401
 from heteronav.cli import mapping_commands  # noqa: E402,F401
 from heteronav.cli import landing_commands  # noqa: E402,F401
+from heteronav.cli import dynamic_commands  # noqa: E402,F401
 
 
 def main() -> None:

@@ -225,3 +225,49 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
                   "median_hz": float(1.0 / np.median(cyc)) if cyc.size else float("nan"),
                   "cycles": int(cyc.size)},
     }
+
+
+def dynamic_markdown(doc: dict) -> str:
+    """A readable table of :func:`bench_dynamic`'s result."""
+    rp, cy = doc["replanning"], doc["cycle"]
+    lines = [f"# Dynamic drive on `{doc['scene']}` ({doc['settings'][0]['trials']} trials per setting, "
+             f"{doc['settings'][0]['unseen_boxes']} unseen boxes, seed {doc['seed']})", "",
+             f"Drive grid {doc['drive_grid']['shape'][0]} x {doc['drive_grid']['shape'][1]} at "
+             f"{doc['drive_grid']['resolution_m']:.4f} m; cruise {doc['speed_m_s']} m/s; scale {doc['scale']:.3f}; "
+             f"planning map: {doc['planning_map']}.", "",
+             "| movers | collision-free | static coll. | mover coll. | reached | blocked | timed out | "
+             "baseline collision-free | baseline static coll. | baseline reached |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for s in doc["settings"]:
+        b = s["baseline"]
+        lines.append(f"| {s['movers']} | {100 * s['collision_free_rate']:.0f} % | {s['static_collisions']} | "
+                     f"{s['mover_collisions']} | {100 * s['reached_rate']:.0f} % | {s['statuses']['blocked']} | "
+                     f"{s['statuses']['timed_out']} | {100 * b['collision_free_rate']:.0f} % | "
+                     f"{b['static_collisions']} | {100 * b['reached_rate']:.0f} % |")
+    lines += ["", f"Replanning: {rp['repairs']} repairs; D* Lite median {1e3 * rp['incremental_median_s']:.3f} ms, "
+              f"A* from scratch on the same map median {1e3 * rp['astar_median_s']:.3f} ms: speedup "
+              f"{rp['speedup']:.1f}x (median of per-repair ratios {rp['ratio_median']:.1f}x); "
+              f"cost mismatches {rp['cost_mismatches']}.", "",
+              f"Reactive control cycle (depth frame, costmap, repair, DWA/tracker): median "
+              f"{1e3 * cy['median_s']:.1f} ms ({cy['median_hz']:.0f} Hz), 95th percentile {1e3 * cy['p95_s']:.1f} ms, "
+              f"{cy['cycles']} cycles.", ""]
+    return "\n".join(lines)
+
+
+def run_bench_dynamic(scene_name: str, trials: int, movers, json_out, md_out=None, seed: int = 0,
+                      unseen_boxes: int = DEFAULT_UNSEEN_BOXES, progress: ProgressHook | None = None) -> dict:
+    """Load a built-in scene, run :func:`bench_dynamic`, write the JSON (and Markdown) atomically."""
+    from heteronav.io.atomic import ensure_writable_file, write_json, write_text
+    from heteronav.sim import load_scene
+
+    ensure_writable_file(json_out, "--json")
+    if md_out is not None:
+        ensure_writable_file(md_out, "--md")
+    if int(trials) < 1:
+        raise InputError(f"--trials: expected an integer >= 1, got {trials}")
+    scene = load_scene(scene_name)
+    doc = bench_dynamic(scene, trials, movers, unseen_boxes, seed, progress)
+    write_json(json_out, doc)
+    if md_out is not None:
+        write_text(md_out, dynamic_markdown(doc))
+    return doc
