@@ -33,6 +33,8 @@ from heteronav.errors import InputError
 
 SQRT2 = math.sqrt(2.0)
 _INF = np.inf
+#: Relative tolerance on the first key component in the termination test (float round-off).
+KEY_TOL = 1e-9
 
 
 # ---------------------------------------------------------------------- heap with two-part keys
@@ -169,7 +171,10 @@ def _compute(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, st
         if size == 0:
             break
         t1, t2 = h1[0], h2[0]
-        if not (_less(t1, t2, ks1, ms) or rhs[start] > g[start]):
+        # Keys are sums of floats: g + h of a node on the start's optimal path can round one ulp
+        # above the start's own key. Treat k1 within KEY_TOL as a tie and go on while any node
+        # ties the start (expanding a few more nodes never hurts D* Lite's correctness).
+        if not (t1 <= ks1 + KEY_TOL * (1.0 + abs(ks1)) or rhs[start] != g[start]):
             break
         u = hn[0]
         m = min(g[u], rhs[u])

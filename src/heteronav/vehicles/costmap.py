@@ -4,11 +4,13 @@ Layers, all on a square window of the drive grid (cell-aligned with it) centred 
 
 * **static**: the UAV terrain map's obstacles (hazard or unknown), cut out of the global map;
 * **obstacle**: a hit counter per cell. Each valid depth return whose height above the UAV
-  map's ground exceeds ``obstacle_height_m`` **marks** its cell (+1, saturating at ``max_hits``);
-  every cell its ray crosses before that, and the end cell of a ground return, is **cleared**
-  (-1, down to 0). A cell is occupied at ``occupied_hits`` or more, so one noisy return marks
-  nothing and a mover that walked away is cleared by the rays that now pass through its cells.
-  Invalid returns (NaN: out of range, no surface) neither mark nor clear.
+  map's ground exceeds ``obstacle_height_m`` **marks** its cell (+``mark``, saturating at
+  ``max_hits``); every cell its ray crosses up to 1.5 cells short of the return is **cleared**
+  (-1, down to 0). A cell is occupied at ``occupied_hits`` or more: a robot that sees an obstacle
+  face only while it is in the field of view must not forget it when a grazing ray passes, so one
+  return marks and it takes ``max_hits`` clear rays to forget a saturated cell. A mover that
+  walked away is cleared by the rays that now pass through its cells. Invalid returns (NaN: out of
+  range, no surface) neither mark nor clear.
 * **inflation**: ``distance_m``, the Euclidean distance from each cell centre to the nearest
   static or occupied cell [m]; the robot's centre is safe where it exceeds the robot's radius,
   and ``inflated`` blocks the cells within ``robot_radius_m + margin_m``.
@@ -32,7 +34,7 @@ from heteronav.geometry.grid import GridSpec
 
 
 @njit(cache=True, nogil=True)
-def _mark_clear(hits, r0, c0, x0, y0, res, ground, ox, oy, pts, valid, h_obs, max_hits):
+def _mark_clear(hits, r0, c0, x0, y0, res, ground, ox, oy, pts, valid, h_obs, max_hits, mark):
     """Update ``hits`` (a window whose cell (0, 0) is global cell (r0, c0)) with depth points."""
     wr, wc = hits.shape
     gr, gc = ground.shape
@@ -49,10 +51,13 @@ def _mark_clear(hits, r0, c0, x0, y0, res, ground, ox, oy, pts, valid, h_obs, ma
         # Clear along the ray in the ground plane, half a cell at a time, up to the end cell.
         dx, dy = px - ox, py - oy
         length = math.sqrt(dx * dx + dy * dy)
-        n = int(length / (0.5 * res)) + 1
+        # Clear only up to 1.5 cells short of the return: a ray grazing an obstacle's edge, or
+        # landing on the ground at its foot, does not wipe the obstacle's own cells.
+        reach = max(length - 1.5 * res, 0.0)
+        n = int(reach / (0.5 * res)) + 1
         last_r, last_c = -1, -1
         for k in range(n):
-            t = k / n
+            t = (k / n) * (reach / length) if length > 0 else 0.0
             qc = int(math.floor((ox + t * dx - x0) / res + 0.5)) - c0
             qr = int(math.floor((y0 - (oy + t * dy)) / res + 0.5)) - r0
             if qr == r - r0 and qc == c - c0:
@@ -62,12 +67,8 @@ def _mark_clear(hits, r0, c0, x0, y0, res, ground, ox, oy, pts, valid, h_obs, ma
                     hits[qr, qc] -= 1
             last_r, last_c = qr, qc
         er, ec = r - r0, c - c0
-        if 0 <= er < wr and 0 <= ec < wc:
-            if obstacle:
-                if hits[er, ec] < max_hits:
-                    hits[er, ec] += 1
-            elif hits[er, ec] > 0:
-                hits[er, ec] -= 1
+        if obstacle and 0 <= er < wr and 0 <= ec < wc:
+            hits[er, ec] = min(hits[er, ec] + mark, max_hits)
 
 
 class LocalCostmap:
@@ -89,12 +90,13 @@ class LocalCostmap:
         A return this far above the mapped ground is an obstacle [m].
     margin_m : float
         Extra inflation beyond the robot's radius in :attr:`inflated` [m].
-    occupied_hits, max_hits : int
-        Hit count at which a cell is occupied, and its saturation.
+    occupied_hits, max_hits, mark : int
+        Hit count at which a cell is occupied, its saturation, and what one return adds.
     """
 
     def __init__(self, grid: GridSpec, ground_m, static_blocked, size_m: float, robot_radius_m: float,
-                 obstacle_height_m: float, margin_m: float = 0.0, occupied_hits: int = 2, max_hits: int = 5) -> None:
+                 obstacle_height_m: float, margin_m: float = 0.0, occupied_hits: int = 1, max_hits: int = 6,
+                 mark: int = 3) -> None:
         self.grid = grid
         self.ground = np.ascontiguousarray(np.asarray(ground_m, np.float64))
         self.static_blocked = np.asarray(static_blocked, bool)
@@ -108,6 +110,7 @@ class LocalCostmap:
         self.margin_m = float(margin_m)
         self.occupied_hits = int(occupied_hits)
         self.max_hits = int(max_hits)
+        self.mark = int(mark)
         self.hits = np.zeros((self.n, self.n), np.int16)
         self.r0 = 0
         self.c0 = 0
@@ -168,7 +171,7 @@ class LocalCostmap:
                     self.hits[np.ix_(rows, cols)] = block
         _mark_clear(self.hits, self.r0, self.c0, self.grid.origin_xy[0], self.grid.origin_xy[1],
                     self.grid.resolution_m, self.ground, float(origin_xy[0]), float(origin_xy[1]), pts,
-                    np.ascontiguousarray(valid, np.bool_), self.obstacle_height_m, self.max_hits)
+                    np.ascontiguousarray(valid, np.bool_), self.obstacle_height_m, self.max_hits, self.mark)
         self._dist = None
 
     @property

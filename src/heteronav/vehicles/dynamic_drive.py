@@ -14,8 +14,8 @@ One control cycle (``control_hz``, 10 Hz by default):
    noise (the figures of :mod:`heteronav.perception.motion`'s benchmark); the UGV predicts them at
    constant velocity.
 4. **Global repair**: within the window, the D* Lite map becomes the UAV map's configuration space
-   minus the sensed obstacles inflated by the robot's radius (cells that left the window keep what
-   they were last told); only the cells that changed are repaired. No path for ``patience_s``
+   minus the sensed obstacles and the movers standing still, inflated by the robot's radius (cells
+   that left the window keep what they were last told); only the cells that changed are repaired. No path for ``patience_s``
    ends the drive ``blocked``.
 5. **Local control**: if the path ahead is clear of sensed obstacles and of the movers'
    predictions, the eq. 2.14 tracker follows it; otherwise the DWA picks an arc; if no arc is safe
@@ -50,6 +50,10 @@ from heteronav.vehicles.costmap import LocalCostmap
 from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, dwa_command, path_ahead_is_free
 from heteronav.vehicles.ugv import DiffDriveParams, apply_drive, unicycle_step
 from heteronav.vehicles.ugv_control import TrackingGains, tracking_control
+
+
+#: A mover slower than this fraction of the UGV's cruise speed counts as standing still.
+STILL_FRACTION = 0.1
 
 
 class DriveStatus(str, Enum):
@@ -511,8 +515,17 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             # 4. Global repair.
             gsr, gsc, wsr, wsc = cmap.window()
             want = static_free[gsr, gsc] & ~cmap.occupied_inflated()[wsr, wsc]
+            # Movers that stand still (slower than STILL_FRACTION of the cruise speed) are
+            # obstacles for the global path too: a goal one of them blocks for good is blocked.
+            if len(pred.radius_m):
+                still = np.hypot(*pred.v_m_s.T) < STILL_FRACTION * v_cruise
+                for (mx, my), mr in zip(pred.xy_m[still], pred.radius_m[still]):
+                    want &= np.hypot(X[gsr, gsc] - mx, Y[gsr, gsc] - my) > mr + r_robot + margin
+            # The robot's own cells stay open so that it can always plan a way out, but only
+            # those farther than half its width (plus a cell) from a sensed obstacle.
             here = np.hypot(X[gsr, gsc] - pose[0], Y[gsr, gsc] - pose[1]) <= r_robot + margin
-            want |= here & static_free[gsr, gsc] | here & ~world.map_blocked[gsr, gsc]
+            here &= cmap.distance_m[wsr, wsc] > 0.5 * world.width_m + res
+            want |= here & ~world.map_blocked[gsr, gsc]
             cur = dstar._free.reshape(g.rows + 2, g.cols + 2)[1:-1, 1:-1][gsr, gsc]
             diff = np.argwhere(want != cur)
             rc = g.world_to_index(pose[None, :2])[0]

@@ -1,0 +1,190 @@
+"""Costmap, DWA and the dynamic drive: marking/clearing, kinematics, and the named statuses."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from heteronav.errors import InputError
+from heteronav.geometry.grid import GridSpec
+from heteronav.sim.depth_sensor import DepthSensorSpec, frame_points, render_depth
+from heteronav.sim.movers import Mover, parked_mover
+from heteronav.sim.config import SceneConfig
+from heteronav.vehicles.costmap import LocalCostmap
+from heteronav.vehicles.dynamic_drive import (
+    DriveConfig, DriveStatus, DriveWorld, drive_dynamic, footprint_gap, footprint_hits_static,
+)
+from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, arcs, dwa_command
+from heteronav.vehicles.ugv import unicycle_step
+
+RES = 0.02
+SENSOR = DepthSensorSpec(min_range_m=0.1, max_range_m=1.2, noise_coeff_per_m=0.0, mount_height_m=0.12,
+                         forward_offset_m=0.15)
+
+
+def _world(size=3.0, boxes=(), movers=(), map_boxes=(), start=(0.4, 1.5, 0.0), goal=(2.6, 1.5)):
+    grid = GridSpec.covering(size, size, RES)
+    X, Y = grid.xy_mesh()
+    true_b = np.zeros(grid.shape, bool)
+    map_b = np.zeros(grid.shape, bool)
+    height = np.zeros(grid.shape)
+    for (x0, x1, y0, y1), in_map in [(b, False) for b in boxes] + [(b, True) for b in map_boxes]:
+        m = (X >= x0) & (X <= x1) & (Y >= y0) & (Y <= y1)
+        true_b |= m
+        height[m] = 0.2
+        if in_map:
+            map_b |= m
+    return DriveWorld(grid, true_b, height, map_b, np.zeros(grid.shape), None, tuple(movers), (),
+                      np.array(start, float), np.array(goal, float), 0.05, 0.3, 0.25, 0.2)
+
+
+CFG = DriveConfig(speed_m_s=0.3, sensor=SENSOR, uav_width_px_per_m=400.0)
+
+
+def test_costmap_marks_a_box_and_clears_it_when_gone():
+    grid = GridSpec.covering(3.0, 3.0, RES)
+    X, Y = grid.xy_mesh()
+    h = np.zeros(grid.shape)
+    box = (np.abs(X - 1.5) <= 0.1) & (np.abs(Y - 1.5) <= 0.1)
+    h[box] = 0.3
+    cm = LocalCostmap(grid, np.zeros(grid.shape), np.zeros(grid.shape, bool), 2.5, 0.2, 0.03)
+    pose = np.array([0.8, 1.5, 0.0])
+    cm.recentre(pose[:2])
+    for _ in range(3):
+        f = render_depth(SENSOR, pose, grid, h)
+        cm.update(*frame_points(SENSOR, f), f.origin_m[:2])
+    gr, gc, wr, wc = cm.window()
+    occ_global = np.zeros(grid.shape, bool)
+    occ_global[gr, gc] = cm.occupied[wr, wc]
+    # Marked cells lie on the box's near face (within a cell), none elsewhere.
+    near = (np.abs(X - 1.5) <= 0.1 + 1.5 * RES) & (np.abs(Y - 1.5) <= 0.1 + 1.5 * RES)
+    assert occ_global.sum() >= 5 and not (occ_global & ~near).any()
+    # Clearance 0.3 m ahead of the box face is 0.3 m (cell-centre distance, within a cell).
+    assert cm.clearance_at(np.array([[1.4 - 0.3, 1.5]]))[0] == pytest.approx(0.3, abs=1.5 * RES)
+    # The box is taken away: the rays now reach the ground behind and clear it.
+    for _ in range(8):
+        f = render_depth(SENSOR, pose, grid, np.zeros(grid.shape))
+        cm.update(*frame_points(SENSOR, f), f.origin_m[:2])
+    assert not cm.occupied.any()
+
+
+def test_costmap_recentres_and_keeps_overlap():
+    grid = GridSpec.covering(3.0, 3.0, RES)
+    cm = LocalCostmap(grid, np.zeros(grid.shape), np.zeros(grid.shape, bool), 1.0, 0.2, 0.03)
+    cm.recentre([1.5, 1.5])
+    r, c = cm.n // 2 + 3, cm.n // 2 + 4
+    cm.hits[r, c] = 5
+    cm.recentre([1.5 + 2 * RES, 1.5])  # two cells east: the window's columns shift by 2
+    assert cm.hits[r, c - 2] == 5 and cm.hits.sum() == 5
+
+
+@settings(max_examples=30, deadline=None)
+@given(v=st.floats(-0.2, 0.4), w=st.floats(-2.0, 2.0), t=st.floats(0.05, 3.0))
+def test_arcs_are_the_exact_unicycle_motion(v, w, t):
+    pose = np.array([0.3, -0.2, 0.7])
+    got = arcs(pose, np.array([v]), np.array([w]), np.array([t]))[0, 0]
+    assert np.allclose(got, unicycle_step(pose, v, w, t), atol=1e-12)
+
+
+@settings(max_examples=25, deadline=None)
+@given(v0=st.floats(0.0, 0.3), w0=st.floats(-2.0, 2.0), seed=st.integers(0, 1000))
+def test_dwa_stays_in_the_dynamic_window_and_clear(v0, w0, seed):
+    rng = np.random.default_rng(seed)
+    p = DwaParams.for_robot(0.3, 0.2)
+    obstacles = rng.uniform(-1.0, 1.0, (6, 2))
+
+    def clearance(xy):
+        d = np.hypot(xy[..., None, 0] - obstacles[:, 0], xy[..., None, 1] - obstacles[:, 1])
+        return d.min(axis=-1)
+
+    pose = np.array([0.0, 0.0, 0.0])
+    ch = dwa_command(pose, v0, w0, 0.1, [1.0, 0.0], np.zeros((0, 2)), clearance, MoverPrediction.none(), 0.0,
+                     0.05, p)
+    assert v0 - p.accel_m_s2 * 0.1 - 1e-9 <= ch.v_m_s <= v0 + p.accel_m_s2 * 0.1 + 1e-9
+    assert -p.v_reverse_m_s - 1e-9 <= ch.v_m_s <= p.v_max_m_s + 1e-9
+    assert abs(ch.omega_rad_s - w0) <= p.alpha_rad_s2 * 0.1 + 1e-9
+    if ch.admissible:  # the chosen arc really keeps the margin (independent re-simulation)
+        for t in np.linspace(p.horizon_s / p.n_steps, p.horizon_s, p.n_steps):
+            q = unicycle_step(pose, ch.v_m_s, ch.omega_rad_s, t)
+            assert clearance(q[None, :2])[0] - 0.05 >= p.safety_m - 1e-9
+
+
+def test_dwa_dodges_a_predicted_mover():
+    p = DwaParams.for_robot(0.3, 0.2)
+    far = lambda xy: np.full(np.shape(xy)[:-1], 10.0)  # noqa: E731
+    # A mover coming head-on along the robot's line.
+    mv = MoverPrediction(np.array([[1.0, 0.0]]), np.array([[-0.3, 0.0]]), np.array([0.1]), 0.0)
+    ch = dwa_command(np.zeros(3), 0.3, 0.0, 0.1, [2.0, 0.0], np.zeros((0, 2)), far, mv, 0.0, 0.2, p)
+    free = dwa_command(np.zeros(3), 0.3, 0.0, 0.1, [2.0, 0.0], np.zeros((0, 2)), far, MoverPrediction.none(),
+                       0.0, 0.2, p)
+    assert abs(free.omega_rad_s) < 1e-9 and free.v_m_s == pytest.approx(0.3)
+    assert abs(ch.omega_rad_s) > 0.3 or ch.v_m_s < 0.2
+
+
+def test_footprint_checks():
+    grid = GridSpec.covering(2.0, 2.0, 0.01)
+    blocked = np.zeros(grid.shape, bool)
+    rc = grid.world_to_index(np.array([[1.0 + 0.16, 1.0]]))[0]
+    blocked[rc[0], rc[1]] = True  # 1 cm past the front edge of a 0.30 m long UGV at (1, 1)
+    from heteronav.vehicles.dynamic_drive import _footprint_points
+
+    pts = _footprint_points(0.3, 0.25, 0.01)
+    assert not footprint_hits_static(np.array([1.0, 1.0, 0.0]), pts, grid, blocked)
+    assert footprint_hits_static(np.array([1.02, 1.0, 0.0]), pts, grid, blocked)
+    assert not footprint_hits_static(np.array([1.0, 1.0, np.pi / 2]), pts, grid, blocked)
+    gap = footprint_gap(np.array([0.0, 0.0, 0.0]), 0.3, 0.25, np.array([[0.5, 0.0], [0.0, 0.3]]), np.array([0.1, 0.1]))
+    assert np.allclose(gap, [0.5 - 0.15 - 0.1, 0.3 - 0.125 - 0.1])
+
+
+def test_open_world_is_reached_and_baseline_hits_an_unseen_box():
+    box = (1.4, 1.6, 1.3, 1.7)
+    world = _world(boxes=[box])
+    ours = drive_dynamic(world, CFG, rng=0)
+    assert ours.status is DriveStatus.REACHED
+    assert len(ours.replans) >= 1
+    # Never inside the box: the whole track keeps the footprint off it (independent check).
+    from heteronav.vehicles.dynamic_drive import _footprint_points
+
+    pts = _footprint_points(0.3, 0.25, RES)
+    assert not any(footprint_hits_static(p, pts, world.grid, world.true_blocked) for p in ours.pose)
+    base = drive_dynamic(world, DriveConfig(speed_m_s=0.3, reactive=False), rng=0)
+    assert base.status is DriveStatus.COLLISION and base.collision_with == "static"
+    # D* Lite's repairs agree with A* from scratch.
+    cmp = drive_dynamic(world, DriveConfig(speed_m_s=0.3, sensor=SENSOR, compare_astar=True), rng=0)
+    costs = [(r.cost, r.astar_cost) for r in cmp.replans if r.astar_cost is not None]
+    assert costs and all(c == pytest.approx(a, rel=1e-9) or c == a for c, a in costs)
+
+
+def test_goal_blocked_for_good_by_a_parked_mover():
+    cfg = SceneConfig(width_m=3.0, height_m=3.0, clearance_m=0.9 * 3.0 / 15.18)
+    m = parked_mover([2.6, 1.5], cfg)
+    world = _world(movers=[m])
+    res = drive_dynamic(world, DriveConfig(speed_m_s=0.3, sensor=SENSOR, patience_s=2.0), rng=0)
+    assert res.status is DriveStatus.BLOCKED and "no path" in res.reason
+    assert res.collision_with is None and res.min_mover_gap_m > 0
+
+
+def test_boxed_in_ugv_stops_blocked_without_moving_through():
+    # Unseen walls all around the start, 0.35 m out: the UGV sees them and gives up.
+    walls = [(0.0, 0.8, 1.85, 1.95), (0.0, 0.8, 1.05, 1.15), (0.75, 0.85, 1.05, 1.95)]
+    world = _world(boxes=walls, start=(0.3, 1.5, 0.0))
+    res = drive_dynamic(world, DriveConfig(speed_m_s=0.3, sensor=SENSOR, patience_s=2.0), rng=0)
+    assert res.status is DriveStatus.BLOCKED
+    assert res.collision_with is None
+    assert np.all(res.pose[:, 0] < 0.75)
+
+
+def test_nan_depth_frames_stop_the_ugv():
+    world = _world()
+    cfg = DriveConfig(speed_m_s=0.3, sensor=SENSOR, patience_s=1.5, depth_hook=lambda d: np.full_like(d, np.nan))
+    res = drive_dynamic(world, cfg, rng=0)
+    assert res.status is DriveStatus.BLOCKED and "depth sensor" in res.reason
+    assert np.allclose(res.pose[:, :2], res.pose[0, :2])  # it never drove
+
+
+def test_bad_input():
+    world = _world(goal=(5.0, 1.5))
+    with pytest.raises(InputError, match="^goal_xy"):
+        drive_dynamic(world, CFG)
+    with pytest.raises(InputError, match="^speed_m_s"):
+        DriveConfig(speed_m_s=0.0)
