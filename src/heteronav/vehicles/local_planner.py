@@ -231,8 +231,9 @@ def path_ahead_is_free(pose, path_xy: np.ndarray, clearance, movers: MoverPredic
     Clear means: every path point keeps ``robot_radius_m + safety_m`` from sensed and mapped
     obstacles, and, with the robot driving along it at ``speed_m_s`` from now, no mover's
     predicted position comes within ``robot_radius_m + radius + 2 safety_m`` of where the robot
-    would be at the same instant (with half a second of slack either way) nor is that close now
-    (``robot_radius_m + radius + mover_safety_m + safety_m``).
+    would be at the same instant (with half a second of slack either way), nor comes that close to
+    the robot's current position within the horizon (``robot_radius_m + radius + mover_safety_m +
+    safety_m``).
     """
     if len(path_xy) == 0:
         return False
@@ -254,8 +255,11 @@ def path_ahead_is_free(pose, path_xy: np.ndarray, clearance, movers: MoverPredic
             d = np.hypot(pts[:, None, 0] - mp[:, :, 0], pts[:, None, 1] - mp[:, :, 1]) - movers.radius_m[None]
             if np.any(d < robot_radius_m + params.mover_safety_m + params.safety_m):
                 return False
-        # Also whatever is right around the robot now.
-        d_now = np.hypot(*(movers.at([t_now_s])[0] - np.asarray(pose, float)[None, :2]).T) - movers.radius_m
-        if np.any(d_now < robot_radius_m + params.mover_safety_m + params.safety_m):
+        # Also whatever comes to where the robot is now within the horizon (it may have to turn
+        # in place or start slowly before it is anywhere along the path).
+        times = t_now_s + np.linspace(0.0, params.horizon_s, params.n_steps + 1)
+        here = movers.at(times) - np.asarray(pose, float)[None, None, :2]
+        d_here = np.hypot(here[..., 0], here[..., 1]) - movers.radius_m[None]
+        if np.any(d_here < robot_radius_m + params.mover_safety_m + params.safety_m):
             return False
     return True

@@ -1,0 +1,158 @@
+"""Issue 14 benchmark: the drive in a moving world, D* Lite vs A*, UAV motion detection, cycle time.
+
+Writes benchmarks/results/dynamic_{lab,scene1}.{json,md} (seeded trials: reactive drive against
+today's global-path-only drive on the same worlds, with the D* Lite / A* repair timings),
+dynamic_motion.{json,md} (moving objects from two UAV frames) and dynamic_cycle.{json,md} (the
+local planner's cycle at lab scale, one core, warm after a warm-up, and the first call).
+
+Cheap by design: ``--trials`` (default 20) per mover count; the issue asks for 100, which takes
+about 25 min per scene on one core (``python benchmarks/dynamic_bench.py --trials 100``).
+Measure only on a quiet machine; figures are wall times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one core, as the issue's cycle target says
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+cv2.setNumThreads(1)
+
+from _common import machine, write_results  # noqa: E402
+from heteronav.perception.motion_eval import evaluate_motion
+from heteronav.sim import load_scene
+from heteronav.sim.depth_sensor import frame_points, render_depth
+from heteronav.vehicles.costmap import LocalCostmap
+from heteronav.vehicles.dynamic_bench import (
+    bench_dynamic, drive_base, drive_configs, dynamic_markdown, trial_world,
+)
+from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, dwa_command
+
+
+def trials(n: int, scenes) -> None:
+    for name in scenes:
+        t0 = time.perf_counter()
+        doc = bench_dynamic(load_scene(name), n)
+        doc["wall_s"] = time.perf_counter() - t0
+        doc["machine"] = machine()
+        md = dynamic_markdown(doc) + (f"\nWall time {doc['wall_s']:.0f} s on a shared, loaded machine "
+                                      f"(load {doc['machine']['load_avg_1m_at_start']}); rerun on a quiet one.\n")
+        write_results(f"dynamic_{name}", doc, md)
+        print(md, flush=True)
+
+
+def motion(pairs: int) -> None:
+    rows = []
+    for name in ("lab", "scene1"):
+        t0 = time.perf_counter()
+        r = evaluate_motion(load_scene(name), n_pairs=pairs, n_movers=4, rng=7)
+        r["wall_s"] = time.perf_counter() - t0
+        rows.append(r)
+    doc = {"machine": machine(), "scenes": rows, "target": {"recall": 0.9, "velocity_rel_error": 0.2}}
+    lines = ["# Moving objects from two UAV frames", "",
+             "Ego-motion homography from the images (LK + RANSAC), residual Farneback flow, LK on the "
+             "moving corners; half-resolution scene camera, frames 0.2 s apart at survey altitude and speed.", "",
+             "| scene | pairs | movers (> 10 px) | width [px] | recall | false detections | "
+             "velocity error median | p90 | max |", "|---|---:|---:|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['scene']} | {r['pairs']} | {r['movers']} | {r['width_px'][0]:.0f}-{r['width_px'][1]:.0f} | "
+                     f"{r['recall']:.2f} | {r['false_detections']} | {100 * r['velocity_rel_error_median']:.0f} % | "
+                     f"{100 * r['velocity_rel_error_p90']:.0f} % | {100 * r['velocity_rel_error_max']:.0f} % |")
+    lines += ["", "Targets: recall >= 0.9 for movers wider than 10 px, ground velocity error <= 20 %.",
+              "Timed on a shared, loaded machine.", ""]
+    md = "\n".join(lines)
+    write_results("dynamic_motion", doc, md)
+    print(md, flush=True)
+
+
+def cycle(repeats: int = 200) -> None:
+    """Time the parts of one reactive cycle at lab scale with 5 movers, on one core."""
+    scene = load_scene("lab")
+    base = drive_base(scene)
+    reactive, _ = drive_configs(base)
+    world = trial_world(base, 5, 2, np.random.default_rng(3))
+    g = world.grid
+    sensor = reactive.sensor
+    pose = np.array([*world.start_pose[:2], world.start_pose[2]])
+    t = 1.0
+    mxy = np.array([m.position(t) for m in world.movers])
+    mr = np.array([m.radius_m for m in world.movers])
+    mh = np.array([m.height_m for m in world.movers])
+    mv = np.array([m.velocity(t) for m in world.movers])
+    r = world.robot_radius_m
+    cm = LocalCostmap(g, world.map_ground_m, world.map_blocked, 2 * sensor.max_range_m + 4 * r, r, 3 * g.resolution_m,
+                      g.resolution_m)
+    dwa = DwaParams.for_robot(base.speed_m_s, r)
+    pred = MoverPrediction(mxy, mv, mr, t)
+    carrot = base.path_xy[min(40, len(base.path_xy) - 1)]
+
+    def one():
+        f = render_depth(sensor, pose, g, world.true_height_m, mxy, mr, mh, 0, t)
+        cm.recentre(pose[:2])
+        cm.update(*frame_points(sensor, f), f.origin_m[:2])
+        return dwa_command(pose, 0.2, 0.0, 0.1, carrot, base.path_xy[:80], cm.clearance_at, pred, t, r, dwa)
+
+    t0 = time.perf_counter()
+    one()
+    first = time.perf_counter() - t0
+    for _ in range(10):
+        one()
+    parts = {"depth": [], "costmap": [], "dwa": []}
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        f = render_depth(sensor, pose, g, world.true_height_m, mxy, mr, mh, 0, t)
+        t1 = time.perf_counter()
+        cm.recentre(pose[:2])
+        cm.update(*frame_points(sensor, f), f.origin_m[:2])
+        _ = cm.distance_m
+        t2 = time.perf_counter()
+        dwa_command(pose, 0.2, 0.0, 0.1, carrot, base.path_xy[:80], cm.clearance_at, pred, t, r, dwa)
+        t3 = time.perf_counter()
+        parts["depth"].append(t1 - t0)
+        parts["costmap"].append(t2 - t1)
+        parts["dwa"].append(t3 - t2)
+        cm._dist = None  # recompute the distance layer each cycle, as the drive does
+    med = {k: float(np.median(v)) for k, v in parts.items()}
+    total = sum(med.values())
+    doc = {"machine": machine(), "scene": "lab", "movers": 5, "repeats": repeats, "first_call_s": first,
+           "median_s": med, "sum_of_medians_s": total, "rate_hz": 1.0 / total,
+           "dwa_samples": dwa.n_v * dwa.n_omega, "dwa_steps": dwa.n_steps,
+           "depth_px": [sensor.width_px, sensor.height_px]}
+    md = "\n".join([
+        "# Local planner cycle at lab scale (one core)", "",
+        f"Depth frame {sensor.width_px} x {sensor.height_px}, rolling costmap {cm.n} x {cm.n} cells, DWA "
+        f"{dwa.n_v} x {dwa.n_omega} arcs x {dwa.n_steps} instants against 5 predicted movers; median of "
+        f"{repeats} warm cycles after 10 warm-up cycles.", "",
+        "| part | median [ms] |", "|---|---:|",
+        *[f"| {k} | {1e3 * v:.2f} |" for k, v in med.items()],
+        f"| **cycle** | **{1e3 * total:.2f}** ({1.0 / total:.0f} Hz) |", "",
+        f"First call in this process (numba functions loaded from the on-disk cache or compiled): {first:.3f} s.",
+        "Target: >= 20 Hz. Timed on a shared, loaded machine.", ""])
+    write_results("dynamic_cycle", doc, md)
+    print(md, flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--pairs", type=int, default=8)
+    ap.add_argument("--parts", default="cycle,motion,trials")
+    ap.add_argument("--scenes", default="lab,scene1")
+    a = ap.parse_args()
+    parts = a.parts.split(",")
+    if "cycle" in parts:
+        cycle()
+    if "motion" in parts:
+        motion(a.pairs)
+    if "trials" in parts:
+        trials(a.trials, a.scenes.split(","))
+
+
+if __name__ == "__main__":
+    main()
