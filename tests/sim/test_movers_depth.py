@@ -91,7 +91,7 @@ def test_unseen_boxes_keep_the_goal_reachable():
     all_blocked = blocked.copy()
     for b in boxes:
         all_blocked |= b.mask(grid)
-        assert min(np.hypot(b.x_m - 0.5, b.y_m - 1.5), np.hypot(b.x_m - 3.5, b.y_m - 1.5)) >= 0.2 + 0.9
+        assert min(np.hypot(b.x_m - 0.5, b.y_m - 1.5), np.hypot(b.x_m - 3.5, b.y_m - 1.5)) >= 0.2 + 0.45
     assert _connects(all_blocked, grid, 0.2, path[0], path[-1])
 
 

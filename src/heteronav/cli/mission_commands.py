@@ -47,6 +47,8 @@ def mission(
     seed: Optional[int] = typer.Option(None, help="Scene and noise seed (default: the scene's own)."),
     stitch: Optional[str] = typer.Option(None, help="Stitching method: pose, features or hybrid (default hybrid)."),
     land: Optional[bool] = typer.Option(None, help="Land the UAV on the UGV at the end (default yes)."),
+    movers: Optional[int] = typer.Option(None, "--movers", help="Also drive among N movers and unseen boxes "
+                                                                "(depth sensor, costmap, D* Lite, DWA; docs/dynamic.md)."),
 ) -> None:
     """Map, detect, plan with every planner, drive the UGV, land the UAV, write report.html.
 
@@ -72,6 +74,10 @@ def mission(
         options.setdefault("stitch", {})["method"] = stitch
     if land is not None:
         options.setdefault("landing", {})["enabled"] = land
+    if movers is not None:
+        if movers < 0:
+            raise InputError(f"--movers: expected an integer >= 0, got {movers}")
+        options.setdefault("drive", {})["movers"] = movers
     points = dict(start_m=_pair("--start-m", start_m), start_latlon=_pair("--start-latlon", start_latlon),
                   goal_m=_pair("--goal-m", goal_m), goal_latlon=_pair("--goal-latlon", goal_latlon))
     with progress_bar() as hook:

@@ -104,6 +104,9 @@ class DriveSettings:
     error ``marker_yaw_sigma_deg``. Wheel odometry: speed scale error ``odometry_scale_sigma``
     (1-sigma, constant over a run), yaw-rate scale error ``odometry_yaw_scale_sigma``, and white
     noise ``odometry_speed_noise_m_s`` / ``odometry_yaw_rate_noise_deg_s`` per sample.
+    ``movers`` > 0 adds the *dynamic* step (issue 14, docs/dynamic.md): that many movers and
+    ``unseen_boxes`` boxes the survey missed, driven through with the depth sensor, the local
+    costmap, D* Lite and the DWA.
     """
 
     speed_m_s: float | None = None
@@ -118,10 +121,14 @@ class DriveSettings:
     odometry_speed_noise_m_s: float = 0.01
     odometry_yaw_rate_noise_deg_s: float = 2.0
     uav_height_m: float | None = None
+    movers: int = 0
+    unseen_boxes: int = 2
 
     def __post_init__(self) -> None:
         if self.speed_m_s is not None:
             in_range("drive.speed_m_s", self.speed_m_s, 0.01, 5.0)
+        in_range("drive.movers", self.movers, 0, 50)
+        in_range("drive.unseen_boxes", self.unseen_boxes, 0, 20)
         in_range("drive.rate_hz", self.rate_hz, 5.0, 1000.0)
         in_range("drive.marker_rate_hz", self.marker_rate_hz, 0.1, 120.0)
         in_range("drive.marker_latency_s", self.marker_latency_s, 0.0, 2.0)

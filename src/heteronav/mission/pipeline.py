@@ -47,6 +47,8 @@ class MissionOutputs:
     landing : LandingResult
     exports : dict
         ``path.geojson`` (dict), ``path.csv`` (str), ``path.plan`` (dict) of the chosen path.
+    dynamic : tuple (DriveResult, DriveWorld) or None
+        The drive among movers and unseen boxes (``drive.movers`` > 0; docs/dynamic.md).
     """
 
     records: tuple
@@ -64,6 +66,7 @@ class MissionOutputs:
     reached_goal_estimated: bool | None = None
     landing: object = None
     exports: dict = field(default_factory=dict)
+    dynamic: object = None
 
     def stage_status(self, name: str) -> str:
         return next((r.status for r in self.records if r.name == name), "absent")
@@ -75,7 +78,7 @@ class _Work:
     def __init__(self) -> None:
         self.__dict__.update({k: None for k in ("mosaic", "terrain", "disparity_preview", "detections", "plan_map",
                                                  "chosen", "speed_m_s", "drive", "drive_metrics",
-                                                 "reached_goal_estimated", "landing")})
+                                                 "reached_goal_estimated", "landing", "dynamic")})
         self.terrain_source = ""
         self.plans: list = []
         self.exports: dict = {}
@@ -133,14 +136,23 @@ def run_pipeline(inputs: MissionInputs, world=None, progress: ProgressHook | Non
         # the UAV arrives over the start as the UGV, turned toward its path, starts to track it
         w.landing = world.land(start, rng=cfg.seed, config=lc, from_index=w.drive.pre_rotation_steps)
 
+    def dynamic() -> None:
+        if world is None or not hasattr(world, "dynamic_drive"):
+            raise steps.StepSkipped("dynamic: no simulated world to put movers in")
+        speed = steps.ugv_speed_m_s(inputs, steps.survey_extent(inputs))
+        w.dynamic = world.dynamic_drive(w.terrain if w.terrain_source == "rig stereo" else None, cfg.drive, speed,
+                                        progress)
+
     stages = [Stage("stitch", stitch), Stage("terrain", terrain), Stage("detect", detect, ("stitch",)),
               Stage("plan", plan, ("stitch", "detect")), Stage("drive", drive, ("plan",))]
+    if cfg.drive.movers > 0:
+        stages.append(Stage("dynamic", dynamic, ("plan",)))
     if cfg.landing.enabled:
         stages.append(Stage("land", land, ("drive",)))
     records = run_stages(stages, progress)
     return MissionOutputs(tuple(records), w.mosaic, w.terrain, w.terrain_source, w.disparity_preview, w.detections,
                           w.plan_map, tuple(w.plans), w.chosen, w.speed_m_s, w.drive, w.drive_metrics,
-                          w.reached_goal_estimated, w.landing, w.exports)
+                          w.reached_goal_estimated, w.landing, w.exports, w.dynamic)
 
 
 def uav_height_m(inputs: MissionInputs) -> float:

@@ -49,6 +49,8 @@ def mission_metrics(inputs, outputs, scored, records, seconds: float, title: str
                        "placed": int(out.mosaic.n_placed)}
     m["terrain"] = {"source": out.terrain_source, **(scored.terrain or {})} if scored is not None else \
         ({"source": out.terrain_source} if out.terrain is not None else None)
+    if getattr(out, "dynamic", None) is not None:
+        m["dynamic"] = out.dynamic[0].summary()
     if out.drive is not None:
         est = out.drive_metrics
         m["ugv"] = scored.ugv if scored is not None and scored.ugv else {
@@ -280,6 +282,11 @@ def render_html(inputs, outputs, metrics: dict, truth=None, true_track=None) -> 
                              "as driven.", "ugv track"))
     else:
         parts.append(_missing("drive", outputs.records, "drive"))
+
+    if getattr(st, "dynamic", None) is not None:
+        from heteronav.mission.dynamic_report import dynamic_section
+
+        parts.append(dynamic_section(*st.dynamic))
 
     parts.append("<h2>Landing</h2>")
     if st.landing is not None:

@@ -122,6 +122,23 @@ class SimWorld:
         self.link = SimUgvLink(self.scene, settings, uav_height_m, self.rng.integers(2 ** 63))
         return self.link
 
+    def dynamic_drive(self, terrain, settings, speed_m_s: float, progress=None):
+        """Drive among ``settings.movers`` movers and ``settings.unseen_boxes`` boxes the survey
+        missed, on the estimated ``terrain`` (or the true map when None), with the depth sensor,
+        the local costmap, D* Lite and the DWA (:mod:`heteronav.vehicles.dynamic_drive`).
+
+        Returns
+        -------
+        (DriveResult, DriveWorld)
+        """
+        from heteronav.vehicles.dynamic_bench import drive_configs, mission_world
+        from heteronav.vehicles.dynamic_drive import drive_dynamic
+
+        world, base = mission_world(self.scene, terrain, settings.movers, settings.unseen_boxes, speed_m_s,
+                                    self.rng.integers(2 ** 63))
+        reactive, _ = drive_configs(base)
+        return drive_dynamic(world, reactive, self.rng.integers(2 ** 63), progress), world
+
     def truth_track(self) -> tuple[np.ndarray, np.ndarray]:
         if self.link is None:
             raise InputError("world: the UGV has not been driven")

@@ -276,7 +276,8 @@ def unseen_boxes_for_path(config, grid: GridSpec, blocked, path_xy_m, count: int
     robot_radius_m : float
         The start must still connect to the goal for a disc of this radius.
     start_xy, goal_xy : (2,) array_like
-        No box within ``keep_clear_m`` (default: robot radius + clearance + box size) of them.
+        No box within ``keep_clear_m`` (default: robot radius + half the clearance + box size) of
+        them.
     rng : numpy.random.Generator or int, optional
 
     Returns
@@ -295,12 +296,12 @@ def unseen_boxes_for_path(config, grid: GridSpec, blocked, path_xy_m, count: int
     boxes: list[UnseenBox] = []
     start_xy, goal_xy = np.asarray(start_xy, float), np.asarray(goal_xy, float)
     for _ in range(int(count)):
-        for _attempt in range(40):
+        for _attempt in range(120):
             size = (float(gen.uniform(lo_size, size_hi)), float(gen.uniform(lo_size, size_hi)))
-            keep = robot_radius_m + config.clearance_m + max(size) if keep_clear_m is None else keep_clear_m
+            keep = robot_radius_m + 0.5 * config.clearance_m + max(size) if keep_clear_m is None else keep_clear_m
             sc = gen.uniform(0.2, 0.8) * s[-1]
             c = np.array([np.interp(sc, s, path[:, 0]), np.interp(sc, s, path[:, 1])])
-            c = c + gen.normal(0.0, 0.25 * max(size), 2)
+            c = c + gen.normal(0.0, 0.25 * max(size) * (1 + _attempt // 20), 2)  # farther off the path if it must
             if min(np.hypot(*(c - start_xy)), np.hypot(*(c - goal_xy))) < keep:
                 continue
             box = UnseenBox(float(c[0]), float(c[1]), float(gen.uniform(0, np.pi)), size,

@@ -103,9 +103,9 @@ def trial_world(base: DriveBase, n_movers: int, n_boxes: int, rng) -> DriveWorld
     """The base world with ``n_movers`` movers and ``n_boxes`` unseen boxes drawn from ``rng``."""
     gen = np.random.default_rng(rng)
     w = base.world
-    # The goal must stay reachable by the planner's own rule (radius + one cell) with a cell of slack.
+    # The goal must stay reachable by the planner's own rule (radius + one cell).
     boxes = unseen_boxes_for_path(base.config, w.grid, w.true_blocked, base.path_xy, n_boxes,
-                                  w.robot_radius_m + 2 * w.grid.resolution_m,
+                                  w.robot_radius_m + w.grid.resolution_m,
                                   w.start_pose[:2], w.goal_xy, gen)
     blocked = w.true_blocked.copy()
     height = w.true_height_m.copy()
@@ -271,3 +271,41 @@ def run_bench_dynamic(scene_name: str, trials: int, movers, json_out, md_out=Non
     if md_out is not None:
         write_text(md_out, dynamic_markdown(doc))
     return doc
+
+
+def mission_world(scene, terrain, n_movers: int, n_boxes: int, speed_m_s: float, rng=None) -> tuple[DriveWorld, DriveBase]:
+    """The drive world of a mission: the scene's truth on the drive grid, with the UAV's map taken
+    from the mission's *estimated* terrain map (nearest cell; hazard or unknown is blocked), the
+    UGV's footprint disc and the goal circle free on it as in the mission's planning map.
+
+    Parameters
+    ----------
+    scene : Scene
+    terrain : TerrainMap or None
+        The estimated map; None keeps the scene's true map.
+    n_movers, n_boxes : int
+    speed_m_s : float
+    rng : numpy.random.Generator or int, optional
+
+    Returns
+    -------
+    world, base : DriveWorld, DriveBase
+    """
+    base = drive_base(scene, speed_m_s)
+    w = base.world
+    if terrain is not None:
+        g = w.grid
+        X, Y = g.xy_mesh()
+        rc = terrain.grid.world_to_index(np.stack([X.reshape(-1), Y.reshape(-1)], 1))
+        inside = (rc[:, 0] >= 0) & (rc[:, 0] < terrain.grid.rows) & (rc[:, 1] >= 0) & (rc[:, 1] < terrain.grid.cols)
+        r = np.clip(rc[:, 0], 0, terrain.grid.rows - 1)
+        c = np.clip(rc[:, 1], 0, terrain.grid.cols - 1)
+        blocked = (np.asarray(terrain.blocked)[r, c] | ~inside).reshape(g.shape)
+        ground = np.where(inside, np.asarray(terrain.elevation, float)[r, c], np.nan).reshape(g.shape)
+        rad = w.robot_radius_m + 2 * g.resolution_m
+        blocked &= np.hypot(X - w.start_pose[0], Y - w.start_pose[1]) > rad
+        blocked &= np.hypot(X - w.goal_xy[0], Y - w.goal_xy[1]) > w.goal_radius_m
+        ground = np.where(np.isfinite(ground), ground, w.map_ground_m)
+        w = dataclasses.replace(w, map_blocked=blocked, map_ground_m=ground, map_cost=None)
+        base = dataclasses.replace(base, world=w)
+    return trial_world(base, n_movers, n_boxes, rng), base
