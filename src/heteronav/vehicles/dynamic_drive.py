@@ -47,7 +47,7 @@ from heteronav.planning.dstar_lite import DStarLite
 from heteronav.progress import ProgressHook
 from heteronav.sim.depth_sensor import DepthSensorSpec, frame_points, render_depth
 from heteronav.vehicles.costmap import LocalCostmap
-from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, dwa_command, path_ahead_is_free
+from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, arcs, dwa_command, path_ahead_is_free
 from heteronav.vehicles.ugv import DiffDriveParams, apply_drive, unicycle_step
 from heteronav.vehicles.ugv_control import TrackingGains, tracking_control
 
@@ -347,6 +347,13 @@ class _PathFollower:
 
 
 # ---------------------------------------------------------------------- the drive
+def _arc_is_clear(pose, v: float, w: float, clearance, r_robot: float, dwa: DwaParams) -> bool:
+    """Whether the arc of ``(v, w)`` over half the DWA horizon keeps the margin from obstacles."""
+    times = np.linspace(0.0, 0.5 * dwa.horizon_s, dwa.n_steps // 2 + 1)
+    xy = arcs(pose, np.array([v]), np.array([w]), times)[0, :, :2]
+    return bool(np.all(clearance(xy) - r_robot >= dwa.safety_m))
+
+
 def _still_is_safe(pose, clearance, pred: MoverPrediction, t: float, r_robot: float, dwa: DwaParams) -> bool:
     """Whether standing still for the DWA's horizon keeps clear of every predicted mover."""
     if not len(pred.radius_m):
@@ -454,6 +461,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     min_gap = np.inf
     no_path_s = boxed_s = blind_s = 0.0
     pred = MoverPrediction.none()
+    anchor_xy, anchor_t = start[:2].copy(), 0.0
     next_uav = 0.0
     has_path = True
     step = 0
@@ -600,7 +608,9 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                                 v_ref * follower.kappa[i]])
                 v_cmd, w_cmd = tracking_control(pose, ref, gains)
                 v_cmd = float(np.clip(v_cmd, -dwa.v_reverse_m_s, v_cruise))
-            else:
+            if config.reactive and free and not _arc_is_clear(pose, v_cmd, w_cmd, clear_fn, r_robot, dwa):
+                free = False  # the tracker's (or the turn's) own arc would graze something: DWA
+            if not free:
                 mode = "dwa"
                 choice = dwa_command(pose, v_now, w_now, dt, carrot, ahead[:: max(len(ahead) // 40, 1)],
                                      cmap.clearance_at, pred, t, r_robot, dwa)
@@ -611,6 +621,14 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                     v_cmd, w_cmd = 0.0, 0.0
             if mode != "dwa":
                 boxed_s = 0.0
+        if config.reactive and status is None:
+            # No progress (e.g. turning on the spot between obstacles) for 3 x patience: blocked.
+            if np.hypot(*(pose[:2] - anchor_xy)) > 0.5 * r_robot:
+                anchor_xy, anchor_t = pose[:2].copy(), t
+            elif t - anchor_t >= 3 * config.patience_s:
+                status, reason = DriveStatus.BLOCKED, (f"no progress: the UGV stayed within {0.5 * r_robot:.3f} m "
+                                                       f"for {t - anchor_t:.1f} s")
+                v_cmd, w_cmd, mode = 0.0, 0.0, "stop"
         if config.reactive:
             cycles.append(time.perf_counter() - t_cycle)
         cmds.append((v_cmd, w_cmd))
