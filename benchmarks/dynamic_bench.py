@@ -25,14 +25,14 @@ import numpy as np  # noqa: E402
 cv2.setNumThreads(1)
 
 from _common import machine, write_results  # noqa: E402
-from heteronav.perception.motion_eval import evaluate_motion
-from heteronav.sim import load_scene
-from heteronav.sim.depth_sensor import frame_points, render_depth
-from heteronav.vehicles.costmap import LocalCostmap
-from heteronav.vehicles.dynamic_bench import (
+from heteronav.perception.motion_eval import evaluate_motion  # noqa: E402
+from heteronav.sim import load_scene  # noqa: E402
+from heteronav.sim.depth_sensor import frame_points, render_depth  # noqa: E402
+from heteronav.vehicles.costmap import LocalCostmap  # noqa: E402
+from heteronav.vehicles.dynamic_bench import (  # noqa: E402
     bench_dynamic, drive_base, drive_configs, dynamic_markdown, trial_world,
 )
-from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, dwa_command
+from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, dwa_command  # noqa: E402
 
 
 def trials(n: int, scenes) -> None:

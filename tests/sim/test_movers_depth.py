@@ -10,7 +10,7 @@ from heteronav.geometry.grid import GridSpec
 from heteronav.sim.config import SceneConfig, config_from_dict
 from heteronav.sim.depth_sensor import DepthSensorSpec, frame_points, render_depth
 from heteronav.sim.movers import (
-    KINDS, Mover, movers_for_path, parked_mover, unseen_boxes_for_path, world_scale,
+    KINDS, movers_for_path, parked_mover, unseen_boxes_for_path, world_scale,
 )
 
 CFG = SceneConfig(width_m=4.0, height_m=3.0, clearance_m=0.9)

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
 from heteronav.sim.depth_sensor import DepthSensorSpec, frame_points, render_depth
-from heteronav.sim.movers import Mover, parked_mover
+from heteronav.sim.movers import parked_mover
 from heteronav.sim.config import SceneConfig
 from heteronav.vehicles.costmap import LocalCostmap
 from heteronav.vehicles.dynamic_drive import (
