@@ -29,11 +29,14 @@ class Blend(str, Enum):
 def stitch_cmd(
     survey_dir: Path = typer.Argument(..., help="Simulated survey folder, or a folder of JPEGs with EXIF/XMP."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
     method: StitchMethod = typer.Option(StitchMethod.hybrid, "--method", help="pose, features or hybrid."),
     evaluate: bool = typer.Option(False, "--eval", help="Write eval.json against the survey's truth/."),
     blend: Blend = typer.Option(Blend.feather, "--blend", help="feather, multiband or none."),
     exposure: bool = typer.Option(False, "--exposure", help="Gain compensation before blending."),
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Mosaic resolution [m/px]."),
+    camera: Optional[Path] = typer.Option(None, "--camera",
+                                          help="camera.json (width, height, K, dist) for JPEGs without usable lens EXIF."),
 ) -> None:
     """Stitch a survey into a ground mosaic (mosaic.png, mosaic.json; eval.json with --eval)."""
     from heteronav.checks import positive
@@ -43,8 +46,10 @@ def stitch_cmd(
         positive("--resolution", resolution)
     with progress_bar() as hook:
         res = run_stitch(survey_dir, out, method.value, evaluate=evaluate, blend=blend.value, exposure=exposure,
-                         resolution_m=resolution, progress=hook)
-    console.print(f"{method.value}: placed {res.placed}/{res.frames} frames in {res.seconds:.1f} s -> {res.out_dir}/mosaic.png")
+                         resolution_m=resolution, camera=camera, progress=hook)
+    console.print(f"{res.summary} in {res.seconds:.1f} s -> {res.out_dir}/mosaic.png")
+    for name, flags in (res.flags or {}).items():
+        console.print(f"  {name}: " + "; ".join(flags))
     if res.evaluation:
         e = res.evaluation
         rms = "n/a" if e["rms_m"] is None else f"{100 * e['rms_m']:.2f} cm"
@@ -66,6 +71,7 @@ class PoseSource(str, Enum):
 def terrain_cmd(
     survey_dir: Path = typer.Argument(..., help="Simulated survey folder with stereo/ pairs."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
     evaluate: bool = typer.Option(False, "--eval", help="Write eval.json against the survey's truth/."),
     disparity: DisparitySource = typer.Option(DisparitySource.stereo, "--disparity",
                                               help="stereo (the stereo module, survey preset) or truth (the simulator's exact disparity)."),
@@ -124,12 +130,14 @@ def calibrate_dlt_cmd(
 def sfm_cmd(
     image_dir: Path = typer.Argument(..., help="Folder of images (all of them, in name order; two-view for two)."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
     calib: Optional[Path] = typer.Option(None, "--calib", help="camera.json (K) or a Middlebury *_par.txt file."),
     pair: Optional[str] = typer.Option(None, "--pair", help="Two image names: two-view SfM of just these."),
 ) -> None:
     """SfM: cameras.json, points.ply and summary.json (errors against *_par.txt when given).
 
-    More than two images run the incremental multi-view loop; two (or --pair) run two-view SfM.
+    More than two images run COLMAP's incremental mapper through pycolmap with the calibration's
+    intrinsics fixed (the sfm extra); two (or --pair) run the thesis's two-view SfM.
     """
     from heteronav.perception.sfm_stage import run_sfm
 
@@ -142,8 +150,8 @@ def sfm_cmd(
             console.print(f"against the calibration: rotation error {res['rot_err_deg']:.2f} deg, "
                           f"translation direction error {res['dir_err_deg']:.2f} deg")
         return
-    console.print(f"registered {res['registered']}/{res['views']} views, {res['points']} points, reprojection "
-                  f"{res['reproj_px']:.3f} px -> {out}/points.ply")
+    console.print(f"registered {res['registered']}/{res['views']} views ({res['engine']}), {res['points']} points, "
+                  f"reprojection {res['reproj_px']:.3f} px -> {out}/points.ply")
     for name, st in res["status"].items():
         if not st["registered"]:
             console.print(f"  {name}: not registered ({st['reason']})")

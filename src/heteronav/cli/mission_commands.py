@@ -35,6 +35,7 @@ def mission(
                                                                  "(heteronav layout, images + telemetry CSV, or "
                                                                  "geotagged JPEGs)."),
     out: Path = typer.Option(Path("out/mission"), "--out", help="Output directory."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
     config: Optional[Path] = typer.Option(None, "--config", help="Mission config (TOML or YAML, strict keys; "
                                                                  "see --print-config)."),
     print_config: bool = typer.Option(False, "--print-config", help="Print the default config as TOML and exit."),

@@ -62,6 +62,25 @@ class Mosaic:
     def n_placed(self) -> int:
         return sum(p.placed for p in self.frames)
 
+    def counts(self) -> dict:
+        """Frames placed, refined by features, placed on telemetry alone, and flagged (yaw / gps / altitude)."""
+        return self.registration.counts()
+
+    @property
+    def telemetry_flags(self) -> dict[str, list[str]]:
+        """Frame name -> its flags, for every frame whose telemetry contradicts the images."""
+        return {p.name: list(p.flags) for p in self.frames if p.flags}
+
+    def summary_line(self) -> str:
+        """One line: placed frames, how (features / telemetry alone), and the telemetry flags."""
+        c = self.counts()
+        line = (f"{self.method}: placed {c['placed']}/{c['frames']} frames ({c['refined_by_features']} refined by "
+                f"features, {c['telemetry_only']} on telemetry alone)")
+        if c["flagged"]:
+            kinds = [f"{c['flagged_' + k]} {k}" for k in ("yaw", "gps", "altitude") if c["flagged_" + k]]
+            line += f"; telemetry contradicts the images in {c['flagged']} frames ({', '.join(kinds)})"
+        return line
+
     def mosaic_from_image(self, index: int) -> np.ndarray | None:
         """(3, 3) homography from frame ``index``'s pixels to mosaic pixels (col, row); None if not placed."""
         p = self.frames[index]
@@ -70,8 +89,11 @@ class Mosaic:
     def to_json(self) -> dict:
         return {"method": self.method, "georeferenced": self.georeferenced, "grid": self.grid.to_dict(),
                 "frames_total": len(self.frames), "frames_placed": self.n_placed, "seconds": self.seconds,
-                "convention": "ground_from_image maps image pixel (u, v, 1) to world ground (x, y, 1) [m, ENU]; "
-                              "mosaic pixel (col, row) = grid affine^-1 (x, y)",
+                "counts": self.counts(), "summary": self.summary_line(),
+                "convention": "ground_from_image maps image pixel (u, v, 1) of an image width x height "
+                              "(frames[i].width, .height) to world ground (x, y, 1) [m, ENU]; "
+                              "mosaic pixel (col, row) = grid affine^-1 (x, y); frames[i].flags: where the telemetry "
+                              "contradicts the images (yaw, gps, altitude) and what was done",
                 "frames": [dict(p.to_dict(), mosaic_from_image=None if (m := self.mosaic_from_image(k)) is None
                                 else m.tolist()) for k, p in enumerate(self.frames)]}
 
@@ -95,7 +117,10 @@ def mosaic_grid(frames: list[Frame], placements, resolution_m: float | None = No
     x0, y0 = pts.min(0)
     x1, y1 = pts.max(0)
     side = max(x1 - x0, y1 - y0)
-    res = max(res, side / MAX_MOSAIC_SIDE_PX)
+    if resolution_m and res < side / MAX_MOSAIC_SIDE_PX:  # a requested resolution is never silently changed
+        raise InputError(f"resolution_m: {res:g} m/px over {side:g} m gives {side / res:.0f} px a side, over the "
+                         f"limit of {MAX_MOSAIC_SIDE_PX}; use at least {side / MAX_MOSAIC_SIDE_PX:.3g} m/px")
+    res = max(res, side / MAX_MOSAIC_SIDE_PX)  # the automatic resolution (median GSD) is capped
     cols, rows = int(np.ceil((x1 - x0) / res)) + 1, int(np.ceil((y1 - y0) / res)) + 1
     return GridSpec((rows, cols), res, (x0 + res / 2, y1 - res / 2))
 

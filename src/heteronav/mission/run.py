@@ -57,7 +57,7 @@ def run_mission(scene: str = "lab", out_dir=DEFAULT_OUT, *, seed: int | None = N
     -------
     MissionResult
     """
-    from heteronav.io.atomic import atomic_dir, ensure_writable_dir
+    from heteronav.io.atomic import atomic_dir, ensure_output_dir
     from heteronav.mission.config import MissionConfig
     from heteronav.mission.world import SimWorld, simulate_survey
     from heteronav.sim.scenes import BUILTIN_SCENES, scene_config
@@ -71,7 +71,7 @@ def run_mission(scene: str = "lab", out_dir=DEFAULT_OUT, *, seed: int | None = N
     MissionConfig().merged({k: v for k, v in opts.items()})  # the options are checked before any output
     if file_data:
         MissionConfig().merged(file_data, "--config")
-    ensure_writable_dir(out_dir, "--out")
+    ensure_output_dir(out_dir, "--out")  # nothing is created before the work; a foreign folder is refused
     t0 = time.perf_counter()
     with atomic_dir(out_dir, "--out") as stage:
         t_s = time.perf_counter()
@@ -95,12 +95,12 @@ def run_mission_on_survey(survey_dir, out_dir=DEFAULT_OUT, *, file_data: dict | 
     the report says what could not be scored; the drive and the landing need ``world``.
     The folder is read and checked before any output is written.
     """
-    from heteronav.io.atomic import atomic_dir, ensure_writable_dir
+    from heteronav.io.atomic import atomic_dir, ensure_output_dir
     from heteronav.io.survey_folder import read_survey_folder
 
     t0 = time.perf_counter()
     read_survey_folder(survey_dir, camera_file=camera_file)  # every check before any output
-    ensure_writable_dir(out_dir, "--out")
+    ensure_output_dir(out_dir, "--out")  # nothing is created before the work; a foreign folder is refused
     with atomic_dir(out_dir, "--out") as stage:
         res = _run_on_folder(Path(survey_dir), stage, title=f"survey folder {Path(survey_dir).name}", file_data=file_data,
                              options=options, world=world, points=dict(start_m=start_m, start_latlon=start_latlon,
