@@ -309,8 +309,10 @@ class DStarLite:
     >>> path, cost = d.plan()
     >>> len(path), round(cost, 6)
     (5, 5.656854)
-    >>> d.update_cells([[2, 2]], [False]); path, cost = d.plan(); round(cost, 6)
-    6.242641
+    >>> d.update_cells([[2, 2]], [False])   # the centre is blocked: one cell changed
+    1
+    >>> path, cost = d.plan(); round(cost, 6)   # 2 straight steps + 2 diagonals (no corner cutting)
+    6.828427
     """
 
     def __init__(self, passable, start, goal, cost=None, h_scale: float | None = None) -> None:
