@@ -208,7 +208,7 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
     scene_json = path / "truth" / "scene.json"
     truth = load_truth(path / "truth") if evaluate else None
     camera = read_camera_json(path)
-    ensure_writable_dir(out_dir, "--out")
+    ensure_output_dir(out_dir, "--out")  # before the motion-stereo work
     records = read_telemetry_csv(path / "telemetry.csv")
     if poses == "truth":
         by_name = {t.image: t for t in read_telemetry_csv(path / "truth" / "poses.csv")}
