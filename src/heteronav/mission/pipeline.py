@@ -143,7 +143,8 @@ def run_pipeline(inputs: MissionInputs, world=None, progress: ProgressHook | Non
         if world is None or not hasattr(world, "dynamic_drive"):
             raise steps.StepSkipped("dynamic: no simulated world to put movers in")
         speed = steps.ugv_speed_m_s(inputs, steps.survey_extent(inputs))
-        w.dynamic = world.dynamic_drive(w.terrain if w.terrain_source == "rig stereo" else None, cfg.drive, speed,
+        depth_map = w.terrain if w.terrain_source in ("rig stereo", "motion stereo") else None
+        w.dynamic = world.dynamic_drive(depth_map, cfg.drive, speed,
                                         progress)
 
     stages = [Stage("stitch", stitch), Stage("terrain", terrain), Stage("detect", detect, ("stitch",)),
