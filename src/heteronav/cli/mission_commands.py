@@ -50,6 +50,8 @@ def mission(
     land: Optional[bool] = typer.Option(None, help="Land the UAV on the UGV at the end (default yes)."),
     ugv: Optional[str] = typer.Option(None, "--ugv", help="Drive a real UGV: mavlink:CONN (e.g. "
                                                           "mavlink:udpout:127.0.0.1:14561, an ArduPilot rover)."),
+    movers: Optional[int] = typer.Option(None, "--movers", help="Also drive among N movers and unseen boxes "
+                                                                "(depth sensor, costmap, D* Lite, DWA; docs/dynamic.md)."),
 ) -> None:
     """Map, detect, plan with every planner, drive the UGV, land the UAV, write report.html.
 
@@ -75,6 +77,10 @@ def mission(
         options.setdefault("stitch", {})["method"] = stitch
     if land is not None:
         options.setdefault("landing", {})["enabled"] = land
+    if isinstance(movers, int):  # `demo` calls this function directly, leaving it at typer's OptionInfo
+        if movers < 0:
+            raise InputError(f"--movers: expected an integer >= 0, got {movers}")
+        options.setdefault("drive", {})["movers"] = movers
     points = dict(start_m=_pair("--start-m", start_m), start_latlon=_pair("--start-latlon", start_latlon),
                   goal_m=_pair("--goal-m", goal_m), goal_latlon=_pair("--goal-latlon", goal_latlon))
     world = None
