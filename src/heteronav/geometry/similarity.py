@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from heteronav.errors import InputError
 
 
-def umeyama(src, dst):
+def umeyama(src: ArrayLike, dst: ArrayLike) -> tuple[float, np.ndarray, np.ndarray]:
     """Similarity ``dst ≈ s R src + t`` minimising the squared distances, without reflection.
 
     Parameters
@@ -43,7 +44,7 @@ def umeyama(src, dst):
     return s, R, mu_d - s * R @ mu_s
 
 
-def similarity_matrix(src, dst) -> np.ndarray:
+def similarity_matrix(src: ArrayLike, dst: ArrayLike) -> np.ndarray:
     """The :func:`umeyama` similarity as a homogeneous (D+1, D+1) matrix."""
     s, R, t = umeyama(src, dst)
     d = len(t)
