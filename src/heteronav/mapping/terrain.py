@@ -153,7 +153,7 @@ class TerrainMap:
             cost = d["cost"]
             if np.any(np.isnan(cost)) or np.any(cost < 1):
                 raise InputError("cost: expected values >= 1 or inf, got NaN or less than 1")
-            variance = d.get("variance_m2")
+            variance = d.get("variance_m2")  # optional layer (maps fused from stereo points)
             if variance is not None and (variance.shape != shape or not np.issubdtype(variance.dtype, np.floating)):
                 raise InputError(f"variance_m2: expected float cells of shape {shape}, got {variance.dtype} {variance.shape}")
         except InputError as exc:
