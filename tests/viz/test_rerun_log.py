@@ -119,3 +119,18 @@ def test_bad_recording_paths_fail_before_any_work(tmp_path):
     r = CliRunner().invoke(app, ["mission", "--out", str(tmp_path / "m"), "--rerun", str(tmp_path / "m.json")])
     assert r.exit_code == 2 and "--rerun: expected a file name ending in .rrd" in r.output
     assert not (tmp_path / "m").exists()
+
+
+def test_demo_style_direct_call_leaves_rerun_off(tmp_path, capsys):
+    """`demo` calls the mission command's function directly, so --rerun stays typer's OptionInfo: it must
+    read as "not given" (here the unknown scene is the first error, not a TypeError about the .rrd path)."""
+    import typer
+
+    from heteronav.cli.mission_commands import mission
+
+    with pytest.raises(typer.Exit) as exc:
+        mission(scene="nowhere", survey=None, out=tmp_path / "m", config=None, print_config=False, camera=None,
+                start_m=None, start_latlon=None, goal_m=None, goal_latlon=None, planner=None, seed=None, stitch=None,
+                land=None, force=False)
+    assert exc.value.exit_code == 2
+    assert "--scene: unknown scene 'nowhere'" in capsys.readouterr().err
