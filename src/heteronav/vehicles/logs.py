@@ -273,6 +273,26 @@ def generate_log(scenario: str = "hover-step", duration_s: float = 50.0, rate_hz
                      metadata={"scenario": scenario, "noise": asdict(noise), "dither_rad_s": dither_rad_s})
 
 
+def with_vehicle_metadata(log: FlightLog, *, mass_kg: float | None = None, arm_m: float | None = None,
+                          jz_kg_m2: float | None = None) -> FlightLog:
+    """The log with the vehicle's mass [kg], arm [m] and yaw inertia [kg m^2] in its metadata (the
+    grey-box fit reads them there; PX4 and ArduPilot logs do not carry them). None leaves a value.
+
+    Raises
+    ------
+    InputError
+        On a non-positive value (``--mass-kg``, ``--arm-m``, ``--jz``).
+    """
+    from dataclasses import replace
+
+    extra = {}
+    for key, flag, v in (("mass_kg", "--mass-kg", mass_kg), ("arm_m", "--arm-m", arm_m), ("jz_kg_m2", "--jz", jz_kg_m2)):
+        if v is not None:
+            positive(flag, v)
+            extra[key] = float(v)
+    return replace(log, metadata={**(log.metadata or {}), **extra}) if extra else log
+
+
 def log_to_csv_text(log: FlightLog) -> str:
     """Serialise a log in the documented CSV format (degrees at this boundary)."""
     cols = [log.t_s[:, None], log.motors_rad_s, log.outputs[:, 0:3], np.degrees(log.outputs[:, 3:6])]
@@ -309,7 +329,8 @@ def write_log(path, log: FlightLog) -> Path:
 
 
 def read_log(path, min_samples: int = MIN_LOG_SAMPLES) -> FlightLog:
-    """Read and validate a flight log CSV.
+    """Read and validate a flight log: CSV, or a PX4 ULog (``.ulg``) or ArduPilot dataflash (``.bin``)
+    through :mod:`heteronav.vehicles.log_formats` (the ``logs`` extra; its table maps the topics).
 
     Raises
     ------
@@ -322,6 +343,13 @@ def read_log(path, min_samples: int = MIN_LOG_SAMPLES) -> FlightLog:
     p = Path(path)
     if not p.is_file():
         raise InputError(f"log: no such file {str(p)!r}")
+    if p.suffix.lower() in (".ulg", ".bin"):
+        from heteronav.vehicles.log_formats import read_dataflash, read_ulog
+
+        log = read_ulog(p) if p.suffix.lower() == ".ulg" else read_dataflash(p)
+        if len(log.t_s) < min_samples:
+            raise InputError(f"log: expected at least {min_samples} samples, got {len(log.t_s)}")
+        return log
     meta_lines, header, body_start = [], None, 0
     lines = p.read_text(encoding="utf-8", errors="replace").splitlines()
     for i, line in enumerate(lines):
