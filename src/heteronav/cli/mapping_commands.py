@@ -13,6 +13,11 @@ from heteronav.cli._ui import cli_errors, console, progress_bar
 from heteronav.errors import InputError
 
 
+WORKERS_HELP = "Worker processes for the per-frame / per-pair work (default: every core; 1 = this process)."
+SCHEDULER_HELP = "tcp://HOST:PORT of a running Dask scheduler to run the tasks on (needs the 'dask' extra)."
+DASK_HELP = "Run the tasks on a local Dask cluster of --workers processes (needs the 'dask' extra)."
+
+
 class StitchMethod(str, Enum):
     pose = "pose"
     features = "features"
@@ -38,16 +43,20 @@ def stitch_cmd(
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Mosaic resolution [m/px]."),
     camera: Optional[Path] = typer.Option(None, "--camera",
                                           help="camera.json (width, height, K, dist) for JPEGs without usable lens EXIF."),
+    workers: Optional[int] = typer.Option(None, "--workers", help=WORKERS_HELP),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help=SCHEDULER_HELP),
+    dask: bool = typer.Option(False, "--dask", help=DASK_HELP),
 ) -> None:
     """Stitch a survey into a ground mosaic (mosaic.png, mosaic.json; eval.json with --eval)."""
     from heteronav.checks import positive
     from heteronav.mapping.stitch_stage import run_stitch
+    from heteronav.parallel import make_executor
 
     if resolution is not None:
         positive("--resolution", resolution)
-    with progress_bar() as hook:
+    with progress_bar() as hook, make_executor(workers, scheduler, "dask" if dask else "auto") as ex:
         res = run_stitch(survey_dir, out, method.value, evaluate=evaluate, blend=blend.value, exposure=exposure,
-                         resolution_m=resolution, camera=camera, progress=hook)
+                         resolution_m=resolution, camera=camera, progress=hook, executor=ex)
     console.print(f"{res.summary} in {res.seconds:.1f} s -> {res.out_dir}/mosaic.png")
     for name, flags in (res.flags or {}).items():
         console.print(f"  {name}: " + "; ".join(flags))
@@ -79,6 +88,9 @@ def terrain_cmd(
     poses: PoseSource = typer.Option(PoseSource.telemetry, "--poses", help="telemetry or truth camera poses."),
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Map resolution [m/cell]."),
     geotiff: bool = typer.Option(False, "--geotiff", help="Also write terrain.tif (needs the 'geo' extra)."),
+    workers: Optional[int] = typer.Option(None, "--workers", help=WORKERS_HELP),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help=SCHEDULER_HELP),
+    dask: bool = typer.Option(False, "--dask", help=DASK_HELP),
     # --- DEM input (issue 17) ---
     dem: Optional[Path] = typer.Option(None, "--dem", help="Build the map from a DEM (GeoTIFF, .asc, or .npy with --resolution) instead of a survey."),
     crs: Optional[str] = typer.Option(None, "--crs", help="CRS of a DEM file that has none."),
@@ -91,6 +103,7 @@ def terrain_cmd(
     """Build the terrain map (terrain.npz, hazard.png; eval.json with --eval) from a survey's stereo pairs or a DEM."""
     from heteronav.checks import positive
     from heteronav.mapping.terrain_stage import run_terrain
+    from heteronav.parallel import make_executor
 
     if dem is not None:
         _terrain_dem(dem, survey_dir, out, resolution, crs, config, geotiff,
@@ -102,8 +115,9 @@ def terrain_cmd(
 
     if resolution is not None:
         positive("--resolution", resolution)
-    res = run_terrain(survey_dir, out, evaluate=evaluate, disparity=disparity.value, poses=poses.value,
-                      resolution_m=resolution, geotiff=geotiff)
+    with progress_bar() as hook, make_executor(workers, scheduler, "dask" if dask else "auto") as ex:
+        res = run_terrain(survey_dir, out, evaluate=evaluate, disparity=disparity.value, poses=poses.value,
+                          resolution_m=resolution, geotiff=geotiff, executor=ex, progress=hook)
     g = res.terrain.grid
     console.print(f"terrain from {res.pairs} pairs: {g.cols}x{g.rows} cells at {100 * g.resolution_m:.2f} cm, "
                   f"{100 * res.terrain.hazard.mean():.1f} % hazard, {100 * res.terrain.unknown.mean():.1f} % unknown "

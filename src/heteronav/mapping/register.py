@@ -79,7 +79,7 @@ class Registration:
 
 def register_frames(frames: list[Frame], method: str = "hybrid", *, config: RegistrationConfig | None = None,
                     sigma: TelemetrySigma | None = None, rng=None,
-                    progress: ProgressHook | None = None) -> Registration:
+                    progress: ProgressHook | None = None, executor=None) -> Registration:
     """Place every frame on the ground plane.
 
     Parameters
@@ -93,6 +93,8 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
     rng : Generator or int, optional
         Seeds RANSAC and the subsampling of matches.
     progress : ProgressHook, optional
+    executor : heteronav.parallel.Executor, optional
+        Where the per-frame feature detection runs (default: this process).
 
     Returns
     -------
@@ -115,11 +117,10 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
     if method == "pose":
         pl = register_pose(frames, config)
         return Registration(method, _sized(frames, pl), (), True, time.perf_counter() - t0)
-    feats = []
-    for k, f in enumerate(frames):
-        feats.append(detect_features(f.image, config))
-        if progress:
-            progress(k + 1, len(frames), "detecting features")
+    from heteronav.parallel import run_map
+
+    feats = run_map(executor, detect_features, [f.image for f in frames], label="detecting features",
+                    names=[f.name for f in frames], progress=progress, config=config)
     reg = _register_matched(frames, method, feats, config, sigma, gen, progress)
     if not config.check_telemetry or reg.check is None or not reg.check.flagged:
         return replace(reg, seconds=time.perf_counter() - t0)

@@ -254,11 +254,12 @@ class StitchResult:
 
 def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = False, blend: str = "feather",
                exposure: bool = False, resolution_m: float | None = None, camera=None, rng=0,
-               progress: ProgressHook | None = None) -> StitchResult:
+               progress: ProgressHook | None = None, executor=None) -> StitchResult:
     """Stitch a survey folder and write ``mosaic.png``, ``mosaic.json`` and (``evaluate``) ``eval.json``.
 
     ``camera``: a camera.json path (or :class:`Camera`) for JPEG folders whose EXIF has no usable
-    focal length.
+    focal length. ``executor`` (a :class:`heteronav.parallel.Executor`) runs the per-frame work;
+    default this process.
     """
     survey = load_survey(survey_dir, camera)
     truth = None
@@ -268,7 +269,7 @@ def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = 
         truth = _check_evaluable(survey)  # before the stitching, not after it
     ensure_output_dir(out_dir, "--out")
     mosaic = stitch(survey.frames, method, sigma=survey.sigma, resolution_m=resolution_m, blend=blend,
-                    exposure=exposure, rng=rng, progress=progress)
+                    exposure=exposure, rng=rng, progress=progress, executor=executor)
     ev = evaluate_mosaic(mosaic, survey, truth=truth).to_dict() if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
         write_image(stage / "mosaic.png", mosaic.image)

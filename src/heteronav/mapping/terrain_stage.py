@@ -252,7 +252,7 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
 
 def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str = "stereo", poses: str = "telemetry",
                 resolution_m: float | None = None, rules: HazardRules | None = None,
-                geotiff: bool = False) -> TerrainResult:
+                geotiff: bool = False, executor=None, progress=None) -> TerrainResult:
     """Build the terrain map of a simulated survey folder's ``stereo/`` pairs and write it.
 
     A folder without rig pairs (a single-camera survey, ``survey --stereo none``) goes through
@@ -264,6 +264,8 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     with ``evaluate``, ``eval.json``. ``disparity="truth"`` uses the simulator's exact disparity
     (to validate the geometry apart from matching); ``poses="truth"`` uses ``truth/poses.csv``.
     ``geotiff`` also writes ``terrain.tif`` (needs the ``geo`` extra; checked before any work).
+    ``executor`` (a :class:`heteronav.parallel.Executor`) computes the rig pairs' disparities, one
+    task per pair (:func:`heteronav.mapping.parallel_tasks.pair_disparity_task`); default this process.
     """
     if geotiff:
         from heteronav.io.geotiff import require_rasterio
@@ -301,6 +303,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     info = read_scene_json(path / "truth") if scene_json.is_file() else {}
     rules = _rules(info, rules)
     disps, Ks, bs, ps = [], [], [], []
+    stereo_jobs = []  # (position in disps, pair_disparity_task item)
     for name, left_shot, baseline_m, right_shot in pairs:
         if right_shot is not None:
             continue  # consecutive-shot pairs: the right pose is a second shot; only rig pairs are used
@@ -311,18 +314,24 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             f = path / "stereo" / f"{name}_disparity.npy"
             d = read_npy(f, f"stereo/{f.name}", ndim=2)  # declared size checked before reading
         else:
-            left = read_image(path / "stereo" / f"{name}_left.png", "left")
-            right = read_image(path / "stereo" / f"{name}_right.png", "right")
-            agl = tel.z_m
-            dmax = focal_px * baseline_m / max(agl * 0.5, 1e-6)
-            from heteronav.mapping.motion_stereo import MATCH_POST
-            from heteronav.perception.stereo import disparity as stereo_disparity
-
-            d = stereo_disparity(left, right, preset="survey", max_disp=int(np.ceil(dmax)), post=MATCH_POST).disparity_px
+            dmax = focal_px * baseline_m / max(tel.z_m * 0.5, 1e-6)
+            stereo_jobs.append((len(disps), (str(path / "stereo" / f"{name}_left.png"),
+                                             str(path / "stereo" / f"{name}_right.png"),
+                                             int(np.ceil(dmax)), focal_px, baseline_m)))
+            d = None  # computed below, one task per pair
         disps.append(d)
         Ks.append(camera.K)
         bs.append(baseline_m)
         ps.append(tel.world_from_camera())
+    if stereo_jobs:
+        from heteronav.mapping.motion_stereo import MATCH_POST
+        from heteronav.mapping.parallel_tasks import pair_disparity_task
+        from heteronav.parallel import run_map
+
+        for (k, _), d in zip(stereo_jobs, run_map(executor, pair_disparity_task, [j for _, j in stereo_jobs],
+                                                  label="disparity", names=[Path(j[0]).name for _, j in stereo_jobs],
+                                                  progress=progress, post=MATCH_POST)):
+            disps[k] = d
     if not disps:
         if (path / "telemetry.csv").is_file() and (path / "images").is_dir() and disparity == "stereo":
             return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
