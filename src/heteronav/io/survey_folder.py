@@ -462,14 +462,15 @@ def _read_jpeg_folder(root: Path, cam_override: Camera | None, team: dict, max_w
 
 # --- footprints ---------------------------------------------------------------------------------
 
-def ground_footprint(camera: Camera, rec: Telemetry, ground_z_m: float = 0.0) -> np.ndarray | None:
+def ground_footprint(camera: Camera, rec, ground_z_m: float = 0.0) -> np.ndarray | None:
     """(4, 2) ground corners [m, world ENU] of a shot's image on the plane ``z = ground_z_m``, or
-    ``None`` when a corner ray does not reach the ground (a shot tilted to the horizon)."""
+    ``None`` when a corner ray does not reach the ground (a shot tilted to the horizon). ``rec`` is a
+    :class:`Telemetry` record or a world-from-camera :class:`Pose`."""
     from heteronav.geometry.camera import normalized_rays
 
     uv = np.array([[0, 0], [camera.width - 1, 0], [camera.width - 1, camera.height - 1], [0, camera.height - 1]], float)
     rays = normalized_rays(camera.K, np.zeros(5), uv)
-    pose = rec.world_from_camera()
+    pose = rec.world_from_camera() if isinstance(rec, Telemetry) else rec
     d = rays @ pose.rotation.T
     if np.any(d[:, 2] >= -1e-6):
         return None

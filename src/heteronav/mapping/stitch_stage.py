@@ -128,9 +128,11 @@ def load_truth(truth_dir) -> Truth:
 
 def load_sim_survey(path) -> Survey:
     """Frames of a simulator survey folder (undistorting the images if the camera has distortion)."""
+    from heteronav.io.survey_folder import read_survey_folder
     from heteronav.io.telemetry import read_telemetry_csv
 
     path = Path(path)
+    sf = read_survey_folder(path, check_overlap=False)  # rows, images, sizes, names inside the folder: checked first
     camera = read_camera_json(path)
     records = read_telemetry_csv(path / "telemetry.csv")
     ideal = Camera(camera.width, camera.height, camera.K, np.zeros(5))
@@ -142,15 +144,15 @@ def load_sim_survey(path) -> Survey:
         frames.append(Frame(img, ideal, r.world_from_camera(), r.image))
     sigma = TelemetrySigma()
     truth_poses = None
+    sensors = sf.team.get("sensors")  # the stated sigmas, never the truth
+    if isinstance(sensors, dict) and sensors:
+        try:
+            sigma = TelemetrySigma(float(sensors["gps_sigma_m"]), float(sensors["altitude_sigma_m"]),
+                                   float(sensors["attitude_sigma_deg"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"team.json: malformed sensors ({exc!r})") from None
     scene_json = path / "truth" / "scene.json"
     if scene_json.is_file():
-        noise = read_scene_json(path / "truth").get("config", {}).get("noise", {})
-        if noise:
-            try:
-                sigma = TelemetrySigma(float(noise["gps_sigma_m"]), float(noise["altitude_sigma_m"]),
-                                       float(noise["attitude_sigma_deg"]))
-            except (KeyError, TypeError, ValueError) as exc:
-                raise InputError(f"survey_dir: truth/scene.json has a malformed noise config ({exc!r})") from None
         poses = path / "truth" / "poses.csv"
         if poses.is_file():
             by_name = {t.image: t.world_from_camera() for t in read_telemetry_csv(poses)}

@@ -12,7 +12,7 @@ from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
 from heteronav.io.arrays import read_npy
 from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
-from heteronav.mapping.stitch_stage import Truth, load_truth, read_camera_json, read_scene_json
+from heteronav.mapping.stitch_stage import Truth, load_truth, read_camera_json
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_map
 
@@ -81,15 +81,18 @@ def evaluate_terrain_arrays(tm: TerrainMap, truth_surface_m: np.ndarray, truth_h
     """
     et, ht = truth_on_grid(tm.grid, truth_grid, truth_surface_m, truth_hazard)
     xy = tm.grid.xy_mesh()
-    known = ~tm.unknown
+    # only the map's cells over the scene are scored: the truth says nothing beyond its edge
+    x0, x1, y0, y1 = truth_grid.extent_xy
+    inside = (xy[0] >= x0) & (xy[0] <= x1) & (xy[1] >= y0) & (xy[1] <= y1)
+    known = ~tm.unknown & inside
     err = tm.elevation - et
     flat, haz = known & ~ht, known & ht
     rmse = lambda m: float(np.sqrt(np.nanmean(err[m] ** 2))) if m.any() else None  # noqa: E731
-    scored = ~ugv_disc(tm.grid, ugv)
+    scored = ~ugv_disc(tm.grid, ugv) & inside
     tp = int((tm.hazard & ht & scored).sum())
     recall = tp / max(int((ht & scored).sum()), 1)
     precision = tp / max(int((tm.hazard & scored).sum()), 1)
-    precision_all = int((tm.hazard & ht).sum()) / max(int(tm.hazard.sum()), 1)
+    precision_all = int((tm.hazard & ht & inside).sum()) / max(int((tm.hazard & inside).sum()), 1)
     recall_blocked = int((tm.blocked & ht & scored).sum()) / max(int((ht & scored).sum()), 1)
     found = {"pit": [], "hill": []}
     missed = {"pit": [], "hill": []}
@@ -105,7 +108,7 @@ def evaluate_terrain_arrays(tm: TerrainMap, truth_surface_m: np.ndarray, truth_h
     return {"rmse_flat_m": rmse(flat), "rmse_hazard_m": rmse(haz), "hazard_recall": recall,
             "hazard_precision": precision, "hazard_recall_blocked": recall_blocked,
             "hazard_precision_incl_ugv": precision_all, "ugv_excluded": bool(ugv),
-            "known_share": float(known.mean()),
+            "known_share": float(known.sum() / max(int(inside.sum()), 1)),
             "shallowest_pit_detected_m": min(found["pit"]) if found["pit"] else None,
             "lowest_hill_detected_m": min(found["hill"]) if found["hill"] else None,
             "pits_detected": len(found["pit"]), "pits_missed": len(missed["pit"]),
@@ -149,31 +152,44 @@ def hazard_picture(tm: TerrainMap) -> np.ndarray:
     return img
 
 
+def _team_info(path: Path) -> dict:
+    """What the estimation may know besides the sensor data: the survey's ``team.json`` (the hazard
+    rules and the stated telemetry sigmas), read and checked by the survey-folder reader. Never the
+    truth: ``truth/`` is read only for ``--eval`` and ``--poses truth``."""
+    from heteronav.io.survey_folder import read_survey_folder
+
+    team = read_survey_folder(path, check_overlap=False).team
+    info: dict = {}
+    if isinstance(team.get("hazard"), dict):
+        info["hazard_rules"] = team["hazard"]
+    if isinstance(team.get("sensors"), dict) and team["sensors"]:
+        info["config"] = {"noise": team["sensors"]}
+    return info
+
+
 def _rules(info: dict, rules: HazardRules | None) -> HazardRules:
     if rules is not None:
         return rules
     try:
         return HazardRules(**info["hazard_rules"]) if "hazard_rules" in info else HazardRules()
     except TypeError as exc:
-        raise InputError(f"survey_dir: truth/scene.json has malformed hazard_rules ({exc})") from None
+        raise InputError(f"team.json: malformed hazard rules ({exc})") from None
 
 
-def _terrain_grid(info: dict, centres, camera, resolution_m: float | None) -> GridSpec:
-    """The map grid: the scene's extent (or the camera centres' plus 1 m), cells of
-    :data:`CELLS_PER_GSD` ground sampling distances snapped to whole truth cells."""
-    if "grid" in info:
-        tg = GridSpec.from_dict(info["grid"])
-        x0, x1, y0, y1 = tg.extent_xy
-    else:
-        xs = [c[0] for c in centres]
-        ys = [c[1] for c in centres]
-        x0, x1, y0, y1 = min(xs) - 1, max(xs) + 1, min(ys) - 1, max(ys) + 1
+def _terrain_grid(info: dict, poses, camera, resolution_m: float | None) -> GridSpec:
+    """The map grid: the shots' ground footprints (plane z = 0), cells of :data:`CELLS_PER_GSD`
+    ground sampling distances. ``poses``: the shots' world-from-camera poses."""
+    from heteronav.io.survey_folder import ground_footprint
+
+    fps = [fp for fp in (ground_footprint(camera, q) for q in poses) if fp is not None]
+    if not fps:
+        raise InputError("survey_dir: no shot's footprint reaches the ground")
+    p = np.concatenate(fps)
+    x0, x1, y0, y1 = p[:, 0].min(), p[:, 0].max(), p[:, 1].min(), p[:, 1].max()
     if resolution_m is None:
-        agl = float(np.median([c[2] for c in centres]))
+        agl = float(np.median([q.translation[2] for q in poses]))
         resolution_m = CELLS_PER_GSD * agl / camera.fx
-        if "grid" in info:  # snap to a whole number of truth cells
-            resolution_m = max(round(resolution_m / tg.resolution_m), 1) * tg.resolution_m
-    cols, rows = int(round((x1 - x0) / resolution_m)), int(round((y1 - y0) / resolution_m))
+    cols, rows = max(int(np.ceil((x1 - x0) / resolution_m)), 1), max(int(np.ceil((y1 - y0) / resolution_m)), 1)
     return GridSpec((rows, cols), resolution_m, (x0 + resolution_m / 2, y1 - resolution_m / 2))
 
 
@@ -190,7 +206,7 @@ def _telemetry_sigma(info: dict):
         return TelemetrySigma(float(noise["gps_sigma_m"]), float(noise["altitude_sigma_m"]),
                               float(noise["attitude_sigma_deg"])) if noise else TelemetrySigma()
     except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"survey_dir: truth/scene.json has a malformed noise config ({exc!r})") from None
+        raise InputError(f"team.json: malformed sensors ({exc!r})") from None
 
 
 def _build_config(info: dict, window: float) -> TerrainBuildConfig:
@@ -205,7 +221,6 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
     from heteronav.io.telemetry import read_telemetry_csv
     from heteronav.mapping.motion_stereo import terrain_from_shots
 
-    scene_json = path / "truth" / "scene.json"
     truth = load_truth(path / "truth") if evaluate else None
     camera = read_camera_json(path)
     ensure_output_dir(out_dir, "--out")  # before the motion-stereo work
@@ -216,7 +231,7 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
         if missing:
             raise InputError(f"truth/poses.csv: no record for {missing[0]}")
         records = [by_name[r.image] for r in records]
-    info = read_scene_json(path / "truth") if scene_json.is_file() else {}
+    info = _team_info(path)
     rules = _rules(info, rules)
     sigma = _telemetry_sigma(info)
     if poses == "truth":
@@ -224,7 +239,7 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
 
         sigma = TelemetrySigma(1e-4, 1e-4, 0.01)
     wfc = [r.world_from_camera() for r in records]
-    grid = _terrain_grid(info, [q.translation for q in wfc], camera, resolution_m)
+    grid = _terrain_grid(info, wfc, camera, resolution_m)
     names = [r.image for r in records]
     cfg = _build_config(info, _ground_window(info))
 
@@ -300,7 +315,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     ensure_output_dir(out_dir, "--out")  # before the disparity work
     tel_file = path / ("telemetry.csv" if poses == "telemetry" else "truth/poses.csv")
     by_name = {t.image: t for t in read_telemetry_csv(tel_file)}
-    info = read_scene_json(path / "truth") if scene_json.is_file() else {}
+    info = _team_info(path)
     rules = _rules(info, rules)
     disps, Ks, bs, ps = [], [], [], []
     stereo_jobs = []  # (position in disps, pair_disparity_task item)
@@ -337,7 +352,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
                                       rules=rules, geotiff=geotiff)
         raise InputError("survey_dir: no rig stereo pair in stereo/rig.json")
-    grid = _terrain_grid(info, [q.translation for q in ps], camera, resolution_m)
+    grid = _terrain_grid(info, ps, camera, resolution_m)
     window = _ground_window(info)
     tm = build_terrain_map(disps, Ks, bs, ps, grid, rules, _build_config(info, window))
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None

@@ -169,16 +169,9 @@ def simulate_survey(scene_name: str, seed: int | None, out_dir, *, rng=None, pro
 
 def team_of(scene) -> dict:
     """What a team flying this scene states about its robots and sensors (``team.json``)."""
-    u = scene.config.ugv
-    n = scene.config.noise
-    return {
-        "ugv": {"length_m": u.length_m, "width_m": u.width_m, "height_m": u.height_m,
-                "marker_dictionary": "DICT_4X4_50", "marker_id": u.marker_id, "marker_size_m": u.marker_size_m},
-        "goal": {"radius_m": scene.config.goal_radius_m},
-        "hazard": {k: float(v) for k, v in vars(scene.truth.terrain.rules).items()},
-        "sensors": {"gps_sigma_m": n.gps_sigma_m, "altitude_sigma_m": n.altitude_sigma_m,
-                    "attitude_sigma_deg": n.attitude_sigma_deg},
-    }
+    from heteronav.sim.stage import team_file
+
+    return team_file(scene)
 
 
 __all__ = ["SimUgvLink", "SimWorld", "simulate_survey", "team_of"]

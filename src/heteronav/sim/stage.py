@@ -34,6 +34,22 @@ class SurveyResult:
     files: dict[str, str]
 
 
+def team_file(scene: Scene) -> dict:
+    """``team.json``: what a team flying this scene states about its robots and sensors (the UGV's
+    body and marker, the goal's size, the hazard rules, the telemetry's stated sigmas): the scene's
+    configuration, as a spec sheet would give it, not its realised truth."""
+    u = scene.config.ugv
+    n = scene.config.noise
+    return {
+        "ugv": {"length_m": u.length_m, "width_m": u.width_m, "height_m": u.height_m,
+                "marker_dictionary": "DICT_4X4_50", "marker_id": u.marker_id, "marker_size_m": u.marker_size_m},
+        "goal": {"radius_m": scene.config.goal_radius_m},
+        "hazard": {k: float(v) for k, v in vars(scene.truth.terrain.rules).items()},
+        "sensors": {"gps_sigma_m": n.gps_sigma_m, "altitude_sigma_m": n.altitude_sigma_m,
+                    "attitude_sigma_deg": n.attitude_sigma_deg},
+    }
+
+
 def write_truth(scene: Scene, truth_dir: Path) -> dict[str, str]:
     """Write ``elevation.npy``, ``surface.npy``, ``hazard.png``, ``labels.png``, ``orthophoto.png`` and
     ``scene.json`` into ``truth_dir``."""
@@ -57,6 +73,7 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
         images/shot_NNNN.png       RGB shots
         telemetry.csv              noisy telemetry (see heteronav.io.telemetry for the header)
         camera.json                intrinsics of the shots
+        team.json                  what the team states: UGV and marker, goal, hazard rules, sensor sigmas
         stereo/pair_NNNN_left.png, pair_NNNN_right.png, pair_NNNN_disparity.npy (float32 px, NaN = none)
         stereo/rig.json            focal_px, baselines and which shots each pair uses
                                    (no stereo/ folder for a single-camera survey, ``stereo="none"``)
@@ -74,7 +91,7 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
     progress : ProgressHook, optional
     team : dict, optional
         What the team states about its robots and sensors, written as ``team.json`` (see
-        :mod:`heteronav.io.survey_folder`).
+        :mod:`heteronav.io.survey_folder`); default :func:`team_file` of the scene.
     """
     t0 = time.perf_counter()
     seed = scene.config.seed if rng is None else rng
@@ -113,8 +130,7 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
         write_text(stage / "telemetry.csv", telemetry_csv(telemetry))
         write_text(stage / "truth" / "poses.csv", telemetry_csv([s.truth() for s in shots]))
         write_json(stage / "camera.json", camera.to_dict())
-        if team is not None:
-            write_json(stage / "team.json", team)
+        write_json(stage / "team.json", team_file(scene) if team is None else team)
         rest = [p for p in pairs if p.left not in pair_of]
         for p, st in render_pairs(scene, camera, shots, rest, noise_sigma=cfg.camera.noise_sigma, rng=gen,
                                   progress=progress):
@@ -183,4 +199,4 @@ def survey_overrides(texture: str | None = None, overlap: float | None = None, g
     return out
 
 
-__all__ = ["SurveyResult", "survey_overrides", "write_survey", "write_truth", "write_view"]
+__all__ = ["SurveyResult", "team_file", "survey_overrides", "write_survey", "write_truth", "write_view"]
