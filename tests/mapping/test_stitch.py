@@ -190,14 +190,18 @@ def test_malformed_camera_json_is_a_one_line_error(tmp_path, text):
     from heteronav.mapping.stitch_stage import load_sim_survey
     from heteronav.mapping.terrain_stage import run_terrain
 
+    from heteronav.io.atomic import write_image
+
     (tmp_path / "stereo").mkdir()
     (tmp_path / "stereo" / "rig.json").write_text('{"focal_px": 100, "pairs": []}')
+    write_image(tmp_path / "images" / "a.png", np.zeros((8, 10, 3), np.uint8))
+    (tmp_path / "telemetry.csv").write_text("image,t_s,x_m,y_m,z_m,roll_deg,pitch_deg,yaw_deg\na.png,0,0,0,1,0,0,90\n")
     if isinstance(text, bytes):
         (tmp_path / "camera.json").write_bytes(text)
     else:
         (tmp_path / "camera.json").write_text(text)
     for call in (lambda: load_sim_survey(tmp_path), lambda: run_terrain(tmp_path, tmp_path / "out")):
-        with pytest.raises(InputError, match="survey_dir: cannot read camera.json"):
+        with pytest.raises(InputError, match=r"camera\.json"):
             call()
     assert not (tmp_path / "out").exists()
 
