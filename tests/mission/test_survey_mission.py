@@ -106,6 +106,7 @@ def _edit_csv(folder, fn):
     ("no_overlap", "overlaps no other"),
     ("escape", "inside the folder"),
     ("nan", "line 2, column x_m"),
+    ("below_ground", "must fly above"),
 ])
 def test_broken_survey_folders_are_named_before_any_work(lab_survey, tmp_path, case, needle):
     f = _copy(lab_survey, tmp_path / "s")
@@ -121,6 +122,9 @@ def test_broken_survey_folders_are_named_before_any_work(lab_survey, tmp_path, c
         _edit_csv(f, lambda ls: ls[:2] + [ls[2].replace(ls[2].split(",")[2], "500.0", 1)] + ls[3:])
     elif case == "escape":
         _edit_csv(f, lambda ls: ls[:1] + ["../../etc/passwd" + ls[1][ls[1].index(","):]] + ls[2:])
+    elif case == "below_ground":
+        _edit_csv(f, lambda ls: ls[:1] + [",".join(v if k != 4 else "-1.0" for k, v in enumerate(ls[1].split(",")))]
+                  + ls[2:])
     elif case == "nan":
         _edit_csv(f, lambda ls: ls[:1] + [ls[1].replace(ls[1].split(",")[2], "nan", 1)] + ls[2:])
     with pytest.raises(InputError, match=needle):

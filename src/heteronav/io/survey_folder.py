@@ -277,6 +277,10 @@ def read_survey_folder(path, *, camera_file=None, max_width_px: int = MAX_REAL_W
             sf = _read_csv_folder(root, csvs[0], cam_override, team, max_width_px)
         else:
             sf = _read_jpeg_folder(root, cam_override, team, max_width_px)
+    for i, rec in enumerate(sf.telemetry):
+        if rec.z_m <= 0:
+            raise InputError(f"telemetry row {i + 1} ({rec.image}): z_m = {rec.z_m} m; the camera must fly above "
+                             "the ground (z > 0)")
     if check_overlap and len(sf) > 1:
         check_footprints_overlap(sf)
     return sf

@@ -143,9 +143,9 @@ def run_pipeline(inputs: MissionInputs, world=None, progress: ProgressHook | Non
         if world is None or not hasattr(world, "dynamic_drive"):
             raise steps.StepSkipped("dynamic: no simulated world to put movers in")
         speed = steps.ugv_speed_m_s(inputs, steps.survey_extent(inputs))
-        depth_map = w.terrain if w.terrain_source in ("rig stereo", "motion stereo") else None
-        w.dynamic = world.dynamic_drive(depth_map, cfg.drive, speed,
-                                        progress)
+        # the mission's own map (stereo terrain or the mosaic's coverage), never the scene's true one
+        w.dynamic = world.dynamic_drive(w.terrain, cfg.drive, speed, progress, goal_xy=w.detections.goal_xy_m,
+                                        goal_radius_m=w.detections.goal_radius_m)
 
     stages = [Stage("stitch", stitch), Stage("terrain", terrain), Stage("detect", detect, ("stitch",)),
               Stage("plan", plan, ("stitch", "detect")), Stage("drive", drive, ("plan",))]

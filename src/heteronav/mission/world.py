@@ -122,10 +122,15 @@ class SimWorld:
         self.link = SimUgvLink(self.scene, settings, uav_height_m, self.rng.integers(2 ** 63))
         return self.link
 
-    def dynamic_drive(self, terrain, settings, speed_m_s: float, progress=None):
+    def dynamic_drive(self, terrain, settings, speed_m_s: float, progress=None, goal_xy=None,
+                      goal_radius_m: float | None = None):
         """Drive among ``settings.movers`` movers and ``settings.unseen_boxes`` boxes the survey
-        missed, on the estimated ``terrain`` (or the true map when None), with the depth sensor,
+        missed, on the mission's map ``terrain`` (None: the scene's true map, for tests) toward the
+        detected goal, with the depth sensor,
         the local costmap, D* Lite and the DWA (:mod:`heteronav.vehicles.dynamic_drive`).
+
+        Known limit: this drive loop steers on the UGV's true pose (the plant's), not on the
+        estimated pose the ordinary drive step uses.
 
         Returns
         -------
@@ -135,7 +140,7 @@ class SimWorld:
         from heteronav.vehicles.dynamic_drive import drive_dynamic
 
         world, base = mission_world(self.scene, terrain, settings.movers, settings.unseen_boxes, speed_m_s,
-                                    self.rng.integers(2 ** 63))
+                                    self.rng.integers(2 ** 63), goal_xy, goal_radius_m)
         reactive, _ = drive_configs(base)
         return drive_dynamic(world, reactive, self.rng.integers(2 ** 63), progress), world
 

@@ -273,7 +273,8 @@ def run_bench_dynamic(scene_name: str, trials: int, movers, json_out, md_out=Non
     return doc
 
 
-def mission_world(scene, terrain, n_movers: int, n_boxes: int, speed_m_s: float, rng=None) -> tuple[DriveWorld, DriveBase]:
+def mission_world(scene, terrain, n_movers: int, n_boxes: int, speed_m_s: float, rng=None, goal_xy=None,
+                  goal_radius_m: float | None = None) -> tuple[DriveWorld, DriveBase]:
     """The drive world of a mission: the scene's truth on the drive grid, with the UAV's map taken
     from the mission's *estimated* terrain map (nearest cell; hazard or unknown is blocked), the
     UGV's footprint disc and the goal circle free on it as in the mission's planning map.
@@ -286,6 +287,8 @@ def mission_world(scene, terrain, n_movers: int, n_boxes: int, speed_m_s: float,
     n_movers, n_boxes : int
     speed_m_s : float
     rng : numpy.random.Generator or int, optional
+    goal_xy, goal_radius_m : optional
+        The goal the UGV drives to, as the mission detected it [m]; default the scene's own.
 
     Returns
     -------
@@ -293,6 +296,10 @@ def mission_world(scene, terrain, n_movers: int, n_boxes: int, speed_m_s: float,
     """
     base = drive_base(scene, speed_m_s)
     w = base.world
+    if goal_xy is not None:
+        w = dataclasses.replace(w, goal_xy=np.asarray(goal_xy, float),
+                                goal_radius_m=float(goal_radius_m if goal_radius_m is not None else w.goal_radius_m))
+        base = dataclasses.replace(base, world=w)
     if terrain is not None:
         g = w.grid
         X, Y = g.xy_mesh()
