@@ -58,6 +58,70 @@ def warp_to_grid(image: np.ndarray, ground_from_image: np.ndarray, grid: GridSpe
     return tile, mask, (x0, y0)
 
 
+class TileBlender:
+    """Blend warped tiles into a mosaic one at a time: each tile is fed and can be dropped.
+
+    The memory is the output canvas's (OpenCV's blender keeps an int16 image and a weight per
+    pixel), whatever the number of tiles. The result is the same as :func:`blend_tiles` without
+    exposure compensation on the same tiles in the same order (gain compensation needs every tile
+    at once, so it is not streamed).
+
+    Parameters
+    ----------
+    grid : GridSpec
+        The output grid.
+    blender : {"feather", "multiband", "none"}
+
+    Raises
+    ------
+    InputError
+        For an unknown blender.
+    """
+
+    def __init__(self, grid: GridSpec, blender: str = "feather") -> None:
+        if blender not in BLENDERS:
+            raise InputError(f"blend: expected one of {', '.join(BLENDERS)}, got {blender!r}")
+        self.grid, self.blender = grid, blender
+        rows, cols = grid.shape
+        self.coverage = np.zeros((rows, cols), bool)
+        self.count = 0
+        self._out = None
+        self._b = None
+        if blender == "none":
+            self._out = np.zeros((rows, cols, 3), np.uint8)
+        else:
+            self._b = (cv2.detail.FeatherBlender(FEATHER_SHARPNESS) if blender == "feather"
+                       else cv2.detail.MultiBandBlender(0, MULTIBAND_BANDS))
+            self._b.prepare((0, 0, cols, rows))
+
+    def add(self, tile) -> None:
+        """Feed one ``(tile, mask, (x0, y0))`` of :func:`warp_to_grid` (RGB)."""
+        img, m, (x0, y0) = cv2.cvtColor(tile[0], cv2.COLOR_RGB2BGR), tile[1], (int(tile[2][0]), int(tile[2][1]))
+        self._feed(img, m, (x0, y0))
+
+    def _feed(self, img: np.ndarray, m: np.ndarray, corner: tuple[int, int]) -> None:
+        x0, y0 = corner
+        self.coverage[y0:y0 + m.shape[0], x0:x0 + m.shape[1]] |= m > 0
+        if self._out is not None:
+            region = self._out[y0:y0 + m.shape[0], x0:x0 + m.shape[1]]
+            region[m > 0] = img[m > 0]
+        else:
+            self._b.feed(img.astype(np.int16), m, corner)
+        self.count += 1
+
+    def result(self) -> tuple[np.ndarray, np.ndarray]:
+        """The (rows, cols, 3) uint8 RGB mosaic (black outside the coverage) and its (rows, cols) bool coverage."""
+        rows, cols = self.grid.shape
+        if self.count == 0:
+            return np.zeros((rows, cols, 3), np.uint8), self.coverage
+        if self._out is not None:
+            return cv2.cvtColor(self._out, cv2.COLOR_BGR2RGB), self.coverage
+        res, res_mask = self._b.blend(None, None)
+        res = np.clip(res, 0, 255).astype(np.uint8)
+        res[res_mask == 0] = 0
+        return cv2.cvtColor(res, cv2.COLOR_BGR2RGB), self.coverage
+
+
 def blend_tiles(tiles, grid: GridSpec, blender: str = "feather", exposure: bool = False):
     """Blend warped tiles into one (rows, cols, 3) uint8 RGB mosaic and its (rows, cols) bool coverage.
 
@@ -82,6 +146,11 @@ def blend_tiles(tiles, grid: GridSpec, blender: str = "feather", exposure: bool 
     coverage = np.zeros((rows, cols), bool)
     if not tiles:
         return np.zeros((rows, cols, 3), np.uint8), coverage
+    if not exposure or len(tiles) == 1:
+        tb = TileBlender(grid, blender)
+        for t in tiles:
+            tb.add(t)
+        return tb.result()
     imgs = [cv2.cvtColor(t[0], cv2.COLOR_RGB2BGR) for t in tiles]
     masks = [t[1] for t in tiles]
     corners = [tuple(int(v) for v in t[2]) for t in tiles]
@@ -91,25 +160,10 @@ def blend_tiles(tiles, grid: GridSpec, blender: str = "feather", exposure: bool 
         for k in range(len(imgs)):
             imgs[k] = comp.apply(k, corners[k], imgs[k], masks[k])
             imgs[k] = imgs[k].get() if isinstance(imgs[k], cv2.UMat) else imgs[k]
-    for (x0, y0), m in zip(corners, masks):
-        coverage[y0:y0 + m.shape[0], x0:x0 + m.shape[1]] |= m > 0
-    if blender == "none":
-        out = np.zeros((rows, cols, 3), np.uint8)
-        for img, m, (x0, y0) in zip(imgs, masks, corners):
-            region = out[y0:y0 + m.shape[0], x0:x0 + m.shape[1]]
-            region[m > 0] = img[m > 0]
-        return cv2.cvtColor(out, cv2.COLOR_BGR2RGB), coverage
-    if blender == "feather":
-        b = cv2.detail.FeatherBlender(FEATHER_SHARPNESS)
-    else:
-        b = cv2.detail.MultiBandBlender(0, MULTIBAND_BANDS)
-    b.prepare((0, 0, cols, rows))
+    tb = TileBlender(grid, blender)
     for img, m, c in zip(imgs, masks, corners):
-        b.feed(img.astype(np.int16), m, c)
-    res, res_mask = b.blend(None, None)
-    res = np.clip(res, 0, 255).astype(np.uint8)
-    res[res_mask == 0] = 0
-    return cv2.cvtColor(res, cv2.COLOR_BGR2RGB), coverage
+        tb._feed(img, m, c)
+    return tb.result()
 
 
-__all__ = ["BLENDERS", "blend_tiles", "pixel_from_world", "warp_to_grid"]
+__all__ = ["BLENDERS", "TileBlender", "blend_tiles", "pixel_from_world", "warp_to_grid"]

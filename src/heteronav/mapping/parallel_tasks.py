@@ -11,6 +11,10 @@ then a rename: a product that exists is complete). The survey's rendering tasks 
   stereo module's ``survey`` preset (as the terrain stage and the mission's terrain step).
 - :func:`frame_features_task`: SIFT keypoints and descriptors of one frame, saved as ``.npz``;
   :func:`load_features` reads them back.
+- :func:`stitch_features_task`: the stitcher's feature detection of one frame (its image, or its
+  :class:`~heteronav.mapping.frames.ImageSource` decoded in the worker), saved as ``.npz``.
+- :func:`pair_match_task`: one candidate pair of the stitcher matched from two such files (guided by
+  the telemetry prior or free), the RANSAC homography and its checks; returns the inliers only.
 """
 
 from __future__ import annotations
@@ -84,10 +88,81 @@ def frame_features_task(image_path, *, out_dir: str, config=None) -> dict:
     config = config or RegistrationConfig()
     f = detect_features(read_image(image_path, "image"), config)
     out = Path(out_dir) / f"{Path(image_path).stem}.npz"
+    _save_features(f, out)
+    return {"image": Path(image_path).name, "features": str(out), "n": int(len(f.uv))}
+
+
+def _save_features(f, out) -> None:
     desc = f.desc if f.desc is not None else np.zeros((0, 0), np.float32)
     with atomic_path(out) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, uv=f.uv, desc=desc, angle_deg=f.angle_deg, size_px=f.size_px, binary=f.binary)
-    return {"image": Path(image_path).name, "features": str(out), "n": int(len(f.uv))}
+
+
+def stitch_features_task(item, *, out_dir: str, config=None) -> str:
+    """The stitcher's features of one frame, written to ``out_dir/<index>.npz`` (atomically).
+
+    Parameters
+    ----------
+    item : (int, ndarray or ImageSource)
+        The frame's index and its (H, W, 3) uint8 RGB image, or the
+        :class:`~heteronav.mapping.frames.ImageSource` to decode it from (a path: nothing big is sent).
+    out_dir : str
+    config : RegistrationConfig, optional
+
+    Returns
+    -------
+    str
+        The ``.npz`` file (:func:`load_features` reads it).
+    """
+    from heteronav.mapping.pair_match import detect_features
+    from heteronav.mapping.register_config import RegistrationConfig
+
+    k, src = item
+    image = src.load() if hasattr(src, "load") else src
+    f = detect_features(image, config or RegistrationConfig())
+    out = Path(out_dir) / f"{int(k):05d}.npz"
+    _save_features(f, out)
+    return str(out)
+
+
+class _Size:
+    """What :func:`heteronav.mapping.pair_match.match_pair` reads of a frame: its camera's size."""
+
+    def __init__(self, wh) -> None:
+        self.camera = self
+        self.width, self.height = int(wh[0]), int(wh[1])
+
+
+def pair_match_task(item, *, config) -> tuple:
+    """Match one candidate pair of the stitcher from its two frames' feature files.
+
+    Parameters
+    ----------
+    item : (str, str, (w_i, h_i), (w_j, h_j), H or None, float or None, (int, int), bool)
+        Features of frames i and j (:func:`stitch_features_task`), the frames' sizes [px], the
+        prior homography j <- i and the search radius [px] (None: unguided), two RANSAC seeds
+        (guided, free), and whether to also match without the prior when the guided match fails
+        (the telemetry check's evidence).
+    config : RegistrationConfig
+
+    Returns
+    -------
+    (PairMatch or None, str, (H, int) or None)
+        The accepted match (inliers only; indices -1) or None and the reason; with the fallback,
+        the free match's ``H_i_from_j`` and inlier count, or None.
+    """
+    from heteronav.mapping.pair_match import match_pair
+
+    fi_path, fj_path, size_i, size_j, Hp, rad, seeds, fallback = item
+    fi, fj = load_features(fi_path), load_features(fj_path)
+    a, b = _Size(size_i), _Size(size_j)
+    pm, why = match_pair(fi, fj, a, b, config, Hp, rad, rng=int(seeds[0]))
+    free = None
+    if pm is None and fallback:
+        fr, _ = match_pair(fi, fj, a, b, config, rng=int(seeds[1]))
+        if fr is not None:
+            free = (fr.H_i_from_j, len(fr.uv_i))
+    return pm, why, free
 
 
 def load_features(path):
@@ -108,4 +183,4 @@ def load_features(path):
         raise InputError(f"features: cannot read {str(path)!r} ({exc})") from None
 
 
-__all__ = ["frame_features_task", "load_features", "pair_disparity_task"]
+__all__ = ["frame_features_task", "load_features", "pair_disparity_task", "pair_match_task", "stitch_features_task"]

@@ -43,10 +43,12 @@ from heteronav.mapping.frames import TelemetrySigma
 #: Smallest prior sigmas used, so that a stated error of zero still leaves a well-posed problem.
 MIN_POSITION_SIGMA_M = 1e-3
 MIN_ATTITUDE_SIGMA_RAD = np.deg2rad(0.01)
-#: Problems with at most this many unknowns use a dense Jacobian and an exact trust-region solve;
-#: larger ones sparse LSMR. LSMR is faster per step on a 12-frame survey but converges less tightly
-#: (2.5 mm from the finite-difference solution on the 4-frame test, against < 0.1 mm).
-DENSE_MAX_PARAMS = 600
+#: Problems with at most this many unknowns (25 frames) use a dense Jacobian and an exact
+#: trust-region solve; larger ones sparse LSMR. LSMR is faster per step on a 12-frame survey but
+#: converges less tightly (2.5 mm from the finite-difference solution on the 4-frame test, against
+#: < 0.1 mm). The exact solve's SVD costs O(residuals x unknowns^2), cubic in the frames: it was
+#: 600 unknowns (100 frames) until the field surveys of issue 15, where it took most of the stitch.
+DENSE_MAX_PARAMS = 150
 #: Central-difference step of the 3x3 pose homographies' derivatives [rad, m].
 _FD_STEP = 1e-6
 #: Matches whose transfer error exceeds this many sigmas after a solve are dropped.

@@ -52,6 +52,13 @@ def shift_m(G_a: np.ndarray, G_b: np.ndarray, frame: Frame) -> float:
 
 def candidate_pairs(frames: list[Frame], priors: dict[int, np.ndarray], method: str,
                      config: RegistrationConfig, inflate_m: dict[int, float]) -> list[tuple[int, int]]:
+    """The pairs (i < j) to match.
+
+    ``features``: every pair up to 30 frames, else neighbours in sequence (``max_pairs_window``).
+    Otherwise the frames whose telemetry footprints, each grown by ``inflate_m[k]`` (its stated
+    error times the search sigmas), overlap by more than 5 % of the smaller one: a frame's
+    neighbours along and across the flight lines, O(n) pairs for a survey.
+    """
     n = len(frames)
     if method == "features":
         if n <= 30:
@@ -64,11 +71,19 @@ def candidate_pairs(frames: list[Frame], priors: dict[int, np.ndarray], method: 
         d = c - centre
         c = centre + d * (1.0 + inflate_m[k] / max(np.linalg.norm(d, axis=1).min(), 1e-9))
         polys[k] = c
-    out = []
-    for i in sorted(polys):
-        for j in sorted(polys):
-            if j <= i:
-                continue
+    keys = sorted(polys)
+    out: list[tuple[int, int]] = []
+    if not keys:
+        return out
+    # only footprints whose bounding boxes overlap are intersected: a survey's frames have a few
+    # neighbours each, so this is O(n) intersections (and an O(n^2) test of boxes, vectorised)
+    box = np.array([[polys[k][:, 0].min(), polys[k][:, 0].max(), polys[k][:, 1].min(), polys[k][:, 1].max()]
+                    for k in keys])
+    for a, i in enumerate(keys):
+        near = np.flatnonzero((box[a + 1:, 0] <= box[a, 1]) & (box[a + 1:, 1] >= box[a, 0])
+                              & (box[a + 1:, 2] <= box[a, 3]) & (box[a + 1:, 3] >= box[a, 2])) + a + 1
+        for b in near:
+            j = keys[b]
             area, _ = cv2.intersectConvexConvex(polys[i], polys[j])
             if area > 0.05 * min(cv2.contourArea(polys[i]), cv2.contourArea(polys[j])):
                 out.append((i, j))

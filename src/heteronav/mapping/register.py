@@ -35,8 +35,11 @@ placement per method (:mod:`~heteronav.mapping.placement`), view graphs
 
 from __future__ import annotations
 
+import contextlib
+import tempfile
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -79,7 +82,7 @@ class Registration:
 
 def register_frames(frames: list[Frame], method: str = "hybrid", *, config: RegistrationConfig | None = None,
                     sigma: TelemetrySigma | None = None, rng=None,
-                    progress: ProgressHook | None = None, executor=None) -> Registration:
+                    progress: ProgressHook | None = None, executor=None, work_dir=None) -> Registration:
     """Place every frame on the ground plane.
 
     Parameters
@@ -94,7 +97,12 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
         Seeds RANSAC and the subsampling of matches.
     progress : ProgressHook, optional
     executor : heteronav.parallel.Executor, optional
-        Where the per-frame feature detection runs (default: this process).
+        Where the per-frame feature detection and the per-pair matching run (default: this
+        process). The tasks get paths (an :class:`~heteronav.mapping.frames.ImageSource`, the
+        features' files), not arrays, when the frames are lazy.
+    work_dir : path-like, optional
+        Where the features' files go (one ``.npz`` per frame); default a temporary folder, removed
+        afterwards. A Dask cluster's workers must see it (a shared file system).
 
     Returns
     -------
@@ -117,18 +125,88 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
     if method == "pose":
         pl = register_pose(frames, config)
         return Registration(method, _sized(frames, pl), (), True, time.perf_counter() - t0)
+    with _work_folder(work_dir) as wd:
+        return _register_features(frames, method, config, sigma, gen, progress, executor, wd, t0)
+
+
+@contextlib.contextmanager
+def _work_folder(work_dir):
+    """``work_dir`` as given, or a temporary folder removed afterwards (the features' files)."""
+    if work_dir is not None:
+        Path(work_dir).mkdir(parents=True, exist_ok=True)
+        yield Path(work_dir)
+        return
+    with tempfile.TemporaryDirectory(prefix="heteronav-features-") as d:
+        yield Path(d)
+
+
+class _Matcher:
+    """Runs candidate pairs' matches through the executor, each pair once per prior.
+
+    Every pair has its own RANSAC seeds, drawn from ``(base seed, i, j)``, so a pair's result does
+    not depend on which other pairs are matched, in which order or on how many workers; a pair
+    asked again with the same prior (the second registration after a telemetry correction, for
+    the frames it did not correct) is answered from the first time.
+    """
+
+    def __init__(self, feats: list[str], frames, config, gen, executor, progress) -> None:
+        self.feats, self.frames, self.config, self.executor, self.progress = feats, frames, config, executor, progress
+        self.base = int(gen.integers(0, 2 ** 31 - 1))
+        self.cache: dict = {}
+
+    @staticmethod
+    def _key(i, j, Hp, rad):
+        return (i, j, None if Hp is None else np.asarray(Hp, float).tobytes(), rad)
+
+    def _hit(self, key, fallback: bool) -> bool:
+        return key in self.cache and (self.cache[key][1] or not fallback)
+
+    def run(self, jobs) -> list:
+        """``jobs``: (i, j, H_j_from_i prior or None, radius or None, fallback); results in order,
+        each ``(PairMatch or None, reason, free match (H, inliers) or None)``."""
+        from heteronav.mapping.parallel_tasks import pair_match_task
+        from heteronav.parallel import run_map
+
+        todo, items, names = [], [], []
+        for i, j, Hp, rad, fb in jobs:
+            key = self._key(i, j, Hp, rad)
+            if self._hit(key, fb) or any(key == t[0] for t in todo):
+                continue
+            seeds = np.random.SeedSequence([self.base, i, j]).generate_state(2)
+            fi, fj = self.frames[i].camera, self.frames[j].camera
+            todo.append((key, fb))
+            items.append((self.feats[i], self.feats[j], (fi.width, fi.height), (fj.width, fj.height), Hp, rad,
+                          (int(seeds[0]), int(seeds[1])), fb))
+            names.append(f"{self.frames[i].name}|{self.frames[j].name}")
+        if items:
+            out = run_map(self.executor, pair_match_task, items, label="matching pairs", names=names,
+                          progress=self.progress, config=self.config)
+            for (key, fb), res in zip(todo, out):
+                self.cache[key] = (res, fb)
+        results = []
+        for i, j, Hp, rad, fb in jobs:
+            pm, why, free = self.cache[self._key(i, j, Hp, rad)][0]
+            results.append((pm, why, free if fb else None))
+        return results
+
+
+def _register_features(frames, method, config, sigma, gen, progress, executor, wd: Path, t0: float) -> Registration:
+    from heteronav.mapping.parallel_tasks import stitch_features_task
     from heteronav.parallel import run_map
 
-    feats = run_map(executor, detect_features, [f.image for f in frames], label="detecting features",
-                    names=[f.name for f in frames], progress=progress, config=config)
-    reg = _register_matched(frames, method, feats, config, sigma, gen, progress)
+    # each frame's features go to a file: the workers read them, nothing holds every frame's
+    items = [(k, f.image if f.image is not None else f.source) for k, f in enumerate(frames)]
+    feats = run_map(executor, stitch_features_task, items, label="detecting features",
+                    names=[f.name for f in frames], progress=progress, out_dir=str(wd), config=config)
+    matcher = _Matcher(feats, frames, config, gen, executor, progress)
+    reg = _register_matched(frames, method, matcher, config, sigma, gen, progress)
     if not config.check_telemetry or reg.check is None or not reg.check.flagged:
         return replace(reg, seconds=time.perf_counter() - t0)
     chk = reg.check
     notes = {k: list(v) for k, v in chk.flags.items() if v}
     if method == "features":
         # the flagged frames' telemetry stays out of the tie to the ground (their images still place them)
-        reg = _register_matched(frames, method, feats, replace(config, check_telemetry=False), sigma, gen, None,
+        reg = _register_matched(frames, method, matcher, replace(config, check_telemetry=False), sigma, gen, None,
                                 exclude_from_tie=set(notes))
         for k in notes:
             notes[k].append("left out of the tie to the ground")
@@ -145,7 +223,7 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
                                                                    log_scale=ls, ground_z_m=config.ground_z_m))
             notes[k].append("telemetry corrected from the images"
                             + (" (yaw turned by 180 deg)" if k in chk.flipped else ""))
-        reg = _register_matched(fixed, method, feats, replace(config, check_telemetry=False), sigma, gen, None)
+        reg = _register_matched(fixed, method, matcher, replace(config, check_telemetry=False), sigma, gen, None)
     pl = tuple(replace(p, flags=tuple(notes.get(k, ()))) for k, p in enumerate(reg.placements))
     return replace(reg, placements=pl, check=chk, seconds=time.perf_counter() - t0)
 
@@ -154,8 +232,9 @@ def _sized(frames: list[Frame], placements) -> tuple[Placement, ...]:
     return tuple(replace(p, width=f.camera.width, height=f.camera.height) for f, p in zip(frames, placements))
 
 
-def _register_matched(frames, method, feats, config, sigma, gen, progress, exclude_from_tie=frozenset()) -> Registration:
-    """Pair matching and placement of ``features`` / ``hybrid`` (features already detected)."""
+def _register_matched(frames, method, matcher: _Matcher, config, sigma, gen, progress,
+                      exclude_from_tie=frozenset()) -> Registration:
+    """Pair matching and placement of ``features`` / ``hybrid`` (features already detected, in files)."""
     n = len(frames)
     priors = {k: G for k, f in enumerate(frames) if (G := prior_ground_from_image(f, config.ground_z_m)) is not None}
     stated = {k: stated_sigma_m(frames[k], sigma, config.ground_z_m) for k in priors}
@@ -165,18 +244,19 @@ def _register_matched(frames, method, feats, config, sigma, gen, progress, exclu
     pairs: list[PairMatch] = []
     evidence = []  # (i, j, H_i_from_j, weight) fitted to features alone: the telemetry check's input
     failures: dict[str, str] = {}
-    for c, (i, j) in enumerate(cand):
+    jobs = []
+    for i, j in cand:
         Hp, rad = None, None
         if method == "hybrid":
             Hp = np.linalg.inv(priors[j]) @ priors[i]
             rad_m = config.search_sigmas * np.hypot(stated[i], stated[j])
-            rad = max(rad_m / gsd[j], config.search_floor_px)
-        pm, why = match_pair(feats[i], feats[j], frames[i], frames[j], config, Hp, rad, rng=gen)
-        if pm is None and method == "hybrid" and config.check_telemetry:
-            # the prior found nothing: do the images, matched without it, contradict the telemetry?
-            free, _ = match_pair(feats[i], feats[j], frames[i], frames[j], config, rng=gen)
-            if free is not None:
-                evidence.append((i, j, free.H_i_from_j, len(free.uv_i)))
+            rad = float(max(rad_m / gsd[j], config.search_floor_px))
+        # the prior found nothing: do the images, matched without it, contradict the telemetry?
+        jobs.append((i, j, Hp, rad, method == "hybrid" and config.check_telemetry))
+    matched = matcher.run(jobs)  # in parallel through the executor; in the order of cand
+    for (i, j), (pm, why, free) in zip(cand, matched):
+        if free is not None:
+            evidence.append((i, j, free[0], free[1]))
         if pm is None:
             failures[f"{frames[i].name}|{frames[j].name}"] = why
         else:
@@ -191,8 +271,6 @@ def _register_matched(frames, method, feats, config, sigma, gen, progress, exclu
                         f"pair disagrees with telemetry by {dis:.3g} m > {gate:.3g} m")
                     continue
             pairs.append(PairMatch(i, j, pm.H_i_from_j, pm.uv_i, pm.uv_j, pm.n_matches))
-        if progress:
-            progress(c + 1, len(cand), "matching pairs")
     chk = None
     if config.check_telemetry and evidence:
         chk = check_telemetry(frames, priors, evidence, stated, gsd, sigma, gate_sigmas=config.gate_sigmas,

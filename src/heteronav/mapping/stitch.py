@@ -20,7 +20,7 @@ import numpy as np
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
 from heteronav.geometry.homography import apply_homography
-from heteronav.mapping.blend import blend_tiles, pixel_from_world, warp_to_grid
+from heteronav.mapping.blend import TileBlender, blend_tiles, pixel_from_world, warp_to_grid
 from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.register import Placement, Registration, RegistrationConfig, register_frames
 from heteronav.progress import ProgressHook
@@ -128,12 +128,15 @@ def mosaic_grid(frames: list[Frame], placements, resolution_m: float | None = No
 def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationConfig | None = None,
            sigma: TelemetrySigma | None = None, grid: GridSpec | None = None, resolution_m: float | None = None,
            blend: str = "feather", exposure: bool = False, rng=None,
-           progress: ProgressHook | None = None, executor=None) -> Mosaic:
+           progress: ProgressHook | None = None, executor=None, work_dir=None) -> Mosaic:
     """Stitch frames into a ground mosaic.
 
     Parameters
     ----------
     frames : list of Frame
+        Frames holding their images, or lazy ones (``Frame.source``): those are decoded where
+        they are needed, one at a time (memory: one frame per worker, the features of one pair,
+        the output canvas).
     method : {"pose", "features", "hybrid"}
         ``pose``: telemetry only (thesis 3.2.1); ``features``: image matching only, tied to the ground by
         one similarity to the telemetry; ``hybrid``: telemetry prior refined by features.
@@ -150,7 +153,9 @@ def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationC
     rng : Generator or int, optional
     progress : ProgressHook, optional
     executor : heteronav.parallel.Executor, optional
-        Where the per-frame feature detection runs (default: this process).
+        Where the per-frame feature detection and the per-pair matching run (default: this process).
+    work_dir : path-like, optional
+        Where the features' files go (default: a temporary folder); see :func:`register_frames`.
 
     Returns
     -------
@@ -164,17 +169,23 @@ def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationC
     t0 = time.perf_counter()
     if blend not in ("feather", "multiband", "none"):
         raise InputError(f"blend: expected feather, multiband or none, got {blend!r}")
-    reg = register_frames(frames, method, config=config, sigma=sigma, rng=rng, progress=progress, executor=executor)
+    reg = register_frames(frames, method, config=config, sigma=sigma, rng=rng, progress=progress, executor=executor,
+                          work_dir=work_dir)
     g = grid or mosaic_grid(frames, reg.placements, resolution_m)
+    # without gain compensation each frame is decoded, warped and fed to the blender, then dropped
     tiles = []
+    blender = None if exposure else TileBlender(g, blend)
     for k, (f, p) in enumerate(zip(frames, reg.placements)):
         if p.placed:
-            t = warp_to_grid(f.image, p.ground_from_image, g)
+            t = warp_to_grid(f.pixels(), p.ground_from_image, g)
             if t is not None:
-                tiles.append(t)
+                if blender is None:
+                    tiles.append(t)
+                else:
+                    blender.add(t)
         if progress:
             progress(k + 1, len(frames), "warping")
-    img, cov = blend_tiles(tiles, g, blend, exposure)
+    img, cov = blend_tiles(tiles, g, blend, exposure) if blender is None else blender.result()
     return Mosaic(img, cov, g, reg.placements, method, reg.georeferenced, time.perf_counter() - t0, reg)
 
 

@@ -127,21 +127,26 @@ def load_truth(truth_dir) -> Truth:
 
 
 def load_sim_survey(path) -> Survey:
-    """Frames of a simulator survey folder (undistorting the images if the camera has distortion)."""
+    """Frames of a simulator survey folder, read through :func:`heteronav.io.survey_folder.read_survey_folder`.
+
+    The frames are lazy (:class:`~heteronav.mapping.frames.ImageSource`: a path, the size, and the
+    distortion to undo): nothing is decoded here, and the stitcher decodes each image where it
+    needs it. The stated telemetry sigmas come from ``team.json``, never from the truth; the
+    truth poses (``truth/poses.csv``) are read only for ``--eval``.
+    """
     from heteronav.io.survey_folder import read_survey_folder
     from heteronav.io.telemetry import read_telemetry_csv
+    from heteronav.mapping.frames import ImageSource
 
     path = Path(path)
     sf = read_survey_folder(path, check_overlap=False)  # rows, images, sizes, names inside the folder: checked first
-    camera = read_camera_json(path)
-    records = read_telemetry_csv(path / "telemetry.csv")
-    ideal = Camera(camera.width, camera.height, camera.K, np.zeros(5))
     frames = []
-    for r in records:
-        img = read_image(path / "images" / r.image, "image")
-        if np.any(camera.dist):
-            img = cv2.undistort(img, camera.K, camera.dist)
-        frames.append(Frame(img, ideal, r.world_from_camera(), r.image))
+    for i, r in enumerate(sf.telemetry):
+        cam = sf.cameras[i]
+        ideal = Camera(cam.width, cam.height, cam.K, np.zeros(5))
+        src = ImageSource(str(sf.image_paths[i]), cam.width, cam.height, tuple(map(tuple, np.asarray(cam.K, float))),
+                          tuple(float(v) for v in np.ravel(cam.dist)))
+        frames.append(Frame(None, ideal, r.world_from_camera(), r.image, source=src))
     sigma = TelemetrySigma()
     truth_poses = None
     sensors = sf.team.get("sensors")  # the stated sigmas, never the truth
@@ -156,7 +161,7 @@ def load_sim_survey(path) -> Survey:
         poses = path / "truth" / "poses.csv"
         if poses.is_file():
             by_name = {t.image: t.world_from_camera() for t in read_telemetry_csv(poses)}
-            truth_poses = [by_name.get(r.image) for r in records]
+            truth_poses = [by_name.get(r.image) for r in sf.telemetry]
     return Survey(frames, sigma, "sim", truth_poses, path / "truth" if scene_json.is_file() else None)
 
 
@@ -185,8 +190,22 @@ def load_jpeg_survey(path, max_width_px: int = MAX_REAL_WIDTH_PX, camera: Camera
         raise InputError(f"survey_dir: {str(path)!r} has neither telemetry.csv nor JPEG images")
     tags = [read_image_tags(f) for f in files]
     records = telemetry_from_tags(tags, [f.name for f in files])
+    from heteronav.io.survey_folder import image_size
+    from heteronav.mapping.frames import ImageSource
+
     frames = []
     for f, t, r in zip(files, tags, records):
+        if camera is None:
+            # EXIF intrinsics, no distortion: a lazy frame (decoded and downscaled where it is needed)
+            w, h = image_size(f)
+            fpx, _ = focal_px_from_tags(t, w, h, f.name)
+            cam = Camera(w, h, np.array([[fpx, 0, (w - 1) / 2], [0, fpx, (h - 1) / 2], [0, 0, 1.0]]), np.zeros(5))
+            if w > max_width_px:
+                s = max_width_px / w
+                cam = cam.with_size(int(round(w * s)), int(round(h * s)))
+            frames.append(Frame(None, cam, r.world_from_camera(), f.name,
+                                source=ImageSource(str(f), cam.width, cam.height)))
+            continue
         img = read_image(f, "image")
         h, w = img.shape[:2]
         if camera is not None:
@@ -260,8 +279,10 @@ def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = 
     """Stitch a survey folder and write ``mosaic.png``, ``mosaic.json`` and (``evaluate``) ``eval.json``.
 
     ``camera``: a camera.json path (or :class:`Camera`) for JPEG folders whose EXIF has no usable
-    focal length. ``executor`` (a :class:`heteronav.parallel.Executor`) runs the per-frame work;
-    default this process.
+    focal length. ``executor`` (a :class:`heteronav.parallel.Executor`) runs the per-frame and
+    per-pair work; default this process. The frames are read lazily (each image decoded where it
+    is needed, then dropped); the features' files are staged in a temporary folder beside
+    ``out_dir`` (which a Dask cluster's workers see when they see ``out_dir``), removed afterwards.
     """
     survey = load_survey(survey_dir, camera)
     truth = None
@@ -270,8 +291,13 @@ def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = 
             raise InputError("--eval: only a simulated survey folder (with truth/) can be evaluated")
         truth = _check_evaluable(survey)  # before the stitching, not after it
     ensure_output_dir(out_dir, "--out")
-    mosaic = stitch(survey.frames, method, sigma=survey.sigma, resolution_m=resolution_m, blend=blend,
-                    exposure=exposure, rng=rng, progress=progress, executor=executor)
+    import tempfile
+
+    parent = Path(out_dir).resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)  # atomic_dir publishes there anyway
+    with tempfile.TemporaryDirectory(prefix=".heteronav-stitch-", dir=parent) as work:
+        mosaic = stitch(survey.frames, method, sigma=survey.sigma, resolution_m=resolution_m, blend=blend,
+                        exposure=exposure, rng=rng, progress=progress, executor=executor, work_dir=work)
     ev = evaluate_mosaic(mosaic, survey, truth=truth).to_dict() if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
         write_image(stage / "mosaic.png", mosaic.image)

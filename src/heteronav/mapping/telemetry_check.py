@@ -29,12 +29,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.sparse import coo_matrix
 
 from heteronav.geometry.homography import apply_homography
 from heteronav.geometry.pose import Pose
 from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.graph import spanning_order
 
+#: The robust solves with at most this many unknowns use a dense Jacobian (an exact trust-region
+#: step); larger ones a sparse one (LSMR), so that a survey of hundreds of frames stays linear.
+DENSE_MAX_PARAMS = 600
 #: A frame whose telemetry yaw disagrees with the images by more than this is flagged [deg].
 YAW_FLAG_DEG = 20.0
 #: A yaw correction within this of 180 deg confirms the flipped-yaw hypothesis [deg].
@@ -143,7 +147,23 @@ def _solve_linear(nodes: list[int], ev: list[PairEvidence], value, dim: int, sig
         r = [((X[j] - X[i] - m) / np.hypot(psig[i], psig[j])) for i, j, m, _ in meas]
         return np.concatenate(r + [(X / sig[:, None]).ravel()])
 
-    sol = least_squares(res, np.zeros(len(nodes) * dim), loss="soft_l1", f_scale=1.0, method="trf")
+    # the residuals are linear in x: their Jacobian is a constant sparse matrix (two entries per
+    # measured coordinate, one per prior), dense for small problems as finite differences gave it
+    n_par = len(nodes) * dim
+    rows, cols, vals = [], [], []
+    for r0, (i, j, _, _) in enumerate(meas):
+        w = 1.0 / np.hypot(psig[i], psig[j])
+        for c in range(dim):
+            rows += [r0 * dim + c, r0 * dim + c]
+            cols += [j * dim + c, i * dim + c]
+            vals += [w, -w]
+    base = len(meas) * dim
+    rows += list(base + np.arange(n_par))
+    cols += list(range(n_par))
+    vals += list(np.repeat(1.0 / sig, dim))
+    J = coo_matrix((vals, (rows, cols)), shape=(base + n_par, n_par)).tocsr()
+    jac = J.toarray() if n_par <= DENSE_MAX_PARAMS else J
+    sol = least_squares(res, np.zeros(n_par), jac=lambda x: jac, loss="soft_l1", f_scale=1.0, method="trf")
     X = sol.x.reshape(len(nodes), dim)
     return {k: X[idx[k]] for k in nodes}
 
