@@ -52,6 +52,8 @@ def mission(
                                                                "file (the 'viz' extra)."),
     ugv: Optional[str] = typer.Option(None, "--ugv", help="Drive a real UGV: mavlink:CONN (e.g. "
                                                           "mavlink:udpout:127.0.0.1:14561, an ArduPilot rover)."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Processes for the stitch and terrain steps "
+                                          "(default: every core; the products do not depend on it)."),
     movers: Optional[int] = typer.Option(None, "--movers", help="Also drive among N movers and unseen boxes "
                                                                 "(depth sensor, costmap, D* Lite, DWA; docs/dynamic.md)."),
 ) -> None:
@@ -85,6 +87,10 @@ def mission(
         options.setdefault("stitch", {})["method"] = stitch
     if land is not None:
         options.setdefault("landing", {})["enabled"] = land
+    if isinstance(workers, int):  # `demo` calls this function directly, leaving it at typer's OptionInfo
+        if workers < 1:
+            raise InputError(f"--workers: expected an integer >= 1, got {workers}")
+        options["workers"] = workers
     if isinstance(movers, int):  # `demo` calls this function directly, leaving it at typer's OptionInfo
         if movers < 0:
             raise InputError(f"--movers: expected an integer >= 0, got {movers}")

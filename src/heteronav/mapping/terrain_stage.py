@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,11 +9,10 @@ import numpy as np
 
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
-from heteronav.io.arrays import read_npy
 from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
 from heteronav.mapping.stitch_stage import Truth, load_truth, read_camera_json
 from heteronav.mapping.terrain import HazardRules, TerrainMap
-from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_map
+from heteronav.mapping.terrain_build import TerrainBuildConfig
 
 #: Default map resolution as a multiple of the survey's ground sampling distance.
 CELLS_PER_GSD = 4.0
@@ -152,13 +150,14 @@ def hazard_picture(tm: TerrainMap) -> np.ndarray:
     return img
 
 
-def _team_info(path: Path) -> dict:
+def _team_info(path) -> dict:
     """What the estimation may know besides the sensor data: the survey's ``team.json`` (the hazard
-    rules and the stated telemetry sigmas), read and checked by the survey-folder reader. Never the
-    truth: ``truth/`` is read only for ``--eval`` and ``--poses truth``."""
-    from heteronav.io.survey_folder import read_survey_folder
+    rules and the stated telemetry sigmas), read and checked by the survey-folder reader (``path``:
+    the folder, or its :class:`~heteronav.io.survey_folder.SurveyFolder`). Never the truth:
+    ``truth/`` is read only for ``--eval`` and ``--poses truth``."""
+    from heteronav.io.survey_folder import SurveyFolder, read_survey_folder
 
-    team = read_survey_folder(path, check_overlap=False).team
+    team = (path if isinstance(path, SurveyFolder) else read_survey_folder(path, check_overlap=False)).team
     info: dict = {}
     if isinstance(team.get("hazard"), dict):
         info["hazard_rules"] = team["hazard"]
@@ -279,8 +278,11 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     with ``evaluate``, ``eval.json``. ``disparity="truth"`` uses the simulator's exact disparity
     (to validate the geometry apart from matching); ``poses="truth"`` uses ``truth/poses.csv``.
     ``geotiff`` also writes ``terrain.tif`` (needs the ``geo`` extra; checked before any work).
-    ``executor`` (a :class:`heteronav.parallel.Executor`) computes the rig pairs' disparities, one
-    task per pair (:func:`heteronav.mapping.parallel_tasks.pair_disparity_task`); default this process.
+    ``executor`` (a :class:`heteronav.parallel.Executor`) runs the rig pairs' disparities and
+    points, one task per pair, and the fusion, one task per tile
+    (:func:`heteronav.mapping.terrain_stream.terrain_from_rig_pairs`: flat memory, the same map as
+    :func:`~heteronav.mapping.terrain_build.build_terrain_map`); default this process. The folder
+    is read once, through :func:`heteronav.io.survey_folder.read_survey_folder`.
     """
     if geotiff:
         from heteronav.io.geotiff import require_rasterio
@@ -305,69 +307,65 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
         return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
                                   rules=rules, geotiff=geotiff)
     truth = load_truth(path / "truth") if evaluate else None  # a broken truth folder fails before the work
-    try:
-        rig = json.loads((path / "stereo" / "rig.json").read_text(encoding="utf-8"))
-        focal_px = float(rig["focal_px"])
-        pairs = [(p["name"], p["left_shot"], float(p["baseline_m"]), p.get("right_shot")) for p in rig["pairs"]]
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"survey_dir: cannot read stereo/rig.json ({type(exc).__name__}: {exc})") from None
-    camera = read_camera_json(path)
-    ensure_output_dir(out_dir, "--out")  # before the disparity work
-    tel_file = path / ("telemetry.csv" if poses == "telemetry" else "truth/poses.csv")
-    by_name = {t.image: t for t in read_telemetry_csv(tel_file)}
-    info = _team_info(path)
-    rules = _rules(info, rules)
-    disps, Ks, bs, ps = [], [], [], []
-    stereo_jobs = []  # (position in disps, pair_disparity_task item)
-    for name, left_shot, baseline_m, right_shot in pairs:
-        if right_shot is not None:
-            continue  # consecutive-shot pairs: the right pose is a second shot; only rig pairs are used
-        tel = by_name.get(left_shot)
-        if tel is None:
-            raise InputError(f"telemetry: no record for {left_shot}")
-        if disparity == "truth":
-            f = path / "stereo" / f"{name}_disparity.npy"
-            d = read_npy(f, f"stereo/{f.name}", ndim=2)  # declared size checked before reading
-        else:
-            dmax = focal_px * baseline_m / max(tel.z_m * 0.5, 1e-6)
-            stereo_jobs.append((len(disps), (str(path / "stereo" / f"{name}_left.png"),
-                                             str(path / "stereo" / f"{name}_right.png"),
-                                             int(np.ceil(dmax)), focal_px, baseline_m)))
-            d = None  # computed below, one task per pair
-        disps.append(d)
-        Ks.append(camera.K)
-        bs.append(baseline_m)
-        ps.append(tel.world_from_camera())
-    if stereo_jobs:
-        from heteronav.mapping.motion_stereo import MATCH_POST
-        from heteronav.mapping.parallel_tasks import pair_disparity_task
-        from heteronav.parallel import run_map
+    from heteronav.io.survey_folder import read_survey_folder
 
-        for (k, _), d in zip(stereo_jobs, run_map(executor, pair_disparity_task, [j for _, j in stereo_jobs],
-                                                  label="disparity", names=[Path(j[0]).name for _, j in stereo_jobs],
-                                                  progress=progress, post=MATCH_POST)):
-            disps[k] = d
-    if not disps:
+    sf = read_survey_folder(path, check_overlap=False)  # rig.json, rows, images, sizes: checked once, here
+    camera = sf.cameras[0]
+    ensure_output_dir(out_dir, "--out")  # before the disparity work
+    if poses == "telemetry":
+        by_name = {t.image: t for t in sf.telemetry}
+    else:
+        by_name = {t.image: t for t in read_telemetry_csv(path / "truth" / "poses.csv")}
+    info = _team_info(sf)
+    rules = _rules(info, rules)
+    jobs = []
+    for pair in sf.pairs:  # rig pairs only (consecutive-shot pairs are motion stereo)
+        tel = by_name.get(pair.left_shot)
+        if tel is None:
+            raise InputError(f"telemetry: no record for {pair.left_shot}")
+        job = {"name": pair.name, "focal_px": pair.focal_px, "baseline_m": pair.baseline_m, "K": camera.K,
+               "pose": tel.world_from_camera()}
+        if disparity == "truth":
+            f = path / "stereo" / f"{pair.name}_disparity.npy"
+            if not f.is_file():
+                raise InputError(f"stereo/{f.name}: missing (--disparity truth needs the simulator's disparities)")
+            job["disparity"] = str(f)
+        else:
+            dmax = pair.focal_px * pair.baseline_m / max(tel.z_m * 0.5, 1e-6)
+            job.update(left=str(pair.left_image), right=str(pair.right_image), max_disp=int(np.ceil(dmax)))
+        jobs.append(job)
+    if not jobs:
         if (path / "telemetry.csv").is_file() and (path / "images").is_dir() and disparity == "stereo":
             return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
                                       rules=rules, geotiff=geotiff)
         raise InputError("survey_dir: no rig stereo pair in stereo/rig.json")
-    grid = _terrain_grid(info, ps, camera, resolution_m)
+    from heteronav.mapping.motion_stereo import MATCH_POST
+    from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
+
+    grid = _terrain_grid(info, [j["pose"] for j in jobs], camera, resolution_m)
     window = _ground_window(info)
-    tm = build_terrain_map(disps, Ks, bs, ps, grid, rules, _build_config(info, window))
+    parent = Path(out_dir).resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)  # atomic_dir publishes there anyway
+    import tempfile
+
+    # each pair's points go to a temporary folder beside the output (a Dask cluster's workers see it)
+    with tempfile.TemporaryDirectory(prefix=".heteronav-terrain-", dir=parent) as work:
+        tm, _ = terrain_from_rig_pairs(jobs, grid, rules, _build_config(info, window), executor=executor,
+                                       work_dir=work, post=MATCH_POST if disparity == "stereo" else None,
+                                       progress=progress)
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
         tm.save_npz(stage / "terrain.npz")
         write_image(stage / "hazard.png", hazard_picture(tm))
         if geotiff:
             write_geotiff(tm, stage / "terrain.tif")
-        write_json(stage / "terrain.json", {"grid": grid.to_dict(), "pairs": len(disps), "disparity": disparity,
+        write_json(stage / "terrain.json", {"grid": grid.to_dict(), "pairs": len(jobs), "disparity": disparity,
                                             "poses": poses, "hazard_share": float(tm.hazard.mean()),
                                             "unknown_share": float(tm.unknown.mean()),
                                             "rules": rules.__dict__})
         if ev is not None:
             write_json(stage / "eval.json", dict(ev, disparity=disparity, poses=poses))
-    return TerrainResult(Path(out_dir), len(disps), tm, ev)
+    return TerrainResult(Path(out_dir), len(jobs), tm, ev)
 
 
 __all__ = ["DISPARITY_SOURCES", "TerrainResult", "evaluate_terrain", "hazard_picture", "run_terrain", "write_geotiff"]

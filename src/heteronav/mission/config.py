@@ -253,10 +253,16 @@ class MissionConfig:
     hazard: HazardSettings = field(default_factory=HazardSettings)
     home: HomeSettings = field(default_factory=HomeSettings)
     seed: int = 0
+    #: Processes of the stitch and terrain steps (``--workers``); 0: every core. The products do
+    #: not depend on it.
+    workers: int = 0
 
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise InputError(f"--seed: expected a non-negative integer, got {self.seed!r}")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 0:
+            raise InputError(f"--workers: expected an integer >= 1 (or 0 in a config file: every core), "
+                             f"got {self.workers!r}")
 
     def to_dict(self) -> dict:
         return to_plain(self)

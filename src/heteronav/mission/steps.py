@@ -140,21 +140,27 @@ def terrain_grid(inputs: MissionInputs):
 # --- stitch -------------------------------------------------------------------------------------
 
 def survey_frames(inputs: MissionInputs) -> list:
-    """The shots as stitching frames: undistorted images, ideal cameras, telemetry poses."""
-    import cv2
-
+    """The shots as stitching frames: ideal cameras, telemetry poses, and lazy images
+    (:class:`~heteronav.mapping.frames.ImageSource`: decoded, resized to the camera and undistorted
+    where the stitcher needs them, never all held)."""
     from heteronav.geometry.camera import Camera
-    from heteronav.mapping.frames import Frame
+    from heteronav.mapping.frames import Frame, ImageSource
 
     frames = []
     for i, rec in enumerate(inputs.survey.telemetry):
         cam = inputs.survey.cameras[i]
-        img = inputs.survey.image(i)
-        if np.any(cam.dist):
-            img = cv2.undistort(img, cam.K, cam.dist)
-            cam = Camera(cam.width, cam.height, cam.K, np.zeros(5))
-        frames.append(Frame(img, cam, rec.world_from_camera(), rec.image))
+        src = ImageSource(str(inputs.survey.image_paths[i]), cam.width, cam.height,
+                          tuple(map(tuple, np.asarray(cam.K, float))), tuple(float(v) for v in np.ravel(cam.dist)))
+        ideal = Camera(cam.width, cam.height, cam.K, np.zeros(5))
+        frames.append(Frame(None, ideal, rec.world_from_camera(), rec.image, source=src))
     return frames
+
+
+def mission_executor(inputs: MissionInputs):
+    """The executor of the stitch and terrain steps: ``workers`` processes (0: every core)."""
+    from heteronav.parallel import make_executor
+
+    return make_executor(inputs.config.workers or None)
 
 
 def stitch_step(inputs: MissionInputs, progress=None):
@@ -163,8 +169,9 @@ def stitch_step(inputs: MissionInputs, progress=None):
 
     cfg = inputs.config
     grid = grid_of_gsd(inputs, cfg.stitch.mosaic_cell_gsd)
-    mosaic = stitch(survey_frames(inputs), cfg.stitch.method, sigma=inputs.telemetry_sigma, grid=grid, rng=cfg.seed,
-                    progress=progress)
+    with mission_executor(inputs) as ex:
+        mosaic = stitch(survey_frames(inputs), cfg.stitch.method, sigma=inputs.telemetry_sigma, grid=grid,
+                        rng=cfg.seed, progress=progress, executor=ex)
     if not any(p.placed for p in mosaic.frames):
         raise InputError(f"stitch: no frame could be placed by the {cfg.stitch.method!r} method")
     return mosaic
@@ -182,8 +189,7 @@ def terrain_step(inputs: MissionInputs):
         When the survey has no depth source (no rig pairs).
     """
     from heteronav.mapping.motion_stereo import MATCH_POST
-    from heteronav.mapping.terrain_build import build_terrain_map
-    from heteronav.perception.stereo import disparity
+    from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
 
     sf = inputs.survey
     source = inputs.config.terrain.source
@@ -196,20 +202,20 @@ def terrain_step(inputs: MissionInputs):
                           "mosaic's coverage as its map")
     by_name = {r.image: r for r in sf.telemetry}
     cam_of = {r.image: sf.cameras[i] for i, r in enumerate(sf.telemetry)}
-    disps, Ks, baselines, poses = [], [], [], []
+    jobs = []
     for pair in sf.pairs:
         rec = by_name[pair.left_shot]
-        left, right = sf.pair_images(pair)
         d_max = int(np.ceil(pair.focal_px * pair.baseline_m
                             / ((1 - inputs.config.terrain.max_relief_fraction) * rec.z_m))) + 2
-        d = disparity(left, right, preset="survey", max_disp=d_max, focal_px=pair.focal_px,
-                      baseline_m=pair.baseline_m, post=MATCH_POST)  # no hole filling: a filled hole is a guess
-        disps.append(d.disparity_px)
-        Ks.append(cam_of[pair.left_shot].K)
-        baselines.append(pair.baseline_m)
-        poses.append(rec.world_from_camera())
-    terrain = build_terrain_map(disps, Ks, baselines, poses, terrain_grid(inputs), inputs.config.hazard.rules())
-    return terrain, disps[len(disps) // 2]
+        jobs.append({"name": pair.name, "left": str(pair.left_image), "right": str(pair.right_image),
+                     "max_disp": d_max, "focal_px": pair.focal_px, "baseline_m": pair.baseline_m,
+                     "K": cam_of[pair.left_shot].K, "pose": rec.world_from_camera()})
+    # one task per pair (disparity, points to disk) and per tile (fusion): the map of build_terrain_map
+    # in flat memory; MATCH_POST: no hole filling, a filled hole is a guess
+    with mission_executor(inputs) as ex:
+        terrain, preview = terrain_from_rig_pairs(jobs, terrain_grid(inputs), inputs.config.hazard.rules(),
+                                                  executor=ex, post=MATCH_POST, keep_disparity=len(jobs) // 2)
+    return terrain, preview
 
 
 def motion_terrain_step(inputs: MissionInputs):
@@ -542,5 +548,5 @@ def ground_height_m(terrain, xy_m: np.ndarray) -> float:
 
 
 __all__ = ["DriveRecord", "Detections", "PlanRow", "StepSkipped", "coverage_map", "detect_step", "drive_step",
-           "estimated_tracking", "grid_of_gsd", "ground_height_m", "plan_step", "stitch_step", "survey_extent",
+           "estimated_tracking", "grid_of_gsd", "ground_height_m", "mission_executor", "plan_step", "stitch_step", "survey_extent",
            "terrain_step", "motion_terrain_step", "terrain_source_name", "ugv_speed_m_s"]

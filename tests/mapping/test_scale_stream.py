@@ -1,0 +1,226 @@
+"""Issue 15: stitching and terrain in flat memory and in parallel give the same products as the
+one-shot, in-memory computations; the footprint candidate pairs and the telemetry check's exact
+Jacobian agree with brute-force references."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from heteronav.errors import InputError
+from heteronav.parallel import PoolExecutor
+
+EXE = shutil.which("heteronav", path=str(Path(sys.executable).parent)) or "heteronav"
+SMALL = {"camera.width_px": 240, "camera.height_px": 180, "survey.overlap": 0.6}
+
+
+@pytest.fixture(scope="module")
+def survey(tmp_path_factory):
+    from heteronav.sim import load_scene
+    from heteronav.sim.survey_tasks import render_survey_folder
+
+    out = tmp_path_factory.mktemp("stream_survey")
+    render_survey_folder(load_scene("lab", **SMALL), out, max_shots=6)
+    return out
+
+
+@pytest.fixture(scope="module")
+def pool():
+    with PoolExecutor(2, threads_per_worker=1) as ex:
+        yield ex
+
+
+def _rig_jobs(survey, disparity="truth"):
+    from heteronav.io.survey_folder import read_survey_folder
+
+    sf = read_survey_folder(survey, check_overlap=False)
+    by = {r.image: r for r in sf.telemetry}
+    jobs = []
+    for p in sf.pairs:
+        job = {"name": p.name, "focal_px": p.focal_px, "baseline_m": p.baseline_m, "K": sf.cameras[0].K,
+               "pose": by[p.left_shot].world_from_camera()}
+        if disparity == "truth":
+            job["disparity"] = str(survey / "stereo" / f"{p.name}_disparity.npy")
+        else:
+            job.update(left=str(p.left_image), right=str(p.right_image), max_disp=24)
+        jobs.append(job)
+    return sf, jobs
+
+
+def _grid(sf, jobs):
+    from heteronav.mapping.terrain_stage import _terrain_grid
+
+    return _terrain_grid({}, [j["pose"] for j in jobs], sf.cameras[0], None)
+
+
+def _same_map(a, b):
+    for name in ("elevation", "variance_m2", "hazard", "unknown", "cost"):
+        assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+
+
+@pytest.mark.parametrize("tile_cells", [384, 17])
+def test_streamed_terrain_equals_the_one_shot_build(survey, tile_cells, tmp_path):
+    """Per-pair points on disk, the tie from summaries and per-tile fusion give build_terrain_map's
+    map cell for cell, for one tile or many small ones."""
+    from heteronav.mapping.terrain_build import build_terrain_map
+    from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
+
+    sf, jobs = _rig_jobs(survey)
+    grid = _grid(sf, jobs)
+    ref = build_terrain_map([np.load(j["disparity"]) for j in jobs], [j["K"] for j in jobs],
+                            [j["baseline_m"] for j in jobs], [j["pose"] for j in jobs], grid)
+    tm, kept = terrain_from_rig_pairs(jobs, grid, tile_cells=tile_cells, keep_disparity=2, work_dir=tmp_path)
+    _same_map(ref, tm)
+    assert np.array_equal(kept, np.load(jobs[2]["disparity"]), equal_nan=True)
+    assert len(list(tmp_path.glob("*.npz"))) == len(jobs)  # one points file per pair, where it was told
+
+
+def test_streamed_terrain_on_two_workers_equals_one(survey, pool):
+    from heteronav.mapping.motion_stereo import MATCH_POST
+    from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
+
+    sf, jobs = _rig_jobs(survey, "stereo")
+    grid = _grid(sf, jobs)
+    a, _ = terrain_from_rig_pairs(jobs, grid, post=MATCH_POST, tile_cells=40)
+    b, _ = terrain_from_rig_pairs(jobs, grid, post=MATCH_POST, tile_cells=40, executor=pool)
+    _same_map(a, b)
+    assert (~a.unknown).mean() > 0.5
+
+
+def test_streamed_terrain_bad_input(survey):
+    from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
+
+    sf, jobs = _rig_jobs(survey)
+    with pytest.raises(InputError, match="^pairs"):
+        terrain_from_rig_pairs([], _grid(sf, jobs))
+    with pytest.raises(InputError, match="^tile_cells"):
+        terrain_from_rig_pairs(jobs, _grid(sf, jobs), tile_cells=0)
+
+
+def _frames(survey, lazy: bool):
+    from heteronav.mapping.stitch_stage import load_sim_survey
+
+    frames = load_sim_survey(survey).frames
+    assert all(f.image is None and f.source is not None for f in frames)  # nothing decoded by the loader
+    if lazy:
+        return frames
+    import dataclasses
+
+    return [dataclasses.replace(f, image=f.pixels(), source=None) for f in frames]
+
+
+def test_lazy_frames_on_two_workers_stitch_the_in_memory_mosaic(survey, pool):
+    """Lazy frames (paths sent to the workers, features in files, pairs matched in parallel) give
+    the mosaic and placements of frames held in memory and matched in this process."""
+    from heteronav.mapping.stitch import stitch
+
+    ref = stitch(_frames(survey, lazy=False), "hybrid", rng=3)
+    got = stitch(_frames(survey, lazy=True), "hybrid", rng=3, executor=pool)
+    assert ref.n_placed == len(ref.frames) == 6
+    assert np.array_equal(ref.image, got.image) and np.array_equal(ref.coverage, got.coverage)
+    for p, q in zip(ref.frames, got.frames):
+        assert p.source == q.source and np.array_equal(p.ground_from_image, q.ground_from_image)
+
+
+def test_frame_needs_pixels_or_a_source_of_its_size(survey):
+    from heteronav.mapping.frames import Frame, ImageSource
+
+    f = _frames(survey, lazy=True)[0]
+    with pytest.raises(InputError, match="^image"):
+        Frame(None, f.camera, f.world_from_camera, "x")
+    with pytest.raises(InputError, match="^image"):
+        Frame(None, f.camera, f.world_from_camera, "x", source=ImageSource(f.source.path, 10, 10))
+    img = f.pixels()
+    assert img.shape == (f.camera.height, f.camera.width, 3) and img.dtype == np.uint8
+
+
+def _brute_force_pairs(polys):
+    out = []
+    for i in range(len(polys)):
+        for j in range(i + 1, len(polys)):
+            area, _ = cv2.intersectConvexConvex(polys[i], polys[j])
+            if area > 0.05 * min(cv2.contourArea(polys[i]), cv2.contourArea(polys[j])):
+                out.append((i, j))
+    return out
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(2, 40), st.integers(0, 2**31 - 1), st.floats(0.0, 3.0))
+def test_candidate_pairs_equal_the_all_pairs_test(n, seed, inflate):
+    """The box prefilter drops no pair that the all-pairs footprint test keeps (and adds none)."""
+    from heteronav.geometry.camera import Camera
+    from heteronav.geometry.homography import apply_homography
+    from heteronav.geometry.pose import world_from_nadir_camera
+    from heteronav.mapping.frames import Frame, ImageSource
+    from heteronav.mapping.priors import candidate_pairs, control_points, prior_ground_from_image
+    from heteronav.mapping.register_config import RegistrationConfig
+
+    rng = np.random.default_rng(seed)
+    cam = Camera.from_fov(64, 48, 60.0)
+    frames, priors = [], {}
+    for k in range(n):
+        pose = world_from_nadir_camera([*rng.uniform(0, 12, 2), rng.uniform(1.5, 4.0)], 0, 0, rng.uniform(-np.pi, np.pi))
+        frames.append(Frame(None, cam, pose, f"f{k}", source=ImageSource("unused.png", 64, 48)))
+        priors[k] = prior_ground_from_image(frames[k])
+    infl = {k: inflate for k in priors}
+    got = candidate_pairs(frames, priors, "hybrid", RegistrationConfig(), infl)
+    polys = []
+    for k in range(n):
+        c = apply_homography(priors[k], control_points(frames[k])[:4]).astype(np.float32)
+        centre = c.mean(0)
+        d = c - centre
+        polys.append(centre + d * (1.0 + inflate / max(np.linalg.norm(d, axis=1).min(), 1e-9)))
+    assert got == _brute_force_pairs(polys)
+
+
+def test_telemetry_checks_exact_jacobian_solves_as_finite_differences(monkeypatch):
+    """The linear robust solve with its exact (sparse or dense) Jacobian lands where scipy's finite
+    differences land, on a random graph of pair measurements."""
+    from scipy.optimize import least_squares
+
+    import heteronav.mapping.telemetry_check as tc
+    from heteronav.mapping.telemetry_check import PairEvidence
+
+    rng = np.random.default_rng(4)
+    nodes = list(range(12))
+    truth = rng.normal(0, 1, (12, 2))
+    ev = []
+    for i in range(12):
+        for j in (i + 1, i + 3):
+            if j < 12:
+                m = truth[j] - truth[i] + rng.normal(0, 0.05, 2)
+                if rng.random() < 0.1:
+                    m = m + 5.0  # a gross outlier: soft-L1 territory
+                ev.append((i, j, m))
+    sigma = {k: 10.0 for k in nodes}
+    psig = {k: 0.05 for k in nodes}
+    evidence = [PairEvidence(i, j, 1.0, 0.0, m, 0.0) for i, j, m in ev]
+    value = lambda e: e.shift_m  # noqa: E731
+    def res(x):
+        X = x.reshape(12, 2)
+        r = [(X[j] - X[i] - m) / np.hypot(0.05, 0.05) for i, j, m in ev]
+        return np.concatenate(r + [(X / 10.0).ravel()])
+
+    def cost(x):
+        return float(np.sum(np.sqrt(1 + res(x) ** 2) - 1))  # soft-L1
+
+    ref = least_squares(res, np.zeros(24), loss="soft_l1", f_scale=1.0, method="trf").x
+    monkeypatch.setattr(tc, "DENSE_MAX_PARAMS", 10_000)  # dense: the exact step, as finite differences
+    got = np.array([v for _, v in sorted(tc._solve_linear(nodes, evidence, value, 2, sigma, psig).items())])
+    assert np.allclose(got, ref.reshape(12, 2), atol=1e-5)
+    monkeypatch.setattr(tc, "DENSE_MAX_PARAMS", 0)  # sparse (LSMR): as good an optimum, less tightly converged
+    got = np.array([v for _, v in sorted(tc._solve_linear(nodes, evidence, value, 2, sigma, psig).items())])
+    assert cost(got.ravel()) <= cost(ref) * (1 + 1e-6) and np.allclose(got, ref.reshape(12, 2), atol=1e-2)
+
+
+def test_mission_workers_bad_input_is_a_one_line_error(tmp_path):
+    res = subprocess.run([EXE, "mission", "--workers", "0", "--out", str(tmp_path / "m")], capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.stderr.strip().splitlines()[-1].startswith("error: --workers")
