@@ -21,7 +21,7 @@ Peak RSS is the largest sum of the resident memory of the case's process and all
 (psutil, sampled every 50 ms), else ``getrusage`` (self + largest child).
 
 Run: ``.venv/bin/python benchmarks/scale_bench.py`` (about 10 minutes on a loaded 2-core machine;
-``--quick`` skips the 96-shot stitch). Writes ``results/scale.json`` and ``.md``.
+``--quick`` skips the 96-shot features and disparity). Writes ``results/scale.json`` and ``.md``.
 """
 
 from __future__ import annotations
@@ -157,7 +157,9 @@ def _warm(_):
     """Tiny warm-up task: imports what the stages use in the worker."""
     import cv2  # noqa: F401
 
+    import heteronav.mapping.pair_match  # noqa: F401
     import heteronav.mapping.parallel_tasks  # noqa: F401
+    import heteronav.mapping.terrain_stream  # noqa: F401
     import heteronav.perception.stereo  # noqa: F401
     import heteronav.sim.render  # noqa: F401
     return os.getpid()
@@ -311,16 +313,20 @@ def main(quick: bool, resume: bool = False) -> None:
     for ex in ("pool1", "pool2", "dask1", "dask2"):
         for st in ("features", "disparity"):
             cases.append({"stage": st, "survey": str(surveys["field_24"]), "executor": ex})
-    for ex in ("pool1", "pool2"):
-        for st in ("features", "disparity", "terrain"):
-            cases.append({"stage": st, "survey": str(surveys["lab"]), "executor": ex})
+    # the whole stages on 1 and 2 workers, in this run: their parallel efficiency
+    for ex in ("pool1", "pool2", "dask1", "dask2"):
+        for st in ("stitch", "terrain"):
+            cases.append({"stage": st, "survey": str(surveys["field_48"]), "executor": ex})
+    # growth with the survey (pool2): 24, 48 (above) and 96 shots
     for n in FIELD_SIZES:
-        for st in ("features", "disparity", "terrain") + (("stitch",) if not (quick and n == max(FIELD_SIZES)) else ()):
-            if n == 24 and st in ("features", "disparity"):
+        for st in ("features", "disparity", "terrain", "stitch"):
+            if (n == 24 and st in ("features", "disparity")) or (n == 48 and st in ("stitch", "terrain")):
                 continue  # already above
+            if quick and n == max(FIELD_SIZES) and st in ("features", "disparity"):
+                continue
             cases.append({"stage": st, "survey": str(surveys[f"field_{n}"]), "executor": "pool2"})
-    cases.append({"stage": "stitch", "survey": str(surveys["lab"]), "executor": "pool2"})
-    cases.append({"stage": "stitch", "survey": str(surveys["field_24"]), "executor": "pool1"})
+    for st in ("stitch", "terrain"):
+        cases.append({"stage": st, "survey": str(surveys["lab"]), "executor": "pool2"})
     partial = CACHE / "partial.json"
     if resume and partial.is_file():
         saved = json.loads(partial.read_text())
@@ -339,7 +345,7 @@ def main(quick: bool, resume: bool = False) -> None:
 def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned: int) -> None:
     """Write results/scale.json and .md from the measured rows."""
     eff = {f"{st}/{sv}/{kind}": _efficiency(rows, st, sv, f"{kind}1", f"{kind}2")
-           for st in ("render", "features", "disparity", "terrain", "stitch") for sv in ("field_24", "lab")
+           for st in ("render", "features", "disparity", "terrain", "stitch") for sv in ("field_24", "field_48", "lab")
            for kind in ("pool", "dask")}
     eff = {k: v for k, v in eff.items() if v is not None}
     expo = {st: _exponent(rows, st, "pool2") for st in ("features", "disparity", "terrain", "stitch")}
@@ -379,8 +385,19 @@ def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned
               "Exponent b of a least-squares fit time ~ frames^b (1 = linear).", "",
               "| stage | exponent |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in expo.items()]
-    lines += ["", "Not measured here: the full 288-shot field mission (40 min today) and the issue's 4x-area field; "
-              "the 24/48/96-shot subsets of the field survey stand in for survey growth."]
+    mem = {}
+    for st in ("features", "disparity", "terrain", "stitch"):
+        r = {x["survey"]: x for x in rows if x["stage"] == st and x["executor"] == "pool2" and "peak_rss_mb" in x}
+        if "field_24" in r and "field_96" in r:
+            mem[st] = (r["field_24"]["peak_rss_mb"], r["field_96"]["peak_rss_mb"],
+                       round(r["field_96"]["peak_rss_mb"] / r["field_24"]["peak_rss_mb"], 3))
+    data["memory_growth_24_to_96"] = mem
+    lines += ["", "## Peak memory when the survey grows 4x (field 24 -> 96 shots, pool2; target <= 1.2x)", "",
+              "| stage | 24 shots (MB) | 96 shots (MB) | growth |", "|---|---|---|---|"]
+    lines += [f"| {k} | {a} | {b} | {g}x |" for k, (a, b, g) in mem.items()]
+    lines += ["", "The 24/48/96-shot subsets of the field survey (its first flight lines) stand in for a survey "
+              "whose area grows 4x; the full 288-shot field mission is `benchmarks/field_mission_bench.py` "
+              "(`results/field_mission_field.md`)."]
     write_results("scale", data, "\n".join(lines) + "\n")
     print("\n".join(lines))
 
@@ -388,7 +405,7 @@ def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--case", help=argparse.SUPPRESS)
-    ap.add_argument("--quick", action="store_true", help="skip the 96-shot stitch")
+    ap.add_argument("--quick", action="store_true", help="skip the 96-shot features and disparity")
     ap.add_argument("--resume", action="store_true", help="keep the rows of an interrupted run (out/scale_bench/partial.json)")
     ap.add_argument("--report-only", action="store_true", help="write the report from out/scale_bench/partial.json")
     ap.add_argument("--prepare-only", action="store_true", help="render the cached surveys and stop")

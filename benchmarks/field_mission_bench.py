@@ -1,0 +1,102 @@
+"""The field mission end to end: ``heteronav mission --scene field`` with its time per stage and peak memory.
+
+One subprocess runs the command as a user would (``--workers`` as given, default every core); the
+stage times come from the mission's own ``metrics.json`` (``stage_status``), the peak memory is
+the largest resident-memory sum of the command and all its children (psutil, every 0.2 s), the
+frames per second are the survey's 288 shots (and 288 rig pairs) over each stage's time.
+
+Run: ``.venv/bin/python benchmarks/field_mission_bench.py [--workers N] [--scene field]`` (about 8-15
+minutes on a 2-core machine: the survey's simulation alone is about 5). Writes
+``results/field_mission.json`` and ``.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from _common import machine, write_results
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE.parent / "out" / "field_mission_bench"
+
+
+def _tree_rss(proc) -> int:
+    total = 0
+    for p in [proc, *proc.children(recursive=True)]:
+        try:
+            total += p.memory_info().rss
+        except Exception:  # noqa: BLE001 (a child that just exited)
+            pass
+    return total
+
+
+def run(scene: str, workers: int | None) -> dict:
+    import psutil
+
+    shutil.rmtree(OUT, ignore_errors=True)
+    exe = shutil.which("heteronav", path=str(Path(sys.executable).parent)) or "heteronav"
+    cmd = [exe, "mission", "--scene", scene, "--out", str(OUT)] + (["--workers", str(workers)] if workers else [])
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ps = psutil.Process(proc.pid)
+    peak = [0]
+    timeline = []  # (t [s], tree RSS [MB]) every 5 s
+
+    def sample() -> None:
+        last = -5.0
+        while proc.poll() is None:
+            rss = _tree_rss(ps)
+            peak[0] = max(peak[0], rss)
+            t = time.perf_counter() - t0
+            if t - last >= 5.0:
+                timeline.append((round(t, 1), round(rss / 2**20, 1)))
+                last = t
+            time.sleep(0.2)
+
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
+    out, err = proc.communicate()
+    th.join()
+    wall = time.perf_counter() - t0
+    if proc.returncode not in (0, 1):
+        raise SystemExit(f"mission failed ({proc.returncode}): {err.strip().splitlines()[-1:]}")
+    metrics = json.loads((OUT / "metrics.json").read_text())
+    stages = [{"stage": s["name"], "status": s["status"], "seconds": round(float(s["seconds"]), 2),
+               "message": s.get("message", "")} for s in metrics["stage_status"]]
+    shots = sum(1 for _ in (OUT / "survey" / "images").iterdir())
+    return {"scene": scene, "workers": workers or "every core", "command": " ".join(cmd[1:]), "wall_s": round(wall, 1),
+            "peak_rss_mb": round(peak[0] / 2**20, 1), "shots": shots, "stages": stages, "rss_timeline": timeline,
+            "returncode": proc.returncode, "stdout_tail": out.strip().splitlines()[-20:]}
+
+
+def report(row: dict, m: dict) -> None:
+    lines = ["# The field mission end to end (`heteronav mission --scene field`)", "",
+             f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start (**shared with other "
+             "jobs while measured: timings are pessimistic**; rerun on a quiet machine with "
+             "`.venv/bin/python benchmarks/field_mission_bench.py`).", "",
+             f"Command: `heteronav {row['command'].split(' ', 1)[1]}` (workers: {row['workers']}); "
+             f"{row['shots']} shots. Wall time {row['wall_s']} s; peak RSS {row['peak_rss_mb']} MB (sum over the "
+             "command and its workers, psutil, every 0.2 s).", "",
+             "| stage | status | seconds | frames/s |", "|---|---|---|---|"]
+    for s in row["stages"]:
+        fps = round(row["shots"] / s["seconds"], 2) if s["stage"] in ("survey", "stitch", "terrain") and s["seconds"] > 0 else ""
+        lines.append(f"| {s['stage']} | {s['status']} | {s['seconds']} | {fps} |")
+    write_results(f"field_mission_{row['scene']}", {"benchmark": "field_mission", "machine": m, **row},
+                  "\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scene", default="field")
+    ap.add_argument("--workers", type=int, default=None)
+    a = ap.parse_args()
+    m = machine()
+    report(run(a.scene, a.workers), m)
