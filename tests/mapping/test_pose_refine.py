@@ -134,11 +134,10 @@ def test_analytic_jacobian_reaches_the_finite_difference_solution():
 @pytest.mark.parametrize("sparse", [False, True])
 def test_gross_outlier_matches_are_trimmed(monkeypatch, sparse):
     """20 % of matches swapped for random pixels: the trimmed rounds still recover every frame
-    (on the dense exact solver, and on the sparse LSMR path used for large surveys)."""
+    (on the dense exact solver, and on the sparse Levenberg-Marquardt path used for large surveys)."""
     import heteronav.mapping.pose_refine as pr
 
-    if sparse:
-        monkeypatch.setattr(pr, "DENSE_MAX_PARAMS", 0)
+    monkeypatch.setattr(pr, "DENSE_MAX_PARAMS", 0 if sparse else 10**6)
     rng = np.random.default_rng(11)
     truth = _survey(rng, n_rows=3, n_cols=5)
     noisy, _ = _tilted(truth, rng, 1.0, zero_mean_tilt=True)
@@ -152,3 +151,33 @@ def test_gross_outlier_matches_are_trimmed(monkeypatch, sparse):
                      TelemetrySigma(0.0, 0.0, 1.0), feature_sigma_px=0.3, rng=0)
     err = [shift_m(G[k], ground_from_pose(CAM.K, t.rotation, t.translation, 0.0), _F) for k, t in enumerate(truth)]
     assert max(err) < 0.05  # metres at 10 m; 1 deg untreated is ~17 cm
+
+
+def test_sparse_levenberg_marquardt_reaches_the_dense_exact_solution(monkeypatch):
+    """Large groups' sparse normal-equation steps land where the dense exact trust-region solve does."""
+    import heteronav.mapping.pose_refine as pr
+
+    rng = np.random.default_rng(8)
+    truth = _survey(rng, n_rows=2, n_cols=4)
+    noisy, _ = _tilted(truth, rng, 1.5, zero_mean_tilt=False)
+    pairs = _matches(truth, rng, 0.4)
+    args = ({k: CAM.K for k in range(len(truth))}, dict(enumerate(noisy)), pairs, TelemetrySigma(0.05, 0.02, 1.5))
+    dense = refine_poses(*args, feature_sigma_px=0.4, rng=0)
+    monkeypatch.setattr(pr, "DENSE_MAX_PARAMS", 0)
+    sparse = refine_poses(*args, feature_sigma_px=0.4, rng=0)
+    for k in dense:
+        assert shift_m(dense[k], sparse[k], _F) < 1e-4  # metres at 10 m altitude
+
+
+def test_sparse_levenberg_marquardt_solves_a_linear_least_squares_problem():
+    """On a linear problem the answer is the normal equations' (an independent dense solve)."""
+    from scipy import sparse
+
+    from heteronav.mapping.pose_refine import sparse_levenberg_marquardt
+
+    rng = np.random.default_rng(2)
+    A = sparse.random(200, 30, density=0.1, random_state=3, format="csr") + sparse.eye(200, 30)
+    b = rng.normal(size=200)
+    x = sparse_levenberg_marquardt(lambda x: A @ x - b, lambda x: A, np.zeros(30), 50)
+    ref = np.linalg.lstsq(A.toarray(), b, rcond=None)[0]
+    np.testing.assert_allclose(x, ref, atol=1e-6)

@@ -43,12 +43,13 @@ from heteronav.mapping.frames import TelemetrySigma
 #: Smallest prior sigmas used, so that a stated error of zero still leaves a well-posed problem.
 MIN_POSITION_SIGMA_M = 1e-3
 MIN_ATTITUDE_SIGMA_RAD = np.deg2rad(0.01)
-#: Problems with at most this many unknowns (25 frames) use a dense Jacobian and an exact
-#: trust-region solve; larger ones sparse LSMR. LSMR is faster per step on a 12-frame survey but
-#: converges less tightly (2.5 mm from the finite-difference solution on the 4-frame test, against
-#: < 0.1 mm). The exact solve's SVD costs O(residuals x unknowns^2), cubic in the frames: it was
-#: 600 unknowns (100 frames) until the field surveys of issue 15, where it took most of the stitch.
-DENSE_MAX_PARAMS = 150
+#: Problems with at most this many unknowns (12 frames: the lab survey) use a dense Jacobian and an exact
+#: trust-region solve; larger ones Levenberg-Marquardt on the sparse normal equations
+#: (:func:`sparse_levenberg_marquardt`). The exact solve's SVD costs O(residuals x unknowns^2),
+#: cubic in the frames: it was 600 unknowns (100 frames) until the field surveys of issue 15, where it
+#: took most of the stitch; beyond 600, ``least_squares``' LSMR needed thousands of products with
+#: the badly conditioned Jacobian per step (most of the 288-shot field mission's stitch).
+DENSE_MAX_PARAMS = 72
 #: Central-difference step of the 3x3 pose homographies' derivatives [rad, m].
 _FD_STEP = 1e-6
 #: Matches whose transfer error exceeds this many sigmas after a solve are dropped.
@@ -78,6 +79,64 @@ def ground_from_pose(K: np.ndarray, R: np.ndarray, C: np.ndarray, ground_z_m: fl
     M = np.column_stack([Rc[:, 0], Rc[:, 1], ground_z_m * Rc[:, 2] + t])
     G = np.linalg.inv(K @ M)
     return G / G[2, 2]
+
+
+def sparse_levenberg_marquardt(fun, jac, x0: np.ndarray, max_iter: int, ftol: float = 1e-8,
+                               xtol: float = 1e-8) -> np.ndarray:
+    """Minimise ``0.5 |fun(x)|^2`` by Levenberg-Marquardt steps solved exactly on the sparse normal equations.
+
+    Each step solves ``(J^T J + lam diag(J^T J)) dx = -J^T r`` with SuperLU
+    (``scipy.sparse.linalg.spsolve``): for a survey's pose graph ``J^T J`` is a banded block matrix
+    of 6 x 6 blocks, so a step costs about O(frames), where LSMR (``least_squares``' sparse
+    trust-region solver) needed thousands of products with the badly conditioned Jacobian (the
+    group's mean tilt is held only by a prior). ``lam`` shrinks 3x after an accepted step and grows
+    4x after a rejected one (Marquardt's scaling by the diagonal).
+
+    Parameters
+    ----------
+    fun : callable
+        x (P,) -> residuals (M,).
+    jac : callable
+        x (P,) -> (M, P) sparse Jacobian.
+    x0 : (P,) ndarray
+    max_iter : int
+        Most accepted steps (each one Jacobian, one or more residual evaluations).
+    ftol, xtol : float
+        Stop when the cost falls by less than ``ftol`` of itself, or the step is shorter than
+        ``xtol (xtol + |x|)``.
+
+    Returns
+    -------
+    (P,) ndarray
+    """
+    from scipy import sparse
+    from scipy.sparse.linalg import spsolve
+
+    x = np.array(x0, float, copy=True)
+    r = fun(x)
+    cost = 0.5 * float(r @ r)
+    lam = 1e-3
+    for _ in range(max(int(max_iter), 1)):
+        J = sparse.csr_matrix(jac(x))
+        JtJ = (J.T @ J).tocsc()
+        g = J.T @ r
+        diag = np.maximum(JtJ.diagonal(), 1e-12)
+        while True:
+            dx = spsolve((JtJ + sparse.diags(lam * diag)).tocsc(), -g)
+            xn = x + dx
+            rn = fun(xn)
+            cn = 0.5 * float(rn @ rn)
+            if np.isfinite(cn) and cn <= cost:
+                break
+            lam *= 4.0
+            if lam > 1e12:
+                return x
+        gain = cost - cn
+        x, r, cost = xn, rn, cn
+        lam = max(lam / 3.0, 1e-12)
+        if gain <= ftol * max(cost, 1e-300) or np.linalg.norm(dx) <= xtol * (xtol + np.linalg.norm(x)):
+            break
+    return x
 
 
 def _apply(G: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -209,8 +268,10 @@ def refine_poses(Ks: dict[int, np.ndarray], poses: dict[int, Pose], pairs, sigma
 
         dense = n_par <= DENSE_MAX_PARAMS
         analytic = jacobian == "analytic"
+        if analytic and not dense:
+            return sparse_levenberg_marquardt(residuals, jac, x0, max_nfev)
         return least_squares(residuals, x0, jac=jac if analytic else "2-point", method="trf",
-                             max_nfev=max_nfev, tr_solver="exact" if dense or not analytic else "lsmr").x
+                             max_nfev=max_nfev, tr_solver="exact").x
 
     # Plain least squares, then rounds that drop the matches beyond a threshold and solve again from
     # there. The threshold starts at 3 robust sigmas of the current residuals (median absolute
@@ -229,4 +290,4 @@ def refine_poses(Ks: dict[int, np.ndarray], poses: dict[int, Pose], pairs, sigma
         x = solve(x, blocks, 50)
     return homographies(x)
 
-__all__ = ["ground_from_pose", "refine_poses"]
+__all__ = ["ground_from_pose", "refine_poses", "sparse_levenberg_marquardt"]
