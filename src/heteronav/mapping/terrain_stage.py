@@ -9,8 +9,8 @@ import numpy as np
 
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
-from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
-from heteronav.mapping.stitch_stage import Truth, load_truth, read_camera_json
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, write_image, write_json
+from heteronav.mapping.stitch_stage import Truth, load_truth
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.mapping.terrain_build import TerrainBuildConfig
 
@@ -217,20 +217,22 @@ def _build_config(info: dict, window: float) -> TerrainBuildConfig:
 def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resolution_m, rules, geotiff: bool,
                        progress=None) -> "TerrainResult":
     """The single-camera branch of :func:`run_terrain`: motion stereo on ``images/`` + telemetry."""
+    from heteronav.io.survey_folder import read_survey_folder
     from heteronav.io.telemetry import read_telemetry_csv
     from heteronav.mapping.motion_stereo import terrain_from_shots
 
     truth = load_truth(path / "truth") if evaluate else None
-    camera = read_camera_json(path)
+    sf = read_survey_folder(path, check_overlap=False)  # the folder read and checked once
+    camera = sf.cameras[0]
     ensure_output_dir(out_dir, "--out")  # before the motion-stereo work
-    records = read_telemetry_csv(path / "telemetry.csv")
+    records = list(sf.telemetry)
     if poses == "truth":
         by_name = {t.image: t for t in read_telemetry_csv(path / "truth" / "poses.csv")}
         missing = [r.image for r in records if r.image not in by_name]
         if missing:
             raise InputError(f"truth/poses.csv: no record for {missing[0]}")
         records = [by_name[r.image] for r in records]
-    info = _team_info(path)
+    info = _team_info(sf)
     rules = _rules(info, rules)
     sigma = _telemetry_sigma(info)
     if poses == "truth":
@@ -242,8 +244,8 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
     names = [r.image for r in records]
     cfg = _build_config(info, _ground_window(info))
 
-    def image(i):
-        return read_image(path / "images" / names[i], "image")
+    def image(i):  # decoded lazily, one shot at a time
+        return sf.image(i)
 
     tm, report = terrain_from_shots(image, camera, wfc, grid, rules, sigma=sigma, names=names, build=cfg,
                                     rng=info.get("config", {}).get("seed", 0), progress=progress)
