@@ -71,7 +71,8 @@ def run(scene: str, workers: int | None) -> dict:
     stages = [{"stage": s["name"], "status": s["status"], "seconds": round(float(s["seconds"]), 2),
                "message": s.get("message", "")} for s in metrics["stage_status"]]
     shots = sum(1 for _ in (OUT / "survey" / "images").iterdir())
-    return {"scene": scene, "workers": workers or "every core", "command": " ".join(cmd[1:]), "wall_s": round(wall, 1),
+    return {"scene": scene, "workers": workers or "every core", "command": " ".join(["heteronav", *cmd[1:]]),
+            "wall_s": round(wall, 1),
             "peak_rss_mb": round(peak[0] / 2**20, 1), "shots": shots, "stages": stages, "rss_timeline": timeline,
             "returncode": proc.returncode, "stdout_tail": out.strip().splitlines()[-20:]}
 
@@ -81,7 +82,7 @@ def report(row: dict, m: dict) -> None:
              f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start (**shared with other "
              "jobs while measured: timings are pessimistic**; rerun on a quiet machine with "
              "`.venv/bin/python benchmarks/field_mission_bench.py`).", "",
-             f"Command: `heteronav {row['command'].split(' ', 1)[1]}` (workers: {row['workers']}); "
+             f"Command: `{row['command']}` (workers: {row['workers']}); "
              f"{row['shots']} shots. Wall time {row['wall_s']} s; peak RSS {row['peak_rss_mb']} MB (sum over the "
              "command and its workers, psutil, every 0.2 s).", "",
              "| stage | status | seconds | frames/s |", "|---|---|---|---|"]
@@ -97,6 +98,11 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--scene", default="field")
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--report-only", action="store_true", help="rewrite the .md from the saved .json")
     a = ap.parse_args()
-    m = machine()
-    report(run(a.scene, a.workers), m)
+    if a.report_only:
+        saved = json.loads((HERE / "results" / f"field_mission_{a.scene}.json").read_text())
+        saved["command"] = saved["command"] if saved["command"].startswith("heteronav") else "heteronav mission " + saved["command"].split(" ", 1)[1]
+        report({k: v for k, v in saved.items() if k not in ("benchmark", "machine")}, saved["machine"])
+    else:
+        report(run(a.scene, a.workers), machine())

@@ -302,29 +302,62 @@ def _exponent(rows, stage, executor):
     return round(float(np.polyfit(n, t, 1)[0]), 3)
 
 
+def candidate_pair_counts() -> dict[str, int]:
+    """Hybrid stitching's candidate pairs of each cached field survey (its footprint overlaps)."""
+    from heteronav.mapping.priors import candidate_pairs, prior_ground_from_image, stated_sigma_m
+    from heteronav.mapping.register_config import RegistrationConfig
+    from heteronav.mapping.stitch_stage import load_sim_survey
+
+    cfg, out = RegistrationConfig(), {}
+    for n in FIELD_SIZES:
+        folder = CACHE / f"field_{n}"
+        if not (folder / "telemetry.csv").is_file():
+            continue
+        sv = load_sim_survey(folder)
+        pri = {k: prior_ground_from_image(f) for k, f in enumerate(sv.frames)}
+        infl = {k: cfg.search_sigmas * stated_sigma_m(sv.frames[k], sv.sigma, 0.0) for k in pri}
+        out[f"field_{n}"] = len(candidate_pairs(sv.frames, pri, "hybrid", cfg, infl))
+    return out
+
+
+def _exponent_vs(rows, stage, executor, size: dict) -> float | None:
+    pts = [(size[x["survey"]], x["seconds"]) for x in rows
+           if x["stage"] == stage and x["executor"] == executor and x["survey"] in size and "seconds" in x]
+    if len(pts) < 2:
+        return None
+    n, t = np.log(np.array(pts, float)).T
+    return round(float(np.polyfit(n, t, 1)[0]), 3)
+
+
 def main(quick: bool, resume: bool = False) -> None:
     t_all = time.perf_counter()
     t_all_wall = time.time()
     m = machine()
     surveys = prepare()
+    F = {n: str(surveys[f"field_{n}"]) for n in FIELD_SIZES}
     cases = []
     for ex in ("pool1", "pool2"):
         cases.append({"stage": "render", "survey": str(CACHE / "field_24"), "scene": "field", "max_shots": 24, "executor": ex})
-    for ex in ("pool1", "pool2", "dask1", "dask2"):
+    for ex in ("pool1", "pool2", "dask1"):
         for st in ("features", "disparity"):
-            cases.append({"stage": st, "survey": str(surveys["field_24"]), "executor": ex})
-    # the whole stages on 1 and 2 workers, in this run: their parallel efficiency
-    for ex in ("pool1", "pool2", "dask1", "dask2"):
-        for st in ("stitch", "terrain"):
-            cases.append({"stage": st, "survey": str(surveys["field_48"]), "executor": ex})
-    # growth with the survey (pool2): 24, 48 (above) and 96 shots
-    for n in FIELD_SIZES:
-        for st in ("features", "disparity", "terrain", "stitch"):
-            if (n == 24 and st in ("features", "disparity")) or (n == 48 and st in ("stitch", "terrain")):
-                continue  # already above
-            if quick and n == max(FIELD_SIZES) and st in ("features", "disparity"):
+            if ex == "dask1" and st == "disparity":
                 continue
-            cases.append({"stage": st, "survey": str(surveys[f"field_{n}"]), "executor": "pool2"})
+            cases.append({"stage": st, "survey": F[24], "executor": ex})
+    # (the order puts the figures the issue asks for first: a run cut short still has them)
+    # growth with the survey on 2 workers: 24, 48, 96 shots; then the whole stages on 1 worker
+    for n in FIELD_SIZES:
+        for st in ("stitch", "terrain"):
+            cases.append({"stage": st, "survey": F[n], "executor": "pool2"})
+    for ex in ("pool1", "dask1", "dask2"):
+        for st in ("stitch", "terrain"):
+            cases.append({"stage": st, "survey": F[48], "executor": ex})
+    for ex in ("dask1", "dask2"):
+        cases.append({"stage": "disparity", "survey": F[24], "executor": ex})
+    cases.append({"stage": "features", "survey": F[24], "executor": "dask2"})
+    for n in FIELD_SIZES[1:]:
+        if not (quick and n == max(FIELD_SIZES)):
+            for st in ("features", "disparity"):
+                cases.append({"stage": st, "survey": F[n], "executor": "pool2"})
     for st in ("stitch", "terrain"):
         cases.append({"stage": st, "survey": str(surveys["lab"]), "executor": "pool2"})
     partial = CACHE / "partial.json"
@@ -381,10 +414,17 @@ def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned
     lines += ["", "## Parallel efficiency on 2 workers (T1 / (2 T2), warm times; target 0.8)", "",
               "| stage / survey / executor | efficiency |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in eff.items()]
+    pairs = candidate_pair_counts()
+    data["candidate_pairs"] = pairs
+    per_pair = _exponent_vs(rows, "stitch", "pool2", pairs)
+    data["stitch_exponent_vs_candidate_pairs"] = per_pair
     lines += ["", "## Growth with the number of frames (field 24 / 48 / 96 shots, pool2)", "",
               "Exponent b of a least-squares fit time ~ frames^b (1 = linear).", "",
               "| stage | exponent |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in expo.items()]
+    lines += ["", "Hybrid stitching's candidate pairs (footprints overlapping, grown by 3 stated sigmas): "
+              + ", ".join(f"{k}: {v}" for k, v in pairs.items())
+              + f". Stitch time against the candidate pairs: exponent {per_pair}."]
     mem = {}
     for st in ("features", "disparity", "terrain", "stitch"):
         r = {x["survey"]: x for x in rows if x["stage"] == st and x["executor"] == "pool2" and "peak_rss_mb" in x}
