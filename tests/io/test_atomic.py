@@ -293,6 +293,7 @@ def test_read_image_checks_the_pixel_count_from_the_header_before_decoding(tmp_p
     bomb = tmp_path / "bomb.png"
     bomb.write_bytes(_png_header(30000, 30000))
     monkeypatch.setattr(cv2, "imread", lambda *a: pytest.fail("decoded despite the header"))
+    monkeypatch.setattr(cv2, "imdecode", lambda *a: pytest.fail("decoded despite the header"))
     with pytest.raises(InputError, match=r"^map: .*30000 x 30000 px, over the limit of 100000000 pixels"):
         read_image(bomb, "map")
     monkeypatch.undo()
@@ -342,3 +343,85 @@ def test_an_error_in_a_nested_output_names_the_public_path(tmp_path, monkeypatch
     msg = str(info.value)
     assert str(out.absolute() / "survey" / "telemetry.csv") in msg and STAGING_TAG not in msg
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- fsync is opt-in (issue 16: speed)
+
+def _count_fsyncs(monkeypatch):
+    calls = []
+    real = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: (calls.append(fd), real(fd))[1])
+    return calls
+
+
+@pytest.mark.parametrize("env, expected", [(None, False), ("0", False), ("1", True), ("yes", True)])
+def test_fsync_is_off_by_default_and_on_with_heteronav_fsync(tmp_path, monkeypatch, env, expected):
+    if env is None:
+        monkeypatch.delenv("HETERONAV_FSYNC", raising=False)
+    else:
+        monkeypatch.setenv("HETERONAV_FSYNC", env)
+    calls = _count_fsyncs(monkeypatch)
+    write_json(tmp_path / "a.json", {"a": 1})
+    assert bool(calls) is expected
+    with atomic_path(tmp_path / "b.bin") as tmp:
+        tmp.write_bytes(b"b")
+    with atomic_dir(tmp_path / "d", "--out") as stage:
+        write_text(stage / "sub" / "c.txt", "c")
+    # on: a.json and its folder, b.bin and its folder, d's 2 files (c.txt, the marker), 2 folders, its parent
+    assert len(calls) >= 9 if expected else calls == []
+    assert json.loads((tmp_path / "a.json").read_text()) == {"a": 1} and (tmp_path / "b.bin").read_bytes() == b"b"
+    assert (tmp_path / "d" / "sub" / "c.txt").read_text() == "c"
+    assert _leftovers(tmp_path) == []
+
+
+def test_fsync_argument_overrides_the_environment(tmp_path, monkeypatch):
+    monkeypatch.setenv("HETERONAV_FSYNC", "1")
+    calls = _count_fsyncs(monkeypatch)
+    with atomic_path(tmp_path / "b.bin", fsync=False) as tmp:
+        tmp.write_bytes(b"b")
+    with atomic_dir(tmp_path / "d", "--out", fsync=False) as stage:
+        (stage / "x").write_text("x")
+    assert calls == []
+    monkeypatch.delenv("HETERONAV_FSYNC")
+    with atomic_dir(tmp_path / "d", "--out", fsync=True) as stage:
+        (stage / "x").write_text("y")
+    assert len(calls) >= 3 and (tmp_path / "d" / "x").read_text() == "y"
+
+
+# ---------------------------------------------------------------- read_image: one read, header from its bytes
+
+@pytest.mark.parametrize("ext", [".png", ".jpg", ".bmp", ".tif"])
+@pytest.mark.parametrize("grey", [False, True])
+def test_read_image_equals_opencvs_imread(tmp_path, ext, grey):
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 255, (37, 53, 3), dtype=np.uint8)
+    p = tmp_path / f"i{ext}"
+    assert cv2.imwrite(str(p), img)
+    ref = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)  # independent decoder path
+    got = read_image(p, "image", grey=grey)
+    assert np.array_equal(got, ref if grey else cv2.cvtColor(ref, cv2.COLOR_BGR2RGB))
+    assert atomic.image_size(p) == (53, 37)
+
+
+@pytest.mark.parametrize("exif_bytes", [0, 70000])
+def test_jpeg_size_is_read_past_large_metadata(tmp_path, exif_bytes):
+    """The SOF segment after a long APP segment (EXIF / XMP of real cameras) is still found."""
+    ok, buf = cv2.imencode(".jpg", np.zeros((21, 34, 3), np.uint8))
+    raw = buf.tobytes()
+    app = b""
+    while exif_bytes > 0:  # APP segments of at most 65533 bytes of payload each
+        k = min(exif_bytes, 65000)
+        app += b"\xff\xe1" + (k + 2).to_bytes(2, "big") + bytes(k)
+        exif_bytes -= k
+    p = tmp_path / "big_meta.jpg"
+    p.write_bytes(raw[:2] + app + raw[2:])
+    assert atomic.image_size(p) == (34, 21)
+    assert read_image(p, "image").shape == (21, 34, 3)
+
+
+def test_read_image_of_a_fifo_or_folder_is_a_named_error_without_blocking(tmp_path):
+    fifo = tmp_path / "pipe.png"
+    os.mkfifo(fifo)
+    for p in (fifo, tmp_path, tmp_path / "missing.png"):
+        with pytest.raises(InputError, match=r"^image: no such file"):
+            read_image(p, "image")

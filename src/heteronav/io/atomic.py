@@ -10,7 +10,11 @@ Two kinds of output, two guarantees:
   reruns never mix files of two runs. Every output folder holds a marker file (``MARKER``); a
   non-empty target without it is refused unless ``force``.
 - **A single file** (``atomic_path`` and the ``write_*`` helpers): a temporary file beside the
-  target, flushed and ``fsync``-ed, then renamed onto it.
+  target, written and closed, then renamed onto it.
+
+Both are atomic against interrupts, kills and crashes of the process. Durability against a power
+cut (``fsync`` of every file and folder before it is published) is opt-in: ``fsync=True`` or the
+environment variable ``HETERONAV_FSYNC=1`` (``fsync_enabled``).
 
 Every write is checked: bytes go through ``os.write`` in a loop (a short or failed write raises), the
 size on disk is compared with what was written, and an OS error (a full disk: ENOSPC) becomes one
@@ -49,6 +53,8 @@ STAGING_TAG = ".heteronav-staging."
 TEMP_TAG = ".heteronav-tmp."
 #: Largest image ``read_image`` decodes by default [pixels]; checked from the file's header.
 DEFAULT_MAX_PIXELS = 100_000_000
+#: Environment variable that turns on ``fsync`` of every output before it is published (``fsync_enabled``).
+FSYNC_ENV = "HETERONAV_FSYNC"
 
 _force: contextvars.ContextVar[bool] = contextvars.ContextVar("heteronav_force", default=False)
 _published: list[str] = []
@@ -399,6 +405,20 @@ class _Sink:
         pass
 
 
+def fsync_enabled(fsync: bool | None = None) -> bool:
+    """Whether outputs are ``fsync``-ed before they are published.
+
+    ``fsync`` given: that; otherwise the environment variable ``HETERONAV_FSYNC`` (``1``, ``true``,
+    ``yes`` or ``on``: yes; default: no). The rename of a flushed file or staged folder is already
+    atomic against an interrupt, a kill or a crash of the process; ``fsync`` adds durability against
+    a power cut or a kernel crash, at the price of a wait for the disk on every output
+    (docs/reliability.md).
+    """
+    if fsync is not None:
+        return bool(fsync)
+    return os.environ.get(FSYNC_ENV, "").strip().lower() in ("1", "true", "yes", "on")
+
+
 def _fsync_dir(folder: Path) -> None:
     try:
         fd = os.open(folder, os.O_RDONLY)
@@ -412,15 +432,77 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+def _fsync_tree(root: Path, final: Path) -> None:
+    """``fsync`` every file and folder below ``root`` (a staging folder about to be published)."""
+    for folder, _dirs, files in os.walk(root):
+        for f in files:
+            _fsync_file(Path(folder) / f, final)
+        _fsync_dir(Path(folder))
+
+
+def _temp_name(final: Path) -> Path:
+    """A fresh temporary name beside ``final``: hidden, with the pid (for leftover cleaning) and the
+    suffix (writers that pick a format by extension still work)."""
+    return final.with_name(f".{final.name}{TEMP_TAG}{os.getpid()}.{os.urandom(6).hex()}.tmp{final.suffix}")
+
+
+def _create_temp(final: Path) -> tuple[int, Path]:
+    """Create and open (write-only) a new temporary file beside ``final``; mode 0666 less the umask."""
+    for _ in range(100):
+        tmp = _temp_name(final)
+        try:
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o666), tmp
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise InputError(f"{_public(final)}: cannot write there ({exc.strerror})") from None
+    raise InputError(f"{_public(final)}: cannot write there (no free temporary name)")  # pragma: no cover
+
+
+def _prepare_single(final: Path) -> None:
+    """Before a single file is written outside a staging folder: its folder exists, the target is no
+    FIFO or device, and the leftovers of killed runs there are gone (once per folder and process)."""
+    parent = final.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{_public(final)}: cannot write there ({exc.strerror})") from None
+    _not_special(final, str(final))
+    key = str(parent.absolute())
+    if key not in _cleaned:
+        _cleaned.add(key)
+        clean_leftovers(parent)
+
+
+def _publish_file(tmp: Path, final: Path, sync: bool) -> None:
+    _not_special(final, str(final))  # again: a FIFO may have appeared meanwhile
+    try:
+        os.replace(tmp, final)
+    except OSError as exc:
+        raise _write_error(final, exc) from None
+    _published.append(str(final))
+    if sync:
+        _fsync_dir(final.parent)
+
+
 @contextmanager
-def atomic_path(path: str | os.PathLike, *, allow_empty: bool = False) -> Iterator[Path]:
+def atomic_path(path: str | os.PathLike, *, allow_empty: bool = False, fsync: bool | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds.
 
     The temporary name keeps the suffix, so writers that pick a format by extension still work; it
     carries the pid, so a killed run's file is removed by the next run. After the block the file must
-    exist and (unless ``allow_empty``) hold at least one byte; it is ``fsync``-ed before the rename.
-    Inside an ``atomic_dir`` staging folder the block writes straight to ``path`` (the folder is
-    published as a whole).
+    exist and (unless ``allow_empty``) hold at least one byte. Inside an ``atomic_dir`` staging
+    folder the block writes straight to ``path`` (the folder is published as a whole).
+
+    Parameters
+    ----------
+    path : path-like
+        The target file.
+    allow_empty : bool
+        Accept a file of 0 bytes.
+    fsync : bool, optional
+        ``fsync`` the file and its folder around the rename (durability against a power cut).
+        Default: ``fsync_enabled()`` (the ``HETERONAV_FSYNC`` environment variable, off).
 
     Raises
     ------
@@ -429,31 +511,21 @@ def atomic_path(path: str | os.PathLike, *, allow_empty: bool = False) -> Iterat
         device at ``path``.
     """
     final = Path(path)
-    staged = _in_staging(final)
-    try:
-        final.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{_public(final)}: cannot write there ({exc.strerror})") from None
-    if staged:
+    if _in_staging(final):
+        try:
+            final.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(f"{_public(final)}: cannot write there ({exc.strerror})") from None
         try:
             yield final
         except OSError as exc:
             raise _write_error(final, exc) from None
         _verify(final, final, allow_empty)
         return
-    _not_special(final, str(final))
-    if str(final.parent.absolute()) not in _cleaned:  # once per folder and process
-        _cleaned.add(str(final.parent.absolute()))
-        clean_leftovers(final.parent)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{final.name}{TEMP_TAG}{os.getpid()}.", suffix=f".tmp{final.suffix}",
-                                   dir=final.parent)
-    except OSError as exc:
-        raise InputError(f"{final}: cannot write there ({exc.strerror})") from None
+    _prepare_single(final)
+    fd, tmp_path = _create_temp(final)
     os.close(fd)
-    tmp_path = Path(tmp)
     try:
-        os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
         # No signal handling here: the rename is atomic, and a temporary file left by a kill carries
         # its pid, so the next run that writes in this folder removes it.
         try:
@@ -461,16 +533,12 @@ def atomic_path(path: str | os.PathLike, *, allow_empty: bool = False) -> Iterat
         except OSError as exc:
             raise _write_error(final, exc) from None
         _verify(tmp_path, final, allow_empty)
-        _fsync_file(tmp_path, final)
-        _not_special(final, str(final))
-        try:
-            os.replace(tmp_path, final)
-        except OSError as exc:
-            raise _write_error(final, exc) from None
-        _published.append(str(final))
-        _fsync_dir(final.parent)
+        sync = fsync_enabled(fsync)
+        if sync:
+            _fsync_file(tmp_path, final)
+        _publish_file(tmp_path, final, sync)
     finally:
-        if tmp_path.exists():
+        if os.path.lexists(tmp_path):
             tmp_path.unlink()
 
 
@@ -479,6 +547,10 @@ def _verify(written: Path, final: Path, allow_empty: bool, expected: int | None 
         size = os.stat(written).st_size
     except OSError as exc:
         raise _write_error(final, exc) from None
+    _check_size(size, final, allow_empty, expected)
+
+
+def _check_size(size: int, final: Path, allow_empty: bool, expected: int | None) -> None:
     if expected is not None and size != expected:
         raise InputError(f"{_public(final)}: cannot write ({size} of {expected} bytes reached the disk)")
     if size == 0 and not allow_empty:
@@ -502,23 +574,56 @@ def _umask() -> int:
     return mask
 
 
-def _write_checked(path, data=None, fill=None) -> Path:
+def _fill(fd: int, final: Path, data, fill) -> None:
+    """Write ``data`` or what ``fill(sink)`` writes to ``fd``; check the size with ``fstat``."""
+    sink = _Sink(fd)
+    try:
+        if fill is not None:
+            fill(sink)
+        else:
+            sink.write(data)
+        size = os.fstat(fd).st_size
+    except OSError as exc:
+        raise _write_error(final, exc) from None
+    _check_size(size, final, True, sink.written)
+
+
+def _write_checked(path, data=None, fill=None, fsync: bool | None = None) -> Path:
     """Write ``data`` (bytes-like), or what ``fill(sink)`` writes into a file object, to ``path``
-    atomically; every write is checked and the size on disk compared with the bytes written."""
+    atomically; every write is checked and the size on disk compared with the bytes written.
+
+    One descriptor from creation to the size check: a temporary file beside ``path`` renamed onto
+    it (``fsync``-ed first if ``fsync_enabled(fsync)``), or, inside a staging folder, ``path``
+    itself."""
     final = Path(path)
-    with atomic_path(final, allow_empty=True) as tmp:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
-        sink = _Sink(fd)
+    if _in_staging(final):
         try:
-            if fill is not None:
-                fill(sink)
-            else:
-                sink.write(data)
+            final.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(final, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_CLOEXEC", 0), 0o666)
         except OSError as exc:
             raise _write_error(final, exc) from None
+        try:
+            _fill(fd, final, data, fill)
         finally:
             os.close(fd)
-        _verify(tmp, final, True, sink.written)
+        return final
+    _prepare_single(final)
+    fd, tmp = _create_temp(final)
+    try:
+        try:
+            _fill(fd, final, data, fill)
+            sync = fsync_enabled(fsync)
+            if sync:
+                try:
+                    os.fsync(fd)
+                except OSError as exc:
+                    raise _write_error(final, exc) from None
+        finally:
+            os.close(fd)
+        _publish_file(tmp, final, sync)
+    finally:
+        if os.path.lexists(tmp):
+            tmp.unlink()
     return final
 
 
@@ -648,7 +753,8 @@ def _publish(stage: Path, final: Path, wrapper: Path) -> None:
 
 
 @contextmanager
-def atomic_dir(path: str | os.PathLike, name: str = "out", *, force: bool | None = None) -> Iterator[Path]:
+def atomic_dir(path: str | os.PathLike, name: str = "out", *, force: bool | None = None,
+               fsync: bool | None = None) -> Iterator[Path]:
     """Stage a whole output folder and publish it at ``path`` with one rename if the block succeeds.
 
     The block writes into the yielded staging folder (a sibling of ``path``, same file system),
@@ -665,6 +771,9 @@ def atomic_dir(path: str | os.PathLike, name: str = "out", *, force: bool | None
     force : bool, optional
         Replace a non-empty folder that is not an earlier heteronav output. Default: the
         ``overwrite()`` context (False).
+    fsync : bool, optional
+        ``fsync`` every staged file and folder before the publishing rename, and the parent after it
+        (durability against a power cut). Default: ``fsync_enabled()`` (``HETERONAV_FSYNC``, off).
 
     Raises
     ------
@@ -705,6 +814,9 @@ def atomic_dir(path: str | os.PathLike, name: str = "out", *, force: bool | None
             except OSError as exc:
                 raise InputError(f"{name}: cannot write {_public(exc.filename) or str(final)!r} "
                                  f"({exc.strerror or exc})") from None
+            sync = fsync_enabled(fsync)
+            if sync:
+                _fsync_tree(stage, final)
             with _signals_held():
                 _check_replaceable(final, name, force)  # again: the folder may have changed meanwhile
                 try:
@@ -713,6 +825,8 @@ def atomic_dir(path: str | os.PathLike, name: str = "out", *, force: bool | None
                     raise InputError(f"{name}: cannot publish {str(final)!r} ({exc.strerror or exc}); "
                                      f"it was left as it was") from None
                 _published.append(str(final))
+            if sync:
+                _fsync_dir(parent)
     finally:
         _stagings.pop(key, None)
         _rmtree(wrapper)
@@ -756,6 +870,9 @@ def atomic_files(folder: str | os.PathLike, name: str = "out") -> Iterator[Path]
                 raise InputError(f"{name}: cannot write {_public(exc.filename) or str(dest)!r} "
                                  f"({exc.strerror or exc})") from None
             srcs = sorted(p for p in stage.rglob("*") if p.is_file())
+            sync = fsync_enabled()
+            if sync:
+                _fsync_tree(stage, dest)
             moves = [(s, dest / s.relative_to(stage)) for s in srcs]
             for _, dst in moves:  # check every target before moving any
                 st = _not_special(dst, name)
@@ -785,6 +902,9 @@ def atomic_files(folder: str | os.PathLike, name: str = "out") -> Iterator[Path]
                     raise InputError(f"{name}: cannot move {_public(exc.filename) or str(dest)!r} into place "
                                      f"({exc.strerror or exc}); nothing was changed") from None
                 _published.extend(str(dst) for _, dst in moves)
+            if sync:
+                for folder in sorted({dst.parent for _, dst in moves}):
+                    _fsync_dir(folder)
     finally:
         _stagings.pop(key, None)
         _rmtree(wrapper)
@@ -800,35 +920,31 @@ def _png_size(head: bytes) -> tuple[int, int] | None:
     return None
 
 
-def _jpeg_size(fh) -> tuple[int, int] | None:
-    """Width and height from a JPEG's first start-of-frame segment (markers C0-CF but C4, C8, CC)."""
-    fh.seek(2)
+def _jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """Width and height from a JPEG's first start-of-frame segment (markers C0-CF but C4, C8, CC),
+    walking the segment lengths of the bytes ``data`` (the whole file or its start)."""
+    i, n = 2, len(data)
     for _ in range(10000):  # bounded: a damaged file cannot loop forever
-        b = fh.read(1)
-        while b == b"\xff":
-            b = fh.read(1)
-        if not b:
+        while i < n and data[i] == 0xFF:
+            i += 1
+        if i >= n:
             return None
-        marker = b[0]
+        marker = data[i]
+        i += 1
         if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
             continue
-        seg = fh.read(2)
-        if len(seg) < 2:
+        if i + 2 > n:
             return None
-        length = int.from_bytes(seg, "big")
+        length = int.from_bytes(data[i:i + 2], "big")
         if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
-            sof = fh.read(5)
-            if len(sof) < 5:
+            if i + 7 > n:
                 return None
-            return int.from_bytes(sof[3:5], "big"), int.from_bytes(sof[1:3], "big")
+            return int.from_bytes(data[i + 5:i + 7], "big"), int.from_bytes(data[i + 3:i + 5], "big")
         if marker == 0xD9 or length < 2:
             return None
-        fh.seek(length - 2, 1)
-        # next marker must start with 0xFF; anything else is damage
-        b = fh.read(1)
-        if b != b"\xff":
+        i += length
+        if i >= n or data[i] != 0xFF:  # the next marker must start with 0xFF; anything else is damage
             return None
-        fh.seek(-1, 1)
     return None
 
 
@@ -836,25 +952,22 @@ class _TooBig(Exception):
     pass
 
 
-def image_size(path: str | os.PathLike) -> tuple[int, int] | None:
-    """(width, height) [px] of an image file from its header alone, or None if no header is known.
-
-    PNG and JPEG headers are parsed here (a few bytes); other formats through Pillow's lazy open
-    (Pillow comes with matplotlib). The pixels are never decoded.
-    """
-    with open(path, "rb") as fh:
-        head = fh.read(32)
-        size = _png_size(head)
-        if size is None and head[:2] == b"\xff\xd8":
-            size = _jpeg_size(fh)
-    if size is not None:
+def _header_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from the first bytes of an image file: PNG and JPEG parsed here, other
+    formats through Pillow's lazy open (Pillow comes with matplotlib); None if unknown."""
+    size = _png_size(data[:32])
+    if size is None and data[:2] == b"\xff\xd8":
+        size = _jpeg_size(data)
+    if size is not None or data[:2] == b"\xff\xd8" or data[:4] == b"\x89PNG":
         return size
     try:
+        import io
+
         from PIL import Image
     except ImportError:  # pragma: no cover
         return None
     try:
-        with Image.open(path) as im:
+        with Image.open(io.BytesIO(data)) as im:
             w, h = im.size
     except Image.DecompressionBombError as exc:
         raise _TooBig(str(exc)) from None
@@ -863,8 +976,38 @@ def image_size(path: str | os.PathLike) -> tuple[int, int] | None:
     return int(w), int(h)
 
 
+def image_size(path: str | os.PathLike) -> tuple[int, int] | None:
+    """(width, height) [px] of an image file from its header alone, or None if no header is known.
+
+    PNG and JPEG headers are parsed here from the first bytes; other formats through Pillow's lazy
+    open. The pixels are never decoded.
+    """
+    with open(path, "rb") as fh:
+        head = fh.read(1 << 16)
+        size = _header_size(head)
+        if size is None and head[:2] == b"\xff\xd8" and len(head) == 1 << 16:
+            fh.seek(0)
+            size = _header_size(fh.read(1 << 24))  # a JPEG with large metadata before its frame header
+    return size
+
+
+def _read_all(fd: int, size: int) -> bytes:
+    chunks, left = [], size
+    while left > 0:
+        b = os.read(fd, min(left, 1 << 30))
+        if not b:
+            break
+        chunks.append(b)
+        left -= len(b)
+    return chunks[0] if len(chunks) == 1 else b"".join(chunks)
+
+
 def read_image(path, name: str = "image", grey: bool = False, max_pixels: int | None = None) -> np.ndarray:
     """Read an image file as RGB (H, W, 3) uint8 or grey (H, W).
+
+    The file is read once; its width and height are taken from the header in those bytes (PNG IHDR,
+    JPEG SOF parsed here, other formats through Pillow's lazy open) and checked before OpenCV
+    decodes the same bytes (``cv2.imdecode``, which honours the EXIF orientation like ``imread``).
 
     Parameters
     ----------
@@ -880,30 +1023,45 @@ def read_image(path, name: str = "image", grey: bool = False, max_pixels: int | 
     Raises
     ------
     InputError
-        Naming ``name``: no such file, too many pixels, or not readable as an image.
+        Naming ``name``: no such file (or not a regular file: a FIFO is never opened for a blocking
+        read), too many pixels, or not readable as an image.
     """
     limit = DEFAULT_MAX_PIXELS if max_pixels is None else int(max_pixels)
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{name}: no such file {str(p)!r}")
+    p = os.fspath(path)
     try:
-        size = image_size(p)
-    except _TooBig:
-        raise InputError(f"{name}: {str(p)!r} declares more than {limit} pixels") from None
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except (FileNotFoundError, NotADirectoryError, IsADirectoryError):
+        raise InputError(f"{name}: no such file {p!r}") from None
     except OSError as exc:
-        raise InputError(f"{name}: cannot read {str(p)!r} ({exc.strerror})") from None
+        raise InputError(f"{name}: cannot read {p!r} ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise InputError(f"{name}: no such file {p!r}")
+        if st.st_size > max(limit, 1 << 24) * 8:  # no image of the allowed size is that large a file
+            raise InputError(f"{name}: {p!r} is a file of {st.st_size} bytes, too large for an image of at "
+                             f"most {limit} pixels")
+        data = _read_all(fd, st.st_size)
+    except OSError as exc:
+        raise InputError(f"{name}: cannot read {p!r} ({exc.strerror})") from None
+    finally:
+        os.close(fd)
+    try:
+        size = _header_size(data)
+    except _TooBig:
+        raise InputError(f"{name}: {p!r} declares more than {limit} pixels") from None
     if size is not None:
         w, h = size
         if w <= 0 or h <= 0:
-            raise InputError(f"{name}: {str(p)!r} declares an empty image ({w} x {h} px)")
+            raise InputError(f"{name}: {p!r} declares an empty image ({w} x {h} px)")
         if w * h > limit:
-            raise InputError(f"{name}: {str(p)!r} is {w} x {h} px, over the limit of {limit} pixels")
-    elif p.stat().st_size > limit:
-        raise InputError(f"{name}: cannot read {str(p)!r} as an image (unknown header)")
+            raise InputError(f"{name}: {p!r} is {w} x {h} px, over the limit of {limit} pixels")
+    elif len(data) > limit:
+        raise InputError(f"{name}: cannot read {p!r} as an image (unknown header)")
     try:
-        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
     except cv2.error:
         img = None
     if img is None or img.size == 0:
-        raise InputError(f"{name}: cannot read {str(p)!r} as an image")
+        raise InputError(f"{name}: cannot read {p!r} as an image")
     return img if grey else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
