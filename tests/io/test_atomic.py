@@ -293,7 +293,6 @@ def test_read_image_checks_the_pixel_count_from_the_header_before_decoding(tmp_p
     bomb = tmp_path / "bomb.png"
     bomb.write_bytes(_png_header(30000, 30000))
     monkeypatch.setattr(cv2, "imread", lambda *a: pytest.fail("decoded despite the header"))
-    monkeypatch.setattr(cv2, "imdecode", lambda *a: pytest.fail("decoded despite the header"))
     with pytest.raises(InputError, match=r"^map: .*30000 x 30000 px, over the limit of 100000000 pixels"):
         read_image(bomb, "map")
     monkeypatch.undo()
@@ -388,7 +387,7 @@ def test_fsync_argument_overrides_the_environment(tmp_path, monkeypatch):
     assert len(calls) >= 3 and (tmp_path / "d" / "x").read_text() == "y"
 
 
-# ---------------------------------------------------------------- read_image: one read, header from its bytes
+# ---------------------------------------------------------------- read_image: header from the first bytes, then imread
 
 @pytest.mark.parametrize("ext", [".png", ".jpg", ".bmp", ".tif"])
 @pytest.mark.parametrize("grey", [False, True])
@@ -425,3 +424,26 @@ def test_read_image_of_a_fifo_or_folder_is_a_named_error_without_blocking(tmp_pa
     for p in (fifo, tmp_path, tmp_path / "missing.png"):
         with pytest.raises(InputError, match=r"^image: no such file"):
             read_image(p, "image")
+
+
+@pytest.mark.parametrize("make", [
+    lambda: np.arange(12, dtype=np.float32).reshape(3, 4),
+    lambda: np.asfortranarray(np.arange(12, dtype=np.int16).reshape(3, 4)),
+    lambda: np.arange(24.0).reshape(4, 6)[:, ::2],  # neither C- nor F-contiguous
+    lambda: np.array(3.5),
+    lambda: np.zeros((0, 5), np.uint8),
+    lambda: np.array([True, False]),
+    lambda: np.arange(5, dtype=">i4"),
+    lambda: np.zeros(3, dtype=[("x", "<f8"), ("n", "u1")]),
+    lambda: np.array(["ab", "c"]),
+])
+def test_write_npy_writes_exactly_the_bytes_of_np_save(tmp_path, make):
+    import io
+
+    arr = make()
+    ref = io.BytesIO()
+    np.save(ref, arr, allow_pickle=False)  # numpy's own writer: the independent reference
+    p = write_npy(tmp_path / "a.npy", arr)
+    assert p.read_bytes() == ref.getvalue()
+    back = np.load(p)
+    assert back.dtype == arr.dtype and np.array_equal(back, arr)

@@ -674,12 +674,45 @@ def write_json(path, obj) -> Path:
     return write_text(path, json.dumps(_finite_json(obj), indent=2, default=_json_default, allow_nan=False) + "\n")
 
 
+def _npy_parts(arr: np.ndarray) -> tuple[bytes, np.ndarray] | None:
+    """The ``.npy`` (version 1.0) header of ``arr`` and its data as a flat uint8 view (no copy for a
+    C- or Fortran-contiguous array), exactly the bytes ``np.save`` writes; None where only
+    ``np.save`` itself knows how (a header over 64 KiB, a dtype of size 0, a new-style dtype)."""
+    import io
+
+    fmt = np.lib.format
+    if arr.dtype.itemsize == 0 or not getattr(type(arr.dtype), "_legacy", True):
+        return None
+    if not (arr.flags.c_contiguous or arr.flags.f_contiguous):
+        arr = np.ascontiguousarray(arr)
+    buf = io.BytesIO()
+    try:
+        fmt.write_array_header_1_0(buf, fmt.header_data_from_array_1_0(arr))
+    except ValueError:
+        return None
+    flat = arr.T if (arr.flags.f_contiguous and not arr.flags.c_contiguous) else arr
+    return buf.getvalue(), flat.reshape(-1).view(np.uint8)
+
+
 def write_npy(path, array: np.ndarray) -> Path:
-    """Write ``array`` as a ``.npy`` file, atomically; the bytes written are checked."""
+    """Write ``array`` as a ``.npy`` file, atomically; the bytes written are checked.
+
+    The header and the array's own memory are written straight to the file (no copy of the data);
+    the bytes are those of ``np.save``.
+    """
     arr = np.asarray(array)
     if arr.dtype.hasobject:
         raise InputError("array: object arrays are not written (they need pickle)")
-    return _write_checked(path, fill=lambda sink: np.save(sink, arr, allow_pickle=False))
+    parts = _npy_parts(arr)
+    if parts is None:
+        return _write_checked(path, fill=lambda sink: np.save(sink, arr, allow_pickle=False))
+    header, data = parts
+
+    def fill(sink: _Sink) -> None:
+        sink.write(header)
+        sink.write(data)
+
+    return _write_checked(path, fill=fill)
 
 
 def write_image(path, image: np.ndarray) -> Path:
@@ -976,38 +1009,35 @@ def _header_size(data: bytes) -> tuple[int, int] | None:
     return int(w), int(h)
 
 
+def _head_size(fd: int) -> tuple[int, int] | None:
+    """(width, height) from the header of the open image file ``fd`` (first 64 KiB; a JPEG whose
+    frame header lies behind more metadata than that: up to 16 MiB)."""
+    head = os.pread(fd, 1 << 16, 0)
+    size = _header_size(head)
+    if size is None and head[:2] == b"\xff\xd8" and len(head) == 1 << 16:
+        size = _header_size(os.pread(fd, 1 << 24, 0))
+    return size
+
+
 def image_size(path: str | os.PathLike) -> tuple[int, int] | None:
     """(width, height) [px] of an image file from its header alone, or None if no header is known.
 
     PNG and JPEG headers are parsed here from the first bytes; other formats through Pillow's lazy
     open. The pixels are never decoded.
     """
-    with open(path, "rb") as fh:
-        head = fh.read(1 << 16)
-        size = _header_size(head)
-        if size is None and head[:2] == b"\xff\xd8" and len(head) == 1 << 16:
-            fh.seek(0)
-            size = _header_size(fh.read(1 << 24))  # a JPEG with large metadata before its frame header
-    return size
-
-
-def _read_all(fd: int, size: int) -> bytes:
-    chunks, left = [], size
-    while left > 0:
-        b = os.read(fd, min(left, 1 << 30))
-        if not b:
-            break
-        chunks.append(b)
-        left -= len(b)
-    return chunks[0] if len(chunks) == 1 else b"".join(chunks)
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
+    try:
+        return _head_size(fd)
+    finally:
+        os.close(fd)
 
 
 def read_image(path, name: str = "image", grey: bool = False, max_pixels: int | None = None) -> np.ndarray:
     """Read an image file as RGB (H, W, 3) uint8 or grey (H, W).
 
-    The file is read once; its width and height are taken from the header in those bytes (PNG IHDR,
-    JPEG SOF parsed here, other formats through Pillow's lazy open) and checked before OpenCV
-    decodes the same bytes (``cv2.imdecode``, which honours the EXIF orientation like ``imread``).
+    The width and height are taken from the header in the file's first bytes (PNG IHDR, JPEG SOF
+    parsed here, other formats through Pillow's lazy open) and checked before OpenCV decodes it
+    (``cv2.imread``, which streams the file: no second copy of it in memory).
 
     Parameters
     ----------
@@ -1038,28 +1068,23 @@ def read_image(path, name: str = "image", grey: bool = False, max_pixels: int | 
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
             raise InputError(f"{name}: no such file {p!r}")
-        if st.st_size > max(limit, 1 << 24) * 8:  # no image of the allowed size is that large a file
-            raise InputError(f"{name}: {p!r} is a file of {st.st_size} bytes, too large for an image of at "
-                             f"most {limit} pixels")
-        data = _read_all(fd, st.st_size)
+        size = _head_size(fd)
+    except _TooBig:
+        raise InputError(f"{name}: {p!r} declares more than {limit} pixels") from None
     except OSError as exc:
         raise InputError(f"{name}: cannot read {p!r} ({exc.strerror})") from None
     finally:
         os.close(fd)
-    try:
-        size = _header_size(data)
-    except _TooBig:
-        raise InputError(f"{name}: {p!r} declares more than {limit} pixels") from None
     if size is not None:
         w, h = size
         if w <= 0 or h <= 0:
             raise InputError(f"{name}: {p!r} declares an empty image ({w} x {h} px)")
         if w * h > limit:
             raise InputError(f"{name}: {p!r} is {w} x {h} px, over the limit of {limit} pixels")
-    elif len(data) > limit:
+    elif st.st_size > limit:
         raise InputError(f"{name}: cannot read {p!r} as an image (unknown header)")
     try:
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
+        img = cv2.imread(p, cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
     except cv2.error:
         img = None
     if img is None or img.size == 0:

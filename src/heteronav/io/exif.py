@@ -378,7 +378,8 @@ def telemetry_from_tags(tags: list[ImageTags], names: list[str], origin_llh=None
     Raises
     ------
     InputError
-        If an image lacks the height above ground or the attitude (nothing to place it with).
+        If an image lacks the height above ground or the attitude (nothing to place it with), its
+        height above ground is not positive, or its latitude / longitude is missing or out of range.
     """
     from heteronav.geometry.geodesy import enu_from_geodetic
     from heteronav.io.telemetry import Telemetry
@@ -390,6 +391,11 @@ def telemetry_from_tags(tags: list[ImageTags], names: list[str], origin_llh=None
     for t, n in zip(tags, names):
         if not np.isfinite(t.height_agl_m) or not np.isfinite(t.heading_deg):
             raise InputError(f"image: {n} has no height above ground or heading tag (source {t.source})")
+        if t.height_agl_m <= 0:
+            raise InputError(f"image: {n}: height above ground {t.height_agl_m} m (source {t.source}); the camera "
+                             "must fly above the ground (> 0)")
+        if not (np.isfinite(t.lat_deg) and np.isfinite(t.lon_deg) and abs(t.lat_deg) <= 90 and abs(t.lon_deg) <= 180):
+            raise InputError(f"image: {n}: GPS position ({t.lat_deg}, {t.lon_deg}) deg is missing or out of range")
     if origin_llh is None:
         t0 = tags[0]
         alt0 = t0.gps_alt_m if np.isfinite(t0.gps_alt_m) else 0.0

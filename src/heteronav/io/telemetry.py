@@ -67,7 +67,8 @@ def read_telemetry_csv(path) -> list[Telemetry]:
     ------
     InputError
         If the file is missing or not UTF-8 text, lacks a column, or has a non-numeric, NaN or infinite value (the
-        message names the line and column), or time goes backwards.
+        message names the line and column), a camera at or below the ground (``z_m <= 0``), or time goes
+        backwards.
     """
     p = Path(path)
     if not p.is_file():
@@ -94,6 +95,9 @@ def read_telemetry_csv(path) -> list[Telemetry]:
                     raise InputError(f"telemetry: line {line}, column {col}: {row[col]} is not finite")
                 vals.append(v)
             t, x, y, z, r, pi, ya = vals
+            if z <= 0:
+                raise InputError(f"telemetry: line {line}, column z_m: {row['z_m']} m; the camera must fly above "
+                                 "the ground (z_m > 0)")
             if out and t < out[-1].t_s:
                 raise InputError(f"telemetry: line {line}: time {t} s goes backwards")
             out.append(Telemetry(t, x, y, z, np.deg2rad(r), np.deg2rad(pi), np.deg2rad(ya), row["image"]))

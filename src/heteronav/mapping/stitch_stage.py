@@ -119,11 +119,25 @@ def load_truth(truth_dir) -> Truth:
     """
     t = Path(truth_dir)
     info = read_scene_json(t)
+    grid = GridSpec.from_dict(info["grid"])
     arrays = {}
     for name in ("surface", "elevation"):
-        arrays[name] = read_npy(t / f"{name}.npy", f"truth/{name}.npy", ndim=2)  # sizes checked first
-    hazard = read_image(t / "hazard.png", "truth/hazard.png", grey=True) > 127
-    return Truth(info, GridSpec.from_dict(info["grid"]), arrays["surface"], arrays["elevation"], hazard)
+        a = read_npy(t / f"{name}.npy", f"truth/{name}.npy", ndim=2)  # sizes checked first
+        if a.dtype.kind not in "fiu":
+            raise InputError(f"truth/{name}.npy: array of {a.dtype} in {str(t / f'{name}.npy')!r}, expected numbers")
+        if a.shape != grid.shape:
+            raise InputError(f"truth/{name}.npy: array of shape {a.shape} in {str(t / f'{name}.npy')!r} does not "
+                             f"match the grid of truth/scene.json {grid.shape}")
+        if not np.isfinite(a).all():
+            raise InputError(f"truth/{name}.npy: {int((~np.isfinite(a)).sum())} values of "
+                             f"{str(t / f'{name}.npy')!r} are NaN or infinite")
+        arrays[name] = a
+    hazard = read_image(t / "hazard.png", "truth/hazard.png", grey=True, max_pixels=grid.rows * grid.cols) > 127
+    if hazard.shape != grid.shape:
+        raise InputError(f"truth/hazard.png: image of {hazard.shape[1]} x {hazard.shape[0]} px in "
+                         f"{str(t / 'hazard.png')!r} does not match the grid of truth/scene.json "
+                         f"({grid.cols} x {grid.rows} cells)")
+    return Truth(info, grid, arrays["surface"], arrays["elevation"], hazard)
 
 
 def load_sim_survey(path) -> Survey:
