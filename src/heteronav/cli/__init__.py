@@ -6,7 +6,11 @@ parses arguments, calls one stage function and prints where the outputs went.
 
 from __future__ import annotations
 
-import typer
+from heteronav.cli import _startup
+
+_startup.install()  # a Ctrl-C while the modules load: one line, exit 130 (console script only)
+
+import typer  # noqa: E402
 
 app = typer.Typer(
     name="heteronav",
@@ -32,4 +36,5 @@ from heteronav.cli import dynamic_commands  # noqa: E402,F401
 
 def main() -> None:
     """Console-script entry point."""
+    _startup.restore()
     app()
