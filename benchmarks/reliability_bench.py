@@ -77,6 +77,10 @@ survey: {altitude_m: 1.2, overlap: 0.6, side_overlap: 0.45}
 """
 
 
+#: Commands whose exit code 1 comes with a complete output that reports the failure.
+REPORTING = ("plan", "mission", "demo")
+
+
 @dataclass
 class Case:
     """One command line. ``expect``: "error" (bad input) or "ok" (must succeed like its control)."""
@@ -325,7 +329,9 @@ def _survey_variants(mk: Maker, survey: Path) -> list[tuple[str, str, Path]]:
     variant("telemetry_nan", "nan_value", lambda f: telemetry(f, "x_m", "nan"))
     variant("telemetry_1e300", "out_of_range", lambda f: telemetry(f, "x_m", "1e300"))
     variant("telemetry_text", "damaged_file", lambda f: telemetry(f, "y_m", "abc"))
-    variant("telemetry_escape", "path_escape", lambda f: telemetry(f, "image", "../../valid/map.png"))
+    shot = survey / "images" / "shot_0001.png"  # an existing image outside the damaged copy
+    variant("telemetry_escape", "path_escape",
+            lambda f: telemetry(f, "image", os.path.relpath(shot, f / "images")))
     variant("telemetry_absolute", "path_escape", lambda f: telemetry(f, "image", "/etc/hostname"))
     variant("telemetry_random", "damaged_file",
             lambda f: (f / "telemetry.csv").write_bytes(mk.rng.integers(0, 256, 3000, dtype=np.uint8).tobytes()))
@@ -338,7 +344,8 @@ def _survey_variants(mk: Maker, survey: Path) -> list[tuple[str, str, Path]]:
         (f / "images" / "shot_0001.png").read_bytes()[:300]))
     variant("image_bomb", "resource", lambda f: _png_bomb(f / "images" / "shot_0001.png", 30000, 30000))
     variant("rig_escape", "path_escape", lambda f: (f / "stereo" / "rig.json").write_text(
-        (f / "stereo" / "rig.json").read_text().replace('"shot_0000.png"', '"../../../valid/left.png"')))
+        (f / "stereo" / "rig.json").read_text().replace('"shot_0000.png"', json.dumps(os.path.relpath(
+        survey / "images" / "shot_0000.png", f / "images")))))
     variant("rig_random", "damaged_file",
             lambda f: (f / "stereo" / "rig.json").write_bytes(mk.rng.integers(0, 256, 500, dtype=np.uint8).tobytes()))
     variant("truth_surface_shape", "wrong_shape", lambda f: npy(f, "surface.npy", np.zeros((7, 5), np.float32)))
@@ -476,7 +483,7 @@ def build_cases(fx: dict, mk: Maker, outs: Path) -> list[Case]:
         ("plan", "out_of_range", ["plan", "--map", fx["map"], "--occupancy", "--start", "1e12,1", "--goal", "38,38"]),
         ("plan", "out_of_range", ["plan", "--map", fx["map"], "--occupancy", "--resolution", "0", "--start", "1,1", "--goal", "38,38"]),
         ("plan", "nan_value", ["plan", "--map", fx["map"], "--occupancy", "--resolution", "nan", "--start", "1,1", "--goal", "38,38"]),
-        ("plan", "resource", ["plan", "--map", fx["map"], "--occupancy", "--resolution", "1e-12", "--start", "1,1", "--goal", "38,38"]),
+        ("plan", "any:resource", ["plan", "--map", fx["map"], "--occupancy", "--resolution", "1e-12", "--start", "1,1", "--goal", "38,38"]),
         ("plan", "nan_value", ["plan", "--map", fx["map"], "--occupancy", "--robot-radius", "nan", "--start", "1,1", "--goal", "38,38"]),
         ("plan", "out_of_range", ["plan", "--map", fx["map"], "--occupancy", "--robot-radius", "-1", "--start", "1,1", "--goal", "38,38"]),
         ("plan", "out_of_range", ["plan", "--map", fx["map"], "--occupancy", "--planner", "nope", "--start", "1,1", "--goal", "38,38"]),
@@ -499,7 +506,7 @@ def build_cases(fx: dict, mk: Maker, outs: Path) -> list[Case]:
         ("ugv track", "out_of_range", ["ugv", "track", "--speed", "0"]),
         ("ugv track", "out_of_range", ["ugv", "track", "--slip", "1.5"]),
         ("ugv track", "out_of_range", ["ugv", "track", "--noise-m", "-1"]),
-        ("ugv track", "resource", ["ugv", "track", "--delay-s", "1e9"]),
+        ("ugv track", "any:resource", ["ugv", "track", "--delay-s", "1e9"]),  # documented: never acting
         ("ugv track", "out_of_range", ["ugv", "track", "--controller", "nope"]),
         ("ugv track", "out_of_range", ["ugv", "track", "--seed", "-1"]),
         ("ugv track", "nan_value", ["ugv", "track", "--path", mk.text("wp.csv", "x_m,y_m\n0,0\nnan,1\n")]),
@@ -565,8 +572,9 @@ def build_cases(fx: dict, mk: Maker, outs: Path) -> list[Case]:
             o = out()
             argv += ["--out", o]
         quick = any(c == command and key in " ".join(map(str, argv)) for c, key in quick_opts)
+        expect = "any" if cls.startswith("any:") else "error"  # a valid, if odd, request
         add(f"{command}:option:{k:02d}:{' '.join(str(a) for a in argv[1:4] if not str(a).startswith(str(mk.root)))}",
-            cls, command, argv, out_path=o, quick=quick)
+            cls.removeprefix("any:"), command, argv, expect, out_path=o, quick=quick)
 
     # ---- survey folders: telemetry, camera, images, rig, truth (stitch, terrain, mission, stereo eval-sim)
     if "survey" in fx:
@@ -581,7 +589,10 @@ def build_cases(fx: dict, mk: Maker, outs: Path) -> list[Case]:
                 argv = [*command.split(), *(["--survey"] if command == "mission" else []), folder, *extra, "--out", o]
                 if vid.startswith("truth_poses"):
                     argv += ["--poses", "truth"]
-                add(f"{command}:survey:{vid}", cls, command, argv, out_path=o, timeout_s=240)
+                # terrain from the true disparities of a rig survey decodes no shot
+                expect = "any" if (vid == "image_truncated" and command == "terrain") else "error"
+                add(f"{command}:survey:{vid}", cls, command, argv, expect, out_path=o, timeout_s=240,
+                    quick=False)
         o = out()
         add("stitch:survey:markup", "markup", "stitch", ["stitch", mk.markup(fx["survey"]), "--out", o], "ok", o)
     if "jpegs" in fx:
@@ -601,7 +612,7 @@ def build_cases(fx: dict, mk: Maker, outs: Path) -> list[Case]:
 
     # ---- stereo folders: names escaping, wrong shapes
     sd = fx["stereo_data"] / "s1"
-    for vid, cls, meta in (("meta_escape", "path_escape", {"left": "../../map.png"}),
+    for vid, cls, meta in (("meta_escape", "path_escape", {"left": "../../../../valid/stereo_data/s1/im0.png"}),
                            ("meta_absolute", "path_escape", {"left": "/etc/hostname"}),
                            ("gt_shape", "wrong_shape", {"disparity_left": "bad.npy"}),
                            ("max_disp_nan", "nan_value", {"max_disparity": float("nan")})):
@@ -727,7 +738,11 @@ def run_case(case: Case, *, timeout_s: float, mem_bytes: int, mem_limit_mb: floa
     if case.expect in ("error", "any"):
         o.wrong_exit_0 = rc == 0 and case.expect == "error"
         left = _leftovers(case.out)
-        o.partial_output = (rc != 0 and before != after) or bool(left)
+        report = (rc == 1 and case.command in REPORTING and before is None and after is not None
+                  and after[0] == "dir" and any(name == ".heteronav-output" for name, _ in after[1]))
+        if report:  # a complete output that reports the failure (plan: no path; mission: a failed step)
+            o.notes.append("a complete failure report was written (exit 1)")
+        o.partial_output = (rc != 0 and before != after and not report) or bool(left)
         if left:
             o.notes.append(f"leftovers: {left}")
         if before != after:

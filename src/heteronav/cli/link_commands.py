@@ -8,6 +8,13 @@ from heteronav.cli import app
 from heteronav.cli._ui import cli_errors, console
 
 
+def _check_duration(duration: float | None) -> None:
+    if duration is not None:
+        from heteronav.checks import positive
+
+        positive("--duration", duration)
+
+
 @app.command("tello-sim")
 @cli_errors
 def tello_sim(
@@ -25,6 +32,7 @@ def tello_sim(
     from heteronav.sim.scenes import load_scene
 
     check_host("--host", host)  # every option before the scene is built
+    _check_duration(duration)
     for name, value in (("--port", port), ("--state-port", state_port), ("--video-port", video_port)):
         check_port(name, value)
 
@@ -48,6 +56,7 @@ def rover_sim(
     """Serve an emulated ArduPilot rover (MAVLink mission protocol, AUTO, GUIDED) driving the UGV simulator."""
     from heteronav.links.rover_sim import rover_config_for_scene, serve_rover
 
+    _check_duration(duration)
     cfg = rover_config_for_scene(scene, speed_m_s=speed, time_scale=time_scale)
 
     def ready(emu) -> None:

@@ -125,6 +125,10 @@ def survey(
     console.print(f"outputs in {res.out_dir}/: images/, telemetry.csv, camera.json, {stereo_dir}truth/, overview.png")
 
 
+#: Farthest camera position ``render`` accepts [m]: beyond it a scene is a sub-pixel dot.
+MAX_VIEW_M = 10_000.0
+
+
 @app.command("render")
 @cli_errors
 def render_cmd(
@@ -138,6 +142,9 @@ def render_cmd(
     from heteronav.sim.stage import write_view
 
     vals = _floats("--pose", pose, 6)
+    if not (0 < vals[2] <= MAX_VIEW_M and abs(vals[0]) <= MAX_VIEW_M and abs(vals[1]) <= MAX_VIEW_M):
+        raise InputError(f"--pose: the camera at ({vals[0]:g}, {vals[1]:g}, {vals[2]:g}) m must be above the ground "
+                         f"and within {MAX_VIEW_M:g} m of the scene (0 < z <= {MAX_VIEW_M:g}, |x|, |y| <= {MAX_VIEW_M:g})")
     if out.suffix.lower() not in (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp"):
         raise InputError(f"--out: expected an image file name (.png, .jpg, .tif), got {out.name!r}")
     for target in (out, out.with_name(out.stem + "_depth.npy"), out.with_name(out.stem + "_depth.png")):

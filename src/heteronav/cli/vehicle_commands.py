@@ -41,6 +41,9 @@ def ugv_track(
     if controller not in ("tracking", "pursuit"):
         raise InputError(f"--controller: expected 'tracking' or 'pursuit', got {controller!r}")
     in_range("--speed", speed, 0.01, 5.0)  # m/s: below 1 cm/s a lap takes hours of simulation
+    from heteronav.checks import whole_number
+
+    whole_number("--seed", seed, 0)
     ensure_writable_file(json_out, "--json")
     limits = SpeedLimits(v_max_m_s=speed)
     if path == "figure8":

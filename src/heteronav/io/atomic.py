@@ -947,6 +947,54 @@ def atomic_files(folder: str | os.PathLike, name: str = "out") -> Iterator[Path]
 # reading
 
 
+#: Largest text file (JSON, CSV, YAML, TOML) ``read_text_file`` reads by default [bytes].
+DEFAULT_MAX_TEXT_BYTES = 256 * 1024 * 1024
+
+
+def read_text_file(path, name: str = "file", max_bytes: int = DEFAULT_MAX_TEXT_BYTES) -> str:
+    """The UTF-8 text of a small regular file.
+
+    A FIFO, device or folder is refused without being opened for a blocking read, and a file over
+    ``max_bytes`` before it is read.
+
+    Raises
+    ------
+    InputError
+        Naming ``name`` and the file: missing, not a regular file, too large, unreadable or not UTF-8.
+    """
+    p = os.fspath(path)
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except (FileNotFoundError, NotADirectoryError, IsADirectoryError):
+        raise InputError(f"{name}: no such file {p!r}") from None
+    except OSError as exc:
+        raise InputError(f"{name}: cannot read {p!r} ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise InputError(f"{name}: {p!r} is {_kind(st.st_mode) or 'not a regular file'}, expected a file")
+        if st.st_size > max_bytes:
+            raise InputError(f"{name}: {p!r} holds {st.st_size} bytes, over the limit of {max_bytes}")
+        chunks, left = [], st.st_size + 1
+        while left > 0:
+            b = os.read(fd, min(left, 1 << 24))
+            if not b:
+                break
+            chunks.append(b)
+            left -= len(b)
+        data = b"".join(chunks)
+    except OSError as exc:
+        raise InputError(f"{name}: cannot read {p!r} ({exc.strerror})") from None
+    finally:
+        os.close(fd)
+    if len(data) > max_bytes:
+        raise InputError(f"{name}: {p!r} is over the limit of {max_bytes} bytes")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{name}: {p!r} is not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+
+
 def _png_size(head: bytes) -> tuple[int, int] | None:
     if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR" and len(head) >= 24:
         return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")

@@ -200,10 +200,10 @@ def _inside(root: Path, name: str, what: str) -> Path:
 
 
 def _read_json(p: Path, what: str) -> dict:
+    from heteronav.io.atomic import read_text_file
+
     try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{what}: no such file {str(p)!r}") from None
+        data = json.loads(read_text_file(p, what))  # a FIFO or device is refused, never read
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(f"{what}: cannot read {p.name} ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
     if not isinstance(data, dict):

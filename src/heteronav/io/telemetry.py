@@ -22,6 +22,9 @@ from heteronav.errors import InputError
 from heteronav.geometry.pose import Pose, world_from_nadir_camera
 
 TELEMETRY_COLUMNS = ("image", "t_s", "x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
+#: Largest magnitude of any telemetry value: 10,000 km, 115 days or 1e7 degrees; beyond it a value
+#: is damage (local ENU coordinates of one survey are metres to kilometres).
+MAX_TELEMETRY_VALUE = 1e7
 
 
 @dataclass(frozen=True)
@@ -93,6 +96,9 @@ def read_telemetry_csv(path) -> list[Telemetry]:
                     raise InputError(f"telemetry: line {line}, column {col}: not a number ({row[col]!r})") from None
                 if not np.isfinite(v):
                     raise InputError(f"telemetry: line {line}, column {col}: {row[col]} is not finite")
+                if abs(v) > MAX_TELEMETRY_VALUE:
+                    raise InputError(f"telemetry: line {line}, column {col}: {row[col]} is beyond "
+                                     f"+-{MAX_TELEMETRY_VALUE:g} (metres, seconds, degrees)")
                 vals.append(v)
             t, x, y, z, r, pi, ya = vals
             if z <= 0:

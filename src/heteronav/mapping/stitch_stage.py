@@ -18,7 +18,7 @@ from heteronav.errors import InputError
 from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
 from heteronav.io.arrays import read_npy
-from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, read_text_file, write_image, write_json
 from heteronav.mapping.evaluate import FIELD_TOLERANCE_M, LAB_TOLERANCE_M, flat_ground_points, registration_errors
 from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.stitch import Mosaic, stitch
@@ -52,8 +52,9 @@ def read_camera_json(folder) -> Camera:
     InputError
         Naming ``survey_dir``, if the file is missing, not UTF-8 JSON, or not a camera.
     """
+    text = read_text_file(Path(folder) / "camera.json", "survey_dir: camera.json")  # a FIFO is never read
     try:
-        return Camera.from_dict(json.loads((Path(folder) / "camera.json").read_text(encoding="utf-8")))
+        return Camera.from_dict(json.loads(text))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(f"survey_dir: cannot read camera.json ({type(exc).__name__}: {exc})") from None
 

@@ -189,7 +189,13 @@ def _terrain_grid(info: dict, poses, camera, resolution_m: float | None) -> Grid
     if resolution_m is None:
         agl = float(np.median([q.translation[2] for q in poses]))
         resolution_m = CELLS_PER_GSD * agl / camera.fx
-    cols, rows = max(int(np.ceil((x1 - x0) / resolution_m)), 1), max(int(np.ceil((y1 - y0) / resolution_m)), 1)
+    from heteronav.mapping.terrain import MAX_CELLS
+
+    cols_f, rows_f = max(np.ceil((x1 - x0) / resolution_m), 1.0), max(np.ceil((y1 - y0) / resolution_m), 1.0)
+    if not (np.isfinite(cols_f) and np.isfinite(rows_f)) or max(cols_f, rows_f) > MAX_CELLS or cols_f * rows_f > MAX_CELLS:
+        raise InputError(f"--resolution: {resolution_m:g} m over the shots' {x1 - x0:.3g} x {y1 - y0:.3g} m would make "
+                         f"{cols_f:.3g} x {rows_f:.3g} cells, over the limit of {MAX_CELLS} cells")
+    cols, rows = int(cols_f), int(rows_f)
     return GridSpec((rows, cols), resolution_m, (x0 + resolution_m / 2, y1 - resolution_m / 2))
 
 
@@ -328,6 +334,9 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
         if disparity == "truth":
             f = path / "stereo" / f"{name}_disparity.npy"
             d = read_npy(f, f"stereo/{f.name}", ndim=2)  # declared size checked before reading
+            if d.shape != (camera.height, camera.width) or d.dtype.kind != "f":
+                raise InputError(f"stereo/{f.name}: array of shape {d.shape} ({d.dtype}) in {str(f)!r}; expected "
+                                 f"float disparities of the camera's {camera.height} x {camera.width} px")
         else:
             dmax = focal_px * baseline_m / max(tel.z_m * 0.5, 1e-6)
             stereo_jobs.append((len(disps), (str(path / "stereo" / f"{name}_left.png"),

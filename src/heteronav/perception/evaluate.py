@@ -115,6 +115,14 @@ def load_scene_dir(folder) -> StereoScene:
         max_disp = None if max_disp is None else float(max_disp)
     except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(f"meta.json: malformed in {str(d)!r} ({exc})") from None
+    if not (np.isfinite(scale) and scale > 0):
+        raise InputError(f"meta.json: disparity_scale must be a finite number > 0 in {str(d)!r}, got {scale!r}")
+    if max_disp is not None and not (np.isfinite(max_disp) and 0 < max_disp <= 100_000):
+        raise InputError(f"meta.json: max_disparity must be a number in (0, 100000] in {str(d)!r}, got {max_disp!r}")
+    for key, fname in (("left", left_name), ("right", right_name), ("disparity_left", gt_name)):
+        if (not isinstance(fname, str) or not fname or Path(fname).is_absolute() or ".." in Path(fname).parts
+                or not (d / fname).resolve().is_relative_to(d.resolve())):
+            raise InputError(f"meta.json: {key} must name a file inside {str(d)!r}, got {fname!r}")
     left = read_image(d / left_name, "left")
     right = read_image(d / right_name, "right")
     if left.shape != right.shape:

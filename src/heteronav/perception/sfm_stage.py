@@ -61,8 +61,11 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
         Ks = [np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1.0]])] * len(chosen)
         source = "guess (focal = 1.2 x image size)"
     elif Path(calib).suffix == ".json":
+        from heteronav.io.atomic import read_text_file
+
+        text = read_text_file(calib, "--calib")  # a FIFO or device is refused, never read
         try:
-            K = np.asarray(json.loads(Path(calib).read_text())["K"], float)
+            K = np.asarray(json.loads(text)["K"], float)
         except (OSError, UnicodeDecodeError, KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
             raise InputError(f"--calib: cannot read K from {str(calib)!r} ({exc})") from None
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
