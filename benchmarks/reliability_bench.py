@@ -53,7 +53,9 @@ sys.path.insert(0, str(HERE))
 EXE = str(Path(sys.executable).with_name("heteronav"))
 STAGING_TAG = ".heteronav-staging."
 TEMP_TAG = ".heteronav-tmp."
-SHARED = HERE.parents[1] / "shared" / "data"
+# ../shared/data beside the repository (a worktree under wt/ also looks one level further up)
+SHARED = next((c for c in (HERE.parents[1] / "shared" / "data", HERE.parents[2] / "shared" / "data") if c.is_dir()),
+              HERE.parents[1] / "shared" / "data")
 
 SMALL_SCENE = """\
 name: small
