@@ -541,11 +541,11 @@ def build_cases(fx: dict, mk: Maker, outs: Path) -> list[Case]:
         ("tello-sim", "out_of_range", ["tello-sim", "--time-scale", "0", "--duration", "1"]),
         ("tello-sim", "nan_value", ["tello-sim", "--duration", "nan"]),
         ("tello-sim", "out_of_range", ["tello-sim", "--scene", "no_such_scene", "--duration", "1"]),
-        ("rover-sim", "out_of_range", ["rover-sim", "--speed", "-1", "--duration", "1"]),
-        ("rover-sim", "nan_value", ["rover-sim", "--time-scale", "nan", "--duration", "1"]),
+        ("rover-sim", "out_of_range", ["rover-sim", "--mavlink", "udpin:127.0.0.1:14997", "--speed", "-1", "--duration", "1"]),
+        ("rover-sim", "nan_value", ["rover-sim", "--mavlink", "udpin:127.0.0.1:14998", "--time-scale", "nan", "--duration", "1"]),
         ("rover-sim", "out_of_range", ["rover-sim", "--mavlink", "nonsense", "--duration", "1"]),
         ("import-bag", "out_of_range", ["import-bag", mk.path("missing.bag"), "--tolerance", "-1"]),
-        ("bench movingai", "out_of_range", ["bench", "movingai", "--limit", "-1"]),
+        ("bench movingai", "out_of_range", ["bench", "movingai", mk.path("maps"), "--limit", "-1"]),
         ("bench planners", "out_of_range", ["bench", "planners", "--scene", "no_such_scene"]),
         ("stereo eval-sim", "out_of_range", ["stereo", "eval-sim", "no_such_scene"]),
         ("stereo eval-sim", "out_of_range", ["stereo", "eval-sim", "lab", "--pairs", "-1"]),
@@ -778,7 +778,7 @@ def interrupt_trials(argv_for, name: str, work: Path, rng: np.random.Generator, 
     base.mkdir()
     ref = base / "reference"
     rc, wall, _, text = run_argv(argv_for(ref), timeout_s, mem_bytes, base)
-    if rc != 0:
+    if rc not in (0, 1) or not ref.is_dir():  # exit 1: a complete report of a failed mission or plan
         return {"command": name, "error": f"reference run failed: {text[-300:]}"}
     ref_files = _tree_hashes(ref)
     trials = []
@@ -787,7 +787,7 @@ def interrupt_trials(argv_for, name: str, work: Path, rng: np.random.Generator, 
         shutil.copytree(ref, out)  # a previous output, to be replaced as a whole or kept
         (out / "previous-run.txt").write_text("the previous output\n")  # marks the previous output apart
         before = _tree_hashes(out)
-        delay = float(rng.uniform(0.0, 1.1 * wall))
+        delay = float((k + rng.random()) / n * 1.15 * wall)  # stratified over the run and just after it
         sig = signal.SIGINT if rng.random() < 0.5 else signal.SIGTERM
         t0 = time.perf_counter()
         with tempfile.TemporaryFile() as outf:
@@ -872,11 +872,14 @@ def sweep(work: Path, *, quick: bool, workers: int, timeout_s: float, memory_gb:
                                        "survey", work, rng, interrupts, 600, mem_bytes, deterministic=True))
         if not quick:
             trials.append(interrupt_trials(lambda out: ["plan", "--map", str(fx["map"]), "--occupancy", "--start", "1,1",
-                                                        "--goal", "38,38", "--planner", "all", "--out", str(out)],
+                                                        "--goal", "38,38", "--planner", "prm", "--out", str(out)],
                                            "plan", work, rng, interrupts, 600, mem_bytes, deterministic=False))
             if "survey" in fx:
+                scene = json.loads((fx["survey"] / "truth" / "scene.json").read_text())
+                start = f"{scene['ugv']['x_m']},{scene['ugv']['y_m']}"
+                goal = f"{scene['goal']['x_m']},{scene['goal']['y_m']}"
                 trials.append(interrupt_trials(lambda out: ["mission", "--survey", str(fx["survey"]), "--out", str(out),
-                                                            "--no-land"],
+                                                            "--start-m", start, "--goal-m", goal, "--no-land"],
                                                "mission", work, rng, max(3, interrupts // 2), 900, mem_bytes,
                                                deterministic=False))
     return {"cases": outcomes, "controls": control_out, "interrupts": trials, "sweep_wall_s": wall}

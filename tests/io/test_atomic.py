@@ -447,3 +447,17 @@ def test_write_npy_writes_exactly_the_bytes_of_np_save(tmp_path, make):
     assert p.read_bytes() == ref.getvalue()
     back = np.load(p)
     assert back.dtype == arr.dtype and np.array_equal(back, arr)
+
+
+def test_a_truncated_png_is_refused_before_decoding_and_a_whole_one_reads(tmp_path, monkeypatch):
+    img = np.random.default_rng(5).integers(0, 255, (30, 40, 3), dtype=np.uint8)
+    p = write_image(tmp_path / "a.png", img)
+    raw = p.read_bytes()
+    assert np.array_equal(read_image(p, "image"), img)
+    (tmp_path / "trailing.png").write_bytes(raw + b"\0" * 100)  # data after IEND: still a whole PNG
+    assert np.array_equal(read_image(tmp_path / "trailing.png", "image"), img)
+    monkeypatch.setattr(cv2, "imread", lambda *a: pytest.fail("decoded a truncated PNG"))
+    for cut in (len(raw) - 1, len(raw) // 2, 40):
+        (tmp_path / "cut.png").write_bytes(raw[:cut])
+        with pytest.raises(InputError, match=r"^image: .* \(a truncated PNG: no IEND chunk\)"):
+            read_image(tmp_path / "cut.png", "image")

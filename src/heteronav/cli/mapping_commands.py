@@ -154,9 +154,11 @@ def calibrate_dlt_cmd(
     """DLT calibration (thesis 3.1.3): K, R, t and the reprojection error from >= 6 known points."""
     import numpy as np
 
-    from heteronav.io.atomic import write_json
+    from heteronav.io.atomic import ensure_writable_file, write_json
     from heteronav.perception.calibration import calibrate_dlt, read_points_csv
 
+    if out is not None:
+        ensure_writable_file(out, "--out")  # before the work and its printout
     X, uv = read_points_csv(points)
     res = calibrate_dlt(X, uv)
     with np.printoptions(precision=4, suppress=True):

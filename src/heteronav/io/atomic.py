@@ -1067,6 +1067,15 @@ def _head_size(fd: int) -> tuple[int, int] | None:
     return size
 
 
+def _is_png_truncated(fd: int, size: int) -> bool:
+    """A PNG whose last 4 KiB hold no IEND chunk (type and its fixed CRC) was cut short: refused
+    before the decoder prints its own complaint."""
+    if os.pread(fd, 8, 0) != b"\x89PNG\r\n\x1a\n":
+        return False
+    tail = os.pread(fd, min(size, 4096), max(size - 4096, 0))
+    return b"IEND\xaeB`\x82" not in tail
+
+
 def image_size(path: str | os.PathLike) -> tuple[int, int] | None:
     """(width, height) [px] of an image file from its header alone, or None if no header is known.
 
@@ -1117,6 +1126,8 @@ def read_image(path, name: str = "image", grey: bool = False, max_pixels: int | 
         if not stat.S_ISREG(st.st_mode):
             raise InputError(f"{name}: no such file {p!r}")
         size = _head_size(fd)
+        if size is not None and st.st_size > 12 and _is_png_truncated(fd, st.st_size):
+            raise InputError(f"{name}: cannot read {p!r} as an image (a truncated PNG: no IEND chunk)")
     except _TooBig:
         raise InputError(f"{name}: {p!r} declares more than {limit} pixels") from None
     except OSError as exc:
