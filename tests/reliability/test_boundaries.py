@@ -217,3 +217,13 @@ def test_option_bounds_are_named_before_any_work(tmp_path, argv, prefix):
     res = runner.invoke(app, [a.format(tmp=tmp_path) for a in argv])
     _one_line_error(res, prefix)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_npy_header_reads_shape_and_dtype_without_the_data(tmp_path):
+    from heteronav.io.arrays import npy_header
+
+    np.save(tmp_path / "a.npy", np.zeros((5, 7), np.float32))
+    assert npy_header(tmp_path / "a.npy", "d") == ((5, 7), np.dtype(np.float32))
+    (tmp_path / "b.npy").write_bytes((tmp_path / "a.npy").read_bytes()[:20])
+    with pytest.raises(InputError, match=r"^stereo/b.npy: cannot read"):
+        npy_header(tmp_path / "b.npy", "stereo/b.npy")

@@ -128,6 +128,30 @@ def read_npz(path: str | os.PathLike, name: str = "file", required: Mapping[str,
     return out
 
 
+def npy_header(path: str | os.PathLike, name: str = "file") -> tuple[tuple[int, ...], np.dtype]:
+    """(shape, dtype) of a ``.npy`` file from its header alone (its data is not read).
+
+    Raises
+    ------
+    InputError
+        Naming ``name`` and the file: missing, damaged header, object dtype.
+    """
+    p = Path(path)
+    where = repr(str(p))
+    if not p.is_file():
+        raise InputError(f"{name}: no such file {where}")
+    try:
+        with open(p, "rb") as fh:
+            shape, _fortran, dtype = _header(fh, f"{name}: {where}")
+            _declared(shape, dtype)
+    except InputError:
+        raise
+    except _DAMAGE as exc:
+        raise InputError(f"{name}: cannot read {where} as a .npy file ({type(exc).__name__}: "
+                         f"{' '.join(str(exc).split()) or 'damaged'})") from None
+    return shape, dtype
+
+
 def read_npy(path: str | os.PathLike, name: str = "file", ndim: int | None = None,
              max_bytes: int = DEFAULT_MAX_BYTES) -> np.ndarray:
     """Read one ``.npy`` array, checking its header (dtype, declared size, axes) before its data.
