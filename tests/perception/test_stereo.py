@@ -115,3 +115,63 @@ def test_subpixel_refinement_improves_a_fractional_shift():
     err_plain = np.abs(plain[core] - shift).mean()
     err_fine = np.abs(fine[core] - shift).mean()
     assert err_fine < 0.05 and err_fine < err_plain
+
+
+def _refine_reference(disp, left, right, half, iters=5, max_shift=1.0):
+    """The Gauss-Newton refinement written plainly, pixel by pixel and sample by sample."""
+    h, w = disp.shape
+    gx = np.zeros_like(right)
+    gx[:, 1:-1] = 0.5 * (right[:, 2:] - right[:, :-2])
+    sigma = max(half / 1.5, 0.5)
+    out = disp.copy()
+    for r in range(h):
+        for c in range(w):
+            d0 = float(disp[r, c])
+            if not np.isfinite(d0):
+                continue
+            d, ok = d0, True
+            for _ in range(iters):
+                num = den = 0.0
+                for rr in range(max(r - half, 0), min(r + half, h - 1) + 1):
+                    for cc in range(max(c - half, 0), min(c + half, w - 1) + 1):
+                        x = cc - d
+                        if x < 0 or x > w - 1:
+                            continue
+                        x0 = min(int(np.floor(x)), w - 2)
+                        f = x - x0
+                        rv = right[rr, x0] * (1 - f) + right[rr, x0 + 1] * f
+                        g = gx[rr, x0] * (1 - f) + gx[rr, x0 + 1] * f
+                        wt = np.exp(-((rr - r) ** 2 + (cc - c) ** 2) / (2 * sigma * sigma))
+                        num += wt * (left[rr, cc] - rv) * g
+                        den += wt * g * g
+                if den < 1e-6:
+                    ok = False
+                    break
+                step = num / den
+                d -= step
+                if abs(d - d0) > max_shift:
+                    ok = False
+                    break
+                if abs(step) < 1e-3:
+                    break
+            if ok:
+                out[r, c] = d
+    return out
+
+
+def test_subpixel_kernel_matches_a_plain_reference_at_borders_and_nans():
+    import cv2
+
+    from heteronav.perception.subpixel import refine_subpixel
+
+    rng = np.random.default_rng(11)
+    right = cv2.GaussianBlur(rng.uniform(0, 255, (14, 40)).astype(np.float32), (0, 0), 1.5)
+    left = np.roll(right, 3, axis=1) + rng.normal(0, 2, right.shape).astype(np.float32)
+    disp = (3 + rng.uniform(-0.8, 0.8, right.shape)).astype(np.float32)
+    disp[rng.random(right.shape) < 0.1] = np.nan
+    disp[:, :2] = 0.0  # whole-pixel starts hit the f == 0 branch
+    ours = refine_subpixel(disp, left, right, 5)
+    ref = _refine_reference(disp, left, right, 2)
+    assert np.array_equal(np.isnan(ours), np.isnan(ref))
+    np.testing.assert_allclose(ours, ref, atol=2e-3, equal_nan=True)
+    assert np.mean(np.abs(ours - disp) > 1e-3) > 0.3  # the refinement moved most pixels

@@ -14,18 +14,66 @@ import numpy as np
 
 from heteronav.errors import InputError
 
+# reassociation (vectorised sums) without assuming finite values: NaN marks invalid disparities
+_FAST = {"reassoc", "contract", "arcp", "nsz"}
 
-@nb.njit(cache=True, parallel=True)
+
+@nb.njit(cache=True, fastmath=_FAST, inline="always")
+def _window_sums(left, right, gx, w1, r, c, d, r_lo, r_hi, half):
+    """``sum w e g`` and ``sum w g g`` over the window of pixel (r, c) at disparity ``d``."""
+    w = left.shape[1]
+    # The whole window is sampled at one fractional offset, x = c + dc - d: the interpolation
+    # weight ``f`` and the integer base are shared, and clipping to the image is a range of dc.
+    x = c - d
+    base = int(np.floor(x))
+    f = x - base
+    dc_lo = max(-half, -c, -base)
+    if f > 0.0:
+        dc_hi = min(half, w - 1 - c, w - 2 - base)
+    else:
+        dc_hi = min(half, w - 1 - c, w - 1 - base)
+    num = 0.0
+    den = 0.0
+    g1 = 1.0 - f
+    for dr in range(r_lo, r_hi + 1):
+        rr = r + dr
+        sn = 0.0
+        sd = 0.0
+        if f > 0.0:
+            for dc in range(dc_lo, dc_hi + 1):
+                x0 = base + dc
+                g = gx[rr, x0] * g1 + gx[rr, x0 + 1] * f
+                e = left[rr, c + dc] - (right[rr, x0] * g1 + right[rr, x0 + 1] * f)
+                wt = w1[dc + half]
+                sn += wt * e * g
+                sd += wt * g * g
+        else:
+            for dc in range(dc_lo, dc_hi + 1):
+                x0 = base + dc
+                g = gx[rr, x0]
+                e = left[rr, c + dc] - right[rr, x0]
+                wt = w1[dc + half]
+                sn += wt * e * g
+                sd += wt * g * g
+        num += w1[dr + half] * sn
+        den += w1[dr + half] * sd
+    return num, den
+
+
+@nb.njit(cache=True, parallel=True, fastmath=_FAST)
 def _refine(disp, left, right, gx, half, iters, max_shift):
     h, w = disp.shape
     out = disp.copy()
     sigma = max(half / 1.5, 0.5)
     size = 2 * half + 1
-    wts = np.empty((size, size), np.float32)
+    # the Gaussian window is separable: w(dr, dc) = w1[dr] w1[dc]
+    w1 = np.empty(size, np.float64)
     for i in range(size):
-        for j in range(size):
-            wts[i, j] = np.exp(-((i - half) ** 2 + (j - half) ** 2) / (2.0 * sigma * sigma))
-    for r in nb.prange(h):
+        w1[i] = np.exp(-((i - half) ** 2) / (2.0 * sigma * sigma))
+    for ru in nb.prange(h):
+        r = np.int64(ru)  # the prange index may be unsigned: -r must not wrap
+        r_lo = max(-half, -r)
+        r_hi = min(half, h - 1 - r)
         for c in range(w):
             d0 = disp[r, c]
             if not np.isfinite(d0):
@@ -33,29 +81,7 @@ def _refine(disp, left, right, gx, half, iters, max_shift):
             d = d0
             ok = True
             for _ in range(iters):
-                num = 0.0
-                den = 0.0
-                for dr in range(-half, half + 1):
-                    rr = r + dr
-                    if rr < 0 or rr >= h:
-                        continue
-                    for dc in range(-half, half + 1):
-                        cc = c + dc
-                        if cc < 0 or cc >= w:
-                            continue
-                        x = cc - d
-                        if x < 0.0 or x > w - 1.0:
-                            continue
-                        x0 = int(x)
-                        if x0 >= w - 1:
-                            x0 = w - 2
-                        f = x - x0
-                        rv = right[rr, x0] * (1.0 - f) + right[rr, x0 + 1] * f
-                        g = gx[rr, x0] * (1.0 - f) + gx[rr, x0 + 1] * f
-                        wt = wts[dr + half, dc + half]
-                        e = left[rr, cc] - rv
-                        num += wt * e * g
-                        den += wt * g * g
+                num, den = _window_sums(left, right, gx, w1, r, c, d, r_lo, r_hi, half)
                 if den < 1e-6:
                     ok = False
                     break
