@@ -142,9 +142,10 @@ def test_robot_frame_error_preserves_norm(x, y, th):
     assert np.hypot(e[0], e[1]) == pytest.approx(np.hypot(x, y), abs=1e-12)
 
 
-def test_tracking_control_lyapunov_decreases():
-    """V = (e1^2 + e2^2)/2 + e3^2/2 has dV/dt = -k1 e1^2 - k2 e3^2 under eq. 2.14."""
-    gains = TrackingGains(1.5, 3.0)
+@pytest.mark.parametrize("ky", [1.0, 40.0])
+def test_tracking_control_lyapunov_decreases(ky):
+    """V = (e1^2 + e2^2)/2 + e3^2/(2 ky) has dV/dt = -k1 e1^2 - (k2/ky) e3^2 under eq. 2.14 (ky = 1: the thesis)."""
+    gains = TrackingGains(1.5, 3.0, ky)
     rng = np.random.default_rng(1)
     for _ in range(50):
         ref = np.r_[rng.normal(size=2), rng.uniform(-3, 3), rng.uniform(0.1, 0.5), rng.uniform(-1, 1)]
@@ -155,8 +156,27 @@ def test_tracking_control_lyapunov_decreases():
         pose2 = unicycle_step(pose, v, w, dt)
         ref2 = np.r_[unicycle_step(ref[:3], ref[3], ref[4], dt), ref[3:]]
         e2 = robot_frame_error(pose2, ref2)
-        dV = (0.5 * (e2 @ e2) - 0.5 * (e @ e)) / dt
-        assert dV == pytest.approx(-gains.k1_per_s * e[0] ** 2 - gains.k2_per_s * e[2] ** 2, rel=1e-3, abs=1e-5)
+        V = lambda err: 0.5 * (err[0] ** 2 + err[1] ** 2) + 0.5 * err[2] ** 2 / ky  # noqa: E731
+        dV = (V(e2) - V(e)) / dt
+        assert dV == pytest.approx(-gains.k1_per_s * e[0] ** 2 - gains.k2_per_s / ky * e[2] ** 2, rel=1e-3, abs=1e-5)
+
+
+def test_critically_damped_lateral_gain_removes_a_sideways_offset_quickly():
+    """From a 5 cm sideways offset on a straight line at 0.3 m/s: with the thesis's unit lateral gain
+    the offset is still most of the way there after 4 s; critically damped it is under 5 %."""
+    from heteronav.vehicles.ugv_control import critically_damped_lateral_gain
+
+    def offset_after(gains, t_end=4.0, dt=1e-3):
+        pose, v_ref = np.array([0.0, 0.05, 0.0]), 0.3
+        for k in range(int(t_end / dt)):
+            ref = np.array([v_ref * k * dt, 0.0, 0.0, v_ref, 0.0])
+            pose = unicycle_step(pose, *tracking_control(pose, ref, gains), dt)
+        return abs(pose[1])
+
+    ky = critically_damped_lateral_gain(4.0, 0.3)
+    assert ky == pytest.approx(16 / (4 * 0.09))
+    assert offset_after(TrackingGains(2.0, 4.0)) > 0.04
+    assert offset_after(TrackingGains(2.0, 4.0, ky)) < 0.05 * 0.05
 
 
 def test_tracking_control_errors():
@@ -164,6 +184,8 @@ def test_tracking_control_errors():
         tracking_control([0, 0, 0], [0, 0, 0])
     with pytest.raises(InputError, match="k1_per_s"):
         TrackingGains(k1_per_s=0)
+    with pytest.raises(InputError, match="k_lateral_per_m2"):
+        TrackingGains(k_lateral_per_m2=-1.0)
 
 
 def test_parking_straight_ahead_is_exponential():

@@ -464,7 +464,7 @@ def drive_step(inputs: MissionInputs, link, path_xy_m: np.ndarray, det: Detectio
     from heteronav.estimation.ugv_pose import OdometryNoise, UgvPoseEstimator
     from heteronav.geometry import wrap_angle
     from heteronav.vehicles.trajectory import SpeedLimits, time_parameterise
-    from heteronav.vehicles.ugv_control import TrackingGains, tracking_control
+    from heteronav.vehicles.ugv_control import TrackingGains, critically_damped_lateral_gain, tracking_control
 
     d = inputs.config.drive
     dt = 1.0 / d.rate_hz
@@ -498,7 +498,8 @@ def drive_step(inputs: MissionInputs, link, path_xy_m: np.ndarray, det: Detectio
             break
         tick(0.0, float(np.sign(err) * min(PRE_ROTATION_RATE_RAD_S, abs(err) / dt)))
         n_pre += 1
-    gains = TrackingGains()
+    base = TrackingGains()
+    gains = TrackingGains(base.k1_per_s, base.k2_per_s, critically_damped_lateral_gain(base.k2_per_s, speed_m_s))
     t_track0 = t
     n = int(np.ceil((traj.duration_s + DRIVE_EXTRA_TIME_S) / dt)) + 1
     status = "ok"

@@ -10,10 +10,15 @@ Poses are ``(x_m, y_m, heading_rad)`` in the world frame. Errors follow eq. 2.13
 With this sign (actual minus reference) the control law of eq. 2.14,
 
     u1 = -k1 e1 + u1_ref cos(e3)
-    u2 = -u1_ref (sin(e3) / e3) e2 - k2 e3 + u2_ref
+    u2 = -ky u1_ref (sin(e3) / e3) e2 - k2 e3 + u2_ref
 
-makes ``V = (e1^2 + e2^2) / 2 + e3^2 / 2`` a Lyapunov function: ``dV/dt = -k1 e1^2 - k2 e3^2``
-(tested in ``tests/vehicles/test_ugv.py``, ``test_tracking_control_lyapunov_decreases``).
+with ``ky = 1 / m^2`` (the thesis's law, which has no gain on ``e2``), makes
+``V = (e1^2 + e2^2) / 2 + e3^2 / (2 ky)`` a Lyapunov function: ``dV/dt = -k1 e1^2 - (k2 / ky) e3^2``
+(tested in ``tests/vehicles/test_ugv.py``, ``test_tracking_control_lyapunov_decreases``). The lateral
+gain ``ky`` is our addition: linearised about the reference, ``e2'' + k2 e2' + ky u1_ref^2 e2 = 0``,
+so with ``ky = 1`` the lateral error of a slow robot decays with a time constant of about
+``k2 / u1_ref^2`` (44 s at 0.3 m/s); :func:`critically_damped_lateral_gain` gives the ``ky`` that
+makes it critically damped at a cruise speed.
 """
 
 from __future__ import annotations
@@ -37,14 +42,32 @@ class TrackingGains:
         Gain on the along-track error ``e1`` [1/s].
     k2_per_s : float
         Gain on the heading error ``e3`` [1/s].
+    k_lateral_per_m2 : float
+        Gain ``ky`` on the lateral error ``e2`` [1/m^2]; 1 is eq. 2.14 as the thesis writes it (see
+        the module docstring and :func:`critically_damped_lateral_gain`).
     """
 
     k1_per_s: float = 2.0
     k2_per_s: float = 4.0
+    k_lateral_per_m2: float = 1.0
 
     def __post_init__(self) -> None:
         positive("k1_per_s", self.k1_per_s)
         positive("k2_per_s", self.k2_per_s)
+        positive("k_lateral_per_m2", self.k_lateral_per_m2)
+
+
+def critically_damped_lateral_gain(k2_per_s: float, cruise_m_s: float) -> float:
+    """The lateral gain ``ky = k2^2 / (4 v^2)`` [1/m^2] that critically damps eq. 2.14's lateral error at speed ``v``.
+
+    Examples
+    --------
+    >>> round(critically_damped_lateral_gain(4.0, 0.3), 1)
+    44.4
+    """
+    positive("k2_per_s", k2_per_s)
+    positive("cruise_m_s", cruise_m_s)
+    return float(k2_per_s) ** 2 / (4.0 * float(cruise_m_s) ** 2)
 
 
 @dataclass(frozen=True)
@@ -171,7 +194,7 @@ def tracking_control(pose, reference, gains: TrackingGains = TrackingGains()) ->
     u1_ref, u2_ref = ref[3], ref[4]
     sinc_e3 = np.sinc(e3 / np.pi)  # sin(e3) / e3, equal to 1 at e3 = 0
     u1 = -gains.k1_per_s * e1 + u1_ref * np.cos(e3)
-    u2 = -u1_ref * sinc_e3 * e2 - gains.k2_per_s * e3 + u2_ref
+    u2 = -gains.k_lateral_per_m2 * u1_ref * sinc_e3 * e2 - gains.k2_per_s * e3 + u2_ref
     return float(u1), float(u2)
 
 
