@@ -116,7 +116,9 @@ class DriveSettings:
     noise ``odometry_speed_noise_m_s`` / ``odometry_yaw_rate_noise_deg_s`` per sample.
     ``movers`` > 0 adds the *dynamic* step (issue 14, docs/dynamic.md): that many movers and
     ``unseen_boxes`` boxes the survey missed, driven through with the depth sensor, the local
-    costmap, D* Lite and the DWA.
+    costmap, D* Lite and the DWA. ``lateral_gain_per_m2``: the tracking law's gain on the lateral
+    error (eq. 2.14 with a gain ``ky``, :mod:`heteronav.vehicles.ugv_control`); default the gain
+    that critically damps the lateral error at the cruise speed (1 is the thesis's law).
     """
 
     speed_m_s: float | None = None
@@ -133,8 +135,11 @@ class DriveSettings:
     uav_height_m: float | None = None
     movers: int = 0
     unseen_boxes: int = 2
+    lateral_gain_per_m2: float | None = None
 
     def __post_init__(self) -> None:
+        if self.lateral_gain_per_m2 is not None:
+            in_range("drive.lateral_gain_per_m2", self.lateral_gain_per_m2, 1e-3, 1e4)
         if self.speed_m_s is not None:
             in_range("drive.speed_m_s", self.speed_m_s, 0.01, 5.0)
         in_range("drive.movers", self.movers, 0, 50)

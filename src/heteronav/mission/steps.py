@@ -499,7 +499,9 @@ def drive_step(inputs: MissionInputs, link, path_xy_m: np.ndarray, det: Detectio
         tick(0.0, float(np.sign(err) * min(PRE_ROTATION_RATE_RAD_S, abs(err) / dt)))
         n_pre += 1
     base = TrackingGains()
-    gains = TrackingGains(base.k1_per_s, base.k2_per_s, critically_damped_lateral_gain(base.k2_per_s, speed_m_s))
+    ky = d.lateral_gain_per_m2 if d.lateral_gain_per_m2 is not None else \
+        critically_damped_lateral_gain(base.k2_per_s, speed_m_s)
+    gains = TrackingGains(base.k1_per_s, base.k2_per_s, ky)
     t_track0 = t
     n = int(np.ceil((traj.duration_s + DRIVE_EXTRA_TIME_S) / dt)) + 1
     status = "ok"
