@@ -36,6 +36,7 @@ from heteronav.geometry import world_from_nadir_camera
 from heteronav.links.errors import LinkError
 from heteronav.links.tello_sim import RC_FULL_SPEED_M_S, RC_MAX_ACCEL_M_S2
 from heteronav.mission.landing.fsm import FlightState, FsmInputs, LandingFsm
+from heteronav.mission.landing.guidance import fuse_marker_fix, height_setpoint, spiral_setpoint
 from heteronav.mission.landing.loop import LandingConfig
 from heteronav.mission.landing.measurement import MarkerObservation, marker_measurement
 from heteronav.perception.markers import DetectionError, detect_marker
@@ -241,15 +242,10 @@ def land_over_tello(client, ugv_spec, config: LandingConfig = LandingConfig(), l
             # the state's whole-degree attitude: a uniform error of +-0.5 deg, seen at the marker's depth
             R = R.copy()
             R[:2, :2] += np.eye(2) * (obs.depth_m * ATTITUDE_QUANTUM_RAD / math.sqrt(12.0)) ** 2
-            if not ekf.initialized:
-                ekf.initialize(t, zm, R)
+            if fuse_marker_fix(ekf, t, zm, R):
                 last_det = t
             else:
-                ekf.predict(max(t, ekf.t_s))
-                if ekf.update(zm, R):
-                    last_det = t
-                else:
-                    rejected += 1
+                rejected += 1
         # --- state machine ---
         battery = st.bat / 100.0
         if ekf.initialized:
@@ -267,16 +263,7 @@ def land_over_tello(client, ugv_spec, config: LandingConfig = LandingConfig(), l
             fin = FsmInputs(t, z_nav - marker_z, math.inf, math.nan, math.nan, math.nan, math.nan, math.inf, battery)
         out = fsm.step(fin)
         states.append(out.state.value)
-        # --- height set point ---
-        h_rate = 0.0
-        if not out.hold:
-            step = out.rate_m_s * dt
-            new = max(h_ref - step, out.target_height_m) if out.target_height_m < h_ref else min(
-                h_ref + step, out.target_height_m)
-            h_rate = (new - h_ref) / dt if dt > 0 else 0.0
-            h_ref = new
-        if out.state is not FlightState.LAND and h_ref < fc.safety_height_m:
-            h_ref, h_rate = max(h_ref, fc.safety_height_m), max(h_rate, 0.0)
+        h_ref, h_rate = height_setpoint(h_ref, out, dt, fc.safety_height_m)
         # --- horizontal set point, as a velocity ---
         if out.state is FlightState.SEARCH or not ekf.initialized:
             if ekf.initialized and t - last_det <= c.search_follow_s:
@@ -288,10 +275,7 @@ def land_over_tello(client, ugv_spec, config: LandingConfig = LandingConfig(), l
                     spiral_t0 = t
                     if not ekf.initialized:
                         anchor = nav_xy.copy()
-                tau = t - spiral_t0
-                b = c.spiral_pitch_m / (2 * np.pi)
-                phi = math.sqrt(2.0 * c.spiral_speed_m_s * tau / b) if tau > 0 else 0.0
-                ref_xy = anchor + b * phi * np.array([math.cos(phi), math.sin(phi)])
+                ref_xy = spiral_setpoint(anchor, t - spiral_t0, c.spiral_pitch_m, c.spiral_speed_m_s)
                 v_xy = k_xy * (ref_xy - nav_xy)
         else:
             spiral_t0 = None

@@ -30,4 +30,52 @@ def spiral_setpoint(anchor_xy: np.ndarray, tau_s: float, pitch_m: float, speed_m
     return anchor_xy + b * phi * np.array([math.cos(phi), math.sin(phi)])
 
 
-__all__ = ["lead_setpoint", "spiral_setpoint"]
+def height_setpoint(h_ref_m: float, fsm_out, dt_s: float, safety_height_m: float) -> tuple[float, float]:
+    """The height set point above the marker after one step, and its rate.
+
+    Parameters
+    ----------
+    h_ref_m : float
+        The set point [m above the marker] before the step.
+    fsm_out : FsmOutput
+        The state machine's output: ``hold``, ``rate_m_s`` toward ``target_height_m``, ``state``.
+    dt_s : float
+        The step [s].
+    safety_height_m : float
+        The floor of the set point in every state but LAND.
+
+    Returns
+    -------
+    h_ref_m, h_rate_m_s : float
+        Ramped toward the target at the state's rate, never past it.
+    """
+    from heteronav.mission.landing.fsm import FlightState
+
+    h_rate = 0.0
+    if not fsm_out.hold:
+        step = fsm_out.rate_m_s * dt_s
+        if fsm_out.target_height_m < h_ref_m:
+            new = max(h_ref_m - step, fsm_out.target_height_m)
+        else:
+            new = min(h_ref_m + step, fsm_out.target_height_m)
+        h_rate = (new - h_ref_m) / dt_s if dt_s > 0 else 0.0
+        h_ref_m = new
+    if fsm_out.state is not FlightState.LAND and h_ref_m < safety_height_m:
+        h_ref_m, h_rate = max(h_ref_m, safety_height_m), max(h_rate, 0.0)
+    return h_ref_m, h_rate
+
+
+def fuse_marker_fix(ekf, t_capture_s: float, z, R) -> bool:
+    """Feed one marker measurement to the target EKF at its capture time.
+
+    The first one initialises the filter; later ones predict to ``t_capture_s`` (never backwards)
+    and update. Returns False when the filter's gate refused the measurement.
+    """
+    if not ekf.initialized:
+        ekf.initialize(t_capture_s, z, R)
+        return True
+    ekf.predict(max(t_capture_s, ekf.t_s))
+    return bool(ekf.update(z, R))
+
+
+__all__ = ["fuse_marker_fix", "height_setpoint", "lead_setpoint", "spiral_setpoint"]

@@ -39,7 +39,7 @@ from heteronav.checks import as_array, finite, in_range, positive
 from heteronav.errors import InputError
 from heteronav.geometry import world_from_nadir_camera
 from heteronav.estimation.ekf import OMEGA, PZ, V, EkfConfig, UnicycleEkf, target_kinematics
-from heteronav.mission.landing.guidance import lead_setpoint, spiral_setpoint
+from heteronav.mission.landing.guidance import fuse_marker_fix, height_setpoint, lead_setpoint, spiral_setpoint
 from heteronav.mission.landing.fsm import STATE_CODES, FlightState, FsmConfig, FsmInputs, LandingFsm, Transition
 from heteronav.mission.landing.measurement import (
     LandingCameraConfig, detection_downscale, marker_measurement, predict_roi,
@@ -498,15 +498,10 @@ def fly_landing(world, ugv_motion, uav_start_xyz, rng=None, config: LandingConfi
                     pending.append((t + c.camera.latency_s, t, z, R))
         while pending and pending[0][0] <= t + 1e-12:
             _, t_cap, z, R = pending.popleft()
-            if not ekf.initialized:
-                ekf.initialize(t_cap, z, R)
+            if fuse_marker_fix(ekf, t_cap, z, R):
                 last_det = t_cap
             else:
-                ekf.predict(max(t_cap, ekf.t_s))
-                if ekf.update(z, R):
-                    last_det = t_cap
-                else:
-                    rejected += 1
+                rejected += 1
         # --- state machine ---
         if ekf.initialized:
             s_now = ekf.extrapolate(t)
@@ -521,18 +516,7 @@ def fly_landing(world, ugv_motion, uav_start_xyz, rng=None, config: LandingConfi
             fin = FsmInputs(t, meas[2] - marker_z, math.inf, math.nan, math.nan, math.nan, math.nan, math.inf,
                             c.battery.start_fraction - c.battery.drain_per_s * t)
         out = fsm.step(fin)
-        # --- height set point ---
-        h_rate = 0.0
-        if not out.hold:
-            step = out.rate_m_s * dt
-            if out.target_height_m < h_ref:
-                new = max(h_ref - step, out.target_height_m)
-            else:
-                new = min(h_ref + step, out.target_height_m)
-            h_rate = (new - h_ref) / dt
-            h_ref = new
-        if out.state is not FlightState.LAND and h_ref < fc.safety_height_m:
-            h_ref, h_rate = max(h_ref, fc.safety_height_m), max(h_rate, 0.0)
+        h_ref, h_rate = height_setpoint(h_ref, out, dt, fc.safety_height_m)
         # --- horizontal set point ---
         if out.state is FlightState.SEARCH or not ekf.initialized:
             if ekf.initialized and t - last_det <= c.search_follow_s:
