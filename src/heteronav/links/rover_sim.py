@@ -35,6 +35,7 @@ from heteronav.errors import InputError
 from heteronav.geometry import wrap_angle
 from heteronav.geometry.geodesy import enu_from_geodetic, geodetic_from_enu
 from heteronav.io.exchange import Home
+from heteronav.links._serving import ServingLoop
 from heteronav.links.errors import LinkError
 from heteronav.links.mavlink import (
     DEG_E7, MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_WAYPOINT,
@@ -141,7 +142,7 @@ class _Upload:
         return self.order[self.pos]
 
 
-class RoverEmulator:
+class RoverEmulator(ServingLoop):
     """An ArduPilot-like rover on a MAVLink connection.
 
     Parameters
@@ -158,6 +159,8 @@ class RoverEmulator:
     params : DiffDriveParams
         The simulated UGV.
     """
+
+    _thread_name = "rover-sim"
 
     def __init__(self, conn: str, config: RoverSimConfig = RoverSimConfig(), faults: RoverFaults = RoverFaults(),
                  rng=None, clock: Callable[[], float] = time.monotonic,
@@ -221,34 +224,11 @@ class RoverEmulator:
         # udpin knows its peers only after their first packet
         return bool(getattr(self.master, "clients", True))
 
-    def start(self) -> "RoverEmulator":
-        """Serve in a background thread."""
-        self._thread = threading.Thread(target=self.serve_forever, name="rover-sim", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        """Stop serving and close the socket."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
+    def _close(self) -> None:
         try:
             self.master.close()
         except OSError:
             pass
-
-    def __enter__(self) -> "RoverEmulator":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def serve_forever(self, duration_s: float | None = None) -> None:
-        """Run the loop until :meth:`stop` (or for ``duration_s`` of wall time)."""
-        self._wall0 = self.clock()
-        end = None if duration_s is None else self._wall0 + duration_s
-        while not self._stop.is_set() and (end is None or self.clock() < end):
-            self.poll()
 
     def poll(self) -> None:
         """One loop iteration: handle what arrived, step the model up to the scaled clock, send telemetry."""

@@ -34,6 +34,7 @@ import numpy as np
 from heteronav.checks import positive
 from heteronav.errors import InputError
 from heteronav.geometry import world_from_nadir_camera
+from heteronav.links._serving import ServingLoop
 from heteronav.links.errors import LinkError, check_host, check_port
 from heteronav.links.tello import TELLO_AUTOLAND_S, TelloState, check_rc
 from heteronav.sim.scene import Scene, UGVState
@@ -122,7 +123,7 @@ def _int_args(args: list[str], n: int) -> list[int] | None:
     return [int(v) for v in vals]
 
 
-class TelloEmulator:
+class TelloEmulator(ServingLoop):
     """A Tello on UDP, flying the simulator's quadrotor over a scene.
 
     Parameters
@@ -141,6 +142,8 @@ class TelloEmulator:
     clock : callable
         Wall clock [s].
     """
+
+    _thread_name = "tello-sim"
 
     def __init__(self, scene: Scene, host: str, port: int, state_port: int, video_port: int = 11111,
                  config: TelloSimConfig = TelloSimConfig(), rng=None,
@@ -232,29 +235,9 @@ class TelloEmulator:
         return z
 
     # --- serving ---
-    def start(self) -> "TelloEmulator":
-        self._thread = threading.Thread(target=self.serve_forever, daemon=True, name="tello-sim")
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
+    def _close(self) -> None:
         self.sock.close()
         self.out.close()
-
-    def __enter__(self) -> "TelloEmulator":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def serve_forever(self, duration_s: float | None = None) -> None:
-        self._wall0 = self.clock()
-        end = None if duration_s is None else self._wall0 + duration_s
-        while not self._stop.is_set() and (end is None or self.clock() < end):
-            self.poll()
 
     def poll(self) -> None:
         """Handle arrived commands, step the model up to the scaled clock, send state and video."""
