@@ -750,7 +750,7 @@ def run_case(case: Case, *, timeout_s: float, mem_bytes: int, mem_limit_mb: floa
         if before != after:
             o.notes.append(f"--out changed: {str(before)[:80]} -> {str(after)[:80]}")
         errs = [ln for ln in lines if not ln.startswith(("plan:", "->", "hybrid:", "registration"))]
-        o.one_line = len(errs) == 1 and errs[0].startswith("error:")
+        o.one_line = report or (len(errs) == 1 and errs[0].startswith("error:"))
     else:
         want = control_rc.get(case.command, 0)
         if rc != want:

@@ -227,3 +227,31 @@ def test_npy_header_reads_shape_and_dtype_without_the_data(tmp_path):
     (tmp_path / "b.npy").write_bytes((tmp_path / "a.npy").read_bytes()[:20])
     with pytest.raises(InputError, match=r"^stereo/b.npy: cannot read"):
         npy_header(tmp_path / "b.npy", "stereo/b.npy")
+
+
+def test_an_interrupt_that_lands_in_a_finalizer_still_ends_the_command_as_interrupted():
+    """Python cannot raise from ``__del__``: a SIGTERM handled there would print a traceback and be
+    ignored. cli_errors records it and ends the command with 143 and the usual one line."""
+    import gc
+
+    import typer
+
+    from heteronav.cli._ui import cli_errors
+    from heteronav.io.atomic import Terminated
+
+    mini = typer.Typer()
+
+    class Finalised:
+        def __del__(self):
+            raise Terminated()  # what the SIGTERM handler does if the signal arrives here
+
+    @mini.command()
+    @cli_errors
+    def cmd() -> None:
+        Finalised()
+        gc.collect()
+
+    res = runner.invoke(mini, [])
+    assert res.exit_code == 143 and "Traceback" not in res.output and "Exception ignored" not in res.output
+    assert res.output.strip().splitlines() == ["error: terminated; no output was written (every output folder "
+                                               "and file was left as it was)"]

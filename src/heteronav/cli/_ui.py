@@ -52,6 +52,27 @@ def _interrupted_message(terminated: bool) -> str:
     return f"{what}; completed before the interrupt: {', '.join(done)}; nothing else was written"
 
 
+@contextmanager
+def _interrupts_in_finalizers(caught: list) -> Iterator[None]:
+    """An interrupt (SIGINT, or SIGTERM as ``Terminated``) whose handler runs inside a finalizer
+    (``__del__``, a weakref callback) cannot propagate: Python prints it as "Exception ignored" with a
+    traceback and goes on. For the block, such an interrupt is recorded in ``caught`` instead of
+    printed, so the command can still end as interrupted; other unraisable errors print as usual."""
+    previous = sys.unraisablehook
+
+    def hook(unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            caught.append(unraisable.exc_value)
+        else:
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
+
+
 def cli_errors(func: Callable) -> Callable:
     """Decorator: turn heteronav's own errors (and any OSError) into one-line exits with code 2.
 
@@ -65,9 +86,13 @@ def cli_errors(func: Callable) -> Callable:
         from heteronav.io.atomic import Terminated, overwrite, reset_journal, sigterm_as_interrupt
 
         reset_journal()
+        swallowed: list[BaseException] = []
         try:  # a command's --force (its ``force`` parameter) lets its output folders replace foreign ones
-            with sigterm_as_interrupt(), overwrite(kwargs.get("force") is True):
-                return func(*args, **kwargs)
+            with sigterm_as_interrupt(), overwrite(kwargs.get("force") is True), _interrupts_in_finalizers(swallowed):
+                result = func(*args, **kwargs)
+            if swallowed:  # the signal landed in a finalizer, which cannot raise: act on it now
+                raise swallowed[0]
+            return result
         except HeteronavError as exc:
             fail(str(exc))
         except OSError as exc:  # any file-system or device error: one line, no traceback
