@@ -33,64 +33,39 @@ from heteronav.errors import InputError
 
 SQRT2 = math.sqrt(2.0)
 _INF = np.inf
+
 #: Relative tolerance on the first key component in the termination test (float round-off).
 KEY_TOL = 1e-9
 
 
-# ---------------------------------------------------------------------- heap with two-part keys
-@njit(cache=True, nogil=True, inline="always")
-def _less(a1, a2, b1, b2):
-    return a1 < b1 or (a1 == b1 and a2 < b2)
-
-
-@njit(cache=True, nogil=True)
-def _hpush(h1, h2, hn, size, k1, k2, n):
-    i = size
-    while i > 0:
-        p = (i - 1) >> 1
-        if _less(k1, k2, h1[p], h2[p]):
-            h1[i] = h1[p]
-            h2[i] = h2[p]
-            hn[i] = hn[p]
-            i = p
-        else:
-            break
-    h1[i] = k1
-    h2[i] = k2
-    hn[i] = n
-
-
-@njit(cache=True, nogil=True)
-def _hpop(h1, h2, hn, size):
-    """Drop the top entry of a heap of ``size`` entries (the caller reads it first)."""
-    last = size - 1
-    k1, k2, n = h1[last], h2[last], hn[last]
-    i = 0
-    while True:
-        child = 2 * i + 1
-        if child >= last:
-            break
-        if child + 1 < last and _less(h1[child + 1], h2[child + 1], h1[child], h2[child]):
-            child += 1
-        if _less(h1[child], h2[child], k1, k2):
-            h1[i] = h1[child]
-            h2[i] = h2[child]
-            hn[i] = hn[child]
-            i = child
-        else:
-            break
-    if last > 0:
-        h1[i] = k1
-        h2[i] = k2
-        hn[i] = n
-
-
 # ---------------------------------------------------------------------- graph
+# The 8 moves k = 0..7: N, S, W, E, NW, NE, SW, SE. Written as branches on scalars: a tuple or an
+# array constant indexed by k inside a helper, or any array passed to a helper called per edge,
+# costs numba ~25 ns per call (measured: 56 ns against 2 ns per edge), so the hot loops below use
+# closures over the arrays instead (numba inlines them) and helpers that take scalars only.
 @njit(cache=True, nogil=True, inline="always")
+def _dr(k):
+    if k == 0 or k == 4 or k == 5:
+        return -1
+    if k == 1 or k == 6 or k == 7:
+        return 1
+    return 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _dc(k):
+    if k == 2 or k == 4 or k == 6:
+        return -1
+    if k == 3 or k == 5 or k == 7:
+        return 1
+    return 0
+
+
+@njit(cache=True, nogil=True)
 def _edge(free, cp, has_cost, wp, u, k):
     """Cost of the k-th move out of ``u`` (inf if either end is blocked or a corner is cut)."""
-    dr = (-1, 1, 0, 0, -1, -1, 1, 1)[k]
-    dc = (0, 0, -1, 1, -1, 1, -1, 1)[k]
+    dr = _dr(k)
+    dc = _dc(k)
     v = u + dr * wp + dc
     if not (free[u] and free[v]):
         return _INF
@@ -115,59 +90,169 @@ def _h(wp, a, b, h_scale):
 
 
 @njit(cache=True, nogil=True)
-def _best_succ(free, cp, has_cost, wp, g, u):
-    best = _INF
-    for k in range(8):
-        c = _edge(free, cp, has_cost, wp, u, k)
-        if c < _INF:
-            v = u + (-1, 1, 0, 0, -1, -1, 1, 1)[k] * wp + (0, 0, -1, 1, -1, 1, -1, 1)[k]
-            t = c + g[v]
+def _extract(free, cp, has_cost, wp, g, start, goal, out):
+    """Greedy descent of ``c + g`` from the start into ``out`` ((max_len, 2) int64 rows of
+    (row, col) cells of the unpadded grid); returns the cell count, 0 if it does not reach."""
+    max_len = out.shape[0]
+    n = 0
+    u = start
+    while True:
+        if n >= max_len:
+            return 0
+        r = u // wp
+        out[n, 0] = r - 1
+        out[n, 1] = u - r * wp - 1
+        n += 1
+        if u == goal:
+            return n
+        best = _INF
+        nxt = -1
+        for k in range(8):
+            v = u + _dr(k) * wp + _dc(k)
+            if not free[v]:
+                continue
+            step = 1.0
+            if k >= 4:
+                if not (free[u + _dr(k) * wp] and free[u + _dc(k)]):
+                    continue
+                step = SQRT2
+            if has_cost:
+                step = step * 0.5 * (cp[u] + cp[v])
+            t = step + g[v]
             if t < best:
                 best = t
-    return best
+                nxt = v
+        if nxt < 0 or best == _INF:
+            return 0
+        u = nxt
 
 
 @njit(cache=True, nogil=True)
-def _update_vertex(g, rhs, qk1, qk2, inq, h1, h2, hn, size, u, start, km, wp, h_scale):
-    """Put ``u`` on the queue with its current key if inconsistent, else take it off (lazily)."""
-    if g[u] != rhs[u]:
-        m = min(g[u], rhs[u])
-        k1 = m + _h(wp, start, u, h_scale) + km
-        k2 = m
-        if not (inq[u] and qk1[u] == k1 and qk2[u] == k2):
-            inq[u] = True
-            qk1[u] = k1
-            qk2[u] = k2
-            _hpush(h1, h2, hn, size, k1, k2, u)
-            size += 1
-    else:
-        inq[u] = False
-    return size
+def _run(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, start, goal, km, h_scale,
+         cells, new_free, new_cost, mode, path):
+    """Apply cell changes, then ComputeShortestPath (fig. 4 of the paper), then extract the path.
 
+    ``cells`` (N, 2) int64 are (row, col) of the unpadded grid, ``new_free`` (N,) their
+    passability, ``new_cost`` (N,) their cost (empty: keep it). ``mode`` 0 only applies the
+    changes, 1 also searches, 2 also extracts the path into ``path`` (:func:`_extract`). One call
+    per repair: numba's dispatch of ~20 arguments is itself a few microseconds. The caller makes
+    room in the heap for the changes (9 entries per cell). Returns ``(status, size, expanded,
+    path_cells)``: status 1 done, 2 the heap needs room (grow it and call again without changes:
+    the search resumes where it stopped); ``path_cells`` 0 when the goal is unreachable.
+    """
 
-@njit(cache=True, nogil=True)
-def _clean_top(qk1, qk2, inq, h1, h2, hn, size):
-    """Pop stale entries (of nodes no longer queued, or queued under another key) off the top."""
-    while size > 0:
-        n = hn[0]
-        if inq[n] and qk1[n] == h1[0] and qk2[n] == h2[0]:
-            break
-        _hpop(h1, h2, hn, size)
-        size -= 1
-    return size
+    def edge(u, k):
+        dr = _dr(k)
+        dc = _dc(k)
+        v = u + dr * wp + dc
+        if not (free[u] and free[v]):
+            return _INF
+        step = 1.0
+        if k >= 4:
+            if not (free[u + dr * wp] and free[u + dc]):
+                return _INF
+            step = SQRT2
+        if has_cost:
+            step = step * 0.5 * (cp[u] + cp[v])
+        return step
 
+    def best_succ(u):
+        best = _INF
+        for k in range(8):
+            c = edge(u, k)
+            if c < _INF:
+                t = c + g[u + _dr(k) * wp + _dc(k)]
+                if t < best:
+                    best = t
+        return best
 
-@njit(cache=True, nogil=True)
-def _compute(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, start, goal, km, h_scale):
-    """ComputeShortestPath. Returns (status, size, expanded): status 1 done, 2 the heap needs room."""
+    def push(sz, k1, k2, n):
+        i = sz
+        while i > 0:
+            p = (i - 1) >> 1
+            if k1 < h1[p] or (k1 == h1[p] and k2 < h2[p]):
+                h1[i] = h1[p]
+                h2[i] = h2[p]
+                hn[i] = hn[p]
+                i = p
+            else:
+                break
+        h1[i] = k1
+        h2[i] = k2
+        hn[i] = n
+        return sz + 1
+
+    def pop(sz):
+        last = sz - 1
+        k1, k2, n = h1[last], h2[last], hn[last]
+        i = 0
+        while True:
+            child = 2 * i + 1
+            if child >= last:
+                break
+            if child + 1 < last and (h1[child + 1] < h1[child] or
+                                     (h1[child + 1] == h1[child] and h2[child + 1] < h2[child])):
+                child += 1
+            if h1[child] < k1 or (h1[child] == k1 and h2[child] < k2):
+                h1[i] = h1[child]
+                h2[i] = h2[child]
+                hn[i] = hn[child]
+                i = child
+            else:
+                break
+        if last > 0:
+            h1[i] = k1
+            h2[i] = k2
+            hn[i] = n
+        return last
+
+    def update_vertex(sz, u):
+        # Queue u under its current key if inconsistent, else take it off (lazily).
+        if g[u] != rhs[u]:
+            m = min(g[u], rhs[u])
+            k1 = m + _h(wp, start, u, h_scale) + km
+            if not (inq[u] and qk1[u] == k1 and qk2[u] == m):
+                inq[u] = True
+                qk1[u] = k1
+                qk2[u] = m
+                sz = push(sz, k1, m, u)
+        else:
+            inq[u] = False
+        return sz
+
+    # 1. Changed cells: set them, then recompute rhs of every vertex whose outgoing edges changed,
+    # the cell itself and its 8 neighbours (a diagonal past a changed corner joins two of them).
+    n_cells = cells.shape[0]
+    keep_cost = new_cost.shape[0] != n_cells
+    for i in range(n_cells):
+        f = (cells[i, 0] + 1) * wp + cells[i, 1] + 1
+        free[f] = new_free[i]
+        if has_cost and not keep_cost:
+            cp[f] = new_cost[i]
+    for i in range(n_cells):
+        f = (cells[i, 0] + 1) * wp + cells[i, 1] + 1
+        for k in range(9):
+            u = f if k == 8 else f + _dr(k) * wp + _dc(k)
+            if u == goal:
+                continue
+            rhs[u] = best_succ(u) if free[u] else _INF
+            size = update_vertex(size, u)
+    if mode == 0:
+        return 1, size, 0, 0
+    # 2. ComputeShortestPath.
     cap = h1.shape[0]
     expanded = 0
     while True:
         if size + 20 > cap:
-            return 2, size, expanded
-        size = _clean_top(qk1, qk2, inq, h1, h2, hn, size)
+            return 2, size, expanded, 0
+        # Pop stale entries (nodes no longer queued, or queued under another key) off the top.
+        while size > 0:
+            n = hn[0]
+            if inq[n] and qk1[n] == h1[0] and qk2[n] == h2[0]:
+                break
+            size = pop(size)
         ms = min(g[start], rhs[start])
-        ks1 = ms + _h(wp, start, start, h_scale) + km
+        ks1 = ms + km
         if size == 0:
             break
         t1, t2 = h1[0], h2[0]
@@ -180,30 +265,27 @@ def _compute(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, st
         m = min(g[u], rhs[u])
         n1 = m + _h(wp, start, u, h_scale) + km
         n2 = m
-        if _less(t1, t2, n1, n2):
+        if t1 < n1 or (t1 == n1 and t2 < n2):
             # Stale key (the robot moved since it was queued): requeue under the new key.
-            _hpop(h1, h2, hn, size)
-            size -= 1
+            size = pop(size)
             qk1[u] = n1
             qk2[u] = n2
-            _hpush(h1, h2, hn, size, n1, n2, u)
-            size += 1
+            size = push(size, n1, n2, u)
             continue
-        _hpop(h1, h2, hn, size)
-        size -= 1
+        size = pop(size)
         inq[u] = False
         expanded += 1
         if g[u] > rhs[u]:
             g[u] = rhs[u]
             for k in range(8):
                 # Edges are symmetric, so u's successors are its predecessors.
-                c = _edge(free, cp, has_cost, wp, u, k)
+                c = edge(u, k)
                 if c == _INF:
                     continue
-                s = u + (-1, 1, 0, 0, -1, -1, 1, 1)[k] * wp + (0, 0, -1, 1, -1, 1, -1, 1)[k]
+                s = u + _dr(k) * wp + _dc(k)
                 if s != goal and c + g[u] < rhs[s]:
                     rhs[s] = c + g[u]
-                size = _update_vertex(g, rhs, qk1, qk2, inq, h1, h2, hn, size, s, start, km, wp, h_scale)
+                size = update_vertex(size, s)
         else:
             g_old = g[u]
             g[u] = _INF
@@ -212,66 +294,51 @@ def _compute(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, st
                     s = u
                     c = 0.0
                 else:
-                    c = _edge(free, cp, has_cost, wp, u, k)
+                    c = edge(u, k)
                     if c == _INF:
                         continue
-                    s = u + (-1, 1, 0, 0, -1, -1, 1, 1)[k] * wp + (0, 0, -1, 1, -1, 1, -1, 1)[k]
+                    s = u + _dr(k) * wp + _dc(k)
                 if s != goal and (s == u or rhs[s] == c + g_old):
-                    rhs[s] = _best_succ(free, cp, has_cost, wp, g, s)
-                size = _update_vertex(g, rhs, qk1, qk2, inq, h1, h2, hn, size, s, start, km, wp, h_scale)
-    return 1, size, expanded
+                    rhs[s] = best_succ(s)
+                size = update_vertex(size, s)
+    n_path = 0
+    if mode == 2 and free[start] and rhs[start] < _INF:
+        n_path = _extract(free, cp, has_cost, wp, g, start, goal, path)
+    return 1, size, expanded, n_path
 
 
 @njit(cache=True, nogil=True)
-def _apply_changes(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, start, goal, km, h_scale,
-                   flat, new_free, new_cost):
-    """Set the changed cells, then recompute rhs of every vertex whose outgoing edges changed:
-    the cell itself and its 8 neighbours (a diagonal past a changed corner joins two of them)."""
-    for i in range(flat.shape[0]):
-        free[flat[i]] = new_free[i]
-        if has_cost:
-            cp[flat[i]] = new_cost[i]
-    for i in range(flat.shape[0]):
-        for k in range(9):
-            if k == 8:
-                u = flat[i]
+def _compact(qk1, qk2, inq, h1, h2, hn, size):
+    """Drop the heap's stale entries and re-heapify; returns the new size."""
+    m = 0
+    for i in range(size):
+        n = hn[i]
+        if inq[n] and qk1[n] == h1[i] and qk2[n] == h2[i]:
+            h1[m] = h1[i]
+            h2[m] = h2[i]
+            hn[m] = n
+            m += 1
+    for start in range(m // 2 - 1, -1, -1):
+        i = start
+        k1, k2, n = h1[i], h2[i], hn[i]
+        while True:
+            child = 2 * i + 1
+            if child >= m:
+                break
+            if child + 1 < m and (h1[child + 1] < h1[child] or
+                                  (h1[child + 1] == h1[child] and h2[child + 1] < h2[child])):
+                child += 1
+            if h1[child] < k1 or (h1[child] == k1 and h2[child] < k2):
+                h1[i] = h1[child]
+                h2[i] = h2[child]
+                hn[i] = hn[child]
+                i = child
             else:
-                u = flat[i] + (-1, 1, 0, 0, -1, -1, 1, 1)[k] * wp + (0, 0, -1, 1, -1, 1, -1, 1)[k]
-            if u == goal:
-                continue
-            rhs[u] = _best_succ(free, cp, has_cost, wp, g, u) if free[u] else _INF
-            size = _update_vertex(g, rhs, qk1, qk2, inq, h1, h2, hn, size, u, start, km, wp, h_scale)
-            if size + 20 > h1.shape[0]:
-                return size, i  # caller grows the heap and resumes after cell i
-    return size, flat.shape[0]
-
-
-@njit(cache=True, nogil=True)
-def _extract(free, cp, has_cost, wp, g, start, goal, max_len):
-    """Greedy descent of ``c + g`` from the start: (K,) flat cells, or empty if it does not reach."""
-    out = np.empty(max_len, np.int64)
-    out[0] = start
-    n = 1
-    u = start
-    while u != goal:
-        if n >= max_len:
-            return out[:0]
-        best = _INF
-        nxt = -1
-        for k in range(8):
-            c = _edge(free, cp, has_cost, wp, u, k)
-            if c < _INF:
-                v = u + (-1, 1, 0, 0, -1, -1, 1, 1)[k] * wp + (0, 0, -1, 1, -1, 1, -1, 1)[k]
-                t = c + g[v]
-                if t < best:
-                    best = t
-                    nxt = v
-        if nxt < 0 or best == _INF:
-            return out[:0]
-        u = nxt
-        out[n] = u
-        n += 1
-    return out[:n]
+                break
+        h1[i] = k1
+        h2[i] = k2
+        hn[i] = n
+    return m
 
 
 @njit(cache=True, nogil=True)
@@ -280,7 +347,7 @@ def _path_cost(free, cp, has_cost, wp, path):
     for i in range(path.shape[0] - 1):
         d = path[i + 1] - path[i]
         for k in range(8):
-            if (-1, 1, 0, 0, -1, -1, 1, 1)[k] * wp + (0, 0, -1, 1, -1, 1, -1, 1)[k] == d:
+            if _dr(k) * wp + _dc(k) == d:
                 total += _edge(free, cp, has_cost, wp, path[i], k)
                 break
     return total
@@ -349,9 +416,17 @@ class DStarLite:
         cap = 1 << 12
         self._h1, self._h2, self._hn = np.empty(cap), np.empty(cap), np.empty(cap, np.int64)
         self._size = 0
+        self._path = np.empty((rows * cols + 1, 2), np.int64)  # plan()'s buffer (a path visits a cell once)
         self._rhs[self._goal] = 0.0
-        self._size = _update_vertex(self._g, self._rhs, self._qk1, self._qk2, self._inq, self._h1, self._h2,
-                                    self._hn, self._size, self._goal, self._start, self.km, self._wp, self.h_scale)
+        # The goal is the one inconsistent vertex (g = inf, rhs = 0): queue it.
+        k1 = _h(self._wp, self._start, self._goal, self.h_scale)
+        self._inq[self._goal], self._qk1[self._goal], self._qk2[self._goal] = True, k1, 0.0
+        self._h1[0], self._h2[0], self._hn[0] = k1, 0.0, self._goal
+        self._size = 1
+        self._compact_at = cap
+        self._no_cells = np.zeros((0, 2), np.int64)
+        self._no_cost = np.zeros(0, np.float64)
+        self._no_free = np.zeros(0, np.bool_)
         #: Vertices expanded by the last :meth:`plan` call.
         self.expanded = 0
 
@@ -438,28 +513,34 @@ class DStarLite:
         else:
             cv = np.ones(1)
             changed = self._free[flat] != pv
-        flat, pv = flat[changed], pv[changed]
-        cv = cv[changed] if self._has_cost else np.ones(len(flat))
-        return self._apply(flat, pv, cv)
+        return self._apply(rc[changed], pv[changed], cv[changed] if self._has_cost else self._ones(0))
 
     def update_passable_fast(self, cells: np.ndarray, passable: np.ndarray) -> int:
         """:meth:`update_cells` for trusted input: (N, 2) int64 cells on the grid that really
-        change, (N,) bool new passability, costs kept (the drive loop's hot path)."""
-        flat = (cells[:, 0] + 1) * self._wp + cells[:, 1] + 1
-        cv = self._cp[flat] if self._has_cost else np.ones(len(flat))
-        return self._apply(flat.astype(np.int64), np.asarray(passable, np.bool_), cv)
+        change, (N,) bool new passability, costs kept."""
+        return self._apply(np.ascontiguousarray(cells, np.int64), np.asarray(passable, np.bool_), self._ones(0))
 
-    def _apply(self, flat: np.ndarray, pv: np.ndarray, cv: np.ndarray) -> int:
-        done = 0
-        while done < len(flat):
-            self._size, k = _apply_changes(self._free, self._cp, self._has_cost, self._wp, self._g, self._rhs,
-                                           self._qk1, self._qk2, self._inq, self._h1, self._h2, self._hn,
-                                           self._size, self._start, self._goal, self.km, self.h_scale,
-                                           flat[done:], pv[done:], cv[done:])
-            done += k
-            if done < len(flat):
-                self._grow()  # it stopped at cell `done` for room; redoing that cell is harmless
-        return int(len(flat))
+    def _ones(self, n: int) -> np.ndarray:
+        if getattr(self, "_ones_buf", None) is None or self._ones_buf.shape[0] < n:
+            self._ones_buf = np.ones(max(n, 256))
+        return self._ones_buf[:n]
+
+    def _room(self, extra: int) -> None:
+        while self._size + extra + 20 > self._h1.shape[0]:
+            self._grow()
+
+    def _apply(self, rc: np.ndarray, pv: np.ndarray, cv: np.ndarray) -> int:
+        self._room(9 * len(rc))
+        _, self._size, _, _ = _run(self._free, self._cp, self._has_cost, self._wp, self._g, self._rhs, self._qk1,
+                                   self._qk2, self._inq, self._h1, self._h2, self._hn, self._size, self._start,
+                                   self._goal, self.km, self.h_scale, rc, pv, cv, 0, self._path)
+        return int(len(rc))
+
+    def repair(self, cells: np.ndarray, passable: np.ndarray) -> tuple[np.ndarray, float]:
+        """:meth:`update_passable_fast` then :meth:`plan` in one compiled call (the drive loop's
+        hot path; same trusted input, same result)."""
+        self._room(9 * len(cells))
+        return self._search(np.ascontiguousarray(cells, np.int64), np.asarray(passable, np.bool_))
 
     def set_passable(self, passable) -> int:
         """Replace the whole map; only the cells that differ are updated. Returns their count."""
@@ -480,23 +561,27 @@ class DStarLite:
             Its cost [cells x cost], D* Lite's ``rhs`` at the start (``inf`` when unreachable);
             :meth:`path_cost` re-adds it edge by edge.
         """
+        return self._search(self._no_cells, self._no_free)
+
+    def _search(self, rc, pv) -> tuple[np.ndarray, float]:
+        if self._size > self._compact_at:
+            self._size = _compact(self._qk1, self._qk2, self._inq, self._h1, self._h2, self._hn, self._size)
+            self._compact_at = max(4 * self._size, 1 << 12)
         total = 0
         while True:
-            status, self._size, exp = _compute(self._free, self._cp, self._has_cost, self._wp, self._g, self._rhs,
-                                               self._qk1, self._qk2, self._inq, self._h1, self._h2, self._hn,
-                                               self._size, self._start, self._goal, self.km, self.h_scale)
+            status, self._size, exp, n = _run(self._free, self._cp, self._has_cost, self._wp, self._g, self._rhs,
+                                              self._qk1, self._qk2, self._inq, self._h1, self._h2, self._hn,
+                                              self._size, self._start, self._goal, self.km, self.h_scale, rc, pv,
+                                              self._no_cost, 2, self._path)
+            rc, pv = self._no_cells, self._no_free
             total += exp
             if status == 1:
                 break
             self._grow()
         self.expanded = int(total)
-        if not (self._free[self._start] and self._rhs[self._start] < np.inf):
+        if n == 0:
             return np.zeros((0, 2), np.int64), float("inf")
-        flat = _extract(self._free, self._cp, self._has_cost, self._wp, self._g, self._start, self._goal,
-                        self._free.shape[0] + 1)
-        if flat.shape[0] == 0:
-            return np.zeros((0, 2), np.int64), float("inf")
-        return self._cells(flat), float(self._rhs[self._start])
+        return self._path[:n].copy(), float(self._rhs[self._start])
 
     def path_cost(self, path) -> float:
         """Cost of a cell path (K, 2) on the current map, summed edge by edge (inf if not a path)."""

@@ -33,6 +33,7 @@ import dataclasses
 import time
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from scipy import ndimage
@@ -226,6 +227,9 @@ class DriveResult:
         Smallest distance between the footprint and a mover's disc (inf without movers) [m].
     cycle_s : (C,) ndarray
         Wall time of each reactive control cycle (sensing, costmap, repair, control) [s].
+    seen_pose : (N, 3) ndarray or None
+        The pose the controller saw at each cycle (the pose source's; equal to ``pose`` for
+        :class:`TruePose`).
     """
 
     status: DriveStatus
@@ -242,6 +246,7 @@ class DriveResult:
     collision_with: str | None
     min_mover_gap_m: float
     cycle_s: np.ndarray
+    seen_pose: np.ndarray | None = None
 
     @property
     def reached(self) -> bool:
@@ -252,7 +257,51 @@ class DriveResult:
         return {"status": self.status.value, "reason": self.reason, "time_s": float(self.t_s[-1]),
                 "replans": len(self.replans), "collision_with": self.collision_with,
                 "min_mover_gap_m": self.min_mover_gap_m,
-                "path_length_m": float(np.sum(np.hypot(*np.diff(self.pose[:, :2], axis=0).T)))}
+                "path_length_m": float(np.sum(np.hypot(*np.diff(self.pose[:, :2], axis=0).T))),
+                "max_pose_error_m": (float(np.max(np.hypot(*(self.seen_pose[:, :2] - self.pose[:, :2]).T)))
+                                     if self.seen_pose is not None and len(self.seen_pose) else 0.0)}
+
+
+# ---------------------------------------------------------------------- pose sources
+@runtime_checkable
+class PoseSource(Protocol):
+    """Where the drive's controller gets the UGV's pose from.
+
+    ``pose()`` is the pose ``(x_m, y_m, heading_rad)`` (world ENU) the robot believes it has now;
+    after each control period the drive calls ``advance(true_pose, v_m_s, omega_rad_s, dt_s)``
+    with the plant's new true pose and the twist it really drove over that period (what wheel
+    odometry would measure, before its noise), so an estimator can simulate its sensors from
+    them. The drive never reads an estimate back into the plant.
+    """
+
+    def pose(self) -> np.ndarray: ...
+
+    def advance(self, true_pose: np.ndarray, v_m_s: float, omega_rad_s: float, dt_s: float) -> None: ...
+
+
+class TruePose:
+    """The default :class:`PoseSource`: the plant's own pose (a perfect localisation)."""
+
+    def __init__(self, pose0) -> None:
+        self._pose = np.array(pose0, float).reshape(3)
+
+    def pose(self) -> np.ndarray:
+        return self._pose.copy()
+
+    def advance(self, true_pose, v_m_s: float, omega_rad_s: float, dt_s: float) -> None:
+        self._pose = np.array(true_pose, float).reshape(3)
+
+
+def _reframe(frame, true_pose, seen_pose):
+    """The depth frame as the robot places it: its world points (and the camera's pose) moved
+    from the true pose's frame to the believed pose's (a planar rigid motion; heights kept)."""
+    dth = float(seen_pose[2] - true_pose[2])
+    c, s = np.cos(dth), np.sin(dth)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    shift = np.r_[np.asarray(seen_pose[:2], float) - R[:2, :2] @ np.asarray(true_pose[:2], float), 0.0]
+    new = R @ np.asarray(frame.world_from_camera, float)
+    origin = R @ np.asarray(frame.origin_m, float) + shift
+    return type(frame)(frame.depth_m, origin, new, frame.t_s)
 
 
 # ---------------------------------------------------------------------- geometry helpers
@@ -371,7 +420,7 @@ def _mover_state(movers, t: float):
 
 
 def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=None,
-                  progress: ProgressHook | None = None) -> DriveResult:
+                  progress: ProgressHook | None = None, pose_source: PoseSource | None = None) -> DriveResult:
     """Drive from ``world.start_pose`` to ``world.goal_xy`` (see the module docstring).
 
     Parameters
@@ -382,6 +431,10 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
         Depth noise and the UAV reports' noise.
     progress : ProgressHook, optional
         Reports simulated time (in tenths of the time limit).
+    pose_source : PoseSource, optional
+        The pose the robot's side of the loop (costmap, D* Lite, tracker, DWA, the placing of
+        depth returns) sees; default :class:`TruePose` (the plant's). Collisions, the goal and
+        the depth rendering always use the true pose.
 
     Returns
     -------
@@ -449,10 +502,11 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     cmap = LocalCostmap(g, world.map_ground_m, world.map_blocked, window, r_robot, h_obs, margin)
     movers = list(world.movers)
 
-    pose = start.copy()
+    true_pose = start.copy()
+    source = pose_source if pose_source is not None else TruePose(start)
     v_now, w_now = 0.0, 0.0
     t = 0.0
-    ts, poses, cmds, modes, mxy_log = [], [], [], [], []
+    ts, poses, seen_log, cmds, modes, mxy_log = [], [], [], [], [], []
     replans: list[Replan] = []
     paths = [path_xy]
     snaps: list[dict] = []
@@ -468,17 +522,20 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     report_every = max(int(limit / dt / 10), 1)
     while True:
         mxy, mrad, mh = _mover_state(movers, t)
+        # What the controller sees (the plant's pose, or an estimate of it); truth uses true_pose.
+        pose = np.array(source.pose(), float).reshape(3)
         ts.append(t)
-        poses.append(pose.copy())
+        poses.append(true_pose.copy())
+        seen_log.append(pose.copy())
         mxy_log.append(mxy)
         # 1. Truth.
         if len(mrad):
-            min_gap = min(min_gap, float(footprint_gap(pose, world.length_m, world.width_m, mxy, mrad).min()))
-        if np.hypot(*(pose[:2] - goal_xy)) <= world.goal_radius_m:
+            min_gap = min(min_gap, float(footprint_gap(true_pose, world.length_m, world.width_m, mxy, mrad).min()))
+        if np.hypot(*(true_pose[:2] - goal_xy)) <= world.goal_radius_m:
             status, reason = DriveStatus.REACHED, "the UGV's centre is inside the goal circle"
-        elif footprint_hits_static(pose, body, g, world.true_blocked):
+        elif footprint_hits_static(true_pose, body, g, world.true_blocked):
             status, reason, hit_with = DriveStatus.COLLISION, "the footprint touched a static obstacle", "static"
-        elif len(mrad) and footprint_gap(pose, world.length_m, world.width_m, mxy, mrad).min() < 0:
+        elif len(mrad) and footprint_gap(true_pose, world.length_m, world.width_m, mxy, mrad).min() < 0:
             status, reason, hit_with = DriveStatus.COLLISION, "a mover touched the footprint", "mover"
         elif t >= limit:
             status, reason = DriveStatus.TIMED_OUT, f"not at the goal after {limit:.1f} s"
@@ -503,11 +560,14 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                     v_obs = vel + gen.normal(0.0, 1.0, vel.shape) * config.uav_velocity_sigma_frac * spd
                     pred = MoverPrediction(xy_obs[seen], v_obs[seen], mrad[seen], t)
             # 3. Sensing.
-            frame = render_depth(sensor, pose, g, world.true_height_m, mxy, mrad, mh, gen, t)
+            # The camera is on the real robot; the robot places what it sees with the pose it believes.
+            frame = render_depth(sensor, true_pose, g, world.true_height_m, mxy, mrad, mh, gen, t)
             depth = frame.depth_m
             if config.depth_hook is not None:
                 depth = np.asarray(config.depth_hook(depth), np.float32)
                 frame = type(frame)(depth, frame.origin_m, frame.world_from_camera, frame.t_s)
+            if not np.array_equal(pose, true_pose):
+                frame = _reframe(frame, true_pose, pose)
             usable = np.isfinite(depth).mean() >= config.min_valid_fraction
             cmap.recentre(pose[:2])
             if usable:
@@ -542,9 +602,9 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                 dstar.move_start(rc)
                 if len(diff):
                     gcells = diff + np.array([gsr.start, gsc.start])
+                    gvals = want[diff[:, 0], diff[:, 1]]
                     t0 = time.perf_counter()
-                    dstar.update_passable_fast(gcells, want[diff[:, 0], diff[:, 1]])
-                    cells, cst = dstar.plan()
+                    cells, cst = dstar.repair(gcells, gvals)
                     t_d = time.perf_counter() - t0
                     rp = Replan(t, int(len(diff)), t_d, cst, expanded=dstar.expanded)
                     if config.compare_astar and dstar._free[(rc[0] + 1) * (g.cols + 2) + rc[1] + 1]:
@@ -635,10 +695,11 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
         modes.append(mode)
         if status is not None:
             break
-        # Physics.
+        # Physics (the plant's true pose), then what the pose source makes of it.
         v_real, w_real = apply_drive(v_cmd, w_cmd, params)
         for _ in range(n_sub):
-            pose = unicycle_step(pose, v_real, w_real, dts)
+            true_pose = unicycle_step(true_pose, v_real, w_real, dts)
+        source.advance(true_pose.copy(), v_real, w_real, dt)
         v_now, w_now = v_real, w_real
         t += dt
     if progress is not None:
@@ -646,4 +707,4 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     m = len(movers)
     return DriveResult(status, reason, np.asarray(ts), np.asarray(poses), np.asarray(cmds, float), np.asarray(modes),
                        np.asarray(mxy_log).reshape(len(ts), m, 2), initial_path, paths, replans, snaps, hit_with,
-                       float(min_gap), np.asarray(cycles))
+                       float(min_gap), np.asarray(cycles), np.asarray(seen_log))
