@@ -47,14 +47,14 @@ def dynamic_section(result, world) -> str:
     import base64
 
     s = result.summary()
-    modes = {k: int(np.sum(result.mode == k)) for k in ("track", "dwa", "turn", "stop")}
+    modes = {k: int(np.sum(result.mode == k)) for k in ("track", "dwa", "turn", "back", "stop")}
     rp = result.replans
     med = f"{1e3 * float(np.median([r.dstar_s for r in rp])):.2f} ms" if rp else "-"
     png = base64.b64encode(dynamic_figure(result, world)).decode("ascii")
     return (f"<h2>UGV drive among movers</h2><p>{len(world.movers)} movers, {len(world.unseen_boxes)} boxes the survey "
             f"missed. Status: <b>{html.escape(s['status'])}</b> ({html.escape(s['reason'])}) after "
             f"{s['time_s']:.1f} s; {len(rp)} D* Lite repairs (median {med}); control cycles: "
-            f"{modes['track']} eq. 2.14 tracker, {modes['dwa']} DWA, {modes['turn']} turning, {modes['stop']} stopped; "
+            f"{modes['track']} eq. 2.14 tracker, {modes['dwa']} DWA, {modes['turn']} turning, {modes['back']} backing off, {modes['stop']} stopped; "
             f"closest approach to a mover {s['min_mover_gap_m']:.3f} m.</p>"
             f"<figure><img alt='dynamic drive' src='data:image/png;base64,{png}'><figcaption>True obstacles (dark: "
             "missed by the survey), the UAV map's (light), the depth sensor's occupied cells at the last replan "

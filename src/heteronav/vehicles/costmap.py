@@ -112,6 +112,10 @@ class LocalCostmap:
         self.max_hits = int(max_hits)
         self.mark = int(mark)
         self.hits = np.zeros((self.n, self.n), np.int16)
+        #: Time each occupied cell was first marked [s] (inf where free): a tracked mover's disc
+        #: resets only cells marked in the last ``mover_reset_age_s``.
+        self.first_t = np.full((self.n, self.n), np.inf)
+        self.mover_reset_age_s = 1.0
         self.r0 = 0
         self.c0 = 0
         self._placed = False
@@ -125,13 +129,16 @@ class LocalCostmap:
         if self._placed and (r0, c0) == (self.r0, self.c0):
             return
         new = np.zeros_like(self.hits)
+        new_t = np.full(self.first_t.shape, np.inf)
         if self._placed:
             dr, dc = r0 - self.r0, c0 - self.c0
             n = self.n
             if abs(dr) < n and abs(dc) < n:
-                new[max(0, -dr):n - max(0, dr), max(0, -dc):n - max(0, dc)] = \
-                    self.hits[max(0, dr):n - max(0, -dr), max(0, dc):n - max(0, -dc)]
-        self.hits, self.r0, self.c0, self._placed = new, r0, c0, True
+                dst = (slice(max(0, -dr), n - max(0, dr)), slice(max(0, -dc), n - max(0, dc)))
+                src = (slice(max(0, dr), n - max(0, -dr)), slice(max(0, dc), n - max(0, -dc)))
+                new[dst] = self.hits[src]
+                new_t[dst] = self.first_t[src]
+        self.hits, self.first_t, self.r0, self.c0, self._placed = new, new_t, r0, c0, True
         self._dist = None
 
     def window(self) -> tuple[slice, slice, slice, slice]:
@@ -142,12 +149,17 @@ class LocalCostmap:
                 slice(g0c - self.c0, g1c - self.c0))
 
     # ------------------------------------------------------------------ layers
-    def update(self, points_m: np.ndarray, valid: np.ndarray, origin_xy, exclude_xy=None, exclude_radius_m=None) -> None:
+    def update(self, points_m: np.ndarray, valid: np.ndarray, origin_xy, exclude_xy=None, exclude_radius_m=None,
+               t_s: float = 0.0) -> None:
         """Mark and clear with one frame's points ((N, 3) world [m], (N,) valid) seen from ``origin_xy``.
 
         ``exclude_xy`` (K, 2) and ``exclude_radius_m`` (K,): discs [m] of tracked movers. Returns
-        inside them are dropped and their cells reset, so the obstacle layer holds what is static
-        and the movers are handled by their predictions.
+        inside them are dropped, and their cells that were first marked less than
+        ``mover_reset_age_s`` before ``t_s`` [s] are reset (the mover's own returns from before
+        it was tracked or from outside its predicted disc), so the obstacle layer holds what is
+        static and the movers are handled by their predictions. Older cells are kept: a mover
+        that walks over a box the robot saw (movers ignore the terrain) must not make the robot
+        forget the box (it did: a vehicle's disc wiped a box the UGV then drove into).
         """
         if not self._placed:
             self.recentre(origin_xy)
@@ -166,12 +178,17 @@ class LocalCostmap:
                 cols = np.abs(cx - mx) <= mr
                 if rows.any() and cols.any():
                     sub = np.hypot(cx[cols][None, :] - mx, cy[rows][:, None] - my) <= mr
-                    block = self.hits[np.ix_(rows, cols)]
-                    block[sub] = 0
-                    self.hits[np.ix_(rows, cols)] = block
+                    ix = np.ix_(rows, cols)
+                    block = self.hits[ix]
+                    young = sub & (t_s - self.first_t[ix] < self.mover_reset_age_s)
+                    block[young] = 0
+                    self.hits[ix] = block
         _mark_clear(self.hits, self.r0, self.c0, self.grid.origin_xy[0], self.grid.origin_xy[1],
                     self.grid.resolution_m, self.ground, float(origin_xy[0]), float(origin_xy[1]), pts,
                     np.ascontiguousarray(valid, np.bool_), self.obstacle_height_m, self.max_hits, self.mark)
+        occ = self.hits > 0
+        self.first_t[occ & ~np.isfinite(self.first_t)] = t_s
+        self.first_t[~occ] = np.inf
         self._dist = None
 
     @property

@@ -212,7 +212,7 @@ class DriveResult:
     command : (N, 2) ndarray
         Commanded twist per control cycle.
     mode : (N,) ndarray of str
-        "track" (eq. 2.14), "dwa", "turn" or "stop".
+        "track" (eq. 2.14), "dwa", "turn", "back" (backing off along its own track) or "stop".
     movers_xy : (N, M, 2) ndarray
         The movers' true positions at each cycle.
     initial_path_xy : (K, 2) ndarray
@@ -407,9 +407,29 @@ def _still_is_safe(pose, clearance, pred: MoverPrediction, t: float, r_robot: fl
     """Whether standing still for the DWA's horizon keeps clear of every predicted mover."""
     if not len(pred.radius_m):
         return True
-    times = t + np.linspace(0.0, dwa.horizon_s, dwa.n_steps + 1)
+    times = t + np.linspace(0.0, dwa.mover_horizon, 2 * dwa.n_steps + 1)
     d = np.hypot(*(pred.at(times) - np.asarray(pose[:2])[None, None]).transpose(2, 0, 1))
     return bool(np.all(d - pred.radius_m[None] - r_robot >= dwa.safety_m))
+
+
+def _backoff(pose, trail: np.ndarray, speed_m_s: float, width_m: float, pred: MoverPrediction, t: float,
+             r_robot: float, dwa: DwaParams) -> float:
+    """Reverse speed (< 0) for backing straight off for 1 s along the robot's own recent track
+    ``trail`` ((K, 3) poses), or 0 if that leaves the track (by more than a quarter of the width)
+    or comes near a predicted mover."""
+    if len(trail) < 2:
+        return 0.0
+    times = np.linspace(0.1, 1.0, 10)
+    back = np.asarray(pose[:2])[None] - np.outer(speed_m_s * times, [np.cos(pose[2]), np.sin(pose[2])])
+    d = np.hypot(back[:, None, 0] - trail[None, :, 0], back[:, None, 1] - trail[None, :, 1]).min(axis=1)
+    if np.any(d > 0.25 * width_m):
+        return 0.0
+    if len(pred.radius_m):
+        mp = pred.at(t + times)  # (T, M, 2)
+        gap = np.hypot(mp[..., 0] - back[:, None, 0], mp[..., 1] - back[:, None, 1]) - pred.radius_m[None]
+        if np.any(gap < r_robot + dwa.mover_safety_m):
+            return 0.0
+    return -float(speed_m_s)
 
 
 def _mover_state(movers, t: float):
@@ -575,9 +595,9 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                 pts, valid = frame_points(sensor, frame)
                 if len(pred.radius_m):
                     cmap.update(pts, valid, frame.origin_m[:2], pred.at([t])[0],
-                                pred.radius_m + 2 * res + 0.3 * np.hypot(*pred.v_m_s.T))
+                                pred.radius_m + 2 * res + 0.3 * np.hypot(*pred.v_m_s.T), t_s=t)
                 else:
-                    cmap.update(pts, valid, frame.origin_m[:2])
+                    cmap.update(pts, valid, frame.origin_m[:2], t_s=t)
             else:
                 blind_s += dt
             # 4. Global repair.
@@ -675,6 +695,14 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                 choice = dwa_command(pose, v_now, w_now, dt, carrot, ahead[:: max(len(ahead) // 40, 1)],
                                      cmap.clearance_at, pred, t, r_robot, dwa)
                 v_cmd, w_cmd = choice.v_m_s, choice.omega_rad_s
+                if not choice.admissible and cmap.clearance_at(pose[None, :2])[0] - r_robot < dwa.safety_m:
+                    # Too close to something sensed late (out of view or inside the minimum range
+                    # until then): back off along the robot's own track, the one place behind it
+                    # known to be free, if no predicted mover comes there.
+                    v_back = _backoff(pose, np.asarray(seen_log[-int(10 * config.control_hz):-1]), 0.5 * v_cruise,
+                                      world.width_m, pred, t, r_robot, dwa)
+                    if v_back < 0:
+                        v_cmd, w_cmd, mode = v_back, 0.0, "back"
                 boxed_s = 0.0 if choice.admissible else boxed_s + dt
                 if not choice.admissible and boxed_s >= config.patience_s:
                     status, reason = DriveStatus.BLOCKED, (f"boxed in: no collision-free arc for {boxed_s:.1f} s")

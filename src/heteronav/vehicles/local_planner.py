@@ -64,6 +64,11 @@ class DwaParams:
         ``mover_comfort_m`` (fraction of it), so the robot keeps its distance before it must.
     mover_safety_m : float
         Distance kept from a mover's predicted disc [m] (movers turn and change speed).
+    mover_horizon_s : float or None
+        How far ahead the movers' predictions are checked [s] (default ``2 * horizon_s``). Beyond
+        ``horizon_s`` the robot is taken to have stopped at its arc's end (an arc is safe only if
+        stopping after it is), so it starts to yield to a mover that will reach it in 2-4 s,
+        not only in the last 2 s, which is less than the UGV needs to get out of its way.
     """
 
     v_max_m_s: float = 0.3
@@ -84,6 +89,11 @@ class DwaParams:
     w_mover: float = 1.0
     mover_comfort_m: float = 0.3
     mover_safety_m: float = 0.1
+    mover_horizon_s: float | None = None
+
+    @property
+    def mover_horizon(self) -> float:
+        return max(self.horizon_s, self.mover_horizon_s if self.mover_horizon_s is not None else 2 * self.horizon_s)
 
     def __post_init__(self) -> None:
         for name in ("v_max_m_s", "omega_max_rad_s", "accel_m_s2", "alpha_rad_s2", "horizon_s", "clear_cap_m"):
@@ -174,6 +184,7 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     p = params
     v_lo = max(-p.v_reverse_m_s, v_now - p.accel_m_s2 * dt_s)
     v_hi = min(p.v_max_m_s, v_now + p.accel_m_s2 * dt_s)
+    v_hi = max(v_hi, v_lo)  # after backing off (v_now < 0) the window starts at a standstill
     w_lo = max(-p.omega_max_rad_s, w_now - p.alpha_rad_s2 * dt_s)
     w_hi = min(p.omega_max_rad_s, w_now + p.alpha_rad_s2 * dt_s)
     vs = np.unique(np.r_[np.linspace(v_lo, v_hi, p.n_v), np.clip(0.0, v_lo, v_hi)])
@@ -187,12 +198,18 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     clear = static_clear
     mover_pen = np.zeros(len(V))
     if len(movers.radius_m):
-        mp = movers.at(t_now_s + times)  # (T, M, 2)
-        d = np.hypot(xy[:, :, None, 0] - mp[None, :, :, 0], xy[:, :, None, 1] - mp[None, :, :, 1])
+        # Past the arc's horizon the robot is taken to stand at the arc's end (it stops there).
+        n_hold = int(np.ceil((p.mover_horizon - p.horizon_s) / (p.horizon_s / p.n_steps) - 1e-9))
+        t_all = np.r_[times, p.horizon_s + (np.arange(n_hold) + 1) * (p.horizon_s / p.n_steps)]
+        xy_all = np.concatenate([xy, np.repeat(xy[:, -1:], n_hold, axis=1)], axis=1)
+        mp = movers.at(t_now_s + t_all)  # (T', M, 2)
+        d = np.hypot(xy_all[:, :, None, 0] - mp[None, :, :, 0], xy_all[:, :, None, 1] - mp[None, :, :, 1])
         d = (d - movers.radius_m[None, None, :] - robot_radius_m).min(axis=2)
         # A mover's gap counts against its own, larger margin (it may turn or speed up).
-        clear = np.minimum(clear, d - (p.mover_safety_m - p.safety_m))
+        clear = np.minimum(np.concatenate([clear, np.repeat(clear[:, -1:], n_hold, axis=1)], axis=1),
+                           d - (p.mover_safety_m - p.safety_m))
         mover_pen = np.clip(1.0 - d.min(axis=1) / p.mover_comfort_m, 0.0, 1.0)
+        times = t_all
     hit = clear < p.safety_m
     first = np.where(hit.any(axis=1), times[np.argmax(hit, axis=1)], np.inf)
     ok = ~np.isfinite(first)
