@@ -137,12 +137,60 @@ def _rates(results: list[DriveResult]) -> dict:
         "mover_collisions": sum(1 for r in coll if r.collision_with == "mover"),
         "reached_rate": sum(r.reached for r in results) / n if n else float("nan"),
         "statuses": {s.value: sum(r.status is s for r in results) for s in DriveStatus},
+        # Mover collisions, split honestly (each still counts as a collision above).
+        "mover_collisions_ugv_stopped": sum(1 for r in coll if r.collision.get("ugv_stopped")),
+        "mover_collisions_from_behind": sum(1 for r in coll if r.collision.get("from_behind")),
+        "mover_collisions_faster_mover": sum(1 for r in coll if r.collision.get("mover_faster")),
+        "mover_collisions_unreported": sum(1 for r in coll if r.collision_with == "mover"
+                                           and not r.collision.get("reported", True)),
+        "static_collisions_unseen_box": sum(1 for r in coll if r.collision.get("unseen_box")),
         "mean_time_s": float(np.mean([r.t_s[-1] for r in results])) if n else float("nan"),
     }
 
 
+@dataclasses.dataclass
+class _TrialRecord:
+    """What the benchmark keeps of a drive (small enough to come back from a worker process)."""
+
+    status: DriveStatus
+    reason: str
+    collision_with: str | None
+    collision: dict
+    t_s: np.ndarray
+    replans: list  # (dstar_s, astar_s, same cost) per timed repair
+    cycle_s: list
+
+    @property
+    def reached(self) -> bool:
+        return self.status is DriveStatus.REACHED
+
+    @classmethod
+    def of(cls, r: DriveResult) -> "_TrialRecord":
+        reps = [(rp.dstar_s, rp.astar_s, bool(rp.cost == rp.astar_cost or
+                                             abs(rp.cost - rp.astar_cost) <= 1e-9 * max(1.0, abs(rp.astar_cost))))
+                for rp in r.replans if rp.astar_s is not None]
+        return cls(r.status, r.reason, r.collision_with, dict(r.collision), r.t_s[-1:].copy(), reps,
+                   r.cycle_s.tolist())
+
+
+_CTX = None
+
+
+def _trial(ctx, k: int, i: int):
+    base, reactive_cfg, baseline_cfg, n_boxes, seed = ctx
+    w_seed, d_seed = np.random.SeedSequence([seed, k, i]).spawn(2)
+    world = trial_world(base, k, n_boxes, np.random.default_rng(w_seed))
+    ours = drive_dynamic(world, reactive_cfg, np.random.default_rng(d_seed))
+    theirs = drive_dynamic(world, baseline_cfg, np.random.default_rng(d_seed))
+    return k, i, _TrialRecord.of(ours), _TrialRecord.of(theirs)
+
+
+def _trial_job(job):
+    return _trial(_CTX, *job)
+
+
 def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int = DEFAULT_UNSEEN_BOXES,
-                  seed: int = 0, progress: ProgressHook | None = None) -> dict:
+                  seed: int = 0, progress: ProgressHook | None = None, workers: int = 1) -> dict:
     """Run ``trials`` seeded trials per mover count, reactive drive and baseline on the same worlds.
 
     Parameters
@@ -157,6 +205,9 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
     seed : int
         Trial ``i`` of setting ``k`` draws from ``SeedSequence([seed, k, i])``.
     progress : ProgressHook, optional
+    workers : int
+        Processes (forked) that run the trials; the results do not depend on it (every trial
+        has its own seed). The timings do: the workers share the machine's cores.
 
     Returns
     -------
@@ -182,27 +233,41 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
     done = 0
     if progress is not None:
         progress(0, total, "trials")
+    jobs = [(k, i) for k in counts for i in range(int(trials))]
+    results: dict = {}
+
+    def collect(out) -> None:
+        nonlocal done
+        results[(out[0], out[1])] = out[2:]
+        done += 1
+        if progress is not None:
+            progress(done, total, "trials")
+
+    ctx = (base, reactive_cfg, baseline_cfg, int(unseen_boxes), int(seed))
+    if int(workers) > 1 and len(jobs) > 1:
+        import multiprocessing as mp
+
+        global _CTX
+        _CTX = ctx  # inherited by the forked workers
+        with mp.get_context("fork").Pool(int(workers)) as pool:
+            for out in pool.imap_unordered(_trial_job, jobs, chunksize=1):
+                collect(out)
+        _CTX = None
+    else:
+        for job in jobs:
+            collect(_trial(ctx, *job))
     for k in counts:
-        ours, theirs = [], []
-        for i in range(int(trials)):
-            seq = np.random.SeedSequence([int(seed), k, i])
-            w_seed, d_seed = seq.spawn(2)
-            world = trial_world(base, k, int(unseen_boxes), np.random.default_rng(w_seed))
-            res = drive_dynamic(world, reactive_cfg, np.random.default_rng(d_seed))
-            ours.append(res)
-            theirs.append(drive_dynamic(world, baseline_cfg, np.random.default_rng(d_seed)))
-            for rp in res.replans:
-                if rp.astar_s is not None:
-                    d_times.append(rp.dstar_s)
-                    a_times.append(rp.astar_s)
-                    same = (rp.cost == rp.astar_cost or
-                            abs(rp.cost - rp.astar_cost) <= 1e-9 * max(1.0, abs(rp.astar_cost)))
-                    mismatches += 0 if same else 1
-            cycles.extend(res.cycle_s.tolist())
-            done += 1
-            if progress is not None:
-                progress(done, total, "trials")
-        row = {"movers": k, **_rates(ours), "unseen_boxes": int(unseen_boxes), "baseline": _rates(theirs)}
+        ours = [results[(k, i)][0] for i in range(int(trials))]
+        theirs = [results[(k, i)][1] for i in range(int(trials))]
+        for r in ours:
+            for dstar_s, astar_s, same in r.replans:
+                d_times.append(dstar_s)
+                a_times.append(astar_s)
+                mismatches += 0 if same else 1
+            cycles.extend(r.cycle_s)
+        row = {"movers": k, **_rates(ours), "unseen_boxes": int(unseen_boxes), "baseline": _rates(theirs),
+               "trial_log": [{"trial": i, "status": r.status.value, "reason": r.reason, "time_s": float(r.t_s[-1]),
+                              "collision": r.collision} for i, r in enumerate(ours)]}
         row["baseline"]["movers"] = k
         settings.append(row)
     d_med = float(np.median(d_times)) if d_times else float("nan")
@@ -215,6 +280,7 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
         "scale": base.world.scale,
         "planning_map": "the scene's true terrain map, coarsened to the drive grid (no survey per trial)",
         "seed": int(seed),
+        "workers": int(workers),
         "settings": settings,
         "replanning": {"speedup": a_med / d_med if d_times else float("nan"), "incremental_median_s": d_med,
                        "astar_median_s": a_med, "repairs": len(d_times), "cost_mismatches": mismatches,

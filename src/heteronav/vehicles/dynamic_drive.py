@@ -227,6 +227,13 @@ class DriveResult:
         Smallest distance between the footprint and a mover's disc (inf without movers) [m].
     cycle_s : (C,) ndarray
         Wall time of each reactive control cycle (sensing, costmap, repair, control) [s].
+    collision : dict
+        On a collision, what happened: with a mover, its index, kind, motion and speed, the UGV's
+        speed, ``ugv_stopped`` (slower than :data:`STILL_FRACTION` of the cruise speed: the mover
+        walked into it), ``from_behind`` (the mover's centre behind the UGV's axle line),
+        ``mover_faster`` (than the UGV's cruise speed), ``reported`` (seen from above, so
+        predicted) and the control mode; with a static obstacle, the UGV's speed, the mode and
+        ``unseen_box`` (one of the boxes the map lacks, else the map's own hazards).
     seen_pose : (N, 3) ndarray or None
         The pose the controller saw at each cycle (the pose source's; equal to ``pose`` for
         :class:`TruePose`).
@@ -247,6 +254,7 @@ class DriveResult:
     min_mover_gap_m: float
     cycle_s: np.ndarray
     seen_pose: np.ndarray | None = None
+    collision: dict = field(default_factory=dict)
 
     @property
     def reached(self) -> bool:
@@ -256,7 +264,7 @@ class DriveResult:
         """JSON-ready summary."""
         return {"status": self.status.value, "reason": self.reason, "time_s": float(self.t_s[-1]),
                 "replans": len(self.replans), "collision_with": self.collision_with,
-                "min_mover_gap_m": self.min_mover_gap_m,
+                "min_mover_gap_m": self.min_mover_gap_m, "collision": dict(self.collision),
                 "path_length_m": float(np.sum(np.hypot(*np.diff(self.pose[:, :2], axis=0).T))),
                 "max_pose_error_m": (float(np.max(np.hypot(*(self.seen_pose[:, :2] - self.pose[:, :2]).T)))
                                      if self.seen_pose is not None and len(self.seen_pose) else 0.0)}
@@ -311,6 +319,15 @@ def _footprint_points(length_m: float, width_m: float, res_m: float) -> np.ndarr
     nw = max(int(np.ceil(width_m / (0.5 * res_m))), 1) + 1
     a, b = np.meshgrid(np.linspace(-length_m / 2, length_m / 2, nl), np.linspace(-width_m / 2, width_m / 2, nw))
     return np.stack([a.reshape(-1), b.reshape(-1)], 1)
+
+
+def _footprint_cells(pose, body_pts: np.ndarray, grid: GridSpec):
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    xy = np.stack([pose[0] + c * body_pts[:, 0] - s * body_pts[:, 1],
+                   pose[1] + s * body_pts[:, 0] + c * body_pts[:, 1]], 1)
+    rc = grid.world_to_index(xy)
+    rc = np.clip(rc, 0, np.array(grid.shape) - 1)
+    return rc[:, 0], rc[:, 1]
 
 
 def footprint_hits_static(pose, body_pts: np.ndarray, grid: GridSpec, blocked: np.ndarray) -> bool:
@@ -532,6 +549,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     snaps: list[dict] = []
     cycles: list[float] = []
     status, reason, hit_with = None, "", None
+    detail: dict = {}
     min_gap = np.inf
     no_path_s = boxed_s = blind_s = 0.0
     pred = MoverPrediction.none()
@@ -555,8 +573,24 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             status, reason = DriveStatus.REACHED, "the UGV's centre is inside the goal circle"
         elif footprint_hits_static(true_pose, body, g, world.true_blocked):
             status, reason, hit_with = DriveStatus.COLLISION, "the footprint touched a static obstacle", "static"
+            detail = {"ugv_speed_m_s": float(abs(v_now)), "mode": modes[-1] if modes else "start",
+                      "unseen_box": bool(any(b.mask(g)[_footprint_cells(true_pose, body, g)].any()
+                                             for b in world.unseen_boxes))}
         elif len(mrad) and footprint_gap(true_pose, world.length_m, world.width_m, mxy, mrad).min() < 0:
             status, reason, hit_with = DriveStatus.COLLISION, "a mover touched the footprint", "mover"
+            j = int(np.argmin(footprint_gap(true_pose, world.length_m, world.width_m, mxy, mrad)))
+            to_m = mxy[j] - true_pose[:2]
+            vel = movers[j].velocity(t)
+            reported = bool(2 * mrad[j] * config.uav_width_px_per_m > config.uav_min_width_px) and config.uav_movers
+            detail = {"mover": j, "kind": movers[j].kind, "motion": movers[j].motion,
+                      "mover_speed_m_s": float(np.hypot(*vel)), "ugv_speed_m_s": float(abs(v_now)),
+                      "ugv_stopped": bool(abs(v_now) < STILL_FRACTION * v_cruise),
+                      "from_behind": bool(np.dot(to_m, [np.cos(true_pose[2]), np.sin(true_pose[2])]) < 0),
+                      "mover_faster": bool(np.hypot(*vel) > v_cruise), "reported": reported,
+                      "mode": modes[-1] if modes else "start"}
+            reason += (f" ({detail['kind']} at {detail['mover_speed_m_s']:.2f} m/s"
+                       f"{' from behind' if detail['from_behind'] else ''}; the UGV "
+                       f"{'standing' if detail['ugv_stopped'] else 'moving at %.2f m/s' % detail['ugv_speed_m_s']})")
         elif t >= limit:
             status, reason = DriveStatus.TIMED_OUT, f"not at the goal after {limit:.1f} s"
         if status is not None:
@@ -735,4 +769,4 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     m = len(movers)
     return DriveResult(status, reason, np.asarray(ts), np.asarray(poses), np.asarray(cmds, float), np.asarray(modes),
                        np.asarray(mxy_log).reshape(len(ts), m, 2), initial_path, paths, replans, snaps, hit_with,
-                       float(min_gap), np.asarray(cycles), np.asarray(seen_log))
+                       float(min_gap), np.asarray(cycles), np.asarray(seen_log), detail)
