@@ -70,3 +70,28 @@ def test_sim_world_dynamic_drive_on_the_true_map():
     assert np.isfinite(res.t_s[-1])
     html = dynamic_section(res, world)
     assert "reached" in html and "data:image/png;base64," in html
+
+
+@pytest.mark.slow
+def test_sim_world_dynamic_drive_steers_on_the_estimated_pose():
+    """With the mission's estimator the controller sees odometry + marker fixes, not the plant;
+    the goal and collisions are still judged on the true pose."""
+    from heteronav.estimation.ugv_pose import OdometryNoise, UgvPoseEstimator
+    from heteronav.mission.config import MissionConfig
+    from heteronav.mission.world import SimWorld
+    from heteronav.sim import load_scene
+
+    scene = load_scene("lab")
+    u = scene.truth.ugv
+    d = MissionConfig().merged({"drive": {"movers": 0, "unseen_boxes": 1}}).drive
+    est = UgvPoseEstimator([u.x_m + 0.01, u.y_m - 0.01, u.yaw_rad], [0.03, 0.03, np.deg2rad(5)],
+                           OdometryNoise(d.odometry_speed_noise_m_s, np.deg2rad(d.odometry_yaw_rate_noise_deg_s),
+                                         d.odometry_scale_sigma, d.odometry_yaw_scale_sigma))
+    res, world = SimWorld(scene, rng=1).dynamic_drive(None, d, 0.3, estimator=est)
+    err = np.hypot(*(res.seen_pose[:, :2] - res.pose[:, :2]).T)
+    assert err[0] == pytest.approx(np.hypot(0.01, 0.01))
+    assert err.max() > 0 and err.max() < 0.1  # an estimate, not the truth, and a sane one
+    assert np.allclose(res.seen_pose[-1], est.pose)  # what the controller saw is the estimator's
+    if res.status.value == "reached":
+        assert np.hypot(*(res.pose[-1, :2] - world.goal_xy)) <= world.goal_radius_m
+    assert res.status.value != "collision"

@@ -103,3 +103,41 @@ def test_bad_input_names_the_argument():
     d = DStarLite(np.ones((4, 4), bool), (0, 0), (3, 3))
     with pytest.raises(InputError, match="^cells"):
         d.update_cells([[9, 9]], [False])
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), density=st.floats(0.0, 0.4), use_cost=st.booleans(),
+       rows=st.integers(2, 40), cols=st.integers(2, 40))
+def test_one_call_repair_equals_update_then_plan_and_astar(seed, density, use_cost, rows, cols):
+    """repair() (the drive's hot path, one compiled call) gives what update + plan give, and A*'s
+    cost; its heap compaction on long runs changes nothing."""
+    rng = np.random.default_rng(seed)
+    free = rng.random((rows, cols)) >= density
+    start, goal = (0, 0), (rows - 1, cols - 1)
+    free[start] = free[goal] = True
+    cost = 1.0 + 2.0 * rng.random((rows, cols)) if use_cost else None
+    a = DStarLite(free, start, goal, cost, h_scale=1.0 if use_cost else None)
+    b = DStarLite(free, start, goal, cost, h_scale=1.0 if use_cost else None)
+    a.plan()
+    b.plan()
+    for _ in range(12):
+        cells = rng.integers(0, [rows, cols], (int(rng.integers(1, 12)), 2))
+        cells = np.unique(cells, axis=0)
+        cells = cells[~((cells == a.start).all(axis=1) | (cells == goal).all(axis=1))]
+        want = rng.random(len(cells)) < 0.6
+        cells, want = cells[a.passable[cells[:, 0], cells[:, 1]] != want], want[a.passable[cells[:, 0], cells[:, 1]] != want]
+        a.update_passable_fast(cells.astype(np.int64), want)
+        pa, ca = a.plan()
+        b._compact_at = 0  # compact the heap before every search
+        pb, cb = b.repair(cells.astype(np.int64), want)
+        assert np.array_equal(pa, pb) and (ca == cb or ca == pytest.approx(cb, rel=1e-12))
+        ref_path, ref_c = _astar(b.passable, b.cost, b.start, goal)
+        if len(ref_path) == 0:
+            assert len(pb) == 0 and cb == np.inf
+        else:
+            assert cb == pytest.approx(ref_c, rel=1e-9)
+            _check_path(pb, b.passable, b.start, goal)
+            if len(pb) > 2:
+                nxt = tuple(pb[1])
+                a.move_start(nxt)
+                b.move_start(nxt)

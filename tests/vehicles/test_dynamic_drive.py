@@ -188,3 +188,82 @@ def test_bad_input():
         drive_dynamic(world, CFG)
     with pytest.raises(InputError, match="^speed_m_s"):
         DriveConfig(speed_m_s=0.0)
+
+
+class _Biased:
+    """A pose source that believes the robot is ``offset`` from where it is (a fixed localisation error)."""
+
+    def __init__(self, pose0, offset):
+        self.offset = np.array([*offset, 0.0])
+        self.p = np.asarray(pose0, float) + self.offset
+
+    def pose(self):
+        return self.p.copy()
+
+    def advance(self, true_pose, v, w, dt):
+        self.p = np.asarray(true_pose, float) + self.offset
+
+
+def test_pose_source_is_what_the_controller_sees_and_truth_judges():
+    world = _world()
+    true_src = drive_dynamic(world, CFG, rng=0)
+    assert true_src.status is DriveStatus.REACHED
+    assert np.array_equal(true_src.seen_pose, true_src.pose)
+    # Believing it is 0.3 m north of where it is, the robot drives its belief onto the goal: its true
+    # centre ends 0.3 m south of it, outside the 0.05 m goal circle, so it never counts as reached.
+    off = (0.0, 0.3)
+    res = drive_dynamic(world, CFG, rng=0, pose_source=_Biased(world.start_pose, off))
+    assert np.allclose(res.seen_pose[:, :2] - res.pose[:, :2], off)
+    assert res.status is not DriveStatus.REACHED
+    closest = np.argmin(np.hypot(*(res.seen_pose[:, :2] - world.goal_xy).T))
+    assert np.hypot(*(res.seen_pose[closest, :2] - world.goal_xy)) < 0.1
+    assert np.hypot(*(res.pose[closest, :2] - (world.goal_xy - off))) < 0.1
+    assert res.summary()["max_pose_error_m"] == pytest.approx(0.3)
+
+
+def test_a_passing_mover_does_not_wipe_a_box_seen_before():
+    grid = GridSpec.covering(3.0, 3.0, RES)
+    X, Y = grid.xy_mesh()
+    h = np.zeros(grid.shape)
+    box = (np.abs(X - 1.5) <= 0.1) & (np.abs(Y - 1.5) <= 0.1)
+    h[box] = 0.3
+    cm = LocalCostmap(grid, np.zeros(grid.shape), np.zeros(grid.shape, bool), 2.5, 0.2, 0.03)
+    pose = np.array([0.8, 1.5, 0.0])
+    cm.recentre(pose[:2])
+    for k in range(3):
+        f = render_depth(SENSOR, pose, grid, h)
+        cm.update(*frame_points(SENSOR, f), f.origin_m[:2], t_s=0.1 * k)
+    seen = cm.occupied.copy()
+    assert seen.sum() > 3
+    # 2 s later a tracked mover's disc covers the box: the box's old cells stay ...
+    no_pts = np.zeros((0, 3))
+    cm.update(no_pts, np.zeros(0, bool), pose[:2], np.array([[1.5, 1.5]]), np.array([0.3]), t_s=2.0)
+    assert np.array_equal(cm.occupied, seen)
+    # ... while a cell first marked just now (the mover's own return) is reset.
+    r, c = np.argwhere(~seen & (cm.hits == 0))[0]
+    cm.hits[r, c] = 3
+    cm.first_t[r, c] = 2.0
+    xy = grid.cell_to_world(np.array([[r + cm.r0, c + cm.c0]]))[0]
+    cm.update(no_pts, np.zeros(0, bool), pose[:2], xy[None], np.array([0.05]), t_s=2.1)
+    assert cm.hits[r, c] == 0
+
+
+def test_collision_details_name_the_mover_and_the_ugv_speed():
+    # A person walking head-on at 0.6 m/s (faster than the UGV) down a corridor too narrow for the
+    # UGV's disc and the person's to pass: the UGV stops and the person walks into it. That is
+    # counted as a collision, with what happened.
+    from heteronav.sim.movers import Mover
+
+    t = np.arange(0, 20, 0.05)
+    m = Mover("person", "constant", 0.08, 0.3, t, np.stack([2.6 - 0.6 * t, np.full_like(t, 1.5)], 1))
+    walls = [(0.0, 3.0, 1.85, 1.95), (0.0, 3.0, 1.05, 1.15)]
+    world = _world(boxes=walls, movers=[m], start=(0.4, 1.5, 0.0), goal=(2.8, 1.5))
+    res = drive_dynamic(world, CFG, rng=0)
+    assert res.status is DriveStatus.COLLISION and res.collision_with == "mover"
+    c = res.collision
+    assert c["mover"] == 0 and c["kind"] == "person" and c["mover_speed_m_s"] == pytest.approx(0.6)
+    assert c["from_behind"] is False and c["reported"] is True and c["mover_faster"] is True
+    assert c["ugv_stopped"] is True and c["ugv_speed_m_s"] < 0.1 * CFG.speed_m_s
+    assert "person at 0.60 m/s" in res.reason and "standing" in res.reason
+    # Judged independently: the footprint and the person's disc overlap at the last pose.
+    assert footprint_gap(res.pose[-1], 0.3, 0.25, m.position(res.t_s[-1])[None], np.array([0.08]))[0] < 0

@@ -145,7 +145,9 @@ def run_pipeline(inputs: MissionInputs, world=None, progress: ProgressHook | Non
         speed = steps.ugv_speed_m_s(inputs, steps.survey_extent(inputs))
         # the mission's own map (stereo terrain or the mosaic's coverage), never the scene's true one
         w.dynamic = world.dynamic_drive(w.terrain, cfg.drive, speed, progress, goal_xy=w.detections.goal_xy_m,
-                                        goal_radius_m=w.detections.goal_radius_m)
+                                        goal_radius_m=w.detections.goal_radius_m,
+                                        estimator=steps.pose_estimator(inputs, w.detections),
+                                        uav_height_m=uav_height_m(inputs))
 
     stages = [Stage("stitch", stitch), Stage("terrain", terrain), Stage("detect", detect, ("stitch",)),
               Stage("plan", plan, ("stitch", "detect")), Stage("drive", drive, ("plan",))]

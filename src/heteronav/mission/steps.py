@@ -452,6 +452,18 @@ def ugv_speed_m_s(inputs: MissionInputs, extent) -> float:
     return 0.3 if extent[1] - extent[0] < 5.0 else 1.0
 
 
+def pose_estimator(inputs: MissionInputs, det: Detections):
+    """The UGV's pose estimator (odometry + marker fixes) started at the detected start pose."""
+    from heteronav.estimation.ugv_pose import OdometryNoise, UgvPoseEstimator
+
+    d = inputs.config.drive
+    yaw_sigma = START_SIGMA_RAD if det.start_yaw_known else UNKNOWN_HEADING_SIGMA_RAD
+    return UgvPoseEstimator([det.start_xy_m[0], det.start_xy_m[1], det.start_yaw_rad],
+                            [START_SIGMA_M, START_SIGMA_M, yaw_sigma],
+                            OdometryNoise(d.odometry_speed_noise_m_s, np.deg2rad(d.odometry_yaw_rate_noise_deg_s),
+                                          d.odometry_scale_sigma, d.odometry_yaw_scale_sigma))
+
+
 def drive_step(inputs: MissionInputs, link, path_xy_m: np.ndarray, det: Detections, speed_m_s: float) -> DriveRecord:
     """Turn in place toward the path, then track it with eq. 2.14, on the *estimated* pose.
 
@@ -461,7 +473,6 @@ def drive_step(inputs: MissionInputs, link, path_xy_m: np.ndarray, det: Detectio
     arrived. The estimator (:class:`~heteronav.estimation.ugv_pose.UgvPoseEstimator`) fuses them;
     the controller sees only its estimate.
     """
-    from heteronav.estimation.ugv_pose import OdometryNoise, UgvPoseEstimator
     from heteronav.geometry import wrap_angle
     from heteronav.vehicles.trajectory import SpeedLimits, time_parameterise
     from heteronav.vehicles.ugv_control import TrackingGains, tracking_control
@@ -469,11 +480,7 @@ def drive_step(inputs: MissionInputs, link, path_xy_m: np.ndarray, det: Detectio
     d = inputs.config.drive
     dt = 1.0 / d.rate_hz
     traj = time_parameterise(path_xy_m, SpeedLimits(v_max_m_s=speed_m_s))
-    yaw_sigma = START_SIGMA_RAD if det.start_yaw_known else UNKNOWN_HEADING_SIGMA_RAD
-    est = UgvPoseEstimator([det.start_xy_m[0], det.start_xy_m[1], det.start_yaw_rad],
-                           [START_SIGMA_M, START_SIGMA_M, yaw_sigma],
-                           OdometryNoise(d.odometry_speed_noise_m_s, np.deg2rad(d.odometry_yaw_rate_noise_deg_s),
-                                         d.odometry_scale_sigma, d.odometry_yaw_scale_sigma))
+    est = pose_estimator(inputs, det)
     ts, poses, cmds = [], [], []
     t = 0.0
 

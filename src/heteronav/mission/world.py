@@ -67,13 +67,20 @@ class SimUgvLink:
             return
         v_real, w_real = apply_drive(float(v), float(w), self.params)
         self.pose = unicycle_step(self.pose, v_real, w_real, dt)
+        self.commands.append((float(v), float(w)))
+        self.sense(self.pose, v_real, w_real, dt)
+
+    def sense(self, pose, v_real: float, w_real: float, dt: float) -> None:
+        """The sensors' readings over one period that ended at true ``pose`` with the achieved
+        twist ``(v_real, w_real)``: odometry, and the marker fixes captured in it (queued with
+        their latency)."""
+        self.pose = np.array(pose, float)
         self.t += dt
         s = self.s
         self._odo = (v_real * self.scale_v + self.rng.normal(0.0, s.odometry_speed_noise_m_s),
                      w_real * self.scale_w + self.rng.normal(0.0, np.deg2rad(s.odometry_yaw_rate_noise_deg_s)))
         self.track_t.append(self.t)
         self.track.append(self.pose.copy())
-        self.commands.append((float(v), float(w)))
         while self.t >= self.next_frame - 1e-12:
             self.next_frame += 1.0 / s.marker_rate_hz
             if self.rng.random() < s.marker_dropout:
@@ -89,6 +96,26 @@ class SimUgvLink:
         while self.pending and self.pending[0][0] <= self.t + 1e-12:
             out.append(self.pending.popleft()[1])
         return out
+
+
+class EstimatedPose:
+    """A :class:`heteronav.vehicles.dynamic_drive.PoseSource`: the mission's pose estimator fed by
+    the simulated odometry and marker fixes of the drive's true motion (the noise model of
+    :class:`SimUgvLink`), so the dynamic drive steers on the estimate like the ordinary drive."""
+
+    def __init__(self, sensors: SimUgvLink, estimator) -> None:
+        self.sensors = sensors
+        self.estimator = estimator
+
+    def pose(self) -> np.ndarray:
+        return np.asarray(self.estimator.pose, float)
+
+    def advance(self, true_pose, v_m_s: float, omega_rad_s: float, dt_s: float) -> None:
+        self.sensors.sense(true_pose, v_m_s, omega_rad_s, dt_s)
+        vm, wm = self.sensors.odometry()
+        self.estimator.predict(vm, wm, dt_s)
+        for fix in self.sensors.fixes():
+            self.estimator.update(fix)
 
 
 class SimWorld:
@@ -123,14 +150,16 @@ class SimWorld:
         return self.link
 
     def dynamic_drive(self, terrain, settings, speed_m_s: float, progress=None, goal_xy=None,
-                      goal_radius_m: float | None = None):
+                      goal_radius_m: float | None = None, estimator=None, uav_height_m: float | None = None):
         """Drive among ``settings.movers`` movers and ``settings.unseen_boxes`` boxes the survey
         missed, on the mission's map ``terrain`` (None: the scene's true map, for tests) toward the
         detected goal, with the depth sensor,
         the local costmap, D* Lite and the DWA (:mod:`heteronav.vehicles.dynamic_drive`).
 
-        Known limit: this drive loop steers on the UGV's true pose (the plant's), not on the
-        estimated pose the ordinary drive step uses.
+        With ``estimator`` (a :class:`~heteronav.estimation.ugv_pose.UgvPoseEstimator`) the
+        controller steers on its estimate, fed by this world's odometry and marker fixes of the
+        drive's true motion (UAV at ``uav_height_m``, default 3 m above the UGV's roof); without
+        it, on the true pose. Collisions are judged on the true pose either way.
 
         Returns
         -------
@@ -142,7 +171,13 @@ class SimWorld:
         world, base = mission_world(self.scene, terrain, settings.movers, settings.unseen_boxes, speed_m_s,
                                     self.rng.integers(2 ** 63), goal_xy, goal_radius_m)
         reactive, _ = drive_configs(base)
-        return drive_dynamic(world, reactive, self.rng.integers(2 ** 63), progress), world
+        source = None
+        if estimator is not None:
+            h = uav_height_m if uav_height_m is not None else self.scene.truth.ugv.spec.height_m + 3.0
+            sensors = SimUgvLink(self.scene, settings, h, self.rng.integers(2 ** 63))
+            sensors.pose = np.asarray(world.start_pose, float).copy()
+            source = EstimatedPose(sensors, estimator)
+        return drive_dynamic(world, reactive, self.rng.integers(2 ** 63), progress, pose_source=source), world
 
     def truth_track(self) -> tuple[np.ndarray, np.ndarray]:
         if self.link is None:
@@ -179,4 +214,4 @@ def team_of(scene) -> dict:
     return team_file(scene)
 
 
-__all__ = ["SimUgvLink", "SimWorld", "simulate_survey", "team_of"]
+__all__ = ["EstimatedPose", "SimUgvLink", "SimWorld", "simulate_survey", "team_of"]
