@@ -5,9 +5,9 @@ today's global-path-only drive on the same worlds, with the D* Lite / A* repair 
 dynamic_motion.{json,md} (moving objects from two UAV frames) and dynamic_cycle.{json,md} (the
 local planner's cycle at lab scale, one core, warm after a warm-up, and the first call).
 
-Cheap by design: ``--trials`` (default 20) per mover count; the issue asks for 100, which takes
-about 25 min per scene on one core (``python benchmarks/dynamic_bench.py --trials 100``).
-Measure only on a quiet machine; figures are wall times.
+``--trials`` per mover count (default 100, as the issue asks), in ``--workers`` forked processes
+(default 2); ``--edges reflect`` reruns the trials with movers bouncing off the scene's edges
+(written to dynamic_{scene}_reflect.*). Measure only on a quiet machine; figures are wall times.
 """
 
 from __future__ import annotations
@@ -35,15 +35,19 @@ from heteronav.vehicles.dynamic_bench import (  # noqa: E402
 from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, dwa_command  # noqa: E402
 
 
-def trials(n: int, scenes) -> None:
+def trials(n: int, scenes, seed: int, workers: int, edges: str | None, suffix: str = "") -> None:
     for name in scenes:
         t0 = time.perf_counter()
-        doc = bench_dynamic(load_scene(name), n)
+        doc = bench_dynamic(load_scene(name), n, seed=seed, workers=workers, edges=edges)
         doc["wall_s"] = time.perf_counter() - t0
         doc["machine"] = machine()
-        md = dynamic_markdown(doc) + (f"\nWall time {doc['wall_s']:.0f} s on a shared, loaded machine "
-                                      f"(load {doc['machine']['load_avg_1m_at_start']}); rerun on a quiet one.\n")
-        write_results(f"dynamic_{name}", doc, md)
+        per = doc["wall_s"] * workers / (n * len(doc["settings"]))
+        md = dynamic_markdown(doc) + (
+            f"\nMovers at the scene's edge: {doc['mover_edges']}. Wall time {doc['wall_s']:.0f} s with {workers} "
+            f"worker process(es), {per:.2f} s of one core per trial (reactive drive + baseline), on a shared, "
+            f"loaded machine (load {doc['machine']['load_avg_1m_at_start']} at the start); the repair and cycle "
+            f"timings share the cores with the other worker. Rerun on a quiet one.\n")
+        write_results(f"dynamic_{name}{suffix}", doc, md)
         print(md, flush=True)
 
 
@@ -140,10 +144,14 @@ def cycle(repeats: int = 200) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--pairs", type=int, default=8)
     ap.add_argument("--parts", default="cycle,motion,trials")
     ap.add_argument("--scenes", default="lab,scene1")
+    ap.add_argument("--seed", type=int, default=7,
+                    help="trial seeds (0 gave the first session's figures, 100 and 200 were used to diagnose)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--edges", default=None, help="movers at the scene's edge: leave (the scenes' default) or reflect")
     a = ap.parse_args()
     parts = a.parts.split(",")
     if "cycle" in parts:
@@ -151,7 +159,8 @@ def main() -> None:
     if "motion" in parts:
         motion(a.pairs)
     if "trials" in parts:
-        trials(a.trials, a.scenes.split(","))
+        trials(a.trials, a.scenes.split(","), a.seed, a.workers, a.edges,
+               "" if a.edges in (None, "leave") else f"_{a.edges}")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ CFG = SceneConfig(width_m=4.0, height_m=3.0, clearance_m=0.9)
 
 def test_movers_cross_the_path_and_stay_in_the_scene():
     path = np.array([[0.5, 1.5], [3.5, 1.5]])
-    movers = movers_for_path(CFG, path, 0.5, 12, rng=3, motion="constant")
+    movers = movers_for_path(CFG, path, 0.5, 12, rng=3, motion="constant", edges="reflect")
     assert len(movers) == 12
     s = world_scale(CFG)
     for m in movers:
@@ -33,6 +33,28 @@ def test_movers_cross_the_path_and_stay_in_the_scene():
     # Aimed at the path: most come within a radius of the line y = 1.5 at some time.
     crossing = [np.min(np.abs(m.xy_m[:, 1] - 1.5)) <= m.radius_m for m in movers]
     assert sum(crossing) >= 9
+
+
+@pytest.mark.parametrize("motion", ["constant", "random_walk"])
+def test_movers_that_reach_the_edge_leave_the_scene(motion):
+    path = np.array([[0.5, 1.5], [3.5, 1.5]])
+    movers = movers_for_path(CFG, path, 0.5, 12, rng=3, motion=motion, duration_s=60.0)
+    lo, hi = np.array([0.0, 0.0]), np.array([4.0, 3.0])
+    left = 0
+    for m in movers:
+        kind = KINDS[m.kind]
+        step = np.diff(m.xy_m, axis=0)
+        assert np.allclose(np.hypot(*step.T), kind.speed_m_s * world_scale(CFG) * 0.05, rtol=1e-9)
+        out = np.any((m.xy_m < lo + m.radius_m - 1e-9) | (m.xy_m > hi - m.radius_m + 1e-9), axis=1)
+        if out.any():
+            left += 1
+            k = int(np.argmax(out))
+            # From there on: a straight line, never back in (60 s at walking speed is far out).
+            assert np.allclose(step[k:], step[k], atol=1e-12)
+            assert out[k:].all()
+    assert left >= 10  # 60 s is long enough for nearly all of them to walk out of a 4 x 3 m scene
+    with pytest.raises(InputError, match="^edges"):
+        movers_for_path(CFG, path, 0.5, 1, rng=3, edges="wrap")
 
 
 def test_movers_are_reproducible_and_interpolate():

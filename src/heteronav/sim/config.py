@@ -115,13 +115,14 @@ class TelemetryNoise:
 class MoversSpec:
     """What changes after the survey (issue 14; see :mod:`heteronav.sim.movers`): ``count`` moving
     obstacles (``vehicle_fraction`` of them vehicle-sized, the rest person-sized; ``motion`` one of
-    "mixed", "constant", "waypoints", "random_walk") and ``unseen_boxes`` static boxes the UAV's map
-    does not have. Sizes and speeds are full-scale and shrink with the scene's scale."""
+    "mixed", "constant", "waypoints", "random_walk"; ``edges`` "leave" or "reflect": what they do at
+    the scene's edge) and ``unseen_boxes`` static boxes the UAV's map does not have. Sizes and speeds are full-scale and shrink with the scene's scale."""
 
     count: int = 0
     unseen_boxes: int = 0
     vehicle_fraction: float = 0.2
     motion: str = "mixed"
+    edges: str = "leave"
 
 
 @dataclass(frozen=True)
@@ -178,6 +179,8 @@ class SceneConfig:
         if self.movers.motion not in ("mixed", "constant", "waypoints", "random_walk"):
             raise InputError(f"movers.motion: expected mixed, constant, waypoints or random_walk, "
                              f"got {self.movers.motion!r}")
+        if self.movers.edges not in ("leave", "reflect"):
+            raise InputError(f"movers.edges: expected leave or reflect, got {self.movers.edges!r}")
         for name in ("n_hills", "n_pits", "n_boxes", "n_walls"):
             if int(getattr(self, name)) < 0:
                 raise InputError(f"{name}: expected a count >= 0, got {getattr(self, name)}")

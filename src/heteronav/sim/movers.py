@@ -3,10 +3,15 @@
 Movers are vertical cylinders (a person, or a vehicle treated as its circumscribed disc) with a
 trajectory sampled on a fixed time step and linearly interpolated between samples:
 
-* ``constant``: constant velocity, reflected off the scene's edges;
+* ``constant``: constant velocity;
 * ``waypoints``: a patrol back and forth between two points at constant speed;
 * ``random_walk``: constant speed with the heading doing a random walk (Gaussian increments,
-  ``HEADING_DIFFUSION_RAD_SQRT_S`` per sqrt(s)), reflected off the edges.
+  ``HEADING_DIFFUSION_RAD_SQRT_S`` per sqrt(s)).
+
+At the scene's edge a constant or random-walk mover walks on, straight out of the scene
+(``edges="leave"``, the default: people cross a site and go), or is reflected back in
+(``"reflect"``: a closed arena; in the 2.5 m lab a vehicle bouncing about at more than the UGV's
+speed then meets a UGV that stands still with near certainty within a drive, whatever the UGV does).
 
 Movers ignore the terrain and the UGV (they walk over hills and through the robot alike): the UGV
 has to avoid them, they never avoid it. Each is aimed at the UGV's global path: it crosses a
@@ -57,6 +62,8 @@ class MoverKind:
 #: as its circumscribed disc, 2.5 m/s: a slow drive across a site).
 KINDS = {"person": MoverKind("person", 0.3, 1.7, 1.3), "vehicle": MoverKind("vehicle", 0.8, 1.5, 2.5)}
 MOTIONS = ("constant", "waypoints", "random_walk")
+#: What a mover does at the scene's edge (:func:`movers_for_path`).
+EDGES = ("leave", "reflect")
 
 
 def world_scale(config) -> float:
@@ -154,13 +161,15 @@ def _reflect(p: np.ndarray, lo: np.ndarray, hi: np.ndarray, d: np.ndarray):
     return p, d
 
 
-def _trajectory(motion: str, p0, heading, speed, duration_s, lo, hi, rng, patrol_to=None) -> np.ndarray:
+def _trajectory(motion: str, p0, heading, speed, duration_s, lo, hi, rng, patrol_to=None,
+                edges: str = "leave") -> np.ndarray:
     n = int(np.ceil(duration_s / TRAJECTORY_DT_S)) + 1
     xy = np.empty((n, 2))
     p = np.array(p0, float)
     d = np.array([np.cos(heading), np.sin(heading)])
     dt = TRAJECTORY_DT_S
     a, b = np.array(p0, float), (None if patrol_to is None else np.array(patrol_to, float))
+    gone = False
     for k in range(n):
         xy[k] = p
         if motion == "waypoints":
@@ -174,16 +183,22 @@ def _trajectory(motion: str, p0, heading, speed, duration_s, lo, hi, rng, patrol
             p = p + to / dist * speed * dt
             continue
         if motion == "random_walk":
+            # Drawn every step (also once gone), so the draws do not depend on the edge rule.
             th = np.arctan2(d[1], d[0]) + rng.normal(0.0, HEADING_DIFFUSION_RAD_SQRT_S * np.sqrt(dt))
-            d = np.array([np.cos(th), np.sin(th)])
+            if not gone:
+                d = np.array([np.cos(th), np.sin(th)])
         p = p + d * speed * dt
-        p, d = _reflect(p, lo, hi, d)
+        if edges == "reflect":
+            p, d = _reflect(p, lo, hi, d)
+        elif np.any(p < lo) or np.any(p > hi):
+            gone = True  # it walks on, straight out of the scene
     return xy
 
 
 def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=None, *,
                     vehicle_fraction: float | None = None, motion: str | None = None,
-                    duration_s: float | None = None, start_clearance_m: float | None = None) -> list[Mover]:
+                    duration_s: float | None = None, start_clearance_m: float | None = None,
+                    edges: str | None = None) -> list[Mover]:
     """Draw ``count`` movers that cross the UGV's global path.
 
     Parameters
@@ -206,6 +221,9 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
     start_clearance_m : float, optional
         No mover starts within this distance of the path's start [m]; default 3 mover radii plus
         the scene's clearance.
+    edges : str, optional
+        At the scene's edge a constant-velocity or random-walk mover "leave"s (walks on straight
+        out of the scene) or is "reflect"ed back in; default the scene's ``movers.edges``.
 
     Returns
     -------
@@ -221,6 +239,9 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
     spec = config.movers
     vf = spec.vehicle_fraction if vehicle_fraction is None else float(vehicle_fraction)
     mo = spec.motion if motion is None else motion
+    ed = getattr(spec, "edges", "leave") if edges is None else edges
+    if ed not in EDGES:
+        raise InputError(f"edges: expected one of {', '.join(EDGES)}, got {ed!r}")
     if mo != "mixed" and mo not in MOTIONS:
         raise InputError(f"motion: expected mixed or one of {', '.join(MOTIONS)}, got {mo!r}")
     scale = world_scale(config)
@@ -251,7 +272,7 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
             far = np.clip(far, lo + radius, hi - radius)
             xy = _trajectory(m, p0, heading, speed, dur, lo + radius, hi - radius, gen, patrol_to=far)
         else:
-            xy = _trajectory(m, p0, heading, speed, dur, lo + radius, hi - radius, gen)
+            xy = _trajectory(m, p0, heading, speed, dur, lo + radius, hi - radius, gen, edges=ed)
         t = np.arange(len(xy)) * TRAJECTORY_DT_S
         out.append(Mover(kind.name, m, float(radius), float(height), t, xy))
     return out

@@ -99,8 +99,9 @@ def drive_base(scene, speed_m_s: float | None = None) -> DriveBase:
     return DriveBase(world, path, speed, cfg, f_px / cfg.survey.altitude_m)
 
 
-def trial_world(base: DriveBase, n_movers: int, n_boxes: int, rng) -> DriveWorld:
-    """The base world with ``n_movers`` movers and ``n_boxes`` unseen boxes drawn from ``rng``."""
+def trial_world(base: DriveBase, n_movers: int, n_boxes: int, rng, edges: str | None = None) -> DriveWorld:
+    """The base world with ``n_movers`` movers and ``n_boxes`` unseen boxes drawn from ``rng``
+    (``edges``: what movers do at the scene's edge, default the scene's; :func:`movers_for_path`)."""
     gen = np.random.default_rng(rng)
     w = base.world
     # The goal must stay reachable by the planner's own rule (radius + one cell).
@@ -113,7 +114,7 @@ def trial_world(base: DriveBase, n_movers: int, n_boxes: int, rng) -> DriveWorld
         m = b.mask(w.grid)
         blocked |= m
         height[m] = height[m] + b.height_m
-    movers = movers_for_path(base.config, base.path_xy, base.speed_m_s, n_movers, gen)
+    movers = movers_for_path(base.config, base.path_xy, base.speed_m_s, n_movers, gen, edges=edges)
     return dataclasses.replace(w, true_blocked=blocked, true_height_m=height, movers=tuple(movers),
                                unseen_boxes=tuple(boxes))
 
@@ -177,9 +178,9 @@ _CTX = None
 
 
 def _trial(ctx, k: int, i: int):
-    base, reactive_cfg, baseline_cfg, n_boxes, seed = ctx
+    base, reactive_cfg, baseline_cfg, n_boxes, seed, edges = ctx
     w_seed, d_seed = np.random.SeedSequence([seed, k, i]).spawn(2)
-    world = trial_world(base, k, n_boxes, np.random.default_rng(w_seed))
+    world = trial_world(base, k, n_boxes, np.random.default_rng(w_seed), edges)
     ours = drive_dynamic(world, reactive_cfg, np.random.default_rng(d_seed))
     theirs = drive_dynamic(world, baseline_cfg, np.random.default_rng(d_seed))
     return k, i, _TrialRecord.of(ours), _TrialRecord.of(theirs)
@@ -190,7 +191,8 @@ def _trial_job(job):
 
 
 def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int = DEFAULT_UNSEEN_BOXES,
-                  seed: int = 0, progress: ProgressHook | None = None, workers: int = 1) -> dict:
+                  seed: int = 0, progress: ProgressHook | None = None, workers: int = 1,
+                  edges: str | None = None) -> dict:
     """Run ``trials`` seeded trials per mover count, reactive drive and baseline on the same worlds.
 
     Parameters
@@ -205,6 +207,8 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
     seed : int
         Trial ``i`` of setting ``k`` draws from ``SeedSequence([seed, k, i])``.
     progress : ProgressHook, optional
+    edges : str, optional
+        What movers do at the scene's edge ("leave" or "reflect"; default the scene's own).
     workers : int
         Processes (forked) that run the trials; the results do not depend on it (every trial
         has its own seed). The timings do: the workers share the machine's cores.
@@ -243,7 +247,7 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
         if progress is not None:
             progress(done, total, "trials")
 
-    ctx = (base, reactive_cfg, baseline_cfg, int(unseen_boxes), int(seed))
+    ctx = (base, reactive_cfg, baseline_cfg, int(unseen_boxes), int(seed), edges)
     if int(workers) > 1 and len(jobs) > 1:
         import multiprocessing as mp
 
@@ -281,6 +285,7 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
         "planning_map": "the scene's true terrain map, coarsened to the drive grid (no survey per trial)",
         "seed": int(seed),
         "workers": int(workers),
+        "mover_edges": edges or scene.config.movers.edges,
         "settings": settings,
         "replanning": {"speedup": a_med / d_med if d_times else float("nan"), "incremental_median_s": d_med,
                        "astar_median_s": a_med, "repairs": len(d_times), "cost_mismatches": mismatches,
@@ -310,6 +315,14 @@ def dynamic_markdown(doc: dict) -> str:
                      f"{s['mover_collisions']} | {100 * s['reached_rate']:.0f} % | {s['statuses']['blocked']} | "
                      f"{s['statuses']['timed_out']} | {100 * b['collision_free_rate']:.0f} % | "
                      f"{b['static_collisions']} | {100 * b['reached_rate']:.0f} % |")
+    lines += ["", "Collisions of the reactive drive, split (each one counts above; a mover never avoids the UGV):", "",
+              "| movers | mover coll. | UGV standing | from behind | mover faster than UGV | not reported from above | "
+              "static coll. | on an unseen box |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for s in doc["settings"]:
+        lines.append(f"| {s['movers']} | {s['mover_collisions']} | {s.get('mover_collisions_ugv_stopped', 0)} | "
+                     f"{s.get('mover_collisions_from_behind', 0)} | {s.get('mover_collisions_faster_mover', 0)} | "
+                     f"{s.get('mover_collisions_unreported', 0)} | {s['static_collisions']} | "
+                     f"{s.get('static_collisions_unseen_box', 0)} |")
     lines += ["", f"Replanning: {rp['repairs']} repairs; D* Lite median {1e3 * rp['incremental_median_s']:.3f} ms, "
               f"A* from scratch on the same map median {1e3 * rp['astar_median_s']:.3f} ms: speedup "
               f"{rp['speedup']:.1f}x (median of per-repair ratios {rp['ratio_median']:.1f}x); "

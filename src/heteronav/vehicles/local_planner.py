@@ -248,7 +248,8 @@ def path_ahead_is_free(pose, path_xy: np.ndarray, clearance, movers: MoverPredic
     """Whether the path ahead (``v_max * horizon`` of it, plus the robot's radius) is clear.
 
     Clear means: every path point keeps ``robot_radius_m + safety_m`` from sensed and mapped
-    obstacles, and, with the robot driving along it at ``speed_m_s`` from now, no mover's
+    obstacles, and, with the robot driving along it at ``speed_m_s`` from now (as far as it gets
+    within ``params.mover_horizon``), no mover's
     predicted position comes within ``robot_radius_m + radius + 2 safety_m`` of where the robot
     would be at the same instant (with half a second of slack either way), nor comes that close to
     the robot's current position within the horizon (``robot_radius_m + radius + mover_safety_m +
@@ -268,6 +269,11 @@ def path_ahead_is_free(pose, path_xy: np.ndarray, clearance, movers: MoverPredic
     if np.any(clearance(pts) < robot_radius_m + params.safety_m):
         return False
     if len(movers.radius_m):
+        # Movers are checked along the path as far as the robot gets within the movers' horizon.
+        s_all = np.cumsum(seg)
+        far = s_all <= params.v_max_m_s * params.mover_horizon + robot_radius_m
+        if far.sum() > len(pts):
+            pts, s = path_xy[far], s_all[far]
         t_here = t_now_s + s / max(speed_m_s, 1e-9)
         for dt in (-0.5, 0.0, 0.5):
             mp = movers.at(np.maximum(t_here + dt, t_now_s))  # (P, M, 2)
