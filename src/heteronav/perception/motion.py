@@ -93,20 +93,42 @@ def ego_homography(grey1: np.ndarray, grey2: np.ndarray, max_corners: int = 800)
     return H
 
 
-def _component_flow(warped: np.ndarray, g2: np.ndarray, sel: np.ndarray, min_flow_px: float):
-    """Median LK displacement [px] of the moving corners inside a component, or None."""
+def _component_flows(warped: np.ndarray, g2: np.ndarray, sel: np.ndarray, min_flow_px: float):
+    """The motions inside a component: [(displacement (2,) px, where its corners were (2,) px,
+    share of the moving corners)], densest first; [] if too few corners move.
+
+    Corners of the registered frame 1 inside the component are tracked into frame 2 by pyramidal
+    LK and back (a corner on the background the object uncovers, or on the smear around it, does
+    not come back within a pixel and is dropped). The densest displacement (most tracks within
+    1.5 px of it) is an object's own; tracks on the rim (part background, slower) scatter around
+    it. Its cluster's median is the displacement and the median of its corners its place. The
+    cluster is removed and the next one taken while it has 5 tracks and a quarter of them or more
+    (the first needs 3): two movers whose smears merged into one component give two motions.
+    """
     mask = cv2.dilate(sel.astype(np.uint8) * 255, np.ones((5, 5), np.uint8))
-    pts = cv2.goodFeaturesToTrack(warped, 60, 0.01, 3, mask=mask)
+    pts = cv2.goodFeaturesToTrack(warped, 80, 0.01, 3, mask=mask)
     if pts is None or len(pts) < 3:
-        return None
+        return []
     nxt, st, _ = cv2.calcOpticalFlowPyrLK(warped, g2, pts, None, winSize=(15, 15), maxLevel=3)
-    d = (nxt - pts).reshape(-1, 2)[st.reshape(-1) == 1]
+    ret, st_b, _ = cv2.calcOpticalFlowPyrLK(g2, warped, nxt, None, winSize=(15, 15), maxLevel=3)
+    fb = np.hypot(*(ret - pts).reshape(-1, 2).T)
+    ok = (st.reshape(-1) == 1) & (st_b.reshape(-1) == 1) & (fb <= 1.0)
+    p0 = pts.reshape(-1, 2)[ok]
+    d = (nxt - pts).reshape(-1, 2)[ok]
     mag = np.hypot(d[:, 0], d[:, 1])
-    d, mag = d[mag > min_flow_px], mag[mag > min_flow_px]
-    if len(d) < 3:
-        return None
-    # Corners on the rim see part background and move less: keep the faster half.
-    return np.median(d[mag >= np.median(mag)], axis=0)
+    moving = mag > min_flow_px
+    p0, d, mag = p0[moving], d[moving], mag[moving]
+    total = len(d)
+    out = []
+    while len(d) >= 3:
+        near = np.hypot(d[:, None, 0] - d[None, :, 0], d[:, None, 1] - d[None, :, 1]) <= 1.5
+        k = int(np.argmax(near.sum(axis=1) + 1e-3 * mag / max(mag.max(), 1e-9)))
+        members = near[k]
+        if members.sum() < (3 if not out else max(5, 0.25 * total)):
+            break
+        out.append((np.median(d[members], axis=0), np.median(p0[members], axis=0), members.sum() / total))
+        p0, d, mag = p0[~members], d[~members], mag[~members]
+    return out
 
 
 def _parallax_px(K, pose1: Pose, pose2: Pose, H, uv2, ground_z_m: float, height_m: float) -> np.ndarray:
@@ -121,6 +143,30 @@ def _parallax_px(K, pose1: Pose, pose2: Pose, H, uv2, ground_z_m: float, height_
         return q[:2] / q[2]
 
     return proj(pose2) - apply_homography(H, proj(pose1)[None])[0]
+
+
+def _object(K, world_from_camera1, world_from_camera2, H, ground_from_image, c, f, ground_z_m, object_height_m,
+            max_static_height_m, min_speed_m_s, dt_s, area):
+    """A MovingObject for displacement ``f`` of what was at frame-2 pixel ``c`` (of the registered
+    frame 1), or None if it is static relief or too slow."""
+    par_obj = np.zeros(2)
+    if world_from_camera1 is not None:
+        if max_static_height_m > 0:
+            par = _parallax_px(np.asarray(K, float), world_from_camera1, world_from_camera2, H, c, ground_z_m,
+                               max_static_height_m)
+            pp = float(par @ par)
+            s_along = float(np.clip(f @ par / pp, 0.0, 1.0)) if pp > 0 else 0.0
+            if np.hypot(*(f - s_along * par)) <= 1.0 + 0.25 * np.sqrt(pp):
+                return None
+        # The top of the object shows the parallax of its height too: take it out.
+        par_obj = _parallax_px(np.asarray(K, float), world_from_camera1, world_from_camera2, H, c, ground_z_m,
+                               object_height_m) if object_height_m > 0 else np.zeros(2)
+    # What was at c (registered frame 1) is at c + f in frame 2.
+    g_before, g_now = apply_homography(ground_from_image, np.array([c + par_obj, c + f]))
+    vel = (g_now - g_before) / dt_s
+    if np.hypot(*vel) < min_speed_m_s:
+        return None
+    return MovingObject(np.asarray(c + f, float), g_now, vel, int(area), float(2 * np.sqrt(area / np.pi)))
 
 
 def detect_moving_objects(frame1, frame2, K, world_from_camera2: Pose, dt_s: float, *, ground_z_m: float = 0.0,
@@ -187,33 +233,17 @@ def detect_moving_objects(frame1, frame2, K, world_from_camera2: Pose, dt_s: flo
         if area < min_area_px:
             continue
         sel = labels == k
-        c = cents[k]
-        # The object's own motion: corners of the registered frame 1 inside the component,
-        # tracked into frame 2 by pyramidal LK (Farneback's dense flow smears a small object
-        # moving its own size), the median of those that move.
-        f = _component_flow(warped, g2, sel, min_flow_px)
-        if f is None:
+        # The object's own motion(s): LK on the component's corners (Farneback's dense flow smears
+        # a small object moving its own size), see _component_flows.
+        motions = _component_flows(warped, g2, sel, min_flow_px)
+        if not motions:
             m = mag[sel]
             core = m >= np.median(m)
             f = np.array([np.median(flow[..., 0][sel][core]), np.median(flow[..., 1][sel][core])])
-        par_obj = np.zeros(2)
-        if world_from_camera1 is not None:
-            if max_static_height_m > 0:
-                par = _parallax_px(np.asarray(K, float), world_from_camera1, world_from_camera2, H, c, ground_z_m,
-                                   max_static_height_m)
-                pp = float(par @ par)
-                s_along = float(np.clip(f @ par / pp, 0.0, 1.0)) if pp > 0 else 0.0
-                if np.hypot(*(f - s_along * par)) <= 1.0 + 0.25 * np.sqrt(pp):
-                    continue
-            # The top of the object shows the parallax of its height too: take it out.
-            par_obj = _parallax_px(np.asarray(K, float), world_from_camera1, world_from_camera2, H, c, ground_z_m,
-                                   object_height_m) if object_height_m > 0 else np.zeros(2)
-        # Farneback's flow lives on its first image (frame 1 warped onto frame 2): the component
-        # sits where the object was, and the flow carries it to where it is in frame 2.
-        g_before, g_now = apply_homography(ground_from_image, np.array([c + par_obj, c + f]))
-        vel = (g_now - g_before) / dt_s
-        if np.hypot(*vel) < min_speed_m_s:
-            continue
-        out.append(MovingObject(np.asarray(c + f, float), g_now, vel, area,
-                                float(2 * np.sqrt(area / np.pi))))
+            motions = [(f, cents[k], 1.0)]
+        for f, c, share in motions:
+            obj = _object(K, world_from_camera1, world_from_camera2, H, ground_from_image, c, f, ground_z_m,
+                          object_height_m, max_static_height_m, min_speed_m_s, dt_s, max(int(area * share), 1))
+            if obj is not None:
+                out.append(obj)
     return out

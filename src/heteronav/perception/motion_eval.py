@@ -102,7 +102,9 @@ def evaluate_motion(scene, n_pairs: int = 10, n_movers: int = 4, dt_s: float = 0
         dets = detect_moving_objects(f1, f2, cam.K, p2, dt_s, ground_z_m=ground,
                                      object_height_m=float(KINDS["person"].height_m * scale),
                                      world_from_camera1=p1, max_static_height_m=float(cfg.box_height_m[1]),
-                                     min_speed_m_s=0.4 * KINDS["person"].speed_m_s * scale)
+                                     min_speed_m_s=0.4 * KINDS["person"].speed_m_s * scale,
+                                     # the smallest object asked for: a disc min_width_px wide
+                                     min_area_px=int(np.ceil(np.pi * (min_width_px / 2) ** 2)))
         width_px = 2 * rad / gsd
         widths.extend(width_px.tolist())
         used = np.zeros(len(dets), bool)
