@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
@@ -38,7 +39,11 @@ from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, dwa_com
 def trials(n: int, scenes, seed: int, workers: int, edges: str | None, suffix: str = "") -> None:
     for name in scenes:
         t0 = time.perf_counter()
-        doc = bench_dynamic(load_scene(name), n, seed=seed, workers=workers, edges=edges)
+        def report(done, total, _what, t0=t0, name=name):
+            if done % 20 == 0:
+                print(f"{name}: {done}/{total} trials, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+
+        doc = bench_dynamic(load_scene(name), n, seed=seed, workers=workers, edges=edges, progress=report)
         doc["wall_s"] = time.perf_counter() - t0
         doc["machine"] = machine()
         per = doc["wall_s"] * workers / (n * len(doc["settings"]))
@@ -60,8 +65,10 @@ def motion(pairs: int) -> None:
         rows.append(r)
     doc = {"machine": machine(), "scenes": rows, "target": {"recall": 0.9, "velocity_rel_error": 0.2}}
     lines = ["# Moving objects from two UAV frames", "",
-             "Ego-motion homography from the images (LK + RANSAC), residual Farneback flow, LK on the "
-             "moving corners; half-resolution scene camera, frames 0.2 s apart at survey altitude and speed.", "",
+             "Ego-motion homography from the images (LK + RANSAC), residual Farneback flow for the components "
+             "(at least a 10 px disc's area), LK on their corners checked forward-backward, the densest "
+             "displacement cluster per motion; half-resolution scene camera, frames 0.2 s apart at survey "
+             "altitude and speed; 8 pairs x 4 movers per scene (rng 7).", "",
              "| scene | pairs | movers (> 10 px) | width [px] | recall | false detections | "
              "velocity error median | p90 | max |", "|---|---:|---:|---|---:|---:|---:|---:|---:|"]
     for r in rows:
@@ -131,7 +138,8 @@ def cycle(repeats: int = 200) -> None:
     md = "\n".join([
         "# Local planner cycle at lab scale (one core)", "",
         f"Depth frame {sensor.width_px} x {sensor.height_px}, rolling costmap {cm.n} x {cm.n} cells, DWA "
-        f"{dwa.n_v} x {dwa.n_omega} arcs x {dwa.n_steps} instants against 5 predicted movers; median of "
+        f"{dwa.n_v} x {dwa.n_omega} arcs x {dwa.n_steps} instants ({dwa.mover_horizon:.0f} s against 5 predicted "
+        f"movers, standing at the arc's end after {dwa.horizon_s:.0f} s); median of "
         f"{repeats} warm cycles after 10 warm-up cycles.", "",
         "| part | median [ms] |", "|---|---:|",
         *[f"| {k} | {1e3 * v:.2f} |" for k, v in med.items()],
