@@ -56,11 +56,11 @@ def trials(n: int, scenes, seed: int, workers: int, edges: str | None, suffix: s
         print(md, flush=True)
 
 
-def motion(pairs: int) -> None:
+def motion(pairs: int, seed: int) -> None:
     rows = []
     for name in ("lab", "scene1"):
         t0 = time.perf_counter()
-        r = evaluate_motion(load_scene(name), n_pairs=pairs, n_movers=4, rng=7)
+        r = evaluate_motion(load_scene(name), n_pairs=pairs, n_movers=4, rng=seed)
         r["wall_s"] = time.perf_counter() - t0
         rows.append(r)
     doc = {"machine": machine(), "scenes": rows, "target": {"recall": 0.9, "velocity_rel_error": 0.2}}
@@ -68,7 +68,9 @@ def motion(pairs: int) -> None:
              "Ego-motion homography from the images (LK + RANSAC), residual Farneback flow for the components "
              "(at least a 10 px disc's area), LK on their corners checked forward-backward, the densest "
              "displacement cluster per motion; half-resolution scene camera, frames 0.2 s apart at survey "
-             "altitude and speed; 8 pairs x 4 movers per scene (rng 7).", "",
+             f"altitude and speed; {pairs} pairs x 4 movers per scene (rng {seed}; the detector was developed on "
+             "rng 7); components with too few trackable corners: the patch matched by normalised cross-correlation.",
+             "",
              "| scene | pairs | movers (> 10 px) | width [px] | recall | false detections | "
              "velocity error median | p90 | max |", "|---|---:|---:|---|---:|---:|---:|---:|---:|"]
     for r in rows:
@@ -153,7 +155,9 @@ def cycle(repeats: int = 200) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--trials", type=int, default=100)
-    ap.add_argument("--pairs", type=int, default=8)
+    ap.add_argument("--pairs", type=int, default=16)
+    ap.add_argument("--motion-seed", type=int, default=11,
+                    help="rng of the motion pairs (7 was used to develop the detector)")
     ap.add_argument("--parts", default="cycle,motion,trials")
     ap.add_argument("--scenes", default="lab,scene1")
     ap.add_argument("--seed", type=int, default=7,
@@ -165,7 +169,7 @@ def main() -> None:
     if "cycle" in parts:
         cycle()
     if "motion" in parts:
-        motion(a.pairs)
+        motion(a.pairs, a.motion_seed)
     if "trials" in parts:
         trials(a.trials, a.scenes.split(","), a.seed, a.workers, a.edges,
                "" if a.edges in (None, "leave") else f"_{a.edges}")

@@ -93,7 +93,8 @@ def ego_homography(grey1: np.ndarray, grey2: np.ndarray, max_corners: int = 800)
     return H
 
 
-def _component_flows(warped: np.ndarray, g2: np.ndarray, sel: np.ndarray, min_flow_px: float):
+def _component_flows(warped: np.ndarray, g2: np.ndarray, sel: np.ndarray, min_flow_px: float,
+                     quality: float = 0.01, fb_px: float = 1.0):
     """The motions inside a component: [(displacement (2,) px, where its corners were (2,) px,
     share of the moving corners)], densest first; [] if too few corners move.
 
@@ -106,13 +107,13 @@ def _component_flows(warped: np.ndarray, g2: np.ndarray, sel: np.ndarray, min_fl
     (the first needs 3): two movers whose smears merged into one component give two motions.
     """
     mask = cv2.dilate(sel.astype(np.uint8) * 255, np.ones((5, 5), np.uint8))
-    pts = cv2.goodFeaturesToTrack(warped, 80, 0.01, 3, mask=mask)
+    pts = cv2.goodFeaturesToTrack(warped, 80, quality, 3, mask=mask)
     if pts is None or len(pts) < 3:
         return []
     nxt, st, _ = cv2.calcOpticalFlowPyrLK(warped, g2, pts, None, winSize=(15, 15), maxLevel=3)
     ret, st_b, _ = cv2.calcOpticalFlowPyrLK(g2, warped, nxt, None, winSize=(15, 15), maxLevel=3)
     fb = np.hypot(*(ret - pts).reshape(-1, 2).T)
-    ok = (st.reshape(-1) == 1) & (st_b.reshape(-1) == 1) & (fb <= 1.0)
+    ok = (st.reshape(-1) == 1) & (st_b.reshape(-1) == 1) & (fb <= fb_px)
     p0 = pts.reshape(-1, 2)[ok]
     d = (nxt - pts).reshape(-1, 2)[ok]
     mag = np.hypot(d[:, 0], d[:, 1])
@@ -129,6 +130,34 @@ def _component_flows(warped: np.ndarray, g2: np.ndarray, sel: np.ndarray, min_fl
         out.append((np.median(d[members], axis=0), np.median(p0[members], axis=0), members.sum() / total))
         p0, d, mag = p0[~members], d[~members], mag[~members]
     return out
+
+
+def _template_flow(warped: np.ndarray, g2: np.ndarray, sel: np.ndarray, min_flow_px: float, search_px: int):
+    """Displacement [px] of the component's patch of the registered frame 1 in frame 2 by
+    normalised cross-correlation within +-``search_px`` (sub-pixel by a parabola through the peak),
+    with the place it was (the patch's centre); None if the best match does not move."""
+    ys, xs = np.nonzero(sel)
+    y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    h, w = g2.shape
+    if y0 - search_px < 0 or x0 - search_px < 0 or y1 + search_px > h or x1 + search_px > w:
+        return None
+    tpl = warped[y0:y1, x0:x1]
+    if tpl.std() < 1.0:
+        return None
+    win = g2[y0 - search_px:y1 + search_px, x0 - search_px:x1 + search_px]
+    r = cv2.matchTemplate(win, tpl, cv2.TM_CCOEFF_NORMED)
+    iy, ix = np.unravel_index(int(np.argmax(r)), r.shape)
+
+    def sub(a, i):
+        if 0 < i < len(a) - 1:
+            den = a[i - 1] - 2 * a[i] + a[i + 1]
+            return i + (0.5 * (a[i - 1] - a[i + 1]) / den if den < 0 else 0.0)
+        return float(i)
+
+    d = np.array([sub(r[iy], ix) - search_px, sub(r[:, ix], iy) - search_px])
+    if np.hypot(*d) <= min_flow_px:
+        return None
+    return d, np.array([(x0 + x1 - 1) / 2, (y0 + y1 - 1) / 2])
 
 
 def _parallax_px(K, pose1: Pose, pose2: Pose, H, uv2, ground_z_m: float, height_m: float) -> np.ndarray:
@@ -172,7 +201,8 @@ def _object(K, world_from_camera1, world_from_camera2, H, ground_from_image, c, 
 def detect_moving_objects(frame1, frame2, K, world_from_camera2: Pose, dt_s: float, *, ground_z_m: float = 0.0,
                           object_height_m: float = 0.0, min_flow_px: float = 1.5, min_area_px: int = 30,
                           diff_threshold: float = 12.0, world_from_camera1: Pose | None = None,
-                          max_static_height_m: float = 0.0, min_speed_m_s: float = 0.0) -> list[MovingObject]:
+                          max_static_height_m: float = 0.0, min_speed_m_s: float = 0.0,
+                          max_disp_px: int = 24) -> list[MovingObject]:
     """Moving objects in ``frame2`` and their ground velocity (see the module docstring).
 
     Parameters
@@ -204,6 +234,9 @@ def detect_moving_objects(frame1, frame2, K, world_from_camera2: Pose, dt_s: flo
         Tallest static relief to explain away [m].
     min_speed_m_s : float
         Objects slower than this are not reported (residual parallax of relief) [m/s].
+    max_disp_px : int
+        Largest displacement between the frames searched for when a component has too few
+        trackable corners (patch matching) [px].
 
     Returns
     -------
@@ -236,6 +269,10 @@ def detect_moving_objects(frame1, frame2, K, world_from_camera2: Pose, dt_s: flo
         # The object's own motion(s): LK on the component's corners (Farneback's dense flow smears
         # a small object moving its own size), see _component_flows.
         motions = _component_flows(warped, g2, sel, min_flow_px)
+        if not motions:  # too few corners survive: match the component's patch as a whole
+            tm = _template_flow(warped, g2, sel, min_flow_px, max_disp_px)
+            if tm is not None:
+                motions = [(tm[0], tm[1], 1.0)]
         if not motions:
             m = mag[sel]
             core = m >= np.median(m)

@@ -63,6 +63,7 @@ def evaluate_motion(scene, n_pairs: int = 10, n_movers: int = 4, dt_s: float = 0
     ground = float(np.nanmedian(scene.truth.terrain.elevation))
     z = ground + alt
     gsd = alt / cam.fx
+    v_fastest = max(kd.speed_m_s for kd in KINDS.values()) * scale
     tol = 4 * gsd if match_tol_m is None else float(match_tol_m)
     half_w, half_h = 0.5 * cam.width * gsd, 0.5 * cam.height * gsd
     rows, errs = [], []
@@ -104,7 +105,9 @@ def evaluate_motion(scene, n_pairs: int = 10, n_movers: int = 4, dt_s: float = 0
                                      world_from_camera1=p1, max_static_height_m=float(cfg.box_height_m[1]),
                                      min_speed_m_s=0.4 * KINDS["person"].speed_m_s * scale,
                                      # the smallest object asked for: a disc min_width_px wide
-                                     min_area_px=int(np.ceil(np.pi * (min_width_px / 2) ** 2)))
+                                     min_area_px=int(np.ceil(np.pi * (min_width_px / 2) ** 2)),
+                                     # the fastest kind of mover, with room to spare
+                                     max_disp_px=int(np.ceil(1.5 * v_fastest * dt_s / gsd)) + 2)
         width_px = 2 * rad / gsd
         widths.extend(width_px.tolist())
         used = np.zeros(len(dets), bool)
