@@ -426,6 +426,7 @@ class DStarLite:
         self._compact_at = cap
         self._no_cells = np.zeros((0, 2), np.int64)
         self._no_cost = np.zeros(0, np.float64)
+        self._ones_buf: np.ndarray = np.ones(256)
         self._no_free = np.zeros(0, np.bool_)
         #: Vertices expanded by the last :meth:`plan` call.
         self.expanded = 0
@@ -521,7 +522,7 @@ class DStarLite:
         return self._apply(np.ascontiguousarray(cells, np.int64), np.asarray(passable, np.bool_), self._ones(0))
 
     def _ones(self, n: int) -> np.ndarray:
-        if getattr(self, "_ones_buf", None) is None or self._ones_buf.shape[0] < n:
+        if self._ones_buf.shape[0] < n:
             self._ones_buf = np.ones(max(n, 256))
         return self._ones_buf[:n]
 
