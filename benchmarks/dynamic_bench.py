@@ -5,15 +5,16 @@ today's global-path-only drive on the same worlds, with the D* Lite / A* repair 
 dynamic_motion.{json,md} (moving objects from two UAV frames) and dynamic_cycle.{json,md} (the
 local planner's cycle at lab scale, one core, warm after a warm-up, and the first call).
 
-Cheap by design: ``--trials`` (default 20) per mover count; the issue asks for 100, which takes
-about 25 min per scene on one core (``python benchmarks/dynamic_bench.py --trials 100``).
-Measure only on a quiet machine; figures are wall times.
+``--trials`` per mover count (default 100, as the issue asks), in ``--workers`` forked processes
+(default 2); ``--edges reflect`` reruns the trials with movers bouncing off the scene's edges
+(written to dynamic_{scene}_reflect.*). Measure only on a quiet machine; figures are wall times.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
@@ -35,29 +36,41 @@ from heteronav.vehicles.dynamic_bench import (  # noqa: E402
 from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, dwa_command  # noqa: E402
 
 
-def trials(n: int, scenes) -> None:
+def trials(n: int, scenes, seed: int, workers: int, edges: str | None, suffix: str = "") -> None:
     for name in scenes:
         t0 = time.perf_counter()
-        doc = bench_dynamic(load_scene(name), n)
+        def report(done, total, _what, t0=t0, name=name):
+            if done % 20 == 0:
+                print(f"{name}: {done}/{total} trials, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+
+        doc = bench_dynamic(load_scene(name), n, seed=seed, workers=workers, edges=edges, progress=report)
         doc["wall_s"] = time.perf_counter() - t0
         doc["machine"] = machine()
-        md = dynamic_markdown(doc) + (f"\nWall time {doc['wall_s']:.0f} s on a shared, loaded machine "
-                                      f"(load {doc['machine']['load_avg_1m_at_start']}); rerun on a quiet one.\n")
-        write_results(f"dynamic_{name}", doc, md)
+        per = doc["wall_s"] * workers / (n * len(doc["settings"]))
+        md = dynamic_markdown(doc) + (
+            f"\nMovers at the scene's edge: {doc['mover_edges']}. Wall time {doc['wall_s']:.0f} s with {workers} "
+            f"worker process(es), {per:.2f} s of one core per trial (reactive drive + baseline), on a shared, "
+            f"loaded machine (load {doc['machine']['load_avg_1m_at_start']} at the start); the repair and cycle "
+            f"timings share the cores with the other worker. Rerun on a quiet one.\n")
+        write_results(f"dynamic_{name}{suffix}", doc, md)
         print(md, flush=True)
 
 
-def motion(pairs: int) -> None:
+def motion(pairs: int, seed: int) -> None:
     rows = []
     for name in ("lab", "scene1"):
         t0 = time.perf_counter()
-        r = evaluate_motion(load_scene(name), n_pairs=pairs, n_movers=4, rng=7)
+        r = evaluate_motion(load_scene(name), n_pairs=pairs, n_movers=4, rng=seed)
         r["wall_s"] = time.perf_counter() - t0
         rows.append(r)
     doc = {"machine": machine(), "scenes": rows, "target": {"recall": 0.9, "velocity_rel_error": 0.2}}
     lines = ["# Moving objects from two UAV frames", "",
-             "Ego-motion homography from the images (LK + RANSAC), residual Farneback flow, LK on the "
-             "moving corners; half-resolution scene camera, frames 0.2 s apart at survey altitude and speed.", "",
+             "Ego-motion homography from the images (LK + RANSAC), residual Farneback flow for the components "
+             "(at least a 10 px disc's area), LK on their corners checked forward-backward, the densest "
+             "displacement cluster per motion; half-resolution scene camera, frames 0.2 s apart at survey "
+             f"altitude and speed; {pairs} pairs x 4 movers per scene (rng {seed}; the detector was developed on "
+             "rng 7); components with too few trackable corners: the patch matched by normalised cross-correlation.",
+             "",
              "| scene | pairs | movers (> 10 px) | width [px] | recall | false detections | "
              "velocity error median | p90 | max |", "|---|---:|---:|---|---:|---:|---:|---:|---:|"]
     for r in rows:
@@ -127,7 +140,8 @@ def cycle(repeats: int = 200) -> None:
     md = "\n".join([
         "# Local planner cycle at lab scale (one core)", "",
         f"Depth frame {sensor.width_px} x {sensor.height_px}, rolling costmap {cm.n} x {cm.n} cells, DWA "
-        f"{dwa.n_v} x {dwa.n_omega} arcs x {dwa.n_steps} instants against 5 predicted movers; median of "
+        f"{dwa.n_v} x {dwa.n_omega} arcs x {dwa.n_steps} instants ({dwa.mover_horizon:.0f} s against 5 predicted "
+        f"movers, standing at the arc's end after {dwa.horizon_s:.0f} s); median of "
         f"{repeats} warm cycles after 10 warm-up cycles.", "",
         "| part | median [ms] |", "|---|---:|",
         *[f"| {k} | {1e3 * v:.2f} |" for k, v in med.items()],
@@ -140,18 +154,25 @@ def cycle(repeats: int = 200) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--trials", type=int, default=20)
-    ap.add_argument("--pairs", type=int, default=8)
+    ap.add_argument("--trials", type=int, default=100)
+    ap.add_argument("--pairs", type=int, default=16)
+    ap.add_argument("--motion-seed", type=int, default=11,
+                    help="rng of the motion pairs (7 was used to develop the detector)")
     ap.add_argument("--parts", default="cycle,motion,trials")
     ap.add_argument("--scenes", default="lab,scene1")
+    ap.add_argument("--seed", type=int, default=7,
+                    help="trial seeds (0 gave the first session's figures, 100 and 200 were used to diagnose)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--edges", default=None, help="movers at the scene's edge: leave (the scenes' default) or reflect")
     a = ap.parse_args()
     parts = a.parts.split(",")
     if "cycle" in parts:
         cycle()
     if "motion" in parts:
-        motion(a.pairs)
+        motion(a.pairs, a.motion_seed)
     if "trials" in parts:
-        trials(a.trials, a.scenes.split(","))
+        trials(a.trials, a.scenes.split(","), a.seed, a.workers, a.edges,
+               "" if a.edges in (None, "leave") else f"_{a.edges}")
 
 
 if __name__ == "__main__":
