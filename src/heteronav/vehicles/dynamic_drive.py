@@ -33,6 +33,7 @@ import dataclasses
 import time
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from scipy import ndimage
@@ -211,7 +212,7 @@ class DriveResult:
     command : (N, 2) ndarray
         Commanded twist per control cycle.
     mode : (N,) ndarray of str
-        "track" (eq. 2.14), "dwa", "turn" or "stop".
+        "track" (eq. 2.14), "dwa", "turn", "back" (backing off along its own track) or "stop".
     movers_xy : (N, M, 2) ndarray
         The movers' true positions at each cycle.
     initial_path_xy : (K, 2) ndarray
@@ -226,6 +227,16 @@ class DriveResult:
         Smallest distance between the footprint and a mover's disc (inf without movers) [m].
     cycle_s : (C,) ndarray
         Wall time of each reactive control cycle (sensing, costmap, repair, control) [s].
+    collision : dict
+        On a collision, what happened: with a mover, its index, kind, motion and speed, the UGV's
+        speed, ``ugv_stopped`` (slower than :data:`STILL_FRACTION` of the cruise speed: the mover
+        walked into it), ``from_behind`` (the mover's centre behind the UGV's axle line),
+        ``mover_faster`` (than the UGV's cruise speed), ``reported`` (seen from above, so
+        predicted) and the control mode; with a static obstacle, the UGV's speed, the mode and
+        ``unseen_box`` (one of the boxes the map lacks, else the map's own hazards).
+    seen_pose : (N, 3) ndarray or None
+        The pose the controller saw at each cycle (the pose source's; equal to ``pose`` for
+        :class:`TruePose`).
     """
 
     status: DriveStatus
@@ -242,6 +253,8 @@ class DriveResult:
     collision_with: str | None
     min_mover_gap_m: float
     cycle_s: np.ndarray
+    seen_pose: np.ndarray | None = None
+    collision: dict = field(default_factory=dict)
 
     @property
     def reached(self) -> bool:
@@ -251,8 +264,52 @@ class DriveResult:
         """JSON-ready summary."""
         return {"status": self.status.value, "reason": self.reason, "time_s": float(self.t_s[-1]),
                 "replans": len(self.replans), "collision_with": self.collision_with,
-                "min_mover_gap_m": self.min_mover_gap_m,
-                "path_length_m": float(np.sum(np.hypot(*np.diff(self.pose[:, :2], axis=0).T)))}
+                "min_mover_gap_m": self.min_mover_gap_m, "collision": dict(self.collision),
+                "path_length_m": float(np.sum(np.hypot(*np.diff(self.pose[:, :2], axis=0).T))),
+                "max_pose_error_m": (float(np.max(np.hypot(*(self.seen_pose[:, :2] - self.pose[:, :2]).T)))
+                                     if self.seen_pose is not None and len(self.seen_pose) else 0.0)}
+
+
+# ---------------------------------------------------------------------- pose sources
+@runtime_checkable
+class PoseSource(Protocol):
+    """Where the drive's controller gets the UGV's pose from.
+
+    ``pose()`` is the pose ``(x_m, y_m, heading_rad)`` (world ENU) the robot believes it has now;
+    after each control period the drive calls ``advance(true_pose, v_m_s, omega_rad_s, dt_s)``
+    with the plant's new true pose and the twist it really drove over that period (what wheel
+    odometry would measure, before its noise), so an estimator can simulate its sensors from
+    them. The drive never reads an estimate back into the plant.
+    """
+
+    def pose(self) -> np.ndarray: ...
+
+    def advance(self, true_pose: np.ndarray, v_m_s: float, omega_rad_s: float, dt_s: float) -> None: ...
+
+
+class TruePose:
+    """The default :class:`PoseSource`: the plant's own pose (a perfect localisation)."""
+
+    def __init__(self, pose0) -> None:
+        self._pose = np.array(pose0, float).reshape(3)
+
+    def pose(self) -> np.ndarray:
+        return self._pose.copy()
+
+    def advance(self, true_pose, v_m_s: float, omega_rad_s: float, dt_s: float) -> None:
+        self._pose = np.array(true_pose, float).reshape(3)
+
+
+def _reframe(frame, true_pose, seen_pose):
+    """The depth frame as the robot places it: its world points (and the camera's pose) moved
+    from the true pose's frame to the believed pose's (a planar rigid motion; heights kept)."""
+    dth = float(seen_pose[2] - true_pose[2])
+    c, s = np.cos(dth), np.sin(dth)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    shift = np.r_[np.asarray(seen_pose[:2], float) - R[:2, :2] @ np.asarray(true_pose[:2], float), 0.0]
+    new = R @ np.asarray(frame.world_from_camera, float)
+    origin = R @ np.asarray(frame.origin_m, float) + shift
+    return type(frame)(frame.depth_m, origin, new, frame.t_s)
 
 
 # ---------------------------------------------------------------------- geometry helpers
@@ -262,6 +319,15 @@ def _footprint_points(length_m: float, width_m: float, res_m: float) -> np.ndarr
     nw = max(int(np.ceil(width_m / (0.5 * res_m))), 1) + 1
     a, b = np.meshgrid(np.linspace(-length_m / 2, length_m / 2, nl), np.linspace(-width_m / 2, width_m / 2, nw))
     return np.stack([a.reshape(-1), b.reshape(-1)], 1)
+
+
+def _footprint_cells(pose, body_pts: np.ndarray, grid: GridSpec):
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    xy = np.stack([pose[0] + c * body_pts[:, 0] - s * body_pts[:, 1],
+                   pose[1] + s * body_pts[:, 0] + c * body_pts[:, 1]], 1)
+    rc = grid.world_to_index(xy)
+    rc = np.clip(rc, 0, np.array(grid.shape) - 1)
+    return rc[:, 0], rc[:, 1]
 
 
 def footprint_hits_static(pose, body_pts: np.ndarray, grid: GridSpec, blocked: np.ndarray) -> bool:
@@ -358,9 +424,29 @@ def _still_is_safe(pose, clearance, pred: MoverPrediction, t: float, r_robot: fl
     """Whether standing still for the DWA's horizon keeps clear of every predicted mover."""
     if not len(pred.radius_m):
         return True
-    times = t + np.linspace(0.0, dwa.horizon_s, dwa.n_steps + 1)
+    times = t + np.linspace(0.0, dwa.mover_horizon, 2 * dwa.n_steps + 1)
     d = np.hypot(*(pred.at(times) - np.asarray(pose[:2])[None, None]).transpose(2, 0, 1))
     return bool(np.all(d - pred.radius_m[None] - r_robot >= dwa.safety_m))
+
+
+def _backoff(pose, trail: np.ndarray, speed_m_s: float, width_m: float, pred: MoverPrediction, t: float,
+             r_robot: float, dwa: DwaParams) -> float:
+    """Reverse speed (< 0) for backing straight off for 1 s along the robot's own recent track
+    ``trail`` ((K, 3) poses), or 0 if that leaves the track (by more than a quarter of the width)
+    or comes near a predicted mover."""
+    if len(trail) < 2:
+        return 0.0
+    times = np.linspace(0.1, 1.0, 10)
+    back = np.asarray(pose[:2])[None] - np.outer(speed_m_s * times, [np.cos(pose[2]), np.sin(pose[2])])
+    d = np.hypot(back[:, None, 0] - trail[None, :, 0], back[:, None, 1] - trail[None, :, 1]).min(axis=1)
+    if np.any(d > 0.25 * width_m):
+        return 0.0
+    if len(pred.radius_m):
+        mp = pred.at(t + times)  # (T, M, 2)
+        gap = np.hypot(mp[..., 0] - back[:, None, 0], mp[..., 1] - back[:, None, 1]) - pred.radius_m[None]
+        if np.any(gap < r_robot + dwa.mover_safety_m):
+            return 0.0
+    return -float(speed_m_s)
 
 
 def _mover_state(movers, t: float):
@@ -371,7 +457,7 @@ def _mover_state(movers, t: float):
 
 
 def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=None,
-                  progress: ProgressHook | None = None) -> DriveResult:
+                  progress: ProgressHook | None = None, pose_source: PoseSource | None = None) -> DriveResult:
     """Drive from ``world.start_pose`` to ``world.goal_xy`` (see the module docstring).
 
     Parameters
@@ -382,6 +468,10 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
         Depth noise and the UAV reports' noise.
     progress : ProgressHook, optional
         Reports simulated time (in tenths of the time limit).
+    pose_source : PoseSource, optional
+        The pose the robot's side of the loop (costmap, D* Lite, tracker, DWA, the placing of
+        depth returns) sees; default :class:`TruePose` (the plant's). Collisions, the goal and
+        the depth rendering always use the true pose.
 
     Returns
     -------
@@ -449,15 +539,17 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     cmap = LocalCostmap(g, world.map_ground_m, world.map_blocked, window, r_robot, h_obs, margin)
     movers = list(world.movers)
 
-    pose = start.copy()
+    true_pose = start.copy()
+    source = pose_source if pose_source is not None else TruePose(start)
     v_now, w_now = 0.0, 0.0
     t = 0.0
-    ts, poses, cmds, modes, mxy_log = [], [], [], [], []
+    ts, poses, seen_log, cmds, modes, mxy_log = [], [], [], [], [], []
     replans: list[Replan] = []
     paths = [path_xy]
     snaps: list[dict] = []
     cycles: list[float] = []
     status, reason, hit_with = None, "", None
+    detail: dict = {}
     min_gap = np.inf
     no_path_s = boxed_s = blind_s = 0.0
     pred = MoverPrediction.none()
@@ -468,18 +560,37 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     report_every = max(int(limit / dt / 10), 1)
     while True:
         mxy, mrad, mh = _mover_state(movers, t)
+        # What the controller sees (the plant's pose, or an estimate of it); truth uses true_pose.
+        pose = np.array(source.pose(), float).reshape(3)
         ts.append(t)
-        poses.append(pose.copy())
+        poses.append(true_pose.copy())
+        seen_log.append(pose.copy())
         mxy_log.append(mxy)
         # 1. Truth.
         if len(mrad):
-            min_gap = min(min_gap, float(footprint_gap(pose, world.length_m, world.width_m, mxy, mrad).min()))
-        if np.hypot(*(pose[:2] - goal_xy)) <= world.goal_radius_m:
+            min_gap = min(min_gap, float(footprint_gap(true_pose, world.length_m, world.width_m, mxy, mrad).min()))
+        if np.hypot(*(true_pose[:2] - goal_xy)) <= world.goal_radius_m:
             status, reason = DriveStatus.REACHED, "the UGV's centre is inside the goal circle"
-        elif footprint_hits_static(pose, body, g, world.true_blocked):
+        elif footprint_hits_static(true_pose, body, g, world.true_blocked):
             status, reason, hit_with = DriveStatus.COLLISION, "the footprint touched a static obstacle", "static"
-        elif len(mrad) and footprint_gap(pose, world.length_m, world.width_m, mxy, mrad).min() < 0:
+            detail = {"ugv_speed_m_s": float(abs(v_now)), "mode": modes[-1] if modes else "start",
+                      "unseen_box": bool(any(b.mask(g)[_footprint_cells(true_pose, body, g)].any()
+                                             for b in world.unseen_boxes))}
+        elif len(mrad) and footprint_gap(true_pose, world.length_m, world.width_m, mxy, mrad).min() < 0:
             status, reason, hit_with = DriveStatus.COLLISION, "a mover touched the footprint", "mover"
+            j = int(np.argmin(footprint_gap(true_pose, world.length_m, world.width_m, mxy, mrad)))
+            to_m = mxy[j] - true_pose[:2]
+            vel = movers[j].velocity(t)
+            reported = bool(2 * mrad[j] * config.uav_width_px_per_m > config.uav_min_width_px) and config.uav_movers
+            detail = {"mover": j, "kind": movers[j].kind, "motion": movers[j].motion,
+                      "mover_speed_m_s": float(np.hypot(*vel)), "ugv_speed_m_s": float(abs(v_now)),
+                      "ugv_stopped": bool(abs(v_now) < STILL_FRACTION * v_cruise),
+                      "from_behind": bool(np.dot(to_m, [np.cos(true_pose[2]), np.sin(true_pose[2])]) < 0),
+                      "mover_faster": bool(np.hypot(*vel) > v_cruise), "reported": reported,
+                      "mode": modes[-1] if modes else "start"}
+            reason += (f" ({detail['kind']} at {detail['mover_speed_m_s']:.2f} m/s"
+                       f"{' from behind' if detail['from_behind'] else ''}; the UGV "
+                       f"{'standing' if detail['ugv_stopped'] else 'moving at %.2f m/s' % detail['ugv_speed_m_s']})")
         elif t >= limit:
             status, reason = DriveStatus.TIMED_OUT, f"not at the goal after {limit:.1f} s"
         if status is not None:
@@ -503,11 +614,14 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                     v_obs = vel + gen.normal(0.0, 1.0, vel.shape) * config.uav_velocity_sigma_frac * spd
                     pred = MoverPrediction(xy_obs[seen], v_obs[seen], mrad[seen], t)
             # 3. Sensing.
-            frame = render_depth(sensor, pose, g, world.true_height_m, mxy, mrad, mh, gen, t)
+            # The camera is on the real robot; the robot places what it sees with the pose it believes.
+            frame = render_depth(sensor, true_pose, g, world.true_height_m, mxy, mrad, mh, gen, t)
             depth = frame.depth_m
             if config.depth_hook is not None:
                 depth = np.asarray(config.depth_hook(depth), np.float32)
                 frame = type(frame)(depth, frame.origin_m, frame.world_from_camera, frame.t_s)
+            if not np.array_equal(pose, true_pose):
+                frame = _reframe(frame, true_pose, pose)
             usable = np.isfinite(depth).mean() >= config.min_valid_fraction
             cmap.recentre(pose[:2])
             if usable:
@@ -515,9 +629,9 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                 pts, valid = frame_points(sensor, frame)
                 if len(pred.radius_m):
                     cmap.update(pts, valid, frame.origin_m[:2], pred.at([t])[0],
-                                pred.radius_m + 2 * res + 0.3 * np.hypot(*pred.v_m_s.T))
+                                pred.radius_m + 2 * res + 0.3 * np.hypot(*pred.v_m_s.T), t_s=t)
                 else:
-                    cmap.update(pts, valid, frame.origin_m[:2])
+                    cmap.update(pts, valid, frame.origin_m[:2], t_s=t)
             else:
                 blind_s += dt
             # 4. Global repair.
@@ -542,9 +656,9 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                 dstar.move_start(rc)
                 if len(diff):
                     gcells = diff + np.array([gsr.start, gsc.start])
+                    gvals = want[diff[:, 0], diff[:, 1]]
                     t0 = time.perf_counter()
-                    dstar.update_passable_fast(gcells, want[diff[:, 0], diff[:, 1]])
-                    cells, cst = dstar.plan()
+                    cells, cst = dstar.repair(gcells, gvals)
                     t_d = time.perf_counter() - t0
                     rp = Replan(t, int(len(diff)), t_d, cst, expanded=dstar.expanded)
                     if config.compare_astar and dstar._free[(rc[0] + 1) * (g.cols + 2) + rc[1] + 1]:
@@ -615,6 +729,14 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                 choice = dwa_command(pose, v_now, w_now, dt, carrot, ahead[:: max(len(ahead) // 40, 1)],
                                      cmap.clearance_at, pred, t, r_robot, dwa)
                 v_cmd, w_cmd = choice.v_m_s, choice.omega_rad_s
+                if not choice.admissible and cmap.clearance_at(pose[None, :2])[0] - r_robot < dwa.safety_m:
+                    # Too close to something sensed late (out of view or inside the minimum range
+                    # until then): back off along the robot's own track, the one place behind it
+                    # known to be free, if no predicted mover comes there.
+                    v_back = _backoff(pose, np.asarray(seen_log[-int(10 * config.control_hz):-1]), 0.5 * v_cruise,
+                                      world.width_m, pred, t, r_robot, dwa)
+                    if v_back < 0:
+                        v_cmd, w_cmd, mode = v_back, 0.0, "back"
                 boxed_s = 0.0 if choice.admissible else boxed_s + dt
                 if not choice.admissible and boxed_s >= config.patience_s:
                     status, reason = DriveStatus.BLOCKED, (f"boxed in: no collision-free arc for {boxed_s:.1f} s")
@@ -635,10 +757,11 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
         modes.append(mode)
         if status is not None:
             break
-        # Physics.
+        # Physics (the plant's true pose), then what the pose source makes of it.
         v_real, w_real = apply_drive(v_cmd, w_cmd, params)
         for _ in range(n_sub):
-            pose = unicycle_step(pose, v_real, w_real, dts)
+            true_pose = unicycle_step(true_pose, v_real, w_real, dts)
+        source.advance(true_pose.copy(), v_real, w_real, dt)
         v_now, w_now = v_real, w_real
         t += dt
     if progress is not None:
@@ -646,4 +769,4 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     m = len(movers)
     return DriveResult(status, reason, np.asarray(ts), np.asarray(poses), np.asarray(cmds, float), np.asarray(modes),
                        np.asarray(mxy_log).reshape(len(ts), m, 2), initial_path, paths, replans, snaps, hit_with,
-                       float(min_gap), np.asarray(cycles))
+                       float(min_gap), np.asarray(cycles), np.asarray(seen_log), detail)
