@@ -7,6 +7,7 @@ Writes ``results/mapping_sfm.json`` and ``.md``. Data: Seitz et al., CVPR 2006 (
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -23,7 +24,10 @@ from heteronav.perception.calibration import calibrate_dlt  # noqa: E402
 from heteronav.perception.sfm import direction_error_deg, read_temple_par, relative_pose, rotation_error_deg, two_view  # noqa: E402
 from heteronav.perception.sfm_multiview import MultiViewResult, ViewStatus, evaluate_against  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "sfm" / "templeSparseRing"
+#: The reference data (``../shared/data`` beside the repository; ``HETERONAV_SHARED_DATA`` names another folder,
+#: e.g. when the checkout is a worktree elsewhere).
+_SHARED = Path(os.environ.get("HETERONAV_SHARED_DATA", Path(__file__).resolve().parents[1] / ".." / "shared" / "data"))
+DATA = _SHARED / "sfm" / "templeSparseRing"
 
 
 def dlt_rows():
@@ -135,9 +139,17 @@ def _direct_colmap(par, names, seed: int, refine_focal: bool) -> tuple[dict, flo
         shutil.rmtree(work, ignore_errors=True)
 
 
+#: The engines of the multi-view table: (label, heteronav stage?, refine the focal length?). Each heteronav row
+#: has a direct pycolmap row with the same setting beside it.
+ENGINES = (("heteronav sfm (default: focal refined)", True, True),
+           ("pycolmap direct, default (focal refined)", False, True),
+           ("heteronav sfm --fix-intrinsics", True, False),
+           ("pycolmap direct, K fixed", False, False))
+
+
 def temple_multiview(par) -> dict:
-    """All 16 views: ``heteronav sfm``'s stage (pycolmap, K fixed per image) against pycolmap called directly
-    with the same settings, and pycolmap's default (focal length refined), over the same seeds."""
+    """All 16 views: ``heteronav sfm``'s stage against pycolmap's pipeline called directly, both at pycolmap's
+    default (focal length refined) and with K fixed, over the same seeds."""
     import tempfile
 
     from heteronav.perception.sfm_stage import run_sfm
@@ -145,17 +157,20 @@ def temple_multiview(par) -> dict:
     names = sorted(par)
     rows = []
     for seed in SEEDS:
-        with tempfile.TemporaryDirectory() as out:
-            t0 = time.process_time()
-            s = run_sfm(DATA, Path(out) / "o", calib=DATA / "templeSR_par.txt", rng=seed)
-            cpu = time.process_time() - t0
-        a = s["against_calibration"]
-        rows.append({"engine": "heteronav sfm (pycolmap, K fixed)", "seed": seed, "registered": s["registered"],
-                     "models": s["models"], "reproj_px": s["reproj_px"], "centre_err_mean_m": a["centre_err_mean"],
-                     "centre_err_max_m": a["centre_err_max"], "rot_err_deg_mean": a["rot_err_deg_mean"],
-                     "cpu_s": cpu,
-                     "unregistered": {n: v["reason"] for n, v in s["status"].items() if not v["registered"]}})
-        for refine, label in ((False, "pycolmap direct, K fixed"), (True, "pycolmap direct, default (focal refined)")):
+        for label, ours, refine in ENGINES:
+            if ours:
+                with tempfile.TemporaryDirectory() as out:
+                    t0 = time.process_time()
+                    s = run_sfm(DATA, Path(out) / "o", calib=DATA / "templeSR_par.txt", rng=seed,
+                                refine_intrinsics=refine)
+                    cpu = time.process_time() - t0
+                a = s["against_calibration"]
+                rows.append({"engine": label, "seed": seed, "registered": s["registered"], "models": s["models"],
+                             "reproj_px": s["reproj_px"], "centre_err_mean_m": a["centre_err_mean"],
+                             "centre_err_max_m": a["centre_err_max"], "rot_err_deg_mean": a["rot_err_deg_mean"],
+                             "cpu_s": cpu,
+                             "unregistered": {n: v["reason"] for n, v in s["status"].items() if not v["registered"]}})
+                continue
             # the heteronav stage seeds COLMAP with a draw from default_rng(seed); use the same draw here
             e, cpu = _direct_colmap(par, names, int(np.random.default_rng(seed).integers(0, 2 ** 31 - 1)), refine)
             rows.append({"engine": label, "seed": seed, "registered": e["registered"], "models": e["models"],
@@ -221,11 +236,12 @@ def main() -> int:
                    f"{np.median([p['dir_err_deg'] for p in ok]):.2f} deg, median reprojection after BA "
                    f"{np.median([p['reproj_after_px'] for p in ok]):.3f} px."]
     if inc is not None:
-        md += ["", "## templeSparseRing, multi-view SfM (all 16 views, K fixed from the calibration)", "",
+        md += ["", "## templeSparseRing, multi-view SfM (all 16 views, K from the calibration)", "",
                "`heteronav sfm`'s stage (COLMAP through pycolmap: SIFT, exhaustive matching, incremental mapper, "
-               "one fixed PINHOLE camera per image) against pycolmap's pipeline called directly with the same "
-               "settings and seed (one shared camera), and against pycolmap's default, which refines the focal "
-               "length. Single-threaded, CPU seconds. Errors after a similarity (Umeyama) alignment of the camera "
+               "one PINHOLE camera shared by the views, which have one K) against pycolmap's pipeline called "
+               "directly with the same seed and one shared camera from the same K: at pycolmap's default (the "
+               "bundle adjustments refine the focal length; the stage's default too) and with K held fixed "
+               "(the stage's `--fix-intrinsics`). Single-threaded, CPU seconds. Errors after a similarity (Umeyama) alignment of the camera "
                "centres; rotations after the best world rotation. Measured on a loaded 2-core machine shared by "
                "several jobs: compare the columns with each other, not with another run.", "",
                "| engine | seed | registered | models | reprojection | centre error mean / max | rotation error mean | CPU |",

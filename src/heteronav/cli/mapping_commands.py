@@ -177,16 +177,19 @@ def sfm_cmd(
     force: bool = typer.Option(False, "--force", help="Replace a non-empty --out that heteronav did not write."),
     calib: Optional[Path] = typer.Option(None, "--calib", help="camera.json (K) or a Middlebury *_par.txt file."),
     pair: Optional[str] = typer.Option(None, "--pair", help="Two image names: two-view SfM of just these."),
+    fix_intrinsics: bool = typer.Option(False, "--fix-intrinsics",
+                                        help="Hold K as given (default: COLMAP refines the focal length, as pycolmap does)."),
 ) -> None:
     """SfM: cameras.json, points.ply and summary.json (errors against *_par.txt when given).
 
-    More than two images run COLMAP's incremental mapper through pycolmap with the calibration's
-    intrinsics fixed (the sfm extra); two (or --pair) run the thesis's two-view SfM.
+    More than two images run COLMAP's incremental mapper through pycolmap from the calibration's
+    intrinsics, refining the focal length as pycolmap does by default (--fix-intrinsics holds it;
+    the sfm extra); two (or --pair) run the thesis's two-view SfM.
     """
     from heteronav.perception.sfm_stage import run_sfm
 
     with progress_bar() as hook:
-        res = run_sfm(image_dir, out, calib=calib, pair=pair, progress=hook)
+        res = run_sfm(image_dir, out, calib=calib, pair=pair, refine_intrinsics=not fix_intrinsics, progress=hook)
     if res["method"] == "two-view":
         console.print(f"{res['images'][0]} + {res['images'][1]}: {res['points']} points, reprojection "
                       f"{res['reproj_after_px']:.3f} px after BA -> {out}/points.ply")

@@ -90,8 +90,13 @@ class MotionStereoConfig:
     gate_floor_deg : float
         Added to the telemetry check's angle gates [deg] (default 1).
     disparity_margin : float
-        The disparity search spans the features' depth range (2nd to 98th percentile of those
+        The disparity search spans the features' depth range (``depth_percentiles`` of those
         within 0.5-2 times their median depth) widened by this fraction (default 0.08).
+    depth_percentiles : (float, float)
+        Near and far percentiles of the features' depths that bound the disparity search (default
+        0.2 and 98). The near one is low because the tops of boxes and walls cover a percent or two
+        of a shot: at the 2nd percentile their disparity fell outside the search and the tops of the
+        tallest boxes came out unknown.
     """
 
     min_overlap: float = 0.5
@@ -106,6 +111,7 @@ class MotionStereoConfig:
     gate_sigma: float = 5.0
     gate_floor_deg: float = 1.0
     disparity_margin: float = 0.08
+    depth_percentiles: tuple[float, float] = (0.2, 98.0)
 
     def __post_init__(self) -> None:
         in_range("min_overlap", self.min_overlap, 0.0, 1.0)
@@ -466,7 +472,7 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
         return RelativePose(None, "too_few_matches", "too few triangulated features", rel.matches, rel.inliers)
     zm = float(np.median(z))
     z = z[(z > 0.5 * zm) & (z < 2.0 * zm)]  # a few mistriangulated features must not set the range
-    z_lo, z_hi = np.percentile(z, [2, 98])
+    z_lo, z_hi = np.percentile(z, list(cfg.depth_percentiles))
     fb = rect.focal_px * rect.baseline_m
     d_lo = max(int(np.floor(fb / (z_hi * (1 + cfg.disparity_margin)))), 0)
     d_hi = int(np.ceil(fb / max(z_lo * (1 - cfg.disparity_margin), 1e-6))) + 1

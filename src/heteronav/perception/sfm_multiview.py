@@ -5,9 +5,12 @@ extra. This module only prepares its inputs and reads its outputs:
 
 1. SIFT features of every image (COLMAP's extractor), exhaustive matching with geometric
    verification;
-2. the **known intrinsics**: one PINHOLE camera per image with its own K, written into COLMAP's
-   database, and held fixed in every bundle adjustment (focal length, principal point and extra
-   parameters are not refined);
+2. the **known intrinsics** as COLMAP's starting cameras: PINHOLE, one camera shared by all images
+   when their K are equal (as COLMAP's single-camera mode, and pycolmap's own pipeline given one
+   camera, do), else one per image. By default the bundle adjustments treat them as pycolmap's
+   defaults do: the focal length (and any extra parameters) refined, the principal point fixed
+   (``ColmapConfig.refine_intrinsics``; off, every intrinsic stays as given). The refined K of each
+   view is in the result;
 3. incremental mapping (COLMAP's initial-pair choice, registration, triangulation, local and global
    BA), seeded from ``rng`` and single-threaded so that a run is reproducible;
 4. when GPS (or any world) centres are given, the model is moved onto them by the similarity that
@@ -65,7 +68,9 @@ class ColmapConfig:
     max_features : int
         SIFT keypoints per image.
     refine_intrinsics : bool
-        Let COLMAP's BA refine the focal length (off: the calibration is trusted, the default).
+        COLMAP's default (True): its bundle adjustments and absolute-pose steps refine the focal
+        length and the extra parameters, the principal point stays fixed. False: every intrinsic is
+        held at the given K (the calibration is trusted).
     num_threads : int
         COLMAP threads; 1 (the default) makes a run reproducible from its seed.
     min_model_size : int
@@ -73,7 +78,7 @@ class ColmapConfig:
     """
 
     max_features: int = 8192
-    refine_intrinsics: bool = False
+    refine_intrinsics: bool = True
     num_threads: int = 1
     min_model_size: int = 3
 
@@ -128,6 +133,10 @@ class MultiViewResult:
         Image pairs that passed COLMAP's geometric verification.
     georeferenced : bool
         True when the model was moved onto the given centres (world = their frame, metres).
+    Ks : (V, 3, 3) ndarray or None
+        Each view's intrinsics as COLMAP left them (refined when ``refine_intrinsics``) [px].
+    n_cameras : int
+        COLMAP cameras (1 when all views share one K).
     """
 
     R: np.ndarray
@@ -140,6 +149,8 @@ class MultiViewResult:
     n_models: int
     n_verified_pairs: int
     georeferenced: bool = False
+    Ks: np.ndarray | None = None
+    n_cameras: int = 0
 
     @property
     def registered(self) -> np.ndarray:
@@ -202,9 +213,21 @@ def _set_cameras(pycolmap, db_path: Path, names: list[str], Ks: np.ndarray) -> N
             db.update_camera(cam)
 
 
+def _shared_K(Ks: np.ndarray) -> np.ndarray | None:
+    """The one K of all views when they are equal (to 1e-9 relative), else None."""
+    return Ks[0] if np.allclose(Ks, Ks[0][None], rtol=1e-9, atol=0.0) else None
+
+
+def _K_of(cam) -> np.ndarray:
+    """3x3 K of a COLMAP PINHOLE or SIMPLE_PINHOLE camera."""
+    p = np.asarray(cam.params, float)
+    fx, fy, cx, cy = (p[0], p[0], p[1], p[2]) if len(p) == 3 else (p[0], p[1], p[2], p[3])
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
 def colmap_sfm(image_dir, names, Ks, *, centres=None, config: ColmapConfig | None = None, rng=None,
                progress: ProgressHook | None = None) -> MultiViewResult:
-    """Incremental SfM of calibrated images with COLMAP (fixed intrinsics, optional GPS similarity).
+    """Incremental SfM of calibrated images with COLMAP (given intrinsics, optional GPS similarity).
 
     Parameters
     ----------
@@ -213,7 +236,8 @@ def colmap_sfm(image_dir, names, Ks, *, centres=None, config: ColmapConfig | Non
     names : sequence of str, length V >= 2
         Image file names inside ``image_dir``; the result's views are in this order.
     Ks : (V, 3, 3) array_like
-        Intrinsics of each image [px], kept fixed (undistorted images).
+        Intrinsics of each image [px] (undistorted images): COLMAP's starting cameras, refined as
+        pycolmap refines them by default, or kept fixed (``config.refine_intrinsics``).
     centres : (V, 3) array_like, optional
         Telemetry camera centres (world ENU, metres; NaN rows for images without one). With at
         least 3 finite rows the model is moved onto them by a similarity (scale, rotation, shift).
@@ -258,9 +282,19 @@ def colmap_sfm(image_dir, names, Ks, *, centres=None, config: ColmapConfig | Non
         ext = pycolmap.FeatureExtractionOptions()
         ext.sift.max_num_features = int(config.max_features)
         ext.num_threads = int(config.num_threads)
-        pycolmap.extract_features(str(db), str(d), image_names=names, camera_mode=pycolmap.CameraMode.PER_IMAGE,
-                                  extraction_options=ext, device=pycolmap.Device.cpu)
-        _set_cameras(pycolmap, db, names, Ks)
+        shared = _shared_K(Ks)
+        if shared is not None:  # one camera for all views, as pycolmap's own pipeline given one K
+            ro = pycolmap.ImageReaderOptions()
+            ro.camera_model = "PINHOLE"
+            ro.camera_params = ",".join(repr(float(v)) for v in (shared[0, 0], shared[1, 1], shared[0, 2],
+                                                                  shared[1, 2]))
+            pycolmap.extract_features(str(db), str(d), image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
+                                      reader_options=ro, extraction_options=ext, device=pycolmap.Device.cpu)
+        else:
+            pycolmap.extract_features(str(db), str(d), image_names=names,
+                                      camera_mode=pycolmap.CameraMode.PER_IMAGE, extraction_options=ext,
+                                      device=pycolmap.Device.cpu)
+            _set_cameras(pycolmap, db, names, Ks)
         if progress:
             progress(1, steps, "COLMAP features")
         match = pycolmap.FeatureMatchingOptions()
@@ -274,11 +308,12 @@ def colmap_sfm(image_dir, names, Ks, *, centres=None, config: ColmapConfig | Non
         opts.random_seed = seed
         opts.num_threads = int(config.num_threads)
         opts.min_model_size = int(config.min_model_size)
-        opts.ba_refine_focal_length = bool(config.refine_intrinsics)
-        opts.ba_refine_principal_point = False
-        opts.ba_refine_extra_params = False
-        opts.mapper.abs_pose_refine_focal_length = bool(config.refine_intrinsics)
-        opts.mapper.abs_pose_refine_extra_params = False
+        if not config.refine_intrinsics:  # else pycolmap's defaults: focal + extra refined, principal point fixed
+            opts.ba_refine_focal_length = False
+            opts.ba_refine_principal_point = False
+            opts.ba_refine_extra_params = False
+            opts.mapper.abs_pose_refine_focal_length = False
+            opts.mapper.abs_pose_refine_extra_params = False
         (work / "sparse").mkdir()
         models = pycolmap.incremental_mapping(str(db), str(d), str(work / "sparse"), opts)
         if progress:
@@ -306,6 +341,7 @@ def colmap_sfm(image_dir, names, Ks, *, centres=None, config: ColmapConfig | Non
                     other[im.name] = f"in model {m} of {r.num_reg_images()} views (the reconstruction split)"
         R = np.full((V, 3, 3), np.nan)
         t = np.full((V, 3), np.nan)
+        K_out = np.array(Ks, float, copy=True)
         status = []
         by_name = {im.name: im for im in rec.images.values()}
         for k, n in enumerate(names):
@@ -316,6 +352,7 @@ def colmap_sfm(image_dir, names, Ks, *, centres=None, config: ColmapConfig | Non
             pose = im.cam_from_world() if callable(im.cam_from_world) else im.cam_from_world
             R[k] = pose.rotation.matrix()
             t[k] = np.asarray(pose.translation, float)
+            K_out[k] = _K_of(rec.cameras[im.camera_id])
             errs = [rec.points3D[p.point3D_id].error for p in im.points2D if p.has_point3D()]
             status.append(ViewStatus(True, "registered", len(errs), float(np.mean(errs)) if errs else float("nan")))
         pts = rec.points3D
@@ -325,7 +362,8 @@ def colmap_sfm(image_dir, names, Ks, *, centres=None, config: ColmapConfig | Non
         reproj = float(rec.compute_mean_reprojection_error())
     if progress:
         progress(4, steps, "COLMAP done")
-    return MultiViewResult(R, t, tuple(status), P, C, reproj, n_obs, len(models), n_verified, georef)
+    return MultiViewResult(R, t, tuple(status), P, C, reproj, n_obs, len(models), n_verified, georef, K_out,
+                           1 if shared is not None else V)
 
 
 __all__ = ["ColmapConfig", "MultiViewResult", "ViewStatus", "colmap_sfm", "evaluate_against", "require_pycolmap",

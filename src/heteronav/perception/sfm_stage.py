@@ -18,13 +18,16 @@ from heteronav.progress import ProgressHook
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
 
-def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
+def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0, refine_intrinsics: bool = True,
             progress: ProgressHook | None = None) -> dict:
     """Reconstruct a folder of images; returns the summary dict.
 
     Two images, or ``pair``: the thesis's two-view SfM (the faithful baseline). More: COLMAP's
-    incremental mapper with the intrinsics fixed (:func:`heteronav.perception.sfm_multiview.colmap_sfm`,
-    the ``sfm`` extra), with every view's registration status in ``cameras.json`` and ``summary.json``.
+    incremental mapper (:func:`heteronav.perception.sfm_multiview.colmap_sfm`, the ``sfm`` extra)
+    started from the given intrinsics, with every view's registration status in ``cameras.json``
+    and ``summary.json``. ``refine_intrinsics`` (default True, pycolmap's default) lets its bundle
+    adjustments refine the focal length; False holds K as given. ``cameras.json`` holds each view's
+    K as COLMAP left it and the given one (``K_given``).
 
     JPEGs: without ``calib`` the intrinsics come from each image's lens EXIF
     (:func:`heteronav.io.exif.focal_px_from_tags`) when every image has them; when every image has
@@ -78,7 +81,8 @@ def run_sfm(image_dir, out_dir, *, calib=None, pair: str | None = None, rng=0,
         source = str(calib)
     ensure_output_dir(out_dir, "--out")  # before the reconstruction
     if len(chosen) > 2:
-        return _run_multiview(d, chosen, Ks, source, truth, out_dir, rng, progress, _gps_centres(tags))
+        return _run_multiview(d, chosen, Ks, source, truth, out_dir, rng, progress, _gps_centres(tags),
+                              refine_intrinsics)
     r = two_view(imgs[0], imgs[1], Ks[0], Ks[1], rng=rng)
     summary = {"method": "two-view", "images": chosen, "calibration": source, "matches": r.n_matches, "inliers": r.n_inliers,
                "points": len(r.points), "reproj_before_px": r.reproj_before_px, "reproj_after_px": r.reproj_after_px,
@@ -139,9 +143,15 @@ def _gps_centres(tags):
     return enu_from_geodetic(llh, llh[0])
 
 
-def _run_multiview(image_dir, names, Ks, source, truth, out_dir, rng, progress, centres=None) -> dict:
-    r = colmap_sfm(image_dir, names, np.array(Ks), centres=centres, rng=rng, progress=progress)
-    summary = {"method": "colmap", "engine": "pycolmap (COLMAP incremental mapper, intrinsics fixed)",
+def _run_multiview(image_dir, names, Ks, source, truth, out_dir, rng, progress, centres=None,
+                   refine_intrinsics: bool = True) -> dict:
+    from heteronav.perception.sfm_multiview import ColmapConfig
+
+    r = colmap_sfm(image_dir, names, np.array(Ks), centres=centres, rng=rng, progress=progress,
+                   config=ColmapConfig(refine_intrinsics=refine_intrinsics))
+    how = "focal length refined, pycolmap's default" if refine_intrinsics else "intrinsics fixed"
+    summary = {"method": "colmap", "engine": f"pycolmap (COLMAP incremental mapper, {how})",
+               "refine_intrinsics": bool(refine_intrinsics), "cameras": r.n_cameras,
                "images": names, "calibration": source,
                "registered": int(r.registered.sum()), "views": len(names), "verified_pairs": r.n_verified_pairs,
                "models": r.n_models, "points": len(r.points), "observations": r.n_observations,
@@ -160,8 +170,10 @@ def _run_multiview(image_dir, names, Ks, source, truth, out_dir, rng, progress, 
             "rot_err_deg_mean": e["rot_err_deg_mean"], "rot_err_deg_max": e["rot_err_deg_max"],
             "units": "calibration units (templeSR: metres)"}
     cams = []
-    for n, K, s, R, t in zip(names, Ks, r.status, r.R, r.t):
-        c = {"image": n, "K": np.asarray(K).tolist(), "registered": s.registered, "reason": s.reason}
+    K_used = r.Ks if r.Ks is not None else np.array(Ks)
+    for n, K, K0, s, R, t in zip(names, K_used, Ks, r.status, r.R, r.t):
+        c = {"image": n, "K": np.asarray(K).tolist(), "K_given": np.asarray(K0).tolist(), "registered": s.registered,
+             "reason": s.reason}
         if s.registered:
             c.update(R=R.tolist(), t=t.tolist())
         cams.append(c)
