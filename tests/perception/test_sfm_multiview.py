@@ -12,7 +12,10 @@ from heteronav.geometry.rotations import rotation_from_rpy
 from heteronav.perception.sfm import read_temple_par
 from heteronav.perception.sfm_multiview import MultiViewResult, ViewStatus, colmap_sfm, evaluate_against
 
-TEMPLE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "sfm" / "templeSparseRing"
+import os
+
+TEMPLE = Path(os.environ.get("HETERONAV_SHARED_DATA", Path(__file__).resolve().parents[2] / ".." / "shared" / "data")
+              ) / "sfm" / "templeSparseRing"
 needs_temple = pytest.mark.skipif(not TEMPLE.is_dir(), reason="../shared/data/sfm/templeSparseRing is not present")
 
 
@@ -70,6 +73,9 @@ def test_temple_arc_matches_the_calibration_and_georeferences_onto_centres():
     r = colmap_sfm(TEMPLE, names, Ks, rng=0)
     e = evaluate_against(r, R_true, t_true)
     assert e["registered"] == 5, [s.reason for s in r.status]
+    # pycolmap's default: the views share one camera (they have one K) whose focal length BA refines
+    assert r.n_cameras == 1 and np.allclose(r.Ks, r.Ks[0][None])
+    assert abs(r.Ks[0, 0, 0] - Ks[0, 0, 0]) > 1e-6 and np.allclose(r.Ks[:, :2, 2], Ks[:, :2, 2])
     assert r.reproj_px < 0.5 and not r.georeferenced
     assert e["centre_err_max"] < 0.01                # metres; cameras are ~0.6 m from the temple
     assert e["rot_err_deg_max"] < 3.0
@@ -79,6 +85,12 @@ def test_temple_arc_matches_the_calibration_and_georeferences_onto_centres():
     g = colmap_sfm(TEMPLE, names, Ks, centres=noisy, rng=0)
     assert g.georeferenced
     assert np.max(np.linalg.norm(g.centres() - C, axis=1)) < 0.01
+    # refinement off: K stays exactly as given
+    from heteronav.perception.sfm_multiview import ColmapConfig
+
+    fixed = colmap_sfm(TEMPLE, names, Ks, rng=0, config=ColmapConfig(refine_intrinsics=False))
+    assert np.array_equal(fixed.Ks[fixed.registered], Ks[fixed.registered])
+    assert evaluate_against(fixed, R_true, t_true)["centre_err_max"] < 0.01
 
 
 @needs_temple

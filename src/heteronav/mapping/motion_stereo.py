@@ -33,6 +33,7 @@ and the tie already makes pairs agree on the ground.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -97,6 +98,13 @@ class MotionStereoConfig:
         0.2 and 98). The near one is low because the tops of boxes and walls cover a percent or two
         of a shot: at the 2nd percentile their disparity fell outside the search and the tops of the
         tallest boxes came out unknown.
+    adjust : bool
+        Bundle-adjust all shots on the pairs' feature tracks with the telemetry as priors
+        (:mod:`heteronav.mapping.shot_adjust`) and take every pair's poses from it (default True);
+        off, each pair keeps its reference shot's telemetry position and its telemetry baseline, and
+        only the rotations are averaged (:func:`average_rotations`).
+    adjust_sigma_px, adjust_max_tracks : float, int
+        The adjustment's feature error [px] and most tracks (defaults 0.5, 4000).
     """
 
     min_overlap: float = 0.5
@@ -112,6 +120,9 @@ class MotionStereoConfig:
     gate_floor_deg: float = 1.0
     disparity_margin: float = 0.08
     depth_percentiles: tuple[float, float] = (0.2, 98.0)
+    adjust: bool = True
+    adjust_sigma_px: float = 0.5
+    adjust_max_tracks: int = 4000
 
     def __post_init__(self) -> None:
         in_range("min_overlap", self.min_overlap, 0.0, 1.0)
@@ -249,20 +260,27 @@ def detect_features(image: np.ndarray, max_features: int = 4000) -> Features:
 
 def match_features(a: Features, b: Features, ratio: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
     """Matches by Lowe's ratio test (mutual best): ``(uv_a, uv_b)`` each (M, 2) [px]."""
+    ia, ib = match_indices(a, b, ratio)
+    return a.uv[ia].reshape(-1, 2), b.uv[ib].reshape(-1, 2)
+
+
+def match_indices(a: Features, b: Features, ratio: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`match_features` as keypoint indices ``(idx_a, idx_b)``, each (M,) int."""
+    none = np.zeros(0, int), np.zeros(0, int)
     if len(a.uv) < 2 or len(b.uv) < 2:
-        return np.zeros((0, 2)), np.zeros((0, 2))
+        return none
     m = cv2.BFMatcher(cv2.NORM_L2)
     knn = m.knnMatch(a.descriptors, b.descriptors, k=2)
     good = [p[0] for p in knn if len(p) == 2 and p[0].distance < ratio * p[1].distance]
     if not good:
-        return np.zeros((0, 2)), np.zeros((0, 2))
+        return none
     ia = np.array([g.queryIdx for g in good])
     ib = np.array([g.trainIdx for g in good])
     # mutual: keep one match per keypoint of b (the closest)
     order = np.argsort([g.distance for g in good])
     _, first = np.unique(ib[order], return_index=True)
-    keep = order[first]
-    return a.uv[ia[keep]], b.uv[ib[keep]]
+    keep = np.sort(order[first])
+    return ia[keep], ib[keep]
 
 
 def _rotation_angle_deg(R: np.ndarray) -> float:
@@ -279,7 +297,9 @@ class RelativePose:
     """A pair's relative pose from features, checked against the telemetry.
 
     ``second_from_first`` is None when the pair failed; ``reason`` says why. ``points_first`` are
-    the inliers triangulated in the first camera [m] (scaled by the telemetry baseline).
+    the inliers triangulated in the first camera [m] (scaled by the telemetry baseline);
+    ``inlier_index`` the inliers' positions in the matches given to :func:`relative_pose`;
+    ``keypoints`` (K, 2) their keypoint indices in the two shots (:func:`pair_relative_pose` only).
     """
 
     second_from_first: Pose | None
@@ -290,6 +310,8 @@ class RelativePose:
     rotation_diff_deg: float = float("nan")
     direction_diff_deg: float = float("nan")
     points_first: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    inlier_index: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    keypoints: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))
 
 
 def relative_pose(uv1: np.ndarray, uv2: np.ndarray, camera: Camera, prior: Pose,
@@ -354,7 +376,7 @@ def relative_pose(uv1: np.ndarray, uv2: np.ndarray, camera: Camera, prior: Pose,
     X = cv2.triangulatePoints(P1, P2, n1[good].T, n2[good].T)
     X = (X[:3] / X[3]).T
     X = X[X[:, 2] > 0]
-    return RelativePose(pose, None, "", n, inl, d_rot, d_dir, X)
+    return RelativePose(pose, None, "", n, inl, d_rot, d_dir, X, np.flatnonzero(good))
 
 
 @dataclass(frozen=True)
@@ -375,10 +397,13 @@ def pair_relative_pose(image1, image2, camera: Camera, pose1: Pose, pose2: Pose,
     cfg = config or MotionStereoConfig()
     f1, f2 = features if features is not None else (detect_features(image1, cfg.max_features),
                                                      detect_features(image2, cfg.max_features))
-    uv1, uv2 = match_features(f1, f2, cfg.ratio)
+    ia, ib = match_indices(f1, f2, cfg.ratio)
     prior = pose2.inverse() @ pose1
     prior = Pose(prior.rotation, prior.translation, "camera2", "camera1")
-    return relative_pose(uv1, uv2, camera, prior, sigma, cfg, rng)
+    rel = relative_pose(f1.uv[ia].reshape(-1, 2), f2.uv[ib].reshape(-1, 2), camera, prior, sigma, cfg, rng)
+    if rel.second_from_first is None:
+        return rel
+    return dataclasses.replace(rel, keypoints=np.stack([ia[rel.inlier_index], ib[rel.inlier_index]], 1))
 
 
 def average_rotations(rotations: list[np.ndarray], pairs: list[tuple[int, int, np.ndarray]], prior_sigma_rad: float,
@@ -501,6 +526,113 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
                      ref_pose.translation.copy())
 
 
+def _refine_poses(chosen, rels, shot, camera: Camera, poses: list[Pose], sigma: TelemetrySigma,
+                  cfg: MotionStereoConfig, gen):
+    """Rotations averaged over the passed pairs, then (``cfg.adjust``) the centres block-adjusted."""
+    good = [(c.i, c.j, r.second_from_first.rotation) for c, r in zip(chosen, rels) if r.second_from_first is not None]
+    rot = average_rotations([p.rotation for p in poses], good, np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)))
+    refined = [Pose(R, p.translation, p.to_frame, p.from_frame) for R, p in zip(rot, poses)]
+    adjustment = _adjust(chosen, rels, shot, camera, refined, sigma, cfg, gen) if cfg.adjust else None
+    return (adjustment.poses if adjustment is not None else refined), adjustment
+
+
+def refine_poses_from_images(images, camera: Camera, poses: list[Pose], sigma: TelemetrySigma | None = None, *,
+                             ground_z_m: float = 0.0, config: MotionStereoConfig | None = None, rng=None,
+                             progress: ProgressHook | None = None) -> tuple[list[Pose], dict]:
+    """The shots' poses made to agree with their images (the pose steps of :func:`terrain_from_shots`).
+
+    Pairs from the telemetry footprints (:func:`select_pairs`), each pair's five-point pose checked
+    against the telemetry (:func:`pair_relative_pose`), rotations averaged
+    (:func:`average_rotations`), centres block-adjusted on the tracks
+    (:mod:`heteronav.mapping.shot_adjust`). Used for the rig's left shots, whose pairs otherwise
+    each keep their own telemetry error.
+
+    Parameters
+    ----------
+    images : sequence of (H, W, 3) uint8 ndarray, or callable ``i -> image``
+    camera : Camera
+    poses : list of Pose
+        Telemetry ``world_from_camera`` of each shot.
+    sigma : TelemetrySigma, optional
+    ground_z_m : float
+    config : MotionStereoConfig, optional
+    rng : Generator or int, optional
+    progress : ProgressHook, optional
+
+    Returns
+    -------
+    poses : list of Pose
+        Refined ``world_from_camera`` (the telemetry's where no pair passed).
+    report : dict
+        ``pairs_used`` (poses that passed), ``pairs_rejected`` (by reason) and ``adjustment``.
+    """
+    cfg = config or MotionStereoConfig()
+    sigma = sigma or TelemetrySigma()
+    get = images if callable(images) else (lambda i: images[i])
+    gen = np.random.default_rng(rng)
+    chosen = [c for c in select_pairs(camera, poses, ground_z_m, cfg) if c.reason is None]
+    cache: dict[int, tuple[np.ndarray, Features]] = {}
+
+    def shot(i):
+        if i not in cache:
+            img = get(i)
+            cache[i] = (None, detect_features(img, cfg.max_features))
+        return cache[i]
+
+    rels = []
+    for k, c in enumerate(chosen):
+        (_, f1), (_, f2) = shot(c.i), shot(c.j)
+        rels.append(pair_relative_pose(None, None, camera, poses[c.i], poses[c.j], sigma, features=(f1, f2),
+                                       config=cfg, rng=gen))
+        if progress:
+            progress(k + 1, len(chosen), "poses from the images")
+    refined, adjustment = _refine_poses(chosen, rels, shot, camera, poses, sigma, cfg, gen)
+    counts: dict[str, int] = {}
+    for r in rels:
+        if r.reason is not None:
+            counts[r.reason] = counts.get(r.reason, 0) + 1
+    return refined, {"pairs_used": sum(r.second_from_first is not None for r in rels), "pairs_rejected": counts,
+                     "adjustment": adjustment.to_dict() if adjustment is not None else None}
+
+
+def _adjust(chosen, rels, shot, camera: Camera, poses: list[Pose], sigma: TelemetrySigma, cfg: MotionStereoConfig,
+            gen):
+    """Bundle adjustment of all shots on the tracks of the pairs whose pose passed (None if too few)."""
+    from heteronav.mapping.shot_adjust import adjust_shots, build_tracks
+
+    t0 = time.perf_counter()
+    ok = [(c, r) for c, r in zip(chosen, rels) if r.second_from_first is not None and len(r.keypoints)]
+    if len(ok) < 2:
+        return None
+    used = sorted({c.i for c, _ in ok} | {c.j for c, _ in ok})
+    feats = {i: shot(i)[1] for i in used}
+    n_kp = [len(feats[i].uv) if i in feats else 0 for i in range(len(poses))]
+    track, shots, kp = build_tracks(n_kp, [(c.i, c.j, r.keypoints[:, 0], r.keypoints[:, 1]) for c, r in ok])
+    if len(track) == 0:
+        return None
+    xy = np.zeros((len(track), 2))
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+    for i in np.unique(shots):
+        m = shots == i
+        uv = feats[int(i)].uv[kp[m]].reshape(-1, 1, 2).astype(np.float64)
+        xy[m] = cv2.undistortPoints(uv, camera.K, camera.dist, None, None, None, crit).reshape(-1, 2)
+    res = adjust_shots(poses, track, shots, xy, 0.5 * (camera.fx + camera.fy), sigma, sigma_px=cfg.adjust_sigma_px,
+                       max_tracks=cfg.adjust_max_tracks, rng=gen)
+    return dataclasses.replace(res, seconds=time.perf_counter() - t0) if res.tracks > 0 else None
+
+
+def _relative_from_poses(rel: RelativePose, pose1: Pose, pose2: Pose) -> RelativePose:
+    """A passed pair's relative pose replaced by the one of two (adjusted) world poses; its
+    triangulated features rescaled to the new baseline."""
+    if rel.second_from_first is None:
+        return rel
+    p = pose2.inverse() @ pose1
+    p = Pose(p.rotation, p.translation, "camera2", "camera1")
+    old = float(np.linalg.norm(rel.second_from_first.translation))
+    s = float(np.linalg.norm(p.translation)) / max(old, 1e-12)
+    return dataclasses.replace(rel, second_from_first=p, points_first=rel.points_first * s)
+
+
 def _mask_unmatchable(d: np.ndarray, rect) -> np.ndarray:
     """NaN where a disparity (matching layout) points outside either view's valid rectified area."""
     x1, y1, x2, y2 = rect.maps
@@ -598,10 +730,11 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         secs.append(time.perf_counter() - t0)
         if progress:
             progress(k + 1, 2 * len(chosen), "motion stereo pairs")
-    # 2. the cameras' rotations: telemetry attitude + the pairs' relative rotations
-    good = [(c.i, c.j, r.second_from_first.rotation) for c, r in zip(chosen, rels) if r.second_from_first is not None]
-    rot = average_rotations([p.rotation for p in poses], good, np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)))
-    refined = [Pose(R, p.translation, p.to_frame, p.from_frame) for R, p in zip(rot, poses)]
+    # 2. the shots' poses: rotations from the telemetry attitude + the pairs' relative rotations, then
+    # (default) the centres adjusted to the pairs' feature tracks with the telemetry as priors
+    refined, adjustment = _refine_poses(chosen, rels, shot, camera, poses, sigma, cfg, gen)
+    if adjustment is not None:
+        rels = [_relative_from_poses(r, refined[c.i], refined[c.j]) for c, r in zip(chosen, rels)]
     for k, (c, rel) in enumerate(zip(chosen, rels)):  # 3. rectified depth of each pair
         t0 = time.perf_counter()
         (im1, f1), (im2, f2) = shot(c.i), shot(c.j)
@@ -630,7 +763,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         if e["reason"] is not None:
             counts[e["reason"]] = counts.get(e["reason"], 0) + 1
     report = {"pairs": report_pairs, "pairs_used": len(pts), "pairs_rejected": counts,
-              "seconds_per_pair": float(np.mean(secs)) if secs else None, "tie": None}
+              "seconds_per_pair": float(np.mean(secs)) if secs else None, "tie": None,
+              "adjustment": adjustment.to_dict() if adjustment is not None else None}
     if not pts:
         why = ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) or "no two shots overlap"
         raise InputError(f"images: no pair of shots gave depth ({why})")
@@ -638,7 +772,9 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         # prior height error of a pair: altitude error plus the depth-scale error (baseline error / baseline)
         b = np.array([e["baseline_m"] for e in report_pairs if e["reason"] is None])
         h = np.array(heights)
-        b_sig = np.sqrt(2) * sigma.gps_sigma_m
+        # after the adjustment the pairs share one block (its scale error is common to all and the
+        # tie cannot see it); without it each pair has its own telemetry baseline's error
+        b_sig = 0.0 if adjustment is not None else np.sqrt(2) * sigma.gps_sigma_m
         off = np.sqrt(sigma.altitude_sigma_m ** 2 + (h * b_sig / b) ** 2) + 1e-3
         slope = np.tan(np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)))
         tie = tie_pairs(pts, np.array(pivots), grid, off, slope)
@@ -650,5 +786,5 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
 
 
 __all__ = ["Features", "MotionStereoConfig", "PairCandidate", "PairDepth", "REASONS", "RelativePose",
-           "average_rotations", "detect_features", "footprint", "match_features", "pair_depth", "pair_relative_pose", "relative_pose", "select_pairs",
+           "average_rotations", "detect_features", "refine_poses_from_images", "footprint", "match_features", "pair_depth", "pair_relative_pose", "relative_pose", "select_pairs",
            "terrain_from_shots"]

@@ -64,6 +64,9 @@ class TerrainBuildConfig:
         they stay ``unknown``.
     dilate_cells : int
         Grow the hazard by this many cells over known ground (0 = off).
+    shadow_reach : float
+        How far the shadow rule reaches from a hazard through unknown cells, as a share of the
+        rules' ``step_window_m`` (default 1).
     """
 
     min_points: int = 3
@@ -80,6 +83,7 @@ class TerrainBuildConfig:
     raised: bool = True
     shadow: bool = True
     dilate_cells: int = 0
+    shadow_reach: float = 1.0
 
     def __post_init__(self) -> None:
         if int(self.min_points) < 1:
@@ -533,7 +537,7 @@ def build_terrain_from_points(points_list, variances_list, grid: GridSpec, rules
     if config.dilate_cells > 0:
         hazard = ndimage.binary_dilation(hazard, iterations=int(config.dilate_cells)) & ~tm.unknown
     if config.shadow:
-        hazard = hazard | shadow_mask(hazard, tm.unknown, grid, rules)
+        hazard = hazard | shadow_mask(hazard, tm.unknown, grid, rules, config.shadow_reach)
     if hazard is tm.hazard:
         return tm
     cost = tm.cost.copy()
@@ -541,10 +545,11 @@ def build_terrain_from_points(points_list, variances_list, grid: GridSpec, rules
     return dataclasses.replace(tm, hazard=hazard, cost=cost)
 
 
-def shadow_mask(hazard: np.ndarray, unknown: np.ndarray, grid: GridSpec, rules: HazardRules) -> np.ndarray:
-    """Unknown cells within ``rules.step_window_m`` of a hazard, reached through unknown cells: the
-    stereo shadow of a step (the side of a box no pair sees) is part of the obstacle."""
-    reach = max(int(round(rules.step_window_m / grid.resolution_m)), 1)
+def shadow_mask(hazard: np.ndarray, unknown: np.ndarray, grid: GridSpec, rules: HazardRules,
+                reach_share: float = 1.0) -> np.ndarray:
+    """Unknown cells within ``reach_share * rules.step_window_m`` of a hazard, reached through unknown
+    cells: the stereo shadow of a step (the side of a box no pair sees) is part of the obstacle."""
+    reach = max(int(round(reach_share * rules.step_window_m / grid.resolution_m)), 1)
     grown = hazard.copy()
     for _ in range(reach):
         grown = ndimage.binary_dilation(grown) & (grown | unknown)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.errors import InputError
+from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
 from heteronav.io.arrays import read_npy
 from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
@@ -317,7 +318,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     by_name = {t.image: t for t in read_telemetry_csv(tel_file)}
     info = _team_info(path)
     rules = _rules(info, rules)
-    disps, Ks, bs, ps = [], [], [], []
+    disps, Ks, bs, ps, lefts = [], [], [], [], []
     stereo_jobs = []  # (position in disps, pair_disparity_task item)
     for name, left_shot, baseline_m, right_shot in pairs:
         if right_shot is not None:
@@ -338,6 +339,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
         Ks.append(camera.K)
         bs.append(baseline_m)
         ps.append(tel.world_from_camera())
+        lefts.append(path / "stereo" / f"{name}_left.png")
     if stereo_jobs:
         from heteronav.mapping.motion_stereo import MATCH_POST
         from heteronav.mapping.parallel_tasks import pair_disparity_task
@@ -352,6 +354,11 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
                                       rules=rules, geotiff=geotiff)
         raise InputError("survey_dir: no rig stereo pair in stereo/rig.json")
+    if poses == "telemetry" and len(ps) > 1:  # the left shots' poses made to agree with their images (issue 12)
+        from heteronav.mapping.motion_stereo import refine_poses_from_images
+
+        ps, _ = refine_poses_from_images(lambda k: read_image(lefts[k], "image"), Camera(camera.width, camera.height, camera.K, np.zeros(5)), ps,
+                                         _telemetry_sigma(info), rng=0)
     grid = _terrain_grid(info, ps, camera, resolution_m)
     window = _ground_window(info)
     tm = build_terrain_map(disps, Ks, bs, ps, grid, rules, _build_config(info, window))

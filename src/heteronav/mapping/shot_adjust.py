@@ -1,0 +1,273 @@
+"""Bundle adjustment of one moving camera's shots: feature tracks + telemetry priors -> poses.
+
+Motion stereo (:mod:`heteronav.mapping.motion_stereo`) places each pair by its reference shot's
+telemetry. Each shot's GPS error (2 cm in the lab) then moves that pair's whole patch of ground
+sideways, and each pair's telemetry baseline sets its depth scale (a few per cent). Overlapping
+pairs see the same hazards at different places: the map's hazard rims smear, one side missed, the
+other a false alarm. This module adjusts all shots at once so that they agree with the images:
+
+- **tracks**: every pair's essential-matrix inliers are joined into tracks over the shots
+  (:class:`heteronav.mapping.graph.UnionFind` over (shot, keypoint)); a track that lands twice in
+  one shot is dropped;
+- **unknowns**: per shot a world-frame rotation correction ``d`` (``R = exp([d]) R_telemetry``) and
+  the camera centre ``c`` [m]; per track its world point ``X`` [m];
+- **residuals**: reprojection errors in normalised (undistorted) image coordinates times the focal
+  length, over ``sigma_px``; the telemetry as priors, ``(c - c_tel) / (gps, gps, altitude sigma)``
+  and ``d / attitude sigma``. Soft-L1 loss at 3 sigmas (a track joined across a wrong match must
+  not bend the block).
+
+The features fix the shots relative to each other (a rigid block: tracks seen from three or more
+shots tie the baselines' lengths to each other); the block's position, rotation and scale stay
+the telemetry's mean, which averages the GPS error over all shots instead of taking one shot's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from heteronav.errors import InputError
+from heteronav.geometry.pose import Pose
+from heteronav.mapping.frames import TelemetrySigma
+from heteronav.mapping.graph import UnionFind
+
+
+@dataclass(frozen=True)
+class ShotAdjustment:
+    """Result of :func:`adjust_shots`.
+
+    Attributes
+    ----------
+    poses : list of Pose
+        Adjusted ``world_from_camera`` of every shot (the telemetry's for shots in no track).
+    tracks, observations : int
+        Tracks and observations used.
+    rms_before_px, rms_after_px : float
+        RMS reprojection error of the observations with the telemetry poses (points triangulated
+        from them) and after the adjustment [px].
+    centre_shift_m : (S,) ndarray
+        How far each shot's centre moved from its telemetry [m].
+    seconds : float
+        Wall time of the adjustment (set by the caller that times it, else NaN).
+    """
+
+    poses: list
+    tracks: int
+    observations: int
+    rms_before_px: float
+    rms_after_px: float
+    centre_shift_m: np.ndarray
+    seconds: float = float("nan")
+
+    def to_dict(self) -> dict:
+        return {"seconds": None if not np.isfinite(self.seconds) else round(float(self.seconds), 3),
+                "tracks": self.tracks, "observations": self.observations,
+                "rms_before_px": round(float(self.rms_before_px), 4), "rms_after_px": round(float(self.rms_after_px), 4),
+                "centre_shift_m_max": round(float(np.max(self.centre_shift_m, initial=0.0)), 5),
+                "centre_shift_m_mean": round(float(np.mean(self.centre_shift_m)) if len(self.centre_shift_m) else 0.0, 5)}
+
+
+def build_tracks(n_keypoints: list[int], matches: list[tuple[int, int, np.ndarray, np.ndarray]]):
+    """Tracks from pairwise keypoint matches.
+
+    Parameters
+    ----------
+    n_keypoints : list of int
+        Keypoints per shot.
+    matches : list of (i, j, idx_i, idx_j)
+        Shots ``i``, ``j`` and the indices of their matched keypoints (equal lengths).
+
+    Returns
+    -------
+    track : (O,) int ndarray
+        Track id of each observation (0 .. T-1).
+    shot : (O,) int ndarray
+    keypoint : (O,) int ndarray
+        Index of the keypoint in its shot.
+
+    Tracks that would hold two keypoints of one shot (a wrong match somewhere) are left out.
+    """
+    offs = np.r_[0, np.cumsum(n_keypoints)].astype(int)
+    uf = UnionFind(int(offs[-1]))
+    used = np.zeros(int(offs[-1]), bool)
+    for i, j, a, b in matches:
+        a, b = np.asarray(a, int), np.asarray(b, int)
+        if len(a) != len(b):
+            raise InputError("matches: expected equal numbers of keypoint indices in both shots")
+        for ga, gb in zip(offs[i] + a, offs[j] + b):
+            uf.union(int(ga), int(gb))
+        used[offs[i] + a] = True
+        used[offs[j] + b] = True
+    g = np.flatnonzero(used)
+    if len(g) == 0:
+        return np.zeros(0, int), np.zeros(0, int), np.zeros(0, int)
+    root = np.array([uf.find(int(k)) for k in g])
+    shot = np.searchsorted(offs, g, side="right") - 1
+    _, tid = np.unique(root, return_inverse=True)
+    # drop tracks with two keypoints in one shot
+    key = tid * (len(n_keypoints) + 1) + shot
+    _, first, counts = np.unique(key, return_index=True, return_counts=True)
+    bad_tracks = np.unique(tid[first[counts > 1]])
+    ok = ~np.isin(tid, bad_tracks)
+    tid, shot, g = tid[ok], shot[ok], g[ok]
+    _, tid = np.unique(tid, return_inverse=True)
+    return tid.astype(int), shot.astype(int), (g - offs[shot]).astype(int)
+
+
+def _triangulate(C: np.ndarray, D: np.ndarray, track: np.ndarray, n_tracks: int) -> np.ndarray:
+    """Least-squares intersection of each track's rays ``C + s D`` (unit D): (T, 3) points."""
+    A = np.zeros((n_tracks, 3, 3))
+    b = np.zeros((n_tracks, 3))
+    P = np.eye(3)[None] - D[:, :, None] * D[:, None, :]
+    np.add.at(A, track, P)
+    np.add.at(b, track, np.einsum("oij,oj->oi", P, C))
+    A += 1e-9 * np.eye(3)[None]
+    return np.linalg.solve(A, b[..., None])[..., 0]
+
+
+def adjust_shots(poses: list[Pose], track: np.ndarray, shot: np.ndarray, xy_norm: np.ndarray, focal_px: float,
+                 sigma: TelemetrySigma, *, sigma_px: float = 0.5, max_tracks: int = 4000, rng=None,
+                 trim_px: float = 2.0) -> ShotAdjustment:
+    """Adjust every shot's centre to its feature tracks, its rotation held, the telemetry as priors.
+
+    The rotations come in already made consistent by the features
+    (:func:`heteronav.mapping.motion_stereo.average_rotations`). With them held, every observation
+    ``x`` of track point ``X`` from shot centre ``c`` says that ``X - c`` is parallel to the ray
+    ``r = R [x, y, 1]``: ``r_hat x (X - c) = 0``, linear in the unknowns. Weighted by
+    ``f / |X0 - c0|`` (distances from a first triangulation) each residual is the reprojection
+    error in pixels to first order. With the priors ``(c - c_tel) / (gps, gps, altitude sigma)``
+    this is one sparse linear least-squares problem (normal equations, a direct solve); then
+    observations beyond ``trim_px`` are dropped and it is solved once more.
+
+    Parameters
+    ----------
+    poses : list of Pose, length S
+        ``world_from_camera`` of each shot (OpenCV camera axes, ENU world) [m]: telemetry centres,
+        rotations as they are to be used.
+    track, shot : (O,) int ndarray
+        Track id and shot of each observation (:func:`build_tracks`).
+    xy_norm : (O, 2) ndarray
+        Each observation in normalised, undistorted image coordinates (``x / z``, ``y / z``).
+    focal_px : float
+        Focal length [px] (turns normalised residuals into pixels).
+    sigma : TelemetrySigma
+        The telemetry's stated errors (the priors on the centres).
+    sigma_px : float
+        Error of a tracked feature [px].
+    max_tracks : int
+        Most tracks used (those seen in the most shots first, random among equals).
+    rng : Generator or int, optional
+        For the subsample.
+    trim_px : float
+        Observations whose reprojection error exceeds this after the first solve are dropped [px].
+
+    Returns
+    -------
+    ShotAdjustment
+        The poses unchanged (NaN errors) when fewer than 10 tracks are usable.
+    """
+    from scipy import sparse
+    from scipy.sparse.linalg import spsolve
+
+    S = len(poses)
+    track, shot = np.asarray(track, int), np.asarray(shot, int)
+    xy = np.asarray(xy_norm, float).reshape(-1, 2)
+    if not (len(track) == len(shot) == len(xy)):
+        raise InputError("track: expected one track id, shot and point per observation")
+    nothing = ShotAdjustment(list(poses), 0, 0, float("nan"), float("nan"), np.zeros(S))
+    if len(track) == 0 or S < 2:
+        return nothing
+    gen = np.random.default_rng(rng)
+    T0 = int(track.max()) + 1
+    length = np.bincount(track, minlength=T0)
+    order = np.lexsort((gen.random(T0), -length))
+    keep_t = order[length[order] >= 2][: int(max_tracks)]
+    if len(keep_t) < 10:
+        return nothing
+    remap = np.full(T0, -1)
+    remap[keep_t] = np.arange(len(keep_t))
+    m = remap[track] >= 0
+    track, shot, xy = remap[track[m]], shot[m], xy[m]
+    T = len(keep_t)
+    R = np.array([p.rotation for p in poses], float)
+    c0 = np.array([p.translation for p in poses], float)
+    ray = np.einsum("oij,oj->oi", R[shot], np.c_[xy, np.ones(len(xy))])
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    X0 = _triangulate(c0[shot], ray, track, T)
+    sig_c = np.array([max(sigma.gps_sigma_m, 1e-4), max(sigma.gps_sigma_m, 1e-4), max(sigma.altitude_sigma_m, 1e-4)])
+    f = float(focal_px)
+
+    def reproj_px(c, X, tr, sh, q):
+        v = np.einsum("oji,oj->oi", R[sh], X[tr] - c[sh])
+        z = np.where(np.abs(v[:, 2]) > 1e-9, v[:, 2], 1e-9)
+        return f * np.linalg.norm(v[:, :2] / z[:, None] - q, axis=1)
+
+    def solve(tr, sh, rr, dist):
+        O = len(tr)
+        w = f / (np.maximum(dist, 1e-6) * sigma_px)
+        # r x (X - c) = [r]_x X - [r]_x c ; rows 3 o + a
+        skew = np.zeros((O, 3, 3))
+        skew[:, 0, 1], skew[:, 0, 2] = -rr[:, 2], rr[:, 1]
+        skew[:, 1, 0], skew[:, 1, 2] = rr[:, 2], -rr[:, 0]
+        skew[:, 2, 0], skew[:, 2, 1] = -rr[:, 1], rr[:, 0]
+        skew *= w[:, None, None]
+        rows = np.repeat(3 * np.arange(O)[:, None] + np.arange(3)[None], 3, axis=1).reshape(O, 3, 3)
+        colsX = 3 * S + 3 * tr[:, None, None] + np.arange(3)[None, None]
+        colsC = 3 * sh[:, None, None] + np.arange(3)[None, None]
+        colsX = np.broadcast_to(colsX, (O, 3, 3))
+        colsC = np.broadcast_to(colsC, (O, 3, 3))
+        n_par = 3 * S + 3 * T
+        A = sparse.csr_matrix((np.r_[skew.ravel(), -skew.ravel(), 1.0 / np.tile(sig_c, S)],
+                               (np.r_[rows.ravel(), rows.ravel(), 3 * O + np.arange(3 * S)],
+                                np.r_[colsX.ravel(), colsC.ravel(), np.arange(3 * S)])),
+                              shape=(3 * O + 3 * S, n_par))
+        b = np.r_[np.zeros(3 * O), (c0 / sig_c).ravel()]
+        N = (A.T @ A).tocsc()
+        N = N + sparse.identity(n_par, format="csc") * (1e-9 * float(N.diagonal().mean()))
+        x = spsolve(N, A.T @ b)
+        return x[: 3 * S].reshape(S, 3), x[3 * S:].reshape(T, 3)
+
+    dist = np.linalg.norm(X0[track] - c0[shot], axis=1)
+    before = float(np.sqrt(np.mean(reproj_px(c0, X0, track, shot, xy) ** 2)))
+    c, X = solve(track, shot, ray, dist)
+    e = reproj_px(c, X, track, shot, xy)
+    keep = e <= max(float(trim_px), 1e-3)
+    keep &= np.bincount(track[keep], minlength=T)[track] >= 2  # a track needs two rays left
+    if keep.sum() < len(keep) and keep.sum() >= 20:
+        X_prev = X
+        track, shot, xy, ray = track[keep], shot[keep], xy[keep], ray[keep]
+        live, track = np.unique(track, return_inverse=True)
+        T = len(live)
+        dist = np.linalg.norm(X_prev[live][track] - c[shot], axis=1)
+        c, X = solve(track, shot, ray, dist)
+        e = reproj_px(c, X, track, shot, xy)
+    seen = np.zeros(S, bool)
+    seen[shot] = True
+    # the linear residual shrinks with the block (X = c solves it), which biases the solution toward a
+    # smaller block: its scale and position are refitted to the telemetry centres (weighted least squares)
+    c, X = _rescale_to_priors(c, X, c0, sig_c, seen)
+    after = float(np.sqrt(np.mean(reproj_px(c, X, track, shot, xy) ** 2)))
+    out = [Pose(R[k], c[k], p.to_frame, p.from_frame) if seen[k] else p for k, p in enumerate(poses)]
+    shift = np.where(seen, np.linalg.norm(c - c0, axis=1), 0.0)
+    return ShotAdjustment(out, T, len(track), before, after, shift)
+
+
+def _rescale_to_priors(c, X, c0, sig_c, seen):
+    """``s c + t`` nearest the priors ``c0`` (per-axis sigmas ``sig_c``) over the shots ``seen``; the same
+    similarity applied to the points ``X``."""
+    cs, ps = c[seen], c0[seen]
+    w = 1.0 / sig_c ** 2
+    # unknowns s, tx, ty, tz: residual_k = (s c_k + t - c0_k) * sqrt(w)
+    A = np.zeros((3 * len(cs), 4))
+    A[:, 0] = cs.ravel()
+    A[:, 1:] = np.tile(np.eye(3), (len(cs), 1))
+    sw = np.tile(np.sqrt(w), len(cs))
+    sol = np.linalg.lstsq(A * sw[:, None], ps.ravel() * sw, rcond=None)[0]
+    s, t = float(sol[0]), sol[1:]
+    if not np.isfinite(s) or s <= 0:
+        return c, X
+    return s * c + t, s * X + t
+
+
+__all__ = ["ShotAdjustment", "adjust_shots", "build_tracks"]
