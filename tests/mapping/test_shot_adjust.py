@@ -97,3 +97,22 @@ def test_too_few_tracks_leave_the_poses_unchanged():
     assert res.tracks == 0 and res.poses == poses and np.isnan(res.rms_after_px)
     with pytest.raises(InputError, match="^track"):
         adjust_shots(poses, np.array([0]), np.array([0, 1]), np.zeros((2, 2)), 500.0, TelemetrySigma())
+
+
+def test_a_common_tilt_of_the_telemetry_is_seen_in_the_adjusted_altitudes():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(6)
+    cam, true, tel, track, shot, xy = _block(rng, gps_sigma=0.002)
+    tilt = Rotation.from_rotvec([np.deg2rad(1.0), 0.0, 0.0]).as_matrix()  # every shot's attitude 1 deg off
+    tilted = [Pose(tilt @ t.rotation, np.r_[t.translation[:2], p.translation[2] + rng.normal(0, 0.001)],
+                   t.to_frame, t.from_frame) for t, p in zip(tel, true)]
+    sigma = TelemetrySigma(0.002, 0.001, 1.0)
+
+    def tilt_left(res):
+        return max(np.rad2deg(Rotation.from_matrix(a.rotation @ b.rotation.T).magnitude())
+                   for a, b in zip(res.poses, true))
+
+    held = adjust_shots(tilted, track, shot, xy, cam.fx, sigma, rng=0, max_tracks=2000, fit_rotation=False)
+    fitted = adjust_shots(tilted, track, shot, xy, cam.fx, sigma, rng=0, max_tracks=2000)
+    assert tilt_left(held) > 0.95 and tilt_left(fitted) < 0.3

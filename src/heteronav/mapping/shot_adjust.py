@@ -128,7 +128,7 @@ def _triangulate(C: np.ndarray, D: np.ndarray, track: np.ndarray, n_tracks: int)
 
 def adjust_shots(poses: list[Pose], track: np.ndarray, shot: np.ndarray, xy_norm: np.ndarray, focal_px: float,
                  sigma: TelemetrySigma, *, sigma_px: float = 0.5, max_tracks: int = 4000, rng=None,
-                 trim_px: float = 2.0) -> ShotAdjustment:
+                 trim_px: float = 2.0, fit_rotation: bool = True) -> ShotAdjustment:
     """Adjust every shot's centre to its feature tracks, its rotation held, the telemetry as priors.
 
     The rotations come in already made consistent by the features
@@ -161,6 +161,10 @@ def adjust_shots(poses: list[Pose], track: np.ndarray, shot: np.ndarray, xy_norm
         For the subsample.
     trim_px : float
         Observations whose reprojection error exceeds this after the first solve are dropped [px].
+    fit_rotation : bool
+        Also fit a small rotation of the whole block to the telemetry centres (with the prior
+        ``attitude sigma / sqrt(S)``, the uncertainty of the rotations' common part): the altitudes
+        of the adjusted centres show the block's common tilt (default True).
 
     Returns
     -------
@@ -235,11 +239,10 @@ def adjust_shots(poses: list[Pose], track: np.ndarray, shot: np.ndarray, xy_norm
     keep = e <= max(float(trim_px), 1e-3)
     keep &= np.bincount(track[keep], minlength=T)[track] >= 2  # a track needs two rays left
     if keep.sum() < len(keep) and keep.sum() >= 20:
-        X_prev = X
+        dist = dist[keep]  # the first triangulation's distances: the solution's are biased short
         track, shot, xy, ray = track[keep], shot[keep], xy[keep], ray[keep]
         live, track = np.unique(track, return_inverse=True)
         T = len(live)
-        dist = np.linalg.norm(X_prev[live][track] - c[shot], axis=1)
         c, X = solve(track, shot, ray, dist)
         e = reproj_px(c, X, track, shot, xy)
     seen = np.zeros(S, bool)
@@ -247,10 +250,43 @@ def adjust_shots(poses: list[Pose], track: np.ndarray, shot: np.ndarray, xy_norm
     # the linear residual shrinks with the block (X = c solves it), which biases the solution toward a
     # smaller block: its scale and position are refitted to the telemetry centres (weighted least squares)
     c, X = _rescale_to_priors(c, X, c0, sig_c, seen)
+    if fit_rotation:
+        sig_rot = np.deg2rad(max(sigma.attitude_sigma_deg, 1e-3)) / np.sqrt(max(int(seen.sum()), 1))
+        c, X, Q = _similarity_to_priors(c, X, c0, sig_c, seen, sig_rot)
+        R = np.einsum("ij,sjk->sik", Q, R)
     after = float(np.sqrt(np.mean(reproj_px(c, X, track, shot, xy) ** 2)))
     out = [Pose(R[k], c[k], p.to_frame, p.from_frame) if seen[k] else p for k, p in enumerate(poses)]
     shift = np.where(seen, np.linalg.norm(c - c0, axis=1), 0.0)
     return ShotAdjustment(out, T, len(track), before, after, shift)
+
+
+def _similarity_to_priors(c, X, c0, sig_c, seen, sig_rot):
+    """A small similarity ``(1 + ds) Q (c - m) + m + t``, ``Q = exp([w])``, of the block nearest the priors
+    ``c0`` (per-axis sigmas ``sig_c``) with the prior ``w ~ N(0, sig_rot^2)``; linearised in ``ds, w, t``
+    about the block's mean ``m``. Returns the moved centres, points and ``Q``."""
+    from scipy.spatial.transform import Rotation
+
+    m = c[seen].mean(0)
+    d = c[seen] - m
+    n = len(d)
+    # residual (per shot, per axis): ds d + w x d + t - (c0 - c)  ; w x d = -[d]_x w
+    A = np.zeros((3 * n + 3, 7))
+    for k in range(n):
+        dx, dy, dz = d[k]
+        rows = slice(3 * k, 3 * k + 3)
+        A[rows, 0] = d[k]
+        A[rows, 1:4] = -np.array([[0, -dz, dy], [dz, 0, -dx], [-dy, dx, 0]])
+        A[rows, 4:7] = np.eye(3)
+    b = np.r_[(c0[seen] - c[seen]).ravel(), np.zeros(3)]
+    sw = np.r_[np.tile(1.0 / sig_c, n), np.full(3, 1.0 / sig_rot)]
+    A[3 * n:, 1:4] = np.eye(3)
+    sol = np.linalg.lstsq(A * sw[:, None], b * sw, rcond=None)[0]
+    ds, w, t = float(sol[0]), sol[1:4], sol[4:7]
+    if not np.all(np.isfinite(sol)) or abs(ds) > 0.5:
+        return c, X, np.eye(3)
+    Q = Rotation.from_rotvec(w).as_matrix()
+    move = lambda p: (1.0 + ds) * (p - m) @ Q.T + m + t  # noqa: E731
+    return move(c), move(X), Q
 
 
 def _rescale_to_priors(c, X, c0, sig_c, seen):
