@@ -120,7 +120,7 @@ def main() -> int:
             label = f"single, tello, lab layout {seed}" + (" (fresh)" if seed in FRESH else "")
             jobs.append((label, seed, lambda seed=seed: run_terrain(tmp / f"single_{seed}", tmp / f"t_single_{seed}",
                                                                   evaluate=True)))
-        jobs.append(("single, tello, lab layout 0, no block adjustment (baseline)", 0,
+        jobs.append(("single, tello, lab layout 0, each pair on its own telemetry (no block adjustment)", 0,
                      lambda: _single_without_adjustment(tmp / "single_0")))
         for label, seed, fn in jobs:
             t0 = time.perf_counter()

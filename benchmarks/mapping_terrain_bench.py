@@ -1,7 +1,9 @@
 """Terrain maps from the lab survey's stereo pairs against the truth.
 
 Variants: exact (simulator) disparity vs OpenCV SGBM (the stand-in for the stereo module), and
-telemetry vs true camera poses. Writes ``results/mapping_terrain.json`` and ``.md``.
+telemetry vs true camera poses (with telemetry poses the left shots are block-adjusted on their
+feature tracks first, ``motion_stereo.refine_poses_from_images``). Writes
+``results/mapping_terrain.json`` and ``.md``. About 5 minutes on a loaded 2-core machine.
 """
 
 from __future__ import annotations
@@ -37,13 +39,16 @@ def main() -> int:
             print(rows[-1], flush=True)
     cm = lambda v: "-" if v is None else f"{100 * v:.2f} cm"  # noqa: E731
     md = ["# Terrain map from stereo (lab scene, 12 rig pairs, 960x720, baseline 6 cm, 1.75 m)", "",
-          f"Grid {100 * rows[0]['resolution_m']:.2f} cm/cell; hazard limits from the scene (20 deg, 3 cm step, "
-          "3 cm pit). Recall counts unknown cells as missed; 'blocked' counts them as caught.", "",
+          f"Grid {100 * rows[0]['resolution_m']:.2f} cm/cell over the shots' footprints, scored on the cells over "
+          "the scene; hazard limits from the scene (20 deg, 3 cm step, 3 cm pit). Recall counts unknown cells as "
+          "missed; 'blocked' counts them as caught. 'telemetry' poses: the left shots' poses block-adjusted on "
+          "their feature tracks with the telemetry as priors (issue 12). Times on a shared 2-core machine (load "
+          f"average {machine()['load_avg_1m_at_start']} at the end of the run): compare rows, not runs.", "",
           "| disparity | poses | RMSE flat | RMSE hazards | hazard recall | (blocked) | precision | known | "
           "shallowest pit found | lowest hill found | pits / hills missed | time |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['disparity']} | {r['poses']} | {cm(r['rmse_flat_m'])} | {cm(r['rmse_hazard_m'])} | "
-                  f"{r['hazard_recall']:.2f} | {r['hazard_recall_blocked']:.2f} | {r['hazard_precision']:.2f} | "
+                  f"{r['hazard_recall']:.3f} | {r['hazard_recall_blocked']:.3f} | {r['hazard_precision']:.3f} | "
                   f"{100 * r['known_share']:.0f} % | {cm(r['shallowest_pit_detected_m'])} | "
                   f"{cm(r['lowest_hill_detected_m'])} | {r['pits_missed']} / {r['hills_missed']} | {r['seconds']:.1f} s |")
     md += ["", f"Survey rendering took {render_s:.0f} s (not part of the map times)."]

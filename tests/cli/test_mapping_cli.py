@@ -1,6 +1,7 @@
 """Mapping commands run as a user runs them (subprocesses of the installed ``heteronav``)."""
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -99,7 +100,8 @@ def test_calibrate_dlt_cli(tmp_path):
     assert r.returncode != 0 and "at least 6" in r.stderr and "Traceback" not in r.stderr
 
 
-TEMPLE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "sfm" / "templeSparseRing"
+TEMPLE = Path(os.environ.get("HETERONAV_SHARED_DATA", Path(__file__).resolve().parents[2] / ".." / "shared" / "data")
+              ) / "sfm" / "templeSparseRing"
 
 
 @pytest.mark.skipif(not TEMPLE.is_dir(), reason="../shared/data/sfm/templeSparseRing is not present")
@@ -117,6 +119,13 @@ def test_sfm_multiview_cli_runs_pycolmap(tmp_path):
     cams = json.loads((tmp_path / "o" / "cameras.json").read_text())["cameras"]
     assert len(cams) == 4 and all(c["registered"] and len(c["R"]) == 3 for c in cams)
     assert (tmp_path / "o" / "points.ply").read_text().startswith("ply\n")
+    # pycolmap's default refines the focal length; --fix-intrinsics holds the calibration's K
+    assert s["refine_intrinsics"] and s["cameras"] == 1
+    assert all(abs(c["K"][0][0] - c["K_given"][0][0]) > 1e-6 for c in cams)
+    run("sfm", str(imgs), "--calib", str(TEMPLE / "templeSR_par.txt"), "--fix-intrinsics", "--out", str(tmp_path / "f"))
+    fixed = json.loads((tmp_path / "f" / "cameras.json").read_text())["cameras"]
+    assert not json.loads((tmp_path / "f" / "summary.json").read_text())["refine_intrinsics"]
+    assert all(c["K"] == c["K_given"] for c in fixed)
 
 
 def test_sfm_cli_bad_input(tmp_path):

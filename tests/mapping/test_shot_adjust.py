@@ -113,6 +113,6 @@ def test_a_common_tilt_of_the_telemetry_is_seen_in_the_adjusted_altitudes():
         return max(np.rad2deg(Rotation.from_matrix(a.rotation @ b.rotation.T).magnitude())
                    for a, b in zip(res.poses, true))
 
-    held = adjust_shots(tilted, track, shot, xy, cam.fx, sigma, rng=0, max_tracks=2000, fit_rotation=False)
-    fitted = adjust_shots(tilted, track, shot, xy, cam.fx, sigma, rng=0, max_tracks=2000)
+    held = adjust_shots(tilted, track, shot, xy, cam.fx, sigma, rng=0, max_tracks=2000)
+    fitted = adjust_shots(tilted, track, shot, xy, cam.fx, sigma, rng=0, max_tracks=2000, fit_rotation=True)
     assert tilt_left(held) > 0.95 and tilt_left(fitted) < 0.3

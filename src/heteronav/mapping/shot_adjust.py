@@ -128,7 +128,7 @@ def _triangulate(C: np.ndarray, D: np.ndarray, track: np.ndarray, n_tracks: int)
 
 def adjust_shots(poses: list[Pose], track: np.ndarray, shot: np.ndarray, xy_norm: np.ndarray, focal_px: float,
                  sigma: TelemetrySigma, *, sigma_px: float = 0.5, max_tracks: int = 4000, rng=None,
-                 trim_px: float = 2.0, fit_rotation: bool = True) -> ShotAdjustment:
+                 trim_px: float = 2.0, fit_rotation: bool = False) -> ShotAdjustment:
     """Adjust every shot's centre to its feature tracks, its rotation held, the telemetry as priors.
 
     The rotations come in already made consistent by the features
@@ -163,8 +163,10 @@ def adjust_shots(poses: list[Pose], track: np.ndarray, shot: np.ndarray, xy_norm
         Observations whose reprojection error exceeds this after the first solve are dropped [px].
     fit_rotation : bool
         Also fit a small rotation of the whole block to the telemetry centres (with the prior
-        ``attitude sigma / sqrt(S)``, the uncertainty of the rotations' common part): the altitudes
-        of the adjusted centres show the block's common tilt (default True).
+        ``attitude sigma / sqrt(S)``, the uncertainty of the rotations' common part), from the
+        altitudes of the adjusted centres (default False: on six lab layouts it helped on one and
+        hurt on three, hazard recall 0.913 -> 0.951 on layout 0 but 0.973 -> 0.931 on layout 2;
+        with 1 cm altitude noise over a 1 m block the tilt it sees is mostly noise).
 
     Returns
     -------
