@@ -243,7 +243,9 @@ def main() -> int:
                "bundle adjustments refine the focal length; the stage's default too) and with K held fixed "
                "(the stage's `--fix-intrinsics`). Single-threaded, CPU seconds. Errors after a similarity (Umeyama) alignment of the camera "
                "centres; rotations after the best world rotation. Measured on a loaded 2-core machine shared by "
-               "several jobs: compare the columns with each other, not with another run.", "",
+               "several jobs: compare the columns with each other, not with another run. 'models' differs by design: the "
+               "stage keeps models of 3 or more views (pycolmap's default 10) so that it can name the views of a "
+               "second model; the largest model, the result, is the same.", "",
                "| engine | seed | registered | models | reprojection | centre error mean / max | rotation error mean | CPU |",
                "|---|---|---|---|---|---|---|---|"]
         for r in inc["rows"]:
