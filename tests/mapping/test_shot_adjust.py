@@ -116,3 +116,25 @@ def test_a_common_tilt_of_the_telemetry_is_seen_in_the_adjusted_altitudes():
     held = adjust_shots(tilted, track, shot, xy, cam.fx, sigma, rng=0, max_tracks=2000)
     fitted = adjust_shots(tilted, track, shot, xy, cam.fx, sigma, rng=0, max_tracks=2000, fit_rotation=True)
     assert tilt_left(held) > 0.95 and tilt_left(fitted) < 0.3
+
+
+def test_a_marker_of_known_size_measures_the_blocks_scale():
+    from heteronav.mapping.shot_adjust import marker_scale, scale_block
+
+    true = [world_from_nadir_camera(np.array([0.8 + 0.45 * i, 0.9 + 0.35 * j, 1.75]), 0.01 * i, -0.01 * j, np.pi / 2)
+            for i in range(2) for j in range(2)]
+    h = 0.08
+    corners = np.array([[1.0 - h, 1.1 + h, 0.12], [1.0 + h, 1.1 + h, 0.12], [1.0 + h, 1.1 - h, 0.12],
+                        [1.0 - h, 1.1 - h, 0.12]])
+    seen = {}
+    for k, p in enumerate(true):
+        q = p.inverse().apply(corners)
+        seen[k] = q[:, :2] / q[:, 2:]
+    assert marker_scale(true, seen, 0.16).scale == pytest.approx(1.0, abs=1e-9)
+    big = scale_block(true, 1.03)          # a block 3 % too large (the GPS spread's scale error)
+    m = marker_scale(big, seen, 0.16)
+    assert m.reason == "used" and m.scale == pytest.approx(1 / 1.03, rel=1e-6) and m.views == 4
+    fixed = scale_block(big, m.scale)
+    assert max(np.linalg.norm(a.translation - b.translation) for a, b in zip(fixed, true)) < 1e-9
+    assert marker_scale(true, {0: seen[0]}, 0.16).reason.startswith("marker seen in 1 shot")
+    assert marker_scale(scale_block(true, 1.5), seen, 0.16).scale == 1.0   # beyond the allowed change: refused

@@ -592,7 +592,31 @@ def refine_poses_from_images(images, camera: Camera, poses: list[Pose], sigma: T
         if r.reason is not None:
             counts[r.reason] = counts.get(r.reason, 0) + 1
     return refined, {"pairs_used": sum(r.second_from_first is not None for r in rels), "pairs_rejected": counts,
-                     "adjustment": adjustment.to_dict() if adjustment is not None else None}
+                     "adjustment": adjustment.to_dict() if adjustment is not None else None,
+              "marker_scale": scale.to_dict() if scale is not None else None}
+
+
+def _marker_scale(poses, shots, shot, camera: Camera, marker: dict):
+    """The marker's corners in every shot that shows it -> :func:`shot_adjust.marker_scale`."""
+    from heteronav.mapping.shot_adjust import marker_scale
+    from heteronav.perception.markers import DetectionError, detect_marker
+
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+    corners = {}
+    for i in shots:
+        try:
+            det = detect_marker(shot(i)[0], marker.get("marker_id"), marker.get("marker_dictionary", "DICT_4X4_50"))
+        except DetectionError:
+            continue
+        uv = det.corners_uv.reshape(-1, 1, 2).astype(np.float64)
+        corners[i] = cv2.undistortPoints(uv, camera.K, camera.dist, None, None, None, crit).reshape(-1, 2)
+    return marker_scale(poses, corners, float(marker["marker_size_m"]))
+
+
+def _scale_block(poses, scale):
+    from heteronav.mapping.shot_adjust import scale_block
+
+    return scale_block(poses, scale)
 
 
 def _adjust(chosen, rels, shot, camera: Camera, poses: list[Pose], sigma: TelemetrySigma, cfg: MotionStereoConfig,
@@ -657,7 +681,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
                        hazard_rules: HazardRules | None = None, *, sigma: TelemetrySigma | None = None,
                        names: list[str] | None = None, ground_z_m: float = 0.0,
                        config: MotionStereoConfig | None = None, build: TerrainBuildConfig | None = None,
-                       rng=None, progress: ProgressHook | None = None) -> tuple[TerrainMap, dict]:
+                       rng=None, progress: ProgressHook | None = None,
+                       marker: dict | None = None) -> tuple[TerrainMap, dict]:
     """A terrain map from the ordinary shots of one moving camera (the single-camera path).
 
     Parameters
@@ -681,6 +706,11 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
     build : TerrainBuildConfig, optional
     rng : Generator or int, optional
     progress : ProgressHook, optional
+    marker : dict, optional
+        A square marker of known size in the survey (the UGV's: ``marker_size_m``, ``marker_id``,
+        ``marker_dictionary``, as in ``team.json``'s ``ugv``). When the block adjustment ran and at
+        least two shots see it, its triangulated size sets the block's scale
+        (:func:`heteronav.mapping.shot_adjust.marker_scale`) instead of the GPS spread.
 
     Returns
     -------
@@ -733,6 +763,11 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
     # 2. the shots' poses: rotations from the telemetry attitude + the pairs' relative rotations, then
     # (default) the centres adjusted to the pairs' feature tracks with the telemetry as priors
     refined, adjustment = _refine_poses(chosen, rels, shot, camera, poses, sigma, cfg, gen)
+    scale = None
+    if adjustment is not None and marker is not None:  # the block's scale from the marker's known size
+        scale = _marker_scale(refined, sorted({c.i for c in chosen} | {c.j for c in chosen}), shot, camera, marker)
+        if scale.reason == "used":
+            refined = _scale_block(refined, scale.scale)
     if adjustment is not None:
         rels = [_relative_from_poses(r, refined[c.i], refined[c.j]) for c, r in zip(chosen, rels)]
     for k, (c, rel) in enumerate(zip(chosen, rels)):  # 3. rectified depth of each pair
@@ -764,7 +799,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
             counts[e["reason"]] = counts.get(e["reason"], 0) + 1
     report = {"pairs": report_pairs, "pairs_used": len(pts), "pairs_rejected": counts,
               "seconds_per_pair": float(np.mean(secs)) if secs else None, "tie": None,
-              "adjustment": adjustment.to_dict() if adjustment is not None else None}
+              "adjustment": adjustment.to_dict() if adjustment is not None else None,
+              "marker_scale": scale.to_dict() if scale is not None else None}
     if not pts:
         why = ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) or "no two shots overlap"
         raise InputError(f"images: no pair of shots gave depth ({why})")

@@ -308,4 +308,76 @@ def _rescale_to_priors(c, X, c0, sig_c, seen):
     return s * c + t, s * X + t
 
 
-__all__ = ["ShotAdjustment", "adjust_shots", "build_tracks"]
+
+
+
+@dataclass(frozen=True)
+class MarkerScale:
+    """The block's scale from a marker of known size seen in several shots.
+
+    Attributes
+    ----------
+    scale : float
+        Factor to apply to the block about its centres' mean (1 = unchanged).
+    views : int
+        Shots whose detection was used.
+    side_m : float
+        The marker's side as triangulated from the adjusted block [m].
+    reason : str
+        ``"used"`` or why the scale was not applied.
+    """
+
+    scale: float
+    views: int
+    side_m: float
+    reason: str
+
+    def to_dict(self) -> dict:
+        return {"scale": round(float(self.scale), 6), "views": self.views,
+                "side_m": None if not np.isfinite(self.side_m) else round(float(self.side_m), 6),
+                "reason": self.reason}
+
+
+def marker_scale(poses: list[Pose], corners_xy: dict, size_m: float, *, max_change: float = 0.1) -> MarkerScale:
+    """The block's scale error from a square marker of known side ``size_m`` [m].
+
+    Each corner of the marker is triangulated from every shot that detected it (``corners_xy``:
+    shot index -> (4, 2) normalised, undistorted corner coordinates, in the detector's order) with
+    the shots' (adjusted) poses; the mean of the four triangulated sides against ``size_m`` is the
+    block's scale error. A marker 16 cm wide seen from 1.6 m is about 70 px wide, so its sides are
+    known to a few tenths of a per cent, where the GPS spread of a small block knows the scale to
+    one or two per cent.
+
+    Returns
+    -------
+    MarkerScale
+        ``scale = size_m / side`` when at least two shots saw the marker and the change is within
+        ``max_change``; else 1 with the reason.
+    """
+    shots = sorted(corners_xy)
+    if len(shots) < 2:
+        return MarkerScale(1.0, len(shots), float("nan"), f"marker seen in {len(shots)} shot(s), need 2")
+    C = np.array([poses[s].translation for s in shots], float)
+    R = np.array([poses[s].rotation for s in shots], float)
+    P = []
+    for k in range(4):
+        xy = np.array([np.asarray(corners_xy[s], float)[k] for s in shots])
+        ray = np.einsum("sij,sj->si", R, np.c_[xy, np.ones(len(xy))])
+        ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+        P.append(_triangulate(C, ray, np.zeros(len(shots), int), 1)[0])
+    P = np.array(P)
+    side = float(np.mean([np.linalg.norm(P[k] - P[(k + 1) % 4]) for k in range(4)]))
+    if not np.isfinite(side) or side <= 0:
+        return MarkerScale(1.0, len(shots), side, "marker corners did not triangulate")
+    s = float(size_m) / side
+    if abs(s - 1.0) > max_change:
+        return MarkerScale(1.0, len(shots), side, f"marker scale {s:.3f} beyond 1 +- {max_change:g}: not applied")
+    return MarkerScale(s, len(shots), side, "used")
+
+
+def scale_block(poses: list[Pose], scale: float) -> list[Pose]:
+    """The shots' centres scaled by ``scale`` about their mean (rotations unchanged)."""
+    c = np.array([p.translation for p in poses], float)
+    m = c.mean(0)
+    return [Pose(p.rotation, m + scale * (p.translation - m), p.to_frame, p.from_frame) for p in poses]
+__all__ = ["MarkerScale", "ShotAdjustment", "adjust_shots", "build_tracks", "marker_scale", "scale_block"]

@@ -165,6 +165,8 @@ def _team_info(path: Path) -> dict:
         info["hazard_rules"] = team["hazard"]
     if isinstance(team.get("sensors"), dict) and team["sensors"]:
         info["config"] = {"noise": team["sensors"]}
+    if isinstance(team.get("ugv"), dict) and "marker_size_m" in team["ugv"]:
+        info["ugv"] = team["ugv"]  # its marker's known size scales the single camera's block
     return info
 
 
@@ -248,7 +250,8 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
         return read_image(path / "images" / names[i], "image")
 
     tm, report = terrain_from_shots(image, camera, wfc, grid, rules, sigma=sigma, names=names, build=cfg,
-                                    rng=info.get("config", {}).get("seed", 0), progress=progress)
+                                    rng=info.get("config", {}).get("seed", 0), progress=progress,
+                                    marker=info.get("ugv") if poses == "telemetry" else None)
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
         tm.save_npz(stage / "terrain.npz")
