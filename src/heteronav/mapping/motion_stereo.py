@@ -592,8 +592,7 @@ def refine_poses_from_images(images, camera: Camera, poses: list[Pose], sigma: T
         if r.reason is not None:
             counts[r.reason] = counts.get(r.reason, 0) + 1
     return refined, {"pairs_used": sum(r.second_from_first is not None for r in rels), "pairs_rejected": counts,
-                     "adjustment": adjustment.to_dict() if adjustment is not None else None,
-              "marker_scale": scale.to_dict() if scale is not None else None}
+                     "adjustment": adjustment.to_dict() if adjustment is not None else None}
 
 
 def _marker_scale(poses, shots, shot, camera: Camera, marker: dict):
