@@ -1,3 +1,4 @@
+import os
 import json
 from pathlib import Path
 
@@ -10,7 +11,8 @@ from heteronav.perception.sfm import (bundle_adjust, direction_error_deg, read_t
                                       rotation_error_deg, triangulate, two_view)
 from heteronav.perception.sfm_stage import run_sfm
 
-TEMPLE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "sfm" / "templeSparseRing"
+TEMPLE = Path(os.environ.get("HETERONAV_SHARED_DATA", Path(__file__).resolve().parents[2] / ".." / "shared" / "data")
+              ) / "sfm" / "templeSparseRing"
 needs_temple = pytest.mark.skipif(not TEMPLE.is_dir(), reason="../shared/data/sfm/templeSparseRing is not present")
 
 
