@@ -14,9 +14,13 @@ The default path, per pair of shots (and why):
    rotation and the baseline direction must agree with it within 5 stated sigmas, or the pair is
    dropped with its reason. Features fix the relative rotation to a few hundredths of a degree,
    which rectification needs (1 deg of telemetry attitude error is about 15 px of epipolar error).
-3. **Scale from the telemetry**: the baseline length is the telemetry baseline projected on the
-   features' direction. The scale error (GPS error / baseline) mostly moves the pair's ground up
-   or down; the tie below removes that step between pairs.
+3. **All shots at once** (:func:`_refine_poses`): rotations averaged over the pairs
+   (:func:`average_rotations`), then the centres block-adjusted on the pairs' feature tracks with
+   the telemetry as priors (:mod:`heteronav.mapping.shot_adjust`), and, with a marker of known
+   size seen in two or more shots, the block's scale from it. Each pair takes both poses from the
+   block, so its baseline (the depth scale) and its place on the ground agree with its neighbours'
+   instead of carrying its own shots' GPS errors. (``MotionStereoConfig(adjust=False)``: each
+   pair's scale is its telemetry baseline projected on the features' direction, as before.)
 4. **Rectify with the lens model** (:mod:`heteronav.perception.rectify`: ``cv2.stereoRectify``,
    ``initUndistortRectifyMap``), disparity with the stereo module's ``survey`` preset over the
    range the triangulated features span, reproject to 3-D in the reference camera, move to the
@@ -26,9 +30,8 @@ The default path, per pair of shots (and why):
    tilt on their overlaps (:func:`~heteronav.mapping.terrain_build.tie_pairs`), then fused with
    inverse-variance weights and an outlier gate into a map with a variance layer.
 
-Pose from a multi-view reconstruction (all shots at once) is the alternative the issue names; it
-is not this module's default because a two-view pose is local (one bad pair cannot bend the map)
-and the tie already makes pairs agree on the ground.
+The block adjustment uses only the pairs whose two-view pose passed the telemetry check, so one
+bad pair stays out of it with its reason.
 """
 
 from __future__ import annotations
