@@ -101,6 +101,11 @@ def _single_without_adjustment(survey: Path) -> dict:
             "resolution_m": tm.grid.resolution_m}
 
 
+def _marker(row: dict) -> str:
+    m = row.get("marker_scale")
+    return f"{m['scale']:.4f} ({m['views']} shots)" if m and m.get("reason") == "used" else "-"
+
+
 def main() -> int:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -135,7 +140,8 @@ def main() -> int:
             row = {k: ev[k] for k in KEYS}
             row.update(label=label, seed=seed, fresh=seed in FRESH, pairs=pairs, seconds=secs, resolution_m=resol)
             if rep is not None:
-                row.update(pairs_rejected=rep["pairs_rejected"], tie=rep["tie"], adjustment=rep.get("adjustment"))
+                row.update(pairs_rejected=rep["pairs_rejected"], tie=rep["tie"], adjustment=rep.get("adjustment"),
+                           marker_scale=rep.get("marker_scale"))
             rows.append(row)
             print(row, flush=True)
         timing = per_pair_times(tmp / "rig")
@@ -144,13 +150,16 @@ def main() -> int:
     md = ["# Terrain from one moving camera vs the rig (lab scene)", "",
           "Timings on the shared 2-core machine while other jobs ran (load average "
           f"{machine()['load_avg_1m_at_start']} at start): rerun on a quiet machine for final figures.", "",
+          "Single camera: shots block-adjusted on their feature tracks, the block's scale from the UGV marker's "
+          "known size ('marker scale': the factor applied, '-' when not used).", "",
           "| survey | pairs | RMSE flat | RMSE hazards | hazard recall | precision | known | pits / hills missed | "
-          "shallowest pit found | lowest hill found | map time |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+          "shallowest pit found | lowest hill found | marker scale | map time |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['label']} | {r['pairs']} | {cm(r['rmse_flat_m'])} | {cm(r['rmse_hazard_m'])} | "
                   f"{r['hazard_recall']:.3f} | {r['hazard_precision']:.3f} | {100 * r['known_share']:.0f} % | "
                   f"{r['pits_missed']} / {r['hills_missed']} | {cm(r['shallowest_pit_detected_m'])} | "
-                  f"{cm(r['lowest_hill_detected_m'])} | {r['seconds']:.0f} s |")
+                  f"{cm(r['lowest_hill_detected_m'])} | {_marker(r)} | {r['seconds']:.0f} s |")
     adj = [r["adjustment"] for r in rows if r.get("adjustment")]
     adj_pp = float(np.median([a["seconds"] / max(r["pairs"], 1) for a, r in zip(adj, [r for r in rows if r.get("adjustment")])])) if adj else 0.0
     md += ["", f"Per pair at {timing['size']} on the same frames (warm, median of {timing['pairs_timed']}): rig "
