@@ -599,18 +599,35 @@ def refine_poses_from_images(images, camera: Camera, poses: list[Pose], sigma: T
 
 
 def _marker_scale(poses, shots, shot, camera: Camera, marker: dict):
-    """The marker's corners in every shot that shows it -> :func:`shot_adjust.marker_scale`."""
-    from heteronav.mapping.shot_adjust import marker_scale
-    from heteronav.perception.markers import DetectionError, detect_marker
+    """The marker's corners in every shot that shows it -> :func:`shot_adjust.marker_scale`.
 
+    Corners by OpenCV's ArUco detector with the AprilTag corner refinement: with the true poses of
+    lab layouts 0 and 2 it gives the 16 cm marker's side to 0.03 %, where the sub-pixel refinement
+    (the start detector's, :func:`heteronav.perception.markers.detect_marker`) found it 0.5-0.7 %
+    short (corners about 0.2 px inside the square) and no refinement 1.4-2 % short.
+    """
+    from heteronav.mapping.shot_adjust import marker_scale
+
+    name = marker.get("marker_dictionary", "DICT_4X4_50")
+    dictionary = getattr(cv2.aruco, str(name), None)
+    if not isinstance(dictionary, int):
+        raise InputError(f"marker_dictionary: unknown ArUco dictionary {name!r}")
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_APRILTAG
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(dictionary), params)
+    want = marker.get("marker_id")
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
     corners = {}
     for i in shots:
-        try:
-            det = detect_marker(shot(i)[0], marker.get("marker_id"), marker.get("marker_dictionary", "DICT_4X4_50"))
-        except DetectionError:
+        img = shot(i)[0]
+        grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
+        found, ids, _ = det.detectMarkers(grey)
+        if ids is None:
             continue
-        uv = det.corners_uv.reshape(-1, 1, 2).astype(np.float64)
+        hits = [c for c, k in zip(found, ids.ravel()) if want is None or int(k) == int(want)]
+        if len(hits) != 1:  # absent or ambiguous in this shot
+            continue
+        uv = hits[0].reshape(-1, 1, 2).astype(np.float64)
         corners[i] = cv2.undistortPoints(uv, camera.K, camera.dist, None, None, None, crit).reshape(-1, 2)
     return marker_scale(poses, corners, float(marker["marker_size_m"]))
 
