@@ -234,10 +234,13 @@ def motion_terrain_step(inputs: MissionInputs):
     if any(not np.array_equal(c.K, cam.K) or not np.array_equal(c.dist, cam.dist) for c in sf.cameras):
         raise StepSkipped("terrain: motion stereo needs one camera for all shots")
     poses = [r.world_from_camera() for r in sf.telemetry]
+    u = inputs.config.ugv  # the marker's known side scales the adjusted block where shots see it
+    marker = {"marker_size_m": u.marker_size_m, "marker_id": u.marker_id, "marker_dictionary": u.marker_dictionary}
     try:
         terrain, _report = terrain_from_shots(sf.image, cam, poses, terrain_grid(inputs),
                                               inputs.config.hazard.rules(), sigma=inputs.telemetry_sigma,
-                                              names=[r.image for r in sf.telemetry], rng=inputs.config.seed)
+                                              names=[r.image for r in sf.telemetry], rng=inputs.config.seed,
+                                              marker=marker)
     except InputError as exc:
         raise StepSkipped(f"terrain: motion stereo gave no depth ({exc})") from None
     return terrain, None
