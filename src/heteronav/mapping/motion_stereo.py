@@ -14,9 +14,13 @@ The default path, per pair of shots (and why):
    rotation and the baseline direction must agree with it within 5 stated sigmas, or the pair is
    dropped with its reason. Features fix the relative rotation to a few hundredths of a degree,
    which rectification needs (1 deg of telemetry attitude error is about 15 px of epipolar error).
-3. **Scale from the telemetry**: the baseline length is the telemetry baseline projected on the
-   features' direction. The scale error (GPS error / baseline) mostly moves the pair's ground up
-   or down; the tie below removes that step between pairs.
+3. **All shots at once** (:func:`_refine_poses`): rotations averaged over the pairs
+   (:func:`average_rotations`), then the centres block-adjusted on the pairs' feature tracks with
+   the telemetry as priors (:mod:`heteronav.mapping.shot_adjust`), and, with a marker of known
+   size seen in two or more shots, the block's scale from it. Each pair takes both poses from the
+   block, so its baseline (the depth scale) and its place on the ground agree with its neighbours'
+   instead of carrying its own shots' GPS errors. (``MotionStereoConfig(adjust=False)``: each
+   pair's scale is its telemetry baseline projected on the features' direction, as before.)
 4. **Rectify with the lens model** (:mod:`heteronav.perception.rectify`: ``cv2.stereoRectify``,
    ``initUndistortRectifyMap``), disparity with the stereo module's ``survey`` preset over the
    range the triangulated features span, reproject to 3-D in the reference camera, move to the
@@ -26,13 +30,13 @@ The default path, per pair of shots (and why):
    tilt on their overlaps (:func:`~heteronav.mapping.terrain_build.tie_pairs`), then fused with
    inverse-variance weights and an outlier gate into a map with a variance layer.
 
-Pose from a multi-view reconstruction (all shots at once) is the alternative the issue names; it
-is not this module's default because a two-view pose is local (one bad pair cannot bend the map)
-and the tie already makes pairs agree on the ground.
+The block adjustment uses only the pairs whose two-view pose passed the telemetry check, so one
+bad pair stays out of it with its reason.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -90,8 +94,20 @@ class MotionStereoConfig:
     gate_floor_deg : float
         Added to the telemetry check's angle gates [deg] (default 1).
     disparity_margin : float
-        The disparity search spans the features' depth range (2nd to 98th percentile of those
+        The disparity search spans the features' depth range (``depth_percentiles`` of those
         within 0.5-2 times their median depth) widened by this fraction (default 0.08).
+    depth_percentiles : (float, float)
+        Near and far percentiles of the features' depths that bound the disparity search (default
+        0.2 and 98). The near one is low because the tops of boxes and walls cover a percent or two
+        of a shot: at the 2nd percentile their disparity fell outside the search and the tops of the
+        tallest boxes came out unknown.
+    adjust : bool
+        Bundle-adjust all shots on the pairs' feature tracks with the telemetry as priors
+        (:mod:`heteronav.mapping.shot_adjust`) and take every pair's poses from it (default True);
+        off, each pair keeps its reference shot's telemetry position and its telemetry baseline, and
+        only the rotations are averaged (:func:`average_rotations`).
+    adjust_sigma_px, adjust_max_tracks : float, int
+        The adjustment's feature error [px] and most tracks (defaults 0.5, 4000).
     """
 
     min_overlap: float = 0.5
@@ -106,6 +122,10 @@ class MotionStereoConfig:
     gate_sigma: float = 5.0
     gate_floor_deg: float = 1.0
     disparity_margin: float = 0.08
+    depth_percentiles: tuple[float, float] = (0.2, 98.0)
+    adjust: bool = True
+    adjust_sigma_px: float = 0.5
+    adjust_max_tracks: int = 4000
 
     def __post_init__(self) -> None:
         in_range("min_overlap", self.min_overlap, 0.0, 1.0)
@@ -243,20 +263,27 @@ def detect_features(image: np.ndarray, max_features: int = 4000) -> Features:
 
 def match_features(a: Features, b: Features, ratio: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
     """Matches by Lowe's ratio test (mutual best): ``(uv_a, uv_b)`` each (M, 2) [px]."""
+    ia, ib = match_indices(a, b, ratio)
+    return a.uv[ia].reshape(-1, 2), b.uv[ib].reshape(-1, 2)
+
+
+def match_indices(a: Features, b: Features, ratio: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`match_features` as keypoint indices ``(idx_a, idx_b)``, each (M,) int."""
+    none = np.zeros(0, int), np.zeros(0, int)
     if len(a.uv) < 2 or len(b.uv) < 2:
-        return np.zeros((0, 2)), np.zeros((0, 2))
+        return none
     m = cv2.BFMatcher(cv2.NORM_L2)
     knn = m.knnMatch(a.descriptors, b.descriptors, k=2)
     good = [p[0] for p in knn if len(p) == 2 and p[0].distance < ratio * p[1].distance]
     if not good:
-        return np.zeros((0, 2)), np.zeros((0, 2))
+        return none
     ia = np.array([g.queryIdx for g in good])
     ib = np.array([g.trainIdx for g in good])
     # mutual: keep one match per keypoint of b (the closest)
     order = np.argsort([g.distance for g in good])
     _, first = np.unique(ib[order], return_index=True)
-    keep = order[first]
-    return a.uv[ia[keep]], b.uv[ib[keep]]
+    keep = np.sort(order[first])
+    return ia[keep], ib[keep]
 
 
 def _rotation_angle_deg(R: np.ndarray) -> float:
@@ -273,7 +300,9 @@ class RelativePose:
     """A pair's relative pose from features, checked against the telemetry.
 
     ``second_from_first`` is None when the pair failed; ``reason`` says why. ``points_first`` are
-    the inliers triangulated in the first camera [m] (scaled by the telemetry baseline).
+    the inliers triangulated in the first camera [m] (scaled by the telemetry baseline);
+    ``inlier_index`` the inliers' positions in the matches given to :func:`relative_pose`;
+    ``keypoints`` (K, 2) their keypoint indices in the two shots (:func:`pair_relative_pose` only).
     """
 
     second_from_first: Pose | None
@@ -284,6 +313,8 @@ class RelativePose:
     rotation_diff_deg: float = float("nan")
     direction_diff_deg: float = float("nan")
     points_first: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    inlier_index: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    keypoints: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))
 
 
 def relative_pose(uv1: np.ndarray, uv2: np.ndarray, camera: Camera, prior: Pose,
@@ -348,7 +379,7 @@ def relative_pose(uv1: np.ndarray, uv2: np.ndarray, camera: Camera, prior: Pose,
     X = cv2.triangulatePoints(P1, P2, n1[good].T, n2[good].T)
     X = (X[:3] / X[3]).T
     X = X[X[:, 2] > 0]
-    return RelativePose(pose, None, "", n, inl, d_rot, d_dir, X)
+    return RelativePose(pose, None, "", n, inl, d_rot, d_dir, X, np.flatnonzero(good))
 
 
 @dataclass(frozen=True)
@@ -369,10 +400,13 @@ def pair_relative_pose(image1, image2, camera: Camera, pose1: Pose, pose2: Pose,
     cfg = config or MotionStereoConfig()
     f1, f2 = features if features is not None else (detect_features(image1, cfg.max_features),
                                                      detect_features(image2, cfg.max_features))
-    uv1, uv2 = match_features(f1, f2, cfg.ratio)
+    ia, ib = match_indices(f1, f2, cfg.ratio)
     prior = pose2.inverse() @ pose1
     prior = Pose(prior.rotation, prior.translation, "camera2", "camera1")
-    return relative_pose(uv1, uv2, camera, prior, sigma, cfg, rng)
+    rel = relative_pose(f1.uv[ia].reshape(-1, 2), f2.uv[ib].reshape(-1, 2), camera, prior, sigma, cfg, rng)
+    if rel.second_from_first is None:
+        return rel
+    return dataclasses.replace(rel, keypoints=np.stack([ia[rel.inlier_index], ib[rel.inlier_index]], 1))
 
 
 def average_rotations(rotations: list[np.ndarray], pairs: list[tuple[int, int, np.ndarray]], prior_sigma_rad: float,
@@ -466,7 +500,7 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
         return RelativePose(None, "too_few_matches", "too few triangulated features", rel.matches, rel.inliers)
     zm = float(np.median(z))
     z = z[(z > 0.5 * zm) & (z < 2.0 * zm)]  # a few mistriangulated features must not set the range
-    z_lo, z_hi = np.percentile(z, [2, 98])
+    z_lo, z_hi = np.percentile(z, list(cfg.depth_percentiles))
     fb = rect.focal_px * rect.baseline_m
     d_lo = max(int(np.floor(fb / (z_hi * (1 + cfg.disparity_margin)))), 0)
     d_hi = int(np.ceil(fb / max(z_lo * (1 - cfg.disparity_margin), 1e-6))) + 1
@@ -495,6 +529,153 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
                      ref_pose.translation.copy())
 
 
+def _refine_poses(chosen, rels, shot, camera: Camera, poses: list[Pose], sigma: TelemetrySigma,
+                  cfg: MotionStereoConfig, gen):
+    """Rotations averaged over the passed pairs, then (``cfg.adjust``) the centres block-adjusted."""
+    good = [(c.i, c.j, r.second_from_first.rotation) for c, r in zip(chosen, rels) if r.second_from_first is not None]
+    rot = average_rotations([p.rotation for p in poses], good, np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)))
+    refined = [Pose(R, p.translation, p.to_frame, p.from_frame) for R, p in zip(rot, poses)]
+    adjustment = _adjust(chosen, rels, shot, camera, refined, sigma, cfg, gen) if cfg.adjust else None
+    return (adjustment.poses if adjustment is not None else refined), adjustment
+
+
+def refine_poses_from_images(images, camera: Camera, poses: list[Pose], sigma: TelemetrySigma | None = None, *,
+                             ground_z_m: float = 0.0, config: MotionStereoConfig | None = None, rng=None,
+                             progress: ProgressHook | None = None) -> tuple[list[Pose], dict]:
+    """The shots' poses made to agree with their images (the pose steps of :func:`terrain_from_shots`).
+
+    Pairs from the telemetry footprints (:func:`select_pairs`), each pair's five-point pose checked
+    against the telemetry (:func:`pair_relative_pose`), rotations averaged
+    (:func:`average_rotations`), centres block-adjusted on the tracks
+    (:mod:`heteronav.mapping.shot_adjust`). Used for the rig's left shots, whose pairs otherwise
+    each keep their own telemetry error.
+
+    Parameters
+    ----------
+    images : sequence of (H, W, 3) uint8 ndarray, or callable ``i -> image``
+    camera : Camera
+    poses : list of Pose
+        Telemetry ``world_from_camera`` of each shot.
+    sigma : TelemetrySigma, optional
+    ground_z_m : float
+    config : MotionStereoConfig, optional
+    rng : Generator or int, optional
+    progress : ProgressHook, optional
+
+    Returns
+    -------
+    poses : list of Pose
+        Refined ``world_from_camera`` (the telemetry's where no pair passed).
+    report : dict
+        ``pairs_used`` (poses that passed), ``pairs_rejected`` (by reason) and ``adjustment``.
+    """
+    cfg = config or MotionStereoConfig()
+    sigma = sigma or TelemetrySigma()
+    get = images if callable(images) else (lambda i: images[i])
+    gen = np.random.default_rng(rng)
+    chosen = [c for c in select_pairs(camera, poses, ground_z_m, cfg) if c.reason is None]
+    cache: dict[int, tuple[np.ndarray, Features]] = {}
+
+    def shot(i):
+        if i not in cache:
+            img = get(i)
+            cache[i] = (None, detect_features(img, cfg.max_features))
+        return cache[i]
+
+    rels = []
+    for k, c in enumerate(chosen):
+        (_, f1), (_, f2) = shot(c.i), shot(c.j)
+        rels.append(pair_relative_pose(None, None, camera, poses[c.i], poses[c.j], sigma, features=(f1, f2),
+                                       config=cfg, rng=gen))
+        if progress:
+            progress(k + 1, len(chosen), "poses from the images")
+    refined, adjustment = _refine_poses(chosen, rels, shot, camera, poses, sigma, cfg, gen)
+    counts: dict[str, int] = {}
+    for r in rels:
+        if r.reason is not None:
+            counts[r.reason] = counts.get(r.reason, 0) + 1
+    return refined, {"pairs_used": sum(r.second_from_first is not None for r in rels), "pairs_rejected": counts,
+                     "adjustment": adjustment.to_dict() if adjustment is not None else None}
+
+
+def _marker_scale(poses, shots, shot, camera: Camera, marker: dict):
+    """The marker's corners in every shot that shows it -> :func:`shot_adjust.marker_scale`.
+
+    Corners by OpenCV's ArUco detector with the AprilTag corner refinement: with the true poses of
+    lab layouts 0 and 2 it gives the 16 cm marker's side to 0.03 %, where the sub-pixel refinement
+    (the start detector's, :func:`heteronav.perception.markers.detect_marker`) found it 0.5-0.7 %
+    short (corners about 0.2 px inside the square) and no refinement 1.4-2 % short.
+    """
+    from heteronav.mapping.shot_adjust import marker_scale
+
+    name = marker.get("marker_dictionary", "DICT_4X4_50")
+    dictionary = getattr(cv2.aruco, str(name), None)
+    if not isinstance(dictionary, int):
+        raise InputError(f"marker_dictionary: unknown ArUco dictionary {name!r}")
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_APRILTAG
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(dictionary), params)
+    want = marker.get("marker_id")
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+    corners = {}
+    for i in shots:
+        img = shot(i)[0]
+        grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
+        found, ids, _ = det.detectMarkers(grey)
+        if ids is None:
+            continue
+        hits = [c for c, k in zip(found, ids.ravel()) if want is None or int(k) == int(want)]
+        if len(hits) != 1:  # absent or ambiguous in this shot
+            continue
+        uv = hits[0].reshape(-1, 1, 2).astype(np.float64)
+        corners[i] = cv2.undistortPoints(uv, camera.K, camera.dist, None, None, None, crit).reshape(-1, 2)
+    return marker_scale(poses, corners, float(marker["marker_size_m"]))
+
+
+def _scale_block(poses, scale):
+    from heteronav.mapping.shot_adjust import scale_block
+
+    return scale_block(poses, scale)
+
+
+def _adjust(chosen, rels, shot, camera: Camera, poses: list[Pose], sigma: TelemetrySigma, cfg: MotionStereoConfig,
+            gen):
+    """Bundle adjustment of all shots on the tracks of the pairs whose pose passed (None if too few)."""
+    from heteronav.mapping.shot_adjust import adjust_shots, build_tracks
+
+    t0 = time.perf_counter()
+    ok = [(c, r) for c, r in zip(chosen, rels) if r.second_from_first is not None and len(r.keypoints)]
+    if len(ok) < 2:
+        return None
+    used = sorted({c.i for c, _ in ok} | {c.j for c, _ in ok})
+    feats = {i: shot(i)[1] for i in used}
+    n_kp = [len(feats[i].uv) if i in feats else 0 for i in range(len(poses))]
+    track, shots, kp = build_tracks(n_kp, [(c.i, c.j, r.keypoints[:, 0], r.keypoints[:, 1]) for c, r in ok])
+    if len(track) == 0:
+        return None
+    xy = np.zeros((len(track), 2))
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+    for i in np.unique(shots):
+        m = shots == i
+        uv = feats[int(i)].uv[kp[m]].reshape(-1, 1, 2).astype(np.float64)
+        xy[m] = cv2.undistortPoints(uv, camera.K, camera.dist, None, None, None, crit).reshape(-1, 2)
+    res = adjust_shots(poses, track, shots, xy, 0.5 * (camera.fx + camera.fy), sigma, sigma_px=cfg.adjust_sigma_px,
+                       max_tracks=cfg.adjust_max_tracks, rng=gen)
+    return dataclasses.replace(res, seconds=time.perf_counter() - t0) if res.tracks > 0 else None
+
+
+def _relative_from_poses(rel: RelativePose, pose1: Pose, pose2: Pose) -> RelativePose:
+    """A passed pair's relative pose replaced by the one of two (adjusted) world poses; its
+    triangulated features rescaled to the new baseline."""
+    if rel.second_from_first is None:
+        return rel
+    p = pose2.inverse() @ pose1
+    p = Pose(p.rotation, p.translation, "camera2", "camera1")
+    old = float(np.linalg.norm(rel.second_from_first.translation))
+    s = float(np.linalg.norm(p.translation)) / max(old, 1e-12)
+    return dataclasses.replace(rel, second_from_first=p, points_first=rel.points_first * s)
+
+
 def _mask_unmatchable(d: np.ndarray, rect) -> np.ndarray:
     """NaN where a disparity (matching layout) points outside either view's valid rectified area."""
     x1, y1, x2, y2 = rect.maps
@@ -519,7 +700,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
                        hazard_rules: HazardRules | None = None, *, sigma: TelemetrySigma | None = None,
                        names: list[str] | None = None, ground_z_m: float = 0.0,
                        config: MotionStereoConfig | None = None, build: TerrainBuildConfig | None = None,
-                       rng=None, progress: ProgressHook | None = None) -> tuple[TerrainMap, dict]:
+                       rng=None, progress: ProgressHook | None = None,
+                       marker: dict | None = None) -> tuple[TerrainMap, dict]:
     """A terrain map from the ordinary shots of one moving camera (the single-camera path).
 
     Parameters
@@ -543,6 +725,11 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
     build : TerrainBuildConfig, optional
     rng : Generator or int, optional
     progress : ProgressHook, optional
+    marker : dict, optional
+        A square marker of known size in the survey (the UGV's: ``marker_size_m``, ``marker_id``,
+        ``marker_dictionary``, as in ``team.json``'s ``ugv``). When the block adjustment ran and at
+        least two shots see it, its triangulated size sets the block's scale
+        (:func:`heteronav.mapping.shot_adjust.marker_scale`) instead of the GPS spread.
 
     Returns
     -------
@@ -592,10 +779,16 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         secs.append(time.perf_counter() - t0)
         if progress:
             progress(k + 1, 2 * len(chosen), "motion stereo pairs")
-    # 2. the cameras' rotations: telemetry attitude + the pairs' relative rotations
-    good = [(c.i, c.j, r.second_from_first.rotation) for c, r in zip(chosen, rels) if r.second_from_first is not None]
-    rot = average_rotations([p.rotation for p in poses], good, np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)))
-    refined = [Pose(R, p.translation, p.to_frame, p.from_frame) for R, p in zip(rot, poses)]
+    # 2. the shots' poses: rotations from the telemetry attitude + the pairs' relative rotations, then
+    # (default) the centres adjusted to the pairs' feature tracks with the telemetry as priors
+    refined, adjustment = _refine_poses(chosen, rels, shot, camera, poses, sigma, cfg, gen)
+    scale = None
+    if adjustment is not None and marker is not None:  # the block's scale from the marker's known size
+        scale = _marker_scale(refined, sorted({c.i for c in chosen} | {c.j for c in chosen}), shot, camera, marker)
+        if scale.reason == "used":
+            refined = _scale_block(refined, scale.scale)
+    if adjustment is not None:
+        rels = [_relative_from_poses(r, refined[c.i], refined[c.j]) for c, r in zip(chosen, rels)]
     for k, (c, rel) in enumerate(zip(chosen, rels)):  # 3. rectified depth of each pair
         t0 = time.perf_counter()
         (im1, f1), (im2, f2) = shot(c.i), shot(c.j)
@@ -624,7 +817,9 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         if e["reason"] is not None:
             counts[e["reason"]] = counts.get(e["reason"], 0) + 1
     report = {"pairs": report_pairs, "pairs_used": len(pts), "pairs_rejected": counts,
-              "seconds_per_pair": float(np.mean(secs)) if secs else None, "tie": None}
+              "seconds_per_pair": float(np.mean(secs)) if secs else None, "tie": None,
+              "adjustment": adjustment.to_dict() if adjustment is not None else None,
+              "marker_scale": scale.to_dict() if scale is not None else None}
     if not pts:
         why = ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) or "no two shots overlap"
         raise InputError(f"images: no pair of shots gave depth ({why})")
@@ -632,7 +827,9 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         # prior height error of a pair: altitude error plus the depth-scale error (baseline error / baseline)
         b = np.array([e["baseline_m"] for e in report_pairs if e["reason"] is None])
         h = np.array(heights)
-        b_sig = np.sqrt(2) * sigma.gps_sigma_m
+        # after the adjustment the pairs share one block (its scale error is common to all and the
+        # tie cannot see it); without it each pair has its own telemetry baseline's error
+        b_sig = 0.0 if adjustment is not None else np.sqrt(2) * sigma.gps_sigma_m
         off = np.sqrt(sigma.altitude_sigma_m ** 2 + (h * b_sig / b) ** 2) + 1e-3
         slope = np.tan(np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)))
         tie = tie_pairs(pts, np.array(pivots), grid, off, slope)
@@ -644,5 +841,5 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
 
 
 __all__ = ["Features", "MotionStereoConfig", "PairCandidate", "PairDepth", "REASONS", "RelativePose",
-           "average_rotations", "detect_features", "footprint", "match_features", "pair_depth", "pair_relative_pose", "relative_pose", "select_pairs",
+           "average_rotations", "detect_features", "refine_poses_from_images", "footprint", "match_features", "pair_depth", "pair_relative_pose", "relative_pose", "select_pairs",
            "terrain_from_shots"]

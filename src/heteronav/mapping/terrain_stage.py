@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.errors import InputError
+from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
 from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
 from heteronav.io.arrays import npy_header
@@ -164,6 +165,8 @@ def _team_info(path) -> dict:
         info["hazard_rules"] = team["hazard"]
     if isinstance(team.get("sensors"), dict) and team["sensors"]:
         info["config"] = {"noise": team["sensors"]}
+    if isinstance(team.get("ugv"), dict) and "marker_size_m" in team["ugv"]:
+        info["ugv"] = team["ugv"]  # its marker's known size scales the single camera's block
     return info
 
 
@@ -253,7 +256,8 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
         return read_image(path / "images" / names[i], "image")
 
     tm, report = terrain_from_shots(image, camera, wfc, grid, rules, sigma=sigma, names=names, build=cfg,
-                                    rng=info.get("config", {}).get("seed", 0), progress=progress)
+                                    rng=info.get("config", {}).get("seed", 0), progress=progress,
+                                    marker=info.get("ugv") if poses == "telemetry" else None)
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
         tm.save_npz(stage / "terrain.npz")
@@ -350,6 +354,15 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
                                       rules=rules, geotiff=geotiff)
         raise InputError("survey_dir: no rig stereo pair in stereo/rig.json")
+    if poses == "telemetry" and len(jobs) > 1:  # the left shots' poses made to agree with their images (issue 12)
+        from heteronav.mapping.motion_stereo import refine_poses_from_images
+
+        lefts = [pair.left_image for pair in sf.pairs]
+        refined, _ = refine_poses_from_images(lambda k: read_image(lefts[k], "image"),
+                                              Camera(camera.width, camera.height, camera.K, np.zeros(5)),
+                                              [j["pose"] for j in jobs], _telemetry_sigma(info), rng=0)
+        for j, p in zip(jobs, refined):
+            j["pose"] = p
     from heteronav.mapping.motion_stereo import MATCH_POST
     from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
 
