@@ -18,7 +18,7 @@ from heteronav.errors import InputError
 from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
 from heteronav.io.arrays import read_npy
-from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, read_text_file, write_image, write_json
 from heteronav.mapping.evaluate import FIELD_TOLERANCE_M, LAB_TOLERANCE_M, flat_ground_points, registration_errors
 from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.stitch import Mosaic, stitch
@@ -52,8 +52,9 @@ def read_camera_json(folder) -> Camera:
     InputError
         Naming ``survey_dir``, if the file is missing, not UTF-8 JSON, or not a camera.
     """
+    text = read_text_file(Path(folder) / "camera.json", "survey_dir: camera.json")  # a FIFO is never read
     try:
-        return Camera.from_dict(json.loads((Path(folder) / "camera.json").read_text(encoding="utf-8")))
+        return Camera.from_dict(json.loads(text))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(f"survey_dir: cannot read camera.json ({type(exc).__name__}: {exc})") from None
 
@@ -119,11 +120,25 @@ def load_truth(truth_dir) -> Truth:
     """
     t = Path(truth_dir)
     info = read_scene_json(t)
+    grid = GridSpec.from_dict(info["grid"])
     arrays = {}
     for name in ("surface", "elevation"):
-        arrays[name] = read_npy(t / f"{name}.npy", f"truth/{name}.npy", ndim=2)  # sizes checked first
-    hazard = read_image(t / "hazard.png", "truth/hazard.png", grey=True) > 127
-    return Truth(info, GridSpec.from_dict(info["grid"]), arrays["surface"], arrays["elevation"], hazard)
+        a = read_npy(t / f"{name}.npy", f"truth/{name}.npy", ndim=2)  # sizes checked first
+        if a.dtype.kind not in "fiu":
+            raise InputError(f"truth/{name}.npy: array of {a.dtype} in {str(t / f'{name}.npy')!r}, expected numbers")
+        if a.shape != grid.shape:
+            raise InputError(f"truth/{name}.npy: array of shape {a.shape} in {str(t / f'{name}.npy')!r} does not "
+                             f"match the grid of truth/scene.json {grid.shape}")
+        if not np.isfinite(a).all():
+            raise InputError(f"truth/{name}.npy: {int((~np.isfinite(a)).sum())} values of "
+                             f"{str(t / f'{name}.npy')!r} are NaN or infinite")
+        arrays[name] = a
+    hazard = read_image(t / "hazard.png", "truth/hazard.png", grey=True, max_pixels=grid.rows * grid.cols) > 127
+    if hazard.shape != grid.shape:
+        raise InputError(f"truth/hazard.png: image of {hazard.shape[1]} x {hazard.shape[0]} px in "
+                         f"{str(t / 'hazard.png')!r} does not match the grid of truth/scene.json "
+                         f"({grid.cols} x {grid.rows} cells)")
+    return Truth(info, grid, arrays["surface"], arrays["elevation"], hazard)
 
 
 def load_sim_survey(path) -> Survey:

@@ -11,6 +11,7 @@ from heteronav.errors import InputError
 from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
 from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
+from heteronav.io.arrays import npy_header
 from heteronav.mapping.stitch_stage import Truth, load_truth, read_camera_json
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.mapping.terrain_build import TerrainBuildConfig
@@ -191,7 +192,13 @@ def _terrain_grid(info: dict, poses, camera, resolution_m: float | None) -> Grid
     if resolution_m is None:
         agl = float(np.median([q.translation[2] for q in poses]))
         resolution_m = CELLS_PER_GSD * agl / camera.fx
-    cols, rows = max(int(np.ceil((x1 - x0) / resolution_m)), 1), max(int(np.ceil((y1 - y0) / resolution_m)), 1)
+    from heteronav.mapping.terrain import MAX_CELLS
+
+    cols_f, rows_f = max(np.ceil((x1 - x0) / resolution_m), 1.0), max(np.ceil((y1 - y0) / resolution_m), 1.0)
+    if not (np.isfinite(cols_f) and np.isfinite(rows_f)) or max(cols_f, rows_f) > MAX_CELLS or cols_f * rows_f > MAX_CELLS:
+        raise InputError(f"--resolution: {resolution_m:g} m over the shots' {x1 - x0:.3g} x {y1 - y0:.3g} m would make "
+                         f"{cols_f:.3g} x {rows_f:.3g} cells, over the limit of {MAX_CELLS} cells")
+    cols, rows = int(cols_f), int(rows_f)
     return GridSpec((rows, cols), resolution_m, (x0 + resolution_m / 2, y1 - resolution_m / 2))
 
 
@@ -333,6 +340,10 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             f = path / "stereo" / f"{pair.name}_disparity.npy"
             if not f.is_file():
                 raise InputError(f"stereo/{f.name}: missing (--disparity truth needs the simulator's disparities)")
+            shape, dtype = npy_header(f, f"stereo/{f.name}")  # the header only: checked before any work
+            if shape != (camera.height, camera.width) or dtype.kind != "f":
+                raise InputError(f"stereo/{f.name}: array of shape {shape} ({dtype}) in {str(f)!r}; expected "
+                                 f"float disparities of the camera's {camera.height} x {camera.width} px")
             job["disparity"] = str(f)
         else:
             dmax = pair.focal_px * pair.baseline_m / max(tel.z_m * 0.5, 1e-6)
