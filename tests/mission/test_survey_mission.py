@@ -200,3 +200,18 @@ def test_mission_on_real_jpegs_with_lat_lon_start_and_goal(tmp_path):
     for f in ("path.csv", "path.plan", "report.html", "mosaic.png"):
         assert (out / f).is_file()
     assert "Not scored" in (out / "report.html").read_text()
+
+
+def test_scene_mission_checks_a_bad_start_before_simulating(tmp_path, monkeypatch):
+    """A start outside the globe is named before the (long) survey simulation starts."""
+    import heteronav.mission.world as world_mod
+    from heteronav.errors import InputError
+    from heteronav.mission.run import run_mission
+
+    def no_flight(*a, **k):
+        raise AssertionError("the survey was simulated before the start was checked")
+
+    monkeypatch.setattr(world_mod, "simulate_survey", no_flight)
+    with pytest.raises(InputError, match="--start-latlon"):
+        run_mission("lab", tmp_path / "out", start_latlon=(95.0, 10.0))
+    assert not (tmp_path / "out").exists()

@@ -94,6 +94,13 @@ def _xy_from(name: str, xy_m, latlon, home: Home) -> np.ndarray | None:
     return None
 
 
+def check_points(start_m=None, start_latlon=None, goal_m=None, goal_latlon=None) -> None:
+    """Check the form of a given start and goal (before a long simulation); raises InputError."""
+    home = MissionConfig().home.home()
+    _xy_from("start", start_m, start_latlon, home)
+    _xy_from("goal", goal_m, goal_latlon, home)
+
+
 def mission_inputs(survey: SurveyFolder, config: MissionConfig, *, start_m=None, start_latlon=None, goal_m=None,
                    goal_latlon=None) -> MissionInputs:
     """The inputs of a mission on ``survey`` (its truth dropped), with an optional start and goal
@@ -122,5 +129,5 @@ def replace_config(inputs: MissionInputs, **sections) -> MissionInputs:
     return dataclasses.replace(inputs, config=dataclasses.replace(inputs.config, **sections))
 
 
-__all__ = ["DEFAULT_SIGMAS", "MissionInputs", "mission_inputs", "read_mission_inputs", "replace_config",
+__all__ = ["DEFAULT_SIGMAS", "MissionInputs", "check_points", "mission_inputs", "read_mission_inputs", "replace_config",
            "resolve_config"]

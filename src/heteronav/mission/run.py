@@ -62,6 +62,7 @@ def run_mission(scene: str = "lab", out_dir=DEFAULT_OUT, *, seed: int | None = N
     """
     from heteronav.io.atomic import atomic_dir, ensure_output_dir
     from heteronav.mission.config import MissionConfig
+    from heteronav.mission.inputs import check_points
     from heteronav.mission.world import SimWorld, simulate_survey
     from heteronav.sim.scenes import BUILTIN_SCENES, scene_config
 
@@ -74,6 +75,7 @@ def run_mission(scene: str = "lab", out_dir=DEFAULT_OUT, *, seed: int | None = N
     MissionConfig().merged({k: v for k, v in opts.items()})  # the options are checked before any output
     if file_data:
         MissionConfig().merged(file_data, "--config")
+    check_points(start_m=start_m, start_latlon=start_latlon, goal_m=goal_m, goal_latlon=goal_latlon)
     ensure_output_dir(out_dir, "--out")  # nothing is created before the work; a foreign folder is refused
     t0 = time.perf_counter()
     with atomic_dir(out_dir, "--out") as stage:
