@@ -8,8 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.errors import InputError
+from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
-from heteronav.io.atomic import atomic_dir, ensure_output_dir, write_image, write_json
+from heteronav.io.arrays import npy_header
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
 from heteronav.mapping.stitch_stage import Truth, load_truth
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.mapping.terrain_build import TerrainBuildConfig
@@ -163,6 +165,8 @@ def _team_info(path) -> dict:
         info["hazard_rules"] = team["hazard"]
     if isinstance(team.get("sensors"), dict) and team["sensors"]:
         info["config"] = {"noise": team["sensors"]}
+    if isinstance(team.get("ugv"), dict) and "marker_size_m" in team["ugv"]:
+        info["ugv"] = team["ugv"]  # its marker's known size scales the single camera's block
     return info
 
 
@@ -188,7 +192,13 @@ def _terrain_grid(info: dict, poses, camera, resolution_m: float | None) -> Grid
     if resolution_m is None:
         agl = float(np.median([q.translation[2] for q in poses]))
         resolution_m = CELLS_PER_GSD * agl / camera.fx
-    cols, rows = max(int(np.ceil((x1 - x0) / resolution_m)), 1), max(int(np.ceil((y1 - y0) / resolution_m)), 1)
+    from heteronav.mapping.terrain import MAX_CELLS
+
+    cols_f, rows_f = max(np.ceil((x1 - x0) / resolution_m), 1.0), max(np.ceil((y1 - y0) / resolution_m), 1.0)
+    if not (np.isfinite(cols_f) and np.isfinite(rows_f)) or max(cols_f, rows_f) > MAX_CELLS or cols_f * rows_f > MAX_CELLS:
+        raise InputError(f"--resolution: {resolution_m:g} m over the shots' {x1 - x0:.3g} x {y1 - y0:.3g} m would make "
+                         f"{cols_f:.3g} x {rows_f:.3g} cells, over the limit of {MAX_CELLS} cells")
+    cols, rows = int(cols_f), int(rows_f)
     return GridSpec((rows, cols), resolution_m, (x0 + resolution_m / 2, y1 - resolution_m / 2))
 
 
@@ -248,7 +258,8 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
         return sf.image(i)
 
     tm, report = terrain_from_shots(image, camera, wfc, grid, rules, sigma=sigma, names=names, build=cfg,
-                                    rng=info.get("config", {}).get("seed", 0), progress=progress)
+                                    rng=info.get("config", {}).get("seed", 0), progress=progress,
+                                    marker=info.get("ugv") if poses == "telemetry" else None)
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
         tm.save_npz(stage / "terrain.npz")
@@ -331,6 +342,10 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             f = path / "stereo" / f"{pair.name}_disparity.npy"
             if not f.is_file():
                 raise InputError(f"stereo/{f.name}: missing (--disparity truth needs the simulator's disparities)")
+            shape, dtype = npy_header(f, f"stereo/{f.name}")  # the header only: checked before any work
+            if shape != (camera.height, camera.width) or dtype.kind != "f":
+                raise InputError(f"stereo/{f.name}: array of shape {shape} ({dtype}) in {str(f)!r}; expected "
+                                 f"float disparities of the camera's {camera.height} x {camera.width} px")
             job["disparity"] = str(f)
         else:
             dmax = pair.focal_px * pair.baseline_m / max(tel.z_m * 0.5, 1e-6)
@@ -341,6 +356,15 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
                                       rules=rules, geotiff=geotiff)
         raise InputError("survey_dir: no rig stereo pair in stereo/rig.json")
+    if poses == "telemetry" and len(jobs) > 1:  # the left shots' poses made to agree with their images (issue 12)
+        from heteronav.mapping.motion_stereo import refine_poses_from_images
+
+        lefts = [pair.left_image for pair in sf.pairs]
+        refined, _ = refine_poses_from_images(lambda k: read_image(lefts[k], "image"),
+                                              Camera(camera.width, camera.height, camera.K, np.zeros(5)),
+                                              [j["pose"] for j in jobs], _telemetry_sigma(info), rng=0)
+        for j, p in zip(jobs, refined):
+            j["pose"] = p
     from heteronav.mapping.motion_stereo import MATCH_POST
     from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
 

@@ -234,10 +234,13 @@ def motion_terrain_step(inputs: MissionInputs):
     if any(not np.array_equal(c.K, cam.K) or not np.array_equal(c.dist, cam.dist) for c in sf.cameras):
         raise StepSkipped("terrain: motion stereo needs one camera for all shots")
     poses = [r.world_from_camera() for r in sf.telemetry]
+    u = inputs.config.ugv  # the marker's known side scales the adjusted block where shots see it
+    marker = {"marker_size_m": u.marker_size_m, "marker_id": u.marker_id, "marker_dictionary": u.marker_dictionary}
     try:
         terrain, _report = terrain_from_shots(sf.image, cam, poses, terrain_grid(inputs),
                                               inputs.config.hazard.rules(), sigma=inputs.telemetry_sigma,
-                                              names=[r.image for r in sf.telemetry], rng=inputs.config.seed)
+                                              names=[r.image for r in sf.telemetry], rng=inputs.config.seed,
+                                              marker=marker)
     except InputError as exc:
         raise StepSkipped(f"terrain: motion stereo gave no depth ({exc})") from None
     return terrain, None
@@ -458,6 +461,18 @@ def ugv_speed_m_s(inputs: MissionInputs, extent) -> float:
     return 0.3 if extent[1] - extent[0] < 5.0 else 1.0
 
 
+def pose_estimator(inputs: MissionInputs, det: Detections):
+    """The UGV's pose estimator (odometry + marker fixes) started at the detected start pose."""
+    from heteronav.estimation.ugv_pose import OdometryNoise, UgvPoseEstimator
+
+    d = inputs.config.drive
+    yaw_sigma = START_SIGMA_RAD if det.start_yaw_known else UNKNOWN_HEADING_SIGMA_RAD
+    return UgvPoseEstimator([det.start_xy_m[0], det.start_xy_m[1], det.start_yaw_rad],
+                            [START_SIGMA_M, START_SIGMA_M, yaw_sigma],
+                            OdometryNoise(d.odometry_speed_noise_m_s, np.deg2rad(d.odometry_yaw_rate_noise_deg_s),
+                                          d.odometry_scale_sigma, d.odometry_yaw_scale_sigma))
+
+
 def drive_step(inputs: MissionInputs, link, path_xy_m: np.ndarray, det: Detections, speed_m_s: float) -> DriveRecord:
     """Turn in place toward the path, then track it with eq. 2.14, on the *estimated* pose.
 
@@ -467,19 +482,14 @@ def drive_step(inputs: MissionInputs, link, path_xy_m: np.ndarray, det: Detectio
     arrived. The estimator (:class:`~heteronav.estimation.ugv_pose.UgvPoseEstimator`) fuses them;
     the controller sees only its estimate.
     """
-    from heteronav.estimation.ugv_pose import OdometryNoise, UgvPoseEstimator
     from heteronav.geometry import wrap_angle
     from heteronav.vehicles.trajectory import SpeedLimits, time_parameterise
-    from heteronav.vehicles.ugv_control import TrackingGains, tracking_control
+    from heteronav.vehicles.ugv_control import TrackingGains, critically_damped_lateral_gain, tracking_control
 
     d = inputs.config.drive
     dt = 1.0 / d.rate_hz
     traj = time_parameterise(path_xy_m, SpeedLimits(v_max_m_s=speed_m_s))
-    yaw_sigma = START_SIGMA_RAD if det.start_yaw_known else UNKNOWN_HEADING_SIGMA_RAD
-    est = UgvPoseEstimator([det.start_xy_m[0], det.start_xy_m[1], det.start_yaw_rad],
-                           [START_SIGMA_M, START_SIGMA_M, yaw_sigma],
-                           OdometryNoise(d.odometry_speed_noise_m_s, np.deg2rad(d.odometry_yaw_rate_noise_deg_s),
-                                         d.odometry_scale_sigma, d.odometry_yaw_scale_sigma))
+    est = pose_estimator(inputs, det)
     ts, poses, cmds = [], [], []
     t = 0.0
 
@@ -504,7 +514,10 @@ def drive_step(inputs: MissionInputs, link, path_xy_m: np.ndarray, det: Detectio
             break
         tick(0.0, float(np.sign(err) * min(PRE_ROTATION_RATE_RAD_S, abs(err) / dt)))
         n_pre += 1
-    gains = TrackingGains()
+    base = TrackingGains()
+    ky = d.lateral_gain_per_m2 if d.lateral_gain_per_m2 is not None else \
+        critically_damped_lateral_gain(base.k2_per_s, speed_m_s)
+    gains = TrackingGains(base.k1_per_s, base.k2_per_s, ky)
     t_track0 = t
     n = int(np.ceil((traj.duration_s + DRIVE_EXTRA_TIME_S) / dt)) + 1
     status = "ok"
