@@ -21,7 +21,7 @@ Peak RSS is the largest sum of the resident memory of the case's process and all
 (psutil, sampled every 50 ms), else ``getrusage`` (self + largest child).
 
 Run: ``.venv/bin/python benchmarks/scale_bench.py`` (about 10 minutes on a loaded 2-core machine;
-``--quick`` skips the 96-shot stitch). Writes ``results/scale.json`` and ``.md``.
+``--quick`` skips the 96-shot features and disparity). Writes ``results/scale.json`` and ``.md``.
 """
 
 from __future__ import annotations
@@ -157,7 +157,9 @@ def _warm(_):
     """Tiny warm-up task: imports what the stages use in the worker."""
     import cv2  # noqa: F401
 
+    import heteronav.mapping.pair_match  # noqa: F401
     import heteronav.mapping.parallel_tasks  # noqa: F401
+    import heteronav.mapping.terrain_stream  # noqa: F401
     import heteronav.perception.stereo  # noqa: F401
     import heteronav.sim.render  # noqa: F401
     return os.getpid()
@@ -300,27 +302,64 @@ def _exponent(rows, stage, executor):
     return round(float(np.polyfit(n, t, 1)[0]), 3)
 
 
+def candidate_pair_counts() -> dict[str, int]:
+    """Hybrid stitching's candidate pairs of each cached field survey (its footprint overlaps)."""
+    from heteronav.mapping.priors import candidate_pairs, prior_ground_from_image, stated_sigma_m
+    from heteronav.mapping.register_config import RegistrationConfig
+    from heteronav.mapping.stitch_stage import load_sim_survey
+
+    cfg, out = RegistrationConfig(), {}
+    for n in FIELD_SIZES:
+        folder = CACHE / f"field_{n}"
+        if not (folder / "telemetry.csv").is_file():
+            continue
+        sv = load_sim_survey(folder)
+        pri = {k: prior_ground_from_image(f) for k, f in enumerate(sv.frames)}
+        infl = {k: cfg.search_sigmas * stated_sigma_m(sv.frames[k], sv.sigma, 0.0) for k in pri}
+        out[f"field_{n}"] = len(candidate_pairs(sv.frames, pri, "hybrid", cfg, infl))
+    return out
+
+
+def _exponent_vs(rows, stage, executor, size: dict) -> float | None:
+    pts = [(size[x["survey"]], x["seconds"]) for x in rows
+           if x["stage"] == stage and x["executor"] == executor and x["survey"] in size and "seconds" in x]
+    if len(pts) < 2:
+        return None
+    n, t = np.log(np.array(pts, float)).T
+    return round(float(np.polyfit(n, t, 1)[0]), 3)
+
+
 def main(quick: bool, resume: bool = False) -> None:
     t_all = time.perf_counter()
     t_all_wall = time.time()
     m = machine()
     surveys = prepare()
+    F = {n: str(surveys[f"field_{n}"]) for n in FIELD_SIZES}
     cases = []
     for ex in ("pool1", "pool2"):
         cases.append({"stage": "render", "survey": str(CACHE / "field_24"), "scene": "field", "max_shots": 24, "executor": ex})
-    for ex in ("pool1", "pool2", "dask1", "dask2"):
+    for ex in ("pool1", "pool2", "dask1"):
         for st in ("features", "disparity"):
-            cases.append({"stage": st, "survey": str(surveys["field_24"]), "executor": ex})
-    for ex in ("pool1", "pool2"):
-        for st in ("features", "disparity", "terrain"):
-            cases.append({"stage": st, "survey": str(surveys["lab"]), "executor": ex})
+            if ex == "dask1" and st == "disparity":
+                continue
+            cases.append({"stage": st, "survey": F[24], "executor": ex})
+    # (the order puts the figures the issue asks for first: a run cut short still has them)
+    # growth with the survey on 2 workers: 24, 48, 96 shots; then the whole stages on 1 worker
     for n in FIELD_SIZES:
-        for st in ("features", "disparity", "terrain") + (("stitch",) if not (quick and n == max(FIELD_SIZES)) else ()):
-            if n == 24 and st in ("features", "disparity"):
-                continue  # already above
-            cases.append({"stage": st, "survey": str(surveys[f"field_{n}"]), "executor": "pool2"})
-    cases.append({"stage": "stitch", "survey": str(surveys["lab"]), "executor": "pool2"})
-    cases.append({"stage": "stitch", "survey": str(surveys["field_24"]), "executor": "pool1"})
+        for st in ("stitch", "terrain"):
+            cases.append({"stage": st, "survey": F[n], "executor": "pool2"})
+    for ex in ("pool1", "dask1", "dask2"):
+        for st in ("stitch", "terrain"):
+            cases.append({"stage": st, "survey": F[48], "executor": ex})
+    for ex in ("dask1", "dask2"):
+        cases.append({"stage": "disparity", "survey": F[24], "executor": ex})
+    cases.append({"stage": "features", "survey": F[24], "executor": "dask2"})
+    for n in FIELD_SIZES[1:]:
+        if not (quick and n == max(FIELD_SIZES)):
+            for st in ("features", "disparity"):
+                cases.append({"stage": st, "survey": F[n], "executor": "pool2"})
+    for st in ("stitch", "terrain"):
+        cases.append({"stage": st, "survey": str(surveys["lab"]), "executor": "pool2"})
     partial = CACHE / "partial.json"
     if resume and partial.is_file():
         saved = json.loads(partial.read_text())
@@ -339,7 +378,7 @@ def main(quick: bool, resume: bool = False) -> None:
 def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned: int) -> None:
     """Write results/scale.json and .md from the measured rows."""
     eff = {f"{st}/{sv}/{kind}": _efficiency(rows, st, sv, f"{kind}1", f"{kind}2")
-           for st in ("render", "features", "disparity", "terrain", "stitch") for sv in ("field_24", "lab")
+           for st in ("render", "features", "disparity", "terrain", "stitch") for sv in ("field_24", "field_48", "lab")
            for kind in ("pool", "dask")}
     eff = {k: v for k, v in eff.items() if v is not None}
     expo = {st: _exponent(rows, st, "pool2") for st in ("features", "disparity", "terrain", "stitch")}
@@ -375,12 +414,30 @@ def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned
     lines += ["", "## Parallel efficiency on 2 workers (T1 / (2 T2), warm times; target 0.8)", "",
               "| stage / survey / executor | efficiency |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in eff.items()]
+    pairs = candidate_pair_counts()
+    data["candidate_pairs"] = pairs
+    per_pair = _exponent_vs(rows, "stitch", "pool2", pairs)
+    data["stitch_exponent_vs_candidate_pairs"] = per_pair
     lines += ["", "## Growth with the number of frames (field 24 / 48 / 96 shots, pool2)", "",
               "Exponent b of a least-squares fit time ~ frames^b (1 = linear).", "",
               "| stage | exponent |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in expo.items()]
-    lines += ["", "Not measured here: the full 288-shot field mission (40 min today) and the issue's 4x-area field; "
-              "the 24/48/96-shot subsets of the field survey stand in for survey growth."]
+    lines += ["", "Hybrid stitching's candidate pairs (footprints overlapping, grown by 3 stated sigmas): "
+              + ", ".join(f"{k}: {v}" for k, v in pairs.items())
+              + f". Stitch time against the candidate pairs: exponent {per_pair}."]
+    mem = {}
+    for st in ("features", "disparity", "terrain", "stitch"):
+        r = {x["survey"]: x for x in rows if x["stage"] == st and x["executor"] == "pool2" and "peak_rss_mb" in x}
+        if "field_24" in r and "field_96" in r:
+            mem[st] = (r["field_24"]["peak_rss_mb"], r["field_96"]["peak_rss_mb"],
+                       round(r["field_96"]["peak_rss_mb"] / r["field_24"]["peak_rss_mb"], 3))
+    data["memory_growth_24_to_96"] = mem
+    lines += ["", "## Peak memory when the survey grows 4x (field 24 -> 96 shots, pool2; target <= 1.2x)", "",
+              "| stage | 24 shots (MB) | 96 shots (MB) | growth |", "|---|---|---|---|"]
+    lines += [f"| {k} | {a} | {b} | {g}x |" for k, (a, b, g) in mem.items()]
+    lines += ["", "The 24/48/96-shot subsets of the field survey (its first flight lines) stand in for a survey "
+              "whose area grows 4x; the full 288-shot field mission is `benchmarks/field_mission_bench.py` "
+              "(`results/field_mission_field.md`)."]
     write_results("scale", data, "\n".join(lines) + "\n")
     print("\n".join(lines))
 
@@ -388,7 +445,7 @@ def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--case", help=argparse.SUPPRESS)
-    ap.add_argument("--quick", action="store_true", help="skip the 96-shot stitch")
+    ap.add_argument("--quick", action="store_true", help="skip the 96-shot features and disparity")
     ap.add_argument("--resume", action="store_true", help="keep the rows of an interrupted run (out/scale_bench/partial.json)")
     ap.add_argument("--report-only", action="store_true", help="write the report from out/scale_bench/partial.json")
     ap.add_argument("--prepare-only", action="store_true", help="render the cached surveys and stop")
