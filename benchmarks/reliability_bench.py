@@ -1,7 +1,7 @@
 """Reliability sweep (issue 16): every class of bad input over every subcommand, run as a user runs it.
 
 Each case is one ``heteronav ...`` subprocess with a wall-clock timeout and an address-space limit
-(``RLIMIT_AS``, set in ``preexec_fn``); its peak resident memory comes from ``wait4``'s rusage. A
+(``RLIMIT_AS``, set by a launcher that then execs the command); its peak resident memory comes from ``wait4``'s rusage. A
 case of bad input passes when the command
 
 - exits non-zero (a *wrong exit 0* otherwise),
@@ -32,7 +32,6 @@ import argparse
 import hashlib
 import json
 import os
-import resource
 import shutil
 import signal
 import stat
@@ -691,19 +690,26 @@ def _leftovers(p: str | None) -> list[str]:
         return []
 
 
-def _limits(mem_bytes: int):
-    def apply():
-        os.setsid()  # its own process group: a timeout kills the command and its workers
-        resource.setrlimit(resource.RLIMIT_AS, (mem_bytes, mem_bytes))
-    return apply
+#: Sets the address-space limit, then becomes the command (same pid: wait4's rusage and signals
+#: reach it). A ``preexec_fn`` would do the same between fork and exec, but that is unsafe in a
+#: process with threads (the sweep's pool, a test session's other threads): the child can
+#: deadlock on a lock another thread held at the fork.
+_LAUNCH = ("import os, resource, sys; n = int(sys.argv[1]); "
+           "resource.setrlimit(resource.RLIMIT_AS, (n, n)); os.execv(sys.argv[2], sys.argv[2:])")
+
+
+def _limited(argv, mem_bytes: int) -> list[str]:
+    """``argv`` run under an ``RLIMIT_AS`` of ``mem_bytes`` (see ``_LAUNCH``)."""
+    return [sys.executable, "-c", _LAUNCH, str(int(mem_bytes)), *map(str, argv)]
 
 
 def run_argv(argv, timeout_s: float, mem_bytes: int, cwd: Path, env=None):
     """(returncode or None on timeout, wall [s], peak RSS [MiB], stdout + stderr) of one command."""
     with tempfile.TemporaryFile() as outf:
         t0 = time.perf_counter()
-        proc = subprocess.Popen([EXE, *argv], stdin=subprocess.DEVNULL, stdout=outf, stderr=subprocess.STDOUT,
-                                cwd=cwd, preexec_fn=_limits(mem_bytes), env=env)
+        # its own session and process group: a timeout kills the command and its workers
+        proc = subprocess.Popen(_limited([EXE, *argv], mem_bytes), stdin=subprocess.DEVNULL, stdout=outf,
+                                stderr=subprocess.STDOUT, cwd=cwd, start_new_session=True, env=env)
         rc, ru = None, None
         while True:
             pid, status, ru = os.wait4(proc.pid, os.WNOHANG)
@@ -791,8 +797,8 @@ def interrupt_trials(argv_for, name: str, work: Path, rng: np.random.Generator, 
         sig = signal.SIGINT if rng.random() < 0.5 else signal.SIGTERM
         t0 = time.perf_counter()
         with tempfile.TemporaryFile() as outf:
-            proc = subprocess.Popen([EXE, *argv_for(out)], stdin=subprocess.DEVNULL, stdout=outf,
-                                    stderr=subprocess.STDOUT, cwd=base, preexec_fn=_limits(mem_bytes))
+            proc = subprocess.Popen(_limited([EXE, *argv_for(out)], mem_bytes), stdin=subprocess.DEVNULL,
+                                    stdout=outf, stderr=subprocess.STDOUT, cwd=base, start_new_session=True)
             sent = False
             while proc.poll() is None:
                 if not sent and time.perf_counter() - t0 >= delay:

@@ -19,12 +19,26 @@ then a rename: a product that exists is complete). The survey's rendering tasks 
 
 from __future__ import annotations
 
+import contextlib
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from heteronav.errors import InputError
 from heteronav.io.atomic import atomic_path, read_image, write_npy
+
+
+@contextlib.contextmanager
+def work_folder(work_dir, prefix: str = "heteronav-"):
+    """``work_dir`` as given (created), or a temporary folder removed afterwards: where per-task
+    products (features, points) are written between the tasks and their reduction."""
+    if work_dir is not None:
+        Path(work_dir).mkdir(parents=True, exist_ok=True)
+        yield Path(work_dir)
+        return
+    with tempfile.TemporaryDirectory(prefix=prefix) as d:
+        yield Path(d)
 
 
 # --- disparity -----------------------------------------------------------------------------------

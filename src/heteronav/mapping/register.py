@@ -35,8 +35,6 @@ placement per method (:mod:`~heteronav.mapping.placement`), view graphs
 
 from __future__ import annotations
 
-import contextlib
-import tempfile
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -44,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.errors import InputError
+from heteronav.mapping.parallel_tasks import work_folder
 from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.homography_refine import refine_placements
 from heteronav.mapping.pair_match import PairMatch, detect_features, match_pair
@@ -125,19 +124,8 @@ def register_frames(frames: list[Frame], method: str = "hybrid", *, config: Regi
     if method == "pose":
         pl = register_pose(frames, config)
         return Registration(method, _sized(frames, pl), (), True, time.perf_counter() - t0)
-    with _work_folder(work_dir) as wd:
+    with work_folder(work_dir, "heteronav-features-") as wd:
         return _register_features(frames, method, config, sigma, gen, progress, executor, wd, t0)
-
-
-@contextlib.contextmanager
-def _work_folder(work_dir):
-    """``work_dir`` as given, or a temporary folder removed afterwards (the features' files)."""
-    if work_dir is not None:
-        Path(work_dir).mkdir(parents=True, exist_ok=True)
-        yield Path(work_dir)
-        return
-    with tempfile.TemporaryDirectory(prefix="heteronav-features-") as d:
-        yield Path(d)
 
 
 class _Matcher:

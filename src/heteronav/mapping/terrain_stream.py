@@ -31,14 +31,13 @@ worker, one tile's points, and the map grid. A Dask cluster's workers must see `
 
 from __future__ import annotations
 
-import contextlib
-import tempfile
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from heteronav.errors import InputError
+from heteronav.mapping.parallel_tasks import work_folder
 from heteronav.geometry.grid import GridSpec
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.mapping.terrain_build import TerrainBuildConfig
@@ -179,16 +178,6 @@ def _tiles(grid: GridSpec, size: int):
             yield r0, min(r0 + size, grid.rows), c0, min(c0 + size, grid.cols)
 
 
-@contextlib.contextmanager
-def _work_folder(work_dir):
-    if work_dir is not None:
-        Path(work_dir).mkdir(parents=True, exist_ok=True)
-        yield Path(work_dir)
-        return
-    with tempfile.TemporaryDirectory(prefix="heteronav-terrain-") as d:
-        yield Path(d)
-
-
 def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules | None = None,
                            config: TerrainBuildConfig | None = None, *, executor=None, work_dir=None, post=None,
                            keep_disparity: int | None = None, progress=None,
@@ -234,7 +223,7 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
     rules = rules or HazardRules()
     config = config or TerrainBuildConfig()
     gd = grid.to_dict()
-    with _work_folder(work_dir) as wd:
+    with work_folder(work_dir, "heteronav-terrain-") as wd:
         items = [dict(p, keep_disparity=(k == keep_disparity)) for k, p in enumerate(pairs)]
         res = run_map(executor, pair_points_task, items, label="disparity", names=[p["name"] for p in pairs],
                       progress=progress, out_dir=str(wd), grid=gd, config=config, post=post)
