@@ -174,7 +174,19 @@ class SerialExecutor(Executor):
 
 
 def _limit_threads(threads: int) -> None:
-    """Pool initializer: at most ``threads`` OpenCV and numba threads in this worker."""
+    """Pool initializer: at most ``threads`` OpenCV, numba and BLAS threads in this worker.
+
+    BLAS (NumPy's OpenBLAS) is limited through ``threadpoolctl`` when it is installed (the
+    ``parallel`` extra): without the limit every worker runs a BLAS thread per core, and on a
+    machine whose cores are all busy a small product can take 50 times longer, the threads waiting
+    for each other.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(threads)  # BLAS and OpenMP pools of this process, for its lifetime
+    except ImportError:
+        pass
     try:
         import cv2
 

@@ -107,14 +107,44 @@ def test_render_survey_folder_bad_input(scene, tmp_path):
 
     with pytest.raises(InputError, match="^max_shots"):
         render_survey_folder(scene, tmp_path / "a", max_shots=0)
-    # the same scene with a distorted camera, or frame-pair stereo (only the config is read first)
-    distorted = dataclasses.replace(scene, config=scene.config.replace(**{"camera.dist": (-0.1, 0.0, 0.0, 0.0, 0.0)}))
-    with pytest.raises(InputError, match="^scene"):
-        render_survey_folder(distorted, tmp_path / "b")
-    shots = dataclasses.replace(scene, config=scene.config.replace(**{"survey.stereo": "shots"}))
-    with pytest.raises(InputError, match="^scene"):
-        render_survey_folder(shots, tmp_path / "c")
-    assert not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
+    assert not (tmp_path / "a").exists()
+
+
+def test_shot_rng_is_the_spawned_child_of_the_noise_seed():
+    from heteronav.sim.survey_tasks import shot_rng
+
+    children = np.random.SeedSequence(12345).spawn(6)
+    for k in (0, 3, 5):
+        assert np.array_equal(shot_rng(12345, k).random(8), np.random.default_rng(children[k]).random(8))
+    assert not np.array_equal(shot_rng(12345, 0).random(8), shot_rng(12345, 1).random(8))
+
+
+@pytest.mark.slow
+def test_heteronav_survey_folder_equals_the_pool_rendered_one_with_noise(scene, tmp_path):
+    """``write_survey`` (``heteronav survey``, serial) and the pool give the same bytes, sensor noise
+    included: a rig survey and a single-camera survey with lens distortion."""
+    from heteronav.sim.render import render
+    from heteronav.sim.stage import write_survey
+    from heteronav.sim.survey import plan_survey, scene_camera
+    from heteronav.sim.survey_tasks import render_survey_folder
+
+    noisy = dataclasses.replace(scene, config=scene.config.replace(**{"camera.noise_sigma": 3.0}))
+    single = dataclasses.replace(scene, config=scene.config.replace(**{
+        "camera.noise_sigma": 3.0, "survey.stereo": "none", "camera.dist": (-0.05, 0.0, 0.0, 0.0, 0.0)}))
+    with PoolExecutor(2) as ex:
+        for name, sc, n in (("rig", noisy, 4), ("single", single, 3)):
+            write_survey(sc, tmp_path / f"{name}_serial", max_shots=n)
+            render_survey_folder(sc, tmp_path / f"{name}_pool", executor=ex, max_shots=n)
+            a, b = digest(tmp_path / f"{name}_serial"), digest(tmp_path / f"{name}_pool")
+            assert a == b and "images/shot_0002.png" in a
+    # the noise is there: the shot differs from the noise-free render of its true pose
+    from heteronav.io.atomic import read_image
+
+    cam = scene_camera(noisy)
+    shots = plan_survey(noisy, cam, noisy.config.survey, rng=np.random.default_rng(noisy.config.seed))
+    clean = render(noisy, cam, shots[1].world_from_camera()).image.astype(int)
+    diff = read_image(tmp_path / "rig_serial" / "images" / "shot_0001.png").astype(int) - clean
+    assert 1.5 < diff.std() < 4.5
 
 
 def test_pair_disparity_task_equals_the_stereo_module(survey, tmp_path):

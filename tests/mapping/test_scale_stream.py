@@ -140,20 +140,43 @@ def test_frame_needs_pixels_or_a_source_of_its_size(survey):
     assert img.shape == (f.camera.height, f.camera.width, 3) and img.dtype == np.uint8
 
 
-def _brute_force_pairs(polys):
-    out = []
-    for i in range(len(polys)):
-        for j in range(i + 1, len(polys)):
-            area, _ = cv2.intersectConvexConvex(polys[i], polys[j])
-            if area > 0.05 * min(cv2.contourArea(polys[i]), cv2.contourArea(polys[j])):
-                out.append((i, j))
-    return out
+def _brute_force_pairs(frames, polys, min_overlap, k):
+    """All pairs' footprint overlaps; each frame's k best on each side of its image (the side from
+    projecting the other footprint's centre through the camera model, not the homography)."""
+    from heteronav.geometry.camera import project_points
+
+    n = len(polys)
+    ov = {}
+    for i in range(n):
+        for j in range(n):
+            if i != j:
+                area, _ = cv2.intersectConvexConvex(polys[i], polys[j])
+                small = min(cv2.contourArea(polys[i]), cv2.contourArea(polys[j]))
+                if area / small >= min_overlap:
+                    ov[(i, j)] = area / small
+    keep = set()
+    for i in range(n):
+        cam = frames[i].camera
+        by_side = {}
+        for (a, j), v in ov.items():
+            if a != i:
+                continue
+            c = np.r_[polys[j].mean(0), 0.0]  # a rectangle's centre is its corners' mean
+            uv, _ = project_points(cam.K, cam.dist, frames[i].world_from_camera.inverse(), c[None])
+            du = (uv[0, 0] - (cam.width - 1) / 2) / cam.width
+            dv = (uv[0, 1] - (cam.height - 1) / 2) / cam.height
+            side = ("r" if du >= 0 else "l") if abs(du) >= abs(dv) else ("d" if dv >= 0 else "u")
+            by_side.setdefault(side, []).append((-v, j))
+        for lst in by_side.values():
+            keep.update((min(i, j), max(i, j)) for _, j in sorted(lst)[:k])
+    return sorted(keep), ov
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.integers(2, 40), st.integers(0, 2**31 - 1), st.floats(0.0, 3.0))
-def test_candidate_pairs_equal_the_all_pairs_test(n, seed, inflate):
-    """The box prefilter drops no pair that the all-pairs footprint test keeps (and adds none)."""
+@given(st.integers(2, 40), st.integers(0, 2**31 - 1), st.floats(0.05, 0.6), st.integers(1, 3))
+def test_candidate_pairs_equal_the_all_pairs_test(n, seed, min_overlap, k):
+    """The box prefilter and the per-side choice give the all-pairs reference: every pair overlaps
+    by at least min_overlap, and a frame keeps at most k neighbours on each side of its image."""
     from heteronav.geometry.camera import Camera
     from heteronav.geometry.homography import apply_homography
     from heteronav.geometry.pose import world_from_nadir_camera
@@ -164,19 +187,19 @@ def test_candidate_pairs_equal_the_all_pairs_test(n, seed, inflate):
     rng = np.random.default_rng(seed)
     cam = Camera.from_fov(64, 48, 60.0)
     frames, priors = [], {}
-    for k in range(n):
+    for k_ in range(n):
         pose = world_from_nadir_camera([*rng.uniform(0, 12, 2), rng.uniform(1.5, 4.0)], 0, 0, rng.uniform(-np.pi, np.pi))
-        frames.append(Frame(None, cam, pose, f"f{k}", source=ImageSource("unused.png", 64, 48)))
-        priors[k] = prior_ground_from_image(frames[k])
-    infl = {k: inflate for k in priors}
-    got = candidate_pairs(frames, priors, "hybrid", RegistrationConfig(), infl)
-    polys = []
-    for k in range(n):
-        c = apply_homography(priors[k], control_points(frames[k])[:4]).astype(np.float32)
-        centre = c.mean(0)
-        d = c - centre
-        polys.append(centre + d * (1.0 + inflate / max(np.linalg.norm(d, axis=1).min(), 1e-9)))
-    assert got == _brute_force_pairs(polys)
+        frames.append(Frame(None, cam, pose, f"f{k_}", source=ImageSource("unused.png", 64, 48)))
+        priors[k_] = prior_ground_from_image(frames[k_])
+    cfg = RegistrationConfig(min_overlap=min_overlap, neighbours_per_side=k)
+    got = candidate_pairs(frames, priors, "hybrid", cfg)
+    polys = [apply_homography(priors[f], control_points(frames[f])[:4]).astype(np.float32) for f in range(n)]
+    want, ov = _brute_force_pairs(frames, polys, min_overlap, k)
+    assert got == want
+    assert all(ov[p] >= min_overlap for p in got)
+    everything = candidate_pairs(frames, priors, "hybrid", RegistrationConfig(min_overlap=min_overlap, neighbours_per_side=0))
+    assert everything == sorted((i, j) for (i, j) in ov if i < j)
+    assert set(got) <= set(everything) and len(got) <= 4 * k * n
 
 
 def test_telemetry_checks_exact_jacobian_solves_as_finite_differences(monkeypatch):

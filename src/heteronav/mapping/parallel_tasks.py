@@ -152,11 +152,12 @@ def pair_match_task(item, *, config) -> tuple:
 
     Parameters
     ----------
-    item : (str, str, (w_i, h_i), (w_j, h_j), H or None, float or None, (int, int), bool)
+    item : (str, str, (w_i, h_i), (w_j, h_j), H or None, float or None, (int, int), bool or "free")
         Features of frames i and j (:func:`stitch_features_task`), the frames' sizes [px], the
         prior homography j <- i and the search radius [px] (None: unguided), two RANSAC seeds
         (guided, free), and whether to also match without the prior when the guided match fails
-        (the telemetry check's evidence).
+        (the telemetry check's evidence); ``"free"``: only that match without the prior (the guided
+        one is known to have failed; the result's match and reason are then None).
     config : RegistrationConfig
 
     Returns
@@ -170,7 +171,10 @@ def pair_match_task(item, *, config) -> tuple:
     fi_path, fj_path, size_i, size_j, Hp, rad, seeds, fallback = item
     fi, fj = load_features(fi_path), load_features(fj_path)
     a, b = _Size(size_i), _Size(size_j)
-    pm, why = match_pair(fi, fj, a, b, config, Hp, rad, rng=int(seeds[0]))
+    if fallback == "free":
+        pm, why = None, None
+    else:
+        pm, why = match_pair(fi, fj, a, b, config, Hp, rad, rng=int(seeds[0]))
     free = None
     if pm is None and fallback:
         fr, _ = match_pair(fi, fj, a, b, config, rng=int(seeds[1]))

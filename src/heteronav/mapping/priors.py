@@ -50,33 +50,42 @@ def shift_m(G_a: np.ndarray, G_b: np.ndarray, frame: Frame) -> float:
     return float(np.max(np.linalg.norm(apply_homography(G_a, p) - apply_homography(G_b, p), axis=1)))
 
 
-def candidate_pairs(frames: list[Frame], priors: dict[int, np.ndarray], method: str,
-                     config: RegistrationConfig, inflate_m: dict[int, float]) -> list[tuple[int, int]]:
-    """The pairs (i < j) to match.
+def _sides(frame: Frame, G_i: np.ndarray, centres_xy: np.ndarray) -> np.ndarray:
+    """Which side of frame i's image each ground point lies on: 0 right (+u), 1 left, 2 down (+v), 3 up.
 
-    ``features``: every pair up to 30 frames, else neighbours in sequence (``max_pairs_window``).
-    Otherwise the frames whose telemetry footprints, each grown by ``inflate_m[k]`` (its stated
-    error times the search sigmas), overlap by more than 5 % of the smaller one: a frame's
-    neighbours along and across the flight lines, O(n) pairs for a survey.
+    The offset from the image centre is measured in image widths and heights, so a survey's
+    neighbours along its flight lines and across them fall on different sides whichever image axis
+    the lines run along.
     """
-    n = len(frames)
-    if method == "features":
-        if n <= 30:
-            return [(i, j) for i in range(n) for j in range(i + 1, n)]
-        return [(i, j) for i in range(n) for j in range(i + 1, min(n, i + 1 + config.max_pairs_window))]
-    polys = {}
-    for k, G in priors.items():
-        c = apply_homography(G, control_points(frames[k])[:4]).astype(np.float32)
-        centre = c.mean(0)
-        d = c - centre
-        c = centre + d * (1.0 + inflate_m[k] / max(np.linalg.norm(d, axis=1).min(), 1e-9))
-        polys[k] = c
+    uv = apply_homography(np.linalg.inv(G_i), centres_xy)
+    du = (uv[:, 0] - (frame.camera.width - 1) / 2) / frame.camera.width
+    dv = (uv[:, 1] - (frame.camera.height - 1) / 2) / frame.camera.height
+    horizontal = np.abs(du) >= np.abs(dv)
+    return np.where(horizontal, np.where(du >= 0, 0, 1), np.where(dv >= 0, 2, 3))
+
+
+def footprint_overlaps(frames: list[Frame], priors: dict[int, np.ndarray]) -> dict[tuple[int, int], float]:
+    """Overlap of every two telemetry footprints that intersect, as a share of the smaller one.
+
+    Parameters
+    ----------
+    frames : list of Frame
+    priors : dict of int -> (3, 3) ndarray
+        Ground-from-image homographies (:func:`prior_ground_from_image`) of the frames with telemetry.
+
+    Returns
+    -------
+    dict
+        ``(i, j) -> overlap`` in (0, 1] for ``i < j``; pairs that do not overlap are absent. Only
+        footprints whose bounding boxes overlap are intersected: a survey's frames have a few
+        neighbours each, so this is O(n) intersections (and an O(n^2) test of boxes, vectorised).
+    """
+    polys = {k: apply_homography(G, control_points(frames[k])[:4]).astype(np.float32) for k, G in priors.items()}
     keys = sorted(polys)
-    out: list[tuple[int, int]] = []
+    out: dict[tuple[int, int], float] = {}
     if not keys:
         return out
-    # only footprints whose bounding boxes overlap are intersected: a survey's frames have a few
-    # neighbours each, so this is O(n) intersections (and an O(n^2) test of boxes, vectorised)
+    area = {k: abs(cv2.contourArea(polys[k])) for k in keys}
     box = np.array([[polys[k][:, 0].min(), polys[k][:, 0].max(), polys[k][:, 1].min(), polys[k][:, 1].max()]
                     for k in keys])
     for a, i in enumerate(keys):
@@ -84,10 +93,47 @@ def candidate_pairs(frames: list[Frame], priors: dict[int, np.ndarray], method: 
                               & (box[a + 1:, 2] <= box[a, 3]) & (box[a + 1:, 3] >= box[a, 2])) + a + 1
         for b in near:
             j = keys[b]
-            area, _ = cv2.intersectConvexConvex(polys[i], polys[j])
-            if area > 0.05 * min(cv2.contourArea(polys[i]), cv2.contourArea(polys[j])):
-                out.append((i, j))
+            inter, _ = cv2.intersectConvexConvex(polys[i], polys[j])
+            small = min(area[i], area[j])
+            if inter > 0 and small > 0:
+                out[(i, j)] = float(min(inter / small, 1.0))
     return out
 
 
-__all__ = ["candidate_pairs", "control_points", "frame_gsd_m", "prior_ground_from_image", "shift_m", "stated_sigma_m"]
+def candidate_pairs(frames: list[Frame], priors: dict[int, np.ndarray], method: str,
+                    config: RegistrationConfig) -> list[tuple[int, int]]:
+    """The pairs (i < j) to match, sorted.
+
+    ``features``: every pair up to 30 frames, else neighbours in sequence (``max_pairs_window``).
+    Otherwise (``hybrid``) the telemetry footprints choose them, as they are (not grown by their
+    stated error): two frames are candidates when their footprints overlap by at least
+    ``config.min_overlap`` of the smaller one, and one of the two counts the other among its
+    ``config.neighbours_per_side`` best-overlapping neighbours on that side of its image (right,
+    left, below, above: :func:`_sides`). A survey's frame so keeps its best neighbours along its
+    flight line and across it, at most ``4 * neighbours_per_side`` (0: no limit), O(n) pairs.
+    """
+    n = len(frames)
+    if method == "features":
+        if n <= 30:
+            return [(i, j) for i in range(n) for j in range(i + 1, n)]
+        return [(i, j) for i in range(n) for j in range(i + 1, min(n, i + 1 + config.max_pairs_window))]
+    overlaps = {ij: v for ij, v in footprint_overlaps(frames, priors).items() if v >= config.min_overlap}
+    k = int(config.neighbours_per_side)
+    if k <= 0:
+        return sorted(overlaps)
+    centre = {f: apply_homography(G, control_points(frames[f])[4:])[0] for f, G in priors.items()}
+    near: dict[int, list[tuple[int, float]]] = {}
+    for (i, j), v in overlaps.items():
+        near.setdefault(i, []).append((j, v))
+        near.setdefault(j, []).append((i, v))
+    keep: set[tuple[int, int]] = set()
+    for i, nb in near.items():
+        others = np.array([o for o, _ in nb])
+        side = _sides(frames[i], priors[i], np.array([centre[o] for o in others]))
+        for s in range(4):
+            mine = sorted((-v, o) for (o, v), sd in zip(nb, side) if sd == s)[:k]
+            keep.update((min(i, o), max(i, o)) for _, o in mine)
+    return sorted(keep)
+
+
+__all__ = ["candidate_pairs", "control_points", "footprint_overlaps", "frame_gsd_m", "prior_ground_from_image", "shift_m", "stated_sigma_m"]

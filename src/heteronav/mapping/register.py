@@ -151,7 +151,11 @@ class _Matcher:
 
     def run(self, jobs) -> list:
         """``jobs``: (i, j, H_j_from_i prior or None, radius or None, fallback); results in order,
-        each ``(PairMatch or None, reason, free match (H, inliers) or None)``."""
+        each ``(PairMatch or None, reason, free match (H, inliers) or None)``.
+
+        A pair whose guided match is known (asked before without the fallback) and failed is
+        matched again only without the prior (the task's ``"free"`` mode), not guided a second time.
+        """
         from heteronav.mapping.parallel_tasks import pair_match_task
         from heteronav.parallel import run_map
 
@@ -162,14 +166,20 @@ class _Matcher:
                 continue
             seeds = np.random.SeedSequence([self.base, i, j]).generate_state(2)
             fi, fj = self.frames[i].camera, self.frames[j].camera
+            known = self.cache.get(key)
+            mode = fb
+            if fb and known is not None and known[0][0] is None:
+                mode = "free"  # the guided match failed before: only the free match is missing
             todo.append((key, fb))
             items.append((self.feats[i], self.feats[j], (fi.width, fi.height), (fj.width, fj.height), Hp, rad,
-                          (int(seeds[0]), int(seeds[1])), fb))
+                          (int(seeds[0]), int(seeds[1])), mode))
             names.append(f"{self.frames[i].name}|{self.frames[j].name}")
         if items:
             out = run_map(self.executor, pair_match_task, items, label="matching pairs", names=names,
                           progress=self.progress, config=self.config)
             for (key, fb), res in zip(todo, out):
+                if res[0] is None and res[1] is None:  # the "free" mode: the guided answer is the known one
+                    res = (None, self.cache[key][0][1], res[2])
                 self.cache[key] = (res, fb)
         results = []
         for i, j, Hp, rad, fb in jobs:
@@ -220,6 +230,27 @@ def _sized(frames: list[Frame], placements) -> tuple[Placement, ...]:
     return tuple(replace(p, width=f.camera.width, height=f.camera.height) for f, p in zip(frames, placements))
 
 
+def _accepted(frames, method, cand, matched, priors, stated, gsd, config):
+    """The matched pairs that are accepted (hybrid: they agree with the two priors to within their
+    stated errors) and the reason of each pair that is not, keyed ``"name_i|name_j"``."""
+    pairs: list[PairMatch] = []
+    failures: dict[str, str] = {}
+    for i, j in cand:
+        pm, why, _ = matched[(i, j)]
+        if pm is None:
+            failures[f"{frames[i].name}|{frames[j].name}"] = why
+            continue
+        if method == "hybrid":
+            Gj_via_i = priors[i] @ pm.H_i_from_j
+            gate = config.gate_sigmas * np.hypot(stated[i], stated[j]) + config.gate_floor_px * gsd[j]
+            dis = shift_m(Gj_via_i, priors[j], frames[j])
+            if dis > gate:
+                failures[f"{frames[i].name}|{frames[j].name}"] = f"pair disagrees with telemetry by {dis:.3g} m > {gate:.3g} m"
+                continue
+        pairs.append(PairMatch(i, j, pm.H_i_from_j, pm.uv_i, pm.uv_j, pm.n_matches))
+    return pairs, failures
+
+
 def _register_matched(frames, method, matcher: _Matcher, config, sigma, gen, progress,
                       exclude_from_tie=frozenset()) -> Registration:
     """Pair matching and placement of ``features`` / ``hybrid`` (features already detected, in files)."""
@@ -227,38 +258,34 @@ def _register_matched(frames, method, matcher: _Matcher, config, sigma, gen, pro
     priors = {k: G for k, f in enumerate(frames) if (G := prior_ground_from_image(f, config.ground_z_m)) is not None}
     stated = {k: stated_sigma_m(frames[k], sigma, config.ground_z_m) for k in priors}
     gsd = {k: frame_gsd_m(frames[k], priors[k]) for k in priors}
-    inflate = {k: config.search_sigmas * stated[k] for k in priors}
-    cand = candidate_pairs(frames, priors, method, config, inflate)
-    pairs: list[PairMatch] = []
-    evidence = []  # (i, j, H_i_from_j, weight) fitted to features alone: the telemetry check's input
-    failures: dict[str, str] = {}
-    jobs = []
+    cand = candidate_pairs(frames, priors, method, config)
+    guide = {}
     for i, j in cand:
         Hp, rad = None, None
         if method == "hybrid":
             Hp = np.linalg.inv(priors[j]) @ priors[i]
             rad_m = config.search_sigmas * np.hypot(stated[i], stated[j])
             rad = float(max(rad_m / gsd[j], config.search_floor_px))
-        # the prior found nothing: do the images, matched without it, contradict the telemetry?
-        jobs.append((i, j, Hp, rad, method == "hybrid" and config.check_telemetry))
-    matched = matcher.run(jobs)  # in parallel through the executor; in the order of cand
-    for (i, j), (pm, why, free) in zip(cand, matched):
+        guide[(i, j)] = (Hp, rad)
+    # every pair guided by its prior first, in parallel through the executor; in the order of cand
+    matched = dict(zip(cand, matcher.run([(i, j, *guide[(i, j)], False) for i, j in cand])))
+    pairs, failures = _accepted(frames, method, cand, matched, priors, stated, gsd, config)
+    if method == "hybrid" and config.check_telemetry:
+        # a frame that none of its pairs' guided matches accepted: do its images, matched without
+        # the prior, contradict its telemetry? (a flipped yaw, a GPS jump: the telemetry check's
+        # evidence). Frames with an accepted pair are not matched again.
+        ok = {k for p in pairs for k in (p.i, p.j)}
+        again = [(i, j) for i, j in cand if (i not in ok or j not in ok) and matched[(i, j)][0] is None]
+        if again:
+            for ij, res in zip(again, matcher.run([(i, j, *guide[(i, j)], True) for i, j in again])):
+                matched[ij] = res
+    evidence = []  # (i, j, H_i_from_j, weight) fitted to features alone: the telemetry check's input
+    for (i, j) in cand:
+        pm, _, free = matched[(i, j)]
         if free is not None:
             evidence.append((i, j, free[0], free[1]))
-        if pm is None:
-            failures[f"{frames[i].name}|{frames[j].name}"] = why
-        else:
+        if pm is not None:
             evidence.append((i, j, pm.H_i_from_j, len(pm.uv_i)))
-            if method == "hybrid":
-                # the pair must agree with the two priors to within their stated errors
-                Gj_via_i = priors[i] @ pm.H_i_from_j
-                gate = config.gate_sigmas * np.hypot(stated[i], stated[j]) + config.gate_floor_px * gsd[j]
-                dis = shift_m(Gj_via_i, priors[j], frames[j])
-                if dis > gate:
-                    failures[f"{frames[i].name}|{frames[j].name}"] = (
-                        f"pair disagrees with telemetry by {dis:.3g} m > {gate:.3g} m")
-                    continue
-            pairs.append(PairMatch(i, j, pm.H_i_from_j, pm.uv_i, pm.uv_j, pm.n_matches))
     chk = None
     if config.check_telemetry and evidence:
         chk = check_telemetry(frames, priors, evidence, stated, gsd, sigma, gate_sigmas=config.gate_sigmas,

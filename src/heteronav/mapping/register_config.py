@@ -51,6 +51,12 @@ class RegistrationConfig:
         Hybrid: search radius around the predicted match position, in stated sigmas.
     search_floor_px : float
         Hybrid: smallest search radius [px].
+    min_overlap : float
+        Hybrid: two frames are a candidate pair when their telemetry footprints overlap by at least
+        this share of the smaller one (:func:`heteronav.mapping.priors.candidate_pairs`).
+    neighbours_per_side : int
+        Hybrid: each frame keeps its this many best-overlapping candidates on each side of its
+        image (right, left, below, above: along its flight line and across it); 0 keeps all.
     gate_floor_px : float
         Hybrid: disagreement always tolerated [px of ground sampling], covering relief parallax.
     angle_tolerance_deg : float
@@ -88,6 +94,8 @@ class RegistrationConfig:
     gate_sigmas: float = 5.0
     search_sigmas: float = 3.0
     search_floor_px: float = 12.0
+    min_overlap: float = 0.1
+    neighbours_per_side: int = 2
     gate_floor_px: float = 3.0
     angle_tolerance_deg: float = 20.0
     scale_tolerance: float = 1.6
@@ -109,8 +117,11 @@ class RegistrationConfig:
             positive(name, getattr(self, name))
         in_range("scale_tolerance", self.scale_tolerance, 1.0, low_open=True)
         in_range("max_scale_change", self.max_scale_change, 1.0, low_open=True)
+        if int(self.neighbours_per_side) != self.neighbours_per_side or self.neighbours_per_side < 0:
+            raise InputError(f"neighbours_per_side: expected an integer >= 0, got {self.neighbours_per_side}")
         for name in ("min_inlier_ratio", "min_spread"):
             in_range(name, getattr(self, name), 0.0, 1.0)
+        in_range("min_overlap", self.min_overlap, 0.0, 1.0, low_open=True)
         for name in ("search_floor_px", "gate_floor_px"):
             in_range(name, getattr(self, name), 0.0)
 

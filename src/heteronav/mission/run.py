@@ -80,7 +80,7 @@ def run_mission(scene: str = "lab", out_dir=DEFAULT_OUT, *, seed: int | None = N
     t0 = time.perf_counter()
     with atomic_dir(out_dir, "--out") as stage:
         t_s = time.perf_counter()
-        sim_scene = simulate_survey(scene, seed, stage / "survey", progress=progress)
+        sim_scene = simulate_survey(scene, seed, stage / "survey", progress=progress, workers=opts.get("workers"))
         survey_s = time.perf_counter() - t_s
         res = _run_on_folder(stage / "survey", stage, title=f"scene {scene}", file_data=file_data, options=opts,
                              world=world if world is not None else SimWorld(sim_scene, rng=the_seed),

@@ -196,14 +196,21 @@ class SimWorld:
                                 config=config or LandingConfig())
 
 
-def simulate_survey(scene_name: str, seed: int | None, out_dir, *, rng=None, progress=None, overrides=None):
+def simulate_survey(scene_name: str, seed: int | None, out_dir, *, rng=None, progress=None, overrides=None,
+                    workers: int | None = None):
     """Fly the built-in scene's survey into ``out_dir`` (a survey folder with ``truth/`` and the team's
-    ``team.json``); returns the scene."""
+    ``team.json``); returns the scene.
+
+    The shots are rendered on a process pool of ``workers`` (None or 0: every core; 1: this
+    process); the folder is the same on any number of workers (``heteronav survey``'s, byte for byte).
+    """
+    from heteronav.parallel import make_executor
     from heteronav.sim import load_scene
     from heteronav.sim.stage import write_survey
 
     scene = load_scene(scene_name, seed, **(overrides or {}))
-    write_survey(scene, out_dir, rng=rng, progress=progress, team=team_of(scene))
+    with make_executor(workers or None) as ex:
+        write_survey(scene, out_dir, rng=rng, progress=progress, team=team_of(scene), executor=ex)
     return scene
 
 

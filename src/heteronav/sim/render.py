@@ -142,14 +142,17 @@ def _decal_value(decal, dp, x, y):
 
 @nb.njit(cache=True, parallel=True)
 def _raycast(surface, hmax, sx0, sy0, sres, skip_m, zmin, zmax, albedo, ax0, ay0, ares, extent,
-             decal, dp, bp, box_rgb, cam_c, rays, out_rgb, out_depth):
+             decal, dp, bp, box_rgb, cam_c, rot, rays, out_rgb, out_depth):
     H, W = out_depth.shape
     ah, aw = albedo.shape[0], albedo.shape[1]
     for i in nb.prange(H):
         for j in range(W):
-            dx = rays[i, j, 0]
-            dy = rays[i, j, 1]
-            dz = rays[i, j, 2]
+            # the pixel's camera-frame ray (x/z, y/z, 1) turned into the world: rot @ ray
+            q = i * W + j
+            rx, ry, rz = rays[q, 0], rays[q, 1], rays[q, 2]
+            dx = rot[0, 0] * rx + rot[0, 1] * ry + rot[0, 2] * rz
+            dy = rot[1, 0] * rx + rot[1, 1] * ry + rot[1, 2] * rz
+            dz = rot[2, 0] * rx + rot[2, 1] * ry + rot[2, 2] * rz
             out_depth[i, j] = np.nan
             out_rgb[i, j, 0] = 0
             out_rgb[i, j, 1] = 0
@@ -395,7 +398,10 @@ def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma
                   z0 + ugv.spec.height_m]
         n = float(scene.decal.shape[0]) if scene.decal.size else 0.0
         bp[9:16] = [ugv.x_m, ugv.y_m, cy, sy, ugv.spec.marker_size_m / 6.0, z0 + ugv.spec.height_m, n]
-    rays = world_rays(camera, world_from_camera, cache=cache_rays)
+    # the camera-frame rays (cached per camera); the kernel turns each into the world itself, so no
+    # (H, W, 3) array of world rays is made per frame (nor a BLAS product, slow on a loaded machine)
+    rays = camera_rays(camera, cache=cache_rays)
+    rot = np.ascontiguousarray(world_from_camera.rotation, np.float64)
     out_rgb = np.empty((camera.height, camera.width, 3), np.uint8)
     out_depth = np.empty((camera.height, camera.width), np.float32)
     x_min, x_max, y_min, y_max = g.extent_xy
@@ -406,7 +412,7 @@ def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma
     _raycast(surface, skip, g.origin_xy[0], g.origin_xy[1], g.resolution_m,
              0.5 * (SKIP_WINDOW_CELLS - 1) * g.resolution_m, zmin, zmax + 1e-6,
              albedo, ag.origin_xy[0], ag.origin_xy[1], ag.resolution_m, extent,
-             decal, dp, bp, UGV_ROOF_RGB.astype(np.float64), np.asarray(c, np.float64), rays, out_rgb, out_depth)
+             decal, dp, bp, UGV_ROOF_RGB.astype(np.float64), np.asarray(c, np.float64), rot, rays, out_rgb, out_depth)
     if noise_sigma:
         positive("noise_sigma", noise_sigma)
         gen = np.random.default_rng(rng)

@@ -18,9 +18,9 @@ from heteronav.io.atomic import atomic_dir, atomic_files, write_image, write_jso
 from heteronav.io.telemetry import telemetry_csv
 from heteronav.progress import ProgressHook
 from heteronav.sim.pictures import colourise, footprint_xy, overview_picture
-from heteronav.sim.render import render, render_stereo, skip_map
+from heteronav.sim.render import render
 from heteronav.sim.scene import Scene
-from heteronav.sim.survey import noisy_telemetry, plan_survey, render_pairs, render_shots, scene_camera, stereo_pairs
+from heteronav.sim.survey import noisy_telemetry, plan_survey, scene_camera, stereo_pairs
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ def write_truth(scene: Scene, truth_dir: Path) -> dict[str, str]:
 
 
 def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | None = None,
-                 team: dict | None = None) -> SurveyResult:
+                 team: dict | None = None, executor=None, max_shots: int | None = None) -> SurveyResult:
     """Fly the scene's survey and write it to ``out_dir``.
 
     Layout::
@@ -88,11 +88,20 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
     out_dir : path
     rng : Generator or int, optional
         Seeds the attitude jitter, telemetry noise and sensor noise; default: ``scene.config.seed``.
+        Each shot's (and pair's) sensor noise has its own stream, spawned from one seed drawn after
+        the telemetry (:func:`heteronav.sim.survey_tasks.shot_rng`), so the folder is the same
+        whatever ``executor`` renders it.
     progress : ProgressHook, optional
     team : dict, optional
         What the team states about its robots and sensors, written as ``team.json`` (see
         :mod:`heteronav.io.survey_folder`); default :func:`team_file` of the scene.
+    executor : heteronav.parallel.Executor, optional
+        Where the shots are rendered (one task a shot and its rig pair); default this process.
+    max_shots : int, optional
+        Only the first ``max_shots`` shots of the flight (a smaller survey of the same scene).
     """
+    from heteronav.sim.survey_tasks import render_tasks
+
     t0 = time.perf_counter()
     seed = scene.config.seed if rng is None else rng
     gen = np.random.default_rng(seed)
@@ -100,42 +109,21 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
     camera = scene_camera(scene)
     shots = plan_survey(scene, camera, cfg.survey, rng=gen)
     telemetry = noisy_telemetry(shots, cfg.noise, rng=gen)
+    noise_seed = int(gen.integers(0, 2 ** 63 - 1))
+    if max_shots is not None:
+        shots, telemetry = shots[: int(max_shots)], telemetry[: int(max_shots)]
     pairs = stereo_pairs(shots, cfg.survey)
-    # Without lens distortion the rig's left camera is the survey camera, so a rig pair's left view
-    # is the shot itself: render only its right view, right after the shot (nothing is held).
-    reuse = cfg.survey.stereo == "rig" and not np.any(camera.dist)
-    pair_of = {p.left: p for p in pairs} if reuse else {}
-    skip = skip_map(scene) if reuse else None
     with atomic_dir(out_dir, "--out") as stage:
+        render_tasks(scene, shots, pairs, stage, noise_seed=noise_seed, executor=executor, progress=progress)
         rig = {"focal_px": camera.fx, "mode": cfg.survey.stereo,
                "convention": "left pixel (u, v) matches right pixel (u - d, v); d = f B / Z; NaN = no terrain",
-               "pairs": []}
-
-        def write_pair(p, st):
-            stem = f"pair_{p.index:04d}"
-            write_image(stage / "stereo" / f"{stem}_left.png", st.left.image)
-            write_image(stage / "stereo" / f"{stem}_right.png", st.right.image)
-            write_npy(stage / "stereo" / f"{stem}_disparity.npy", st.disparity_px)
-            rig["pairs"].append({"name": stem, "left_shot": shots[p.left].name,
-                                 "right_shot": None if p.right < 0 else shots[p.right].name,
-                                 "baseline_m": p.baseline_m})
-
-        for frame in render_shots(scene, camera, shots, telemetry, noise_sigma=cfg.camera.noise_sigma, rng=gen,
-                                  progress=progress):
-            write_image(stage / "images" / frame.shot.name, frame.view.image)
-            p = pair_of.get(frame.shot.index)
-            if p is not None:
-                write_pair(p, render_stereo(scene, camera, frame.shot.world_from_camera(), p.baseline_m,
-                                            noise_sigma=cfg.camera.noise_sigma, rng=gen, skip=skip, left=frame.view))
+               "pairs": [{"name": f"pair_{p.index:04d}", "left_shot": shots[p.left].name,
+                          "right_shot": None if p.right < 0 else shots[p.right].name, "baseline_m": p.baseline_m}
+                         for p in pairs]}
         write_text(stage / "telemetry.csv", telemetry_csv(telemetry))
         write_text(stage / "truth" / "poses.csv", telemetry_csv([s.truth() for s in shots]))
         write_json(stage / "camera.json", camera.to_dict())
         write_json(stage / "team.json", team_file(scene) if team is None else team)
-        rest = [p for p in pairs if p.left not in pair_of]
-        for p, st in render_pairs(scene, camera, shots, rest, noise_sigma=cfg.camera.noise_sigma, rng=gen,
-                                  progress=progress):
-            write_pair(p, st)
-        rig["pairs"].sort(key=lambda e: e["name"])
         if cfg.survey.stereo != "none":
             write_json(stage / "stereo" / "rig.json", rig)
         files = write_truth(scene, stage / "truth")

@@ -1,9 +1,16 @@
-"""Rendering a simulated survey folder on many workers (tasks for :mod:`heteronav.parallel`).
+"""Rendering a simulated survey on many workers (tasks for :mod:`heteronav.parallel`).
 
-Each shot and its rig pair is one task: :func:`render_shot_task` loads the pickled scene once per
-worker (a per-process cache keyed on the file), renders and writes its images through
-:mod:`heteronav.io.atomic`, and returns the pair's ``rig.json`` entry. :func:`render_survey_folder`
-plans the flight, maps the shots over an executor and writes the rest of the folder.
+:func:`heteronav.sim.stage.write_survey` (``heteronav survey``, the mission's simulated survey) and
+:func:`render_survey_folder` render through these tasks. Each shot (with its rig pair's right view)
+is one task, and so is each pair of a ``stereo="shots"`` survey: :func:`render_shot_task` gets the
+scene once per worker (a per-process cache keyed on the pickled file; in the calling process the
+scene itself), renders, and writes its images through :mod:`heteronav.io.atomic`.
+
+**Noise streams.** Every task's sensor noise comes from its own generator,
+:func:`shot_rng` ``(noise_seed, index)``: child ``index`` of ``numpy.random.SeedSequence(noise_seed)``
+(what ``SeedSequence.spawn`` gives), where ``noise_seed`` is drawn from the survey's rng after
+the flight and the telemetry. A shot's images therefore do not depend on which worker renders it,
+in which order, or on how many workers: the folder is byte-identical on any executor.
 """
 
 from __future__ import annotations
@@ -17,73 +24,128 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.errors import InputError
-from heteronav.io.atomic import atomic_dir, atomic_path, write_image, write_json, write_npy, write_text
-from heteronav.parallel import Executor, run_map
+from heteronav.io.atomic import write_image, write_npy
+from heteronav.parallel import Executor, SerialExecutor
 from heteronav.progress import ProgressHook
 
 #: Per-worker cache of loaded scenes: {(path, mtime_ns): (Scene, skip map)}.
 _SCENES: dict = {}
+#: Scenes of the calling process, by token (the serial executor: nothing pickled).
+_LOCAL: dict = {}
 
 
 def _load_scene_file(path: str):
+    if path in _LOCAL:
+        return _LOCAL[path]
     key = (str(path), os.stat(path).st_mtime_ns)
     hit = _SCENES.get(key)
     if hit is None:
         from heteronav.sim.render import skip_map
 
         with open(path, "rb") as fh:
-            scene = pickle.load(fh)  # noqa: S301 (our own file, written by render_survey_folder)
+            scene = pickle.load(fh)  # noqa: S301 (our own file, written by render_tasks)
         _SCENES.clear()  # one scene per worker at a time: memory stays at one scene
         hit = _SCENES[key] = (scene, skip_map(scene))
     return hit
 
 
-def _shot_rng(seed: int, index: int, stream: int) -> np.random.Generator:
-    """The sensor-noise generator of one shot: independent of which worker renders it, or when."""
-    return np.random.default_rng([int(seed), int(index), int(stream)])
+def shot_rng(noise_seed: int, index: int) -> np.random.Generator:
+    """The sensor-noise generator of task ``index``: child ``index`` of ``SeedSequence(noise_seed)``.
+
+    Equal to ``np.random.default_rng(np.random.SeedSequence(noise_seed).spawn(index + 1)[index])``,
+    without spawning the ones before it.
+    """
+    return np.random.default_rng(np.random.SeedSequence(int(noise_seed), spawn_key=(int(index),)))
 
 
-def render_shot_task(item, *, scene_file: str, stage_dir: str, noise_sigma: float, seed: int) -> dict:
-    """Render one survey shot (and its rig pair's right view) and write them into ``stage_dir``.
+def render_shot_task(item, *, scene_file: str, stage_dir: str, noise_sigma: float, noise_seed: int) -> dict:
+    """Render one survey shot and/or one stereo pair and write them into ``stage_dir``.
 
     Parameters
     ----------
-    item : (Shot, StereoPairSpec or None)
-        The shot, and the rig pair whose left camera it is (None for no pair).
+    item : (Shot, StereoPairSpec or None, bool, int)
+        The shot; the stereo pair whose left camera it is (None for none); whether to render the
+        shot itself (False: only the pair, as for ``stereo="shots"`` pairs); the index of the
+        task's noise stream (:func:`shot_rng`). A rig pair of a distortion-free camera reuses the
+        shot as its left view; otherwise the pair is rendered with the ideal camera.
     scene_file : str
-        The pickled :class:`~heteronav.sim.scene.Scene` (loaded once per worker).
+        The pickled :class:`~heteronav.sim.scene.Scene` (loaded once per worker), or the token of
+        the calling process's scene.
     stage_dir : str
         The survey folder being written (``images/``, ``stereo/`` inside it).
     noise_sigma : float
         Sensor noise [grey levels].
-    seed : int
-        With the shot index, seeds the shot's sensor noise.
+    noise_seed : int
+        Seeds every task's noise stream (:func:`shot_rng`).
 
     Returns
     -------
     dict
-        ``{"shot": name, "pair": rig.json entry or None}``.
+        ``{"shot": image name or None, "pair": pair file stem or None}``.
     """
+    from heteronav.geometry.camera import Camera
     from heteronav.sim.render import render, render_stereo
     from heteronav.sim.survey import scene_camera
 
-    shot, pair = item
+    shot, pair, with_shot, stream = item
     scene, skip = _load_scene_file(scene_file)
     camera = scene_camera(scene)
     stage = Path(stage_dir)
     pose = shot.world_from_camera()
-    view = render(scene, camera, pose, noise_sigma=noise_sigma, rng=_shot_rng(seed, shot.index, 0), skip=skip)
-    write_image(stage / "images" / shot.name, view.image)
+    gen = shot_rng(noise_seed, stream)
+    view = None
+    if with_shot:
+        view = render(scene, camera, pose, noise_sigma=noise_sigma, rng=gen, skip=skip)
+        write_image(stage / "images" / shot.name, view.image)
     if pair is None:
         return {"shot": shot.name, "pair": None}
-    st = render_stereo(scene, camera, pose, pair.baseline_m, noise_sigma=noise_sigma,
-                       rng=_shot_rng(seed, shot.index, 1), skip=skip, left=view)
+    distorted = bool(np.any(camera.dist))
+    ideal = Camera(camera.width, camera.height, camera.K, np.zeros(5)) if distorted else camera
+    st = render_stereo(scene, ideal, pose, pair.baseline_m, noise_sigma=noise_sigma, rng=gen, skip=skip,
+                       left=None if distorted else view)
     stem = f"pair_{pair.index:04d}"
     write_image(stage / "stereo" / f"{stem}_left.png", st.left.image)
     write_image(stage / "stereo" / f"{stem}_right.png", st.right.image)
     write_npy(stage / "stereo" / f"{stem}_disparity.npy", st.disparity_px)
-    return {"shot": shot.name, "pair": {"name": stem, "left_shot": shot.name, "right_shot": None,
-                                        "baseline_m": pair.baseline_m}}
+    return {"shot": shot.name if with_shot else None, "pair": stem}
+
+
+def render_tasks(scene, shots, pairs, stage: Path, *, noise_seed: int, executor: Executor | None = None,
+                 progress: ProgressHook | None = None) -> list[dict]:
+    """Render a planned survey's shots and stereo pairs into the staging folder ``stage``.
+
+    One task per shot (with its rig pair, if any) and one per remaining pair, run on ``executor``
+    (default: this process, without pickling the scene). Returns the tasks' results in order.
+    A worker's half-written file never carries its final name (atomic writes; leftovers removed).
+    """
+    from heteronav.parallel import run_map
+
+    rig_of = {p.left: p for p in pairs if p.right < 0}
+    items = [(s, rig_of.get(s.index), True, s.index) for s in shots]
+    items += [(shots[p.left], p, False, len(shots) + p.index) for p in pairs if p.right >= 0]
+    names = [s.name for s in shots] + [f"pair_{p.index:04d}" for p in pairs if p.right >= 0]
+    local = executor is None or isinstance(executor, SerialExecutor)
+    scene_file = stage / ".scene.pkl"
+    if local:
+        from heteronav.sim.render import skip_map
+
+        token = f"local:{id(scene)}:{time.perf_counter_ns()}"
+        _LOCAL[token] = (scene, skip_map(scene))
+    else:
+        from heteronav.io.atomic import atomic_path
+
+        token = str(scene_file)
+        with atomic_path(scene_file) as tmp, open(tmp, "wb") as fh:
+            pickle.dump(scene, fh, protocol=pickle.HIGHEST_PROTOCOL)
+    try:
+        return run_map(executor, render_shot_task, items, label="rendering shots", names=names, progress=progress,
+                       scene_file=token, stage_dir=str(stage), noise_sigma=scene.config.camera.noise_sigma,
+                       noise_seed=int(noise_seed))
+    finally:
+        _LOCAL.pop(token, None)
+        scene_file.unlink(missing_ok=True)
+        for leftover in stage.rglob(".*.tmp*"):  # a temporary file of a worker that was killed mid-write
+            leftover.unlink()
 
 
 @dataclass(frozen=True)
@@ -98,13 +160,11 @@ class RenderedSurvey:
 
 def render_survey_folder(scene, out_dir, *, executor: Executor | None = None, max_shots: int | None = None,
                          rng=None, progress: ProgressHook | None = None) -> RenderedSurvey:
-    """Fly a scene's survey and write a survey folder, rendering the shots on ``executor``.
+    """Fly a scene's survey and write a survey folder, rendering on ``executor``.
 
-    The folder has the layout of :func:`heteronav.sim.stage.write_survey` (``images/``,
-    ``telemetry.csv``, ``camera.json``, ``stereo/`` with ``rig.json``, ``truth/``), for surveys with
-    rig stereo (one pair per shot) and no lens distortion. Each shot's sensor noise is seeded by
-    ``(seed, shot index)``, so the folder is byte-identical whatever the executor and the number
-    of workers (but not identical to ``write_survey``'s, whose noise is one sequential stream).
+    :func:`heteronav.sim.stage.write_survey` with an executor and, optionally, only the first
+    ``max_shots`` shots: the folder of ``write_survey`` (and of ``heteronav survey``) with the same
+    seed, byte for byte, whatever the executor (see the module's noise streams).
 
     Parameters
     ----------
@@ -122,49 +182,14 @@ def render_survey_folder(scene, out_dir, *, executor: Executor | None = None, ma
     Raises
     ------
     InputError
-        If the survey is not rig stereo, the camera has distortion, or ``max_shots < 1``.
+        If ``max_shots < 1``.
     """
-    from heteronav.io.telemetry import telemetry_csv
-    from heteronav.sim.stage import write_truth
-    from heteronav.sim.survey import noisy_telemetry, plan_survey, scene_camera, stereo_pairs
+    from heteronav.sim.stage import write_survey
 
-    t0 = time.perf_counter()
-    cfg = scene.config
-    if cfg.survey.stereo != "rig":
-        raise InputError(f"scene: render_survey_folder renders rig stereo surveys, got stereo={cfg.survey.stereo!r}")
-    camera = scene_camera(scene)
-    if np.any(camera.dist):
-        raise InputError("scene: render_survey_folder needs a camera without lens distortion")
-    seed = int(cfg.seed if rng is None else rng)
-    gen = np.random.default_rng(seed)
-    shots = plan_survey(scene, camera, cfg.survey, rng=gen)
-    telemetry = noisy_telemetry(shots, cfg.noise, rng=gen)
-    if max_shots is not None:
-        if int(max_shots) < 1:
-            raise InputError(f"max_shots: expected an integer >= 1, got {max_shots}")
-        shots, telemetry = shots[: int(max_shots)], telemetry[: int(max_shots)]
-    pairs = stereo_pairs(shots, cfg.survey)
-    pair_of = {p.left: p for p in pairs}
-    with atomic_dir(out_dir, "--out") as stage:
-        scene_file = stage / ".scene.pkl"
-        with atomic_path(scene_file) as tmp, open(tmp, "wb") as fh:
-            pickle.dump(scene, fh, protocol=pickle.HIGHEST_PROTOCOL)
-        done = run_map(executor, render_shot_task, [(s, pair_of.get(s.index)) for s in shots],
-                       label="rendering shots", names=[s.name for s in shots], progress=progress,
-                       scene_file=str(scene_file), stage_dir=str(stage), noise_sigma=cfg.camera.noise_sigma,
-                       seed=seed)
-        scene_file.unlink()
-        for leftover in stage.rglob(".*.tmp*"):  # a temporary file of a worker that was killed mid-write
-            leftover.unlink()
-        rig = {"focal_px": camera.fx, "mode": cfg.survey.stereo,
-               "convention": "left pixel (u, v) matches right pixel (u - d, v); d = f B / Z; NaN = no terrain",
-               "pairs": sorted((d["pair"] for d in done if d["pair"] is not None), key=lambda e: e["name"])}
-        write_json(stage / "stereo" / "rig.json", rig)
-        write_text(stage / "telemetry.csv", telemetry_csv(telemetry))
-        write_text(stage / "truth" / "poses.csv", telemetry_csv([s.truth() for s in shots]))
-        write_json(stage / "camera.json", camera.to_dict())
-        write_truth(scene, stage / "truth")
-    return RenderedSurvey(Path(out_dir), len(shots), len(pairs), time.perf_counter() - t0)
+    if max_shots is not None and int(max_shots) < 1:
+        raise InputError(f"max_shots: expected an integer >= 1, got {max_shots}")
+    res = write_survey(scene, out_dir, rng=rng, progress=progress, executor=executor, max_shots=max_shots)
+    return RenderedSurvey(res.out_dir, res.n_shots, res.n_pairs, res.seconds)
 
 
-__all__ = ["RenderedSurvey", "render_shot_task", "render_survey_folder"]
+__all__ = ["RenderedSurvey", "render_shot_task", "render_survey_folder", "render_tasks", "shot_rng"]
