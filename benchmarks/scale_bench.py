@@ -72,6 +72,8 @@ def subset_survey(src: Path, dst: Path, n: int) -> Path:
         if f.name != "poses.csv":
             _link(f, tmp / "truth" / f.name)
     _link(src / "camera.json", tmp / "camera.json")
+    if (src / "team.json").is_file():  # the team's stated sigmas (the mission's 0.5 m GNSS on the field)
+        _link(src / "team.json", tmp / "team.json")
     for name in keep:
         _link(src / "images" / name, tmp / "images" / name)
     rig = json.loads((src / "stereo" / "rig.json").read_text())
@@ -304,7 +306,7 @@ def _exponent(rows, stage, executor):
 
 def candidate_pair_counts() -> dict[str, int]:
     """Hybrid stitching's candidate pairs of each cached field survey (its footprint overlaps)."""
-    from heteronav.mapping.priors import candidate_pairs, prior_ground_from_image, stated_sigma_m
+    from heteronav.mapping.priors import candidate_pairs, prior_ground_from_image
     from heteronav.mapping.register_config import RegistrationConfig
     from heteronav.mapping.stitch_stage import load_sim_survey
 
@@ -315,8 +317,7 @@ def candidate_pair_counts() -> dict[str, int]:
             continue
         sv = load_sim_survey(folder)
         pri = {k: prior_ground_from_image(f) for k, f in enumerate(sv.frames)}
-        infl = {k: cfg.search_sigmas * stated_sigma_m(sv.frames[k], sv.sigma, 0.0) for k in pri}
-        out[f"field_{n}"] = len(candidate_pairs(sv.frames, pri, "hybrid", cfg, infl))
+        out[f"field_{n}"] = len(candidate_pairs(sv.frames, pri, "hybrid", cfg))
     return out
 
 

@@ -319,10 +319,65 @@ def goal_radius_range_px(goal_radius_m: float, m_per_px: float) -> tuple[float, 
     return (max(min(10.0, 0.5 * r), 3.0), max(40.0, 1.3 * r))
 
 
+#: The goal circle is searched on the mosaic downscaled so that the goal's radius is about this many
+#: pixels (the Hough transform's cost grows with the pixels times the radii), then refined at full
+#: resolution in a window around the circle found.
+GOAL_SEARCH_RADIUS_PX = 16.0
+
+
+def find_goal_circle(image: np.ndarray, goal_radius_m: float, m_per_px: float):
+    """The goal circle on a map image: a coarse search, then the full-resolution fit near it.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8 ndarray
+        The mosaic (north-up map image).
+    goal_radius_m : float
+        The stated goal radius [m].
+    m_per_px : float
+        The image's ground sampling [m/px].
+
+    Returns
+    -------
+    CircleDetection
+        Centre (u, v) [px] and radius [px] in ``image``. The image is downscaled by an integer
+        factor ``f`` so the goal is about :data:`GOAL_SEARCH_RADIUS_PX` across its radius (``f = 1``:
+        searched as it is); the circle found there is fitted again by the same detector in a
+        full-resolution window of 3 radii around it (if that fit fails, the coarse circle, scaled).
+
+    Raises
+    ------
+    DetectionError
+        When the coarse search finds no circle or several (:func:`~heteronav.perception.markers.detect_goal`).
+    """
+    import cv2
+
+    from heteronav.perception.markers import CircleDetection, DetectionError, detect_goal
+
+    r_px = goal_radius_m / m_per_px
+    f = max(1, int(r_px // GOAL_SEARCH_RADIUS_PX))
+    h, w = image.shape[:2]
+    if f == 1 or min(h, w) < 4 * f:
+        return detect_goal(image, goal_radius_range_px(goal_radius_m, m_per_px))
+    # integer blocks of f x f pixels: small pixel (u, v) covers full pixels [f u, f u + f)
+    small = cv2.resize(image[: h // f * f, : w // f * f], (w // f, h // f), interpolation=cv2.INTER_AREA)
+    coarse = detect_goal(small, goal_radius_range_px(goal_radius_m, m_per_px * f))
+    centre = (coarse.centre_uv + 0.5) * f - 0.5
+    r = coarse.radius_px * f
+    half = int(np.ceil(3 * max(r, r_px)))
+    u0, v0 = max(int(centre[0]) - half, 0), max(int(centre[1]) - half, 0)
+    crop = image[v0: int(centre[1]) + half + 1, u0: int(centre[0]) + half + 1]
+    try:
+        fine = detect_goal(crop, goal_radius_range_px(goal_radius_m, m_per_px))
+    except DetectionError:
+        return CircleDetection(centre, float(r))
+    return CircleDetection(fine.centre_uv + np.array([u0, v0], float), fine.radius_px)
+
+
 def detect_step(inputs: MissionInputs, mosaic) -> Detections:
     """Start from the UGV's marker, goal from the goal circle on the mosaic; each falls back to the
     user's option when it is not seen, and is an error when neither exists."""
-    from heteronav.perception.markers import DetectionError, detect_goal, goal_on_map
+    from heteronav.perception.markers import DetectionError, goal_on_map
 
     notes = []
     try:
@@ -334,7 +389,7 @@ def detect_step(inputs: MissionInputs, mosaic) -> Detections:
         notes.append(f"start from the option ({exc})")
         s_xy, s_yaw, s_known, s_src, s_fp, frame = inputs.start_xy_m, 0.0, False, "option", None, ""
     try:
-        circle = detect_goal(mosaic.image, goal_radius_range_px(inputs.config.goal.radius_m, mosaic.grid.resolution_m))
+        circle = find_goal_circle(mosaic.image, inputs.config.goal.radius_m, mosaic.grid.resolution_m)
         g_xy, g_r = goal_on_map(circle, mosaic.grid)
         g_src = "circle"
     except DetectionError as exc:
@@ -561,5 +616,5 @@ def ground_height_m(terrain, xy_m: np.ndarray) -> float:
 
 
 __all__ = ["DriveRecord", "Detections", "PlanRow", "StepSkipped", "coverage_map", "detect_step", "drive_step",
-           "estimated_tracking", "grid_of_gsd", "ground_height_m", "mission_executor", "plan_step", "stitch_step", "survey_extent",
+           "estimated_tracking", "find_goal_circle", "grid_of_gsd", "ground_height_m", "mission_executor", "plan_step", "stitch_step", "survey_extent",
            "terrain_step", "motion_terrain_step", "terrain_source_name", "ugv_speed_m_s"]

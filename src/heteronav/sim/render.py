@@ -283,11 +283,41 @@ def skip_map(scene: Scene, ground_only: bool = False) -> np.ndarray:
     return ndimage.maximum_filter(_surface(scene, ground_only), size=SKIP_WINDOW_CELLS, mode="nearest")
 
 
+#: The last scenes' surfaces and height ranges: {(id(scene), ground_only): (weakref to the scene, surface, zmin, zmax)}.
+_surface_cache: OrderedDict[tuple, tuple] = OrderedDict()
+
+
+def _surface_and_range(scene: Scene, ground_only: bool) -> tuple[np.ndarray, float, float]:
+    """The height field the renderer marches (with or without the UGV) and its min and max [m].
+
+    Kept for the last two scenes (a landing renders hundreds of views of one scene, and the
+    ground-only surface is a full-grid copy), keyed on the scene object itself (a weak reference:
+    a new scene at a reused address is not confused with the old one).
+    """
+    import weakref
+
+    key = (id(scene), bool(ground_only))
+    with _ray_lock:
+        hit = _surface_cache.get(key)
+        if hit is not None and hit[0]() is scene:
+            _surface_cache.move_to_end(key)
+            return hit[1], hit[2], hit[3]
+    surface = _surface(scene, ground_only)
+    entry = (weakref.ref(scene), surface, float(surface.min()), float(surface.max()))
+    with _ray_lock:
+        _surface_cache[key] = entry
+        while len(_surface_cache) > 4:
+            _surface_cache.popitem(last=False)
+    return entry[1], entry[2], entry[3]
+
+
 def _surface(scene: Scene, ground_only: bool) -> np.ndarray:
     if not ground_only:
         return scene.surface_m
     z = scene.truth.terrain.elevation
-    return np.where(np.isfinite(z), z, 0.0).astype(np.float32)
+    out = np.where(np.isfinite(z), z, 0.0).astype(np.float32)
+    out.setflags(write=False)
+    return out
 
 
 def _ray_key(camera: Camera) -> tuple:
@@ -377,7 +407,7 @@ def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma
     g, ag = scene.grid, scene.albedo_grid
     c = world_from_camera.translation
     moving = ugv is not None
-    surface = _surface(scene, moving)
+    surface, zmin, zmax = _surface_and_range(scene, moving)
     ground_below = _height_at(scene.grid, surface, c[0], c[1])
     if c[2] <= ground_below:
         raise InputError(f"pose: camera height z = {c[2]:.3f} m is at or below the terrain ({ground_below:.3f} m) under it")
@@ -406,7 +436,6 @@ def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma
     out_depth = np.empty((camera.height, camera.width), np.float32)
     x_min, x_max, y_min, y_max = g.extent_xy
     extent = np.array([x_min, x_max, y_min, y_max])
-    zmin, zmax = float(surface.min()), float(surface.max())
     albedo = scene.ground_albedo if moving else scene.albedo
     decal = scene.decal if scene.decal.size else np.zeros((1, 1), np.uint8)
     _raycast(surface, skip, g.origin_xy[0], g.origin_xy[1], g.resolution_m,
