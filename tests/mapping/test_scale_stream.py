@@ -247,3 +247,48 @@ def test_mission_workers_bad_input_is_a_one_line_error(tmp_path):
                          text=True, timeout=120)
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert res.stderr.strip().splitlines()[-1].startswith("error: --workers")
+
+
+@pytest.mark.slow
+def test_unguided_rematch_only_for_frames_without_an_accepted_pair(monkeypatch):
+    """Consistent telemetry: no pair is matched without its prior. One leg's yaw flipped: only pairs
+    of that leg's frames (none of which a guided match places) are, and only without the prior
+    (the guided match is not repeated); the leg is still found and corrected."""
+    from dataclasses import replace
+
+    import heteronav.mapping.parallel_tasks as pt
+    from heteronav.mapping.frames import Frame, TelemetrySigma
+    from heteronav.mapping.register import RegistrationConfig, register_frames
+    from heteronav.sim import load_scene
+    from heteronav.sim.survey import noisy_telemetry, plan_survey, render_shots, scene_camera
+
+    s = load_scene("lab", **{"camera.width_px": 320, "camera.height_px": 240})
+    cam = scene_camera(s)
+    gen = np.random.default_rng(3)
+    shots = plan_survey(s, cam, s.config.survey, rng=gen)
+    tel = noisy_telemetry(shots, s.config.noise, rng=gen)
+    flipped = [replace(t, yaw_rad=t.yaw_rad + np.pi) if sh.strip == 1 else t for t, sh in zip(tel, shots)]
+    imgs = [f.view.image for f in render_shots(s, cam, shots, tel, rng=gen)]
+    n = s.config.noise
+    sigma = TelemetrySigma(n.gps_sigma_m, n.altitude_sigma_m, n.attitude_sigma_deg)
+    calls = []
+    real = pt.pair_match_task
+
+    def recording(item, **kw):
+        i, j = (int(Path(p).stem) for p in item[:2])
+        calls.append((i, j, item[7]))
+        return real(item, **kw)
+
+    monkeypatch.setattr(pt, "pair_match_task", recording)
+    leg = {k for k, sh in enumerate(shots) if sh.strip == 1}
+    for label, tl in (("clean", tel), ("flipped", flipped)):
+        calls.clear()
+        frames = [Frame(im, cam, r.world_from_camera(), sh.name) for im, r, sh in zip(imgs, tl, shots)]
+        reg = register_frames(frames, "hybrid", config=RegistrationConfig(max_features=1000), sigma=sigma, rng=0)
+        unguided = [(i, j) for i, j, mode in calls if mode]
+        if label == "clean":
+            assert not unguided and not any(p.flags for p in reg.placements)
+            continue
+        assert unguided and all(i in leg or j in leg for i, j in unguided)
+        assert all(mode == "free" for _, _, mode in calls if mode)
+        assert {k for k, p in enumerate(reg.placements) if any("yaw" in f for f in p.flags)} == leg
