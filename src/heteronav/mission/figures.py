@@ -25,8 +25,17 @@ def extent(grid: GridSpec) -> tuple[float, float, float, float]:
     return (x0, x1, y0, y1)
 
 
+#: Rasters are drawn at most this many pixels along a side (every k-th cell: a figure is a few hundred
+#: pixels wide, and matplotlib's resampling of a field mosaic at full size took about a gigabyte).
+MAX_FIGURE_RASTER_PX = 2000
+
+
 def show_map(ax, image, grid: GridSpec, title: str = "", cmap=None, vmin=None, vmax=None, colorbar_label=None):
-    """Draw a raster in world metres (x east, y north)."""
+    """Draw a raster in world metres (x east, y north); one cell in ``k`` along each axis when it is
+    larger than :data:`MAX_FIGURE_RASTER_PX` (same extent)."""
+    step = int(np.ceil(max(np.shape(image)[:2]) / MAX_FIGURE_RASTER_PX))
+    if step > 1:
+        image = np.asarray(image)[::step, ::step]
     im = ax.imshow(image, extent=extent(grid), cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
     ax.set_xlabel("x [m] (east)")
     ax.set_ylabel("y [m] (north)")
