@@ -376,6 +376,14 @@ def main(quick: bool, resume: bool = False) -> None:
     report(rays, rows, quick, round(time.perf_counter() - t_all, 1), m, len(cases))
 
 
+def _stage_row(r: dict) -> str:
+    """One case as a row of the stages table."""
+    if "error" in r:
+        return f"| {r['stage']} | {r['survey']} | {r['executor']} | failed: {r['error']} | | | | |"
+    return (f"| {r['stage']} | {r['survey']} | {r['executor']} | {r['frames']} | {r['cold_start_s']} | "
+            f"{r['seconds']} | {r['frames_per_s']} | {r['peak_rss_mb']} |")
+
+
 def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned: int) -> None:
     """Write results/scale.json and .md from the measured rows."""
     eff = {f"{st}/{sv}/{kind}": _efficiency(rows, st, sv, f"{kind}1", f"{kind}2")
@@ -406,12 +414,7 @@ def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned
     lines += ["", "## Stages", "",
               "| stage | survey | executor | frames | cold (s) | warm (s) | frames/s | peak RSS (MB) |",
               "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        if "error" in r:
-            lines.append(f"| {r['stage']} | {r['survey']} | {r['executor']} | failed: {r['error']} | | | | |")
-        else:
-            lines.append(f"| {r['stage']} | {r['survey']} | {r['executor']} | {r['frames']} | {r['cold_start_s']} | "
-                         f"{r['seconds']} | {r['frames_per_s']} | {r['peak_rss_mb']} |")
+    lines += [_stage_row(r) for r in rows]
     lines += ["", "## Parallel efficiency on 2 workers (T1 / (2 T2), warm times; target 0.8)", "",
               "| stage / survey / executor | efficiency |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in eff.items()]
@@ -423,7 +426,7 @@ def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned
               "Exponent b of a least-squares fit time ~ frames^b (1 = linear).", "",
               "| stage | exponent |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in expo.items()]
-    lines += ["", "Hybrid stitching's candidate pairs (footprints overlapping, grown by 3 stated sigmas): "
+    lines += ["", "Hybrid stitching's candidate pairs (footprints overlapping by >= 10 %, the 2 best per image side): "
               + ", ".join(f"{k}: {v}" for k, v in pairs.items())
               + f". Stitch time against the candidate pairs: exponent {per_pair}."]
     mem = {}
@@ -443,8 +446,46 @@ def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned
     print("\n".join(lines))
 
 
+def efficiency(survey_n: int = 24, render_shots: int = 12) -> None:
+    """A short run: each stage on 1 and then 2 pool workers back to back (so both see the same load),
+    with the load average beside each row; writes ``results/scale_efficiency.json`` and ``.md``."""
+    m = machine()
+    t0 = time.perf_counter()
+    prepare()
+    sv = str(CACHE / f"field_{survey_n}")
+    rows = []
+    for st in ("render", "features", "stitch", "terrain", "disparity"):
+        for ex in ("pool1", "pool2"):
+            case = {"stage": st, "survey": sv, "executor": ex}
+            if st == "render":
+                case.update(scene="field", max_shots=render_shots)
+            load0 = round(os.getloadavg()[0], 2)
+            row = _subprocess_case(case)
+            row["load_avg_1m"] = (load0, round(os.getloadavg()[0], 2))
+            rows.append(row)
+    eff = {st: _efficiency(rows, st, f"field_{survey_n}", "pool1", "pool2")
+           for st in ("render", "features", "stitch", "terrain", "disparity")}
+    data = {"benchmark": "scale_efficiency", "machine": m, "cases": rows, "parallel_efficiency_pool": eff,
+            "total_s": round(time.perf_counter() - t0, 1)}
+    lines = ["# Parallel efficiency on 2 pool workers, stage by stage, back to back", "",
+             f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start (**shared with other "
+             "jobs: each row's load average at its start and end is beside it; with other jobs on both cores a "
+             "second worker cannot get a second core, so these efficiencies are lower bounds**). Rerun: "
+             "`.venv/bin/python benchmarks/scale_bench.py --efficiency`. "
+             f"Survey: the first {survey_n} field shots (render: {render_shots} shots); 1 OpenCV / numba / BLAS "
+             f"thread per worker. Whole run {data['total_s']} s.", "",
+             "| stage | survey | executor | frames | cold (s) | warm (s) | frames/s | peak RSS (MB) | load at start / end |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    lines += [_stage_row(r) + f" {r['load_avg_1m'][0]} / {r['load_avg_1m'][1]} |" for r in rows]
+    lines += ["", "Efficiency T1 / (2 T2) (target 0.8): " + ", ".join(f"{k} {v}" for k, v in eff.items()), ""]
+    write_results("scale_efficiency", data, "\n".join(lines))
+    print("\n".join(lines))
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
+    ap.add_argument("--efficiency", action="store_true",
+                    help="only the 1- and 2-worker pool rows of each stage on 24 field shots (a few minutes)")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     ap.add_argument("--quick", action="store_true", help="skip the 96-shot features and disparity")
     ap.add_argument("--resume", action="store_true", help="keep the rows of an interrupted run (out/scale_bench/partial.json)")
@@ -459,5 +500,7 @@ if __name__ == "__main__":
                machine(), saved.get("planned", len(saved["cases"])))
     elif a.prepare_only:
         print(prepare())
+    elif a.efficiency:
+        efficiency()
     else:
         main(a.quick, a.resume)
