@@ -64,6 +64,14 @@ MATCH_POST = PostProcess(subpixel_window_px=7, fill=False)
 #: synthetic near-planar pair where this is within 0.1 deg.
 ESSENTIAL_METHOD = cv2.USAC_ACCURATE
 
+#: Descriptor matching: FLANN k-d trees from this many keypoints in the second image (brute force
+#: below), with this many trees and leaf checks. Brute force took 0.5 s of a pair's 2.4 s at 4000
+#: SIFT keypoints a shot; FLANN(4, 32) takes 0.1 s and keeps 99.5 % of the same ratio-test matches
+#: (lab layout 0, three pairs).
+FLANN_MIN_KEYPOINTS = 500
+FLANN_TREES = 4
+FLANN_CHECKS = 32
+
 #: Reasons a candidate pair is not used (the per-pair report's ``reason`` field).
 REASONS = ("too_little_overlap", "baseline_too_short", "baseline_too_long", "too_few_matches",
            "pose_disagrees_with_telemetry", "no_disparity")
@@ -268,12 +276,23 @@ def match_features(a: Features, b: Features, ratio: float = 0.75) -> tuple[np.nd
 
 
 def match_indices(a: Features, b: Features, ratio: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`match_features` as keypoint indices ``(idx_a, idx_b)``, each (M,) int."""
+    """:func:`match_features` as keypoint indices ``(idx_a, idx_b)``, each (M,) int.
+
+    Nearest neighbours by FLANN's randomised k-d trees (:data:`FLANN_TREES`, :data:`FLANN_CHECKS`)
+    when ``b`` has at least :data:`FLANN_MIN_KEYPOINTS` keypoints, else brute force; the trees draw
+    from OpenCV's RNG (``cv2.setRNGSeed``, set by :func:`pair_relative_pose` from its ``rng``).
+    """
     none = np.zeros(0, int), np.zeros(0, int)
     if len(a.uv) < 2 or len(b.uv) < 2:
         return none
-    m = cv2.BFMatcher(cv2.NORM_L2)
-    knn = m.knnMatch(a.descriptors, b.descriptors, k=2)
+    if len(b.uv) >= FLANN_MIN_KEYPOINTS:
+        # approximate nearest neighbours (randomised k-d trees; OpenCV's RNG, seeded by the caller):
+        # on 4000 SIFT keypoints of lab shots 5x faster than brute force, 99.5 % the same matches
+        m = cv2.FlannBasedMatcher({"algorithm": 1, "trees": FLANN_TREES}, {"checks": FLANN_CHECKS})
+    else:
+        m = cv2.BFMatcher(cv2.NORM_L2)
+    knn = m.knnMatch(np.ascontiguousarray(a.descriptors, np.float32), np.ascontiguousarray(b.descriptors, np.float32),
+                     k=2)
     good = [p[0] for p in knn if len(p) == 2 and p[0].distance < ratio * p[1].distance]
     if not good:
         return none
@@ -400,10 +419,12 @@ def pair_relative_pose(image1, image2, camera: Camera, pose1: Pose, pose2: Pose,
     cfg = config or MotionStereoConfig()
     f1, f2 = features if features is not None else (detect_features(image1, cfg.max_features),
                                                      detect_features(image2, cfg.max_features))
+    gen = np.random.default_rng(rng)
+    cv2.setRNGSeed(int(gen.integers(0, 2 ** 31 - 1)))  # FLANN's trees
     ia, ib = match_indices(f1, f2, cfg.ratio)
     prior = pose2.inverse() @ pose1
     prior = Pose(prior.rotation, prior.translation, "camera2", "camera1")
-    rel = relative_pose(f1.uv[ia].reshape(-1, 2), f2.uv[ib].reshape(-1, 2), camera, prior, sigma, cfg, rng)
+    rel = relative_pose(f1.uv[ia].reshape(-1, 2), f2.uv[ib].reshape(-1, 2), camera, prior, sigma, cfg, gen)
     if rel.second_from_first is None:
         return rel
     return dataclasses.replace(rel, keypoints=np.stack([ia[rel.inlier_index], ib[rel.inlier_index]], 1))
@@ -524,6 +545,7 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
            "rotation_vs_telemetry_deg": round(rel.rotation_diff_deg, 4),
            "direction_vs_telemetry_deg": round(rel.direction_diff_deg, 4),
            "baseline_m": round(rect.baseline_m, 5), "vertical": rect.vertical, "disparity_range_px": [d_lo, d_hi],
+           "disparity_found_px": [round(float(v), 2) for v in np.percentile(dd, [0.1, 99.9])] if len(dd) else None,
            "valid_share": float(np.isfinite(d).mean()), "points": int(len(pts))}
     return PairDepth(pts, var, ref_pose.translation[:2].copy(), rep, time.perf_counter() - t0,
                      ref_pose.translation.copy())
@@ -738,7 +760,12 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
     report : dict
         ``pairs`` (every candidate: shots, overlap, baseline, ``reason`` = None when used, else one
         of :data:`REASONS`, and the pose check's figures), ``pairs_used``, ``pairs_rejected`` (counts by
-        reason), ``tie`` (RMS disagreement of overlapping pairs before / after) and ``seconds_per_pair``.
+        reason), ``tie`` (RMS disagreement of overlapping pairs before / after), ``seconds_per_pair``
+        (features, matching, five-point pose and depth of the pairs that gave depth, averaged) and
+        ``timing_s``: wall seconds of the whole run by step (``features``: SIFT of every shot, once;
+        ``match_pose``: matching and five-point pose of every candidate pair; ``adjust``: rotations
+        and the block adjustment; ``depth``: rectification, disparity and points of the pairs that
+        gave depth), with the numbers of ``pairs`` and ``shots``.
 
     Raises
     ------
@@ -761,10 +788,14 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
     report_pairs = [c.to_dict(names) for c in cands if c.reason is not None]
     cache: dict[int, tuple[np.ndarray, Features]] = {}
 
-    def shot(i):
+    clock = {"features": 0.0, "match_pose": 0.0, "adjust": 0.0, "depth": 0.0}
+
+    def shot(i):  # each shot decoded and its features detected once, for every pair and the adjustment
         if i not in cache:
             img = get(i)
+            t = time.perf_counter()
             cache[i] = (img, detect_features(img, cfg.max_features))
+            clock["features"] += time.perf_counter() - t
         return cache[i]
 
     pts, variances, pivots, secs, heights, centres = [], [], [], [], [], []
@@ -781,7 +812,10 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
             progress(k + 1, 2 * len(chosen), "motion stereo pairs")
     # 2. the shots' poses: rotations from the telemetry attitude + the pairs' relative rotations, then
     # (default) the centres adjusted to the pairs' feature tracks with the telemetry as priors
+    clock["match_pose"] = sum(secs) - clock["features"]
+    t_adj = time.perf_counter()
     refined, adjustment = _refine_poses(chosen, rels, shot, camera, poses, sigma, cfg, gen)
+    clock["adjust"] = time.perf_counter() - t_adj
     scale = None
     if adjustment is not None and marker is not None:  # the block's scale from the marker's known size
         scale = _marker_scale(refined, sorted({c.i for c in chosen} | {c.j for c in chosen}), shot, camera, marker)
@@ -803,6 +837,7 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
             centres.append(res.centre_m)
             heights.append(c.height_m)
             secs[k] += time.perf_counter() - t0
+            clock["depth"] += time.perf_counter() - t0
         else:
             entry.update({"reason": res.reason, "detail": res.detail, "matches": res.matches,
                           "inliers": res.inliers})
@@ -818,6 +853,7 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
             counts[e["reason"]] = counts.get(e["reason"], 0) + 1
     report = {"pairs": report_pairs, "pairs_used": len(pts), "pairs_rejected": counts,
               "seconds_per_pair": float(np.mean(secs)) if secs else None, "tie": None,
+              "timing_s": dict(clock, pairs=len(chosen), shots=len(cache)),
               "adjustment": adjustment.to_dict() if adjustment is not None else None,
               "marker_scale": scale.to_dict() if scale is not None else None}
     if not pts:
