@@ -530,13 +530,16 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
         return RelativePose(None, "baseline_too_long", f"disparity up to {d_hi} px for an image {width} px wide",
                             rel.matches, rel.inliers)
     d_lo = min(d_lo, d_hi - 16)
+    # the points keep every stride-th pixel (the point budget): the median and the sub-pixel refinement
+    # run on those only (the same values there; the LR check still sees every pixel)
+    stride = max(int(np.ceil(np.sqrt(left.size / max(left.shape[2] if left.ndim == 3 else 1, 1)
+                                     / bcfg.max_points_per_pair))), 1)
     d = disparity(left, right, preset="survey", min_disp=d_lo, max_disp=d_hi, focal_px=rect.focal_px,
-                  baseline_m=rect.baseline_m, post=MATCH_POST).disparity_px
+                  baseline_m=rect.baseline_m, post=dataclasses.replace(MATCH_POST, stride_px=stride)).disparity_px
     d = _mask_unmatchable(d, rect)
     d = rect.untranspose(d)
     if not np.isfinite(d).any():
         return RelativePose(None, "no_disparity", "the stereo module found no disparity", rel.matches, rel.inliers)
-    stride = max(int(np.ceil(np.sqrt(d.size / bcfg.max_points_per_pair))), 1)
     cam_pts, dd = rect.points_from_disparity(d, bcfg.min_disparity_px, stride)
     pts = ref_pose.apply(cam_pts)
     depth = rect.focal_px * rect.baseline_m / dd

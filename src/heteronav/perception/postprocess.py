@@ -39,6 +39,12 @@ class PostProcess:
     subpixel_window_px : int
         Odd window of the Lucas-Kanade sub-pixel refinement (0 = off), run last; see
         :func:`heteronav.perception.subpixel.refine_subpixel`.
+    stride_px : int
+        The median and the sub-pixel refinement run only on the pixels ``[::stride_px, ::stride_px]``
+        (default 1: all), for a caller that keeps only those (motion stereo's points are every
+        ``stride``-th pixel of a 960x720 pair: at stride 2 this saves three quarters of the two
+        steps, with the same values on the kept pixels). The LR check and speckle removal always
+        see the whole map.
     """
 
     lr_max_diff_px: float | None = 1.0
@@ -47,8 +53,11 @@ class PostProcess:
     fill: bool = True
     median_size_px: int = MEDIAN_SIZE_PX
     subpixel_window_px: int = 0
+    stride_px: int = 1
 
     def __post_init__(self) -> None:
+        if int(self.stride_px) < 1:
+            raise InputError(f"stride_px: expected an integer >= 1, got {self.stride_px}")
         if self.lr_max_diff_px is not None:
             positive("lr_max_diff_px", self.lr_max_diff_px)
         if self.speckle_size_px < 0:
@@ -248,13 +257,14 @@ def fill_holes(disp: np.ndarray) -> np.ndarray:
 
 
 @nb.njit(cache=True, parallel=True)
-def _nanmedian(d, size):
+def _nanmedian(d, size, stride):
     h, w = d.shape
     k = size // 2
-    out = np.empty_like(d)
-    for r in nb.prange(h):
+    out = d.copy()
+    for ru in nb.prange((h + stride - 1) // stride):
+        r = ru * stride
         buf = np.empty(size * size, np.float32)
-        for c in range(w):
+        for c in range(0, w, stride):
             if not np.isfinite(d[r, c]):
                 out[r, c] = np.nan
                 continue
@@ -274,7 +284,7 @@ def _nanmedian(d, size):
     return out
 
 
-def median_filter(disp: np.ndarray, size_px: int = MEDIAN_SIZE_PX) -> np.ndarray:
+def median_filter(disp: np.ndarray, size_px: int = MEDIAN_SIZE_PX, stride: int = 1) -> np.ndarray:
     """NaN-aware median filter: each valid pixel gets the median of the valid pixels around it.
 
     Invalid pixels stay invalid (the filter never invents values).
@@ -285,6 +295,9 @@ def median_filter(disp: np.ndarray, size_px: int = MEDIAN_SIZE_PX) -> np.ndarray
         Disparity [px], NaN invalid.
     size_px : int
         Odd window side (5 in the thesis).
+    stride : int
+        Filter only the pixels ``[::stride, ::stride]``; the others keep their input value
+        (default 1: every pixel).
 
     Returns
     -------
@@ -299,9 +312,11 @@ def median_filter(disp: np.ndarray, size_px: int = MEDIAN_SIZE_PX) -> np.ndarray
     d = _as_disp("disp", disp)
     if int(size_px) <= 0 or int(size_px) % 2 == 0:
         raise InputError(f"size_px: expected an odd positive size, got {size_px}")
+    if int(stride) < 1:
+        raise InputError(f"stride: expected an integer >= 1, got {stride}")
     if int(size_px) in (3, 5) and np.isfinite(d).all():
         return cv2.medianBlur(d, int(size_px))  # OpenCV float median (3, 5 only); it replicates the edge, so the outer 2 px may differ
-    return _nanmedian(d, int(size_px))
+    return _nanmedian(d, int(size_px), int(stride))
 
 
 def postprocess(left_disp: np.ndarray, right_disp: np.ndarray | None, steps: PostProcess,
@@ -319,11 +334,11 @@ def postprocess(left_disp: np.ndarray, right_disp: np.ndarray | None, steps: Pos
     if steps.fill:
         d = fill_holes(d)
     if steps.median_size_px:
-        d = median_filter(d, steps.median_size_px)
+        d = median_filter(d, steps.median_size_px, steps.stride_px)
     if steps.subpixel_window_px and left is not None and right is not None:
         from heteronav.perception.subpixel import refine_subpixel
 
-        d = refine_subpixel(d, left, right, steps.subpixel_window_px)
+        d = refine_subpixel(d, left, right, steps.subpixel_window_px, stride=steps.stride_px)
     return d
 
 

@@ -61,7 +61,7 @@ def _window_sums(left, right, gx, w1, r, c, d, r_lo, r_hi, half):
 
 
 @nb.njit(cache=True, parallel=True, fastmath=_FAST)
-def _refine(disp, left, right, gx, half, iters, max_shift):
+def _refine(disp, left, right, gx, half, iters, max_shift, stride):
     h, w = disp.shape
     out = disp.copy()
     sigma = max(half / 1.5, 0.5)
@@ -70,11 +70,11 @@ def _refine(disp, left, right, gx, half, iters, max_shift):
     w1 = np.empty(size, np.float64)
     for i in range(size):
         w1[i] = np.exp(-((i - half) ** 2) / (2.0 * sigma * sigma))
-    for ru in nb.prange(h):
-        r = np.int64(ru)  # the prange index may be unsigned: -r must not wrap
+    for ru in nb.prange((h + stride - 1) // stride):
+        r = np.int64(ru) * stride  # the prange index may be unsigned: -r must not wrap
         r_lo = max(-half, -r)
         r_hi = min(half, h - 1 - r)
-        for c in range(w):
+        for c in range(0, w, stride):
             d0 = disp[r, c]
             if not np.isfinite(d0):
                 continue
@@ -99,7 +99,7 @@ def _refine(disp, left, right, gx, half, iters, max_shift):
 
 
 def refine_subpixel(disp: np.ndarray, left: np.ndarray, right: np.ndarray, window_px: int = 9,
-                    iters: int = 5, max_shift_px: float = 1.0) -> np.ndarray:
+                    iters: int = 5, max_shift_px: float = 1.0, stride: int = 1) -> np.ndarray:
     """Refine a disparity map to sub-pixel accuracy on the grey intensities.
 
     Parameters
@@ -114,6 +114,9 @@ def refine_subpixel(disp: np.ndarray, left: np.ndarray, right: np.ndarray, windo
         Gauss-Newton iterations at most.
     max_shift_px : float
         Largest accepted change from the start [px].
+    stride : int
+        Refine only the pixels ``[::stride, ::stride]`` (the ones a caller that subsamples keeps);
+        the others keep their starting value (default 1: every pixel).
 
     Returns
     -------
@@ -141,6 +144,8 @@ def refine_subpixel(disp: np.ndarray, left: np.ndarray, right: np.ndarray, windo
         raise InputError(f"left: expected grey images of the disparity's shape {d.shape}, got {lf.shape}, {rf.shape}")
     if window_px < 3 or window_px % 2 == 0:
         raise InputError(f"window_px: expected an odd size >= 3, got {window_px}")
+    if int(stride) < 1:
+        raise InputError(f"stride: expected an integer >= 1, got {stride}")
     gx = np.zeros_like(rf)
     gx[:, 1:-1] = 0.5 * (rf[:, 2:] - rf[:, :-2])
-    return _refine(d, lf, rf, gx, int(window_px) // 2, int(iters), float(max_shift_px))
+    return _refine(d, lf, rf, gx, int(window_px) // 2, int(iters), float(max_shift_px), int(stride))
