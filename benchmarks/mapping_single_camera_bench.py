@@ -5,21 +5,36 @@ Rows (each a survey rendered here, then ``run_terrain(..., evaluate=True)``):
 - ``rig``: the default lab survey (60 deg camera, 6 cm rig, telemetry 2 cm / 0.2 deg);
 - ``single, tello``: ``survey --stereo none`` with the Tello-like camera (960x720, 82.6 deg
   diagonal, lens distortion on), attitude jitter 1 deg, telemetry attitude sigma 1 deg, GPS 2 cm,
-  on lab layouts 0-2 (the ones the method was developed on) and fresh layouts 3-5;
-- ``single, tello, no block adjustment``: the baseline, layout 0 again with each pair placed by
-  its own telemetry (``MotionStereoConfig(adjust=False)``), side by side in the same run.
+  on lab layouts (scene seeds) 0-2 (the method was developed on them) and fresh layouts 6-8 by
+  default (``--seeds 0-8`` for all; 3-5 were fresh in an earlier run);
+- ``single, tello, no block adjustment``: the ablation, layout 0 again with each pair placed by its
+  own telemetry (``MotionStereoConfig(adjust=False)``), in the same run (``--no-baseline``: skip).
 
-Per-pair time, measured in this one run on the same 960x720 frames of the rig survey: the rig
-pipeline's disparity of a rig pair (survey preset, as the terrain stage calls it) against motion
-stereo's whole pair (features of both shots, five-point pose, rectification, disparity, points).
-Warm times: one warm-up call of each first. Writes ``results/mapping_single_camera.json`` / ``.md``.
-The single camera's height gauge and its lateral placement are one draw of the telemetry's mean
-error per survey, hence several layouts. Takes about 8 minutes on a quiet 2-core machine (seven
-surveys are rendered; the rig survey is the slow one).
+Each single-camera row also gives the **block's shift**: the mean ground displacement, over the
+shots, of image points placed with the poses motion stereo used (``pairs.json``'s ``poses``)
+against the true poses (``truth/poses.csv``): the part of the map's error common to the whole
+block (the telemetry's mean attitude and GPS errors, which no image sees).
+
+Per-pair time, in this one run on the same 960x720 frames (the rig survey's left shots and its
+rig pairs), warm (one warm-up call of each first, the cold first call reported apart):
+
+- **rig pipeline**: what the terrain stage runs per rig pair (``pair_points_task``: both images
+  read, survey-preset disparity with ``MATCH_POST``, points, variances, the npz written, the tie
+  summary), median over the pairs; plus its share of the left shots' pose refinement
+  (``refine_poses_from_images``: SIFT of every left shot, five-point poses, block adjustment),
+  which the stage also runs;
+- **motion stereo**: ``terrain_from_shots`` on the same left shots with their telemetry, its
+  ``timing_s`` (SIFT once per shot, matching and five-point poses of every candidate pair, the
+  block adjustment, then rectification, disparity and points per pair) divided by the pairs that
+  gave depth.
+
+Writes ``results/mapping_single_camera.json`` / ``.md``. Takes about 5 minutes on a quiet 2-core
+machine with the default layouts (the rig survey is the slow one to render).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import tempfile
@@ -41,42 +56,104 @@ from heteronav.perception.stereo import disparity  # noqa: E402
 from heteronav.sim import load_scene  # noqa: E402
 from heteronav.sim.stage import survey_overrides, write_survey  # noqa: E402
 
-#: Lab layouts (scene seeds) flown with the single camera: 0-2 were used while developing the method,
-#: 3-5 were not (fresh).
-SEEDS = (0, 1, 2, 3, 4, 5)
-FRESH = (3, 4, 5)
+#: Lab layouts (scene seeds) flown with the single camera by default: 0-2 were used while developing
+#: the method; 3-5 were fresh in the previous run and looked at since (the block's shift, the recall
+#: maps); 6-8 were first flown by this run.
+SEEDS = (0, 1, 2, 6, 7, 8)
+FRESH = (6, 7, 8)
 
 KEYS = ("rmse_flat_m", "rmse_hazard_m", "hazard_recall", "hazard_precision", "known_share", "pits_missed",
         "hills_missed", "shallowest_pit_detected_m", "lowest_hill_detected_m")
 
 
 def per_pair_times(survey: Path, n: int = 3) -> dict:
-    """Warm per-pair seconds: rig disparity vs motion stereo, on the same frames."""
+    """Warm per-pair seconds of the rig pipeline and of motion stereo on the same frames (see the
+    module docstring for what each includes)."""
+    from heteronav.mapping import terrain_stage as ts
+    from heteronav.mapping.motion_stereo import match_post, refine_poses_from_images, terrain_from_shots
+    from heteronav.mapping.terrain_build import TerrainBuildConfig
+    from heteronav.mapping.terrain_stream import pair_points_task
+    from heteronav.geometry.camera import Camera
+
     cam = read_camera_json(survey)
     rig = json.loads((survey / "stereo" / "rig.json").read_text())
     recs = read_telemetry_csv(survey / "telemetry.csv")
-    poses = [r.world_from_camera() for r in recs]
-    rig_s = []
-    for k, p in enumerate(rig["pairs"][: n + 1]):
-        left = read_image(survey / "stereo" / f"{p['name']}_left.png")
-        right = read_image(survey / "stereo" / f"{p['name']}_right.png")
-        dmax = int(np.ceil(rig["focal_px"] * p["baseline_m"] / (0.5 * recs[0].z_m)))
-        t0 = time.perf_counter()
-        disparity(left, right, preset="survey", max_disp=dmax)
-        if k:  # the first call is the warm-up
-            rig_s.append(time.perf_counter() - t0)
-    sigma = TelemetrySigma()
-    chosen = [c for c in select_pairs(cam, poses) if c.reason is None][: n + 1]
-    ms_s = []
-    for k, c in enumerate(chosen):
-        a, b = read_image(survey / "images" / recs[c.i].image), read_image(survey / "images" / recs[c.j].image)
-        t0 = time.perf_counter()
-        pair_depth(a, b, cam, poses[c.i], poses[c.j], sigma, rng=0)
-        if k:
-            ms_s.append(time.perf_counter() - t0)
-    return {"rig_pair_s": float(np.median(rig_s)), "motion_pair_s": float(np.median(ms_s)),
-            "ratio": float(np.median(ms_s) / np.median(rig_s)), "pairs_timed": len(ms_s),
-            "size": f"{cam.width}x{cam.height}"}
+    by_name = {r.image: r for r in recs}
+    info = ts._team_info(survey)
+    sigma = ts._telemetry_sigma(info)
+    grid_info = None
+    rig_s, rig_cold = [], None
+    with tempfile.TemporaryDirectory() as work:
+        for k, p in enumerate(rig["pairs"][: n + 1]):
+            tel = by_name[p["left_shot"]]
+            item = {"name": p["name"], "focal_px": rig["focal_px"], "baseline_m": p["baseline_m"], "K": cam.K,
+                    "pose": tel.world_from_camera(), "left": str(survey / "stereo" / f"{p['name']}_left.png"),
+                    "right": str(survey / "stereo" / f"{p['name']}_right.png"),
+                    "max_disp": int(np.ceil(rig["focal_px"] * p["baseline_m"] / max(0.5 * tel.z_m, 1e-6)))}
+            if grid_info is None:
+                poses = [r.world_from_camera() for r in recs]
+                grid_info = ts._terrain_grid(info, poses, cam, None).to_dict()
+            t0 = time.perf_counter()
+            pair_points_task(item, out_dir=work, grid=grid_info, config=ts._build_config(info, 0.3),
+                             post=match_post((cam.height, cam.width), TerrainBuildConfig().max_points_per_pair))
+            if k:  # the first call is the warm-up
+                rig_s.append(time.perf_counter() - t0)
+            else:
+                rig_cold = time.perf_counter() - t0
+    lefts = [survey / "stereo" / f"{p['name']}_left.png" for p in rig["pairs"]]
+    left_poses = [by_name[p["left_shot"]].world_from_camera() for p in rig["pairs"]]
+    plain = Camera(cam.width, cam.height, cam.K, np.zeros(5))
+    t0 = time.perf_counter()
+    _, rep_r = refine_poses_from_images(lambda k: read_image(lefts[k]), plain, left_poses, sigma, rng=0)
+    refine_s = time.perf_counter() - t0
+    rig_pairs = len(rig["pairs"])
+    # motion stereo on the same left shots, with their telemetry; warm: one pair's depth first
+    t0 = time.perf_counter()
+    grid = ts._terrain_grid(info, left_poses, plain, None)
+    tm, rep = terrain_from_shots(lambda k: read_image(lefts[k]), plain, left_poses, grid, sigma=sigma, rng=0)
+    first_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    tm, rep = terrain_from_shots(lambda k: read_image(lefts[k]), plain, left_poses, grid, sigma=sigma, rng=0)
+    ms_wall = time.perf_counter() - t0
+    tim = rep["timing_s"]
+    used = max(rep["pairs_used"], 1)
+    ms_pair = (tim["features"] + tim["match_pose"] + tim["adjust"] + tim["depth"]) / used
+    rig_pair = float(np.median(rig_s))
+    rig_total = rig_pair + refine_s / rig_pairs
+    return {"size": f"{cam.width}x{cam.height}", "rig_pairs_timed": len(rig_s), "rig_pair_s": rig_pair,
+            "rig_pair_cold_s": rig_cold, "rig_pose_refinement_s": refine_s, "rig_pairs": rig_pairs,
+            "rig_pipeline_pair_s": rig_total, "motion_pairs": rep["pairs_used"], "motion_timing_s": tim,
+            "motion_wall_s": ms_wall, "motion_first_run_s": first_s, "motion_pair_s": ms_pair,
+            "motion_depth_pair_s": tim["depth"] / used, "ratio": ms_pair / rig_total,
+            "ratio_vs_rig_disparity_only": ms_pair / rig_pair,
+            "ratio_depth_vs_rig_disparity": (tim["depth"] / used) / rig_pair,
+            "disparity_ranges_px": [e.get("disparity_range_px") for e in rep["pairs"] if e["reason"] is None]}
+
+
+def block_shift(survey: Path, report: dict) -> dict | None:
+    """The block's common ground shift: image points placed with the poses motion stereo used
+    (``report["poses"]``) against the true poses, on the plane z = 0, averaged over the shots [m]."""
+    from heteronav.geometry.camera import normalized_rays
+    from heteronav.geometry.pose import Pose
+
+    if not report or not report.get("poses"):
+        return None
+    cam = read_camera_json(survey)
+    truth = {t.image: t.world_from_camera() for t in read_telemetry_csv(survey / "truth" / "poses.csv")}
+    w, h = cam.width - 1, cam.height - 1
+    uv = np.array([[w / 2, h / 2], [0.1 * w, 0.1 * h], [0.9 * w, 0.1 * h], [0.1 * w, 0.9 * h], [0.9 * w, 0.9 * h]])
+    rays = normalized_rays(cam.K, cam.dist, uv).T
+
+    def ground(pose):
+        r = pose.rotation @ rays
+        return (pose.translation[:2, None] - r[:2] * pose.translation[2] / r[2]).T
+
+    d = []
+    for e in report["poses"]:
+        M = np.asarray(e["world_from_camera"], float)
+        d.append((ground(Pose(M[:3, :3], M[:3, 3], "world", "camera")) - ground(truth[e["shot"]])).mean(0))
+    m = np.mean(d, 0)
+    return {"x_m": float(m[0]), "y_m": float(m[1]), "norm_m": float(np.hypot(*m))}
 
 
 def _single_without_adjustment(survey: Path) -> dict:
@@ -106,7 +183,21 @@ def _marker(row: dict) -> str:
     return f"{m['scale']:.4f} ({m['views']} shots)" if m and m.get("reason") == "used" else "-"
 
 
-def main() -> int:
+def _seeds(text: str) -> tuple[int, ...]:
+    out = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b) + 1)) if b else [int(a)]
+    return tuple(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default=",".join(map(str, SEEDS)), help="lab layouts, e.g. 0-8 or 0,1,6")
+    ap.add_argument("--fresh", default=",".join(map(str, FRESH)), help="which of them are fresh (labels only)")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the no-block-adjustment row")
+    args = ap.parse_args(argv)
+    seeds, fresh = _seeds(args.seeds), set(_seeds(args.fresh)) if args.fresh else set()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -116,18 +207,20 @@ def main() -> int:
         ov = survey_overrides(stereo="none", camera="tello", attitude_sigma_deg=1.0, gps_sigma_m=0.02,
                               attitude_jitter_deg=1.0)
         render_single = []
-        for seed in SEEDS:
+        for seed in seeds:
             t0 = time.perf_counter()
             write_survey(load_scene("lab", seed, **ov), tmp / f"single_{seed}")
             render_single.append(time.perf_counter() - t0)
-        jobs = [("rig", None, lambda: run_terrain(tmp / "rig", tmp / "t_rig", evaluate=True))]
-        for seed in SEEDS:
-            label = f"single, tello, lab layout {seed}" + (" (fresh)" if seed in FRESH else "")
-            jobs.append((label, seed, lambda seed=seed: run_terrain(tmp / f"single_{seed}", tmp / f"t_single_{seed}",
-                                                                  evaluate=True)))
-        jobs.append(("single, tello, lab layout 0, each pair on its own telemetry (no block adjustment)", 0,
-                     lambda: _single_without_adjustment(tmp / "single_0")))
-        for label, seed, fn in jobs:
+        jobs = [("rig", None, None, lambda: run_terrain(tmp / "rig", tmp / "t_rig", evaluate=True))]
+        for seed in seeds:
+            label = f"single, tello, lab layout {seed}" + (" (fresh)" if seed in fresh else "")
+            jobs.append((label, seed, tmp / f"single_{seed}",
+                         lambda seed=seed: run_terrain(tmp / f"single_{seed}", tmp / f"t_single_{seed}", evaluate=True)))
+        if not args.no_baseline and seeds:
+            s0 = seeds[0]
+            jobs.append((f"single, tello, lab layout {s0}, each pair on its own telemetry (no block adjustment)", s0,
+                         tmp / f"single_{s0}", lambda s0=s0: _single_without_adjustment(tmp / f"single_{s0}")))
+        for label, seed, folder, fn in jobs:
             t0 = time.perf_counter()
             res = fn()
             secs = time.perf_counter() - t0
@@ -138,40 +231,67 @@ def main() -> int:
                 pj = res.out_dir / "pairs.json"
                 rep = json.loads(pj.read_text()) if pj.is_file() else None
             row = {k: ev[k] for k in KEYS}
-            row.update(label=label, seed=seed, fresh=seed in FRESH, pairs=pairs, seconds=secs, resolution_m=resol)
+            row.update(label=label, seed=seed, fresh=seed in fresh, pairs=pairs, seconds=secs, resolution_m=resol)
             if rep is not None:
                 row.update(pairs_rejected=rep["pairs_rejected"], tie=rep["tie"], adjustment=rep.get("adjustment"),
-                           marker_scale=rep.get("marker_scale"))
+                           marker_scale=rep.get("marker_scale"), timing_s=rep.get("timing_s"),
+                           block_shift=block_shift(folder, rep) if folder is not None else None)
             rows.append(row)
-            print(row, flush=True)
+            print({k: v for k, v in row.items() if k not in ("tie", "adjustment")}, flush=True)
         timing = per_pair_times(tmp / "rig")
         print(timing, flush=True)
     cm = lambda v: "-" if v is None else f"{100 * v:.2f} cm"  # noqa: E731
+
+    def shift(r):
+        b = r.get("block_shift")
+        return "-" if not b else f"{100 * b['norm_m']:.2f} cm ({100 * b['x_m']:+.2f}, {100 * b['y_m']:+.2f})"
+
+    single = [r for r in rows if r["seed"] is not None and "no block" not in r["label"]]
     md = ["# Terrain from one moving camera vs the rig (lab scene)", "",
           "Timings on the shared 2-core machine while other jobs ran (load average "
           f"{machine()['load_avg_1m_at_start']} at start): rerun on a quiet machine for final figures.", "",
           "Single camera: shots block-adjusted on their feature tracks, the block's scale from the UGV marker's "
-          "known size ('marker scale': the factor applied, '-' when not used).", "",
+          "known size ('marker scale': the factor applied, '-' when not used). 'Block shift': the mean ground "
+          "displacement of image points placed with the poses motion stereo used against the true poses (x, y "
+          "east and north): the block's common error, from the telemetry's mean attitude and GPS errors.", "",
           "| survey | pairs | RMSE flat | RMSE hazards | hazard recall | precision | known | pits / hills missed | "
-          "shallowest pit found | lowest hill found | marker scale | map time |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          "shallowest pit found | lowest hill found | marker scale | block shift | map time |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['label']} | {r['pairs']} | {cm(r['rmse_flat_m'])} | {cm(r['rmse_hazard_m'])} | "
                   f"{r['hazard_recall']:.3f} | {r['hazard_precision']:.3f} | {100 * r['known_share']:.0f} % | "
                   f"{r['pits_missed']} / {r['hills_missed']} | {cm(r['shallowest_pit_detected_m'])} | "
-                  f"{cm(r['lowest_hill_detected_m'])} | {_marker(r)} | {r['seconds']:.0f} s |")
-    adj = [r["adjustment"] for r in rows if r.get("adjustment")]
-    adj_pp = float(np.median([a["seconds"] / max(r["pairs"], 1) for a, r in zip(adj, [r for r in rows if r.get("adjustment")])])) if adj else 0.0
-    md += ["", f"Per pair at {timing['size']} on the same frames (warm, median of {timing['pairs_timed']}): rig "
-           f"disparity {timing['rig_pair_s']:.2f} s, motion stereo {timing['motion_pair_s']:.2f} s "
-           f"(ratio {timing['ratio']:.2f}; target <= 1.5); with the block adjustment's share per pair "
-           f"({adj_pp:.2f} s, median over the single-camera surveys) "
-           f"{timing['motion_pair_s'] + adj_pp:.2f} s (ratio {(timing['motion_pair_s'] + adj_pp) / timing['rig_pair_s']:.2f}).", "",
+                  f"{cm(r['lowest_hill_detected_m'])} | {_marker(r)} | {shift(r)} | {r['seconds']:.0f} s |")
+    if single:
+        ok = [r for r in single if r["hazard_recall"] >= 0.95 and r["hazard_precision"] >= 0.8]
+        sh = [r["block_shift"]["norm_m"] for r in single if r.get("block_shift")]
+        md += ["", f"Single camera: hazard recall >= 0.95 with precision >= 0.8 on {len(ok)} of {len(single)} layouts; "
+               f"flat RMSE <= 1.5 cm on {sum(r['rmse_flat_m'] <= 0.015 for r in single)} of {len(single)}; "
+               f"block shift {100 * min(sh):.2f}-{100 * max(sh):.2f} cm." if sh else ""]
+        if len(sh) >= 3:
+            rec = [r["hazard_recall"] for r in single if r.get("block_shift")]
+            md[-1] += f" Correlation of recall with the block shift over the layouts: {np.corrcoef(sh, rec)[0, 1]:.2f}."
+    t = timing
+    tm_ = t["motion_timing_s"]
+    md += ["", f"Per pair at {t['size']} on the same frames (the rig survey's left shots; warm, cold first calls apart):",
+           "",
+           "| | seconds per pair |", "|---|---|",
+           f"| rig: disparity + points (`pair_points_task`, median of {t['rig_pairs_timed']}; cold first call "
+           f"{t['rig_pair_cold_s']:.2f} s) | {t['rig_pair_s']:.2f} |",
+           f"| rig: + its share of the left shots' pose refinement ({t['rig_pose_refinement_s']:.1f} s over "
+           f"{t['rig_pairs']} pairs) = **rig pipeline** | {t['rig_pipeline_pair_s']:.2f} |",
+           f"| motion stereo: rectification + disparity + points ({t['motion_pairs']} pairs) | {t['motion_depth_pair_s']:.2f} |",
+           f"| motion stereo: + SIFT once a shot ({tm_['features']:.1f} s, {tm_['shots']} shots), matching + five-point "
+           f"poses ({tm_['match_pose']:.1f} s, {tm_['pairs']} pairs), block adjustment ({tm_['adjust']:.2f} s) = "
+           f"**motion stereo** | {t['motion_pair_s']:.2f} |", "",
+           f"Ratio motion stereo / rig pipeline: **{t['ratio']:.2f}** (target <= 1.5); against the rig's disparity "
+           f"and points alone {t['ratio_vs_rig_disparity_only']:.2f}; depth step against depth step "
+           f"{t['ratio_depth_vs_rig_disparity']:.2f}. Motion stereo's first run (numba compiled, features cold) "
+           f"{t['motion_first_run_s']:.1f} s, the warm run {t['motion_wall_s']:.1f} s.", "",
            f"Rendering (not in the map times): rig survey {render_rig:.0f} s, single-camera surveys "
            f"{np.mean(render_single):.0f} s each.",
            "", "Targets (issue 12): single camera flat RMSE <= 1.5 cm, every pit and hill >= 6 cm found; hazard "
            "recall >= 0.95 and precision >= 0.8 on both."]
-    timing["adjustment_s_per_pair"] = adj_pp
     write_results("mapping_single_camera", {"machine": machine(), "rows": rows, "per_pair": timing},
                   "\n".join(md) + "\n")
     print("\n".join(md))

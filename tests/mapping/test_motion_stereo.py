@@ -247,3 +247,39 @@ def test_relative_pose_recovers_the_truth_and_flags_contradicting_telemetry():
     assert bad.second_from_first is None and bad.reason == "pose_disagrees_with_telemetry" and "rotation" in bad.detail
     few = relative_pose(ua[:10], ub[:10], cam, noisy, sigma, rng=0)
     assert few.reason == "too_few_matches"
+
+
+def test_flann_matching_agrees_with_brute_force_and_is_reproducible():
+    """match_indices (FLANN k-d trees above FLANN_MIN_KEYPOINTS) against OpenCV's exhaustive matcher
+    with the same ratio test and one-match-per-keypoint rule, on a textured image and its rotated copy."""
+    import cv2
+
+    from heteronav.mapping.motion_stereo import FLANN_MIN_KEYPOINTS, detect_features, match_indices
+
+    rng = np.random.default_rng(0)
+    img = cv2.GaussianBlur((rng.random((360, 480)) * 255).astype(np.uint8), (0, 0), 1.5)
+    M = cv2.getRotationMatrix2D((240, 180), 7.0, 1.0)
+    img2 = cv2.warpAffine(img, M, (480, 360), borderMode=cv2.BORDER_REFLECT)
+    fa, fb = detect_features(img, 2000), detect_features(img2, 2000)
+    assert len(fb.uv) >= FLANN_MIN_KEYPOINTS
+    knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(fa.descriptors, fb.descriptors, k=2)
+    good = sorted((p[0].distance, p[0].queryIdx, p[0].trainIdx) for p in knn
+                  if len(p) == 2 and p[0].distance < 0.75 * p[1].distance)
+    seen, exact = set(), set()
+    for _, qa, tb in good:  # the closest match per keypoint of b
+        if tb not in seen:
+            seen.add(tb)
+            exact.add((qa, tb))
+    cv2.setRNGSeed(1)
+    ia, ib = match_indices(fa, fb)
+    ours = set(zip(ia.tolist(), ib.tolist()))
+    assert len(exact) > 300
+    assert len(ours & exact) >= 0.95 * len(exact)
+    assert len(ours - exact) <= 0.05 * len(ours)
+    cv2.setRNGSeed(1)
+    ia2, ib2 = match_indices(fa, fb)
+    np.testing.assert_array_equal(ia, ia2)
+    np.testing.assert_array_equal(ib, ib2)
+    # the matched keypoints follow the rotation (the matches are right, not just equal)
+    pred = fa.uv[ia] @ M[:, :2].T + M[:, 2]
+    assert np.median(np.linalg.norm(pred - fb.uv[ib], axis=1)) < 0.5

@@ -88,3 +88,40 @@ def test_shape_errors_name_the_argument():
         refine_subpixel(np.zeros((4, 4)), np.zeros((4, 5)), np.zeros((4, 4)))
     with pytest.raises(InputError, match="window_px"):
         refine_subpixel(np.zeros((4, 4)), np.zeros((4, 4)), np.zeros((4, 4)), 4)
+
+
+def test_stride_filters_and_refines_the_kept_pixels_exactly_as_the_full_map():
+    """PostProcess.stride_px: on the pixels [::s, ::s] the median and the sub-pixel refinement give
+    what they give on the whole map; every other pixel keeps its input value."""
+    from heteronav.perception.subpixel import refine_subpixel
+
+    rng = np.random.default_rng(3)
+    h, w = 40, 90
+    right = (100 + 60 * rng.random((h, w))).astype(np.float32)
+    right = (0.5 * right + 0.25 * np.roll(right, 1, 1) + 0.25 * np.roll(right, -1, 1)).astype(np.float32)
+    true_d = 6.3
+    cols = np.arange(w)[None, :] - true_d
+    left = np.stack([np.interp(cols[0], np.arange(w), r) for r in right]).astype(np.float32)
+    d = np.full((h, w), 6.0, np.float32) + rng.normal(0, 0.2, (h, w)).astype(np.float32)
+    d[rng.random((h, w)) < 0.1] = np.nan
+    for s in (2, 3):
+        full_m, part_m = median_filter(d, 5), median_filter(d, 5, stride=s)
+        np.testing.assert_array_equal(part_m[::s, ::s], full_m[::s, ::s])
+        other = np.ones((h, w), bool)
+        other[::s, ::s] = False
+        np.testing.assert_array_equal(part_m[other], d[other])
+        full_r, part_r = refine_subpixel(d, left, right, 7), refine_subpixel(d, left, right, 7, stride=s)
+        np.testing.assert_array_equal(part_r[::s, ::s], full_r[::s, ::s])
+        np.testing.assert_array_equal(part_r[other], d[other])
+    # the refinement does move toward the true shift where the window is inside the image
+    inner = full_r[5:-5, 15:-15]
+    assert abs(float(np.nanmedian(inner)) - true_d) < 0.05
+    a = postprocess(d, None, PostProcess(lr_max_diff_px=None, speckle_size_px=0, fill=False, subpixel_window_px=7),
+                    left, right)
+    b = postprocess(d, None, PostProcess(lr_max_diff_px=None, speckle_size_px=0, fill=False, subpixel_window_px=7,
+                                         stride_px=2), left, right)
+    np.testing.assert_array_equal(a[::2, ::2], b[::2, ::2])
+    with pytest.raises(InputError, match="stride_px"):
+        PostProcess(stride_px=0)
+    with pytest.raises(InputError, match="stride"):
+        median_filter(d, 5, stride=0)

@@ -59,6 +59,19 @@ from heteronav.progress import ProgressHook
 #: left-right check, but no hole filling (a filled hole is a guess, and other pairs see the ground).
 MATCH_POST = PostProcess(subpixel_window_px=7, fill=False)
 
+def point_stride(pixels: int, max_points: int) -> int:
+    """Stride (in each direction) at which a disparity map of ``pixels`` pixels gives at most about
+    ``max_points`` points (the terrain's point budget per pair)."""
+    return max(int(np.ceil(np.sqrt(int(pixels) / max(int(max_points), 1)))), 1)
+
+
+def match_post(shape: tuple[int, int], max_points: int) -> PostProcess:
+    """:data:`MATCH_POST` with the median and the sub-pixel refinement only on the pixels the points
+    keep (:func:`point_stride` for an (H, W) ``shape``): the same values there, a quarter of the cost
+    at stride 2. Used by motion stereo and by the terrain stage's rig pairs."""
+    return dataclasses.replace(MATCH_POST, stride_px=point_stride(int(shape[0]) * int(shape[1]), max_points))
+
+
 #: Robust estimator of the essential matrix: OpenCV's USAC with local optimisation
 #: (``USAC_ACCURATE``); plain RANSAC returns the best minimal-sample model, 0.28 deg off on a
 #: synthetic near-planar pair where this is within 0.1 deg.
@@ -532,10 +545,10 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
     d_lo = min(d_lo, d_hi - 16)
     # the points keep every stride-th pixel (the point budget): the median and the sub-pixel refinement
     # run on those only (the same values there; the LR check still sees every pixel)
-    stride = max(int(np.ceil(np.sqrt(left.size / max(left.shape[2] if left.ndim == 3 else 1, 1)
-                                     / bcfg.max_points_per_pair))), 1)
+    post = match_post(left.shape[:2], bcfg.max_points_per_pair)
+    stride = post.stride_px
     d = disparity(left, right, preset="survey", min_disp=d_lo, max_disp=d_hi, focal_px=rect.focal_px,
-                  baseline_m=rect.baseline_m, post=dataclasses.replace(MATCH_POST, stride_px=stride)).disparity_px
+                  baseline_m=rect.baseline_m, post=post).disparity_px
     d = _mask_unmatchable(d, rect)
     d = rect.untranspose(d)
     if not np.isfinite(d).any():
@@ -768,7 +781,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         ``timing_s``: wall seconds of the whole run by step (``features``: SIFT of every shot, once;
         ``match_pose``: matching and five-point pose of every candidate pair; ``adjust``: rotations
         and the block adjustment; ``depth``: rectification, disparity and points of the pairs that
-        gave depth), with the numbers of ``pairs`` and ``shots``.
+        gave depth), with the numbers of ``pairs`` and ``shots``; ``poses``: each shot's
+        ``world_from_camera`` (4x4) as used for depth (adjusted, scaled), or its telemetry pose.
 
     Raises
     ------
@@ -858,7 +872,9 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
               "seconds_per_pair": float(np.mean(secs)) if secs else None, "tie": None,
               "timing_s": dict(clock, pairs=len(chosen), shots=len(cache)),
               "adjustment": adjustment.to_dict() if adjustment is not None else None,
-              "marker_scale": scale.to_dict() if scale is not None else None}
+              "marker_scale": scale.to_dict() if scale is not None else None,
+              "poses": [{"shot": names[k], "world_from_camera": np.round(refined[k].matrix(), 7).tolist()}
+                        for k in range(n)]}
     if not pts:
         why = ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) or "no two shots overlap"
         raise InputError(f"images: no pair of shots gave depth ({why})")
@@ -880,5 +896,5 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
 
 
 __all__ = ["Features", "MotionStereoConfig", "PairCandidate", "PairDepth", "REASONS", "RelativePose",
-           "average_rotations", "detect_features", "refine_poses_from_images", "footprint", "match_features", "pair_depth", "pair_relative_pose", "relative_pose", "select_pairs",
+           "average_rotations", "detect_features", "match_post", "point_stride", "refine_poses_from_images", "footprint", "match_features", "pair_depth", "pair_relative_pose", "relative_pose", "select_pairs",
            "terrain_from_shots"]

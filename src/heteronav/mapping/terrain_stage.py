@@ -365,11 +365,14 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
                                               [j["pose"] for j in jobs], _telemetry_sigma(info), rng=0)
         for j, p in zip(jobs, refined):
             j["pose"] = p
-    from heteronav.mapping.motion_stereo import MATCH_POST
+    from heteronav.mapping.motion_stereo import match_post
     from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
 
     grid = _terrain_grid(info, [j["pose"] for j in jobs], camera, resolution_m)
     window = _ground_window(info)
+    # median and sub-pixel refinement only on the pixels the points keep (the same values there)
+    post = (match_post((camera.height, camera.width), TerrainBuildConfig().max_points_per_pair)
+            if disparity == "stereo" else None)
     parent = Path(out_dir).resolve().parent
     parent.mkdir(parents=True, exist_ok=True)  # atomic_dir publishes there anyway
     import tempfile
@@ -377,7 +380,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     # each pair's points go to a temporary folder beside the output (a Dask cluster's workers see it)
     with tempfile.TemporaryDirectory(prefix=".heteronav-terrain-", dir=parent) as work:
         tm, _ = terrain_from_rig_pairs(jobs, grid, rules, _build_config(info, window), executor=executor,
-                                       work_dir=work, post=MATCH_POST if disparity == "stereo" else None,
+                                       work_dir=work, post=post,
                                        progress=progress)
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
