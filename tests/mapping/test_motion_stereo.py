@@ -283,3 +283,39 @@ def test_flann_matching_agrees_with_brute_force_and_is_reproducible():
     # the matched keypoints follow the rotation (the matches are right, not just equal)
     pred = fa.uv[ia] @ M[:, :2].T + M[:, 2]
     assert np.median(np.linalg.norm(pred - fb.uv[ib], axis=1)) < 0.5
+
+
+@pytest.mark.parametrize("vertical", [False, True])
+def test_unmatchable_disparities_are_masked_as_a_pixel_by_pixel_check_says(vertical):
+    """_mask_unmatchable against a plain loop: a disparity survives only when its pixel and its match
+    (u - d) come from inside both source images; with a stride only [::s, ::s] is kept."""
+    from types import SimpleNamespace
+
+    from heteronav.mapping.motion_stereo import _mask_unmatchable
+
+    rng = np.random.default_rng(1)
+    H, W = 12, 20
+    maps = tuple((rng.random((H, W)) * 26 - 3).astype(np.float32) for _ in range(4))
+    rect = SimpleNamespace(maps=maps, size=(W, H), vertical=vertical)
+    shape = (W, H) if vertical else (H, W)
+    d = (rng.random(shape) * 8).astype(np.float32)
+    d[rng.random(shape) < 0.2] = np.nan
+
+    def inside(xm, ym, r, c):
+        i, j = (c, r) if vertical else (r, c)
+        return 0 <= xm[i, j] <= W - 1 and 0 <= ym[i, j] <= H - 1
+
+    want = np.full(shape, np.nan, np.float32)
+    for r in range(shape[0]):
+        for c in range(shape[1]):
+            if np.isfinite(d[r, c]):
+                u = int(np.round(c - d[r, c]))
+                if 0 <= u < shape[1] and inside(maps[0], maps[1], r, c) and inside(maps[2], maps[3], r, u):
+                    want[r, c] = d[r, c]
+    assert 0 < np.isfinite(want).sum() < np.isfinite(d).sum()
+    np.testing.assert_array_equal(_mask_unmatchable(d, rect), want)
+    got = _mask_unmatchable(d, rect, 3)
+    np.testing.assert_array_equal(got[::3, ::3], want[::3, ::3])
+    other = np.ones(shape, bool)
+    other[::3, ::3] = False
+    assert np.isnan(got[other]).all()

@@ -549,7 +549,7 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
     stride = post.stride_px
     d = disparity(left, right, preset="survey", min_disp=d_lo, max_disp=d_hi, focal_px=rect.focal_px,
                   baseline_m=rect.baseline_m, post=post).disparity_px
-    d = _mask_unmatchable(d, rect)
+    d = _mask_unmatchable(d, rect, stride)
     d = rect.untranspose(d)
     if not np.isfinite(d).any():
         return RelativePose(None, "no_disparity", "the stereo module found no disparity", rel.matches, rel.inliers)
@@ -562,7 +562,7 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
            "direction_vs_telemetry_deg": round(rel.direction_diff_deg, 4),
            "baseline_m": round(rect.baseline_m, 5), "vertical": rect.vertical, "disparity_range_px": [d_lo, d_hi],
            "disparity_found_px": [round(float(v), 2) for v in np.percentile(dd, [0.1, 99.9])] if len(dd) else None,
-           "valid_share": float(np.isfinite(d).mean()), "points": int(len(pts))}
+           "valid_share": float(np.isfinite(d[::stride, ::stride]).mean()), "points": int(len(pts))}
     return PairDepth(pts, var, ref_pose.translation[:2].copy(), rep, time.perf_counter() - t0,
                      ref_pose.translation.copy())
 
@@ -714,24 +714,34 @@ def _relative_from_poses(rel: RelativePose, pose1: Pose, pose2: Pose) -> Relativ
     return dataclasses.replace(rel, second_from_first=p, points_first=rel.points_first * s)
 
 
-def _mask_unmatchable(d: np.ndarray, rect) -> np.ndarray:
-    """NaN where a disparity (matching layout) points outside either view's valid rectified area."""
+def _mask_unmatchable(d: np.ndarray, rect, stride: int = 1) -> np.ndarray:
+    """NaN where a disparity (matching layout) points outside either view's valid rectified area.
+
+    Only the pixels ``[::stride, ::stride]`` are checked and kept (the ones the points use; the
+    set is the same in the transposed layout); every other pixel comes back NaN.
+    """
     x1, y1, x2, y2 = rect.maps
     w, h = rect.size
-    ok1 = (x1 >= 0) & (x1 <= w - 1) & (y1 >= 0) & (y1 <= h - 1)
-    ok2 = (x2 >= 0) & (x2 <= w - 1) & (y2 >= 0) & (y2 <= h - 1)
-    if rect.vertical:
-        ok1, ok2 = ok1.T, ok2.T
-    d = np.array(d, np.float32, copy=True)
-    rows, cols = np.mgrid[0:d.shape[0], 0:d.shape[1]]
-    fin = np.isfinite(d)
-    uc = np.full(d.shape, -1, int)
-    uc[fin] = np.round(cols[fin] - d[fin]).astype(int)
-    inside = fin & (uc >= 0) & (uc < d.shape[1])
-    good = np.zeros(d.shape, bool)
-    good[inside] = ok2[rows[inside], uc[inside]]
-    d[~(good & ok1)] = np.nan
-    return d
+    d = np.asarray(d, np.float32)
+    out = np.full(d.shape, np.nan, np.float32)
+    sub = d[::stride, ::stride]
+    rr, cc = np.nonzero(np.isfinite(sub))
+    rows, cols = rr * stride, cc * stride
+    val = sub[rr, cc]
+    uc = np.round(cols - val).astype(np.int64)
+    inside = (uc >= 0) & (uc < d.shape[1])
+    uc = np.clip(uc, 0, d.shape[1] - 1)
+
+    def ok(xm, ym, r, c):  # the source pixel of rectified pixel (r, c) of the matching layout lies in the image
+        i, j = (c, r) if rect.vertical else (r, c)
+        x, y = xm[i, j], ym[i, j]
+        return (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
+
+    good = inside & ok(x1, y1, rows, cols) & ok(x2, y2, rows, uc)
+    keep = sub.copy()
+    keep[rr[~good], cc[~good]] = np.nan
+    out[::stride, ::stride] = keep
+    return out
 
 
 def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec,
