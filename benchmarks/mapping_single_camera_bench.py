@@ -19,7 +19,8 @@ Per-pair time, in this one run on the same 960x720 frames (the rig survey's left
 rig pairs), warm (one warm-up call of each first, the cold first call reported apart):
 
 - **rig pipeline**: what the terrain stage runs per rig pair (``pair_points_task``: both images
-  read, survey-preset disparity with ``MATCH_POST``, points, variances, the npz written, the tie
+  read, survey-preset disparity with the stage's ``match_post`` (median and sub-pixel refinement on
+  the kept pixels only, as for motion stereo), points, variances, the npz written, the tie
   summary), median over the pairs; plus its share of the left shots' pose refinement
   (``refine_poses_from_images``: SIFT of every left shot, five-point poses, block adjustment),
   which the stage also runs;
@@ -66,7 +67,7 @@ KEYS = ("rmse_flat_m", "rmse_hazard_m", "hazard_recall", "hazard_precision", "kn
         "hills_missed", "shallowest_pit_detected_m", "lowest_hill_detected_m")
 
 
-def per_pair_times(survey: Path, n: int = 3) -> dict:
+def per_pair_times(survey: Path, n: int = 4) -> dict:
     """Warm per-pair seconds of the rig pipeline and of motion stereo on the same frames (see the
     module docstring for what each includes)."""
     from heteronav.mapping import terrain_stage as ts
@@ -81,40 +82,42 @@ def per_pair_times(survey: Path, n: int = 3) -> dict:
     by_name = {r.image: r for r in recs}
     info = ts._team_info(survey)
     sigma = ts._telemetry_sigma(info)
-    grid_info = None
-    rig_s, rig_cold = [], None
-    with tempfile.TemporaryDirectory() as work:
-        for k, p in enumerate(rig["pairs"][: n + 1]):
+    poses = [r.world_from_camera() for r in recs]
+    grid_info = ts._terrain_grid(info, poses, cam, None).to_dict()
+    post = match_post((cam.height, cam.width), TerrainBuildConfig().max_points_per_pair)
+
+    def rig_pair_times(pairs, work) -> list[float]:
+        out = []
+        for p in pairs:
             tel = by_name[p["left_shot"]]
             item = {"name": p["name"], "focal_px": rig["focal_px"], "baseline_m": p["baseline_m"], "K": cam.K,
                     "pose": tel.world_from_camera(), "left": str(survey / "stereo" / f"{p['name']}_left.png"),
                     "right": str(survey / "stereo" / f"{p['name']}_right.png"),
                     "max_disp": int(np.ceil(rig["focal_px"] * p["baseline_m"] / max(0.5 * tel.z_m, 1e-6)))}
-            if grid_info is None:
-                poses = [r.world_from_camera() for r in recs]
-                grid_info = ts._terrain_grid(info, poses, cam, None).to_dict()
             t0 = time.perf_counter()
-            pair_points_task(item, out_dir=work, grid=grid_info, config=ts._build_config(info, 0.3),
-                             post=match_post((cam.height, cam.width), TerrainBuildConfig().max_points_per_pair))
-            if k:  # the first call is the warm-up
-                rig_s.append(time.perf_counter() - t0)
-            else:
-                rig_cold = time.perf_counter() - t0
+            pair_points_task(item, out_dir=work, grid=grid_info, config=ts._build_config(info, 0.3), post=post)
+            out.append(time.perf_counter() - t0)
+        return out
+
     lefts = [survey / "stereo" / f"{p['name']}_left.png" for p in rig["pairs"]]
     left_poses = [by_name[p["left_shot"]].world_from_camera() for p in rig["pairs"]]
     plain = Camera(cam.width, cam.height, cam.K, np.zeros(5))
-    t0 = time.perf_counter()
-    _, rep_r = refine_poses_from_images(lambda k: read_image(lefts[k]), plain, left_poses, sigma, rng=0)
-    refine_s = time.perf_counter() - t0
-    rig_pairs = len(rig["pairs"])
-    # motion stereo on the same left shots, with their telemetry; warm: one pair's depth first
-    t0 = time.perf_counter()
     grid = ts._terrain_grid(info, left_poses, plain, None)
-    tm, rep = terrain_from_shots(lambda k: read_image(lefts[k]), plain, left_poses, grid, sigma=sigma, rng=0)
-    first_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    tm, rep = terrain_from_shots(lambda k: read_image(lefts[k]), plain, left_poses, grid, sigma=sigma, rng=0)
-    ms_wall = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as work:
+        rig_cold = rig_pair_times(rig["pairs"][:1], work)[0]  # the warm-up
+        rig_s = rig_pair_times(rig["pairs"][1: n + 1], work)  # before motion stereo ...
+        t0 = time.perf_counter()
+        _, rep_r = refine_poses_from_images(lambda k: read_image(lefts[k]), plain, left_poses, sigma, rng=0)
+        refine_s = time.perf_counter() - t0
+        # motion stereo on the same left shots with their telemetry; the first run is the warm-up
+        t0 = time.perf_counter()
+        terrain_from_shots(lambda k: read_image(lefts[k]), plain, left_poses, grid, sigma=sigma, rng=0)
+        first_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        tm, rep = terrain_from_shots(lambda k: read_image(lefts[k]), plain, left_poses, grid, sigma=sigma, rng=0)
+        ms_wall = time.perf_counter() - t0
+        rig_s += rig_pair_times(rig["pairs"][n + 1: 2 * n + 1], work)  # ... and after it (the load drifts)
+    rig_pairs = len(rig["pairs"])
     tim = rep["timing_s"]
     used = max(rep["pairs_used"], 1)
     ms_pair = (tim["features"] + tim["match_pose"] + tim["adjust"] + tim["depth"]) / used
@@ -276,12 +279,13 @@ def main(argv=None) -> int:
     md += ["", f"Per pair at {t['size']} on the same frames (the rig survey's left shots; warm, cold first calls apart):",
            "",
            "| | seconds per pair |", "|---|---|",
-           f"| rig: disparity + points (`pair_points_task`, median of {t['rig_pairs_timed']}; cold first call "
-           f"{t['rig_pair_cold_s']:.2f} s) | {t['rig_pair_s']:.2f} |",
+           f"| rig: images read, disparity, points, npz written (`pair_points_task`, median of {t['rig_pairs_timed']} "
+           f"timed before and after motion stereo; cold first call {t['rig_pair_cold_s']:.2f} s) | {t['rig_pair_s']:.2f} |",
            f"| rig: + its share of the left shots' pose refinement ({t['rig_pose_refinement_s']:.1f} s over "
            f"{t['rig_pairs']} pairs) = **rig pipeline** | {t['rig_pipeline_pair_s']:.2f} |",
            f"| motion stereo: rectification + disparity + points ({t['motion_pairs']} pairs) | {t['motion_depth_pair_s']:.2f} |",
-           f"| motion stereo: + SIFT once a shot ({tm_['features']:.1f} s, {tm_['shots']} shots), matching + five-point "
+           f"| motion stereo: + each shot read and its SIFT, once ({tm_['features']:.1f} s, {tm_['shots']} shots), "
+           f"matching + five-point "
            f"poses ({tm_['match_pose']:.1f} s, {tm_['pairs']} pairs), block adjustment ({tm_['adjust']:.2f} s) = "
            f"**motion stereo** | {t['motion_pair_s']:.2f} |", "",
            f"Ratio motion stereo / rig pipeline: **{t['ratio']:.2f}** (target <= 1.5); against the rig's disparity "

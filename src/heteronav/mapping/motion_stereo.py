@@ -788,7 +788,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         of :data:`REASONS`, and the pose check's figures), ``pairs_used``, ``pairs_rejected`` (counts by
         reason), ``tie`` (RMS disagreement of overlapping pairs before / after), ``seconds_per_pair``
         (features, matching, five-point pose and depth of the pairs that gave depth, averaged) and
-        ``timing_s``: wall seconds of the whole run by step (``features``: SIFT of every shot, once;
+        ``timing_s``: wall seconds of the whole run by step (``features``: each shot read and its
+        SIFT detected, once;
         ``match_pose``: matching and five-point pose of every candidate pair; ``adjust``: rotations
         and the block adjustment; ``depth``: rectification, disparity and points of the pairs that
         gave depth), with the numbers of ``pairs`` and ``shots``; ``poses``: each shot's
@@ -819,8 +820,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
 
     def shot(i):  # each shot decoded and its features detected once, for every pair and the adjustment
         if i not in cache:
-            img = get(i)
             t = time.perf_counter()
+            img = get(i)
             cache[i] = (img, detect_features(img, cfg.max_features))
             clock["features"] += time.perf_counter() - t
         return cache[i]
