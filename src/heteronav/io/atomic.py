@@ -785,6 +785,34 @@ def _publish(stage: Path, final: Path, wrapper: Path) -> None:
         raise
 
 
+def _make_staging(parent: Path, stem: str, target: Path | None, name: str, *,
+                  marker: bool) -> tuple[Path, Path]:
+    """A private staging wrapper in ``parent``: ``(wrapper, wrapper / "out")``.
+
+    ``owner.json`` in the wrapper names this process and the ``target`` (a name that never exists
+    when None), so that :func:`clean_leftovers` can remove the wrapper once the process is gone;
+    with ``marker`` the stage is marked as a heteronav output folder.
+    """
+    try:
+        wrapper = Path(tempfile.mkdtemp(prefix=f".{stem}{STAGING_TAG}{os.getpid()}.", dir=parent))
+    except OSError as exc:
+        raise InputError(f"{name}: cannot write in {str(parent)!r} ({exc.strerror})") from None
+    stage = wrapper / "out"
+    try:
+        owner = {"pid": os.getpid(), "host": socket.gethostname(),
+                 "target": str(target if target is not None else wrapper / "none")}
+        (wrapper / "owner.json").write_text(json.dumps(owner), encoding="utf-8")
+        if marker:
+            stage.mkdir(mode=0o777)
+            (stage / MARKER).write_text(_marker_text, encoding="utf-8")
+        else:
+            stage.mkdir()
+    except OSError as exc:
+        _rmtree(wrapper)
+        raise InputError(f"{name}: cannot write in {str(parent)!r} ({exc.strerror})") from None
+    return wrapper, stage
+
+
 @contextmanager
 def atomic_dir(path: str | os.PathLike, name: str = "out", *, force: bool | None = None,
                fsync: bool | None = None) -> Iterator[Path]:
@@ -825,20 +853,8 @@ def atomic_dir(path: str | os.PathLike, name: str = "out", *, force: bool | None
         raise InputError(f"{name}: cannot create directory {str(parent)!r} ({exc.strerror})") from None
     _probe(parent, name, str(parent))
     clean_leftovers(parent)
-    try:
-        wrapper = Path(tempfile.mkdtemp(prefix=f".{final.name}{STAGING_TAG}{os.getpid()}.", dir=parent))
-    except OSError as exc:
-        raise InputError(f"{name}: cannot write in {str(parent)!r} ({exc.strerror})") from None
-    stage = wrapper / "out"
+    wrapper, stage = _make_staging(parent, final.name, final, name, marker=True)
     key = str(stage)
-    try:
-        (wrapper / "owner.json").write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
-                                                        "target": str(final)}), encoding="utf-8")
-        stage.mkdir(mode=0o777)
-        (stage / MARKER).write_text(_marker_text, encoding="utf-8")
-    except OSError as exc:
-        _rmtree(wrapper)
-        raise InputError(f"{name}: cannot write in {str(parent)!r} ({exc.strerror})") from None
     _stagings[key] = (final, name)
     try:
         with _sigterm_raises():
@@ -881,19 +897,8 @@ def atomic_files(folder: str | os.PathLike, name: str = "out") -> Iterator[Path]
     dest = Path(folder).absolute()
     ensure_writable_dir(dest, name)
     clean_leftovers(dest)
-    try:
-        wrapper = Path(tempfile.mkdtemp(prefix=f".files{STAGING_TAG}{os.getpid()}.", dir=dest))
-    except OSError as exc:
-        raise InputError(f"{name}: cannot write in {str(dest)!r} ({exc.strerror})") from None
-    stage = wrapper / "out"
+    wrapper, stage = _make_staging(dest, "files", None, name, marker=False)
     key = str(stage)
-    try:
-        (wrapper / "owner.json").write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
-                                                        "target": str(wrapper / "none")}), encoding="utf-8")
-        stage.mkdir()
-    except OSError as exc:
-        _rmtree(wrapper)
-        raise InputError(f"{name}: cannot write in {str(dest)!r} ({exc.strerror})") from None
     _stagings[key] = (dest, name)
     try:
         with _sigterm_raises():
