@@ -252,7 +252,8 @@ def main(argv=None) -> int:
     single = [r for r in rows if r["seed"] is not None and "no block" not in r["label"]]
     md = ["# Terrain from one moving camera vs the rig (lab scene)", "",
           "Timings on the shared 2-core machine while other jobs ran (load average "
-          f"{machine()['load_avg_1m_at_start']} at start): rerun on a quiet machine for final figures.", "",
+          f"{machine()['load_avg_1m_at_start']} at start): rerun on a quiet machine for final figures. Run: "
+          f"`python benchmarks/mapping_single_camera_bench.py --seeds {args.seeds} --fresh {args.fresh}`.", "",
           "Single camera: shots block-adjusted on their feature tracks, the block's scale from the UGV marker's "
           "known size ('marker scale': the factor applied, '-' when not used). 'Block shift': the mean ground "
           "displacement of image points placed with the poses motion stereo used against the true poses (x, y "
