@@ -49,11 +49,8 @@ from _common import machine, write_results  # noqa: E402
 
 from heteronav.io.atomic import read_image  # noqa: E402
 from heteronav.io.telemetry import read_telemetry_csv  # noqa: E402
-from heteronav.mapping.frames import TelemetrySigma  # noqa: E402
-from heteronav.mapping.motion_stereo import pair_depth, select_pairs  # noqa: E402
 from heteronav.mapping.stitch_stage import read_camera_json  # noqa: E402
 from heteronav.mapping.terrain_stage import run_terrain  # noqa: E402
-from heteronav.perception.stereo import disparity  # noqa: E402
 from heteronav.sim import load_scene  # noqa: E402
 from heteronav.sim.stage import survey_overrides, write_survey  # noqa: E402
 
