@@ -247,3 +247,75 @@ def test_relative_pose_recovers_the_truth_and_flags_contradicting_telemetry():
     assert bad.second_from_first is None and bad.reason == "pose_disagrees_with_telemetry" and "rotation" in bad.detail
     few = relative_pose(ua[:10], ub[:10], cam, noisy, sigma, rng=0)
     assert few.reason == "too_few_matches"
+
+
+def test_flann_matching_agrees_with_brute_force_and_is_reproducible():
+    """match_indices (FLANN k-d trees above FLANN_MIN_KEYPOINTS) against OpenCV's exhaustive matcher
+    with the same ratio test and one-match-per-keypoint rule, on a textured image and its rotated copy."""
+    import cv2
+
+    from heteronav.mapping.motion_stereo import FLANN_MIN_KEYPOINTS, detect_features, match_indices
+
+    rng = np.random.default_rng(0)
+    img = cv2.GaussianBlur((rng.random((360, 480)) * 255).astype(np.uint8), (0, 0), 1.5)
+    M = cv2.getRotationMatrix2D((240, 180), 7.0, 1.0)
+    img2 = cv2.warpAffine(img, M, (480, 360), borderMode=cv2.BORDER_REFLECT)
+    fa, fb = detect_features(img, 2000), detect_features(img2, 2000)
+    assert len(fb.uv) >= FLANN_MIN_KEYPOINTS
+    knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(fa.descriptors, fb.descriptors, k=2)
+    good = sorted((p[0].distance, p[0].queryIdx, p[0].trainIdx) for p in knn
+                  if len(p) == 2 and p[0].distance < 0.75 * p[1].distance)
+    seen, exact = set(), set()
+    for _, qa, tb in good:  # the closest match per keypoint of b
+        if tb not in seen:
+            seen.add(tb)
+            exact.add((qa, tb))
+    cv2.setRNGSeed(1)
+    ia, ib = match_indices(fa, fb)
+    ours = set(zip(ia.tolist(), ib.tolist()))
+    assert len(exact) > 300
+    assert len(ours & exact) >= 0.95 * len(exact)
+    assert len(ours - exact) <= 0.05 * len(ours)
+    cv2.setRNGSeed(1)
+    ia2, ib2 = match_indices(fa, fb)
+    np.testing.assert_array_equal(ia, ia2)
+    np.testing.assert_array_equal(ib, ib2)
+    # the matched keypoints follow the rotation (the matches are right, not just equal)
+    pred = fa.uv[ia] @ M[:, :2].T + M[:, 2]
+    assert np.median(np.linalg.norm(pred - fb.uv[ib], axis=1)) < 0.5
+
+
+@pytest.mark.parametrize("vertical", [False, True])
+def test_unmatchable_disparities_are_masked_as_a_pixel_by_pixel_check_says(vertical):
+    """_mask_unmatchable against a plain loop: a disparity survives only when its pixel and its match
+    (u - d) come from inside both source images; with a stride only [::s, ::s] is kept."""
+    from types import SimpleNamespace
+
+    from heteronav.mapping.motion_stereo import _mask_unmatchable
+
+    rng = np.random.default_rng(1)
+    H, W = 12, 20
+    maps = tuple((rng.random((H, W)) * 26 - 3).astype(np.float32) for _ in range(4))
+    rect = SimpleNamespace(maps=maps, size=(W, H), vertical=vertical)
+    shape = (W, H) if vertical else (H, W)
+    d = (rng.random(shape) * 8).astype(np.float32)
+    d[rng.random(shape) < 0.2] = np.nan
+
+    def inside(xm, ym, r, c):
+        i, j = (c, r) if vertical else (r, c)
+        return 0 <= xm[i, j] <= W - 1 and 0 <= ym[i, j] <= H - 1
+
+    want = np.full(shape, np.nan, np.float32)
+    for r in range(shape[0]):
+        for c in range(shape[1]):
+            if np.isfinite(d[r, c]):
+                u = int(np.round(c - d[r, c]))
+                if 0 <= u < shape[1] and inside(maps[0], maps[1], r, c) and inside(maps[2], maps[3], r, u):
+                    want[r, c] = d[r, c]
+    assert 0 < np.isfinite(want).sum() < np.isfinite(d).sum()
+    np.testing.assert_array_equal(_mask_unmatchable(d, rect), want)
+    got = _mask_unmatchable(d, rect, 3)
+    np.testing.assert_array_equal(got[::3, ::3], want[::3, ::3])
+    other = np.ones(shape, bool)
+    other[::3, ::3] = False
+    assert np.isnan(got[other]).all()
