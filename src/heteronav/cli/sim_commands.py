@@ -106,6 +106,8 @@ def survey(
                    "--stereo none, else the scene's)."),
     attitude_jitter: Optional[float] = typer.Option(
         None, help="True attitude wobble of the airframe, sigma per angle [deg] (not with --stereo shots)."),
+    area: Optional[str] = typer.Option(
+        None, help="Fly only this part of the scene: x0,x1,y0,y1 in world metres (a crop of a large scene)."),
 ) -> None:
     """Fly a lawnmower survey over a scene and write images, telemetry, stereo pairs and the truth."""
     from heteronav.sim.stage import survey_overrides, write_survey
@@ -114,10 +116,14 @@ def survey(
         raise InputError(f"--overlap: expected a value in (0, 1), got {overlap}")
     if attitude_jitter is not None and not 0 <= attitude_jitter <= 30:
         raise InputError(f"--attitude-jitter: expected a value in [0, 30] deg, got {attitude_jitter}")
+    area_m = _floats("--area", area, 4) if area is not None else None
+    if area_m is not None and not (area_m[0] < area_m[1] and area_m[2] < area_m[3]):
+        raise InputError(f"--area: expected x0,x1,y0,y1 with x0 < x1 and y0 < y1, got {area!r}")
     s = _load(scene, seed, config, **survey_overrides(texture.value if texture else None, overlap, gps_sigma,
                                                       attitude_sigma, altitude,
                                                       stereo.value if stereo else None,
-                                                      camera.value if camera else None, attitude_jitter))
+                                                      camera.value if camera else None, attitude_jitter,
+                                                      area_m))
     with progress_bar() as hook:
         res = write_survey(s, out, rng=seed, progress=hook)
     console.print(f"survey of {s.name}: {res.n_shots} shots, {res.n_pairs} stereo pairs in {res.seconds:.1f} s")

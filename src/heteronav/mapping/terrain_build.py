@@ -57,6 +57,9 @@ class TerrainBuildConfig:
     tie_offset_sigma_m, tie_slope_sigma : float
         The tie's prior on each pair's height offset [m] and tilt [m/m]: the telemetry's stated
         height error and ``tan`` of its attitude error (defaults: 2 cm, 0.2 deg).
+    tie_shift_sigma_m : float, optional
+        Also tie each pair's horizontal position (:func:`tie_pairs`' ``shift_sigma_m``: the prior on
+        its shift, the telemetry's stated ground error [m]); None (default) ties heights only.
     raised : bool
         Also mark cells more than ``max_step_m`` above the local ground (:func:`raised_mask`).
     shadow : bool
@@ -80,6 +83,7 @@ class TerrainBuildConfig:
     tie: bool = True
     tie_offset_sigma_m: float = 0.02
     tie_slope_sigma: float = 0.0035
+    tie_shift_sigma_m: float | None = None
     raised: bool = True
     shadow: bool = True
     dilate_cells: int = 0
@@ -89,6 +93,36 @@ class TerrainBuildConfig:
         if int(self.min_points) < 1:
             raise InputError(f"min_points: expected >= 1, got {self.min_points}")
         positive("ground_window_m", self.ground_window_m)
+
+
+def tie_config(sigma, height_m: float, *, shift: bool = True, **fields) -> TerrainBuildConfig:
+    """A :class:`TerrainBuildConfig` whose pair tie takes its priors from the stated telemetry error.
+
+    Parameters
+    ----------
+    sigma : heteronav.mapping.frames.TelemetrySigma
+        Stated 1-sigma GNSS [m], altitude [m] and attitude [deg] error.
+    height_m : float
+        The camera's height above the ground [m] (an attitude error moves the ground by
+        ``height tan(error)``).
+    shift : bool
+        Tie the pairs' horizontal positions too (``tie_shift_sigma_m``).
+    **fields
+        Other fields of the config (e.g. ``ground_window_m``).
+
+    Returns
+    -------
+    TerrainBuildConfig
+        ``tie_offset_sigma_m`` = the altitude sigma, ``tie_slope_sigma`` = ``tan`` of the attitude
+        sigma, ``tie_shift_sigma_m`` = ``hypot(gps, height tan(attitude))`` (floors: 1 mm, 0.01 deg).
+    """
+    positive("height_m", height_m)
+    att = np.deg2rad(max(float(sigma.attitude_sigma_deg), 0.01))
+    base = dict(tie_offset_sigma_m=max(float(sigma.altitude_sigma_m), 1e-3), tie_slope_sigma=float(np.tan(att)))
+    if shift:
+        base["tie_shift_sigma_m"] = max(float(np.hypot(sigma.gps_sigma_m, height_m * np.tan(att))), 1e-3)
+    base.update(fields)
+    return TerrainBuildConfig(**base)
 
 
 def points_from_disparity(disparity_px, K, baseline_m: float, world_from_camera: Pose,
@@ -259,7 +293,8 @@ def build_terrain_map(disparities, Ks, baselines_m, poses, grid: GridSpec, rules
         variances.append(disparity_variance(depth, float(np.asarray(K)[0, 0]), b, config.sigma_d_px))
     if config.tie and n > 1:
         pivots = np.array([p.translation[:2] for p in poses])
-        tie = tie_pairs(pts, pivots, grid, config.tie_offset_sigma_m, config.tie_slope_sigma)
+        tie = tie_pairs(pts, pivots, grid, config.tie_offset_sigma_m, config.tie_slope_sigma,
+                        shift_sigma_m=config.tie_shift_sigma_m)
         pts = [tie.apply(k, q, pivots[k]) for k, q in enumerate(pts)]
     return build_terrain_from_points(pts, variances, grid, rules, config)
 
@@ -344,7 +379,8 @@ def fuse_weighted(points_list, variances_list, grid: GridSpec, min_points: int =
 
 @dataclass(frozen=True)
 class PairTie:
-    """Per-pair height corrections from the overlaps: ``z' = z + offset + slope_xy . (xy - pivot_xy)``.
+    """Per-pair corrections from the overlaps: ``xy' = xy + shift_xy``, then
+    ``z' = z + offset + slope_xy . (xy' - pivot_xy)``.
 
     Attributes
     ----------
@@ -355,6 +391,11 @@ class PairTie:
         RMS height disagreement of overlapping pairs on shared tie cells, before and after [m].
     links : int
         Shared (cell, pair, pair) observations used.
+    shift_xy : (K, 2) ndarray, optional
+        Horizontal shift of each pair's points (east, north) [m]; zeros when the tie solved heights
+        only (the default; ``None`` reads as zeros).
+    iterations : int
+        Gauss-Newton iterations of the horizontal tie (0 without it).
     """
 
     offset_m: np.ndarray
@@ -362,13 +403,35 @@ class PairTie:
     residual_before_m: float
     residual_after_m: float
     links: int
+    shift_xy: np.ndarray | None = None
+    iterations: int = 0
+
+    def shift(self, k: int) -> np.ndarray:
+        """(2,) pair ``k``'s horizontal shift [m] (zeros without one)."""
+        return np.zeros(2) if self.shift_xy is None else np.asarray(self.shift_xy[k], float)
 
     def apply(self, k: int, points: np.ndarray, pivot_xy) -> np.ndarray:
         """Pair ``k``'s points with its correction applied (a copy)."""
         p = np.array(points, float, copy=True)
+        if self.shift_xy is not None:
+            p[:, :2] += self.shift_xy[k]
         d = p[:, :2] - np.asarray(pivot_xy, float)[None]
         p[:, 2] += self.offset_m[k] + d @ self.slope_xy[k]
         return p
+
+    def to_dict(self) -> dict:
+        """A JSON summary: the RMS disagreement before and after [m], links, the largest and RMS
+        corrections (offset [m], tilt [deg], shift [m])."""
+        sh = np.zeros((len(self.offset_m), 2)) if self.shift_xy is None else np.asarray(self.shift_xy)
+        tilt = np.rad2deg(np.arctan(np.hypot(self.slope_xy[:, 0], self.slope_xy[:, 1]))) if len(self.slope_xy) else np.zeros(0)
+        rms = lambda a: float(np.sqrt(np.mean(np.square(a)))) if len(a) else 0.0  # noqa: E731
+        mx = lambda a: float(np.max(np.abs(a))) if len(a) else 0.0  # noqa: E731
+        return {"residual_before_m": self.residual_before_m, "residual_after_m": self.residual_after_m,
+                "links": self.links, "iterations": self.iterations,
+                "offset_rms_m": rms(self.offset_m), "offset_max_m": mx(self.offset_m),
+                "tilt_rms_deg": rms(tilt), "tilt_max_deg": mx(tilt),
+                "shift_rms_m": rms(np.hypot(sh[:, 0], sh[:, 1])) if len(sh) else 0.0,
+                "shift_max_m": mx(np.hypot(sh[:, 0], sh[:, 1])) if len(sh) else 0.0}
 
     def apply_scaled(self, k: int, points: np.ndarray, centre_m) -> np.ndarray:
         """Pair ``k``'s points with its tilt applied about the camera's ground point and its offset
@@ -387,7 +450,7 @@ class PairTie:
 
 
 def tie_pairs(points_list, pivots_xy, grid: GridSpec, offset_sigma_m, slope_sigma, *, cell_m: float | None = None,
-              min_points: int = 8, rounds: int = 6) -> PairTie:
+              min_points: int = 8, rounds: int = 6, shift_sigma_m=None, iterations: int = 8) -> PairTie:
     """Least-squares height offset and tilt per pair so that overlapping pairs agree on shared ground.
 
     Each pair's points are reduced to a median height per tie cell (``cell_m``, default 6 map
@@ -398,6 +461,16 @@ def tie_pairs(points_list, pivots_xy, grid: GridSpec, offset_sigma_m, slope_sigm
     telemetry's stated height and tilt error), which fixes the gauge: the map keeps the mean height
     its telemetry gives it, but the pairs no longer step against each other. Disagreements beyond
     3 robust sigmas (relief edges seen with a lateral error) are dropped in up to ``rounds`` solves.
+
+    With ``shift_sigma_m`` each pair also gets a horizontal shift ``u_k`` (its GNSS error and the
+    ground shift of its attitude error, which move a pair's relief sideways: on a slope a shift reads
+    as a height error, and obstacles seen by two pairs land at two places). This is DEM matching,
+    solved by Gauss-Newton: each pair's tie-cell heights are resampled (bilinear) at ``x - u_k``,
+    the equation gains ``- g . du_k`` on each side (``g`` the gradient of the pairs' mean surface at
+    the cell; cells steeper than 45 deg, the sides of boxes and walls, give no equation: no linear
+    model holds there), and the offsets, tilts and shift increments are solved jointly with the same
+    robust rounds; the prior ``u_k ~ N(0, shift_sigma^2)`` fixes the common shift at the telemetry's
+    mean, which no overlap can see. At most ``iterations`` solves, each step at most 2 tie cells.
 
     Parameters
     ----------
@@ -413,6 +486,12 @@ def tie_pairs(points_list, pivots_xy, grid: GridSpec, offset_sigma_m, slope_sigm
     min_points : int
         Fewest points of a pair in a tie cell for it to count.
     rounds : int
+        Robust rounds (drop beyond 3 sigmas, solve again) of each solve.
+    shift_sigma_m : float or (K,) array_like, optional
+        Prior standard deviation of each pair's horizontal shift per axis [m] (> 0); None (default):
+        heights only.
+    iterations : int
+        Gauss-Newton iterations of the horizontal tie.
 
     Returns
     -------
@@ -445,10 +524,16 @@ def tie_pairs(points_list, pivots_xy, grid: GridSpec, offset_sigma_m, slope_sigm
         obs_cell.append(c[starts][ok])
         obs_pair.append(np.full(int(ok.sum()), k))
         obs_z.append(med[ok])
-    zeros = PairTie(np.zeros(K), np.zeros((K, 2)), float("nan"), float("nan"), 0)
+    zeros = PairTie(np.zeros(K), np.zeros((K, 2)), float("nan"), float("nan"), 0,
+                    None if shift_sigma_m is None else np.zeros((K, 2)))
     if not obs_cell:
         return zeros
     oc, op, oz = np.concatenate(obs_cell), np.concatenate(obs_pair), np.concatenate(obs_z)
+    if shift_sigma_m is not None:
+        su = np.broadcast_to(np.asarray(shift_sigma_m, float), (K,))
+        if np.any(~(su > 0)):
+            raise InputError("shift_sigma_m: expected positive prior sigmas of the horizontal shift")
+        return _tie_with_shifts(oc, op, oz, tie_grid, piv, so, ss, su, rounds, iterations) or zeros
     order = np.lexsort((op, oc))
     oc, op, oz = oc[order], op[order], oz[order]
     starts = np.flatnonzero(np.r_[True, oc[1:] != oc[:-1]])
@@ -495,6 +580,164 @@ def tie_pairs(points_list, pivots_xy, grid: GridSpec, offset_sigma_m, slope_sigm
     after = float(np.sqrt(np.mean(r[w > 0] ** 2))) if np.any(w > 0) else float("nan")
     x = x.reshape(K, 3)
     return PairTie(x[:, 0].copy(), x[:, 1:].copy(), before, after, int((w > 0).sum()))
+
+
+def _shared_pairs(oc: np.ndarray, op: np.ndarray):
+    """Indices (ia, ib) of every two observations of one tie cell by two pairs; ``oc``, ``op``
+    sorted by (cell, pair)."""
+    starts = np.flatnonzero(np.r_[True, oc[1:] != oc[:-1]]) if len(oc) else np.zeros(0, int)
+    ends = np.r_[starts[1:], len(oc)]
+    n = ends - starts
+    ia, ib = [], []
+    for m in np.unique(n[n >= 2]):  # cells seen by m pairs: all their pairs of observations at once
+        s0 = starts[n == m]
+        a, b = np.triu_indices(int(m), 1)
+        ia.append((s0[:, None] + a[None]).ravel())
+        ib.append((s0[:, None] + b[None]).ravel())
+    if not ia:
+        return np.zeros(0, int), np.zeros(0, int)
+    return np.concatenate(ia), np.concatenate(ib)
+
+
+def _robust_solve(A, rhs, prior: np.ndarray, prior_mean: np.ndarray, rounds: int):
+    """The tie's robust least squares: ``min |W (A x - rhs)|^2 + noise |x - prior_mean|^2_prior``,
+    equations beyond 3 robust sigmas dropped, the noise re-estimated, at most ``rounds`` solves.
+    Returns (x, inlier weights)."""
+    from scipy import sparse
+    from scipy.sparse.linalg import spsolve
+
+    M = A.shape[0]
+    w = np.ones(M)
+    x = np.zeros(A.shape[1])
+    noise = 1e-4
+    for _ in range(max(int(rounds), 1)):
+        Aw = A.multiply(w[:, None]).tocsr()
+        N = (A.T @ Aw).tocsc() + sparse.diags(prior * noise)
+        x = spsolve(N, A.T @ (w * rhs) + noise * prior * prior_mean)
+        r = rhs - A @ x
+        new_noise = _tie_noise_var(r, w)
+        new_w = (np.abs(r) <= 3 * max(np.sqrt(new_noise), 1e-4)).astype(float)
+        if np.array_equal(new_w, w) and abs(new_noise - noise) <= 0.1 * noise:
+            break
+        w, noise = new_w, new_noise
+    return x, w
+
+
+#: Steepest mean surface at a tie cell that still gives the horizontal tie an equation [m/m].
+MAX_TIE_GRADIENT = 1.0
+
+
+def _tie_with_shifts(oc, op, oz, tg: GridSpec, piv, so, ss, su, rounds: int, iterations: int) -> PairTie | None:
+    """The horizontal tie of :func:`tie_pairs` (Gauss-Newton over resampled tie fields)."""
+    from scipy import sparse
+
+    K = len(piv)
+    cell = tg.resolution_m
+    fields = []  # each pair's tie-cell heights on its own box of the tie grid: (r0, c0, heights)
+    for k in range(K):
+        m = op == k
+        if not m.any():
+            fields.append(None)
+            continue
+        r, c = oc[m] // tg.cols, oc[m] % tg.cols
+        f = np.full((r.max() - r.min() + 1, c.max() - c.min() + 1), np.nan)
+        f[r - r.min(), c - c.min()] = oz[m]
+        # a cell on the edge of a pair's cover holds its points only on one side: its median stands
+        # for another place than the cell's centre, and the edges move with the shift. Edges out.
+        inner = ndimage.binary_erosion(np.isfinite(f), border_value=0)
+        f[~inner] = np.nan
+        fields.append((int(r.min()), int(c.min()), f))
+    u = np.zeros((K, 2))
+    x = np.zeros((K, 5))
+    before = after = float("nan")
+    links = 0
+    done = 0
+    for it in range(max(int(iterations), 1)):
+        cells, pairs, zs = [], [], []
+        for k, fl in enumerate(fields):
+            if fl is None:
+                continue
+            r0, c0, f = fl
+            g = int(np.ceil(np.abs(u[k]).max() / cell)) + 1
+            R, C = np.mgrid[r0 - g:r0 + f.shape[0] + g, c0 - g:c0 + f.shape[1] + g]
+            ok = (R >= 0) & (R < tg.rows) & (C >= 0) & (C < tg.cols)
+            R, C = R[ok], C[ok]
+            # the pair's heights at x - u_k: rows grow southward
+            src = np.stack([R - r0 + u[k, 1] / cell, C - c0 - u[k, 0] / cell])
+            z, valid = _bilinear(f, src)
+            cells.append(R[valid] * tg.cols + C[valid])
+            pairs.append(np.full(int(valid.sum()), k))
+            zs.append(z[valid])
+        qc, qp, qz = np.concatenate(cells), np.concatenate(pairs), np.concatenate(zs)
+        order = np.lexsort((qp, qc))
+        qc, qp, qz = qc[order], qp[order], qz[order]
+        ia, ib = _shared_pairs(qc, qp)
+        if len(ia) == 0:
+            return None
+        rc = np.stack([qc // tg.cols, qc % tg.cols], 1)
+        cxy = tg.cell_to_world(rc.astype(float))
+        d = cxy - piv[qp]
+        # the pairs' mean surface, corrected by the current offsets and tilts, and its gradient
+        zc = qz + x[qp, 0] + np.sum(x[qp, 1:3] * d, 1)
+        tot = np.bincount(qc, zc, tg.rows * tg.cols)
+        cnt = np.bincount(qc, None, tg.rows * tg.cols)
+        mean = np.where(cnt > 0, tot / np.maximum(cnt, 1), np.nan).reshape(tg.shape)
+        gy_r, gx_c = np.gradient(mean)  # NaN next to unknown cells: no equation there
+        gx, gy = gx_c / cell, -gy_r / cell
+        G = np.stack([gx.ravel()[qc], gy.ravel()[qc]], 1)
+        usable = np.all(np.isfinite(G), 1) & (np.hypot(G[:, 0], G[:, 1]) <= MAX_TIE_GRADIENT)
+        keep = usable[ia] & usable[ib]
+        ia, ib = ia[keep], ib[keep]
+        if len(ia) == 0:
+            return None
+        Ga = 0.5 * (G[ia] + G[ib])  # one gradient per equation: the cell's
+        M = len(ia)
+        rhs = -(qz[ia] - qz[ib])
+        ka, kb = qp[ia], qp[ib]
+        rows = np.repeat(np.arange(M), 10)
+        cols = np.stack([5 * ka + j for j in range(5)] + [5 * kb + j for j in range(5)], 1).ravel()
+        vals = np.stack([np.ones(M), d[ia, 0], d[ia, 1], -Ga[:, 0], -Ga[:, 1],
+                         -np.ones(M), -d[ib, 0], -d[ib, 1], Ga[:, 0], Ga[:, 1]], 1).ravel()
+        A = sparse.csr_matrix((vals, (rows, cols)), shape=(M, 5 * K))
+        prior = np.stack([1 / so ** 2, 1 / ss ** 2, 1 / ss ** 2, 1 / su ** 2, 1 / su ** 2], 1).ravel()
+        mean_prior = np.c_[np.zeros((K, 3)), -u].ravel()  # the prior holds u + du near zero
+        sol, w = _robust_solve(A, rhs, prior, mean_prior, rounds)
+        if it == 0:
+            before = float(np.sqrt(np.mean(rhs ** 2)))
+        r = rhs - A @ sol
+        after = float(np.sqrt(np.mean(r[w > 0] ** 2))) if np.any(w > 0) else float("nan")
+        links = int((w > 0).sum())
+        sol = sol.reshape(K, 5)
+        du = sol[:, 3:]
+        step = np.hypot(du[:, 0], du[:, 1])
+        du = du * np.minimum(1.0, 2 * cell / np.maximum(step, 1e-12))[:, None]
+        x = np.c_[sol[:, :3], np.zeros((K, 2))]
+        u = u + du
+        done = it + 1
+        if step.max() < 0.01 * cell:
+            break
+    return PairTie(x[:, 0].copy(), x[:, 1:3].copy(), before, after, links, u, done)
+
+
+def _bilinear(f: np.ndarray, rc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``f`` (NaN = missing) at fractional (row, col) ``rc`` (2, N): the bilinear value, valid only
+    where all four neighbours are known (on the cells themselves: exact)."""
+    from scipy.ndimage import map_coordinates
+
+    known = np.isfinite(f)
+    filled = np.where(known, f, 0.0)
+    rr, cc = rc
+    inside = (rr > -0.5) & (rr < f.shape[0] - 0.5) & (cc > -0.5) & (cc < f.shape[1] - 0.5)
+    z = map_coordinates(filled, rc, order=1, mode="nearest")
+    k = map_coordinates(known.astype(float), rc, order=1, mode="nearest")
+    # on a cell centre (an integer position) only that cell counts, as the unshifted summary
+    near = (np.abs(rr - np.round(rr)) < 1e-9) & (np.abs(cc - np.round(cc)) < 1e-9)
+    ri = np.clip(np.round(rr).astype(int), 0, f.shape[0] - 1)
+    ci = np.clip(np.round(cc).astype(int), 0, f.shape[1] - 1)
+    exact = near & inside & known[ri, ci]
+    valid = exact | (inside & (k > 1 - 1e-9))
+    out = np.where(exact, f[ri, ci] if f.size else 0.0, z)
+    return out, valid
 
 
 def _tie_noise_var(r: np.ndarray, w: np.ndarray) -> float:
@@ -563,5 +806,6 @@ def disparity_variance(depth_m: np.ndarray, focal_px: float, baseline_m: float, 
     return (z * z * np.asarray(sigma_d_px, float) / (focal_px * baseline_m)) ** 2
 
 
-__all__ = ["PairTie", "TerrainBuildConfig", "build_terrain_from_points", "build_terrain_map",
-           "disparity_variance", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "tie_pairs"]
+__all__ = ["MAX_TIE_GRADIENT", "PairTie", "TerrainBuildConfig", "build_terrain_from_points", "build_terrain_map",
+           "disparity_variance", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "tie_config",
+           "tie_pairs"]

@@ -14,7 +14,7 @@ from heteronav.io.arrays import npy_header
 from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
 from heteronav.mapping.stitch_stage import Truth, load_truth
 from heteronav.mapping.terrain import HazardRules, TerrainMap
-from heteronav.mapping.terrain_build import TerrainBuildConfig
+from heteronav.mapping.terrain_build import TerrainBuildConfig, tie_config
 
 #: Default map resolution as a multiple of the survey's ground sampling distance.
 CELLS_PER_GSD = 4.0
@@ -376,9 +376,13 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
 
     # each pair's points go to a temporary folder beside the output (a Dask cluster's workers see it)
     with tempfile.TemporaryDirectory(prefix=".heteronav-terrain-", dir=parent) as work:
-        tm, _ = terrain_from_rig_pairs(jobs, grid, rules, _build_config(info, window), executor=executor,
-                                       work_dir=work, post=MATCH_POST if disparity == "stereo" else None,
-                                       progress=progress)
+        height = float(np.median([j["pose"].translation[2] for j in jobs]))
+        tie: dict = {}  # the pairs tied in height, tilt and horizontal position (issue 12, field)
+        tm, _ = terrain_from_rig_pairs(jobs, grid, rules, tie_config(_telemetry_sigma(info), height,
+                                                                     ground_window_m=window),
+                                       executor=executor, work_dir=work,
+                                       post=MATCH_POST if disparity == "stereo" else None, progress=progress,
+                                       tie_report=tie)
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
         tm.save_npz(stage / "terrain.npz")
@@ -388,7 +392,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
         write_json(stage / "terrain.json", {"grid": grid.to_dict(), "pairs": len(jobs), "disparity": disparity,
                                             "poses": poses, "hazard_share": float(tm.hazard.mean()),
                                             "unknown_share": float(tm.unknown.mean()),
-                                            "rules": rules.__dict__})
+                                            "rules": rules.__dict__, "tie": tie or None})
         if ev is not None:
             write_json(stage / "eval.json", dict(ev, disparity=disparity, poses=poses))
     return TerrainResult(Path(out_dir), len(jobs), tm, ev)

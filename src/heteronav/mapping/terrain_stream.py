@@ -138,9 +138,10 @@ def fuse_tile_task(item, *, grid: dict, min_points: int, gate_sigma: float, floo
 
     Parameters
     ----------
-    item : ((r0, r1, c0, c1), list of (str, offset, (sx, sy), (px, py)))
+    item : ((r0, r1, c0, c1), list of (str, offset, (sx, sy), (px, py)[, (ux, uy)]))
         The tile's rows and columns on the map grid, and each pair reaching it: its points file and
-        its tie correction ``z += offset + s . (xy - p)`` (zeros without a tie), in pair order.
+        its tie correction ``xy += u``, ``z += offset + s . (xy - p)`` (zeros without a tie; no ``u``:
+        no horizontal shift), in pair order.
     grid : dict
         The map grid.
 
@@ -155,9 +156,11 @@ def fuse_tile_task(item, *, grid: dict, min_points: int, gate_sigma: float, floo
     (r0, r1, c0, c1), pairs = item
     tile = GridSpec((r1 - r0, c1 - c0), g.resolution_m, tuple(g.cell_to_world(np.array([[r0, c0]], float))[0]))
     pts_list, var_list = [], []
-    for path, offset, slope, pivot in pairs:
+    for path, offset, slope, pivot, *shift in pairs:
         with np.load(path, allow_pickle=False) as z:
             p, v = z["points"], z["var"]
+        if shift:  # PairTie.apply: the horizontal shift first
+            p = np.c_[p[:, :2] + np.asarray(shift[0], float), p[:, 2]]
         rc = g.world_to_index(p[:, :2])
         m = (rc[:, 0] >= r0) & (rc[:, 0] < r1) & (rc[:, 1] >= c0) & (rc[:, 1] < c1)
         if not m.any():
@@ -181,7 +184,8 @@ def _tiles(grid: GridSpec, size: int):
 def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules | None = None,
                            config: TerrainBuildConfig | None = None, *, executor=None, work_dir=None, post=None,
                            keep_disparity: int | None = None, progress=None,
-                           tile_cells: int = TILE_CELLS) -> tuple[TerrainMap, np.ndarray | None]:
+                           tile_cells: int = TILE_CELLS, tie_report: dict | None = None,
+                           ) -> tuple[TerrainMap, np.ndarray | None]:
     """A terrain map of rig stereo pairs, equal to ``build_terrain_map``'s, in flat memory (module notes).
 
     Parameters
@@ -203,6 +207,8 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
     progress : ProgressHook, optional
     tile_cells : int
         Side of a fusion tile [cells].
+    tie_report : dict, optional
+        Filled with the tie's summary (:meth:`~heteronav.mapping.terrain_build.PairTie.to_dict`).
 
     Returns
     -------
@@ -230,7 +236,8 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
         kept = np.load(res[keep_disparity]["disparity"]) if keep_disparity is not None else None
         n = len(pairs)
         pivots = np.array([np.asarray(p["pose"].translation, float)[:2] for p in pairs])
-        offset, slope = np.zeros(n), np.zeros((n, 2))
+        offset, slope, shift = np.zeros(n), np.zeros((n, 2)), None
+        tie = None
         if config.tie and n > 1:
             tg = tie_grid(grid)
             summary = []
@@ -238,15 +245,24 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
                 c = np.asarray(r["tie_cells"], np.int64)
                 xy = tg.cell_to_world(np.stack([c // tg.cols, c % tg.cols], 1).astype(float))
                 summary.append(np.c_[xy, np.asarray(r["tie_z"], float)])
-            tie = tie_pairs(summary, pivots, grid, config.tie_offset_sigma_m, config.tie_slope_sigma, min_points=1)
-            offset, slope = tie.offset_m, tie.slope_xy
+            tie = tie_pairs(summary, pivots, grid, config.tie_offset_sigma_m, config.tie_slope_sigma, min_points=1,
+                            shift_sigma_m=config.tie_shift_sigma_m)
+            offset, slope, shift = tie.offset_m, tie.slope_xy, tie.shift_xy
+            if tie_report is not None:
+                tie_report.update(tie.to_dict())
         tiles = []
         for r0, r1, c0, c1 in _tiles(grid, int(tile_cells)):
             # the tile's extent grown by a cell: a box test that can only keep too many pairs
             (x0, y1), (x1, y0) = grid.cell_to_world(np.array([[r0 - 1.5, c0 - 1.5], [r1 + 0.5, c1 + 0.5]], float))
-            reach = [(r["points"], float(offset[k]), tuple(slope[k]), tuple(pivots[k])) for k, r in enumerate(res)
-                     if r["bbox"] is not None and r["bbox"][0] <= x1 and r["bbox"][1] >= x0
-                     and r["bbox"][2] <= y1 and r["bbox"][3] >= y0]
+            reach = []
+            for k, r in enumerate(res):
+                b = r["bbox"]
+                if b is None:
+                    continue
+                u = (0.0, 0.0) if shift is None else (float(shift[k][0]), float(shift[k][1]))
+                if b[0] + u[0] <= x1 and b[1] + u[0] >= x0 and b[2] + u[1] <= y1 and b[3] + u[1] >= y0:
+                    reach.append((r["points"], float(offset[k]), tuple(slope[k]), tuple(pivots[k]))
+                                 + ((u,) if shift is not None else ()))
             if reach:
                 tiles.append(((r0, r1, c0, c1), reach))
         fused = run_map(executor, fuse_tile_task, tiles, label="fusing tiles",

@@ -211,9 +211,14 @@ def terrain_step(inputs: MissionInputs):
                      "max_disp": d_max, "focal_px": pair.focal_px, "baseline_m": pair.baseline_m,
                      "K": cam_of[pair.left_shot].K, "pose": rec.world_from_camera()})
     # one task per pair (disparity, points to disk) and per tile (fusion): the map of build_terrain_map
-    # in flat memory; MATCH_POST: no hole filling, a filled hole is a guess
+    # in flat memory; MATCH_POST: no hole filling, a filled hole is a guess; the pairs are tied in height,
+    # tilt and horizontal position with the team's stated telemetry error as priors (issue 12, field)
+    from heteronav.mapping.terrain_build import tie_config
+
+    height = float(np.median([j["pose"].translation[2] for j in jobs]))
     with mission_executor(inputs) as ex:
         terrain, preview = terrain_from_rig_pairs(jobs, terrain_grid(inputs), inputs.config.hazard.rules(),
+                                                  tie_config(inputs.telemetry_sigma, height),
                                                   executor=ex, post=MATCH_POST, keep_disparity=len(jobs) // 2)
     return terrain, preview
 

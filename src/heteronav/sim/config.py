@@ -98,6 +98,9 @@ class SurveySpec:
     speed_m_s: float = 0.5
     attitude_jitter_deg: float = 0.0  # true attitude wobble of the airframe (not telemetry noise)
     margin_m: float = 0.0  # how far the flight lines stay inside the scene edge
+    #: Fly only this part of the scene, (x0, x1, y0, y1) in world metres (None = the whole scene):
+    #: a cheap crop of a large scene, e.g. the field, for tests and benchmarks.
+    area_m: tuple[float, float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -266,6 +269,12 @@ def check_bounds(cfg: "SceneConfig") -> None:
     for name in ("attitude_jitter_deg", "margin_m"):
         in_range(f"survey.{name}", getattr(s, name), 0.0)
     in_range("survey.yaw_deg", s.yaw_deg)
+    if s.area_m is not None:
+        a = tuple(s.area_m)
+        if len(a) != 4 or not all(np.isfinite(a)) or not (a[0] < a[1] and a[2] < a[3]):
+            raise InputError(f"survey.area_m: expected finite (x0, x1, y0, y1) with x0 < x1 and y0 < y1, got {s.area_m!r}")
+        if a[1] <= 0 or a[3] <= 0 or a[0] >= cfg.width_m or a[2] >= cfg.height_m:
+            raise InputError(f"survey.area_m: {s.area_m!r} does not overlap the {cfg.width_m:g} x {cfg.height_m:g} m scene")
     n = cfg.noise
     for name in ("gps_sigma_m", "altitude_sigma_m", "attitude_sigma_deg"):
         in_range(f"noise.{name}", getattr(n, name), 0.0)

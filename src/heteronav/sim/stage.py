@@ -167,8 +167,11 @@ def write_view(scene: Scene, xyz_m, rpy_deg, out_file, *, rng=None) -> dict[str,
 def survey_overrides(texture: str | None = None, overlap: float | None = None, gps_sigma_m: float | None = None,
                      attitude_sigma_deg: float | None = None, altitude_m: float | None = None,
                      stereo: str | None = None, camera: str | None = None,
-                     attitude_jitter_deg: float | None = None) -> dict:
+                     attitude_jitter_deg: float | None = None,
+                     area_m: tuple[float, float, float, float] | None = None) -> dict:
     """Config overrides for the CLI's survey flags (``None`` = keep the scene's value).
+
+    ``area_m`` (x0, x1, y0, y1) [m] flies only that part of the scene (``SurveySpec.area_m``).
 
     ``camera`` is a preset of :data:`heteronav.sim.config.CAMERA_PRESETS` (``tello``, ``dji``) or
     ``scene`` (the scene's own camera). With ``stereo="none"`` and no ``camera`` the survey flies
@@ -196,6 +199,8 @@ def survey_overrides(texture: str | None = None, overlap: float | None = None, g
         out["noise.gps_sigma_m"] = gps_sigma_m
     if attitude_sigma_deg is not None:
         out["noise.attitude_sigma_deg"] = attitude_sigma_deg
+    if area_m is not None:
+        out["survey.area_m"] = tuple(float(v) for v in area_m)
     return out
 
 

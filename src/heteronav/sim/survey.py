@@ -109,7 +109,7 @@ def plan_survey(scene: Scene, camera: Camera, spec: SurveySpec, rng=None) -> lis
     camera : Camera
     spec : SurveySpec
         Altitude [m above the datum z = 0], forward and side overlap (fractions in (0, 1)), heading,
-        speed, and the true attitude jitter.
+        speed, the true attitude jitter, and optionally the part of the scene to fly (``area_m``).
     rng : numpy.random.Generator or int, optional
         Source of the attitude jitter.
 
@@ -128,6 +128,9 @@ def plan_survey(scene: Scene, camera: Camera, spec: SurveySpec, rng=None) -> lis
     ex = np.array([np.sin(yaw), -np.cos(yaw)])  # camera +x (image right) on the ground
     ey = np.array([np.cos(yaw), np.sin(yaw)])  # image up (body forward)
     x0, x1, y0, y1 = scene.grid.extent_xy
+    if spec.area_m is not None:  # a crop: only this part of the scene is flown
+        x0, x1 = max(x0, spec.area_m[0]), min(x1, spec.area_m[1])
+        y0, y1 = max(y0, spec.area_m[2]), min(y1, spec.area_m[3])
     m = spec.margin_m
     corners = np.array([[x0 + m, y0 + m], [x1 - m, y0 + m], [x1 - m, y1 - m], [x0 + m, y1 - m]])
     a, b = corners @ ex, corners @ ey
