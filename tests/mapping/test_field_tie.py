@@ -183,3 +183,35 @@ def test_survey_area_bad_input(tmp_path):
     assert r.exit_code != 0 and r.output.strip().startswith("error: --area") and "Traceback" not in r.output
     r = CliRunner().invoke(app, ["survey", "lab", "--area", "1,2", "--out", str(tmp_path / "s")])
     assert r.exit_code != 0 and "--area" in r.output and "Traceback" not in r.output
+
+
+# --- sampling holes -----------------------------------------------------------------------------
+
+def test_sampling_holes_on_flat_ground_are_filled_and_shadows_and_edges_stay_unknown():
+    from heteronav.mapping.terrain_build import fill_small_holes
+
+    rng = np.random.default_rng(4)
+    z = (0.01 * rng.standard_normal((40, 40))).astype(np.float32)
+    z[10:20, 25:35] = 1.0  # a box top
+    holes = np.zeros(z.shape, bool)
+    holes[5:15:3, 3:20:3] = True      # a lattice of single cells on flat ground
+    holes[30, 5:25] = True            # a one-cell line between known ground
+    shadow = np.zeros(z.shape, bool)
+    shadow[10:20, 23:25] = True       # a 2-cell gap between the ground and the box top
+    big = np.zeros(z.shape, bool)
+    big[24:29, 28:36] = True          # 40 cells of unseen ground
+    edge = np.zeros(z.shape, bool)
+    edge[0, 10:14] = True             # unknown on the grid's edge
+    est = z.copy()
+    est[holes | shadow | big | edge] = np.nan
+    var = np.full(z.shape, 1e-4, np.float32)
+    var[np.isnan(est)] = np.nan
+    f, v = fill_small_holes(est, var, 2, max_range_m=0.15)
+    assert np.isfinite(f[holes]).all() and np.abs(f[holes] - z[holes]).max() < 0.05
+    assert np.all(v[holes] == np.float32(1e-4))
+    assert np.isnan(f[shadow]).all() and np.isnan(f[big]).all() and np.isnan(f[edge]).all()
+    known = ~(holes | shadow | big | edge)
+    assert np.array_equal(f[known], est[known])
+    # without the height check the shadow would be filled: the check is what keeps it
+    f2, _ = fill_small_holes(est, var, 2)
+    assert np.isfinite(f2[shadow]).all()

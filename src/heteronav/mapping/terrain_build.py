@@ -70,6 +70,12 @@ class TerrainBuildConfig:
     shadow_reach : float
         How far the shadow rule reaches from a hazard through unknown cells, as a share of the
         rules' ``step_window_m`` (default 1).
+    fill_holes_cells : int
+        Unknown patches of at most this many cells, and gaps at most 2 cells wide, enclosed by
+        known flat ground (neighbours within the rules' ``max_step_m``), are sampling holes (cells
+        that too few of a pair's subsampled points fell in), not unseen ground: they take the median
+        of their known neighbours (:func:`fill_small_holes`). 0 (default) = off; :func:`tie_config`
+        sets 2.
     """
 
     min_points: int = 3
@@ -88,6 +94,7 @@ class TerrainBuildConfig:
     shadow: bool = True
     dilate_cells: int = 0
     shadow_reach: float = 1.0
+    fill_holes_cells: int = 0
 
     def __post_init__(self) -> None:
         if int(self.min_points) < 1:
@@ -114,11 +121,13 @@ def tie_config(sigma, height_m: float, *, shift: bool = True, **fields) -> Terra
     -------
     TerrainBuildConfig
         ``tie_offset_sigma_m`` = the altitude sigma, ``tie_slope_sigma`` = ``tan`` of the attitude
-        sigma, ``tie_shift_sigma_m`` = ``hypot(gps, height tan(attitude))`` (floors: 1 mm, 0.01 deg).
+        sigma, ``tie_shift_sigma_m`` = ``hypot(gps, height tan(attitude))`` (floors: 1 mm, 0.01 deg),
+        ``fill_holes_cells`` = 2 (sampling holes filled).
     """
     positive("height_m", height_m)
     att = np.deg2rad(max(float(sigma.attitude_sigma_deg), 0.01))
-    base = dict(tie_offset_sigma_m=max(float(sigma.altitude_sigma_m), 1e-3), tie_slope_sigma=float(np.tan(att)))
+    base = dict(tie_offset_sigma_m=max(float(sigma.altitude_sigma_m), 1e-3), tie_slope_sigma=float(np.tan(att)),
+                fill_holes_cells=2)
     if shift:
         base["tie_shift_sigma_m"] = max(float(np.hypot(sigma.gps_sigma_m, height_m * np.tan(att))), 1e-3)
     base.update(fields)
@@ -767,6 +776,8 @@ def build_terrain_from_points(points_list, variances_list, grid: GridSpec, rules
                                  config.floor_sigma_m)
     if not np.isfinite(elev).any():
         raise InputError("points_list: no valid point falls on the grid")
+    if config.fill_holes_cells > 0:
+        elev, var = fill_small_holes(elev, var, int(config.fill_holes_cells), rules.max_step_m)
     known = np.isfinite(elev)
     if config.median_cells > 1:
         idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
@@ -788,6 +799,57 @@ def build_terrain_from_points(points_list, variances_list, grid: GridSpec, rules
     return dataclasses.replace(tm, hazard=hazard, cost=cost)
 
 
+def fill_small_holes(elevation: np.ndarray, variance: np.ndarray, max_cells: int,
+                     max_range_m: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Sampling holes filled: unknown cells of a 4-connected patch of at most ``max_cells`` cells, or
+    of a gap at most 2 cells wide between known cells (a binary closing of the known cells), not
+    on the grid's edge, where the known cells around the whole unknown patch agree within
+    ``max_range_m`` (flat ground: a gap between a box's top and the ground beside it is a stereo
+    shadow and stays unknown). Each takes
+    the median of its known neighbours and the largest of their variances. Returns copies
+    (elevation [m], variance [m^2]), (H, W) float32.
+
+    A field rig pair's points are subsampled (``max_points_per_pair``); where a single pair sees
+    the ground obliquely, a lattice of cells gets fewer than ``min_points`` points. Planners block
+    unknown cells and inflate them by the robot's radius, so such a lattice closed whole corners of
+    a field crop to the planner (every start there was "in the robot-radius margin")."""
+    z = np.array(elevation, np.float32, copy=True)
+    v = np.array(variance, np.float32, copy=True)
+    unk = ~np.isfinite(z)
+    if not unk.any() or max_cells < 1:
+        return z, v
+    lab, n = ndimage.label(unk)
+    sizes = np.bincount(lab.ravel(), minlength=n + 1)
+    ok = sizes <= max_cells
+    ok[0] = False
+    cand = ok[lab] | (unk & ndimage.binary_closing(~unk, np.ones((3, 3), bool), border_value=1))
+    edge = np.zeros(z.shape, bool)
+    edge[0], edge[-1], edge[:, 0], edge[:, -1] = True, True, True, True
+    cand &= ~np.isin(lab, np.unique(lab[edge]))  # unknown reaching the grid's edge: unseen ground
+    cells = np.argwhere(cand)
+    if len(cells) == 0:
+        return z, v
+    pad_z = np.pad(z, 1, constant_values=np.nan)
+    pad_v = np.pad(v, 1, constant_values=np.nan)
+    offs = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc]
+    nz = np.stack([pad_z[cells[:, 0] + 1 + dr, cells[:, 1] + 1 + dc] for dr, dc in offs], 1)
+    nv = np.stack([pad_v[cells[:, 0] + 1 + dr, cells[:, 1] + 1 + dc] for dr, dc in offs], 1)
+    has = np.isfinite(nz).any(1)
+    cells, nz, nv = cells[has], nz[has], nv[has]
+    # flat: all the known cells around the whole unknown patch agree (a shadow between a box's top and
+    # the ground has both beside it)
+    comp = lab[cells[:, 0], cells[:, 1]]
+    hi = np.full(n + 1, -np.inf)
+    lo = np.full(n + 1, np.inf)
+    np.maximum.at(hi, comp, np.nanmax(nz, 1))
+    np.minimum.at(lo, comp, np.nanmin(nz, 1))
+    flat = (hi - lo)[comp] <= max_range_m
+    cells, nz, nv = cells[flat], nz[flat], nv[flat]
+    z[cells[:, 0], cells[:, 1]] = np.nanmedian(nz, 1)
+    v[cells[:, 0], cells[:, 1]] = np.nanmax(nv, 1)
+    return z, v
+
+
 def shadow_mask(hazard: np.ndarray, unknown: np.ndarray, grid: GridSpec, rules: HazardRules,
                 reach_share: float = 1.0) -> np.ndarray:
     """Unknown cells within ``reach_share * rules.step_window_m`` of a hazard, reached through unknown
@@ -807,5 +869,5 @@ def disparity_variance(depth_m: np.ndarray, focal_px: float, baseline_m: float, 
 
 
 __all__ = ["MAX_TIE_GRADIENT", "PairTie", "TerrainBuildConfig", "build_terrain_from_points", "build_terrain_map",
-           "disparity_variance", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "tie_config",
+           "disparity_variance", "fill_small_holes", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "tie_config",
            "tie_pairs"]

@@ -8,10 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.errors import InputError
-from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
 from heteronav.io.arrays import npy_header
-from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, write_image, write_json
 from heteronav.mapping.stitch_stage import Truth, load_truth
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.mapping.terrain_build import TerrainBuildConfig, tie_config
@@ -356,15 +355,12 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
                                       rules=rules, geotiff=geotiff)
         raise InputError("survey_dir: no rig stereo pair in stereo/rig.json")
-    if poses == "telemetry" and len(jobs) > 1:  # the left shots' poses made to agree with their images (issue 12)
-        from heteronav.mapping.motion_stereo import refine_poses_from_images
-
-        lefts = [pair.left_image for pair in sf.pairs]
-        refined, _ = refine_poses_from_images(lambda k: read_image(lefts[k], "image"),
-                                              Camera(camera.width, camera.height, camera.K, np.zeros(5)),
-                                              [j["pose"] for j in jobs], _telemetry_sigma(info), rng=0)
-        for j, p in zip(jobs, refined):
-            j["pose"] = p
+    # The rig's pairs keep their telemetry poses: the tie (terrain_build.tie_config) makes them agree in
+    # height, tilt and horizontal position on their overlaps. The left shots' block adjustment on
+    # feature tracks (motion_stereo.refine_poses_from_images), done here before, gave the lab the same map
+    # with the horizontal tie (flat RMSE 0.46 / 0.47 cm, recall 0.961 / 0.960, precision 0.861 / 0.857)
+    # and made the field's worse (a 20-pair crop: centres 0.9 / 1.2 m off instead of 0.4 / 0.6 m, recall
+    # 0.74 against 0.82, precision 0.84 against 0.93), as few of its shots make pairs (docs/mapping.md).
     from heteronav.mapping.motion_stereo import MATCH_POST
     from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
 
