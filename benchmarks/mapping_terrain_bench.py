@@ -1,8 +1,8 @@
 """Terrain maps from the lab survey's stereo pairs against the truth.
 
 Variants: exact (simulator) disparity vs OpenCV SGBM (the stand-in for the stereo module), and
-telemetry vs true camera poses (with telemetry poses the left shots are block-adjusted on their
-feature tracks first, ``motion_stereo.refine_poses_from_images``). Writes
+telemetry vs true camera poses (the pairs tied to each other in height, tilt and horizontal
+position on their overlaps, ``terrain_build.tie_config``). Writes
 ``results/mapping_terrain.json`` and ``.md``. About 5 minutes on a loaded 2-core machine.
 """
 
@@ -41,8 +41,8 @@ def main() -> int:
     md = ["# Terrain map from stereo (lab scene, 12 rig pairs, 960x720, baseline 6 cm, 1.75 m)", "",
           f"Grid {100 * rows[0]['resolution_m']:.2f} cm/cell over the shots' footprints, scored on the cells over "
           "the scene; hazard limits from the scene (20 deg, 3 cm step, 3 cm pit). Recall counts unknown cells as "
-          "missed; 'blocked' counts them as caught. 'telemetry' poses: the left shots' poses block-adjusted on "
-          "their feature tracks with the telemetry as priors (issue 12). Times on a shared 2-core machine (load "
+          "missed; 'blocked' counts them as caught. 'telemetry' poses: the pairs tied to each other in height, tilt "
+          "and horizontal position on their overlaps, with the stated telemetry errors as priors (issue 12). Times on a shared 2-core machine (load "
           f"average {machine()['load_avg_1m_at_start']} at the end of the run): compare rows, not runs.", "",
           "| disparity | poses | RMSE flat | RMSE hazards | hazard recall | (blocked) | precision | known | "
           "shallowest pit found | lowest hill found | pits / hills missed | time |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
