@@ -7,9 +7,10 @@ maps it with the terrain stage, side by side with the tie it replaced:
 
 - rig (the field's 0.5 m rig at 10 m), the same disparities (SGBM, the survey preset) fused with
   ``no tie``; ``heights, lab priors`` (the mission's tie before: 2 cm / 0.2 deg priors whatever the
-  telemetry); ``heights, stated priors`` (the terrain stage's tie before); ``heights + horizontal``
-  (the tie now, :func:`heteronav.mapping.terrain_build.tie_config`, the stage's and the mission's);
-  and ``true poses`` for reference;
+  telemetry; no hole filling); ``heights only, stated priors, holes filled`` (the terrain stage's
+  tie before, without the left shots' block adjustment, with the sampling holes filled);
+  ``heights + horizontal`` (the tie now, :func:`heteronav.mapping.terrain_build.tie_config`, the
+  stage's and the mission's); and ``true poses`` for reference;
 - single camera (``--stereo none``: the Tello-like camera, motion stereo, its own tie), at the
   field's forward overlap 0.6 and at 0.75.
 
@@ -171,7 +172,7 @@ def main() -> int:
         variants = [
             ("rig", "no tie", jobs, TerrainBuildConfig(ground_window_m=window, tie=False)),
             ("rig", "heights, lab priors (mission before)", jobs, TerrainBuildConfig(ground_window_m=window)),
-            ("rig", "heights, stated priors (stage before)", jobs,
+            ("rig", "heights only, stated priors, holes filled", jobs,
              tie_config(sigma, height, shift=False, ground_window_m=window)),
             ("rig", "heights + horizontal (now)", jobs, tie_config(sigma, height, ground_window_m=window)),
             ("rig", "true poses, heights + horizontal", rig_jobs(survey, "truth")[1],
@@ -228,7 +229,8 @@ def main() -> int:
                                             "on, the Tello-like camera)" if "single" in surveys else "")
           + f". Map cells {100 * rows[0]['resolution_m']:.2f} cm; hazard limits of the field (20 deg, 15 cm step "
           "over 30 cm, 15 cm pit). Recall counts unknown cells as missed. The rig rows fuse the same SGBM "
-          "disparities with different ties. Paths: the visibility planner on each map inflated by the UGV's "
+          "disparities with different ties; the first two leave the sampling holes unknown (as before this "
+          "work), the others fill them (`fill_small_holes`). Paths: the visibility planner on each map inflated by the UGV's "
           f"radius ({ugv_r:.3f} m) + {MARGIN_CELLS:g} cells, unknown cells blocked, between four pairs of free "
           "points across the crop, checked against the true hazards at the UGV's radius.", "",
           f"Measured on the shared 2-core machine (load average {start_load['load_avg_1m_at_start']} at the start, "
