@@ -215,3 +215,30 @@ def test_sampling_holes_on_flat_ground_are_filled_and_shadows_and_edges_stay_unk
     # without the height check the shadow would be filled: the check is what keeps it
     f2, _ = fill_small_holes(est, var, 2)
     assert np.isfinite(f2[shadow]).all()
+
+
+def test_terrain_stage_ties_rig_pairs_horizontally_and_says_so(field_like_survey, tmp_path):
+    """On a survey whose telemetry is off by 5 cm / 1 deg, the stage's map (horizontal tie) is
+    closer to the truth than the same pairs tied in height only; terrain.json carries the tie."""
+    import json
+
+    from heteronav.io.survey_folder import read_survey_folder
+    from heteronav.mapping.stitch_stage import load_truth
+    from heteronav.mapping.terrain_build import build_terrain_map
+    from heteronav.mapping.terrain_stage import evaluate_terrain, run_terrain
+
+    res = run_terrain(field_like_survey, tmp_path / "t", evaluate=True, disparity="truth")
+    tie = json.loads((tmp_path / "t" / "terrain.json").read_text())["tie"]
+    assert tie["shift_max_m"] > 0.005 and tie["residual_after_m"] < tie["residual_before_m"]
+    sf = read_survey_folder(field_like_survey, check_overlap=False)
+    by = {r.image: r for r in sf.telemetry}
+    pairs = list(sf.pairs)
+    cfg = tie_config(TelemetrySigma(0.05, 0.01, 1.0), 1.75, shift=False, ground_window_m=0.6)
+    heights_only = build_terrain_map([np.load(field_like_survey / "stereo" / f"{p.name}_disparity.npy") for p in pairs],
+                                     [sf.cameras[0].K] * len(pairs), [p.baseline_m for p in pairs],
+                                     [by[p.left_shot].world_from_camera() for p in pairs], res.terrain.grid,
+                                     res.terrain.rules, cfg)
+    ev = evaluate_terrain(heights_only, field_like_survey / "truth", load_truth(field_like_survey / "truth"))
+    # measured: flat RMSE 1.19 cm against 1.51 cm, precision 0.76 against 0.63
+    assert res.evaluation["rmse_flat_m"] < 0.9 * ev["rmse_flat_m"], (res.evaluation["rmse_flat_m"], ev["rmse_flat_m"])
+    assert res.evaluation["hazard_precision"] > ev["hazard_precision"]
