@@ -369,6 +369,50 @@ def clear_footprint(terrain, centre_xy: np.ndarray, radius_m: float):
     return dataclasses.replace(terrain, hazard=hazard, unknown=unknown, cost=cost)
 
 
+def clear_own_body(terrain, start_xy: np.ndarray, body_radius_m: float, search_m: float):
+    """A copy of ``terrain`` without the hazard/unknown blob that is the UGV itself.
+
+    The detected start is placed through one shot's telemetry (its marker seen in that shot), the
+    map through all pairs tied together: at the field (0.5 m GNSS) the two disagree by most of a
+    metre, and the disc :func:`clear_footprint` frees around the detected start missed the UGV's
+    body in the map, which then walled the start in. Every 8-connected patch of hazard or unknown
+    cells that reaches within ``search_m`` of the detected start and fits within ``body_radius_m``
+    of its own centre (the UGV's circumscribed radius, its step edges and two cells: nothing larger
+    than the robot) is the robot's own body and is freed; a larger patch (an obstacle, or the robot
+    touching one) is kept.
+    """
+    from scipy import ndimage
+
+    g = terrain.grid
+    lab, n = ndimage.label(terrain.hazard | terrain.unknown, np.ones((3, 3), bool))
+    if n == 0:
+        return terrain
+    X, Y = g.xy_mesh()
+    near = np.hypot(X - start_xy[0], Y - start_xy[1]) <= search_m
+    ids = np.unique(lab[near & (lab > 0)])
+    free = np.zeros(g.shape, bool)
+    for k in ids:
+        m = lab == k
+        cx, cy = X[m].mean(), Y[m].mean()
+        if np.hypot(X[m] - cx, Y[m] - cy).max() <= body_radius_m:
+            free |= m
+    if not free.any():
+        return terrain
+    hazard, unknown, cost = terrain.hazard.copy(), terrain.unknown.copy(), terrain.cost.copy()
+    hazard[free] = False
+    unknown[free] = False
+    cost[free] = 1.0
+    return dataclasses.replace(terrain, hazard=hazard, unknown=unknown, cost=cost)
+
+
+def start_uncertainty_m(inputs: MissionInputs) -> float:
+    """About 2 sigma of the detected start's horizontal error [m]: one shot's stated GNSS error and
+    the ground shift of its attitude error (``hypot(gps, H tan att)`` per axis)."""
+    s = inputs.telemetry_sigma
+    h = float(np.median([r.z_m for r in inputs.survey.telemetry])) if len(inputs.survey.telemetry) else 0.0
+    return 2.0 * np.sqrt(2.0) * float(np.hypot(s.gps_sigma_m, max(h, 0.0) * np.tan(np.deg2rad(s.attitude_sigma_deg))))
+
+
 def known_goal(terrain, goal_xy: np.ndarray, radius_m: float):
     """A copy of ``terrain`` where unknown cells inside the detected goal circle are known ground.
 
@@ -394,6 +438,9 @@ def planning_map(inputs: MissionInputs, terrain, det: Detections):
 
     r = inputs.config.ugv.radius_m
     t = clear_footprint(terrain, det.start_xy_m, r + inputs.config.planning.footprint_margin_m)
+    # the UGV's own blob in the map, wherever the detected start's telemetry error put it (issue 12, field)
+    t = clear_own_body(t, det.start_xy_m, r + terrain.rules.step_window_m + 2 * terrain.grid.resolution_m,
+                       r + inputs.config.planning.footprint_margin_m + start_uncertainty_m(inputs))
     t = known_goal(t, det.goal_xy_m, det.goal_radius_m)
     return GridMap.from_terrain(t).inflate(r + planning_margin_m(inputs, terrain))
 
@@ -567,4 +614,4 @@ def ground_height_m(terrain, xy_m: np.ndarray) -> float:
 
 __all__ = ["DriveRecord", "Detections", "PlanRow", "StepSkipped", "coverage_map", "detect_step", "drive_step",
            "estimated_tracking", "grid_of_gsd", "ground_height_m", "mission_executor", "plan_step", "stitch_step", "survey_extent",
-           "terrain_step", "motion_terrain_step", "terrain_source_name", "ugv_speed_m_s"]
+           "terrain_step", "motion_terrain_step", "clear_own_body", "start_uncertainty_m", "terrain_source_name", "ugv_speed_m_s"]
