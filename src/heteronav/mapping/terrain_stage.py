@@ -361,11 +361,14 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     # with the horizontal tie (flat RMSE 0.46 / 0.47 cm, recall 0.961 / 0.960, precision 0.861 / 0.857)
     # and made the field's worse (a 20-pair crop: centres 0.9 / 1.2 m off instead of 0.4 / 0.6 m, recall
     # 0.74 against 0.82, precision 0.84 against 0.93), as few of its shots make pairs (docs/mapping.md).
-    from heteronav.mapping.motion_stereo import MATCH_POST
+    from heteronav.mapping.motion_stereo import match_post
     from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
 
     grid = _terrain_grid(info, [j["pose"] for j in jobs], camera, resolution_m)
     window = _ground_window(info)
+    # median and sub-pixel refinement only on the pixels the points keep (the same values there)
+    post = (match_post((camera.height, camera.width), TerrainBuildConfig().max_points_per_pair)
+            if disparity == "stereo" else None)
     parent = Path(out_dir).resolve().parent
     parent.mkdir(parents=True, exist_ok=True)  # atomic_dir publishes there anyway
     import tempfile
@@ -377,7 +380,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
         tm, _ = terrain_from_rig_pairs(jobs, grid, rules, tie_config(_telemetry_sigma(info), height,
                                                                      ground_window_m=window),
                                        executor=executor, work_dir=work,
-                                       post=MATCH_POST if disparity == "stereo" else None, progress=progress,
+                                       post=post, progress=progress,
                                        tie_report=tie)
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
