@@ -19,6 +19,11 @@ margin, the visibility planner, unknown cells blocked) between four pairs of fre
 the crop, and each path is checked against the **true** hazards at the UGV's radius
 (:class:`heteronav.planning.Validator`, as ``mission/scoring.py`` does).
 
+Then (``--no-mission`` skips it) the mission itself on a second crop, around the UGV
+(``--area 20,50,64,92``, the goal given at (26, 74) so that the straight line crosses a pit):
+``run_mission_on_survey`` with the default config, and, as the baseline in the same run, with the
+plan step's freeing of the UGV's own blob (``mission.steps.clear_own_body``) switched off.
+
 Writes ``results/mapping_field.json`` and ``.md``. About 6-8 minutes on a loaded 2-core machine
 (two surveys rendered, six maps).
 """
@@ -26,6 +31,7 @@ Writes ``results/mapping_field.json`` and ``.md``. About 6-8 minutes on a loaded
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import tempfile
@@ -43,6 +49,9 @@ from heteronav.sim import load_scene  # noqa: E402
 from heteronav.sim.stage import survey_overrides, write_survey  # noqa: E402
 
 AREA = (45.0, 75.0, 35.0, 65.0)
+#: The mission's crop: around the UGV (36.1, 82.6); the goal given, 0.8 m from a pit's centre on the way.
+MISSION_AREA = (20.0, 50.0, 64.0, 92.0)
+MISSION_GOAL = (26.0, 74.0)
 #: Forward overlap of the second single-camera survey: at the field's 0.6 consecutive shots are
 #: 0.57 flying heights apart, beyond motion stereo's 0.45 (``MotionStereoConfig``).
 SINGLE_OVERLAP = 0.75
@@ -135,10 +144,46 @@ def error_picture(tm, truth, path: Path) -> None:
     write_image(path, cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_NEAREST))
 
 
+def mission_rows(root: Path) -> list[dict]:
+    """The mission on the crop around the UGV, with and without freeing the UGV's own blob."""
+    from unittest import mock
+
+    import heteronav.mission.steps as steps
+    from heteronav.mission.run import run_mission_on_survey
+
+    survey = root / "survey_mission"
+    res = write_survey(load_scene("field", **{"survey.area_m": MISSION_AREA}), survey)
+    out = []
+    for name, patch in (("now (the UGV's blob freed)", None),
+                        ("before (only the disc around the detected start)", lambda t, *a, **k: t)):
+        t0 = time.perf_counter()
+        ctx = mock.patch.object(steps, "clear_own_body", patch) if patch else contextlib.nullcontext()
+        with ctx:
+            r = run_mission_on_survey(survey, root / f"mission_{len(out)}", options={"landing": {"enabled": False}},
+                                      goal_m=MISSION_GOAL)
+        m = r.metrics
+        plans = m.get("planners") or []
+        found = [p for p in plans if p.get("found")]
+        chosen = m.get("path") or {}
+        status = {s["name"]: s["status"] for s in m["stage_status"]}
+        out.append({"variant": name, "shots": res.n_shots, "seconds": time.perf_counter() - t0,
+                    "start_error_m": m["detection"]["start_error_m"], "stages": status,
+                    "plan_message": next((s["message"] for s in m["stage_status"] if s["name"] == "plan"), ""),
+                    "rmse_flat_m": m["terrain"]["rmse_flat_m"], "hazard_recall": m["terrain"]["hazard_recall"],
+                    "hazard_precision": m["terrain"]["hazard_precision"], "planners": len(plans), "found": len(found),
+                    "valid": sum(bool(p.get("valid")) for p in found),
+                    "crossed": sum(int(p.get("hazard_cells_crossed", 0)) for p in found),
+                    "chosen": (f"{chosen.get('planner', '?')}: valid {chosen.get('valid')}" if chosen
+                               else f"none ({status.get('plan')})"), "planner_rows": plans})
+        print(json.dumps({k: out[-1][k] for k in ("variant", "found", "valid", "crossed", "chosen")}), flush=True)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--keep", type=Path, help="Keep the surveys and maps in this folder.")
     ap.add_argument("--no-single", action="store_true", help="Skip the single-camera survey.")
+    ap.add_argument("--no-mission", action="store_true", help="Skip the mission on the crop around the UGV.")
     args = ap.parse_args()
     from heteronav.mapping.stitch_stage import load_truth
     from heteronav.mapping.terrain_stage import _ground_window, _terrain_grid, _rules
@@ -216,6 +261,7 @@ def main() -> int:
             if kind == "single_075":
                 error_picture(st.terrain, t1,
                               Path(__file__).resolve().parent / "results" / "mapping_field_single_error.png")
+        missions = [] if args.no_mission else mission_rows(root)
     end_load = machine()["load_avg_1m_at_start"]
     cm = lambda v: "-" if v is None else f"{100 * v:.2f} cm"  # noqa: E731
     md = ["# Terrain maps on a crop of the field scene (issue 12, field)", "",
@@ -258,11 +304,24 @@ def main() -> int:
                       f"{100 * t['offset_max_m']:.0f} cm, tilts up to {t['tilt_max_deg']:.2f} deg, shifts up to "
                       f"{100 * t['shift_max_m']:.0f} cm (RMS {100 * t['shift_rms_m']:.0f} cm), "
                       f"{t['iterations']} Gauss-Newton iterations")
+    if missions:
+        md += ["", f"The mission on a second crop, around the UGV (`survey field --area "
+               f"{','.join(f'{v:g}' for v in MISSION_AREA)}`, {missions[0]['shots']} rig shots; `mission --survey DIR "
+               f"--goal-m {MISSION_GOAL[0]:g},{MISSION_GOAL[1]:g} --no-land`): the start from the UGV's marker "
+               "(through one shot's telemetry), every compared planner's path checked against the true hazards at "
+               "the UGV's radius.", "",
+               "| plan step | start error | terrain flat RMSE / recall / precision | planners with a path | "
+               "valid | true hazard cells crossed | chosen planner | time |", "|---|---|---|---|---|---|---|---|"]
+        for m in missions:
+            md.append(f"| {m['variant']} | {m['start_error_m']:.2f} m | {cm(m['rmse_flat_m'])} / "
+                      f"{m['hazard_recall']:.3f} / {m['hazard_precision']:.3f} | {m['found']} / {m['planners']} | "
+                      f"{m['valid']} | {m['crossed']} | {m['chosen']} | {m['seconds']:.0f} s |")
     md += ["", "Error maps of the 'now' rig map and the single camera's: `mapping_field_rig_error.png`, "
            "`mapping_field_single_error.png` (elevation error from blue -20 cm to red +20 cm, grey unknown, "
            "white false hazard, black missed hazard; half resolution)."]
     write_results("mapping_field", {"machine": start_load, "load_avg_1m_at_end": end_load, "area_m": AREA,
-                                    "surveys": surveys, "rows": rows}, "\n".join(md) + "\n")
+                                    "surveys": surveys, "rows": rows, "mission_area_m": MISSION_AREA,
+                                    "mission_goal_m": MISSION_GOAL, "missions": missions}, "\n".join(md) + "\n")
     print("\n".join(md))
     return 0
 
