@@ -24,8 +24,9 @@ Then (``--no-mission`` skips it) the mission itself on a second crop, around the
 ``run_mission_on_survey`` with the default config, and, as the baseline in the same run, with the
 plan step's freeing of the UGV's own blob (``mission.steps.clear_own_body``) switched off.
 
-Writes ``results/mapping_field.json`` and ``.md``. About 6-8 minutes on a loaded 2-core machine
-(two surveys rendered, six maps).
+Writes ``results/mapping_field.json`` and ``.md``. 8 minutes on the shared 2-core machine at load
+5-6 (13 at load 10): four surveys rendered, eight maps, two missions; ``--no-single --no-mission``
+keeps the rig rows (about half of it).
 """
 
 from __future__ import annotations
