@@ -8,13 +8,12 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.errors import InputError
-from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
 from heteronav.io.arrays import npy_header
-from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, write_image, write_json
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, write_image, write_json
 from heteronav.mapping.stitch_stage import Truth, load_truth
 from heteronav.mapping.terrain import HazardRules, TerrainMap
-from heteronav.mapping.terrain_build import TerrainBuildConfig
+from heteronav.mapping.terrain_build import TerrainBuildConfig, tie_config
 
 #: Default map resolution as a multiple of the survey's ground sampling distance.
 CELLS_PER_GSD = 4.0
@@ -356,15 +355,12 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
             return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
                                       rules=rules, geotiff=geotiff)
         raise InputError("survey_dir: no rig stereo pair in stereo/rig.json")
-    if poses == "telemetry" and len(jobs) > 1:  # the left shots' poses made to agree with their images (issue 12)
-        from heteronav.mapping.motion_stereo import refine_poses_from_images
-
-        lefts = [pair.left_image for pair in sf.pairs]
-        refined, _ = refine_poses_from_images(lambda k: read_image(lefts[k], "image"),
-                                              Camera(camera.width, camera.height, camera.K, np.zeros(5)),
-                                              [j["pose"] for j in jobs], _telemetry_sigma(info), rng=0)
-        for j, p in zip(jobs, refined):
-            j["pose"] = p
+    # The rig's pairs keep their telemetry poses: the tie (terrain_build.tie_config) makes them agree in
+    # height, tilt and horizontal position on their overlaps. The left shots' block adjustment on
+    # feature tracks (motion_stereo.refine_poses_from_images), done here before, gave the lab the same map
+    # with the horizontal tie (flat RMSE 0.46 / 0.47 cm, recall 0.961 / 0.960, precision 0.861 / 0.857)
+    # and made the field's worse (a 20-pair crop: centres 0.9 / 1.2 m off instead of 0.4 / 0.6 m, recall
+    # 0.74 against 0.82, precision 0.84 against 0.93), as few of its shots make pairs (docs/mapping.md).
     from heteronav.mapping.motion_stereo import match_post
     from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
 
@@ -379,9 +375,13 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
 
     # each pair's points go to a temporary folder beside the output (a Dask cluster's workers see it)
     with tempfile.TemporaryDirectory(prefix=".heteronav-terrain-", dir=parent) as work:
-        tm, _ = terrain_from_rig_pairs(jobs, grid, rules, _build_config(info, window), executor=executor,
-                                       work_dir=work, post=post,
-                                       progress=progress)
+        height = float(np.median([j["pose"].translation[2] for j in jobs]))
+        tie: dict = {}  # the pairs tied in height, tilt and horizontal position (issue 12, field)
+        tm, _ = terrain_from_rig_pairs(jobs, grid, rules, tie_config(_telemetry_sigma(info), height,
+                                                                     ground_window_m=window),
+                                       executor=executor, work_dir=work,
+                                       post=post, progress=progress,
+                                       tie_report=tie)
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
         tm.save_npz(stage / "terrain.npz")
@@ -391,7 +391,7 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
         write_json(stage / "terrain.json", {"grid": grid.to_dict(), "pairs": len(jobs), "disparity": disparity,
                                             "poses": poses, "hazard_share": float(tm.hazard.mean()),
                                             "unknown_share": float(tm.unknown.mean()),
-                                            "rules": rules.__dict__})
+                                            "rules": rules.__dict__, "tie": tie or None})
         if ev is not None:
             write_json(stage / "eval.json", dict(ev, disparity=disparity, poses=poses))
     return TerrainResult(Path(out_dir), len(jobs), tm, ev)
