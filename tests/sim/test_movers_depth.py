@@ -38,7 +38,7 @@ def test_movers_cross_the_path_and_stay_in_the_scene():
 @pytest.mark.parametrize("motion", ["constant", "random_walk"])
 def test_movers_that_reach_the_edge_leave_the_scene(motion):
     path = np.array([[0.5, 1.5], [3.5, 1.5]])
-    movers = movers_for_path(CFG, path, 0.5, 12, rng=3, motion=motion, duration_s=60.0)
+    movers = movers_for_path(CFG, path, 0.5, 12, rng=3, motion=motion, duration_s=60.0, respawn=False)
     lo, hi = np.array([0.0, 0.0]), np.array([4.0, 3.0])
     left = 0
     for m in movers:
@@ -55,6 +55,31 @@ def test_movers_that_reach_the_edge_leave_the_scene(motion):
     assert left >= 10  # 60 s is long enough for nearly all of them to walk out of a 4 x 3 m scene
     with pytest.raises(InputError, match="^edges"):
         movers_for_path(CFG, path, 0.5, 1, rng=3, edges="wrap")
+
+
+def test_movers_that_leave_are_replaced_at_the_edge():
+    path = np.array([[0.5, 1.5], [3.5, 1.5]])
+    lo, hi = np.array([0.0, 0.0]), np.array([4.0, 3.0])
+    plain = movers_for_path(CFG, path, 0.5, 6, rng=5, duration_s=60.0, respawn=False)
+    movers = movers_for_path(CFG, path, 0.5, 6, rng=5, duration_s=60.0)
+    assert len(movers) > 6  # 60 s: some left and were replaced
+    for a, b in zip(plain, movers[:6]):  # the originals do not change
+        assert a.kind == b.kind and np.array_equal(a.xy_m, b.xy_m)
+    n = min(len(m.t_s) for m in movers)
+    inside = np.array([np.all((m.xy_m[:n] >= lo + m.radius_m - 1e-9) & (m.xy_m[:n] <= hi - m.radius_m + 1e-9), axis=1)
+                       for m in movers])
+    # Six in the scene at every instant (the one that leaves and its replacement swap in one step).
+    assert np.all(inside.sum(axis=0) == 6)
+    for m in movers[6:]:
+        k = int(np.argmax(np.all((m.xy_m >= lo + m.radius_m - 1e-9) & (m.xy_m <= hi - m.radius_m + 1e-9), axis=1)))
+        assert k > 0  # it was outside before
+        e = m.xy_m[k]
+        on_edge = min(e[0] - m.radius_m, e[1] - m.radius_m, 4.0 - m.radius_m - e[0], 3.0 - m.radius_m - e[1])
+        assert abs(on_edge) < 1e-9  # it enters on the edge ...
+        step = np.diff(m.xy_m[:k + 1], axis=0)  # ... walking in at its kind's speed
+        assert np.allclose(np.hypot(*step.T), KINDS[m.kind].speed_m_s * world_scale(CFG) * 0.05, rtol=1e-9)
+    again = movers_for_path(CFG, path, 0.5, 6, rng=5, duration_s=60.0)
+    assert len(again) == len(movers) and all(np.array_equal(a.xy_m, b.xy_m) for a, b in zip(again, movers))
 
 
 def test_movers_are_reproducible_and_interpolate():

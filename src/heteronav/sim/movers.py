@@ -9,7 +9,8 @@ trajectory sampled on a fixed time step and linearly interpolated between sample
   ``HEADING_DIFFUSION_RAD_SQRT_S`` per sqrt(s)).
 
 At the scene's edge a constant or random-walk mover walks on, straight out of the scene
-(``edges="leave"``, the default: people cross a site and go), or is reflected back in
+(``edges="leave"``, the default: people cross a site and go; a new one then enters at a random
+point of the edge, so the count in the scene stays constant), or is reflected back in
 (``"reflect"``: a closed arena; in the 2.5 m lab a vehicle bouncing about at more than the UGV's
 speed then meets a UGV that stands still with near certainty within a drive, whatever the UGV does).
 
@@ -198,7 +199,7 @@ def _trajectory(motion: str, p0, heading, speed, duration_s, lo, hi, rng, patrol
 def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=None, *,
                     vehicle_fraction: float | None = None, motion: str | None = None,
                     duration_s: float | None = None, start_clearance_m: float | None = None,
-                    edges: str | None = None) -> list[Mover]:
+                    edges: str | None = None, respawn: bool = True) -> list[Mover]:
     """Draw ``count`` movers that cross the UGV's global path.
 
     Parameters
@@ -224,10 +225,17 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
     edges : str, optional
         At the scene's edge a constant-velocity or random-walk mover "leave"s (walks on straight
         out of the scene) or is "reflect"ed back in; default the scene's ``movers.edges``.
+    respawn : bool
+        With "leave": each time a mover's centre leaves the scene, a new one (kind and motion drawn
+        as above) enters at a random point of the scene's edge, headed for a random point of the
+        path, so that ``count`` movers stay in the scene. The newcomers follow the originals in
+        the list (their trajectories start outside the scene: before entering they walk in on the
+        same line); the originals' draws do not depend on it.
 
     Returns
     -------
     list of Mover
+        ``count`` movers, then the newcomers (with ``respawn``).
     """
     gen = np.random.default_rng(rng)
     if int(count) < 0:
@@ -275,7 +283,60 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
             xy = _trajectory(m, p0, heading, speed, dur, lo + radius, hi - radius, gen, edges=ed)
         t = np.arange(len(xy)) * TRAJECTORY_DT_S
         out.append(Mover(kind.name, m, float(radius), float(height), t, xy))
+    if respawn and ed == "leave":
+        # Every mover that leaves is replaced by one that enters at the edge at that moment, so
+        # the count in the scene stays constant (drawn after the originals: they are unchanged).
+        queue = list(out)
+        while queue:
+            m_old = queue.pop(0)
+            gone = _left_at(m_old, lo + m_old.radius_m, hi - m_old.radius_m)
+            if gone is None or gone >= dur - 1.0:
+                continue
+            new_m = _entering(gen, config, path, s, gone, dur, lo, hi, vf, mo, scale, ed)
+            out.append(new_m)
+            queue.append(new_m)
     return out
+
+
+def _left_at(m: Mover, lo: np.ndarray, hi: np.ndarray) -> float | None:
+    """The first sample time [s] a mover's centre is outside the box [lo, hi] after having been in
+    it, or None (the box: the scene shrunk by the mover's radius, where its trajectory walks)."""
+    inside = np.all((m.xy_m >= lo - 1e-9) & (m.xy_m <= hi + 1e-9), axis=1)
+    if not inside.any():
+        return None
+    k0 = int(np.argmax(inside))
+    out = np.flatnonzero(~inside[k0:])
+    return None if out.size == 0 else float(m.t_s[k0 + out[0]])
+
+
+def _entering(gen, config, path, s, t_enter: float, dur: float, lo, hi, vf: float, mo: str, scale: float,
+              ed: str) -> Mover:
+    """A new mover that enters the scene at a random point of its edge at ``t_enter`` [s], headed
+    for a random point of the path (before ``t_enter`` it walks in from outside on the same line)."""
+    kind = KINDS["vehicle"] if gen.random() < vf else KINDS["person"]
+    m = MOTIONS[int(gen.integers(len(MOTIONS)))] if mo == "mixed" else mo
+    radius, height, speed = kind.radius_m * scale, kind.height_m * scale, kind.speed_m_s * scale
+    lo_r, hi_r = lo + radius, hi - radius
+    side = int(gen.integers(4))
+    f = gen.uniform(0.0, 1.0)
+    entry = np.array([lo_r[0] + f * (hi_r[0] - lo_r[0]), lo_r[1] + f * (hi_r[1] - lo_r[1])])
+    entry[side % 2] = (lo_r if side < 2 else hi_r)[side % 2]
+    sc = gen.uniform(0.25, 0.85) * s[-1]
+    cross = np.array([np.interp(sc, s, path[:, 0]), np.interp(sc, s, path[:, 1])])
+    to = cross - entry
+    heading = float(np.arctan2(to[1], to[0])) if np.hypot(*to) > 1e-9 else float(gen.uniform(-np.pi, np.pi))
+    rest = max(dur - t_enter, TRAJECTORY_DT_S)
+    if m == "waypoints":
+        far = np.clip(cross + (cross - entry), lo_r, hi_r)
+        after = _trajectory(m, entry, heading, speed, rest, lo_r, hi_r, gen, patrol_to=far)
+    else:
+        after = _trajectory(m, entry, heading, speed, rest, lo_r, hi_r, gen, edges=ed)
+    n_before = int(round(t_enter / TRAJECTORY_DT_S))
+    d = np.array([np.cos(heading), np.sin(heading)])
+    back = entry[None] - d[None] * speed * TRAJECTORY_DT_S * np.arange(n_before, 0, -1)[:, None]
+    xy = np.vstack([back, after])
+    t = np.arange(len(xy)) * TRAJECTORY_DT_S
+    return Mover(kind.name, m, float(radius), float(height), t, xy)
 
 
 def unseen_boxes_for_path(config, grid: GridSpec, blocked, path_xy_m, count: int, robot_radius_m: float,

@@ -608,6 +608,8 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                 next_uav = t + 1.0 / config.uav_rate_hz
                 if len(mrad):
                     seen = 2 * mrad * config.uav_width_px_per_m > config.uav_min_width_px
+                    # The UAV maps the scene: a mover not yet in it (or gone) is not reported.
+                    seen &= g.contains(g.world_to_index(mxy))
                     vel = np.array([m.velocity(t) for m in movers])
                     xy_obs = mxy + gen.normal(0.0, config.uav_position_sigma_m, mxy.shape)
                     spd = np.hypot(*vel.T)[:, None]

@@ -69,6 +69,17 @@ class DwaParams:
         ``horizon_s`` the robot is taken to have stopped at its arc's end (an arc is safe only if
         stopping after it is), so it starts to yield to a mover that will reach it in 2-4 s,
         not only in the last 2 s, which is less than the UGV needs to get out of its way.
+    n_reach_v, n_reach_omega : int
+        Extra target twists over the whole velocity space (``[0, v_max] x [-omega_max,
+        omega_max]``, this many samples each; 0 disables them), rolled out with the twist ramping
+        to the target at ``accel_m_s2`` / ``alpha_rad_s2`` (:func:`ramp_rollouts`): a standing robot
+        sees that it can accelerate out of a mover's way, which one period's window cannot show.
+    w_track, track_s : float
+        Penalty per mover whose **track** holds the rollout's end, where the robot stands if it
+        stops: the segment the mover walks along, ``track_s`` (default ``mover_horizon``) of its
+        speed behind it and ahead of it, widened by both radii and ``mover_safety_m``. Movers turn
+        round (a patrol's ends) and come back faster than the prediction says, so the robot waits
+        beside a mover's line, not on it.
     """
 
     v_max_m_s: float = 0.3
@@ -90,6 +101,10 @@ class DwaParams:
     mover_comfort_m: float = 0.3
     mover_safety_m: float = 0.1
     mover_horizon_s: float | None = None
+    n_reach_v: int = 5
+    n_reach_omega: int = 9
+    w_track: float = 0.5
+    track_s: float | None = None
 
     @property
     def mover_horizon(self) -> float:
@@ -138,15 +153,45 @@ def arcs(pose, v: np.ndarray, w: np.ndarray, times: np.ndarray) -> np.ndarray:
     return np.stack([x0 + chord * np.cos(mid), y0 + chord * np.sin(mid), th0 + dth], axis=-1)
 
 
+def ramp_rollouts(pose, v0: float, w0: float, v_target: np.ndarray, w_target: np.ndarray, accel_m_s2: float,
+                  alpha_rad_s2: float, horizon_s: float, n_steps: int, substeps: int = 2) -> np.ndarray:
+    """Poses (S, n_steps, 3) at ``horizon_s * k / n_steps`` (k = 1..n_steps) of rollouts whose twist
+    ramps from ``(v0, w0)`` to each target ``(v_target, w_target)`` (S,) at the acceleration
+    limits [m/s^2], [rad/s^2] and then holds it.
+
+    Each of ``substeps`` pieces per instant is driven as the exact arc (eq. 2.9) of the twist at
+    the piece's middle; a target within one piece's reach is the constant-twist arc of
+    :func:`arcs` up to that first piece.
+    """
+    x0, y0, th0 = float(pose[0]), float(pose[1]), float(pose[2])
+    n = int(n_steps) * int(substeps)
+    d = horizon_s / n
+    tau = (np.arange(n) + 0.5) * d  # middle of each piece
+    v = v0 + np.clip(np.asarray(v_target, float)[:, None] - v0, -accel_m_s2 * tau, accel_m_s2 * tau)
+    w = w0 + np.clip(np.asarray(w_target, float)[:, None] - w0, -alpha_rad_s2 * tau, alpha_rad_s2 * tau)
+    dth = w * d
+    th_start = th0 + np.concatenate([np.zeros((len(v), 1)), np.cumsum(dth, axis=1)[:, :-1]], axis=1)
+    chord = v * d * np.sinc(dth / (2 * np.pi))
+    mid = th_start + dth / 2
+    x = x0 + np.cumsum(chord * np.cos(mid), axis=1)
+    y = y0 + np.cumsum(chord * np.sin(mid), axis=1)
+    th = th_start + dth
+    k = np.arange(int(substeps) - 1, n, int(substeps))
+    return np.stack([x[:, k], y[:, k], th[:, k]], axis=-1)
+
+
 @dataclass(frozen=True)
 class DwaChoice:
-    """What :func:`dwa_command` chose: the twist, whether it is collision-free over the horizon,
-    and the first-collision time of the best arc if none is (inf when free)."""
+    """What :func:`dwa_command` chose: the twist to command now (the first control period's step
+    toward the rollout's target twist), whether the rollout is collision-free over the horizon,
+    the first-collision time of the best rollout if none is (inf when free), and the target."""
 
     v_m_s: float
     omega_rad_s: float
     admissible: bool
     collision_time_s: float
+    target_v_m_s: float = 0.0
+    target_omega_rad_s: float = 0.0
 
 
 def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_xy: np.ndarray, clearance,
@@ -191,8 +236,14 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     ws = np.unique(np.r_[np.linspace(w_lo, w_hi, p.n_omega), np.clip(0.0, w_lo, w_hi)])
     V, W = np.meshgrid(vs, ws, indexing="ij")
     V, W = V.reshape(-1), W.reshape(-1)
+    if p.n_reach_v > 0 and p.n_reach_omega > 0:
+        # Targets over the whole velocity space, reached at the acceleration limits: from a
+        # standstill the window alone holds only slow arcs, which cannot get out of a mover's way.
+        rv, rw = np.meshgrid(np.linspace(0.0, p.v_max_m_s, p.n_reach_v),
+                             np.linspace(-p.omega_max_rad_s, p.omega_max_rad_s, p.n_reach_omega), indexing="ij")
+        V, W = np.r_[V, rv.reshape(-1)], np.r_[W, rw.reshape(-1)]
     times = np.linspace(p.horizon_s / p.n_steps, p.horizon_s, p.n_steps)
-    traj = arcs(pose, V, W, times)  # (S, T, 3)
+    traj = ramp_rollouts(pose, v_now, w_now, V, W, p.accel_m_s2, p.alpha_rad_s2, p.horizon_s, p.n_steps)
     xy = traj[..., :2]
     static_clear = clearance(xy) - robot_radius_m  # (S, T)
     clear = static_clear
@@ -209,12 +260,19 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
         clear = np.minimum(np.concatenate([clear, np.repeat(clear[:, -1:], n_hold, axis=1)], axis=1),
                            d - (p.mover_safety_m - p.safety_m))
         mover_pen = np.clip(1.0 - d.min(axis=1) / p.mover_comfort_m, 0.0, 1.0)
+        if p.w_track > 0:
+            mover_pen = mover_pen + p.w_track * _in_tracks(xy[:, -1], movers, robot_radius_m + p.mover_safety_m,
+                                                          p.track_s if p.track_s is not None else p.mover_horizon)
         times = t_all
     hit = clear < p.safety_m
     first = np.where(hit.any(axis=1), times[np.argmax(hit, axis=1)], np.inf)
     ok = ~np.isfinite(first)
     # Standing still never drives into a static obstacle, whatever the costmap says.
-    static_ok = ~(static_clear < p.safety_m).any(axis=1) | ((V == 0.0) & (W == 0.0))
+    still = np.all(np.abs(traj - np.asarray(pose, float)[None, None]) < 1e-12, axis=(1, 2))
+    static_ok = ~(static_clear < p.safety_m).any(axis=1) | still
+    # What is commanded now: the first control period's step toward the target.
+    V_cmd = v_now + np.clip(V - v_now, -p.accel_m_s2 * dt_s, p.accel_m_s2 * dt_s)
+    W_cmd = w_now + np.clip(W - w_now, -p.alpha_rad_s2 * dt_s, p.alpha_rad_s2 * dt_s)
     scale = max(p.v_max_m_s * p.horizon_s, 1e-9)
     end = xy[:, -1]
     d_carrot = np.hypot(*(end - np.asarray(carrot_xy, float)[None]).T) / scale
@@ -223,24 +281,41 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
                         axis=1) / scale
     else:
         d_path = np.zeros(len(V))
-    score = (p.w_carrot * d_carrot + p.w_path * d_path - p.w_speed * V / p.v_max_m_s
+    # Speed scores as the mean speed the rollout achieves (a target it only ramps to counts less).
+    travelled = np.sum(np.hypot(*np.diff(np.concatenate([np.broadcast_to(np.asarray(pose, float)[:2], (len(V), 1, 2)),
+                                                          xy], axis=1), axis=1).transpose(2, 0, 1)), axis=1)
+    score = (p.w_carrot * d_carrot + p.w_path * d_path - p.w_speed * travelled / scale
              - p.w_clear * np.clip(clear.min(axis=1), 0.0, p.clear_cap_m) / p.clear_cap_m + p.w_mover * mover_pen)
     if ok.any():
         k = int(np.flatnonzero(ok)[np.argmin(score[ok])])
-        return DwaChoice(float(V[k]), float(W[k]), True, float("inf"))
+        return DwaChoice(float(V_cmd[k]), float(W_cmd[k]), True, float("inf"), float(V[k]), float(W[k]))
     # Every arc collides. Static obstacles come first: only arcs that stay clear of them (standing
     # still always does) are considered; among those, the one whose collision with a mover comes
     # last, and then the one that keeps the largest gap up to then.
     cand_all = np.flatnonzero(static_ok)
     if cand_all.size == 0:  # moving too fast to stop within the window: brake hardest
-        cand_all = np.flatnonzero(V <= V.min() + 1e-12)
+        cand_all = np.flatnonzero(V_cmd <= V_cmd.min() + 1e-12)
     latest = first[cand_all].max()
     cand = cand_all[first[cand_all] >= latest - 1e-12]
     upto = np.arange(len(times))[None, :] < np.argmax(hit[cand], axis=1)[:, None]
     gap = np.where(upto, clear[cand], np.inf).min(axis=1)
     gap = np.where(np.isfinite(gap), gap, clear[cand].min(axis=1))
     k = int(cand[np.argmax(gap)])
-    return DwaChoice(float(V[k]), float(W[k]), False, float(first[k]))
+    return DwaChoice(float(V_cmd[k]), float(W_cmd[k]), False, float(first[k]), float(V[k]), float(W[k]))
+
+
+def _in_tracks(end_xy: np.ndarray, movers: MoverPrediction, reach_m: float, track_s: float) -> np.ndarray:
+    """(S,) how many movers' tracks (see :class:`DwaParams` ``w_track``) hold each point of ``end_xy`` (S, 2)."""
+    spd = np.hypot(*movers.v_m_s.T)
+    moving = spd > 1e-6
+    if not moving.any():
+        return np.zeros(len(end_xy))
+    u = movers.v_m_s[moving] / spd[moving, None]
+    half = spd[moving] * track_s
+    rel = end_xy[:, None, :] - movers.xy_m[None, moving]  # (S, M, 2)
+    along = np.clip(np.einsum("smk,mk->sm", rel, u), -half[None], half[None])
+    off = np.hypot(rel[..., 0] - along * u[None, :, 0], rel[..., 1] - along * u[None, :, 1])
+    return np.sum(off < (movers.radius_m[moving] + reach_m)[None], axis=1).astype(float)
 
 
 def path_ahead_is_free(pose, path_xy: np.ndarray, clearance, movers: MoverPrediction, t_now_s: float,
