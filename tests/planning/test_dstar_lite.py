@@ -110,7 +110,8 @@ def test_bad_input_names_the_argument():
        rows=st.integers(2, 40), cols=st.integers(2, 40))
 def test_one_call_repair_equals_update_then_plan_and_astar(seed, density, use_cost, rows, cols):
     """repair() (the drive's hot path, one compiled call) gives what update + plan give, and A*'s
-    cost; its heap compaction on long runs changes nothing."""
+    cost; its heap compaction on long runs changes nothing; its reuse of the kept path gives the
+    full greedy descent's path cell for cell, also from a start off that path."""
     rng = np.random.default_rng(seed)
     free = rng.random((rows, cols)) >= density
     start, goal = (0, 0), (rows - 1, cols - 1)
@@ -127,6 +128,7 @@ def test_one_call_repair_equals_update_then_plan_and_astar(seed, density, use_co
         want = rng.random(len(cells)) < 0.6
         cells, want = cells[a.passable[cells[:, 0], cells[:, 1]] != want], want[a.passable[cells[:, 0], cells[:, 1]] != want]
         a.update_passable_fast(cells.astype(np.int64), want)
+        a._pst[3] = 0  # a: the full greedy descent every time; b: the kept path reused where it can be
         pa, ca = a.plan()
         b._compact_at = 0  # compact the heap before every search
         pb, cb = b.repair(cells.astype(np.int64), want)
@@ -139,5 +141,12 @@ def test_one_call_repair_equals_update_then_plan_and_astar(seed, density, use_co
             _check_path(pb, b.passable, b.start, goal)
             if len(pb) > 2:
                 nxt = tuple(pb[1])
+                # Half the time the robot strays to a free neighbour off the path (the descent
+                # from there joins the kept path).
+                off = [(nxt[0] + dr, nxt[1] + dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)
+                       if 0 <= nxt[0] + dr < rows and 0 <= nxt[1] + dc < cols and b.passable[nxt[0] + dr, nxt[1] + dc]
+                       and not any((pb == (nxt[0] + dr, nxt[1] + dc)).all(axis=1))]
+                if off and rng.random() < 0.5:
+                    nxt = off[int(rng.integers(len(off)))]
                 a.move_start(nxt)
                 b.move_start(nxt)

@@ -128,8 +128,7 @@ def _extract(free, cp, has_cost, wp, g, start, goal, out):
 
 
 @njit(cache=True, nogil=True)
-def _run(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, start, goal, km, h_scale,
-         cells, new_free, new_cost, mode, path):
+def _run(F, B, I, H, hn, has_cost, wp, size, start, goal, km, h_scale, cells, new_free, new_cost, mode, path):
     """Apply cell changes, then ComputeShortestPath (fig. 4 of the paper), then extract the path.
 
     ``cells`` (N, 2) int64 are (row, col) of the unpadded grid, ``new_free`` (N,) their
@@ -139,7 +138,24 @@ def _run(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, start,
     room in the heap for the changes (9 entries per cell). Returns ``(status, size, expanded,
     path_cells)``: status 1 done, 2 the heap needs room (grow it and call again without changes:
     the search resumes where it stopped); ``path_cells`` 0 when the goal is unreachable.
+
+    Path reuse: ``pst`` = (generation, path length, live offset, valid) describes the path kept
+    in ``path``; ``near[x] == generation`` marks the cells the greedy descent read for it (each
+    path cell's 3 x 3 block) and ``pidx[x]`` = generation << 32 | index + 1 says where a cell lies
+    in it. Any change of ``free``, ``cp`` or ``g`` at a marked cell invalidates the kept path; while
+    it is valid, the descent from a new start only runs until it meets a live cell of the kept path
+    and the rest is the kept suffix: what the descent would read there is unchanged, so the result
+    is the full descent's, cell for cell. Returns ``(status, size, expanded, path_end, path_start)``:
+    the path is ``path[path_start:path_end]``.
     """
+    # The node arrays come packed by type (rows of F, B, I; H for the heap's keys): each array
+    # argument costs numba's dispatch about 1.5 us when the caches are cold (as they are between
+    # two control cycles), more than a small repair's search.
+    g, rhs, qk1, qk2, cp = F[0], F[1], F[2], F[3], F[4]
+    free, inq = B[0], B[1]
+    near, pidx, pst = I[0], I[1], I[2]
+    h1, h2 = H[0], H[1]
+    gen = pst[0]
 
     def edge(u, k):
         dr = _dr(k)
@@ -229,6 +245,8 @@ def _run(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, start,
         free[f] = new_free[i]
         if has_cost and not keep_cost:
             cp[f] = new_cost[i]
+        if near[f] == gen:
+            pst[3] = 0
     for i in range(n_cells):
         f = (cells[i, 0] + 1) * wp + cells[i, 1] + 1
         for k in range(9):
@@ -238,13 +256,13 @@ def _run(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, start,
             rhs[u] = best_succ(u) if free[u] else _INF
             size = update_vertex(size, u)
     if mode == 0:
-        return 1, size, 0, 0
+        return 1, size, 0, 0, 0
     # 2. ComputeShortestPath.
     cap = h1.shape[0]
     expanded = 0
     while True:
         if size + 20 > cap:
-            return 2, size, expanded, 0
+            return 2, size, expanded, 0, 0
         # Pop stale entries (nodes no longer queued, or queued under another key) off the top.
         while size > 0:
             n = hn[0]
@@ -275,6 +293,8 @@ def _run(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, start,
         size = pop(size)
         inq[u] = False
         expanded += 1
+        if near[u] == gen:
+            pst[3] = 0  # g changes where the kept path's descent looked
         if g[u] > rhs[u]:
             g[u] = rhs[u]
             for k in range(8):
@@ -301,10 +321,67 @@ def _run(free, cp, has_cost, wp, g, rhs, qk1, qk2, inq, h1, h2, hn, size, start,
                 if s != goal and (s == u or rhs[s] == c + g_old):
                     rhs[s] = best_succ(s)
                 size = update_vertex(size, s)
-    n_path = 0
-    if mode == 2 and free[start] and rhs[start] < _INF:
-        n_path = _extract(free, cp, has_cost, wp, g, start, goal, path)
-    return 1, size, expanded, n_path
+    if not (mode == 2 and free[start] and rhs[start] < _INF):
+        return 1, size, expanded, 0, 0
+    max_len = path.shape[0]
+    if pst[3] == 1:
+        # Descend from the start until a live cell of the kept path (scratch rows past its end).
+        n_old = pst[1]
+        off = pst[2]
+        u = start
+        p = 0
+        j = -1
+        while n_old + p < max_len:
+            m = pidx[u]
+            if (m >> 32) == gen:
+                i = (m & 0xFFFFFFFF) - 1
+                r = u // wp
+                if off <= i < n_old and path[i, 0] == r - 1 and path[i, 1] == u - r * wp - 1:
+                    j = i
+                    break
+            r = u // wp
+            path[n_old + p, 0] = r - 1
+            path[n_old + p, 1] = u - r * wp - 1
+            p += 1
+            if u == goal:
+                break
+            best = _INF
+            nxt = -1
+            for k in range(8):
+                c = edge(u, k)
+                if c < _INF:
+                    v = u + _dr(k) * wp + _dc(k)
+                    t = c + g[v]
+                    if t < best:
+                        best = t
+                        nxt = v
+            if nxt < 0 or best == _INF:
+                break
+            u = nxt
+        if j >= p:
+            for q in range(p):
+                i = j - p + q
+                path[i, 0] = path[n_old + q, 0]
+                path[i, 1] = path[n_old + q, 1]
+                f = (path[i, 0] + 1) * wp + path[i, 1] + 1
+                pidx[f] = (gen << 32) | (i + 1)
+                for k in range(9):
+                    near[f if k == 8 else f + _dr(k) * wp + _dc(k)] = gen
+            pst[2] = j - p
+            return 1, size, expanded, n_old, j - p
+    # Full descent, and a new generation of marks.
+    gen += 1
+    pst[0] = gen
+    n_path = _extract(free, cp, has_cost, wp, g, start, goal, path)
+    for i in range(n_path):
+        f = (path[i, 0] + 1) * wp + path[i, 1] + 1
+        pidx[f] = (gen << 32) | (i + 1)
+        for k in range(9):
+            near[f if k == 8 else f + _dr(k) * wp + _dc(k)] = gen
+    pst[1] = n_path
+    pst[2] = 0
+    pst[3] = 1 if n_path > 0 else 0
+    return 1, size, expanded, n_path, 0
 
 
 @njit(cache=True, nogil=True)
@@ -390,33 +467,42 @@ class DStarLite:
         rows, cols = self.shape
         self._wp = cols + 2
         n = (rows + 2) * self._wp
-        self._free = np.zeros(n, np.bool_)
+        # Node arrays packed by type for _run (views below): F = g, rhs, qk1, qk2, cost; B = free,
+        # queued; I = the kept path's marks (near, pidx) and its state (pst, in the third row).
+        self._F = np.zeros((5, n), np.float64)
+        self._B = np.zeros((2, n), np.bool_)
+        self._I = np.zeros((3, n), np.int64)
+        self._free = self._B[0]
         self._free.reshape(rows + 2, self._wp)[1:-1, 1:-1] = free.astype(bool)
+        self._cp = self._F[4]
+        self._cp[:] = 1.0
         self._has_cost = cost is not None
         if self._has_cost:
             c = as_array("cost", cost, self.shape)
             ok = c[free.astype(bool)]
             if ok.size and (not np.all(np.isfinite(ok)) or ok.min() <= 0):
                 raise InputError("cost: expected finite values > 0 on every passable cell")
-            self._cp = np.ones(n, np.float64)
             self._cp.reshape(rows + 2, self._wp)[1:-1, 1:-1] = np.where(np.isfinite(c), c, 1.0)
             self.h_scale = float(ok.min()) if (h_scale is None and ok.size) else float(h_scale or 1.0)
         else:
-            self._cp = np.ones(1, np.float64)
             self.h_scale = 1.0 if h_scale is None else float(h_scale)
         self._goal = self._flat(goal, "goal")
         self._start = self._flat(start, "start")
         self._last = self._start
         self.km = 0.0
-        self._g = np.full(n, np.inf)
-        self._rhs = np.full(n, np.inf)
-        self._qk1 = np.zeros(n)
-        self._qk2 = np.zeros(n)
-        self._inq = np.zeros(n, np.bool_)
+        self._g, self._rhs, self._qk1, self._qk2 = self._F[0], self._F[1], self._F[2], self._F[3]
+        self._g[:] = np.inf
+        self._rhs[:] = np.inf
+        self._inq = self._B[1]
         cap = 1 << 12
-        self._h1, self._h2, self._hn = np.empty(cap), np.empty(cap), np.empty(cap, np.int64)
+        self._H = np.empty((2, cap))
+        self._h1, self._h2, self._hn = self._H[0], self._H[1], np.empty(cap, np.int64)
         self._size = 0
-        self._path = np.empty((rows * cols + 1, 2), np.int64)  # plan()'s buffer (a path visits a cell once)
+        # plan()'s buffer (a path visits a cell once; the rest is scratch for the descent that
+        # joins the kept path) and the kept path's marks (_run's path reuse).
+        self._path = np.empty((2 * rows * cols + 2, 2), np.int64)
+        self._pst = self._I[2, :4]  # generation, length, live offset, valid
+        self._pst[0] = 1
         self._rhs[self._goal] = 0.0
         # The goal is the one inconsistent vertex (g = inf, rhs = 0): queue it.
         k1 = _h(self._wp, self._start, self._goal, self.h_scale)
@@ -445,12 +531,13 @@ class DStarLite:
         return (r + 1) * self._wp + c + 1
 
     def _grow(self) -> None:
-        m = 2 * self._h1.shape[0]
-        for name in ("_h1", "_h2", "_hn"):
-            old = getattr(self, name)
-            new = np.empty(m, old.dtype)
-            new[: self._size] = old[: self._size]
-            setattr(self, name, new)
+        m = 2 * self._H.shape[1]
+        H = np.empty((2, m))
+        H[:, : self._size] = self._H[:, : self._size]
+        hn = np.empty(m, np.int64)
+        hn[: self._size] = self._hn[: self._size]
+        self._H, self._hn = H, hn
+        self._h1, self._h2 = H[0], H[1]
 
     def _cells(self, flat: np.ndarray) -> np.ndarray:
         r = flat // self._wp - 1
@@ -532,16 +619,17 @@ class DStarLite:
 
     def _apply(self, rc: np.ndarray, pv: np.ndarray, cv: np.ndarray) -> int:
         self._room(9 * len(rc))
-        _, self._size, _, _ = _run(self._free, self._cp, self._has_cost, self._wp, self._g, self._rhs, self._qk1,
-                                   self._qk2, self._inq, self._h1, self._h2, self._hn, self._size, self._start,
-                                   self._goal, self.km, self.h_scale, rc, pv, cv, 0, self._path)
+        _, self._size, _, _, _ = _run(self._F, self._B, self._I, self._H, self._hn, self._has_cost,
+                                      self._wp, self._size, self._start, self._goal, self.km, self.h_scale, rc, pv,
+                                      cv, 0, self._path)
         return int(len(rc))
 
     def repair(self, cells: np.ndarray, passable: np.ndarray) -> tuple[np.ndarray, float]:
         """:meth:`update_passable_fast` then :meth:`plan` in one compiled call (the drive loop's
-        hot path; same trusted input, same result)."""
+        hot path; same trusted input, same result, except that the path is a **view** of the
+        planner's own buffer, valid until its next call: copy it to keep it)."""
         self._room(9 * len(cells))
-        return self._search(np.ascontiguousarray(cells, np.int64), np.asarray(passable, np.bool_))
+        return self._search(np.ascontiguousarray(cells, np.int64), np.asarray(passable, np.bool_), False)
 
     def set_passable(self, passable) -> int:
         """Replace the whole map; only the cells that differ are updated. Returns their count."""
@@ -564,16 +652,15 @@ class DStarLite:
         """
         return self._search(self._no_cells, self._no_free)
 
-    def _search(self, rc, pv) -> tuple[np.ndarray, float]:
+    def _search(self, rc, pv, copy: bool = True) -> tuple[np.ndarray, float]:
         if self._size > self._compact_at:
             self._size = _compact(self._qk1, self._qk2, self._inq, self._h1, self._h2, self._hn, self._size)
             self._compact_at = max(4 * self._size, 1 << 12)
         total = 0
         while True:
-            status, self._size, exp, n = _run(self._free, self._cp, self._has_cost, self._wp, self._g, self._rhs,
-                                              self._qk1, self._qk2, self._inq, self._h1, self._h2, self._hn,
-                                              self._size, self._start, self._goal, self.km, self.h_scale, rc, pv,
-                                              self._no_cost, 2, self._path)
+            status, self._size, exp, n, off = _run(self._F, self._B, self._I, self._H, self._hn,
+                                                   self._has_cost, self._wp, self._size, self._start, self._goal,
+                                                   self.km, self.h_scale, rc, pv, self._no_cost, 2, self._path)
             rc, pv = self._no_cells, self._no_free
             total += exp
             if status == 1:
@@ -582,7 +669,8 @@ class DStarLite:
         self.expanded = int(total)
         if n == 0:
             return np.zeros((0, 2), np.int64), float("inf")
-        return self._path[:n].copy(), float(self._rhs[self._start])
+        path = self._path[off:n]
+        return (path.copy() if copy else path), float(self._rhs[self._start])
 
     def path_cost(self, path) -> float:
         """Cost of a cell path (K, 2) on the current map, summed edge by edge (inf if not a path)."""

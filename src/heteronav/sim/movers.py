@@ -218,7 +218,9 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
     motion : str, optional
         "mixed" (each mover draws one of :data:`MOTIONS`) or one of them.
     duration_s : float, optional
-        Trajectory length [s]; default 3 times the path's duration at ``ugv_speed_m_s`` + 10 s.
+        Trajectory length [s]; default 3 times the path's duration at ``ugv_speed_m_s`` + 40 s
+        (longer than the drive's default time limit, 3 times + 20 s: beyond its last sample a
+        mover stands still).
     start_clearance_m : float, optional
         No mover starts within this distance of the path's start [m]; default 3 mover radii plus
         the scene's clearance.
@@ -256,7 +258,9 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
     seg = np.hypot(*np.diff(path, axis=0).T)
     s = np.r_[0.0, np.cumsum(seg)]
     length = float(s[-1])
-    dur = 3.0 * length / ugv_speed_m_s + 10.0 if duration_s is None else float(duration_s)
+    # Longer than the drive's default time limit (3 x the path's duration + 20 s): a mover whose
+    # trajectory ended would stand still for the rest of the drive.
+    dur = 3.0 * length / ugv_speed_m_s + 40.0 if duration_s is None else float(duration_s)
     lo = np.array([0.0, 0.0])
     hi = np.array([config.width_m, config.height_m])
     out: list[Mover] = []
