@@ -48,7 +48,9 @@ def trials(n: int, scenes, seed: int, workers: int, edges: str | None, suffix: s
         doc["machine"] = machine()
         per = doc["wall_s"] * workers / (n * len(doc["settings"]))
         md = dynamic_markdown(doc) + (
-            f"\nMovers at the scene's edge: {doc['mover_edges']}. Wall time {doc['wall_s']:.0f} s with {workers} "
+            f"\nMovers at the scene's edge: {doc['mover_edges']}"
+            f"{' (each one that leaves is replaced by a new one entering at the edge, so the count in the scene stays constant)' if doc.get('mover_respawn') else ''}"
+            f". Wall time {doc['wall_s']:.0f} s with {workers} "
             f"worker process(es), {per:.2f} s of one core per trial (reactive drive + baseline), on a shared, "
             f"loaded machine (load {doc['machine']['load_avg_1m_at_start']} at the start); the repair and cycle "
             f"timings share the cores with the other worker. Rerun on a quiet one.\n")
@@ -161,7 +163,8 @@ def main() -> None:
     ap.add_argument("--parts", default="cycle,motion,trials")
     ap.add_argument("--scenes", default="lab,scene1")
     ap.add_argument("--seed", type=int, default=7,
-                    help="trial seeds (0 gave the first session's figures, 100 and 200 were used to diagnose)")
+                    help="trial seeds (0 gave the first session's figures, 7 the second's; 100 and 200, then "
+                         "99, 101, 202 and 303 were used to diagnose)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--edges", default=None, help="movers at the scene's edge: leave (the scenes' default) or reflect")
     a = ap.parse_args()

@@ -286,6 +286,8 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
         "seed": int(seed),
         "workers": int(workers),
         "mover_edges": edges or scene.config.movers.edges,
+        # Movers that leave are replaced at the edge (sim.movers.movers_for_path, respawn=True).
+        "mover_respawn": (edges or scene.config.movers.edges) == "leave",
         "settings": settings,
         "replanning": {"speedup": a_med / d_med if d_times else float("nan"), "incremental_median_s": d_med,
                        "astar_median_s": a_med, "repairs": len(d_times), "cost_mismatches": mismatches,
