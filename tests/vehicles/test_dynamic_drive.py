@@ -1,5 +1,7 @@
 """Costmap, DWA and the dynamic drive: marking/clearing, kinematics, and the named statuses."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -279,3 +281,20 @@ def test_collision_details_name_the_mover_and_the_ugv_speed():
     assert "person at 0.60 m/s" in res.reason and ("standing" in res.reason) is c["ugv_stopped"]
     # Judged independently: the footprint and the person's disc overlap at the last pose.
     assert footprint_gap(res.pose[-1], 0.3, 0.25, m.position(res.t_s[-1])[None], np.array([0.08]))[0] < 0
+
+
+def test_a_mover_the_detector_misses_is_not_predicted():
+    # The same head-on person with a detector that never sees it (recall 0): the collision says it
+    # was not reported, and the UGV had no prediction of it (it only saw it in its depth frames).
+    from heteronav.sim.movers import Mover
+
+    t = np.arange(0, 20, 0.05)
+    m = Mover("person", "constant", 0.08, 0.3, t, np.stack([2.6 - 0.6 * t, np.full_like(t, 1.5)], 1))
+    walls = [(0.0, 3.0, 1.85, 1.95), (0.0, 3.0, 1.05, 1.15)]
+    world = _world(boxes=walls, movers=[m], start=(0.4, 1.5, 0.0), goal=(2.8, 1.5))
+    blind = drive_dynamic(world, dataclasses.replace(CFG, uav_recall=0.0), rng=0)
+    assert blind.status is DriveStatus.COLLISION and blind.collision["reported"] is False
+    seen = drive_dynamic(world, CFG, rng=0)
+    assert seen.collision["reported"] is True
+    with pytest.raises(InputError, match="^uav_recall"):
+        dataclasses.replace(CFG, uav_recall=1.5)

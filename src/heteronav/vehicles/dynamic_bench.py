@@ -119,11 +119,18 @@ def trial_world(base: DriveBase, n_movers: int, n_boxes: int, rng, edges: str | 
                                unseen_boxes=tuple(boxes))
 
 
+#: The UAV detector's recall measured by the motion benchmark (benchmarks/results/dynamic_motion.md,
+#: movers wider than 10 px, fresh rng 11); other scenes take the lower one.
+DETECTOR_RECALL = {"lab": 0.89, "scene1": 0.86}
+
+
 def drive_configs(base: DriveBase, **overrides) -> tuple[DriveConfig, DriveConfig]:
-    """(reactive, baseline) configs for a scene."""
+    """(reactive, baseline) configs for a scene: the UAV's mover reports miss movers at the
+    detector's measured recall (:data:`DETECTOR_RECALL`), with its position and velocity noise."""
     sensor = sensor_for_ugv(base.config.ugv, base.world.scale)
     common = dict(speed_m_s=base.speed_m_s, sensor=sensor, uav_width_px_per_m=base.uav_width_px_per_m,
-                  uav_position_sigma_m=2.0 / base.uav_width_px_per_m)
+                  uav_position_sigma_m=2.0 / base.uav_width_px_per_m,
+                  uav_recall=DETECTOR_RECALL.get(base.config.name, min(DETECTOR_RECALL.values())))
     common.update(overrides)
     return DriveConfig(reactive=True, **common), DriveConfig(reactive=False, **common)
 

@@ -148,6 +148,13 @@ class DriveConfig:
         Position noise of a report [m].
     uav_velocity_sigma_frac : float
         Velocity noise of a report, as a fraction of the speed (per axis).
+    uav_recall : float
+        Probability that a report includes a mover it could see (independently per mover and
+        report): the detector's recall (:mod:`heteronav.perception.motion`'s benchmark measured
+        0.89 in the lab and 0.86 on scene1; 1 is a perfect detector).
+    uav_coast_s : float
+        A mover missing from a report keeps its last report, predicted on at constant velocity,
+        for this long [s] (a tracker coasting a lost track).
     obstacle_height_m : float or None
         A return this far above the mapped ground is an obstacle [m]; default 3 map cells
         (at least 2 cm at full scale).
@@ -174,6 +181,8 @@ class DriveConfig:
     uav_width_px_per_m: float = 400.0
     uav_position_sigma_m: float = 0.02
     uav_velocity_sigma_frac: float = 0.1
+    uav_recall: float = 1.0
+    uav_coast_s: float = 1.0
     obstacle_height_m: float | None = None
     compare_astar: bool = False
     snapshots: int = 6
@@ -183,6 +192,7 @@ class DriveConfig:
         for name in ("speed_m_s", "control_hz", "physics_hz", "patience_s", "uav_rate_hz"):
             positive(name, getattr(self, name))
         in_range("min_valid_fraction", self.min_valid_fraction, 0.0, 1.0)
+        in_range("uav_recall", self.uav_recall, 0.0, 1.0)
 
 
 @dataclass
@@ -231,8 +241,8 @@ class DriveResult:
         On a collision, what happened: with a mover, its index, kind, motion and speed, the UGV's
         speed, ``ugv_stopped`` (slower than :data:`STILL_FRACTION` of the cruise speed: the mover
         walked into it), ``from_behind`` (the mover's centre behind the UGV's axle line),
-        ``mover_faster`` (than the UGV's cruise speed), ``reported`` (seen from above, so
-        predicted) and the control mode; with a static obstacle, the UGV's speed, the mode and
+        ``mover_faster`` (than the UGV's cruise speed), ``reported`` (in the UAV's reports the robot
+        used at that moment, reported or coasted, so predicted) and the control mode; with a static obstacle, the UGV's speed, the mode and
         ``unseen_box`` (one of the boxes the map lacks, else the map's own hazards).
     seen_pose : (N, 3) ndarray or None
         The pose the controller saw at each cycle (the pose source's; equal to ``pose`` for
@@ -553,6 +563,10 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     min_gap = np.inf
     no_path_s = boxed_s = blind_s = 0.0
     pred = MoverPrediction.none()
+    pred_idx = np.zeros(0, np.int64)  # which movers pred holds
+    n_mov = len(movers)
+    last_xy, last_v, last_t = np.zeros((n_mov, 2)), np.zeros((n_mov, 2)), np.full(n_mov, -np.inf)
+    miss_gen = np.random.default_rng(gen.integers(1 << 62)) if config.uav_recall < 1.0 else None
     anchor_xy, anchor_t = start[:2].copy(), 0.0
     next_uav = 0.0
     has_path = True
@@ -581,7 +595,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             j = int(np.argmin(footprint_gap(true_pose, world.length_m, world.width_m, mxy, mrad)))
             to_m = mxy[j] - true_pose[:2]
             vel = movers[j].velocity(t)
-            reported = bool(2 * mrad[j] * config.uav_width_px_per_m > config.uav_min_width_px) and config.uav_movers
+            reported = bool(config.reactive and config.uav_movers and j in pred_idx)  # predicted at the time
             detail = {"mover": j, "kind": movers[j].kind, "motion": movers[j].motion,
                       "mover_speed_m_s": float(np.hypot(*vel)), "ugv_speed_m_s": float(abs(v_now)),
                       "ugv_stopped": bool(abs(v_now) < STILL_FRACTION * v_cruise),
@@ -614,7 +628,14 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                     xy_obs = mxy + gen.normal(0.0, config.uav_position_sigma_m, mxy.shape)
                     spd = np.hypot(*vel.T)[:, None]
                     v_obs = vel + gen.normal(0.0, 1.0, vel.shape) * config.uav_velocity_sigma_frac * spd
-                    pred = MoverPrediction(xy_obs[seen], v_obs[seen], mrad[seen], t)
+                    if miss_gen is not None:
+                        seen &= miss_gen.random(len(seen)) < config.uav_recall  # the detector's misses
+                    last_xy[seen], last_v[seen], last_t[seen] = xy_obs[seen], v_obs[seen], t
+                    # Reported now, or coasted on a recent report.
+                    pred_idx = np.flatnonzero(t - last_t <= config.uav_coast_s + 1e-9)
+                    age = (t - last_t[pred_idx])[:, None]
+                    pred = MoverPrediction(last_xy[pred_idx] + age * last_v[pred_idx], last_v[pred_idx],
+                                           mrad[pred_idx], t)
             # 3. Sensing.
             # The camera is on the real robot; the robot places what it sees with the pose it believes.
             frame = render_depth(sensor, true_pose, g, world.true_height_m, mxy, mrad, mh, gen, t)
