@@ -128,7 +128,7 @@ def _extract(free, cp, has_cost, wp, g, start, goal, out):
 
 
 @njit(cache=True, nogil=True)
-def _run(F, B, I, H, hn, has_cost, wp, size, start, goal, km, h_scale, cells, new_free, new_cost, mode, path):
+def _run(F, B, I, H, hn, has_cost, wp, size, start, goal, km, h_scale, cells, new_free, new_cost, mode):
     """Apply cell changes, then ComputeShortestPath (fig. 4 of the paper), then extract the path.
 
     ``cells`` (N, 2) int64 are (row, col) of the unpadded grid, ``new_free`` (N,) their
@@ -153,7 +153,9 @@ def _run(F, B, I, H, hn, has_cost, wp, size, start, goal, km, h_scale, cells, ne
     # two control cycles), more than a small repair's search.
     g, rhs, qk1, qk2, cp = F[0], F[1], F[2], F[3], F[4]
     free, inq = B[0], B[1]
-    near, pidx, pst = I[0], I[1], I[2]
+    nn = F.shape[1]
+    near, pidx, pst = I[:nn], I[nn:2 * nn], I[2 * nn:2 * nn + 4]
+    path = I[2 * nn + 4:].reshape((-1, 2))
     h1, h2 = H[0], H[1]
     gen = pst[0]
 
@@ -468,10 +470,12 @@ class DStarLite:
         self._wp = cols + 2
         n = (rows + 2) * self._wp
         # Node arrays packed by type for _run (views below): F = g, rhs, qk1, qk2, cost; B = free,
-        # queued; I = the kept path's marks (near, pidx) and its state (pst, in the third row).
+        # queued; I = the kept path's marks (near, pidx), its state (pst) and the path buffer, one flat array.
         self._F = np.zeros((5, n), np.float64)
         self._B = np.zeros((2, n), np.bool_)
-        self._I = np.zeros((3, n), np.int64)
+        # near | pidx | pst (4) | the path buffer (a path visits a cell once; the rest is scratch
+        # for the descent that joins the kept path).
+        self._I = np.zeros(2 * n + 4 + 2 * (2 * rows * cols + 2), np.int64)
         self._free = self._B[0]
         self._free.reshape(rows + 2, self._wp)[1:-1, 1:-1] = free.astype(bool)
         self._cp = self._F[4]
@@ -498,10 +502,8 @@ class DStarLite:
         self._H = np.empty((2, cap))
         self._h1, self._h2, self._hn = self._H[0], self._H[1], np.empty(cap, np.int64)
         self._size = 0
-        # plan()'s buffer (a path visits a cell once; the rest is scratch for the descent that
-        # joins the kept path) and the kept path's marks (_run's path reuse).
-        self._path = np.empty((2 * rows * cols + 2, 2), np.int64)
-        self._pst = self._I[2, :4]  # generation, length, live offset, valid
+        self._path = self._I[2 * n + 4:].reshape(-1, 2)
+        self._pst = self._I[2 * n:2 * n + 4]  # generation, length, live offset, valid
         self._pst[0] = 1
         self._rhs[self._goal] = 0.0
         # The goal is the one inconsistent vertex (g = inf, rhs = 0): queue it.
@@ -621,7 +623,7 @@ class DStarLite:
         self._room(9 * len(rc))
         _, self._size, _, _, _ = _run(self._F, self._B, self._I, self._H, self._hn, self._has_cost,
                                       self._wp, self._size, self._start, self._goal, self.km, self.h_scale, rc, pv,
-                                      cv, 0, self._path)
+                                      cv, 0)
         return int(len(rc))
 
     def repair(self, cells: np.ndarray, passable: np.ndarray) -> tuple[np.ndarray, float]:
@@ -660,7 +662,7 @@ class DStarLite:
         while True:
             status, self._size, exp, n, off = _run(self._F, self._B, self._I, self._H, self._hn,
                                                    self._has_cost, self._wp, self._size, self._start, self._goal,
-                                                   self.km, self.h_scale, rc, pv, self._no_cost, 2, self._path)
+                                                   self.km, self.h_scale, rc, pv, self._no_cost, 2)
             rc, pv = self._no_cells, self._no_free
             total += exp
             if status == 1:

@@ -121,7 +121,7 @@ class DwaParams:
         # (reversing away from movers drove it into unseen box sides in the lab trials).
         return cls(v_max_m_s=speed_m_s, v_reverse_m_s=0.0, accel_m_s2=3.0 * speed_m_s,
                    safety_m=0.1 * robot_radius_m, clear_cap_m=0.6 * robot_radius_m,
-                   mover_comfort_m=2.0 * robot_radius_m, mover_safety_m=0.5 * robot_radius_m)
+                   mover_comfort_m=2.0 * robot_radius_m, mover_safety_m=1.0 * robot_radius_m)
 
 
 @dataclass(frozen=True)
