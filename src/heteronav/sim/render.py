@@ -142,14 +142,17 @@ def _decal_value(decal, dp, x, y):
 
 @nb.njit(cache=True, parallel=True)
 def _raycast(surface, hmax, sx0, sy0, sres, skip_m, zmin, zmax, albedo, ax0, ay0, ares, extent,
-             decal, dp, bp, box_rgb, cam_c, rays, out_rgb, out_depth):
+             decal, dp, bp, box_rgb, cam_c, rot, rays, out_rgb, out_depth):
     H, W = out_depth.shape
     ah, aw = albedo.shape[0], albedo.shape[1]
     for i in nb.prange(H):
         for j in range(W):
-            dx = rays[i, j, 0]
-            dy = rays[i, j, 1]
-            dz = rays[i, j, 2]
+            # the pixel's camera-frame ray (x/z, y/z, 1) turned into the world: rot @ ray
+            q = i * W + j
+            rx, ry, rz = rays[q, 0], rays[q, 1], rays[q, 2]
+            dx = rot[0, 0] * rx + rot[0, 1] * ry + rot[0, 2] * rz
+            dy = rot[1, 0] * rx + rot[1, 1] * ry + rot[1, 2] * rz
+            dz = rot[2, 0] * rx + rot[2, 1] * ry + rot[2, 2] * rz
             out_depth[i, j] = np.nan
             out_rgb[i, j, 0] = 0
             out_rgb[i, j, 1] = 0
@@ -280,11 +283,41 @@ def skip_map(scene: Scene, ground_only: bool = False) -> np.ndarray:
     return ndimage.maximum_filter(_surface(scene, ground_only), size=SKIP_WINDOW_CELLS, mode="nearest")
 
 
+#: The last scenes' surfaces and height ranges: {(id(scene), ground_only): (weakref to the scene, surface, zmin, zmax)}.
+_surface_cache: OrderedDict[tuple, tuple] = OrderedDict()
+
+
+def _surface_and_range(scene: Scene, ground_only: bool) -> tuple[np.ndarray, float, float]:
+    """The height field the renderer marches (with or without the UGV) and its min and max [m].
+
+    Kept for the last two scenes (a landing renders hundreds of views of one scene, and the
+    ground-only surface is a full-grid copy), keyed on the scene object itself (a weak reference:
+    a new scene at a reused address is not confused with the old one).
+    """
+    import weakref
+
+    key = (id(scene), bool(ground_only))
+    with _ray_lock:
+        hit = _surface_cache.get(key)
+        if hit is not None and hit[0]() is scene:
+            _surface_cache.move_to_end(key)
+            return hit[1], hit[2], hit[3]
+    surface = _surface(scene, ground_only)
+    entry = (weakref.ref(scene), surface, float(surface.min()), float(surface.max()))
+    with _ray_lock:
+        _surface_cache[key] = entry
+        while len(_surface_cache) > 4:
+            _surface_cache.popitem(last=False)
+    return entry[1], entry[2], entry[3]
+
+
 def _surface(scene: Scene, ground_only: bool) -> np.ndarray:
     if not ground_only:
         return scene.surface_m
     z = scene.truth.terrain.elevation
-    return np.where(np.isfinite(z), z, 0.0).astype(np.float32)
+    out = np.where(np.isfinite(z), z, 0.0).astype(np.float32)
+    out.setflags(write=False)
+    return out
 
 
 def _ray_key(camera: Camera) -> tuple:
@@ -374,7 +407,7 @@ def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma
     g, ag = scene.grid, scene.albedo_grid
     c = world_from_camera.translation
     moving = ugv is not None
-    surface = _surface(scene, moving)
+    surface, zmin, zmax = _surface_and_range(scene, moving)
     ground_below = _height_at(scene.grid, surface, c[0], c[1])
     if c[2] <= ground_below:
         raise InputError(f"pose: camera height z = {c[2]:.3f} m is at or below the terrain ({ground_below:.3f} m) under it")
@@ -395,18 +428,20 @@ def render(scene: Scene, camera: Camera, world_from_camera: Pose, *, noise_sigma
                   z0 + ugv.spec.height_m]
         n = float(scene.decal.shape[0]) if scene.decal.size else 0.0
         bp[9:16] = [ugv.x_m, ugv.y_m, cy, sy, ugv.spec.marker_size_m / 6.0, z0 + ugv.spec.height_m, n]
-    rays = world_rays(camera, world_from_camera, cache=cache_rays)
+    # the camera-frame rays (cached per camera); the kernel turns each into the world itself, so no
+    # (H, W, 3) array of world rays is made per frame (nor a BLAS product, slow on a loaded machine)
+    rays = camera_rays(camera, cache=cache_rays)
+    rot = np.ascontiguousarray(world_from_camera.rotation, np.float64)
     out_rgb = np.empty((camera.height, camera.width, 3), np.uint8)
     out_depth = np.empty((camera.height, camera.width), np.float32)
     x_min, x_max, y_min, y_max = g.extent_xy
     extent = np.array([x_min, x_max, y_min, y_max])
-    zmin, zmax = float(surface.min()), float(surface.max())
     albedo = scene.ground_albedo if moving else scene.albedo
     decal = scene.decal if scene.decal.size else np.zeros((1, 1), np.uint8)
     _raycast(surface, skip, g.origin_xy[0], g.origin_xy[1], g.resolution_m,
              0.5 * (SKIP_WINDOW_CELLS - 1) * g.resolution_m, zmin, zmax + 1e-6,
              albedo, ag.origin_xy[0], ag.origin_xy[1], ag.resolution_m, extent,
-             decal, dp, bp, UGV_ROOF_RGB.astype(np.float64), np.asarray(c, np.float64), rays, out_rgb, out_depth)
+             decal, dp, bp, UGV_ROOF_RGB.astype(np.float64), np.asarray(c, np.float64), rot, rays, out_rgb, out_depth)
     if noise_sigma:
         positive("noise_sigma", noise_sigma)
         gen = np.random.default_rng(rng)
