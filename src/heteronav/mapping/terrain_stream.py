@@ -108,6 +108,10 @@ def pair_points_task(item, *, out_dir: str, grid: dict, config: TerrainBuildConf
     from heteronav.mapping.terrain_build import disparity_variance, points_from_disparity
 
     config = config or TerrainBuildConfig()
+    if item.get("keep_disparity") and post is not None and post.stride_px > 1:
+        # the kept disparity is shown whole (the report's picture): refined on every pixel, which
+        # gives the same values on the strided pixels the points use
+        post = replace(post, stride_px=1)
     if item.get("disparity"):
         d = read_npy(item["disparity"], f"stereo/{Path(item['disparity']).name}", ndim=2)
     else:

@@ -188,7 +188,7 @@ def terrain_step(inputs: MissionInputs):
     StepSkipped
         When the survey has no depth source (no rig pairs).
     """
-    from heteronav.mapping.motion_stereo import MATCH_POST
+    from heteronav.mapping.motion_stereo import match_post
     from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
 
     sf = inputs.survey
@@ -211,15 +211,20 @@ def terrain_step(inputs: MissionInputs):
                      "max_disp": d_max, "focal_px": pair.focal_px, "baseline_m": pair.baseline_m,
                      "K": cam_of[pair.left_shot].K, "pose": rec.world_from_camera()})
     # one task per pair (disparity, points to disk) and per tile (fusion): the map of build_terrain_map
-    # in flat memory; MATCH_POST: no hole filling, a filled hole is a guess; the pairs are tied in height,
-    # tilt and horizontal position with the team's stated telemetry error as priors (issue 12, field)
-    from heteronav.mapping.terrain_build import tie_config
+    # in flat memory; MATCH_POST: no hole filling, a filled hole is a guess; its median and sub-pixel
+    # refinement only on the pixels the points keep (match_post: the same values there), as the terrain
+    # stage does; the pairs are tied in height, tilt and horizontal position with the team's stated
+    # telemetry error as priors (issue 12, field)
+    from heteronav.mapping.terrain_build import TerrainBuildConfig, tie_config
+
+    cam = cam_of[sf.pairs[0].left_shot]
+    post = match_post((cam.height, cam.width), TerrainBuildConfig().max_points_per_pair)
 
     height = float(np.median([j["pose"].translation[2] for j in jobs]))
     with mission_executor(inputs) as ex:
         terrain, preview = terrain_from_rig_pairs(jobs, terrain_grid(inputs), inputs.config.hazard.rules(),
                                                   tie_config(inputs.telemetry_sigma, height),
-                                                  executor=ex, post=MATCH_POST, keep_disparity=len(jobs) // 2)
+                                                  executor=ex, post=post, keep_disparity=len(jobs) // 2)
     return terrain, preview
 
 
