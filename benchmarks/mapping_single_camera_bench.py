@@ -247,9 +247,11 @@ def main(argv=None) -> int:
         return "-" if not b else f"{100 * b['norm_m']:.2f} cm ({100 * b['x_m']:+.2f}, {100 * b['y_m']:+.2f})"
 
     single = [r for r in rows if r["seed"] is not None and "no block" not in r["label"]]
+    load = machine()["load_avg_1m_at_start"]
+    where = ("on a quiet 2-core machine" if load < 2.5 else
+             "on the shared 2-core machine while other jobs ran (rerun on a quiet machine for final figures)")
     md = ["# Terrain from one moving camera vs the rig (lab scene)", "",
-          "Timings on the shared 2-core machine while other jobs ran (load average "
-          f"{machine()['load_avg_1m_at_start']} at start): rerun on a quiet machine for final figures. Run: "
+          f"Timings {where}; load average {load} at start. Run: "
           f"`python benchmarks/mapping_single_camera_bench.py --seeds {args.seeds} --fresh {args.fresh}`.", "",
           "Single camera: shots block-adjusted on their feature tracks, the block's scale from the UGV marker's "
           "known size ('marker scale': the factor applied, '-' when not used). 'Block shift': the mean ground "

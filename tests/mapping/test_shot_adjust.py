@@ -78,6 +78,7 @@ def test_adjusted_centres_agree_with_each_other_and_keep_the_telemetrys_mean():
     assert np.linalg.norm((c_adj - c_tel).mean(0)) < 0.01
     assert res.rms_after_px < 0.3 < res.rms_before_px
     assert np.all(res.centre_shift_m < 0.1)
+    assert res.parts == 1
 
 
 def test_gross_outliers_are_trimmed():
@@ -138,3 +139,40 @@ def test_a_marker_of_known_size_measures_the_blocks_scale():
     assert max(np.linalg.norm(a.translation - b.translation) for a, b in zip(fixed, true)) < 1e-9
     assert marker_scale(true, {0: seen[0]}, 0.16).reason.startswith("marker seen in 1 shot")
     assert marker_scale(scale_block(true, 1.5), seen, 0.16).scale == 1.0   # beyond the allowed change: refused
+
+
+def _observe(cam, poses, X, rng, pixel_noise=0.1):
+    track, shot, xy = [], [], []
+    for s, p in enumerate(poses):
+        q = p.inverse().apply(X)
+        uv = cam.K[:2, :2] @ (q[:, :2] / q[:, 2:]).T + cam.K[:2, 2:3]
+        vis = (q[:, 2] > 0) & (uv[0] >= 0) & (uv[0] < cam.width) & (uv[1] >= 0) & (uv[1] < cam.height)
+        track.append(np.flatnonzero(vis))
+        shot.append(np.full(vis.sum(), s))
+        xy.append(q[vis, :2] / q[vis, 2:] + rng.normal(0, pixel_noise / cam.fx, (vis.sum(), 2)))
+    track, shot, xy = np.concatenate(track), np.concatenate(shot), np.concatenate(xy)
+    _, track = np.unique(track, return_inverse=True)
+    return track, shot, xy
+
+
+def test_parts_that_share_no_track_take_their_scales_from_their_own_telemetry():
+    # two pairs of shots 20 m apart, no ground point seen by both: each pair's scale can only come from
+    # its own telemetry baseline (here 30 % too long and 20 % too short), never from the other pair's
+    rng = np.random.default_rng(8)
+    cam = Camera.from_fov(960, 720, 70.0)
+    true, tel = [], []
+    for x0, err in ((0.0, 1.3), (20.0, 0.8)):
+        for dx in (0.0, 0.45):
+            c = np.array([x0 + dx, 0.0, 1.75])
+            true.append(world_from_nadir_camera(c, 0.0, 0.0, np.pi / 2))
+            tel.append(world_from_nadir_camera(np.array([x0 + err * dx, 0.0, 1.75]), 0.0, 0.0, np.pi / 2))
+    X = np.concatenate([np.c_[rng.uniform(x0 - 0.6, x0 + 1.0, 800), rng.uniform(-0.6, 0.6, 800),
+                              rng.normal(0, 0.05, 800)] for x0 in (0.0, 20.0)])
+    track, shot, xy = _observe(cam, true, X, rng)
+    res = adjust_shots(tel, track, shot, xy, cam.fx, TelemetrySigma(0.2, 0.01, 1.0), rng=0)
+    assert res.parts == 2 and res.to_dict()["parts"] == 2
+    c_adj = np.array([p.translation for p in res.poses])
+    c_tel = np.array([p.translation for p in tel])
+    for a, b in ((0, 1), (2, 3)):
+        ratio = np.linalg.norm(c_adj[b] - c_adj[a]) / np.linalg.norm(c_tel[b] - c_tel[a])
+        assert abs(ratio - 1.0) < 0.05, ratio

@@ -99,7 +99,11 @@ class MotionStereoConfig:
     min_overlap : float
         Least shared share of a footprint for a pair (default 0.5).
     min_b_over_h, max_b_over_h, target_b_over_h : float
-        Allowed and preferred baseline-to-height ratios (defaults 0.08, 0.45, 0.25).
+        Allowed and preferred baseline-to-height ratios (defaults 0.08, 0.7, 0.25). The upper
+        limit lets in the along-track neighbours of the usual 60 % forward overlap (B/H about 0.56
+        with a 70 deg camera; at ``min_overlap`` 0.5 a 70 deg camera cannot exceed 0.7): at 0.45
+        they were all refused on a field crop, the pairs left shared no tracks, and each pair's
+        scale came from its own GNSS baseline alone (flat RMSE 3.79 m; 8.1 cm with them).
     max_partners : int
         Most pairs a shot takes part in (default 3).
     max_features : int
@@ -133,7 +137,7 @@ class MotionStereoConfig:
 
     min_overlap: float = 0.5
     min_b_over_h: float = 0.08
-    max_b_over_h: float = 0.45
+    max_b_over_h: float = 0.7
     target_b_over_h: float = 0.25
     max_partners: int = 3
     max_features: int = 4000
@@ -894,8 +898,10 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         b = np.array([e["baseline_m"] for e in report_pairs if e["reason"] is None])
         h = np.array(heights)
         # after the adjustment the pairs share one block (its scale error is common to all and the
-        # tie cannot see it); without it each pair has its own telemetry baseline's error
-        b_sig = 0.0 if adjustment is not None else np.sqrt(2) * sigma.gps_sigma_m
+        # tie cannot see it); without it, or when the block falls into parts that share no track (each
+        # part scaled by its own shots' telemetry), each pair has its own telemetry baseline's error
+        one_block = adjustment is not None and adjustment.parts <= 1
+        b_sig = 0.0 if one_block else np.sqrt(2) * sigma.gps_sigma_m
         off = np.sqrt(sigma.altitude_sigma_m ** 2 + (h * b_sig / b) ** 2) + 1e-3
         slope = np.tan(np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)))
         tie = tie_pairs(pts, np.array(pivots), grid, off, slope)

@@ -50,6 +50,9 @@ class ShotAdjustment:
         How far each shot's centre moved from its telemetry [m].
     seconds : float
         Wall time of the adjustment (set by the caller that times it, else NaN).
+    parts : int
+        Connected parts of the block (shots joined by shared tracks); each part's scale comes from
+        its own shots' telemetry, so with more than one the parts do not share one scale error.
     """
 
     poses: list
@@ -59,13 +62,15 @@ class ShotAdjustment:
     rms_after_px: float
     centre_shift_m: np.ndarray
     seconds: float = float("nan")
+    parts: int = 0
 
     def to_dict(self) -> dict:
         return {"seconds": None if not np.isfinite(self.seconds) else round(float(self.seconds), 3),
                 "tracks": self.tracks, "observations": self.observations,
                 "rms_before_px": round(float(self.rms_before_px), 4), "rms_after_px": round(float(self.rms_after_px), 4),
                 "centre_shift_m_max": round(float(np.max(self.centre_shift_m, initial=0.0)), 5),
-                "centre_shift_m_mean": round(float(np.mean(self.centre_shift_m)) if len(self.centre_shift_m) else 0.0, 5)}
+                "centre_shift_m_mean": round(float(np.mean(self.centre_shift_m)) if len(self.centre_shift_m) else 0.0, 5),
+                "parts": int(self.parts)}
 
 
 def build_tracks(n_keypoints: list[int], matches: list[tuple[int, int, np.ndarray, np.ndarray]]):
@@ -250,8 +255,16 @@ def adjust_shots(poses: list[Pose], track: np.ndarray, shot: np.ndarray, xy_norm
     seen = np.zeros(S, bool)
     seen[shot] = True
     # the linear residual shrinks with the block (X = c solves it), which biases the solution toward a
-    # smaller block: its scale and position are refitted to the telemetry centres (weighted least squares)
-    c, X = _rescale_to_priors(c, X, c0, sig_c, seen)
+    # smaller block: its scale and position are refitted to the telemetry centres (weighted least squares),
+    # for each connected part of the block on its own: parts that share no track have independent scales
+    # (a part of two shots has only its telemetry baseline to take a scale from; one refit for all the
+    # parts halved the cross-line baselines of a field crop whose pairs were disjoint, 3.8 m off)
+    c, X = c.copy(), X.copy()
+    parts = _connected_parts(S, track, shot)
+    for part in parts:
+        idx = np.asarray(part)
+        tr_in = np.unique(track[np.isin(shot, idx)])
+        c[idx], X[tr_in] = _rescale_to_priors(c[idx], X[tr_in], c0[idx], sig_c, np.ones(len(idx), bool))
     if fit_rotation:
         sig_rot = np.deg2rad(max(sigma.attitude_sigma_deg, 1e-3)) / np.sqrt(max(int(seen.sum()), 1))
         c, X, Q = _similarity_to_priors(c, X, c0, sig_c, seen, sig_rot)
@@ -259,7 +272,7 @@ def adjust_shots(poses: list[Pose], track: np.ndarray, shot: np.ndarray, xy_norm
     after = float(np.sqrt(np.mean(reproj_px(c, X, track, shot, xy) ** 2)))
     out = [Pose(R[k], c[k], p.to_frame, p.from_frame) if seen[k] else p for k, p in enumerate(poses)]
     shift = np.where(seen, np.linalg.norm(c - c0, axis=1), 0.0)
-    return ShotAdjustment(out, T, len(track), before, after, shift)
+    return ShotAdjustment(out, T, len(track), before, after, shift, parts=len(parts))
 
 
 def _similarity_to_priors(c, X, c0, sig_c, seen, sig_rot):
@@ -289,6 +302,17 @@ def _similarity_to_priors(c, X, c0, sig_c, seen, sig_rot):
     Q = Rotation.from_rotvec(w).as_matrix()
     move = lambda p: (1.0 + ds) * (p - m) @ Q.T + m + t  # noqa: E731
     return move(c), move(X), Q
+
+
+def _connected_parts(S: int, track: np.ndarray, shot: np.ndarray) -> list[list[int]]:
+    """The shots joined by shared tracks, as lists of shot indices (parts of two or more shots)."""
+    from heteronav.mapping.graph import components
+
+    order = np.lexsort((shot, track))
+    t, sh = track[order], shot[order]
+    same = t[1:] == t[:-1]
+    edges = zip(sh[:-1][same].tolist(), sh[1:][same].tolist())
+    return [p for p in components(S, edges) if len(p) >= 2]
 
 
 def _rescale_to_priors(c, X, c0, sig_c, seen):
