@@ -220,35 +220,39 @@ def fuse_elevation(points_list, grid: GridSpec, min_points: int = 3) -> tuple[np
     return elev, count
 
 
-def pit_mask(elevation: np.ndarray, grid: GridSpec, rules: HazardRules, ground_window_m: float) -> np.ndarray:
-    """Cells deeper than ``rules.pit_depth_m`` below the median of their surroundings (NaN-aware)."""
+def pit_mask(elevation: np.ndarray, grid: GridSpec, rules: HazardRules, ground_window_m: float, *,
+             ground: np.ndarray | None = None) -> np.ndarray:
+    """Cells deeper than ``rules.pit_depth_m`` below the median of their surroundings (NaN-aware).
+
+    ``ground``: the surroundings' median (:func:`local_ground`) when the caller already has it.
+    """
     z = elevation.astype(np.float64)
     known = np.isfinite(z)
     if not known.any():
         return np.zeros(z.shape, bool)
-    idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
-    filled = z[tuple(idx)]
-    win = max(int(round(ground_window_m / grid.resolution_m)) | 1, 3)
-    # a median over a coarse subsample keeps this fast on large grids
-    step = max(win // 15, 1)
-    coarse = ndimage.median_filter(filled[::step, ::step], size=max(win // step, 3), mode="nearest")
-    ground = ndimage.zoom(coarse, (z.shape[0] / coarse.shape[0], z.shape[1] / coarse.shape[1]), order=1)
-    ground = ground[: z.shape[0], : z.shape[1]]
+    if ground is None:
+        ground = local_ground(z, known, grid, ground_window_m)
     return known & (ground - z > rules.pit_depth_m)
 
 
-def raised_mask(elevation: np.ndarray, grid: GridSpec, rules: HazardRules, ground_window_m: float) -> np.ndarray:
+def raised_mask(elevation: np.ndarray, grid: GridSpec, rules: HazardRules, ground_window_m: float, *,
+                ground: np.ndarray | None = None) -> np.ndarray:
     """Cells more than ``rules.max_step_m`` above the median of their surroundings (NaN-aware):
     the flat tops of boxes and walls, which neither the slope nor the step rule sees away from
-    their edges (the mirror of :func:`pit_mask`)."""
+    their edges (the mirror of :func:`pit_mask`; ``ground`` as there)."""
     z = elevation.astype(np.float64)
     known = np.isfinite(z)
     if not known.any():
         return np.zeros(z.shape, bool)
-    return known & (z - _local_ground(z, known, grid, ground_window_m) > rules.max_step_m)
+    if ground is None:
+        ground = local_ground(z, known, grid, ground_window_m)
+    return known & (z - ground > rules.max_step_m)
 
 
-def _local_ground(z: np.ndarray, known: np.ndarray, grid: GridSpec, ground_window_m: float) -> np.ndarray:
+def local_ground(z: np.ndarray, known: np.ndarray, grid: GridSpec, ground_window_m: float) -> np.ndarray:
+    """(rows, cols) median of each cell's surroundings over ``ground_window_m`` [m], unknown cells
+    filled from their nearest known one; the median runs on a subsample (at most about 15 cells a
+    window side) and is bilinearly zoomed back, which keeps it fast on large grids."""
     idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
     filled = z[tuple(idx)]
     win = max(int(round(ground_window_m / grid.resolution_m)) | 1, 3)
@@ -783,9 +787,12 @@ def build_terrain_from_points(points_list, variances_list, grid: GridSpec, rules
         idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
         elev = ndimage.median_filter(elev[tuple(idx)], size=int(config.median_cells), mode="nearest")
         elev[~known] = np.nan
-    extra = pit_mask(elev, grid, rules, config.ground_window_m)
+    known = np.isfinite(elev)
+    # one median of the surroundings for both rules (it is most of their cost on a field-size grid)
+    ground = local_ground(elev.astype(np.float64), known, grid, config.ground_window_m) if known.any() else None
+    extra = pit_mask(elev, grid, rules, config.ground_window_m, ground=ground)
     if config.raised:
-        extra |= raised_mask(elev, grid, rules, config.ground_window_m)
+        extra |= raised_mask(elev, grid, rules, config.ground_window_m, ground=ground)
     tm = terrain_map_from_elevation(elev, grid, rules, extra_hazard=extra, variance_m2=var)
     hazard = tm.hazard
     if config.dilate_cells > 0:
