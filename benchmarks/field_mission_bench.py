@@ -79,9 +79,10 @@ def run(scene: str, workers: int | None) -> dict:
 
 def report(row: dict, m: dict) -> None:
     lines = ["# The field mission end to end (`heteronav mission --scene field`)", "",
-             f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start (**shared with other "
-             "jobs while measured: timings are pessimistic**; rerun on a quiet machine with "
-             "`.venv/bin/python benchmarks/field_mission_bench.py`).", "",
+             f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start ("
+             + ("a quiet machine" if m["load_avg_1m_at_start"] < 2.5 else
+                "**shared with other jobs while measured: timings are pessimistic**; rerun on a quiet machine")
+             + "; run: `.venv/bin/python benchmarks/field_mission_bench.py`).", "",
              f"Command: `{row['command']}` (workers: {row['workers']}); "
              f"{row['shots']} shots. Wall time {row['wall_s']} s; peak RSS {row['peak_rss_mb']} MB (sum over the "
              "command and its workers, psutil, every 0.2 s).", "",
@@ -89,6 +90,10 @@ def report(row: dict, m: dict) -> None:
     for s in row["stages"]:
         fps = round(row["shots"] / s["seconds"], 2) if s["stage"] in ("survey", "stitch", "terrain") and s["seconds"] > 0 else ""
         lines.append(f"| {s['stage']} | {s['status']} | {s['seconds']} | {fps} |")
+    said = [ln.strip() for ln in row.get("stdout_tail", []) if "valid against the truth" in ln]
+    lines += ["", f"Target: at most 300 s end to end, peak at most 2 GB. The mission's own verdict: {said[-1]}."
+              if said else "", "Stage times, the scores against the truth (terrain, path, drive, landing): the "
+              "mission's `metrics.json` in the `--out` folder."]
     write_results(f"field_mission_{row['scene']}", {"benchmark": "field_mission", "machine": m, **row},
                   "\n".join(lines) + "\n")
     print("\n".join(lines))
