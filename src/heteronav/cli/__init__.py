@@ -37,4 +37,7 @@ from heteronav.cli import dynamic_commands  # noqa: E402,F401
 def main() -> None:
     """Console-script entry point."""
     _startup.restore()
-    app()
+    try:
+        app()
+    finally:
+        _startup.finishing()

@@ -4,7 +4,11 @@ Before a command runs, a Ctrl-C would end the interpreter with a ``KeyboardInter
 When (and only when) the process is the ``heteronav`` console script, :func:`install` makes SIGINT
 end it at once with one line and exit code 130; nothing has been written at that point.
 :func:`restore` gives SIGINT back to Python (``KeyboardInterrupt``) just before the command runs,
-where ``cli_errors`` handles it. Importing :mod:`heteronav.cli` as a library changes nothing.
+where ``cli_errors`` handles it. :func:`finishing` ignores SIGINT and SIGTERM once the command has
+returned (its outputs are published or it has failed with its message): a signal during the
+interpreter's last fraction of a second (worker pools and modules torn down) would otherwise end it
+by the signal (exit -2) or print a traceback from an exit handler. Importing :mod:`heteronav.cli` as a
+library changes nothing.
 """
 
 from __future__ import annotations
@@ -38,3 +42,11 @@ def restore() -> None:
     """SIGINT raises ``KeyboardInterrupt`` again (if :func:`install` had changed it)."""
     if signal.getsignal(signal.SIGINT) is _quiet_exit:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def finishing() -> None:
+    """In the console script only: the command has returned; SIGINT and SIGTERM no longer interrupt
+    the interpreter's exit (SIGKILL still does)."""
+    if _is_console_script() and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
