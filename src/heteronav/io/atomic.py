@@ -956,6 +956,17 @@ def atomic_files(folder: str | os.PathLike, name: str = "out") -> Iterator[Path]
 DEFAULT_MAX_TEXT_BYTES = 256 * 1024 * 1024
 
 
+def _open_for_reading(p: str, name: str) -> int:
+    """A read-only descriptor of ``p``, opened without blocking (a FIFO does not hang the open);
+    a missing or unreadable file is an :class:`InputError` naming ``name``."""
+    try:
+        return os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except (FileNotFoundError, NotADirectoryError, IsADirectoryError):
+        raise InputError(f"{name}: no such file {p!r}") from None
+    except OSError as exc:
+        raise InputError(f"{name}: cannot read {p!r} ({exc.strerror})") from None
+
+
 def read_text_file(path, name: str = "file", max_bytes: int = DEFAULT_MAX_TEXT_BYTES) -> str:
     """The UTF-8 text of a small regular file.
 
@@ -968,12 +979,7 @@ def read_text_file(path, name: str = "file", max_bytes: int = DEFAULT_MAX_TEXT_B
         Naming ``name`` and the file: missing, not a regular file, too large, unreadable or not UTF-8.
     """
     p = os.fspath(path)
-    try:
-        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
-    except (FileNotFoundError, NotADirectoryError, IsADirectoryError):
-        raise InputError(f"{name}: no such file {p!r}") from None
-    except OSError as exc:
-        raise InputError(f"{name}: cannot read {p!r} ({exc.strerror})") from None
+    fd = _open_for_reading(p, name)
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
@@ -1120,12 +1126,7 @@ def read_image(path, name: str = "image", grey: bool = False, max_pixels: int | 
     """
     limit = DEFAULT_MAX_PIXELS if max_pixels is None else int(max_pixels)
     p = os.fspath(path)
-    try:
-        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
-    except (FileNotFoundError, NotADirectoryError, IsADirectoryError):
-        raise InputError(f"{name}: no such file {p!r}") from None
-    except OSError as exc:
-        raise InputError(f"{name}: cannot read {p!r} ({exc.strerror})") from None
+    fd = _open_for_reading(p, name)
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
