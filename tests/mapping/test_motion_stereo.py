@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
@@ -45,6 +45,7 @@ noise: {gps_sigma_m: 0.005, altitude_sigma_m: 0.003, attitude_sigma_deg: 0.3}
 @given(st.lists(st.tuples(st.floats(0, 3), st.floats(0, 3), st.floats(1.5, 2.0), st.floats(-0.05, 0.05)),
                 min_size=2, max_size=9),
        st.integers(1, 3))
+@example([(0.0, 0.0, 2.0, 0.0), (0.0, 0.0, 2.0, 5.960464477539063e-08)], 1)  # coincident footprints
 def test_selected_pairs_meet_the_thresholds_and_every_rejection_is_named(shots, partners):
     cfg = MotionStereoConfig(max_partners=partners)
     poses = [world_from_nadir_camera(np.array([x, y, z]), 0.0, t, np.pi / 2 + t) for x, y, z, t in shots]

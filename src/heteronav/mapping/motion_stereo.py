@@ -205,10 +205,20 @@ def footprint(camera: Camera, world_from_camera: Pose, ground_z_m: float = 0.0) 
 def _overlap_share(a: np.ndarray, b: np.ndarray) -> float:
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
         return 0.0
-    pa, pb = a.astype(np.float32), b.astype(np.float32)
-    inter, _ = cv2.intersectConvexConvex(cv2.convexHull(pa), cv2.convexHull(pb))
-    area = min(cv2.contourArea(cv2.convexHull(pa)), cv2.contourArea(cv2.convexHull(pb)))
-    return float(inter / area) if area > 0 else 0.0
+    ha, hb = cv2.convexHull(a.astype(np.float32)), cv2.convexHull(b.astype(np.float32))
+    area = min(cv2.contourArea(ha), cv2.contourArea(hb))
+    if area <= 0:
+        return 0.0
+    # OpenCV's clipping can return 0 for (nearly) coincident polygons, and in one argument order only:
+    # take both orders, and count hulls whose vertices all lie on or in the other as overlapping whole
+    inter = max(cv2.intersectConvexConvex(ha, hb)[0], cv2.intersectConvexConvex(hb, ha)[0])
+    if inter <= 0:
+        tol = 1e-4 * np.sqrt(area)
+        inside = lambda h, g: all(cv2.pointPolygonTest(g, (float(x), float(y)), True) >= -tol  # noqa: E731
+                                  for x, y in h.reshape(-1, 2))
+        if inside(ha, hb) or inside(hb, ha):
+            inter = area
+    return float(inter / area)
 
 
 def select_pairs(camera: Camera, poses: list[Pose], ground_z_m: float = 0.0,
