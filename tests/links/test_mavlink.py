@@ -61,7 +61,7 @@ def test_upload_then_read_back_matches():
     items = mission_items(xy, HOME)
     emu = emulator()
     try:
-        with link(emu) as lk:
+        with link(emu, timeout_s=2.0) as lk:  # a loaded CI machine must not turn a slow reply into a retry
             stats = lk.upload_mission(items)
             back = lk.download_mission()
         assert stats.retries == 0
@@ -73,12 +73,17 @@ def test_upload_then_read_back_matches():
 
 def test_upload_with_loss_is_retried():
     items = mission_items(path(30), HOME)
-    emu = emulator(RoverFaults(loss=0.2), rng=3)
+    # The emulator's own re-request (its protocol timeout) would race the link's timeout and recover
+    # some losses before the link notices, so how many retries the link counts would depend on the
+    # machine's load. With the emulator's timeout out of the way, every lost request or item is the
+    # link's to recover: about 12 of the ~62 upload messages are lost, so retries > 0 fails with
+    # probability 0.8**62 ~ 1e-6, and 10 retries make a failed step ~0.36**11 ~ 1e-5.
+    emu = emulator(RoverFaults(loss=0.2), rng=3, protocol_timeout_s=30.0)
     try:
-        with link(emu) as lk:
+        with link(emu, timeout_s=0.2, retries=10) as lk:
             stats = lk.upload_mission(items)
         assert stats.retries > 0
-        assert all(x.same_as(y) for x, y in zip(emu.mission, items))
+        assert len(emu.mission) == len(items) and all(x.same_as(y) for x, y in zip(emu.mission, items))
     finally:
         emu.stop()
 
