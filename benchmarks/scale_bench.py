@@ -112,6 +112,7 @@ class PeakRSS:
 
     def __init__(self) -> None:
         self.peak = 0
+        self.peak_self = 0  # this process alone
         self._stop = threading.Event()
         try:
             import psutil
@@ -124,9 +125,12 @@ class PeakRSS:
         total = 0
         for p in [self._proc, *self._proc.children(recursive=True)]:
             try:
-                total += p.memory_info().rss
+                rss = p.memory_info().rss
             except Exception:  # noqa: BLE001 (a child that just exited)
-                pass
+                continue
+            total += rss
+            if p is self._proc:
+                self.peak_self = max(self.peak_self, rss)
         return total
 
     def _run(self) -> None:
@@ -149,6 +153,7 @@ class PeakRSS:
             self_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
             child_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
             self.peak = (self_kb + child_kb) * 1024
+            self.peak_self = self_kb * 1024
 
     @property
     def method(self) -> str:

@@ -1,5 +1,5 @@
-"""Built-in scenes: ``scene1``-``scene3`` (outdoor-like, thesis-sized top views), ``lab``, ``field``
-and ``random`` (lab scale, layout and counts from the seed)."""
+"""Built-in scenes: ``scene1``-``scene3`` (outdoor-like, thesis-sized top views), ``lab``, ``field``,
+``field4`` (the field over 4x the area) and ``random`` (lab scale, layout and counts from the seed)."""
 
 from __future__ import annotations
 
@@ -63,11 +63,29 @@ FIELD = SceneConfig(
     hazard=HazardRules(max_slope_deg=20.0, max_step_m=0.15, step_window_m=0.3, slope_window_m=0.15, pit_depth_m=0.15),
 )
 
+
+
+def area_scaled(cfg: SceneConfig, factor: int, name: str) -> SceneConfig:
+    """``cfg`` over ``factor`` times its area: each side times sqrt(factor), ``factor`` times its
+    hills, pits, boxes and walls (the same sizes, so the same hazard density), the start-goal distance
+    times sqrt(factor); the same camera, flight height, overlaps, noise and hazard rules."""
+    k = float(np.sqrt(factor))
+    return dataclasses.replace(
+        cfg, name=name, width_m=cfg.width_m * k, height_m=cfg.height_m * k,
+        n_hills=cfg.n_hills * factor, n_pits=cfg.n_pits * factor, n_boxes=cfg.n_boxes * factor,
+        n_walls=cfg.n_walls * factor, min_start_goal_m=cfg.min_start_goal_m * k)
+
+
+#: Field x 4: 190 m x 190 m (36,100 m^2), the field's terrain, hazards, camera and overlaps over 4x
+#: the area (4x the shots: 1152); issue 15's scaling benchmark.
+FIELD4 = area_scaled(FIELD, 4, "field4")
+
 #: Albedo supersampling per scene (outdoor grids are coarser than their camera's ground sampling).
-TEXTURE_SUPERSAMPLE = {"field": 2, "scene1": 2, "scene2": 2, "scene3": 2}
+TEXTURE_SUPERSAMPLE = {"field": 2, "field4": 2, "scene1": 2, "scene2": 2, "scene3": 2}
 
 BUILTIN_SCENES: dict[str, SceneConfig] = {
     "scene1": SCENE1, "scene2": SCENE2, "scene3": SCENE3, "lab": LAB, "field": FIELD,
+    "field4": FIELD4,
     "random": dataclasses.replace(LAB, name="random", seed=0),
 }
 
