@@ -19,8 +19,8 @@ wall and CPU) and the peak-memory growth from field to field4 (target <= 1.2x), 
 plot (``results/scale_growth.png``).
 
 Resumable: the surveys are cached under ``out/scale_growth/<scene>/survey`` (rendered once, by the
-``render`` row), each measured row is saved to ``out/scale_growth/partial.json`` as it comes, and
-``--resume`` skips the rows already measured. ``--scenes lab,field`` runs fewer; ``--report-only``
+``render`` row), each measured row is saved to ``out/scale_growth/rows/`` as it comes, and
+``--resume`` skips the rows already measured (two runs on other scenes or stages may run at once). ``--scenes lab,field`` runs fewer; ``--report-only``
 rewrites the report. About 35 minutes on a quiet 2-core machine (the field4 survey's render ~4,
 stitch ~6, terrain ~7 minutes; twice that under load).
 
@@ -217,10 +217,12 @@ def report(rows: list[dict], m: dict, total_s: float | None) -> None:
                              f"{ld[0]} / {ld[1]} |")
     lines += ["", "## Growth exponent b (time ~ frames^b, least squares over lab, field, field4; 1 = linear)", "",
               "| stage | b (wall) | b (CPU) |", "|---|---|---|"]
-    lines += [f"| {st} | {e['wall']} | {e['cpu']} |" for st, e in expo.items()]
+    lines += [f"| {st} | {'n/a' if e['wall'] is None else e['wall']} | {'n/a' if e['cpu'] is None else e['cpu']} |"
+              for st, e in expo.items()]
     lines += ["", "## Peak memory, field -> field4 (4x the area; target <= 1.2x)", "",
               "| stage | growth (process + workers) | growth (calling process) |", "|---|---|---|"]
-    lines += [f"| {st} | {g['tree']}x | {g['parent']}x |" for st, g in mem.items()]
+    fx = lambda g: "n/a" if g is None else f"{g}x"  # noqa: E731
+    lines += [f"| {st} | {fx(g['tree'])} | {fx(g['parent'])} |" for st, g in mem.items()]
     lines += ["", "![time and memory against the frames](scale_growth.png)", ""]
     write_results("scale_growth", data, "\n".join(lines))
     if ok:
@@ -228,13 +230,25 @@ def report(rows: list[dict], m: dict, total_s: float | None) -> None:
     print("\n".join(lines))
 
 
+def saved_rows() -> list[dict]:
+    """The rows measured so far: one file per (scene, stage) under ``out/scale_growth/rows/`` (so two
+    runs of this script, on other scenes or stages, can measure at once), in scene and stage order."""
+    rows = {}
+    legacy = CACHE / "partial.json"  # the first run's single file
+    if legacy.is_file():
+        for r in json.loads(legacy.read_text())["cases"]:
+            rows[(r["scene"], r["stage"])] = r
+    for f in sorted((CACHE / "rows").glob("*.json")):
+        r = json.loads(f.read_text())
+        rows[(r["scene"], r["stage"])] = r
+    order = {(sc, st): k for k, (sc, st) in enumerate((sc, st) for sc in SCENES for st in STAGES)}
+    return [rows[k] for k in sorted(rows, key=lambda k: order.get(k, len(order)))]
+
+
 def main(scenes: list[str], stages: list[str], resume: bool) -> None:
     t0 = time.time()
     m = machine()
-    partial = CACHE / "partial.json"
-    rows = json.loads(partial.read_text())["cases"] if resume and partial.is_file() else []
-    done = {(r["scene"], r["stage"]) for r in rows if "seconds" in r}
-    rows = [r for r in rows if "seconds" in r]
+    done = {(r["scene"], r["stage"]) for r in saved_rows() if "seconds" in r} if resume else set()
     for scene in scenes:
         for stage in stages:
             if (scene, stage) in done:
@@ -245,10 +259,12 @@ def main(scenes: list[str], stages: list[str], resume: bool) -> None:
             if stage != "render" and not (survey_dir(scene) / "telemetry.csv").is_file():
                 print(f"  {stage:8s} {scene:7s} skipped: no survey (run its render first)")
                 continue
-            rows.append(_subprocess_case({"scene": scene, "stage": stage}))
-            CACHE.mkdir(parents=True, exist_ok=True)
-            partial.write_text(json.dumps({"cases": rows, "machine": m}))  # a crash loses nothing measured
-    report(rows, m, round(time.time() - t0, 1))
+            row = _subprocess_case({"scene": scene, "stage": stage})
+            (CACHE / "rows").mkdir(parents=True, exist_ok=True)
+            # one file a row: a crash loses nothing measured
+            (CACHE / "rows" / f"{scene}_{stage}.json").write_text(json.dumps(dict(row, machine=m)))
+    rows = saved_rows()
+    report(rows, rows[0].get("machine", m) if rows else m, round(time.time() - t0, 1))
 
 
 if __name__ == "__main__":
@@ -256,13 +272,13 @@ if __name__ == "__main__":
     ap.add_argument("--case", help=argparse.SUPPRESS)
     ap.add_argument("--scenes", default=",".join(SCENES))
     ap.add_argument("--stages", default=",".join(STAGES))
-    ap.add_argument("--resume", action="store_true", help="keep the rows of out/scale_growth/partial.json")
-    ap.add_argument("--report-only", action="store_true", help="write the report from out/scale_growth/partial.json")
+    ap.add_argument("--resume", action="store_true", help="keep the rows already measured (out/scale_growth/rows/)")
+    ap.add_argument("--report-only", action="store_true", help="write the report from the rows measured")
     a = ap.parse_args()
     if a.case:
         print(json.dumps(run_case(json.loads(a.case))))
     elif a.report_only:
-        saved = json.loads((CACHE / "partial.json").read_text())
-        report(saved["cases"], saved.get("machine", machine()), None)
+        rows = saved_rows()
+        report(rows, rows[0].get("machine", machine()) if rows else machine(), None)
     else:
         main(a.scenes.split(","), a.stages.split(","), a.resume)

@@ -48,8 +48,9 @@ def pair_disparity_task(item, *, out_dir: str | None = None, post=None) -> np.nd
 
     Parameters
     ----------
-    item : (left_path, right_path, max_disp, focal_px, baseline_m)
-        The pair's image files, the largest disparity to search [px] and the rig [px, m].
+    item : (left_path, right_path, max_disp, focal_px, baseline_m[, min_disp])
+        The pair's image files, the largest disparity to search [px], the rig [px, m] and, optionally,
+        the smallest disparity to search [px] (default 0; :func:`min_disparity`).
     out_dir : str, optional
         Write the disparity to ``out_dir/<left stem>_disparity.npy`` (atomically) and return that
         path instead of the array.
@@ -64,15 +65,43 @@ def pair_disparity_task(item, *, out_dir: str | None = None, post=None) -> np.nd
     """
     from heteronav.perception.stereo import disparity
 
-    left_path, right_path, max_disp, focal_px, baseline_m = item
+    left_path, right_path, max_disp, focal_px, baseline_m, *rest = item
+    min_disp = int(rest[0]) if rest else 0
     left = read_image(left_path, "left")
     right = read_image(right_path, "right")
-    d = disparity(left, right, preset="survey", max_disp=int(max_disp), focal_px=float(focal_px),
+    d = disparity(left, right, preset="survey", max_disp=int(max_disp), min_disp=min_disp, focal_px=float(focal_px),
                   baseline_m=float(baseline_m), post=post).disparity_px.astype(np.float32)
     if out_dir is None:
         return d
     stem = Path(left_path).stem.removesuffix("_left")
     return str(write_npy(Path(out_dir) / f"{stem}_disparity.npy", d))
+
+
+def min_disparity(focal_px: float, baseline_m: float, height_m: float, relief_fraction: float) -> int:
+    """The smallest disparity [px] a nadir rig pair at ``height_m`` above the ground needs to search.
+
+    The ground down to ``relief_fraction`` of the height below it (a pit, the telemetry's height
+    error; the same fraction the largest disparity allows above it): depth ``(1 + relief_fraction)
+    * height_m``, ``d = f B / Z`` rounded down. SGBM's cost is proportional to the range searched
+    (in multiples of 16): the field's pairs (10 m, 0.5 m baseline, 685.5 px; the terrain stage's
+    fraction 0.5) search 22-69 px instead of 0-69, 48 disparities instead of 80.
+
+    Parameters
+    ----------
+    focal_px, baseline_m : float
+        The rig [px, m].
+    height_m : float
+        The camera's height above the ground (the telemetry's altitude) [m].
+    relief_fraction : float
+        In (0, 1).
+
+    Returns
+    -------
+    int
+        >= 0.
+    """
+    fb = float(focal_px) * float(baseline_m)
+    return max(int(np.floor(fb / ((1 + float(relief_fraction)) * max(float(height_m), 1e-6)))), 0)
 
 
 # --- features ------------------------------------------------------------------------------------
@@ -201,4 +230,4 @@ def load_features(path):
         raise InputError(f"features: cannot read {str(path)!r} ({exc})") from None
 
 
-__all__ = ["frame_features_task", "load_features", "pair_disparity_task", "pair_match_task", "stitch_features_task"]
+__all__ = ["frame_features_task", "load_features", "min_disparity", "pair_disparity_task", "pair_match_task", "stitch_features_task"]

@@ -778,6 +778,22 @@ def build_terrain_from_points(points_list, variances_list, grid: GridSpec, rules
     config = config or TerrainBuildConfig()
     elev, var, _ = fuse_weighted(points_list, variances_list, grid, config.min_points, config.gate_sigma,
                                  config.floor_sigma_m)
+    return terrain_from_fused(elev, var, grid, rules, config)
+
+
+def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules: HazardRules | None = None,
+                       config: TerrainBuildConfig | None = None) -> TerrainMap:
+    """The layers of :func:`build_terrain_from_points` from its fused grid (:func:`fuse_weighted`'s
+    (H, W) elevation [m] and variance [m^2], NaN unknown): hole filling, median, pits, raised tops,
+    the layers of :func:`terrain_map_from_elevation`, dilation and shadows.
+
+    Raises
+    ------
+    InputError
+        If no cell is known.
+    """
+    rules = rules or HazardRules()
+    config = config or TerrainBuildConfig()
     if not np.isfinite(elev).any():
         raise InputError("points_list: no valid point falls on the grid")
     if config.fill_holes_cells > 0:
@@ -876,5 +892,5 @@ def disparity_variance(depth_m: np.ndarray, focal_px: float, baseline_m: float, 
 
 
 __all__ = ["MAX_TIE_GRADIENT", "PairTie", "TerrainBuildConfig", "build_terrain_from_points", "build_terrain_map",
-           "disparity_variance", "fill_small_holes", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "tie_config",
-           "tie_pairs"]
+           "disparity_variance", "fill_small_holes", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "terrain_from_fused",
+           "tie_config", "tie_pairs"]

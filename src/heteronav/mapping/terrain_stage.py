@@ -11,6 +11,7 @@ from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
 from heteronav.io.arrays import npy_header
 from heteronav.io.atomic import atomic_dir, ensure_output_dir, write_image, write_json
+from heteronav.mapping.parallel_tasks import min_disparity
 from heteronav.mapping.stitch_stage import Truth, load_truth
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.mapping.terrain_build import TerrainBuildConfig, tie_config
@@ -22,6 +23,10 @@ DETECTED_SHARE = 0.25
 #: Margin around the UGV's circumscribed disc left out of the hazard scores [m] (the mission's
 #: ``FOOTPRINT_MARGIN_M``).
 UGV_MARGIN_M = 0.05
+#: The rig pairs' stereo search covers the ground from this fraction of the flight height above it
+#: (obstacles) to this fraction below it (pits, the telemetry's height error):
+#: :func:`heteronav.mapping.parallel_tasks.min_disparity`.
+RELIEF_FRACTION = 0.5
 #: ``stereo``: the stereo module's ``survey`` preset (SGBM + sub-pixel refinement); ``truth``: the
 #: simulator's exact disparity, to test the geometry apart from matching.
 DISPARITY_SOURCES = ("stereo", "truth")
@@ -347,8 +352,10 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
                                  f"float disparities of the camera's {camera.height} x {camera.width} px")
             job["disparity"] = str(f)
         else:
-            dmax = pair.focal_px * pair.baseline_m / max(tel.z_m * 0.5, 1e-6)
-            job.update(left=str(pair.left_image), right=str(pair.right_image), max_disp=int(np.ceil(dmax)))
+            # the ground from half the height above it to half of it below (the range SGBM searches)
+            dmax = pair.focal_px * pair.baseline_m / max(tel.z_m * (1 - RELIEF_FRACTION), 1e-6)
+            job.update(left=str(pair.left_image), right=str(pair.right_image), max_disp=int(np.ceil(dmax)),
+                       min_disp=min_disparity(pair.focal_px, pair.baseline_m, tel.z_m, RELIEF_FRACTION))
         jobs.append(job)
     if not jobs:
         if (path / "telemetry.csv").is_file() and (path / "images").is_dir() and disparity == "stereo":

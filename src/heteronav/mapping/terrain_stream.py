@@ -20,10 +20,13 @@ the survey:
    points of the pairs whose boxes reach the tile, tied, restricted to the tile's cells, fused by
    :func:`~heteronav.mapping.terrain_build.fuse_weighted`. A cell's fusion uses only that cell's
    points, so tiles need no overlap and the fused grid is the one-shot fusion's, cell for cell.
-4. **The layers** (this process): the fused elevation and variance, one point per known cell, go
-   through :func:`~heteronav.mapping.terrain_build.build_terrain_from_points` (``min_points=1``):
-   the same median filter, pits, raised tops, slopes, steps and shadows as the one-shot build. These
-   work on the map grid (a few MB), not on points.
+4. **The layers** (this process): the fused elevation and variance go through
+   :func:`~heteronav.mapping.terrain_build.terrain_from_fused` (the layers of
+   ``build_terrain_from_points``): the same median filter, pits, raised tops, slopes, steps and
+   shadows as the one-shot build. These work on the map grid, not on points: the fusion of one
+   point per known cell, which ``build_terrain_from_points`` would do first (building, sorting and
+   grouping a point per cell: about 130 bytes a cell at its peak), is done on the grid itself
+   (:func:`_one_point_fusion`: the same floats).
 
 The result equals ``build_terrain_map`` on the same disparities (tested); memory is one pair per
 worker, one tile's points, and the map grid. A Dask cluster's workers must see ``work_dir``.
@@ -84,7 +87,8 @@ def pair_points_task(item, *, out_dir: str, grid: dict, config: TerrainBuildConf
     Parameters
     ----------
     item : dict
-        ``name``; ``left``, ``right`` (image files) and ``max_disp`` [px] for stereo, or
+        ``name``; ``left``, ``right`` (image files), ``max_disp`` and optionally ``min_disp`` [px] for
+        stereo (:func:`~heteronav.mapping.parallel_tasks.min_disparity`), or
         ``disparity`` (a ``.npy`` of the exact disparity); ``focal_px``, ``baseline_m``; ``K`` (3, 3)
         [px]; ``pose``: the left camera's world-from-camera :class:`Pose` (ENU, metres);
         ``keep_disparity``: also write the disparity to ``<name>_disparity.npy``.
@@ -116,7 +120,7 @@ def pair_points_task(item, *, out_dir: str, grid: dict, config: TerrainBuildConf
         d = read_npy(item["disparity"], f"stereo/{Path(item['disparity']).name}", ndim=2)
     else:
         d = pair_disparity_task((item["left"], item["right"], int(item["max_disp"]), float(item["focal_px"]),
-                                 float(item["baseline_m"])), post=post)
+                                 float(item["baseline_m"]), int(item.get("min_disp", 0))), post=post)
     d = np.asarray(d)
     K = np.asarray(item["K"], float)
     b = float(item["baseline_m"])
@@ -179,6 +183,21 @@ def fuse_tile_task(item, *, grid: dict, min_points: int, gate_sigma: float, floo
     return fuse_weighted(pts_list, var_list, tile, min_points, gate_sigma, floor_sigma_m)
 
 
+def _one_point_fusion(elev: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`~heteronav.mapping.terrain_build.fuse_weighted` of one point per known cell at height
+    ``elev`` with variance ``var`` ((H, W) float32, NaN unknown), on the grid itself: the same
+    arithmetic (weight ``1 / var``, ``(w z) / w``, ``1 / w`` in float64, then float32), so the same
+    floats, without building, sorting and grouping a point per cell. Works in place; returns
+    (elevation, variance)."""
+    known = np.isfinite(elev)
+    z = elev[known].astype(np.float64)
+    w = 1.0 / var[known].astype(np.float64)
+    good = w > 0  # fuse_weighted's sw > 0
+    elev[known] = np.where(good, (w * z) / w, np.nan)
+    var[known] = np.where(good, 1.0 / w, np.nan)
+    return elev, var
+
+
 def _tiles(grid: GridSpec, size: int):
     for r0 in range(0, grid.rows, size):
         for c0 in range(0, grid.cols, size):
@@ -223,7 +242,7 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
     InputError
         Without pairs, or when no point falls on the grid.
     """
-    from heteronav.mapping.terrain_build import build_terrain_from_points, tie_pairs
+    from heteronav.mapping.terrain_build import terrain_from_fused, tie_pairs
     from heteronav.parallel import run_map
 
     if not pairs:
@@ -269,20 +288,22 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
                                  + ((u,) if shift is not None else ()))
             if reach:
                 tiles.append(((r0, r1, c0, c1), reach))
+        del res  # the pairs' tie summaries
         fused = run_map(executor, fuse_tile_task, tiles, label="fusing tiles",
                         names=[f"tile r{t[0][0]} c{t[0][2]}" for t in tiles], progress=progress, grid=gd,
                         min_points=config.min_points, gate_sigma=config.gate_sigma, floor_sigma_m=config.floor_sigma_m)
     elev = np.full(grid.shape, np.nan, np.float32)
     var = np.full(grid.shape, np.nan, np.float32)
-    for ((r0, r1, c0, c1), _), (e, v, _) in zip(tiles, fused):
+    spans = [t[0] for t in tiles]
+    del tiles
+    for k, (r0, r1, c0, c1) in enumerate(spans):  # each tile into the map, its arrays dropped as it goes
+        e, v, _ = fused[k]
+        fused[k] = None
         elev[r0:r1, c0:c1], var[r0:r1, c0:c1] = e, v
-    known = np.isfinite(elev)
-    if not known.any():
-        raise InputError("points_list: no valid point falls on the grid")
-    rc = np.argwhere(known)
-    one = np.c_[grid.cell_to_world(rc.astype(float)), elev[known].astype(float)]
-    # one point per known cell at its fused height and variance: the fusion of one point is itself
-    tm = build_terrain_from_points([one], [var[known].astype(float)], grid, rules, replace(config, min_points=1))
+    del fused
+    # the layers on the fused grid (build_terrain_from_points with one point per known cell at its fused
+    # height and variance, whose fusion is that point: the same floats, without the points)
+    tm = terrain_from_fused(*_one_point_fusion(elev, var), grid, rules, replace(config, min_points=1))
     return tm, kept
 
 

@@ -189,6 +189,7 @@ def terrain_step(inputs: MissionInputs):
         When the survey has no depth source (no rig pairs).
     """
     from heteronav.mapping.motion_stereo import match_post
+    from heteronav.mapping.parallel_tasks import min_disparity
     from heteronav.mapping.terrain_stream import terrain_from_rig_pairs
 
     sf = inputs.survey
@@ -209,6 +210,8 @@ def terrain_step(inputs: MissionInputs):
                             / ((1 - inputs.config.terrain.max_relief_fraction) * rec.z_m))) + 2
         jobs.append({"name": pair.name, "left": str(pair.left_image), "right": str(pair.right_image),
                      "max_disp": d_max, "focal_px": pair.focal_px, "baseline_m": pair.baseline_m,
+                     "min_disp": min_disparity(pair.focal_px, pair.baseline_m, rec.z_m,
+                                               inputs.config.terrain.max_relief_fraction),
                      "K": cam_of[pair.left_shot].K, "pose": rec.world_from_camera()})
     # one task per pair (disparity, points to disk) and per tile (fusion): the map of build_terrain_map
     # in flat memory; MATCH_POST: no hole filling, a filled hole is a guess; its median and sub-pixel
