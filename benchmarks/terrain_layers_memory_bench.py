@@ -27,7 +27,10 @@ import numpy as np
 from _common import machine, write_results
 
 SIZES = {"field": (1664, 1660), "field4": (3328, 3320)}
-METHODS = ("points", "grid")
+#: points: one point per known cell through build_terrain_from_points (before); grid_whole: the grid's
+#: one-point fusion and terrain_from_fused with terrain_map_from_elevation on the whole grid; grid: the
+#: same in bands of BAND_ROWS rows (now)
+METHODS = ("points", "grid_whole", "grid")
 
 
 def _rss_mb() -> float:
@@ -70,7 +73,7 @@ def run_case(scene: str, method: str) -> dict:
     cfg = replace(TerrainBuildConfig(ground_window_m=24.0, fill_holes_cells=2), min_points=1)
     base = _rss_mb()
     t0 = time.perf_counter()
-    if method == "points":
+    if method == "points":  # what terrain_from_rig_pairs did
         known = np.isfinite(elev)
         rc = np.argwhere(known)
         one = np.c_[grid.cell_to_world(rc.astype(float)), elev[known].astype(float)]
@@ -79,7 +82,8 @@ def run_case(scene: str, method: str) -> dict:
         tm = build_terrain_from_points([one], [v], grid, None, cfg)
         del one, v
     else:
-        tm = terrain_from_fused(*_one_point_fusion(elev, var), grid, None, cfg)
+        tm = terrain_from_fused(*_one_point_fusion(elev, var), grid, None, cfg,
+                                band_rows=shape[0] if method == "grid_whole" else None)
     seconds = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out_mb = sum(a.nbytes for a in (tm.elevation, tm.slope_rad, tm.step_m, tm.roughness_m, tm.hazard, tm.unknown,
@@ -101,14 +105,15 @@ def main() -> None:
                 raise SystemExit(res.stderr.strip().splitlines()[-1:])
             rows.append(json.loads(res.stdout.strip().splitlines()[-1]))
             print(rows[-1], flush=True)
-    same = all(r["hazard_share"] == rows[0 if r["scene"] == "field" else 2]["hazard_share"] for r in rows)
+    same = all(r["hazard_share"] == rows[0 if r["scene"] == "field" else len(METHODS)]["hazard_share"] for r in rows)
     lines = ["# The terrain's map layers: peak memory against the grid", "",
              f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start (memory does not depend on "
              "the load; the seconds do: pessimistic on a shared machine). Rerun: "
              "`.venv/bin/python benchmarks/terrain_layers_memory_bench.py`.", "",
              "A synthetic fused grid of the field's map size and of field4's (twice the side), the layers built "
-             "from one point per known cell (`build_terrain_from_points`: what `terrain_from_rig_pairs` did) and "
-             "from the grid (`terrain_from_fused`: now). Peak = the process's largest RSS less its RSS before "
+             "from one point per known cell (`points`: `build_terrain_from_points`, what `terrain_from_rig_pairs` "
+             "did), from the grid with `terrain_map_from_elevation` on the whole grid (`grid_whole`) and in bands "
+             "of 512 rows with their halo (`grid`: `terrain_from_fused`, now). Peak = the process's largest RSS less its RSS before "
              "the call; the output map (its layers) is part of it.", "",
              "| grid | cells | layers from | peak above start (MB) | bytes a cell | output map (MB) | seconds |",
              "|---|---|---|---|---|---|---|"]

@@ -89,3 +89,29 @@ def test_one_point_fusion_is_fuse_weighted_of_one_point_per_cell(seed, unknown):
     e_ref, v_ref, _ = fuse_weighted([pts], [var[known].astype(float)], grid, 1)
     e, v = _one_point_fusion(elev.copy(), var.copy())
     assert np.array_equal(e, e_ref, equal_nan=True) and np.array_equal(v, v_ref, equal_nan=True)
+
+
+@given(seed=st.integers(0, 2**32 - 1), band=st.integers(1, 60), unknown=st.floats(0.0, 0.5),
+       with_extra=st.booleans(), slope_w=st.floats(0.01, 0.3), step_w=st.floats(0.02, 0.5))
+@settings(max_examples=30, deadline=None)
+def test_terrain_map_in_bands_is_the_whole_grids_map(seed, band, unknown, with_extra, slope_w, step_w):
+    """Bands of rows with a halo give terrain_map_from_elevation's layers (the roughness to 1e-6 m:
+    its running mean starts elsewhere), with unknown patches, pits and steps."""
+    from heteronav.mapping.terrain import HazardRules, terrain_map_from_elevation
+    from heteronav.mapping.terrain_build import terrain_map_in_bands
+
+    rng = np.random.default_rng(seed)
+    grid = GridSpec((int(rng.integers(20, 90)), int(rng.integers(5, 40))), 0.05, (0.0, 10.0))
+    z = np.cumsum(rng.normal(0, 0.02, grid.shape), 0).astype(np.float32)
+    z[rng.random(grid.shape) < 0.05] += 0.4  # steps
+    z[rng.random(grid.shape) < unknown] = np.nan
+    if np.isnan(z).all():
+        z[0, 0] = 0.0
+    var = np.where(np.isnan(z), np.nan, rng.uniform(1e-5, 1e-3, grid.shape)).astype(np.float32)
+    extra = rng.random(grid.shape) < 0.03 if with_extra else None
+    rules = HazardRules(max_slope_deg=20.0, max_step_m=0.15, step_window_m=step_w, slope_window_m=slope_w)
+    ref = terrain_map_from_elevation(z, grid, rules, extra_hazard=extra, variance_m2=var)
+    got = terrain_map_in_bands(z, grid, rules, extra_hazard=extra, variance_m2=var, band_rows=band)
+    for k in ("elevation", "slope_rad", "step_m", "hazard", "unknown", "cost", "variance_m2"):
+        assert np.array_equal(getattr(got, k), getattr(ref, k), equal_nan=True), k
+    assert np.allclose(got.roughness_m, ref.roughness_m, atol=1e-6, rtol=0)

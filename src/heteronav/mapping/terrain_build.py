@@ -782,10 +782,11 @@ def build_terrain_from_points(points_list, variances_list, grid: GridSpec, rules
 
 
 def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules: HazardRules | None = None,
-                       config: TerrainBuildConfig | None = None) -> TerrainMap:
+                       config: TerrainBuildConfig | None = None, *, band_rows: int | None = None) -> TerrainMap:
     """The layers of :func:`build_terrain_from_points` from its fused grid (:func:`fuse_weighted`'s
     (H, W) elevation [m] and variance [m^2], NaN unknown): hole filling, median, pits, raised tops,
-    the layers of :func:`terrain_map_from_elevation`, dilation and shadows.
+    the layers of :func:`terrain_map_from_elevation` (in bands of ``band_rows`` rows, default
+    :data:`BAND_ROWS`: :func:`terrain_map_in_bands`), dilation and shadows.
 
     Raises
     ------
@@ -809,7 +810,8 @@ def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules:
     extra = pit_mask(elev, grid, rules, config.ground_window_m, ground=ground)
     if config.raised:
         extra |= raised_mask(elev, grid, rules, config.ground_window_m, ground=ground)
-    tm = terrain_map_from_elevation(elev, grid, rules, extra_hazard=extra, variance_m2=var)
+    tm = terrain_map_in_bands(elev, grid, rules, extra_hazard=extra, variance_m2=var,
+                              band_rows=BAND_ROWS if band_rows is None else int(band_rows))
     hazard = tm.hazard
     if config.dilate_cells > 0:
         hazard = ndimage.binary_dilation(hazard, iterations=int(config.dilate_cells)) & ~tm.unknown
@@ -820,6 +822,86 @@ def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules:
     cost = tm.cost.copy()
     cost[hazard] = np.inf
     return dataclasses.replace(tm, hazard=hazard, cost=cost)
+
+
+#: Rows of a band of :func:`terrain_map_in_bands` (its halo comes on top).
+BAND_ROWS = 512
+
+
+def _band_halo(rules: HazardRules, resolution_m: float) -> int:
+    """Rows on each side of a band that :func:`~heteronav.mapping.terrain.slope_step_roughness`
+    reaches: the Gaussian's radius (scipy's ``truncate`` 4), the gradient's cell, the step window."""
+    sigma = max(rules.slope_window_m / resolution_m, 0.5)
+    win = max(int(round(rules.step_window_m / resolution_m)), 2)
+    return int(4.0 * sigma + 0.5) + 1 + win + 2
+
+
+def terrain_map_in_bands(elevation: np.ndarray, grid: GridSpec, rules: HazardRules | None = None, *,
+                         extra_hazard: np.ndarray | None = None, variance_m2: np.ndarray | None = None,
+                         band_rows: int = BAND_ROWS) -> TerrainMap:
+    """:func:`~heteronav.mapping.terrain.terrain_map_from_elevation` computed in bands of
+    ``band_rows`` rows, each with a halo of the rows its filters reach: the same map, in the memory of
+    the output layers and one band (``terrain_map_from_elevation`` on the whole grid peaks at about
+    100 bytes a cell: float64 copies, the filters' outputs; the layers themselves are 26).
+
+    The unknown cells (NaN) are filled from their nearest known cell on the whole grid first, as
+    ``terrain_map_from_elevation`` does, so each band sees the same filled elevation; the filters
+    (Gaussian, gradient, maximum, minimum, uniform) are local, so a band's core rows get the whole
+    grid's values. (The roughness's running mean may differ in the last bits, from where its sum
+    starts.)
+
+    Parameters
+    ----------
+    elevation : (H, W) float ndarray
+        Elevation [m], NaN unknown.
+    grid : GridSpec
+    rules : HazardRules, optional
+    extra_hazard : (H, W) bool ndarray, optional
+    variance_m2 : (H, W) float ndarray, optional
+    band_rows : int
+        Rows a band (>= 1).
+
+    Returns
+    -------
+    TerrainMap
+    """
+    rules = rules or HazardRules()
+    z = np.asarray(elevation)
+    if z.shape != grid.shape or int(band_rows) >= grid.rows:
+        return terrain_map_from_elevation(z, grid, rules, extra_hazard=extra_hazard, variance_m2=variance_m2)
+    unk = ~np.isfinite(z)
+    if unk.all():
+        raise InputError("elevation: no known cell")
+    filled = z
+    if unk.any():
+        idx = ndimage.distance_transform_edt(unk, return_distances=False, return_indices=True)
+        filled = z[tuple(idx)]  # the values terrain_map_from_elevation fills in (its float64 copy holds the same)
+        del idx
+    H = grid.rows
+    halo = _band_halo(rules, grid.resolution_m)
+    out = {k: np.empty(grid.shape, np.float32) for k in ("elevation", "slope_rad", "step_m", "roughness_m", "cost")}
+    hazard = np.empty(grid.shape, bool)
+    for r0 in range(0, H, int(band_rows)):
+        r1 = min(r0 + int(band_rows), H)
+        a, b = max(r0 - halo, 0), min(r1 + halo, H)
+        band = GridSpec((b - a, grid.cols), grid.resolution_m, (grid.origin_xy[0], grid.origin_xy[1] - a * grid.resolution_m))
+        t = terrain_map_from_elevation(filled[a:b], band, rules,
+                                       extra_hazard=None if extra_hazard is None else extra_hazard[a:b])
+        for k in out:
+            out[k][r0:r1] = getattr(t, k)[r0 - a:r1 - a]
+        hazard[r0:r1] = t.hazard[r0 - a:r1 - a]
+        del t
+    del filled
+    # what terrain_map_from_elevation does with its unknown cells (none in the filled bands)
+    hazard &= ~unk
+    out["cost"][hazard | unk] = np.inf
+    out["elevation"][unk] = np.nan
+    var = None
+    if variance_m2 is not None:
+        var = np.asarray(variance_m2, np.float32).copy()
+        var[unk] = np.nan
+    return TerrainMap(grid, out["elevation"], out["slope_rad"], out["step_m"], out["roughness_m"], hazard, unk,
+                      out["cost"], rules, var)
 
 
 def fill_small_holes(elevation: np.ndarray, variance: np.ndarray, max_cells: int,
@@ -893,4 +975,4 @@ def disparity_variance(depth_m: np.ndarray, focal_px: float, baseline_m: float, 
 
 __all__ = ["MAX_TIE_GRADIENT", "PairTie", "TerrainBuildConfig", "build_terrain_from_points", "build_terrain_map",
            "disparity_variance", "fill_small_holes", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "terrain_from_fused",
-           "tie_config", "tie_pairs"]
+           "terrain_map_in_bands", "tie_config", "tie_pairs"]
