@@ -183,7 +183,7 @@ def plot(rows: list[dict]) -> bytes:
 def report(rows: list[dict], m: dict, total_s: float | None) -> None:
     from heteronav.io.atomic import write_bytes
 
-    ok = [r for r in rows if "seconds" in r]
+    ok = [r for r in rows if "seconds" in r and r["stage"] in STAGES]
     loads = [x for r in rows for x in r.get("load_avg_1m", ())]
     expo = {st: {"wall": exponent(ok, st, "seconds"), "cpu": exponent(ok, st, "cpu_s")} for st in STAGES}
     mem = {st: {"tree": growth(ok, st, "peak_rss_mb"), "parent": growth(ok, st, "parent_peak_rss_mb")}
@@ -204,7 +204,7 @@ def report(rows: list[dict], m: dict, total_s: float | None) -> None:
              "rig pair is one terrain frame.", "",
              "| stage | scene | frames | cold (s) | wall (s) | CPU (s) | frames/s | peak RSS (MB) | parent peak (MB) | load start / end |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for st in STAGES:
+    for st in STAGES + tuple(sorted({r["stage"] for r in rows} - set(STAGES))):  # then e.g. "terrain-before"
         for r in rows:
             if r["stage"] != st:
                 continue
@@ -215,6 +215,9 @@ def report(rows: list[dict], m: dict, total_s: float | None) -> None:
                 lines.append(f"| {st} | {r['scene']} | {r['frames']} | {r['cold_start_s']} | {r['seconds']} | "
                              f"{r['cpu_s']} | {r['frames_per_s']} | {r['peak_rss_mb']} | {r['parent_peak_rss_mb']} | "
                              f"{ld[0]} / {ld[1]} |")
+    notes = [f"`{r['stage']}` {r['scene']}: {r['note']}" for r in rows if r.get("note")]
+    if notes:
+        lines += [""] + notes
     lines += ["", "## Growth exponent b (time ~ frames^b, least squares over lab, field, field4; 1 = linear)", "",
               "| stage | b (wall) | b (CPU) |", "|---|---|---|"]
     lines += [f"| {st} | {'n/a' if e['wall'] is None else e['wall']} | {'n/a' if e['cpu'] is None else e['cpu']} |"
