@@ -226,6 +226,10 @@ def report(rows: list[dict], m: dict, total_s: float | None) -> None:
               "| stage | growth (process + workers) | growth (calling process) |", "|---|---|---|"]
     fx = lambda g: "n/a" if g is None else f"{g}x"  # noqa: E731
     lines += [f"| {st} | {fx(g['tree'])} | {fx(g['parent'])} |" for st, g in mem.items()]
+    missing = [f"{st} {sc}" for sc in SCENES for st in STAGES if not any(r["scene"] == sc and r["stage"] == st for r in ok)]
+    if missing:
+        lines += ["", "Not measured in this run: " + ", ".join(missing) + " (rerun with `--resume` to add them; the "
+                  "exponents above are then fitted on the scenes measured, the growth needs field and field4)."]
     lines += ["", "![time and memory against the frames](scale_growth.png)", ""]
     write_results("scale_growth", data, "\n".join(lines))
     if ok:
