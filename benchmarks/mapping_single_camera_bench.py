@@ -156,6 +156,38 @@ def block_shift(survey: Path, report: dict) -> dict | None:
     return {"x_m": float(m[0]), "y_m": float(m[1]), "norm_m": float(np.hypot(*m))}
 
 
+def telemetry_mean_shift(survey: Path, report: dict) -> dict | None:
+    """The ground shift that the telemetry's mean errors alone predict for the block (benchmark only:
+    it reads the survey's truth).
+
+    Over the shots motion stereo placed (``report["poses"]``), the mean GPS error ``mean(c_tel - c_true)``
+    and the mean world-frame attitude error ``mean(log(R_tel R_true^T))`` (a rotation vector); each
+    true pose moved by exactly those two and the same image points placed as in :func:`block_shift`.
+    If the block adjustment kept only the telemetry's mean error (what no image sees), this equals the
+    block shift; a scale applied about a wrong centre, a gauge left to the tracks or a mis-weighted prior
+    would show as a difference. Also returns the mean errors themselves and the flying height.
+    """
+    from scipy.spatial.transform import Rotation
+
+    if not report or not report.get("poses"):
+        return None
+    tel = {t.image: t.world_from_camera() for t in read_telemetry_csv(survey / "telemetry.csv")}
+    tru = {t.image: t.world_from_camera() for t in read_telemetry_csv(survey / "truth" / "poses.csv")}
+    used = [e["shot"] for e in report["poses"]]
+    dc = np.mean([tel[s].translation - tru[s].translation for s in used], 0)
+    rv = np.mean([Rotation.from_matrix(tel[s].rotation @ tru[s].rotation.T).as_rotvec() for s in used], 0)
+    Q = Rotation.from_rotvec(rv).as_matrix()
+    moved = []
+    for s in used:
+        M = np.eye(4)
+        M[:3, :3], M[:3, 3] = Q @ tru[s].rotation, tru[s].translation + dc
+        moved.append({"shot": s, "world_from_camera": M.tolist()})
+    out = block_shift(survey, {"poses": moved})
+    out.update(gps_mean_m=[float(v) for v in dc], attitude_mean_deg=[float(v) for v in np.rad2deg(rv)],
+               height_m=float(np.mean([tru[s].translation[2] for s in used])), shots=len(used))
+    return out
+
+
 def _single_without_adjustment(survey: Path) -> dict:
     """The baseline: motion stereo with each pair on its own telemetry (no block adjustment); its evaluation."""
     import dataclasses
@@ -235,15 +267,16 @@ def main(argv=None) -> int:
             if rep is not None:
                 row.update(pairs_rejected=rep["pairs_rejected"], tie=rep["tie"], adjustment=rep.get("adjustment"),
                            marker_scale=rep.get("marker_scale"), timing_s=rep.get("timing_s"),
-                           block_shift=block_shift(folder, rep) if folder is not None else None)
+                           block_shift=block_shift(folder, rep) if folder is not None else None,
+                           predicted_shift=telemetry_mean_shift(folder, rep) if folder is not None else None)
             rows.append(row)
             print({k: v for k, v in row.items() if k not in ("tie", "adjustment")}, flush=True)
         timing = per_pair_times(tmp / "rig")
         print(timing, flush=True)
     cm = lambda v: "-" if v is None else f"{100 * v:.2f} cm"  # noqa: E731
 
-    def shift(r):
-        b = r.get("block_shift")
+    def shift(r, key="block_shift"):
+        b = r.get(key)
         return "-" if not b else f"{100 * b['norm_m']:.2f} cm ({100 * b['x_m']:+.2f}, {100 * b['y_m']:+.2f})"
 
     single = [r for r in rows if r["seed"] is not None and "no block" not in r["label"]]
@@ -256,15 +289,18 @@ def main(argv=None) -> int:
           "Single camera: shots block-adjusted on their feature tracks, the block's scale from the UGV marker's "
           "known size ('marker scale': the factor applied, '-' when not used). 'Block shift': the mean ground "
           "displacement of image points placed with the poses motion stereo used against the true poses (x, y "
-          "east and north): the block's common error, from the telemetry's mean attitude and GPS errors.", "",
+          "east and north): the block's common error. 'Telemetry mean's shift': the same displacement with each "
+          "true pose moved by the shots' mean GPS error and mean attitude error only (read from the truth, here "
+          "only): what the telemetry's mean error alone predicts.", "",
           "| survey | pairs | RMSE flat | RMSE hazards | hazard recall | precision | known | pits / hills missed | "
-          "shallowest pit found | lowest hill found | marker scale | block shift | map time |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          "shallowest pit found | lowest hill found | marker scale | block shift | telemetry mean's shift | map time |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         md.append(f"| {r['label']} | {r['pairs']} | {cm(r['rmse_flat_m'])} | {cm(r['rmse_hazard_m'])} | "
                   f"{r['hazard_recall']:.3f} | {r['hazard_precision']:.3f} | {100 * r['known_share']:.0f} % | "
                   f"{r['pits_missed']} / {r['hills_missed']} | {cm(r['shallowest_pit_detected_m'])} | "
-                  f"{cm(r['lowest_hill_detected_m'])} | {_marker(r)} | {shift(r)} | {r['seconds']:.0f} s |")
+                  f"{cm(r['lowest_hill_detected_m'])} | {_marker(r)} | {shift(r)} | {shift(r, 'predicted_shift')} | "
+                  f"{r['seconds']:.0f} s |")
     if single:
         ok = [r for r in single if r["hazard_recall"] >= 0.95 and r["hazard_precision"] >= 0.8]
         sh = [r["block_shift"]["norm_m"] for r in single if r.get("block_shift")]
@@ -274,6 +310,16 @@ def main(argv=None) -> int:
         if len(sh) >= 3:
             rec = [r["hazard_recall"] for r in single if r.get("block_shift")]
             md[-1] += f" Correlation of recall with the block shift over the layouts: {np.corrcoef(sh, rec)[0, 1]:.2f}."
+        pairs_ = [(r["block_shift"], r["predicted_shift"]) for r in single if r.get("block_shift") and r.get("predicted_shift")]
+        if pairs_:
+            diff = max(100 * np.hypot(b["x_m"] - q["x_m"], b["y_m"] - q["y_m"]) for b, q in pairs_)
+            sig = [(100 * q["height_m"] * np.tan(np.deg2rad(1.0)) / np.sqrt(q["shots"]), 2.0 / np.sqrt(q["shots"]),
+                    q["shots"]) for _, q in pairs_]
+            md += ["", f"Block shift against the telemetry mean's shift: at most {diff:.2f} cm apart on every layout "
+                   f"(the block keeps the telemetry's mean error and nothing else). With {sig[0][2]} shots at "
+                   f"{pairs_[0][1]['height_m']:.2f} m the expected common error per axis is "
+                   f"sqrt(({sig[0][1]:.2f} cm)^2 + ({sig[0][0]:.2f} cm)^2) = {np.hypot(sig[0][0], sig[0][1]):.2f} cm "
+                   "(GPS 2 cm / sqrt(S); height x tan(1 deg) / sqrt(S))."]
     t = timing
     tm_ = t["motion_timing_s"]
     md += ["", f"Per pair at {t['size']} on the same frames (the rig survey's left shots; warm, cold first calls apart):",

@@ -320,3 +320,30 @@ def test_unmatchable_disparities_are_masked_as_a_pixel_by_pixel_check_says(verti
     other = np.ones(shape, bool)
     other[::3, ::3] = False
     assert np.isnan(got[other]).all()
+
+
+def test_pair_gates_allow_for_the_stated_gps_error():
+    """At the field a pair of true overlap 0.6 came out of its telemetry at 0.498 (and B/H 0.703):
+    with the stated GPS error the gates let it in; a pair too far apart even then stays out."""
+    h = 10.0
+    w = 2 * h * (CAM.width - 1) / 2 / CAM.fx  # the footprint's width along x [m]
+
+    def pair(overlap):
+        return [world_from_nadir_camera(np.array([x, 0.0, h]), 0, 0, np.pi / 2) for x in (0.0, (1 - overlap) * w)]
+
+    cfg = MotionStereoConfig(max_b_over_h=0.8)
+    for sigma, want in ((0.0, "too_little_overlap"), (0.5, None)):
+        (c,) = select_pairs(CAM, pair(0.48), 0.0, cfg, position_sigma_m=sigma)
+        assert c.overlap == pytest.approx(0.48, abs=0.01) and c.reason == want
+    (c,) = select_pairs(CAM, pair(0.30), 0.0, cfg, position_sigma_m=0.5)  # 2 sqrt(2) 0.5 m buys < 0.15
+    assert c.reason == "too_little_overlap" and "allowing 1.41 m of baseline error" in c.detail
+    # the upper baseline/height limit on the baseline shortened by the same allowance
+    long = [world_from_nadir_camera(np.array([x, 0.0, h]), 0, 0, np.pi / 2) for x in (0.0, 7.2)]
+    cfg = MotionStereoConfig(min_overlap=0.3)
+    assert select_pairs(CAM, long, 0.0, cfg)[0].reason == "baseline_too_long"
+    assert select_pairs(CAM, long, 0.0, cfg, position_sigma_m=0.5)[0].reason is None
+    # a short baseline gets no allowance (it may truly be short)
+    short = [world_from_nadir_camera(np.array([x, 0.0, h]), 0, 0, np.pi / 2) for x in (0.0, 0.5)]
+    assert select_pairs(CAM, short, 0.0, cfg, position_sigma_m=0.5)[0].reason == "baseline_too_short"
+    with pytest.raises(InputError, match="^position_sigma_m"):
+        select_pairs(CAM, short, 0.0, cfg, position_sigma_m=-1.0)

@@ -1,6 +1,8 @@
 import numpy as np
 import pytest
 import cv2
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from heteronav.errors import InputError
 from heteronav.sim import TelemetryNoise
@@ -86,3 +88,42 @@ def test_rig_pairs_reusing_the_survey_shots_are_identical():
     for (_, a), (_, b) in zip(fresh, reused):
         assert np.array_equal(a.left.image, b.left.image) and np.array_equal(a.right.image, b.right.image)
         assert np.array_equal(a.disparity_px, b.disparity_px)
+
+
+def test_single_camera_survey_sees_every_point_of_the_area_from_two_consecutive_shots(lab_scene):
+    """Motion stereo needs two shots of every ground point: at the field's overlap 0.6 a line placed
+    to cover the area with one footprint each left its end quarters to one shot (a pit there never
+    got depth). Checked at 0.6 and 0.8 forward overlap, on the true footprints."""
+    import dataclasses
+
+    s = lab_scene
+    cam = scene_camera(s)
+    X, Y = s.grid.xy_mesh()
+    pts = np.c_[X[::20, ::20].ravel(), Y[::20, ::20].ravel()]
+    for overlap in (0.6, 0.8):
+        spec = dataclasses.replace(s.config.survey, stereo="none", overlap=overlap, attitude_jitter_deg=0.0)
+        shots = plan_survey(s, cam, spec)
+        inside = [np.array([cv2.pointPolygonTest(footprint_xy(cam, sh.world_from_camera()).astype(np.float32),
+                                                 (float(x), float(y)), False) >= 0 for x, y in pts]) for sh in shots]
+        pair = np.zeros(len(pts), bool)
+        for k in range(len(shots) - 1):
+            if shots[k].strip == shots[k + 1].strip:
+                pair |= inside[k] & inside[k + 1]
+        assert pair.all(), f"overlap {overlap}: {int((~pair).sum())} of {len(pts)} points in no consecutive pair"
+
+
+@given(lo=st.floats(-50, 50), length=st.floats(0.1, 100), footprint=st.floats(0.5, 40), overlap=st.floats(0.5, 0.9))
+@settings(max_examples=200, deadline=None)
+def test_single_camera_line_covers_its_range_twice_with_the_requested_spacing(lo, length, footprint, overlap):
+    from heteronav.sim.survey import MIN_SHOTS_PER_LINE, _motion_centres
+
+    hi = lo + length
+    c = _motion_centres(lo, hi, footprint, overlap)
+    assert len(c) >= MIN_SHOTS_PER_LINE
+    step = np.diff(c)
+    assert np.all(step > 0) and np.all(step <= footprint * (1 - overlap) * (1 + 1e-9))
+    # every point of [lo, hi] lies in the footprints of two consecutive shots (at forward overlap >= 0.5:
+    # below it consecutive pairs leave gaps between them, whatever the line)
+    both_lo, both_hi = c[1:] - footprint / 2, c[:-1] + footprint / 2
+    assert both_lo.min() <= lo + 1e-9 and both_hi.max() >= hi - 1e-9
+    assert np.all(both_lo[1:] <= both_hi[:-1] + 1e-9)  # consecutive pairs' common parts leave no gap

@@ -221,9 +221,25 @@ def _overlap_share(a: np.ndarray, b: np.ndarray) -> float:
     return float(inter / area)
 
 
+#: Stated GPS sigmas by which a pair's telemetry baseline may be wrong when the pair gates are applied
+#: (:func:`select_pairs`'s ``position_sigma_m``): two, per shot, so ``2 sqrt(2) sigma`` on a baseline.
+GATE_POSITION_SIGMAS = 2.0
+
+
 def select_pairs(camera: Camera, poses: list[Pose], ground_z_m: float = 0.0,
-                 config: MotionStereoConfig | None = None) -> list[PairCandidate]:
+                 config: MotionStereoConfig | None = None, position_sigma_m: float = 0.0) -> list[PairCandidate]:
     """Candidate pairs from the telemetry footprints; selected ones have ``reason=None``.
+
+    With ``position_sigma_m`` (the telemetry's stated horizontal error [m]) the gates allow for it:
+    the footprint overlap is taken with the two shots moved toward each other by up to
+    ``GATE_POSITION_SIGMAS sqrt(2) sigma`` together (at most half the baseline), the upper baseline/height
+    limit on the baseline shortened by that much (the lower limit stays on the telemetry's baseline:
+    a baseline that looks short may be short). Why: at the
+    field (0.5 m GNSS, 5.6 m along-track baselines at 60 % forward overlap) the telemetry put a
+    pair of true overlap 0.6 at 0.498 and B/H 0.703 (true 0.56); it was refused, and the pit only
+    those two shots saw got no depth. A pair let in this way is still checked against its images
+    (five-point pose, inliers), and its depth scale comes from the block adjustment, not from the
+    telemetry baseline. The reported ``overlap`` and ``baseline_m`` stay the telemetry's.
 
     Parameters
     ----------
@@ -243,6 +259,9 @@ def select_pairs(camera: Camera, poses: list[Pose], ground_z_m: float = 0.0,
         ``max_partners`` best is left out of the list).
     """
     cfg = config or MotionStereoConfig()
+    if not (np.isfinite(position_sigma_m) and position_sigma_m >= 0):
+        raise InputError(f"position_sigma_m: expected a finite value >= 0, got {position_sigma_m}")
+    allow = GATE_POSITION_SIGMAS * np.sqrt(2.0) * float(position_sigma_m)
     fps = [footprint(camera, p, ground_z_m) for p in poses]
     ok, bad = [], []
     for i in range(len(poses)):
@@ -254,13 +273,23 @@ def select_pairs(camera: Camera, poses: list[Pose], ground_z_m: float = 0.0,
             b = float(np.linalg.norm(cj - ci))
             h = float(0.5 * (ci[2] + cj[2]) - ground_z_m)
             c = PairCandidate(i, j, ov, b, h)
-            if ov < cfg.min_overlap:
-                bad.append(_with(c, "too_little_overlap", f"footprint overlap {ov:.2f} < {cfg.min_overlap:g}"))
-            elif c.b_over_h < cfg.min_b_over_h:
+            slack = min(allow, 0.5 * b)
+            ov_best = ov
+            if slack > 0 and ov < cfg.min_overlap:  # the overlap with the baseline as short as the error allows
+                u = 0.5 * slack * (cj - ci) / max(b, 1e-12)  # both shots moved toward each other: order-free
+                mi, mj = (Pose(p.rotation, p.translation + d, p.to_frame, p.from_frame)
+                          for p, d in ((poses[i], u), (poses[j], -u)))
+                ov_best = max(ov, _overlap_share(footprint(camera, mi, ground_z_m), footprint(camera, mj, ground_z_m)))
+            why = f" (allowing {slack:.2f} m of baseline error)" if slack > 0 else ""
+            hh = max(h, 1e-9)
+            if ov_best < cfg.min_overlap:
+                bad.append(_with(c, "too_little_overlap", f"footprint overlap {ov:.2f} < {cfg.min_overlap:g}" + why))
+            elif c.b_over_h < cfg.min_b_over_h:  # no allowance here: a short baseline may truly be short
                 bad.append(_with(c, "baseline_too_short",
                                  f"baseline/height {c.b_over_h:.3f} < {cfg.min_b_over_h:g} ({b:.3f} m at {h:.2f} m)"))
-            elif c.b_over_h > cfg.max_b_over_h:
-                bad.append(_with(c, "baseline_too_long", f"baseline/height {c.b_over_h:.3f} > {cfg.max_b_over_h:g}"))
+            elif (b - slack) / hh > cfg.max_b_over_h:
+                bad.append(_with(c, "baseline_too_long", f"baseline/height {c.b_over_h:.3f} > {cfg.max_b_over_h:g}"
+                                 + why))
             else:
                 ok.append(c)
     ok.sort(key=lambda c: (abs(c.b_over_h - cfg.target_b_over_h) - 0.1 * c.overlap, c.i, c.j))
@@ -625,7 +654,7 @@ def refine_poses_from_images(images, camera: Camera, poses: list[Pose], sigma: T
     sigma = sigma or TelemetrySigma()
     get = images if callable(images) else (lambda i: images[i])
     gen = np.random.default_rng(rng)
-    chosen = [c for c in select_pairs(camera, poses, ground_z_m, cfg) if c.reason is None]
+    chosen = [c for c in select_pairs(camera, poses, ground_z_m, cfg, sigma.gps_sigma_m) if c.reason is None]
     cache: dict[int, tuple[np.ndarray, Features]] = {}
 
     def shot(i):
@@ -825,7 +854,7 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         raise InputError(f"names: expected one name per pose ({n}), got {len(names)}")
     names = names or [f"shot_{i}" for i in range(n)]
     gen = np.random.default_rng(rng)
-    cands = select_pairs(camera, poses, ground_z_m, cfg)
+    cands = select_pairs(camera, poses, ground_z_m, cfg, sigma.gps_sigma_m)
     chosen = [c for c in cands if c.reason is None]
     report_pairs = [c.to_dict(names) for c in cands if c.reason is not None]
     cache: dict[int, tuple[np.ndarray, Features]] = {}

@@ -90,13 +90,22 @@ MIN_SHOTS_PER_LINE = 3
 
 
 def _motion_centres(lo: float, hi: float, footprint: float, overlap: float) -> np.ndarray:
-    """Shot centres of a single-camera line: spaced at most ``(1 - overlap)`` footprints, at least
-    :data:`MIN_SHOTS_PER_LINE` of them, centred on the line, so each shot has stereo partners."""
+    """Shot centres of a single-camera line over ``[lo, hi]`` (along-track coordinates [m]).
+
+    Motion stereo needs every ground point in two shots. Consecutive shots ``c_k``, ``c_k+1`` see
+    ``[c_k+1 - w/2, c_k + w/2]`` together (``w`` the footprint), so the line's second shot must lie
+    at most ``w/2`` inside ``lo`` and its second-last at most ``w/2`` inside ``hi``: one shot more at
+    each end than a covering line needs (the photogrammetric practice of flying a base beyond the
+    block). Spacing ``(1 - overlap) w`` (the largest the overlap allows: the longest baselines),
+    at least :data:`MIN_SHOTS_PER_LINE` shots, centred on the line. Before, the line's end shots
+    were placed to cover the area with one footprint each: at the field's overlap 0.6 the last
+    quarter footprint at each end was seen by one shot only, and a 0.76 m pit there never got depth.
+    """
     step = footprint * (1 - overlap)
-    span = max(hi - lo - footprint, 0.0)
-    n = max(int(np.ceil(span / step - 1e-9)) + 1, MIN_SHOTS_PER_LINE)
+    span = max(hi - lo - footprint, 0.0)  # the range the second .. second-last shots must span
+    n = max(int(np.ceil(span / step - 1e-9)) + 3, MIN_SHOTS_PER_LINE)
     mid = (lo + hi) / 2
-    half = max(span, (n - 1) * step) / 2
+    half = (n - 1) * step / 2
     return np.linspace(mid - half, mid + half, n)
 
 
