@@ -259,7 +259,7 @@ def main() -> int:
                          **{k: st.evaluation[k] for k in KEYS}, "tie": pairs.get("tie"),
                          "pairs_used": pairs.get("pairs_used"), "pairs_rejected": pairs.get("pairs_rejected"),
                          "paths": plan_checks(st.terrain, t1, ugv_r)})
-            if kind == "single_075":
+            if kind == "single":  # the field's own overlap: the target's row
                 error_picture(st.terrain, t1,
                               Path(__file__).resolve().parent / "results" / "mapping_field_single_error.png")
         missions = [] if args.no_mission else mission_rows(root)
@@ -317,7 +317,15 @@ def main() -> int:
             md.append(f"| {m['variant']} | {m['start_error_m']:.2f} m | {cm(m['rmse_flat_m'])} / "
                       f"{m['hazard_recall']:.3f} / {m['hazard_precision']:.3f} | {m['found']} / {m['planners']} | "
                       f"{m['valid']} | {m['crossed']} | {m['chosen']} | {m['seconds']:.0f} s |")
-    md += ["", "Error maps of the 'now' rig map and the single camera's: `mapping_field_rig_error.png`, "
+    if "single" in surveys:
+        md += ["", "Single camera: every line flies one shot beyond each end of the area (motion stereo needs every "
+               "ground point in two shots; before, the last quarter footprint at each end of a line was in one shot "
+               "only and the 0.76 m pit in the crop's south-east corner never got depth), and the pair gates allow "
+               "for the stated GNSS error (the two shots that see that pit came out of the telemetry at overlap "
+               "0.498 and B/H 0.703 against 0.6 and 0.56 true, and were refused). 'pairs' in the .json: "
+               + ", ".join(f"{r['variant']}: {r['pairs_used']} used, rejected {r['pairs_rejected']}"
+                           for r in rows if r["survey"] == "single") + "."]
+    md += ["", "Error maps of the 'now' rig map and the single camera's (overlap 0.6): `mapping_field_rig_error.png`, "
            "`mapping_field_single_error.png` (elevation error from blue -20 cm to red +20 cm, grey unknown, "
            "white false hazard, black missed hazard; half resolution)."]
     write_results("mapping_field", {"machine": start_load, "load_avg_1m_at_end": end_load, "area_m": AREA,
