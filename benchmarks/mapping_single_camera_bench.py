@@ -319,7 +319,9 @@ def main(argv=None) -> int:
                    f"(the block keeps the telemetry's mean error and nothing else). With {sig[0][2]} shots at "
                    f"{pairs_[0][1]['height_m']:.2f} m the expected common error per axis is "
                    f"sqrt(({sig[0][1]:.2f} cm)^2 + ({sig[0][0]:.2f} cm)^2) = {np.hypot(sig[0][0], sig[0][1]):.2f} cm "
-                   "(GPS 2 cm / sqrt(S); height x tan(1 deg) / sqrt(S))."]
+                   "(GPS 2 cm / sqrt(S); height x tan(1 deg) / sqrt(S)). A single-camera line flies one shot beyond each "
+                   "end of the area since the field's missed pit (issue 12): 12 shots a lab survey where runs before "
+                   "had 9, so each layout's telemetry draw differs from theirs."]
     t = timing
     tm_ = t["motion_timing_s"]
     md += ["", f"Per pair at {t['size']} on the same frames (the rig survey's left shots; warm, cold first calls apart):",
