@@ -103,8 +103,8 @@ def test_single_camera_survey_sees_every_point_of_the_area_from_two_consecutive_
     for overlap in (0.6, 0.8):
         spec = dataclasses.replace(s.config.survey, stereo="none", overlap=overlap, attitude_jitter_deg=0.0)
         shots = plan_survey(s, cam, spec)
-        inside = [np.array([cv2.pointPolygonTest(footprint_xy(cam, sh.world_from_camera()).astype(np.float32),
-                                                 (float(x), float(y)), False) >= 0 for x, y in pts]) for sh in shots]
+        polys = [footprint_xy(cam, sh.world_from_camera()).astype(np.float32) for sh in shots]
+        inside = [np.array([cv2.pointPolygonTest(q, (float(x), float(y)), False) >= 0 for x, y in pts]) for q in polys]
         pair = np.zeros(len(pts), bool)
         for k in range(len(shots) - 1):
             if shots[k].strip == shots[k + 1].strip:
