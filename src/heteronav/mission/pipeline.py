@@ -132,7 +132,7 @@ def run_pipeline(inputs: MissionInputs, world=None, progress: ProgressHook | Non
     def land() -> None:
         from heteronav.mission.landing import LandingConfig
 
-        lc = LandingConfig()
+        lc = LandingConfig().scaled_to_marker(inputs.config.ugv.marker_size_m)  # the field's marker is 3x the lab's
         d = w.detections
         z0 = steps.ground_height_m(w.terrain if w.terrain_source == "rig stereo" else None, d.start_xy_m)
         start = np.array([d.start_xy_m[0], d.start_xy_m[1], lc.fsm.search_height_m + z0])

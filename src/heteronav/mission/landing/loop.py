@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from enum import Enum
 
 import numpy as np
@@ -58,6 +58,8 @@ LANDING_GAINS = CascadedPidGains(
     y=PidAxisGains(kp=16.0, ki=0.0, kd=8.0),
     z=PidAxisGains(kp=16.0, ki=1.0, kd=8.0),
 )
+#: Side of the roof marker the landing's defaults are tuned for: the lab UGV's [m].
+REFERENCE_MARKER_SIZE_M = 0.16
 #: DJI Tello battery: about 13 min of hover per charge [fraction per s].
 TELLO_DRAIN_PER_S = 1.0 / (13 * 60)
 #: DJI Tello footprint without guards: 98 mm x 92.5 mm (half-sizes, body x and y) [m].
@@ -213,6 +215,42 @@ class LandingConfig:
         for iv in self.occlusions_s:
             if len(iv) != 2 or not iv[0] < iv[1]:
                 raise InputError(f"occlusions_s: expected (t0, t1) pairs with t0 < t1, got {iv!r}")
+
+    def scaled_to_marker(self, marker_size_m: float) -> LandingConfig:
+        """This configuration for a roof marker of side ``marker_size_m`` [m].
+
+        The defaults are tuned for the lab's marker (:data:`REFERENCE_MARKER_SIZE_M`). A marker
+        ``k`` times larger is seen from ``k`` times higher at the same size in pixels, so every
+        length scales by ``k``: the state machine's heights, error thresholds and speed thresholds,
+        the filter's position noise and acceleration spread, the search spiral, the lowest render
+        height and the time limit. The descent rate scales by at most 2; the final land and climb
+        rates stay as they are, since the touchdown's sink-speed limit belongs to the drone, not
+        to the marker. The vehicle, its gains and the camera stay the same. ``k = 1`` returns this
+        configuration.
+
+        Parameters
+        ----------
+        marker_size_m : float
+            Side of the UGV's roof marker [m].
+
+        Returns
+        -------
+        LandingConfig
+        """
+        k = positive("marker_size_m", marker_size_m) / REFERENCE_MARKER_SIZE_M
+        if k == 1.0:
+            return self
+        f, e = self.fsm, self.ekf
+        lengths = ("search_height_m", "track_height_m", "safety_height_m", "marker_visible_height_m",
+                   "stable_error_m", "stable_rel_speed_m_s", "max_ekf_std_m", "abort_error_m", "land_error_m",
+                   "land_rel_speed_m_s", "stationary_speed_m_s")
+        fsm = replace(f, descend_rate_m_s=f.descend_rate_m_s * min(k, 2.0),
+                      **{name: getattr(f, name) * k for name in lengths})
+        ekf = replace(e, **{name: getattr(e, name) * k for name in ("accel_sigma_m_s2", "position_sigma_m",
+                                                                   "height_sigma_m", "init_speed_sigma_m_s")})
+        camera = replace(self.camera, min_render_height_m=self.camera.min_render_height_m * k)
+        return replace(self, fsm=fsm, ekf=ekf, camera=camera, max_time_s=self.max_time_s * k,
+                       spiral_pitch_m=self.spiral_pitch_m * k, spiral_speed_m_s=self.spiral_speed_m_s * k)
 
 
 class LandingStatus(str, Enum):
@@ -590,4 +628,4 @@ def config_dict(config: LandingConfig) -> dict:
 
 
 __all__ = ["BatteryConfig", "COL", "LANDING_GAINS", "LOG_COLUMNS", "LandingConfig", "LandingResult", "LandingStatus",
-           "NavNoiseConfig", "TouchdownConfig", "UgvMotion", "config_dict", "fly_landing"]
+           "NavNoiseConfig", "REFERENCE_MARKER_SIZE_M", "TouchdownConfig", "UgvMotion", "config_dict", "fly_landing"]
