@@ -298,3 +298,94 @@ def test_a_mover_the_detector_misses_is_not_predicted():
     assert seen.collision["reported"] is True
     with pytest.raises(InputError, match="^uav_recall"):
         dataclasses.replace(CFG, uav_recall=1.5)
+
+
+def test_costmap_seen_layer_is_the_cameras_view_and_the_footprint():
+    grid = GridSpec.covering(3.0, 3.0, RES)
+    X, Y = grid.xy_mesh()
+    cm = LocalCostmap(grid, np.zeros(grid.shape), np.zeros(grid.shape, bool), 2.8, 0.2, 0.03)
+    pose = np.array([1.0, 1.5, 0.0])
+    cm.recentre(pose[:2])
+    f = render_depth(SENSOR, pose, grid, np.zeros(grid.shape))
+    cm.update(*frame_points(SENSOR, f), f.origin_m[:2])
+    gr, gc, wr, wc = cm.window()
+    seen = np.zeros(grid.shape, bool)
+    seen[gr, gc] = cm.seen[wr, wc]
+    # Independent check: the camera's horizontal field of view (29 deg either side of the
+    # heading, from the camera on the front edge) and its range; a cell of slack at the edges.
+    cam = pose[:2] + [SENSOR.forward_offset_m, 0.0]
+    dx, dy = X - cam[0], Y - cam[1]
+    bearing = np.degrees(np.abs(np.arctan2(dy, dx)))
+    slack = np.degrees(np.arctan2(1.5 * RES, np.maximum(np.hypot(dx, dy), 1e-9)))
+    in_view = (bearing <= 29.0 + slack) & (np.hypot(dx, dy) <= SENSOR.max_range_m / np.cos(np.radians(29.0)) + RES)
+    assert seen.sum() > 100
+    assert not (seen & ~in_view & (dx > 1.5 * RES)).any()
+    assert not seen[dx < -RES].any()  # nothing behind the camera
+    # Well inside the view (past the ground's first return, short of the range): all seen.
+    core = (bearing <= 20.0) & (dx >= 0.4) & (dx <= 0.9)
+    assert seen[core].all()
+    # The footprint's cells are marked seen by the robot, the window keeps them when it moves.
+    cm.mark_seen(np.array([[0.9, 1.5], [0.92, 1.46]]))
+    r, c = grid.world_to_index(np.array([[0.9, 1.5]]))[0]
+    cm.recentre([1.0 + 3 * RES, 1.5])
+    assert cm.seen[r - cm.r0, c - cm.c0]
+    assert np.isinf(cm.unknown_distance_m).sum() == 0  # the window's edge is unknown
+
+
+def test_guard_refuses_a_turn_into_the_unseen_side_of_a_box():
+    # A box beside the UGV's left rear, of which the camera saw only the far end of its front
+    # face when it drove past: the disc check against what was sensed lets the UGV turn on the
+    # spot, and the turn would swing a corner into the box's unseen part (the third session's lab
+    # collisions). The guard refuses both turns and lets it drive on.
+    from heteronav.vehicles.dynamic_drive import _UnknownGuard, _footprint_points
+    from heteronav.vehicles.local_planner import ramp_rollouts
+
+    grid = GridSpec.covering(3.0, 3.0, RES)
+    X, Y = grid.xy_mesh()
+    box = (X >= 0.78) & (X <= 0.98) & (Y >= 1.65) & (Y <= 1.85)
+    face = box & (X >= 0.96) & (Y >= 1.74)
+    cm = LocalCostmap(grid, np.zeros(grid.shape), np.zeros(grid.shape, bool), 2.8, 0.2, 0.03)
+    pose = np.array([1.0, 1.5, 0.0])
+    cm.recentre(pose[:2])
+    gr, gc, wr, wc = cm.window()
+    cm.seen[wr, wc] = ~(box & ~face)[gr, gc]
+    cm.hits[wr, wc] = np.where(face[gr, gc], 6, 0)
+    cm._dist = cm._udist = None
+    r_robot = float(np.hypot(0.3, 0.25) / 2)
+    assert cm.clearance_at(pose[None, :2])[0] - r_robot > 0.02  # the sensed face is out of reach
+    guard = _UnknownGuard(cm, 0.3, 0.25, 0.35)
+    guard.set_pose(pose)
+    body = _footprint_points(0.3, 0.25, RES)
+    for w_target in (2.0, -2.0):
+        traj = ramp_rollouts(pose, 0.0, 0.0, np.array([0.0]), np.array([w_target]), 0.9, 6.0, 1.0, 6)
+        assert any(footprint_hits_static(p, body, grid, box) for p in traj[0])  # the truth: it would hit
+        assert not guard(traj)[0]
+    straight = ramp_rollouts(pose, 0.0, 0.0, np.array([0.3]), np.array([0.0]), 0.9, 6.0, 1.0, 6)
+    assert not any(footprint_hits_static(p, body, grid, box) for p in straight[0])
+    assert guard(straight)[0]
+    # Once the camera has seen the rest of the box (marked occupied, nothing unseen), the guard
+    # has nothing to say: the obstacle layer's own clearance check takes over.
+    cm.seen[wr, wc] = True
+    cm.hits[wr, wc] = np.where(box[gr, gc], 6, 0)
+    cm._dist = cm._udist = None
+    guard.set_pose(pose)
+    assert guard(traj)[0] and cm.clearance_at(pose[None, :2])[0] - r_robot < 0.02
+
+
+@pytest.mark.slow
+def test_lab_trial_that_turned_into_an_unseen_box_now_does_not():
+    # Lab trial 27 without movers (seed 2027, the third session's benchmark): the UGV turned on
+    # the spot into the corner of a box it had driven past, outside its camera's view.
+    from heteronav.sim import load_scene
+    from heteronav.vehicles.dynamic_bench import drive_base, drive_configs, trial_world
+
+    base = drive_base(load_scene("lab"))
+    cfg, _ = drive_configs(base, snapshots=0)
+    w_seed, d_seed = np.random.SeedSequence([2027, 0, 27]).spawn(2)
+    world = trial_world(base, 0, 2, np.random.default_rng(w_seed))
+    r = drive_dynamic(world, cfg, np.random.default_rng(d_seed))
+    assert r.status is not DriveStatus.COLLISION, r.reason
+    # The truth, independently: the footprint never covered a blocked cell of the true world.
+    from heteronav.vehicles.dynamic_drive import _footprint_points
+    body = _footprint_points(world.length_m, world.width_m, world.grid.resolution_m)
+    assert not any(footprint_hits_static(p, body, world.grid, world.true_blocked) for p in r.pose)

@@ -11,6 +11,12 @@ Layers, all on a square window of the drive grid (cell-aligned with it) centred 
   return marks and it takes ``max_hits`` clear rays to forget a saturated cell. A mover that
   walked away is cleared by the rays that now pass through its cells. Invalid returns (NaN: out of
   range, no surface) neither mark nor clear.
+* **seen**: cells some ray has crossed or ended in (gaps of a cell between one frame's rays
+  closed), or that the robot's own footprint covered
+  (:meth:`LocalCostmap.mark_seen`); the rest of the window is *unknown*: a box there may be one the
+  depth camera never saw (outside its 58-deg field of view, inside its minimum range, or behind
+  the robot). ``unknown_distance_m`` is the distance from each cell centre to the nearest unknown
+  cell; the drive keeps its footprint out of unknown cells (:mod:`heteronav.vehicles.dynamic_drive`);
 * **inflation**: ``distance_m``, the Euclidean distance from each cell centre to the nearest
   static or occupied cell [m]; the robot's centre is safe where it exceeds the robot's radius,
   and ``inflated`` blocks the cells within ``robot_radius_m + margin_m``.
@@ -34,8 +40,9 @@ from heteronav.geometry.grid import GridSpec
 
 
 @njit(cache=True, nogil=True)
-def _mark_clear(hits, r0, c0, x0, y0, res, ground, ox, oy, pts, valid, h_obs, max_hits, mark):
-    """Update ``hits`` (a window whose cell (0, 0) is global cell (r0, c0)) with depth points."""
+def _mark_clear(hits, seen, r0, c0, x0, y0, res, ground, ox, oy, pts, valid, h_obs, max_hits, mark):
+    """Update ``hits`` (a window whose cell (0, 0) is global cell (r0, c0)) with depth points, and
+    set ``seen`` on every cell a ray crossed or ended in."""
     wr, wc = hits.shape
     gr, gc = ground.shape
     for i in range(pts.shape[0]):
@@ -65,10 +72,13 @@ def _mark_clear(hits, r0, c0, x0, y0, res, ground, ox, oy, pts, valid, h_obs, ma
             if (qr != last_r or qc != last_c) and 0 <= qr < wr and 0 <= qc < wc:
                 if hits[qr, qc] > 0:
                     hits[qr, qc] -= 1
+                seen[qr, qc] = True
             last_r, last_c = qr, qc
         er, ec = r - r0, c - c0
-        if obstacle and 0 <= er < wr and 0 <= ec < wc:
-            hits[er, ec] = min(hits[er, ec] + mark, max_hits)
+        if 0 <= er < wr and 0 <= ec < wc:
+            seen[er, ec] = True
+            if obstacle:
+                hits[er, ec] = min(hits[er, ec] + mark, max_hits)
 
 
 class LocalCostmap:
@@ -112,6 +122,7 @@ class LocalCostmap:
         self.max_hits = int(max_hits)
         self.mark = int(mark)
         self.hits = np.zeros((self.n, self.n), np.int16)
+        self.seen = np.zeros((self.n, self.n), np.bool_)
         #: Time each occupied cell was first marked [s] (inf where free): a tracked mover's disc
         #: resets only cells marked in the last ``mover_reset_age_s``.
         self.first_t = np.full((self.n, self.n), np.inf)
@@ -120,6 +131,7 @@ class LocalCostmap:
         self.c0 = 0
         self._placed = False
         self._dist = None
+        self._udist = None
 
     # ------------------------------------------------------------------ window
     def recentre(self, xy_m) -> None:
@@ -129,6 +141,7 @@ class LocalCostmap:
         if self._placed and (r0, c0) == (self.r0, self.c0):
             return
         new = np.zeros_like(self.hits)
+        new_seen = np.zeros_like(self.seen)
         new_t = np.full(self.first_t.shape, np.inf)
         if self._placed:
             dr, dc = r0 - self.r0, c0 - self.c0
@@ -137,9 +150,12 @@ class LocalCostmap:
                 dst = (slice(max(0, -dr), n - max(0, dr)), slice(max(0, -dc), n - max(0, dc)))
                 src = (slice(max(0, dr), n - max(0, -dr)), slice(max(0, dc), n - max(0, -dc)))
                 new[dst] = self.hits[src]
+                new_seen[dst] = self.seen[src]
                 new_t[dst] = self.first_t[src]
         self.hits, self.first_t, self.r0, self.c0, self._placed = new, new_t, r0, c0, True
+        self.seen = new_seen
         self._dist = None
+        self._udist = None
 
     def window(self) -> tuple[slice, slice, slice, slice]:
         """(rows, cols) slices of the global grid inside the window, and the matching window slices."""
@@ -183,13 +199,52 @@ class LocalCostmap:
                     young = sub & (t_s - self.first_t[ix] < self.mover_reset_age_s)
                     block[young] = 0
                     self.hits[ix] = block
-        _mark_clear(self.hits, self.r0, self.c0, self.grid.origin_xy[0], self.grid.origin_xy[1],
+        frame_seen = np.zeros_like(self.seen)
+        _mark_clear(self.hits, frame_seen, self.r0, self.c0, self.grid.origin_xy[0], self.grid.origin_xy[1],
                     self.grid.resolution_m, self.ground, float(origin_xy[0]), float(origin_xy[1]), pts,
                     np.ascontiguousarray(valid, np.bool_), self.obstacle_height_m, self.max_hits, self.mark)
+        # The frame's rays fan out (32 columns over 58 deg: ~1 cell apart at 0.6 m in the lab) and
+        # each stops 1.5 cells short of its return, so single cells between them go unseen; a
+        # box (at least several cells wide) cannot hide in such a gap: close them.
+        self.seen |= ndimage.binary_closing(frame_seen, structure=np.ones((3, 3), bool), border_value=0)
+        self.seen |= frame_seen
         occ = self.hits > 0
         self.first_t[occ & ~np.isfinite(self.first_t)] = t_s
         self.first_t[~occ] = np.inf
         self._dist = None
+        self._udist = None
+
+    def mark_seen(self, xy_m) -> None:
+        """Mark the cells holding world points ``xy_m`` (..., 2) [m] as seen (e.g. the cells the
+        robot's footprint covers: nothing static stands where the robot is)."""
+        r, c, inside = self._cells(xy_m)
+        if inside.any():
+            self.seen[r[inside], c[inside]] = True
+            self._udist = None
+
+    @property
+    def unknown_distance_m(self) -> np.ndarray:
+        """(n, n) float: distance from each cell centre to the nearest cell no ray has seen and the
+        robot has not covered (inf if there is none; off-window counts as unknown) [m]."""
+        if self._udist is None:
+            pad = np.zeros((self.n + 2, self.n + 2), bool)
+            pad[1:-1, 1:-1] = self.seen
+            self._udist = (ndimage.distance_transform_edt(pad) * self.grid.resolution_m)[1:-1, 1:-1]
+        return self._udist
+
+    def unknown_clearance_at(self, xy_m: np.ndarray) -> np.ndarray:
+        """(...,) distance [m] from world points (..., 2) to the nearest unknown cell (0 off the window)."""
+        r, c, inside = self._cells(xy_m)
+        out = np.zeros(np.shape(xy_m)[:-1])
+        out[inside] = self.unknown_distance_m[r[inside], c[inside]]
+        return out
+
+    def _cells(self, xy_m):
+        xy = np.asarray(xy_m, float)
+        res, (x0, y0) = self.grid.resolution_m, self.grid.origin_xy
+        c = np.floor((xy[..., 0] - x0) / res + 0.5).astype(np.int64) - self.c0
+        r = np.floor((y0 - xy[..., 1]) / res + 0.5).astype(np.int64) - self.r0
+        return r, c, (r >= 0) & (r < self.n) & (c >= 0) & (c < self.n)
 
     @property
     def occupied(self) -> np.ndarray:

@@ -130,7 +130,9 @@ def drive_configs(base: DriveBase, **overrides) -> tuple[DriveConfig, DriveConfi
     sensor = sensor_for_ugv(base.config.ugv, base.world.scale)
     common = dict(speed_m_s=base.speed_m_s, sensor=sensor, uav_width_px_per_m=base.uav_width_px_per_m,
                   uav_position_sigma_m=2.0 / base.uav_width_px_per_m,
-                  uav_recall=DETECTOR_RECALL.get(base.config.name, min(DETECTOR_RECALL.values())))
+                  uav_recall=DETECTOR_RECALL.get(base.config.name, min(DETECTOR_RECALL.values())),
+                  # A prior about the scene's objects (not a trial's boxes): its largest box diagonal.
+                  unseen_extent_m=float(np.hypot(base.config.box_size_m[1], base.config.box_size_m[1])))
     common.update(overrides)
     return DriveConfig(reactive=True, **common), DriveConfig(reactive=False, **common)
 

@@ -164,6 +164,10 @@ class DriveConfig:
         Keep up to this many costmap snapshots (for the report).
     depth_hook : callable or None
         ``depth_hook(depth_m (H, W)) -> (H, W)`` applied to every frame (fault injection in tests).
+    unseen_extent_m : float or None
+        How far an obstacle the depth camera saw part of may reach into cells it has not seen [m]
+        (the footprint is kept out of those cells: ``_UnknownGuard``); default 4 robot radii.
+        The benchmark passes the scene's largest box diagonal.
     """
 
     speed_m_s: float = 0.3
@@ -187,6 +191,7 @@ class DriveConfig:
     compare_astar: bool = False
     snapshots: int = 6
     depth_hook: object = None
+    unseen_extent_m: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("speed_m_s", "control_hz", "physics_hz", "patience_s", "uav_rate_hz"):
@@ -423,11 +428,85 @@ class _PathFollower:
 
 
 # ---------------------------------------------------------------------- the drive
-def _arc_is_clear(pose, v: float, w: float, clearance, r_robot: float, dwa: DwaParams) -> bool:
-    """Whether the arc of ``(v, w)`` over half the DWA horizon keeps the margin from obstacles."""
+def _arc_is_clear(pose, v: float, w: float, clearance, r_robot: float, dwa: DwaParams, footprint_ok=None) -> bool:
+    """Whether the arc of ``(v, w)`` over half the DWA horizon keeps the margin from obstacles
+    (and, with ``footprint_ok``, keeps the footprint out of unknown cells)."""
     times = np.linspace(0.0, 0.5 * dwa.horizon_s, dwa.n_steps // 2 + 1)
-    xy = arcs(pose, np.array([v]), np.array([w]), times)[0, :, :2]
-    return bool(np.all(clearance(xy) - r_robot >= dwa.safety_m))
+    traj = arcs(pose, np.array([v]), np.array([w]), times)
+    if not np.all(clearance(traj[0, :, :2]) - r_robot >= dwa.safety_m):
+        return False
+    return footprint_ok is None or bool(footprint_ok(traj[:, 1:])[0])
+
+
+class _UnknownGuard:
+    """Keeps the UGV's footprint out of unseen cells next to an obstacle it saw part of.
+
+    The depth camera looks forward (58 deg), so a box the UGV drives past is seen only on the
+    faces that were in view; the rest of it lies in cells no ray has crossed. Those cells are
+    the danger: a robot that turns on the spot or swings a corner next to a box it saw part of
+    hits the part it did not see (every static collision of the third session's lab trials was
+    so). Here, a cell is *dangerous* when no ray has crossed it and the robot's footprint has not
+    covered it (:attr:`LocalCostmap.seen`) and it lies within ``extent_m`` of a cell the sensor
+    holds occupied (an obstacle extends at most that far: the scene's largest box diagonal, a
+    prior about the world's objects, not the trial's truth). Unseen cells far from anything seen
+    stay free (the UAV's map covers the scene; only boxes it missed are not in it).
+
+    The footprint rectangle is covered by eight discs (four along its length, two across; they
+    reach about half a cell beyond its sides and 1-2 cells beyond its ends). A pose is safe when
+    every disc's centre is at least its radius from the nearest dangerous cell; a motion is allowed
+    when all its poses, checked at four points between consecutive instants of the rollout, are
+    safe, or no worse than the robot stands now (a robot whose discs already touch such cells is
+    not frozen, but cannot turn its corners further into them).
+    """
+
+    def __init__(self, cmap: LocalCostmap, length_m: float, width_m: float, extent_m: float) -> None:
+        self.cmap = cmap
+        # Eight discs: four along the length, two across (radius hypot(L / 8, W / 4)).
+        a = (np.arange(4) - 1.5) * (length_m / 4)
+        b = np.array([-1.0, 1.0]) * (width_m / 4)
+        self.centres = np.stack(np.meshgrid(a, b, indexing="ij"), -1).reshape(-1, 2)
+        self.radius = float(np.hypot(length_m / 8, width_m / 4))
+        self.extent_m = float(extent_m)
+        self.tol = 0.25 * cmap.grid.resolution_m
+        self.now = 0.0
+        self.pose = np.zeros(3)
+        self._dist = None
+
+    def set_pose(self, pose) -> None:
+        """The robot's pose now; the dangerous cells from the costmap as it is now."""
+        cm = self.cmap
+        self.pose = np.asarray(pose, float).reshape(3)
+        res = cm.grid.resolution_m
+        occ = cm.occupied
+        if occ.any():
+            near = ndimage.distance_transform_edt(~occ) * res <= self.extent_m
+            danger = near & ~cm.seen
+        else:
+            danger = np.zeros_like(occ)
+        if danger.any():
+            self._dist = ndimage.distance_transform_edt(~danger) * res
+        else:
+            self._dist = np.full(occ.shape, np.inf)
+        self.now = float(self.margin(self.pose))
+
+    def margin(self, poses: np.ndarray) -> np.ndarray:
+        """(...,) smallest (distance to unknown - disc radius) over the discs at poses (..., 3) [m]."""
+        p = np.asarray(poses, float)
+        c, s = np.cos(p[..., 2])[..., None], np.sin(p[..., 2])[..., None]
+        x = p[..., 0, None] + c * self.centres[:, 0] - s * self.centres[:, 1]
+        y = p[..., 1, None] + s * self.centres[:, 0] + c * self.centres[:, 1]
+        r, cc, inside = self.cmap._cells(np.stack([x, y], -1))
+        d = np.full(x.shape, np.inf)
+        d[inside] = self._dist[r[inside], cc[inside]]
+        return (d - self.radius).min(axis=-1)
+
+    def __call__(self, traj: np.ndarray) -> np.ndarray:
+        """(S,) bool: which rollouts (S, T, 3) from the current pose stay unknown-safe."""
+        full = np.concatenate([np.broadcast_to(self.pose, (traj.shape[0], 1, 3)), traj], axis=1)
+        f = np.array([0.25, 0.5, 0.75, 1.0])[None, None, :, None]
+        dense = full[:, :-1, None, :] + f * (full[:, 1:, None, :] - full[:, :-1, None, :])
+        m = self.margin(dense.reshape(traj.shape[0], -1, 3))
+        return np.all(m >= min(0.0, self.now) - self.tol, axis=1)
 
 
 def _still_is_safe(pose, clearance, pred: MoverPrediction, t: float, r_robot: float, dwa: DwaParams) -> bool:
@@ -547,6 +626,11 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     h_obs = config.obstacle_height_m or max(3 * res, 0.02 * world.scale)
     window = config.window_m or (2 * sensor.max_range_m + 4 * r_robot)
     cmap = LocalCostmap(g, world.map_ground_m, world.map_blocked, window, r_robot, h_obs, margin)
+    # The UGV knows the disc it starts in (radius plus a cell) is clear; the rest of its
+    # surroundings are unknown until its depth camera has seen them or its footprint covered them.
+    cmap.recentre(start[:2])
+    cmap.mark_seen(np.stack([X[own], Y[own]], 1))
+    guard = _UnknownGuard(cmap, world.length_m, world.width_m, config.unseen_extent_m or 4 * r_robot)
     movers = list(world.movers)
 
     true_pose = start.copy()
@@ -657,6 +741,11 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                     cmap.update(pts, valid, frame.origin_m[:2], t_s=t)
             else:
                 blind_s += dt
+            # Nothing static stands where the robot's footprint is.
+            c_, s_ = np.cos(pose[2]), np.sin(pose[2])
+            cmap.mark_seen(np.stack([pose[0] + c_ * body[:, 0] - s_ * body[:, 1],
+                                     pose[1] + s_ * body[:, 0] + c_ * body[:, 1]], 1))
+            guard.set_pose(pose)
             # 4. Global repair.
             gsr, gsc, wsr, wsc = cmap.window()
             want = static_free[gsr, gsc] & ~cmap.occupied_inflated()[wsr, wsc]
@@ -712,8 +801,9 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             if cmap.clearance_at(pose[None, :2])[0] > r_robot + dwa.safety_m:
                 follower.update(pose[:2], 4 * r_robot + v_cruise * dt)
                 err = wrap_angle(follower.heading[follower.i] - pose[2])
-                if abs(err) > 0.2:
-                    v_cmd, w_cmd, mode = 0.0, float(np.sign(err) * 0.5 * dwa.omega_max_rad_s), "turn"
+                w_turn = float(np.sign(err) * 0.5 * dwa.omega_max_rad_s)
+                if abs(err) > 0.2 and _arc_is_clear(pose, 0.0, w_turn, cmap.clearance_at, r_robot, dwa, guard):
+                    v_cmd, w_cmd, mode = 0.0, w_turn, "turn"
             if blind_s >= config.patience_s:
                 status, reason = DriveStatus.BLOCKED, (f"the depth sensor gave no usable frame for "
                                                        f"{blind_s:.1f} s (NaN or out of range)")
@@ -722,7 +812,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             v_cmd, w_cmd, mode = 0.0, 0.0, "stop"
             if not _still_is_safe(pose, cmap.clearance_at, pred, t, r_robot, dwa):
                 choice = dwa_command(pose, v_now, w_now, dt, pose[:2], np.zeros((0, 2)), cmap.clearance_at, pred,
-                                     t, r_robot, dwa)
+                                     t, r_robot, dwa, footprint_ok=guard)
                 v_cmd, w_cmd, mode = choice.v_m_s, choice.omega_rad_s, "dwa"
             if no_path_s >= config.patience_s:
                 status, reason = DriveStatus.BLOCKED, (f"no path to the goal for {no_path_s:.1f} s "
@@ -745,12 +835,19 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                                 v_ref * follower.kappa[i]])
                 v_cmd, w_cmd = tracking_control(pose, ref, gains)
                 v_cmd = float(np.clip(v_cmd, -dwa.v_reverse_m_s, v_cruise))
-            if config.reactive and free and not _arc_is_clear(pose, v_cmd, w_cmd, clear_fn, r_robot, dwa):
-                free = False  # the tracker's (or the turn's) own arc would graze something: DWA
+            if config.reactive and free and not _arc_is_clear(pose, v_cmd, w_cmd, clear_fn, r_robot, dwa, guard):
+                # The tracker's (or the turn's) own arc would graze something, or swing a corner
+                # into space the camera has not seen: turn in place toward the path if that is
+                # clear (the camera then looks where the robot will go), else the DWA.
+                w_turn = float(np.sign(head_err) * min(dwa.omega_max_rad_s, 4 * abs(head_err)))
+                if abs(head_err) > 0.1 and _arc_is_clear(pose, 0.0, w_turn, clear_fn, r_robot, dwa, guard):
+                    v_cmd, w_cmd, mode = 0.0, w_turn, "turn"
+                else:
+                    free = False
             if not free:
                 mode = "dwa"
                 choice = dwa_command(pose, v_now, w_now, dt, carrot, ahead[:: max(len(ahead) // 40, 1)],
-                                     cmap.clearance_at, pred, t, r_robot, dwa)
+                                     cmap.clearance_at, pred, t, r_robot, dwa, footprint_ok=guard)
                 v_cmd, w_cmd = choice.v_m_s, choice.omega_rad_s
                 if not choice.admissible and cmap.clearance_at(pose[None, :2])[0] - r_robot < dwa.safety_m:
                     # Too close to something sensed late (out of view or inside the minimum range

@@ -192,10 +192,14 @@ class DwaChoice:
     collision_time_s: float
     target_v_m_s: float = 0.0
     target_omega_rad_s: float = 0.0
+    #: Whether some rollout other than standing still stays clear of static obstacles (when the
+    #: choice is not admissible only because of the movers, the robot waits; it is not boxed in).
+    static_way_out: bool = True
 
 
 def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_xy: np.ndarray, clearance,
-                movers: MoverPrediction, t_now_s: float, robot_radius_m: float, params: DwaParams) -> DwaChoice:
+                movers: MoverPrediction, t_now_s: float, robot_radius_m: float, params: DwaParams,
+                footprint_ok=None) -> DwaChoice:
     """One DWA cycle.
 
     Parameters
@@ -219,6 +223,10 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     robot_radius_m : float
         Circumscribed radius [m].
     params : DwaParams
+    footprint_ok : callable, optional
+        ``footprint_ok(rollouts (S, T, 3)) -> (S,) bool``: an extra static check of each rollout's
+        poses (the drive's: the footprint stays out of cells the depth camera never saw); a
+        rollout it rejects counts as one that hits a static obstacle.
 
     Returns
     -------
@@ -246,6 +254,9 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     traj = ramp_rollouts(pose, v_now, w_now, V, W, p.accel_m_s2, p.alpha_rad_s2, p.horizon_s, p.n_steps)
     xy = traj[..., :2]
     static_clear = clearance(xy) - robot_radius_m  # (S, T)
+    if footprint_ok is not None:
+        # A rejected rollout hits "static" from its first instant (standing still is kept below).
+        static_clear = np.where(np.asarray(footprint_ok(traj), bool)[:, None], static_clear, -np.inf)
     clear = static_clear
     mover_pen = np.zeros(len(V))
     if len(movers.radius_m):
@@ -292,6 +303,7 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     # Every arc collides. Static obstacles come first: only arcs that stay clear of them (standing
     # still always does) are considered; among those, the one whose collision with a mover comes
     # last, and then the one that keeps the largest gap up to then.
+    way_out = bool((static_ok & ~still).any())
     cand_all = np.flatnonzero(static_ok)
     if cand_all.size == 0:  # moving too fast to stop within the window: brake hardest
         cand_all = np.flatnonzero(V_cmd <= V_cmd.min() + 1e-12)
@@ -301,7 +313,7 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     gap = np.where(upto, clear[cand], np.inf).min(axis=1)
     gap = np.where(np.isfinite(gap), gap, clear[cand].min(axis=1))
     k = int(cand[np.argmax(gap)])
-    return DwaChoice(float(V_cmd[k]), float(W_cmd[k]), False, float(first[k]), float(V[k]), float(W[k]))
+    return DwaChoice(float(V_cmd[k]), float(W_cmd[k]), False, float(first[k]), float(V[k]), float(W[k]), way_out)
 
 
 def _in_tracks(end_xy: np.ndarray, movers: MoverPrediction, reach_m: float, track_s: float) -> np.ndarray:
