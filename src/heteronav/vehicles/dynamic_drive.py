@@ -21,7 +21,9 @@ One control cycle (``control_hz``, 10 Hz by default):
    predictions, the eq. 2.14 tracker follows it; otherwise the DWA picks an arc; if no arc is safe
    for ``patience_s`` (boxed in) the drive ends ``blocked``. The command goes through the
    skid-steer's wheel saturation (:func:`heteronav.vehicles.ugv.apply_drive`) and the pose is
-   integrated exactly at ``physics_hz``.
+   integrated exactly at ``physics_hz``. Every motion (tracker arc, turn, DWA rollout) must also
+   keep the footprint out of the cells next to a sensed obstacle that the camera never saw
+   (``_UnknownGuard``: the unseen side of a box seen in part).
 
 The **baseline** (``DriveConfig(reactive=False)``) is today's drive: the global path planned once
 on the UAV map, followed by the eq. 2.14 tracker, blind.
