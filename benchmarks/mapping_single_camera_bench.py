@@ -156,7 +156,7 @@ def block_shift(survey: Path, report: dict) -> dict | None:
     return {"x_m": float(m[0]), "y_m": float(m[1]), "norm_m": float(np.hypot(*m))}
 
 
-def telemetry_mean_shift(survey: Path, report: dict) -> dict | None:
+def telemetry_mean_shift(survey: Path, report: dict, attitude: bool = True, floor: dict | None = None) -> dict | None:
     """The ground shift that the telemetry's mean errors alone predict for the block (benchmark only:
     it reads the survey's truth).
 
@@ -166,6 +166,11 @@ def telemetry_mean_shift(survey: Path, report: dict) -> dict | None:
     If the block adjustment kept only the telemetry's mean error (what no image sees), this equals the
     block shift; a scale applied about a wrong centre, a gauge left to the tracks or a mis-weighted prior
     would show as a difference. Also returns the mean errors themselves and the flying height.
+    ``attitude=False``: the mean GPS error alone (what should remain once the level-ground prior has
+    removed the block's common tilt; the mean yaw error's share stays in it, small near the centre).
+    ``floor`` (:func:`true_ground_tilt`'s result) with ``attitude=False``: the true poses also rotated, about
+    their centroid, by the rotation that levels the true floor's plane: what levelling the block on a floor
+    that is itself tilted leaves (the prior's own error).
     """
     from scipy.spatial.transform import Rotation
 
@@ -176,16 +181,124 @@ def telemetry_mean_shift(survey: Path, report: dict) -> dict | None:
     used = [e["shot"] for e in report["poses"]]
     dc = np.mean([tel[s].translation - tru[s].translation for s in used], 0)
     rv = np.mean([Rotation.from_matrix(tel[s].rotation @ tru[s].rotation.T).as_rotvec() for s in used], 0)
+    if not attitude:
+        rv = np.zeros(3)
+    F, m = np.eye(3), np.mean([tru[s].translation for s in used], 0)
+    if floor is not None:
+        n = np.array([-floor["slope_east"], -floor["slope_north"], 1.0])
+        n /= np.linalg.norm(n)
+        axis = np.array([n[1], -n[0], 0.0])
+        F = Rotation.from_rotvec(axis / max(np.linalg.norm(axis), 1e-15) * np.arccos(n[2])).as_matrix()
     Q = Rotation.from_rotvec(rv).as_matrix()
     moved = []
     for s in used:
         M = np.eye(4)
-        M[:3, :3], M[:3, 3] = Q @ tru[s].rotation, tru[s].translation + dc
+        M[:3, :3], M[:3, 3] = F @ Q @ tru[s].rotation, m + F @ (tru[s].translation - m) + dc
         moved.append({"shot": s, "world_from_camera": M.tolist()})
     out = block_shift(survey, {"poses": moved})
     out.update(gps_mean_m=[float(v) for v in dc], attitude_mean_deg=[float(v) for v in np.rad2deg(rv)],
                height_m=float(np.mean([tru[s].translation[2] for s in used])), shots=len(used))
     return out
+
+
+def true_ground_tilt(survey: Path) -> dict:
+    """The truth's ground plane (benchmark only): :func:`heteronav.mapping.shot_adjust.fit_ground_plane`
+    on the true elevation of the cells that are no hazard (every 4th row and column): how far the
+    'level on the whole' that the lab's team file states is from its realised floor."""
+    from heteronav.mapping.shot_adjust import fit_ground_plane
+    from heteronav.mapping.stitch_stage import load_truth
+
+    t = load_truth(survey / "truth")
+    rr, cc = np.mgrid[0:t.grid.rows:4, 0:t.grid.cols:4]
+    keep = ~t.hazard[rr, cc]
+    xy = t.grid.cell_to_world(np.c_[rr[keep], cc[keep]])
+    coef, _, _, scatter, _ = fit_ground_plane(np.c_[xy, t.elevation[rr, cc][keep]])
+    return {"slope_east": float(coef[0]), "slope_north": float(coef[1]),
+            "tilt_deg": float(np.rad2deg(np.arctan(np.hypot(coef[0], coef[1])))), "scatter_m": scatter}
+
+
+def _single_level(survey: Path, out: Path, level: bool):
+    """The terrain stage on a single-camera survey with the level-ground prior on or off."""
+    return run_terrain(survey, out, evaluate=True, level_ground=level)
+
+
+def level_main(seeds, fresh, args) -> int:
+    """``--level``: each layout's single-camera terrain with the level-ground prior off and on, side by side
+    (no rig row and no per-pair timing: the prior changes neither). Writes ``results/mapping_single_camera_level``."""
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        ov = survey_overrides(stereo="none", camera="tello", attitude_sigma_deg=1.0, gps_sigma_m=0.02,
+                              attitude_jitter_deg=1.0)
+        for seed in seeds:
+            folder = tmp / f"single_{seed}"
+            write_survey(load_scene("lab", seed, **ov), folder)
+            tilt = true_ground_tilt(folder)
+            for level in (False, True):
+                t0 = time.perf_counter()
+                res = _single_level(folder, tmp / f"t_{seed}_{int(level)}", level)
+                secs = time.perf_counter() - t0
+                rep = json.loads((res.out_dir / "pairs.json").read_text())
+                row = {k: res.evaluation[k] for k in KEYS}
+                row.update(seed=seed, fresh=seed in fresh, level_ground=level, pairs=res.pairs, seconds=secs,
+                           levelling=rep.get("level_ground"), adjustment=rep.get("adjustment"),
+                           marker_scale=rep.get("marker_scale"), true_ground=tilt,
+                           block_shift=block_shift(folder, rep), predicted_shift=telemetry_mean_shift(folder, rep),
+                           gps_shift=telemetry_mean_shift(folder, rep, attitude=False),
+                           gps_floor_shift=telemetry_mean_shift(folder, rep, attitude=False, floor=tilt))
+                rows.append(row)
+                print({k: v for k, v in row.items() if k not in ("adjustment",)}, flush=True)
+    cm = lambda v: f"{100 * v:.2f}"  # noqa: E731
+
+    def sh(b):
+        return "-" if not b else f"{100 * b['norm_m']:.2f} ({100 * b['x_m']:+.2f}, {100 * b['y_m']:+.2f})"
+
+    load = machine()["load_avg_1m_at_start"]
+    md = ["# Single camera, lab: the level-ground prior off and on", "",
+          f"Load average {load} at start (the shared 2-core machine; the map times are indicative only, the accuracy "
+          "figures do not depend on the load). Run: "
+          f"`python benchmarks/mapping_single_camera_bench.py --level --seeds {args.seeds} --fresh {args.fresh}`.", "",
+          "Each layout: one single-camera survey (Tello-like camera, distortion on, attitude jitter and sigma 1 deg, "
+          "GPS 2 cm), its terrain with the prior off (the default without `ground_level` in team.json) and on "
+          "(`run_terrain(..., level_ground=True)`). 'Fitted tilt': the ground plane fitted to the adjusted block's "
+          "tracks (+- its statistical 1-sigma), removed when on. 'True floor tilt': the truth's non-hazard ground "
+          "fitted the same way (the prior's own error: the lab floor's 1 cm undulation is not exactly level "
+          "on the whole). Shifts [cm] (east, north): 'block' measured against the true poses; 'telemetry mean' "
+          "predicted by the shots' mean GPS and attitude errors; 'GPS mean' by the mean GPS error alone; 'GPS mean + "
+          "true floor' by the mean GPS error with the true poses rotated as levelling the true floor's plane would "
+          "(what the prior should leave: its own error is the floor's tilt).", "",
+          "| layout | prior | recall | precision | RMSE flat | RMSE hazards | pits / hills missed | fitted tilt | "
+          "true floor tilt | block shift | telemetry mean's shift | GPS mean's shift | GPS mean + true floor's shift | "
+          "map time |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lv, tg = r["levelling"], r["true_ground"]
+        fit = (f"{lv['tilt_deg']:.3f} +- {lv['tilt_sigma_deg']:.3f} deg" + ("" if lv["applied"] else " (not applied)")
+               if lv else "-")
+        md.append(f"| {r['seed']}{' (fresh)' if r['fresh'] else ''} | {'on' if r['level_ground'] else 'off'} | "
+                  f"{r['hazard_recall']:.3f} | {r['hazard_precision']:.3f} | {cm(r['rmse_flat_m'])} cm | "
+                  f"{cm(r['rmse_hazard_m'])} cm | {r['pits_missed']} / {r['hills_missed']} | {fit} | "
+                  f"{tg['tilt_deg']:.3f} deg | {sh(r['block_shift'])} | {sh(r['predicted_shift'])} | "
+                  f"{sh(r['gps_shift'])} | {sh(r['gps_floor_shift'])} | {r['seconds']:.0f} s |")
+    for level in (False, True):
+        rs = [r for r in rows if r["level_ground"] is level]
+        if not rs:
+            continue
+        ok = sum(r["hazard_recall"] >= 0.95 and r["hazard_precision"] >= 0.8 for r in rs)
+        shifts = [100 * r["block_shift"]["norm_m"] for r in rs]
+        md += ["", f"Prior {'on' if level else 'off'}: recall >= 0.95 with precision >= 0.8 on {ok} of {len(rs)} "
+               f"layouts; recall {min(r['hazard_recall'] for r in rs):.3f}-{max(r['hazard_recall'] for r in rs):.3f}, "
+               f"precision {min(r['hazard_precision'] for r in rs):.3f}-{max(r['hazard_precision'] for r in rs):.3f}; "
+               f"flat RMSE <= 1.5 cm on {sum(r['rmse_flat_m'] <= 0.015 for r in rs)} of {len(rs)}; block shift "
+               f"{min(shifts):.2f}-{max(shifts):.2f} cm (mean {np.mean(shifts):.2f})."]
+        for key, what in ((("gps_shift", "GPS mean"), ("gps_floor_shift", "GPS mean + true floor")) if level
+                          else (("predicted_shift", "telemetry mean"),)):
+            d = [100 * np.hypot(r["block_shift"]["x_m"] - r[key]["x_m"], r["block_shift"]["y_m"] - r[key]["y_m"])
+                 for r in rs]
+            md[-1] += f" Block shift against the {what}'s shift: {np.median(d):.2f} cm apart (median), at most {max(d):.2f} cm."
+    write_results("mapping_single_camera_level", {"machine": machine(), "rows": rows}, "\n".join(md) + "\n")
+    print("\n".join(md))
+    return 0
 
 
 def _single_without_adjustment(survey: Path) -> dict:
@@ -228,8 +341,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default=",".join(map(str, SEEDS)), help="lab layouts, e.g. 0-8 or 0,1,6")
     ap.add_argument("--fresh", default=",".join(map(str, FRESH)), help="which of them are fresh (labels only)")
     ap.add_argument("--no-baseline", action="store_true", help="skip the no-block-adjustment row")
+    ap.add_argument("--level", action="store_true",
+                    help="the level-ground prior off and on per layout (writes mapping_single_camera_level)")
     args = ap.parse_args(argv)
     seeds, fresh = _seeds(args.seeds), set(_seeds(args.fresh)) if args.fresh else set()
+    if args.level:
+        return level_main(seeds, fresh, args)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

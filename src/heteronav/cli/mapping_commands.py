@@ -91,6 +91,8 @@ def terrain_cmd(
     workers: Optional[int] = typer.Option(None, "--workers", help=WORKERS_HELP),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help=SCHEDULER_HELP),
     dask: bool = typer.Option(False, "--dask", help=DASK_HELP),
+    level_ground: Optional[bool] = typer.Option(None, "--level-ground/--no-level-ground",
+                                                help="Single camera: the ground is level on the whole; level the adjusted block on it (default: team.json's ground_level)."),
     # --- DEM input (issue 17) ---
     dem: Optional[Path] = typer.Option(None, "--dem", help="Build the map from a DEM (GeoTIFF, .asc, or .npy with --resolution) instead of a survey."),
     crs: Optional[str] = typer.Option(None, "--crs", help="CRS of a DEM file that has none."),
@@ -117,7 +119,7 @@ def terrain_cmd(
         positive("--resolution", resolution)
     with progress_bar() as hook, make_executor(workers, scheduler, "dask" if dask else "auto") as ex:
         res = run_terrain(survey_dir, out, evaluate=evaluate, disparity=disparity.value, poses=poses.value,
-                          resolution_m=resolution, geotiff=geotiff, executor=ex, progress=hook)
+                          resolution_m=resolution, geotiff=geotiff, executor=ex, progress=hook, level_ground=level_ground)
     g = res.terrain.grid
     console.print(f"terrain from {res.pairs} pairs: {g.cols}x{g.rows} cells at {100 * g.resolution_m:.2f} cm, "
                   f"{100 * res.terrain.hazard.mean():.1f} % hazard, {100 * res.terrain.unknown.mean():.1f} % unknown "

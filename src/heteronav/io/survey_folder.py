@@ -8,7 +8,8 @@ Three layouts are read, in this order of detection:
        telemetry.csv              one row per shot (see :mod:`heteronav.io.telemetry`)
        camera.json                the shots' intrinsics (:meth:`Camera.to_dict`)
        team.json                  optional: what the team states about its robots and sensors
-                                  (marker, UGV body, goal, hazard rules, sensor sigmas, home)
+                                  (marker, UGV body, goal, hazard rules, sensor sigmas, home;
+                                  ``ground_level``: true when the area's ground is level on the whole)
        stereo/rig.json            optional: rig stereo pairs (``pairs[].name``, ``left_shot``,
                                   ``baseline_m``, ``right_shot`` null for a rig pair), with
                                   ``stereo/<name>_left.png`` and ``_right.png``
@@ -527,6 +528,16 @@ def write_survey_files(stage: Path, telemetry, camera: Camera, team: dict | None
         write_json(stage / TEAM_FILE, team)
 
 
+def stated_level_ground(team: dict) -> bool:
+    """``team.json``'s ``ground_level``: the team states that the ground of the area is level on the
+    whole (a lab floor), a prior the single-camera terrain may use
+    (:attr:`heteronav.mapping.motion_stereo.MotionStereoConfig.level_ground`). False when absent."""
+    v = (team or {}).get("ground_level", False)
+    if not isinstance(v, bool):
+        raise InputError(f"team.json: ground_level: expected true or false, got {v!r}")
+    return v
+
+
 def without_truth(sf: SurveyFolder) -> SurveyFolder:
     """The same survey as the pipeline may see it: the truth folder forgotten."""
     import dataclasses
@@ -536,4 +547,4 @@ def without_truth(sf: SurveyFolder) -> SurveyFolder:
 
 __all__ = ["IMAGE_SUFFIXES", "LATLON_COLUMNS", "MAX_REAL_WIDTH_PX", "RigPair", "SurveyFolder", "TEAM_FILE",
            "check_footprints_overlap", "ground_footprint", "image_size", "read_camera_file", "read_survey_folder",
-           "without_truth", "write_survey_files"]
+           "stated_level_ground", "without_truth", "write_survey_files"]

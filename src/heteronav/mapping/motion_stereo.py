@@ -133,6 +133,17 @@ class MotionStereoConfig:
         only the rotations are averaged (:func:`average_rotations`).
     adjust_sigma_px, adjust_max_tracks : float, int
         The adjustment's feature error [px] and most tracks (defaults 0.5, 4000).
+    level_ground : bool
+        The team states that the ground of the area is level on the whole (a lab floor): after the
+        block adjustment, fit the ground plane to the adjusted tracks and rotate the whole block
+        about the cameras' GPS centroid so that it is level
+        (:func:`heteronav.mapping.shot_adjust.level_block`), before any pair is rectified. This
+        removes the block's common tilt, the telemetry's mean attitude error, which no image sees
+        and which shifts the whole map by flying height x that error. Wrong on a hillside: default
+        False (``team.json``'s ``ground_level`` sets it for the terrain stage and the mission).
+    level_gate_sigma, level_floor_deg : float
+        A fitted tilt beyond ``level_gate_sigma x attitude sigma / sqrt(shots) + level_floor_deg``
+        [deg] is not removed (the ground is then not level as stated; defaults 4 and 0.25).
     """
 
     min_overlap: float = 0.5
@@ -151,6 +162,9 @@ class MotionStereoConfig:
     adjust: bool = True
     adjust_sigma_px: float = 0.5
     adjust_max_tracks: int = 4000
+    level_ground: bool = False
+    level_gate_sigma: float = 4.0
+    level_floor_deg: float = 0.25
 
     def __post_init__(self) -> None:
         in_range("min_overlap", self.min_overlap, 0.0, 1.0)
@@ -713,6 +727,24 @@ def _marker_scale(poses, shots, shot, camera: Camera, marker: dict):
     return marker_scale(poses, corners, float(marker["marker_size_m"]))
 
 
+def _level(chosen, rels, poses, refined, adjustment, sigma: TelemetrySigma, cfg: MotionStereoConfig):
+    """The ground plane of the adjusted block's tracks and the tilt to remove (:func:`shot_adjust.level_block`),
+    pivoting on the GPS centroid of the shots in passed pairs; gate from the stated attitude sigma.
+    Returns the (levelled, or unchanged) poses and the :class:`~heteronav.mapping.shot_adjust.GroundLevelling`."""
+    from heteronav.mapping.shot_adjust import GroundLevelling, level_block
+
+    used = sorted({c.i for c, r in zip(chosen, rels) if r.second_from_first is not None}
+                  | {c.j for c, r in zip(chosen, rels) if r.second_from_first is not None})
+    pivot = np.mean([poses[k].translation for k in used], 0) if used else np.zeros(3)
+    if adjustment is None or len(adjustment.points) == 0:
+        nan2 = np.full(2, np.nan)
+        return refined, GroundLevelling(False, "no block adjustment (its tracks are what the ground plane is fitted to)",
+                                        nan2, nan2, float("nan"), 0, 0, float("nan"), pivot, np.eye(3))
+    gate = cfg.level_gate_sigma * max(sigma.attitude_sigma_deg, 0.01) / np.sqrt(len(used)) + cfg.level_floor_deg
+    out, _, levelling = level_block(refined, adjustment.points, pivot, max_tilt_deg=gate)
+    return out, levelling
+
+
 def _scale_block(poses, scale):
     from heteronav.mapping.shot_adjust import scale_block
 
@@ -887,6 +919,9 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
     t_adj = time.perf_counter()
     refined, adjustment = _refine_poses(chosen, rels, shot, camera, poses, sigma, cfg, gen)
     clock["adjust"] = time.perf_counter() - t_adj
+    levelling = None
+    if cfg.level_ground:  # the stated level ground: the block's common tilt removed (never its yaw, never per shot)
+        refined, levelling = _level(chosen, rels, poses, refined, adjustment, sigma, cfg)
     scale = None
     if adjustment is not None and marker is not None:  # the block's scale from the marker's known size
         scale = _marker_scale(refined, sorted({c.i for c in chosen} | {c.j for c in chosen}), shot, camera, marker)
@@ -927,6 +962,7 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
               "timing_s": dict(clock, pairs=len(chosen), shots=len(cache)),
               "adjustment": adjustment.to_dict() if adjustment is not None else None,
               "marker_scale": scale.to_dict() if scale is not None else None,
+              "level_ground": levelling.to_dict() if levelling is not None else None,
               "poses": [{"shot": names[k], "world_from_camera": np.round(refined[k].matrix(), 7).tolist()}
                         for k in range(n)]}
     if not pts:

@@ -23,7 +23,7 @@ the telemetry's mean, which averages the GPS error over all shots instead of tak
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -53,6 +53,9 @@ class ShotAdjustment:
     parts : int
         Connected parts of the block (shots joined by shared tracks); each part's scale comes from
         its own shots' telemetry, so with more than one the parts do not share one scale error.
+    points : (T, 3) ndarray
+        The adjusted tracks' world points (ENU) [m], in the same frame as ``poses`` (what
+        :func:`level_block` fits the ground plane to); empty when nothing was adjusted.
     """
 
     poses: list
@@ -63,6 +66,7 @@ class ShotAdjustment:
     centre_shift_m: np.ndarray
     seconds: float = float("nan")
     parts: int = 0
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False, compare=False)
 
     def to_dict(self) -> dict:
         return {"seconds": None if not np.isfinite(self.seconds) else round(float(self.seconds), 3),
@@ -272,7 +276,7 @@ def adjust_shots(poses: list[Pose], track: np.ndarray, shot: np.ndarray, xy_norm
     after = float(np.sqrt(np.mean(reproj_px(c, X, track, shot, xy) ** 2)))
     out = [Pose(R[k], c[k], p.to_frame, p.from_frame) if seen[k] else p for k, p in enumerate(poses)]
     shift = np.where(seen, np.linalg.norm(c - c0, axis=1), 0.0)
-    return ShotAdjustment(out, T, len(track), before, after, shift, parts=len(parts))
+    return ShotAdjustment(out, T, len(track), before, after, shift, parts=len(parts), points=X)
 
 
 def _similarity_to_priors(c, X, c0, sig_c, seen, sig_rot):
@@ -333,6 +337,184 @@ def _rescale_to_priors(c, X, c0, sig_c, seen):
 
 
 
+@dataclass(frozen=True)
+class GroundLevelling:
+    """Result of :func:`level_block`: the ground plane fitted to the block's points and the tilt removed.
+
+    Attributes
+    ----------
+    applied : bool
+        Whether the block was rotated.
+    reason : str
+        ``"used"`` or why the block was left as it was.
+    slope : (2,) ndarray
+        The fitted plane's slopes ``dz/dx``, ``dz/dy`` (east, north) before levelling [m/m].
+    slope_sigma : (2,) ndarray
+        Their one-sigma uncertainties from the inliers' scatter [m/m] (statistical only: the
+        ground's own gentle relief about a level plane is an error the fit cannot see).
+    tilt_deg : float
+        Angle between the fitted plane's normal and the vertical [deg] (the rotation applied).
+    points, inliers : int
+        Points given and points within the trim of the final fit.
+    scatter_m : float
+        Robust standard deviation of the inliers' heights about the plane (1.4826 MAD) [m].
+    pivot_m : (3,) ndarray
+        The point the block was rotated about (ENU) [m].
+    rotation : (3, 3) ndarray
+        The world-frame rotation applied (identity when not applied); its axis is horizontal.
+    """
+
+    applied: bool
+    reason: str
+    slope: np.ndarray
+    slope_sigma: np.ndarray
+    tilt_deg: float
+    points: int
+    inliers: int
+    scatter_m: float
+    pivot_m: np.ndarray
+    rotation: np.ndarray
+
+    @property
+    def tilt_sigma_deg(self) -> float:
+        """One-sigma uncertainty of the tilt's size [deg] (the slopes' sigmas combined)."""
+        return float(np.rad2deg(np.hypot(*self.slope_sigma)))
+
+    def to_dict(self) -> dict:
+        r = lambda v, n=6: None if not np.isfinite(v) else round(float(v), n)  # noqa: E731
+        return {"applied": bool(self.applied), "reason": self.reason,
+                "slope_east": r(self.slope[0], 7), "slope_north": r(self.slope[1], 7),
+                "slope_sigma": [r(v, 7) for v in self.slope_sigma],
+                "tilt_deg": r(self.tilt_deg, 5), "tilt_sigma_deg": r(self.tilt_sigma_deg, 5),
+                "points": int(self.points), "inliers": int(self.inliers), "scatter_m": r(self.scatter_m, 6),
+                "pivot_m": [round(float(v), 6) for v in self.pivot_m]}
+
+
+def fit_ground_plane(points: np.ndarray, *, scale_m: float = 0.02, trim_sigmas: float = 3.0, rounds: int = 3):
+    """A robust plane ``z = a (x - x0) + b (y - y0) + c`` through points of which most lie on the ground.
+
+    A Cauchy-loss fit (:func:`scipy.optimize.least_squares`, ``f_scale = scale_m``, started level
+    at the median height: the outliers, tops of boxes and floors of pits, pull on it little), then
+    ``rounds`` of trimmed least squares: points within ``trim_sigmas`` robust standard deviations
+    (1.4826 MAD) of the plane are kept and the plane refitted on them by ordinary least squares, so
+    a hazard beyond the trim has no pull at all.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray
+        World points (ENU) [m].
+    scale_m : float
+        The Cauchy loss's scale [m]: about the ground's scatter plus its relief.
+    trim_sigmas : float
+    rounds : int
+
+    Returns
+    -------
+    coef : (3,) ndarray
+        ``a, b`` [m/m] and ``c`` [m], about ``centre``.
+    cov : (3, 3) ndarray
+        Covariance of ``coef`` from the inliers' scatter.
+    inliers : (N,) bool ndarray
+    scatter : float
+        Robust standard deviation of the inliers' residuals [m].
+    centre : (2,) ndarray
+        ``x0, y0``: the points' mean position [m].
+    """
+    from scipy.optimize import least_squares
+
+    P = np.asarray(points, float).reshape(-1, 3)
+    P = P[np.isfinite(P).all(1)]
+    if len(P) < 3:
+        raise InputError(f"points: expected at least 3 finite points, got {len(P)}")
+    centre = P[:, :2].mean(0)
+    A = np.c_[P[:, :2] - centre, np.ones(len(P))]
+    z = P[:, 2]
+    fit = least_squares(lambda q: A @ q - z, np.array([0.0, 0.0, float(np.median(z))]), loss="cauchy",
+                        f_scale=max(float(scale_m), 1e-6))
+    coef = fit.x
+    inl = np.ones(len(P), bool)
+    for _ in range(max(int(rounds), 1)):
+        r = A @ coef - z
+        s = 1.4826 * float(np.median(np.abs(r - np.median(r[inl])))) + 1e-9
+        new = np.abs(r) <= trim_sigmas * s
+        if new.sum() < 3:
+            break
+        inl = new
+        coef = np.linalg.lstsq(A[inl], z[inl], rcond=None)[0]
+    r = A[inl] @ coef - z[inl]
+    scatter = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    dof = max(int(inl.sum()) - 3, 1)
+    cov = float(r @ r) / dof * np.linalg.inv(A[inl].T @ A[inl])
+    full = np.zeros(len(np.asarray(points).reshape(-1, 3)), bool)
+    full[np.flatnonzero(np.isfinite(np.asarray(points, float).reshape(-1, 3)).all(1))[inl]] = True
+    return coef, cov, full, scatter, centre
+
+
+def level_block(poses: list[Pose], points: np.ndarray, pivot_m: np.ndarray, *, max_tilt_deg: float,
+                min_points: int = 50, scale_m: float = 0.02) -> tuple[list[Pose], np.ndarray, GroundLevelling]:
+    """Rotate the whole block so that the ground its points show is level (a stated prior).
+
+    The block's common tilt (its roll and pitch about the cameras' centroid) is nearly a gauge
+    freedom of the adjustment: the images cannot see it and the GPS heights of shots a fraction of a
+    metre apart barely do, so it keeps the mean attitude error of the telemetry, which moves the whole
+    map sideways by flying height x that error. Where the team states the ground is level on the
+    whole, the plane fitted to the block's points (:func:`fit_ground_plane`; the ground dominates,
+    hazards are outliers) gives that tilt, and one rotation about a horizontal axis through
+    ``pivot_m`` levels it: every pose (``R' = Q R``, ``c' = p + Q (c - p)``) and every point. Never
+    the yaw, never per shot.
+
+    Parameters
+    ----------
+    poses : list of Pose
+        The block's ``world_from_camera`` (ENU, OpenCV camera axes) [m].
+    points : (N, 3) ndarray
+        The block's world points [m] (the adjusted tracks: :attr:`ShotAdjustment.points`).
+    pivot_m : (3,) ndarray
+        What the rotation keeps fixed: the cameras' GPS centroid [m].
+    max_tilt_deg : float
+        A fitted tilt beyond this is not removed (the ground is not level, or the fit failed) [deg].
+    min_points : int
+        Fewest points (and inliers) to fit.
+    scale_m : float
+        :func:`fit_ground_plane`'s loss scale [m].
+
+    Returns
+    -------
+    poses : list of Pose
+        Levelled (the input when not applied).
+    points : (N, 3) ndarray
+        Levelled points.
+    levelling : GroundLevelling
+        The fit and whether it was applied.
+    """
+    from scipy.spatial.transform import Rotation
+
+    pivot = np.asarray(pivot_m, float).reshape(3)
+    P = np.asarray(points, float).reshape(-1, 3)
+    nan2 = np.full(2, np.nan)
+    if len(P) < max(int(min_points), 3):
+        return list(poses), P, GroundLevelling(False, f"{len(P)} points < {int(min_points)}", nan2, nan2, float("nan"),
+                                               len(P), 0, float("nan"), pivot, np.eye(3))
+    coef, cov, inl, scatter, _ = fit_ground_plane(P, scale_m=scale_m)
+    slope, slope_sig = coef[:2].copy(), np.sqrt(np.maximum(np.diag(cov)[:2], 0.0))
+    n = np.array([-slope[0], -slope[1], 1.0])
+    n /= np.linalg.norm(n)
+    tilt = float(np.arccos(np.clip(n[2], -1.0, 1.0)))
+    tilt_deg = float(np.rad2deg(tilt))
+
+    def result(applied, reason, Q):
+        return GroundLevelling(applied, reason, slope, slope_sig, tilt_deg, len(P), int(inl.sum()), scatter, pivot, Q)
+
+    if int(inl.sum()) < int(min_points):
+        return list(poses), P, result(False, f"{int(inl.sum())} ground inliers < {int(min_points)}", np.eye(3))
+    if not np.isfinite(tilt_deg) or tilt_deg > float(max_tilt_deg):
+        return list(poses), P, result(False, f"fitted ground tilt {tilt_deg:.3f} deg > {float(max_tilt_deg):.3f} deg: "
+                                             "the ground may not be level; not applied", np.eye(3))
+    axis = np.array([n[1], -n[0], 0.0])  # n x e_z: horizontal, so the rotation has no yaw
+    norm = float(np.linalg.norm(axis))
+    Q = Rotation.from_rotvec(axis / norm * tilt).as_matrix() if norm > 1e-15 else np.eye(3)
+    out = [Pose(Q @ p.rotation, pivot + Q @ (p.translation - pivot), p.to_frame, p.from_frame) for p in poses]
+    return out, pivot + (P - pivot) @ Q.T, result(True, "used", Q)
 
 
 @dataclass(frozen=True)
@@ -404,4 +586,5 @@ def scale_block(poses: list[Pose], scale: float) -> list[Pose]:
     c = np.array([p.translation for p in poses], float)
     m = c.mean(0)
     return [Pose(p.rotation, m + scale * (p.translation - m), p.to_frame, p.from_frame) for p in poses]
-__all__ = ["MarkerScale", "ShotAdjustment", "adjust_shots", "build_tracks", "marker_scale", "scale_block"]
+__all__ = ["GroundLevelling", "MarkerScale", "ShotAdjustment", "adjust_shots", "build_tracks", "fit_ground_plane",
+           "level_block", "marker_scale", "scale_block"]

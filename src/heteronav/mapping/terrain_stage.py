@@ -166,6 +166,9 @@ def _team_info(path) -> dict:
         info["config"] = {"noise": team["sensors"]}
     if isinstance(team.get("ugv"), dict) and "marker_size_m" in team["ugv"]:
         info["ugv"] = team["ugv"]  # its marker's known size scales the single camera's block
+    from heteronav.io.survey_folder import stated_level_ground
+
+    info["ground_level"] = stated_level_ground(team)  # the single camera's level-ground prior
     return info
 
 
@@ -224,11 +227,11 @@ def _build_config(info: dict, window: float) -> TerrainBuildConfig:
 
 
 def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resolution_m, rules, geotiff: bool,
-                       progress=None) -> "TerrainResult":
+                       progress=None, level_ground: bool | None = None) -> "TerrainResult":
     """The single-camera branch of :func:`run_terrain`: motion stereo on ``images/`` + telemetry."""
     from heteronav.io.survey_folder import read_survey_folder
     from heteronav.io.telemetry import read_telemetry_csv
-    from heteronav.mapping.motion_stereo import terrain_from_shots
+    from heteronav.mapping.motion_stereo import MotionStereoConfig, terrain_from_shots
 
     truth = load_truth(path / "truth") if evaluate else None
     sf = read_survey_folder(path, check_overlap=False)  # the folder read and checked once
@@ -256,7 +259,9 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
     def image(i):  # decoded lazily, one shot at a time
         return sf.image(i)
 
+    level = info["ground_level"] if level_ground is None else bool(level_ground)
     tm, report = terrain_from_shots(image, camera, wfc, grid, rules, sigma=sigma, names=names, build=cfg,
+                                    config=MotionStereoConfig(level_ground=level and poses == "telemetry"),
                                     rng=info.get("config", {}).get("seed", 0), progress=progress,
                                     marker=info.get("ugv") if poses == "telemetry" else None)
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
@@ -278,7 +283,7 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
 
 def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str = "stereo", poses: str = "telemetry",
                 resolution_m: float | None = None, rules: HazardRules | None = None,
-                geotiff: bool = False, executor=None, progress=None) -> TerrainResult:
+                geotiff: bool = False, executor=None, progress=None, level_ground: bool | None = None) -> TerrainResult:
     """Build the terrain map of a simulated survey folder's ``stereo/`` pairs and write it.
 
     A folder without rig pairs (a single-camera survey, ``survey --stereo none``) goes through
@@ -295,6 +300,9 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     (:func:`heteronav.mapping.terrain_stream.terrain_from_rig_pairs`: flat memory, the same map as
     :func:`~heteronav.mapping.terrain_build.build_terrain_map`); default this process. The folder
     is read once, through :func:`heteronav.io.survey_folder.read_survey_folder`.
+    ``level_ground`` (single-camera surveys only): use the level-ground prior
+    (:attr:`heteronav.mapping.motion_stereo.MotionStereoConfig.level_ground`); None (default) takes
+    ``team.json``'s ``ground_level`` (off without the key).
     """
     if geotiff:
         from heteronav.io.geotiff import require_rasterio
@@ -317,7 +325,9 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
         if disparity == "truth":
             raise InputError("--disparity: 'truth' needs the simulator's stereo pairs; this is a single-camera survey")
         return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
-                                  rules=rules, geotiff=geotiff)
+                                  rules=rules, geotiff=geotiff, level_ground=level_ground)
+    if level_ground:
+        raise InputError("--level-ground: applies to single-camera surveys only (this one has rig pairs)")
     truth = load_truth(path / "truth") if evaluate else None  # a broken truth folder fails before the work
     from heteronav.io.survey_folder import read_survey_folder
 

@@ -237,7 +237,8 @@ def motion_terrain_step(inputs: MissionInputs):
     StepSkipped
         When the shots do not share one camera, or no pair gives depth (the reasons in the message).
     """
-    from heteronav.mapping.motion_stereo import terrain_from_shots
+    from heteronav.io.survey_folder import stated_level_ground
+    from heteronav.mapping.motion_stereo import MotionStereoConfig, terrain_from_shots
 
     sf = inputs.survey
     cam = sf.cameras[0]
@@ -250,7 +251,8 @@ def motion_terrain_step(inputs: MissionInputs):
         terrain, _report = terrain_from_shots(sf.image, cam, poses, terrain_grid(inputs),
                                               inputs.config.hazard.rules(), sigma=inputs.telemetry_sigma,
                                               names=[r.image for r in sf.telemetry], rng=inputs.config.seed,
-                                              marker=marker)
+                                              marker=marker,
+                                              config=MotionStereoConfig(level_ground=stated_level_ground(sf.team)))
     except InputError as exc:
         raise StepSkipped(f"terrain: motion stereo gave no depth ({exc})") from None
     return terrain, None

@@ -34,9 +34,15 @@ class SurveyResult:
     files: dict[str, str]
 
 
+#: A scene whose gentle ground undulation is at most this amplitude [m] is stated level on the whole
+#: (``team.json``'s ``ground_level``): the lab (1 cm), not scene1-3 (6 cm over 6 m) nor the field (0.3 m).
+LEVEL_UNDULATION_M = 0.02
+
+
 def team_file(scene: Scene) -> dict:
     """``team.json``: what a team flying this scene states about its robots and sensors (the UGV's
-    body and marker, the goal's size, the hazard rules, the telemetry's stated sigmas): the scene's
+    body and marker, the goal's size, the hazard rules, the telemetry's stated sigmas, and
+    ``ground_level`` where the ground is level on the whole, :data:`LEVEL_UNDULATION_M`): the scene's
     configuration, as a spec sheet would give it, not its realised truth."""
     u = scene.config.ugv
     n = scene.config.noise
@@ -47,6 +53,8 @@ def team_file(scene: Scene) -> dict:
         "hazard": {k: float(v) for k, v in vars(scene.truth.terrain.rules).items()},
         "sensors": {"gps_sigma_m": n.gps_sigma_m, "altitude_sigma_m": n.altitude_sigma_m,
                     "attitude_sigma_deg": n.attitude_sigma_deg},
+        # stated only where the ground lies within LEVEL_UNDULATION_M of a level plane (apart from its hazards)
+        **({"ground_level": True} if scene.config.undulation_m <= LEVEL_UNDULATION_M else {}),
     }
 
 
