@@ -201,16 +201,21 @@ def telemetry_mean_shift(survey: Path, report: dict, attitude: bool = True, floo
     return out
 
 
-def true_ground_tilt(survey: Path) -> dict:
+def true_ground_tilt(survey: Path, extent=None) -> dict:
     """The truth's ground plane (benchmark only): :func:`heteronav.mapping.shot_adjust.fit_ground_plane`
-    on the true elevation of the cells that are no hazard (every 4th row and column): how far the
-    'level on the whole' that the lab's team file states is from its realised floor."""
+    on the true elevation of the cells that are no hazard (every 4th row and column; within ``extent``
+    ``(x0, x1, y0, y1)`` [m], the map's, when given): how far the 'level on the whole' that the lab's team
+    file states is from its realised floor."""
     from heteronav.mapping.shot_adjust import fit_ground_plane
     from heteronav.mapping.stitch_stage import load_truth
 
     t = load_truth(survey / "truth")
     rr, cc = np.mgrid[0:t.grid.rows:4, 0:t.grid.cols:4]
     keep = ~t.hazard[rr, cc]
+    if extent is not None:
+        w = t.grid.cell_to_world(np.c_[rr.ravel(), cc.ravel()]).reshape(rr.shape + (2,))
+        keep &= ((w[..., 0] >= extent[0]) & (w[..., 0] <= extent[1]) & (w[..., 1] >= extent[2])
+                 & (w[..., 1] <= extent[3]))
     xy = t.grid.cell_to_world(np.c_[rr[keep], cc[keep]])
     coef, _, _, scatter, _ = fit_ground_plane(np.c_[xy, t.elevation[rr, cc][keep]])
     return {"slope_east": float(coef[0]), "slope_north": float(coef[1]),
@@ -233,11 +238,11 @@ def level_main(seeds, fresh, args) -> int:
         for seed in seeds:
             folder = tmp / f"single_{seed}"
             write_survey(load_scene("lab", seed, **ov), folder)
-            tilt = true_ground_tilt(folder)
             for level in (False, True):
                 t0 = time.perf_counter()
                 res = _single_level(folder, tmp / f"t_{seed}_{int(level)}", level)
                 secs = time.perf_counter() - t0
+                tilt = true_ground_tilt(folder, res.terrain.grid.extent_xy)  # the floor the map covers
                 rep = json.loads((res.out_dir / "pairs.json").read_text())
                 row = {k: res.evaluation[k] for k in KEYS}
                 row.update(seed=seed, fresh=seed in fresh, level_ground=level, pairs=res.pairs, seconds=secs,
@@ -262,7 +267,7 @@ def level_main(seeds, fresh, args) -> int:
           "GPS 2 cm), its terrain with the prior off (the default without `ground_level` in team.json) and on "
           "(`run_terrain(..., level_ground=True)`). 'Fitted tilt': the ground plane fitted to the adjusted block's "
           "tracks (+- its statistical 1-sigma), removed when on. 'True floor tilt': the truth's non-hazard ground "
-          "fitted the same way (the prior's own error: the lab floor's 1 cm undulation is not exactly level "
+          "within the map's extent fitted the same way (the prior's own error: the lab floor's 1 cm undulation is not exactly level "
           "on the whole). Shifts [cm] (east, north): 'block' measured against the true poses; 'telemetry mean' "
           "predicted by the shots' mean GPS and attitude errors; 'GPS mean' by the mean GPS error alone; 'GPS mean + "
           "true floor' by the mean GPS error with the true poses rotated as levelling the true floor's plane would "

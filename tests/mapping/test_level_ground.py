@@ -101,14 +101,17 @@ def test_the_lab_states_a_level_ground_and_the_field_does_not():
     assert scene_config("scene1").undulation_m > LEVEL_UNDULATION_M
 
 
-#: A small lab-like single-camera scene (320x240 shots with distortion at 1.2 m), its telemetry's attitude
-#: error large against its GPS error so that the block's common tilt dominates its shift.
+#: A small lab-like single-camera scene (320x240 shots with distortion at 1.2 m) on a level floor (no
+#: undulation: the prior's assumption holds exactly; the lab's 1 cm undulation tilts its best plane by up to
+#: 0.45 deg, see docs/mapping.md), its telemetry's attitude error large against its GPS error so that the
+#: block's common tilt dominates its shift.
 SMALL = """
 name: small
 seed: 5
 width_m: 2.0
 height_m: 2.0
 resolution_m: 0.005
+undulation_m: 0.0
 n_hills: 1
 hill_height_m: [0.08, 0.10]
 hill_radius_m: [0.12, 0.14]
@@ -157,7 +160,7 @@ def test_on_a_single_camera_survey_the_prior_removes_the_tilts_shift(tilted_surv
     from heteronav.mapping.terrain_stage import run_terrain
 
     team = json.loads((tilted_survey / "team.json").read_text())
-    assert team["ground_level"] is True  # the small scene's 1 cm undulation: stated level
+    assert team["ground_level"] is True  # the small scene's level floor: stated level
     res = {}
     for level in (False, True):
         r = run_terrain(tilted_survey, tmp_path / f"t{int(level)}", evaluate=True, level_ground=level)
