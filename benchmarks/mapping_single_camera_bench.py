@@ -29,6 +29,14 @@ rig pairs), warm (one warm-up call of each first, the cold first call reported a
   block adjustment, then rectification, disparity and points per pair) divided by the pairs that
   gave depth.
 
+The single-camera rows run the terrain stage as a user would: the lab's ``team.json`` states
+``ground_level``, so the level-ground prior is on in them (since issue 12's continuation).
+
+``--level``: instead of all the above, each layout's single-camera terrain with the level-ground prior
+off and on, side by side, with the shifts the telemetry's mean errors, the mean GPS error alone and the
+true floor's tilt predict (``results/mapping_single_camera_level.json`` / ``.md``; no rig row, no
+per-pair timing: the prior changes neither; about 2 minutes a layout on the loaded 2-core machine).
+
 Writes ``results/mapping_single_camera.json`` / ``.md``. Takes about 5 minutes on a quiet 2-core
 machine with the default layouts (the rig survey is the slow one to render).
 """

@@ -82,6 +82,10 @@ def test_terrain_cli(survey, tmp_path):
     assert e["rmse_flat_m"] < 0.02
     r = run("terrain", str(tmp_path), "--out", str(out), ok=False)
     assert r.returncode != 0 and "survey_dir" in r.stderr
+    # the level-ground prior is the single camera's: asked for on rig pairs, a one-line named error
+    r = run("terrain", str(survey), "--out", str(tmp_path / "t2"), "--level-ground", ok=False)
+    assert r.returncode != 0 and "error: --level-ground: " in r.stderr \
+        and "Traceback" not in r.stderr
 
 
 def test_calibrate_dlt_cli(tmp_path):
