@@ -36,6 +36,9 @@ DEFAULT_PLANNER = "visibility"
 STITCH_METHODS = ("pose", "features", "hybrid")
 #: The sections a survey's ``team.json`` may state.
 TEAM_SECTIONS = ("sensors", "ugv", "goal", "hazard", "home")
+#: Statements of ``team.json`` that are no config section: read where they are used (``ground_level``:
+#: :func:`heteronav.io.survey_folder.stated_level_ground`, the single camera's level-ground prior).
+TEAM_STATEMENTS = ("ground_level",)
 
 
 @dataclass(frozen=True)
@@ -289,10 +292,10 @@ def load_mission_config(path, base: MissionConfig | None = None) -> MissionConfi
 def team_overrides(team: dict) -> dict:
     """The sections of a survey's ``team.json`` that configure the mission (unknown sections are an
     error naming the file)."""
-    unknown = sorted(set(team) - set(TEAM_SECTIONS))
+    unknown = sorted(set(team) - set(TEAM_SECTIONS) - set(TEAM_STATEMENTS))
     if unknown:
-        raise InputError(f"team.json: unknown section {unknown[0]!r} (known: {', '.join(TEAM_SECTIONS)})")
-    return dict(team)
+        raise InputError(f"team.json: unknown section {unknown[0]!r} (known: {', '.join(TEAM_SECTIONS + TEAM_STATEMENTS)})")
+    return {k: v for k, v in team.items() if k in TEAM_SECTIONS}
 
 
 __all__ = ["COMPARED_PLANNERS", "DEFAULT_PLANNER", "DriveSettings", "GoalSettings", "HazardSettings", "HomeSettings",
