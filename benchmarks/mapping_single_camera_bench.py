@@ -36,6 +36,8 @@ The single-camera rows run the terrain stage as a user would: the lab's ``team.j
 off and on, side by side, with the shifts the telemetry's mean errors, the mean GPS error alone and the
 true floor's tilt predict (``results/mapping_single_camera_level.json`` / ``.md``; no rig row, no
 per-pair timing: the prior changes neither; about 2 minutes a layout on the loaded 2-core machine).
+``--level --level-floor``: the same on the same layouts with the floor's undulation off (exactly level:
+the prior's assumption holds; ``results/mapping_single_camera_level_floor``).
 
 Writes ``results/mapping_single_camera.json`` / ``.md``. Takes about 5 minutes on a quiet 2-core
 machine with the default layouts (the rig survey is the slow one to render).
@@ -243,6 +245,8 @@ def level_main(seeds, fresh, args) -> int:
         tmp = Path(tmp)
         ov = survey_overrides(stereo="none", camera="tello", attitude_sigma_deg=1.0, gps_sigma_m=0.02,
                               attitude_jitter_deg=1.0)
+        if args.level_floor:
+            ov["undulation_m"] = 0.0  # the same layouts (hazards, texture, flight) on an exactly level floor
         for seed in seeds:
             folder = tmp / f"single_{seed}"
             write_survey(load_scene("lab", seed, **ov), folder)
@@ -267,10 +271,14 @@ def level_main(seeds, fresh, args) -> int:
         return "-" if not b else f"{100 * b['norm_m']:.2f} ({100 * b['x_m']:+.2f}, {100 * b['y_m']:+.2f})"
 
     load = machine()["load_avg_1m_at_start"]
-    md = ["# Single camera, lab: the level-ground prior off and on", "",
+    name = "mapping_single_camera_level" + ("_floor" if args.level_floor else "")
+    floor = (" on an exactly level floor (the lab's 1 cm undulation off: the prior's assumption holds, so what "
+             "the prior leaves should be the GPS mean's shift)" if args.level_floor else "")
+    md = [f"# Single camera, lab{floor}: the level-ground prior off and on", "",
           f"Load average {load} at start (the shared 2-core machine; the map times are indicative only, the accuracy "
           "figures do not depend on the load). Run: "
-          f"`python benchmarks/mapping_single_camera_bench.py --level --seeds {args.seeds} --fresh {args.fresh}`.", "",
+          f"`python benchmarks/mapping_single_camera_bench.py --level{' --level-floor' if args.level_floor else ''} "
+          f"--seeds {args.seeds} --fresh {args.fresh}`.", "",
           "Each layout: one single-camera survey (Tello-like camera, distortion on, attitude jitter and sigma 1 deg, "
           "GPS 2 cm), its terrain with the prior off (the default without `ground_level` in team.json) and on "
           "(`run_terrain(..., level_ground=True)`). 'Fitted tilt': the ground plane fitted to the adjusted block's "
@@ -309,7 +317,8 @@ def level_main(seeds, fresh, args) -> int:
             d = [100 * np.hypot(r["block_shift"]["x_m"] - r[key]["x_m"], r["block_shift"]["y_m"] - r[key]["y_m"])
                  for r in rs]
             md[-1] += f" Block shift against the {what}'s shift: {np.median(d):.2f} cm apart (median), at most {max(d):.2f} cm."
-    write_results("mapping_single_camera_level", {"machine": machine(), "rows": rows}, "\n".join(md) + "\n")
+    write_results(name, {"machine": machine(), "rows": rows, "level_floor": bool(args.level_floor)},
+                  "\n".join(md) + "\n")
     print("\n".join(md))
     return 0
 
@@ -356,6 +365,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-baseline", action="store_true", help="skip the no-block-adjustment row")
     ap.add_argument("--level", action="store_true",
                     help="the level-ground prior off and on per layout (writes mapping_single_camera_level)")
+    ap.add_argument("--level-floor", action="store_true",
+                    help="with --level: the lab's floor undulation off (writes mapping_single_camera_level_floor)")
     args = ap.parse_args(argv)
     seeds, fresh = _seeds(args.seeds), set(_seeds(args.fresh)) if args.fresh else set()
     if args.level:
