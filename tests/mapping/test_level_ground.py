@@ -154,20 +154,60 @@ def tilted_survey(tmp_path_factory):
     return d / "survey"
 
 
+class _Runs:
+    """Motion stereo on the tilted survey as the terrain stage runs it, one run per config (cached)."""
+
+    def __init__(self, survey):
+        from heteronav.io.telemetry import read_telemetry_csv
+        from heteronav.mapping import terrain_stage as ts
+        from heteronav.mapping.stitch_stage import read_camera_json
+
+        self.survey, self.ts = survey, ts
+        self.info = ts._team_info(survey)
+        self.cam = read_camera_json(survey)
+        recs = read_telemetry_csv(survey / "telemetry.csv")
+        self.poses = [r.world_from_camera() for r in recs]
+        self.names = [r.image for r in recs]
+        self.cache = {}
+
+    def __call__(self, key, cfg):
+        from heteronav.io.atomic import read_image
+        from heteronav.mapping.motion_stereo import terrain_from_shots
+
+        if key not in self.cache:
+            ts, info = self.ts, self.info
+            self.cache[key] = terrain_from_shots(
+                lambda i: read_image(self.survey / "images" / self.names[i]), self.cam, self.poses,
+                ts._terrain_grid(info, self.poses, self.cam, None), ts._rules(info, None),
+                sigma=ts._telemetry_sigma(info), names=self.names,
+                build=ts._build_config(info, ts._ground_window(info)), config=cfg,
+                rng=info.get("config", {}).get("seed", 0), marker=info.get("ugv"))
+        return self.cache[key]
+
+
+@pytest.fixture(scope="module")
+def runs(tilted_survey):
+    return _Runs(tilted_survey)
+
+
+def _poses(rep):
+    return {e["shot"]: Pose(np.asarray(e["world_from_camera"])[:3, :3], np.asarray(e["world_from_camera"])[:3, 3],
+                            "world", "camera") for e in rep["poses"]}
+
+
 @pytest.mark.slow
-def test_on_a_single_camera_survey_the_prior_removes_the_tilts_shift(tilted_survey, tmp_path):
+def test_on_a_single_camera_survey_the_prior_removes_the_tilts_shift(tilted_survey, runs):
     from heteronav.io.telemetry import read_telemetry_csv
-    from heteronav.mapping.terrain_stage import run_terrain
+    from heteronav.mapping.terrain_stage import evaluate_terrain
+    from heteronav.mapping.motion_stereo import MotionStereoConfig
 
     team = json.loads((tilted_survey / "team.json").read_text())
     assert team["ground_level"] is True  # the small scene's level floor: stated level
+    assert runs.info["ground_level"] is True
     res = {}
     for level in (False, True):
-        r = run_terrain(tilted_survey, tmp_path / f"t{int(level)}", evaluate=True, level_ground=level)
-        rep = json.loads((r.out_dir / "pairs.json").read_text())
-        poses = {e["shot"]: Pose(np.asarray(e["world_from_camera"])[:3, :3], np.asarray(e["world_from_camera"])[:3, 3],
-                                 "world", "camera") for e in rep["poses"]}
-        res[level] = (r, rep, _shift(tilted_survey, poses))
+        tm, rep = runs(level, MotionStereoConfig(level_ground=level))
+        res[level] = (tm, rep, _shift(tilted_survey, _poses(rep)))
     # what the telemetry's mean GPS error alone would shift the block by (read from the truth)
     tel = {t.image: t for t in read_telemetry_csv(tilted_survey / "telemetry.csv")}
     tru = {t.image: t for t in read_telemetry_csv(tilted_survey / "truth" / "poses.csv")}
@@ -182,36 +222,18 @@ def test_on_a_single_camera_survey_the_prior_removes_the_tilts_shift(tilted_surv
     assert np.linalg.norm(on - gps) < 0.35 * np.linalg.norm(off - gps)
     assert np.linalg.norm(on) < np.linalg.norm(off)
     # the map is no worse for it
-    assert res[True][0].evaluation["rmse_flat_m"] <= res[False][0].evaluation["rmse_flat_m"] + 0.002
+    ev = {k: evaluate_terrain(res[k][0], tilted_survey / "truth") for k in res}
+    assert ev[True]["rmse_flat_m"] <= ev[False]["rmse_flat_m"] + 0.002
 
 
 @pytest.mark.slow
-def test_with_the_prior_off_nothing_changes(tilted_survey, tmp_path):
+def test_with_the_prior_off_nothing_changes(runs):
     """Off (the default for a team file without the key), and on but refused by its gate, give bit-identical
     maps: the prior's only effect is the one rotation."""
-    import dataclasses
+    from heteronav.mapping.motion_stereo import MotionStereoConfig
 
-    from heteronav.io.atomic import read_image
-    from heteronav.io.telemetry import read_telemetry_csv
-    from heteronav.mapping import terrain_stage as ts
-    from heteronav.mapping.motion_stereo import MotionStereoConfig, terrain_from_shots
-    from heteronav.mapping.stitch_stage import read_camera_json
-
-    info = ts._team_info(tilted_survey)
-    recs = read_telemetry_csv(tilted_survey / "telemetry.csv")
-    cam = read_camera_json(tilted_survey)
-    poses = [r.world_from_camera() for r in recs]
-    names = [r.image for r in recs]
-    grid = ts._terrain_grid(info, poses, cam, None)
-
-    def run(cfg):
-        return terrain_from_shots(lambda i: read_image(tilted_survey / "images" / names[i]), cam, poses, grid,
-                                  ts._rules(info, None), sigma=ts._telemetry_sigma(info), names=names,
-                                  build=ts._build_config(info, ts._ground_window(info)), config=cfg, rng=0)
-
-    base, rep0 = run(MotionStereoConfig())
-    refused, rep1 = run(dataclasses.replace(MotionStereoConfig(), level_ground=True, level_gate_sigma=0.0,
-                                            level_floor_deg=0.0))
+    base, rep0 = runs(False, MotionStereoConfig(level_ground=False))
+    refused, rep1 = runs("refused", MotionStereoConfig(level_ground=True, level_gate_sigma=0.0, level_floor_deg=0.0))
     assert rep0["level_ground"] is None and rep1["level_ground"]["applied"] is False
     assert rep1["level_ground"]["tilt_deg"] > 0
     for layer in ("elevation", "variance_m2"):
@@ -219,3 +241,24 @@ def test_with_the_prior_off_nothing_changes(tilted_survey, tmp_path):
     for layer in ("hazard", "unknown"):
         assert np.array_equal(getattr(base, layer), getattr(refused, layer)), layer
     assert rep0["poses"] == rep1["poses"]
+
+
+@pytest.mark.slow
+def test_the_missions_motion_stereo_step_reads_the_team_files_statement(tilted_survey, monkeypatch):
+    """The mission's terrain step on a single-camera survey passes team.json's ground_level on."""
+    from heteronav.mapping import motion_stereo
+    from heteronav.mission.inputs import read_mission_inputs
+    from heteronav.mission.steps import motion_terrain_step
+
+    seen = []
+    real = motion_stereo.terrain_from_shots
+
+    def spy(*a, **k):
+        tm, rep = real(*a, **k)
+        seen.append((k["config"].level_ground, rep["level_ground"]))
+        return tm, rep
+
+    monkeypatch.setattr(motion_stereo, "terrain_from_shots", spy)
+    terrain, _ = motion_terrain_step(read_mission_inputs(tilted_survey)[0])
+    assert seen and seen[0][0] is True and seen[0][1]["applied"]
+    assert np.isfinite(terrain.elevation[~terrain.unknown]).all()
