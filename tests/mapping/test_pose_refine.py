@@ -181,3 +181,31 @@ def test_sparse_levenberg_marquardt_solves_a_linear_least_squares_problem():
     x = sparse_levenberg_marquardt(lambda x: A @ x - b, lambda x: A, np.zeros(30), 50)
     ref = np.linalg.lstsq(A.toarray(), b, rcond=None)[0]
     np.testing.assert_allclose(x, ref, atol=1e-6)
+
+
+def test_normal_equations_equal_the_jacobians_products():
+    """The sparse path's normal equations, assembled pair by pair without the Jacobian, are J^T J
+    and J^T r of the explicit Jacobian; that Jacobian matches central differences of the residuals."""
+    from heteronav.mapping.pose_refine import _Problem
+
+    rng = np.random.default_rng(4)
+    truth = _survey(rng, n_rows=2, n_cols=3)
+    noisy, _ = _tilted(truth, rng, 1.0, zero_mean_tilt=False)
+    pairs = _matches(truth, rng, 0.3)[:5]
+    F = len(noisy)
+    pf = np.array([(p.i, p.j) for p in pairs])
+    blk = np.concatenate([np.full(20, b) for b in range(len(pairs))])
+    ui = np.concatenate([p.uv_i[:20] for p in pairs])
+    uj = np.concatenate([p.uv_j[:20] for p in pairs])
+    prob = _Problem(np.stack([CAM.K] * F), np.stack([p.rotation for p in noisy]),
+                    np.stack([p.translation for p in noisy]), 0.0, pf, np.array([50.0, 50, 50, 10, 10, 20]), 900.0)
+    prob.set_matches(blk, ui, uj, np.full(len(blk), 2.0))
+    x = rng.normal(0, 1e-3, 6 * F)
+    J = prob.jacobian(x).toarray()
+    r = prob.residuals(x)
+    S, U, g = prob.normal(x)
+    np.testing.assert_allclose(S.toarray() + U @ U.T, J.T @ J, rtol=1e-9, atol=1e-9 * np.abs(J.T @ J).max())
+    np.testing.assert_allclose(g, J.T @ r, rtol=1e-9, atol=1e-9 * np.abs(J.T @ r).max())
+    h = 1e-6
+    num = np.stack([(prob.residuals(x + h * e) - prob.residuals(x - h * e)) / (2 * h) for e in np.eye(6 * F)], 1)
+    np.testing.assert_allclose(J, num, rtol=1e-4, atol=1e-4 * np.abs(num).max())
