@@ -128,6 +128,28 @@ def test_lazy_frames_on_two_workers_stitch_the_in_memory_mosaic(survey, pool):
         assert p.source == q.source and np.array_equal(p.ground_from_image, q.ground_from_image)
 
 
+@pytest.mark.slow
+def test_warping_on_the_workers_in_rounds_gives_the_serial_mosaic(survey, pool, monkeypatch, tmp_path):
+    """Frames decoded and warped on two workers, in rounds of 4 (6 frames: 2 rounds), and blended
+    here in frame order: the mosaic of the serial warping loop, byte for byte; no tile file left."""
+    import heteronav.mapping.stitch as st_mod
+    from heteronav.mapping.register import register_frames
+    from heteronav.mapping.stitch import stitch
+
+    frames = _frames(survey, lazy=True)
+    calls = []
+    orig = st_mod._warp_on_executor
+    monkeypatch.setattr(st_mod, "_warp_on_executor", lambda *a: calls.append(1) or orig(*a))
+    monkeypatch.setattr(st_mod, "WARP_ROUND_FRAMES", 1)
+    reg = register_frames(frames, "hybrid", rng=3)
+    grid = st_mod.mosaic_grid(frames, reg.placements)
+    ref = stitch(frames, "hybrid", rng=3, grid=grid)  # no executor: warped in this process
+    got = stitch(frames, "hybrid", rng=3, grid=grid, executor=pool, work_dir=tmp_path / "work")
+    assert calls == [1]
+    assert np.array_equal(ref.image, got.image) and np.array_equal(ref.coverage, got.coverage)
+    assert not list((tmp_path / "work").glob("*_tile.npz"))
+
+
 def test_frame_needs_pixels_or_a_source_of_its_size(survey):
     from heteronav.mapping.frames import Frame, ImageSource
 

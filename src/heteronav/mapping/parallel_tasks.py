@@ -15,6 +15,8 @@ then a rename: a product that exists is complete). The survey's rendering tasks 
   :class:`~heteronav.mapping.frames.ImageSource` decoded in the worker), saved as ``.npz``.
 - :func:`pair_match_task`: one candidate pair of the stitcher matched from two such files (guided by
   the telemetry prior or free), the RANSAC homography and its checks; returns the inliers only.
+- :func:`warp_frame_task`: one placed frame decoded and warped onto the mosaic's grid, its tile
+  saved as ``.npz`` (:func:`load_tile` reads it) for the calling process's blender.
 """
 
 from __future__ import annotations
@@ -183,6 +185,53 @@ def pair_match_task(item, *, config) -> tuple:
     return pm, why, free
 
 
+def warp_frame_task(item, *, grid, out_dir: str) -> str | None:
+    """Decode one placed frame and warp it onto the mosaic grid (:func:`heteronav.mapping.blend.warp_to_grid`).
+
+    Parameters
+    ----------
+    item : (int, ImageSource, (3, 3) ndarray)
+        The frame's index, where its pixels are (a path: nothing big is sent) and its
+        ``ground_from_image`` homography (image pixel -> world ground x, y [m]).
+    grid : GridSpec
+        The mosaic's grid.
+    out_dir : str
+        The tile goes to ``out_dir/<index>_tile.npz`` (atomically): ``tile`` (h, w, 3) uint8 RGB,
+        ``mask`` (h, w) uint8 and ``corner`` (x0, y0), the tile's top-left raster pixel.
+
+    Returns
+    -------
+    str or None
+        The ``.npz`` file, or None when the frame does not reach the grid.
+    """
+    from heteronav.mapping.blend import warp_to_grid
+
+    k, src, G = item
+    image = src.load() if hasattr(src, "load") else src
+    t = warp_to_grid(image, np.asarray(G, float), grid)
+    if t is None:
+        return None
+    out = Path(out_dir) / f"{int(k):05d}_tile.npz"
+    with atomic_path(out) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, tile=t[0], mask=t[1], corner=np.asarray(t[2], np.int64))
+    return str(out)
+
+
+def load_tile(path) -> tuple:
+    """The ``(tile, mask, (x0, y0))`` of :func:`warp_frame_task`'s file (what the blender is fed).
+
+    Raises
+    ------
+    InputError
+        Naming the file, if it cannot be read.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return z["tile"], z["mask"], (int(z["corner"][0]), int(z["corner"][1]))
+    except (OSError, KeyError, ValueError, IndexError) as exc:
+        raise InputError(f"tile: cannot read {str(path)!r} ({exc})") from None
+
+
 def load_features(path):
     """The features of :func:`frame_features_task`'s ``.npz`` file, as the stitcher's feature record.
 
@@ -201,4 +250,5 @@ def load_features(path):
         raise InputError(f"features: cannot read {str(path)!r} ({exc})") from None
 
 
-__all__ = ["frame_features_task", "load_features", "pair_disparity_task", "pair_match_task", "stitch_features_task"]
+__all__ = ["frame_features_task", "load_features", "load_tile", "pair_disparity_task", "pair_match_task",
+           "stitch_features_task", "warp_frame_task"]

@@ -175,18 +175,59 @@ def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationC
     # without gain compensation each frame is decoded, warped and fed to the blender, then dropped
     tiles = []
     blender = None if exposure else TileBlender(g, blend)
-    for k, (f, p) in enumerate(zip(frames, reg.placements)):
-        if p.placed:
-            t = warp_to_grid(f.pixels(), p.ground_from_image, g)
-            if t is not None:
-                if blender is None:
-                    tiles.append(t)
-                else:
-                    blender.add(t)
-        if progress:
-            progress(k + 1, len(frames), "warping")
+    if blender is not None and _warp_in_workers(frames, executor):
+        _warp_on_executor(frames, reg.placements, g, blender, executor, work_dir, progress)
+    else:
+        for k, (f, p) in enumerate(zip(frames, reg.placements)):
+            if p.placed:
+                t = warp_to_grid(f.pixels(), p.ground_from_image, g)
+                if t is not None:
+                    if blender is None:
+                        tiles.append(t)
+                    else:
+                        blender.add(t)
+            if progress:
+                progress(k + 1, len(frames), "warping")
     img, cov = blend_tiles(tiles, g, blend, exposure) if blender is None else blender.result()
     return Mosaic(img, cov, g, reg.placements, method, reg.georeferenced, time.perf_counter() - t0, reg)
 
 
-__all__ = ["MAX_MOSAIC_SIDE_PX", "Mosaic", "mosaic_grid", "stitch"]
+#: Frames warped per round on the executor (at least this many, and 2 per worker): the tiles of one
+#: round are on disk at a time, then fed to the blender in frame order.
+WARP_ROUND_FRAMES = 16
+
+
+def _warp_in_workers(frames: list[Frame], executor) -> bool:
+    """Warp on the executor's workers when there are several and every frame is lazy (a path to send)."""
+    return (executor is not None and getattr(executor, "kind", "serial") != "serial"
+            and getattr(executor, "workers", 1) > 1 and all(f.image is None for f in frames))
+
+
+def _warp_on_executor(frames, placements, grid: GridSpec, blender: TileBlender, executor, work_dir, progress) -> None:
+    """Decode and warp the placed frames on the executor (:func:`~heteronav.mapping.parallel_tasks.warp_frame_task`),
+    in rounds of :data:`WARP_ROUND_FRAMES`; each round's tiles are fed to ``blender`` in frame order
+    (the mosaic of the serial loop, byte for byte) and their files removed."""
+    import os
+
+    from heteronav.mapping.parallel_tasks import load_tile, warp_frame_task, work_folder
+    from heteronav.parallel import run_map
+
+    todo = [k for k, p in enumerate(placements) if p.placed]
+    step = max(WARP_ROUND_FRAMES, 2 * int(getattr(executor, "workers", 1)))
+    done = len(frames) - len(todo)
+    with work_folder(work_dir, "heteronav-tiles-") as wd:
+        for a in range(0, len(todo), step):
+            ks = todo[a:a + step]
+            paths = run_map(executor, warp_frame_task, [(k, frames[k].source, placements[k].ground_from_image)
+                                                        for k in ks],
+                            label="warping", names=[frames[k].name for k in ks], grid=grid, out_dir=str(wd))
+            for path in paths:
+                if path is not None:
+                    blender.add(load_tile(path))
+                    os.remove(path)
+            done += len(ks)
+            if progress:
+                progress(done, len(frames), "warping")
+
+
+__all__ = ["MAX_MOSAIC_SIDE_PX", "WARP_ROUND_FRAMES", "Mosaic", "mosaic_grid", "stitch"]

@@ -141,26 +141,24 @@ def _solve_linear(nodes: list[int], ev: list[PairEvidence], value, dim: int, sig
     meas = [(idx[e.i], idx[e.j], np.atleast_1d(value(e)), e) for e in ev if e.i in idx and e.j in idx]
     sig = np.array([sigma[k] for k in nodes])
     psig = np.array([pair_sigma[k] for k in nodes])
+    ii = np.array([m[0] for m in meas], int)
+    jj = np.array([m[1] for m in meas], int)
+    mv = np.array([m[2] for m in meas], float).reshape(len(meas), dim)
+    wv = 1.0 / np.hypot(psig[ii], psig[jj])  # (n_meas,)
 
     def res(x):
         X = x.reshape(len(nodes), dim)
-        r = [((X[j] - X[i] - m) / np.hypot(psig[i], psig[j])) for i, j, m, _ in meas]
-        return np.concatenate(r + [(X / sig[:, None]).ravel()])
+        return np.concatenate([((X[jj] - X[ii] - mv) * wv[:, None]).ravel(), (X / sig[:, None]).ravel()])
 
     # the residuals are linear in x: their Jacobian is a constant sparse matrix (two entries per
     # measured coordinate, one per prior), dense for small problems as finite differences gave it
     n_par = len(nodes) * dim
-    rows, cols, vals = [], [], []
-    for r0, (i, j, _, _) in enumerate(meas):
-        w = 1.0 / np.hypot(psig[i], psig[j])
-        for c in range(dim):
-            rows += [r0 * dim + c, r0 * dim + c]
-            cols += [j * dim + c, i * dim + c]
-            vals += [w, -w]
+    c = np.arange(dim)
+    r_meas = (np.arange(len(meas))[:, None] * dim + c).ravel()
     base = len(meas) * dim
-    rows += list(base + np.arange(n_par))
-    cols += list(range(n_par))
-    vals += list(np.repeat(1.0 / sig, dim))
+    rows = np.concatenate([r_meas, r_meas, base + np.arange(n_par)])
+    cols = np.concatenate([(jj[:, None] * dim + c).ravel(), (ii[:, None] * dim + c).ravel(), np.arange(n_par)])
+    vals = np.concatenate([np.repeat(wv, dim), -np.repeat(wv, dim), np.repeat(1.0 / sig, dim)])
     J = coo_matrix((vals, (rows, cols)), shape=(base + n_par, n_par)).tocsr()
     jac = J.toarray() if n_par <= DENSE_MAX_PARAMS else J
     sol = least_squares(res, np.zeros(n_par), jac=lambda x: jac, loss="soft_l1", f_scale=1.0, method="trf")
