@@ -167,6 +167,24 @@ def _warm(_):
     return os.getpid()
 
 
+def _warm_parent() -> None:
+    """The stitcher's serial numba kernels (the pose refinement) loaded in this process: a two-frame
+    refinement, so that the timed stitch is warm like its workers (the load is part of *cold*)."""
+    from heteronav.geometry.camera import Camera
+    from heteronav.geometry.pose import world_from_nadir_camera
+    from heteronav.mapping.frames import TelemetrySigma
+    from heteronav.mapping.pair_match import PairMatch
+    from heteronav.mapping.pose_refine import ground_from_pose, refine_poses
+
+    cam = Camera.from_fov(96, 72, 60.0)
+    poses = {k: world_from_nadir_camera([k * 1.0, 0.0, 5.0], 0.0, 0.0, 0.0) for k in range(2)}
+    G = {k: ground_from_pose(cam.K, p.rotation, p.translation, 0.0) for k, p in poses.items()}
+    uv = np.random.default_rng(0).uniform([10, 10], [60, 60], (20, 2))
+    q = np.c_[uv, np.ones(len(uv))] @ (np.linalg.inv(G[1]) @ G[0]).T
+    refine_poses({0: cam.K, 1: cam.K}, poses, [PairMatch(0, 1, np.eye(3), uv, q[:, :2] / q[:, 2:], len(uv))],
+                 TelemetrySigma(), rng=0)
+
+
 def _executor(name: str):
     """``pool1`` / ``pool2`` / ``dask1`` / ``dask2``: 1 or 2 workers of one thread each (so 1 worker = 1 core)."""
     from heteronav.parallel import DaskExecutor, PoolExecutor
@@ -187,6 +205,8 @@ def run_case(case: dict) -> dict:
         t0 = time.perf_counter()
         ex = _executor(exname)
         ex.map(_warm, list(range(2 * ex.workers)), label="warm-up")
+        if stage == "stitch":
+            _warm_parent()
         cold_s = time.perf_counter() - t0
         t1 = time.perf_counter()
         n = 0

@@ -191,3 +191,21 @@ def test_unreachable_scheduler_is_a_one_line_error_within_seconds():
         DaskExecutor(scheduler=f"tcp://127.0.0.1:{port}", connect_timeout_s=1.5)
     assert time.perf_counter() - t0 < 15
     assert "\n" not in str(err.value)
+
+
+def test_single_blas_thread_limits_blas_in_the_block_only():
+    """Inside the block every BLAS pool of this process has one thread; afterwards the former counts."""
+    threadpoolctl = pytest.importorskip("threadpoolctl", reason="the parallel extra (threadpoolctl) is not installed")
+    import numpy  # noqa: F401 (loads its BLAS)
+
+    from heteronav.parallel import single_blas_thread
+
+    def blas():
+        return [p["num_threads"] for p in threadpoolctl.threadpool_info() if p["user_api"] == "blas"]
+
+    before = blas()
+    assert before  # numpy's BLAS is seen
+    with single_blas_thread():
+        inside = blas()
+    assert inside and all(n == 1 for n in inside)
+    assert blas() == before

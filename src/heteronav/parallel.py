@@ -28,6 +28,7 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing as mp
 import os
@@ -199,6 +200,25 @@ def _limit_threads(threads: int) -> None:
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     except ImportError:  # pragma: no cover
         pass
+
+
+@contextlib.contextmanager
+def single_blas_thread():
+    """One BLAS thread in this process while the block runs (``threadpoolctl``, the ``parallel``
+    extra; without it nothing changes).
+
+    For the calling process's serial work on small matrices (the stitcher's pose refinement and
+    telemetry check): a multithreaded BLAS gains nothing there, and on a machine whose cores are
+    busy (the pool's workers, other jobs) its threads wait for each other: a 288 x 48 SVD took
+    670 ms instead of 2.5 ms at a load average of 13 on 2 cores.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        yield
+        return
+    with threadpool_limits(1, user_api="blas"):
+        yield
 
 
 class PoolExecutor(Executor):
@@ -456,5 +476,5 @@ def run_map(executor: Executor | None, fn: Callable, items: Sequence, **kwargs) 
     return (executor or SerialExecutor()).map(fn, items, **kwargs)
 
 
-__all__ = ["BACKENDS", "CONNECT_TIMEOUT_S", "DaskExecutor", "Executor", "PoolExecutor", "SerialExecutor",
+__all__ = ["BACKENDS", "CONNECT_TIMEOUT_S", "DaskExecutor", "Executor", "PoolExecutor", "SerialExecutor", "single_blas_thread",
            "TaskError", "WorkerDiedError", "check_scheduler_address", "cpu_count", "make_executor", "run_map"]

@@ -169,8 +169,11 @@ def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationC
     t0 = time.perf_counter()
     if blend not in ("feather", "multiband", "none"):
         raise InputError(f"blend: expected feather, multiband or none, got {blend!r}")
-    reg = register_frames(frames, method, config=config, sigma=sigma, rng=rng, progress=progress, executor=executor,
-                          work_dir=work_dir)
+    from heteronav.parallel import single_blas_thread
+
+    with single_blas_thread():  # this process's small solves (the workers limit their own threads)
+        reg = register_frames(frames, method, config=config, sigma=sigma, rng=rng, progress=progress,
+                              executor=executor, work_dir=work_dir)
     g = grid or mosaic_grid(frames, reg.placements, resolution_m)
     # without gain compensation each frame is decoded, warped and fed to the blender, then dropped
     tiles = []
