@@ -466,38 +466,54 @@ def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned
     print("\n".join(lines))
 
 
-def efficiency(survey_n: int = 24, render_shots: int = 12) -> None:
+#: The stages of ``--efficiency`` measured on a 2-worker Dask LocalCluster too (after the pool rows).
+DASK_EFFICIENCY_STAGES = ("features", "stitch", "disparity")
+
+
+def efficiency(survey_n: int = 24, render_shots: int = 12, dask: bool = True) -> None:
     """A short run: each stage on 1 and then 2 pool workers back to back (so both see the same load),
-    with the load average beside each row; writes ``results/scale_efficiency.json`` and ``.md``."""
+    then features, stitch and disparity on a 1- and a 2-worker Dask LocalCluster, with the load
+    average beside each row; writes ``results/scale_efficiency.json`` and ``.md``."""
     m = machine()
     t0 = time.perf_counter()
     prepare()
     sv = str(CACHE / f"field_{survey_n}")
+    runs = [(st, ex) for st in ("render", "features", "stitch", "terrain", "disparity") for ex in ("pool1", "pool2")]
+    if dask:
+        runs += [(st, ex) for st in DASK_EFFICIENCY_STAGES for ex in ("dask1", "dask2")]
     rows = []
-    for st in ("render", "features", "stitch", "terrain", "disparity"):
-        for ex in ("pool1", "pool2"):
-            case = {"stage": st, "survey": sv, "executor": ex}
-            if st == "render":
-                case.update(scene="field", max_shots=render_shots)
-            load0 = round(os.getloadavg()[0], 2)
-            row = _subprocess_case(case)
-            row["load_avg_1m"] = (load0, round(os.getloadavg()[0], 2))
-            rows.append(row)
+    for st, ex in runs:
+        case = {"stage": st, "survey": sv, "executor": ex}
+        if st == "render":
+            case.update(scene="field", max_shots=render_shots)
+        load0 = round(os.getloadavg()[0], 2)
+        row = _subprocess_case(case)
+        row["load_avg_1m"] = (load0, round(os.getloadavg()[0], 2))
+        rows.append(row)
     eff = {st: _efficiency(rows, st, f"field_{survey_n}", "pool1", "pool2")
            for st in ("render", "features", "stitch", "terrain", "disparity")}
+    eff_dask = {st: _efficiency(rows, st, f"field_{survey_n}", "dask1", "dask2") for st in DASK_EFFICIENCY_STAGES}
+    eff_dask = {k: v for k, v in eff_dask.items() if v is not None}
     data = {"benchmark": "scale_efficiency", "machine": m, "cases": rows, "parallel_efficiency_pool": eff,
-            "total_s": round(time.perf_counter() - t0, 1)}
-    lines = ["# Parallel efficiency on 2 pool workers, stage by stage, back to back", "",
-             f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start (**shared with other "
+            "parallel_efficiency_dask": eff_dask, "total_s": round(time.perf_counter() - t0, 1)}
+    loads = [x for r in rows for x in r.get("load_avg_1m", ())]
+    lines = ["# Parallel efficiency on 2 workers (pool and Dask LocalCluster), stage by stage, back to back", "",
+             f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start, "
+             f"{min(loads, default=0)} to {max(loads, default=0)} during the run (**shared with other "
              "jobs: each row's load average at its start and end is beside it; with other jobs on both cores a "
              "second worker cannot get a second core, so these efficiencies are lower bounds**). Rerun: "
              "`.venv/bin/python benchmarks/scale_bench.py --efficiency`. "
              f"Survey: the first {survey_n} field shots (render: {render_shots} shots); 1 OpenCV / numba / BLAS "
-             f"thread per worker. Whole run {data['total_s']} s.", "",
+             "thread per worker; `dask1` / `dask2`: a LocalCluster of 1 / 2 worker processes of one thread on "
+             f"127.0.0.1. Each row is a fresh process: *cold* = executor start and a warm-up map (and, for "
+             f"stitch, the calling process's numba kernels), *warm* = the stage. Whole run {data['total_s']} s.", "",
              "| stage | survey | executor | frames | cold (s) | warm (s) | frames/s | peak RSS (MB) | load at start / end |",
              "|---|---|---|---|---|---|---|---|---|"]
     lines += [_stage_row(r) + f" {r['load_avg_1m'][0]} / {r['load_avg_1m'][1]} |" for r in rows]
-    lines += ["", "Efficiency T1 / (2 T2) (target 0.8): " + ", ".join(f"{k} {v}" for k, v in eff.items()), ""]
+    lines += ["", "Efficiency T1 / (2 T2) (target 0.8), pool: " + ", ".join(f"{k} {v}" for k, v in eff.items())]
+    if eff_dask:
+        lines += ["", "Dask LocalCluster: " + ", ".join(f"{k} {v}" for k, v in eff_dask.items())]
+    lines.append("")
     write_results("scale_efficiency", data, "\n".join(lines))
     print("\n".join(lines))
 
@@ -505,7 +521,8 @@ def efficiency(survey_n: int = 24, render_shots: int = 12) -> None:
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--efficiency", action="store_true",
-                    help="only the 1- and 2-worker pool rows of each stage on 24 field shots (a few minutes)")
+                    help="only the 1- and 2-worker rows of each stage on 24 field shots, pool and Dask (a few minutes)")
+    ap.add_argument("--no-dask", action="store_true", help="with --efficiency: the pool rows only")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     ap.add_argument("--quick", action="store_true", help="skip the 96-shot features and disparity")
     ap.add_argument("--resume", action="store_true", help="keep the rows of an interrupted run (out/scale_bench/partial.json)")
@@ -521,6 +538,6 @@ if __name__ == "__main__":
     elif a.prepare_only:
         print(prepare())
     elif a.efficiency:
-        efficiency()
+        efficiency(dask=not a.no_dask)
     else:
         main(a.quick, a.resume)

@@ -37,8 +37,10 @@ from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.graph import spanning_order
 
 #: The robust solves with at most this many unknowns use a dense Jacobian (an exact trust-region
-#: step); larger ones a sparse one (LSMR), so that a survey of hundreds of frames stays linear.
-DENSE_MAX_PARAMS = 600
+#: step); larger ones a sparse one (LSMR), so that a survey of hundreds of frames stays linear. (It was
+#: 600: the position solve of 288 field frames, 576 unknowns, took 2.9 CPU s dense and 0.04 s sparse,
+#: the two answers 3 mm apart, against gates of metres.)
+DENSE_MAX_PARAMS = 100
 #: A frame whose telemetry yaw disagrees with the images by more than this is flagged [deg].
 YAW_FLAG_DEG = 20.0
 #: A yaw correction within this of 180 deg confirms the flipped-yaw hypothesis [deg].
