@@ -81,6 +81,7 @@ def test_rendered_survey_matches_the_renderer_and_reads_back(scene, survey):
     shots = plan_survey(scene, cam, scene.config.survey, rng=np.random.default_rng(scene.config.seed))
     direct = render(scene, cam, shots[4].world_from_camera())
     assert np.array_equal(read_image(survey / "images" / "shot_0004.png"), direct.image)
+    assert np.array_equal(read_image(survey / "stereo" / "pair_0004_left.png"), direct.image)  # the rig's left view
     d = np.load(survey / "stereo" / "pair_0004_disparity.npy")
     assert np.allclose(d, cam.fx * scene.config.survey.baseline_m / direct.depth_m, equal_nan=True)
 

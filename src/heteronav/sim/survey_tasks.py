@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from heteronav.errors import InputError
-from heteronav.io.atomic import write_image, write_npy
+from heteronav.io.atomic import write_bytes, write_image, write_npy
 from heteronav.parallel import Executor, SerialExecutor
 from heteronav.progress import ProgressHook
 
@@ -94,9 +94,10 @@ def render_shot_task(item, *, scene_file: str, stage_dir: str, noise_sigma: floa
     pose = shot.world_from_camera()
     gen = shot_rng(noise_seed, stream)
     view = None
+    shot_file = None
     if with_shot:
         view = render(scene, camera, pose, noise_sigma=noise_sigma, rng=gen, skip=skip)
-        write_image(stage / "images" / shot.name, view.image)
+        shot_file = write_image(stage / "images" / shot.name, view.image)
     if pair is None:
         return {"shot": shot.name, "pair": None}
     distorted = bool(np.any(camera.dist))
@@ -104,7 +105,11 @@ def render_shot_task(item, *, scene_file: str, stage_dir: str, noise_sigma: floa
     st = render_stereo(scene, ideal, pose, pair.baseline_m, noise_sigma=noise_sigma, rng=gen, skip=skip,
                        left=None if distorted else view)
     stem = f"pair_{pair.index:04d}"
-    write_image(stage / "stereo" / f"{stem}_left.png", st.left.image)
+    left_file = stage / "stereo" / f"{stem}_left.png"
+    if st.left is view and Path(shot_file).suffix.lower() == ".png":
+        write_bytes(left_file, Path(shot_file).read_bytes())  # the shot's own PNG: encoded once, not twice
+    else:
+        write_image(left_file, st.left.image)
     write_image(stage / "stereo" / f"{stem}_right.png", st.right.image)
     write_npy(stage / "stereo" / f"{stem}_disparity.npy", st.disparity_px)
     return {"shot": shot.name if with_shot else None, "pair": stem}
