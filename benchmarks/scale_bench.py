@@ -195,6 +195,22 @@ def _executor(name: str):
     return DaskExecutor(workers=workers, threads_per_worker=1)
 
 
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of this process's live children (the workers), 0 without psutil."""
+    try:
+        import psutil
+    except ImportError:
+        return 0.0
+    total = 0.0
+    for p in psutil.Process().children(recursive=True):
+        try:
+            t = p.cpu_times()
+            total += t.user + t.system
+        except Exception:  # noqa: BLE001 (a child that just exited)
+            pass
+    return total
+
+
 def run_case(case: dict) -> dict:
     from heteronav.parallel import run_map
 
@@ -208,6 +224,7 @@ def run_case(case: dict) -> dict:
         if stage == "stitch":
             _warm_parent()
         cold_s = time.perf_counter() - t0
+        cpu0, kids0 = time.process_time(), _children_cpu()
         t1 = time.perf_counter()
         n = 0
         if stage == "features":
@@ -240,14 +257,17 @@ def run_case(case: dict) -> dict:
 
             scene = load_scene(case["scene"])
             t1 = time.perf_counter()  # the scene's generation is not the renderer's
+            cpu0, kids0 = time.process_time(), _children_cpu()
             n = render_survey_folder(scene, work, executor=ex, max_shots=case.get("max_shots")).n_shots
         else:
             raise SystemExit(f"unknown stage {stage}")
         warm_s = time.perf_counter() - t1
+        cpu_self, cpu_kids = time.process_time() - cpu0, _children_cpu() - kids0
         ex.close()
     shutil.rmtree(work, ignore_errors=True)
     return {**case, "survey": survey.name, "frames": n, "cold_start_s": round(cold_s, 3), "seconds": round(warm_s, 3),
-            "frames_per_s": round(n / warm_s, 3), "peak_rss_mb": round(mem.peak / 2**20, 1), "rss_method": mem.method}
+            "frames_per_s": round(n / warm_s, 3), "peak_rss_mb": round(mem.peak / 2**20, 1), "rss_method": mem.method,
+            "cpu_self_s": round(cpu_self, 3), "cpu_workers_s": round(cpu_kids, 3)}
 
 
 def _subprocess_case(case: dict) -> dict:
@@ -313,6 +333,18 @@ def _efficiency(rows, stage, survey, a, b):
     if a in r and b in r:
         return round(r[a]["seconds"] / (2 * r[b]["seconds"]), 3)
     return None
+
+
+def _cpu_estimate(rows, stage, survey, kind):
+    """T1 / (2 T2) predicted from the CPU seconds of the 1- and 2-worker rows: T = this process's CPU
+    + the workers' CPU / workers (each row's own seconds; None without them)."""
+    r = {x["executor"]: x for x in rows if x["stage"] == stage and x["survey"] == survey and "cpu_self_s" in x}
+    a, b = r.get(f"{kind}1"), r.get(f"{kind}2")
+    if a is None or b is None:
+        return None
+    t1 = a["cpu_self_s"] + a["cpu_workers_s"]
+    t2 = b["cpu_self_s"] + b["cpu_workers_s"] / 2
+    return round(t1 / (2 * t2), 3) if t2 > 0 else None
 
 
 def _exponent(rows, stage, executor):
@@ -494,8 +526,12 @@ def efficiency(survey_n: int = 24, render_shots: int = 12, dask: bool = True) ->
            for st in ("render", "features", "stitch", "terrain", "disparity")}
     eff_dask = {st: _efficiency(rows, st, f"field_{survey_n}", "dask1", "dask2") for st in DASK_EFFICIENCY_STAGES}
     eff_dask = {k: v for k, v in eff_dask.items() if v is not None}
+    est = {f"{st}/{kind}": _cpu_estimate(rows, st, f"field_{survey_n}", kind)
+           for st in ("render", "features", "stitch", "terrain", "disparity") for kind in ("pool", "dask")}
+    est = {k: v for k, v in est.items() if v is not None}
     data = {"benchmark": "scale_efficiency", "machine": m, "cases": rows, "parallel_efficiency_pool": eff,
-            "parallel_efficiency_dask": eff_dask, "total_s": round(time.perf_counter() - t0, 1)}
+            "parallel_efficiency_dask": eff_dask, "cpu_estimate_efficiency": est,
+            "total_s": round(time.perf_counter() - t0, 1)}
     loads = [x for r in rows for x in r.get("load_avg_1m", ())]
     lines = ["# Parallel efficiency on 2 workers (pool and Dask LocalCluster), stage by stage, back to back", "",
              f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start, "
@@ -507,12 +543,19 @@ def efficiency(survey_n: int = 24, render_shots: int = 12, dask: bool = True) ->
              "thread per worker; `dask1` / `dask2`: a LocalCluster of 1 / 2 worker processes of one thread on "
              f"127.0.0.1. Each row is a fresh process: *cold* = executor start and a warm-up map (and, for "
              f"stitch, the calling process's numba kernels), *warm* = the stage. Whole run {data['total_s']} s.", "",
-             "| stage | survey | executor | frames | cold (s) | warm (s) | frames/s | peak RSS (MB) | load at start / end |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    lines += [_stage_row(r) + f" {r['load_avg_1m'][0]} / {r['load_avg_1m'][1]} |" for r in rows]
+             "| stage | survey | executor | frames | cold (s) | warm (s) | frames/s | peak RSS (MB) | load at start / end "
+             "| CPU s: this process / workers |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [_stage_row(r) + f" {r['load_avg_1m'][0]} / {r['load_avg_1m'][1]} | "
+              f"{r.get('cpu_self_s', '')} / {r.get('cpu_workers_s', '')} |" for r in rows]
     lines += ["", "Efficiency T1 / (2 T2) (target 0.8), pool: " + ", ".join(f"{k} {v}" for k, v in eff.items())]
     if eff_dask:
         lines += ["", "Dask LocalCluster: " + ", ".join(f"{k} {v}" for k, v in eff_dask.items())]
+    if est:
+        lines += ["", "What the CPU seconds predict for a machine with two free cores (a model, not a measurement: "
+                  "T = this process's CPU + the workers' CPU / workers, i.e. no time lost waiting for the slowest "
+                  "task; it does not depend on the load the way wall times do): "
+                  + ", ".join(f"{k} {v}" for k, v in est.items())]
     lines.append("")
     write_results("scale_efficiency", data, "\n".join(lines))
     print("\n".join(lines))
