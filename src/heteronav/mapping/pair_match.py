@@ -66,10 +66,13 @@ def guided_matches(fi: Features, fj: Features, H_j_from_i: np.ndarray, radius_px
         d2 = (pred[:, 0:1] - fj.uv[None, :, 0]) ** 2 + (pred[:, 1:2] - fj.uv[None, :, 1]) ** 2
         qi, tj = np.nonzero(d2 <= radius_px ** 2)
     else:
-        lists = cKDTree(fj.uv).query_ball_point(pred, r=radius_px)
-        counts = np.fromiter((len(x) for x in lists), int, len(lists))
-        qi = np.repeat(np.arange(len(fi.uv)), counts)
-        tj = np.fromiter((t for x in lists for t in x), int, int(counts.sum()))
+        # every (i, j) keypoint pair within the radius in one call, in the order of a ball query per
+        # keypoint of i (i, then j ascending); flattening query_ball_point's lists in Python took
+        # 70 % of a field pair's matching (about 170 candidates a keypoint at a 0.5 m GNSS prior)
+        near = cKDTree(pred).sparse_distance_matrix(cKDTree(fj.uv), radius_px, output_type="ndarray")
+        order = np.lexsort((near["j"], near["i"]))
+        qi = near["i"][order].astype(int)
+        tj = near["j"][order].astype(int)
     if len(qi) == 0:
         return np.zeros((0, 2), int)
     eps = 2.0
