@@ -172,6 +172,24 @@ def _warm(_):
     return os.getpid()
 
 
+def _warm_parent() -> None:
+    """The stitcher's serial numba kernels (the pose refinement) loaded in this process: a two-frame
+    refinement, so that the timed stitch is warm like its workers (the load is part of *cold*)."""
+    from heteronav.geometry.camera import Camera
+    from heteronav.geometry.pose import world_from_nadir_camera
+    from heteronav.mapping.frames import TelemetrySigma
+    from heteronav.mapping.pair_match import PairMatch
+    from heteronav.mapping.pose_refine import ground_from_pose, refine_poses
+
+    cam = Camera.from_fov(96, 72, 60.0)
+    poses = {k: world_from_nadir_camera([k * 1.0, 0.0, 5.0], 0.0, 0.0, 0.0) for k in range(2)}
+    G = {k: ground_from_pose(cam.K, p.rotation, p.translation, 0.0) for k, p in poses.items()}
+    uv = np.random.default_rng(0).uniform([10, 10], [60, 60], (20, 2))
+    q = np.c_[uv, np.ones(len(uv))] @ (np.linalg.inv(G[1]) @ G[0]).T
+    refine_poses({0: cam.K, 1: cam.K}, poses, [PairMatch(0, 1, np.eye(3), uv, q[:, :2] / q[:, 2:], len(uv))],
+                 TelemetrySigma(), rng=0)
+
+
 def _executor(name: str):
     """``pool1`` / ``pool2`` / ``dask1`` / ``dask2``: 1 or 2 workers of one thread each (so 1 worker = 1 core)."""
     from heteronav.parallel import DaskExecutor, PoolExecutor
@@ -180,6 +198,22 @@ def _executor(name: str):
     if backend == "pool":
         return PoolExecutor(workers, threads_per_worker=1)
     return DaskExecutor(workers=workers, threads_per_worker=1)
+
+
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of this process's live children (the workers), 0 without psutil."""
+    try:
+        import psutil
+    except ImportError:
+        return 0.0
+    total = 0.0
+    for p in psutil.Process().children(recursive=True):
+        try:
+            t = p.cpu_times()
+            total += t.user + t.system
+        except Exception:  # noqa: BLE001 (a child that just exited)
+            pass
+    return total
 
 
 def run_case(case: dict) -> dict:
@@ -192,7 +226,10 @@ def run_case(case: dict) -> dict:
         t0 = time.perf_counter()
         ex = _executor(exname)
         ex.map(_warm, list(range(2 * ex.workers)), label="warm-up")
+        if stage == "stitch":
+            _warm_parent()
         cold_s = time.perf_counter() - t0
+        cpu0, kids0 = time.process_time(), _children_cpu()
         t1 = time.perf_counter()
         n = 0
         if stage == "features":
@@ -225,14 +262,17 @@ def run_case(case: dict) -> dict:
 
             scene = load_scene(case["scene"])
             t1 = time.perf_counter()  # the scene's generation is not the renderer's
+            cpu0, kids0 = time.process_time(), _children_cpu()
             n = render_survey_folder(scene, work, executor=ex, max_shots=case.get("max_shots")).n_shots
         else:
             raise SystemExit(f"unknown stage {stage}")
         warm_s = time.perf_counter() - t1
+        cpu_self, cpu_kids = time.process_time() - cpu0, _children_cpu() - kids0
         ex.close()
     shutil.rmtree(work, ignore_errors=True)
     return {**case, "survey": survey.name, "frames": n, "cold_start_s": round(cold_s, 3), "seconds": round(warm_s, 3),
-            "frames_per_s": round(n / warm_s, 3), "peak_rss_mb": round(mem.peak / 2**20, 1), "rss_method": mem.method}
+            "frames_per_s": round(n / warm_s, 3), "peak_rss_mb": round(mem.peak / 2**20, 1), "rss_method": mem.method,
+            "cpu_self_s": round(cpu_self, 3), "cpu_workers_s": round(cpu_kids, 3)}
 
 
 def _subprocess_case(case: dict) -> dict:
@@ -298,6 +338,18 @@ def _efficiency(rows, stage, survey, a, b):
     if a in r and b in r:
         return round(r[a]["seconds"] / (2 * r[b]["seconds"]), 3)
     return None
+
+
+def _cpu_estimate(rows, stage, survey, kind):
+    """T1 / (2 T2) predicted from the CPU seconds of the 1- and 2-worker rows: T = this process's CPU
+    + the workers' CPU / workers (each row's own seconds; None without them)."""
+    r = {x["executor"]: x for x in rows if x["stage"] == stage and x["survey"] == survey and "cpu_self_s" in x}
+    a, b = r.get(f"{kind}1"), r.get(f"{kind}2")
+    if a is None or b is None:
+        return None
+    t1 = a["cpu_self_s"] + a["cpu_workers_s"]
+    t2 = b["cpu_self_s"] + b["cpu_workers_s"] / 2
+    return round(t1 / (2 * t2), 3) if t2 > 0 else None
 
 
 def _exponent(rows, stage, executor):
@@ -451,38 +503,65 @@ def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned
     print("\n".join(lines))
 
 
-def efficiency(survey_n: int = 24, render_shots: int = 12) -> None:
+#: The stages of ``--efficiency`` measured on a 2-worker Dask LocalCluster too (after the pool rows).
+DASK_EFFICIENCY_STAGES = ("features", "stitch", "disparity")
+
+
+def efficiency(survey_n: int = 24, render_shots: int = 12, dask: bool = True) -> None:
     """A short run: each stage on 1 and then 2 pool workers back to back (so both see the same load),
-    with the load average beside each row; writes ``results/scale_efficiency.json`` and ``.md``."""
+    then features, stitch and disparity on a 1- and a 2-worker Dask LocalCluster, with the load
+    average beside each row; writes ``results/scale_efficiency.json`` and ``.md``."""
     m = machine()
     t0 = time.perf_counter()
     prepare()
     sv = str(CACHE / f"field_{survey_n}")
+    runs = [(st, ex) for st in ("render", "features", "stitch", "terrain", "disparity") for ex in ("pool1", "pool2")]
+    if dask:
+        runs += [(st, ex) for st in DASK_EFFICIENCY_STAGES for ex in ("dask1", "dask2")]
     rows = []
-    for st in ("render", "features", "stitch", "terrain", "disparity"):
-        for ex in ("pool1", "pool2"):
-            case = {"stage": st, "survey": sv, "executor": ex}
-            if st == "render":
-                case.update(scene="field", max_shots=render_shots)
-            load0 = round(os.getloadavg()[0], 2)
-            row = _subprocess_case(case)
-            row["load_avg_1m"] = (load0, round(os.getloadavg()[0], 2))
-            rows.append(row)
+    for st, ex in runs:
+        case = {"stage": st, "survey": sv, "executor": ex}
+        if st == "render":
+            case.update(scene="field", max_shots=render_shots)
+        load0 = round(os.getloadavg()[0], 2)
+        row = _subprocess_case(case)
+        row["load_avg_1m"] = (load0, round(os.getloadavg()[0], 2))
+        rows.append(row)
     eff = {st: _efficiency(rows, st, f"field_{survey_n}", "pool1", "pool2")
            for st in ("render", "features", "stitch", "terrain", "disparity")}
+    eff_dask = {st: _efficiency(rows, st, f"field_{survey_n}", "dask1", "dask2") for st in DASK_EFFICIENCY_STAGES}
+    eff_dask = {k: v for k, v in eff_dask.items() if v is not None}
+    est = {f"{st}/{kind}": _cpu_estimate(rows, st, f"field_{survey_n}", kind)
+           for st in ("render", "features", "stitch", "terrain", "disparity") for kind in ("pool", "dask")}
+    est = {k: v for k, v in est.items() if v is not None}
     data = {"benchmark": "scale_efficiency", "machine": m, "cases": rows, "parallel_efficiency_pool": eff,
+            "parallel_efficiency_dask": eff_dask, "cpu_estimate_efficiency": est,
             "total_s": round(time.perf_counter() - t0, 1)}
-    lines = ["# Parallel efficiency on 2 pool workers, stage by stage, back to back", "",
-             f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start (**shared with other "
+    loads = [x for r in rows for x in r.get("load_avg_1m", ())]
+    lines = ["# Parallel efficiency on 2 workers (pool and Dask LocalCluster), stage by stage, back to back", "",
+             f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start, "
+             f"{min(loads, default=0)} to {max(loads, default=0)} during the run (**shared with other "
              "jobs: each row's load average at its start and end is beside it; with other jobs on both cores a "
              "second worker cannot get a second core, so these efficiencies are lower bounds**). Rerun: "
              "`.venv/bin/python benchmarks/scale_bench.py --efficiency`. "
              f"Survey: the first {survey_n} field shots (render: {render_shots} shots); 1 OpenCV / numba / BLAS "
-             f"thread per worker. Whole run {data['total_s']} s.", "",
-             "| stage | survey | executor | frames | cold (s) | warm (s) | frames/s | peak RSS (MB) | load at start / end |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    lines += [_stage_row(r) + f" {r['load_avg_1m'][0]} / {r['load_avg_1m'][1]} |" for r in rows]
-    lines += ["", "Efficiency T1 / (2 T2) (target 0.8): " + ", ".join(f"{k} {v}" for k, v in eff.items()), ""]
+             "thread per worker; `dask1` / `dask2`: a LocalCluster of 1 / 2 worker processes of one thread on "
+             f"127.0.0.1. Each row is a fresh process: *cold* = executor start and a warm-up map (and, for "
+             f"stitch, the calling process's numba kernels), *warm* = the stage. Whole run {data['total_s']} s.", "",
+             "| stage | survey | executor | frames | cold (s) | warm (s) | frames/s | peak RSS (MB) | load at start / end "
+             "| CPU s: this process / workers |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [_stage_row(r) + f" {r['load_avg_1m'][0]} / {r['load_avg_1m'][1]} | "
+              f"{r.get('cpu_self_s', '')} / {r.get('cpu_workers_s', '')} |" for r in rows]
+    lines += ["", "Efficiency T1 / (2 T2) (target 0.8), pool: " + ", ".join(f"{k} {v}" for k, v in eff.items())]
+    if eff_dask:
+        lines += ["", "Dask LocalCluster: " + ", ".join(f"{k} {v}" for k, v in eff_dask.items())]
+    if est:
+        lines += ["", "What the CPU seconds predict for a machine with two free cores (a model, not a measurement: "
+                  "T = this process's CPU + the workers' CPU / workers, i.e. no time lost waiting for the slowest "
+                  "task; it does not depend on the load the way wall times do): "
+                  + ", ".join(f"{k} {v}" for k, v in est.items())]
+    lines.append("")
     write_results("scale_efficiency", data, "\n".join(lines))
     print("\n".join(lines))
 
@@ -490,7 +569,8 @@ def efficiency(survey_n: int = 24, render_shots: int = 12) -> None:
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--efficiency", action="store_true",
-                    help="only the 1- and 2-worker pool rows of each stage on 24 field shots (a few minutes)")
+                    help="only the 1- and 2-worker rows of each stage on 24 field shots, pool and Dask (a few minutes)")
+    ap.add_argument("--no-dask", action="store_true", help="with --efficiency: the pool rows only")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     ap.add_argument("--quick", action="store_true", help="skip the 96-shot features and disparity")
     ap.add_argument("--resume", action="store_true", help="keep the rows of an interrupted run (out/scale_bench/partial.json)")
@@ -506,6 +586,6 @@ if __name__ == "__main__":
     elif a.prepare_only:
         print(prepare())
     elif a.efficiency:
-        efficiency()
+        efficiency(dask=not a.no_dask)
     else:
         main(a.quick, a.resume)
