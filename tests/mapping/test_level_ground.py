@@ -13,6 +13,8 @@ from heteronav.geometry.pose import Pose, world_from_nadir_camera
 from heteronav.io.survey_folder import stated_level_ground
 from heteronav.mapping.shot_adjust import fit_ground_plane, level_block
 
+from .test_motion_stereo import SMALL as _SMALL_MS
+
 
 def _level_block(rng, n_points=1500, hazard_share=0.15):
     """Nine nadir shots at 1.75 m over a level floor (3 mm scatter) with raised boxes and sunk pits
@@ -105,28 +107,11 @@ def test_the_lab_states_a_level_ground_and_the_field_does_not():
 #: undulation: the prior's assumption holds exactly; the lab's 1 cm undulation tilts its best plane by up to
 #: 0.45 deg, see docs/mapping.md), its telemetry's attitude error large against its GPS error so that the
 #: block's common tilt dominates its shift.
-SMALL = """
-name: small
-seed: 5
-width_m: 2.0
-height_m: 2.0
-resolution_m: 0.005
-undulation_m: 0.0
-n_hills: 1
-hill_height_m: [0.08, 0.10]
-hill_radius_m: [0.12, 0.14]
-n_pits: 1
-pit_depth_m: [0.08, 0.10]
-pit_radius_m: [0.12, 0.14]
-n_boxes: 1
-box_size_m: [0.10, 0.14]
-n_walls: 0
-min_start_goal_m: 1.2
-clearance_m: 0.2
-camera: {width_px: 320, height_px: 240, hfov_deg: 70.0, dist: [-0.1, 0.05, 0, 0, 0]}
-survey: {altitude_m: 1.2, overlap: 0.75, side_overlap: 0.45, attitude_jitter_deg: 1.0}
-noise: {gps_sigma_m: 0.002, altitude_sigma_m: 0.003, attitude_sigma_deg: 1.0}
-"""
+# test_motion_stereo's small single-camera scene, on a level floor and with a 1 deg attitude noise
+SMALL = (_SMALL_MS.replace("resolution_m: 0.005\n", "resolution_m: 0.005\nundulation_m: 0.0\n")
+         .replace("noise: {gps_sigma_m: 0.005, altitude_sigma_m: 0.003, attitude_sigma_deg: 0.3}",
+                  "noise: {gps_sigma_m: 0.002, altitude_sigma_m: 0.003, attitude_sigma_deg: 1.0}"))
+assert "undulation_m: 0.0" in SMALL and "attitude_sigma_deg: 1.0" in SMALL
 
 
 def _shift(survey, poses_by_name):

@@ -254,11 +254,17 @@ def load_tile(path) -> tuple:
     InputError
         Naming the file, if it cannot be read.
     """
+    return _read_npz(path, "tile", lambda z: (z["tile"], z["mask"], (int(z["corner"][0]), int(z["corner"][1]))))
+
+
+def _read_npz(path, what: str, build):
+    """``build(z)`` of the open ``.npz`` file ``z``; an unreadable file or a missing array is an
+    :class:`InputError` that names ``what`` and the file."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            return z["tile"], z["mask"], (int(z["corner"][0]), int(z["corner"][1]))
+            return build(z)
     except (OSError, KeyError, ValueError, IndexError) as exc:
-        raise InputError(f"tile: cannot read {str(path)!r} ({exc})") from None
+        raise InputError(f"{what}: cannot read {str(path)!r} ({exc})") from None
 
 
 def load_features(path):
@@ -271,12 +277,8 @@ def load_features(path):
     """
     from heteronav.perception.features import Features
 
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            desc = z["desc"] if z["desc"].size else None
-            return Features(z["uv"], desc, z["angle_deg"], z["size_px"], bool(z["binary"]))
-    except (OSError, KeyError, ValueError) as exc:
-        raise InputError(f"features: cannot read {str(path)!r} ({exc})") from None
+    return _read_npz(path, "features", lambda z: Features(z["uv"], z["desc"] if z["desc"].size else None,
+                                                          z["angle_deg"], z["size_px"], bool(z["binary"])))
 
 
 __all__ = ["frame_features_task", "load_features", "load_tile", "min_disparity", "pair_disparity_task",
