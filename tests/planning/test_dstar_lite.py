@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from heteronav.errors import InputError
 from heteronav.planning._gridsearch import SQRT2, grid_search
-from heteronav.planning.dstar_lite import DStarLite
+from heteronav.planning.dstar_lite import ST_COMPACT, DStarLite, _extract
 from heteronav.planning.validate import Validator
 
 
@@ -128,11 +128,15 @@ def test_one_call_repair_equals_update_then_plan_and_astar(seed, density, use_co
         want = rng.random(len(cells)) < 0.6
         cells, want = cells[a.passable[cells[:, 0], cells[:, 1]] != want], want[a.passable[cells[:, 0], cells[:, 1]] != want]
         a.update_passable_fast(cells.astype(np.int64), want)
-        a._pst[3] = 0  # a: the full greedy descent every time; b: the kept path reused where it can be
+        a._forget_path()  # a: the full greedy descent every time; b: the kept path reused where it can be
         pa, ca = a.plan()
-        b._compact_at = 0  # compact the heap before every search
+        b._st[ST_COMPACT] = 0  # compact the heap before every search
         pb, cb = b.repair(cells.astype(np.int64), want)
         assert np.array_equal(pa, pb) and (ca == cb or ca == pytest.approx(cb, rel=1e-12))
+        # ... and what the separate greedy descent (_extract) reads off b's own g values.
+        out = np.zeros((rows * cols + 1, 2), np.int64)
+        n = _extract(b._free, b._cp, b._has_cost, b._wp, b._g, b._start, b._goal, out)
+        assert np.array_equal(out[:n], pb)
         ref_path, ref_c = _astar(b.passable, b.cost, b.start, goal)
         if len(ref_path) == 0:
             assert len(pb) == 0 and cb == np.inf
@@ -150,3 +154,22 @@ def test_one_call_repair_equals_update_then_plan_and_astar(seed, density, use_co
                     nxt = off[int(rng.integers(len(off)))]
                 a.move_start(nxt)
                 b.move_start(nxt)
+
+
+def test_heap_growth_during_the_search_and_for_a_large_change():
+    """A search that outgrows the heap (it resumes where it stopped) and a repair whose changes
+    alone need more room than the heap has (nothing applied until it grew): A*'s costs."""
+    rng = np.random.default_rng(5)
+    free = np.ones((80, 80), bool)
+    cost = 1.0 + 3.0 * rng.random((80, 80))
+    d = DStarLite(free, (0, 0), (79, 79), cost, h_scale=1.0)
+    d._H, d._hn = d._H[:, :32].copy(), d._hn[:32].copy()  # a small heap (the goal queued in it)
+    _, c = d.plan()
+    assert d._H.shape[1] > 32
+    assert c == pytest.approx(_astar(free, cost, (0, 0), (79, 79))[1], rel=1e-9)
+    block = np.argwhere(np.ones((40, 40), bool)) + 20  # 1600 cells: 9 heap entries each
+    assert 9 * len(block) + 20 > d._H.shape[1] - int(d._st[4])
+    path, c = d.repair(block.astype(np.int64), np.zeros(len(block), bool))
+    free[20:60, 20:60] = False
+    assert c == pytest.approx(_astar(free, cost, (0, 0), (79, 79))[1], rel=1e-9)
+    _check_path(path, free, (0, 0), (79, 79))

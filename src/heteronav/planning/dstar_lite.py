@@ -127,37 +127,71 @@ def _extract(free, cp, has_cost, wp, g, start, goal, out):
         u = nxt
 
 
+# The int64 state block of the packed I array (see DStarLite.__init__): indices.
+ST_GEN, ST_END, ST_OFF, ST_VALID, ST_SIZE, ST_START, ST_GOAL, ST_WP, ST_HAS_COST, ST_EXPANDED, ST_COMPACT, \
+    ST_RESUME, ST_STAMP = range(13)
+N_STATE = 16
+#: Rows of the path buffer before the first cell of a freshly extracted path: room for the
+#: prefixes that later starts join onto it with (a start that strayed or went back).
+PATH_PAD = 256
+_MASK = 0xFFFFFFFF
+
+
 @njit(cache=True, nogil=True)
-def _run(F, B, I, H, hn, has_cost, wp, size, start, goal, km, h_scale, cells, new_free, new_cost, mode):
+def _run(F, B, I, H, hn, cells, new_free, new_cost, mode):
     """Apply cell changes, then ComputeShortestPath (fig. 4 of the paper), then extract the path.
 
-    ``cells`` (N, 2) int64 are (row, col) of the unpadded grid, ``new_free`` (N,) their
-    passability, ``new_cost`` (N,) their cost (empty: keep it). ``mode`` 0 only applies the
-    changes, 1 also searches, 2 also extracts the path into ``path`` (:func:`_extract`). One call
-    per repair: numba's dispatch of ~20 arguments is itself a few microseconds. The caller makes
-    room in the heap for the changes (9 entries per cell). Returns ``(status, size, expanded,
-    path_cells)``: status 1 done, 2 the heap needs room (grow it and call again without changes:
-    the search resumes where it stopped); ``path_cells`` 0 when the goal is unreachable.
+    Everything the search keeps between calls is in the five packed arrays (one numba dispatch
+    per repair: each array argument costs it about 1.5 us when the caches are cold, as they are
+    between two control cycles; the Python glue around a call cost as much again and is gone):
 
-    Path reuse: ``pst`` = (generation, path length, live offset, valid) describes the path kept
-    in ``path``; ``near[x] == generation`` marks the cells the greedy descent read for it (each
-    path cell's 3 x 3 block) and ``pidx[x]`` = generation << 32 | index + 1 says where a cell lies
-    in it. Any change of ``free``, ``cp`` or ``g`` at a marked cell invalidates the kept path; while
-    it is valid, the descent from a new start only runs until it meets a live cell of the kept path
-    and the rest is the kept suffix: what the descent would read there is unchanged, so the result
-    is the full descent's, cell for cell. Returns ``(status, size, expanded, path_end, path_start)``:
-    the path is ``path[path_start:path_end]``.
+    * ``F`` (6, N) float64 rows g, rhs, queued key (2), cost; row 5 holds ``k_m`` and the
+      heuristic's scale in its first two entries.
+    * ``B`` (2, N) bool rows free, queued.
+    * ``I`` int64: ``near`` (N) | ``pidx`` (N) | ``touch`` (N: the call's stamp on the vertices
+      whose rhs it recomputed for the changes, so that a block of changed cells recomputes each
+      once) | the state (``N_STATE``: ``ST_*``) | the path buffer (rows of (row, col)).
+    * ``H`` (2, cap) float64 the heap's keys, ``hn`` (cap,) int64 its nodes.
+
+    ``cells`` (M, 2) int64 are (row, col) of the unpadded grid, ``new_free`` (M,) their
+    passability, ``new_cost`` (M,) their cost (empty: keep it). ``mode`` 0 only applies the
+    changes, 1 also searches, 2 also extracts the path. Returns ``(status, lo, hi, cost)``: status 1
+    done (the path is ``path[lo:hi]``, empty when the goal is unreachable or ``mode`` < 2, and
+    ``cost`` is ``rhs`` at the start, inf without a path), 2 the
+    heap needs room (grow it and call again without changes: the search resumes where it stopped),
+    3 the heap has no room for the changes (nothing was done: grow it and call again with them).
+
+    Path reuse: the kept path is ``path[ST_OFF:ST_END]``. ``pidx[x]`` = generation << 32 | row + 1
+    says which buffer row a cell is on; ``near[x]`` = generation << 32 | r + 1 where r is the
+    largest row whose 3 x 3 block (what the greedy descent read to leave that row's cell) holds
+    ``x``. A change of ``free``, ``cp`` or ``g`` at ``x`` means that rows up to r may now descend
+    differently, so the rows from ``ST_VALID`` on, ``ST_VALID`` = max(r + 1), are still what the
+    descent gives. The descent from a new start runs until it meets a cell of the kept path on a
+    row >= max(``ST_OFF``, ``ST_VALID``); the rest is that row's suffix, cell for cell the full
+    descent's. Without a kept path (or when it is met too early in the buffer) it runs to the
+    goal, from ``PATH_PAD``, under a new generation.
     """
-    # The node arrays come packed by type (rows of F, B, I; H for the heap's keys): each array
-    # argument costs numba's dispatch about 1.5 us when the caches are cold (as they are between
-    # two control cycles), more than a small repair's search.
     g, rhs, qk1, qk2, cp = F[0], F[1], F[2], F[3], F[4]
+    km, h_scale = F[5, 0], F[5, 1]
     free, inq = B[0], B[1]
     nn = F.shape[1]
-    near, pidx, pst = I[:nn], I[nn:2 * nn], I[2 * nn:2 * nn + 4]
-    path = I[2 * nn + 4:].reshape((-1, 2))
+    near, pidx, touch, st = I[:nn], I[nn:2 * nn], I[2 * nn:3 * nn], I[3 * nn:3 * nn + N_STATE]
+    path = I[3 * nn + N_STATE:].reshape((-1, 2))
     h1, h2 = H[0], H[1]
-    gen = pst[0]
+    gen = st[ST_GEN]
+    size = st[ST_SIZE]
+    start = st[ST_START]
+    goal = st[ST_GOAL]
+    wp = st[ST_WP]
+    has_cost = st[ST_HAS_COST] != 0
+    cap = h1.shape[0]
+    n_cells = cells.shape[0]
+    if size + 9 * n_cells + 20 > cap:
+        return 3, 0, 0, _INF
+    if size > st[ST_COMPACT]:
+        size = _compact(qk1, qk2, inq, h1, h2, hn, size)
+        st[ST_COMPACT] = max(4 * size, 1 << 12)
+    valid = st[ST_VALID]
 
     def edge(u, k):
         dr = _dr(k)
@@ -240,31 +274,41 @@ def _run(F, B, I, H, hn, has_cost, wp, size, start, goal, km, h_scale, cells, ne
 
     # 1. Changed cells: set them, then recompute rhs of every vertex whose outgoing edges changed,
     # the cell itself and its 8 neighbours (a diagonal past a changed corner joins two of them).
-    n_cells = cells.shape[0]
     keep_cost = new_cost.shape[0] != n_cells
     for i in range(n_cells):
         f = (cells[i, 0] + 1) * wp + cells[i, 1] + 1
         free[f] = new_free[i]
         if has_cost and not keep_cost:
             cp[f] = new_cost[i]
-        if near[f] == gen:
-            pst[3] = 0
+        m = near[f]
+        if (m >> 32) == gen and (m & _MASK) > valid:
+            valid = m & _MASK
+    stamp = st[ST_STAMP] + 1
+    st[ST_STAMP] = stamp
     for i in range(n_cells):
         f = (cells[i, 0] + 1) * wp + cells[i, 1] + 1
         for k in range(9):
             u = f if k == 8 else f + _dr(k) * wp + _dc(k)
-            if u == goal:
+            if u == goal or touch[u] == stamp:
                 continue
+            touch[u] = stamp
             rhs[u] = best_succ(u) if free[u] else _INF
             size = update_vertex(size, u)
+    st[ST_VALID] = valid
+    st[ST_SIZE] = size
     if mode == 0:
-        return 1, size, 0, 0, 0
+        return 1, 0, 0, _INF
     # 2. ComputeShortestPath.
-    cap = h1.shape[0]
     expanded = 0
+    if st[ST_RESUME] != 0:
+        expanded = st[ST_EXPANDED]
+    need_room = False
     while True:
         if size + 20 > cap:
-            return 2, size, expanded, 0, 0
+            # Leave by the loop's end: with numba 0.68.1 a return from here lost the stores to
+            # ``st`` just before it (tests/planning: the heap-growth test).
+            need_room = True
+            break
         # Pop stale entries (nodes no longer queued, or queued under another key) off the top.
         while size > 0:
             n = hn[0]
@@ -295,8 +339,9 @@ def _run(F, B, I, H, hn, has_cost, wp, size, start, goal, km, h_scale, cells, ne
         size = pop(size)
         inq[u] = False
         expanded += 1
-        if near[u] == gen:
-            pst[3] = 0  # g changes where the kept path's descent looked
+        mk = near[u]
+        if (mk >> 32) == gen and (mk & _MASK) > valid:
+            valid = mk & _MASK  # g changes where the kept path's descent looked
         if g[u] > rhs[u]:
             g[u] = rhs[u]
             for k in range(8):
@@ -323,67 +368,96 @@ def _run(F, B, I, H, hn, has_cost, wp, size, start, goal, km, h_scale, cells, ne
                 if s != goal and (s == u or rhs[s] == c + g_old):
                     rhs[s] = best_succ(s)
                 size = update_vertex(size, s)
+    st[ST_VALID] = valid
+    st[ST_SIZE] = size
+    st[ST_EXPANDED] = expanded
+    st[ST_RESUME] = 1 if need_room else 0
+    if need_room:
+        return 2, 0, 0, _INF
     if not (mode == 2 and free[start] and rhs[start] < _INF):
-        return 1, size, expanded, 0, 0
+        return 1, 0, 0, _INF
+    # 3. The path: greedy descent of c + g from the start.
     max_len = path.shape[0]
-    if pst[3] == 1:
-        # Descend from the start until a live cell of the kept path (scratch rows past its end).
-        n_old = pst[1]
-        off = pst[2]
-        u = start
-        p = 0
-        j = -1
-        while n_old + p < max_len:
+    end = st[ST_END]
+    lo = max(st[ST_OFF], valid)
+    joinable = lo < end
+    base = end if joinable else PATH_PAD  # scratch rows past the kept path, or the fresh place
+    u = start
+    p = 0
+    j = -1
+    reached = False
+    while base + p < max_len:
+        if joinable:
             m = pidx[u]
             if (m >> 32) == gen:
-                i = (m & 0xFFFFFFFF) - 1
+                i = (m & _MASK) - 1
                 r = u // wp
-                if off <= i < n_old and path[i, 0] == r - 1 and path[i, 1] == u - r * wp - 1:
+                if lo <= i < end and path[i, 0] == r - 1 and path[i, 1] == u - r * wp - 1:
                     j = i
                     break
-            r = u // wp
-            path[n_old + p, 0] = r - 1
-            path[n_old + p, 1] = u - r * wp - 1
-            p += 1
-            if u == goal:
-                break
-            best = _INF
-            nxt = -1
-            for k in range(8):
-                c = edge(u, k)
-                if c < _INF:
-                    v = u + _dr(k) * wp + _dc(k)
-                    t = c + g[v]
-                    if t < best:
-                        best = t
-                        nxt = v
-            if nxt < 0 or best == _INF:
-                break
-            u = nxt
-        if j >= p:
+        r = u // wp
+        path[base + p, 0] = r - 1
+        path[base + p, 1] = u - r * wp - 1
+        p += 1
+        if u == goal:
+            reached = True
+            break
+        best = _INF
+        nxt = -1
+        for k in range(8):
+            c = edge(u, k)
+            if c < _INF:
+                v = u + _dr(k) * wp + _dc(k)
+                t = c + g[v]
+                if t < best:
+                    best = t
+                    nxt = v
+        if nxt < 0 or best == _INF:
+            break
+        u = nxt
+    if j >= p:
+        # Joined the kept path at row j: the new prefix goes on the rows before it.
+        for q in range(p):
+            i = j - p + q
+            path[i, 0] = path[base + q, 0]
+            path[i, 1] = path[base + q, 1]
+            f = (path[i, 0] + 1) * wp + path[i, 1] + 1
+            tag = (gen << 32) | (i + 1)
+            pidx[f] = tag
+            for k in range(9):
+                y = f if k == 8 else f + _dr(k) * wp + _dc(k)
+                mk = near[y]
+                if (mk >> 32) != gen or (mk & _MASK) < i + 1:
+                    near[y] = tag
+        st[ST_OFF] = j - p
+        st[ST_VALID] = j - p
+        return 1, j - p, end, rhs[start]
+    if j >= 0:
+        # Joined too close to the buffer's start for the prefix: a full descent instead.
+        n_path = _extract(free, cp, has_cost, wp, g, start, goal, path[PATH_PAD:])
+    elif reached:
+        if base != PATH_PAD:  # the descent never met the kept path: move it to its place
             for q in range(p):
-                i = j - p + q
-                path[i, 0] = path[n_old + q, 0]
-                path[i, 1] = path[n_old + q, 1]
-                f = (path[i, 0] + 1) * wp + path[i, 1] + 1
-                pidx[f] = (gen << 32) | (i + 1)
-                for k in range(9):
-                    near[f if k == 8 else f + _dr(k) * wp + _dc(k)] = gen
-            pst[2] = j - p
-            return 1, size, expanded, n_old, j - p
-    # Full descent, and a new generation of marks.
+                path[PATH_PAD + q, 0] = path[base + q, 0]
+                path[PATH_PAD + q, 1] = path[base + q, 1]
+        n_path = p
+    else:
+        n_path = 0
+    # A new generation of marks for the whole path (rows in ascending order: near gets the largest).
     gen += 1
-    pst[0] = gen
-    n_path = _extract(free, cp, has_cost, wp, g, start, goal, path)
-    for i in range(n_path):
+    st[ST_GEN] = gen
+    for i in range(PATH_PAD, PATH_PAD + n_path):
         f = (path[i, 0] + 1) * wp + path[i, 1] + 1
-        pidx[f] = (gen << 32) | (i + 1)
+        tag = (gen << 32) | (i + 1)
+        pidx[f] = tag
         for k in range(9):
-            near[f if k == 8 else f + _dr(k) * wp + _dc(k)] = gen
-    pst[1] = n_path
-    pst[2] = 0
-    pst[3] = 1 if n_path > 0 else 0
-    return 1, size, expanded, n_path, 0
+            near[f if k == 8 else f + _dr(k) * wp + _dc(k)] = tag
+    st[ST_END] = PATH_PAD + n_path if n_path > 0 else 0
+    st[ST_OFF] = PATH_PAD
+    st[ST_VALID] = PATH_PAD
+    if n_path == 0:
+        return 1, 0, 0, _INF
+    return 1, PATH_PAD, PATH_PAD + n_path, rhs[start]
 
 
 @njit(cache=True, nogil=True)
@@ -469,13 +543,15 @@ class DStarLite:
         rows, cols = self.shape
         self._wp = cols + 2
         n = (rows + 2) * self._wp
-        # Node arrays packed by type for _run (views below): F = g, rhs, qk1, qk2, cost; B = free,
-        # queued; I = the kept path's marks (near, pidx), its state (pst) and the path buffer, one flat array.
-        self._F = np.zeros((5, n), np.float64)
+        # Node arrays packed by type for _run (its docstring; views below): F = g, rhs, qk1, qk2,
+        # cost, the float parameters; B = free, queued; I = the kept path's marks (near, pidx), the
+        # change stamps, the state and the path buffer (a path visits a cell once; the rest is room for prefixes and
+        # scratch for the descent that joins the kept path).
+        self._F = np.zeros((6, n), np.float64)
         self._B = np.zeros((2, n), np.bool_)
-        # near | pidx | pst (4) | the path buffer (a path visits a cell once; the rest is scratch
-        # for the descent that joins the kept path).
-        self._I = np.zeros(2 * n + 4 + 2 * (2 * rows * cols + 2), np.int64)
+        self._I = np.zeros(3 * n + N_STATE + 2 * (PATH_PAD + 2 * rows * cols + 2), np.int64)
+        self._st = self._I[3 * n:3 * n + N_STATE]
+        self._fpar = self._F[5, :2]  # k_m, heuristic scale
         self._free = self._B[0]
         self._free.reshape(rows + 2, self._wp)[1:-1, 1:-1] = free.astype(bool)
         self._cp = self._F[4]
@@ -493,31 +569,30 @@ class DStarLite:
         self._goal = self._flat(goal, "goal")
         self._start = self._flat(start, "start")
         self._last = self._start
-        self.km = 0.0
         self._g, self._rhs, self._qk1, self._qk2 = self._F[0], self._F[1], self._F[2], self._F[3]
         self._g[:] = np.inf
         self._rhs[:] = np.inf
         self._inq = self._B[1]
         cap = 1 << 12
         self._H = np.empty((2, cap))
-        self._h1, self._h2, self._hn = self._H[0], self._H[1], np.empty(cap, np.int64)
-        self._size = 0
-        self._path = self._I[2 * n + 4:].reshape(-1, 2)
-        self._pst = self._I[2 * n:2 * n + 4]  # generation, length, live offset, valid
-        self._pst[0] = 1
+        self._hn = np.empty(cap, np.int64)
+        self._path = self._I[3 * n + N_STATE:].reshape(-1, 2)
+        st = self._st
+        st[ST_GEN] = 1
+        st[ST_START], st[ST_GOAL], st[ST_WP] = self._start, self._goal, self._wp
+        st[ST_HAS_COST] = int(self._has_cost)
+        st[ST_COMPACT] = cap
+        self._fpar[0] = 0.0
+        self._fpar[1] = self.h_scale
         self._rhs[self._goal] = 0.0
         # The goal is the one inconsistent vertex (g = inf, rhs = 0): queue it.
         k1 = _h(self._wp, self._start, self._goal, self.h_scale)
         self._inq[self._goal], self._qk1[self._goal], self._qk2[self._goal] = True, k1, 0.0
-        self._h1[0], self._h2[0], self._hn[0] = k1, 0.0, self._goal
-        self._size = 1
-        self._compact_at = cap
+        self._H[0, 0], self._H[1, 0], self._hn[0] = k1, 0.0, self._goal
+        st[ST_SIZE] = 1
         self._no_cells = np.zeros((0, 2), np.int64)
         self._no_cost = np.zeros(0, np.float64)
-        self._ones_buf: np.ndarray = np.ones(256)
         self._no_free = np.zeros(0, np.bool_)
-        #: Vertices expanded by the last :meth:`plan` call.
-        self.expanded = 0
 
     # ------------------------------------------------------------------ helpers
     def _flat(self, rc, name: str) -> int:
@@ -533,17 +608,31 @@ class DStarLite:
         return (r + 1) * self._wp + c + 1
 
     def _grow(self) -> None:
+        size = int(self._st[ST_SIZE])
         m = 2 * self._H.shape[1]
         H = np.empty((2, m))
-        H[:, : self._size] = self._H[:, : self._size]
+        H[:, :size] = self._H[:, :size]
         hn = np.empty(m, np.int64)
-        hn[: self._size] = self._hn[: self._size]
+        hn[:size] = self._hn[:size]
         self._H, self._hn = H, hn
-        self._h1, self._h2 = H[0], H[1]
+
+    def _forget_path(self) -> None:
+        """Make the next extraction a full greedy descent (the tests' reference)."""
+        self._st[ST_VALID] = self._st[ST_END]
 
     def _cells(self, flat: np.ndarray) -> np.ndarray:
         r = flat // self._wp - 1
         return np.stack([r, flat - (r + 1) * self._wp - 1], axis=1).astype(np.int64)
+
+    @property
+    def km(self) -> float:
+        """The key modifier ``k_m`` (heuristic distance the start has moved, summed)."""
+        return float(self._fpar[0])
+
+    @property
+    def expanded(self) -> int:
+        """Vertices expanded by the last search (:meth:`plan` or :meth:`repair`)."""
+        return int(self._st[ST_EXPANDED])
 
     @property
     def passable(self) -> np.ndarray:
@@ -567,9 +656,10 @@ class DStarLite:
         """The robot is now at cell ``start``: raise ``k_m`` by the heuristic distance moved."""
         s = self._flat(start, "start")
         if s != self._start:
-            self.km += _h(self._wp, self._last, s, self.h_scale)
+            self._fpar[0] += _h(self._wp, self._last, s, self.h_scale)
             self._last = s
             self._start = s
+            self._st[ST_START] = s
 
     def update_cells(self, cells, passable, cost=None) -> int:
         """Change cells' passability (and cost); returns how many actually changed.
@@ -603,35 +693,29 @@ class DStarLite:
         else:
             cv = np.ones(1)
             changed = self._free[flat] != pv
-        return self._apply(rc[changed], pv[changed], cv[changed] if self._has_cost else self._ones(0))
+        return self._apply(rc[changed], pv[changed], cv[changed] if self._has_cost else self._no_cost)
 
     def update_passable_fast(self, cells: np.ndarray, passable: np.ndarray) -> int:
         """:meth:`update_cells` for trusted input: (N, 2) int64 cells on the grid that really
         change, (N,) bool new passability, costs kept."""
-        return self._apply(np.ascontiguousarray(cells, np.int64), np.asarray(passable, np.bool_), self._ones(0))
-
-    def _ones(self, n: int) -> np.ndarray:
-        if self._ones_buf.shape[0] < n:
-            self._ones_buf = np.ones(max(n, 256))
-        return self._ones_buf[:n]
-
-    def _room(self, extra: int) -> None:
-        while self._size + extra + 20 > self._h1.shape[0]:
-            self._grow()
+        return self._apply(np.ascontiguousarray(cells, np.int64), np.asarray(passable, np.bool_), self._no_cost)
 
     def _apply(self, rc: np.ndarray, pv: np.ndarray, cv: np.ndarray) -> int:
-        self._room(9 * len(rc))
-        _, self._size, _, _, _ = _run(self._F, self._B, self._I, self._H, self._hn, self._has_cost,
-                                      self._wp, self._size, self._start, self._goal, self.km, self.h_scale, rc, pv,
-                                      cv, 0)
+        while _run(self._F, self._B, self._I, self._H, self._hn, rc, pv, cv, 0)[0] == 3:
+            self._grow()
         return int(len(rc))
 
     def repair(self, cells: np.ndarray, passable: np.ndarray) -> tuple[np.ndarray, float]:
         """:meth:`update_passable_fast` then :meth:`plan` in one compiled call (the drive loop's
-        hot path; same trusted input, same result, except that the path is a **view** of the
-        planner's own buffer, valid until its next call: copy it to keep it)."""
-        self._room(9 * len(cells))
-        return self._search(np.ascontiguousarray(cells, np.int64), np.asarray(passable, np.bool_), False)
+        hot path; trusted input: (N, 2) int64 cells that really change, (N,) bool; same result,
+        except that the path is a **view** of the planner's own buffer, valid until its next call:
+        copy it to keep it)."""
+        # Slicing the buffer here costs less than boxing a view in the compiled call (measured,
+        # benchmarks/dstar_repair_bench.py: numpy's own slicing is warm after the caller's numpy work).
+        status, lo, hi, c = _run(self._F, self._B, self._I, self._H, self._hn, cells, passable, self._no_cost, 2)
+        if status == 1:
+            return self._path[lo:hi], c
+        return self._search(cells, passable, False)
 
     def set_passable(self, passable) -> int:
         """Replace the whole map; only the cells that differ are updated. Returns their count."""
@@ -655,24 +739,19 @@ class DStarLite:
         return self._search(self._no_cells, self._no_free)
 
     def _search(self, rc, pv, copy: bool = True) -> tuple[np.ndarray, float]:
-        if self._size > self._compact_at:
-            self._size = _compact(self._qk1, self._qk2, self._inq, self._h1, self._h2, self._hn, self._size)
-            self._compact_at = max(4 * self._size, 1 << 12)
-        total = 0
+        rc = np.ascontiguousarray(rc, np.int64)
+        pv = np.asarray(pv, np.bool_)
         while True:
-            status, self._size, exp, n, off = _run(self._F, self._B, self._I, self._H, self._hn,
-                                                   self._has_cost, self._wp, self._size, self._start, self._goal,
-                                                   self.km, self.h_scale, rc, pv, self._no_cost, 2)
-            rc, pv = self._no_cells, self._no_free
-            total += exp
+            status, lo, hi, c = _run(self._F, self._B, self._I, self._H, self._hn, rc, pv, self._no_cost, 2)
             if status == 1:
                 break
+            if status == 2:  # the changes are in: resume without them
+                rc, pv = self._no_cells, self._no_free
             self._grow()
-        self.expanded = int(total)
-        if n == 0:
+        if hi == lo:
             return np.zeros((0, 2), np.int64), float("inf")
-        path = self._path[off:n]
-        return (path.copy() if copy else path), float(self._rhs[self._start])
+        path = self._path[lo:hi]
+        return (path.copy() if copy else path), c
 
     def path_cost(self, path) -> float:
         """Cost of a cell path (K, 2) on the current map, summed edge by edge (inf if not a path)."""
