@@ -38,6 +38,11 @@ from heteronav.geometry.homography import apply_homography, image_from_ground
 from heteronav.geometry.pose import Pose
 
 
+#: A displacement found by matching must bring the mean squared difference over the changed
+#: pixels below this fraction of the unshifted one (an object that moved explains its change).
+_SHIFT_RHO = 0.6
+
+
 @dataclass(frozen=True)
 class MovingObject:
     """One moving object found in frame 2.
@@ -132,32 +137,74 @@ def _component_flows(warped: np.ndarray, g2: np.ndarray, sel: np.ndarray, min_fl
     return out
 
 
-def _template_flow(warped: np.ndarray, g2: np.ndarray, sel: np.ndarray, min_flow_px: float, search_px: int):
-    """Displacement [px] of the component's patch of the registered frame 1 in frame 2 by
-    normalised cross-correlation within +-``search_px`` (sub-pixel by a parabola through the peak),
-    with the place it was (the patch's centre); None if the best match does not move."""
+def _shift_ssd(wp: np.ndarray, gp: np.ndarray, pad: int, box, m: np.ndarray, search_px: int) -> np.ndarray:
+    """Mean squared grey difference over the mask ``m`` (uint8, the box's shape) between the
+    registered frame 1's patch ``box`` = (y0, y1, x0, x1) and frame 2 shifted by every integer
+    (dx, dy) within +-``search_px``: a (2S + 1, 2S + 1) array, row dy + S, column dx + S.
+    ``wp``, ``gp`` are the float32 frames padded by ``pad`` >= ``search_px`` (replicated edges)."""
+    y0, y1, x0, x1 = box
+    S = search_px
+    tpl = wp[y0 + pad:y1 + pad, x0 + pad:x1 + pad]
+    win = gp[y0 + pad - S:y1 + pad + S, x0 + pad - S:x1 + pad + S]
+    return cv2.matchTemplate(win, tpl, cv2.TM_SQDIFF, mask=m) / max(float(m.sum()) / 255.0, 1.0)
+
+
+def _explained(wp, gp, pad, box, f, tol):
+    """(h, w) bool over ``box``: where the integer shift ``f`` (dx, dy) explains the change, as the
+    place an object left (frame 1 there = frame 2 at +f) or the place it came to (frame 2 there =
+    frame 1 at -f), within ``tol`` grey levels."""
+    y0, y1, x0, x1 = box
+    dx, dy = int(f[0]), int(f[1])
+    a = wp[y0 + pad:y1 + pad, x0 + pad:x1 + pad]
+    b = gp[y0 + pad:y1 + pad, x0 + pad:x1 + pad]
+    b_f = gp[y0 + pad + dy:y1 + pad + dy, x0 + pad + dx:x1 + pad + dx]
+    a_b = wp[y0 + pad - dy:y1 + pad - dy, x0 + pad - dx:x1 + pad - dx]
+    return (np.abs(a - b_f) < tol) | (np.abs(b - a_b) < tol)
+
+
+def _shift_flows(wp, gp, pad, sel, changed, min_flow_px, search_px, min_px, known, rho, tol):
+    """Motions of a component found by matching its changed pixels (see detect_moving_objects):
+    [(displacement (2,) px, where the object was (2,) px, share of the changed pixels)], for the
+    changed pixels that the displacements in ``known`` do not explain, up to two more motions."""
     ys, xs = np.nonzero(sel)
-    y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
-    h, w = g2.shape
-    if y0 - search_px < 0 or x0 - search_px < 0 or y1 + search_px > h or x1 + search_px > w:
-        return None
-    tpl = warped[y0:y1, x0:x1]
-    if tpl.std() < 1.0:
-        return None
-    win = g2[y0 - search_px:y1 + search_px, x0 - search_px:x1 + search_px]
-    r = cv2.matchTemplate(win, tpl, cv2.TM_CCOEFF_NORMED)
-    iy, ix = np.unravel_index(int(np.argmax(r)), r.shape)
+    box = (int(ys.min()), int(ys.max()) + 1, int(xs.min()), int(xs.max()) + 1)
+    y0, y1, x0, x1 = box
+    ch = changed[y0:y1, x0:x1] & sel[y0:y1, x0:x1]
+    total = int(ch.sum())
+    S = search_px
+    for f in known:
+        ch &= ~_explained(wp, gp, pad, box, np.clip(np.round(f), -S, S), tol)
+    out = []
+    for _ in range(2):
+        if int(ch.sum()) < min_px:
+            break
+        m = ch.astype(np.uint8) * 255
+        r = _shift_ssd(wp, gp, pad, box, m, S)
+        yy, xx = np.mgrid[-S:S + 1, -S:S + 1]
+        # Not the unshifted place, nor the search's rim (a minimum there is no minimum).
+        rr = np.where((np.hypot(xx, yy) > min_flow_px) & (np.abs(xx) < S) & (np.abs(yy) < S), r, np.inf)
+        iy, ix = np.unravel_index(int(np.argmin(rr)), rr.shape)
+        if not rr[iy, ix] <= rho * r[S, S]:
+            break
 
-    def sub(a, i):
-        if 0 < i < len(a) - 1:
-            den = a[i - 1] - 2 * a[i] + a[i + 1]
-            return i + (0.5 * (a[i - 1] - a[i + 1]) / den if den < 0 else 0.0)
-        return float(i)
+        def sub(a, i):
+            if 0 < i < len(a) - 1 and np.isfinite(a[i - 1]) and np.isfinite(a[i + 1]):
+                den = a[i - 1] - 2 * a[i] + a[i + 1]
+                return i + (0.5 * (a[i - 1] - a[i + 1]) / den if den > 0 else 0.0)
+            return float(i)
 
-    d = np.array([sub(r[iy], ix) - search_px, sub(r[:, ix], iy) - search_px])
-    if np.hypot(*d) <= min_flow_px:
-        return None
-    return d, np.array([(x0 + x1 - 1) / 2, (y0 + y1 - 1) / 2])
+        f = np.array([sub(rr[iy], ix) - S, sub(rr[:, ix], iy) - S])
+        fi = np.array([ix - S, iy - S])
+        y0_, x0_ = box[0], box[2]
+        a = wp[y0 + pad:y1 + pad, x0 + pad:x1 + pad]
+        b_f = gp[y0 + pad + fi[1]:y1 + pad + fi[1], x0 + pad + fi[0]:x1 + pad + fi[0]]
+        left = ch & (np.abs(a - b_f) < tol)  # the object's pixels where it was
+        if left.sum() < 0.25 * min_px:
+            break
+        py, px = np.nonzero(left)
+        out.append((f, np.array([x0_ + px.mean(), y0_ + py.mean()]), float(ch.sum()) / max(total, 1)))
+        ch &= ~_explained(wp, gp, pad, box, fi, tol)
+    return out
 
 
 def _parallax_px(K, pose1: Pose, pose2: Pose, H, uv2, ground_z_m: float, height_m: float) -> np.ndarray:
@@ -202,7 +249,8 @@ def detect_moving_objects(frame1, frame2, K, world_from_camera2: Pose, dt_s: flo
                           object_height_m: float = 0.0, min_flow_px: float = 1.5, min_area_px: int = 30,
                           diff_threshold: float = 12.0, world_from_camera1: Pose | None = None,
                           max_static_height_m: float = 0.0, min_speed_m_s: float = 0.0,
-                          max_disp_px: int = 24) -> list[MovingObject]:
+                          max_disp_px: int = 24, max_speed_m_s: float = np.inf,
+                          merge_radius_m: float = 0.0) -> list[MovingObject]:
     """Moving objects in ``frame2`` and their ground velocity (see the module docstring).
 
     Parameters
@@ -261,26 +309,35 @@ def detect_moving_objects(frame1, frame2, K, world_from_camera2: Pose, dt_s: flo
     ground_from_image = np.linalg.inv(image_from_ground(np.asarray(K, float), world_from_camera2,
                                                         ground_z_m + object_height_m))
     out: list[MovingObject] = []
+    changed = (cv2.absdiff(warped, g2) > diff_threshold) & valid
+    S = int(max_disp_px)
+    pad = S + 1
+    wp = cv2.copyMakeBorder(warped.astype(np.float32), pad, pad, pad, pad, cv2.BORDER_REPLICATE)
+    gp = cv2.copyMakeBorder(g2.astype(np.float32), pad, pad, pad, pad, cv2.BORDER_REPLICATE)
+    min_px = max(min_area_px // 2, 1)
     for k in range(1, n):
         area = int(stats[k, cv2.CC_STAT_AREA])
         if area < min_area_px:
             continue
         sel = labels == k
         # The object's own motion(s): LK on the component's corners (Farneback's dense flow smears
-        # a small object moving its own size), see _component_flows.
+        # a small object moving its own size), see _component_flows; then what the changed pixels
+        # that those motions do not explain say by matching (a small object with too few corners,
+        # or a second object merged into the component), see _shift_flows.
         motions = _component_flows(warped, g2, sel, min_flow_px)
-        if not motions:  # too few corners survive: match the component's patch as a whole
-            tm = _template_flow(warped, g2, sel, min_flow_px, max_disp_px)
-            if tm is not None:
-                motions = [(tm[0], tm[1], 1.0)]
-        if not motions:
-            m = mag[sel]
-            core = m >= np.median(m)
-            f = np.array([np.median(flow[..., 0][sel][core]), np.median(flow[..., 1][sel][core])])
-            motions = [(f, cents[k], 1.0)]
+        motions = motions + _shift_flows(wp, gp, pad, sel, changed, min_flow_px, S, min_px,
+                                         [m[0] for m in motions], _SHIFT_RHO, diff_threshold)
         for f, c, share in motions:
             obj = _object(K, world_from_camera1, world_from_camera2, H, ground_from_image, c, f, ground_z_m,
                           object_height_m, max_static_height_m, min_speed_m_s, dt_s, max(int(area * share), 1))
-            if obj is not None:
+            if obj is not None and np.hypot(*obj.velocity_m_s) <= max_speed_m_s:
                 out.append(obj)
+    if merge_radius_m > 0 and len(out) > 1:
+        # One object seen in pieces (its sides, a rim of its old place): of detections closer
+        # than merge_radius_m, keep the largest.
+        keep: list[MovingObject] = []
+        for o in sorted(out, key=lambda o: -o.area_px):
+            if all(np.hypot(*(o.xy_m - q.xy_m)) > merge_radius_m for q in keep):
+                keep.append(o)
+        out = keep
     return out
