@@ -461,6 +461,13 @@ def _run(F, B, I, H, hn, cells, new_free, new_cost, mode):
 
 
 @njit(cache=True, nogil=True)
+def _repair(F, B, I, H, hn, cells, new_free):
+    """:func:`_run` in mode 2 with the costs kept: the drive's repair with two arguments fewer to
+    dispatch (each costs the cold dispatch a little)."""
+    return _run(F, B, I, H, hn, cells, new_free, F[5, :0], 2)
+
+
+@njit(cache=True, nogil=True)
 def _compact(qk1, qk2, inq, h1, h2, hn, size):
     """Drop the heap's stale entries and re-heapify; returns the new size."""
     m = 0
@@ -712,7 +719,7 @@ class DStarLite:
         copy it to keep it)."""
         # Slicing the buffer here costs less than boxing a view in the compiled call (measured,
         # benchmarks/dstar_repair_bench.py: numpy's own slicing is warm after the caller's numpy work).
-        status, lo, hi, c = _run(self._F, self._B, self._I, self._H, self._hn, cells, passable, self._no_cost, 2)
+        status, lo, hi, c = _repair(self._F, self._B, self._I, self._H, self._hn, cells, passable)
         if status == 1:
             return self._path[lo:hi], c
         return self._search(cells, passable, False)
