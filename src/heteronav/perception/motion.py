@@ -41,6 +41,8 @@ from heteronav.geometry.pose import Pose
 #: A displacement found by matching must bring the mean squared difference over the changed
 #: pixels below this fraction of the unshifted one (an object that moved explains its change).
 _SHIFT_RHO = 0.6
+#: At most this many motions found by matching per component.
+_SHIFT_MAX = 2
 
 
 @dataclass(frozen=True)
@@ -175,7 +177,7 @@ def _shift_flows(wp, gp, pad, sel, changed, min_flow_px, search_px, min_px, know
     for f in known:
         ch &= ~_explained(wp, gp, pad, box, np.clip(np.round(f), -S, S), tol)
     out = []
-    for _ in range(2):
+    for _ in range(_SHIFT_MAX):
         if int(ch.sum()) < min_px:
             break
         m = ch.astype(np.uint8) * 255
