@@ -13,7 +13,7 @@ Method (thesis future work, sections 6.1-6.2):
    smaller than ``min_area_px`` are dropped.
 4. **Ground velocity.** Farneback's flow is defined on its first image, so a component sits where
    the object was. Its own displacement ``f`` is the median of pyramidal-LK tracks of the corners
-   inside it, the median of the faster half of those that move (dense flow smears a small object that moves about its own size). The
+   inside it, the densest cluster of those that move (dense flow smears a small object that moves about its own size). The
    top of a tall object also shows the parallax ``q`` of its height (the camera moved), so it
    went from ``p + q`` to ``p + f``; both go through frame 2's homography of the plane of the
    object's top, ``ground_z_m + object_height_m`` (from the telemetry pose,
@@ -21,6 +21,15 @@ Method (thesis future work, sections 6.1-6.2):
    person), and the displacement over ``dt_s`` is the velocity.
 5. **Static relief.** With frame 1's pose, a component whose motion is what a static point at
    most ``max_static_height_m`` high would show (parallax along the camera's motion) is dropped.
+6. **What LK misses.** A component's changed pixels (the registered frames differ by more than
+   ``diff_threshold``) that its LK motions do not explain are matched by shift: the mean squared
+   difference between the registered frame 1 and frame 2 moved by every integer shift within
+   ``max_disp_px``, over those pixels only, so the unchanged ground around the object does not
+   vote. A shift that brings it below :data:`_SHIFT_RHO` of the unshifted one is a motion (a
+   small object with too few trackable corners, or a second object merged into the component);
+   the pixels it explains are removed and the next one looked for (:data:`_SHIFT_MAX` at most).
+7. Objects faster than ``max_speed_m_s`` are dropped; of detections closer than
+   ``merge_radius_m``, the largest is kept.
 
 Frames are RGB uint8 (docs/conventions.md); pixels ``(u, v)``; ground positions world ENU [m].
 """
@@ -285,8 +294,13 @@ def detect_moving_objects(frame1, frame2, K, world_from_camera2: Pose, dt_s: flo
     min_speed_m_s : float
         Objects slower than this are not reported (residual parallax of relief) [m/s].
     max_disp_px : int
-        Largest displacement between the frames searched for when a component has too few
-        trackable corners (patch matching) [px].
+        Largest displacement between the frames searched for by matching a component's changed
+        pixels [px].
+    max_speed_m_s : float
+        Objects faster than this are not reported (a wrong match) [m/s].
+    merge_radius_m : float
+        Detections closer than this on the ground are one object seen in pieces (its sides, a
+        rim of its old place); the largest is kept. 0: no merging.
 
     Returns
     -------
