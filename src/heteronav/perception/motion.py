@@ -52,6 +52,9 @@ from heteronav.geometry.pose import Pose
 _SHIFT_RHO = 0.6
 #: At most this many motions found by matching per component.
 _SHIFT_MAX = 2
+#: ... and the pixels a matched motion explains as where the object was must number at least this
+#: many times ``min_area_px / 2`` (a smaller explained piece is a match by chance, or a rim).
+_LEFT_MIN = 1.5
 
 
 @dataclass(frozen=True)
@@ -210,7 +213,7 @@ def _shift_flows(wp, gp, pad, sel, changed, min_flow_px, search_px, min_px, know
         a = wp[y0 + pad:y1 + pad, x0 + pad:x1 + pad]
         b_f = gp[y0 + pad + fi[1]:y1 + pad + fi[1], x0 + pad + fi[0]:x1 + pad + fi[0]]
         left = ch & (np.abs(a - b_f) < tol)  # the object's pixels where it was
-        if left.sum() < 0.25 * min_px:
+        if left.sum() < _LEFT_MIN * min_px:
             break
         py, px = np.nonzero(left)
         out.append((f, np.array([x0_ + px.mean(), y0_ + py.mean()]), float(ch.sum()) / max(total, 1)))
