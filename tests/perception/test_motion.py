@@ -161,3 +161,26 @@ def test_shift_matching_finds_the_motion_of_the_changed_pixels():
     f, c, _ = told[0]
     assert np.hypot(*(f - d[1 - k])) <= 0.5
     assert np.hypot(*(c - c1[1 - k])) <= 0.5 * 11
+
+
+def test_score_pair_matches_within_radius_plus_tolerance():
+    from heteronav.perception.motion import MovingObject
+    from heteronav.perception.motion_eval import MotionPair, score_pair
+
+    z = np.zeros((4, 4, 3), np.uint8)
+    pair = MotionPair(z, z, None, None, np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]),
+                      np.array([[0.2, 0.0], [0.0, 0.2], [0.1, 0.0]]), np.array([0.05, 0.05, 0.001]),
+                      np.array([0.2, 0.2, 0.1]), ("person", "person", "person"))
+    gsd = 0.005  # movers 20 px wide, the third 0.4 px (left out); tolerance 4 gsd = 2 cm
+
+    def det(xy, v):
+        return MovingObject(np.zeros(2), np.array(xy, float), np.array(v, float), 100, 11.0)
+
+    # The first within 5 + 2 cm (velocity 10 % off), the second 8 cm away; one far detection.
+    dets = [det([0.06, 0.0], [0.22, 0.0]), det([1.0, 0.08], [0.0, 0.2]), det([5.0, 5.0], [0.0, 0.0])]
+    movers, false = score_pair(pair, dets, gsd)
+    assert [m[0] for m in movers] == [0, 1]
+    assert [m[2] for m in movers] == [True, False]
+    assert movers[0][3] == pytest.approx(0.1)
+    assert movers[1][4] == pytest.approx(0.08)
+    assert false == 2
