@@ -511,6 +511,32 @@ class _UnknownGuard:
         return np.all(m >= min(0.0, self.now) - self.tol, axis=1)
 
 
+class _OwnTrack:
+    """Allows a reverse rollout only along the robot's own recent track.
+
+    Behind the UGV the forward depth camera has not looked; the poses it drove through in the
+    last 10 s are the one place there known to be free. A rollout (R, T, 3) is allowed when each
+    of its poses lies within ``tol_m`` (a quarter of the width) of a pose of that trail, with a
+    heading within 30 deg of it (so the footprint sweeps what the robot's own footprint covered).
+    """
+
+    def __init__(self, tol_m: float) -> None:
+        self.tol_m = float(tol_m)
+        self.trail = np.zeros((0, 3))
+
+    def set_trail(self, trail: np.ndarray) -> None:
+        self.trail = np.asarray(trail, float).reshape(-1, 3)
+
+    def __call__(self, traj: np.ndarray) -> np.ndarray:
+        tr = self.trail
+        if len(tr) < 2:
+            return np.zeros(traj.shape[0], bool)
+        d = np.hypot(traj[:, :, None, 0] - tr[None, None, :, 0], traj[:, :, None, 1] - tr[None, None, :, 1])
+        dh = np.abs(wrap_angle(traj[:, :, None, 2] - tr[None, None, :, 2]))
+        near = (d <= self.tol_m) & (dh <= np.radians(30.0))
+        return near.any(axis=2).all(axis=1)
+
+
 def _still_is_safe(pose, clearance, pred: MoverPrediction, t: float, r_robot: float, dwa: DwaParams) -> bool:
     """Whether standing still for the DWA's horizon keeps clear of every predicted mover."""
     if not len(pred.radius_m):
@@ -633,6 +659,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     cmap.recentre(start[:2])
     cmap.mark_seen(np.stack([X[own], Y[own]], 1))
     guard = _UnknownGuard(cmap, world.length_m, world.width_m, config.unseen_extent_m or 4 * r_robot)
+    on_track = _OwnTrack(0.25 * world.width_m)
     movers = list(world.movers)
 
     true_pose = start.copy()
@@ -648,6 +675,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     detail: dict = {}
     min_gap = np.inf
     no_path_s = boxed_s = blind_s = 0.0
+    standing_movers = False
     pred = MoverPrediction.none()
     pred_idx = np.zeros(0, np.int64)  # which movers pred holds
     n_mov = len(movers)
@@ -702,6 +730,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
         step += 1
         t_cycle = time.perf_counter()
         mode = "track"
+        waiting = False
         if config.reactive:
             # 2. Movers from above (before sensing: their discs are kept out of the costmap).
             if config.uav_movers and t >= next_uav - 1e-9:
@@ -748,13 +777,16 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             cmap.mark_seen(np.stack([pose[0] + c_ * body[:, 0] - s_ * body[:, 1],
                                      pose[1] + s_ * body[:, 0] + c_ * body[:, 1]], 1))
             guard.set_pose(pose)
+            on_track.set_trail(np.asarray(seen_log[-int(10 * config.control_hz):]))
             # 4. Global repair.
             gsr, gsc, wsr, wsc = cmap.window()
             want = static_free[gsr, gsc] & ~cmap.occupied_inflated()[wsr, wsc]
             # Movers that stand still (slower than STILL_FRACTION of the cruise speed) are
             # obstacles for the global path too: a goal one of them blocks for good is blocked.
+            standing_movers = False
             if len(pred.radius_m):
                 still = np.hypot(*pred.v_m_s.T) < STILL_FRACTION * v_cruise
+                standing_movers = bool(still.any())
                 for (mx, my), mr in zip(pred.xy_m[still], pred.radius_m[still]):
                     want &= np.hypot(X[gsr, gsc] - mx, Y[gsr, gsc] - my) > mr + r_robot + margin
             # The robot's own cells stay open so that it can always plan a way out, but only
@@ -814,9 +846,10 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             v_cmd, w_cmd, mode = 0.0, 0.0, "stop"
             if not _still_is_safe(pose, cmap.clearance_at, pred, t, r_robot, dwa):
                 choice = dwa_command(pose, v_now, w_now, dt, pose[:2], np.zeros((0, 2)), cmap.clearance_at, pred,
-                                     t, r_robot, dwa, footprint_ok=guard)
+                                     t, r_robot, dwa, footprint_ok=guard, reverse_ok=on_track)
                 v_cmd, w_cmd, mode = choice.v_m_s, choice.omega_rad_s, "dwa"
-            if no_path_s >= config.patience_s:
+            # A mover standing on the way may walk on: wait three times as long before giving up.
+            if no_path_s >= config.patience_s * (3.0 if standing_movers else 1.0):
                 status, reason = DriveStatus.BLOCKED, (f"no path to the goal for {no_path_s:.1f} s "
                                                        "(the goal or every way to it is blocked)")
         else:
@@ -836,7 +869,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                 ref = np.array([follower.xy[i, 0], follower.xy[i, 1], follower.heading[i], v_ref,
                                 v_ref * follower.kappa[i]])
                 v_cmd, w_cmd = tracking_control(pose, ref, gains)
-                v_cmd = float(np.clip(v_cmd, -dwa.v_reverse_m_s, v_cruise))
+                v_cmd = float(np.clip(v_cmd, 0.0, v_cruise))  # the tracker drives forward
             if config.reactive and free and not _arc_is_clear(pose, v_cmd, w_cmd, clear_fn, r_robot, dwa, guard):
                 # The tracker's (or the turn's) own arc would graze something, or swing a corner
                 # into space the camera has not seen: turn in place toward the path if that is
@@ -849,7 +882,8 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             if not free:
                 mode = "dwa"
                 choice = dwa_command(pose, v_now, w_now, dt, carrot, ahead[:: max(len(ahead) // 40, 1)],
-                                     cmap.clearance_at, pred, t, r_robot, dwa, footprint_ok=guard)
+                                     cmap.clearance_at, pred, t, r_robot, dwa, footprint_ok=guard,
+                                     reverse_ok=on_track)
                 v_cmd, w_cmd = choice.v_m_s, choice.omega_rad_s
                 if not choice.admissible and cmap.clearance_at(pose[None, :2])[0] - r_robot < dwa.safety_m:
                     # Too close to something sensed late (out of view or inside the minimum range
@@ -859,13 +893,21 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                                       world.width_m, pred, t, r_robot, dwa)
                     if v_back < 0:
                         v_cmd, w_cmd, mode = v_back, 0.0, "back"
-                boxed_s = 0.0 if choice.admissible else boxed_s + dt
-                if not choice.admissible and boxed_s >= config.patience_s:
+                # Boxed in only when no arc other than standing stays off static obstacles; an arc
+                # that is inadmissible because of the movers only means waiting or evading.
+                boxed = not choice.admissible and not choice.static_way_out
+                waiting = not choice.admissible and choice.static_way_out
+                boxed_s = boxed_s + dt if boxed else 0.0
+                if boxed and boxed_s >= config.patience_s:
                     status, reason = DriveStatus.BLOCKED, (f"boxed in: no collision-free arc for {boxed_s:.1f} s")
                     v_cmd, w_cmd = 0.0, 0.0
             if mode != "dwa":
                 boxed_s = 0.0
         if config.reactive and status is None:
+            # Time spent waiting for or evading movers, or for a path (its own timer), does not
+            # count as no progress.
+            if waiting or not has_path:
+                anchor_t += dt
             # No progress (e.g. turning on the spot between obstacles) for 3 x patience: blocked.
             if np.hypot(*(pose[:2] - anchor_xy)) > 0.5 * r_robot:
                 anchor_xy, anchor_t = pose[:2].copy(), t

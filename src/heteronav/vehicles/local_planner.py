@@ -80,6 +80,10 @@ class DwaParams:
         speed behind it and ahead of it, widened by both radii and ``mover_safety_m``. Movers turn
         round (a patrol's ends) and come back faster than the prediction says, so the robot waits
         beside a mover's line, not on it.
+    mover_spread : float
+        A mover's predicted disc grows by this fraction of its reported speed per second of
+        prediction (the reports' 10 % velocity noise, and random walks that turn): at 4 s a lab
+        vehicle (0.41 m/s) is 0.25 m wider. Used in every mover check and in the evasion below.
     """
 
     v_max_m_s: float = 0.3
@@ -105,6 +109,7 @@ class DwaParams:
     n_reach_omega: int = 9
     w_track: float = 0.5
     track_s: float | None = None
+    mover_spread: float = 0.15
 
     @property
     def mover_horizon(self) -> float:
@@ -117,9 +122,11 @@ class DwaParams:
     @classmethod
     def for_robot(cls, speed_m_s: float, robot_radius_m: float) -> "DwaParams":
         """Defaults scaled to a robot's cruise speed and size."""
-        # No reversing: the depth camera looks forward, so what is behind the UGV was never seen
-        # (reversing away from movers drove it into unseen box sides in the lab trials).
-        return cls(v_max_m_s=speed_m_s, v_reverse_m_s=0.0, accel_m_s2=3.0 * speed_m_s,
+        # Reversing at up to half the cruise speed: the depth camera looks forward, so what is
+        # behind the UGV was never seen; the drive allows a reverse rollout only along the track
+        # the robot itself drove (``dwa_command(..., reverse_ok=...)``), the one place behind it
+        # known to be free (reversing anywhere drove it into unseen box sides in the lab trials).
+        return cls(v_max_m_s=speed_m_s, v_reverse_m_s=0.5 * speed_m_s, accel_m_s2=3.0 * speed_m_s,
                    safety_m=0.1 * robot_radius_m, clear_cap_m=0.6 * robot_radius_m,
                    mover_comfort_m=2.0 * robot_radius_m, mover_safety_m=1.0 * robot_radius_m)
 
@@ -199,7 +206,7 @@ class DwaChoice:
 
 def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_xy: np.ndarray, clearance,
                 movers: MoverPrediction, t_now_s: float, robot_radius_m: float, params: DwaParams,
-                footprint_ok=None) -> DwaChoice:
+                footprint_ok=None, reverse_ok=None) -> DwaChoice:
     """One DWA cycle.
 
     Parameters
@@ -227,6 +234,9 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
         ``footprint_ok(rollouts (S, T, 3)) -> (S,) bool``: an extra static check of each rollout's
         poses (the drive's: the footprint stays out of cells the depth camera never saw); a
         rollout it rejects counts as one that hits a static obstacle.
+    reverse_ok : callable, optional
+        ``reverse_ok(rollouts (R, T, 3)) -> (R,) bool``, the same for the rollouts that reverse
+        (a target or window speed below zero; the drive's: they stay on the robot's own track).
 
     Returns
     -------
@@ -247,7 +257,10 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     if p.n_reach_v > 0 and p.n_reach_omega > 0:
         # Targets over the whole velocity space, reached at the acceleration limits: from a
         # standstill the window alone holds only slow arcs, which cannot get out of a mover's way.
-        rv, rw = np.meshgrid(np.linspace(0.0, p.v_max_m_s, p.n_reach_v),
+        # Reverse targets (half as many steps) when the robot may reverse.
+        n_back = max(p.n_reach_v // 2, 1) if p.v_reverse_m_s > 0 else 0
+        v_targets = np.r_[np.linspace(-p.v_reverse_m_s, 0.0, n_back + 1)[:-1], np.linspace(0.0, p.v_max_m_s, p.n_reach_v)]
+        rv, rw = np.meshgrid(v_targets,
                              np.linspace(-p.omega_max_rad_s, p.omega_max_rad_s, p.n_reach_omega), indexing="ij")
         V, W = np.r_[V, rv.reshape(-1)], np.r_[W, rw.reshape(-1)]
     times = np.linspace(p.horizon_s / p.n_steps, p.horizon_s, p.n_steps)
@@ -257,6 +270,11 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     if footprint_ok is not None:
         # A rejected rollout hits "static" from its first instant (standing still is kept below).
         static_clear = np.where(np.asarray(footprint_ok(traj), bool)[:, None], static_clear, -np.inf)
+    back = V < -1e-12
+    if reverse_ok is not None and back.any():
+        rev_ok = np.ones(len(V), bool)
+        rev_ok[back] = np.asarray(reverse_ok(traj[back]), bool)
+        static_clear = np.where(rev_ok[:, None], static_clear, -np.inf)
     clear = static_clear
     mover_pen = np.zeros(len(V))
     if len(movers.radius_m):
@@ -266,7 +284,10 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
         xy_all = np.concatenate([xy, np.repeat(xy[:, -1:], n_hold, axis=1)], axis=1)
         mp = movers.at(t_now_s + t_all)  # (T', M, 2)
         d = np.hypot(xy_all[:, :, None, 0] - mp[None, :, :, 0], xy_all[:, :, None, 1] - mp[None, :, :, 1])
-        d = (d - movers.radius_m[None, None, :] - robot_radius_m).min(axis=2)
+        # The prediction's uncertainty grows with its age (velocity noise, turning walks).
+        grow = p.mover_spread * np.hypot(*movers.v_m_s.T)[None, :] * t_all[:, None]  # (T', M)
+        d = (d - movers.radius_m[None, None, :] - grow[None] - robot_radius_m).min(axis=2)
+        contact = d
         # A mover's gap counts against its own, larger margin (it may turn or speed up).
         clear = np.minimum(np.concatenate([clear, np.repeat(clear[:, -1:], n_hold, axis=1)], axis=1),
                            d - (p.mover_safety_m - p.safety_m))
@@ -275,6 +296,8 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
             mover_pen = mover_pen + p.w_track * _in_tracks(xy[:, -1], movers, robot_radius_m + p.mover_safety_m,
                                                           p.track_s if p.track_s is not None else p.mover_horizon)
         times = t_all
+    else:
+        contact = None
     hit = clear < p.safety_m
     first = np.where(hit.any(axis=1), times[np.argmax(hit, axis=1)], np.inf)
     ok = ~np.isfinite(first)
@@ -301,12 +324,23 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
         k = int(np.flatnonzero(ok)[np.argmin(score[ok])])
         return DwaChoice(float(V_cmd[k]), float(W_cmd[k]), True, float("inf"), float(V[k]), float(W[k]))
     # Every arc collides. Static obstacles come first: only arcs that stay clear of them (standing
-    # still always does) are considered; among those, the one whose collision with a mover comes
-    # last, and then the one that keeps the largest gap up to then.
+    # still always does) are considered. Among those, evasion: with movers, the one whose true
+    # contact with a mover (footprint disc against its grown predicted disc, no margin) comes
+    # last, and then the one that keeps the largest true gap over the whole horizon; a robot
+    # already inside a mover's margin thus still gets out of its way instead of taking any arc.
     way_out = bool((static_ok & ~still).any())
     cand_all = np.flatnonzero(static_ok)
     if cand_all.size == 0:  # moving too fast to stop within the window: brake hardest
         cand_all = np.flatnonzero(V_cmd <= V_cmd.min() + 1e-12)
+    if contact is not None and (mover_first := _first_time(contact[cand_all] < 0.0, times)).size:
+        step = p.horizon_s / p.n_steps
+        cand = cand_all[mover_first >= mover_first.max() - 0.5 * step]
+        gap = contact[cand].min(axis=1)
+        best = gap.max()
+        # Near-ties in the gap (within a cell's worth: the reports' noise) go to the DWA's score.
+        close = cand[gap >= best - p.safety_m]
+        k = int(close[np.argmin(score[close])])
+        return DwaChoice(float(V_cmd[k]), float(W_cmd[k]), False, float(first[k]), float(V[k]), float(W[k]), way_out)
     latest = first[cand_all].max()
     cand = cand_all[first[cand_all] >= latest - 1e-12]
     upto = np.arange(len(times))[None, :] < np.argmax(hit[cand], axis=1)[:, None]
@@ -314,6 +348,11 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     gap = np.where(np.isfinite(gap), gap, clear[cand].min(axis=1))
     k = int(cand[np.argmax(gap)])
     return DwaChoice(float(V_cmd[k]), float(W_cmd[k]), False, float(first[k]), float(V[k]), float(W[k]), way_out)
+
+
+def _first_time(hit: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """(S,) first time at which each row of ``hit`` (S, T) is true (inf if never)."""
+    return np.where(hit.any(axis=1), times[np.argmax(hit, axis=1)], np.inf)
 
 
 def _in_tracks(end_xy: np.ndarray, movers: MoverPrediction, reach_m: float, track_s: float) -> np.ndarray:
@@ -369,9 +408,12 @@ def path_ahead_is_free(pose, path_xy: np.ndarray, clearance, movers: MoverPredic
                 return False
         # Also whatever comes to where the robot is now within the horizon (it may have to turn
         # in place or start slowly before it is anywhere along the path).
-        times = t_now_s + np.linspace(0.0, params.horizon_s, params.n_steps + 1)
-        here = movers.at(times) - np.asarray(pose, float)[None, None, :2]
-        d_here = np.hypot(here[..., 0], here[..., 1]) - movers.radius_m[None]
+        # Over the movers' whole horizon: the tracker may turn in place first, and a faster mover
+        # from behind needs the robot to start getting out of its way early.
+        tau = np.linspace(0.0, params.mover_horizon, 2 * params.n_steps + 1)
+        here = movers.at(t_now_s + tau) - np.asarray(pose, float)[None, None, :2]
+        d_here = (np.hypot(here[..., 0], here[..., 1]) - movers.radius_m[None]
+                  - params.mover_spread * np.hypot(*movers.v_m_s.T)[None] * tau[:, None])
         if np.any(d_here < robot_radius_m + params.mover_safety_m + params.safety_m):
             return False
     return True
