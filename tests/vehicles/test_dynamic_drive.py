@@ -389,3 +389,63 @@ def test_lab_trial_that_turned_into_an_unseen_box_now_does_not():
     from heteronav.vehicles.dynamic_drive import _footprint_points
     body = _footprint_points(world.length_m, world.width_m, world.grid.resolution_m)
     assert not any(footprint_hits_static(p, body, world.grid, world.true_blocked) for p in r.pose)
+
+
+def _closed_loop_min_gap(mover_xy, mover_v, mover_r, seconds, clearance=None, reverse_ok=None, pose0=(0.0, 0.0, 0.0)):
+    """Drive the DWA in closed loop against one constant-velocity mover (exact predictions);
+    the smallest distance between the robot's circumscribed disc and the mover's disc [m]."""
+    p = DwaParams.for_robot(0.3, 0.195)
+    far = clearance or (lambda xy: np.full(np.shape(xy)[:-1], 10.0))  # noqa: E731
+    pose, v, w, gap = np.array(pose0, float), 0.0, 0.0, np.inf
+    for k in range(int(round(seconds / 0.1))):
+        t = 0.1 * k
+        m_now = np.asarray(mover_xy, float) + t * np.asarray(mover_v, float)
+        gap = min(gap, float(np.hypot(*(pose[:2] - m_now)) - 0.195 - mover_r))
+        pred = MoverPrediction(m_now[None], np.asarray(mover_v, float)[None], np.array([mover_r]), t)
+        ch = dwa_command(pose, v, w, 0.1, pose[:2] + [1.0, 0.0], np.zeros((0, 2)), far, pred, t, 0.195, p,
+                         reverse_ok=reverse_ok)
+        for _ in range(10):
+            pose = unicycle_step(pose, ch.v_m_s, ch.omega_rad_s, 0.01)
+        v, w = ch.v_m_s, ch.omega_rad_s
+    return gap
+
+
+def test_dwa_evades_a_faster_mover_from_behind():
+    # A lab vehicle (0.41 m/s, 1.4 x the UGV's top speed) on the robot's own line, 0.6 m behind a
+    # standing robot: standing still it hits within 1.5 s, and fleeing straight ahead it catches up
+    # within 3 s. The robot must get off its track (sideways), which the fallback's true-contact
+    # rule finds when no arc keeps the full margin. Truth: the discs' gap in the simulation.
+    standing_hit_s = (0.6 - 0.195 - 0.13) / 0.41
+    assert standing_hit_s < 1.0
+    gap = _closed_loop_min_gap([-0.6, 0.0], [0.41, 0.0], 0.13, 8.0)
+    assert gap > 0.0
+
+
+def test_dwa_evades_a_head_on_mover():
+    gap = _closed_loop_min_gap([1.2, 0.05], [-0.41, 0.0], 0.13, 8.0)
+    assert gap > 0.0
+
+
+def test_reverse_rollouts_only_along_the_own_track():
+    from heteronav.vehicles.dynamic_drive import _OwnTrack
+
+    guard = _OwnTrack(0.25 * 0.25)
+    x = np.linspace(-0.6, 0.0, 31)
+    guard.set_trail(np.stack([x, np.zeros_like(x), np.zeros_like(x)], 1))
+    p = DwaParams.for_robot(0.3, 0.195)
+    times = np.linspace(0.1, 1.0, 10)
+    straight = arcs(np.zeros(3), np.array([-0.15]), np.array([0.0]), times)
+    turning = arcs(np.zeros(3), np.array([-0.15]), np.array([1.5]), times)
+    assert guard(straight)[0] and not guard(turning)[0]
+    assert not guard(straight + np.array([0.0, 0.1, 0.0]))[0]  # beside the track
+    assert not guard(arcs(np.zeros(3), np.array([-0.15]), np.array([0.0]), np.linspace(0.1, 6.0, 10)))[0]  # past its end
+    # A dead end ahead and a mover head-on: the DWA backs off along the track; without the track
+    # (reverse_ok refusing everything) it has no such way and takes the latest contact.
+    # A dead end: walls at x = 0.25 m and y = +-0.25 m (clearance = distance to the nearest).
+    wall = lambda xy: np.maximum(np.minimum(0.25 - xy[..., 0], 0.25 - np.abs(xy[..., 1])), 0.0)  # noqa: E731
+    mv = MoverPrediction(np.array([[0.9, 0.0]]), np.array([[-0.3, 0.0]]), np.array([0.05]), 0.0)
+    ch = dwa_command(np.zeros(3), 0.0, 0.0, 0.1, [1.0, 0.0], np.zeros((0, 2)), wall, mv, 0.0, 0.195, p,
+                     reverse_ok=guard)
+    no = dwa_command(np.zeros(3), 0.0, 0.0, 0.1, [1.0, 0.0], np.zeros((0, 2)), wall, mv, 0.0, 0.195, p,
+                     reverse_ok=lambda tr: np.zeros(len(tr), bool))
+    assert ch.target_v_m_s < 0 and no.target_v_m_s >= 0

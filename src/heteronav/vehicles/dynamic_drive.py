@@ -660,6 +660,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     cmap.mark_seen(np.stack([X[own], Y[own]], 1))
     guard = _UnknownGuard(cmap, world.length_m, world.width_m, config.unseen_extent_m or 4 * r_robot)
     on_track = _OwnTrack(0.25 * world.width_m)
+    lw = (world.length_m, world.width_m)
     movers = list(world.movers)
 
     true_pose = start.copy()
@@ -846,7 +847,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             v_cmd, w_cmd, mode = 0.0, 0.0, "stop"
             if not _still_is_safe(pose, cmap.clearance_at, pred, t, r_robot, dwa):
                 choice = dwa_command(pose, v_now, w_now, dt, pose[:2], np.zeros((0, 2)), cmap.clearance_at, pred,
-                                     t, r_robot, dwa, footprint_ok=guard, reverse_ok=on_track)
+                                     t, r_robot, dwa, footprint_ok=guard, reverse_ok=on_track, footprint_lw=lw)
                 v_cmd, w_cmd, mode = choice.v_m_s, choice.omega_rad_s, "dwa"
             # A mover standing on the way may walk on: wait three times as long before giving up.
             if no_path_s >= config.patience_s * (3.0 if standing_movers else 1.0):
@@ -883,7 +884,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                 mode = "dwa"
                 choice = dwa_command(pose, v_now, w_now, dt, carrot, ahead[:: max(len(ahead) // 40, 1)],
                                      cmap.clearance_at, pred, t, r_robot, dwa, footprint_ok=guard,
-                                     reverse_ok=on_track)
+                                     reverse_ok=on_track, footprint_lw=lw)
                 v_cmd, w_cmd = choice.v_m_s, choice.omega_rad_s
                 if not choice.admissible and cmap.clearance_at(pose[None, :2])[0] - r_robot < dwa.safety_m:
                     # Too close to something sensed late (out of view or inside the minimum range

@@ -206,7 +206,7 @@ class DwaChoice:
 
 def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_xy: np.ndarray, clearance,
                 movers: MoverPrediction, t_now_s: float, robot_radius_m: float, params: DwaParams,
-                footprint_ok=None, reverse_ok=None) -> DwaChoice:
+                footprint_ok=None, reverse_ok=None, footprint_lw=None) -> DwaChoice:
     """One DWA cycle.
 
     Parameters
@@ -237,6 +237,10 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     reverse_ok : callable, optional
         ``reverse_ok(rollouts (R, T, 3)) -> (R,) bool``, the same for the rollouts that reverse
         (a target or window speed below zero; the drive's: they stay on the robot's own track).
+    footprint_lw : (float, float), optional
+        The footprint rectangle's length and width [m]: the evasion (when no rollout keeps the
+        margins) then measures true contact from the rectangle, not from the circumscribed disc
+        (sideways the disc is ``radius - width / 2`` too wide: 7 cm for the lab UGV).
 
     Returns
     -------
@@ -287,7 +291,18 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
         # The prediction's uncertainty grows with its age (velocity noise, turning walks).
         grow = p.mover_spread * np.hypot(*movers.v_m_s.T)[None, :] * t_all[:, None]  # (T', M)
         d = (d - movers.radius_m[None, None, :] - grow[None] - robot_radius_m).min(axis=2)
-        contact = d
+        if footprint_lw is not None:
+            # The rectangle's distance to each grown disc at every instant (body frame).
+            L2, W2 = 0.5 * float(footprint_lw[0]), 0.5 * float(footprint_lw[1])
+            th = np.concatenate([traj[..., 2], np.repeat(traj[:, -1:, 2], n_hold, axis=1)], axis=1)[:, :, None]
+            rx = mp[None, :, :, 0] - xy_all[:, :, None, 0]
+            ry = mp[None, :, :, 1] - xy_all[:, :, None, 1]
+            u = np.abs(np.cos(th) * rx + np.sin(th) * ry) - L2
+            w_ = np.abs(-np.sin(th) * rx + np.cos(th) * ry) - W2
+            contact = (np.hypot(np.maximum(u, 0.0), np.maximum(w_, 0.0)) + np.minimum(np.maximum(u, w_), 0.0)
+                       - movers.radius_m[None, None, :] - grow[None]).min(axis=2)
+        else:
+            contact = d
         # A mover's gap counts against its own, larger margin (it may turn or speed up).
         clear = np.minimum(np.concatenate([clear, np.repeat(clear[:, -1:], n_hold, axis=1)], axis=1),
                            d - (p.mover_safety_m - p.safety_m))
@@ -320,6 +335,9 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
                                                           xy], axis=1), axis=1).transpose(2, 0, 1)), axis=1)
     score = (p.w_carrot * d_carrot + p.w_path * d_path - p.w_speed * travelled / scale
              - p.w_clear * np.clip(clear.min(axis=1), 0.0, p.clear_cap_m) / p.clear_cap_m + p.w_mover * mover_pen)
+    # Reversing is for getting out of a mover's way: only when no forward rollout is admissible.
+    if (ok & ~back).any():
+        ok = ok & ~back
     if ok.any():
         k = int(np.flatnonzero(ok)[np.argmin(score[ok])])
         return DwaChoice(float(V_cmd[k]), float(W_cmd[k]), True, float("inf"), float(V[k]), float(W[k]))
