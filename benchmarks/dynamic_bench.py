@@ -36,14 +36,15 @@ from heteronav.vehicles.dynamic_bench import (  # noqa: E402
 from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, dwa_command  # noqa: E402
 
 
-def trials(n: int, scenes, seed: int, workers: int, edges: str | None, suffix: str = "") -> None:
+def trials(n: int, scenes, seed: int, workers: int, edges: str | None, suffix: str = "", movers=None) -> None:
     for name in scenes:
         t0 = time.perf_counter()
         def report(done, total, _what, t0=t0, name=name):
             if done % 20 == 0:
                 print(f"{name}: {done}/{total} trials, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
 
-        doc = bench_dynamic(load_scene(name), n, seed=seed, workers=workers, edges=edges, progress=report)
+        kw = {} if movers is None else {"movers": movers}
+        doc = bench_dynamic(load_scene(name), n, seed=seed, workers=workers, edges=edges, progress=report, **kw)
         doc["wall_s"] = time.perf_counter() - t0
         doc["machine"] = machine()
         per = doc["wall_s"] * workers / (n * len(doc["settings"]))
@@ -167,6 +168,9 @@ def main() -> None:
                          "99, 101, 202 and 303 were used to diagnose)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--edges", default=None, help="movers at the scene's edge: leave (the scenes' default) or reflect")
+    ap.add_argument("--movers", default=None,
+                    help="comma-separated mover counts (default 0,2,5,10); other than the default, the results "
+                         "are written to dynamic_{scene}_movers{K1-K2..}.*")
     a = ap.parse_args()
     parts = a.parts.split(",")
     if "cycle" in parts:
@@ -174,8 +178,11 @@ def main() -> None:
     if "motion" in parts:
         motion(a.pairs, a.motion_seed)
     if "trials" in parts:
-        trials(a.trials, a.scenes.split(","), a.seed, a.workers, a.edges,
-               "" if a.edges in (None, "leave") else f"_{a.edges}")
+        movers = None if a.movers is None else [int(k) for k in a.movers.split(",")]
+        suffix = "" if a.edges in (None, "leave") else f"_{a.edges}"
+        if movers is not None and movers != [0, 2, 5, 10]:
+            suffix += "_movers" + "-".join(str(k) for k in movers)
+        trials(a.trials, a.scenes.split(","), a.seed, a.workers, a.edges, suffix, movers)
 
 
 if __name__ == "__main__":
