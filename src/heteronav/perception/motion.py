@@ -13,7 +13,7 @@ Method (thesis future work, sections 6.1-6.2):
    smaller than ``min_area_px`` are dropped.
 4. **Ground velocity.** Farneback's flow is defined on its first image, so a component sits where
    the object was. Its own displacement ``f`` is the median of pyramidal-LK tracks of the corners
-   inside it, the median of the faster half of those that move (dense flow smears a small object that moves about its own size). The
+   inside it, the densest cluster of those that move (dense flow smears a small object that moves about its own size). The
    top of a tall object also shows the parallax ``q`` of its height (the camera moved), so it
    went from ``p + q`` to ``p + f``; both go through frame 2's homography of the plane of the
    object's top, ``ground_z_m + object_height_m`` (from the telemetry pose,
@@ -21,6 +21,15 @@ Method (thesis future work, sections 6.1-6.2):
    person), and the displacement over ``dt_s`` is the velocity.
 5. **Static relief.** With frame 1's pose, a component whose motion is what a static point at
    most ``max_static_height_m`` high would show (parallax along the camera's motion) is dropped.
+6. **What LK misses.** A component's changed pixels (the registered frames differ by more than
+   ``diff_threshold``) that its LK motions do not explain are matched by shift: the mean squared
+   difference between the registered frame 1 and frame 2 moved by every integer shift within
+   ``max_disp_px``, over those pixels only, so the unchanged ground around the object does not
+   vote. A shift that brings it below :data:`_SHIFT_RHO` of the unshifted one is a motion (a
+   small object with too few trackable corners, or a second object merged into the component);
+   the pixels it explains are removed and the next one looked for (:data:`_SHIFT_MAX` at most).
+7. Objects faster than ``max_speed_m_s`` are dropped; of detections closer than
+   ``merge_radius_m``, the largest is kept.
 
 Frames are RGB uint8 (docs/conventions.md); pixels ``(u, v)``; ground positions world ENU [m].
 """
@@ -41,6 +50,11 @@ from heteronav.geometry.pose import Pose
 #: A displacement found by matching must bring the mean squared difference over the changed
 #: pixels below this fraction of the unshifted one (an object that moved explains its change).
 _SHIFT_RHO = 0.6
+#: At most this many motions found by matching per component.
+_SHIFT_MAX = 2
+#: ... and the pixels a matched motion explains as where the object was must number at least this
+#: many times ``min_area_px / 2`` (a smaller explained piece is a match by chance, or a rim).
+_LEFT_MIN = 1.5
 
 
 @dataclass(frozen=True)
@@ -175,7 +189,7 @@ def _shift_flows(wp, gp, pad, sel, changed, min_flow_px, search_px, min_px, know
     for f in known:
         ch &= ~_explained(wp, gp, pad, box, np.clip(np.round(f), -S, S), tol)
     out = []
-    for _ in range(2):
+    for _ in range(_SHIFT_MAX):
         if int(ch.sum()) < min_px:
             break
         m = ch.astype(np.uint8) * 255
@@ -199,7 +213,7 @@ def _shift_flows(wp, gp, pad, sel, changed, min_flow_px, search_px, min_px, know
         a = wp[y0 + pad:y1 + pad, x0 + pad:x1 + pad]
         b_f = gp[y0 + pad + fi[1]:y1 + pad + fi[1], x0 + pad + fi[0]:x1 + pad + fi[0]]
         left = ch & (np.abs(a - b_f) < tol)  # the object's pixels where it was
-        if left.sum() < 0.25 * min_px:
+        if left.sum() < _LEFT_MIN * min_px:
             break
         py, px = np.nonzero(left)
         out.append((f, np.array([x0_ + px.mean(), y0_ + py.mean()]), float(ch.sum()) / max(total, 1)))
@@ -283,8 +297,13 @@ def detect_moving_objects(frame1, frame2, K, world_from_camera2: Pose, dt_s: flo
     min_speed_m_s : float
         Objects slower than this are not reported (residual parallax of relief) [m/s].
     max_disp_px : int
-        Largest displacement between the frames searched for when a component has too few
-        trackable corners (patch matching) [px].
+        Largest displacement between the frames searched for by matching a component's changed
+        pixels [px].
+    max_speed_m_s : float
+        Objects faster than this are not reported (a wrong match) [m/s].
+    merge_radius_m : float
+        Detections closer than this on the ground are one object seen in pieces (its sides, a
+        rim of its old place); the largest is kept. 0: no merging.
 
     Returns
     -------
