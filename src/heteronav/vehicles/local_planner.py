@@ -276,8 +276,10 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
         static_clear = np.where(np.asarray(footprint_ok(traj), bool)[:, None], static_clear, -np.inf)
     back = V < -1e-12
     if reverse_ok is not None and back.any():
+        # Reversing straight only (a target yaw rate of zero): a reverse arc that turns swings the
+        # front corners sideways (a lab trial, seed 6061 #72, clipped the map's hazard so).
         rev_ok = np.ones(len(V), bool)
-        rev_ok[back] = np.asarray(reverse_ok(traj[back]), bool)
+        rev_ok[back] = np.asarray(reverse_ok(traj[back]), bool) & (np.abs(W[back]) < 1e-9)
         static_clear = np.where(rev_ok[:, None], static_clear, -np.inf)
     clear = static_clear
     mover_pen = np.zeros(len(V))
