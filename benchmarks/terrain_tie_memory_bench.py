@@ -17,6 +17,7 @@ on a quiet machine; field4 several). Writes
 
 from __future__ import annotations
 
+import json
 import time
 import tracemalloc
 from pathlib import Path
@@ -27,6 +28,9 @@ from _common import machine, write_results
 
 CACHE = Path(__file__).resolve().parent.parent / "out" / "scale_growth"
 TRUTH_RES_M = 0.05
+#: Each run's tie (offsets, tilts, shifts) is saved here; ``--tag reference`` saves the reference's.
+SAVED = CACHE.parent / "terrain_tie"
+TAG = "current"
 
 
 def summaries(scene: str, rng):
@@ -74,7 +78,16 @@ def run(scene: str) -> dict:
     seconds = time.perf_counter() - t0
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
+    SAVED.mkdir(parents=True, exist_ok=True)
+    ref = SAVED / f"{scene}_reference.npz"
+    arrays = {"offset": tie.offset_m, "slope": tie.slope_xy, "shift": tie.shift_xy}
+    np.savez(SAVED / f"{scene}_{TAG}.npz", **arrays)
+    diff = None
+    if ref.is_file() and TAG != "reference":  # the same tie solved by the reference code (see main)
+        with np.load(ref) as z:
+            diff = {k: float(np.max(np.abs(arrays[k] - z[k]))) for k in arrays}
     return {"scene": scene, "pairs": len(pts), "observations": int(sum(len(p) for p in pts)),
+            "max_abs_diff_vs_reference": diff,
             "grid_cells": grid.rows * grid.cols, "peak_mb": round(peak / 2**20, 1), "seconds": round(seconds, 2),
             "links": tie.links, "iterations": tie.iterations if hasattr(tie, "iterations") else None}
 
@@ -88,24 +101,49 @@ def main(scenes) -> None:
             continue
         rows.append(run(scene))
         print(rows[-1], flush=True)
+    if TAG == "reference":  # kept for the later runs' table, not a result of its own
+        SAVED.mkdir(parents=True, exist_ok=True)
+        (SAVED / "reference_rows.json").write_text(json.dumps({"machine": m, "cases": rows}))
+        print(rows)
+        return
+    ref_file = SAVED / "reference_rows.json"
+    ref = {r["scene"]: r for r in json.loads(ref_file.read_text())["cases"]} if ref_file.is_file() else {}
     lines = ["# The terrain tie's memory against the number of pairs", "",
              f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start (memory does not depend "
-             "on the load; the seconds are pessimistic). Rerun: `.venv/bin/python benchmarks/terrain_tie_memory_bench.py`.",
+             "on the load; the seconds are pessimistic). Rerun: `.venv/bin/python benchmarks/terrain_tie_memory_bench.py` "
+             "(first with `--tag reference` on the code to compare with, for the *before* columns).",
              "", "`tie_pairs` with horizontal shifts (as `terrain_from_rig_pairs` calls it) on tie summaries built "
              "from each pair's footprint on the true surface, with the telemetry's stated errors; peak = "
-             "tracemalloc's during the tie.", "",
-             "| scene | pairs | tie observations | peak (MB) | seconds | links |", "|---|---|---|---|---|---|"]
+             "tracemalloc's during the tie. *Before*: the reference run (the whole sparse Jacobian, 10 entries "
+             "an equation, and its products); *now*: the normal equations summed per block of equations "
+             "(`terrain_build._tie_normal`). Difference: the largest absolute difference of the two runs' "
+             "offsets [m], tilts [m/m] and shifts [m].", "",
+             "| scene | pairs | tie observations | links | peak before (MB) | peak now (MB) | seconds before | seconds now "
+             "| max diff offset / tilt / shift |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['scene']} | {r['pairs']} | {r['observations']} | {r['peak_mb']} | {r['seconds']} | {r['links']} |")
+        b = ref.get(r["scene"], {})
+        d = r.get("max_abs_diff_vs_reference")
+        dd = "n/a" if not d else f"{d['offset']:.1e} m / {d['slope']:.1e} / {d['shift']:.1e} m"
+        lines.append(f"| {r['scene']} | {r['pairs']} | {r['observations']} | {r['links']} | {b.get('peak_mb', 'n/a')} | "
+                     f"{r['peak_mb']} | {b.get('seconds', 'n/a')} | {r['seconds']} | {dd} |")
     if len(rows) == 2:
         lines += ["", f"Growth field -> field4: pairs {rows[1]['pairs'] / rows[0]['pairs']:.2f}x, "
-                  f"peak {rows[1]['peak_mb'] / rows[0]['peak_mb']:.2f}x."]
-    write_results("terrain_tie_memory", {"benchmark": "terrain_tie_memory", "machine": m, "cases": rows},
+                  f"peak {rows[1]['peak_mb'] / rows[0]['peak_mb']:.2f}x"
+                  + (f" (before: {ref['field4']['peak_mb'] / ref['field']['peak_mb']:.2f}x)"
+                     if "field" in ref and "field4" in ref else "") + "."]
+    write_results("terrain_tie_memory", {"benchmark": "terrain_tie_memory", "machine": m, "cases": rows,
+                                         "reference": list(ref.values())},
                   "\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
 if __name__ == "__main__":
-    import sys
+    import argparse
 
-    main(sys.argv[1].split(",") if len(sys.argv) > 1 else ("field", "field4"))
+    ap = argparse.ArgumentParser()
+    ap.add_argument("scenes", nargs="?", default="field,field4")
+    ap.add_argument("--tag", default="current", help="'reference': save this run's tie as the one later runs are "
+                    "compared with (run it on the code before a change)")
+    a = ap.parse_args()
+    TAG = a.tag
+    main(a.scenes.split(","))

@@ -612,28 +612,111 @@ def _shared_pairs(oc: np.ndarray, op: np.ndarray):
     return np.concatenate(ia), np.concatenate(ib)
 
 
-def _robust_solve(A, rhs, prior: np.ndarray, prior_mean: np.ndarray, rounds: int):
-    """The tie's robust least squares: ``min |W (A x - rhs)|^2 + noise |x - prior_mean|^2_prior``,
-    equations beyond 3 robust sigmas dropped, the noise re-estimated, at most ``rounds`` solves.
-    Returns (x, inlier weights)."""
+#: Equations per block when the tie's normal equations are summed (bounds the temporaries: a block's
+#: rows are built, reduced into the normal matrix and dropped).
+TIE_BLOCK_EQUATIONS = 65536
+
+
+def _tie_blocks(M: int, block: int = TIE_BLOCK_EQUATIONS):
+    for s0 in range(0, M, block):
+        yield slice(s0, min(s0 + block, M))
+
+
+def _tie_normal(ka: np.ndarray, kb: np.ndarray, rows, w: np.ndarray, rhs: np.ndarray, K: int, nu: int):
+    """The tie's normal equations ``J^T W J`` and ``J^T W rhs`` summed block by block, never ``J``.
+
+    Equation ``i`` ties pair ``ka[i]`` to pair ``kb[i]`` (``ka != kb``): its Jacobian row is ``va``
+    on pair ``ka[i]``'s ``nu`` unknowns and ``vb`` on pair ``kb[i]``'s, ``rows(sl) -> (va, vb)``
+    giving them ((m, nu) each) for a slice of the equations. Per block of
+    :data:`TIE_BLOCK_EQUATIONS` equations the ``nu x nu`` products are summed per pair (diagonal
+    blocks) and per pair of pairs (off-diagonal blocks), so the memory is the blocks of ``N`` (which
+    grow with the pairs that overlap, not with the equations) plus one block of rows.
+
+    Parameters
+    ----------
+    ka, kb : (M,) int ndarray
+        The two pairs of each equation.
+    rows : callable
+        ``rows(slice) -> (va, vb)``, (m, nu) float arrays.
+    w : (M,) ndarray
+        Weight of each equation (0: dropped).
+    rhs : (M,) ndarray
+    K, nu : int
+        Pairs, and unknowns a pair.
+
+    Returns
+    -------
+    (N, g)
+        ``N`` (nu K, nu K) scipy.sparse CSC matrix, ``g`` (nu K,) ndarray.
+    """
+    from scipy import sparse
+
+    lo, hi = np.minimum(ka, kb), np.maximum(ka, kb)
+    keys, inv = np.unique(lo.astype(np.int64) * K + hi, return_inverse=True)
+    inv = inv.ravel()
+    off = np.zeros((len(keys), nu, nu))  # block (lo, hi): sum of w * v_lo v_hi^T
+    diag = np.zeros((K, nu, nu))
+    g = np.zeros((K, nu))
+    for sl in _tie_blocks(len(ka)):
+        va, vb = rows(sl)
+        ww = w[sl]
+        a, b, kk = ka[sl], kb[sl], inv[sl]
+        swap = a > b  # the block is stored (lo, hi): v_lo v_hi^T
+        vlo = np.where(swap[:, None], vb, va)
+        vhi = np.where(swap[:, None], va, vb)
+        wr = ww * rhs[sl]
+        for i in range(nu):
+            g[:, i] += np.bincount(a, wr * va[:, i], K) + np.bincount(b, wr * vb[:, i], K)
+            for j in range(nu):
+                diag[:, i, j] += (np.bincount(a, ww * va[:, i] * va[:, j], K)
+                                  + np.bincount(b, ww * vb[:, i] * vb[:, j], K))
+                off[:, i, j] += np.bincount(kk, ww * vlo[:, i] * vhi[:, j], len(keys))
+    klo, khi = keys // K, keys % K
+    e = np.arange(nu)
+    ri, cj = np.repeat(e, nu), np.tile(e, nu)  # (i, j) of a block's entries, row-major
+    r_d = (nu * np.arange(K)[:, None] + ri[None]).ravel()
+    c_d = (nu * np.arange(K)[:, None] + cj[None]).ravel()
+    r_o = (nu * klo[:, None] + ri[None]).ravel()
+    c_o = (nu * khi[:, None] + cj[None]).ravel()
+    ov = off.reshape(len(keys), -1).ravel()
+    N = sparse.coo_matrix((np.r_[diag.ravel(), ov, ov], (np.r_[r_d, r_o, c_o], np.r_[c_d, c_o, r_o])),
+                          shape=(nu * K, nu * K)).tocsc()
+    return N, g.ravel()
+
+
+def _tie_residual(ka, kb, rows, rhs: np.ndarray, x: np.ndarray, nu: int) -> np.ndarray:
+    """``rhs - J x`` of :func:`_tie_normal`'s equations, block by block."""
+    X = x.reshape(-1, nu)
+    r = np.empty(len(ka))
+    for sl in _tie_blocks(len(ka)):
+        va, vb = rows(sl)
+        r[sl] = rhs[sl] - np.einsum("ij,ij->i", va, X[ka[sl]]) - np.einsum("ij,ij->i", vb, X[kb[sl]])
+    return r
+
+
+def _robust_tie_solve(ka, kb, rows, rhs, K: int, nu: int, prior: np.ndarray, prior_mean: np.ndarray, rounds: int):
+    """The tie's robust least squares: ``min |W (J x - rhs)|^2 + noise |x - prior_mean|^2_prior``,
+    equations beyond 3 robust sigmas dropped, the noise re-estimated, at most ``rounds`` solves; the
+    normal equations assembled per block (:func:`_tie_normal`), ``J`` never built. Returns (x,
+    inlier weights, residuals)."""
     from scipy import sparse
     from scipy.sparse.linalg import spsolve
 
-    M = A.shape[0]
+    M = len(ka)
     w = np.ones(M)
-    x = np.zeros(A.shape[1])
+    x = np.zeros(nu * K)
     noise = 1e-4
+    r = rhs
     for _ in range(max(int(rounds), 1)):
-        Aw = A.multiply(w[:, None]).tocsr()
-        N = (A.T @ Aw).tocsc() + sparse.diags(prior * noise)
-        x = spsolve(N, A.T @ (w * rhs) + noise * prior * prior_mean)
-        r = rhs - A @ x
+        N, g = _tie_normal(ka, kb, rows, w, rhs, K, nu)
+        x = spsolve((N + sparse.diags(prior * noise)).tocsc(), g + noise * prior * prior_mean)
+        r = _tie_residual(ka, kb, rows, rhs, x, nu)
         new_noise = _tie_noise_var(r, w)
         new_w = (np.abs(r) <= 3 * max(np.sqrt(new_noise), 1e-4)).astype(float)
         if np.array_equal(new_w, w) and abs(new_noise - noise) <= 0.1 * noise:
             break
         w, noise = new_w, new_noise
-    return x, w
+    return x, w, r
 
 
 #: Steepest mean surface at a tie cell that still gives the horizontal tie an equation [m/m].
@@ -641,9 +724,8 @@ MAX_TIE_GRADIENT = 1.0
 
 
 def _tie_with_shifts(oc, op, oz, tg: GridSpec, piv, so, ss, su, rounds: int, iterations: int) -> PairTie | None:
-    """The horizontal tie of :func:`tie_pairs` (Gauss-Newton over resampled tie fields)."""
-    from scipy import sparse
-
+    """The horizontal tie of :func:`tie_pairs` (Gauss-Newton over resampled tie fields); each
+    iteration's normal equations summed per block of equations (:func:`_robust_tie_solve`)."""
     K = len(piv)
     cell = tg.resolution_m
     fields = []  # each pair's tie-cell heights on its own box of the tie grid: (r0, c0, heights)
@@ -703,21 +785,22 @@ def _tie_with_shifts(oc, op, oz, tg: GridSpec, piv, so, ss, su, rounds: int, ite
         ia, ib = ia[keep], ib[keep]
         if len(ia) == 0:
             return None
-        Ga = 0.5 * (G[ia] + G[ib])  # one gradient per equation: the cell's
-        M = len(ia)
+        del rc, cxy, zc, tot, cnt, mean, gy_r, gx_c, gx, gy, usable, keep
         rhs = -(qz[ia] - qz[ib])
         ka, kb = qp[ia], qp[ib]
-        rows = np.repeat(np.arange(M), 10)
-        cols = np.stack([5 * ka + j for j in range(5)] + [5 * kb + j for j in range(5)], 1).ravel()
-        vals = np.stack([np.ones(M), d[ia, 0], d[ia, 1], -Ga[:, 0], -Ga[:, 1],
-                         -np.ones(M), -d[ib, 0], -d[ib, 1], Ga[:, 0], Ga[:, 1]], 1).ravel()
-        A = sparse.csr_matrix((vals, (rows, cols)), shape=(M, 5 * K))
+
+        def rows(sl, ia=ia, ib=ib, d=d, G=G):
+            # one gradient per equation (the cell's): the mean of the two observations' (the same cell)
+            Ga = 0.5 * (G[ia[sl]] + G[ib[sl]])
+            va = np.c_[np.ones(len(Ga)), d[ia[sl]], -Ga]
+            vb = np.c_[-np.ones(len(Ga)), -d[ib[sl]], Ga]
+            return va, vb
+
         prior = np.stack([1 / so ** 2, 1 / ss ** 2, 1 / ss ** 2, 1 / su ** 2, 1 / su ** 2], 1).ravel()
         mean_prior = np.c_[np.zeros((K, 3)), -u].ravel()  # the prior holds u + du near zero
-        sol, w = _robust_solve(A, rhs, prior, mean_prior, rounds)
+        sol, w, r = _robust_tie_solve(ka, kb, rows, rhs, K, 5, prior, mean_prior, rounds)
         if it == 0:
             before = float(np.sqrt(np.mean(rhs ** 2)))
-        r = rhs - A @ sol
         after = float(np.sqrt(np.mean(r[w > 0] ** 2))) if np.any(w > 0) else float("nan")
         links = int((w > 0).sum())
         sol = sol.reshape(K, 5)

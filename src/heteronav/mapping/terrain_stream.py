@@ -18,8 +18,9 @@ the survey:
    offsets and tilts, from a few kilobytes a pair.
 3. **Fusion per tile** (:func:`fuse_tile_task`, one task per tile of ``TILE_CELLS`` cells): the
    points of the pairs whose boxes reach the tile, tied, restricted to the tile's cells, fused by
-   :func:`~heteronav.mapping.terrain_build.fuse_weighted`. A cell's fusion uses only that cell's
-   points, so tiles need no overlap and the fused grid is the one-shot fusion's, cell for cell.
+   :func:`~heteronav.mapping.terrain_build.fuse_weighted`, written to one ``.npz`` per tile, which
+   this process reads into the grid one at a time (and removes). A cell's fusion uses only that
+   cell's points, so tiles need no overlap and the fused grid is the one-shot fusion's, cell for cell.
 4. **The layers** (this process): the fused elevation and variance go through
    :func:`~heteronav.mapping.terrain_build.terrain_from_fused` (the layers of
    ``build_terrain_from_points``): the same median filter, pits, raised tops, slopes, steps and
@@ -49,6 +50,8 @@ from heteronav.mapping.terrain_build import TerrainBuildConfig
 TILE_CELLS = 384
 #: Fewest points of a pair in a tie cell for it to count (``tie_pairs``' default).
 TIE_MIN_POINTS = 8
+#: Rows of a block of the grid-wide steps done here in blocks (their temporaries: one block's).
+BLOCK_ROWS = 256
 #: Tie cell side in map cells (``tie_pairs``' default ``cell_m`` = 6 map cells).
 TIE_CELLS = 6
 
@@ -141,7 +144,8 @@ def pair_points_task(item, *, out_dir: str, grid: dict, config: TerrainBuildConf
     return res
 
 
-def fuse_tile_task(item, *, grid: dict, min_points: int, gate_sigma: float, floor_sigma_m: float) -> tuple:
+def fuse_tile_task(item, *, grid: dict, min_points: int, gate_sigma: float, floor_sigma_m: float,
+                   out_dir: str | None = None):
     """Fuse the points of one tile of the map (:func:`~heteronav.mapping.terrain_build.fuse_weighted`).
 
     Parameters
@@ -152,11 +156,15 @@ def fuse_tile_task(item, *, grid: dict, min_points: int, gate_sigma: float, floo
         no horizontal shift), in pair order.
     grid : dict
         The map grid.
+    out_dir : str, optional
+        Write the tile's arrays to ``out_dir/tile_r<r0>_c<c0>.npz`` (``elevation``, ``variance``,
+        ``count``; temporary name, then rename) and return that file's name instead of the arrays:
+        the calling process then reads one tile at a time instead of receiving every tile at once.
 
     Returns
     -------
-    (elevation, variance, count)
-        (r1 - r0, c1 - c0) float32, float32, int32 arrays of the tile.
+    (elevation, variance, count) or str
+        (r1 - r0, c1 - c0) float32, float32, int32 arrays of the tile, or their file (``out_dir``).
     """
     from heteronav.mapping.terrain_build import fuse_weighted
 
@@ -180,21 +188,31 @@ def fuse_tile_task(item, *, grid: dict, min_points: int, gate_sigma: float, floo
         xy = tile.cell_to_world((rc - [r0, c0]).astype(float))
         pts_list.append(np.c_[xy, zc])
         var_list.append(v)
-    return fuse_weighted(pts_list, var_list, tile, min_points, gate_sigma, floor_sigma_m)
+    fused = fuse_weighted(pts_list, var_list, tile, min_points, gate_sigma, floor_sigma_m)
+    if out_dir is None:
+        return fused
+    from heteronav.io.atomic import atomic_path
+
+    out = Path(out_dir) / f"tile_r{r0}_c{c0}.npz"
+    with atomic_path(out) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, elevation=fused[0], variance=fused[1], count=fused[2])
+    return str(out)
 
 
 def _one_point_fusion(elev: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`~heteronav.mapping.terrain_build.fuse_weighted` of one point per known cell at height
     ``elev`` with variance ``var`` ((H, W) float32, NaN unknown), on the grid itself: the same
     arithmetic (weight ``1 / var``, ``(w z) / w``, ``1 / w`` in float64, then float32), so the same
-    floats, without building, sorting and grouping a point per cell. Works in place; returns
-    (elevation, variance)."""
-    known = np.isfinite(elev)
-    z = elev[known].astype(np.float64)
-    w = 1.0 / var[known].astype(np.float64)
-    good = w > 0  # fuse_weighted's sw > 0
-    elev[known] = np.where(good, (w * z) / w, np.nan)
-    var[known] = np.where(good, 1.0 / w, np.nan)
+    floats, without building, sorting and grouping a point per cell. Works in place, in blocks of
+    :data:`BLOCK_ROWS` rows (its float64 temporaries: one block's); returns (elevation, variance)."""
+    for r0 in range(0, elev.shape[0], BLOCK_ROWS):
+        e, v = elev[r0:r0 + BLOCK_ROWS], var[r0:r0 + BLOCK_ROWS]  # views: written in place
+        known = np.isfinite(e)
+        z = e[known].astype(np.float64)
+        w = 1.0 / v[known].astype(np.float64)
+        good = w > 0  # fuse_weighted's sw > 0
+        e[known] = np.where(good, (w * z) / w, np.nan)
+        v[known] = np.where(good, 1.0 / w, np.nan)
     return elev, var
 
 
@@ -270,6 +288,7 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
                 summary.append(np.c_[xy, np.asarray(r["tie_z"], float)])
             tie = tie_pairs(summary, pivots, grid, config.tie_offset_sigma_m, config.tie_slope_sigma, min_points=1,
                             shift_sigma_m=config.tie_shift_sigma_m)
+            del summary
             offset, slope, shift = tie.offset_m, tie.slope_xy, tie.shift_xy
             if tie_report is not None:
                 tie_report.update(tie.to_dict())
@@ -289,18 +308,22 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
             if reach:
                 tiles.append(((r0, r1, c0, c1), reach))
         del res  # the pairs' tie summaries
-        fused = run_map(executor, fuse_tile_task, tiles, label="fusing tiles",
+        tile_dir = Path(wd) / "tiles"
+        tile_dir.mkdir(exist_ok=True)
+        # each tile's fused arrays to a file: this process reads them one by one into the grid
+        # (receiving every tile's at once held 12 bytes a cell on top of the grid's 8)
+        files = run_map(executor, fuse_tile_task, tiles, label="fusing tiles",
                         names=[f"tile r{t[0][0]} c{t[0][2]}" for t in tiles], progress=progress, grid=gd,
-                        min_points=config.min_points, gate_sigma=config.gate_sigma, floor_sigma_m=config.floor_sigma_m)
-    elev = np.full(grid.shape, np.nan, np.float32)
-    var = np.full(grid.shape, np.nan, np.float32)
-    spans = [t[0] for t in tiles]
-    del tiles
-    for k, (r0, r1, c0, c1) in enumerate(spans):  # each tile into the map, its arrays dropped as it goes
-        e, v, _ = fused[k]
-        fused[k] = None
-        elev[r0:r1, c0:c1], var[r0:r1, c0:c1] = e, v
-    del fused
+                        min_points=config.min_points, gate_sigma=config.gate_sigma, floor_sigma_m=config.floor_sigma_m,
+                        out_dir=str(tile_dir))
+        spans = [t[0] for t in tiles]
+        del tiles
+        elev = np.full(grid.shape, np.nan, np.float32)
+        var = np.full(grid.shape, np.nan, np.float32)
+        for (r0, r1, c0, c1), f in zip(spans, files):  # each tile into the map, its file removed as it goes
+            with np.load(f, allow_pickle=False) as z:
+                elev[r0:r1, c0:c1], var[r0:r1, c0:c1] = z["elevation"], z["variance"]
+            Path(f).unlink()
     # the layers on the fused grid (build_terrain_from_points with one point per known cell at its fused
     # height and variance, whose fusion is that point: the same floats, without the points)
     tm = terrain_from_fused(*_one_point_fusion(elev, var), grid, rules, replace(config, min_points=1))
