@@ -226,13 +226,14 @@ def pit_mask(elevation: np.ndarray, grid: GridSpec, rules: HazardRules, ground_w
 
     ``ground``: the surroundings' median (:func:`local_ground`) when the caller already has it.
     """
-    z = elevation.astype(np.float64)
-    known = np.isfinite(z)
+    elevation = np.asarray(elevation)
+    known = np.isfinite(elevation)
     if not known.any():
-        return np.zeros(z.shape, bool)
-    if ground is None:
-        ground = local_ground(z, known, grid, ground_window_m)
-    return known & (ground - z > rules.pit_depth_m)
+        return np.zeros(elevation.shape, bool)
+    if ground is None:  # float64 medians of the float64 heights (local_ground gathers them so)
+        ground = local_ground(elevation, known, grid, ground_window_m)
+    del known
+    return _beyond_ground(elevation, ground, rules.pit_depth_m, 1.0)
 
 
 def raised_mask(elevation: np.ndarray, grid: GridSpec, rules: HazardRules, ground_window_m: float, *,
@@ -240,26 +241,41 @@ def raised_mask(elevation: np.ndarray, grid: GridSpec, rules: HazardRules, groun
     """Cells more than ``rules.max_step_m`` above the median of their surroundings (NaN-aware):
     the flat tops of boxes and walls, which neither the slope nor the step rule sees away from
     their edges (the mirror of :func:`pit_mask`; ``ground`` as there)."""
-    z = elevation.astype(np.float64)
-    known = np.isfinite(z)
+    elevation = np.asarray(elevation)
+    known = np.isfinite(elevation)
     if not known.any():
-        return np.zeros(z.shape, bool)
-    if ground is None:
-        ground = local_ground(z, known, grid, ground_window_m)
-    return known & (z - ground > rules.max_step_m)
+        return np.zeros(elevation.shape, bool)
+    if ground is None:  # float64 medians of the float64 heights (local_ground gathers them so)
+        ground = local_ground(elevation, known, grid, ground_window_m)
+    del known
+    return _beyond_ground(elevation, ground, rules.max_step_m, -1.0)
 
 
 def local_ground(z: np.ndarray, known: np.ndarray, grid: GridSpec, ground_window_m: float) -> np.ndarray:
-    """(rows, cols) median of each cell's surroundings over ``ground_window_m`` [m], unknown cells
-    filled from their nearest known one; the median runs on a subsample (at most about 15 cells a
-    window side) and is bilinearly zoomed back, which keeps it fast on large grids."""
+    """(rows, cols) float64 median of each cell's surroundings over ``ground_window_m`` [m], unknown
+    cells filled from their nearest known one; the median runs on a subsample (at most about 15
+    cells a window side) and is bilinearly zoomed back, which keeps it fast on large grids.
+
+    ``z`` may be float32 (the fused grid): only the subsample's cells are gathered, in float64, so
+    the result is the one of ``z.astype(np.float64)`` without that copy or a filled full grid."""
     idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
-    filled = z[tuple(idx)]
     win = max(int(round(ground_window_m / grid.resolution_m)) | 1, 3)
     step = max(win // 15, 1)
-    coarse = ndimage.median_filter(filled[::step, ::step], size=max(win // step, 3), mode="nearest")
+    sub = z[tuple(idx[:, ::step, ::step])].astype(np.float64)  # = the filled grid's subsample
+    del idx
+    coarse = ndimage.median_filter(sub, size=max(win // step, 3), mode="nearest")
     ground = ndimage.zoom(coarse, (z.shape[0] / coarse.shape[0], z.shape[1] / coarse.shape[1]), order=1)
     return ground[: z.shape[0], : z.shape[1]]
+
+
+def _beyond_ground(elevation: np.ndarray, ground: np.ndarray, limit: float, sign: float) -> np.ndarray:
+    """``known & (sign * (ground - z) > limit)`` with ``z`` the elevation in float64, in blocks of
+    rows (the float64 copy of one block at a time)."""
+    out = np.empty(elevation.shape, bool)
+    for r0 in range(0, elevation.shape[0], 256):
+        z = elevation[r0:r0 + 256].astype(np.float64)
+        out[r0:r0 + 256] = np.isfinite(z) & (sign * (ground[r0:r0 + 256] - z) > limit)
+    return out
 
 
 def build_terrain_map(disparities, Ks, baselines_m, poses, grid: GridSpec, rules: HazardRules | None = None,
@@ -865,11 +881,15 @@ def build_terrain_from_points(points_list, variances_list, grid: GridSpec, rules
 
 
 def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules: HazardRules | None = None,
-                       config: TerrainBuildConfig | None = None, *, band_rows: int | None = None) -> TerrainMap:
+                       config: TerrainBuildConfig | None = None, *, band_rows: int | None = None,
+                       overwrite: bool = False) -> TerrainMap:
     """The layers of :func:`build_terrain_from_points` from its fused grid (:func:`fuse_weighted`'s
     (H, W) elevation [m] and variance [m^2], NaN unknown): hole filling, median, pits, raised tops,
     the layers of :func:`terrain_map_from_elevation` (in bands of ``band_rows`` rows, default
     :data:`BAND_ROWS`: :func:`terrain_map_in_bands`), dilation and shadows.
+
+    ``overwrite``: the hole filling may write into ``elev`` and ``var`` (float32 arrays the caller
+    gives up) instead of copying them (8 bytes a cell less at the peak); the map is the same.
 
     Raises
     ------
@@ -881,18 +901,24 @@ def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules:
     if not np.isfinite(elev).any():
         raise InputError("points_list: no valid point falls on the grid")
     if config.fill_holes_cells > 0:
-        elev, var = fill_small_holes(elev, var, int(config.fill_holes_cells), rules.max_step_m)
+        elev, var = fill_small_holes(elev, var, int(config.fill_holes_cells), rules.max_step_m, copy=not overwrite)
     known = np.isfinite(elev)
     if config.median_cells > 1:
         idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
-        elev = ndimage.median_filter(elev[tuple(idx)], size=int(config.median_cells), mode="nearest")
+        filled = elev[tuple(idx)]
+        del idx
+        elev = ndimage.median_filter(filled, size=int(config.median_cells), mode="nearest")
+        del filled
         elev[~known] = np.nan
     known = np.isfinite(elev)
-    # one median of the surroundings for both rules (it is most of their cost on a field-size grid)
-    ground = local_ground(elev.astype(np.float64), known, grid, config.ground_window_m) if known.any() else None
+    # one median of the surroundings for both rules (it is most of their cost on a field-size grid);
+    # float64 medians of the float64 heights, gathered from the float32 grid (local_ground)
+    ground = local_ground(elev, known, grid, config.ground_window_m) if known.any() else None
+    del known
     extra = pit_mask(elev, grid, rules, config.ground_window_m, ground=ground)
     if config.raised:
         extra |= raised_mask(elev, grid, rules, config.ground_window_m, ground=ground)
+    del ground  # 8 bytes a cell, not needed by the layers
     tm = terrain_map_in_bands(elev, grid, rules, extra_hazard=extra, variance_m2=var,
                               band_rows=BAND_ROWS if band_rows is None else int(band_rows))
     hazard = tm.hazard
@@ -988,7 +1014,7 @@ def terrain_map_in_bands(elevation: np.ndarray, grid: GridSpec, rules: HazardRul
 
 
 def fill_small_holes(elevation: np.ndarray, variance: np.ndarray, max_cells: int,
-                     max_range_m: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+                     max_range_m: float = np.inf, *, copy: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Sampling holes filled: unknown cells of a 4-connected patch of at most ``max_cells`` cells, or
     of a gap at most 2 cells wide between known cells (a binary closing of the known cells), not
     on the grid's edge, where the known cells around the whole unknown patch agree within
@@ -1000,9 +1026,11 @@ def fill_small_holes(elevation: np.ndarray, variance: np.ndarray, max_cells: int
     A field rig pair's points are subsampled (``max_points_per_pair``); where a single pair sees
     the ground obliquely, a lattice of cells gets fewer than ``min_points`` points. Planners block
     unknown cells and inflate them by the robot's radius, so such a lattice closed whole corners of
-    a field crop to the planner (every start there was "in the robot-radius margin")."""
-    z = np.array(elevation, np.float32, copy=True)
-    v = np.array(variance, np.float32, copy=True)
+    a field crop to the planner (every start there was "in the robot-radius margin").
+
+    ``copy=False``: float32 inputs are filled in place (and returned) instead of copied."""
+    z = np.array(elevation, np.float32, copy=True if copy else None)
+    v = np.array(variance, np.float32, copy=True if copy else None)
     unk = ~np.isfinite(z)
     if not unk.any() or max_cells < 1:
         return z, v

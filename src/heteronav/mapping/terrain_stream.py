@@ -326,7 +326,8 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
             Path(f).unlink()
     # the layers on the fused grid (build_terrain_from_points with one point per known cell at its fused
     # height and variance, whose fusion is that point: the same floats, without the points)
-    tm = terrain_from_fused(*_one_point_fusion(elev, var), grid, rules, replace(config, min_points=1))
+    # (the grid is this function's own: the hole filling writes into it instead of copying it)
+    tm = terrain_from_fused(*_one_point_fusion(elev, var), grid, rules, replace(config, min_points=1), overwrite=True)
     return tm, kept
 
 
