@@ -1,0 +1,81 @@
+"""Issue 15, terrain memory: the grid-wide steps done with less memory give the same floats."""
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy import ndimage
+
+from heteronav.geometry.grid import GridSpec
+from heteronav.mapping.terrain import HazardRules
+from heteronav.mapping.terrain_build import fill_small_holes, local_ground, pit_mask, raised_mask
+from heteronav.mapping.terrain_stream import _one_point_fusion
+
+
+def _grid_heights(rng, shape, unknown_share):
+    """float32 heights: undulation, a pit and a box, unknown patches."""
+    H, W = shape
+    yy, xx = np.mgrid[0:H, 0:W]
+    z = (0.2 * np.sin(xx / 13.0) * np.cos(yy / 11.0) + rng.normal(0, 0.01, shape)).astype(np.float32)
+    r, c = rng.integers(5, H - 15), rng.integers(5, W - 15)
+    z[r:r + 8, c:c + 8] -= 0.5
+    r, c = rng.integers(5, H - 15), rng.integers(5, W - 15)
+    z[r:r + 6, c:c + 9] += 0.8
+    z[ndimage.binary_dilation(rng.random(shape) < unknown_share)] = np.nan
+    return z
+
+
+def _reference_local_ground(z64, known, grid, window_m):
+    """local_ground as it was: the whole grid filled in float64, then subsampled."""
+    idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
+    filled = z64[tuple(idx)]
+    win = max(int(round(window_m / grid.resolution_m)) | 1, 3)
+    step = max(win // 15, 1)
+    coarse = ndimage.median_filter(filled[::step, ::step], size=max(win // step, 3), mode="nearest")
+    g = ndimage.zoom(coarse, (z64.shape[0] / coarse.shape[0], z64.shape[1] / coarse.shape[1]), order=1)
+    return g[: z64.shape[0], : z64.shape[1]]
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10_000), st.integers(40, 300), st.integers(40, 300), st.sampled_from([0.5, 1.5, 4.0]),
+       st.sampled_from([0.0, 0.01, 0.05]))
+def test_ground_and_masks_from_float32_equal_the_float64_reference(seed, H, W, window_m, unknown):
+    rng = np.random.default_rng(seed)
+    z = _grid_heights(rng, (H, W), unknown)
+    if not np.isfinite(z).any():
+        return
+    grid = GridSpec((H, W), 0.05, (0.025, H * 0.05 - 0.025))
+    rules = HazardRules()
+    z64 = z.astype(np.float64)
+    known = np.isfinite(z64)
+    ref = _reference_local_ground(z64, known, grid, window_m)
+    g = local_ground(z, np.isfinite(z), grid, window_m)
+    assert g.dtype == np.float64
+    assert np.array_equal(g, ref)
+    assert np.array_equal(local_ground(z64, known, grid, window_m), ref)
+    assert np.array_equal(pit_mask(z, grid, rules, window_m, ground=g), known & (ref - z64 > rules.pit_depth_m))
+    assert np.array_equal(raised_mask(z, grid, rules, window_m), known & (z64 - ref > rules.max_step_m))
+    assert np.array_equal(pit_mask(z, grid, rules, window_m), pit_mask(z64, grid, rules, window_m))
+
+
+def test_hole_filling_in_place_equals_the_copy():
+    rng = np.random.default_rng(5)
+    z = _grid_heights(rng, (120, 90), 0.02)
+    v = np.where(np.isfinite(z), rng.uniform(1e-5, 1e-3, z.shape), np.nan).astype(np.float32)
+    ez, ev = fill_small_holes(z, v, 4, 0.15)
+    assert np.isfinite(ez).sum() > np.isfinite(z).sum()  # something was filled
+    iz, iv = fill_small_holes(z, v, 4, 0.15, copy=False)
+    assert iz is z and iv is v
+    assert np.array_equal(iz, ez, equal_nan=True) and np.array_equal(iv, ev, equal_nan=True)
+
+
+def test_one_point_fusion_in_blocks_equals_the_whole_grid(monkeypatch):
+    import heteronav.mapping.terrain_stream as ts
+
+    rng = np.random.default_rng(2)
+    z = _grid_heights(rng, (70, 50), 0.03)
+    v = np.where(np.isfinite(z), rng.uniform(1e-6, 1e-2, z.shape), np.nan).astype(np.float32)
+    whole = _one_point_fusion(z.copy(), v.copy())
+    monkeypatch.setattr(ts, "BLOCK_ROWS", 7)
+    blocks = _one_point_fusion(z.copy(), v.copy())
+    for a, b in zip(whole, blocks):
+        assert np.array_equal(a, b, equal_nan=True)
