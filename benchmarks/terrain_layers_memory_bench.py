@@ -9,7 +9,8 @@ cell through ``build_terrain_from_points``: the points built, sorted and grouped
 process's largest RSS (``getrusage``) less its RSS before the call, in bytes per cell and MB;
 the output map itself (``TerrainMap``'s layers) is given apart.
 
-Run: ``.venv/bin/python benchmarks/terrain_layers_memory_bench.py`` (about a minute; memory does not
+Run: ``.venv/bin/python benchmarks/terrain_layers_memory_bench.py [--methods grid]`` (about a minute;
+``--methods`` measures only those and keeps the other rows of the last results; memory does not
 depend on the machine's load). Writes ``results/terrain_layers_memory.json`` and ``.md``.
 """
 
@@ -24,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import machine, write_results
+from _common import RESULTS, machine, write_results
 
 SIZES = {"field": (1664, 1660), "field4": (3328, 3320)}
 #: points: one point per known cell through build_terrain_from_points (before); grid_whole: the grid's
@@ -83,7 +84,8 @@ def run_case(scene: str, method: str) -> dict:
         del one, v
     else:
         tm = terrain_from_fused(*_one_point_fusion(elev, var), grid, None, cfg,
-                                band_rows=shape[0] if method == "grid_whole" else None)
+                                band_rows=shape[0] if method == "grid_whole" else None,
+                                overwrite=method == "grid")  # as terrain_from_rig_pairs calls it
     seconds = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out_mb = sum(a.nbytes for a in (tm.elevation, tm.slope_rad, tm.step_m, tm.roughness_m, tm.hazard, tm.unknown,
@@ -94,11 +96,17 @@ def run_case(scene: str, method: str) -> dict:
             "seconds": round(seconds, 2), "hazard_share": round(float(tm.hazard.mean()), 4)}
 
 
-def main() -> None:
+def main(methods=METHODS) -> None:
+    """Measure ``methods``; the other methods' rows are kept from the last results (marked so)."""
     m = machine()
     rows = []
+    last = RESULTS / "terrain_layers_memory.json"
+    earlier = {(r["scene"], r["method"]): r for r in json.loads(last.read_text())["cases"]} if last.is_file() else {}
     for scene in SIZES:
         for method in METHODS:
+            if method not in methods and (scene, method) in earlier:
+                rows.append(dict(earlier[(scene, method)], earlier_run=True))
+                continue
             res = subprocess.run([sys.executable, __file__, "--case", scene, method], capture_output=True, text=True,
                                  cwd=Path(__file__).parent, timeout=1200)
             if res.returncode != 0:
@@ -118,7 +126,8 @@ def main() -> None:
              "| grid | cells | layers from | peak above start (MB) | bytes a cell | output map (MB) | seconds |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['scene']} | {r['cells']} | {r['method']} | {r['peak_above_start_mb']} | "
+        lines.append(f"| {r['scene']} | {r['cells']} | {r['method']}{' (earlier run)' if r.get('earlier_run') else ''} | "
+                     f"{r['peak_above_start_mb']} | "
                      f"{r['bytes_per_cell']} | {r['output_map_mb']} | {r['seconds']} |")
     lines += ["", f"Both give the same hazard share on each grid: {same}."]
     write_results("terrain_layers_memory", {"benchmark": "terrain_layers_memory", "machine": m, "cases": rows},
@@ -130,4 +139,4 @@ if __name__ == "__main__":
     if len(sys.argv) == 4 and sys.argv[1] == "--case":
         print(json.dumps(run_case(sys.argv[2], sys.argv[3])))
     else:
-        main()
+        main(sys.argv[2].split(",") if len(sys.argv) == 3 and sys.argv[1] == "--methods" else METHODS)

@@ -79,3 +79,23 @@ def test_one_point_fusion_in_blocks_equals_the_whole_grid(monkeypatch):
     blocks = _one_point_fusion(z.copy(), v.copy())
     for a, b in zip(whole, blocks):
         assert np.array_equal(a, b, equal_nan=True)
+
+
+def test_layers_overwriting_the_fused_grid_equal_the_copying_ones():
+    """terrain_from_fused(overwrite=True), as the stream calls it (hole filling and the variance in
+    place), gives the map of the copying call, and leaves the caller nothing it needs."""
+    from dataclasses import replace
+
+    from heteronav.mapping.terrain_build import TerrainBuildConfig, band_rows_for, terrain_from_fused
+
+    rng = np.random.default_rng(9)
+    z = _grid_heights(rng, (150, 110), 0.02)
+    v = np.where(np.isfinite(z), rng.uniform(1e-5, 1e-3, z.shape), np.nan).astype(np.float32)
+    grid = GridSpec(z.shape, 0.05, (0.025, 150 * 0.05 - 0.025))
+    cfg = replace(TerrainBuildConfig(ground_window_m=2.0, fill_holes_cells=3), min_points=1)
+    ref = terrain_from_fused(z.copy(), v.copy(), grid, None, cfg, band_rows=40)
+    got = terrain_from_fused(z.copy(), v.copy(), grid, None, cfg, band_rows=40, overwrite=True)
+    for k in ("elevation", "slope_rad", "step_m", "roughness_m", "hazard", "unknown", "cost", "variance_m2"):
+        assert np.array_equal(getattr(got, k), getattr(ref, k), equal_nan=True), k
+    assert ref.hazard.any() and ref.unknown.any()
+    assert band_rows_for(1660) == 512 and band_rows_for(3320) == 256 and band_rows_for(10**6) == 64

@@ -886,7 +886,7 @@ def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules:
     """The layers of :func:`build_terrain_from_points` from its fused grid (:func:`fuse_weighted`'s
     (H, W) elevation [m] and variance [m^2], NaN unknown): hole filling, median, pits, raised tops,
     the layers of :func:`terrain_map_from_elevation` (in bands of ``band_rows`` rows, default
-    :data:`BAND_ROWS`: :func:`terrain_map_in_bands`), dilation and shadows.
+    :func:`band_rows_for` the grid's width: :func:`terrain_map_in_bands`), dilation and shadows.
 
     ``overwrite``: the hole filling may write into ``elev`` and ``var`` (float32 arrays the caller
     gives up) instead of copying them (8 bytes a cell less at the peak); the map is the same.
@@ -920,7 +920,8 @@ def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules:
         extra |= raised_mask(elev, grid, rules, config.ground_window_m, ground=ground)
     del ground  # 8 bytes a cell, not needed by the layers
     tm = terrain_map_in_bands(elev, grid, rules, extra_hazard=extra, variance_m2=var,
-                              band_rows=BAND_ROWS if band_rows is None else int(band_rows))
+                              band_rows=band_rows_for(grid.cols) if band_rows is None else int(band_rows),
+                              own_variance=overwrite)
     hazard = tm.hazard
     if config.dilate_cells > 0:
         hazard = ndimage.binary_dilation(hazard, iterations=int(config.dilate_cells)) & ~tm.unknown
@@ -933,8 +934,18 @@ def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules:
     return dataclasses.replace(tm, hazard=hazard, cost=cost)
 
 
-#: Rows of a band of :func:`terrain_map_in_bands` (its halo comes on top).
+#: Rows of a band of :func:`terrain_map_in_bands` (its halo comes on top), at most.
 BAND_ROWS = 512
+#: Cells of a band (rows x columns, without the halo): wider grids get fewer rows a band, so that a
+#: band's temporaries (about 100 bytes a cell) do not grow with the map's width.
+BAND_CELLS = 512 * 1664
+
+
+def band_rows_for(cols: int) -> int:
+    """Rows of a band of :func:`terrain_map_in_bands` on a grid of ``cols`` columns:
+    :data:`BAND_CELLS` / ``cols``, between 64 and :data:`BAND_ROWS` (512 up to the field's 1664
+    columns, 256 on field4's 3320)."""
+    return int(min(BAND_ROWS, max(64, BAND_CELLS // max(int(cols), 1))))
 
 
 def _band_halo(rules: HazardRules, resolution_m: float) -> int:
@@ -947,7 +958,7 @@ def _band_halo(rules: HazardRules, resolution_m: float) -> int:
 
 def terrain_map_in_bands(elevation: np.ndarray, grid: GridSpec, rules: HazardRules | None = None, *,
                          extra_hazard: np.ndarray | None = None, variance_m2: np.ndarray | None = None,
-                         band_rows: int = BAND_ROWS) -> TerrainMap:
+                         band_rows: int = BAND_ROWS, own_variance: bool = False) -> TerrainMap:
     """:func:`~heteronav.mapping.terrain.terrain_map_from_elevation` computed in bands of
     ``band_rows`` rows, each with a halo of the rows its filters reach: the same map, in the memory of
     the output layers and one band (``terrain_map_from_elevation`` on the whole grid peaks at about
@@ -969,6 +980,9 @@ def terrain_map_in_bands(elevation: np.ndarray, grid: GridSpec, rules: HazardRul
     variance_m2 : (H, W) float ndarray, optional
     band_rows : int
         Rows a band (>= 1).
+    own_variance : bool
+        ``variance_m2`` (float32) is the caller's to give up: its unknown cells are set to NaN in
+        place and it becomes the map's variance, instead of a copy.
 
     Returns
     -------
@@ -1007,7 +1021,9 @@ def terrain_map_in_bands(elevation: np.ndarray, grid: GridSpec, rules: HazardRul
     out["elevation"][unk] = np.nan
     var = None
     if variance_m2 is not None:
-        var = np.asarray(variance_m2, np.float32).copy()
+        var = np.asarray(variance_m2, np.float32)
+        if not (own_variance and var is variance_m2):
+            var = var.copy()
         var[unk] = np.nan
     return TerrainMap(grid, out["elevation"], out["slope_rad"], out["step_m"], out["roughness_m"], hazard, unk,
                       out["cost"], rules, var)
@@ -1085,5 +1101,5 @@ def disparity_variance(depth_m: np.ndarray, focal_px: float, baseline_m: float, 
 
 
 __all__ = ["MAX_TIE_GRADIENT", "PairTie", "TerrainBuildConfig", "build_terrain_from_points", "build_terrain_map",
-           "disparity_variance", "fill_small_holes", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "terrain_from_fused",
+           "disparity_variance", "band_rows_for", "fill_small_holes", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "terrain_from_fused",
            "terrain_map_in_bands", "tie_config", "tie_pairs"]
