@@ -142,6 +142,10 @@ def main(scenes, before: bool = False) -> None:
 
     m = machine()
     rows = []
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=HERE).stdout.strip()  # of the worktree; a --before run names its own code's
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True,
+                           cwd=HERE).stdout.strip()
     for scene in scenes:
         if not (CACHE / scene / "survey" / "telemetry.csv").is_file():
             print(f"{scene}: no cached survey (benchmarks/scale_growth_bench.py --stages render)")
@@ -154,8 +158,7 @@ def main(scenes, before: bool = False) -> None:
             raise SystemExit(f"{scene} failed")
         row = json.loads(r.stdout.strip().splitlines()[-1])
         row["load_avg_1m"] = [load0, round(os.getloadavg()[0], 2)]
-        row["commit"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                       cwd=HERE).stdout.strip()
+        row["commit"] = commit + (" + uncommitted changes" if dirty else "")
         rows.append(row)
         print(scene, row["seconds"], "s", row["peak_mb"], "MB", flush=True)
     if before:
@@ -186,7 +189,7 @@ def main(scenes, before: bool = False) -> None:
                 bsteps[key] = st
         lines += [f"## {r['scene']}: {r['pairs']} pairs, grid {r['grid'][0]} x {r['grid'][1]} "
                   f"({r['grid'][0] * r['grid'][1] / 1e6:.2f} M cells); {r['seconds']} s, calling process peak "
-                  f"{r['peak_mb']} MB" + (f" (before: {b['peak_mb']} MB, {b['seconds']} s, at {b.get('commit', '?')})"
+                  f"{r['peak_mb']} MB at {r.get('commit', '?')}" + (f" (before: {b['peak_mb']} MB, {b['seconds']} s, at {b.get('commit', '?')})"
                                           if b else ""), "",
                   f"Map: {r['evaluation']}" + (f"; before: {b['evaluation']}" if b else ""), "",
                   "| step | seconds | RSS at start (MB) | peak (MB) | rise (MB) | RSS at end (MB) | before: peak / rise (MB) |",
