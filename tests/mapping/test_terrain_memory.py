@@ -99,3 +99,45 @@ def test_layers_overwriting_the_fused_grid_equal_the_copying_ones():
         assert np.array_equal(getattr(got, k), getattr(ref, k), equal_nan=True), k
     assert ref.hazard.any() and ref.unknown.any()
     assert band_rows_for(1660) == 512 and band_rows_for(3320) == 256 and band_rows_for(10**6) == 64
+
+
+def _reference_truth_on_grid(grid, truth_grid, e, h):
+    """truth_on_grid as it was: every cell's world coordinates, then its truth cell."""
+    import cv2
+
+    xy = grid.xy_mesh()
+    rc = truth_grid.world_to_cell(np.stack([xy[0].ravel(), xy[1].ravel()], 1))
+    k = max(int(round(grid.resolution_m / truth_grid.resolution_m)), 1)
+    se = cv2.blur(e, (k, k)) if k > 1 else e
+    sh = cv2.blur(h.astype(np.float32), (k, k)) if k > 1 else h.astype(np.float32)
+    r = np.clip(np.round(rc[:, 0]).astype(int), 0, truth_grid.rows - 1)
+    c = np.clip(np.round(rc[:, 1]).astype(int), 0, truth_grid.cols - 1)
+    return se[r, c].reshape(grid.shape), (sh[r, c] >= 0.5).reshape(grid.shape)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10_000), st.sampled_from([0.05, 0.0584, 0.1, 0.13]), st.floats(-2.0, 2.0), st.floats(-2.0, 2.0))
+def test_truth_on_grid_and_discs_per_axis_equal_the_per_cell_reference(seed, res, dx, dy):
+    """The evaluation's truth sampling, scene mask and discs from the grid's axes (no per-cell
+    coordinate grids) give the per-cell computation's arrays exactly."""
+    from heteronav.mapping.terrain_stage import _disc, truth_on_grid, ugv_disc
+
+    rng = np.random.default_rng(seed)
+    tg = GridSpec((120, 140), 0.05, (0.025, 5.975))
+    e = rng.normal(0, 0.1, tg.shape).astype(np.float32)
+    h = rng.random(tg.shape) < 0.2
+    grid = GridSpec((int(rng.integers(20, 90)), int(rng.integers(20, 90))), res, (dx, 6.0 + dy))
+    got = truth_on_grid(grid, tg, e, h)
+    ref = _reference_truth_on_grid(grid, tg, e, h)
+    assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+    X, Y = grid.xy_mesh()
+    for cx, cy, rad in ((dx + 1.0, 5.0 + dy, 0.4), (dx - 5.0, dy, 0.3), (dx + 2.0, 3.0, 2.0)):
+        win, disc = _disc(grid, cx, cy, rad)
+        full = np.zeros(grid.shape, bool)
+        full[win] = disc
+        assert np.array_equal(full, np.hypot(X - cx, Y - cy) <= rad)
+    ugv = {"x_m": dx + 1.5, "y_m": 4.0 + dy, "length_m": 0.5, "width_m": 0.4}
+    from heteronav.mapping.terrain_stage import UGV_MARGIN_M
+
+    r = 0.5 * float(np.hypot(0.5, 0.4)) + UGV_MARGIN_M
+    assert np.array_equal(ugv_disc(grid, ugv), np.hypot(X - ugv["x_m"], Y - ugv["y_m"]) <= r)

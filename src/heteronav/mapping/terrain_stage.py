@@ -51,26 +51,51 @@ def truth_on_grid(grid: GridSpec, truth_grid: GridSpec, truth_surface_m: np.ndar
     """
     import cv2
 
-    xy = grid.xy_mesh()
-    rc = truth_grid.world_to_cell(np.stack([xy[0].ravel(), xy[1].ravel()], 1))
+    x, y = _grid_axes(grid)
+    # a north-up grid's truth row depends on the cell's y only, its column on x only: one index
+    # per map row and per map column (the cells' world_to_cell, without the grid of coordinates)
+    r = truth_grid.world_to_cell(np.c_[np.full(len(y), x[0]), y])[:, 0]
+    c = truth_grid.world_to_cell(np.c_[x, np.full(len(x), y[0])])[:, 1]
     k = max(int(round(grid.resolution_m / truth_grid.resolution_m)), 1)
     e = np.asarray(truth_surface_m, np.float32)
     h = np.asarray(truth_hazard, np.float32)
     smooth_e = cv2.blur(e, (k, k)) if k > 1 else e
     smooth_h = cv2.blur(h, (k, k)) if k > 1 else h
-    r = np.clip(np.round(rc[:, 0]).astype(int), 0, truth_grid.rows - 1)
-    c = np.clip(np.round(rc[:, 1]).astype(int), 0, truth_grid.cols - 1)
-    return smooth_e[r, c].reshape(grid.shape), (smooth_h[r, c] >= 0.5).reshape(grid.shape)
+    r = np.clip(np.round(r).astype(int), 0, truth_grid.rows - 1)[:, None]
+    c = np.clip(np.round(c).astype(int), 0, truth_grid.cols - 1)[None, :]
+    return smooth_e[r, c], smooth_h[r, c] >= 0.5
+
+
+def _grid_axes(grid: GridSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(W,) x and (H,) y [m] of the cell centres' columns and rows (:meth:`GridSpec.xy_mesh`'s)."""
+    r, (x0, y0) = grid.resolution_m, grid.origin_xy
+    return x0 + np.arange(grid.cols) * r, y0 - np.arange(grid.rows) * r
+
+
+def _disc(grid: GridSpec, cx: float, cy: float, radius: float) -> tuple[tuple[slice, slice], np.ndarray]:
+    """The cells within ``radius`` [m] of (cx, cy): (window of rows and columns, its bool mask), the
+    window the cells' bounding box (``hypot(X - cx, Y - cy) <= radius`` on the whole grid, computed
+    on the window only)."""
+    x, y = _grid_axes(grid)
+    cols = np.flatnonzero(np.abs(x - cx) <= radius + grid.resolution_m)
+    rows = np.flatnonzero(np.abs(y - cy) <= radius + grid.resolution_m)
+    if len(cols) == 0 or len(rows) == 0:
+        return (slice(0, 0), slice(0, 0)), np.zeros((0, 0), bool)
+    win = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+    X, Y = np.meshgrid(x[win[1]], y[win[0]])
+    return win, np.hypot(X - cx, Y - cy) <= radius
 
 
 def ugv_disc(grid: GridSpec, ugv: dict | None) -> np.ndarray:
     """(H, W) bool: the UGV's circumscribed disc plus :data:`UGV_MARGIN_M` (what the mission clears
     as the robot's own body, ``mission.integration.clear_footprint``); all False without a UGV."""
+    out = np.zeros(grid.shape, bool)
     if not ugv:
-        return np.zeros(grid.shape, bool)
-    X, Y = grid.xy_mesh()
+        return out
     r = 0.5 * float(np.hypot(ugv["length_m"], ugv["width_m"])) + UGV_MARGIN_M
-    return np.hypot(X - ugv["x_m"], Y - ugv["y_m"]) <= r
+    win, disc = _disc(grid, ugv["x_m"], ugv["y_m"], r)
+    out[win] = disc
+    return out
 
 
 def evaluate_terrain_arrays(tm: TerrainMap, truth_surface_m: np.ndarray, truth_hazard: np.ndarray,
@@ -84,10 +109,10 @@ def evaluate_terrain_arrays(tm: TerrainMap, truth_surface_m: np.ndarray, truth_h
     mission clears that disc; ``hazard_precision_incl_ugv`` keeps it.
     """
     et, ht = truth_on_grid(tm.grid, truth_grid, truth_surface_m, truth_hazard)
-    xy = tm.grid.xy_mesh()
+    gx, gy = _grid_axes(tm.grid)
     # only the map's cells over the scene are scored: the truth says nothing beyond its edge
     x0, x1, y0, y1 = truth_grid.extent_xy
-    inside = (xy[0] >= x0) & (xy[0] <= x1) & (xy[1] >= y0) & (xy[1] <= y1)
+    inside = ((gy >= y0) & (gy <= y1))[:, None] & ((gx >= x0) & (gx <= x1))[None, :]
     known = ~tm.unknown & inside
     err = tm.elevation - et
     flat, haz = known & ~ht, known & ht
@@ -103,11 +128,10 @@ def evaluate_terrain_arrays(tm: TerrainMap, truth_surface_m: np.ndarray, truth_h
     for o in obstacles:
         if o["kind"] not in found:
             continue
-        X, Y = xy
-        disc = np.hypot(X - o["x_m"], Y - o["y_m"]) <= 0.35 * o["size_m"][0]
+        win, disc = _disc(tm.grid, o["x_m"], o["y_m"], 0.35 * o["size_m"][0])
         if not disc.any():
             continue
-        share = float(tm.hazard[disc].mean())
+        share = float(tm.hazard[win][disc].mean())
         (found if share >= DETECTED_SHARE else missed)[o["kind"]].append(abs(o["height_m"]))
     return {"rmse_flat_m": rmse(flat), "rmse_hazard_m": rmse(haz), "hazard_recall": recall,
             "hazard_precision": precision, "hazard_recall_blocked": recall_blocked,
