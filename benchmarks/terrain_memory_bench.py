@@ -36,7 +36,10 @@ class Sampler:
     """RSS of this process every ``period`` seconds, with step intervals marked by :meth:`wrap`."""
 
     def __init__(self, period: float = 0.01) -> None:
-        import psutil
+        try:
+            import psutil
+        except ImportError:
+            raise SystemExit("terrain_memory_bench needs psutil (the dask extra brings it: pip install psutil)") from None
 
         self.proc = psutil.Process()
         self.period = period
