@@ -56,6 +56,25 @@ BLOCK_ROWS = 256
 TIE_CELLS = 6
 
 
+def release_freed_memory() -> None:
+    """Hand the C heap's free pages back to the system (glibc's ``malloc_trim(0)``; nothing elsewhere).
+
+    NumPy's large arrays come from the C heap; once freed, glibc keeps their pages for reuse, so a
+    step's temporaries (the tie's equations, a tile's points) stay in the process's resident memory
+    through the next steps. Called after the tie and at the end of each pair and tile task.
+    """
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        trim = libc.malloc_trim
+    except (OSError, AttributeError):  # not glibc
+        return
+    trim.argtypes = [ctypes.c_size_t]
+    trim(0)
+
+
 def tie_grid(grid: GridSpec) -> GridSpec:
     """The tie cells of :func:`~heteronav.mapping.terrain_build.tie_pairs` (its default ``cell_m``) over ``grid``."""
     cell = TIE_CELLS * grid.resolution_m
@@ -141,6 +160,8 @@ def pair_points_task(item, *, out_dir: str, grid: dict, config: TerrainBuildConf
                                             float(q[:, 1].min()), float(q[:, 1].max()))}
     if item.get("keep_disparity"):
         res["disparity"] = str(write_npy(Path(out_dir) / f"{item['name']}_disparity.npy", d.astype(np.float32)))
+    del d, q, depth, var
+    release_freed_memory()  # the pair's disparity and points: not held while the worker waits
     return res
 
 
@@ -189,6 +210,8 @@ def fuse_tile_task(item, *, grid: dict, min_points: int, gate_sigma: float, floo
         pts_list.append(np.c_[xy, zc])
         var_list.append(v)
     fused = fuse_weighted(pts_list, var_list, tile, min_points, gate_sigma, floor_sigma_m)
+    del pts_list, var_list
+    release_freed_memory()  # the tile's points: not held while the worker waits
     if out_dir is None:
         return fused
     from heteronav.io.atomic import atomic_path
@@ -289,6 +312,7 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
             tie = tie_pairs(summary, pivots, grid, config.tie_offset_sigma_m, config.tie_slope_sigma, min_points=1,
                             shift_sigma_m=config.tie_shift_sigma_m)
             del summary
+            release_freed_memory()  # the tie's equations: not held through the fusion and the layers
             offset, slope, shift = tie.offset_m, tie.slope_xy, tie.shift_xy
             if tie_report is not None:
                 tie_report.update(tie.to_dict())
@@ -324,6 +348,7 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
             with np.load(f, allow_pickle=False) as z:
                 elev[r0:r1, c0:c1], var[r0:r1, c0:c1] = z["elevation"], z["variance"]
             Path(f).unlink()
+    release_freed_memory()
     # the layers on the fused grid (build_terrain_from_points with one point per known cell at its fused
     # height and variance, whose fusion is that point: the same floats, without the points)
     # (the grid is this function's own: the hole filling writes into it instead of copying it)
@@ -331,4 +356,4 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
     return tm, kept
 
 
-__all__ = ["TILE_CELLS", "fuse_tile_task", "pair_points_task", "terrain_from_rig_pairs", "tie_grid"]
+__all__ = ["TILE_CELLS", "fuse_tile_task", "pair_points_task", "release_freed_memory", "terrain_from_rig_pairs", "tie_grid"]
