@@ -14,6 +14,15 @@ BLENDERS = ("feather", "multiband", "none")
 FEATHER_SHARPNESS = 0.02
 #: Bands of the multi-band blender.
 MULTIBAND_BANDS = 5
+#: Blenders whose value at a mosaic pixel depends only on the frames' pixels near it, so that a
+#: mosaic tile can be blended on its own (:func:`blend_region`); the multi-band blender's pyramids
+#: reach across the whole canvas.
+TILED_BLENDERS = ("feather", "none")
+#: Rim [px] around a tile that a frame's feather weight inside the tile depends on: OpenCV's weight
+#: is ``min(sharpness * d, 1)`` with ``d`` the L1 distance transform of the frame's mask, so only
+#: zeros of the mask within ``1 / sharpness`` px matter (and every L1 shortest path between two
+#: pixels of a rectangle stays inside it).
+FEATHER_HALO_PX = int(np.ceil(1.0 / FEATHER_SHARPNESS)) + 1
 
 
 def pixel_from_world(grid: GridSpec) -> np.ndarray:
@@ -122,6 +131,64 @@ class TileBlender:
         return cv2.cvtColor(res, cv2.COLOR_BGR2RGB), self.coverage
 
 
+def _overlap(a, b):
+    """Intersection ``(x0, y0, x1, y1)`` of two half-open boxes ``(x0, y0, x1, y1)``, or None."""
+    x0, y0, x1, y1 = max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3])
+    return None if x1 <= x0 or y1 <= y0 else (x0, y0, x1, y1)
+
+
+def blend_region(pieces, region: tuple[int, int, int, int], grid: GridSpec, blender: str = "feather"):
+    """One tile of the mosaic that :class:`TileBlender` makes of ``pieces``, blended on its own.
+
+    Every frame piece that reaches the tile is cropped to the tile grown by
+    :data:`FEATHER_HALO_PX` (the feather weights inside the tile depend on the frame's mask that
+    far) and fed, in order, to a blender over that grown box only. The feather blender's sums are
+    per pixel (``int16`` colour times weight, ``float32`` weights, in feed order) and so is its
+    normalisation: the tile equals the whole-canvas mosaic's pixels there, byte for byte (tested).
+
+    Parameters
+    ----------
+    pieces : iterable of (tile, mask, (x0, y0))
+        :func:`warp_to_grid`'s pieces (RGB), in the order the whole mosaic feeds them.
+    region : (x0, y0, w, h)
+        The tile [raster px of ``grid``].
+    grid : GridSpec
+        The mosaic's grid.
+    blender : {"feather", "none"}
+
+    Returns
+    -------
+    (image, coverage)
+        (h, w, 3) uint8 RGB (black outside the coverage) and (h, w) bool.
+
+    Raises
+    ------
+    InputError
+        For a blender that is not per pixel (``multiband``) or unknown.
+    """
+    if blender not in TILED_BLENDERS:
+        raise InputError(f"blend: a tile can be blended alone with {' or '.join(TILED_BLENDERS)}, not {blender!r}")
+    x0, y0, w, h = (int(v) for v in region)
+    tile = (x0, y0, x0 + w, y0 + h)
+    halo = FEATHER_HALO_PX if blender == "feather" else 0
+    rows, cols = grid.shape
+    box = (max(x0 - halo, 0), max(y0 - halo, 0), min(x0 + w + halo, cols), min(y0 + h + halo, rows))
+    sub = GridSpec((box[3] - box[1], box[2] - box[0]), grid.resolution_m, grid.origin_xy)  # only its shape is used
+    tb = TileBlender(sub, blender)
+    for img, m, (px, py) in pieces:
+        px, py = int(px), int(py)
+        roi = (px, py, px + m.shape[1], py + m.shape[0])
+        if _overlap(roi, tile) is None:
+            continue
+        a0, b0, a1, b1 = _overlap(roi, box)
+        crop = (img[b0 - py:b1 - py, a0 - px:a1 - px], np.ascontiguousarray(m[b0 - py:b1 - py, a0 - px:a1 - px]),
+                (a0 - box[0], b0 - box[1]))
+        tb.add(crop)
+    out, cov = tb.result()
+    i0, j0 = y0 - box[1], x0 - box[0]
+    return np.ascontiguousarray(out[i0:i0 + h, j0:j0 + w]), np.ascontiguousarray(cov[i0:i0 + h, j0:j0 + w])
+
+
 def blend_tiles(tiles, grid: GridSpec, blender: str = "feather", exposure: bool = False):
     """Blend warped tiles into one (rows, cols, 3) uint8 RGB mosaic and its (rows, cols) bool coverage.
 
@@ -166,4 +233,4 @@ def blend_tiles(tiles, grid: GridSpec, blender: str = "feather", exposure: bool 
     return tb.result()
 
 
-__all__ = ["BLENDERS", "TileBlender", "blend_tiles", "pixel_from_world", "warp_to_grid"]
+__all__ = ["BLENDERS", "FEATHER_HALO_PX", "TILED_BLENDERS", "TileBlender", "blend_region", "blend_tiles", "pixel_from_world", "warp_to_grid"]

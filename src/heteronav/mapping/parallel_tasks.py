@@ -16,7 +16,10 @@ then a rename: a product that exists is complete). The survey's rendering tasks 
 - :func:`pair_match_task`: one candidate pair of the stitcher matched from two such files (guided by
   the telemetry prior or free), the RANSAC homography and its checks; returns the inliers only.
 - :func:`warp_frame_task`: one placed frame decoded and warped onto the mosaic's grid, its tile
-  saved as ``.npz`` (:func:`load_tile` reads it) for the calling process's blender.
+  saved as ``.npz`` (:func:`load_tile` reads it) for the calling process's blender or for
+  :func:`blend_tile_task`.
+- :func:`blend_tile_task`: one tile of the mosaic blended from the warped frames that reach it
+  (:func:`heteronav.mapping.blend.blend_region`: the whole-canvas blender's pixels there).
 """
 
 from __future__ import annotations
@@ -246,6 +249,30 @@ def warp_frame_task(item, *, grid, out_dir: str) -> str | None:
     return str(out)
 
 
+def blend_tile_task(item, *, grid, blender: str = "feather") -> tuple:
+    """Blend one tile of the mosaic from the warped frames that reach it.
+
+    Parameters
+    ----------
+    item : ((x0, y0, w, h), list of str)
+        The tile [raster px of ``grid``] and the :func:`warp_frame_task` files of the frames that
+        reach it, in the mosaic's frame order.
+    grid : GridSpec
+        The mosaic's grid.
+    blender : {"feather", "none"}
+
+    Returns
+    -------
+    ((x0, y0, w, h), (h, w, 3) uint8 ndarray, (h, w) bool ndarray)
+        The tile, its RGB pixels and its coverage, as the whole-canvas blender gives them there.
+    """
+    from heteronav.mapping.blend import blend_region
+
+    region, paths = item
+    img, cov = blend_region((load_tile(p) for p in paths), region, grid, blender)
+    return tuple(int(v) for v in region), img, cov
+
+
 def load_tile(path) -> tuple:
     """The ``(tile, mask, (x0, y0))`` of :func:`warp_frame_task`'s file (what the blender is fed).
 
@@ -281,5 +308,5 @@ def load_features(path):
                                                           z["angle_deg"], z["size_px"], bool(z["binary"])))
 
 
-__all__ = ["frame_features_task", "load_features", "load_tile", "min_disparity", "pair_disparity_task",
+__all__ = ["blend_tile_task", "frame_features_task", "load_features", "load_tile", "min_disparity", "pair_disparity_task",
            "pair_match_task", "stitch_features_task", "warp_frame_task"]

@@ -20,7 +20,7 @@ import numpy as np
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
 from heteronav.geometry.homography import apply_homography
-from heteronav.mapping.blend import TileBlender, blend_tiles, pixel_from_world, warp_to_grid
+from heteronav.mapping.blend import TILED_BLENDERS, TileBlender, _roi, blend_tiles, pixel_from_world, warp_to_grid
 from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.register import Placement, Registration, RegistrationConfig, register_frames
 from heteronav.progress import ProgressHook
@@ -177,6 +177,10 @@ def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationC
     g = grid or mosaic_grid(frames, reg.placements, resolution_m)
     # without gain compensation each frame is decoded, warped and fed to the blender, then dropped
     tiles = []
+    if not exposure and blend in TILED_BLENDERS and _warp_in_workers(frames, executor):
+        # warped and blended tile by tile on the workers (the whole-canvas mosaic, byte for byte)
+        img, cov = _blend_on_executor(frames, reg.placements, g, blend, executor, work_dir, progress)
+        return Mosaic(img, cov, g, reg.placements, method, reg.georeferenced, time.perf_counter() - t0, reg)
     blender = None if exposure else TileBlender(g, blend)
     if blender is not None and _warp_in_workers(frames, executor):
         _warp_on_executor(frames, reg.placements, g, blender, executor, work_dir, progress)
@@ -233,4 +237,88 @@ def _warp_on_executor(frames, placements, grid: GridSpec, blender: TileBlender, 
                 progress(done, len(frames), "warping")
 
 
-__all__ = ["MAX_MOSAIC_SIDE_PX", "WARP_ROUND_FRAMES", "Mosaic", "mosaic_grid", "stitch"]
+#: Side of the mosaic tiles blended on the workers [px].
+BLEND_TILE_PX = 512
+#: Frames warped per round of the tiled blending at most (their warped files are on disk at once):
+#: a round takes the next bands of tiles (rows of the mosaic) whose new frames fit.
+BLEND_ROUND_FRAMES = 64
+
+
+def _blend_on_executor(frames, placements, grid: GridSpec, blend: str, executor, work_dir, progress):
+    """Warp the placed frames and blend the mosaic tile by tile on the executor.
+
+    The mosaic is cut into tiles of :data:`BLEND_TILE_PX`; the bands of tiles (rows) are taken in
+    rounds whose frames fit :data:`BLEND_ROUND_FRAMES`. A round warps its new frames
+    (:func:`~heteronav.mapping.parallel_tasks.warp_frame_task`, one file each), then blends its
+    tiles (:func:`~heteronav.mapping.parallel_tasks.blend_tile_task`, each from the files of the
+    frames reaching it, in frame order: :func:`~heteronav.mapping.blend.blend_region`, the
+    whole-canvas blender's pixels); a frame's file is removed after the last band it reaches. This
+    process only pastes the tiles: its memory is the mosaic (4 bytes a pixel) and one round's tiles.
+
+    Returns
+    -------
+    (image, coverage)
+        (rows, cols, 3) uint8 RGB and (rows, cols) bool.
+    """
+    import os
+
+    from heteronav.mapping.parallel_tasks import blend_tile_task, warp_frame_task, work_folder
+    from heteronav.parallel import run_map
+
+    rows, cols = grid.shape
+    image = np.zeros((rows, cols, 3), np.uint8)
+    coverage = np.zeros((rows, cols), bool)
+    T = int(BLEND_TILE_PX)
+    to_px = pixel_from_world(grid)
+    rois = {}
+    for k, p in enumerate(placements):
+        if p.placed:
+            r = _roi(to_px @ p.ground_from_image, (frames[k].camera.width, frames[k].camera.height), grid)
+            if r is not None:  # the worker's warp_to_grid computes the same box
+                rois[k] = (r[0], r[1], r[0] + r[2], r[1] + r[3])
+    n_bands = -(-rows // T)
+    first = {k: b[1] // T for k, b in rois.items()}
+    last = {k: (b[3] - 1) // T for k, b in rois.items()}
+    paths: dict[int, str] = {}
+    done_frames = 0
+    with work_folder(work_dir, "heteronav-tiles-") as wd:
+        band = 0
+        while band < n_bands:
+            end, new = band, []
+            while end < n_bands:  # the next bands whose new frames fit the round (at least one band)
+                more = [k for k in rois if first[k] == end]
+                if end > band and len(new) + len(more) > BLEND_ROUND_FRAMES:
+                    break
+                new += more
+                end += 1
+            new.sort()
+            if new:
+                out = run_map(executor, warp_frame_task, [(k, frames[k].source, placements[k].ground_from_image)
+                                                          for k in new],
+                              label="warping", names=[frames[k].name for k in new], grid=grid, out_dir=str(wd))
+                paths.update({k: q for k, q in zip(new, out) if q is not None})
+                done_frames += len(new)
+                if progress:
+                    progress(done_frames, len(rois), "warping")
+            items = []
+            for ty in range(band * T, min(end * T, rows), T):
+                for tx in range(0, cols, T):
+                    t = (tx, ty, min(tx + T, cols), min(ty + T, rows))
+                    parts = [paths[k] for k in sorted(paths) if _box_overlap(rois[k], t)]
+                    if parts:
+                        items.append(((tx, ty, t[2] - tx, t[3] - ty), parts))
+            for (x0, y0, w, h), img, cov in run_map(executor, blend_tile_task, items, label="blending tiles",
+                                                   progress=progress, grid=grid, blender=blend):
+                image[y0:y0 + h, x0:x0 + w] = img
+                coverage[y0:y0 + h, x0:x0 + w] = cov
+            for k in [k for k in paths if last[k] < end]:
+                os.remove(paths.pop(k))
+            band = end
+    return image, coverage
+
+
+def _box_overlap(a, b) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+__all__ = ["BLEND_ROUND_FRAMES", "BLEND_TILE_PX", "MAX_MOSAIC_SIDE_PX", "WARP_ROUND_FRAMES", "Mosaic", "mosaic_grid", "stitch"]
