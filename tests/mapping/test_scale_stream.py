@@ -143,11 +143,87 @@ def test_warping_on_the_workers_in_rounds_gives_the_serial_mosaic(survey, pool, 
     monkeypatch.setattr(st_mod, "WARP_ROUND_FRAMES", 1)
     reg = register_frames(frames, "hybrid", rng=3)
     grid = st_mod.mosaic_grid(frames, reg.placements)
-    ref = stitch(frames, "hybrid", rng=3, grid=grid)  # no executor: warped in this process
-    got = stitch(frames, "hybrid", rng=3, grid=grid, executor=pool, work_dir=tmp_path / "work")
+    # the multi-band blender is not per pixel: its frames are fed here (feather and none: per tile)
+    ref = stitch(frames, "hybrid", rng=3, grid=grid, blend="multiband")  # no executor: warped in this process
+    got = stitch(frames, "hybrid", rng=3, grid=grid, executor=pool, work_dir=tmp_path / "work", blend="multiband")
     assert calls == [1]
     assert np.array_equal(ref.image, got.image) and np.array_equal(ref.coverage, got.coverage)
     assert not list((tmp_path / "work").glob("*_tile.npz"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("blend", ["feather", "none"])
+def test_tiles_blended_on_the_workers_give_the_whole_canvas_mosaic(survey, pool, monkeypatch, tmp_path, blend):
+    """Warped and blended tile by tile on two workers (tiles of 64 px, rounds of 2 frames: several
+    rounds, frames kept across them): the mosaic of the serial loop's one blender, byte for byte;
+    every warped file removed."""
+    import heteronav.mapping.stitch as st_mod
+    from heteronav.mapping.register import register_frames
+    from heteronav.mapping.stitch import stitch
+
+    frames = _frames(survey, lazy=True)
+    rounds = []
+    orig = st_mod._blend_on_executor
+    monkeypatch.setattr(st_mod, "_blend_on_executor", lambda *a: rounds.append(1) or orig(*a))
+    monkeypatch.setattr(st_mod, "BLEND_TILE_PX", 64)
+    monkeypatch.setattr(st_mod, "BLEND_ROUND_FRAMES", 2)
+    grid = st_mod.mosaic_grid(frames, register_frames(frames, "hybrid", rng=3).placements)
+    assert grid.rows > 3 * 64  # several bands of tiles
+    ref = stitch(frames, "hybrid", rng=3, grid=grid, blend=blend)
+    got = stitch(frames, "hybrid", rng=3, grid=grid, blend=blend, executor=pool, work_dir=tmp_path / "work")
+    assert rounds == [1] and ref.coverage.mean() > 0.5
+    assert np.array_equal(ref.image, got.image) and np.array_equal(ref.coverage, got.coverage)
+    assert not list((tmp_path / "work").glob("*_tile.npz"))
+
+
+def _random_pieces(rng, grid, n):
+    """``n`` frames of random texture warped onto ``grid`` by random homographies (quads inside it)."""
+    from heteronav.mapping.blend import warp_to_grid
+
+    pieces = []
+    rows, cols = grid.shape
+    for _ in range(n):
+        w, h = int(rng.integers(20, 60)), int(rng.integers(20, 60))
+        img = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+        src = np.float32([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]])
+        c = rng.uniform([-10, -10], [cols - 30, rows - 30])
+        dst = np.float32(c + rng.uniform(0, 80, (4, 2)) * [[0, 0], [1, 0], [1, 1], [0, 1]] + rng.uniform(-5, 5, (4, 2)))
+        H_px = cv2.getPerspectiveTransform(src, dst)
+        t = warp_to_grid(img, grid.world_from_pixel_matrix() @ H_px, grid)  # ground = world of those mosaic px
+        if t is not None:
+            pieces.append(t)
+    return pieces
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 6), tile=st.integers(8, 70),
+       blend=st.sampled_from(["feather", "none"]))
+def test_a_tile_blended_alone_equals_the_whole_canvas(seed, n, tile, blend):
+    """blend_region of any tile equals the whole-canvas TileBlender's pixels there, for random
+    overlapping frames (property test); without the halo the feather weights would differ."""
+    from heteronav.geometry.grid import GridSpec
+    from heteronav.mapping.blend import TileBlender, blend_region
+
+    rng = np.random.default_rng(seed)
+    grid = GridSpec((int(rng.integers(60, 140)), int(rng.integers(60, 140))), 0.01, (0.0, 0.0))
+    pieces = _random_pieces(rng, grid, n)
+    tb = TileBlender(grid, blend)
+    for p in pieces:
+        tb.add(p)
+    ref, cov = tb.result()
+    for ty in range(0, grid.rows, tile):
+        for tx in range(0, grid.cols, tile):
+            w, h = min(tile, grid.cols - tx), min(tile, grid.rows - ty)
+            img, c = blend_region(pieces, (tx, ty, w, h), grid, blend)
+            assert np.array_equal(img, ref[ty:ty + h, tx:tx + w]) and np.array_equal(c, cov[ty:ty + h, tx:tx + w])
+
+
+def test_blend_region_needs_a_per_pixel_blender():
+    from heteronav.geometry.grid import GridSpec
+    from heteronav.mapping.blend import blend_region
+
+    with pytest.raises(InputError, match="^blend"):
+        blend_region([], (0, 0, 4, 4), GridSpec((8, 8), 0.01, (0.0, 0.0)), "multiband")
 
 
 def test_frame_needs_pixels_or_a_source_of_its_size(survey):
