@@ -122,8 +122,13 @@ class PeakRSS:
             self._proc = None
 
     def _total(self) -> int:
+        # the process tree is listed every 10th sample (0.5 s): listing it reads every process's
+        # /proc entry, about 1 ms of CPU, which at 20 Hz took 2 % of a core from the workers
+        self._n = getattr(self, "_n", -1) + 1
+        if self._n % 10 == 0:
+            self._kids = self._proc.children(recursive=True)
         total = 0
-        for p in [self._proc, *self._proc.children(recursive=True)]:
+        for p in [self._proc, *self._kids]:
             try:
                 rss = p.memory_info().rss
             except Exception:  # noqa: BLE001 (a child that just exited)
@@ -216,10 +221,63 @@ def _children_cpu() -> float:
     return total
 
 
-def run_case(case: dict) -> dict:
+def _import_stage(stage: str) -> None:
+    """The stage's modules imported in this process before the clock starts (part of *cold*)."""
+    import heteronav.mapping.parallel_tasks  # noqa: F401
+
+    if stage == "stitch":
+        import heteronav.mapping.stitch_stage  # noqa: F401
+    elif stage == "terrain":
+        import heteronav.mapping.terrain_stage  # noqa: F401
+    elif stage == "render":
+        import heteronav.sim.stage  # noqa: F401
+        import heteronav.sim.survey_tasks  # noqa: F401
+
+
+def _run_stage(case: dict, ex, survey: Path, work: Path, scene=None) -> int:
+    """One timed run of the case's stage into ``work``; returns the frames (pairs, shots) done."""
     from heteronav.parallel import run_map
 
+    stage = case["stage"]
+    if stage == "features":
+        from heteronav.mapping.parallel_tasks import frame_features_task
+
+        imgs = sorted(str(p) for p in (survey / "images").glob("*.png"))
+        run_map(ex, frame_features_task, imgs, label="features", out_dir=str(work))
+        return len(imgs)
+    if stage == "disparity":
+        from heteronav.mapping.parallel_tasks import pair_disparity_task
+
+        rig = json.loads((survey / "stereo" / "rig.json").read_text())
+        tel = {ln.split(",")[0]: float(ln.split(",")[4]) for ln in (survey / "telemetry.csv").read_text().splitlines()[1:]}
+        items = [(str(survey / "stereo" / f"{p['name']}_left.png"), str(survey / "stereo" / f"{p['name']}_right.png"),
+                  int(np.ceil(rig["focal_px"] * p["baseline_m"] / (0.5 * tel[p["left_shot"]]))), rig["focal_px"],
+                  p["baseline_m"]) for p in rig["pairs"]]
+        run_map(ex, pair_disparity_task, items, label="disparity", out_dir=str(work))
+        return len(items)
+    if stage == "stitch":
+        from heteronav.mapping.stitch_stage import run_stitch
+
+        return run_stitch(survey, work, "hybrid", executor=ex).frames
+    if stage == "terrain":
+        from heteronav.mapping.terrain_stage import run_terrain
+
+        return run_terrain(survey, work, executor=ex).pairs
+    if stage == "render":
+        from heteronav.sim.survey_tasks import render_survey_folder
+
+        return render_survey_folder(scene, work, executor=ex, max_shots=case.get("max_shots")).n_shots
+    raise SystemExit(f"unknown stage {stage}")
+
+
+def run_case(case: dict) -> dict:
+    """One case in this process: the executor started and warmed up (*cold*), then the stage run
+    ``case["repeats"]`` times (default 1) back to back on the same warm executor: *warm* is the
+    median, every run's time is kept (``seconds_all``), the CPU seconds are per run (the mean)."""
+    import statistics
+
     stage, survey, exname = case["stage"], Path(case["survey"]), case["executor"]
+    repeats = max(int(case.get("repeats", 1)), 1)
     work = CACHE / "work" / f"{stage}_{survey.name}_{exname}"
     shutil.rmtree(work, ignore_errors=True)
     with PeakRSS() as mem:
@@ -228,51 +286,29 @@ def run_case(case: dict) -> dict:
         ex.map(_warm, list(range(2 * ex.workers)), label="warm-up")
         if stage == "stitch":
             _warm_parent()
+        _import_stage(stage)
         cold_s = time.perf_counter() - t0
-        cpu0, kids0 = time.process_time(), _children_cpu()
-        t1 = time.perf_counter()
-        n = 0
-        if stage == "features":
-            imgs = sorted(str(p) for p in (survey / "images").glob("*.png"))
-            from heteronav.mapping.parallel_tasks import frame_features_task
-
-            run_map(ex, frame_features_task, imgs, label="features", out_dir=str(work))
-            n = len(imgs)
-        elif stage == "disparity":
-            from heteronav.mapping.parallel_tasks import pair_disparity_task
-
-            rig = json.loads((survey / "stereo" / "rig.json").read_text())
-            tel = {ln.split(",")[0]: float(ln.split(",")[4]) for ln in (survey / "telemetry.csv").read_text().splitlines()[1:]}
-            items = [(str(survey / "stereo" / f"{p['name']}_left.png"), str(survey / "stereo" / f"{p['name']}_right.png"),
-                      int(np.ceil(rig["focal_px"] * p["baseline_m"] / (0.5 * tel[p["left_shot"]]))), rig["focal_px"],
-                      p["baseline_m"]) for p in rig["pairs"]]
-            run_map(ex, pair_disparity_task, items, label="disparity", out_dir=str(work))
-            n = len(items)
-        elif stage == "stitch":
-            from heteronav.mapping.stitch_stage import run_stitch
-
-            n = run_stitch(survey, work, "hybrid", executor=ex).frames
-        elif stage == "terrain":
-            from heteronav.mapping.terrain_stage import run_terrain
-
-            n = run_terrain(survey, work, executor=ex).pairs
-        elif stage == "render":
+        scene = None
+        if stage == "render":
             from heteronav.sim import load_scene
-            from heteronav.sim.survey_tasks import render_survey_folder
 
-            scene = load_scene(case["scene"])
-            t1 = time.perf_counter()  # the scene's generation is not the renderer's
+            scene = load_scene(case["scene"])  # the scene's generation is not the renderer's
+        times, cpu_self, cpu_kids, n = [], 0.0, 0.0, 0
+        for _ in range(repeats):
+            shutil.rmtree(work, ignore_errors=True)
             cpu0, kids0 = time.process_time(), _children_cpu()
-            n = render_survey_folder(scene, work, executor=ex, max_shots=case.get("max_shots")).n_shots
-        else:
-            raise SystemExit(f"unknown stage {stage}")
-        warm_s = time.perf_counter() - t1
-        cpu_self, cpu_kids = time.process_time() - cpu0, _children_cpu() - kids0
+            t1 = time.perf_counter()
+            n = _run_stage(case, ex, survey, work, scene)
+            times.append(time.perf_counter() - t1)
+            cpu_self += time.process_time() - cpu0
+            cpu_kids += _children_cpu() - kids0
         ex.close()
     shutil.rmtree(work, ignore_errors=True)
+    warm_s = statistics.median(times)
     return {**case, "survey": survey.name, "frames": n, "cold_start_s": round(cold_s, 3), "seconds": round(warm_s, 3),
-            "frames_per_s": round(n / warm_s, 3), "peak_rss_mb": round(mem.peak / 2**20, 1), "rss_method": mem.method,
-            "cpu_self_s": round(cpu_self, 3), "cpu_workers_s": round(cpu_kids, 3)}
+            "seconds_all": [round(t, 3) for t in times], "frames_per_s": round(n / warm_s, 3),
+            "peak_rss_mb": round(mem.peak / 2**20, 1), "rss_method": mem.method,
+            "cpu_self_s": round(cpu_self / repeats, 3), "cpu_workers_s": round(cpu_kids / repeats, 3)}
 
 
 def _subprocess_case(case: dict) -> dict:
@@ -505,6 +541,9 @@ def report(rays: list, rows: list, quick: bool, total_s: float, m: dict, planned
 
 #: The stages of ``--efficiency`` measured on a 2-worker Dask LocalCluster too (after the pool rows).
 DASK_EFFICIENCY_STAGES = ("features", "stitch", "disparity")
+#: Timed runs per ``--efficiency`` row (the median is the row's time): the short stages (3-12 s) are
+#: run 3 times on the same warm executor; terrain and disparity (10-20 s) once.
+EFFICIENCY_REPEATS = {"render": 3, "features": 3, "stitch": 3}
 
 
 def efficiency(survey_n: int = 24, render_shots: int = 12, dask: bool = True) -> None:
@@ -520,7 +559,7 @@ def efficiency(survey_n: int = 24, render_shots: int = 12, dask: bool = True) ->
         runs += [(st, ex) for st in DASK_EFFICIENCY_STAGES for ex in ("dask1", "dask2")]
     rows = []
     for st, ex in runs:
-        case = {"stage": st, "survey": sv, "executor": ex}
+        case = {"stage": st, "survey": sv, "executor": ex, "repeats": EFFICIENCY_REPEATS.get(st, 1)}
         if st == "render":
             case.update(scene="field", max_shots=render_shots)
         load0 = round(os.getloadavg()[0], 2)
@@ -546,13 +585,18 @@ def efficiency(survey_n: int = 24, render_shots: int = 12, dask: bool = True) ->
              "`.venv/bin/python benchmarks/scale_bench.py --efficiency`. "
              f"Survey: the first {survey_n} field shots (render: {render_shots} shots); 1 OpenCV / numba / BLAS "
              "thread per worker; `dask1` / `dask2`: a LocalCluster of 1 / 2 worker processes of one thread on "
-             f"127.0.0.1. Each row is a fresh process: *cold* = executor start and a warm-up map (and, for "
-             f"stitch, the calling process's numba kernels), *warm* = the stage. Whole run {data['total_s']} s.", "",
+             f"127.0.0.1. Each row is a fresh process: *cold* = executor start and a warm-up map, the stage's "
+             f"imports in this process (and, for stitch, its numba kernels); *warm* = the stage, run "
+             + ", ".join(f"{st} {k} times" for st, k in EFFICIENCY_REPEATS.items())
+             + " back to back on the same warm executor (the median; every run in the last column), the others once; "
+             "the 1- and 2-worker rows of a stage run one after the other. CPU seconds are per run. "
+             f"Whole run {data['total_s']} s.", "",
              "| stage | survey | executor | frames | cold (s) | warm (s) | frames/s | peak RSS (MB) | load at start / end "
-             "| CPU s: this process / workers |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| CPU s: this process / workers | runs (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     lines += [_stage_row(r) + f" {r['load_avg_1m'][0]} / {r['load_avg_1m'][1]} | "
-              f"{r.get('cpu_self_s', '')} / {r.get('cpu_workers_s', '')} |" for r in rows]
+              f"{r.get('cpu_self_s', '')} / {r.get('cpu_workers_s', '')} | "
+              f"{', '.join(str(t) for t in r.get('seconds_all', []))} |" for r in rows]
     lines += ["", "Efficiency T1 / (2 T2) (target 0.8), pool: " + ", ".join(f"{k} {v}" for k, v in eff.items())]
     if eff_dask:
         lines += ["", "Dask LocalCluster: " + ", ".join(f"{k} {v}" for k, v in eff_dask.items())]
