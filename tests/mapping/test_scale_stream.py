@@ -148,15 +148,16 @@ def test_warping_on_the_workers_in_rounds_gives_the_serial_mosaic(survey, pool, 
     got = stitch(frames, "hybrid", rng=3, grid=grid, executor=pool, work_dir=tmp_path / "work", blend="multiband")
     assert calls == [1]
     assert np.array_equal(ref.image, got.image) and np.array_equal(ref.coverage, got.coverage)
-    assert not list((tmp_path / "work").glob("*_tile.npz"))
+    assert not list((tmp_path / "work").glob("*_tile_*.npy"))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("blend", ["feather", "none"])
 def test_tiles_blended_on_the_workers_give_the_whole_canvas_mosaic(survey, pool, monkeypatch, tmp_path, blend):
-    """Warped and blended tile by tile on two workers (tiles of 64 px, rounds of 2 frames: several
-    rounds, frames kept across them): the mosaic of the serial loop's one blender, byte for byte;
-    every warped file removed."""
+    """Warped and blended band by band on two workers (bands of 64 rows, rounds of 2 frames:
+    several rounds, frames kept across them): the mosaic of the serial loop's one blender, byte for
+    byte, and the same PNG file (its bands deflated on the workers) that decodes to it; every warped
+    file removed."""
     import heteronav.mapping.stitch as st_mod
     from heteronav.mapping.register import register_frames
     from heteronav.mapping.stitch import stitch
@@ -165,15 +166,18 @@ def test_tiles_blended_on_the_workers_give_the_whole_canvas_mosaic(survey, pool,
     rounds = []
     orig = st_mod._blend_on_executor
     monkeypatch.setattr(st_mod, "_blend_on_executor", lambda *a: rounds.append(1) or orig(*a))
-    monkeypatch.setattr(st_mod, "BLEND_TILE_PX", 64)
+    monkeypatch.setattr("heteronav.io.png_bands.BAND_ROWS", 64)
     monkeypatch.setattr(st_mod, "BLEND_ROUND_FRAMES", 2)
     grid = st_mod.mosaic_grid(frames, register_frames(frames, "hybrid", rng=3).placements)
     assert grid.rows > 3 * 64  # several bands of tiles
-    ref = stitch(frames, "hybrid", rng=3, grid=grid, blend=blend)
-    got = stitch(frames, "hybrid", rng=3, grid=grid, blend=blend, executor=pool, work_dir=tmp_path / "work")
+    ref = stitch(frames, "hybrid", rng=3, grid=grid, blend=blend, png=True)
+    got = stitch(frames, "hybrid", rng=3, grid=grid, blend=blend, executor=pool, work_dir=tmp_path / "work", png=True)
     assert rounds == [1] and ref.coverage.mean() > 0.5
     assert np.array_equal(ref.image, got.image) and np.array_equal(ref.coverage, got.coverage)
-    assert not list((tmp_path / "work").glob("*_tile.npz"))
+    assert got.png == ref.png
+    assert np.array_equal(cv2.cvtColor(cv2.imdecode(np.frombuffer(got.png, np.uint8), cv2.IMREAD_COLOR),
+                                       cv2.COLOR_BGR2RGB), ref.image)
+    assert not list((tmp_path / "work").glob("*_tile_*.npy"))
 
 
 def _random_pieces(rng, grid, n):

@@ -25,6 +25,7 @@ then a rename: a product that exists is complete). The survey's rendering tasks 
 from __future__ import annotations
 
 import contextlib
+import re
 import tempfile
 from pathlib import Path
 
@@ -228,13 +229,14 @@ def warp_frame_task(item, *, grid, out_dir: str) -> str | None:
     grid : GridSpec
         The mosaic's grid.
     out_dir : str
-        The tile goes to ``out_dir/<index>_tile.npz`` (atomically): ``tile`` (h, w, 3) uint8 RGB,
-        ``mask`` (h, w) uint8 and ``corner`` (x0, y0), the tile's top-left raster pixel.
+        The tile goes to ``out_dir/<index>_tile_<x0>_<y0>.npy`` (atomically): one (h, w, 4) uint8
+        array, the tile's RGB and its mask (255 inside the frame), whose top-left pixel is raster
+        pixel (x0, y0) of the grid; :func:`load_tile` reads it, or only some of its rows.
 
     Returns
     -------
     str or None
-        The ``.npz`` file, or None when the frame does not reach the grid.
+        The ``.npy`` file, or None when the frame does not reach the grid.
     """
     from heteronav.mapping.blend import warp_to_grid
 
@@ -243,45 +245,78 @@ def warp_frame_task(item, *, grid, out_dir: str) -> str | None:
     t = warp_to_grid(image, np.asarray(G, float), grid)
     if t is None:
         return None
-    out = Path(out_dir) / f"{int(k):05d}_tile.npz"
-    with atomic_path(out) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, tile=t[0], mask=t[1], corner=np.asarray(t[2], np.int64))
-    return str(out)
+    x0, y0 = (int(v) for v in t[2])
+    return str(write_npy(Path(out_dir) / f"{int(k):05d}_tile_{x0}_{y0}.npy", np.dstack([t[0], t[1]])))
 
 
-def blend_tile_task(item, *, grid, blender: str = "feather") -> tuple:
+def blend_tile_task(item, *, grid, blender: str = "feather", encode: bool = False) -> tuple:
     """Blend one tile of the mosaic from the warped frames that reach it.
 
     Parameters
     ----------
-    item : ((x0, y0, w, h), list of str)
-        The tile [raster px of ``grid``] and the :func:`warp_frame_task` files of the frames that
-        reach it, in the mosaic's frame order.
+    item : ((x0, y0, w, h), list of str, bool)
+        The tile [raster px of ``grid``], the :func:`warp_frame_task` files of the frames that
+        reach it, in the mosaic's frame order, and whether it holds the mosaic's last row.
     grid : GridSpec
         The mosaic's grid.
     blender : {"feather", "none"}
+    encode : bool
+        Also deflate the tile's rows as a PNG band (:func:`heteronav.io.png_bands.encode_band`;
+        the tile must then span the grid's width).
 
     Returns
     -------
-    ((x0, y0, w, h), (h, w, 3) uint8 ndarray, (h, w) bool ndarray)
-        The tile, its RGB pixels and its coverage, as the whole-canvas blender gives them there.
+    ((x0, y0, w, h), (h, w, 3) uint8 ndarray, (h, w) bool ndarray, (bytes, int, int) or None)
+        The tile, its RGB pixels and its coverage, as the whole-canvas blender gives them there,
+        and its PNG band.
     """
-    from heteronav.mapping.blend import blend_region
+    from heteronav.mapping.blend import FEATHER_HALO_PX, blend_region
 
-    region, paths = item
-    img, cov = blend_region((load_tile(p) for p in paths), region, grid, blender)
-    return tuple(int(v) for v in region), img, cov
+    region, paths, last = item
+    x0, y0, w, h = (int(v) for v in region)
+    halo = FEATHER_HALO_PX if blender == "feather" else 0
+    rows = (max(y0 - halo, 0), min(y0 + h + halo, grid.rows))  # only the rows the tile's blend reads
+    img, cov = blend_region((load_tile(p, rows) for p in paths), (x0, y0, w, h), grid, blender)
+    band = None
+    if encode:
+        from heteronav.io.png_bands import encode_band
+
+        band = encode_band(img, bool(last))
+    return (x0, y0, w, h), img, cov, band
 
 
-def load_tile(path) -> tuple:
+_TILE_NAME = re.compile(r"_tile_(-?\d+)_(-?\d+)\.npy$")
+
+
+def load_tile(path, rows: tuple[int, int] | None = None) -> tuple:
     """The ``(tile, mask, (x0, y0))`` of :func:`warp_frame_task`'s file (what the blender is fed).
+
+    Parameters
+    ----------
+    path : str
+    rows : (int, int), optional
+        Only the grid rows ``[rows[0], rows[1])`` of the tile (memory-mapped: the other rows are
+        not read); ``(x0, y0)`` is then the top-left pixel of that part.
 
     Raises
     ------
     InputError
         Naming the file, if it cannot be read.
     """
-    return _read_npz(path, "tile", lambda z: (z["tile"], z["mask"], (int(z["corner"][0]), int(z["corner"][1]))))
+    m = _TILE_NAME.search(str(path))
+    try:
+        if m is None:
+            raise ValueError("not a tile file name")
+        a = np.load(path, mmap_mode="r", allow_pickle=False)
+        if a.ndim != 3 or a.shape[2] != 4 or a.dtype != np.uint8:
+            raise ValueError(f"array {a.dtype} {a.shape}, expected (h, w, 4) uint8")
+    except (OSError, ValueError) as exc:
+        raise InputError(f"tile: cannot read {str(path)!r} ({exc})") from None
+    x0, y0 = int(m.group(1)), int(m.group(2))
+    h = a.shape[0]
+    r0, r1 = (0, h) if rows is None else (min(max(int(rows[0]) - y0, 0), h), min(max(int(rows[1]) - y0, 0), h))
+    part = np.array(a[r0:max(r1, r0)])  # only these rows are read from the file
+    return np.ascontiguousarray(part[..., :3]), np.ascontiguousarray(part[..., 3]), (x0, y0 + r0)
 
 
 def _read_npz(path, what: str, build):

@@ -13,7 +13,7 @@ placed or not, and why. See :mod:`heteronav.mapping.register` for the three meth
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -47,6 +47,9 @@ class Mosaic:
     seconds : float
         Registration plus compositing time [s].
     registration : Registration
+    png : bytes, optional
+        ``image`` as a PNG file (:mod:`heteronav.io.png_bands`), when :func:`stitch` was asked for
+        it (``png=True``): on two or more workers its bands are encoded where they are blended.
     """
 
     image: np.ndarray
@@ -57,6 +60,7 @@ class Mosaic:
     georeferenced: bool
     seconds: float
     registration: Registration
+    png: bytes | None = field(default=None, repr=False, compare=False)
 
     @property
     def n_placed(self) -> int:
@@ -128,7 +132,7 @@ def mosaic_grid(frames: list[Frame], placements, resolution_m: float | None = No
 def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationConfig | None = None,
            sigma: TelemetrySigma | None = None, grid: GridSpec | None = None, resolution_m: float | None = None,
            blend: str = "feather", exposure: bool = False, rng=None,
-           progress: ProgressHook | None = None, executor=None, work_dir=None) -> Mosaic:
+           progress: ProgressHook | None = None, executor=None, work_dir=None, png: bool = False) -> Mosaic:
     """Stitch frames into a ground mosaic.
 
     Parameters
@@ -156,6 +160,8 @@ def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationC
         Where the per-frame feature detection and the per-pair matching run (default: this process).
     work_dir : path-like, optional
         Where the features' files go (default: a temporary folder); see :func:`register_frames`.
+    png : bool
+        Also encode the mosaic as a PNG file (``Mosaic.png``; the same bytes on any executor).
 
     Returns
     -------
@@ -179,8 +185,8 @@ def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationC
     tiles = []
     if not exposure and blend in TILED_BLENDERS and _warp_in_workers(frames, executor):
         # warped and blended tile by tile on the workers (the whole-canvas mosaic, byte for byte)
-        img, cov = _blend_on_executor(frames, reg.placements, g, blend, executor, work_dir, progress)
-        return Mosaic(img, cov, g, reg.placements, method, reg.georeferenced, time.perf_counter() - t0, reg)
+        img, cov, data = _blend_on_executor(frames, reg.placements, g, blend, executor, work_dir, progress, png)
+        return Mosaic(img, cov, g, reg.placements, method, reg.georeferenced, time.perf_counter() - t0, reg, data)
     blender = None if exposure else TileBlender(g, blend)
     if blender is not None and _warp_in_workers(frames, executor):
         _warp_on_executor(frames, reg.placements, g, blender, executor, work_dir, progress)
@@ -196,7 +202,12 @@ def stitch(frames: list[Frame], method: str = "hybrid", *, config: RegistrationC
             if progress:
                 progress(k + 1, len(frames), "warping")
     img, cov = blend_tiles(tiles, g, blend, exposure) if blender is None else blender.result()
-    return Mosaic(img, cov, g, reg.placements, method, reg.georeferenced, time.perf_counter() - t0, reg)
+    data = None
+    if png:
+        from heteronav.io.png_bands import encode_png
+
+        data = encode_png(img)
+    return Mosaic(img, cov, g, reg.placements, method, reg.georeferenced, time.perf_counter() - t0, reg, data)
 
 
 #: Frames warped per round on the executor (at least this many, and 2 per worker): the tiles of one
@@ -237,38 +248,38 @@ def _warp_on_executor(frames, placements, grid: GridSpec, blender: TileBlender, 
                 progress(done, len(frames), "warping")
 
 
-#: Side of the mosaic tiles blended on the workers [px].
-BLEND_TILE_PX = 512
 #: Frames warped per round of the tiled blending at most (their warped files are on disk at once):
-#: a round takes the next bands of tiles (rows of the mosaic) whose new frames fit.
+#: a round takes the next bands of the mosaic whose new frames fit.
 BLEND_ROUND_FRAMES = 64
 
 
-def _blend_on_executor(frames, placements, grid: GridSpec, blend: str, executor, work_dir, progress):
-    """Warp the placed frames and blend the mosaic tile by tile on the executor.
+def _blend_on_executor(frames, placements, grid: GridSpec, blend: str, executor, work_dir, progress, png: bool):
+    """Warp the placed frames and blend the mosaic band by band on the executor.
 
-    The mosaic is cut into tiles of :data:`BLEND_TILE_PX`; the bands of tiles (rows) are taken in
-    rounds whose frames fit :data:`BLEND_ROUND_FRAMES`. A round warps its new frames
+    The mosaic is cut into bands of :data:`heteronav.io.png_bands.BAND_ROWS` rows (the PNG's
+    bands: a band task also deflates its rows when ``png``), taken in rounds whose frames fit
+    :data:`BLEND_ROUND_FRAMES`. A round warps its new frames
     (:func:`~heteronav.mapping.parallel_tasks.warp_frame_task`, one file each), then blends its
-    tiles (:func:`~heteronav.mapping.parallel_tasks.blend_tile_task`, each from the files of the
-    frames reaching it, in frame order: :func:`~heteronav.mapping.blend.blend_region`, the
+    bands (:func:`~heteronav.mapping.parallel_tasks.blend_tile_task`, each from the rows of the
+    frames' files that it needs, in frame order: :func:`~heteronav.mapping.blend.blend_region`, the
     whole-canvas blender's pixels); a frame's file is removed after the last band it reaches. This
-    process only pastes the tiles: its memory is the mosaic (4 bytes a pixel) and one round's tiles.
+    process only pastes the bands: its memory is the mosaic (4 bytes a pixel) and one round's bands.
 
     Returns
     -------
-    (image, coverage)
-        (rows, cols, 3) uint8 RGB and (rows, cols) bool.
+    (image, coverage, png)
+        (rows, cols, 3) uint8 RGB, (rows, cols) bool, and the PNG file's bytes (or None).
     """
     import os
 
+    from heteronav.io.png_bands import BAND_ROWS, assemble_png
     from heteronav.mapping.parallel_tasks import blend_tile_task, warp_frame_task, work_folder
     from heteronav.parallel import run_map
 
     rows, cols = grid.shape
     image = np.zeros((rows, cols, 3), np.uint8)
     coverage = np.zeros((rows, cols), bool)
-    T = int(BLEND_TILE_PX)
+    T = int(BAND_ROWS)
     to_px = pixel_from_world(grid)
     rois = {}
     for k, p in enumerate(placements):
@@ -280,6 +291,7 @@ def _blend_on_executor(frames, placements, grid: GridSpec, blend: str, executor,
     first = {k: b[1] // T for k, b in rois.items()}
     last = {k: (b[3] - 1) // T for k, b in rois.items()}
     paths: dict[int, str] = {}
+    encoded = []
     done_frames = 0
     with work_folder(work_dir, "heteronav-tiles-") as wd:
         band = 0
@@ -301,24 +313,25 @@ def _blend_on_executor(frames, placements, grid: GridSpec, blend: str, executor,
                 if progress:
                     progress(done_frames, len(rois), "warping")
             items = []
-            for ty in range(band * T, min(end * T, rows), T):
-                for tx in range(0, cols, T):
-                    t = (tx, ty, min(tx + T, cols), min(ty + T, rows))
-                    parts = [paths[k] for k in sorted(paths) if _box_overlap(rois[k], t)]
-                    if parts:
-                        items.append(((tx, ty, t[2] - tx, t[3] - ty), parts))
-            for (x0, y0, w, h), img, cov in run_map(executor, blend_tile_task, items, label="blending tiles",
-                                                   progress=progress, grid=grid, blender=blend):
+            for b in range(band, end):
+                t = (0, b * T, cols, min((b + 1) * T, rows))
+                items.append(((0, t[1], cols, t[3] - t[1]), [paths[k] for k in sorted(paths) if _box_overlap(rois[k], t)],
+                              b == n_bands - 1))
+            if not png:  # a band that no frame reaches stays black
+                items = [it for it in items if it[1]]
+            for (x0, y0, w, h), img, cov, enc in run_map(executor, blend_tile_task, items, label="blending bands",
+                                                        progress=progress, grid=grid, blender=blend, encode=png):
                 image[y0:y0 + h, x0:x0 + w] = img
                 coverage[y0:y0 + h, x0:x0 + w] = cov
+                encoded.append(enc)
             for k in [k for k in paths if last[k] < end]:
                 os.remove(paths.pop(k))
             band = end
-    return image, coverage
+    return image, coverage, (assemble_png(encoded, cols, rows, 3) if png else None)
 
 
 def _box_overlap(a, b) -> bool:
     return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
-__all__ = ["BLEND_ROUND_FRAMES", "BLEND_TILE_PX", "MAX_MOSAIC_SIDE_PX", "WARP_ROUND_FRAMES", "Mosaic", "mosaic_grid", "stitch"]
+__all__ = ["BLEND_ROUND_FRAMES", "MAX_MOSAIC_SIDE_PX", "WARP_ROUND_FRAMES", "Mosaic", "mosaic_grid", "stitch"]

@@ -18,7 +18,7 @@ from heteronav.errors import InputError
 from heteronav.geometry.camera import Camera
 from heteronav.geometry.grid import GridSpec
 from heteronav.io.arrays import read_npy
-from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, read_text_file, write_image, write_json
+from heteronav.io.atomic import atomic_dir, ensure_output_dir, read_image, read_text_file, write_bytes, write_json
 from heteronav.mapping.evaluate import FIELD_TOLERANCE_M, LAB_TOLERANCE_M, flat_ground_points, registration_errors
 from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.stitch import Mosaic, stitch
@@ -312,10 +312,10 @@ def run_stitch(survey_dir, out_dir, method: str = "hybrid", *, evaluate: bool = 
     parent.mkdir(parents=True, exist_ok=True)  # atomic_dir publishes there anyway
     with tempfile.TemporaryDirectory(prefix=".heteronav-stitch-", dir=parent) as work:
         mosaic = stitch(survey.frames, method, sigma=survey.sigma, resolution_m=resolution_m, blend=blend,
-                        exposure=exposure, rng=rng, progress=progress, executor=executor, work_dir=work)
+                        exposure=exposure, rng=rng, progress=progress, executor=executor, work_dir=work, png=True)
     ev = evaluate_mosaic(mosaic, survey, truth=truth).to_dict() if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
-        write_image(stage / "mosaic.png", mosaic.image)
+        write_bytes(stage / "mosaic.png", mosaic.png)  # encoded band by band where the bands were blended
         write_json(stage / "mosaic.json", dict(mosaic.to_json(), sigma=survey.sigma.__dict__, source=survey.kind))
         if ev is not None:
             write_json(stage / "eval.json", dict(ev, method=method))
