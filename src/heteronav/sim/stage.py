@@ -17,7 +17,7 @@ from heteronav.geometry.pose import world_from_nadir_camera
 from heteronav.io.atomic import atomic_dir, atomic_files, write_image, write_json, write_npy, write_text
 from heteronav.io.telemetry import telemetry_csv
 from heteronav.progress import ProgressHook
-from heteronav.sim.pictures import colourise, footprint_xy, overview_picture
+from heteronav.sim.pictures import colourise, footprint_xy
 from heteronav.sim.render import render
 from heteronav.sim.scene import Scene
 from heteronav.sim.survey import noisy_telemetry, plan_survey, scene_camera, stereo_pairs
@@ -121,8 +121,12 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
     if max_shots is not None:
         shots, telemetry = shots[: int(max_shots)], telemetry[: int(max_shots)]
     pairs = stereo_pairs(shots, cfg.survey)
+    fps = [footprint_xy(camera, s.world_from_camera()) for s in shots]
+    centres = np.array([s.xyz_m[:2] for s in shots])
     with atomic_dir(out_dir, "--out") as stage:
-        render_tasks(scene, shots, pairs, stage, noise_seed=noise_seed, executor=executor, progress=progress)
+        # the truth folder and the overview picture are tasks too, written while the shots render
+        done = render_tasks(scene, shots, pairs, stage, noise_seed=noise_seed, executor=executor, progress=progress,
+                            products=[("truth",), ("overview", fps, centres)])
         rig = {"focal_px": camera.fx, "mode": cfg.survey.stereo,
                "convention": "left pixel (u, v) matches right pixel (u - d, v); d = f B / Z; NaN = no terrain",
                "pairs": [{"name": f"pair_{p.index:04d}", "left_shot": shots[p.left].name,
@@ -134,10 +138,7 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
         write_json(stage / "team.json", team_file(scene) if team is None else team)
         if cfg.survey.stereo != "none":
             write_json(stage / "stereo" / "rig.json", rig)
-        files = write_truth(scene, stage / "truth")
-        fps = [footprint_xy(camera, s.world_from_camera()) for s in shots]
-        centres = np.array([s.xyz_m[:2] for s in shots])
-        write_image(stage / "overview.png", overview_picture(scene, fps, centres))
+        files = dict(done[0]["truth"])
         files.update({"images": "images/", "telemetry": "telemetry.csv", "camera": "camera.json",
                       "overview": "overview.png"})
         if cfg.survey.stereo != "none":

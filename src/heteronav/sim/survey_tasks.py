@@ -78,11 +78,17 @@ def render_shot_task(item, *, scene_file: str, stage_dir: str, noise_sigma: floa
     noise_seed : int
         Seeds every task's noise stream (:func:`shot_rng`).
 
+        An item ``("truth",)`` or ``("overview", footprints, centres)`` writes the scene's truth
+        folder or its overview picture instead (:data:`SCENE_PRODUCTS`).
+
     Returns
     -------
     dict
-        ``{"shot": image name or None, "pair": pair file stem or None}``.
+        ``{"shot": image name or None, "pair": pair file stem or None}``; for a scene product
+        ``{"truth": files}`` or ``{"overview": "overview.png"}``.
     """
+    if isinstance(item[0], str):
+        return _scene_product(item, scene_file, stage_dir)
     from heteronav.geometry.camera import Camera
     from heteronav.sim.render import render, render_stereo
     from heteronav.sim.survey import scene_camera
@@ -115,20 +121,48 @@ def render_shot_task(item, *, scene_file: str, stage_dir: str, noise_sigma: floa
     return {"shot": shot.name if with_shot else None, "pair": stem}
 
 
+#: The scene's products that a task writes beside the shots: ``("truth",)`` (the truth folder,
+#: :func:`heteronav.sim.stage.write_truth`) and ``("overview", footprints, centres)`` (the overview
+#: picture). They go first, so that a worker writes them while the others render, not this process
+#: after the rendering (with 2 workers the 12-shot field survey's serial part was a fifth of it).
+SCENE_PRODUCTS = ("truth", "overview")
+
+
+def _scene_product(item, scene_file: str, stage_dir: str) -> dict:
+    """Write one of :data:`SCENE_PRODUCTS` into the staging folder."""
+    scene, _ = _load_scene_file(scene_file)
+    stage = Path(stage_dir)
+    if item[0] == "truth":
+        from heteronav.sim.stage import write_truth
+
+        return {"truth": write_truth(scene, stage / "truth")}
+    if item[0] == "overview":
+        from heteronav.sim.pictures import overview_picture
+
+        _, footprints, centres = item
+        write_image(stage / "overview.png", overview_picture(scene, footprints, centres))
+        return {"overview": "overview.png"}
+    raise InputError(f"item: expected a shot or one of {', '.join(SCENE_PRODUCTS)}, got {item[0]!r}")
+
+
 def render_tasks(scene, shots, pairs, stage: Path, *, noise_seed: int, executor: Executor | None = None,
-                 progress: ProgressHook | None = None) -> list[dict]:
+                 progress: ProgressHook | None = None, products=()) -> list[dict]:
     """Render a planned survey's shots and stereo pairs into the staging folder ``stage``.
 
     One task per shot (with its rig pair, if any) and one per remaining pair, run on ``executor``
-    (default: this process, without pickling the scene). Returns the tasks' results in order.
-    A worker's half-written file never carries its final name (atomic writes; leftovers removed).
+    (default: this process, without pickling the scene), after one task per item of ``products``
+    (:data:`SCENE_PRODUCTS`: the truth folder, the overview picture). Returns the tasks' results in
+    order (the products' first). A worker's half-written file never carries its final name (atomic
+    writes; leftovers removed).
     """
     from heteronav.parallel import run_map
 
     rig_of = {p.left: p for p in pairs if p.right < 0}
-    items = [(s, rig_of.get(s.index), True, s.index) for s in shots]
+    items = [tuple(x) for x in products]
+    names = [str(x[0]) for x in items]
+    items += [(s, rig_of.get(s.index), True, s.index) for s in shots]
     items += [(shots[p.left], p, False, len(shots) + p.index) for p in pairs if p.right >= 0]
-    names = [s.name for s in shots] + [f"pair_{p.index:04d}" for p in pairs if p.right >= 0]
+    names += [s.name for s in shots] + [f"pair_{p.index:04d}" for p in pairs if p.right >= 0]
     local = executor is None or isinstance(executor, SerialExecutor)
     scene_file = stage / ".scene.pkl"
     if local:
@@ -197,4 +231,4 @@ def render_survey_folder(scene, out_dir, *, executor: Executor | None = None, ma
     return RenderedSurvey(res.out_dir, res.n_shots, res.n_pairs, res.seconds)
 
 
-__all__ = ["RenderedSurvey", "render_shot_task", "render_survey_folder", "render_tasks", "shot_rng"]
+__all__ = ["SCENE_PRODUCTS", "RenderedSurvey", "render_shot_task", "render_survey_folder", "render_tasks", "shot_rng"]
