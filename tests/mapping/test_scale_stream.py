@@ -152,8 +152,9 @@ def test_warping_on_the_workers_in_rounds_gives_the_serial_mosaic(survey, pool, 
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("blend", ["feather", "none"])
-def test_tiles_blended_on_the_workers_give_the_whole_canvas_mosaic(survey, pool, monkeypatch, tmp_path, blend):
+@pytest.mark.parametrize("blend,png_rows", [("feather", 64), ("none", 64), ("feather", 16)])
+def test_tiles_blended_on_the_workers_give_the_whole_canvas_mosaic(survey, pool, monkeypatch, tmp_path, blend,
+                                                                   png_rows):
     """Warped and blended band by band on two workers (bands of 64 rows, rounds of 2 frames:
     several rounds, frames kept across them): the mosaic of the serial loop's one blender, byte for
     byte, and the same PNG file (its bands deflated on the workers) that decodes to it; every warped
@@ -166,10 +167,13 @@ def test_tiles_blended_on_the_workers_give_the_whole_canvas_mosaic(survey, pool,
     rounds = []
     orig = st_mod._blend_on_executor
     monkeypatch.setattr(st_mod, "_blend_on_executor", lambda *a: rounds.append(1) or orig(*a))
-    monkeypatch.setattr("heteronav.io.png_bands.BAND_ROWS", 64)
+    monkeypatch.setattr("heteronav.io.png_bands.BAND_ROWS", png_rows)
     monkeypatch.setattr(st_mod, "BLEND_ROUND_FRAMES", 2)
     grid = st_mod.mosaic_grid(frames, register_frames(frames, "hybrid", rng=3).placements)
     assert grid.rows > 3 * 64  # several bands of tiles
+    # bands of 16 rows: a blend band takes several PNG bands (each still deflated on its own)
+    assert st_mod.blend_band_rows(grid.rows, 2) == (png_rows if png_rows == 64 else 16 * (grid.rows // 16 // 8))
+    assert st_mod.blend_band_rows(grid.rows, 2) // png_rows == (1 if png_rows == 64 else 2)
     ref = stitch(frames, "hybrid", rng=3, grid=grid, blend=blend, png=True)
     got = stitch(frames, "hybrid", rng=3, grid=grid, blend=blend, executor=pool, work_dir=tmp_path / "work", png=True)
     assert rounds == [1] and ref.coverage.mean() > 0.5

@@ -249,7 +249,7 @@ def warp_frame_task(item, *, grid, out_dir: str) -> str | None:
     return str(write_npy(Path(out_dir) / f"{int(k):05d}_tile_{x0}_{y0}.npy", np.dstack([t[0], t[1]])))
 
 
-def blend_tile_task(item, *, grid, blender: str = "feather", encode: bool = False) -> tuple:
+def blend_tile_task(item, *, grid, blender: str = "feather", encode: int = 0) -> tuple:
     """Blend one tile of the mosaic from the warped frames that reach it.
 
     Parameters
@@ -260,15 +260,17 @@ def blend_tile_task(item, *, grid, blender: str = "feather", encode: bool = Fals
     grid : GridSpec
         The mosaic's grid.
     blender : {"feather", "none"}
-    encode : bool
-        Also deflate the tile's rows as a PNG band (:func:`heteronav.io.png_bands.encode_band`;
-        the tile must then span the grid's width).
+    encode : int
+        If > 0, also deflate the tile's rows as the PNG's bands of that many rows
+        (:func:`heteronav.io.png_bands.encode_band`; the calling process's
+        :data:`~heteronav.io.png_bands.BAND_ROWS`): the tile must then span the grid's width and
+        start at a multiple of them.
 
     Returns
     -------
-    ((x0, y0, w, h), (h, w, 3) uint8 ndarray, (h, w) bool ndarray, (bytes, int, int) or None)
+    ((x0, y0, w, h), (h, w, 3) uint8 ndarray, (h, w) bool ndarray, list of (bytes, int, int) or None)
         The tile, its RGB pixels and its coverage, as the whole-canvas blender gives them there,
-        and its PNG band.
+        and its PNG bands.
     """
     from heteronav.mapping.blend import FEATHER_HALO_PX, blend_region
 
@@ -277,12 +279,14 @@ def blend_tile_task(item, *, grid, blender: str = "feather", encode: bool = Fals
     halo = FEATHER_HALO_PX if blender == "feather" else 0
     rows = (max(y0 - halo, 0), min(y0 + h + halo, grid.rows))  # only the rows the tile's blend reads
     img, cov = blend_region((load_tile(p, rows) for p in paths), (x0, y0, w, h), grid, blender)
-    band = None
-    if encode:
+    bands = None
+    if encode > 0:  # the PNG's own bands, from the tile's first row (a multiple of them)
         from heteronav.io.png_bands import encode_band
 
-        band = encode_band(img, bool(last))
-    return (x0, y0, w, h), img, cov, band
+        n = int(encode)
+        starts = list(range(0, h, n))
+        bands = [encode_band(img[r:r + n], bool(last) and r == starts[-1]) for r in starts]
+    return (x0, y0, w, h), img, cov, bands
 
 
 _TILE_NAME = re.compile(r"_tile_(-?\d+)_(-?\d+)\.npy$")

@@ -256,8 +256,9 @@ BLEND_ROUND_FRAMES = 64
 def _blend_on_executor(frames, placements, grid: GridSpec, blend: str, executor, work_dir, progress, png: bool):
     """Warp the placed frames and blend the mosaic band by band on the executor.
 
-    The mosaic is cut into bands of :data:`heteronav.io.png_bands.BAND_ROWS` rows (the PNG's
-    bands: a band task also deflates its rows when ``png``), taken in rounds whose frames fit
+    The mosaic is cut into bands of :func:`blend_band_rows` rows (whole PNG bands: a band task
+    also deflates its PNG bands when ``png``, so the file does not depend on the blend bands), taken
+    in rounds whose frames fit
     :data:`BLEND_ROUND_FRAMES`. A round warps its new frames
     (:func:`~heteronav.mapping.parallel_tasks.warp_frame_task`, one file each), then blends its
     bands (:func:`~heteronav.mapping.parallel_tasks.blend_tile_task`, each from the rows of the
@@ -272,14 +273,15 @@ def _blend_on_executor(frames, placements, grid: GridSpec, blend: str, executor,
     """
     import os
 
-    from heteronav.io.png_bands import BAND_ROWS, assemble_png
+    from heteronav.io import png_bands
+    from heteronav.io.png_bands import assemble_png
     from heteronav.mapping.parallel_tasks import blend_tile_task, warp_frame_task, work_folder
     from heteronav.parallel import run_map
 
     rows, cols = grid.shape
     image = np.zeros((rows, cols, 3), np.uint8)
     coverage = np.zeros((rows, cols), bool)
-    T = int(BAND_ROWS)
+    T = blend_band_rows(rows, int(getattr(executor, "workers", 1)))
     to_px = pixel_from_world(grid)
     rois = {}
     for k, p in enumerate(placements):
@@ -320,18 +322,33 @@ def _blend_on_executor(frames, placements, grid: GridSpec, blend: str, executor,
             if not png:  # a band that no frame reaches stays black
                 items = [it for it in items if it[1]]
             for (x0, y0, w, h), img, cov, enc in run_map(executor, blend_tile_task, items, label="blending bands",
-                                                        progress=progress, grid=grid, blender=blend, encode=png):
+                                                        progress=progress, grid=grid, blender=blend,
+                                                        encode=png_bands.BAND_ROWS if png else 0):
                 image[y0:y0 + h, x0:x0 + w] = img
                 coverage[y0:y0 + h, x0:x0 + w] = cov
-                encoded.append(enc)
+                encoded.extend(enc or ())
             for k in [k for k in paths if last[k] < end]:
                 os.remove(paths.pop(k))
             band = end
     return image, coverage, (assemble_png(encoded, cols, rows, 3) if png else None)
 
 
+#: Most PNG bands (:data:`heteronav.io.png_bands.BAND_ROWS` rows) a blend band takes.
+BLEND_BAND_MAX = 4
+
+
+def blend_band_rows(rows: int, workers: int) -> int:
+    """Rows of a blend band: whole PNG bands, as many as leave about 4 bands a worker, at most
+    :data:`BLEND_BAND_MAX` (a band blends its frames' rows grown by the feather halo on both sides:
+    51 + 51 px on 128 rows is 1.8 times the rows, on 512 1.2 times)."""
+    from heteronav.io.png_bands import BAND_ROWS
+
+    n = -(-int(rows) // BAND_ROWS)
+    return BAND_ROWS * max(1, min(BLEND_BAND_MAX, n // (4 * max(int(workers), 1))))
+
+
 def _box_overlap(a, b) -> bool:
     return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
-__all__ = ["BLEND_ROUND_FRAMES", "MAX_MOSAIC_SIDE_PX", "WARP_ROUND_FRAMES", "Mosaic", "mosaic_grid", "stitch"]
+__all__ = ["BLEND_BAND_MAX", "BLEND_ROUND_FRAMES", "blend_band_rows", "MAX_MOSAIC_SIDE_PX", "WARP_ROUND_FRAMES", "Mosaic", "mosaic_grid", "stitch"]
