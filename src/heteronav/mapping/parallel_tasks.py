@@ -16,12 +16,16 @@ then a rename: a product that exists is complete). The survey's rendering tasks 
 - :func:`pair_match_task`: one candidate pair of the stitcher matched from two such files (guided by
   the telemetry prior or free), the RANSAC homography and its checks; returns the inliers only.
 - :func:`warp_frame_task`: one placed frame decoded and warped onto the mosaic's grid, its tile
-  saved as ``.npz`` (:func:`load_tile` reads it) for the calling process's blender.
+  saved as ``.npz`` (:func:`load_tile` reads it) for the calling process's blender or for
+  :func:`blend_tile_task`.
+- :func:`blend_tile_task`: one tile of the mosaic blended from the warped frames that reach it
+  (:func:`heteronav.mapping.blend.blend_region`: the whole-canvas blender's pixels there).
 """
 
 from __future__ import annotations
 
 import contextlib
+import re
 import tempfile
 from pathlib import Path
 
@@ -225,13 +229,14 @@ def warp_frame_task(item, *, grid, out_dir: str) -> str | None:
     grid : GridSpec
         The mosaic's grid.
     out_dir : str
-        The tile goes to ``out_dir/<index>_tile.npz`` (atomically): ``tile`` (h, w, 3) uint8 RGB,
-        ``mask`` (h, w) uint8 and ``corner`` (x0, y0), the tile's top-left raster pixel.
+        The tile goes to ``out_dir/<index>_tile_<x0>_<y0>.npy`` (atomically): one (h, w, 4) uint8
+        array, the tile's RGB and its mask (255 inside the frame), whose top-left pixel is raster
+        pixel (x0, y0) of the grid; :func:`load_tile` reads it, or only some of its rows.
 
     Returns
     -------
     str or None
-        The ``.npz`` file, or None when the frame does not reach the grid.
+        The ``.npy`` file, or None when the frame does not reach the grid.
     """
     from heteronav.mapping.blend import warp_to_grid
 
@@ -240,21 +245,82 @@ def warp_frame_task(item, *, grid, out_dir: str) -> str | None:
     t = warp_to_grid(image, np.asarray(G, float), grid)
     if t is None:
         return None
-    out = Path(out_dir) / f"{int(k):05d}_tile.npz"
-    with atomic_path(out) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, tile=t[0], mask=t[1], corner=np.asarray(t[2], np.int64))
-    return str(out)
+    x0, y0 = (int(v) for v in t[2])
+    return str(write_npy(Path(out_dir) / f"{int(k):05d}_tile_{x0}_{y0}.npy", np.dstack([t[0], t[1]])))
 
 
-def load_tile(path) -> tuple:
+def blend_tile_task(item, *, grid, blender: str = "feather", encode: int = 0) -> tuple:
+    """Blend one tile of the mosaic from the warped frames that reach it.
+
+    Parameters
+    ----------
+    item : ((x0, y0, w, h), list of str, bool)
+        The tile [raster px of ``grid``], the :func:`warp_frame_task` files of the frames that
+        reach it, in the mosaic's frame order, and whether it holds the mosaic's last row.
+    grid : GridSpec
+        The mosaic's grid.
+    blender : {"feather", "none"}
+    encode : int
+        If > 0, also deflate the tile's rows as the PNG's bands of that many rows
+        (:func:`heteronav.io.png_bands.encode_band`; the calling process's
+        :data:`~heteronav.io.png_bands.BAND_ROWS`): the tile must then span the grid's width and
+        start at a multiple of them.
+
+    Returns
+    -------
+    ((x0, y0, w, h), (h, w, 3) uint8 ndarray, (h, w) bool ndarray, list of (bytes, int, int) or None)
+        The tile, its RGB pixels and its coverage, as the whole-canvas blender gives them there,
+        and its PNG bands.
+    """
+    from heteronav.mapping.blend import FEATHER_HALO_PX, blend_region
+
+    region, paths, last = item
+    x0, y0, w, h = (int(v) for v in region)
+    halo = FEATHER_HALO_PX if blender == "feather" else 0
+    rows = (max(y0 - halo, 0), min(y0 + h + halo, grid.rows))  # only the rows the tile's blend reads
+    img, cov = blend_region((load_tile(p, rows) for p in paths), (x0, y0, w, h), grid, blender)
+    bands = None
+    if encode > 0:  # the PNG's own bands, from the tile's first row (a multiple of them)
+        from heteronav.io.png_bands import encode_band
+
+        n = int(encode)
+        starts = list(range(0, h, n))
+        bands = [encode_band(img[r:r + n], bool(last) and r == starts[-1]) for r in starts]
+    return (x0, y0, w, h), img, cov, bands
+
+
+_TILE_NAME = re.compile(r"_tile_(-?\d+)_(-?\d+)\.npy$")
+
+
+def load_tile(path, rows: tuple[int, int] | None = None) -> tuple:
     """The ``(tile, mask, (x0, y0))`` of :func:`warp_frame_task`'s file (what the blender is fed).
+
+    Parameters
+    ----------
+    path : str
+    rows : (int, int), optional
+        Only the grid rows ``[rows[0], rows[1])`` of the tile (memory-mapped: the other rows are
+        not read); ``(x0, y0)`` is then the top-left pixel of that part.
 
     Raises
     ------
     InputError
         Naming the file, if it cannot be read.
     """
-    return _read_npz(path, "tile", lambda z: (z["tile"], z["mask"], (int(z["corner"][0]), int(z["corner"][1]))))
+    m = _TILE_NAME.search(str(path))
+    try:
+        if m is None:
+            raise ValueError("not a tile file name")
+        a = np.load(path, mmap_mode="r", allow_pickle=False)
+        if a.ndim != 3 or a.shape[2] != 4 or a.dtype != np.uint8:
+            raise ValueError(f"array {a.dtype} {a.shape}, expected (h, w, 4) uint8")
+    except (OSError, ValueError) as exc:
+        raise InputError(f"tile: cannot read {str(path)!r} ({exc})") from None
+    x0, y0 = int(m.group(1)), int(m.group(2))
+    h = a.shape[0]
+    r0, r1 = (0, h) if rows is None else (min(max(int(rows[0]) - y0, 0), h), min(max(int(rows[1]) - y0, 0), h))
+    part = np.array(a[r0:max(r1, r0)])  # only these rows are read from the file
+    return np.ascontiguousarray(part[..., :3]), np.ascontiguousarray(part[..., 3]), (x0, y0 + r0)
 
 
 def _read_npz(path, what: str, build):
@@ -281,5 +347,5 @@ def load_features(path):
                                                           z["angle_deg"], z["size_px"], bool(z["binary"])))
 
 
-__all__ = ["frame_features_task", "load_features", "load_tile", "min_disparity", "pair_disparity_task",
+__all__ = ["blend_tile_task", "frame_features_task", "load_features", "load_tile", "min_disparity", "pair_disparity_task",
            "pair_match_task", "stitch_features_task", "warp_frame_task"]
