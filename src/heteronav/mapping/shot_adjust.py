@@ -586,5 +586,223 @@ def scale_block(poses: list[Pose], scale: float) -> list[Pose]:
     c = np.array([p.translation for p in poses], float)
     m = c.mean(0)
     return [Pose(p.rotation, m + scale * (p.translation - m), p.to_frame, p.from_frame) for p in poses]
-__all__ = ["GroundLevelling", "MarkerScale", "ShotAdjustment", "adjust_shots", "build_tracks", "fit_ground_plane",
-           "level_block", "marker_scale", "scale_block"]
+
+
+def well_spread(xy_m: np.ndarray, *, min_ratio: float = 0.2, min_points: int = 3) -> bool:
+    """Whether ground control points fix a block's tilt: at least ``min_points`` of them, not on one line
+    (the smaller principal standard deviation of their horizontal positions at least ``min_ratio`` times
+    the larger). ``xy_m``: (G, 2) or (G, 3) positions [m]."""
+    P = np.asarray(xy_m, float).reshape(len(xy_m), -1)[:, :2]
+    if len(P) < int(min_points):
+        return False
+    ev = np.linalg.eigvalsh(np.cov((P - P.mean(0)).T) + 1e-18 * np.eye(2))
+    return bool(ev[1] > 0 and np.sqrt(max(ev[0], 0.0) / ev[1]) >= float(min_ratio))
+
+
+@dataclass(frozen=True)
+class ControlFit:
+    """Result of :func:`control_block`: the block's datum fixed by ground control.
+
+    Attributes
+    ----------
+    applied : bool
+        Whether the poses were moved.
+    reason : str
+        ``"used"`` or why not.
+    shift_m : (3,) ndarray
+        How far the block moved at its pivot (ENU) [m].
+    rotation_deg : (3,) ndarray
+        The world-frame rotation vector applied to the block [deg] (x, y: tilt; z: yaw).
+    scale : float
+        Factor applied to the block about its pivot.
+    gcps : list of dict
+        Per GCP: ``name``, ``views``, ``residual_px`` (RMS over its observations) and
+        ``residual_px_max`` after the fit, ``residual_px_before`` (the block as it came),
+        ``residual_ground_m`` (horizontal distance of the GCP as the fitted block's rays place it
+        from its surveyed position) and ``residual_up_m`` (the same, vertical, signed), ``flagged``
+        and, when flagged, ``flags`` (its observations beyond the gate: image and px).
+    flagged : int
+        GCPs flagged (residual over the gate: a mis-clicked or mis-surveyed point; the robust loss
+        keeps it from bending the block).
+    gate_px : float
+    sigma_px, sigma_m : float
+        The stated errors the terms were weighted with.
+    """
+
+    applied: bool
+    reason: str
+    shift_m: np.ndarray
+    rotation_deg: np.ndarray
+    scale: float
+    gcps: list
+    flagged: int
+    gate_px: float
+    sigma_px: float
+    sigma_m: float
+
+    def to_dict(self) -> dict:
+        r = lambda v, n=6: None if v is None or not np.isfinite(v) else round(float(v), n)  # noqa: E731
+        return {"applied": bool(self.applied), "reason": self.reason,
+                "shift_m": [r(v) for v in self.shift_m], "rotation_deg": [r(v, 5) for v in self.rotation_deg],
+                "scale": r(self.scale, 7), "flagged": int(self.flagged), "gate_px": self.gate_px,
+                "sigma_px": self.sigma_px, "sigma_m": self.sigma_m, "gcps": self.gcps}
+
+
+def control_block(poses: list[Pose], obs_shot: np.ndarray, obs_gcp: np.ndarray, obs_xy: np.ndarray,
+                  gcp_xyz_m: np.ndarray, focal_px: float, *, pivot_m: np.ndarray, prior_shift_m,
+                  prior_rotation_rad, prior_scale: float, sigma_px: float = 0.5, sigma_m: float = 0.003,
+                  gate_px: float = 3.0, robust_sigmas: float = 3.0, names=None, images=None,
+                  ) -> tuple[list[Pose], ControlFit]:
+    """Fix the block's common shift, rotation and scale with ground control points (GCPs).
+
+    After the block adjustment the shots agree with each other to a fraction of a pixel; what is
+    left is one error common to the whole block (the telemetry's mean: position, tilt, yaw, scale),
+    which no image of the shots sees. A GCP does: its surveyed world point, reprojected into every
+    image that shows it, must land where the image shows it. The unknowns are the block's similarity
+    ``c' = p + s Q (c - p) + t``, ``R' = Q R`` (``Q = exp([w])``, about the pivot ``p``; the shots'
+    relative geometry is kept as the adjustment left it) and each GCP's world point ``X``. The terms:
+
+    - each observation: the reprojection of ``X`` into its image with the moved pose, minus the
+      observed (undistorted, normalised) point, times the focal length, over ``sigma_px``, under a
+      Cauchy loss at ``robust_sigmas`` (a mis-clicked point must not bend the block; first solved
+      with the convex soft-L1 loss, then Cauchy from there);
+    - each GCP: ``(X - X_surveyed) / sigma_m`` per axis (the stated survey error);
+    - the block's datum as it came, with the uncertainty of its common error: ``t / prior_shift_m``,
+      ``w / prior_rotation_rad``, ``log s / prior_scale`` (the telemetry's mean errors: GPS sigma over
+      sqrt(shots), attitude sigma over sqrt(shots), the GPS spread's or the marker's scale error),
+      so one or two GCPs fix what they can see and the telemetry the rest.
+
+    Parameters
+    ----------
+    poses : list of Pose
+        The block's ``world_from_camera`` (ENU, OpenCV camera axes) [m].
+    obs_shot, obs_gcp : (O,) int ndarray
+        Shot and GCP (row of ``gcp_xyz_m``) of each observation.
+    obs_xy : (O, 2) ndarray
+        The observations in normalised, undistorted image coordinates.
+    gcp_xyz_m : (G, 3) ndarray
+        Surveyed GCP positions (ENU) [m].
+    focal_px : float
+        Focal length [px].
+    pivot_m : (3,) ndarray
+        The point the block's rotation and scale keep fixed (the cameras' centroid) [m].
+    prior_shift_m : float or (3,) array_like
+        1-sigma of the block's common position error per axis [m].
+    prior_rotation_rad : float or (3,) array_like
+        1-sigma of its common rotation per world axis [rad].
+    prior_scale : float
+        1-sigma of its scale error (relative).
+    sigma_px : float
+        Error of a GCP's image position [px] (a detector's: 0.3-0.5; a hand click: 1-2).
+    sigma_m : float
+        Stated error of each surveyed coordinate [m].
+    gate_px : float
+        Observations whose residual exceeds this after the fit are flagged, and GCPs whose RMS does [px].
+    robust_sigmas : float
+        The Cauchy loss's scale in ``sigma_px`` units.
+    names, images : sequence of str, optional
+        GCP and image names for the report.
+
+    Returns
+    -------
+    poses : list of Pose
+        Moved (the input when not applied).
+    fit : ControlFit
+    """
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    sh = np.asarray(obs_shot, int).ravel()
+    gi = np.asarray(obs_gcp, int).ravel()
+    q = np.asarray(obs_xy, float).reshape(-1, 2)
+    G0 = np.asarray(gcp_xyz_m, float).reshape(-1, 3)
+    G = len(G0)
+    if not (len(sh) == len(gi) == len(q)):
+        raise InputError("obs_shot: expected one shot, GCP and point per observation")
+    if len(sh) and (sh.min() < 0 or sh.max() >= len(poses) or gi.min() < 0 or gi.max() >= G):
+        raise InputError("obs_shot: shot or GCP index out of range")
+    names = list(names) if names is not None else [f"gcp_{k}" for k in range(G)]
+    images = list(images) if images is not None else [f"shot_{k}" for k in range(len(poses))]
+    pivot = np.asarray(pivot_m, float).reshape(3)
+    sig_t = np.broadcast_to(np.asarray(prior_shift_m, float), (3,)).astype(float)
+    sig_w = np.broadcast_to(np.asarray(prior_rotation_rad, float), (3,)).astype(float)
+    sig_s = float(prior_scale)
+    f = float(focal_px)
+    R = np.array([p.rotation for p in poses], float)
+    C = np.array([p.translation for p in poses], float)
+    if len(sh) == 0:
+        return list(poses), ControlFit(False, "no GCP observation", np.zeros(3), np.zeros(3), 1.0, [], 0,
+                                       float(gate_px), float(sigma_px), float(sigma_m))
+    k2 = float(robust_sigmas) ** 2
+
+    def moved(x):
+        Q = Rotation.from_rotvec(x[:3]).as_matrix()
+        s = float(np.exp(x[6]))
+        return Q, pivot + s * (C - pivot) @ Q.T + x[3:6], s
+
+    def obs_err(x):  # (O, 2) pixel residuals over sigma_px
+        Q, c, _ = moved(x)
+        X = x[7:].reshape(G, 3)
+        Rk = np.einsum("ij,ojk->oik", Q, R[sh])
+        v = np.einsum("oji,oj->oi", Rk, X[gi] - c[sh])
+        z = np.where(np.abs(v[:, 2]) > 1e-9, v[:, 2], 1e-9)
+        return f * (v[:, :2] / z[:, None] - q) / float(sigma_px)
+
+    def residuals(x, loss):
+        e = obs_err(x)
+        n2 = np.sum(e * e, axis=1)
+        rho = 2.0 * k2 * (np.sqrt(1.0 + n2 / k2) - 1.0) if loss == "soft_l1" else k2 * np.log1p(n2 / k2)
+        scale = np.sqrt(rho / np.maximum(n2, 1e-300))
+        scale = np.where(n2 > 1e-24, scale, 1.0)
+        X = x[7:].reshape(G, 3)
+        return np.r_[(e * scale[:, None]).ravel(), ((X - G0) / float(sigma_m)).ravel(),
+                     x[:3] / sig_w, x[3:6] / sig_t, [x[6] / sig_s]]
+
+    x0 = np.r_[np.zeros(7), G0.ravel()]
+    before = obs_err(x0) * float(sigma_px)
+    x = x0
+    for loss in ("soft_l1", "cauchy"):
+        sol = least_squares(residuals, x, args=(loss,), method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12,
+                            max_nfev=200)
+        x = sol.x
+    if not np.all(np.isfinite(x)) or abs(x[6]) > 0.2:
+        return list(poses), ControlFit(False, "ground control fit failed", np.zeros(3), np.zeros(3), 1.0, [], 0,
+                                       float(gate_px), float(sigma_px), float(sigma_m))
+    Q, c, s = moved(x)
+    out = [Pose(Q @ p.rotation, c[k], p.to_frame, p.from_frame) for k, p in enumerate(poses)]
+    after = obs_err(x) * float(sigma_px)
+    e_after, e_before = np.linalg.norm(after, axis=1), np.linalg.norm(before, axis=1)
+    Rn = np.array([p.rotation for p in out])
+    gcps, flagged = [], 0
+    for g in range(G):
+        m = gi == g
+        if not m.any():
+            gcps.append({"name": names[g], "views": 0, "residual_px": None, "residual_px_max": None,
+                         "residual_px_before": None, "residual_ground_m": None, "residual_up_m": None,
+                         "flagged": False})
+            continue
+        ray = np.einsum("oij,oj->oi", Rn[sh[m]], np.c_[q[m], np.ones(int(m.sum()))])
+        ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+        if m.sum() >= 2:
+            P = _triangulate(c[sh[m]], ray, np.zeros(int(m.sum()), int), 1)[0]
+        else:  # one view: where its ray meets the surveyed height
+            t_ = (G0[g, 2] - c[sh[m]][0, 2]) / ray[0, 2] if abs(ray[0, 2]) > 1e-9 else np.nan
+            P = c[sh[m]][0] + t_ * ray[0]
+        rms = float(np.sqrt(np.mean(e_after[m] ** 2)))
+        bad = [{"image": images[int(k)], "residual_px": round(float(v), 3)}
+               for k, v in zip(sh[m], e_after[m]) if v > gate_px]
+        flag = bool(rms > gate_px or bad)
+        flagged += flag
+        entry = {"name": names[g], "views": int(m.sum()), "residual_px": round(rms, 4),
+                 "residual_px_max": round(float(e_after[m].max()), 4),
+                 "residual_px_before": round(float(np.sqrt(np.mean(e_before[m] ** 2))), 4),
+                 "residual_ground_m": round(float(np.hypot(*(P[:2] - G0[g, :2]))), 6),
+                 "residual_up_m": round(float(P[2] - G0[g, 2]), 6), "flagged": flag}
+        if flag:
+            entry["flags"] = bad or [{"image": None, "residual_px": round(rms, 3)}]
+        gcps.append(entry)
+    fit = ControlFit(True, "used", x[3:6].copy(),
+                     np.rad2deg(x[:3]), s, gcps, flagged, float(gate_px), float(sigma_px), float(sigma_m))
+    return out, fit
+__all__ = ["ControlFit", "GroundLevelling", "MarkerScale", "ShotAdjustment", "adjust_shots", "build_tracks",
+           "control_block", "fit_ground_plane", "level_block", "marker_scale", "scale_block", "well_spread"]
