@@ -93,6 +93,7 @@ def terrain_cmd(
     dask: bool = typer.Option(False, "--dask", help=DASK_HELP),
     level_ground: Optional[bool] = typer.Option(None, "--level-ground/--no-level-ground",
                                                 help="Single camera: the ground is level on the whole; level the adjusted block on it (default: team.json's ground_level)."),
+    gcp: Optional[Path] = typer.Option(None, "--gcp", help="Single camera: ground control points, an OpenDroneMap gcp_list.txt (default: the survey's gcp_list.txt if any)."),
     # --- DEM input (issue 17) ---
     dem: Optional[Path] = typer.Option(None, "--dem", help="Build the map from a DEM (GeoTIFF, .asc, or .npy with --resolution) instead of a survey."),
     crs: Optional[str] = typer.Option(None, "--crs", help="CRS of a DEM file that has none."),
@@ -119,7 +120,8 @@ def terrain_cmd(
         positive("--resolution", resolution)
     with progress_bar() as hook, make_executor(workers, scheduler, "dask" if dask else "auto") as ex:
         res = run_terrain(survey_dir, out, evaluate=evaluate, disparity=disparity.value, poses=poses.value,
-                          resolution_m=resolution, geotiff=geotiff, executor=ex, progress=hook, level_ground=level_ground)
+                          resolution_m=resolution, geotiff=geotiff, executor=ex, progress=hook, level_ground=level_ground,
+                          gcp=gcp)
     g = res.terrain.grid
     console.print(f"terrain from {res.pairs} pairs: {g.cols}x{g.rows} cells at {100 * g.resolution_m:.2f} cm, "
                   f"{100 * res.terrain.hazard.mean():.1f} % hazard, {100 * res.terrain.unknown.mean():.1f} % unknown "

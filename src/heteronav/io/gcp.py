@@ -114,7 +114,7 @@ class GroundControl:
         return len(self.names)
 
     def to_dict(self) -> dict:
-        return {"source": self.source, "crs": self.crs, "sigma_m": self.sigma_m, "gcps": len(self.names),
+        return {"source": self.source, "crs": self.crs, "sigma_m": self.sigma_m, "gcps_given": len(self.names),
                 "observations": len(self.observations)}
 
 
@@ -237,6 +237,15 @@ def read_gcp_list(path, *, sigma_m: float = 0.01, home_llh=None, images=None, na
     return parse_gcp_list(text, name=label, sigma_m=sigma_m, home_llh=home_llh, images=images)
 
 
+def stated_gcp_sigma(team: dict | None, default: float = 0.01) -> float:
+    """``team.json``'s ``gcp_sigma_m``: the stated 1-sigma error of each surveyed GCP coordinate [m]
+    (``default`` 1 cm without the key: a GNSS RTK survey; the simulator states its own)."""
+    v = (team or {}).get("gcp_sigma_m", default)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        raise InputError(f"team.json: gcp_sigma_m: expected a positive number of metres, got {v!r}")
+    return float(v)
+
+
 def format_gcp_list(names, xyz_m, observations, header: str = "LOCAL_ENU") -> str:
     """The text of a ``gcp_list.txt``.
 
@@ -261,4 +270,4 @@ def format_gcp_list(names, xyz_m, observations, header: str = "LOCAL_ENU") -> st
 
 
 __all__ = ["GCP_FILE", "GcpObservation", "GroundControl", "LOCAL_HEADERS", "WGS84_HEADERS", "format_gcp_list",
-           "parse_gcp_list", "read_gcp_list"]
+           "parse_gcp_list", "read_gcp_list", "stated_gcp_sigma"]

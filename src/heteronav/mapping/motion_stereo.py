@@ -144,6 +144,11 @@ class MotionStereoConfig:
     level_gate_sigma, level_floor_deg : float
         A fitted tilt beyond ``level_gate_sigma x attitude sigma / sqrt(shots) + level_floor_deg``
         [deg] is not removed (the ground is then not level as stated; defaults 4 and 0.25).
+    gcp_sigma_px : float
+        Stated error of a ground control point's image position [px] (default 0.5: a detected
+        target; use 1-2 for hand-clicked points).
+    gcp_gate_px : float
+        A GCP observation whose residual exceeds this after the control fit is flagged [px] (default 3).
     """
 
     min_overlap: float = 0.5
@@ -165,6 +170,8 @@ class MotionStereoConfig:
     level_ground: bool = False
     level_gate_sigma: float = 4.0
     level_floor_deg: float = 0.25
+    gcp_sigma_px: float = 0.5
+    gcp_gate_px: float = 3.0
 
     def __post_init__(self) -> None:
         in_range("min_overlap", self.min_overlap, 0.0, 1.0)
@@ -745,6 +752,48 @@ def _level(chosen, rels, poses, refined, adjustment, sigma: TelemetrySigma, cfg:
     return out, levelling
 
 
+def _control(chosen, rels, poses, refined, camera: Camera, names, gcp, sigma: TelemetrySigma,
+             cfg: MotionStereoConfig, marker_used: bool):
+    """The block's datum from ground control (:func:`shot_adjust.control_block`): the GCP observations in
+    the shots undistorted, the block's common error as the priors (GPS and attitude sigma over sqrt(shots),
+    the scale error of the GPS spread or, when the marker scaled the block, 0.1 %)."""
+    from heteronav.mapping.shot_adjust import control_block
+
+    index = {n: k for k, n in enumerate(names)}
+    used = sorted({c.i for c, r in zip(chosen, rels) if r.second_from_first is not None}
+                  | {c.j for c, r in zip(chosen, rels) if r.second_from_first is not None}) or list(range(len(poses)))
+    sh, gi, uv = [], [], []
+    for o in gcp.observations:
+        k = index.get(o.image)
+        if k is None:
+            continue
+        sh.append(k)
+        gi.append(gcp.index(o.gcp))
+        uv.append(o.uv_px)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
+    xy = (cv2.undistortPoints(np.asarray(uv, np.float64).reshape(-1, 1, 2), camera.K, camera.dist, None, None, None,
+                              crit).reshape(-1, 2) if uv else np.zeros((0, 2)))
+    c_tel = np.array([poses[k].translation for k in used])
+    n = len(used)
+    spread = float(np.sqrt(np.sum((c_tel - c_tel.mean(0)) ** 2)))
+    prior_scale = 0.001 if marker_used else max(sigma.gps_sigma_m, 1e-4) / max(spread, 1e-3)
+    pivot = np.mean([refined[k].translation for k in used], 0)
+    return control_block(refined, np.asarray(sh, int), np.asarray(gi, int), xy, gcp.xyz_m, 0.5 * (camera.fx + camera.fy),
+                         pivot_m=pivot,
+                         prior_shift_m=np.array([sigma.gps_sigma_m, sigma.gps_sigma_m, sigma.altitude_sigma_m]) / np.sqrt(n),
+                         prior_rotation_rad=np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)) / np.sqrt(n),
+                         prior_scale=prior_scale, sigma_px=cfg.gcp_sigma_px, sigma_m=gcp.sigma_m,
+                         gate_px=cfg.gcp_gate_px, names=gcp.names, images=names)
+
+
+def _spread_gcps(gcp, names) -> bool:
+    """Whether the GCPs seen in the survey's images are well spread (they then fix the block's tilt)."""
+    from heteronav.mapping.shot_adjust import well_spread
+
+    seen = sorted({gcp.index(o.gcp) for o in gcp.observations if o.image in set(names)})
+    return well_spread(gcp.xyz_m[seen]) if seen else False
+
+
 def _scale_block(poses, scale):
     from heteronav.mapping.shot_adjust import scale_block
 
@@ -824,7 +873,7 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
                        names: list[str] | None = None, ground_z_m: float = 0.0,
                        config: MotionStereoConfig | None = None, build: TerrainBuildConfig | None = None,
                        rng=None, progress: ProgressHook | None = None,
-                       marker: dict | None = None) -> tuple[TerrainMap, dict]:
+                       marker: dict | None = None, gcp=None) -> tuple[TerrainMap, dict]:
     """A terrain map from the ordinary shots of one moving camera (the single-camera path).
 
     Parameters
@@ -853,6 +902,15 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         ``marker_dictionary``, as in ``team.json``'s ``ugv``). When the block adjustment ran and at
         least two shots see it, its triangulated size sets the block's scale
         (:func:`heteronav.mapping.shot_adjust.marker_scale`) instead of the GPS spread.
+    gcp : heteronav.io.gcp.GroundControl, optional
+        Ground control points (surveyed positions in the poses' frame, their image positions by
+        image name). After the block adjustment (and the marker scale) they fix the block's common
+        shift, rotation and scale (:func:`heteronav.mapping.shot_adjust.control_block`), which the
+        telemetry's mean error otherwise sets. With at least 3 well-spread GCPs
+        (:func:`~heteronav.mapping.shot_adjust.well_spread`) the level-ground prior is not applied
+        (the control fixes the tilt: ``level_ground`` says so); with fewer, the block is levelled
+        first and the GCPs fix the rest. ``report["ground_control"]``: per GCP its residual in px and
+        on the ground, and the flags.
 
     Returns
     -------
@@ -920,13 +978,24 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
     refined, adjustment = _refine_poses(chosen, rels, shot, camera, poses, sigma, cfg, gen)
     clock["adjust"] = time.perf_counter() - t_adj
     levelling = None
-    if cfg.level_ground:  # the stated level ground: the block's common tilt removed (never its yaw, never per shot)
+    gcp_fixes_tilt = gcp is not None and adjustment is not None and _spread_gcps(gcp, names)
+    if cfg.level_ground and gcp_fixes_tilt:  # ground control fixes the tilt better than a level floor does
+        from heteronav.mapping.shot_adjust import GroundLevelling
+
+        nan2 = np.full(2, np.nan)
+        levelling = GroundLevelling(False, f"not applied: {len(gcp)} well-spread ground control points fix the tilt",
+                                    nan2, nan2, float("nan"), 0, 0, float("nan"), np.full(3, np.nan), np.eye(3))
+    elif cfg.level_ground:  # the stated level ground: the block's common tilt removed (never its yaw, never per shot)
         refined, levelling = _level(chosen, rels, poses, refined, adjustment, sigma, cfg)
     scale = None
     if adjustment is not None and marker is not None:  # the block's scale from the marker's known size
         scale = _marker_scale(refined, sorted({c.i for c in chosen} | {c.j for c in chosen}), shot, camera, marker)
         if scale.reason == "used":
             refined = _scale_block(refined, scale.scale)
+    control = None
+    if gcp is not None and adjustment is not None:  # the block's datum from ground control
+        refined, control = _control(chosen, rels, poses, refined, camera, names, gcp, sigma, cfg,
+                                    scale is not None and scale.reason == "used")
     if adjustment is not None:
         rels = [_relative_from_poses(r, refined[c.i], refined[c.j]) for c, r in zip(chosen, rels)]
     for k, (c, rel) in enumerate(zip(chosen, rels)):  # 3. rectified depth of each pair
@@ -963,6 +1032,9 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
               "adjustment": adjustment.to_dict() if adjustment is not None else None,
               "marker_scale": scale.to_dict() if scale is not None else None,
               "level_ground": levelling.to_dict() if levelling is not None else None,
+              "ground_control": (dict(gcp.to_dict(), **control.to_dict()) if control is not None else
+                                 None if gcp is None else dict(gcp.to_dict(), applied=False,
+                                                               reason="no block adjustment to fix")),
               "poses": [{"shot": names[k], "world_from_camera": np.round(refined[k].matrix(), 7).tolist()}
                         for k in range(n)]}
     if not pts:

@@ -231,8 +231,24 @@ def _build_config(info: dict, window: float) -> TerrainBuildConfig:
                               tie_slope_sigma=float(np.tan(np.deg2rad(max(s.attitude_sigma_deg, 0.01)))))
 
 
+def _ground_control(path: Path, gcp, sf, names):
+    """The survey's ground control: ``gcp`` (a path), else the folder's ``gcp_list.txt`` if it has one;
+    ``gcp=False``: none. The stated survey error is ``team.json``'s ``gcp_sigma_m``."""
+    from heteronav.io.gcp import GCP_FILE, read_gcp_list, stated_gcp_sigma
+
+    if gcp is False:
+        return None
+    if gcp is None:
+        if not (path / GCP_FILE).is_file():
+            return None
+        file, label = path / GCP_FILE, str(path / GCP_FILE)
+    else:
+        file, label = Path(gcp), f"--gcp {gcp}"
+    return read_gcp_list(file, sigma_m=stated_gcp_sigma(sf.team), home_llh=sf.home_llh, images=names, name=label)
+
+
 def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resolution_m, rules, geotiff: bool,
-                       progress=None, level_ground: bool | None = None) -> "TerrainResult":
+                       progress=None, level_ground: bool | None = None, gcp=None) -> "TerrainResult":
     """The single-camera branch of :func:`run_terrain`: motion stereo on ``images/`` + telemetry."""
     from heteronav.io.survey_folder import read_survey_folder
     from heteronav.io.telemetry import read_telemetry_csv
@@ -265,10 +281,11 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
         return sf.image(i)
 
     level = info["ground_level"] if level_ground is None else bool(level_ground)
+    control = _ground_control(path, gcp, sf, names) if poses == "telemetry" else None
     tm, report = terrain_from_shots(image, camera, wfc, grid, rules, sigma=sigma, names=names, build=cfg,
                                     config=MotionStereoConfig(level_ground=level and poses == "telemetry"),
                                     rng=info.get("config", {}).get("seed", 0), progress=progress,
-                                    marker=info.get("ugv") if poses == "telemetry" else None)
+                                    marker=info.get("ugv") if poses == "telemetry" else None, gcp=control)
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
     with atomic_dir(out_dir, "--out") as stage:
         tm.save_npz(stage / "terrain.npz")
@@ -282,13 +299,25 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
                                             "hazard_share": float(tm.hazard.mean()),
                                             "unknown_share": float(tm.unknown.mean()), "rules": rules.__dict__})
         if ev is not None:
-            write_json(stage / "eval.json", dict(ev, disparity="stereo", poses=poses, source="motion_stereo"))
+            write_json(stage / "eval.json", dict(ev, disparity="stereo", poses=poses, source="motion_stereo",
+                                                 ground_control=_gcp_summary(report.get("ground_control"))))
     return TerrainResult(Path(out_dir), report["pairs_used"], tm, ev)
+
+
+def _gcp_summary(gc: dict | None) -> dict | None:
+    """eval.json's ground-control entry: applied or not, and per GCP its residuals (px, ground) and flag."""
+    if gc is None:
+        return None
+    keep = ("name", "views", "residual_px", "residual_ground_m", "residual_up_m", "flagged")
+    return {"applied": gc.get("applied"), "reason": gc.get("reason"), "gcps_given": gc.get("gcps_given"),
+            "flagged": gc.get("flagged", 0), "shift_m": gc.get("shift_m"), "rotation_deg": gc.get("rotation_deg"),
+            "scale": gc.get("scale"), "gcps": [{k: g.get(k) for k in keep} for g in gc.get("gcps") or []]}
 
 
 def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str = "stereo", poses: str = "telemetry",
                 resolution_m: float | None = None, rules: HazardRules | None = None,
-                geotiff: bool = False, executor=None, progress=None, level_ground: bool | None = None) -> TerrainResult:
+                geotiff: bool = False, executor=None, progress=None, level_ground: bool | None = None,
+                gcp=None) -> TerrainResult:
     """Build the terrain map of a simulated survey folder's ``stereo/`` pairs and write it.
 
     A folder without rig pairs (a single-camera survey, ``survey --stereo none``) goes through
@@ -308,6 +337,10 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
     ``level_ground`` (single-camera surveys only): use the level-ground prior
     (:attr:`heteronav.mapping.motion_stereo.MotionStereoConfig.level_ground`); None (default) takes
     ``team.json``'s ``ground_level`` (off without the key).
+    ``gcp`` (single-camera surveys only): a ``gcp_list.txt`` (:mod:`heteronav.io.gcp`) of ground
+    control points that fix the adjusted block's datum (:func:`heteronav.mapping.shot_adjust.control_block`);
+    None (default) takes the folder's ``gcp_list.txt`` when it has one, False uses none. Per GCP
+    residuals go to ``pairs.json`` (``ground_control``) and ``eval.json``.
     """
     if geotiff:
         from heteronav.io.geotiff import require_rasterio
@@ -330,7 +363,9 @@ def run_terrain(survey_dir, out_dir, *, evaluate: bool = False, disparity: str =
         if disparity == "truth":
             raise InputError("--disparity: 'truth' needs the simulator's stereo pairs; this is a single-camera survey")
         return _run_single_camera(path, out_dir, evaluate=evaluate, poses=poses, resolution_m=resolution_m,
-                                  rules=rules, geotiff=geotiff, level_ground=level_ground)
+                                  rules=rules, geotiff=geotiff, level_ground=level_ground, gcp=gcp)
+    if gcp is not None and gcp is not False:
+        raise InputError("--gcp: applies to single-camera surveys only (this one has rig pairs)")
     if level_ground:
         raise InputError("--level-ground: applies to single-camera surveys only (this one has rig pairs)")
     truth = load_truth(path / "truth") if evaluate else None  # a broken truth folder fails before the work

@@ -37,8 +37,9 @@ STITCH_METHODS = ("pose", "features", "hybrid")
 #: The sections a survey's ``team.json`` may state.
 TEAM_SECTIONS = ("sensors", "ugv", "goal", "hazard", "home")
 #: Statements of ``team.json`` that are no config section: read where they are used (``ground_level``:
-#: :func:`heteronav.io.survey_folder.stated_level_ground`, the single camera's level-ground prior).
-TEAM_STATEMENTS = ("ground_level",)
+#: :func:`heteronav.io.survey_folder.stated_level_ground`, the single camera's level-ground prior;
+#: ``gcp_sigma_m``: :func:`heteronav.io.gcp.stated_gcp_sigma`, the ground control's survey error).
+TEAM_STATEMENTS = ("ground_level", "gcp_sigma_m")
 
 
 @dataclass(frozen=True)

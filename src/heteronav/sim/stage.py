@@ -73,7 +73,8 @@ def write_truth(scene: Scene, truth_dir: Path) -> dict[str, str]:
 
 
 def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | None = None,
-                 team: dict | None = None, executor=None, max_shots: int | None = None) -> SurveyResult:
+                 team: dict | None = None, executor=None, max_shots: int | None = None, gcp: int = 0,
+                 gcp_sigma_m: float = 0.003) -> SurveyResult:
     """Fly the scene's survey and write it to ``out_dir``.
 
     Layout::
@@ -88,6 +89,9 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
         truth/                     elevation.npy, surface.npy, hazard.png, labels.png, orthophoto.png,
                                    scene.json, poses.csv (true poses, same header as telemetry.csv)
         overview.png               orthophoto, true hazards, UGV, goal and the shot footprints
+        gcp_list.txt               with ``gcp``: the ground control targets (OpenDroneMap format, LOCAL_ENU):
+                                   surveyed positions, image positions found by the detector
+        truth/gcp.json             with ``gcp``: the targets' true centres (scoring only)
 
     Parameters
     ----------
@@ -107,6 +111,14 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
         Where the shots are rendered (one task a shot and its rig pair); default this process.
     max_shots : int, optional
         Only the first ``max_shots`` shots of the flight (a smaller survey of the same scene).
+    gcp : int
+        Ground control targets to lay out (:mod:`heteronav.sim.gcp`; 0: none, the survey as without).
+        They are painted into the ground's albedo before the flight, found in the rendered shots by
+        the ArUco detector, and surveyed with ``gcp_sigma_m`` of error per coordinate (drawn after
+        the telemetry's noise, so the telemetry and the shots' noise are those of the survey without
+        targets). ``team.json`` states ``gcp_sigma_m``.
+    gcp_sigma_m : float
+        The targets' survey error, 1 sigma per coordinate [m] (default 3 mm).
     """
     from heteronav.sim.survey_tasks import render_tasks
 
@@ -121,8 +133,18 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
     if max_shots is not None:
         shots, telemetry = shots[: int(max_shots)], telemetry[: int(max_shots)]
     pairs = stereo_pairs(shots, cfg.survey)
+    targets = None
+    if gcp:
+        from heteronav.sim.gcp import paint_targets, place_targets
+
+        in_range("gcp_sigma_m", gcp_sigma_m, 0.0, 1.0)
+        targets = place_targets(scene, camera, [s.world_from_camera() for s in shots], int(gcp))
+        scene = paint_targets(scene, targets)
+        survey_error = gen.normal(0.0, float(gcp_sigma_m), targets.xyz_m.shape)
     with atomic_dir(out_dir, "--out") as stage:
         render_tasks(scene, shots, pairs, stage, noise_seed=noise_seed, executor=executor, progress=progress)
+        if targets is not None:
+            _write_gcp(stage, camera, shots, targets, targets.xyz_m + survey_error, float(gcp_sigma_m))
         rig = {"focal_px": camera.fx, "mode": cfg.survey.stereo,
                "convention": "left pixel (u, v) matches right pixel (u - d, v); d = f B / Z; NaN = no terrain",
                "pairs": [{"name": f"pair_{p.index:04d}", "left_shot": shots[p.left].name,
@@ -131,7 +153,10 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
         write_text(stage / "telemetry.csv", telemetry_csv(telemetry))
         write_text(stage / "truth" / "poses.csv", telemetry_csv([s.truth() for s in shots]))
         write_json(stage / "camera.json", camera.to_dict())
-        write_json(stage / "team.json", team_file(scene) if team is None else team)
+        team_json = team_file(scene) if team is None else dict(team)
+        if targets is not None:
+            team_json["gcp_sigma_m"] = float(gcp_sigma_m)
+        write_json(stage / "team.json", team_json)
         if cfg.survey.stereo != "none":
             write_json(stage / "stereo" / "rig.json", rig)
         files = write_truth(scene, stage / "truth")
@@ -143,6 +168,33 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
         if cfg.survey.stereo != "none":
             files["stereo"] = "stereo/"
     return SurveyResult(Path(out_dir), len(shots), len(pairs), time.perf_counter() - t0, files)
+
+
+def _write_gcp(stage: Path, camera, shots, targets, surveyed: np.ndarray, sigma_m: float) -> None:
+    """``gcp_list.txt`` (surveyed positions; image positions found by the detector in the rendered shots)
+    and ``truth/gcp.json`` (true centres; per observation the detected and the true pixel)."""
+    from heteronav.io.atomic import read_image
+    from heteronav.io.gcp import format_gcp_list
+    from heteronav.sim.gcp import detect_targets
+
+    index = {int(i): k for k, i in enumerate(targets.ids)}
+    obs, truth_obs = [], []
+    for s in shots:
+        found = detect_targets(read_image(stage / "images" / s.name), camera, targets.ids)
+        for mid, uv in sorted(found.items()):
+            g = index[mid]
+            obs.append((g, s.name, float(uv[0]), float(uv[1])))
+            true_uv, _ = camera.project(s.world_from_camera(), targets.xyz_m[g][None])
+            truth_obs.append({"gcp": targets.names[g], "image": s.name, "detected_uv_px": [round(float(v), 4) for v in uv],
+                              "true_uv_px": [round(float(v), 4) for v in true_uv[0]]})
+    write_text(stage / "gcp_list.txt", format_gcp_list(targets.names, surveyed, obs))
+    write_json(stage / "truth" / "gcp.json", {
+        "frame": "ENU, metres (the survey's local frame); centres of the targets' black squares on the ground",
+        "dictionary": "DICT_4X4_50", "side_m": targets.side_m, "survey_sigma_m": sigma_m,
+        "gcps": [{"name": n, "aruco_id": int(i), "true_xyz_m": [round(float(v), 6) for v in p],
+                  "surveyed_xyz_m": [round(float(v), 6) for v in q]}
+                 for n, i, p, q in zip(targets.names, targets.ids, targets.xyz_m, surveyed)],
+        "observations": truth_obs})
 
 
 def write_view(scene: Scene, xyz_m, rpy_deg, out_file, *, rng=None) -> dict[str, str]:
