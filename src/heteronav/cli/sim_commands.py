@@ -108,6 +108,8 @@ def survey(
         None, help="True attitude wobble of the airframe, sigma per angle [deg] (not with --stereo shots)."),
     area: Optional[str] = typer.Option(
         None, help="Fly only this part of the scene: x0,x1,y0,y1 in world metres (a crop of a large scene)."),
+    gcp: int = typer.Option(0, "--gcp", help="Lay out N ground control targets (ArUco, on flat ground) and write gcp_list.txt with their detected image positions."),
+    gcp_sigma: float = typer.Option(0.003, "--gcp-sigma", help="Survey error of the targets' positions, 1 sigma per coordinate [m]."),
 ) -> None:
     """Fly a lawnmower survey over a scene and write images, telemetry, stereo pairs and the truth."""
     from heteronav.sim.stage import survey_overrides, write_survey
@@ -116,6 +118,12 @@ def survey(
         raise InputError(f"--overlap: expected a value in (0, 1), got {overlap}")
     if attitude_jitter is not None and not 0 <= attitude_jitter <= 30:
         raise InputError(f"--attitude-jitter: expected a value in [0, 30] deg, got {attitude_jitter}")
+    from heteronav.sim.gcp import MAX_TARGETS
+
+    if not 0 <= gcp <= MAX_TARGETS:
+        raise InputError(f"--gcp: expected 0 to {MAX_TARGETS} targets, got {gcp}")
+    if not 0 <= gcp_sigma <= 1:
+        raise InputError(f"--gcp-sigma: expected a value in [0, 1] m, got {gcp_sigma}")
     area_m = _floats("--area", area, 4) if area is not None else None
     if area_m is not None and not (area_m[0] < area_m[1] and area_m[2] < area_m[3]):
         raise InputError(f"--area: expected x0,x1,y0,y1 with x0 < x1 and y0 < y1, got {area!r}")
@@ -125,8 +133,10 @@ def survey(
                                                       camera.value if camera else None, attitude_jitter,
                                                       area_m))
     with progress_bar() as hook:
-        res = write_survey(s, out, rng=seed, progress=hook)
+        res = write_survey(s, out, rng=seed, progress=hook, gcp=gcp, gcp_sigma_m=gcp_sigma)
     console.print(f"survey of {s.name}: {res.n_shots} shots, {res.n_pairs} stereo pairs in {res.seconds:.1f} s")
+    if "gcp" in res.files:
+        console.print(f"ground control: {res.files['gcp_found']} -> {res.out_dir}/gcp_list.txt")
     stereo_dir = "stereo/, " if "stereo" in res.files else ""
     console.print(f"outputs in {res.out_dir}/: images/, telemetry.csv, camera.json, {stereo_dir}truth/, overview.png")
 

@@ -144,7 +144,7 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
     with atomic_dir(out_dir, "--out") as stage:
         render_tasks(scene, shots, pairs, stage, noise_seed=noise_seed, executor=executor, progress=progress)
         if targets is not None:
-            _write_gcp(stage, camera, shots, targets, targets.xyz_m + survey_error, float(gcp_sigma_m))
+            gcp_found = _write_gcp(stage, camera, shots, targets, targets.xyz_m + survey_error, float(gcp_sigma_m))
         rig = {"focal_px": camera.fx, "mode": cfg.survey.stereo,
                "convention": "left pixel (u, v) matches right pixel (u - d, v); d = f B / Z; NaN = no terrain",
                "pairs": [{"name": f"pair_{p.index:04d}", "left_shot": shots[p.left].name,
@@ -167,12 +167,16 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
                       "overview": "overview.png"})
         if cfg.survey.stereo != "none":
             files["stereo"] = "stereo/"
+        if targets is not None:
+            files["gcp"] = "gcp_list.txt"
+            files["gcp_found"] = gcp_found
     return SurveyResult(Path(out_dir), len(shots), len(pairs), time.perf_counter() - t0, files)
 
 
-def _write_gcp(stage: Path, camera, shots, targets, surveyed: np.ndarray, sigma_m: float) -> None:
+def _write_gcp(stage: Path, camera, shots, targets, surveyed: np.ndarray, sigma_m: float) -> str:
     """``gcp_list.txt`` (surveyed positions; image positions found by the detector in the rendered shots)
-    and ``truth/gcp.json`` (true centres; per observation the detected and the true pixel)."""
+    and ``truth/gcp.json`` (true centres; per observation the detected and the true pixel). Returns a
+    one-line summary (targets found, observations)."""
     from heteronav.io.atomic import read_image
     from heteronav.io.gcp import format_gcp_list
     from heteronav.sim.gcp import detect_targets
@@ -195,6 +199,10 @@ def _write_gcp(stage: Path, camera, shots, targets, surveyed: np.ndarray, sigma_
                   "surveyed_xyz_m": [round(float(v), 6) for v in q]}
                  for n, i, p, q in zip(targets.names, targets.ids, targets.xyz_m, surveyed)],
         "observations": truth_obs})
+    seen = {o[0] for o in obs}
+    missing = [targets.names[g] for g in range(len(targets.ids)) if g not in seen]
+    return (f"{len(seen)} of {len(targets.ids)} targets found, {len(obs)} observations"
+            + (f" (not found: {', '.join(missing)})" if missing else ""))
 
 
 def write_view(scene: Scene, xyz_m, rpy_deg, out_file, *, rng=None) -> dict[str, str]:
