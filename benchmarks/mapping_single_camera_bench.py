@@ -39,6 +39,13 @@ per-pair timing: the prior changes neither; about 2 minutes a layout on the load
 ``--level --level-floor``: the same on the same layouts with the floor's undulation off (exactly level:
 the prior's assumption holds; ``results/mapping_single_camera_level_floor``).
 
+``--gcp N``: each layout also flown with N ground control targets (``write_survey(..., gcp=N)``: ArUco
+targets painted into the floor, found in the rendered shots, surveyed with 3 mm error; the same
+telemetry as the survey without them) and its terrain built with them (the folder's ``gcp_list.txt``),
+a row beside the default's; the summary compares the two per layout (flat RMSE, recall, precision,
+block shift) and counts the layouts meeting both hazard targets. Writes
+``results/mapping_single_camera_gcp.json`` / ``.md`` instead (so the default run's quiet figures stay).
+
 Writes ``results/mapping_single_camera.json`` / ``.md``. Takes about 5 minutes on a quiet 2-core
 machine with the default layouts (the rig survey is the slow one to render).
 """
@@ -345,6 +352,55 @@ def _single_without_adjustment(survey: Path) -> dict:
             "resolution_m": tm.grid.resolution_m}
 
 
+def gcp_summary(rows: list, n: int) -> list[str]:
+    """Markdown: per layout the default single camera beside the same layout with ``n`` GCPs."""
+    cm = lambda v: "-" if v is None else f"{100 * v:.2f}"  # noqa: E731
+    ok = lambda r: r["hazard_recall"] >= 0.95 and r["hazard_precision"] >= 0.8  # noqa: E731
+    by = {}
+    for r in rows:
+        if r["seed"] is not None and "no block" not in r["label"]:
+            by.setdefault(r["seed"], {})["gcp" if r.get("gcp") else "default"] = r
+    md = ["", f"## Ground control: {n} GCPs against the default, per layout", "",
+          f"The same layout and telemetry flown with {n} ground control targets (ArUco, 16 cm, on flat floor away from "
+          "the hazards; found in the rendered shots by the detector; surveyed with 3 mm error per coordinate); the "
+          "terrain stage reads the folder's gcp_list.txt. With >= 3 well-spread GCPs the level-ground prior is not "
+          "applied (the control fixes the tilt). 'GCP residual': the largest over the GCPs after the fit, in px and "
+          "on the ground (the GCP where the fitted block's rays place it against its surveyed position).", "",
+          "| layout | flat RMSE cm (default / GCP) | recall | precision | block shift cm | both targets | "
+          "GCPs used (observations) | flagged | GCP residual max px / ground cm |", "|---|---|---|---|---|---|---|---|---|"]
+    counts = {"default": 0, "gcp": 0}
+    for seed in sorted(by):
+        d, g = by[seed].get("default"), by[seed].get("gcp")
+        if d is None or g is None:
+            continue
+        counts["default"] += ok(d)
+        counts["gcp"] += ok(g)
+        gc = g.get("ground_control") or {}
+        res = [q for q in gc.get("gcps", []) if q.get("residual_px") is not None]
+        px = max((q["residual_px"] for q in res), default=None)
+        gm = max((q["residual_ground_m"] for q in res), default=None)
+        bs = lambda r: cm(r["block_shift"]["norm_m"]) if r.get("block_shift") else "-"  # noqa: E731
+        md.append(f"| {seed}{' (fresh)' if d['fresh'] else ''} | {cm(d['rmse_flat_m'])} / {cm(g['rmse_flat_m'])} | "
+                  f"{d['hazard_recall']:.3f} / {g['hazard_recall']:.3f} | {d['hazard_precision']:.3f} / "
+                  f"{g['hazard_precision']:.3f} | {bs(d)} / {bs(g)} | {'yes' if ok(d) else 'no'} / "
+                  f"{'yes' if ok(g) else 'no'} | {len(res)} ({gc.get('observations', 0)}) | {gc.get('flagged', 0)} | "
+                  f"{'-' if px is None else f'{px:.2f}'} / {cm(gm)} |")
+    pairs = [(v["default"], v["gcp"]) for v in by.values() if "default" in v and "gcp" in v]
+    if pairs:
+        md += ["", f"Both hazard targets (recall >= 0.95, precision >= 0.8): default on {counts['default']} of "
+               f"{len(pairs)} layouts, with {n} GCPs on {counts['gcp']} of {len(pairs)}. Recall "
+               f"{min(g['hazard_recall'] for _, g in pairs):.3f}-{max(g['hazard_recall'] for _, g in pairs):.3f} with "
+               f"GCPs ({min(d['hazard_recall'] for d, _ in pairs):.3f}-{max(d['hazard_recall'] for d, _ in pairs):.3f} "
+               f"default), precision {min(g['hazard_precision'] for _, g in pairs):.3f}-"
+               f"{max(g['hazard_precision'] for _, g in pairs):.3f}; flat RMSE {cm(min(g['rmse_flat_m'] for _, g in pairs))}-"
+               f"{cm(max(g['rmse_flat_m'] for _, g in pairs))} cm; block shift "
+               f"{cm(min(g['block_shift']['norm_m'] for _, g in pairs))}-{cm(max(g['block_shift']['norm_m'] for _, g in pairs))}"
+               f" cm (default {cm(min(d['block_shift']['norm_m'] for d, _ in pairs))}-"
+               f"{cm(max(d['block_shift']['norm_m'] for d, _ in pairs))} cm); pits / hills missed with GCPs: "
+               f"{sum(g['pits_missed'] for _, g in pairs)} / {sum(g['hills_missed'] for _, g in pairs)}."]
+    return md
+
+
 def _marker(row: dict) -> str:
     m = row.get("marker_scale")
     return f"{m['scale']:.4f} ({m['views']} shots)" if m and m.get("reason") == "used" else "-"
@@ -367,6 +423,9 @@ def main(argv=None) -> int:
                     help="the level-ground prior off and on per layout (writes mapping_single_camera_level)")
     ap.add_argument("--level-floor", action="store_true",
                     help="with --level: the lab's floor undulation off (writes mapping_single_camera_level_floor)")
+    ap.add_argument("--gcp", type=int, default=0,
+                    help="also fly each layout with N ground control targets and map it with them "
+                         "(writes mapping_single_camera_gcp)")
     args = ap.parse_args(argv)
     seeds, fresh = _seeds(args.seeds), set(_seeds(args.fresh)) if args.fresh else set()
     if args.level:
@@ -384,11 +443,17 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             write_survey(load_scene("lab", seed, **ov), tmp / f"single_{seed}")
             render_single.append(time.perf_counter() - t0)
+            if args.gcp:
+                write_survey(load_scene("lab", seed, **ov), tmp / f"gcp_{seed}", gcp=args.gcp)
         jobs = [("rig", None, None, lambda: run_terrain(tmp / "rig", tmp / "t_rig", evaluate=True))]
         for seed in seeds:
             label = f"single, tello, lab layout {seed}" + (" (fresh)" if seed in fresh else "")
             jobs.append((label, seed, tmp / f"single_{seed}",
                          lambda seed=seed: run_terrain(tmp / f"single_{seed}", tmp / f"t_single_{seed}", evaluate=True)))
+            if args.gcp:
+                jobs.append((f"single, tello, lab layout {seed}, {args.gcp} GCPs" + (" (fresh)" if seed in fresh else ""),
+                             seed, tmp / f"gcp_{seed}",
+                             lambda seed=seed: run_terrain(tmp / f"gcp_{seed}", tmp / f"t_gcp_{seed}", evaluate=True)))
         if not args.no_baseline and seeds:
             s0 = seeds[0]
             jobs.append((f"single, tello, lab layout {s0}, each pair on its own telemetry (no block adjustment)", s0,
@@ -409,7 +474,9 @@ def main(argv=None) -> int:
                 row.update(pairs_rejected=rep["pairs_rejected"], tie=rep["tie"], adjustment=rep.get("adjustment"),
                            marker_scale=rep.get("marker_scale"), timing_s=rep.get("timing_s"),
                            block_shift=block_shift(folder, rep) if folder is not None else None,
-                           predicted_shift=telemetry_mean_shift(folder, rep) if folder is not None else None)
+                           predicted_shift=telemetry_mean_shift(folder, rep) if folder is not None else None,
+                           ground_control=rep.get("ground_control"), level_ground=rep.get("level_ground"),
+                           gcp=bool(rep.get("ground_control")))
             rows.append(row)
             print({k: v for k, v in row.items() if k not in ("tie", "adjustment")}, flush=True)
         timing = per_pair_times(tmp / "rig")
@@ -420,7 +487,7 @@ def main(argv=None) -> int:
         b = r.get(key)
         return "-" if not b else f"{100 * b['norm_m']:.2f} cm ({100 * b['x_m']:+.2f}, {100 * b['y_m']:+.2f})"
 
-    single = [r for r in rows if r["seed"] is not None and "no block" not in r["label"]]
+    single = [r for r in rows if r["seed"] is not None and "no block" not in r["label"] and not r.get("gcp")]
     load = machine()["load_avg_1m_at_start"]
     where = ("on a quiet 2-core machine" if load < 2.5 else
              "on the shared 2-core machine while other jobs ran (rerun on a quiet machine for final figures)")
@@ -485,8 +552,10 @@ def main(argv=None) -> int:
            f"{np.mean(render_single):.0f} s each.",
            "", "Targets (issue 12): single camera flat RMSE <= 1.5 cm, every pit and hill >= 6 cm found; hazard "
            "recall >= 0.95 and precision >= 0.8 on both."]
-    write_results("mapping_single_camera", {"machine": machine(), "rows": rows, "per_pair": timing},
-                  "\n".join(md) + "\n")
+    if args.gcp:
+        md += gcp_summary(rows, args.gcp)
+    write_results("mapping_single_camera" + ("_gcp" if args.gcp else ""),
+                  {"machine": machine(), "rows": rows, "per_pair": timing, "gcp": args.gcp}, "\n".join(md) + "\n")
     print("\n".join(md))
     return 0
 
