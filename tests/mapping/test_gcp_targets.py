@@ -157,3 +157,27 @@ def test_ground_control_removes_the_blocks_common_shift_and_a_misclick_is_flagge
     bad = [g for g in gk["gcps"] if g["flagged"]]
     assert len(bad) == 1 and bad[0]["name"] == cols[6] and bad[0]["flags"][0]["image"] == cols[5]
     assert abs(click - on) < 0.002  # the robust loss: the click does not bend the block
+
+
+@pytest.mark.slow
+def test_cli_survey_gcp_and_terrain_gcp_errors(small, tmp_path):
+    """``survey --gcp N`` writes gcp_list.txt; ``terrain --gcp FILE`` with a bad file exits non-zero with one
+    line naming the option and the line, before any motion-stereo work."""
+    from typer.testing import CliRunner
+
+    from heteronav.cli import app
+
+    d = small[0]
+    out = tmp_path / "s"
+    res = CliRunner().invoke(app, ["survey", "--config", str(d / "small.yaml"), "--stereo", "none", "--camera", "scene",
+                                   "--gcp", "3", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert (out / "gcp_list.txt").read_text().startswith("LOCAL_ENU\n") and "targets found" in res.output
+    bad = tmp_path / "bad.txt"
+    bad.write_text("LOCAL_ENU\n1 2 3 4 5 shot_0000.png g\n1 2 3 4 x shot_0001.png g\n")
+    res = CliRunner().invoke(app, ["terrain", str(out), "--gcp", str(bad), "--out", str(tmp_path / "t")])
+    assert res.exit_code != 0
+    msg = res.output.strip()
+    assert msg.startswith(f"error: --gcp {bad} line 3: 'x' is not a number") and "\n" not in msg and "Traceback" not in msg
+    res = CliRunner().invoke(app, ["survey", "--config", str(d / "small.yaml"), "--gcp", "99", "--out", str(tmp_path / "u")])
+    assert res.exit_code != 0 and res.output.strip().startswith("error: --gcp: expected 0 to 20")

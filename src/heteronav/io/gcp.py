@@ -246,6 +246,26 @@ def stated_gcp_sigma(team: dict | None, default: float = 0.01) -> float:
     return float(v)
 
 
+def survey_ground_control(survey, path=None, *, name: str | None = None) -> GroundControl | None:
+    """A survey folder's ground control: ``path`` if given, else the folder's ``gcp_list.txt`` (None
+    when it has none); the stated error from its ``team.json`` (:func:`stated_gcp_sigma`), WGS84
+    points converted about its home, every image checked against its telemetry.
+
+    Parameters
+    ----------
+    survey : heteronav.io.survey_folder.SurveyFolder
+    path : path, optional
+    name : str, optional
+        What to call the file in messages (default its path; the CLI passes ``--gcp FILE``).
+    """
+    if path is None:
+        path = Path(survey.root) / GCP_FILE
+        if not path.is_file():
+            return None
+    return read_gcp_list(path, sigma_m=stated_gcp_sigma(survey.team), home_llh=survey.home_llh,
+                         images=[r.image for r in survey.telemetry], name=name)
+
+
 def format_gcp_list(names, xyz_m, observations, header: str = "LOCAL_ENU") -> str:
     """The text of a ``gcp_list.txt``.
 
@@ -270,4 +290,4 @@ def format_gcp_list(names, xyz_m, observations, header: str = "LOCAL_ENU") -> st
 
 
 __all__ = ["GCP_FILE", "GcpObservation", "GroundControl", "LOCAL_HEADERS", "WGS84_HEADERS", "format_gcp_list",
-           "parse_gcp_list", "read_gcp_list", "stated_gcp_sigma"]
+           "parse_gcp_list", "read_gcp_list", "stated_gcp_sigma", "survey_ground_control"]

@@ -231,20 +231,14 @@ def _build_config(info: dict, window: float) -> TerrainBuildConfig:
                               tie_slope_sigma=float(np.tan(np.deg2rad(max(s.attitude_sigma_deg, 0.01)))))
 
 
-def _ground_control(path: Path, gcp, sf, names):
+def _ground_control(gcp, sf):
     """The survey's ground control: ``gcp`` (a path), else the folder's ``gcp_list.txt`` if it has one;
-    ``gcp=False``: none. The stated survey error is ``team.json``'s ``gcp_sigma_m``."""
-    from heteronav.io.gcp import GCP_FILE, read_gcp_list, stated_gcp_sigma
+    ``gcp=False``: none (:func:`heteronav.io.gcp.survey_ground_control`)."""
+    from heteronav.io.gcp import survey_ground_control
 
     if gcp is False:
         return None
-    if gcp is None:
-        if not (path / GCP_FILE).is_file():
-            return None
-        file, label = path / GCP_FILE, str(path / GCP_FILE)
-    else:
-        file, label = Path(gcp), f"--gcp {gcp}"
-    return read_gcp_list(file, sigma_m=stated_gcp_sigma(sf.team), home_llh=sf.home_llh, images=names, name=label)
+    return survey_ground_control(sf, gcp, name=None if gcp is None else f"--gcp {gcp}")
 
 
 def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resolution_m, rules, geotiff: bool,
@@ -281,7 +275,7 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
         return sf.image(i)
 
     level = info["ground_level"] if level_ground is None else bool(level_ground)
-    control = _ground_control(path, gcp, sf, names) if poses == "telemetry" else None
+    control = _ground_control(gcp, sf) if poses == "telemetry" else None
     tm, report = terrain_from_shots(image, camera, wfc, grid, rules, sigma=sigma, names=names, build=cfg,
                                     config=MotionStereoConfig(level_ground=level and poses == "telemetry"),
                                     rng=info.get("config", {}).get("seed", 0), progress=progress,

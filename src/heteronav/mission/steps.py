@@ -240,10 +240,12 @@ def motion_terrain_step(inputs: MissionInputs):
     StepSkipped
         When the shots do not share one camera, or no pair gives depth (the reasons in the message).
     """
+    from heteronav.io.gcp import survey_ground_control
     from heteronav.io.survey_folder import stated_level_ground
     from heteronav.mapping.motion_stereo import MotionStereoConfig, terrain_from_shots
 
     sf = inputs.survey
+    gcp = survey_ground_control(sf)  # the folder's gcp_list.txt, if any: a bad one is an error, not a skip
     cam = sf.cameras[0]
     if any(not np.array_equal(c.K, cam.K) or not np.array_equal(c.dist, cam.dist) for c in sf.cameras):
         raise StepSkipped("terrain: motion stereo needs one camera for all shots")
@@ -254,7 +256,7 @@ def motion_terrain_step(inputs: MissionInputs):
         terrain, _report = terrain_from_shots(sf.image, cam, poses, terrain_grid(inputs),
                                               inputs.config.hazard.rules(), sigma=inputs.telemetry_sigma,
                                               names=[r.image for r in sf.telemetry], rng=inputs.config.seed,
-                                              marker=marker,
+                                              marker=marker, gcp=gcp,
                                               config=MotionStereoConfig(level_ground=stated_level_ground(sf.team)))
     except InputError as exc:
         raise StepSkipped(f"terrain: motion stereo gave no depth ({exc})") from None
