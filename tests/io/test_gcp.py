@@ -90,3 +90,12 @@ def test_read_from_a_file_and_the_stated_sigma(tmp_path):
         stated_gcp_sigma({"gcp_sigma_m": -1})
     with pytest.raises(InputError, match="^--gcp x: no such file"):
         read_gcp_list(tmp_path / "none.txt", name="--gcp x")
+
+
+def test_the_mission_accepts_the_team_files_gcp_sigma():
+    from heteronav.mission.config import team_overrides
+
+    assert team_overrides({"gcp_sigma_m": 0.003, "ground_level": True, "sensors": {"gps_sigma_m": 0.02}}) == {
+        "sensors": {"gps_sigma_m": 0.02}}
+    with pytest.raises(InputError, match="^team.json: unknown section 'gcp_sigma'"):
+        team_overrides({"gcp_sigma": 0.003})
