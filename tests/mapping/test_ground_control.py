@@ -1,7 +1,6 @@
 """Ground control in the single-camera block: the block's common error fixed by GCPs (shot_adjust.control_block)."""
 
 import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -85,8 +84,10 @@ def test_a_misclicked_gcp_observation_is_flagged_and_does_not_bend_the_block():
     flagged = [g for g in fit.gcps if g["flagged"]]
     assert len(flagged) == 1 and flagged[0]["name"] == f"gcp_{gi[0]}"
     assert _ground_error(out, clean) < 0.0015  # within 1.5 mm of the fit without the mis-click
-    # without the robust loss the same click would move the block by more
     assert _ground_error(out, true) < 0.004
+    # without the robust loss (its scale far beyond the click) the same click bends the block more
+    plain, _ = _fit(bad, sh, gi, xy_click, GCPS, robust_sigmas=1e6)
+    assert _ground_error(plain, clean) > 3 * _ground_error(out, clean)
 
 
 def test_without_observations_nothing_moves():
