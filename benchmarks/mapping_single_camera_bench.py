@@ -493,7 +493,8 @@ def main(argv=None) -> int:
              "on the shared 2-core machine while other jobs ran (rerun on a quiet machine for final figures)")
     md = ["# Terrain from one moving camera vs the rig (lab scene)", "",
           f"Timings {where}; load average {load} at start. Run: "
-          f"`python benchmarks/mapping_single_camera_bench.py --seeds {args.seeds} --fresh {args.fresh}`.", "",
+          f"`python benchmarks/mapping_single_camera_bench.py --seeds {args.seeds} --fresh {args.fresh}"
+          f"{f' --gcp {args.gcp}' if args.gcp else ''}{' --no-baseline' if args.no_baseline else ''}`.", "",
           "Single camera: shots block-adjusted on their feature tracks, the block's scale from the UGV marker's "
           "known size ('marker scale': the factor applied, '-' when not used). 'Block shift': the mean ground "
           "displacement of image points placed with the poses motion stereo used against the true poses (x, y "
@@ -512,7 +513,8 @@ def main(argv=None) -> int:
     if single:
         ok = [r for r in single if r["hazard_recall"] >= 0.95 and r["hazard_precision"] >= 0.8]
         sh = [r["block_shift"]["norm_m"] for r in single if r.get("block_shift")]
-        md += ["", f"Single camera: hazard recall >= 0.95 with precision >= 0.8 on {len(ok)} of {len(single)} layouts; "
+        md += ["", f"Single camera{' (the default rows, without GCPs)' if args.gcp else ''}: hazard recall >= 0.95 "
+               f"with precision >= 0.8 on {len(ok)} of {len(single)} layouts; "
                f"flat RMSE <= 1.5 cm on {sum(r['rmse_flat_m'] <= 0.015 for r in single)} of {len(single)}; "
                f"block shift {100 * min(sh):.2f}-{100 * max(sh):.2f} cm." if sh else ""]
         if len(sh) >= 3:
