@@ -790,7 +790,8 @@ def _spread_gcps(gcp, names) -> bool:
     """Whether the GCPs seen in the survey's images are well spread (they then fix the block's tilt)."""
     from heteronav.mapping.shot_adjust import well_spread
 
-    seen = sorted({gcp.index(o.gcp) for o in gcp.observations if o.image in set(names)})
+    shots = set(names)
+    seen = sorted({gcp.index(o.gcp) for o in gcp.observations if o.image in shots})
     return well_spread(gcp.xyz_m[seen]) if seen else False
 
 

@@ -19,6 +19,9 @@ other a false alarm. This module adjusts all shots at once so that they agree wi
 The features fix the shots relative to each other (a rigid block: tracks seen from three or more
 shots tie the baselines' lengths to each other); the block's position, rotation and scale stay
 the telemetry's mean, which averages the GPS error over all shots instead of taking one shot's.
+What the telemetry's mean leaves, an absolute reference fixes: :func:`level_block` (a stated level
+ground: the common tilt), :func:`marker_scale` (a marker of known size: the scale) and
+:func:`control_block` (ground control points: shift, rotation and scale).
 """
 
 from __future__ import annotations
