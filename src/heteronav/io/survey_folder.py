@@ -9,7 +9,10 @@ Three layouts are read, in this order of detection:
        camera.json                the shots' intrinsics (:meth:`Camera.to_dict`)
        team.json                  optional: what the team states about its robots and sensors
                                   (marker, UGV body, goal, hazard rules, sensor sigmas, home;
-                                  ``ground_level``: true when the area's ground is level on the whole)
+                                  ``ground_level``: true when the area's ground is level on the whole;
+                                  ``gcp_sigma_m``: the ground control's survey error)
+       gcp_list.txt               optional: ground control points, OpenDroneMap's format
+                                  (:mod:`heteronav.io.gcp`; read by the single-camera terrain)
        stereo/rig.json            optional: rig stereo pairs (``pairs[].name``, ``left_shot``,
                                   ``baseline_m``, ``right_shot`` null for a rig pair), with
                                   ``stereo/<name>_left.png`` and ``_right.png``
