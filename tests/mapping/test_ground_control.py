@@ -114,3 +114,18 @@ def test_well_spread_needs_three_points_off_one_line():
     assert not well_spread(GCPS[:2])
     assert not well_spread(np.array([[0, 0], [1, 1.0], [2, 2.0], [3, 3.01]]))
     assert well_spread(np.array([[0, 0], [2, 0.0], [1, 1.0]]))
+
+
+def test_the_level_ground_prior_gives_way_only_to_three_well_spread_gcps_seen_in_the_shots():
+    """motion stereo skips the level-ground prior when the GCPs seen in its shots fix the tilt."""
+    from heteronav.io.gcp import format_gcp_list, parse_gcp_list
+    from heteronav.mapping.motion_stereo import _spread_gcps
+
+    names = ["a.png", "b.png"]
+    obs = [(g, "a.png" if g < 2 else "b.png", 10.0, 10.0) for g in range(4)]
+    four = parse_gcp_list(format_gcp_list([f"g{k}" for k in range(4)], GCPS, obs))
+    assert _spread_gcps(four, names)
+    assert not _spread_gcps(four, ["a.png"])  # only two of them in these shots
+    on_a_line = parse_gcp_list(format_gcp_list(["p", "q", "r"], [[0, 0, 0], [1, 1, 0], [2, 2, 0]],
+                                               [(g, "a.png", 1.0, 1.0) for g in range(3)]))
+    assert not _spread_gcps(on_a_line, names)
