@@ -226,13 +226,14 @@ def pit_mask(elevation: np.ndarray, grid: GridSpec, rules: HazardRules, ground_w
 
     ``ground``: the surroundings' median (:func:`local_ground`) when the caller already has it.
     """
-    z = elevation.astype(np.float64)
-    known = np.isfinite(z)
+    elevation = np.asarray(elevation)
+    known = np.isfinite(elevation)
     if not known.any():
-        return np.zeros(z.shape, bool)
-    if ground is None:
-        ground = local_ground(z, known, grid, ground_window_m)
-    return known & (ground - z > rules.pit_depth_m)
+        return np.zeros(elevation.shape, bool)
+    if ground is None:  # float64 medians of the float64 heights (local_ground gathers them so)
+        ground = local_ground(elevation, known, grid, ground_window_m)
+    del known
+    return _beyond_ground(elevation, ground, rules.pit_depth_m, 1.0)
 
 
 def raised_mask(elevation: np.ndarray, grid: GridSpec, rules: HazardRules, ground_window_m: float, *,
@@ -240,26 +241,41 @@ def raised_mask(elevation: np.ndarray, grid: GridSpec, rules: HazardRules, groun
     """Cells more than ``rules.max_step_m`` above the median of their surroundings (NaN-aware):
     the flat tops of boxes and walls, which neither the slope nor the step rule sees away from
     their edges (the mirror of :func:`pit_mask`; ``ground`` as there)."""
-    z = elevation.astype(np.float64)
-    known = np.isfinite(z)
+    elevation = np.asarray(elevation)
+    known = np.isfinite(elevation)
     if not known.any():
-        return np.zeros(z.shape, bool)
-    if ground is None:
-        ground = local_ground(z, known, grid, ground_window_m)
-    return known & (z - ground > rules.max_step_m)
+        return np.zeros(elevation.shape, bool)
+    if ground is None:  # float64 medians of the float64 heights (local_ground gathers them so)
+        ground = local_ground(elevation, known, grid, ground_window_m)
+    del known
+    return _beyond_ground(elevation, ground, rules.max_step_m, -1.0)
 
 
 def local_ground(z: np.ndarray, known: np.ndarray, grid: GridSpec, ground_window_m: float) -> np.ndarray:
-    """(rows, cols) median of each cell's surroundings over ``ground_window_m`` [m], unknown cells
-    filled from their nearest known one; the median runs on a subsample (at most about 15 cells a
-    window side) and is bilinearly zoomed back, which keeps it fast on large grids."""
+    """(rows, cols) float64 median of each cell's surroundings over ``ground_window_m`` [m], unknown
+    cells filled from their nearest known one; the median runs on a subsample (at most about 15
+    cells a window side) and is bilinearly zoomed back, which keeps it fast on large grids.
+
+    ``z`` may be float32 (the fused grid): only the subsample's cells are gathered, in float64, so
+    the result is the one of ``z.astype(np.float64)`` without that copy or a filled full grid."""
     idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
-    filled = z[tuple(idx)]
     win = max(int(round(ground_window_m / grid.resolution_m)) | 1, 3)
     step = max(win // 15, 1)
-    coarse = ndimage.median_filter(filled[::step, ::step], size=max(win // step, 3), mode="nearest")
+    sub = z[tuple(idx[:, ::step, ::step])].astype(np.float64)  # = the filled grid's subsample
+    del idx
+    coarse = ndimage.median_filter(sub, size=max(win // step, 3), mode="nearest")
     ground = ndimage.zoom(coarse, (z.shape[0] / coarse.shape[0], z.shape[1] / coarse.shape[1]), order=1)
     return ground[: z.shape[0], : z.shape[1]]
+
+
+def _beyond_ground(elevation: np.ndarray, ground: np.ndarray, limit: float, sign: float) -> np.ndarray:
+    """``known & (sign * (ground - z) > limit)`` with ``z`` the elevation in float64, in blocks of
+    rows (the float64 copy of one block at a time)."""
+    out = np.empty(elevation.shape, bool)
+    for r0 in range(0, elevation.shape[0], 256):
+        z = elevation[r0:r0 + 256].astype(np.float64)
+        out[r0:r0 + 256] = np.isfinite(z) & (sign * (ground[r0:r0 + 256] - z) > limit)
+    return out
 
 
 def build_terrain_map(disparities, Ks, baselines_m, poses, grid: GridSpec, rules: HazardRules | None = None,
@@ -612,28 +628,111 @@ def _shared_pairs(oc: np.ndarray, op: np.ndarray):
     return np.concatenate(ia), np.concatenate(ib)
 
 
-def _robust_solve(A, rhs, prior: np.ndarray, prior_mean: np.ndarray, rounds: int):
-    """The tie's robust least squares: ``min |W (A x - rhs)|^2 + noise |x - prior_mean|^2_prior``,
-    equations beyond 3 robust sigmas dropped, the noise re-estimated, at most ``rounds`` solves.
-    Returns (x, inlier weights)."""
+#: Equations per block when the tie's normal equations are summed (bounds the temporaries: a block's
+#: rows are built, reduced into the normal matrix and dropped).
+TIE_BLOCK_EQUATIONS = 65536
+
+
+def _tie_blocks(M: int, block: int = TIE_BLOCK_EQUATIONS):
+    for s0 in range(0, M, block):
+        yield slice(s0, min(s0 + block, M))
+
+
+def _tie_normal(ka: np.ndarray, kb: np.ndarray, rows, w: np.ndarray, rhs: np.ndarray, K: int, nu: int):
+    """The tie's normal equations ``J^T W J`` and ``J^T W rhs`` summed block by block, never ``J``.
+
+    Equation ``i`` ties pair ``ka[i]`` to pair ``kb[i]`` (``ka != kb``): its Jacobian row is ``va``
+    on pair ``ka[i]``'s ``nu`` unknowns and ``vb`` on pair ``kb[i]``'s, ``rows(sl) -> (va, vb)``
+    giving them ((m, nu) each) for a slice of the equations. Per block of
+    :data:`TIE_BLOCK_EQUATIONS` equations the ``nu x nu`` products are summed per pair (diagonal
+    blocks) and per pair of pairs (off-diagonal blocks), so the memory is the blocks of ``N`` (which
+    grow with the pairs that overlap, not with the equations) plus one block of rows.
+
+    Parameters
+    ----------
+    ka, kb : (M,) int ndarray
+        The two pairs of each equation.
+    rows : callable
+        ``rows(slice) -> (va, vb)``, (m, nu) float arrays.
+    w : (M,) ndarray
+        Weight of each equation (0: dropped).
+    rhs : (M,) ndarray
+    K, nu : int
+        Pairs, and unknowns a pair.
+
+    Returns
+    -------
+    (N, g)
+        ``N`` (nu K, nu K) scipy.sparse CSC matrix, ``g`` (nu K,) ndarray.
+    """
+    from scipy import sparse
+
+    lo, hi = np.minimum(ka, kb), np.maximum(ka, kb)
+    keys, inv = np.unique(lo.astype(np.int64) * K + hi, return_inverse=True)
+    inv = inv.ravel()
+    off = np.zeros((len(keys), nu, nu))  # block (lo, hi): sum of w * v_lo v_hi^T
+    diag = np.zeros((K, nu, nu))
+    g = np.zeros((K, nu))
+    for sl in _tie_blocks(len(ka)):
+        va, vb = rows(sl)
+        ww = w[sl]
+        a, b, kk = ka[sl], kb[sl], inv[sl]
+        swap = a > b  # the block is stored (lo, hi): v_lo v_hi^T
+        vlo = np.where(swap[:, None], vb, va)
+        vhi = np.where(swap[:, None], va, vb)
+        wr = ww * rhs[sl]
+        for i in range(nu):
+            g[:, i] += np.bincount(a, wr * va[:, i], K) + np.bincount(b, wr * vb[:, i], K)
+            for j in range(nu):
+                diag[:, i, j] += (np.bincount(a, ww * va[:, i] * va[:, j], K)
+                                  + np.bincount(b, ww * vb[:, i] * vb[:, j], K))
+                off[:, i, j] += np.bincount(kk, ww * vlo[:, i] * vhi[:, j], len(keys))
+    klo, khi = keys // K, keys % K
+    e = np.arange(nu)
+    ri, cj = np.repeat(e, nu), np.tile(e, nu)  # (i, j) of a block's entries, row-major
+    r_d = (nu * np.arange(K)[:, None] + ri[None]).ravel()
+    c_d = (nu * np.arange(K)[:, None] + cj[None]).ravel()
+    r_o = (nu * klo[:, None] + ri[None]).ravel()
+    c_o = (nu * khi[:, None] + cj[None]).ravel()
+    ov = off.reshape(len(keys), -1).ravel()
+    N = sparse.coo_matrix((np.r_[diag.ravel(), ov, ov], (np.r_[r_d, r_o, c_o], np.r_[c_d, c_o, r_o])),
+                          shape=(nu * K, nu * K)).tocsc()
+    return N, g.ravel()
+
+
+def _tie_residual(ka, kb, rows, rhs: np.ndarray, x: np.ndarray, nu: int) -> np.ndarray:
+    """``rhs - J x`` of :func:`_tie_normal`'s equations, block by block."""
+    X = x.reshape(-1, nu)
+    r = np.empty(len(ka))
+    for sl in _tie_blocks(len(ka)):
+        va, vb = rows(sl)
+        r[sl] = rhs[sl] - np.einsum("ij,ij->i", va, X[ka[sl]]) - np.einsum("ij,ij->i", vb, X[kb[sl]])
+    return r
+
+
+def _robust_tie_solve(ka, kb, rows, rhs, K: int, nu: int, prior: np.ndarray, prior_mean: np.ndarray, rounds: int):
+    """The tie's robust least squares: ``min |W (J x - rhs)|^2 + noise |x - prior_mean|^2_prior``,
+    equations beyond 3 robust sigmas dropped, the noise re-estimated, at most ``rounds`` solves; the
+    normal equations assembled per block (:func:`_tie_normal`), ``J`` never built. Returns (x,
+    inlier weights, residuals)."""
     from scipy import sparse
     from scipy.sparse.linalg import spsolve
 
-    M = A.shape[0]
+    M = len(ka)
     w = np.ones(M)
-    x = np.zeros(A.shape[1])
+    x = np.zeros(nu * K)
     noise = 1e-4
+    r = rhs
     for _ in range(max(int(rounds), 1)):
-        Aw = A.multiply(w[:, None]).tocsr()
-        N = (A.T @ Aw).tocsc() + sparse.diags(prior * noise)
-        x = spsolve(N, A.T @ (w * rhs) + noise * prior * prior_mean)
-        r = rhs - A @ x
+        N, g = _tie_normal(ka, kb, rows, w, rhs, K, nu)
+        x = spsolve((N + sparse.diags(prior * noise)).tocsc(), g + noise * prior * prior_mean)
+        r = _tie_residual(ka, kb, rows, rhs, x, nu)
         new_noise = _tie_noise_var(r, w)
         new_w = (np.abs(r) <= 3 * max(np.sqrt(new_noise), 1e-4)).astype(float)
         if np.array_equal(new_w, w) and abs(new_noise - noise) <= 0.1 * noise:
             break
         w, noise = new_w, new_noise
-    return x, w
+    return x, w, r
 
 
 #: Steepest mean surface at a tie cell that still gives the horizontal tie an equation [m/m].
@@ -641,9 +740,8 @@ MAX_TIE_GRADIENT = 1.0
 
 
 def _tie_with_shifts(oc, op, oz, tg: GridSpec, piv, so, ss, su, rounds: int, iterations: int) -> PairTie | None:
-    """The horizontal tie of :func:`tie_pairs` (Gauss-Newton over resampled tie fields)."""
-    from scipy import sparse
-
+    """The horizontal tie of :func:`tie_pairs` (Gauss-Newton over resampled tie fields); each
+    iteration's normal equations summed per block of equations (:func:`_robust_tie_solve`)."""
     K = len(piv)
     cell = tg.resolution_m
     fields = []  # each pair's tie-cell heights on its own box of the tie grid: (r0, c0, heights)
@@ -703,21 +801,22 @@ def _tie_with_shifts(oc, op, oz, tg: GridSpec, piv, so, ss, su, rounds: int, ite
         ia, ib = ia[keep], ib[keep]
         if len(ia) == 0:
             return None
-        Ga = 0.5 * (G[ia] + G[ib])  # one gradient per equation: the cell's
-        M = len(ia)
+        del rc, cxy, zc, tot, cnt, mean, gy_r, gx_c, gx, gy, usable, keep
         rhs = -(qz[ia] - qz[ib])
         ka, kb = qp[ia], qp[ib]
-        rows = np.repeat(np.arange(M), 10)
-        cols = np.stack([5 * ka + j for j in range(5)] + [5 * kb + j for j in range(5)], 1).ravel()
-        vals = np.stack([np.ones(M), d[ia, 0], d[ia, 1], -Ga[:, 0], -Ga[:, 1],
-                         -np.ones(M), -d[ib, 0], -d[ib, 1], Ga[:, 0], Ga[:, 1]], 1).ravel()
-        A = sparse.csr_matrix((vals, (rows, cols)), shape=(M, 5 * K))
+
+        def rows(sl, ia=ia, ib=ib, d=d, G=G):
+            # one gradient per equation (the cell's): the mean of the two observations' (the same cell)
+            Ga = 0.5 * (G[ia[sl]] + G[ib[sl]])
+            va = np.c_[np.ones(len(Ga)), d[ia[sl]], -Ga]
+            vb = np.c_[-np.ones(len(Ga)), -d[ib[sl]], Ga]
+            return va, vb
+
         prior = np.stack([1 / so ** 2, 1 / ss ** 2, 1 / ss ** 2, 1 / su ** 2, 1 / su ** 2], 1).ravel()
         mean_prior = np.c_[np.zeros((K, 3)), -u].ravel()  # the prior holds u + du near zero
-        sol, w = _robust_solve(A, rhs, prior, mean_prior, rounds)
+        sol, w, r = _robust_tie_solve(ka, kb, rows, rhs, K, 5, prior, mean_prior, rounds)
         if it == 0:
             before = float(np.sqrt(np.mean(rhs ** 2)))
-        r = rhs - A @ sol
         after = float(np.sqrt(np.mean(r[w > 0] ** 2))) if np.any(w > 0) else float("nan")
         links = int((w > 0).sum())
         sol = sol.reshape(K, 5)
@@ -782,11 +881,15 @@ def build_terrain_from_points(points_list, variances_list, grid: GridSpec, rules
 
 
 def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules: HazardRules | None = None,
-                       config: TerrainBuildConfig | None = None, *, band_rows: int | None = None) -> TerrainMap:
+                       config: TerrainBuildConfig | None = None, *, band_rows: int | None = None,
+                       overwrite: bool = False) -> TerrainMap:
     """The layers of :func:`build_terrain_from_points` from its fused grid (:func:`fuse_weighted`'s
     (H, W) elevation [m] and variance [m^2], NaN unknown): hole filling, median, pits, raised tops,
     the layers of :func:`terrain_map_from_elevation` (in bands of ``band_rows`` rows, default
-    :data:`BAND_ROWS`: :func:`terrain_map_in_bands`), dilation and shadows.
+    :func:`band_rows_for` the grid's width: :func:`terrain_map_in_bands`), dilation and shadows.
+
+    ``overwrite``: the hole filling may write into ``elev`` and ``var`` (float32 arrays the caller
+    gives up) instead of copying them (8 bytes a cell less at the peak); the map is the same.
 
     Raises
     ------
@@ -798,20 +901,27 @@ def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules:
     if not np.isfinite(elev).any():
         raise InputError("points_list: no valid point falls on the grid")
     if config.fill_holes_cells > 0:
-        elev, var = fill_small_holes(elev, var, int(config.fill_holes_cells), rules.max_step_m)
+        elev, var = fill_small_holes(elev, var, int(config.fill_holes_cells), rules.max_step_m, copy=not overwrite)
     known = np.isfinite(elev)
     if config.median_cells > 1:
         idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
-        elev = ndimage.median_filter(elev[tuple(idx)], size=int(config.median_cells), mode="nearest")
+        filled = elev[tuple(idx)]
+        del idx
+        elev = ndimage.median_filter(filled, size=int(config.median_cells), mode="nearest")
+        del filled
         elev[~known] = np.nan
     known = np.isfinite(elev)
-    # one median of the surroundings for both rules (it is most of their cost on a field-size grid)
-    ground = local_ground(elev.astype(np.float64), known, grid, config.ground_window_m) if known.any() else None
+    # one median of the surroundings for both rules (it is most of their cost on a field-size grid);
+    # float64 medians of the float64 heights, gathered from the float32 grid (local_ground)
+    ground = local_ground(elev, known, grid, config.ground_window_m) if known.any() else None
+    del known
     extra = pit_mask(elev, grid, rules, config.ground_window_m, ground=ground)
     if config.raised:
         extra |= raised_mask(elev, grid, rules, config.ground_window_m, ground=ground)
+    del ground  # 8 bytes a cell, not needed by the layers
     tm = terrain_map_in_bands(elev, grid, rules, extra_hazard=extra, variance_m2=var,
-                              band_rows=BAND_ROWS if band_rows is None else int(band_rows))
+                              band_rows=band_rows_for(grid.cols) if band_rows is None else int(band_rows),
+                              own_variance=overwrite)
     hazard = tm.hazard
     if config.dilate_cells > 0:
         hazard = ndimage.binary_dilation(hazard, iterations=int(config.dilate_cells)) & ~tm.unknown
@@ -824,8 +934,18 @@ def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules:
     return dataclasses.replace(tm, hazard=hazard, cost=cost)
 
 
-#: Rows of a band of :func:`terrain_map_in_bands` (its halo comes on top).
+#: Rows of a band of :func:`terrain_map_in_bands` (its halo comes on top), at most.
 BAND_ROWS = 512
+#: Cells of a band (rows x columns, without the halo): wider grids get fewer rows a band, so that a
+#: band's temporaries (about 100 bytes a cell) do not grow with the map's width.
+BAND_CELLS = 512 * 1664
+
+
+def band_rows_for(cols: int) -> int:
+    """Rows of a band of :func:`terrain_map_in_bands` on a grid of ``cols`` columns:
+    :data:`BAND_CELLS` / ``cols``, between 64 and :data:`BAND_ROWS` (512 up to the field's 1664
+    columns, 256 on field4's 3320)."""
+    return int(min(BAND_ROWS, max(64, BAND_CELLS // max(int(cols), 1))))
 
 
 def _band_halo(rules: HazardRules, resolution_m: float) -> int:
@@ -838,7 +958,7 @@ def _band_halo(rules: HazardRules, resolution_m: float) -> int:
 
 def terrain_map_in_bands(elevation: np.ndarray, grid: GridSpec, rules: HazardRules | None = None, *,
                          extra_hazard: np.ndarray | None = None, variance_m2: np.ndarray | None = None,
-                         band_rows: int = BAND_ROWS) -> TerrainMap:
+                         band_rows: int = BAND_ROWS, own_variance: bool = False) -> TerrainMap:
     """:func:`~heteronav.mapping.terrain.terrain_map_from_elevation` computed in bands of
     ``band_rows`` rows, each with a halo of the rows its filters reach: the same map, in the memory of
     the output layers and one band (``terrain_map_from_elevation`` on the whole grid peaks at about
@@ -860,6 +980,9 @@ def terrain_map_in_bands(elevation: np.ndarray, grid: GridSpec, rules: HazardRul
     variance_m2 : (H, W) float ndarray, optional
     band_rows : int
         Rows a band (>= 1).
+    own_variance : bool
+        ``variance_m2`` (float32) is the caller's to give up: its unknown cells are set to NaN in
+        place and it becomes the map's variance, instead of a copy.
 
     Returns
     -------
@@ -898,14 +1021,16 @@ def terrain_map_in_bands(elevation: np.ndarray, grid: GridSpec, rules: HazardRul
     out["elevation"][unk] = np.nan
     var = None
     if variance_m2 is not None:
-        var = np.asarray(variance_m2, np.float32).copy()
+        var = np.asarray(variance_m2, np.float32)
+        if not (own_variance and var is variance_m2):
+            var = var.copy()
         var[unk] = np.nan
     return TerrainMap(grid, out["elevation"], out["slope_rad"], out["step_m"], out["roughness_m"], hazard, unk,
                       out["cost"], rules, var)
 
 
 def fill_small_holes(elevation: np.ndarray, variance: np.ndarray, max_cells: int,
-                     max_range_m: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+                     max_range_m: float = np.inf, *, copy: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Sampling holes filled: unknown cells of a 4-connected patch of at most ``max_cells`` cells, or
     of a gap at most 2 cells wide between known cells (a binary closing of the known cells), not
     on the grid's edge, where the known cells around the whole unknown patch agree within
@@ -917,9 +1042,11 @@ def fill_small_holes(elevation: np.ndarray, variance: np.ndarray, max_cells: int
     A field rig pair's points are subsampled (``max_points_per_pair``); where a single pair sees
     the ground obliquely, a lattice of cells gets fewer than ``min_points`` points. Planners block
     unknown cells and inflate them by the robot's radius, so such a lattice closed whole corners of
-    a field crop to the planner (every start there was "in the robot-radius margin")."""
-    z = np.array(elevation, np.float32, copy=True)
-    v = np.array(variance, np.float32, copy=True)
+    a field crop to the planner (every start there was "in the robot-radius margin").
+
+    ``copy=False``: float32 inputs are filled in place (and returned) instead of copied."""
+    z = np.array(elevation, np.float32, copy=True if copy else None)
+    v = np.array(variance, np.float32, copy=True if copy else None)
     unk = ~np.isfinite(z)
     if not unk.any() or max_cells < 1:
         return z, v
@@ -974,5 +1101,5 @@ def disparity_variance(depth_m: np.ndarray, focal_px: float, baseline_m: float, 
 
 
 __all__ = ["MAX_TIE_GRADIENT", "PairTie", "TerrainBuildConfig", "build_terrain_from_points", "build_terrain_map",
-           "disparity_variance", "fill_small_holes", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "terrain_from_fused",
+           "disparity_variance", "band_rows_for", "fill_small_holes", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "terrain_from_fused",
            "terrain_map_in_bands", "tie_config", "tie_pairs"]
