@@ -258,7 +258,13 @@ def test_autoland_after_15_s_without_commands(lab_scene, monkeypatch):
 
 
 @pytest.mark.slow
-def test_video_through_the_client(lab_scene):
+def test_video_through_the_client(lab_scene, monkeypatch):
+    # the drone lands by itself 15 s (wall) after the last command; on a loaded machine the wait for
+    # the first frames can take that long, and the check below renders at the final pose: keep it
+    # flying here (the auto-landing has its own test above)
+    import heteronav.links.tello_sim as tello_sim
+
+    monkeypatch.setattr(tello_sim, "TELLO_AUTOLAND_S", 600.0)
     vport, sport = free_udp_port(), free_udp_port()
     emu = TelloEmulator(lab_scene, LINK_HOST, 0, sport, vport, TelloSimConfig(time_scale=2.0, noise_sigma=0.0,
                                                                              width_px=160, height_px=120))
