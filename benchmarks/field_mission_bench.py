@@ -37,12 +37,15 @@ def _tree_rss(proc) -> int:
     return total
 
 
-def run(scene: str, workers: int | None) -> dict:
+def run(scene: str, workers: int | None, survey: Path | None = None) -> dict:
+    """Run the mission on ``scene`` (simulation included) or, with ``survey``, on that survey folder
+    (the processing stages only, as on a real flight; the folder's truth scores it)."""
     import psutil
 
     shutil.rmtree(OUT, ignore_errors=True)
     exe = shutil.which("heteronav", path=str(Path(sys.executable).parent)) or "heteronav"
-    cmd = [exe, "mission", "--scene", scene, "--out", str(OUT)] + (["--workers", str(workers)] if workers else [])
+    source = ["--survey", str(survey)] if survey is not None else ["--scene", scene]
+    cmd = [exe, "mission", *source, "--out", str(OUT)] + (["--workers", str(workers)] if workers else [])
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ps = psutil.Process(proc.pid)
@@ -70,15 +73,15 @@ def run(scene: str, workers: int | None) -> dict:
     metrics = json.loads((OUT / "metrics.json").read_text())
     stages = [{"stage": s["name"], "status": s["status"], "seconds": round(float(s["seconds"]), 2),
                "message": s.get("message", "")} for s in metrics["stage_status"]]
-    shots = sum(1 for _ in (OUT / "survey" / "images").iterdir())
-    return {"scene": scene, "workers": workers or "every core", "command": " ".join(["heteronav", *cmd[1:]]),
+    shots = sum(1 for _ in ((OUT / "survey") if survey is None else survey).joinpath("images").iterdir())
+    return {"scene": scene if survey is None else f"{scene}_survey", "workers": workers or "every core", "command": " ".join(["heteronav", *cmd[1:]]),
             "wall_s": round(wall, 1),
             "peak_rss_mb": round(peak[0] / 2**20, 1), "shots": shots, "stages": stages, "rss_timeline": timeline,
             "returncode": proc.returncode, "stdout_tail": out.strip().splitlines()[-20:]}
 
 
 def report(row: dict, m: dict) -> None:
-    lines = ["# The field mission end to end (`heteronav mission --scene field`)", "",
+    lines = [f"# The mission end to end (`{row['command'].split(' --out')[0]}`)", "",
              f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} at start ("
              + ("a quiet machine" if m["load_avg_1m_at_start"] < 2.5 else
                 "**shared with other jobs while measured: timings are pessimistic**; rerun on a quiet machine")
@@ -103,6 +106,9 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--scene", default="field")
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--survey", type=Path, default=None,
+                    help="run on this survey folder of --scene (processing stages only); written to "
+                         "field_mission_{scene}_survey.*")
     ap.add_argument("--report-only", action="store_true", help="rewrite the .md from the saved .json")
     a = ap.parse_args()
     if a.report_only:
@@ -110,4 +116,4 @@ if __name__ == "__main__":
         saved["command"] = saved["command"] if saved["command"].startswith("heteronav") else "heteronav mission " + saved["command"].split(" ", 1)[1]
         report({k: v for k, v in saved.items() if k not in ("benchmark", "machine")}, saved["machine"])
     else:
-        report(run(a.scene, a.workers), machine())
+        report(run(a.scene, a.workers, a.survey), machine())
