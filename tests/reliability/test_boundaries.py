@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 
 import numpy as np
 import pytest
@@ -255,3 +256,45 @@ def test_an_interrupt_that_lands_in_a_finalizer_still_ends_the_command_as_interr
     assert res.exit_code == 143 and "Traceback" not in res.output and "Exception ignored" not in res.output
     assert res.output.strip().splitlines() == ["error: terminated; no output was written (every output folder "
                                                "and file was left as it was)"]
+
+
+def test_an_interrupt_that_lands_in_a_finalizer_stops_the_command_before_it_publishes(tmp_path):
+    """The signal landed in ``__del__`` while the command still had work to do: it is delivered
+    again at once, so the command stops there and publishes nothing (a survey interrupted early
+    must not finish and publish its folder before it reports the interrupt)."""
+    import gc
+    import signal
+
+    import typer
+
+    from heteronav.cli._ui import cli_errors
+    from heteronav.io.atomic import Terminated, atomic_dir
+
+    if signal.getsignal(signal.SIGTERM) != signal.SIG_DFL:
+        pytest.skip("SIGTERM has a handler in this test process; cli_errors then leaves it alone")
+    mini = typer.Typer()
+    reached: list[str] = []
+
+    class Finalised:
+        def __del__(self):
+            raise Terminated()  # what the SIGTERM handler does if the signal arrives here
+
+    @mini.command()
+    @cli_errors
+    def cmd() -> None:
+        Finalised()
+        gc.collect()
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:  # ordinary work: the re-delivered signal stops it here
+            time.sleep(0.01)
+        reached.append("end of work")
+        with atomic_dir(tmp_path / "out") as stage:
+            (stage / "a.txt").write_text("x")
+
+    t0 = time.monotonic()
+    res = runner.invoke(mini, [])
+    assert res.exit_code == 143 and "Exception ignored" not in res.output, res.output
+    assert res.output.strip().splitlines() == ["error: terminated; no output was written (every output folder "
+                                               "and file was left as it was)"]
+    assert reached == [] and time.monotonic() - t0 < 4.0
+    assert not (tmp_path / "out").exists()

@@ -8,7 +8,9 @@ markup off, so a ``[`` in a path prints literally and ``pip install 'heteronav[g
 from __future__ import annotations
 
 import functools
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -57,12 +59,34 @@ def _interrupts_in_finalizers(caught: list) -> Iterator[None]:
     """An interrupt (SIGINT, or SIGTERM as ``Terminated``) whose handler runs inside a finalizer
     (``__del__``, a weakref callback) cannot propagate: Python prints it as "Exception ignored" with a
     traceback and goes on. For the block, such an interrupt is recorded in ``caught`` instead of
-    printed, so the command can still end as interrupted; other unraisable errors print as usual."""
+    printed, and delivered again a few milliseconds later (``_thread.interrupt_main`` from a timer
+    thread, so that its handler runs in ordinary code and the block stops there, before it publishes
+    anything); other unraisable errors print as usual. The timers are cancelled when the block ends.
+    """
+    import _thread
+
+    from heteronav.io.atomic import Terminated
+
     previous = sys.unraisablehook
+    timers: list[threading.Timer] = []
+    lock = threading.Lock()
+    closed = False
+
+    def again(signum: int) -> None:
+        with lock:
+            if not closed:
+                _thread.interrupt_main(signum)  # runs the Python handler; nothing if SIG_DFL/SIG_IGN
 
     def hook(unraisable) -> None:
         if isinstance(unraisable.exc_value, KeyboardInterrupt):
             caught.append(unraisable.exc_value)
+            signum = signal.SIGTERM if isinstance(unraisable.exc_value, Terminated) else signal.SIGINT
+            timer = threading.Timer(0.005, again, (signum,))
+            timer.daemon = True
+            with lock:
+                if not closed:
+                    timers.append(timer)
+                    timer.start()
         else:
             previous(unraisable)
 
@@ -70,6 +94,10 @@ def _interrupts_in_finalizers(caught: list) -> Iterator[None]:
     try:
         yield
     finally:
+        with lock:
+            closed = True
+        for timer in timers:
+            timer.cancel()
         sys.unraisablehook = previous
 
 
