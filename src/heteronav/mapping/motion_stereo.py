@@ -39,6 +39,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -51,8 +52,7 @@ from heteronav.geometry.pose import Pose
 from heteronav.mapping.frames import TelemetrySigma
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.perception.postprocess import PostProcess
-from heteronav.mapping.terrain_build import (TerrainBuildConfig, build_terrain_from_points, disparity_variance,
-                                             tie_pairs)
+from heteronav.mapping.terrain_build import TerrainBuildConfig, disparity_variance, tie_pairs
 from heteronav.progress import ProgressHook
 
 #: Post-processing of motion-stereo disparities: the survey preset's sub-pixel refinement and
@@ -874,7 +874,7 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
                        names: list[str] | None = None, ground_z_m: float = 0.0,
                        config: MotionStereoConfig | None = None, build: TerrainBuildConfig | None = None,
                        rng=None, progress: ProgressHook | None = None,
-                       marker: dict | None = None, gcp=None) -> tuple[TerrainMap, dict]:
+                       marker: dict | None = None, gcp=None, work_dir=None) -> tuple[TerrainMap, dict]:
     """A terrain map from the ordinary shots of one moving camera (the single-camera path).
 
     Parameters
@@ -912,6 +912,13 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         (the control fixes the tilt: ``level_ground`` says so); with fewer, the block is levelled
         first and the GCPs fix the rest. ``report["ground_control"]``: per GCP its residual in px and
         on the ground, and the flags.
+    work_dir : path-like, optional
+        Where each pair's points go between its depth and the fusion (about 13 MB a pair at the
+        default 400,000 points; default a temporary folder, removed afterwards). Memory holds one
+        pair's points, every shot's features, one fusion tile's points and the map grid
+        (:func:`heteronav.mapping.terrain_stream.fuse_point_files`): the map is
+        :func:`~heteronav.mapping.terrain_build.build_terrain_from_points` of the tied points, cell
+        for cell.
 
     Returns
     -------
@@ -926,7 +933,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         SIFT detected, once;
         ``match_pose``: matching and five-point pose of every candidate pair; ``adjust``: rotations
         and the block adjustment; ``depth``: rectification, disparity and points of the pairs that
-        gave depth), with the numbers of ``pairs`` and ``shots``; ``poses``: each shot's
+        gave depth; ``tie_fuse``: the tie, its corrections applied and the fusion with the layers),
+        with the numbers of ``pairs`` and ``shots``; ``poses``: each shot's
         ``world_from_camera`` (4x4) as used for depth (adjusted, scaled), or its telemetry pose.
 
     Raises
@@ -948,26 +956,32 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
     cands = select_pairs(camera, poses, ground_z_m, cfg, sigma.gps_sigma_m)
     chosen = [c for c in cands if c.reason is None]
     report_pairs = [c.to_dict(names) for c in cands if c.reason is not None]
-    cache: dict[int, tuple[np.ndarray, Features]] = {}
+    cache: dict[int, Features] = {}
 
     clock = {"features": 0.0, "match_pose": 0.0, "adjust": 0.0, "depth": 0.0}
 
-    def shot(i):  # each shot decoded and its features detected once, for every pair and the adjustment
+    def shot(i):  # each shot's features detected once, for every pair and the adjustment
         if i not in cache:
             t = time.perf_counter()
             img = get(i)
-            cache[i] = (img, detect_features(img, cfg.max_features))
+            cache[i] = detect_features(img, cfg.max_features)
             clock["features"] += time.perf_counter() - t
-        return cache[i]
+            return img, cache[i]
+        # images given lazily are decoded again when needed (at the field, 300+ shots held decoded
+        # were 2 MB each on top of their features); a sequence's are at hand
+        return get(i), cache[i]
 
-    pts, variances, pivots, secs, heights, centres = [], [], [], [], [], []
+    def features(i):
+        return shot(i)[1] if i not in cache else cache[i]
+
+    pivots, secs, heights, centres, files = [], [], [], [], []
     if progress:
         progress(0, 2 * len(chosen), "motion stereo pairs")
     rels = []
     for k, c in enumerate(chosen):  # 1. relative poses from features, checked against the telemetry
         t0 = time.perf_counter()
-        (im1, f1), (im2, f2) = shot(c.i), shot(c.j)
-        rels.append(pair_relative_pose(im1, im2, camera, poses[c.i], poses[c.j], sigma, features=(f1, f2),
+        f1, f2 = features(c.i), features(c.j)
+        rels.append(pair_relative_pose(None, None, camera, poses[c.i], poses[c.j], sigma, features=(f1, f2),
                                        config=cfg, rng=gen))
         secs.append(time.perf_counter() - t0)
         if progress:
@@ -999,37 +1013,73 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
                                     scale is not None and scale.reason == "used")
     if adjustment is not None:
         rels = [_relative_from_poses(r, refined[c.i], refined[c.j]) for c, r in zip(chosen, rels)]
-    for k, (c, rel) in enumerate(zip(chosen, rels)):  # 3. rectified depth of each pair
-        t0 = time.perf_counter()
-        (im1, f1), (im2, f2) = shot(c.i), shot(c.j)
-        res = pair_depth(im1, im2, camera, refined[c.i], refined[c.j], sigma, config=cfg, build=bcfg, rng=gen,
-                         relative=rel)
-        entry = c.to_dict(names)
-        if isinstance(res, PairDepth):
-            entry.update(res.report)
-            pts.append(res.points)
-            variances.append(res.variances)
-            pivots.append(res.pivot_xy)
-            centres.append(res.centre_m)
-            heights.append(c.height_m)
-            secs[k] += time.perf_counter() - t0
-            clock["depth"] += time.perf_counter() - t0
-        else:
-            entry.update({"reason": res.reason, "detail": res.detail, "matches": res.matches,
-                          "inliers": res.inliers})
-            secs[k] = None
-        report_pairs.append(entry)
-        if progress:
-            progress(len(chosen) + k + 1, 2 * len(chosen), "motion stereo pairs")
+    from heteronav.mapping.parallel_tasks import work_folder
+    from heteronav.mapping.terrain_stream import tie_grid
+
+    with work_folder(work_dir, "heteronav-motion-stereo-") as wd:
+        tg = tie_grid(grid)
+        for k, (c, rel) in enumerate(zip(chosen, rels)):  # 3. rectified depth of each pair
+            t0 = time.perf_counter()
+            if rel.second_from_first is None:  # refused by the pose check: no image needed
+                res = rel
+            else:
+                res = pair_depth(get(c.i), get(c.j), camera, refined[c.i], refined[c.j], sigma, config=cfg,
+                                 build=bcfg, rng=gen, relative=rel)
+            entry = c.to_dict(names)
+            if isinstance(res, PairDepth):
+                entry.update(res.report)
+                # each pair's points to disk with a small tie summary (a field survey's 400+ pairs held
+                # 13 MB each; terrain_stream does the same for the rig)
+                files.append(_write_pair_points(Path(wd) / f"pair_{k:05d}.npz", res.points, res.variances, tg))
+                pivots.append(res.pivot_xy)
+                centres.append(res.centre_m)
+                heights.append(c.height_m)
+                secs[k] += time.perf_counter() - t0
+                clock["depth"] += time.perf_counter() - t0
+                del res
+            else:
+                entry.update({"reason": res.reason, "detail": res.detail, "matches": res.matches,
+                              "inliers": res.inliers})
+                secs[k] = None
+            report_pairs.append(entry)
+            if progress:
+                progress(len(chosen) + k + 1, 2 * len(chosen), "motion stereo pairs")
+        clock = dict(clock, pairs=len(chosen), shots=len(cache))
+        cache.clear()  # the features: not held through the tie and the fusion
+        tm, report = _fuse_pairs(files, pivots, centres, heights, report_pairs, secs, clock, adjustment, scale,
+                                 levelling, control, gcp, refined, names, grid, hazard_rules, sigma, bcfg, wd,
+                                 progress)
+    return tm, report
+
+
+def _write_pair_points(path: Path, points: np.ndarray, variances: np.ndarray, tg: GridSpec) -> dict:
+    """One pair's points and height variances to ``path`` (``points``, ``var``), and what the tie and
+    the tiles need of them: the tie summary (median height per tie cell), the bounding box."""
+    from heteronav.io.atomic import atomic_path
+    from heteronav.mapping.terrain_stream import tie_summary
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, points=points, var=variances)
+    cells, z = tie_summary(points, tg)
+    return {"points": str(path), "tie_cells": cells, "tie_z": z, "n": int(len(points))}
+
+
+def _fuse_pairs(files, pivots, centres, heights, report_pairs, secs, clock, adjustment, scale, levelling, control,
+                gcp, refined, names, grid, hazard_rules, sigma, bcfg, wd, progress):
+    """The pairs' written points tied (:func:`tie_pairs` on their summaries, applied as a depth scale:
+    :meth:`PairTie.apply_scaled`) and fused per tile (:func:`terrain_stream.fuse_point_files`);
+    the report of :func:`terrain_from_shots`."""
+    from heteronav.mapping.terrain_stream import fuse_point_files, release_freed_memory, tie_grid
+    n = len(refined)
     secs = [v for v in secs if v is not None]
     report_pairs.sort(key=lambda e: (e["i"], e["j"]))
     counts: dict[str, int] = {}
     for e in report_pairs:
         if e["reason"] is not None:
             counts[e["reason"]] = counts.get(e["reason"], 0) + 1
-    report = {"pairs": report_pairs, "pairs_used": len(pts), "pairs_rejected": counts,
+    report = {"pairs": report_pairs, "pairs_used": len(files), "pairs_rejected": counts,
               "seconds_per_pair": float(np.mean(secs)) if secs else None, "tie": None,
-              "timing_s": dict(clock, pairs=len(chosen), shots=len(cache)),
+              "timing_s": clock,
               "adjustment": adjustment.to_dict() if adjustment is not None else None,
               "marker_scale": scale.to_dict() if scale is not None else None,
               "level_ground": levelling.to_dict() if levelling is not None else None,
@@ -1038,10 +1088,13 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
                                                                reason="no block adjustment to fix")),
               "poses": [{"shot": names[k], "world_from_camera": np.round(refined[k].matrix(), 7).tolist()}
                         for k in range(n)]}
-    if not pts:
+    if not files:
         why = ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) or "no two shots overlap"
         raise InputError(f"images: no pair of shots gave depth ({why})")
-    if bcfg.tie and len(pts) > 1:
+    t_fuse = time.perf_counter()
+    tg = tie_grid(grid)
+    entries = []
+    if bcfg.tie and len(files) > 1:
         # prior height error of a pair: altitude error plus the depth-scale error (baseline error / baseline)
         b = np.array([e["baseline_m"] for e in report_pairs if e["reason"] is None])
         h = np.array(heights)
@@ -1052,12 +1105,37 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         b_sig = 0.0 if one_block else np.sqrt(2) * sigma.gps_sigma_m
         off = np.sqrt(sigma.altitude_sigma_m ** 2 + (h * b_sig / b) ** 2) + 1e-3
         slope = np.tan(np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)))
-        tie = tie_pairs(pts, np.array(pivots), grid, off, slope)
-        pts = [tie.apply_scaled(k, q, centres[k]) for k, q in enumerate(pts)]
+        summary = []
+        for f in files:  # one point per tie cell at the pair's median height there (min_points=1 below)
+            c = np.asarray(f["tie_cells"], np.int64)
+            xy = tg.cell_to_world(np.stack([c // tg.cols, c % tg.cols], 1).astype(float))
+            summary.append(np.c_[xy, np.asarray(f["tie_z"], float)])
+        tie = tie_pairs(summary, np.array(pivots), grid, off, slope, min_points=1)
+        del summary
         report["tie"] = {"rms_before_m": tie.residual_before_m, "rms_after_m": tie.residual_after_m,
                          "links": tie.links, "offsets_m": [round(float(v), 5) for v in tie.offset_m]}
-    tm = build_terrain_from_points(pts, variances, grid, hazard_rules, bcfg)
+        for k, f in enumerate(files):  # each pair's correction applied in its file, one pair in memory
+            with np.load(f["points"], allow_pickle=False) as z:
+                q, v = tie.apply_scaled(k, z["points"], centres[k]), z["var"]
+            _write_pair_points(Path(f["points"]), q, v, tg)
+            entries.append((f["points"], _bbox(q), 0.0, (0.0, 0.0), (0.0, 0.0), None))
+            del q, v
+    else:
+        for f in files:
+            with np.load(f["points"], allow_pickle=False) as z:
+                entries.append((f["points"], _bbox(z["points"]), 0.0, (0.0, 0.0), (0.0, 0.0), None))
+    release_freed_memory()
+    tm = fuse_point_files(entries, grid, hazard_rules, bcfg, work_dir=wd, progress=progress)
+    report["timing_s"]["tie_fuse"] = time.perf_counter() - t_fuse
     return tm, report
+
+
+def _bbox(points: np.ndarray):
+    """(x0, x1, y0, y1) of (N, 3) points [m], or None without a point."""
+    if len(points) == 0:
+        return None
+    return (float(points[:, 0].min()), float(points[:, 0].max()), float(points[:, 1].min()),
+            float(points[:, 1].max()))
 
 
 __all__ = ["Features", "MotionStereoConfig", "PairCandidate", "PairDepth", "REASONS", "RelativePose",

@@ -84,7 +84,7 @@ def tie_grid(grid: GridSpec) -> GridSpec:
                      grid.origin_xy[1] + grid.resolution_m / 2 - cell / 2))
 
 
-def _tie_summary(points: np.ndarray, tg: GridSpec) -> tuple[np.ndarray, np.ndarray]:
+def tie_summary(points: np.ndarray, tg: GridSpec) -> tuple[np.ndarray, np.ndarray]:
     """(cells, median z) of the tie cells holding at least :data:`TIE_MIN_POINTS` of ``points``."""
     if len(points) == 0:
         return np.zeros(0, np.int64), np.zeros(0)
@@ -154,7 +154,7 @@ def pair_points_task(item, *, out_dir: str, grid: dict, config: TerrainBuildConf
     out = Path(out_dir) / f"{item['name']}.npz"
     with atomic_path(out) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, points=q, var=var)
-    cells, tz = _tie_summary(q, tie_grid(GridSpec.from_dict(grid)))
+    cells, tz = tie_summary(q, tie_grid(GridSpec.from_dict(grid)))
     res = {"points": str(out), "n": int(len(q)), "tie_cells": cells, "tie_z": tz,
            "bbox": None if len(q) == 0 else (float(q[:, 0].min()), float(q[:, 0].max()),
                                             float(q[:, 1].min()), float(q[:, 1].max()))}
@@ -245,6 +245,75 @@ def _tiles(grid: GridSpec, size: int):
             yield r0, min(r0 + size, grid.rows), c0, min(c0 + size, grid.cols)
 
 
+def fuse_point_files(entries, grid: GridSpec, rules: HazardRules | None = None,
+                     config: TerrainBuildConfig | None = None, *, executor=None, work_dir, progress=None,
+                     tile_cells: int = TILE_CELLS) -> TerrainMap:
+    """Steps 3 and 4 of the module notes: the pairs' point files fused per tile, then the layers.
+
+    Parameters
+    ----------
+    entries : list of (str, bbox, offset, (sx, sy), (px, py), (ux, uy) or None)
+        Per pair: its ``.npz`` (``points`` (N, 3) world [m], ``var`` (N,) [m^2]), its bounding box
+        (x0, x1, y0, y1) [m] or None (no point), and its tie correction as :func:`fuse_tile_task`
+        applies it (zeros and None: the points as written).
+    grid : GridSpec
+        The map grid.
+    rules : HazardRules, optional
+    config : TerrainBuildConfig, optional
+    executor : heteronav.parallel.Executor, optional
+    work_dir : path-like
+        An existing folder for the tiles' files (removed as they are read).
+    progress : ProgressHook, optional
+    tile_cells : int
+        Side of a fusion tile [cells].
+
+    Returns
+    -------
+    TerrainMap
+        ``build_terrain_from_points`` of the (corrected) points, cell for cell.
+    """
+    from heteronav.mapping.terrain_build import terrain_from_fused
+    from heteronav.parallel import run_map
+
+    rules = rules or HazardRules()
+    config = config or TerrainBuildConfig()
+    gd = grid.to_dict()
+    tiles = []
+    for r0, r1, c0, c1 in _tiles(grid, int(tile_cells)):
+        # the tile's extent grown by a cell: a box test that can only keep too many pairs
+        (x0, y1), (x1, y0) = grid.cell_to_world(np.array([[r0 - 1.5, c0 - 1.5], [r1 + 0.5, c1 + 0.5]], float))
+        reach = []
+        for path, b, off, sl, piv, u in entries:
+            if b is None:
+                continue
+            ux, uy = (0.0, 0.0) if u is None else u
+            if b[0] + ux <= x1 and b[1] + ux >= x0 and b[2] + uy <= y1 and b[3] + uy >= y0:
+                reach.append((path, off, sl, piv) + ((u,) if u is not None else ()))
+        if reach:
+            tiles.append(((r0, r1, c0, c1), reach))
+    tile_dir = Path(work_dir) / "tiles"
+    tile_dir.mkdir(exist_ok=True)
+    # each tile's fused arrays to a file: this process reads them one by one into the grid
+    # (receiving every tile's at once held 12 bytes a cell on top of the grid's 8)
+    files = run_map(executor, fuse_tile_task, tiles, label="fusing tiles",
+                    names=[f"tile r{t[0][0]} c{t[0][2]}" for t in tiles], progress=progress, grid=gd,
+                    min_points=config.min_points, gate_sigma=config.gate_sigma, floor_sigma_m=config.floor_sigma_m,
+                    out_dir=str(tile_dir))
+    spans = [t[0] for t in tiles]
+    del tiles
+    elev = np.full(grid.shape, np.nan, np.float32)
+    var = np.full(grid.shape, np.nan, np.float32)
+    for (r0, r1, c0, c1), f in zip(spans, files):  # each tile into the map, its file removed as it goes
+        with np.load(f, allow_pickle=False) as z:
+            elev[r0:r1, c0:c1], var[r0:r1, c0:c1] = z["elevation"], z["variance"]
+        Path(f).unlink()
+    release_freed_memory()
+    # the layers on the fused grid (build_terrain_from_points with one point per known cell at its fused
+    # height and variance, whose fusion is that point: the same floats, without the points)
+    # (the grid is this function's own: the hole filling writes into it instead of copying it)
+    return terrain_from_fused(*_one_point_fusion(elev, var), grid, rules, replace(config, min_points=1), overwrite=True)
+
+
 def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules | None = None,
                            config: TerrainBuildConfig | None = None, *, executor=None, work_dir=None, post=None,
                            keep_disparity: int | None = None, progress=None,
@@ -283,7 +352,7 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
     InputError
         Without pairs, or when no point falls on the grid.
     """
-    from heteronav.mapping.terrain_build import terrain_from_fused, tie_pairs
+    from heteronav.mapping.terrain_build import tie_pairs
     from heteronav.parallel import run_map
 
     if not pairs:
@@ -316,44 +385,15 @@ def terrain_from_rig_pairs(pairs: list[dict], grid: GridSpec, rules: HazardRules
             offset, slope, shift = tie.offset_m, tie.slope_xy, tie.shift_xy
             if tie_report is not None:
                 tie_report.update(tie.to_dict())
-        tiles = []
-        for r0, r1, c0, c1 in _tiles(grid, int(tile_cells)):
-            # the tile's extent grown by a cell: a box test that can only keep too many pairs
-            (x0, y1), (x1, y0) = grid.cell_to_world(np.array([[r0 - 1.5, c0 - 1.5], [r1 + 0.5, c1 + 0.5]], float))
-            reach = []
-            for k, r in enumerate(res):
-                b = r["bbox"]
-                if b is None:
-                    continue
-                u = (0.0, 0.0) if shift is None else (float(shift[k][0]), float(shift[k][1]))
-                if b[0] + u[0] <= x1 and b[1] + u[0] >= x0 and b[2] + u[1] <= y1 and b[3] + u[1] >= y0:
-                    reach.append((r["points"], float(offset[k]), tuple(slope[k]), tuple(pivots[k]))
-                                 + ((u,) if shift is not None else ()))
-            if reach:
-                tiles.append(((r0, r1, c0, c1), reach))
+        entries = []
+        for k, r in enumerate(res):
+            u = None if shift is None else (float(shift[k][0]), float(shift[k][1]))
+            entries.append((r["points"], r["bbox"], float(offset[k]), tuple(slope[k]), tuple(pivots[k]), u))
         del res  # the pairs' tie summaries
-        tile_dir = Path(wd) / "tiles"
-        tile_dir.mkdir(exist_ok=True)
-        # each tile's fused arrays to a file: this process reads them one by one into the grid
-        # (receiving every tile's at once held 12 bytes a cell on top of the grid's 8)
-        files = run_map(executor, fuse_tile_task, tiles, label="fusing tiles",
-                        names=[f"tile r{t[0][0]} c{t[0][2]}" for t in tiles], progress=progress, grid=gd,
-                        min_points=config.min_points, gate_sigma=config.gate_sigma, floor_sigma_m=config.floor_sigma_m,
-                        out_dir=str(tile_dir))
-        spans = [t[0] for t in tiles]
-        del tiles
-        elev = np.full(grid.shape, np.nan, np.float32)
-        var = np.full(grid.shape, np.nan, np.float32)
-        for (r0, r1, c0, c1), f in zip(spans, files):  # each tile into the map, its file removed as it goes
-            with np.load(f, allow_pickle=False) as z:
-                elev[r0:r1, c0:c1], var[r0:r1, c0:c1] = z["elevation"], z["variance"]
-            Path(f).unlink()
-    release_freed_memory()
-    # the layers on the fused grid (build_terrain_from_points with one point per known cell at its fused
-    # height and variance, whose fusion is that point: the same floats, without the points)
-    # (the grid is this function's own: the hole filling writes into it instead of copying it)
-    tm = terrain_from_fused(*_one_point_fusion(elev, var), grid, rules, replace(config, min_points=1), overwrite=True)
+        tm = fuse_point_files(entries, grid, rules, config, executor=executor, work_dir=wd, progress=progress,
+                              tile_cells=tile_cells)
     return tm, kept
 
 
-__all__ = ["TILE_CELLS", "fuse_tile_task", "pair_points_task", "release_freed_memory", "terrain_from_rig_pairs", "tie_grid"]
+__all__ = ["TILE_CELLS", "fuse_point_files", "fuse_tile_task", "pair_points_task", "release_freed_memory", "terrain_from_rig_pairs", "tie_grid",
+           "tie_summary"]

@@ -1,0 +1,105 @@
+"""Motion stereo in flat memory (issue 12, the whole field with one camera): each pair's points on disk,
+the tie from their summaries, the fusion per tile; against the one-shot build on the same points."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from heteronav.geometry.grid import GridSpec
+from heteronav.mapping.terrain import HazardRules
+from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_from_points, tie_pairs
+from heteronav.mapping.terrain_stream import fuse_point_files, tie_grid, tie_summary
+
+GRID = GridSpec((90, 110), 0.02, (0.01, 1.79))
+
+
+def _pairs(rng, k: int, n: int = 4000):
+    """k overlapping patches of a gentle surface with a box, each with its own height error and noise."""
+    out, var = [], []
+    for i in range(k):
+        cx, cy = rng.uniform(0.5, 1.7), rng.uniform(0.4, 1.4)
+        xy = np.c_[rng.uniform(cx - 0.5, cx + 0.5, n), rng.uniform(cy - 0.4, cy + 0.4, n)]
+        z = 0.02 * np.sin(3 * xy[:, 0]) + 0.1 * ((np.abs(xy[:, 0] - 1.1) < 0.1) & (np.abs(xy[:, 1] - 0.9) < 0.1))
+        z = z + rng.normal(0, 0.003, n) + rng.normal(0, 0.01)
+        out.append(np.c_[xy, z])
+        var.append(np.full(n, 0.003 ** 2) * rng.uniform(0.5, 2.0, n))
+    return out, var
+
+
+def _write(tmp_path, pts, var):
+    from heteronav.mapping.motion_stereo import _bbox
+
+    entries = []
+    for k, (p, v) in enumerate(zip(pts, var)):
+        f = tmp_path / f"p{k}.npz"
+        np.savez(f, points=p, var=v)
+        entries.append((str(f), _bbox(p), 0.0, (0.0, 0.0), (0.0, 0.0), None))
+    return entries
+
+
+@settings(max_examples=6, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 5), st.sampled_from([7, 32, 384]))
+def test_fused_point_files_equal_the_one_shot_build(tmp_path_factory, seed, k, tile):
+    rng = np.random.default_rng(seed)
+    pts, var = _pairs(rng, k)
+    cfg = TerrainBuildConfig(ground_window_m=0.3)
+    rules = HazardRules()
+    ref = build_terrain_from_points(pts, var, GRID, rules, cfg)
+    wd = tmp_path_factory.mktemp("fuse")
+    got = fuse_point_files(_write(wd, pts, var), GRID, rules, cfg, work_dir=wd, tile_cells=tile)
+    for name in ("elevation", "variance_m2", "hazard", "unknown", "step_m", "slope_rad"):
+        a, b = getattr(ref, name), getattr(got, name)
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    assert not list((wd / "tiles").iterdir())  # each tile's file removed once read
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 6))
+def test_tie_on_the_summaries_equals_the_tie_on_every_point(seed, k):
+    rng = np.random.default_rng(seed)
+    pts, _ = _pairs(rng, k)
+    piv = rng.uniform(0.4, 1.6, (k, 2))
+    full = tie_pairs(pts, piv, GRID, 0.02, 0.01)
+    tg = tie_grid(GRID)
+    summary = []
+    for p in pts:
+        c, z = tie_summary(p, tg)
+        summary.append(np.c_[tg.cell_to_world(np.stack([c // tg.cols, c % tg.cols], 1).astype(float)), z])
+    short = tie_pairs(summary, piv, GRID, 0.02, 0.01, min_points=1)
+    np.testing.assert_allclose(short.offset_m, full.offset_m, atol=1e-12)
+    np.testing.assert_allclose(short.slope_xy, full.slope_xy, atol=1e-12)
+    assert short.links == full.links
+
+
+@pytest.mark.slow
+def test_motion_stereo_streamed_map_is_the_one_shot_build_of_its_tied_points(tmp_path):
+    """The pairs' files left in ``work_dir`` hold the tied points; their one-shot build is the map."""
+    from heteronav.geometry.camera import Camera
+    from heteronav.geometry.pose import world_from_nadir_camera
+    from heteronav.mapping.motion_stereo import terrain_from_shots
+    from heteronav.sim import load_config, load_scene
+    from heteronav.sim.render import render
+
+    from .test_motion_stereo import SMALL
+
+    (tmp_path / "small.yaml").write_text(SMALL)
+    scene = load_scene(load_config(tmp_path / "small.yaml"))
+    cam = Camera.from_fov(320, 240, 70.0)
+    poses = [world_from_nadir_camera(np.array([0.7 + 0.25 * i, 0.9 + 0.3 * j, 1.2]), 0, 0, np.pi / 2)
+             for j in range(2) for i in range(3)]
+    images = [render(scene, cam, p).image for p in poses]
+    grid = GridSpec((130, 170), 0.01, (0.2, 1.6))
+    cfg = TerrainBuildConfig(ground_window_m=0.3)
+    tm, rep = terrain_from_shots(images, cam, poses, grid, sigma=None, build=cfg, rng=0, work_dir=tmp_path / "w")
+    files = sorted((tmp_path / "w").glob("pair_*.npz"))
+    assert rep["pairs_used"] == len(files) >= 3 and rep["tie"] is not None
+    pts, var = [], []
+    for f in files:
+        with np.load(f) as z:
+            pts.append(z["points"])
+            var.append(z["var"])
+    ref = build_terrain_from_points(pts, var, grid, None, cfg)
+    np.testing.assert_array_equal(ref.elevation, tm.elevation)
+    np.testing.assert_array_equal(ref.hazard, tm.hazard)
+    assert rep["timing_s"]["tie_fuse"] > 0 and rep["timing_s"]["shots"] == 6
