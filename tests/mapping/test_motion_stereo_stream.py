@@ -103,3 +103,57 @@ def test_motion_stereo_streamed_map_is_the_one_shot_build_of_its_tied_points(tmp
     np.testing.assert_array_equal(ref.elevation, tm.elevation)
     np.testing.assert_array_equal(ref.hazard, tm.hazard)
     assert rep["timing_s"]["tie_fuse"] > 0 and rep["timing_s"]["shots"] == 6
+
+
+def test_textureless_marks_uniform_patches_only():
+    from heteronav.mapping.motion_stereo import textureless
+
+    rng = np.random.default_rng(3)
+    img = np.full((60, 80, 3), 30, np.uint8)
+    img[:, 40:] = rng.integers(60, 200, (60, 40, 3), dtype=np.uint8)  # textured right half
+    m = textureless(img, 1.0, 7)
+    assert m[:, :37].all()  # every 7x7 window wholly in the uniform half
+    assert not m[:, 40:].any()  # a window touching texture, or wholly in it, is not textureless
+    # a faint texture of about 2 grey levels (the field's grass at its faintest) is kept
+    faint = (30 + rng.normal(0, 2.0, (60, 80))).clip(0, 255).astype(np.uint8)
+    assert textureless(faint, 1.0, 7).mean() < 0.01
+    with pytest.raises(Exception, match="^texture_window_px"):
+        from heteronav.mapping.motion_stereo import MotionStereoConfig
+
+        MotionStereoConfig(texture_window_px=4)
+
+
+@pytest.mark.slow
+def test_no_depth_from_a_textureless_region_of_a_pair():
+    """Two shots of a textured ground whose western half is uniform (the dark beyond a scene's edge):
+    with the texture gate no point lands there; without it SGBM fills it."""
+    from heteronav.geometry.camera import Camera
+    from heteronav.geometry.pose import world_from_nadir_camera
+    from heteronav.mapping.frames import TelemetrySigma
+    from heteronav.mapping.motion_stereo import MotionStereoConfig, pair_depth
+    from heteronav.sim import load_config, load_scene
+    from heteronav.sim.render import render
+
+    from .test_motion_stereo import SMALL
+
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        (Path(d) / "s.yaml").write_text(SMALL)
+        scene = load_scene(load_config(Path(d) / "s.yaml"))
+    cam = Camera.from_fov(320, 240, 70.0)
+    # at x = 0.3 the shots see the scene's western edge (x = 0) a third of the way in, the rest beyond it
+    p1 = world_from_nadir_camera(np.array([0.3, 1.0, 1.2]), 0, 0, np.pi / 2)
+    p2 = world_from_nadir_camera(np.array([0.6, 1.0, 1.2]), 0, 0, np.pi / 2)
+    a, b = render(scene, cam, p1).image, render(scene, cam, p2).image
+    sig = TelemetrySigma(1e-4, 1e-4, 0.01)
+    on = pair_depth(a, b, cam, p1, p2, sig, rng=0)
+    off = pair_depth(a, b, cam, p1, p2, sig, rng=0, config=MotionStereoConfig(min_texture=0))
+    beyond = lambda q: int((q.points[:, 0] < -0.05).sum())  # noqa: E731
+    # without the gate SGBM fills the uniform dark with disparities propagated from the scene's edge
+    # (measured: 8601 points beyond x = -0.05 m); with it about 1 % of those are left (windows that
+    # reach across the edge), and the textured ground keeps its points
+    assert beyond(off) > 2000
+    assert beyond(on) <= 0.02 * beyond(off)
+    assert len(on.points) > 0.8 * (len(off.points) - beyond(off))

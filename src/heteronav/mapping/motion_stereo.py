@@ -87,7 +87,7 @@ FLANN_CHECKS = 32
 
 #: Reasons a candidate pair is not used (the per-pair report's ``reason`` field).
 REASONS = ("too_little_overlap", "baseline_too_short", "baseline_too_long", "too_few_matches",
-           "pose_disagrees_with_telemetry", "no_disparity")
+           "pose_disagrees_with_telemetry", "no_disparity", "tie_outlier")
 
 
 @dataclass(frozen=True)
@@ -149,6 +149,23 @@ class MotionStereoConfig:
         target; use 1-2 for hand-clicked points).
     gcp_gate_px : float
         A GCP observation whose residual exceeds this after the control fit is flagged [px] (default 3).
+    min_texture : float
+        Least standard deviation of the reference view's grey levels (0-255) over a
+        ``texture_window_px`` square around a pixel for its disparity to count (default 1; 0: off).
+        Semi-global matching fills a textureless region (a lake, snow, the dark beyond the edge of
+        a simulated scene) with disparities propagated from its rims, which are wrong: on the whole
+        field the shots at the western line ends, half beyond the scene, put a fake ground 0.75 m
+        low there, and the step from it to the real ground made false hazards along the whole
+        western edge (hazard precision 0.59). 1 grey level is below any textured ground's (the
+        field's grass: 2.5 at the 0.1th percentile) and any camera's noise.
+    texture_window_px : int
+        Side of that square [px] (default 7, odd).
+    tie_gate_sigma : float
+        A pair whose height correction from the tie exceeds this many of its prior sigmas (the
+        stated altitude error, and the baseline's where the block is not one) is left out of the
+        fusion with the reason ``tie_outlier`` (default 5). On the whole field 7 of 457 pairs needed
+        1.2-2.2 m against a 0.2 m prior: pairs of shots the block adjustment placed up to 1 m off,
+        which the tie can lift but not move sideways.
     """
 
     min_overlap: float = 0.5
@@ -172,8 +189,15 @@ class MotionStereoConfig:
     level_floor_deg: float = 0.25
     gcp_sigma_px: float = 0.5
     gcp_gate_px: float = 3.0
+    min_texture: float = 1.0
+    texture_window_px: int = 7
+    tie_gate_sigma: float = 5.0
 
     def __post_init__(self) -> None:
+        if not self.min_texture >= 0:
+            raise InputError(f"min_texture: expected >= 0 grey levels, got {self.min_texture}")
+        if int(self.texture_window_px) < 3 or int(self.texture_window_px) % 2 == 0:
+            raise InputError(f"texture_window_px: expected an odd size >= 3, got {self.texture_window_px}")
         in_range("min_overlap", self.min_overlap, 0.0, 1.0)
         positive("min_b_over_h", self.min_b_over_h)
         if not self.min_b_over_h < self.max_b_over_h:
@@ -614,6 +638,8 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
     d = disparity(left, right, preset="survey", min_disp=d_lo, max_disp=d_hi, focal_px=rect.focal_px,
                   baseline_m=rect.baseline_m, post=post).disparity_px
     d = _mask_unmatchable(d, rect, stride)
+    if cfg.min_texture > 0:  # no depth where the reference view has no texture to match
+        d[textureless(left, cfg.min_texture, cfg.texture_window_px)] = np.nan
     d = rect.untranspose(d)
     if not np.isfinite(d).any():
         return RelativePose(None, "no_disparity", "the stereo module found no disparity", rel.matches, rel.inliers)
@@ -839,6 +865,18 @@ def _relative_from_poses(rel: RelativePose, pose1: Pose, pose2: Pose) -> Relativ
     return dataclasses.replace(rel, second_from_first=p, points_first=rel.points_first * s)
 
 
+def textureless(image: np.ndarray, min_std: float, window_px: int = 7) -> np.ndarray:
+    """(H, W) bool: pixels whose grey level's standard deviation over a ``window_px`` square is below
+    ``min_std`` (grey levels of 0-255) in ``image`` ((H, W) or (H, W, 3) uint8)."""
+    g = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    g = g.astype(np.float32)
+    k = (int(window_px), int(window_px))
+    m = cv2.blur(g, k, borderType=cv2.BORDER_REFLECT)
+    m2 = cv2.blur(g * g, k, borderType=cv2.BORDER_REFLECT)
+    # var < min_std^2, with float32 cancellation allowed for (a uniform patch gives var ~ 0)
+    return (m2 - m * m) < float(min_std) ** 2
+
+
 def _mask_unmatchable(d: np.ndarray, rect, stride: int = 1) -> np.ndarray:
     """NaN where a disparity (matching layout) points outside either view's valid rectified area.
 
@@ -1031,6 +1069,7 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
                 # each pair's points to disk with a small tie summary (a field survey's 400+ pairs held
                 # 13 MB each; terrain_stream does the same for the rig)
                 files.append(_write_pair_points(Path(wd) / f"pair_{k:05d}.npz", res.points, res.variances, tg))
+                files[-1]["entry"] = entry
                 pivots.append(res.pivot_xy)
                 centres.append(res.centre_m)
                 heights.append(c.height_m)
@@ -1048,7 +1087,7 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         cache.clear()  # the features: not held through the tie and the fusion
         tm, report = _fuse_pairs(files, pivots, centres, heights, report_pairs, secs, clock, adjustment, scale,
                                  levelling, control, gcp, refined, names, grid, hazard_rules, sigma, bcfg, wd,
-                                 progress)
+                                 progress, cfg)
     return tm, report
 
 
@@ -1065,7 +1104,7 @@ def _write_pair_points(path: Path, points: np.ndarray, variances: np.ndarray, tg
 
 
 def _fuse_pairs(files, pivots, centres, heights, report_pairs, secs, clock, adjustment, scale, levelling, control,
-                gcp, refined, names, grid, hazard_rules, sigma, bcfg, wd, progress):
+                gcp, refined, names, grid, hazard_rules, sigma, bcfg, wd, progress, cfg):
     """The pairs' written points tied (:func:`tie_pairs` on their summaries, applied as a depth scale:
     :meth:`PairTie.apply_scaled`) and fused per tile (:func:`terrain_stream.fuse_point_files`);
     the report of :func:`terrain_from_shots`."""
@@ -1096,7 +1135,7 @@ def _fuse_pairs(files, pivots, centres, heights, report_pairs, secs, clock, adju
     entries = []
     if bcfg.tie and len(files) > 1:
         # prior height error of a pair: altitude error plus the depth-scale error (baseline error / baseline)
-        b = np.array([e["baseline_m"] for e in report_pairs if e["reason"] is None])
+        b = np.array([f["entry"]["baseline_m"] for f in files])
         h = np.array(heights)
         # after the adjustment the pairs share one block (its scale error is common to all and the
         # tie cannot see it); without it, or when the block falls into parts that share no track (each
@@ -1114,7 +1153,14 @@ def _fuse_pairs(files, pivots, centres, heights, report_pairs, secs, clock, adju
         del summary
         report["tie"] = {"rms_before_m": tie.residual_before_m, "rms_after_m": tie.residual_after_m,
                          "links": tie.links, "offsets_m": [round(float(v), 5) for v in tie.offset_m]}
+        outlier = np.abs(tie.offset_m) > cfg.tie_gate_sigma * off
         for k, f in enumerate(files):  # each pair's correction applied in its file, one pair in memory
+            if outlier[k]:  # a gross error the tie can only lift: left out, with its reason
+                f["entry"].update(reason="tie_outlier", detail=f"the tie moved it {tie.offset_m[k]:+.3f} m "
+                                  f"against a prior of {off[k]:.3f} m (gate {cfg.tie_gate_sigma:g} sigma)")
+                counts["tie_outlier"] = counts.get("tie_outlier", 0) + 1
+                Path(f["points"]).unlink()
+                continue
             with np.load(f["points"], allow_pickle=False) as z:
                 q, v = tie.apply_scaled(k, z["points"], centres[k]), z["var"]
             _write_pair_points(Path(f["points"]), q, v, tg)
@@ -1124,6 +1170,7 @@ def _fuse_pairs(files, pivots, centres, heights, report_pairs, secs, clock, adju
         for f in files:
             with np.load(f["points"], allow_pickle=False) as z:
                 entries.append((f["points"], _bbox(z["points"]), 0.0, (0.0, 0.0), (0.0, 0.0), None))
+    report["pairs_used"] = len(entries)
     release_freed_memory()
     tm = fuse_point_files(entries, grid, hazard_rules, bcfg, work_dir=wd, progress=progress)
     report["timing_s"]["tie_fuse"] = time.perf_counter() - t_fuse
@@ -1140,4 +1187,4 @@ def _bbox(points: np.ndarray):
 
 __all__ = ["Features", "MotionStereoConfig", "PairCandidate", "PairDepth", "REASONS", "RelativePose",
            "average_rotations", "detect_features", "match_post", "point_stride", "refine_poses_from_images", "footprint", "match_features", "pair_depth", "pair_relative_pose", "relative_pose", "select_pairs",
-           "terrain_from_shots"]
+           "terrain_from_shots", "textureless"]

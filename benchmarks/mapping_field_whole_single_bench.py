@@ -1,0 +1,243 @@
+"""The WHOLE field with one camera (issue 12, field target), side by side with the rig on the same field.
+
+Runs the user's commands, each in its own process under ``/usr/bin/time -v`` (wall time and the
+peak resident memory of the largest process, ``Maximum resident set size``):
+
+1. ``heteronav survey field --stereo none --out S`` (the Tello-like camera, the field's forward
+   overlap 0.6, lens distortion, the field's telemetry noise);
+2. ``heteronav terrain S --eval --out T`` (motion stereo: pairs, five-point poses, block
+   adjustment, rectified SGBM, the tie, fusion; ``T/eval.json``, ``T/pairs.json``);
+3. ``heteronav mission --survey S --out M`` (stitch, terrain again as the mission builds it,
+   detect, plan, drive, land; ``M/metrics.json`` scores the path and the drive against the truth);
+
+and with ``--rig`` the same survey and terrain with the field's rig (``survey field``). The rig's
+mission is not rerun: its figures come from the committed ``results/field_mission_field.json``
+(the default ``heteronav mission --scene field``).
+
+Each step leaves its folder and its log (the ``time -v`` report) under ``--out``; ``--reuse``
+skips a step whose output and log are already there (so an interrupted run goes on where it
+stopped). Cost: the single-camera terrain is the long step (324 shots, about 450 pairs: tens of
+minutes on the shared 2-core machine); the whole run on a quiet machine about 20-30 minutes.
+
+Run: ``.venv/bin/python benchmarks/mapping_field_whole_single_bench.py [--rig] [--reuse] [--out DIR]``.
+Writes ``results/mapping_field_whole_single.json`` and ``.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import RESULTS, machine, write_results  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE.parent / "out" / "field_whole_single"
+#: The field's hazard target: every pit and hill of at least this size found [m].
+BIG_M = 0.15
+
+
+def _exe() -> str:
+    return shutil.which("heteronav", path=str(Path(sys.executable).parent)) or "heteronav"
+
+
+def timed(name: str, args: list[str], out: Path, folder: Path, reuse: bool) -> dict:
+    """Run ``heteronav ARGS`` under ``/usr/bin/time -v`` (its report in ``out/<name>.log``); the wall
+    time, the peak RSS of the largest process and the load average at the start and the end."""
+    log = out / f"{name}.log"
+    if reuse and log.is_file() and folder.exists() and "Exit status: 0" in log.read_text(errors="replace"):
+        return {**parse_time_log(log.read_text(errors="replace")), "reused": True}
+    load0 = os.getloadavg()[0]
+    cmd = ["/usr/bin/time", "-v", _exe(), *args]
+    with open(log, "w") as fh:
+        fh.write(f"# load average at start {load0:.2f}\n")
+        fh.flush()
+        proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT)
+    with open(log, "a") as fh:
+        fh.write(f"# load average at end {os.getloadavg()[0]:.2f}\n")
+    rec = parse_time_log(log.read_text(errors="replace"))
+    if proc.returncode not in (0, 1):  # the mission exits 1 when a step fails: scored below
+        raise SystemExit(f"{name} failed ({proc.returncode}); see {log}")
+    return rec
+
+
+def parse_time_log(text: str) -> dict:
+    """Wall time [s], peak RSS [MiB], exit status and the load averages from a ``time -v`` log."""
+    def grab(pat):
+        m = re.search(pat, text)
+        return m.group(1) if m else None
+
+    wall = grab(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): ([\d:.]+)")
+    secs = None
+    if wall:
+        parts = [float(p) for p in wall.split(":")]
+        secs = sum(p * 60 ** k for k, p in enumerate(reversed(parts)))
+    rss = grab(r"Maximum resident set size \(kbytes\): (\d+)")
+    cpu = [grab(r"User time \(seconds\): ([\d.]+)"), grab(r"System time \(seconds\): ([\d.]+)")]
+    l0, l1 = grab(r"load average at start ([\d.]+)"), grab(r"load average at end ([\d.]+)")
+    return {"wall_s": round(secs, 1) if secs is not None else None,
+            "peak_rss_mib": round(int(rss) / 1024, 1) if rss else None,
+            "cpu_s": round(sum(float(c) for c in cpu if c), 1) if all(cpu) else None,
+            "exit": int(grab(r"Exit status: (\d+)") or -1),
+            "load_start": float(l0) if l0 else None, "load_end": float(l1) if l1 else None}
+
+
+def terrain_row(folder: Path) -> dict:
+    """eval.json's scores plus the pits and hills of BIG_M or more that were missed."""
+    ev = json.loads((folder / "eval.json").read_text())
+    row = {k: ev.get(k) for k in ("rmse_flat_m", "rmse_hazard_m", "hazard_recall", "hazard_recall_blocked",
+                                  "hazard_precision", "known_share", "pits_detected", "pits_missed",
+                                  "hills_detected", "hills_missed", "missed_pit_depths_m", "missed_hill_heights_m")}
+    row["big_missed"] = (sum(d >= BIG_M for d in ev.get("missed_pit_depths_m") or [])
+                         + sum(h >= BIG_M for h in ev.get("missed_hill_heights_m") or []))
+    pj = folder / "pairs.json"
+    if pj.is_file():
+        rep = json.loads(pj.read_text())
+        row.update(pairs_used=rep["pairs_used"], pairs_rejected=rep["pairs_rejected"],
+                   timing_s={k: round(v, 1) if isinstance(v, float) else v for k, v in rep["timing_s"].items()},
+                   tie=rep.get("tie") and {k: rep["tie"][k] for k in ("rms_before_m", "rms_after_m", "links")},
+                   adjustment_parts=(rep.get("adjustment") or {}).get("parts"),
+                   marker_scale=(rep.get("marker_scale") or {}).get("reason"))
+    else:
+        row["pairs_used"] = json.loads((folder / "terrain.json").read_text()).get("pairs")
+    return row
+
+
+def mission_row(folder: Path) -> dict:
+    """metrics.json: the stages, the chosen path against the truth, the drive, the mission's terrain scores."""
+    m = json.loads((folder / "metrics.json").read_text())
+    path = m.get("path") or {}
+    ugv = m.get("ugv") or {}
+    terr = m.get("terrain") or {}
+    return {"stages": [{k: s.get(k) for k in ("name", "status", "seconds", "message")} for s in m["stage_status"]],
+            "planner": m.get("planner"), "path": path, "ugv": ugv,
+            "landing": m.get("landing"),
+            "terrain": {k: terr.get(k) for k in ("source", "rmse_flat_m", "hazard_recall", "hazard_precision",
+                                                 "known_share", "pits_missed", "hills_missed")},
+            "planners": [{k: p.get(k) for k in ("planner", "found", "valid", "hazard_cells_crossed")}
+                         for p in (m.get("planners") or []) if isinstance(p, dict)]}
+
+
+def shots_of(survey: Path) -> int:
+    return sum(1 for _ in (survey / "images").iterdir())
+
+
+def run(out: Path, rig: bool, reuse: bool, mission: bool) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    res: dict = {"single": {}, "rig": {}}
+    s = out / "survey"
+    res["single"]["survey"] = timed("survey", ["survey", "field", "--stereo", "none", "--out", str(s), "--force"],
+                                    out, s, reuse)
+    res["single"]["shots"] = shots_of(s)
+    res["single"]["terrain_run"] = timed("terrain", ["terrain", str(s), "--eval", "--out", str(out / "terrain"),
+                                                     "--force"], out, out / "terrain", reuse)
+    res["single"]["terrain"] = terrain_row(out / "terrain")
+    if mission:
+        res["single"]["mission_run"] = timed("mission", ["mission", "--survey", str(s), "--out", str(out / "mission"),
+                                                         "--force"], out, out / "mission", reuse)
+        res["single"]["mission"] = mission_row(out / "mission")
+    if rig:
+        r = out / "rig_survey"
+        res["rig"]["survey"] = timed("rig_survey", ["survey", "field", "--out", str(r), "--force"], out, r, reuse)
+        res["rig"]["shots"] = shots_of(r)
+        res["rig"]["terrain_run"] = timed("rig_terrain", ["terrain", str(r), "--eval", "--out",
+                                                          str(out / "rig_terrain"), "--force"],
+                                          out, out / "rig_terrain", reuse)
+        res["rig"]["terrain"] = terrain_row(out / "rig_terrain")
+    committed = RESULTS / "field_mission_field.json"
+    if committed.is_file():
+        c = json.loads(committed.read_text())
+        res["rig"]["mission_committed"] = {k: c.get(k) for k in ("command", "wall_s", "peak_rss_mb", "stages",
+                                                                 "stdout_tail", "machine")}
+    return res
+
+
+def _cm(v):
+    return "-" if v is None else f"{100 * v:.2f} cm"
+
+
+def _f(v, nd=3):
+    return "-" if v is None else f"{v:.{nd}f}"
+
+
+def report(res: dict, m: dict) -> str:
+    si, rg = res["single"], res["rig"]
+    lines = ["# The whole field with one camera (issue 12, field target)", "",
+             f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} when the report was written; "
+             "each step's load at its start and end is in its row. **Shared with other jobs while measured: the "
+             "times are pessimistic**; rerun `.venv/bin/python benchmarks/mapping_field_whole_single_bench.py --rig` "
+             "on a quiet machine. Memory and the scores do not depend on the load.", "",
+             "Each step is the user's command in its own process under `/usr/bin/time -v` (peak: the largest "
+             "process's resident memory).", "",
+             "## Maps (`heteronav terrain DIR --eval`)", "",
+             "| survey | shots | pairs | flat RMSE | RMSE hazards | recall | (blocked) | precision | known | pits / hills "
+             "found | missed >= 15 cm | terrain time | peak |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, d in (("single camera (tello, overlap 0.6)", si), ("rig (0.5 m)", rg)):
+        t = d.get("terrain")
+        if not t:
+            continue
+        run_ = d["terrain_run"]
+        lines.append(f"| {name} | {d['shots']} | {t.get('pairs_used')} | {_cm(t['rmse_flat_m'])} | "
+                     f"{_cm(t['rmse_hazard_m'])} | {_f(t['hazard_recall'])} | {_f(t['hazard_recall_blocked'])} | "
+                     f"{_f(t['hazard_precision'])} | {_f(t['known_share'], 2)} | {t['pits_detected']} / "
+                     f"{t['hills_detected']} (missed {t['pits_missed']} / {t['hills_missed']}) | {t['big_missed']} | "
+                     f"{run_['wall_s']} s (load {run_['load_start']}-{run_['load_end']}) | {run_['peak_rss_mib']} MiB |")
+    if si.get("terrain", {}).get("timing_s"):
+        ts = si["terrain"]["timing_s"]
+        lines += ["", f"Single camera, by step (pairs.json `timing_s`): features {ts.get('features')} s for "
+                  f"{ts.get('shots')} shots, matching + five-point poses {ts.get('match_pose')} s for {ts.get('pairs')} "
+                  f"candidate pairs, block adjustment {ts.get('adjust')} s, depth {ts.get('depth')} s, tie + fusion "
+                  f"{ts.get('tie_fuse')} s. Pairs rejected: {si['terrain'].get('pairs_rejected')}; tie "
+                  f"{si['terrain'].get('tie')}; block parts {si['terrain'].get('adjustment_parts')}; marker scale "
+                  f"{si['terrain'].get('marker_scale')}. Missed pit depths {si['terrain'].get('missed_pit_depths_m')}, "
+                  f"hill heights {si['terrain'].get('missed_hill_heights_m')} m."]
+    lines += ["", "## Surveys", "", "| survey | shots | time | peak |", "|---|---|---|---|"]
+    for name, d in (("single camera", si), ("rig", rg)):
+        if d.get("survey"):
+            lines.append(f"| {name} | {d['shots']} | {d['survey']['wall_s']} s | {d['survey']['peak_rss_mib']} MiB |")
+    if si.get("mission"):
+        mi, mr = si["mission"], si["mission_run"]
+        p, u = mi["path"], mi["ugv"]
+        lines += ["", "## The mission on the single-camera survey (`heteronav mission --survey S`)", "",
+                  f"{mr['wall_s']} s end to end (load {mr['load_start']}-{mr['load_end']}), peak {mr['peak_rss_mib']} MiB "
+                  "(largest process).", "", "| stage | status | seconds | message |", "|---|---|---|---|"]
+        for st in mi["stages"]:
+            lines.append(f"| {st['name']} | {st['status']} | {round(st['seconds'] or 0, 1)} | {st.get('message') or ''} |")
+        lines += ["", f"Chosen planner {mi['planner']}: path {json.dumps(p)}; drive {json.dumps(u)}; the mission's "
+                  f"terrain {json.dumps(mi['terrain'])}."]
+    if rg.get("mission_committed"):
+        c = rg["mission_committed"]
+        lines += ["", f"Rig mission (not rerun here: `results/field_mission_field.json`, load "
+                  f"{c['machine']['load_avg_1m_at_start']}): `{c['command']}`, {c['wall_s']} s, peak {c['peak_rss_mb']} "
+                  f"MB; {'; '.join(x.strip() for x in c['stdout_tail'][-2:-1])}."]
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--rig", action="store_true", help="also survey and map the field with the rig")
+    ap.add_argument("--reuse", action="store_true", help="skip steps whose output and log are already there")
+    ap.add_argument("--no-mission", action="store_true")
+    ap.add_argument("--report-only", action="store_true", help="rewrite the .md from the saved .json")
+    a = ap.parse_args()
+    if a.report_only:
+        saved = json.loads((RESULTS / "mapping_field_whole_single.json").read_text())
+        md = report(saved["results"], saved["machine"])
+        write_results("mapping_field_whole_single", saved, md)
+    else:
+        t0 = time.perf_counter()
+        res = run(a.out, a.rig, a.reuse, not a.no_mission)
+        mach = machine()
+        md = report(res, mach)
+        write_results("mapping_field_whole_single", {"benchmark": "mapping_field_whole_single", "machine": mach,
+                                                      "results": res, "wall_s": round(time.perf_counter() - t0, 1)}, md)
+    print(md)
