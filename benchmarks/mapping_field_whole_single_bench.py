@@ -139,6 +139,11 @@ def run(out: Path, rig: bool, reuse: bool, mission: bool) -> dict:
     res["single"]["terrain_run"] = timed("terrain", ["terrain", str(s), "--eval", "--out", str(out / "terrain"),
                                                      "--force"], out, out / "terrain", reuse)
     res["single"]["terrain"] = terrain_row(out / "terrain")
+    before = out / "terrain_before"  # an earlier map of the same survey, kept for comparison (optional)
+    if (before / "eval.json").is_file():
+        res["single"]["terrain_before"] = terrain_row(before)
+        log = out / "terrain_before.log"
+        res["single"]["terrain_before_run"] = parse_time_log(log.read_text(errors="replace")) if log.is_file() else {}
     if mission:
         res["single"]["mission_run"] = timed("mission", ["mission", "--survey", str(s), "--out", str(out / "mission"),
                                                          "--force"], out, out / "mission", reuse)
@@ -159,6 +164,10 @@ def run(out: Path, rig: bool, reuse: bool, mission: bool) -> dict:
     return res
 
 
+def _q(v):
+    return "?" if v is None else v
+
+
 def _cm(v):
     return "-" if v is None else f"{100 * v:.2f} cm"
 
@@ -167,7 +176,7 @@ def _f(v, nd=3):
     return "-" if v is None else f"{v:.{nd}f}"
 
 
-def report(res: dict, m: dict) -> str:
+def report(res: dict, m: dict, mission_note: str = "") -> str:
     si, rg = res["single"], res["rig"]
     lines = ["# The whole field with one camera (issue 12, field target)", "",
              f"Machine: {m['cpus']} CPUs, load average {m['load_avg_1m_at_start']} when the report was written; "
@@ -180,16 +189,20 @@ def report(res: dict, m: dict) -> str:
              "| survey | shots | pairs | flat RMSE | RMSE hazards | recall | (blocked) | precision | known | pits / hills "
              "found | missed >= 15 cm | terrain time | peak |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for name, d in (("single camera (tello, overlap 0.6)", si), ("rig (0.5 m)", rg)):
-        t = d.get("terrain")
+    rows = [("single camera (tello, overlap 0.6)", si.get("terrain"), si.get("terrain_run"), si.get("shots")),
+            ("single camera, before the texture and tie-outlier gates", si.get("terrain_before"),
+             si.get("terrain_before_run"), si.get("shots")),
+            ("rig (0.5 m)", rg.get("terrain"), rg.get("terrain_run"), rg.get("shots"))]
+    for name, t, run_, shots in rows:
         if not t:
             continue
-        run_ = d["terrain_run"]
-        lines.append(f"| {name} | {d['shots']} | {t.get('pairs_used')} | {_cm(t['rmse_flat_m'])} | "
+        run_ = run_ or {}
+        lines.append(f"| {name} | {shots} | {t.get('pairs_used')} | {_cm(t['rmse_flat_m'])} | "
                      f"{_cm(t['rmse_hazard_m'])} | {_f(t['hazard_recall'])} | {_f(t['hazard_recall_blocked'])} | "
                      f"{_f(t['hazard_precision'])} | {_f(t['known_share'], 2)} | {t['pits_detected']} / "
                      f"{t['hills_detected']} (missed {t['pits_missed']} / {t['hills_missed']}) | {t['big_missed']} | "
-                     f"{run_['wall_s']} s (load {run_['load_start']}-{run_['load_end']}) | {run_['peak_rss_mib']} MiB |")
+                     f"{run_.get('wall_s')} s (load {_q(run_.get('load_start'))}-{_q(run_.get('load_end'))}) | "
+                     f"{run_.get('peak_rss_mib')} MiB |")
     if si.get("terrain", {}).get("timing_s"):
         ts = si["terrain"]["timing_s"]
         lines += ["", f"Single camera, by step (pairs.json `timing_s`): features {ts.get('features')} s for "
@@ -207,7 +220,8 @@ def report(res: dict, m: dict) -> str:
         mi, mr = si["mission"], si["mission_run"]
         p, u = mi["path"], mi["ugv"]
         lines += ["", "## The mission on the single-camera survey (`heteronav mission --survey S`)", "",
-                  f"{mr['wall_s']} s end to end (load {mr['load_start']}-{mr['load_end']}), peak {mr['peak_rss_mib']} MiB "
+                  mission_note, "",
+                  f"{mr['wall_s']} s end to end (load {_q(mr['load_start'])}-{_q(mr['load_end'])}), peak {mr['peak_rss_mib']} MiB "
                   "(largest process).", "", "| stage | status | seconds | message |", "|---|---|---|---|"]
         for st in mi["stages"]:
             lines.append(f"| {st['name']} | {st['status']} | {round(st['seconds'] or 0, 1)} | {st.get('message') or ''} |")
@@ -228,16 +242,18 @@ if __name__ == "__main__":
     ap.add_argument("--reuse", action="store_true", help="skip steps whose output and log are already there")
     ap.add_argument("--no-mission", action="store_true")
     ap.add_argument("--report-only", action="store_true", help="rewrite the .md from the saved .json")
+    ap.add_argument("--mission-note", default="", help="a line on the mission row (e.g. which code it ran)")
     a = ap.parse_args()
     if a.report_only:
         saved = json.loads((RESULTS / "mapping_field_whole_single.json").read_text())
-        md = report(saved["results"], saved["machine"])
+        md = report(saved["results"], saved["machine"], a.mission_note or saved.get("mission_note", ""))
         write_results("mapping_field_whole_single", saved, md)
     else:
         t0 = time.perf_counter()
         res = run(a.out, a.rig, a.reuse, not a.no_mission)
         mach = machine()
-        md = report(res, mach)
+        md = report(res, mach, a.mission_note)
         write_results("mapping_field_whole_single", {"benchmark": "mapping_field_whole_single", "machine": mach,
-                                                      "results": res, "wall_s": round(time.perf_counter() - t0, 1)}, md)
+                                                      "results": res, "mission_note": a.mission_note,
+                                                      "wall_s": round(time.perf_counter() - t0, 1)}, md)
     print(md)
