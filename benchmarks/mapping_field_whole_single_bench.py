@@ -125,6 +125,48 @@ def mission_row(folder: Path) -> dict:
                          for p in (m.get("planners") or []) if isinstance(p, dict)]}
 
 
+#: Planners checked on a map with the mission's planning map (the mission's chosen one first).
+PLAN_CHECK = ("visibility", "thetastar", "astar", "dijkstra")
+
+
+def plan_rows(survey: Path, terrain: Path, mission: Path) -> list[dict]:
+    """The mission's plan step on a terrain map without rerunning the mission: its planning map
+    (``mission.steps.planning_map``: the UGV's footprint and own body freed, the goal known, inflated)
+    between the start and goal the mission detected (its ``metrics.json``), each path checked
+    against the true hazards at the UGV's radius as the mission's scoring checks it."""
+    import numpy as np
+
+    from heteronav.mapping.stitch_stage import load_truth
+    from heteronav.mapping.terrain import TerrainMap
+    from heteronav.mission.inputs import read_mission_inputs
+    from heteronav.mission.scoring import _slope
+    from heteronav.mission.steps import Detections, planning_map
+    from heteronav.planning import Validator, WorldXY, plan
+
+    d = json.loads((mission / "metrics.json").read_text())["detection"]
+    inputs, _ = read_mission_inputs(survey)
+    det = Detections(np.array(d["start_xy_m"]), 0.0, False, d["start_source"], d["start_frame"], None,
+                     np.array(d["goal_xy_m"]), float(d["goal_radius_m"]), d["goal_source"])
+    truth = load_truth(survey / "truth")
+    res_m = truth.grid.resolution_m
+    v = Validator(np.asarray(truth.hazard, bool), res_m, inputs.config.ugv.radius_m, truth.elevation,
+                  _slope(truth.elevation, res_m))
+    gm = planning_map(inputs, TerrainMap.load_npz(terrain / "terrain.npz"), det)
+    rows = []
+    for name in PLAN_CHECK:
+        r = plan(gm, WorldXY(*det.start_xy_m), WorldXY(*det.goal_xy_m), planner=name)
+        row = {"planner": name, "found": bool(r)}
+        if r:
+            chk = v.check(truth.grid.world_to_cell(r.xy_m))
+            row.update(length_m=round(float(r.length_m), 2), valid=bool(chk.valid),
+                       hazard_cells_crossed=int(chk.hazard_cells_crossed),
+                       min_clearance_m=round(float(chk.min_clearance_m), 3))
+        else:
+            row["reason"] = f"{r.reason.value}: {r.detail}"
+        rows.append(row)
+    return rows
+
+
 def shots_of(survey: Path) -> int:
     return sum(1 for _ in (survey / "images").iterdir())
 
@@ -148,6 +190,7 @@ def run(out: Path, rig: bool, reuse: bool, mission: bool) -> dict:
         res["single"]["mission_run"] = timed("mission", ["mission", "--survey", str(s), "--out", str(out / "mission"),
                                                          "--force"], out, out / "mission", reuse)
         res["single"]["mission"] = mission_row(out / "mission")
+        res["single"]["plan_check"] = plan_rows(s, out / "terrain", out / "mission")
     if rig:
         r = out / "rig_survey"
         res["rig"]["survey"] = timed("rig_survey", ["survey", "field", "--out", str(r), "--force"], out, r, reuse)
@@ -212,6 +255,17 @@ def report(res: dict, m: dict, mission_note: str = "") -> str:
                   f"{si['terrain'].get('tie')}; block parts {si['terrain'].get('adjustment_parts')}; marker scale "
                   f"{si['terrain'].get('marker_scale')}. Missed pit depths {si['terrain'].get('missed_pit_depths_m')}, "
                   f"hill heights {si['terrain'].get('missed_hill_heights_m')} m."]
+    verdict = []
+    for name, t, limit in (("single camera", si.get("terrain"), 0.10), ("rig", rg.get("terrain"), 0.05)):
+        if t:
+            verdict.append(f"{name}: flat RMSE {_cm(t['rmse_flat_m'])} (target {limit * 100:.0f} cm: "
+                           f"{'met' if t['rmse_flat_m'] <= limit else 'not met'}), precision "
+                           f"{_f(t['hazard_precision'])} (target 0.8: {'met' if t['hazard_precision'] >= 0.8 else 'not met'}), "
+                           f"pits / hills of 15 cm or more missed: {t['big_missed']} "
+                           f"({'met' if t['big_missed'] == 0 else 'not met'})")
+    if verdict:
+        lines += ["", "Targets (issue 12, field): " + "; ".join(verdict) + ". Recall counts unknown cells as "
+                  "missed; the field has no recall target."]
     lines += ["", "## Surveys", "", "| survey | shots | time | peak |", "|---|---|---|---|"]
     for name, d in (("single camera", si), ("rig", rg)):
         if d.get("survey"):
@@ -227,6 +281,15 @@ def report(res: dict, m: dict, mission_note: str = "") -> str:
             lines.append(f"| {st['name']} | {st['status']} | {round(st['seconds'] or 0, 1)} | {st.get('message') or ''} |")
         lines += ["", f"Chosen planner {mi['planner']}: path {json.dumps(p)}; drive {json.dumps(u)}; the mission's "
                   f"terrain {json.dumps(mi['terrain'])}."]
+    if si.get("plan_check"):
+        lines += ["", "The mission's plan step on the map of the first row (the map with both gates; the mission itself "
+                  "not rerun): its planning map between the start and goal that mission detected, each path checked "
+                  f"against the true hazards at the UGV's radius ({', '.join(PLAN_CHECK)}; the mission drives the "
+                  "first):", "", "| planner | found | length | valid | true hazard cells crossed | closest approach |",
+                  "|---|---|---|---|---|---|"]
+        for r in si["plan_check"]:
+            lines.append(f"| {r['planner']} | {r['found']} | {r.get('length_m', '-')} m | {r.get('valid', '-')} | "
+                         f"{r.get('hazard_cells_crossed', '-')} | {r.get('min_clearance_m', '-')} m |")
     if rg.get("mission_committed"):
         c = rg["mission_committed"]
         lines += ["", f"Rig mission (not rerun here: `results/field_mission_field.json`, load "
