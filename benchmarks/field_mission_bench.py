@@ -37,6 +37,15 @@ def _tree_rss(proc) -> int:
     return total
 
 
+def _stage_peak(samples: list, stage: dict) -> float | None:
+    """The largest tree RSS [MB] sampled while ``stage`` ran (its ``started_unix`` and ``seconds``)."""
+    t = stage.get("started_unix")
+    if not t:
+        return None
+    inside = [r for u, r in samples if t <= u <= t + float(stage["seconds"])]
+    return round(max(inside) / 2**20, 1) if inside else None
+
+
 def run(scene: str, workers: int | None, survey: Path | None = None) -> dict:
     """Run the mission on ``scene`` (simulation included) or, with ``survey``, on that survey folder
     (the processing stages only, as on a real flight; the folder's truth scores it)."""
@@ -49,14 +58,17 @@ def run(scene: str, workers: int | None, survey: Path | None = None) -> dict:
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ps = psutil.Process(proc.pid)
+    t0_unix = time.time()
     peak = [0]
     timeline = []  # (t [s], tree RSS [MB]) every 5 s
+    samples = []  # (unix time [s], tree RSS [B]) every 0.2 s: the peak of each stage
 
     def sample() -> None:
         last = -5.0
         while proc.poll() is None:
             rss = _tree_rss(ps)
             peak[0] = max(peak[0], rss)
+            samples.append((time.time(), rss))
             t = time.perf_counter() - t0
             if t - last >= 5.0:
                 timeline.append((round(t, 1), round(rss / 2**20, 1)))
@@ -72,11 +84,14 @@ def run(scene: str, workers: int | None, survey: Path | None = None) -> dict:
         raise SystemExit(f"mission failed ({proc.returncode}): {err.strip().splitlines()[-1:]}")
     metrics = json.loads((OUT / "metrics.json").read_text())
     stages = [{"stage": s["name"], "status": s["status"], "seconds": round(float(s["seconds"]), 2),
-               "message": s.get("message", "")} for s in metrics["stage_status"]]
+               "message": s.get("message", ""), "peak_rss_mb": _stage_peak(samples, s)} for s in metrics["stage_status"]]
+    before = [r for u, r in samples if u < min((s["started_unix"] for s in metrics["stage_status"]
+                                                if s.get("started_unix")), default=t0_unix)]
     shots = sum(1 for _ in ((OUT / "survey") if survey is None else survey).joinpath("images").iterdir())
     return {"scene": scene if survey is None else f"{scene}_survey", "workers": workers or "every core", "command": " ".join(["heteronav", *cmd[1:]]),
             "wall_s": round(wall, 1),
-            "peak_rss_mb": round(peak[0] / 2**20, 1), "shots": shots, "stages": stages, "rss_timeline": timeline,
+            "peak_rss_mb": round(peak[0] / 2**20, 1),
+            "peak_rss_mb_before_stages": round(max(before, default=0) / 2**20, 1), "shots": shots, "stages": stages, "rss_timeline": timeline,
             "returncode": proc.returncode, "stdout_tail": out.strip().splitlines()[-20:]}
 
 
@@ -88,11 +103,14 @@ def report(row: dict, m: dict) -> None:
              + "; run: `.venv/bin/python benchmarks/field_mission_bench.py`).", "",
              f"Command: `{row['command']}` (workers: {row['workers']}); "
              f"{row['shots']} shots. Wall time {row['wall_s']} s; peak RSS {row['peak_rss_mb']} MB (sum over the "
-             "command and its workers, psutil, every 0.2 s).", "",
-             "| stage | status | seconds | frames/s |", "|---|---|---|---|"]
+             "command and its workers, psutil, every 0.2 s)"
+             + (f"; before the first stage (reading the folder and its truth) {row['peak_rss_mb_before_stages']} MB"
+                if row.get("peak_rss_mb_before_stages") else "") + ".", "",
+             "| stage | status | seconds | frames/s | peak RSS (MB) |", "|---|---|---|---|---|"]
     for s in row["stages"]:
         fps = round(row["shots"] / s["seconds"], 2) if s["stage"] in ("survey", "stitch", "terrain") and s["seconds"] > 0 else ""
-        lines.append(f"| {s['stage']} | {s['status']} | {s['seconds']} | {fps} |")
+        pk = s.get("peak_rss_mb")
+        lines.append(f"| {s['stage']} | {s['status']} | {s['seconds']} | {fps} | {'' if pk is None else pk} |")
     said = [ln.strip() for ln in row.get("stdout_tail", []) if "valid against the truth" in ln]
     lines += ["", f"Target: at most 300 s end to end, peak at most 2 GB. The mission's own verdict: {said[-1]}."
               if said else "", "Stage times, the scores against the truth (terrain, path, drive, landing): the "

@@ -100,3 +100,39 @@ def test_every_builtin_config_is_valid():
     for name in BUILTIN_SCENES:
         cfg = scene_config(name)
         assert cfg.grid_shape[0] > 100
+
+
+def _ground_texture_whole(shape, resolution_m, texture, texture_scale_m, rng):
+    """The albedo composed on the whole array at once (the formula before the bands), as the reference."""
+    import cv2
+
+    from heteronav.sim import texture as tex
+
+    finest = max(texture_scale_m / resolution_m, 1.0)
+    if texture == "uniform":
+        fine = tex.smooth_noise(shape, max(finest, 1.0), rng)
+        return np.clip(tex.GRASS_RGB[None, None, :] * (1.0 + 0.015 * fine)[..., None], 0, 255).astype(np.uint8)
+    patches = tex.fractal_noise(shape, finest * 8, finest * 64, rng)
+    soil = np.clip(0.5 + 0.6 * patches, 0.0, 1.0)[..., None]
+    dry = np.clip(tex.fractal_noise(shape, finest * 4, finest * 32, rng) * 0.5, 0.0, 1.0)[..., None]
+    base = tex.GRASS_RGB * (1 - soil) + tex.SOIL_RGB * soil
+    base = base * (1 - 0.5 * dry) + tex.DRY_RGB * (0.5 * dry)
+    detail = tex.fractal_noise(shape, finest, finest * 8, rng, persistence=0.8)
+    speck = cv2.GaussianBlur(rng.standard_normal(shape).astype(np.float32), (0, 0), max(finest * 0.35, 0.5))
+    speck /= speck.std() + 1e-9
+    return np.clip(base * (1.0 + 0.22 * detail + 0.10 * speck)[..., None], 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("texture", ["grass", "uniform"])
+def test_ground_texture_by_bands_is_the_whole_array_formula(texture):
+    """The albedo is composed per band of rows (memory): the same bytes as on the whole array, over
+    several bands and a short last one, and the generator is left in the same state."""
+    from heteronav.sim import texture as tex
+
+    shape = (2 * tex.TEXTURE_BAND_ROWS + 37, 53)
+    a_rng, b_rng = np.random.default_rng(7), np.random.default_rng(7)
+    got = tex.ground_texture(shape, 0.01, texture, 0.03, a_rng)
+    want = _ground_texture_whole(shape, 0.01, texture, 0.03, b_rng)
+    assert got.shape == shape + (3,) and got.dtype == np.uint8
+    np.testing.assert_array_equal(got, want)
+    assert a_rng.integers(1 << 62) == b_rng.integers(1 << 62)

@@ -40,9 +40,11 @@ class StageRecord:
     seconds: float
     message: str = ""
     detail: str = field(default="", repr=False)
+    started_unix: float | None = None  # wall clock [s since the epoch] when the stage began (None: skipped)
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "status": self.status, "seconds": round(self.seconds, 4), "message": self.message}
+        return {"name": self.name, "status": self.status, "seconds": round(self.seconds, 4), "message": self.message,
+                "started_unix": None if self.started_unix is None else round(self.started_unix, 3)}
 
 
 def run_stages(stages: Sequence[Stage], progress: ProgressHook | None = None) -> list[StageRecord]:
@@ -57,7 +59,7 @@ def run_stages(stages: Sequence[Stage], progress: ProgressHook | None = None) ->
         if missing:
             rec = StageRecord(st.name, "skipped", 0.0, f"needs {', '.join(missing)}, which did not succeed")
         else:
-            t0 = time.perf_counter()
+            t0, started = time.perf_counter(), time.time()
             try:
                 st.run()
                 rec = StageRecord(st.name, "ok", time.perf_counter() - t0)
@@ -68,6 +70,8 @@ def run_stages(stages: Sequence[Stage], progress: ProgressHook | None = None) ->
             except Exception as exc:  # a bug must not lose the report of what succeeded
                 rec = StageRecord(st.name, "failed", time.perf_counter() - t0,
                                   f"internal error: {type(exc).__name__}: {exc}", traceback.format_exc())
+        if not missing:
+            rec.started_unix = started
         status[st.name] = rec.status
         records.append(rec)
     if progress:

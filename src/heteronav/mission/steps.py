@@ -121,12 +121,15 @@ def survey_gsd_m(inputs: MissionInputs) -> float:
     return float(np.median(np.maximum(z, 1e-6) / f))
 
 
-def grid_of_gsd(inputs: MissionInputs, n_gsd: float):
-    """A north-up grid over the survey's footprints with cells of ``n_gsd`` ground sampling distances."""
+def grid_of_gsd(inputs: MissionInputs, n_gsd: float, max_side_px: int | None = None):
+    """A north-up grid over the survey's footprints with cells of ``n_gsd`` ground sampling distances;
+    with ``max_side_px`` the cells are coarsened so that the longer side has at most that many."""
     from heteronav.geometry.grid import GridSpec
 
     x0, x1, y0, y1 = survey_extent(inputs)
     res = n_gsd * survey_gsd_m(inputs)
+    if max_side_px:
+        res = max(res, max(x1 - x0, y1 - y0) / int(max_side_px))
     cols, rows = max(int(math.ceil((x1 - x0) / res)), 1), max(int(math.ceil((y1 - y0) / res)), 1)
     if rows * cols > 64_000_000:
         raise InputError(f"survey: a {cols} x {rows} map is too large; raise stitch.mosaic_cell_gsd / terrain.cell_gsd")
@@ -164,11 +167,16 @@ def mission_executor(inputs: MissionInputs):
 
 
 def stitch_step(inputs: MissionInputs, progress=None):
-    """The survey's shots stitched into a north-up mosaic over their footprints."""
-    from heteronav.mapping.stitch import stitch
+    """The survey's shots stitched into a north-up mosaic over their footprints.
+
+    Its cells are ``stitch.mosaic_cell_gsd`` ground sampling distances, coarsened where needed so
+    that its longer side stays within :data:`~heteronav.mapping.stitch.MAX_MOSAIC_SIDE_PX`, as
+    ``heteronav stitch`` does with its automatic resolution (a 4x field's mosaic at 1.5 GSD would be
+    8783 x 8797 px); the mosaic's ``grid`` (``mosaic.json``) gives the resolution used."""
+    from heteronav.mapping.stitch import MAX_MOSAIC_SIDE_PX, stitch
 
     cfg = inputs.config
-    grid = grid_of_gsd(inputs, cfg.stitch.mosaic_cell_gsd)
+    grid = grid_of_gsd(inputs, cfg.stitch.mosaic_cell_gsd, MAX_MOSAIC_SIDE_PX)
     with mission_executor(inputs) as ex:
         mosaic = stitch(survey_frames(inputs), cfg.stitch.method, sigma=inputs.telemetry_sigma, grid=grid,
                         rng=cfg.seed, progress=progress, executor=ex)

@@ -29,6 +29,8 @@ simulated world is :mod:`heteronav.mission.landing.world`).
 
 from __future__ import annotations
 
+from typing import Any
+
 from collections import deque
 
 import numpy as np
@@ -129,21 +131,37 @@ class SimWorld:
     """
 
     def __init__(self, scene, rng=0) -> None:
-        self.scene = scene
+        self._scene = scene
+        self._config: Any = None  # a SceneConfig to generate the scene from on first use
         self.rng = np.random.default_rng(rng)
         self.link: SimUgvLink | None = None
 
+    @property
+    def scene(self):
+        """The simulated scene; a world rebuilt from a truth folder generates it on first use."""
+        if self._scene is None:
+            from heteronav.sim import load_scene
+
+            self._scene = load_scene(self._config)
+        return self._scene
+
     @classmethod
     def from_truth_dir(cls, truth_dir, rng=0) -> "SimWorld":
-        """The world behind a simulated survey folder: its scene regenerated from ``truth/scene.json``."""
+        """The world behind a simulated survey folder: its scene regenerated from ``truth/scene.json``.
+
+        The config is read and checked now; the scene (terrain, textures: the simulator's memory,
+        several times the map's on a field-size world) is generated when the drive or the landing
+        first needs it, so the processing stages run without it, as on a real flight.
+        """
         from heteronav.mapping.stitch_stage import read_scene_json
-        from heteronav.sim import load_scene
         from heteronav.sim.config import config_from_dict
 
         info = read_scene_json(truth_dir)
         if "config" not in info:
             raise InputError("truth/scene.json: has no scene config to rebuild the simulated world from")
-        return cls(load_scene(config_from_dict(info["config"])), rng)
+        world = cls(None, rng)
+        world._config = config_from_dict(info["config"])
+        return world
 
     def ugv_link(self, settings, uav_height_m: float) -> SimUgvLink:
         self.link = SimUgvLink(self.scene, settings, uav_height_m, self.rng.integers(2 ** 63))

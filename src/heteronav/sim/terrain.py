@@ -14,6 +14,7 @@ from scipy import ndimage
 from heteronav.errors import HeteronavError
 from heteronav.geometry.grid import GridSpec
 from heteronav.mapping.terrain import terrain_map_from_elevation
+from heteronav.mapping.terrain_build import band_rows_for, terrain_map_in_bands
 from heteronav.sim import texture as tex
 from heteronav.sim.config import SceneConfig
 from heteronav.sim.scene import LABELS, Goal, Obstacle, Scene, SceneTruth, UGVState
@@ -258,7 +259,10 @@ def generate_scene(config: SceneConfig, texture_supersample: int = 1) -> Scene:
         ugv, goal, obstacles = placed
         elev, surface, labels, pit_inside = _compose(config, grid, rng, ugv, goal, obstacles)
         solid = (labels == LABELS["box"]) | (labels == LABELS["wall"])
-        terrain = terrain_map_from_elevation(elev, grid, config.hazard, extra_hazard=pit_inside | solid)
+        # in bands of rows (memory: a field-size grid's whole-grid filters peak near 100 bytes a cell);
+        # the same hazard, slope, step and cost as on the whole grid, the roughness within 1e-7 m
+        terrain = terrain_map_in_bands(elev, grid, config.hazard, extra_hazard=pit_inside | solid,
+                                       band_rows=band_rows_for(grid.cols))
         if not _connected(terrain.hazard, grid, ugv, goal):
             continue
         ss = max(int(texture_supersample), 1)

@@ -30,7 +30,11 @@ def smooth_noise(shape: tuple[int, int], cell_px: float, rng: np.random.Generato
     oy = int(rng.integers(0, max(big.shape[0] - h, 0) + 1))
     ox = int(rng.integers(0, max(big.shape[1] - w, 0) + 1))
     out = big[oy : oy + h, ox : ox + w]
-    return (out - out.mean()) / (out.std() + 1e-9)
+    mean, std = out.mean(), out.std()
+    res = out - mean  # in place from here: one (H, W) temporary, the same values
+    del big, out
+    res /= std + 1e-9
+    return res
 
 
 def fractal_noise(shape: tuple[int, int], finest_px: float, coarsest_px: float, rng: np.random.Generator,
@@ -39,10 +43,16 @@ def fractal_noise(shape: tuple[int, int], finest_px: float, coarsest_px: float, 
     total = np.zeros(shape, np.float32)
     amp, size = 1.0, float(coarsest_px)
     while size >= finest_px * 0.999:
-        total += amp * smooth_noise(shape, max(size, 1.0), rng)
+        octave = smooth_noise(shape, max(size, 1.0), rng)
+        octave *= amp
+        total += octave
+        del octave
         amp *= persistence
         size /= 2.0
-    return (total - total.mean()) / (total.std() + 1e-9)
+    mean, std = total.mean(), total.std()
+    total -= mean
+    total /= std + 1e-9
+    return total
 
 
 def ground_texture(shape: tuple[int, int], resolution_m: float, texture: str, texture_scale_m: float,
@@ -54,22 +64,42 @@ def ground_texture(shape: tuple[int, int], resolution_m: float, texture: str, te
     features are scarce.
     """
     finest = max(texture_scale_m / resolution_m, 1.0)
+    out = np.empty((*shape, 3), np.uint8)
     if texture == "uniform":
         fine = smooth_noise(shape, max(finest, 1.0), rng)
-        grey = 1.0 + 0.015 * fine
-        rgb = GRASS_RGB[None, None, :] * grey[..., None]
-        return np.clip(rgb, 0, 255).astype(np.uint8)
+        for rows in _bands(shape[0]):
+            grey = 1.0 + 0.015 * fine[rows]
+            out[rows] = np.clip(GRASS_RGB[None, None, :] * grey[..., None], 0, 255).astype(np.uint8)
+        return out
     patches = fractal_noise(shape, finest * 8, finest * 64, rng)
-    soil = np.clip(0.5 + 0.6 * patches, 0.0, 1.0)[..., None]
-    dry = np.clip(fractal_noise(shape, finest * 4, finest * 32, rng) * 0.5, 0.0, 1.0)[..., None]
-    base = GRASS_RGB * (1 - soil) + SOIL_RGB * soil
-    base = base * (1 - 0.5 * dry) + DRY_RGB * (0.5 * dry)
-    detail = fractal_noise(shape, finest, finest * 8, rng, persistence=0.8)
-    speck = rng.standard_normal(shape).astype(np.float32)
-    speck = cv2.GaussianBlur(speck, (0, 0), max(finest * 0.35, 0.5))
+    dry_noise = fractal_noise(shape, finest * 4, finest * 32, rng)
+    # light = 1 + 0.22 detail + 0.10 speck, built in place (the same values, fewer whole-grid arrays)
+    light = fractal_noise(shape, finest, finest * 8, rng, persistence=0.8)
+    light *= 0.22
+    light += 1.0
+    speck = rng.standard_normal(shape, dtype=np.float64).astype(np.float32)
+    cv2.GaussianBlur(speck, (0, 0), max(finest * 0.35, 0.5), dst=speck)
     speck /= speck.std() + 1e-9
-    light = 1.0 + 0.22 * detail + 0.10 * speck
-    return np.clip(base * light[..., None], 0, 255).astype(np.uint8)
+    speck *= 0.10
+    light += speck
+    del speck
+    # the colour per band of rows: the (H, W, 3) float temporaries of a field-size albedo would be
+    # several GB at once; every value is elementwise, so the bands give the same bytes
+    for rows in _bands(shape[0]):
+        soil = np.clip(0.5 + 0.6 * patches[rows], 0.0, 1.0)[..., None]
+        dry = np.clip(dry_noise[rows] * 0.5, 0.0, 1.0)[..., None]
+        base = GRASS_RGB * (1 - soil) + SOIL_RGB * soil
+        base = base * (1 - 0.5 * dry) + DRY_RGB * (0.5 * dry)
+        out[rows] = np.clip(base * light[rows][..., None], 0, 255).astype(np.uint8)
+    return out
+
+
+#: Rows of the albedo composed at once (bounds the float temporaries to a few tens of MB).
+TEXTURE_BAND_ROWS = 512
+
+
+def _bands(rows: int) -> list[slice]:
+    return [slice(r, min(r + TEXTURE_BAND_ROWS, rows)) for r in range(0, rows, TEXTURE_BAND_ROWS)]
 
 
 def aruco_decal(marker_id: int) -> np.ndarray:
