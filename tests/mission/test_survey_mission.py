@@ -215,3 +215,36 @@ def test_scene_mission_checks_a_bad_start_before_simulating(tmp_path, monkeypatc
     with pytest.raises(InputError, match="--start-latlon"):
         run_mission("lab", tmp_path / "out", start_latlon=(95.0, 10.0))
     assert not (tmp_path / "out").exists()
+
+
+def test_the_world_behind_a_survey_is_generated_when_a_robot_first_needs_it(lab_survey, monkeypatch):
+    """The processing stages run without the simulator's scene in memory; the drive or the landing
+    generates it once, from truth/scene.json, and it is the scene the survey was flown over."""
+    import heteronav.sim as sim
+    from heteronav.mission.world import SimWorld
+
+    calls = []
+    real = sim.load_scene
+    monkeypatch.setattr(sim, "load_scene", lambda cfg: calls.append(cfg) or real(cfg))
+    world = SimWorld.from_truth_dir(lab_survey / "truth", rng=3)
+    assert calls == []
+    scene = world.scene
+    assert world.scene is scene and len(calls) == 1
+    truth = json.loads((lab_survey / "truth" / "scene.json").read_text())
+    assert scene.config.name == "lab" and scene.grid.shape == tuple(truth["grid"]["shape"])
+    assert np.allclose(scene.truth.ugv.xy, [truth["ugv"]["x_m"], truth["ugv"]["y_m"]])
+
+
+def test_the_missions_mosaic_grid_keeps_the_side_limit_of_heteronav_stitch(lab_survey):
+    """A mosaic over the side limit gets coarser cells (as the stitch command's automatic resolution
+    does) instead of a refusal; under the limit the grid is the one of mosaic_cell_gsd."""
+    from heteronav.mission.steps import grid_of_gsd
+
+    inputs, _ = read_mission_inputs(lab_survey)
+    full = grid_of_gsd(inputs, inputs.config.stitch.mosaic_cell_gsd)
+    assert grid_of_gsd(inputs, inputs.config.stitch.mosaic_cell_gsd, 10 * max(full.shape)) == full
+    small = grid_of_gsd(inputs, inputs.config.stitch.mosaic_cell_gsd, max(full.shape) // 4)
+    assert max(small.shape) <= max(full.shape) // 4 + 1 and small.resolution_m > 3.9 * full.resolution_m
+    # the same ground: the grids' extents agree within a cell of the coarse one
+    ext = lambda g: np.array([g.origin_xy[0], g.origin_xy[1], g.cols * g.resolution_m, g.rows * g.resolution_m])  # noqa: E731
+    assert np.all(np.abs(ext(small) - ext(full)) <= small.resolution_m)
