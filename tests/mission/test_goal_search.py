@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from heteronav.mission.steps import GOAL_SEARCH_RADIUS_PX, find_goal_circle, goal_radius_range_px
+from heteronav.mission.steps import find_goal_circle, goal_radius_range_px, goal_search_factor
 from heteronav.perception.markers import DetectionError, detect_goal
 
 
@@ -20,14 +20,15 @@ def _map_image(rng, shape, centre, r_px):
     return img
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_downscaled_search_finds_the_painted_goal(seed):
+@pytest.mark.parametrize(("seed", "res", "factor"), [(0, 0.016, 4), (1, 0.016, 4), (2, 0.0317, 2)])
+def test_downscaled_search_finds_the_painted_goal(seed, res, factor):
     rng = np.random.default_rng(seed)
-    res = 0.016  # m/px: a 1 m goal is 62.5 px across its radius, searched 3x smaller
+    # m/px: a 1 m goal is 62.5 px across its radius at 0.016 (searched 4x smaller), 31.5 px at a
+    # 4x field's mosaic resolution (searched 2x smaller)
     r_px = 1.0 / res
     centre = rng.uniform([300, 300], [1700, 900])
     img = _map_image(rng, (1200, 2000), centre, r_px)
-    assert int(r_px // GOAL_SEARCH_RADIUS_PX) == 3
+    assert goal_search_factor(r_px) == factor
     got = find_goal_circle(img, 1.0, res)
     assert np.hypot(*(got.centre_uv - centre)) < 2.5  # the Hough accumulator's cells are 1.5 px (dp = 1.5)
     assert got.radius_px == pytest.approx(1.3 * r_px, rel=0.1) or got.radius_px == pytest.approx(r_px, rel=0.1)

@@ -350,6 +350,13 @@ def goal_radius_range_px(goal_radius_m: float, m_per_px: float) -> tuple[float, 
 GOAL_SEARCH_RADIUS_PX = 16.0
 
 
+def goal_search_factor(r_px: float) -> int:
+    """The integer downscaling of the coarse goal search for a goal of ``r_px`` pixels' radius: the
+    one that brings the radius nearest :data:`GOAL_SEARCH_RADIUS_PX` (at least 1). (Flooring instead
+    left a 31 px goal, a 4x field's mosaic, searched at full size: a Hough transform over 36 M px.)"""
+    return max(1, int(round(float(r_px) / GOAL_SEARCH_RADIUS_PX)))
+
+
 def find_goal_circle(image: np.ndarray, goal_radius_m: float, m_per_px: float):
     """The goal circle on a map image: a coarse search, then the full-resolution fit near it.
 
@@ -380,7 +387,7 @@ def find_goal_circle(image: np.ndarray, goal_radius_m: float, m_per_px: float):
     from heteronav.perception.markers import CircleDetection, DetectionError, detect_goal
 
     r_px = goal_radius_m / m_per_px
-    f = max(1, int(r_px // GOAL_SEARCH_RADIUS_PX))
+    f = goal_search_factor(r_px)
     h, w = image.shape[:2]
     if f == 1 or min(h, w) < 4 * f:
         return detect_goal(image, goal_radius_range_px(goal_radius_m, m_per_px))
