@@ -191,6 +191,11 @@ def run(out: Path, rig: bool, reuse: bool, mission: bool) -> dict:
                                                          "--force"], out, out / "mission", reuse)
         res["single"]["mission"] = mission_row(out / "mission")
         res["single"]["plan_check"] = plan_rows(s, out / "terrain", out / "mission")
+        mb = out / "mission_before"  # an earlier mission on the same survey, kept for comparison (optional)
+        if (mb / "metrics.json").is_file():
+            res["single"]["mission_before"] = mission_row(mb)
+            log = out / "mission_before.log"
+            res["single"]["mission_before_run"] = parse_time_log(log.read_text(errors="replace")) if log.is_file() else {}
     if rig:
         r = out / "rig_survey"
         res["rig"]["survey"] = timed("rig_survey", ["survey", "field", "--out", str(r), "--force"], out, r, reuse)
@@ -280,7 +285,18 @@ def report(res: dict, m: dict, mission_note: str = "") -> str:
         for st in mi["stages"]:
             lines.append(f"| {st['name']} | {st['status']} | {round(st['seconds'] or 0, 1)} | {st.get('message') or ''} |")
         lines += ["", f"Chosen planner {mi['planner']}: path {json.dumps(p)}; drive {json.dumps(u)}; the mission's "
-                  f"terrain {json.dumps(mi['terrain'])}."]
+                  f"terrain {json.dumps(mi['terrain'])}.", "",
+                  "Every compared planner against the truth: " + ", ".join(
+                      f"{r['planner']} {'valid' if r.get('valid') else 'INVALID' if r.get('found') else 'no path'}"
+                      f" ({r.get('hazard_cells_crossed')} crossed)" for r in mi["planners"]) + "."]
+    if si.get("mission_before"):
+        mi, mr = si["mission_before"], si["mission_before_run"]
+        lines += ["", "An earlier mission on the same survey, before the texture and tie-outlier gates: "
+                  f"{mr.get('wall_s')} s (load {_q(mr.get('load_start'))}-{_q(mr.get('load_end'))}), peak "
+                  f"{mr.get('peak_rss_mib')} MiB; stages "
+                  + ", ".join(f"{st['name']} {st['status']} {round(st['seconds'] or 0, 1)} s" for st in mi["stages"])
+                  + f"; path {json.dumps(mi['path'])}; goal reached {mi['ugv'].get('reached_goal')}; landing "
+                  f"{(mi.get('landing') or {}).get('reason')}; its terrain {json.dumps(mi['terrain'])}."]
     if si.get("plan_check"):
         lines += ["", "The mission's plan step on the map of the first row (the map with both gates; the mission itself "
                   "not rerun): its planning map between the start and goal that mission detected, each path checked "
