@@ -298,8 +298,9 @@ def report(res: dict, m: dict, mission_note: str = "") -> str:
                   + f"; path {json.dumps(mi['path'])}; goal reached {mi['ugv'].get('reached_goal')}; landing "
                   f"{(mi.get('landing') or {}).get('reason')}; its terrain {json.dumps(mi['terrain'])}."]
     if si.get("plan_check"):
-        lines += ["", "The mission's plan step on the map of the first row (the map with both gates; the mission itself "
-                  "not rerun): its planning map between the start and goal that mission detected, each path checked "
+        lines += ["", "The mission's plan step rebuilt by this benchmark on the map of the first row (a check that needs "
+                  "no mission run once its detections exist): its planning map between the start and goal the mission "
+                  "detected, each path checked "
                   f"against the true hazards at the UGV's radius ({', '.join(PLAN_CHECK)}; the mission drives the "
                   "first):", "", "| planner | found | length | valid | true hazard cells crossed | closest approach |",
                   "|---|---|---|---|---|---|"]
