@@ -363,13 +363,15 @@ def test_guard_refuses_a_turn_into_the_unseen_side_of_a_box():
     straight = ramp_rollouts(pose, 0.0, 0.0, np.array([0.3]), np.array([0.0]), 0.9, 6.0, 1.0, 6)
     assert not any(footprint_hits_static(p, body, grid, box) for p in straight[0])
     assert guard(straight)[0]
-    # Once the camera has seen the rest of the box (marked occupied, nothing unseen), the guard
-    # has nothing to say: the obstacle layer's own clearance check takes over.
+    # Once the camera has seen the rest of the box (marked occupied, nothing unseen), the unseen
+    # rule has nothing to say; the guard's exact footprint check against the sensed cells still
+    # refuses the turn (the truth above: it hits), and still lets the robot drive straight on.
     cm.seen[wr, wc] = True
     cm.hits[wr, wc] = np.where(box[gr, gc], 6, 0)
     cm._dist = cm._udist = None
     guard.set_pose(pose)
-    assert guard(traj)[0] and cm.clearance_at(pose[None, :2])[0] - r_robot < 0.02
+    assert np.isinf(guard.margin(traj[0])).all()
+    assert not guard(traj)[0] and guard(straight)[0]
 
 
 @pytest.mark.slow
@@ -449,3 +451,35 @@ def test_reverse_rollouts_only_along_the_own_track():
     no = dwa_command(np.zeros(3), 0.0, 0.0, 0.1, [1.0, 0.0], np.zeros((0, 2)), wall, mv, 0.0, 0.195, p,
                      reverse_ok=lambda tr: np.zeros(len(tr), bool))
     assert ch.target_v_m_s < 0 and no.target_v_m_s >= 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(x=st.floats(0.9, 1.3), y=st.floats(0.9, 1.3), th=st.floats(-np.pi, np.pi),
+       v=st.floats(-0.15, 0.3), w=st.floats(-2.0, 2.0), layout=st.integers(0, 2 ** 31 - 1))
+def test_guard_exact_check_never_lets_a_corner_into_a_known_cell(x, y, th, v, w, layout):
+    # Known blocked cells (the UAV map's and the sensed ones) scattered around the robot: a
+    # rollout the guard accepts never covers one of them at any instant, by the drive's own
+    # truth test on every body point (the disc test between cell centres let turns clip them).
+    from heteronav.vehicles.dynamic_drive import _UnknownGuard, _footprint_points
+    from heteronav.vehicles.local_planner import ramp_rollouts
+
+    gen = np.random.default_rng(layout)
+    grid = GridSpec.covering(2.2, 2.2, RES)
+    static = gen.random(grid.shape) < 0.002
+    sensed = gen.random(grid.shape) < 0.002
+    body = _footprint_points(0.3, 0.25, RES)
+    pose = np.array([x, y, th])
+    blocked = static | sensed
+    if footprint_hits_static(pose, body, grid, blocked):
+        return  # the robot stands on one already: not the case under test
+    cm = LocalCostmap(grid, np.zeros(grid.shape), static, 2.0, 0.195, 0.03)
+    cm.recentre(pose[:2])
+    gr, gc, wr, wc = cm.window()
+    cm.seen[:] = True
+    cm.hits[wr, wc] = np.where(sensed[gr, gc], 6, 0)
+    cm._dist = cm._udist = None
+    guard = _UnknownGuard(cm, 0.3, 0.25, 0.35)
+    guard.set_pose(pose)
+    traj = ramp_rollouts(pose, 0.0, 0.0, np.array([v]), np.array([w]), 0.9, 6.0, 2.0, 12)
+    if guard(traj)[0]:
+        assert not any(footprint_hits_static(p, body, grid, blocked) for p in traj[0])

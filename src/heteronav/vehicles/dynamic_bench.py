@@ -120,8 +120,9 @@ def trial_world(base: DriveBase, n_movers: int, n_boxes: int, rng, edges: str | 
 
 
 #: The UAV detector's recall measured by the motion benchmark (benchmarks/results/dynamic_motion.md,
-#: movers wider than 10 px, fresh rng 11); other scenes take the lower one.
-DETECTOR_RECALL = {"lab": 0.89, "scene1": 0.86}
+#: fifth session's detector, movers wider than 10 px: the lower of the two fresh draws, rngs 2027
+#: and 31, per scene; the fourth session's detector gave 0.89 / 0.86); other scenes take the lower one.
+DETECTOR_RECALL = {"lab": 0.94, "scene1": 0.91}
 
 
 def drive_configs(base: DriveBase, **overrides) -> tuple[DriveConfig, DriveConfig]:
@@ -169,18 +170,26 @@ class _TrialRecord:
     t_s: np.ndarray
     replans: list  # (dstar_s, astar_s, same cost) per timed repair
     cycle_s: list
+    goal_distance_m: float = float("nan")  # from the UGV's final (true) centre to the goal
+    standing_fraction: float = float("nan")  # of the drive's time spent slower than 10 % of cruise
 
     @property
     def reached(self) -> bool:
         return self.status is DriveStatus.REACHED
 
     @classmethod
-    def of(cls, r: DriveResult) -> "_TrialRecord":
+    def of(cls, r: DriveResult, cruise_m_s: float, goal_xy) -> "_TrialRecord":
         reps = [(rp.dstar_s, rp.astar_s, bool(rp.cost == rp.astar_cost or
                                              abs(rp.cost - rp.astar_cost) <= 1e-9 * max(1.0, abs(rp.astar_cost))))
                 for rp in r.replans if rp.astar_s is not None]
+        # What the drive did with its time (a timed-out UGV waited, it did not fail to drive):
+        # its final distance to the goal, and how much of the time it stood.
+        step = np.hypot(*np.diff(r.pose[:, :2], axis=0).T)
+        dt = np.diff(r.t_s)
+        standing = float(np.sum(dt[step < 0.1 * cruise_m_s * dt]) / max(r.t_s[-1], 1e-9)) if len(dt) else 0.0
+        goal_d = float(np.hypot(*(r.pose[-1, :2] - np.asarray(goal_xy, float))))
         return cls(r.status, r.reason, r.collision_with, dict(r.collision), r.t_s[-1:].copy(), reps,
-                   r.cycle_s.tolist())
+                   r.cycle_s.tolist(), goal_d, standing)
 
 
 _CTX = None
@@ -192,7 +201,8 @@ def _trial(ctx, k: int, i: int):
     world = trial_world(base, k, n_boxes, np.random.default_rng(w_seed), edges)
     ours = drive_dynamic(world, reactive_cfg, np.random.default_rng(d_seed))
     theirs = drive_dynamic(world, baseline_cfg, np.random.default_rng(d_seed))
-    return k, i, _TrialRecord.of(ours), _TrialRecord.of(theirs)
+    cruise, goal = reactive_cfg.speed_m_s, world.goal_xy
+    return k, i, _TrialRecord.of(ours, cruise, goal), _TrialRecord.of(theirs, cruise, goal)
 
 
 def _trial_job(job):
@@ -280,7 +290,8 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
             cycles.extend(r.cycle_s)
         row = {"movers": k, **_rates(ours), "unseen_boxes": int(unseen_boxes), "baseline": _rates(theirs),
                "trial_log": [{"trial": i, "status": r.status.value, "reason": r.reason, "time_s": float(r.t_s[-1]),
-                              "collision": r.collision} for i, r in enumerate(ours)]}
+                              "collision": r.collision, "goal_distance_m": r.goal_distance_m,
+                              "standing_fraction": r.standing_fraction} for i, r in enumerate(ours)]}
         row["baseline"]["movers"] = k
         settings.append(row)
     d_med = float(np.median(d_times)) if d_times else float("nan")
@@ -334,6 +345,16 @@ def dynamic_markdown(doc: dict) -> str:
                      f"{s.get('mover_collisions_from_behind', 0)} | {s.get('mover_collisions_faster_mover', 0)} | "
                      f"{s.get('mover_collisions_unreported', 0)} | {s['static_collisions']} | "
                      f"{s.get('static_collisions_unseen_box', 0)} |")
+    waits = []
+    for s in doc["settings"]:
+        to = [e for e in s.get("trial_log", []) if e["status"] == "timed_out" and "goal_distance_m" in e]
+        if to:
+            waits.append(f"{s['movers']} movers: {len(to)} timed out, median {np.median([e['goal_distance_m'] for e in to]):.2f} m "
+                         f"from the goal at the end, standing (slower than 10 % of cruise) a median "
+                         f"{100 * np.median([e['standing_fraction'] for e in to]):.0f} % of the time")
+    if waits:
+        lines += ["", "Where the timed-out drives were (the reactive drive; time limit 3 x the path at cruise + 20 s): "
+                  + "; ".join(waits) + "."]
     lines += ["", f"Replanning: {rp['repairs']} repairs; D* Lite median {1e3 * rp['incremental_median_s']:.3f} ms, "
               f"A* from scratch on the same map median {1e3 * rp['astar_median_s']:.3f} ms: speedup "
               f"{rp['speedup']:.1f}x (median of per-repair ratios {rp['ratio_median']:.1f}x); "

@@ -153,7 +153,7 @@ class DriveConfig:
     uav_recall : float
         Probability that a report includes a mover it could see (independently per mover and
         report): the detector's recall (:mod:`heteronav.perception.motion`'s benchmark measured
-        0.89 in the lab and 0.86 on scene1; 1 is a perfect detector).
+        0.94 in the lab and 0.91 on scene1, the lower of two fresh draws; 1 is a perfect detector).
     uav_coast_s : float
         A mover missing from a report keeps its last report, predicted on at constant velocity,
         for this long [s] (a tracker coasting a lost track).
@@ -463,6 +463,18 @@ class _UnknownGuard:
 
     def __init__(self, cmap: LocalCostmap, length_m: float, width_m: float, extent_m: float) -> None:
         self.cmap = cmap
+        res = cmap.grid.resolution_m
+        # The footprint's outline at half-cell spacing (the truth check's own sample points on
+        # the rectangle's edges): the exact static check below (sixth session).
+        pts = _footprint_points(length_m, width_m, res)
+        edge = (np.isclose(np.abs(pts[:, 0]), length_m / 2) | np.isclose(np.abs(pts[:, 1]), width_m / 2))
+        self.outline = pts[edge]
+        # Beyond this distance (cell centre to cell centre) from anything blocked, no point of the
+        # footprint can reach a blocked cell: the circumscribed radius plus half a cell's diagonal
+        # at the centre and again at the blocked cell (and a little slack).
+        self.exact_within = float(np.hypot(length_m, width_m) / 2 + 1.5 * res)
+        self._blocked = None
+        self._check_blocked = True
         # Eight discs: four along the length, two across (radius hypot(L / 8, W / 4)).
         a = (np.arange(4) - 1.5) * (length_m / 4)
         b = np.array([-1.0, 1.0]) * (width_m / 4)
@@ -490,6 +502,34 @@ class _UnknownGuard:
         else:
             self._dist = np.full(occ.shape, np.inf)
         self.now = float(self.margin(self.pose))
+        # What the robot knows is blocked (the UAV map and the sensed cells); if its footprint
+        # already covers such a cell (a sensed cell it could not see being made), only the UAV
+        # map's, and if even that, no exact check (it is not frozen where it stands).
+        self._blocked = cm.static_window() | occ
+        self._check_blocked = True
+        if self.footprint_blocked(self.pose[None])[0]:
+            self._blocked = cm.static_window()
+            self._check_blocked = not bool(self.footprint_blocked(self.pose[None])[0])
+
+    def footprint_blocked(self, poses: np.ndarray) -> np.ndarray:
+        """(K,) bool: whether the footprint's outline at poses (K, 3) covers a cell the robot
+        knows is blocked (the same cell test as the drive's truth check, on the robot's map)."""
+        p = np.asarray(poses, float).reshape(-1, 3)
+        out = np.zeros(len(p), bool)
+        if self._blocked is None or not self._check_blocked:
+            return out
+        near = self.cmap.clearance_at(p[:, :2]) <= self.exact_within
+        if not near.any():
+            return out
+        q = p[near]
+        c, s = np.cos(q[:, 2])[:, None], np.sin(q[:, 2])[:, None]
+        x = q[:, 0, None] + c * self.outline[:, 0] - s * self.outline[:, 1]
+        y = q[:, 1, None] + s * self.outline[:, 0] + c * self.outline[:, 1]
+        r, cc, inside = self.cmap._cells(np.stack([x, y], -1))
+        hit = ~inside  # off the window: unknown, and the window holds all the robot can reach
+        hit[inside] = self._blocked[r[inside], cc[inside]]
+        out[near] = hit.any(axis=1)
+        return out
 
     def margin(self, poses: np.ndarray) -> np.ndarray:
         """(...,) smallest (distance to unknown - disc radius) over the discs at poses (..., 3) [m]."""
@@ -507,8 +547,14 @@ class _UnknownGuard:
         full = np.concatenate([np.broadcast_to(self.pose, (traj.shape[0], 1, 3)), traj], axis=1)
         f = np.array([0.25, 0.5, 0.75, 1.0])[None, None, :, None]
         dense = full[:, :-1, None, :] + f * (full[:, 1:, None, :] - full[:, :-1, None, :])
-        m = self.margin(dense.reshape(traj.shape[0], -1, 3))
-        return np.all(m >= min(0.0, self.now) - self.tol, axis=1)
+        dense = dense.reshape(traj.shape[0], -1, 3)
+        m = self.margin(dense)
+        ok = np.all(m >= min(0.0, self.now) - self.tol, axis=1)
+        # The exact static check: the disc test measures between cell centres, off by up to half
+        # a cell's diagonal twice, so a turn it passes can swing a corner into a blocked cell.
+        if ok.any():
+            ok[ok] = ~self.footprint_blocked(dense[ok]).reshape(int(ok.sum()), -1).any(axis=1)
+        return ok
 
 
 class _OwnTrack:
