@@ -483,3 +483,25 @@ def test_guard_exact_check_never_lets_a_corner_into_a_known_cell(x, y, th, v, w,
     traj = ramp_rollouts(pose, 0.0, 0.0, np.array([v]), np.array([w]), 0.9, 6.0, 2.0, 12)
     if guard(traj)[0]:
         assert not any(footprint_hits_static(p, body, grid, blocked) for p in traj[0])
+
+
+def test_dwa_keeps_off_the_scene_edge_where_movers_enter_unreported():
+    # A robot 0.3 m from the scene's west edge, heading north along it, its carrot ahead: with
+    # the edge band (movers enter there before the UAV reports them) the rollout it picks ends
+    # farther from the edge than without, and still makes headway toward the carrot.
+    from heteronav.vehicles.local_planner import ramp_rollouts
+
+    pose = np.array([0.3, 1.0, np.pi / 2])
+    far = lambda xy: np.full(np.shape(xy)[:-1], 10.0)  # noqa: E731
+    bounds = (0.0, 2.5, 0.0, 2.5)
+    ends = []
+    for band in (0.0, 0.74):
+        p = dataclasses.replace(DwaParams.for_robot(0.3, 0.195), edge_band_m=band, w_edge=3.0)
+        c = dwa_command(pose, 0.2, 0.0, 0.1, (0.3, 1.6), np.array([[0.3, 1.0 + 0.05 * k] for k in range(13)]), far,
+                        MoverPrediction.none(), 0.0, 0.195, p, bounds=bounds)
+        assert c.admissible
+        end = ramp_rollouts(pose, 0.2, 0.0, np.array([c.target_v_m_s]), np.array([c.target_omega_rad_s]),
+                            p.accel_m_s2, p.alpha_rad_s2, p.horizon_s, p.n_steps)[0, -1]
+        ends.append(end)
+    assert ends[1][0] > ends[0][0] + 0.02  # farther from the west edge (x = 0)
+    assert ends[1][1] > pose[1] + 0.1  # still northward, toward the carrot

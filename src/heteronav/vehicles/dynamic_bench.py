@@ -21,7 +21,7 @@ from heteronav.geometry.grid import GridSpec
 from heteronav.planning._gridsearch import SQRT2, grid_search
 from heteronav.progress import ProgressHook
 from heteronav.sim.depth_sensor import sensor_for_ugv
-from heteronav.sim.movers import movers_for_path, unseen_boxes_for_path, world_scale
+from heteronav.sim.movers import KINDS, movers_for_path, unseen_boxes_for_path, world_scale
 from heteronav.vehicles.dynamic_drive import (
     DriveConfig, DriveResult, DriveStatus, DriveWorld, drive_dynamic, resample_polyline, smooth_path,
 )
@@ -125,6 +125,13 @@ def trial_world(base: DriveBase, n_movers: int, n_boxes: int, rng, edges: str | 
 DETECTOR_RECALL = {"lab": 0.94, "scene1": 0.91}
 
 
+def _edge_band(config, scale: float) -> float:
+    """The fastest mover kind the scene draws: its radius plus 1 s of its speed, at scale [m]."""
+    kinds = [KINDS["person"]] + ([KINDS["vehicle"]] if config.movers.vehicle_fraction > 0 else [])
+    k = max(kinds, key=lambda m: m.speed_m_s)
+    return float((k.radius_m + 1.0 * k.speed_m_s) * scale)
+
+
 def drive_configs(base: DriveBase, **overrides) -> tuple[DriveConfig, DriveConfig]:
     """(reactive, baseline) configs for a scene: the UAV's mover reports miss movers at the
     detector's measured recall (:data:`DETECTOR_RECALL`), with its position and velocity noise."""
@@ -133,7 +140,10 @@ def drive_configs(base: DriveBase, **overrides) -> tuple[DriveConfig, DriveConfi
                   uav_position_sigma_m=2.0 / base.uav_width_px_per_m,
                   uav_recall=DETECTOR_RECALL.get(base.config.name, min(DETECTOR_RECALL.values())),
                   # A prior about the scene's objects (not a trial's boxes): its largest box diagonal.
-                  unseen_extent_m=float(np.hypot(base.config.box_size_m[1], base.config.box_size_m[1])))
+                  unseen_extent_m=float(np.hypot(base.config.box_size_m[1], base.config.box_size_m[1])),
+                  # A prior about the scene's movers: they enter at its edge, unreported until
+                  # inside; the fastest kind it draws covers its radius plus 1 s of its speed.
+                  edge_band_m=_edge_band(base.config, base.world.scale))
     common.update(overrides)
     return DriveConfig(reactive=True, **common), DriveConfig(reactive=False, **common)
 

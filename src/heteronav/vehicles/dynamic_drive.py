@@ -166,6 +166,11 @@ class DriveConfig:
         Keep up to this many costmap snapshots (for the report).
     depth_hook : callable or None
         ``depth_hook(depth_m (H, W)) -> (H, W)`` applied to every frame (fault injection in tests).
+    edge_band_m : float or None
+        Movers enter at the scene's edge unreported: the DWA avoids ending its rollouts within
+        this distance of the edge plus the robot's radius (:class:`DwaParams` ``edge_band_m``); the
+        benchmark passes the scene's fastest mover kind's radius plus 1 s of its speed, a prior
+        about the scene's movers (not a trial's). None or 0: off.
     unseen_extent_m : float or None
         How far an obstacle the depth camera saw part of may reach into cells it has not seen [m]
         (the footprint is kept out of those cells: ``_UnknownGuard``); default 4 robot radii.
@@ -194,6 +199,7 @@ class DriveConfig:
     snapshots: int = 6
     depth_hook: object = None
     unseen_extent_m: float | None = None
+    edge_band_m: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("speed_m_s", "control_hz", "physics_hz", "patience_s", "uav_rate_hz"):
@@ -693,7 +699,12 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     dwa = DwaParams.for_robot(v_cruise, r_robot)
     # The costmap measures to cell centres: keep at least a cell more, so the rectangle never
     # reaches into a blocked cell that the disc test passed.
-    dwa = dataclasses.replace(dwa, safety_m=max(dwa.safety_m, res))
+    dwa = dataclasses.replace(dwa, safety_m=max(dwa.safety_m, res),
+                              edge_band_m=(config.edge_band_m + r_robot) if config.edge_band_m else 0.0)
+    # The scene's extent (where the UAV reports movers): the drive grid's outer cell edges.
+    x_lo = g.origin_xy[0] - 0.5 * res
+    y_hi = g.origin_xy[1] + 0.5 * res
+    bounds = (x_lo, x_lo + g.cols * res, y_hi - g.rows * res, y_hi)
     gains = TrackingGains()
     body = _footprint_points(world.length_m, world.width_m, res)
     sensor = config.sensor
@@ -893,7 +904,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             v_cmd, w_cmd, mode = 0.0, 0.0, "stop"
             if not _still_is_safe(pose, cmap.clearance_at, pred, t, r_robot, dwa):
                 choice = dwa_command(pose, v_now, w_now, dt, pose[:2], np.zeros((0, 2)), cmap.clearance_at, pred,
-                                     t, r_robot, dwa, footprint_ok=guard, reverse_ok=on_track, footprint_lw=lw)
+                                     t, r_robot, dwa, footprint_ok=guard, reverse_ok=on_track, footprint_lw=lw, bounds=bounds)
                 v_cmd, w_cmd, mode = choice.v_m_s, choice.omega_rad_s, "dwa"
             # A mover standing on the way may walk on: wait three times as long before giving up.
             if no_path_s >= config.patience_s * (3.0 if standing_movers else 1.0):
@@ -930,7 +941,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                 mode = "dwa"
                 choice = dwa_command(pose, v_now, w_now, dt, carrot, ahead[:: max(len(ahead) // 40, 1)],
                                      cmap.clearance_at, pred, t, r_robot, dwa, footprint_ok=guard,
-                                     reverse_ok=on_track, footprint_lw=lw)
+                                     reverse_ok=on_track, footprint_lw=lw, bounds=bounds)
                 v_cmd, w_cmd = choice.v_m_s, choice.omega_rad_s
                 if not choice.admissible and cmap.clearance_at(pose[None, :2])[0] - r_robot < dwa.safety_m:
                     # Too close to something sensed late (out of view or inside the minimum range

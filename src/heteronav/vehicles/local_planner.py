@@ -80,6 +80,13 @@ class DwaParams:
         speed behind it and ahead of it, widened by both radii and ``mover_safety_m``. Movers turn
         round (a patrol's ends) and come back faster than the prediction says, so the robot waits
         beside a mover's line, not on it.
+    edge_band_m, w_edge : float
+        Movers enter the scene from outside it, where the UAV does not report them: a mover
+        appears at the edge and may reach a robot ``edge_band_m`` from it (the fastest kind's
+        radius plus 1 s of its speed, plus the robot's radius) before the robot could get out of
+        its way. A rollout's end within that band of the scene's edge (``dwa_command(...,
+        bounds=...)``) is penalised by ``w_edge`` times how far into the band it lies (fraction of
+        it), so the robot does not wait or evade toward the edge where it need not. 0 disables it.
     mover_spread : float
         A mover's predicted disc grows by this fraction of its reported speed per second of
         prediction (the reports' 10 % velocity noise, and random walks that turn): at 4 s a lab
@@ -110,6 +117,8 @@ class DwaParams:
     w_track: float = 0.5
     track_s: float | None = None
     mover_spread: float = 0.15
+    edge_band_m: float = 0.0
+    w_edge: float = 1.0
 
     @property
     def mover_horizon(self) -> float:
@@ -206,7 +215,7 @@ class DwaChoice:
 
 def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_xy: np.ndarray, clearance,
                 movers: MoverPrediction, t_now_s: float, robot_radius_m: float, params: DwaParams,
-                footprint_ok=None, reverse_ok=None, footprint_lw=None) -> DwaChoice:
+                footprint_ok=None, reverse_ok=None, footprint_lw=None, bounds=None) -> DwaChoice:
     """One DWA cycle.
 
     Parameters
@@ -241,6 +250,10 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
         The footprint rectangle's length and width [m]: the evasion (when no rollout keeps the
         margins) then measures true contact from the rectangle, not from the circumscribed disc
         (sideways the disc is ``radius - width / 2`` too wide: 7 cm for the lab UGV).
+    bounds : (float, float, float, float), optional
+        The scene's extent ``(x_min, x_max, y_min, y_max)`` [m], where the UAV reports movers:
+        with ``params.edge_band_m`` > 0, rollout ends near its edge are penalised (see
+        :class:`DwaParams`).
 
     Returns
     -------
@@ -337,6 +350,10 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
                                                           xy], axis=1), axis=1).transpose(2, 0, 1)), axis=1)
     score = (p.w_carrot * d_carrot + p.w_path * d_path - p.w_speed * travelled / scale
              - p.w_clear * np.clip(clear.min(axis=1), 0.0, p.clear_cap_m) / p.clear_cap_m + p.w_mover * mover_pen)
+    if bounds is not None and p.edge_band_m > 0:
+        x_lo, x_hi, y_lo, y_hi = (float(b) for b in bounds)
+        d_edge = np.minimum.reduce([end[:, 0] - x_lo, x_hi - end[:, 0], end[:, 1] - y_lo, y_hi - end[:, 1]])
+        score = score + p.w_edge * np.clip(1.0 - d_edge / p.edge_band_m, 0.0, 1.0)
     # Reversing is for getting out of a mover's way: only when no forward rollout is admissible.
     if (ok & ~back).any():
         ok = ok & ~back
