@@ -505,3 +505,16 @@ def test_dwa_keeps_off_the_scene_edge_where_movers_enter_unreported():
         ends.append(end)
     assert ends[1][0] > ends[0][0] + 0.02  # farther from the west edge (x = 0)
     assert ends[1][1] > pose[1] + 0.1  # still northward, toward the carrot
+
+
+def test_dwa_brakes_toward_a_standstill_when_every_rollout_hits_something():
+    # Reversing at half cruise and turning, with every rollout blocked (a wall everywhere in the
+    # clearance): the command brakes in speed and turn rate; it does not keep reversing.
+    p = DwaParams.for_robot(0.3, 0.195)
+    wall = lambda xy: np.zeros(np.shape(xy)[:-1])  # noqa: E731
+    for v0, w0 in ((-0.15, -1.2), (-0.15, 0.6), (0.3, 1.0)):
+        c = dwa_command(np.array([1.0, 1.0, 0.3]), v0, w0, 0.1, (1.5, 1.0), np.zeros((0, 2)), wall,
+                        MoverPrediction.none(), 0.0, 0.195, p)
+        assert not c.admissible
+        assert abs(c.v_m_s) <= max(abs(v0) - p.accel_m_s2 * 0.1, 0.0) + 1e-9
+        assert abs(c.omega_rad_s) <= max(abs(w0) - p.alpha_rad_s2 * 0.1, 0.0) + 1e-9

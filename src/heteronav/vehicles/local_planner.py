@@ -367,8 +367,14 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     # already inside a mover's margin thus still gets out of its way instead of taking any arc.
     way_out = bool((static_ok & ~still).any())
     cand_all = np.flatnonzero(static_ok)
-    if cand_all.size == 0:  # moving too fast to stop within the window: brake hardest
-        cand_all = np.flatnonzero(V_cmd <= V_cmd.min() + 1e-12)
+    if cand_all.size == 0:
+        # Moving too fast to stop within the window: brake hardest, toward a standstill in both
+        # speed and turn rate (sixth session: this took the smallest *signed* speed, so a robot
+        # reversing kept reversing at full speed, and turning, into a map hazard: lab, seed 777).
+        a_v = np.abs(V_cmd)
+        slow = np.flatnonzero(a_v <= a_v.min() + 1e-12)
+        a_w = np.abs(W_cmd[slow])
+        cand_all = slow[a_w <= a_w.min() + 1e-12]
     if contact is not None and (mover_first := _first_time(contact[cand_all] < 0.0, times)).size:
         step = p.horizon_s / p.n_steps
         cand = cand_all[mover_first >= mover_first.max() - 0.5 * step]
