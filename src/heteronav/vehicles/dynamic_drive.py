@@ -153,7 +153,7 @@ class DriveConfig:
     uav_recall : float
         Probability that a report includes a mover it could see (independently per mover and
         report): the detector's recall (:mod:`heteronav.perception.motion`'s benchmark measured
-        0.89 in the lab and 0.86 on scene1; 1 is a perfect detector).
+        0.94 in the lab and 0.91 on scene1, the lower of two fresh draws; 1 is a perfect detector).
     uav_coast_s : float
         A mover missing from a report keeps its last report, predicted on at constant velocity,
         for this long [s] (a tracker coasting a lost track).
@@ -166,6 +166,11 @@ class DriveConfig:
         Keep up to this many costmap snapshots (for the report).
     depth_hook : callable or None
         ``depth_hook(depth_m (H, W)) -> (H, W)`` applied to every frame (fault injection in tests).
+    edge_band_m : float or None
+        Movers enter at the scene's edge unreported: the DWA avoids ending its rollouts within
+        this distance of the edge plus the robot's radius (:class:`DwaParams` ``edge_band_m``); the
+        benchmark passes the scene's fastest mover kind's radius plus 1 s of its speed, a prior
+        about the scene's movers (not a trial's). None or 0: off.
     unseen_extent_m : float or None
         How far an obstacle the depth camera saw part of may reach into cells it has not seen [m]
         (the footprint is kept out of those cells: ``_UnknownGuard``); default 4 robot radii.
@@ -194,6 +199,7 @@ class DriveConfig:
     snapshots: int = 6
     depth_hook: object = None
     unseen_extent_m: float | None = None
+    edge_band_m: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("speed_m_s", "control_hz", "physics_hz", "patience_s", "uav_rate_hz"):
@@ -463,6 +469,18 @@ class _UnknownGuard:
 
     def __init__(self, cmap: LocalCostmap, length_m: float, width_m: float, extent_m: float) -> None:
         self.cmap = cmap
+        res = cmap.grid.resolution_m
+        # The footprint's outline at half-cell spacing (the truth check's own sample points on
+        # the rectangle's edges): the exact static check below (sixth session).
+        pts = _footprint_points(length_m, width_m, res)
+        edge = (np.isclose(np.abs(pts[:, 0]), length_m / 2) | np.isclose(np.abs(pts[:, 1]), width_m / 2))
+        self.outline = pts[edge]
+        # Beyond this distance (cell centre to cell centre) from anything blocked, no point of the
+        # footprint can reach a blocked cell: the circumscribed radius plus half a cell's diagonal
+        # at the centre and again at the blocked cell (and a little slack).
+        self.exact_within = float(np.hypot(length_m, width_m) / 2 + 1.5 * res)
+        self._blocked = None
+        self._check_blocked = True
         # Eight discs: four along the length, two across (radius hypot(L / 8, W / 4)).
         a = (np.arange(4) - 1.5) * (length_m / 4)
         b = np.array([-1.0, 1.0]) * (width_m / 4)
@@ -490,6 +508,34 @@ class _UnknownGuard:
         else:
             self._dist = np.full(occ.shape, np.inf)
         self.now = float(self.margin(self.pose))
+        # What the robot knows is blocked (the UAV map and the sensed cells); if its footprint
+        # already covers such a cell (a sensed cell it could not see being made), only the UAV
+        # map's, and if even that, no exact check (it is not frozen where it stands).
+        self._blocked = cm.static_window() | occ
+        self._check_blocked = True
+        if self.footprint_blocked(self.pose[None])[0]:
+            self._blocked = cm.static_window()
+            self._check_blocked = not bool(self.footprint_blocked(self.pose[None])[0])
+
+    def footprint_blocked(self, poses: np.ndarray) -> np.ndarray:
+        """(K,) bool: whether the footprint's outline at poses (K, 3) covers a cell the robot
+        knows is blocked (the same cell test as the drive's truth check, on the robot's map)."""
+        p = np.asarray(poses, float).reshape(-1, 3)
+        out = np.zeros(len(p), bool)
+        if self._blocked is None or not self._check_blocked:
+            return out
+        near = self.cmap.clearance_at(p[:, :2]) <= self.exact_within
+        if not near.any():
+            return out
+        q = p[near]
+        c, s = np.cos(q[:, 2])[:, None], np.sin(q[:, 2])[:, None]
+        x = q[:, 0, None] + c * self.outline[:, 0] - s * self.outline[:, 1]
+        y = q[:, 1, None] + s * self.outline[:, 0] + c * self.outline[:, 1]
+        r, cc, inside = self.cmap._cells(np.stack([x, y], -1))
+        hit = ~inside  # off the window: unknown, and the window holds all the robot can reach
+        hit[inside] = self._blocked[r[inside], cc[inside]]
+        out[near] = hit.any(axis=1)
+        return out
 
     def margin(self, poses: np.ndarray) -> np.ndarray:
         """(...,) smallest (distance to unknown - disc radius) over the discs at poses (..., 3) [m]."""
@@ -507,8 +553,14 @@ class _UnknownGuard:
         full = np.concatenate([np.broadcast_to(self.pose, (traj.shape[0], 1, 3)), traj], axis=1)
         f = np.array([0.25, 0.5, 0.75, 1.0])[None, None, :, None]
         dense = full[:, :-1, None, :] + f * (full[:, 1:, None, :] - full[:, :-1, None, :])
-        m = self.margin(dense.reshape(traj.shape[0], -1, 3))
-        return np.all(m >= min(0.0, self.now) - self.tol, axis=1)
+        dense = dense.reshape(traj.shape[0], -1, 3)
+        m = self.margin(dense)
+        ok = np.all(m >= min(0.0, self.now) - self.tol, axis=1)
+        # The exact static check: the disc test measures between cell centres, off by up to half
+        # a cell's diagonal twice, so a turn it passes can swing a corner into a blocked cell.
+        if ok.any():
+            ok[ok] = ~self.footprint_blocked(dense[ok]).reshape(int(ok.sum()), -1).any(axis=1)
+        return ok
 
 
 class _OwnTrack:
@@ -647,7 +699,12 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
     dwa = DwaParams.for_robot(v_cruise, r_robot)
     # The costmap measures to cell centres: keep at least a cell more, so the rectangle never
     # reaches into a blocked cell that the disc test passed.
-    dwa = dataclasses.replace(dwa, safety_m=max(dwa.safety_m, res))
+    dwa = dataclasses.replace(dwa, safety_m=max(dwa.safety_m, res),
+                              edge_band_m=(config.edge_band_m + r_robot) if config.edge_band_m else 0.0)
+    # The scene's extent (where the UAV reports movers): the drive grid's outer cell edges.
+    x_lo = g.origin_xy[0] - 0.5 * res
+    y_hi = g.origin_xy[1] + 0.5 * res
+    bounds = (x_lo, x_lo + g.cols * res, y_hi - g.rows * res, y_hi)
     gains = TrackingGains()
     body = _footprint_points(world.length_m, world.width_m, res)
     sensor = config.sensor
@@ -847,7 +904,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             v_cmd, w_cmd, mode = 0.0, 0.0, "stop"
             if not _still_is_safe(pose, cmap.clearance_at, pred, t, r_robot, dwa):
                 choice = dwa_command(pose, v_now, w_now, dt, pose[:2], np.zeros((0, 2)), cmap.clearance_at, pred,
-                                     t, r_robot, dwa, footprint_ok=guard, reverse_ok=on_track, footprint_lw=lw)
+                                     t, r_robot, dwa, footprint_ok=guard, reverse_ok=on_track, footprint_lw=lw, bounds=bounds)
                 v_cmd, w_cmd, mode = choice.v_m_s, choice.omega_rad_s, "dwa"
             # A mover standing on the way may walk on: wait three times as long before giving up.
             if no_path_s >= config.patience_s * (3.0 if standing_movers else 1.0):
@@ -884,7 +941,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                 mode = "dwa"
                 choice = dwa_command(pose, v_now, w_now, dt, carrot, ahead[:: max(len(ahead) // 40, 1)],
                                      cmap.clearance_at, pred, t, r_robot, dwa, footprint_ok=guard,
-                                     reverse_ok=on_track, footprint_lw=lw)
+                                     reverse_ok=on_track, footprint_lw=lw, bounds=bounds)
                 v_cmd, w_cmd = choice.v_m_s, choice.omega_rad_s
                 if not choice.admissible and cmap.clearance_at(pose[None, :2])[0] - r_robot < dwa.safety_m:
                     # Too close to something sensed late (out of view or inside the minimum range
