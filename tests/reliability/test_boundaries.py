@@ -230,6 +230,15 @@ def test_npy_header_reads_shape_and_dtype_without_the_data(tmp_path):
         npy_header(tmp_path / "b.npy", "stereo/b.npy")
 
 
+class Finalised:
+    """An object whose finalizer raises what the SIGTERM handler raises, as if the signal arrived there."""
+
+    def __del__(self):
+        from heteronav.io.atomic import Terminated
+
+        raise Terminated()
+
+
 def test_an_interrupt_that_lands_in_a_finalizer_still_ends_the_command_as_interrupted():
     """Python cannot raise from ``__del__``: a SIGTERM handled there would print a traceback and be
     ignored. cli_errors records it and ends the command with 143 and the usual one line."""
@@ -238,13 +247,8 @@ def test_an_interrupt_that_lands_in_a_finalizer_still_ends_the_command_as_interr
     import typer
 
     from heteronav.cli._ui import cli_errors
-    from heteronav.io.atomic import Terminated
 
     mini = typer.Typer()
-
-    class Finalised:
-        def __del__(self):
-            raise Terminated()  # what the SIGTERM handler does if the signal arrives here
 
     @mini.command()
     @cli_errors
@@ -268,16 +272,12 @@ def test_an_interrupt_that_lands_in_a_finalizer_stops_the_command_before_it_publ
     import typer
 
     from heteronav.cli._ui import cli_errors
-    from heteronav.io.atomic import Terminated, atomic_dir
+    from heteronav.io.atomic import atomic_dir
 
     if signal.getsignal(signal.SIGTERM) != signal.SIG_DFL:
         pytest.skip("SIGTERM has a handler in this test process; cli_errors then leaves it alone")
     mini = typer.Typer()
     reached: list[str] = []
-
-    class Finalised:
-        def __del__(self):
-            raise Terminated()  # what the SIGTERM handler does if the signal arrives here
 
     @mini.command()
     @cli_errors
