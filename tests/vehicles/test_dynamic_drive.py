@@ -363,13 +363,15 @@ def test_guard_refuses_a_turn_into_the_unseen_side_of_a_box():
     straight = ramp_rollouts(pose, 0.0, 0.0, np.array([0.3]), np.array([0.0]), 0.9, 6.0, 1.0, 6)
     assert not any(footprint_hits_static(p, body, grid, box) for p in straight[0])
     assert guard(straight)[0]
-    # Once the camera has seen the rest of the box (marked occupied, nothing unseen), the guard
-    # has nothing to say: the obstacle layer's own clearance check takes over.
+    # Once the camera has seen the rest of the box (marked occupied, nothing unseen), the unseen
+    # rule has nothing to say; the guard's exact footprint check against the sensed cells still
+    # refuses the turn (the truth above: it hits), and still lets the robot drive straight on.
     cm.seen[wr, wc] = True
     cm.hits[wr, wc] = np.where(box[gr, gc], 6, 0)
     cm._dist = cm._udist = None
     guard.set_pose(pose)
-    assert guard(traj)[0] and cm.clearance_at(pose[None, :2])[0] - r_robot < 0.02
+    assert np.isinf(guard.margin(traj[0])).all()
+    assert not guard(traj)[0] and guard(straight)[0]
 
 
 @pytest.mark.slow
@@ -449,3 +451,70 @@ def test_reverse_rollouts_only_along_the_own_track():
     no = dwa_command(np.zeros(3), 0.0, 0.0, 0.1, [1.0, 0.0], np.zeros((0, 2)), wall, mv, 0.0, 0.195, p,
                      reverse_ok=lambda tr: np.zeros(len(tr), bool))
     assert ch.target_v_m_s < 0 and no.target_v_m_s >= 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(x=st.floats(0.9, 1.3), y=st.floats(0.9, 1.3), th=st.floats(-np.pi, np.pi),
+       v=st.floats(-0.15, 0.3), w=st.floats(-2.0, 2.0), layout=st.integers(0, 2 ** 31 - 1))
+def test_guard_exact_check_never_lets_a_corner_into_a_known_cell(x, y, th, v, w, layout):
+    # Known blocked cells (the UAV map's and the sensed ones) scattered around the robot: a
+    # rollout the guard accepts never covers one of them at any instant, by the drive's own
+    # truth test on every body point (the disc test between cell centres let turns clip them).
+    from heteronav.vehicles.dynamic_drive import _UnknownGuard, _footprint_points
+    from heteronav.vehicles.local_planner import ramp_rollouts
+
+    gen = np.random.default_rng(layout)
+    grid = GridSpec.covering(2.2, 2.2, RES)
+    static = gen.random(grid.shape) < 0.002
+    sensed = gen.random(grid.shape) < 0.002
+    body = _footprint_points(0.3, 0.25, RES)
+    pose = np.array([x, y, th])
+    blocked = static | sensed
+    if footprint_hits_static(pose, body, grid, blocked):
+        return  # the robot stands on one already: not the case under test
+    cm = LocalCostmap(grid, np.zeros(grid.shape), static, 2.0, 0.195, 0.03)
+    cm.recentre(pose[:2])
+    gr, gc, wr, wc = cm.window()
+    cm.seen[:] = True
+    cm.hits[wr, wc] = np.where(sensed[gr, gc], 6, 0)
+    cm._dist = cm._udist = None
+    guard = _UnknownGuard(cm, 0.3, 0.25, 0.35)
+    guard.set_pose(pose)
+    traj = ramp_rollouts(pose, 0.0, 0.0, np.array([v]), np.array([w]), 0.9, 6.0, 2.0, 12)
+    if guard(traj)[0]:
+        assert not any(footprint_hits_static(p, body, grid, blocked) for p in traj[0])
+
+
+def test_dwa_keeps_off_the_scene_edge_where_movers_enter_unreported():
+    # A robot 0.3 m from the scene's west edge, heading north along it, its carrot ahead: with
+    # the edge band (movers enter there before the UAV reports them) the rollout it picks ends
+    # farther from the edge than without, and still makes headway toward the carrot.
+    from heteronav.vehicles.local_planner import ramp_rollouts
+
+    pose = np.array([0.3, 1.0, np.pi / 2])
+    far = lambda xy: np.full(np.shape(xy)[:-1], 10.0)  # noqa: E731
+    bounds = (0.0, 2.5, 0.0, 2.5)
+    ends = []
+    for band in (0.0, 0.74):
+        p = dataclasses.replace(DwaParams.for_robot(0.3, 0.195), edge_band_m=band, w_edge=3.0)
+        c = dwa_command(pose, 0.2, 0.0, 0.1, (0.3, 1.6), np.array([[0.3, 1.0 + 0.05 * k] for k in range(13)]), far,
+                        MoverPrediction.none(), 0.0, 0.195, p, bounds=bounds)
+        assert c.admissible
+        end = ramp_rollouts(pose, 0.2, 0.0, np.array([c.target_v_m_s]), np.array([c.target_omega_rad_s]),
+                            p.accel_m_s2, p.alpha_rad_s2, p.horizon_s, p.n_steps)[0, -1]
+        ends.append(end)
+    assert ends[1][0] > ends[0][0] + 0.02  # farther from the west edge (x = 0)
+    assert ends[1][1] > pose[1] + 0.1  # still northward, toward the carrot
+
+
+def test_dwa_brakes_toward_a_standstill_when_every_rollout_hits_something():
+    # Reversing at half cruise and turning, with every rollout blocked (a wall everywhere in the
+    # clearance): the command brakes in speed and turn rate; it does not keep reversing.
+    p = DwaParams.for_robot(0.3, 0.195)
+    wall = lambda xy: np.zeros(np.shape(xy)[:-1])  # noqa: E731
+    for v0, w0 in ((-0.15, -1.2), (-0.15, 0.6), (0.3, 1.0)):
+        c = dwa_command(np.array([1.0, 1.0, 0.3]), v0, w0, 0.1, (1.5, 1.0), np.zeros((0, 2)), wall,
+                        MoverPrediction.none(), 0.0, 0.195, p)
+        assert not c.admissible
+        assert abs(c.v_m_s) <= max(abs(v0) - p.accel_m_s2 * 0.1, 0.0) + 1e-9
+        assert abs(c.omega_rad_s) <= max(abs(w0) - p.alpha_rad_s2 * 0.1, 0.0) + 1e-9
