@@ -39,6 +39,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -51,8 +52,7 @@ from heteronav.geometry.pose import Pose
 from heteronav.mapping.frames import TelemetrySigma
 from heteronav.mapping.terrain import HazardRules, TerrainMap
 from heteronav.perception.postprocess import PostProcess
-from heteronav.mapping.terrain_build import (TerrainBuildConfig, build_terrain_from_points, disparity_variance,
-                                             tie_pairs)
+from heteronav.mapping.terrain_build import TerrainBuildConfig, disparity_variance, tie_pairs
 from heteronav.progress import ProgressHook
 
 #: Post-processing of motion-stereo disparities: the survey preset's sub-pixel refinement and
@@ -87,7 +87,7 @@ FLANN_CHECKS = 32
 
 #: Reasons a candidate pair is not used (the per-pair report's ``reason`` field).
 REASONS = ("too_little_overlap", "baseline_too_short", "baseline_too_long", "too_few_matches",
-           "pose_disagrees_with_telemetry", "no_disparity")
+           "pose_disagrees_with_telemetry", "no_disparity", "tie_outlier")
 
 
 @dataclass(frozen=True)
@@ -149,6 +149,23 @@ class MotionStereoConfig:
         target; use 1-2 for hand-clicked points).
     gcp_gate_px : float
         A GCP observation whose residual exceeds this after the control fit is flagged [px] (default 3).
+    min_texture : float
+        Least standard deviation of the reference view's grey levels (0-255) over a
+        ``texture_window_px`` square around a pixel for its disparity to count (default 1; 0: off).
+        Semi-global matching fills a textureless region (a lake, snow, the dark beyond the edge of
+        a simulated scene) with disparities propagated from its rims, which are wrong: on the whole
+        field the shots at the western line ends, half beyond the scene, put a fake ground 0.75 m
+        low there, and the step from it to the real ground made false hazards along the whole
+        western edge (hazard precision 0.59). 1 grey level is below any textured ground's (the
+        field's grass: 2.5 at the 0.1th percentile) and any camera's noise.
+    texture_window_px : int
+        Side of that square [px] (default 7, odd).
+    tie_gate_sigma : float
+        A pair whose height correction from the tie exceeds this many of its prior sigmas (the
+        stated altitude error, and the baseline's where the block is not one) is left out of the
+        fusion with the reason ``tie_outlier`` (default 5). On the whole field 7 of 457 pairs needed
+        1.2-2.2 m against a 0.2 m prior: pairs of shots the block adjustment placed up to 1 m off,
+        which the tie can lift but not move sideways.
     """
 
     min_overlap: float = 0.5
@@ -172,8 +189,15 @@ class MotionStereoConfig:
     level_floor_deg: float = 0.25
     gcp_sigma_px: float = 0.5
     gcp_gate_px: float = 3.0
+    min_texture: float = 1.0
+    texture_window_px: int = 7
+    tie_gate_sigma: float = 5.0
 
     def __post_init__(self) -> None:
+        if not self.min_texture >= 0:
+            raise InputError(f"min_texture: expected >= 0 grey levels, got {self.min_texture}")
+        if int(self.texture_window_px) < 3 or int(self.texture_window_px) % 2 == 0:
+            raise InputError(f"texture_window_px: expected an odd size >= 3, got {self.texture_window_px}")
         in_range("min_overlap", self.min_overlap, 0.0, 1.0)
         positive("min_b_over_h", self.min_b_over_h)
         if not self.min_b_over_h < self.max_b_over_h:
@@ -614,6 +638,8 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
     d = disparity(left, right, preset="survey", min_disp=d_lo, max_disp=d_hi, focal_px=rect.focal_px,
                   baseline_m=rect.baseline_m, post=post).disparity_px
     d = _mask_unmatchable(d, rect, stride)
+    if cfg.min_texture > 0:  # no depth where the reference view has no texture to match
+        d[textureless(left, cfg.min_texture, cfg.texture_window_px)] = np.nan
     d = rect.untranspose(d)
     if not np.isfinite(d).any():
         return RelativePose(None, "no_disparity", "the stereo module found no disparity", rel.matches, rel.inliers)
@@ -839,6 +865,18 @@ def _relative_from_poses(rel: RelativePose, pose1: Pose, pose2: Pose) -> Relativ
     return dataclasses.replace(rel, second_from_first=p, points_first=rel.points_first * s)
 
 
+def textureless(image: np.ndarray, min_std: float, window_px: int = 7) -> np.ndarray:
+    """(H, W) bool: pixels whose grey level's standard deviation over a ``window_px`` square is below
+    ``min_std`` (grey levels of 0-255) in ``image`` ((H, W) or (H, W, 3) uint8)."""
+    g = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    g = g.astype(np.float32)
+    k = (int(window_px), int(window_px))
+    m = cv2.blur(g, k, borderType=cv2.BORDER_REFLECT)
+    m2 = cv2.blur(g * g, k, borderType=cv2.BORDER_REFLECT)
+    # var < min_std^2, with float32 cancellation allowed for (a uniform patch gives var ~ 0)
+    return (m2 - m * m) < float(min_std) ** 2
+
+
 def _mask_unmatchable(d: np.ndarray, rect, stride: int = 1) -> np.ndarray:
     """NaN where a disparity (matching layout) points outside either view's valid rectified area.
 
@@ -874,7 +912,7 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
                        names: list[str] | None = None, ground_z_m: float = 0.0,
                        config: MotionStereoConfig | None = None, build: TerrainBuildConfig | None = None,
                        rng=None, progress: ProgressHook | None = None,
-                       marker: dict | None = None, gcp=None) -> tuple[TerrainMap, dict]:
+                       marker: dict | None = None, gcp=None, work_dir=None) -> tuple[TerrainMap, dict]:
     """A terrain map from the ordinary shots of one moving camera (the single-camera path).
 
     Parameters
@@ -912,6 +950,13 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         (the control fixes the tilt: ``level_ground`` says so); with fewer, the block is levelled
         first and the GCPs fix the rest. ``report["ground_control"]``: per GCP its residual in px and
         on the ground, and the flags.
+    work_dir : path-like, optional
+        Where each pair's points go between its depth and the fusion (about 13 MB a pair at the
+        default 400,000 points; default a temporary folder, removed afterwards). Memory holds one
+        pair's points, every shot's features, one fusion tile's points and the map grid
+        (:func:`heteronav.mapping.terrain_stream.fuse_point_files`): the map is
+        :func:`~heteronav.mapping.terrain_build.build_terrain_from_points` of the tied points, cell
+        for cell.
 
     Returns
     -------
@@ -926,7 +971,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         SIFT detected, once;
         ``match_pose``: matching and five-point pose of every candidate pair; ``adjust``: rotations
         and the block adjustment; ``depth``: rectification, disparity and points of the pairs that
-        gave depth), with the numbers of ``pairs`` and ``shots``; ``poses``: each shot's
+        gave depth; ``tie_fuse``: the tie, its corrections applied and the fusion with the layers),
+        with the numbers of ``pairs`` and ``shots``; ``poses``: each shot's
         ``world_from_camera`` (4x4) as used for depth (adjusted, scaled), or its telemetry pose.
 
     Raises
@@ -948,26 +994,32 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
     cands = select_pairs(camera, poses, ground_z_m, cfg, sigma.gps_sigma_m)
     chosen = [c for c in cands if c.reason is None]
     report_pairs = [c.to_dict(names) for c in cands if c.reason is not None]
-    cache: dict[int, tuple[np.ndarray, Features]] = {}
+    cache: dict[int, Features] = {}
 
     clock = {"features": 0.0, "match_pose": 0.0, "adjust": 0.0, "depth": 0.0}
 
-    def shot(i):  # each shot decoded and its features detected once, for every pair and the adjustment
+    def shot(i):  # each shot's features detected once, for every pair and the adjustment
         if i not in cache:
             t = time.perf_counter()
             img = get(i)
-            cache[i] = (img, detect_features(img, cfg.max_features))
+            cache[i] = detect_features(img, cfg.max_features)
             clock["features"] += time.perf_counter() - t
-        return cache[i]
+            return img, cache[i]
+        # images given lazily are decoded again when needed (at the field, 300+ shots held decoded
+        # were 2 MB each on top of their features); a sequence's are at hand
+        return get(i), cache[i]
 
-    pts, variances, pivots, secs, heights, centres = [], [], [], [], [], []
+    def features(i):
+        return shot(i)[1] if i not in cache else cache[i]
+
+    pivots, secs, heights, centres, files = [], [], [], [], []
     if progress:
         progress(0, 2 * len(chosen), "motion stereo pairs")
     rels = []
     for k, c in enumerate(chosen):  # 1. relative poses from features, checked against the telemetry
         t0 = time.perf_counter()
-        (im1, f1), (im2, f2) = shot(c.i), shot(c.j)
-        rels.append(pair_relative_pose(im1, im2, camera, poses[c.i], poses[c.j], sigma, features=(f1, f2),
+        f1, f2 = features(c.i), features(c.j)
+        rels.append(pair_relative_pose(None, None, camera, poses[c.i], poses[c.j], sigma, features=(f1, f2),
                                        config=cfg, rng=gen))
         secs.append(time.perf_counter() - t0)
         if progress:
@@ -999,37 +1051,74 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
                                     scale is not None and scale.reason == "used")
     if adjustment is not None:
         rels = [_relative_from_poses(r, refined[c.i], refined[c.j]) for c, r in zip(chosen, rels)]
-    for k, (c, rel) in enumerate(zip(chosen, rels)):  # 3. rectified depth of each pair
-        t0 = time.perf_counter()
-        (im1, f1), (im2, f2) = shot(c.i), shot(c.j)
-        res = pair_depth(im1, im2, camera, refined[c.i], refined[c.j], sigma, config=cfg, build=bcfg, rng=gen,
-                         relative=rel)
-        entry = c.to_dict(names)
-        if isinstance(res, PairDepth):
-            entry.update(res.report)
-            pts.append(res.points)
-            variances.append(res.variances)
-            pivots.append(res.pivot_xy)
-            centres.append(res.centre_m)
-            heights.append(c.height_m)
-            secs[k] += time.perf_counter() - t0
-            clock["depth"] += time.perf_counter() - t0
-        else:
-            entry.update({"reason": res.reason, "detail": res.detail, "matches": res.matches,
-                          "inliers": res.inliers})
-            secs[k] = None
-        report_pairs.append(entry)
-        if progress:
-            progress(len(chosen) + k + 1, 2 * len(chosen), "motion stereo pairs")
+    from heteronav.mapping.parallel_tasks import work_folder
+    from heteronav.mapping.terrain_stream import tie_grid
+
+    with work_folder(work_dir, "heteronav-motion-stereo-") as wd:
+        tg = tie_grid(grid)
+        for k, (c, rel) in enumerate(zip(chosen, rels)):  # 3. rectified depth of each pair
+            t0 = time.perf_counter()
+            if rel.second_from_first is None:  # refused by the pose check: no image needed
+                res = rel
+            else:
+                res = pair_depth(get(c.i), get(c.j), camera, refined[c.i], refined[c.j], sigma, config=cfg,
+                                 build=bcfg, rng=gen, relative=rel)
+            entry = c.to_dict(names)
+            if isinstance(res, PairDepth):
+                entry.update(res.report)
+                # each pair's points to disk with a small tie summary (a field survey's 400+ pairs held
+                # 13 MB each; terrain_stream does the same for the rig)
+                files.append(_write_pair_points(Path(wd) / f"pair_{k:05d}.npz", res.points, res.variances, tg))
+                files[-1]["entry"] = entry
+                pivots.append(res.pivot_xy)
+                centres.append(res.centre_m)
+                heights.append(c.height_m)
+                secs[k] += time.perf_counter() - t0
+                clock["depth"] += time.perf_counter() - t0
+                del res
+            else:
+                entry.update({"reason": res.reason, "detail": res.detail, "matches": res.matches,
+                              "inliers": res.inliers})
+                secs[k] = None
+            report_pairs.append(entry)
+            if progress:
+                progress(len(chosen) + k + 1, 2 * len(chosen), "motion stereo pairs")
+        clock = dict(clock, pairs=len(chosen), shots=len(cache))
+        cache.clear()  # the features: not held through the tie and the fusion
+        tm, report = _fuse_pairs(files, pivots, centres, heights, report_pairs, secs, clock, adjustment, scale,
+                                 levelling, control, gcp, refined, names, grid, hazard_rules, sigma, bcfg, wd,
+                                 progress, cfg)
+    return tm, report
+
+
+def _write_pair_points(path: Path, points: np.ndarray, variances: np.ndarray, tg: GridSpec) -> dict:
+    """One pair's points and height variances to ``path`` (``points``, ``var``), and what the tie and
+    the tiles need of them: the tie summary (median height per tie cell), the bounding box."""
+    from heteronav.io.atomic import atomic_path
+    from heteronav.mapping.terrain_stream import tie_summary
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, points=points, var=variances)
+    cells, z = tie_summary(points, tg)
+    return {"points": str(path), "tie_cells": cells, "tie_z": z, "n": int(len(points))}
+
+
+def _fuse_pairs(files, pivots, centres, heights, report_pairs, secs, clock, adjustment, scale, levelling, control,
+                gcp, refined, names, grid, hazard_rules, sigma, bcfg, wd, progress, cfg):
+    """The pairs' written points tied (:func:`tie_pairs` on their summaries, applied as a depth scale:
+    :meth:`PairTie.apply_scaled`) and fused per tile (:func:`terrain_stream.fuse_point_files`);
+    the report of :func:`terrain_from_shots`."""
+    from heteronav.mapping.terrain_stream import fuse_point_files, release_freed_memory, tie_grid
+    n = len(refined)
     secs = [v for v in secs if v is not None]
     report_pairs.sort(key=lambda e: (e["i"], e["j"]))
     counts: dict[str, int] = {}
     for e in report_pairs:
         if e["reason"] is not None:
             counts[e["reason"]] = counts.get(e["reason"], 0) + 1
-    report = {"pairs": report_pairs, "pairs_used": len(pts), "pairs_rejected": counts,
+    report = {"pairs": report_pairs, "pairs_used": len(files), "pairs_rejected": counts,
               "seconds_per_pair": float(np.mean(secs)) if secs else None, "tie": None,
-              "timing_s": dict(clock, pairs=len(chosen), shots=len(cache)),
+              "timing_s": clock,
               "adjustment": adjustment.to_dict() if adjustment is not None else None,
               "marker_scale": scale.to_dict() if scale is not None else None,
               "level_ground": levelling.to_dict() if levelling is not None else None,
@@ -1038,12 +1127,15 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
                                                                reason="no block adjustment to fix")),
               "poses": [{"shot": names[k], "world_from_camera": np.round(refined[k].matrix(), 7).tolist()}
                         for k in range(n)]}
-    if not pts:
+    if not files:
         why = ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) or "no two shots overlap"
         raise InputError(f"images: no pair of shots gave depth ({why})")
-    if bcfg.tie and len(pts) > 1:
+    t_fuse = time.perf_counter()
+    tg = tie_grid(grid)
+    entries = []
+    if bcfg.tie and len(files) > 1:
         # prior height error of a pair: altitude error plus the depth-scale error (baseline error / baseline)
-        b = np.array([e["baseline_m"] for e in report_pairs if e["reason"] is None])
+        b = np.array([f["entry"]["baseline_m"] for f in files])
         h = np.array(heights)
         # after the adjustment the pairs share one block (its scale error is common to all and the
         # tie cannot see it); without it, or when the block falls into parts that share no track (each
@@ -1052,14 +1144,47 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         b_sig = 0.0 if one_block else np.sqrt(2) * sigma.gps_sigma_m
         off = np.sqrt(sigma.altitude_sigma_m ** 2 + (h * b_sig / b) ** 2) + 1e-3
         slope = np.tan(np.deg2rad(max(sigma.attitude_sigma_deg, 0.01)))
-        tie = tie_pairs(pts, np.array(pivots), grid, off, slope)
-        pts = [tie.apply_scaled(k, q, centres[k]) for k, q in enumerate(pts)]
+        summary = []
+        for f in files:  # one point per tie cell at the pair's median height there (min_points=1 below)
+            c = np.asarray(f["tie_cells"], np.int64)
+            xy = tg.cell_to_world(np.stack([c // tg.cols, c % tg.cols], 1).astype(float))
+            summary.append(np.c_[xy, np.asarray(f["tie_z"], float)])
+        tie = tie_pairs(summary, np.array(pivots), grid, off, slope, min_points=1)
+        del summary
         report["tie"] = {"rms_before_m": tie.residual_before_m, "rms_after_m": tie.residual_after_m,
                          "links": tie.links, "offsets_m": [round(float(v), 5) for v in tie.offset_m]}
-    tm = build_terrain_from_points(pts, variances, grid, hazard_rules, bcfg)
+        outlier = np.abs(tie.offset_m) > cfg.tie_gate_sigma * off
+        for k, f in enumerate(files):  # each pair's correction applied in its file, one pair in memory
+            if outlier[k]:  # a gross error the tie can only lift: left out, with its reason
+                f["entry"].update(reason="tie_outlier", detail=f"the tie moved it {tie.offset_m[k]:+.3f} m "
+                                  f"against a prior of {off[k]:.3f} m (gate {cfg.tie_gate_sigma:g} sigma)")
+                counts["tie_outlier"] = counts.get("tie_outlier", 0) + 1
+                Path(f["points"]).unlink()
+                continue
+            with np.load(f["points"], allow_pickle=False) as z:
+                q, v = tie.apply_scaled(k, z["points"], centres[k]), z["var"]
+            _write_pair_points(Path(f["points"]), q, v, tg)
+            entries.append((f["points"], _bbox(q), 0.0, (0.0, 0.0), (0.0, 0.0), None))
+            del q, v
+    else:
+        for f in files:
+            with np.load(f["points"], allow_pickle=False) as z:
+                entries.append((f["points"], _bbox(z["points"]), 0.0, (0.0, 0.0), (0.0, 0.0), None))
+    report["pairs_used"] = len(entries)
+    release_freed_memory()
+    tm = fuse_point_files(entries, grid, hazard_rules, bcfg, work_dir=wd, progress=progress)
+    report["timing_s"]["tie_fuse"] = time.perf_counter() - t_fuse
     return tm, report
+
+
+def _bbox(points: np.ndarray):
+    """(x0, x1, y0, y1) of (N, 3) points [m], or None without a point."""
+    if len(points) == 0:
+        return None
+    return (float(points[:, 0].min()), float(points[:, 0].max()), float(points[:, 1].min()),
+            float(points[:, 1].max()))
 
 
 __all__ = ["Features", "MotionStereoConfig", "PairCandidate", "PairDepth", "REASONS", "RelativePose",
            "average_rotations", "detect_features", "match_post", "point_stride", "refine_poses_from_images", "footprint", "match_features", "pair_depth", "pair_relative_pose", "relative_pose", "select_pairs",
-           "terrain_from_shots"]
+           "terrain_from_shots", "textureless"]
