@@ -47,6 +47,12 @@ class StageRecord:
                 "started_unix": None if self.started_unix is None else round(self.started_unix, 3)}
 
 
+def _release_freed_memory() -> None:
+    from heteronav.mapping.terrain_stream import release_freed_memory
+
+    release_freed_memory()
+
+
 def run_stages(stages: Sequence[Stage], progress: ProgressHook | None = None) -> list[StageRecord]:
     """Run stages in order; return one record per stage."""
     records: list[StageRecord] = []
@@ -72,6 +78,7 @@ def run_stages(stages: Sequence[Stage], progress: ProgressHook | None = None) ->
                                   f"internal error: {type(exc).__name__}: {exc}", traceback.format_exc())
         if not missing:
             rec.started_unix = started
+            _release_freed_memory()  # a step's freed temporaries are not carried through the next ones
         status[st.name] = rec.status
         records.append(rec)
     if progress:
