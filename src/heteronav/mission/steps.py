@@ -435,6 +435,27 @@ def detect_step(inputs: MissionInputs, mosaic) -> Detections:
 
 # --- plan ---------------------------------------------------------------------------------------
 
+def disc_mask(grid, cx: float, cy: float, radius_m: float) -> np.ndarray:
+    """(H, W) bool: the cells whose centre is within ``radius_m`` of (``cx``, ``cy``) [m].
+
+    The same cells as ``hypot(X - cx, Y - cy) <= radius_m`` on :meth:`GridSpec.xy_mesh`'s
+    coordinates, computed in the disc's bounding window only (a field-size grid's two float64
+    meshes and their distances would be hundreds of MB for a disc of a few cells)."""
+    res, (x0, y0) = grid.resolution_m, grid.origin_xy
+    out = np.zeros(grid.shape, bool)
+    if not (np.isfinite(cx) and np.isfinite(cy) and np.isfinite(radius_m)) or radius_m < 0:
+        return out
+    c0 = max(int(np.floor((cx - radius_m - x0) / res)) - 1, 0)
+    c1 = min(int(np.ceil((cx + radius_m - x0) / res)) + 2, grid.cols)
+    r0 = max(int(np.floor((y0 - cy - radius_m) / res)) - 1, 0)
+    r1 = min(int(np.ceil((y0 - cy + radius_m) / res)) + 2, grid.rows)
+    if c0 < c1 and r0 < r1:
+        x = x0 + np.arange(c0, c1) * res
+        y = y0 - np.arange(r0, r1) * res
+        out[r0:r1, c0:c1] = np.hypot(x[None, :] - cx, y[:, None] - cy) <= radius_m
+    return out
+
+
 def clear_footprint(terrain, centre_xy: np.ndarray, radius_m: float):
     """A copy of ``terrain`` where the disc of ``radius_m`` around the UGV is free ground.
 
@@ -442,8 +463,7 @@ def clear_footprint(terrain, centre_xy: np.ndarray, radius_m: float):
     few centimetres past the footprint. The robot is where it stands, so everything within its
     circumscribed disc (plus a margin) is its own body and must not block its start.
     """
-    X, Y = terrain.grid.xy_mesh()
-    m = np.hypot(X - centre_xy[0], Y - centre_xy[1]) <= radius_m
+    m = disc_mask(terrain.grid, float(centre_xy[0]), float(centre_xy[1]), radius_m)
     hazard, unknown, cost = terrain.hazard.copy(), terrain.unknown.copy(), terrain.cost.copy()
     hazard[m] = False
     unknown[m] = False
@@ -469,15 +489,19 @@ def clear_own_body(terrain, start_xy: np.ndarray, body_radius_m: float, search_m
     lab, n = ndimage.label(terrain.hazard | terrain.unknown, np.ones((3, 3), bool))
     if n == 0:
         return terrain
-    X, Y = g.xy_mesh()
-    near = np.hypot(X - start_xy[0], Y - start_xy[1]) <= search_m
+    near = disc_mask(g, float(start_xy[0]), float(start_xy[1]), search_m)
     ids = np.unique(lab[near & (lab > 0)])
     free = np.zeros(g.shape, bool)
+    res, (x0, y0) = g.resolution_m, g.origin_xy
+    boxes = ndimage.find_objects(lab)
     for k in ids:
-        m = lab == k
-        cx, cy = X[m].mean(), Y[m].mean()
-        if np.hypot(X[m] - cx, Y[m] - cy).max() <= body_radius_m:
-            free |= m
+        box = boxes[k - 1]
+        m = lab[box] == k
+        rr, cc = np.nonzero(m)  # the patch's cells in row-major order, as a boolean index takes them
+        x, y = x0 + (cc + box[1].start) * res, y0 - (rr + box[0].start) * res
+        cx, cy = x.mean(), y.mean()
+        if np.hypot(x - cx, y - cy).max() <= body_radius_m:
+            free[box] |= m
     if not free.any():
         return terrain
     hazard, unknown, cost = terrain.hazard.copy(), terrain.unknown.copy(), terrain.cost.copy()
@@ -501,8 +525,7 @@ def known_goal(terrain, goal_xy: np.ndarray, radius_m: float):
     The goal is an evenly painted disc: stereo finds no texture on it and leaves it unknown, but the
     detector has just seen it painted flat on the ground. Hazards there are kept.
     """
-    X, Y = terrain.grid.xy_mesh()
-    m = (np.hypot(X - goal_xy[0], Y - goal_xy[1]) <= radius_m) & terrain.unknown
+    m = disc_mask(terrain.grid, float(goal_xy[0]), float(goal_xy[1]), radius_m) & terrain.unknown
     unknown, cost = terrain.unknown.copy(), terrain.cost.copy()
     unknown[m] = False
     cost[m & ~terrain.hazard] = 1.0
