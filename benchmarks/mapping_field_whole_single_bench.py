@@ -89,6 +89,17 @@ def parse_time_log(text: str) -> dict:
             "load_start": float(l0) if l0 else None, "load_end": float(l1) if l1 else None}
 
 
+
+def _earlier(rows: dict, out: Path, name: str, marker: str, row_of) -> None:
+    """An earlier run kept beside the current one for comparison (optional): ``out/name`` (with its
+    ``marker`` file) and its ``out/name.log`` go to ``rows[name]`` and ``rows[name + '_run']``."""
+    d = out / name
+    if not (d / marker).is_file():
+        return
+    rows[name] = row_of(d)
+    log = out / f"{name}.log"
+    rows[f"{name}_run"] = parse_time_log(log.read_text(errors="replace")) if log.is_file() else {}
+
 def terrain_row(folder: Path) -> dict:
     """eval.json's scores plus the pits and hills of BIG_M or more that were missed."""
     ev = json.loads((folder / "eval.json").read_text())
@@ -181,21 +192,13 @@ def run(out: Path, rig: bool, reuse: bool, mission: bool) -> dict:
     res["single"]["terrain_run"] = timed("terrain", ["terrain", str(s), "--eval", "--out", str(out / "terrain"),
                                                      "--force"], out, out / "terrain", reuse)
     res["single"]["terrain"] = terrain_row(out / "terrain")
-    before = out / "terrain_before"  # an earlier map of the same survey, kept for comparison (optional)
-    if (before / "eval.json").is_file():
-        res["single"]["terrain_before"] = terrain_row(before)
-        log = out / "terrain_before.log"
-        res["single"]["terrain_before_run"] = parse_time_log(log.read_text(errors="replace")) if log.is_file() else {}
+    _earlier(res["single"], out, "terrain_before", "eval.json", terrain_row)  # an earlier map of the same survey
     if mission:
         res["single"]["mission_run"] = timed("mission", ["mission", "--survey", str(s), "--out", str(out / "mission"),
                                                          "--force"], out, out / "mission", reuse)
         res["single"]["mission"] = mission_row(out / "mission")
         res["single"]["plan_check"] = plan_rows(s, out / "terrain", out / "mission")
-        mb = out / "mission_before"  # an earlier mission on the same survey, kept for comparison (optional)
-        if (mb / "metrics.json").is_file():
-            res["single"]["mission_before"] = mission_row(mb)
-            log = out / "mission_before.log"
-            res["single"]["mission_before_run"] = parse_time_log(log.read_text(errors="replace")) if log.is_file() else {}
+        _earlier(res["single"], out, "mission_before", "metrics.json", mission_row)  # an earlier mission on it
     if rig:
         r = out / "rig_survey"
         res["rig"]["survey"] = timed("rig_survey", ["survey", "field", "--out", str(r), "--force"], out, r, reuse)
