@@ -102,22 +102,47 @@ def test_every_builtin_config_is_valid():
         assert cfg.grid_shape[0] > 100
 
 
+def _smooth_noise_whole(shape, cell_px, rng):
+    """Value noise by the formula before the in-place arithmetic (the reference)."""
+    import cv2
+
+    h, w = shape
+    gh, gw = max(int(np.ceil(h / cell_px)) + 3, 4), max(int(np.ceil(w / cell_px)) + 3, 4)
+    coarse = rng.standard_normal((gh, gw)).astype(np.float32)
+    big = cv2.resize(coarse, (int(np.ceil(gw * cell_px)), int(np.ceil(gh * cell_px))), interpolation=cv2.INTER_CUBIC)
+    oy = int(rng.integers(0, max(big.shape[0] - h, 0) + 1))
+    ox = int(rng.integers(0, max(big.shape[1] - w, 0) + 1))
+    out = big[oy: oy + h, ox: ox + w]
+    return (out - out.mean()) / (out.std() + 1e-9)
+
+
+def _fractal_noise_whole(shape, finest_px, coarsest_px, rng, persistence=0.6):
+    total = np.zeros(shape, np.float32)
+    amp, size = 1.0, float(coarsest_px)
+    while size >= finest_px * 0.999:
+        total += amp * _smooth_noise_whole(shape, max(size, 1.0), rng)
+        amp *= persistence
+        size /= 2.0
+    return (total - total.mean()) / (total.std() + 1e-9)
+
+
 def _ground_texture_whole(shape, resolution_m, texture, texture_scale_m, rng):
-    """The albedo composed on the whole array at once (the formula before the bands), as the reference."""
+    """The albedo composed on the whole array at once, with the noise's whole-array arithmetic (the
+    formulas before the bands and the in-place noise), as the reference."""
     import cv2
 
     from heteronav.sim import texture as tex
 
     finest = max(texture_scale_m / resolution_m, 1.0)
     if texture == "uniform":
-        fine = tex.smooth_noise(shape, max(finest, 1.0), rng)
+        fine = _smooth_noise_whole(shape, max(finest, 1.0), rng)
         return np.clip(tex.GRASS_RGB[None, None, :] * (1.0 + 0.015 * fine)[..., None], 0, 255).astype(np.uint8)
-    patches = tex.fractal_noise(shape, finest * 8, finest * 64, rng)
+    patches = _fractal_noise_whole(shape, finest * 8, finest * 64, rng)
     soil = np.clip(0.5 + 0.6 * patches, 0.0, 1.0)[..., None]
-    dry = np.clip(tex.fractal_noise(shape, finest * 4, finest * 32, rng) * 0.5, 0.0, 1.0)[..., None]
+    dry = np.clip(_fractal_noise_whole(shape, finest * 4, finest * 32, rng) * 0.5, 0.0, 1.0)[..., None]
     base = tex.GRASS_RGB * (1 - soil) + tex.SOIL_RGB * soil
     base = base * (1 - 0.5 * dry) + tex.DRY_RGB * (0.5 * dry)
-    detail = tex.fractal_noise(shape, finest, finest * 8, rng, persistence=0.8)
+    detail = _fractal_noise_whole(shape, finest, finest * 8, rng, persistence=0.8)
     speck = cv2.GaussianBlur(rng.standard_normal(shape).astype(np.float32), (0, 0), max(finest * 0.35, 0.5))
     speck /= speck.std() + 1e-9
     return np.clip(base * (1.0 + 0.22 * detail + 0.10 * speck)[..., None], 0, 255).astype(np.uint8)

@@ -131,8 +131,8 @@ def grid_of_gsd(inputs: MissionInputs, n_gsd: float, max_side_px: int | None = N
     if max_side_px:
         res = max(res, max(x1 - x0, y1 - y0) / int(max_side_px))
     cols, rows = max(int(math.ceil((x1 - x0) / res)), 1), max(int(math.ceil((y1 - y0) / res)), 1)
-    if rows * cols > 64_000_000:
-        raise InputError(f"survey: a {cols} x {rows} map is too large; raise stitch.mosaic_cell_gsd / terrain.cell_gsd")
+    if rows * cols > 64_000_000:  # the terrain grid (the mosaic keeps max_side_px); a config's option names it
+        raise InputError(f"survey: a {cols} x {rows} map is too large; raise terrain.cell_gsd")
     return GridSpec((rows, cols), res, (x0 + res / 2, y1 - res / 2))
 
 

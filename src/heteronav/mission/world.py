@@ -29,9 +29,8 @@ simulated world is :mod:`heteronav.mission.landing.world`).
 
 from __future__ import annotations
 
-from typing import Any
-
 from collections import deque
+from typing import Any
 
 import numpy as np
 
