@@ -6,6 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
 from heteronav.mapping.terrain import HazardRules
 from heteronav.mapping.terrain_build import TerrainBuildConfig, build_terrain_from_points, tie_pairs
@@ -117,10 +118,15 @@ def test_textureless_marks_uniform_patches_only():
     # a faint texture of about 2 grey levels (the field's grass at its faintest) is kept
     faint = (30 + rng.normal(0, 2.0, (60, 80))).clip(0, 255).astype(np.uint8)
     assert textureless(faint, 1.0, 7).mean() < 0.01
-    with pytest.raises(Exception, match="^texture_window_px"):
+    with pytest.raises(InputError, match="^texture_window_px"):
         from heteronav.mapping.motion_stereo import MotionStereoConfig
 
         MotionStereoConfig(texture_window_px=4)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(InputError, match="^tie_gate_sigma"):
+            from heteronav.mapping.motion_stereo import MotionStereoConfig
+
+            MotionStereoConfig(tie_gate_sigma=bad)
 
 
 @pytest.mark.slow

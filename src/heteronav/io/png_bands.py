@@ -116,7 +116,8 @@ def assemble_png(encoded, width: int, height: int, channels: int = 3) -> bytes:
 
 
 def encode_png(image: np.ndarray) -> bytes:
-    """The PNG file of an (H, W) grey or (H, W, 3) RGB uint8 image, encoded here band by band
+    """The PNG file of an (H, W) or (H, W, 1) grey, (H, W, 3) RGB or (H, W, 4) RGBA uint8 image,
+    encoded here band by band
     (the same bytes as bands encoded elsewhere).
 
     Raises
@@ -127,7 +128,7 @@ def encode_png(image: np.ndarray) -> bytes:
     img = np.asarray(image)
     if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (1, 3, 4)) \
             or img.shape[0] < 1 or img.shape[1] < 1:
-        raise InputError(f"image: expected an (H, W) or (H, W, 3) uint8 array, got {img.dtype} {img.shape}")
+        raise InputError(f"image: expected an (H, W) or (H, W, 1|3|4) uint8 array, got {img.dtype} {img.shape}")
     b = bands(img.shape)
     enc = [encode_band(img[r0:r1], k == len(b) - 1) for k, (r0, r1) in enumerate(b)]
     return assemble_png(enc, img.shape[1], img.shape[0], 1 if img.ndim == 2 else img.shape[2])

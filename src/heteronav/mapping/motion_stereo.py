@@ -198,6 +198,8 @@ class MotionStereoConfig:
             raise InputError(f"min_texture: expected >= 0 grey levels, got {self.min_texture}")
         if int(self.texture_window_px) < 3 or int(self.texture_window_px) % 2 == 0:
             raise InputError(f"texture_window_px: expected an odd size >= 3, got {self.texture_window_px}")
+        if not self.tie_gate_sigma > 0:
+            raise InputError(f"tie_gate_sigma: expected > 0 prior sigmas, got {self.tie_gate_sigma}")
         in_range("min_overlap", self.min_overlap, 0.0, 1.0)
         positive("min_b_over_h", self.min_b_over_h)
         if not self.min_b_over_h < self.max_b_over_h:

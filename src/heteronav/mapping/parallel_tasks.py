@@ -16,7 +16,8 @@ then a rename: a product that exists is complete). The survey's rendering tasks 
 - :func:`pair_match_task`: one candidate pair of the stitcher matched from two such files (guided by
   the telemetry prior or free), the RANSAC homography and its checks; returns the inliers only.
 - :func:`warp_frame_task`: one placed frame decoded and warped onto the mosaic's grid, its tile
-  saved as ``.npz`` (:func:`load_tile` reads it) for the calling process's blender or for
+  saved as ``<k>_tile_<x0>_<y0>.npy`` ((h, w, 4) uint8: the RGB and the frame mask; :func:`load_tile`
+  reads it) for the calling process's blender or for
   :func:`blend_tile_task`.
 - :func:`blend_tile_task`: one tile of the mosaic blended from the warped frames that reach it
   (:func:`heteronav.mapping.blend.blend_region`: the whole-canvas blender's pixels there).

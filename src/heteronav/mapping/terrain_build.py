@@ -633,7 +633,8 @@ def _shared_pairs(oc: np.ndarray, op: np.ndarray):
 TIE_BLOCK_EQUATIONS = 65536
 
 
-def _tie_blocks(M: int, block: int = TIE_BLOCK_EQUATIONS):
+def _tie_blocks(M: int, block: int | None = None):
+    block = int(block or TIE_BLOCK_EQUATIONS)  # read at call time (the tests vary it)
     for s0 in range(0, M, block):
         yield slice(s0, min(s0 + block, M))
 
@@ -958,7 +959,7 @@ def _band_halo(rules: HazardRules, resolution_m: float) -> int:
 
 def terrain_map_in_bands(elevation: np.ndarray, grid: GridSpec, rules: HazardRules | None = None, *,
                          extra_hazard: np.ndarray | None = None, variance_m2: np.ndarray | None = None,
-                         band_rows: int = BAND_ROWS, own_variance: bool = False) -> TerrainMap:
+                         band_rows: int | None = None, own_variance: bool = False) -> TerrainMap:
     """:func:`~heteronav.mapping.terrain.terrain_map_from_elevation` computed in bands of
     ``band_rows`` rows, each with a halo of the rows its filters reach: the same map, in the memory of
     the output layers and one band (``terrain_map_from_elevation`` on the whole grid peaks at about
@@ -978,8 +979,8 @@ def terrain_map_in_bands(elevation: np.ndarray, grid: GridSpec, rules: HazardRul
     rules : HazardRules, optional
     extra_hazard : (H, W) bool ndarray, optional
     variance_m2 : (H, W) float ndarray, optional
-    band_rows : int
-        Rows a band (>= 1).
+    band_rows : int, optional
+        Rows a band (>= 1); default :func:`band_rows_for` the grid's width.
     own_variance : bool
         ``variance_m2`` (float32) is the caller's to give up: its unknown cells are set to NaN in
         place and it becomes the map's variance, instead of a copy.
@@ -990,6 +991,8 @@ def terrain_map_in_bands(elevation: np.ndarray, grid: GridSpec, rules: HazardRul
     """
     rules = rules or HazardRules()
     z = np.asarray(elevation)
+    if band_rows is None:
+        band_rows = band_rows_for(grid.cols)
     if z.shape != grid.shape or int(band_rows) >= grid.rows:
         return terrain_map_from_elevation(z, grid, rules, extra_hazard=extra_hazard, variance_m2=variance_m2)
     unk = ~np.isfinite(z)

@@ -67,7 +67,9 @@ def render_shot_task(item, *, scene_file: str, stage_dir: str, noise_sigma: floa
         The shot; the stereo pair whose left camera it is (None for none); whether to render the
         shot itself (False: only the pair, as for ``stereo="shots"`` pairs); the index of the
         task's noise stream (:func:`shot_rng`). A rig pair of a distortion-free camera reuses the
-        shot as its left view; otherwise the pair is rendered with the ideal camera.
+        shot as its left view; otherwise the pair is rendered with the ideal camera. An item
+        ``("truth",)`` or ``("overview", footprints, centres)`` writes the scene's truth folder or
+        its overview picture instead (:data:`SCENE_PRODUCTS`).
     scene_file : str
         The pickled :class:`~heteronav.sim.scene.Scene` (loaded once per worker), or the token of
         the calling process's scene.
@@ -77,9 +79,6 @@ def render_shot_task(item, *, scene_file: str, stage_dir: str, noise_sigma: floa
         Sensor noise [grey levels].
     noise_seed : int
         Seeds every task's noise stream (:func:`shot_rng`).
-
-        An item ``("truth",)`` or ``("overview", footprints, centres)`` writes the scene's truth
-        folder or its overview picture instead (:data:`SCENE_PRODUCTS`).
 
     Returns
     -------
