@@ -1030,7 +1030,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
     # (default) the centres adjusted to the pairs' feature tracks with the telemetry as priors
     clock["match_pose"] = sum(secs) - clock["features"]
     t_adj = time.perf_counter()
-    refined, adjustment = _refine_poses(chosen, rels, shot, camera, poses, sigma, cfg, gen)
+    # the adjustment needs the features only: no shot decoded again for it
+    refined, adjustment = _refine_poses(chosen, rels, lambda i: (None, features(i)), camera, poses, sigma, cfg, gen)
     clock["adjust"] = time.perf_counter() - t_adj
     levelling = None
     gcp_fixes_tilt = gcp is not None and adjustment is not None and _spread_gcps(gcp, names)
