@@ -184,3 +184,17 @@ def test_score_pair_matches_within_radius_plus_tolerance():
     assert movers[0][3] == pytest.approx(0.1)
     assert movers[1][4] == pytest.approx(0.08)
     assert false == 2
+
+
+def test_score_pair_matches_one_detection_to_one_mover_at_most():
+    """Two touching movers and one detection between them: one is found (the nearer), one missed."""
+    from heteronav.perception.motion import MovingObject
+    from heteronav.perception.motion_eval import MotionPair, score_pair
+
+    z = np.zeros((4, 4, 3), np.uint8)
+    pair = MotionPair(z, z, None, None, np.array([[0.0, 0.0], [0.1, 0.0]]), np.array([[0.2, 0.0], [0.2, 0.0]]),
+                      np.array([0.05, 0.05]), np.array([0.2, 0.2]), ("person", "person"))
+    det = MovingObject(np.zeros(2), np.array([0.06, 0.0]), np.array([0.2, 0.0]), 100, 11.0)
+    movers, false = score_pair(pair, [det], 0.005)
+    assert [m[2] for m in movers] == [False, True] and false == 0
+    assert movers[0][4] == pytest.approx(0.06) and movers[1][4] == pytest.approx(0.04)

@@ -128,27 +128,33 @@ def detector_settings(scene, dt_s: float = 0.2, min_width_px: float = 10.0, came
 
 
 def score_pair(pair: MotionPair, dets, gsd_m: float, min_width_px: float = 10.0, match_tol_m: float | None = None):
-    """Match detections to the movers wider than ``min_width_px``: per mover (index, width [px],
-    found, relative velocity error or nan, distance to the nearest detection [m]), and the
-    detections matched to none."""
+    """Match detections to the movers wider than ``min_width_px``, one to one: per mover (index,
+    width [px], found, relative velocity error or nan, distance to the nearest detection [m]), and
+    the detections matched to none.
+
+    The pairs (mover, detection) are taken nearest first; a detection matches one mover at most
+    (two touching movers and one detection between them: one found, one missed)."""
     tol = 4 * gsd_m if match_tol_m is None else float(match_tol_m)
     width_px = 2 * pair.radius_m / gsd_m
+    asked = [i for i in range(len(pair.kinds)) if width_px[i] > min_width_px]
     used = np.zeros(len(dets), bool)
-    movers = []
-    for i in range(len(pair.kinds)):
-        if width_px[i] <= min_width_px:
-            continue
-        if not dets:
-            movers.append((i, float(width_px[i]), False, float("nan"), float("inf")))
-            continue
-        dd = np.array([np.hypot(*(d.xy_m - pair.xy2_m[i])) for d in dets])
-        j = int(np.argmin(dd))
-        ok = bool(dd[j] <= pair.radius_m[i] + tol)
-        err = float("nan")
-        if ok:
+    match: dict[int, int] = {}
+    dist = {i: np.array([np.hypot(*(d.xy_m - pair.xy2_m[i])) for d in dets]) for i in asked}
+    cand = sorted((float(dist[i][j]), i, j) for i in asked for j in range(len(dets))
+                  if dist[i][j] <= pair.radius_m[i] + tol)
+    for _, i, j in cand:
+        if i not in match and not used[j]:
+            match[i] = j
             used[j] = True
+    movers = []
+    for i in asked:
+        near = float(dist[i].min()) if len(dets) else float("inf")
+        if i in match:
+            j = match[i]
             err = float(np.hypot(*(dets[j].velocity_m_s - pair.velocity_m_s[i])) / pair.speed_m_s[i])
-        movers.append((i, float(width_px[i]), ok, err, float(dd[j])))
+            movers.append((i, float(width_px[i]), True, err, float(dist[i][j])))
+        else:
+            movers.append((i, float(width_px[i]), False, float("nan"), near))
     return movers, int((~used).sum())
 
 
