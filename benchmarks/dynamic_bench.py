@@ -31,7 +31,7 @@ from heteronav.sim import load_scene  # noqa: E402
 from heteronav.sim.depth_sensor import frame_points, render_depth  # noqa: E402
 from heteronav.vehicles.costmap import LocalCostmap  # noqa: E402
 from heteronav.vehicles.dynamic_bench import (  # noqa: E402
-    bench_dynamic, drive_base, drive_configs, dynamic_markdown, trial_world,
+    DEFAULT_MOVERS, bench_dynamic, drive_base, drive_configs, dynamic_markdown, trial_world,
 )
 from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, dwa_command  # noqa: E402
 
@@ -178,9 +178,12 @@ def main() -> None:
     if "motion" in parts:
         motion(a.pairs, a.motion_seed)
     if "trials" in parts:
-        movers = None if a.movers is None else [int(k) for k in a.movers.split(",")]
+        try:
+            movers = None if a.movers is None else [int(k) for k in a.movers.split(",")]
+        except ValueError:
+            raise SystemExit(f"error: --movers: expected comma-separated whole numbers, got {a.movers!r}") from None
         suffix = "" if a.edges in (None, "leave") else f"_{a.edges}"
-        if movers is not None and movers != [0, 2, 5, 10]:
+        if movers is not None and movers != list(DEFAULT_MOVERS):
             suffix += "_movers" + "-".join(str(k) for k in movers)
         trials(a.trials, a.scenes.split(","), a.seed, a.workers, a.edges, suffix, movers)
 

@@ -198,3 +198,17 @@ def test_score_pair_matches_one_detection_to_one_mover_at_most():
     movers, false = score_pair(pair, [det], 0.005)
     assert [m[2] for m in movers] == [False, True] and false == 0
     assert movers[0][4] == pytest.approx(0.06) and movers[1][4] == pytest.approx(0.04)
+
+
+@pytest.mark.parametrize("kw", [{"max_disp_px": -3}, {"max_disp_px": float("nan")}, {"merge_radius_m": -1.0},
+                                {"max_speed_m_s": float("nan")}, {"max_speed_m_s": 0.0}])
+def test_bad_detector_limits_are_named_errors(kw):
+    from heteronav.errors import InputError
+    from heteronav.geometry.pose import Pose
+    from heteronav.perception.motion import detect_moving_objects
+
+    z = np.zeros((40, 40, 3), np.uint8)
+    K = np.array([[50, 0, 20], [0, 50, 20], [0, 0, 1.0]])
+    pose = Pose(np.diag([1.0, -1, -1]), np.array([0, 0, 3.0]), "world", "camera")
+    with pytest.raises(InputError, match="^" + next(iter(kw))):
+        detect_moving_objects(z, z, K, pose, 0.2, **kw)

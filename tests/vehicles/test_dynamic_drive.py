@@ -518,3 +518,13 @@ def test_dwa_brakes_toward_a_standstill_when_every_rollout_hits_something():
         assert not c.admissible
         assert abs(c.v_m_s) <= max(abs(v0) - p.accel_m_s2 * 0.1, 0.0) + 1e-9
         assert abs(c.omega_rad_s) <= max(abs(w0) - p.alpha_rad_s2 * 0.1, 0.0) + 1e-9
+
+
+@pytest.mark.parametrize(("cls_name", "kw"), [("DwaParams", {"mover_spread": -1.0}), ("DwaParams", {"edge_band_m": float("nan")}),
+                                               ("DwaParams", {"w_edge": -5.0}), ("DriveConfig", {"edge_band_m": -0.1})])
+def test_bad_drive_settings_are_named_errors(cls_name, kw):
+    from heteronav.vehicles import dynamic_drive, local_planner
+
+    cls = getattr(local_planner if cls_name == "DwaParams" else dynamic_drive, cls_name)
+    with pytest.raises(InputError, match="^" + next(iter(kw))):
+        cls(**kw)

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from heteronav.checks import positive
+from heteronav.checks import in_range, positive, whole_number
 from heteronav.errors import InputError
 from heteronav.geometry.homography import apply_homography, image_from_ground
 from heteronav.geometry.pose import Pose
@@ -313,6 +313,10 @@ def detect_moving_objects(frame1, frame2, K, world_from_camera2: Pose, dt_s: flo
     if g1.shape != g2.shape:
         raise InputError(f"frame2: expected the shape of frame1 {g1.shape}, got {g2.shape}")
     positive("dt_s", dt_s)
+    max_disp_px = whole_number("max_disp_px", max_disp_px, 1)
+    in_range("merge_radius_m", merge_radius_m, 0.0)
+    if not float(max_speed_m_s) > 0:  # inf (no limit) allowed
+        raise InputError(f"max_speed_m_s: expected > 0 m/s, got {max_speed_m_s}")
     H = ego_homography(g1, g2)
     h, w = g2.shape
     warped = cv2.warpPerspective(g1, H, (w, h), flags=cv2.INTER_LINEAR)

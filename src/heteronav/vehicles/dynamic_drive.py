@@ -206,6 +206,8 @@ class DriveConfig:
             positive(name, getattr(self, name))
         in_range("min_valid_fraction", self.min_valid_fraction, 0.0, 1.0)
         in_range("uav_recall", self.uav_recall, 0.0, 1.0)
+        if self.edge_band_m is not None:
+            in_range("edge_band_m", self.edge_band_m, 0.0)
 
 
 @dataclass

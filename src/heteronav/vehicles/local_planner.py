@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from heteronav.checks import positive
+from heteronav.checks import in_range, positive
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,8 @@ class DwaParams:
     mover_spread : float
         A mover's predicted disc grows by this fraction of its reported speed per second of
         prediction (the reports' 10 % velocity noise, and random walks that turn): at 4 s a lab
-        vehicle (0.41 m/s) is 0.25 m wider. Used in every mover check and in the evasion below.
+        vehicle (0.41 m/s) is 0.25 m wider. Used in the DWA's rollout checks and its evasion; the
+        drive's no-path checks (standing still, backing off) use the reported discs without it.
     """
 
     v_max_m_s: float = 0.3
@@ -127,6 +128,8 @@ class DwaParams:
     def __post_init__(self) -> None:
         for name in ("v_max_m_s", "omega_max_rad_s", "accel_m_s2", "alpha_rad_s2", "horizon_s", "clear_cap_m"):
             positive(name, getattr(self, name))
+        for name in ("mover_spread", "edge_band_m", "w_edge"):
+            in_range(name, getattr(self, name), 0.0)
 
     @classmethod
     def for_robot(cls, speed_m_s: float, robot_radius_m: float) -> "DwaParams":
