@@ -163,3 +163,57 @@ def test_no_depth_from_a_textureless_region_of_a_pair():
     assert beyond(off) > 2000
     assert beyond(on) <= 0.02 * beyond(off)
     assert len(on.points) > 0.8 * (len(off.points) - beyond(off))
+
+
+def _fuse_synthetic(tmp_path, gate_sigma: float):
+    """Eight good pairs over a flat floor with a 10 cm box, and one pair with a gross pose error: its
+    points 0.3 m too high and its box 25 cm east of the true one, dense enough to win every cell's
+    median. Fused by motion stereo's tie and fusion (``_fuse_pairs``) with the given tie gate."""
+    from heteronav.mapping.frames import TelemetrySigma
+    from heteronav.mapping.motion_stereo import MotionStereoConfig, _fuse_pairs, _write_pair_points
+
+    rng = np.random.default_rng(11)
+    tg = tie_grid(GRID)
+
+    def box(xy, x0):
+        return 0.1 * ((xy[:, 0] >= x0) & (xy[:, 0] < x0 + 0.2) & (xy[:, 1] >= 0.7) & (xy[:, 1] < 0.9))
+
+    clouds = []
+    for _ in range(8):
+        xy = np.c_[rng.uniform(0.02, 2.18, 8000), rng.uniform(0.02, 1.78, 8000)]
+        clouds.append((np.c_[xy, box(xy, 1.0) + rng.normal(0, 0.002, len(xy))], (1.1, 0.9, 1.75)))
+    xy = np.c_[rng.uniform(0.85, 1.85, 30000), rng.uniform(0.4, 1.2, 30000)]
+    clouds.append((np.c_[xy, box(xy, 1.25) + 0.3 + rng.normal(0, 0.002, len(xy))], (1.35, 0.8, 1.75)))
+    files, pivots, centres, heights, entries = [], [], [], [], []
+    for k, (p, c) in enumerate(clouds):
+        entry = {"i": k, "j": k + 1, "reason": None, "baseline_m": 0.4}
+        f = _write_pair_points(tmp_path / f"pair_{k:05d}.npz", p, np.full(len(p), 0.002 ** 2), tg)
+        f["entry"] = entry
+        files.append(f)
+        entries.append(entry)
+        pivots.append(np.array(c[:2]))
+        centres.append(np.array(c))
+        heights.append(1.75)
+    sigma = TelemetrySigma(0.001, 0.01, 0.2)
+    cfg = MotionStereoConfig(tie_gate_sigma=gate_sigma)
+    return _fuse_pairs(files, pivots, centres, heights, entries, [0.0] * len(files), {}, None, None, None, None,
+                       None, [], [], GRID, HazardRules(), sigma, TerrainBuildConfig(ground_window_m=0.3), tmp_path,
+                       None, cfg)
+
+
+def test_tie_gate_leaves_out_a_pair_the_tie_had_to_lift_far(tmp_path):
+    """The pair with the gross error is left out with ``tie_outlier`` and the box is where it is; with
+    the gate off (an unbounded sigma) the tie lifts it into place in height only, and its box, 25 cm
+    east, outvotes the true one."""
+    def at(tm, x, y):
+        r, c = np.round(GRID.world_to_cell(np.array([[x, y]]))[0]).astype(int)
+        return bool(tm.hazard[r, c])
+
+    tm, rep = _fuse_synthetic(tmp_path / "gated", 5.0)
+    assert rep["pairs_rejected"] == {"tie_outlier": 1} and rep["pairs_used"] == 8
+    assert [e["reason"] for e in rep["pairs"]] == [None] * 8 + ["tie_outlier"]
+    assert abs(rep["tie"]["offsets_m"][8] + 0.3) < 0.05  # the tie did lift it ~0.3 m
+    assert at(tm, 1.1, 0.8) and not at(tm, 1.35, 0.8)  # the box where it is, nothing 25 cm east
+    tm, rep = _fuse_synthetic(tmp_path / "open", 1e9)
+    assert rep["pairs_rejected"] == {} and rep["pairs_used"] == 9
+    assert at(tm, 1.35, 0.8) and not at(tm, 1.1, 0.8)  # without the gate: the box in the wrong place

@@ -324,15 +324,15 @@ def detect_moving_objects(frame1, frame2, K, world_from_camera2: Pose, dt_s: flo
     valid = cv2.erode(valid.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     flow = cv2.calcOpticalFlowFarneback(warped, g2, None, 0.5, 4, 21, 4, 7, 1.5, 0)
     mag = np.hypot(flow[..., 0], flow[..., 1])
-    diff = cv2.absdiff(warped, g2) > diff_threshold
-    diff = cv2.dilate(diff.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    differs = cv2.absdiff(warped, g2) > diff_threshold
+    diff = cv2.dilate(differs.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     mask = ((mag > min_flow_px) & diff & valid).astype(np.uint8)
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     ground_from_image = np.linalg.inv(image_from_ground(np.asarray(K, float), world_from_camera2,
                                                         ground_z_m + object_height_m))
     out: list[MovingObject] = []
-    changed = (cv2.absdiff(warped, g2) > diff_threshold) & valid
+    changed = differs & valid
     S = int(max_disp_px)
     pad = S + 1
     wp = cv2.copyMakeBorder(warped.astype(np.float32), pad, pad, pad, pad, cv2.BORDER_REPLICATE)
