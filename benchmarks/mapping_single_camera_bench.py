@@ -423,6 +423,9 @@ def main(argv=None) -> int:
                     help="the level-ground prior off and on per layout (writes mapping_single_camera_level)")
     ap.add_argument("--level-floor", action="store_true",
                     help="with --level: the lab's floor undulation off (writes mapping_single_camera_level_floor)")
+    ap.add_argument("--plan", default=None, choices=("cover", "beyond"),
+                    help="the single camera's across-track flight plan (SurveySpec.cross_track; default: the "
+                         "simulator's, 'beyond' since issue 12's continuation; 'cover' is the plan before)")
     ap.add_argument("--gcp", type=int, default=0,
                     help="also fly each layout with N ground control targets and map it with them "
                          "(writes mapping_single_camera_gcp)")
@@ -438,6 +441,8 @@ def main(argv=None) -> int:
         render_rig = time.perf_counter() - t0
         ov = survey_overrides(stereo="none", camera="tello", attitude_sigma_deg=1.0, gps_sigma_m=0.02,
                               attitude_jitter_deg=1.0)
+        if args.plan is not None:
+            ov["survey.cross_track"] = args.plan
         render_single = []
         for seed in seeds:
             t0 = time.perf_counter()
@@ -470,6 +475,9 @@ def main(argv=None) -> int:
                 rep = json.loads(pj.read_text()) if pj.is_file() else None
             row = {k: ev[k] for k in KEYS}
             row.update(label=label, seed=seed, fresh=seed in fresh, pairs=pairs, seconds=secs, resolution_m=resol)
+            if folder is not None:
+                recs = read_telemetry_csv(folder / "telemetry.csv")
+                row.update(shots=len(recs), flight_s=float(recs[-1].t_s - recs[0].t_s))
             if rep is not None:
                 row.update(pairs_rejected=rep["pairs_rejected"], tie=rep["tie"], adjustment=rep.get("adjustment"),
                            marker_scale=rep.get("marker_scale"), timing_s=rep.get("timing_s"),
@@ -494,6 +502,7 @@ def main(argv=None) -> int:
     md = ["# Terrain from one moving camera vs the rig (lab scene)", "",
           f"Timings {where}; load average {load} at start. Run: "
           f"`python benchmarks/mapping_single_camera_bench.py --seeds {args.seeds} --fresh {args.fresh}"
+          f"{f' --plan {args.plan}' if args.plan else ''}"
           f"{f' --gcp {args.gcp}' if args.gcp else ''}{' --no-baseline' if args.no_baseline else ''}`.", "",
           "Single camera: shots block-adjusted on their feature tracks, the block's scale from the UGV marker's "
           "known size ('marker scale': the factor applied, '-' when not used). 'Block shift': the mean ground "
@@ -529,9 +538,12 @@ def main(argv=None) -> int:
                    f"(the block keeps the telemetry's mean error and nothing else). With {sig[0][2]} shots at "
                    f"{pairs_[0][1]['height_m']:.2f} m the expected common error per axis is "
                    f"sqrt(({sig[0][1]:.2f} cm)^2 + ({sig[0][0]:.2f} cm)^2) = {np.hypot(sig[0][0], sig[0][1]):.2f} cm "
-                   "(GPS 2 cm / sqrt(S); height x tan(1 deg) / sqrt(S)). A single-camera line flies one shot beyond each "
-                   "end of the area since the field's missed pit (issue 12): 12 shots a lab survey where runs before "
-                   "had 9, so each layout's telemetry draw differs from theirs."]
+                   "(GPS 2 cm / sqrt(S); height x tan(1 deg) / sqrt(S))."]
+            fl = [r["flight_s"] for r in single if r.get("flight_s") is not None]
+            if fl:
+                md[-1] += (f" A single-camera survey: {single[0]['shots']} shots, {np.mean(fl):.1f} s of flight "
+                           "(a shot beyond each end of a line; across the track: "
+                           f"{args.plan or 'the default plan'}).")
     t = timing
     tm_ = t["motion_timing_s"]
     md += ["", f"Per pair at {t['size']} on the same frames (the rig survey's left shots; warm, cold first calls apart):",

@@ -127,3 +127,41 @@ def test_single_camera_line_covers_its_range_twice_with_the_requested_spacing(lo
     both_lo, both_hi = c[1:] - footprint / 2, c[:-1] + footprint / 2
     assert both_lo.min() <= lo + 1e-9 and both_hi.max() >= hi - 1e-9
     assert np.all(both_lo[1:] <= both_hi[:-1] + 1e-9)  # consecutive pairs' common parts leave no gap
+
+
+def test_single_camera_lines_see_the_area_edges_from_two_lines_up_to_box_height(lab_scene):
+    """Across the track a single-camera survey flies a line beyond each side (``cross_track="beyond"``,
+    the default for ``stereo="none"``): every point of the area, on the ground and at the height of a
+    25 cm box top, lies in shots of two different lines. With the covering plan (``cover``: the rig's)
+    the strips along the outer lines' far edges are in one line only (lab layouts 5 and 8: a box top and
+    a wall's far side at the northern edge never got two views)."""
+    import dataclasses
+
+    s = lab_scene
+    cam = scene_camera(s)
+    X, Y = s.grid.xy_mesh()
+    pts = np.c_[X[::15, ::15].ravel(), Y[::15, ::15].ravel()]
+
+    def lines_seeing(spec, z):
+        shots = plan_survey(s, cam, spec)
+        seen = {}
+        for sh in shots:
+            q = footprint_xy(cam, sh.world_from_camera(), z).astype(np.float32)
+            inside = np.array([cv2.pointPolygonTest(q, (float(x), float(y)), False) >= 0 for x, y in pts])
+            seen.setdefault(sh.strip, np.zeros(len(pts), bool))
+            seen[sh.strip] |= inside
+        return np.sum(list(seen.values()), axis=0), len(shots), len(seen)
+
+    base = dataclasses.replace(s.config.survey, stereo="none", attitude_jitter_deg=0.0)
+    assert base.cross_track == "auto"
+    for z in (0.0, 0.25):
+        n, shots, lines = lines_seeing(base, z)
+        assert n.min() >= 2, f"z = {z}: {int((n < 2).sum())} of {len(pts)} points in fewer than two lines"
+    n_cover, shots_cover, lines_cover = lines_seeing(dataclasses.replace(base, cross_track="cover"), 0.25)
+    assert (n_cover < 2).any() and lines_cover < lines and shots_cover < shots
+    # the rig's plan is unchanged by the single camera's
+    rig = dataclasses.replace(s.config.survey, attitude_jitter_deg=0.0)
+    assert [sh.xyz_m.tolist() for sh in plan_survey(s, cam, rig)] == \
+        [sh.xyz_m.tolist() for sh in plan_survey(s, cam, dataclasses.replace(rig, cross_track="cover"))]
+    with pytest.raises(InputError, match="^cross_track"):
+        plan_survey(s, cam, dataclasses.replace(base, cross_track="diagonal"))

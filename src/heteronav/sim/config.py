@@ -20,6 +20,10 @@ Range = tuple[float, float]
 
 #: Survey stereo modes: a rig camera beside every shot, consecutive rectified shots, or one camera.
 STEREO_MODES = ("rig", "shots", "none")
+#: Across-track flight plans (``SurveySpec.cross_track``): the lines' footprints cover the area
+#: (``cover``), or a line more beyond each side so every point is in two lines (``beyond``);
+#: ``auto`` is ``beyond`` for one camera (``stereo="none"``) and ``cover`` otherwise.
+CROSS_TRACK_PLANS = ("auto", "cover", "beyond")
 
 
 @dataclass(frozen=True)
@@ -86,7 +90,10 @@ class SurveySpec:
     camera: ordinary shots only, as a real single-camera drone takes them; depth then comes from
     motion stereo, :mod:`heteronav.mapping.motion_stereo`). With ``"none"`` the shots along a line
     are spaced by ``(1 - overlap)`` footprints even where the line is shorter than a footprint (at
-    least three a line), so every shot has partners with a useful baseline.
+    least three a line), so every shot has partners with a useful baseline, and one shot more at each
+    end of a line. Across the track ``cross_track`` chooses between lines whose footprints just cover
+    the area (``cover``) and a line more beyond each side (``beyond``: every point of the area in two
+    lines, seen from both sides; ``auto``, the default, is ``beyond`` for ``stereo="none"``).
     """
 
     altitude_m: float = 1.75
@@ -98,6 +105,8 @@ class SurveySpec:
     speed_m_s: float = 0.5
     attitude_jitter_deg: float = 0.0  # true attitude wobble of the airframe (not telemetry noise)
     margin_m: float = 0.0  # how far the flight lines stay inside the scene edge
+    #: Across-track plan, one of :data:`CROSS_TRACK_PLANS` (see ``sim.survey.plan_survey``).
+    cross_track: str = "auto"
     #: Fly only this part of the scene, (x0, x1, y0, y1) in world metres (None = the whole scene):
     #: a cheap crop of a large scene, e.g. the field, for tests and benchmarks.
     area_m: tuple[float, float, float, float] | None = None
@@ -176,6 +185,8 @@ class SceneConfig:
         positive("survey.altitude_m", self.survey.altitude_m)
         if self.survey.stereo not in STEREO_MODES:
             raise InputError(f"survey.stereo: expected 'rig', 'shots' or 'none', got {self.survey.stereo!r}")
+        if self.survey.cross_track not in CROSS_TRACK_PLANS:
+            raise InputError(f"survey.cross_track: expected 'auto', 'cover' or 'beyond', got {self.survey.cross_track!r}")
         if self.movers.count < 0 or self.movers.unseen_boxes < 0:
             raise InputError(f"movers: expected counts >= 0, got {self.movers.count}, {self.movers.unseen_boxes}")
         in_range("movers.vehicle_fraction", self.movers.vehicle_fraction, 0.0, 1.0)

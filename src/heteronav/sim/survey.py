@@ -19,7 +19,7 @@ from heteronav.geometry.camera import Camera
 from heteronav.geometry.pose import Pose, world_from_nadir_camera
 from heteronav.io.telemetry import Telemetry
 from heteronav.progress import ProgressHook
-from heteronav.sim.config import SurveySpec, TelemetryNoise
+from heteronav.sim.config import CROSS_TRACK_PLANS, SurveySpec, TelemetryNoise
 from heteronav.sim.render import Rendered, StereoRendered, render, render_stereo, skip_map
 from heteronav.sim.scene import Scene
 
@@ -73,6 +73,8 @@ def _check_spec(scene: Scene, spec: SurveySpec) -> None:
     if spec.altitude_m < top + MIN_CLEARANCE_M:
         raise InputError(f"altitude_m: {spec.altitude_m:g} m is below the terrain's highest point plus "
                          f"{MIN_CLEARANCE_M:g} m ({top + MIN_CLEARANCE_M:.2f} m)")
+    if spec.cross_track not in CROSS_TRACK_PLANS:
+        raise InputError(f"cross_track: expected 'auto', 'cover' or 'beyond', got {spec.cross_track!r}")
     if spec.stereo == "shots" and spec.attitude_jitter_deg > 0:
         raise InputError("stereo: 'shots' pairs need attitude_jitter_deg = 0 to be rectified; use 'rig'")
 
@@ -112,6 +114,17 @@ def _motion_centres(lo: float, hi: float, footprint: float, overlap: float) -> n
 def plan_survey(scene: Scene, camera: Camera, spec: SurveySpec, rng=None) -> list[Shot]:
     """Shots of a serpentine lawnmower flight covering the scene.
 
+    A single-camera survey (``stereo="none"``) flies one shot beyond each end of a line
+    (:func:`_motion_centres`) and, with ``cross_track="beyond"`` (its default through ``"auto"``),
+    one line beyond each side of the area the same way: every point of the area then lies in two
+    lines' footprints, so the ground at the area's outer edges is seen from both sides. With the
+    covering lines of a rig survey (``cover``) the strip along the outer lines' far edges was seen
+    from one side only: a box top there left the footprint of the outer line's neighbour (a point at
+    height ``h`` is seen within ``(H - h) / H`` of the ground footprint), and the ground behind a
+    wall's far face was hidden in every shot (lab layouts 5 and 8, issue 12). On the lab with the
+    Tello-like camera it takes 5 lines instead of 3 (20 shots for 12, 19 s of flight for 10 s); on
+    the field 20 lines for 18 (360 shots for 324).
+
     Parameters
     ----------
     scene : Scene
@@ -147,7 +160,9 @@ def plan_survey(scene: Scene, camera: Camera, spec: SurveySpec, rng=None) -> lis
     w = 2 * agl * np.tan(camera.hfov_rad / 2)
     h = 2 * agl * np.tan(camera.vfov_rad / 2)
     along = (_motion_centres if spec.stereo == "none" else _centres)(a.min(), a.max(), w, spec.overlap)
-    across = _centres(b.min(), b.max(), h, spec.side_overlap)[::-1]  # start at the far (top) strip
+    plan = spec.cross_track if spec.cross_track != "auto" else ("beyond" if spec.stereo == "none" else "cover")
+    # "beyond": every point of the area in two lines' footprints, as along a single-camera line
+    across = (_motion_centres if plan == "beyond" else _centres)(b.min(), b.max(), h, spec.side_overlap)[::-1]
     shots: list[Shot] = []
     t, prev = 0.0, None
     jitter = np.deg2rad(spec.attitude_jitter_deg)
