@@ -19,7 +19,8 @@ misses on one side with false alarms on the other are one shift of the whole map
 
 ``--plan`` picks the single camera's across-track flight plan (``SurveySpec.cross_track``):
 ``cover`` (the lines' footprints cover the area, the default before issue 12's continuation) or
-``beyond`` (a line beyond each side, as along the track). ``--poses truth`` maps with the true poses.
+``beyond`` (a line beyond each side, as along the track). ``--poses truth`` maps with the true poses,
+``--rim-off`` without the rim rule (``MotionStereoConfig.rim_percentile``).
 Surveys and maps are kept under ``--work`` (default ``out/hazard_misses``) and reused when present.
 Writes ``results/mapping_hazard_misses[_<tag>].json`` / ``.md``.
 """
@@ -146,6 +147,7 @@ def main(argv=None) -> int:
     ap.add_argument("--plan", default=None, choices=("cover", "beyond"),
                     help="the single camera's across-track plan (default: the simulator's default)")
     ap.add_argument("--poses", default="telemetry", choices=("telemetry", "truth"))
+    ap.add_argument("--rim-off", action="store_true", help="map with the rim rule off (the default before it)")
     ap.add_argument("--border-m", type=float, default=0.15, help="width of the scene-edge band [m]")
     ap.add_argument("--work", default="out/hazard_misses", help="where surveys and maps are kept")
     ap.add_argument("--tag", default="", help="suffix of the results' name")
@@ -161,10 +163,16 @@ def main(argv=None) -> int:
         survey = work / f"{plan}_{seed}"
         if not (survey / "telemetry.csv").is_file():
             write_survey(load_scene("lab", seed, **ov), survey)
-        out = work / f"{plan}_{seed}_{args.poses}_map"
+        out = work / f"{plan}_{seed}_{args.poses}{'_rimoff' if args.rim_off else ''}_map"
         t0 = time.perf_counter()
         if (out / "eval.json").is_file():
             ev = json.loads((out / "eval.json").read_text())
+        elif args.rim_off:
+            from heteronav.mapping.motion_stereo import MotionStereoConfig
+            from heteronav.mapping.terrain_stage import _run_single_camera
+
+            ev = _run_single_camera(survey, out, evaluate=True, poses=args.poses, resolution_m=None, rules=None,
+                                    geotiff=False, motion=MotionStereoConfig(rim_percentile=None)).evaluation
         else:
             ev = run_terrain(survey, out, evaluate=True, poses=args.poses).evaluation
         secs = time.perf_counter() - t0
@@ -182,8 +190,9 @@ def main(argv=None) -> int:
     md = ["# Where the single camera's lab maps miss hazards (issue 12)", "",
           f"Load average {load} at start (counts and scores do not depend on it). Run: "
           f"`python benchmarks/mapping_hazard_misses.py --seeds {args.seeds}"
-          f"{f' --plan {args.plan}' if args.plan else ''}{' --poses truth' if args.poses == 'truth' else ''}`. "
-          f"Across-track plan: {plan}; poses: {args.poses}. Border band: {100 * args.border_m:.0f} cm of the "
+          f"{f' --plan {args.plan}' if args.plan else ''}{' --poses truth' if args.poses == 'truth' else ''}"
+          f"{' --rim-off' if args.rim_off else ''}`. "
+          f"Across-track plan: {plan}; poses: {args.poses}; rim rule {'off' if args.rim_off else 'on'}. Border band: {100 * args.border_m:.0f} cm of the "
           "scene's edge. Rim: within 2 cells of the obstacle's outline; top: further inside; outer: further "
           "outside.", "",
           "| layout | shots | recall | precision | flat RMSE | true hazard cells | missed | of them unknown | "

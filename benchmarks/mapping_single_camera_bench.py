@@ -352,6 +352,15 @@ def _single_without_adjustment(survey: Path) -> dict:
             "resolution_m": tm.grid.resolution_m}
 
 
+def _single_rim_off(survey: Path, out: Path):
+    """The default single-camera terrain stage with the rim rule off (the ablation)."""
+    from heteronav.mapping import terrain_stage as ts
+    from heteronav.mapping.motion_stereo import MotionStereoConfig
+
+    return ts._run_single_camera(survey, out, evaluate=True, poses="telemetry", resolution_m=None, rules=None,
+                                 geotiff=False, motion=MotionStereoConfig(rim_percentile=None))
+
+
 def gcp_summary(rows: list, n: int) -> list[str]:
     """Markdown: per layout the default single camera beside the same layout with ``n`` GCPs."""
     cm = lambda v: "-" if v is None else f"{100 * v:.2f}"  # noqa: E731
@@ -426,6 +435,9 @@ def main(argv=None) -> int:
     ap.add_argument("--plan", default=None, choices=("cover", "beyond"),
                     help="the single camera's across-track flight plan (SurveySpec.cross_track; default: the "
                          "simulator's, 'beyond' since issue 12's continuation; 'cover' is the plan before)")
+    ap.add_argument("--rim-off", action="store_true",
+                    help="also map each layout with the rim rule off (MotionStereoConfig(rim_percentile=None)), "
+                         "a row beside the default's")
     ap.add_argument("--gcp", type=int, default=0,
                     help="also fly each layout with N ground control targets and map it with them "
                          "(writes mapping_single_camera_gcp)")
@@ -455,6 +467,10 @@ def main(argv=None) -> int:
             label = f"single, tello, lab layout {seed}" + (" (fresh)" if seed in fresh else "")
             jobs.append((label, seed, tmp / f"single_{seed}",
                          lambda seed=seed: run_terrain(tmp / f"single_{seed}", tmp / f"t_single_{seed}", evaluate=True)))
+            if args.rim_off:
+                jobs.append((f"single, tello, lab layout {seed}, rim rule off" + (" (fresh)" if seed in fresh else ""),
+                             seed, tmp / f"single_{seed}", lambda seed=seed: _single_rim_off(tmp / f"single_{seed}",
+                                                                                             tmp / f"t_rim_{seed}")))
             if args.gcp:
                 jobs.append((f"single, tello, lab layout {seed}, {args.gcp} GCPs" + (" (fresh)" if seed in fresh else ""),
                              seed, tmp / f"gcp_{seed}",
@@ -495,14 +511,16 @@ def main(argv=None) -> int:
         b = r.get(key)
         return "-" if not b else f"{100 * b['norm_m']:.2f} cm ({100 * b['x_m']:+.2f}, {100 * b['y_m']:+.2f})"
 
-    single = [r for r in rows if r["seed"] is not None and "no block" not in r["label"] and not r.get("gcp")]
+    single = [r for r in rows if r["seed"] is not None and "no block" not in r["label"] and not r.get("gcp")
+              and "rim rule off" not in r["label"]]
+    rim_off = [r for r in rows if "rim rule off" in r["label"]]
     load = machine()["load_avg_1m_at_start"]
     where = ("on a quiet 2-core machine" if load < 2.5 else
              "on the shared 2-core machine while other jobs ran (rerun on a quiet machine for final figures)")
     md = ["# Terrain from one moving camera vs the rig (lab scene)", "",
           f"Timings {where}; load average {load} at start. Run: "
           f"`python benchmarks/mapping_single_camera_bench.py --seeds {args.seeds} --fresh {args.fresh}"
-          f"{f' --plan {args.plan}' if args.plan else ''}"
+          f"{f' --plan {args.plan}' if args.plan else ''}{' --rim-off' if args.rim_off else ''}"
           f"{f' --gcp {args.gcp}' if args.gcp else ''}{' --no-baseline' if args.no_baseline else ''}`.", "",
           "Single camera: shots block-adjusted on their feature tracks, the block's scale from the UGV marker's "
           "known size ('marker scale': the factor applied, '-' when not used). 'Block shift': the mean ground "
@@ -566,6 +584,17 @@ def main(argv=None) -> int:
            f"{np.mean(render_single):.0f} s each.",
            "", "Targets (issue 12): single camera flat RMSE <= 1.5 cm, every pit and hill >= 6 cm found; hazard "
            "recall >= 0.95 and precision >= 0.8 on both."]
+    if rim_off:
+        both = lambda r: r["hazard_recall"] >= 0.95 and r["hazard_precision"] >= 0.8  # noqa: E731
+        on = {r["seed"]: r for r in single}
+        md += ["", f"The rim rule (a known cell beside a hazard whose step exceeds the 99.9th percentile of the open "
+               f"ground's is a hazard too; `MotionStereoConfig.rim_percentile`): both hazard targets on "
+               f"{sum(both(on[r['seed']]) for r in rim_off if r['seed'] in on)} of {len(rim_off)} layouts with it, "
+               f"{sum(both(r) for r in rim_off)} without; recall "
+               f"{np.mean([on[r['seed']]['hazard_recall'] - r['hazard_recall'] for r in rim_off if r['seed'] in on]):+.3f}, "
+               f"precision "
+               f"{np.mean([on[r['seed']]['hazard_precision'] - r['hazard_precision'] for r in rim_off if r['seed'] in on]):+.3f} "
+               "on average (the same surveys, in this run)."]
     if args.gcp:
         md += gcp_summary(rows, args.gcp)
     write_results("mapping_single_camera" + ("_gcp" if args.gcp else ""),

@@ -20,7 +20,8 @@ from .test_motion_stereo import SMALL
 def small(tmp_path_factory):
     d = tmp_path_factory.mktemp("gcp")
     (d / "small.yaml").write_text(SMALL)
-    scene = load_scene(load_config(d / "small.yaml").replace(**{"survey.stereo": "none"}))
+    # the covering lines these tests were drawn on (max_shots=4 keeps the first line's shots)
+    scene = load_scene(load_config(d / "small.yaml").replace(**{"survey.stereo": "none", "survey.cross_track": "cover"}))
     cam = scene_camera(scene)
     shots = plan_survey(scene, cam, scene.config.survey, rng=0)
     return d, scene, cam, shots

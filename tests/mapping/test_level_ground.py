@@ -135,7 +135,9 @@ def tilted_survey(tmp_path_factory):
 
     d = tmp_path_factory.mktemp("level")
     (d / "small.yaml").write_text(SMALL)
-    write_survey(load_scene(load_config(d / "small.yaml").replace(**{"survey.stereo": "none"})), d / "survey")
+    # the covering lines this test was drawn on (the prior's test, not the flight plan's)
+    write_survey(load_scene(load_config(d / "small.yaml").replace(**{"survey.stereo": "none",
+                                                                     "survey.cross_track": "cover"})), d / "survey")
     return d / "survey"
 
 

@@ -1,6 +1,8 @@
 """Motion stereo in flat memory (issue 12, the whole field with one camera): each pair's points on disk,
 the tie from their summaries, the fusion per tile; against the one-shot build on the same points."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -100,7 +102,11 @@ def test_motion_stereo_streamed_map_is_the_one_shot_build_of_its_tied_points(tmp
         with np.load(f) as z:
             pts.append(z["points"])
             var.append(z["var"])
-    ref = build_terrain_from_points(pts, var, grid, None, cfg)
+    # motion stereo's maps use its config's rim rule (MotionStereoConfig.rim_percentile)
+    from heteronav.mapping.motion_stereo import MotionStereoConfig
+
+    ref = build_terrain_from_points(pts, var, grid, None,
+                                    dataclasses.replace(cfg, rim_percentile=MotionStereoConfig().rim_percentile))
     np.testing.assert_array_equal(ref.elevation, tm.elevation)
     np.testing.assert_array_equal(ref.hazard, tm.hazard)
     assert rep["timing_s"]["tie_fuse"] > 0 and rep["timing_s"]["shots"] == 6

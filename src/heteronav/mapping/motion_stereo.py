@@ -166,6 +166,13 @@ class MotionStereoConfig:
         fusion with the reason ``tie_outlier`` (default 5). On the whole field 7 of 457 pairs needed
         1.2-2.2 m against a 0.2 m prior: pairs of shots the block adjustment placed up to 1 m off,
         which the tie can lift but not move sideways.
+    rim_percentile : float, optional
+        The terrain map's rim rule for motion stereo's maps (it sets the build config's
+        ``rim_percentile``: :func:`heteronav.mapping.terrain_build.rim_mask`): a known cell beside a
+        hazard whose step exceeds this percentile of the open ground's is a hazard too (default
+        99.9; None: off). On the lab's single camera (layouts 0-9, flown beyond the area) it
+        raised hazard recall by 0.01-0.03 at 0.03-0.04 less precision; both targets on 8 of 10
+        layouts with it, 4 of 10 without (issue 12; ``benchmarks/results/mapping_single_camera.md``).
     """
 
     min_overlap: float = 0.5
@@ -192,6 +199,7 @@ class MotionStereoConfig:
     min_texture: float = 1.0
     texture_window_px: int = 7
     tie_gate_sigma: float = 5.0
+    rim_percentile: float | None = 99.9
 
     def __post_init__(self) -> None:
         if not self.min_texture >= 0:
@@ -200,6 +208,8 @@ class MotionStereoConfig:
             raise InputError(f"texture_window_px: expected an odd size >= 3, got {self.texture_window_px}")
         if not self.tie_gate_sigma > 0:
             raise InputError(f"tie_gate_sigma: expected > 0 prior sigmas, got {self.tie_gate_sigma}")
+        if self.rim_percentile is not None:
+            in_range("rim_percentile", self.rim_percentile, 0.0, 100.0)
         in_range("min_overlap", self.min_overlap, 0.0, 1.0)
         positive("min_b_over_h", self.min_b_over_h)
         if not self.min_b_over_h < self.max_b_over_h:
@@ -983,7 +993,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         If the lists differ in length, or no pair gives depth (the report's reasons say why).
     """
     cfg = config or MotionStereoConfig()
-    bcfg = build or TerrainBuildConfig()
+    # the rim rule of motion stereo's maps is this config's (the build's own field is replaced)
+    bcfg = dataclasses.replace(build or TerrainBuildConfig(), rim_percentile=cfg.rim_percentile)
     sigma = sigma or TelemetrySigma()
     n = len(poses)
     get = images if callable(images) else (lambda i: images[i])

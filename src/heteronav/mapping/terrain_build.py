@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from heteronav.checks import as_array, positive
+from heteronav.checks import as_array, in_range, positive
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
 from heteronav.geometry.pose import Pose
@@ -70,6 +70,11 @@ class TerrainBuildConfig:
     shadow_reach : float
         How far the shadow rule reaches from a hazard through unknown cells, as a share of the
         rules' ``step_window_m`` (default 1).
+    rim_percentile : float, optional
+        The rim rule (:func:`rim_mask`), off by default (None): a known cell beside a hazard whose
+        step exceeds the given percentile (e.g. 99.9) of the step over the map's open ground (cells
+        away from every hazard) is a hazard too. Motion stereo turns it on
+        (``MotionStereoConfig.rim_percentile``); the rig's map does not use it.
     fill_holes_cells : int
         Unknown patches of at most this many cells, and gaps at most 2 cells wide, enclosed by
         known flat ground (neighbours within the rules' ``max_step_m``), are sampling holes (cells
@@ -95,11 +100,14 @@ class TerrainBuildConfig:
     dilate_cells: int = 0
     shadow_reach: float = 1.0
     fill_holes_cells: int = 0
+    rim_percentile: float | None = None
 
     def __post_init__(self) -> None:
         if int(self.min_points) < 1:
             raise InputError(f"min_points: expected >= 1, got {self.min_points}")
         positive("ground_window_m", self.ground_window_m)
+        if self.rim_percentile is not None:
+            in_range("rim_percentile", self.rim_percentile, 0.0, 100.0)
 
 
 def tie_config(sigma, height_m: float, *, shift: bool = True, **fields) -> TerrainBuildConfig:
@@ -926,6 +934,8 @@ def terrain_from_fused(elev: np.ndarray, var: np.ndarray, grid: GridSpec, rules:
     hazard = tm.hazard
     if config.dilate_cells > 0:
         hazard = ndimage.binary_dilation(hazard, iterations=int(config.dilate_cells)) & ~tm.unknown
+    if config.rim_percentile is not None:
+        hazard = hazard | rim_mask(hazard, tm.step_m, tm.unknown, grid, rules, config.rim_percentile)
     if config.shadow:
         hazard = hazard | shadow_mask(hazard, tm.unknown, grid, rules, config.shadow_reach)
     if hazard is tm.hazard:
@@ -1085,6 +1095,35 @@ def fill_small_holes(elevation: np.ndarray, variance: np.ndarray, max_cells: int
     return z, v
 
 
+def rim_mask(hazard: np.ndarray, step_m: np.ndarray, unknown: np.ndarray, grid: GridSpec, rules: HazardRules,
+             percentile: float = 99.9) -> np.ndarray:
+    """(H, W) bool: the rim rule, known cells beside a hazard (4-neighbours) whose step [m] exceeds
+    what the map's open ground shows, i.e. the ``percentile`` of the step over the known cells
+    further than ``step_window_m`` + 2 cells from every hazard (at most the rules' ``max_step_m``;
+    nothing without open ground).
+
+    Why: a step in a map from images is softer than the truth's (each cell the mean of its
+    points, a few centimetres of matching window, pairs fused with their small relative errors),
+    so the foot of a box's or a hill's edge reads as a step below the limit, and any horizontal
+    error of the map moves the rim out of the truth's on one side. A hazard's neighbour with a
+    step no open ground reaches belongs to that edge (hysteresis thresholding: the limit seeds,
+    the ground's own relief bounds the growth). One ring only, and never into open ground: on
+    the lab's single camera, cells beside a hazard have a median step of 3 mm, the open floor
+    reaches 6-9 mm at its 99.9th percentile.
+    """
+    hz = np.asarray(hazard, bool)
+    unk = np.asarray(unknown, bool)
+    if not hz.any():
+        return np.zeros_like(hz)
+    win = max(int(round(rules.step_window_m / grid.resolution_m)), 2) + 2
+    open_ground = ~ndimage.maximum_filter(hz, size=2 * win + 1, mode="constant") & ~unk
+    if not open_ground.any():
+        return np.zeros_like(hz)
+    limit = min(float(np.percentile(step_m[open_ground], float(percentile))), rules.max_step_m)
+    beside = ndimage.binary_dilation(hz) & ~hz & ~unk
+    return beside & (step_m > limit)
+
+
 def shadow_mask(hazard: np.ndarray, unknown: np.ndarray, grid: GridSpec, rules: HazardRules,
                 reach_share: float = 1.0) -> np.ndarray:
     """Unknown cells within ``reach_share * rules.step_window_m`` of a hazard, reached through unknown
@@ -1104,5 +1143,5 @@ def disparity_variance(depth_m: np.ndarray, focal_px: float, baseline_m: float, 
 
 
 __all__ = ["MAX_TIE_GRADIENT", "PairTie", "TerrainBuildConfig", "build_terrain_from_points", "build_terrain_map",
-           "disparity_variance", "band_rows_for", "fill_small_holes", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "terrain_from_fused",
+           "disparity_variance", "band_rows_for", "fill_small_holes", "fuse_elevation", "fuse_weighted", "pit_mask", "points_from_disparity", "rim_mask", "terrain_from_fused",
            "terrain_map_in_bands", "tie_config", "tie_pairs"]

@@ -266,8 +266,13 @@ def _ground_control(gcp, sf):
 
 
 def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resolution_m, rules, geotiff: bool,
-                       progress=None, level_ground: bool | None = None, gcp=None) -> "TerrainResult":
-    """The single-camera branch of :func:`run_terrain`: motion stereo on ``images/`` + telemetry."""
+                       progress=None, level_ground: bool | None = None, gcp=None, motion=None) -> "TerrainResult":
+    """The single-camera branch of :func:`run_terrain`: motion stereo on ``images/`` + telemetry.
+
+    ``motion``: a :class:`~heteronav.mapping.motion_stereo.MotionStereoConfig` to start from
+    (default the defaults; its ``level_ground`` is set as :func:`run_terrain` says), for ablations."""
+    import dataclasses
+
     from heteronav.io.survey_folder import read_survey_folder
     from heteronav.io.telemetry import read_telemetry_csv
     from heteronav.mapping.motion_stereo import MotionStereoConfig, terrain_from_shots
@@ -301,7 +306,8 @@ def _run_single_camera(path: Path, out_dir, *, evaluate: bool, poses: str, resol
     level = info["ground_level"] if level_ground is None else bool(level_ground)
     control = _ground_control(gcp, sf) if poses == "telemetry" else None
     tm, report = terrain_from_shots(image, camera, wfc, grid, rules, sigma=sigma, names=names, build=cfg,
-                                    config=MotionStereoConfig(level_ground=level and poses == "telemetry"),
+                                    config=dataclasses.replace(motion or MotionStereoConfig(),
+                                                               level_ground=level and poses == "telemetry"),
                                     rng=info.get("config", {}).get("seed", 0), progress=progress,
                                     marker=info.get("ugv") if poses == "telemetry" else None, gcp=control)
     ev = evaluate_terrain(tm, path / "truth", truth) if evaluate else None
