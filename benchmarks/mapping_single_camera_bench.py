@@ -553,7 +553,9 @@ def main(argv=None) -> int:
             sig = [(100 * q["height_m"] * np.tan(np.deg2rad(1.0)) / np.sqrt(q["shots"]), 2.0 / np.sqrt(q["shots"]),
                     q["shots"]) for _, q in pairs_]
             md += ["", f"Block shift against the telemetry mean's shift: at most {diff:.2f} cm apart on every layout "
-                   f"(the block keeps the telemetry's mean error and nothing else). With {sig[0][2]} shots at "
+                   f"(without the level-ground prior they agreed to 0.01 cm: the block keeps the telemetry's mean error; "
+                   "the prior, which the lab's team file states, replaces the attitude mean's tilt by the fitted "
+                   f"floor's). With {sig[0][2]} shots at "
                    f"{pairs_[0][1]['height_m']:.2f} m the expected common error per axis is "
                    f"sqrt(({sig[0][1]:.2f} cm)^2 + ({sig[0][0]:.2f} cm)^2) = {np.hypot(sig[0][0], sig[0][1]):.2f} cm "
                    "(GPS 2 cm / sqrt(S); height x tan(1 deg) / sqrt(S))."]
