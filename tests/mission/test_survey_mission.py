@@ -217,22 +217,36 @@ def test_scene_mission_checks_a_bad_start_before_simulating(tmp_path, monkeypatc
     assert not (tmp_path / "out").exists()
 
 
-def test_the_world_behind_a_survey_is_generated_when_a_robot_first_needs_it(lab_survey, monkeypatch):
-    """The processing stages run without the simulator's scene in memory; the drive or the landing
-    generates it once, from truth/scene.json, and it is the scene the survey was flown over."""
+def test_the_world_behind_a_survey_is_mapped_from_its_truth_folder_or_generated_when_first_needed(
+        lab_survey, monkeypatch, tmp_path):
+    """The processing stages run without the simulator's scene in memory. A survey written with its
+    world (truth/world/) maps it: nothing is generated, and it is the scene the survey was flown
+    over, array for array. An older folder without it generates the scene once, from
+    truth/scene.json, when the drive or the landing first needs it."""
+    import shutil
+
     import heteronav.sim as sim
     from heteronav.mission.world import SimWorld
 
     calls = []
     real = sim.load_scene
     monkeypatch.setattr(sim, "load_scene", lambda cfg: calls.append(cfg) or real(cfg))
-    world = SimWorld.from_truth_dir(lab_survey / "truth", rng=3)
+    mapped = SimWorld.from_truth_dir(lab_survey / "truth", rng=3).scene
+    assert calls == [] and isinstance(mapped.albedo.base, np.memmap)
+    old = tmp_path / "truth"
+    shutil.copytree(lab_survey / "truth", old)
+    shutil.rmtree(old / "world")
+    world = SimWorld.from_truth_dir(old, rng=3)
     assert calls == []
     scene = world.scene
     assert world.scene is scene and len(calls) == 1
     truth = json.loads((lab_survey / "truth" / "scene.json").read_text())
     assert scene.config.name == "lab" and scene.grid.shape == tuple(truth["grid"]["shape"])
     assert np.allclose(scene.truth.ugv.xy, [truth["ugv"]["x_m"], truth["ugv"]["y_m"]])
+    for name in ("surface_m", "albedo", "ground_albedo"):
+        assert np.array_equal(getattr(mapped, name), getattr(scene, name)), name
+    assert np.array_equal(mapped.truth.terrain.hazard, scene.truth.terrain.hazard)
+    assert mapped.truth.ugv == scene.truth.ugv and mapped.truth.obstacles == scene.truth.obstacles
 
 
 def test_the_missions_mosaic_grid_keeps_the_side_limit_of_heteronav_stitch(lab_survey):

@@ -2,6 +2,8 @@
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from heteronav.planning import GridMap, plan, validate
 from heteronav.planning.image_planner import (accepted_pairs, detect_borders, disparity_image,
@@ -130,3 +132,85 @@ def test_image_planner_errors():
              focal_px=1.0, baseline_m=1.0)
     with pytest.raises(ValueError, match="disparity: expected shape"):
         plan(blind, (0, 0), (39, 39), planner="image", image=img, disparity=disp[:10], focal_px=1.0, baseline_m=1.0)
+
+
+# ---------------------------------------------------------------- memory-bounded steps (issue 15)
+def _disparity_image_whole(disparity, mode, omega_px, window_px, focal_px, baseline_m, resolution_m, max_slope_deg):
+    """The step (f) formula on whole arrays, as first written (the reference for the banded one)."""
+    d = np.asarray(disparity, np.float64)
+    valid = np.isfinite(d) & (d > 0)
+    fill = float(np.median(d[valid]))
+    d = np.where(valid, d, fill)
+    if window_px > 1:
+        d = cv2.blur(d, (int(window_px), int(window_px)))
+    if mode == "colormap":
+        return np.clip(((d - fill) / omega_px + 0.5) * 255.0, 0, 255).astype(np.uint8)
+    gy, gx = np.gradient(focal_px * baseline_m / d, resolution_m)
+    return np.clip(np.degrees(np.arctan(np.hypot(gx, gy))) / max_slope_deg * 255.0, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("shape", [(61, 47), (2, 30), (9, 2)])
+def test_disparity_image_in_bands_gives_the_whole_arrays_bytes(monkeypatch, shape):
+    import heteronav.planning.image_planner as ip
+
+    rng = np.random.default_rng(4)
+    d = 40.0 + 3.0 * rng.random(shape)
+    d[rng.random(shape) < 0.1] = np.nan
+    d[rng.random(shape) < 0.05] = -1.0
+    args = (50.0, 5, 1000.0, 0.04, 0.01, 20.0)
+    for band in (1, 3 * shape[1] + 1, 10 ** 7):  # one row, a few rows, the whole map at once
+        monkeypatch.setattr(ip, "_BAND_ELEMENTS", band)
+        for mode in ("slope", "colormap"):
+            assert np.array_equal(disparity_image(d.astype(np.float32), mode, *args),
+                                  _disparity_image_whole(d.astype(np.float32), mode, *args)), (band, mode)
+
+
+def test_waypoints_pushed_in_blocks_are_those_pushed_at_once(monkeypatch):
+    import heteronav.planning.image_planner as ip
+
+    rng = np.random.default_rng(8)
+    pts = rng.uniform(0, 100, (57, 2))
+    lines = np.hstack([rng.uniform(0, 100, (23, 2)), rng.uniform(0, 100, (23, 2))])
+    whole = ip._push_away(pts, lines, 4.0, (100, 100))
+    monkeypatch.setattr(ip, "_PUSH_BLOCK_ELEMENTS", 5 * len(lines))
+    blocks = ip._push_away(pts, lines, 4.0, (100, 100))
+    assert len(whole) > 10 and np.array_equal(blocks, whole)
+
+
+def _accepted_pairs_brute(nodes, lines, clearance):
+    """Every node pair against every line (eq. 4.6 and the point-segment distances), no pruning."""
+    def seg_dist(p, a, b):
+        ab = b - a
+        t = 0.0 if not ab.any() else min(max(float(np.dot(p - a, ab) / np.dot(ab, ab)), 0.0), 1.0)
+        return float(np.hypot(*(a + t * ab - p)))
+
+    out = []
+    for i in range(len(nodes)):
+        for j in range(i + 1, len(nodes)):
+            p, q = nodes[i], nodes[j]
+            ok = True
+            for a, b in zip(lines[:, :2], lines[:, 2:]):
+                l1, l2, inv = line_intersection_lambdas(p, q, a, b)
+                if inv and 0 <= l1 <= 1 and 0 <= l2 <= 1:
+                    ok = False
+                elif clearance > 0 and min(seg_dist(p, a, b), seg_dist(q, a, b), seg_dist(a, p, q),
+                                           seg_dist(b, p, q)) < clearance:
+                    ok = False
+                if not ok:
+                    break
+            if ok:
+                out.append((i, j))
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2 ** 31 - 1), clearance=st.sampled_from([0.0, 0.5, 3.0, 8.0]))
+def test_accepted_pairs_prune_by_boxes_without_changing_the_answer(seed, clearance):
+    """The bounding-box test skips only lines that cannot cross a segment nor come within the
+    clearance: the pairs are those of the test against every line."""
+    rng = np.random.default_rng(seed)
+    nodes = np.round(rng.uniform(0, 60, (int(rng.integers(2, 14)), 2)), 1)
+    starts = np.round(rng.uniform(0, 60, (int(rng.integers(0, 25)), 2)), 1)
+    lines = np.hstack([starts, np.round(starts + rng.normal(0, 6, starts.shape), 1)])
+    got = [tuple(p) for p in accepted_pairs(nodes, lines.reshape(-1, 4), clearance)]
+    assert got == _accepted_pairs_brute(nodes, lines.reshape(-1, 4), clearance)

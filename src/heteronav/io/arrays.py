@@ -180,3 +180,43 @@ def read_npy(path: str | os.PathLike, name: str = "file", ndim: int | None = Non
         raise InputError(f"{name}: {where} holds {len(data)} bytes of data, its header declares {nbytes}")
     arr = np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
     return arr.copy()
+
+
+def map_npy(path: str | os.PathLike, name: str = "file", ndim: int | None = None,
+            max_bytes: int = DEFAULT_MAX_BYTES) -> np.ndarray:
+    """Map one ``.npy`` file into memory (copy on write), checked as :func:`read_npy` checks it.
+
+    Nothing is read but the header: the pages come in from the file as they are touched, and the
+    kernel may drop them again, so a large array costs resident memory only where it is used.
+    Writing into the array changes this process's copy, never the file.
+
+    Returns
+    -------
+    ndarray
+        A plain ``ndarray`` view of the mapping (C or Fortran order as the file declares).
+
+    Raises
+    ------
+    InputError
+        Naming ``name`` and the file: missing, damaged, too large, the wrong number of axes, or a
+        file shorter or longer than its header declares.
+    """
+    p = Path(path)
+    where = repr(str(p))
+    if not p.is_file():
+        raise InputError(f"{name}: no such file {where}")
+    try:
+        with open(p, "rb") as fh:
+            shape, _, dtype = _header(fh, f"{name}: {where}")
+            nbytes = _declared(shape, dtype)
+            _check(name, where, "array", shape, dtype, nbytes, max_bytes, None if ndim is None else {"array": ndim})
+            offset = fh.tell()
+        size = p.stat().st_size
+        if size - offset != nbytes:
+            raise InputError(f"{name}: {where} holds {size - offset} bytes of data, its header declares {nbytes}")
+        return np.asarray(np.load(p, mmap_mode="c", allow_pickle=False))
+    except InputError:
+        raise
+    except _DAMAGE as exc:
+        raise InputError(f"{name}: cannot map {where} as a .npy file ({type(exc).__name__}: "
+                         f"{' '.join(str(exc).split()) or 'damaged'})") from None

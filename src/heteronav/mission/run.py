@@ -80,10 +80,12 @@ def run_mission(scene: str = "lab", out_dir=DEFAULT_OUT, *, seed: int | None = N
     t0 = time.perf_counter()
     with atomic_dir(out_dir, "--out") as stage:
         t_s = time.perf_counter()
-        sim_scene = simulate_survey(scene, seed, stage / "survey", progress=progress, workers=opts.get("workers"))
+        simulate_survey(scene, seed, stage / "survey", progress=progress, workers=opts.get("workers"))
         survey_s = time.perf_counter() - t_s
+        # the scene as the survey stored it (truth/world/): mapped, so the stages run without it in memory
         res = _run_on_folder(stage / "survey", stage, title=f"scene {scene}", file_data=file_data, options=opts,
-                             world=world if world is not None else SimWorld(sim_scene, rng=the_seed),
+                             world=world if world is not None else SimWorld.from_truth_dir(stage / "survey" / "truth",
+                                                                                         rng=the_seed),
                              points=dict(start_m=start_m,
                              start_latlon=start_latlon, goal_m=goal_m, goal_latlon=goal_latlon),
                              progress=progress, t0=t0, extra_records=[("survey", survey_s)],
@@ -125,16 +127,21 @@ def _run_on_folder(survey_dir: Path, stage: Path, *, title: str, file_data, opti
 
     inputs, truth_dir = read_mission_inputs(survey_dir, file_data=file_data, options=options, camera_file=camera_file,
                                             **points)
-    truth = load_mission_truth(truth_dir) if truth_dir is not None else None  # a broken truth fails before the work
+    if truth_dir is not None:
+        load_mission_truth(truth_dir)  # a broken truth fails before the work; read again for scoring (memory)
     if rebuild_world and truth_dir is not None:
         from heteronav.mission.world import SimWorld
 
         world = SimWorld.from_truth_dir(truth_dir, rng=inputs.config.seed)
     outputs = run_pipeline(inputs, world, progress)
+    if hasattr(world, "release"):
+        world.release()  # scoring needs only the UGV's true track
     scored, note, true_track = None, "the survey has no truth/ folder (a real flight, or a copy without it)", None
     records = [StageRecord(n, "ok", s) for n, s in extra_records] + list(outputs.records)
-    if truth is not None:
+    truth = None
+    if truth_dir is not None:
         t_s = time.perf_counter()
+        truth = load_mission_truth(truth_dir)
         scored = score(outputs, truth, inputs.config.ugv.radius_m,
                        world if outputs.drive is not None and hasattr(world, "truth_track") else None)
         records.append(StageRecord("score", "ok", time.perf_counter() - t_s))

@@ -104,7 +104,7 @@ def score(outputs, truth: MissionTruth, robot_radius_m: float, world=None) -> Mi
         # the UGV's own disc is left out of the hazard scores, as `terrain --eval` does (its radius: robot_radius_m)
         ugv = {"x_m": float(truth.ugv_xy_m[0]), "y_m": float(truth.ugv_xy_m[1]), "length_m": 2 * robot_radius_m,
                "width_m": 0.0}
-        ev = evaluate_terrain_arrays(outputs.terrain, truth.surface.astype(np.float32), truth.hazard, truth.grid,
+        ev = evaluate_terrain_arrays(outputs.terrain, np.asarray(truth.surface, np.float32), truth.hazard, truth.grid,
                                      truth.obstacles, ugv=ugv)
         terr = {k: val for k, val in ev.items() if not isinstance(val, list)}
     ugv = None
@@ -114,9 +114,14 @@ def score(outputs, truth: MissionTruth, robot_radius_m: float, world=None) -> Mi
 
 
 def _slope(z: np.ndarray, res: float) -> np.ndarray:
+    """(H, W) slope [rad] of ``z`` [m] (NaN as 0), in ``z``'s float dtype, with the temporaries
+    reused in place (a field-size truth's gradients are map-sized arrays each)."""
     zz = np.where(np.isfinite(z), z, 0.0)
     gy, gx = np.gradient(zz, res)
-    return np.arctan(np.hypot(gx, gy))
+    del zz
+    out = np.hypot(gx, gy, out=gx)
+    del gy
+    return np.arctan(out, out=out)
 
 
 def _score_drive(outputs, truth: MissionTruth, world) -> dict:

@@ -561,8 +561,13 @@ def top_view_disparity(terrain) -> tuple[np.ndarray, float, float]:
     altitude = g.cols * g.resolution_m / (2 * np.tan(np.deg2rad(30.0)))
     f = altitude / g.resolution_m
     b = TOP_VIEW_GROUND_DISPARITY_PX * g.resolution_m
-    z = np.where(np.isfinite(terrain.elevation), terrain.elevation, 0.0)
-    return (f * b / (altitude - z)).astype(np.float32), f, b
+    out = np.empty(g.shape, np.float32)
+    band = max(1, (1 << 20) // max(g.cols, 1))  # float64 arithmetic, a band of rows at a time (issue 15)
+    for r0 in range(0, g.rows, band):
+        e = terrain.elevation[r0:r0 + band]
+        z = np.where(np.isfinite(e), e, 0.0)
+        out[r0:r0 + band] = f * b / (altitude - z)
+    return out, f, b
 
 
 def run_planner(inputs: MissionInputs, terrain, plan_map, mosaic, det: Detections, name: str,

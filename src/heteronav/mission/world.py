@@ -132,6 +132,7 @@ class SimWorld:
     def __init__(self, scene, rng=0) -> None:
         self._scene = scene
         self._config: Any = None  # a SceneConfig to generate the scene from on first use
+        self._truth_dir: Any = None  # a truth folder with a stored world to map it from
         self.rng = np.random.default_rng(rng)
         self.link: SimUgvLink | None = None
 
@@ -139,28 +140,46 @@ class SimWorld:
     def scene(self):
         """The simulated scene; a world rebuilt from a truth folder generates it on first use."""
         if self._scene is None:
-            from heteronav.sim import load_scene
+            if self._truth_dir is not None:
+                from heteronav.sim.world_store import read_world
 
-            self._scene = load_scene(self._config)
+                self._scene = read_world(self._truth_dir, self._config)
+            else:
+                from heteronav.sim import load_scene
+
+                self._scene = load_scene(self._config)
         return self._scene
 
     @classmethod
     def from_truth_dir(cls, truth_dir, rng=0) -> "SimWorld":
-        """The world behind a simulated survey folder: its scene regenerated from ``truth/scene.json``.
+        """The world behind a simulated survey folder.
 
-        The config is read and checked now; the scene (terrain, textures: the simulator's memory,
-        several times the map's on a field-size world) is generated when the drive or the landing
-        first needs it, so the processing stages run without it, as on a real flight.
+        A folder written with its world (``truth/world/``, :mod:`heteronav.sim.world_store`) maps
+        the scene's arrays from those files: only the pages the drive and the landing touch become
+        resident. An older folder's scene is regenerated from ``truth/scene.json`` when the drive or
+        the landing first needs it (terrain and textures: several times the map's memory on a
+        field-size world), so the processing stages run without it, as on a real flight.
         """
         from heteronav.mapping.stitch_stage import read_scene_json
         from heteronav.sim.config import config_from_dict
+        from heteronav.sim.world_store import has_world, read_world
 
         info = read_scene_json(truth_dir)
         if "config" not in info:
             raise InputError("truth/scene.json: has no scene config to rebuild the simulated world from")
         world = cls(None, rng)
         world._config = config_from_dict(info["config"])
+        if has_world(truth_dir):
+            world._truth_dir = truth_dir
+            world._scene = read_world(truth_dir, world._config)  # checked now; mapped, not read
         return world
+
+    def release(self) -> None:
+        """Drop the scene of a world read from a truth folder (the robots' part stays: the UGV's
+        true track for scoring); a later use of :attr:`scene` maps or generates it again. A world
+        given its scene in memory keeps it (nothing could rebuild it)."""
+        if self._config is not None:
+            self._scene = None
 
     def ugv_link(self, settings, uav_height_m: float) -> SimUgvLink:
         self.link = SimUgvLink(self.scene, settings, uav_height_m, self.rng.integers(2 ** 63))

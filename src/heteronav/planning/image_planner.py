@@ -53,6 +53,13 @@ CONTOUR_TOLERANCE_PX = 2.0
 MIN_WAYPOINT_OFFSET_PX = 2.0
 #: Pushing a waypoint away from a border: steps tried.
 _PUSH_ITERATIONS = 4
+#: A border farther than the clearance plus this from a segment's bounding box is not tested [px]:
+#: it can neither cross the segment nor come within the clearance (the slack covers rounding).
+_BOX_SLACK_PX = 1e-6
+#: Cells of the disparity image's slope computed at once (a band of rows).
+_BAND_ELEMENTS = 1 << 20
+#: Waypoints pushed per block, so that the (points x borders) arrays stay small on large maps.
+_PUSH_BLOCK_ELEMENTS = 1 << 20
 
 
 # ---------------------------------------------------------------- geometry (eqs. 4.3-4.6)
@@ -90,8 +97,15 @@ def _point_seg_dist(px, py, ax, ay, bx, by):
 
 
 @njit(cache=True, nogil=True)
-def _segment_clear(p, q, lines, clearance):
+def _segment_clear(p, q, lines, boxes, clearance):
+    # a line whose bounding box lies more than the clearance (and a rounding slack) away from the
+    # segment's on either axis can neither cross it nor come within the clearance: skipped
+    reach = clearance + _BOX_SLACK_PX
+    lo0, hi0 = min(p[0], q[0]) - reach, max(p[0], q[0]) + reach
+    lo1, hi1 = min(p[1], q[1]) - reach, max(p[1], q[1]) + reach
     for k in range(lines.shape[0]):
+        if boxes[k, 0] > hi0 or boxes[k, 2] < lo0 or boxes[k, 1] > hi1 or boxes[k, 3] < lo1:
+            continue
         a = lines[k, 0:2]
         b = lines[k, 2:4]
         l1, l2, ok = line_intersection_lambdas(p, q, a, b)
@@ -109,13 +123,34 @@ def _segment_clear(p, q, lines, clearance):
 
 @njit(cache=True, nogil=True)
 def accepted_pairs(nodes, lines, clearance):
-    """(M, 2) index pairs of nodes whose segment crosses no line and keeps ``clearance`` [px]."""
+    """(M, 2) index pairs of nodes whose segment crosses no line and keeps ``clearance`` [px].
+
+    Parameters
+    ----------
+    nodes : (N, 2) float64 ndarray
+        Waypoints (row, col) [px].
+    lines : (L, 4) float64 ndarray
+        Border segments (r0, c0, r1, c1) [px].
+    clearance : float
+        Smallest distance kept from every border [px]; 0 keeps the bare crossing test.
+
+    Returns
+    -------
+    (M, 2) int64 ndarray
+        Pairs ``i < j`` in row-major order.
+    """
     n = nodes.shape[0]
+    boxes = np.empty((lines.shape[0], 4))
+    for k in range(lines.shape[0]):
+        boxes[k, 0] = min(lines[k, 0], lines[k, 2])
+        boxes[k, 1] = min(lines[k, 1], lines[k, 3])
+        boxes[k, 2] = max(lines[k, 0], lines[k, 2])
+        boxes[k, 3] = max(lines[k, 1], lines[k, 3])
     out = np.empty((n * (n - 1) // 2, 2), np.int64)
     m = 0
     for i in range(n):
         for j in range(i + 1, n):
-            if _segment_clear(nodes[i], nodes[j], lines, clearance):
+            if _segment_clear(nodes[i], nodes[j], lines, boxes, clearance):
                 out[m, 0] = i
                 out[m, 1] = j
                 m += 1
@@ -143,24 +178,75 @@ def edge_map(grey: np.ndarray, prefilter: str, canny_low: float, canny_high: flo
 
 def disparity_image(disparity: np.ndarray, mode: str, omega_px: float, window_px: int, focal_px: float | None,
                     baseline_m: float | None, resolution_m: float, max_slope_deg: float) -> np.ndarray:
-    """(H, W) uint8 image of the disparity map for the detectors (step f); see the module notes."""
-    d: np.ndarray = np.asarray(disparity, np.float64)
-    valid = np.isfinite(d) & (d > 0)
+    """(H, W) uint8 image of the disparity map for the detectors (step f); see the module notes.
+
+    Parameters
+    ----------
+    disparity : (H, W) float ndarray
+        Disparity [px]; NaN or <= 0 invalid (filled with the median of the valid values).
+    mode : {"slope", "colormap"}
+    omega_px : float
+        ``colormap``: the disparity interval mapped onto 0-255 [px].
+    window_px : int
+        Box smoothing window [px].
+    focal_px, baseline_m : float or None
+        ``slope``: the rig that turns disparity into depth [px], [m].
+    resolution_m : float
+        Grid cell size [m] (the slope's run).
+    max_slope_deg : float
+        ``slope``: the slope mapped onto 255 [deg].
+
+    Returns
+    -------
+    (H, W) uint8 ndarray
+
+    Notes
+    -----
+    The arithmetic is in float64, in place, and the slope by bands of rows with the gradient's
+    neighbour rows: the whole map's values, with two map-sized arrays at most (issue 15: a map of
+    10.8 M cells had needed 0.6 GB of temporaries here).
+    """
+    d: np.ndarray = np.array(disparity, np.float64)
+    valid = np.isfinite(d)
+    valid &= d > 0
     if not valid.any():
         raise InputError("disparity: no valid (finite, > 0) value")
-    fill = float(np.median(d[valid]))
-    d = np.where(valid, d, fill)
+    fill = float(np.median(d[valid], overwrite_input=True))
+    np.logical_not(valid, out=valid)
+    np.copyto(d, fill, where=valid)
+    del valid
     if window_px > 1:
         d = cv2.blur(d, (int(window_px), int(window_px)))
     if mode == "colormap":
-        u = (d - fill) / omega_px + 0.5
-        return np.clip(u * 255.0, 0, 255).astype(np.uint8)
+        d -= fill
+        d /= omega_px
+        d += 0.5
+        d *= 255.0
+        return np.clip(d, 0, 255, out=d).astype(np.uint8)
     if focal_px is None or baseline_m is None:
         raise InputError(f"focal_px, baseline_m: mode {mode!r} needs both, got {focal_px!r} and {baseline_m!r}")
-    depth_m = focal_px * baseline_m / d
-    gy, gx = np.gradient(depth_m, resolution_m)
-    slope_deg = np.degrees(np.arctan(np.hypot(gx, gy)))
-    return np.clip(slope_deg / max_slope_deg * 255.0, 0, 255).astype(np.uint8)
+    depth_m = np.divide(focal_px * baseline_m, d, out=d)
+    out = np.empty(depth_m.shape, np.uint8)
+    rows = depth_m.shape[0]
+    band = max(1, _BAND_ELEMENTS // max(depth_m.shape[1], 1))
+    for r0 in range(0, rows, band):
+        # np.gradient's central differences need a row on each side: the band is cut with one more
+        # row above and below (where the map has them), so every value is the whole map's
+        r1 = min(r0 + band, rows)
+        a, b = max(r0 - 1, 0), min(r1 + 1, rows)
+        block = depth_m[a:b]
+        if block.shape[0] > 1:
+            gy, gx = np.gradient(block, resolution_m)
+        else:  # a map of one row: no north-south gradient
+            gy, gx = np.zeros_like(block), np.gradient(block[0], resolution_m)[None]
+        slope = np.hypot(gx, gy, out=gx)
+        del gy
+        np.arctan(slope, out=slope)
+        np.degrees(slope, out=slope)
+        slope /= max_slope_deg
+        slope *= 255.0
+        out[r0:r1] = np.clip(slope, 0, 255, out=slope)[r0 - a:r0 - a + (r1 - r0)]
+    return out
 
 
 def detect_corners(img: np.ndarray, method: str, fast_threshold: int, max_corners: int, quality: float,
@@ -243,9 +329,19 @@ def merge_endpoints(lines: np.ndarray, merge_distance_px: float) -> np.ndarray:
 
 
 def _push_away(points: np.ndarray, lines: np.ndarray, clearance: float, shape) -> np.ndarray:
-    """Move points closer than ``clearance`` to a line away from it; drop those that stay too close."""
+    """Move points closer than ``clearance`` to a line away from it; drop those that stay too close.
+
+    Each point moves on its own, so the points go in blocks of at most
+    :data:`_PUSH_BLOCK_ELEMENTS` point-line pairs.
+    """
     if len(lines) == 0 or clearance <= 0 or len(points) == 0:
         return points
+    step = max(1, _PUSH_BLOCK_ELEMENTS // len(lines))
+    return np.concatenate([_push_block(points[i:i + step], lines, clearance, shape)
+                           for i in range(0, len(points), step)])
+
+
+def _push_block(points: np.ndarray, lines: np.ndarray, clearance: float, shape) -> np.ndarray:
     a, b = lines[:, 0:2], lines[:, 2:4]
     ab = b - a
     L2 = np.maximum((ab ** 2).sum(axis=1), 1e-12)
@@ -344,7 +440,7 @@ def plan_image(gmap: GridMap, start, goal, *, image=None, disparity=None, focal_
     if image is None or disparity is None:
         raise InputError("image: the image planner needs image= (H, W, 3) and disparity= (H, W)")
     img = np.asarray(image)
-    disp = np.asarray(disparity, np.float64)
+    disp = np.asarray(disparity)
     if img.ndim != 3 or img.shape[:2] != gmap.shape:
         raise InputError(f"image: expected shape ({gmap.shape[0]}, {gmap.shape[1]}, 3), got {img.shape}")
     if disp.shape != gmap.shape:
@@ -428,7 +524,7 @@ def image_features(image, disparity, *, focal_px=None, baseline_m=None, resoluti
                    omega_px=THESIS_OMEGA_PX, window_px=THESIS_WINDOW_PX, max_slope_deg=20.0):
     """Edge maps of the image and the disparity (for overlays and tests): two (H, W) uint8 arrays."""
     grey = cv2.cvtColor(np.asarray(image).astype(np.uint8), cv2.COLOR_RGB2GRAY)
-    dimg = disparity_image(np.asarray(disparity, np.float64), disparity_mode, omega_px, window_px, focal_px,
+    dimg = disparity_image(np.asarray(disparity), disparity_mode, omega_px, window_px, focal_px,
                            baseline_m, resolution_m, max_slope_deg)
     return (edge_map(grey, prefilter, canny_low, canny_high, blur_sigma_px),
             edge_map(dimg, prefilter, canny_low, canny_high, 0.0))

@@ -169,8 +169,10 @@ class Validator:
         self.hazard = hz
         self.resolution_m = float(resolution_m)
         self.robot_radius_m = float(robot_radius_m)
-        self.elevation = None if elevation is None else np.asarray(elevation, dtype=np.float64)
-        self.slope_rad = None if slope_rad is None else np.asarray(slope_rad, dtype=np.float64)
+        # kept in their own dtype (a field-size float32 map is not doubled); the path's cells are
+        # read in float64, so the statistics are those of a float64 copy
+        self.elevation = None if elevation is None else np.asarray(elevation)
+        self.slope_rad = None if slope_rad is None else np.asarray(slope_rad)
         self.count_corner_touches = bool(count_corner_touches)
         # only boundary hazard cells can be the nearest hazard cell to a cell outside the hazard
         padded = np.pad(hz, 1, constant_values=False)
@@ -214,10 +216,10 @@ class Validator:
         length_m = float(np.sqrt((d ** 2).sum(axis=1)).sum()) * self.resolution_m
         max_slope = float("nan")
         if self.slope_rad is not None and len(uniq):
-            max_slope = float(np.degrees(np.nanmax(self.slope_rad[uniq[:, 0], uniq[:, 1]])))
+            max_slope = float(np.degrees(np.nanmax(self.slope_rad[uniq[:, 0], uniq[:, 1]].astype(np.float64))))
         max_step = float("nan")
         if self.elevation is not None and len(inside) > 1:
-            z = self.elevation[inside[:, 0], inside[:, 1]]
+            z = self.elevation[inside[:, 0], inside[:, 1]].astype(np.float64)
             dz = np.abs(np.diff(z))
             max_step = float(np.nanmax(dz)) if np.any(np.isfinite(dz)) else float("nan")
         elif self.elevation is not None:

@@ -59,17 +59,20 @@ def team_file(scene: Scene) -> dict:
 
 
 def write_truth(scene: Scene, truth_dir: Path) -> dict[str, str]:
-    """Write ``elevation.npy``, ``surface.npy``, ``hazard.png``, ``labels.png``, ``orthophoto.png`` and
-    ``scene.json`` into ``truth_dir``."""
+    """Write ``elevation.npy``, ``surface.npy``, ``hazard.png``, ``labels.png``, ``orthophoto.png``,
+    ``scene.json`` and the simulated world (``world/``, :mod:`heteronav.sim.world_store`) into
+    ``truth_dir``."""
+    from heteronav.sim.world_store import write_world
+
     t = scene.truth
-    write_npy(truth_dir / "elevation.npy", t.terrain.elevation.astype(np.float32))
-    write_npy(truth_dir / "surface.npy", scene.surface_m.astype(np.float32))
+    write_npy(truth_dir / "elevation.npy", np.asarray(t.terrain.elevation, np.float32))
+    write_npy(truth_dir / "surface.npy", np.asarray(scene.surface_m, np.float32))
     write_image(truth_dir / "hazard.png", (t.terrain.hazard * 255).astype(np.uint8))
     write_image(truth_dir / "labels.png", t.labels)
     write_image(truth_dir / "orthophoto.png", t.orthophoto)
     write_json(truth_dir / "scene.json", scene.to_json())
     return {"elevation": "truth/elevation.npy", "hazard": "truth/hazard.png", "orthophoto": "truth/orthophoto.png",
-            "scene": "truth/scene.json"}
+            "scene": "truth/scene.json", **write_world(scene, truth_dir)}
 
 
 def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | None = None,
@@ -88,6 +91,8 @@ def write_survey(scene: Scene, out_dir, *, rng=None, progress: ProgressHook | No
                                    (no stereo/ folder for a single-camera survey, ``stereo="none"``)
         truth/                     elevation.npy, surface.npy, hazard.png, labels.png, orthophoto.png,
                                    scene.json, poses.csv (true poses, same header as telemetry.csv)
+        truth/world/               the simulated world's arrays, for the mission's simulated robots
+                                   (heteronav.sim.world_store)
         overview.png               orthophoto, true hazards, UGV, goal and the shot footprints
         gcp_list.txt               with ``gcp``: the ground control targets (OpenDroneMap format, LOCAL_ENU):
                                    surveyed positions, image positions found by the detector

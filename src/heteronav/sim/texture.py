@@ -22,7 +22,17 @@ GOAL_RING_RGB = np.array([215, 30, 30], np.uint8)
 
 def smooth_noise(shape: tuple[int, int], cell_px: float, rng: np.random.Generator) -> np.ndarray:
     """Zero-mean, unit-variance value noise of feature size ``cell_px`` (bicubic upsampling)."""
-    h, w = shape
+    out = np.zeros(shape, np.float32)
+    _add_smooth_noise(out, cell_px, rng, None)
+    return out
+
+
+def _add_smooth_noise(total: np.ndarray, cell_px: float, rng: np.random.Generator, amp: float | None) -> None:
+    """``total += amp * smooth_noise(total.shape, cell_px, rng)`` (``amp`` None: ``total`` holds
+    zeros and gets the noise itself), in bands of rows: the float32 operations and their order
+    are those of the whole-array formula, so the bytes are the same, without a second
+    (H, W) temporary."""
+    h, w = total.shape
     gh, gw = max(int(np.ceil(h / cell_px)) + 3, 4), max(int(np.ceil(w / cell_px)) + 3, 4)
     coarse = rng.standard_normal((gh, gw)).astype(np.float32)
     scale = cell_px
@@ -31,10 +41,14 @@ def smooth_noise(shape: tuple[int, int], cell_px: float, rng: np.random.Generato
     ox = int(rng.integers(0, max(big.shape[1] - w, 0) + 1))
     out = big[oy : oy + h, ox : ox + w]
     mean, std = out.mean(), out.std()
-    res = out - mean  # in place from here: one (H, W) temporary, the same values
-    del big, out
-    res /= std + 1e-9
-    return res
+    for rows in _bands(h):
+        band = out[rows] - mean
+        band /= std + 1e-9
+        if amp is None:
+            total[rows] = band
+        else:
+            band *= amp
+            total[rows] += band
 
 
 def fractal_noise(shape: tuple[int, int], finest_px: float, coarsest_px: float, rng: np.random.Generator,
@@ -43,10 +57,7 @@ def fractal_noise(shape: tuple[int, int], finest_px: float, coarsest_px: float, 
     total = np.zeros(shape, np.float32)
     amp, size = 1.0, float(coarsest_px)
     while size >= finest_px * 0.999:
-        octave = smooth_noise(shape, max(size, 1.0), rng)
-        octave *= amp
-        total += octave
-        del octave
+        _add_smooth_noise(total, max(size, 1.0), rng, amp)
         amp *= persistence
         size /= 2.0
     mean, std = total.mean(), total.std()
@@ -77,7 +88,9 @@ def ground_texture(shape: tuple[int, int], resolution_m: float, texture: str, te
     light = fractal_noise(shape, finest, finest * 8, rng, persistence=0.8)
     light *= 0.22
     light += 1.0
-    speck = rng.standard_normal(shape, dtype=np.float64).astype(np.float32)
+    speck = np.empty(shape, np.float32)
+    for rows in _bands(shape[0]):  # drawn in order by bands: the same stream, no float64 (H, W) array
+        speck[rows] = rng.standard_normal((rows.stop - rows.start, shape[1]), dtype=np.float64)
     cv2.GaussianBlur(speck, (0, 0), max(finest * 0.35, 0.5), dst=speck)
     speck /= speck.std() + 1e-9
     speck *= 0.10
