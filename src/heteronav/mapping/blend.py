@@ -131,7 +131,7 @@ class TileBlender:
         return cv2.cvtColor(res, cv2.COLOR_BGR2RGB), self.coverage
 
 
-def _overlap(a, b):
+def box_overlap(a, b):
     """Intersection ``(x0, y0, x1, y1)`` of two half-open boxes ``(x0, y0, x1, y1)``, or None."""
     x0, y0, x1, y1 = max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3])
     return None if x1 <= x0 or y1 <= y0 else (x0, y0, x1, y1)
@@ -178,9 +178,9 @@ def blend_region(pieces, region: tuple[int, int, int, int], grid: GridSpec, blen
     for img, m, (px, py) in pieces:
         px, py = int(px), int(py)
         roi = (px, py, px + m.shape[1], py + m.shape[0])
-        if _overlap(roi, tile) is None:
+        if box_overlap(roi, tile) is None:
             continue
-        a0, b0, a1, b1 = _overlap(roi, box)
+        a0, b0, a1, b1 = box_overlap(roi, box)
         crop = (img[b0 - py:b1 - py, a0 - px:a1 - px], np.ascontiguousarray(m[b0 - py:b1 - py, a0 - px:a1 - px]),
                 (a0 - box[0], b0 - box[1]))
         tb.add(crop)
@@ -233,4 +233,5 @@ def blend_tiles(tiles, grid: GridSpec, blender: str = "feather", exposure: bool 
     return tb.result()
 
 
-__all__ = ["BLENDERS", "FEATHER_HALO_PX", "TILED_BLENDERS", "TileBlender", "blend_region", "blend_tiles", "pixel_from_world", "warp_to_grid"]
+__all__ = ["BLENDERS", "FEATHER_HALO_PX", "TILED_BLENDERS", "TileBlender", "blend_region", "blend_tiles", "box_overlap", "pixel_from_world",
+           "warp_to_grid"]

@@ -20,7 +20,7 @@ import numpy as np
 from heteronav.errors import InputError
 from heteronav.geometry.grid import GridSpec
 from heteronav.geometry.homography import apply_homography
-from heteronav.mapping.blend import TILED_BLENDERS, TileBlender, _roi, blend_tiles, pixel_from_world, warp_to_grid
+from heteronav.mapping.blend import TILED_BLENDERS, TileBlender, _roi, blend_tiles, box_overlap, pixel_from_world, warp_to_grid
 from heteronav.mapping.frames import Frame, TelemetrySigma
 from heteronav.mapping.register import Placement, Registration, RegistrationConfig, register_frames
 from heteronav.progress import ProgressHook
@@ -317,7 +317,7 @@ def _blend_on_executor(frames, placements, grid: GridSpec, blend: str, executor,
             items = []
             for b in range(band, end):
                 t = (0, b * T, cols, min((b + 1) * T, rows))
-                items.append(((0, t[1], cols, t[3] - t[1]), [paths[k] for k in sorted(paths) if _box_overlap(rois[k], t)],
+                items.append(((0, t[1], cols, t[3] - t[1]), [paths[k] for k in sorted(paths) if box_overlap(rois[k], t) is not None],
                               b == n_bands - 1))
             if not png:  # a band that no frame reaches stays black
                 items = [it for it in items if it[1]]
@@ -345,10 +345,6 @@ def blend_band_rows(rows: int, workers: int) -> int:
 
     n = -(-int(rows) // BAND_ROWS)
     return BAND_ROWS * max(1, min(BLEND_BAND_MAX, n // (4 * max(int(workers), 1))))
-
-
-def _box_overlap(a, b) -> bool:
-    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
 __all__ = ["BLEND_BAND_MAX", "BLEND_ROUND_FRAMES", "blend_band_rows", "MAX_MOSAIC_SIDE_PX", "WARP_ROUND_FRAMES", "Mosaic", "mosaic_grid", "stitch"]
