@@ -643,6 +643,10 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
         return RelativePose(None, "baseline_too_long", f"disparity up to {d_hi} px for an image {width} px wide",
                             rel.matches, rel.inliers)
     d_lo = min(d_lo, d_hi - 16)
+    # SGBM (the survey preset) searches whole steps of 16 disparities; keep the whole band it searches
+    # instead of dropping what lies beyond d_hi (no matching time): a box top in an image corner has
+    # almost no features, and on lab layout 23 its disparity lay 1-2 px beyond every pair's bound
+    d_hi = min(d_lo + 16 * int(np.ceil((d_hi - d_lo + 1) / 16)) - 1, width - 17)
     # the points keep every stride-th pixel (the point budget): the median and the sub-pixel refinement
     # run on those only (the same values there; the LR check still sees every pixel)
     post = match_post(left.shape[:2], bcfg.max_points_per_pair)
