@@ -170,9 +170,9 @@ class MotionStereoConfig:
         The terrain map's rim rule for motion stereo's maps (it sets the build config's
         ``rim_percentile``: :func:`heteronav.mapping.terrain_build.rim_mask`): a known cell beside a
         hazard whose step exceeds this percentile of the open ground's is a hazard too (default
-        99.9; None: off). On twelve fresh lab layouts flown beyond the area it raised hazard
-        recall by 0.019 and lowered precision by 0.032 on average; both hazard targets on 9 of 12
-        layouts with it, 5 without (issue 12; ``benchmarks/results/mapping_single_camera.md``).
+        99.9; None: off). On twelve fresh lab layouts flown beyond the area (before the whole
+        disparity band was kept) it raised hazard recall by 0.019 and lowered precision by 0.032 on
+        average; both hazard targets on 9 of 12 layouts with it, 5 without (issue 12; ``benchmarks/results/mapping_single_camera_rim_ablation.md``).
     """
 
     min_overlap: float = 0.5
