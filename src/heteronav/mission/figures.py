@@ -30,12 +30,19 @@ def extent(grid: GridSpec) -> tuple[float, float, float, float]:
 MAX_FIGURE_RASTER_PX = 2000
 
 
+def thinned(image) -> np.ndarray:
+    """``image`` with one cell in ``k`` kept along each axis, ``k`` the smallest that brings its
+    larger side to :data:`MAX_FIGURE_RASTER_PX` or less (a view; the figure's raster). Thinning the
+    inputs of an elementwise picture first gives the picture's thinned cells, without its
+    full-size temporaries."""
+    step = int(np.ceil(max(np.shape(image)[:2]) / MAX_FIGURE_RASTER_PX))
+    return np.asarray(image)[::step, ::step] if step > 1 else np.asarray(image)
+
+
 def show_map(ax, image, grid: GridSpec, title: str = "", cmap=None, vmin=None, vmax=None, colorbar_label=None):
     """Draw a raster in world metres (x east, y north); one cell in ``k`` along each axis when it is
     larger than :data:`MAX_FIGURE_RASTER_PX` (same extent)."""
-    step = int(np.ceil(max(np.shape(image)[:2]) / MAX_FIGURE_RASTER_PX))
-    if step > 1:
-        image = np.asarray(image)[::step, ::step]
+    image = thinned(image)
     im = ax.imshow(image, extent=extent(grid), cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
     ax.set_xlabel("x [m] (east)")
     ax.set_ylabel("y [m] (north)")

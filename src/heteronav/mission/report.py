@@ -219,10 +219,12 @@ def render_html(inputs, outputs, metrics: dict, truth=None, true_track=None) -> 
 
             _, true_hz = truth_on_grid(st.terrain.grid, truth.grid, truth.surface, truth.hazard)
             fig, axes = F.figure(3, 5, 4.5)
-            F.show_map(axes[0], np.where(st.terrain.hazard, 0, 1), st.terrain.grid, "estimated hazards", cmap="gray")
-            F.show_map(axes[1], np.where(truth.hazard, 0, 1), truth.grid, "true hazards", cmap="gray")
-            F.show_map(axes[2], F.hazard_comparison_rgb(st.terrain.hazard, true_hz, st.terrain.unknown),
-                       st.terrain.grid, "agreement")
+            # thinned before the pictures are made (a field-size map's int and RGB copies: hundreds of MB)
+            F.show_map(axes[0], np.where(F.thinned(st.terrain.hazard), 0, 1), st.terrain.grid, "estimated hazards",
+                       cmap="gray")
+            F.show_map(axes[1], np.where(F.thinned(truth.hazard), 0, 1), truth.grid, "true hazards", cmap="gray")
+            F.show_map(axes[2], F.hazard_comparison_rgb(F.thinned(st.terrain.hazard), F.thinned(true_hz),
+                                                        F.thinned(st.terrain.unknown)), st.terrain.grid, "agreement")
             parts.append(_figure(F.png(fig), "Hazards: estimated, true, and their agreement (dark red = both, "
                                  "orange = false alarm, magenta = missed, grey = unknown).", "hazards"))
         te = metrics.get("terrain") or {}
@@ -247,7 +249,8 @@ def render_html(inputs, outputs, metrics: dict, truth=None, true_track=None) -> 
             fig, axes = F.figure(1, 8, 7)
             F.show_map(axes[0], st.mosaic.image, st.mosaic.grid, "paths on the mosaic")
             if truth is not None:
-                hz = np.ma.masked_where(~truth.hazard, truth.hazard)
+                t_hz = F.thinned(truth.hazard)
+                hz = np.ma.masked_where(~t_hz, t_hz)
                 axes[0].imshow(hz, extent=F.extent(truth.grid), cmap="autumn", alpha=0.35)
             F.draw_paths(axes[0], [(r.planner, r.xy_m, by[r.planner].get("valid", True)) for r in st.plans if r.found])
             parts.append(_figure(F.png(fig), "Every planner's path over the mosaic, true hazards tinted where the truth "
