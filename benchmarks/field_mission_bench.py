@@ -87,11 +87,14 @@ def run(scene: str, workers: int | None, survey: Path | None = None) -> dict:
                "message": s.get("message", ""), "peak_rss_mb": _stage_peak(samples, s)} for s in metrics["stage_status"]]
     before = [r for u, r in samples if u < min((s["started_unix"] for s in metrics["stage_status"]
                                                 if s.get("started_unix")), default=t0_unix)]
+    ends = [s["started_unix"] + float(s["seconds"]) for s in metrics["stage_status"] if s.get("started_unix")]
+    after = [r for u, r in samples if ends and u > max(ends)]  # scoring and writing the outputs
     shots = sum(1 for _ in ((OUT / "survey") if survey is None else survey).joinpath("images").iterdir())
     return {"scene": scene if survey is None else f"{scene}_survey", "workers": workers or "every core", "command": " ".join(["heteronav", *cmd[1:]]),
             "wall_s": round(wall, 1),
             "peak_rss_mb": round(peak[0] / 2**20, 1),
-            "peak_rss_mb_before_stages": round(max(before, default=0) / 2**20, 1), "shots": shots, "stages": stages, "rss_timeline": timeline,
+            "peak_rss_mb_before_stages": round(max(before, default=0) / 2**20, 1),
+            "peak_rss_mb_after_stages": round(max(after, default=0) / 2**20, 1), "shots": shots, "stages": stages, "rss_timeline": timeline,
             "returncode": proc.returncode, "stdout_tail": out.strip().splitlines()[-20:]}
 
 
@@ -105,7 +108,9 @@ def report(row: dict, m: dict) -> None:
              f"{row['shots']} shots. Wall time {row['wall_s']} s; peak RSS {row['peak_rss_mb']} MB (sum over the "
              "command and its workers, psutil, every 0.2 s)"
              + (f"; before the first stage (reading the folder and its truth) {row['peak_rss_mb_before_stages']} MB"
-                if row.get("peak_rss_mb_before_stages") else "") + ".", "",
+                if row.get("peak_rss_mb_before_stages") else "")
+             + (f"; after the last stage (scoring against the truth and writing the outputs) "
+                f"{row['peak_rss_mb_after_stages']} MB" if row.get("peak_rss_mb_after_stages") else "") + ".", "",
              "| stage | status | seconds | frames/s | peak RSS (MB) |", "|---|---|---|---|---|"]
     for s in row["stages"]:
         fps = round(row["shots"] / s["seconds"], 2) if s["stage"] in ("survey", "stitch", "terrain") and s["seconds"] > 0 else ""
