@@ -152,6 +152,25 @@ def npy_header(path: str | os.PathLike, name: str = "file") -> tuple[tuple[int, 
     return shape, dtype
 
 
+def _npy_header(p: Path, name: str, ndim: int | None, max_bytes: int):
+    """``(shape, fortran, dtype, nbytes, data offset)`` of a ``.npy`` file, checked as the module
+    notes say; an :class:`InputError` naming ``name`` and the file otherwise."""
+    where = repr(str(p))
+    if not p.is_file():
+        raise InputError(f"{name}: no such file {where}")
+    try:
+        with open(p, "rb") as fh:
+            shape, fortran, dtype = _header(fh, f"{name}: {where}")
+            nbytes = _declared(shape, dtype)
+            _check(name, where, "array", shape, dtype, nbytes, max_bytes, None if ndim is None else {"array": ndim})
+            return shape, fortran, dtype, nbytes, fh.tell()
+    except InputError:
+        raise
+    except _DAMAGE as exc:
+        raise InputError(f"{name}: cannot read {where} as a .npy file ({type(exc).__name__}: "
+                         f"{' '.join(str(exc).split()) or 'damaged'})") from None
+
+
 def read_npy(path: str | os.PathLike, name: str = "file", ndim: int | None = None,
              max_bytes: int = DEFAULT_MAX_BYTES) -> np.ndarray:
     """Read one ``.npy`` array, checking its header (dtype, declared size, axes) before its data.
@@ -162,22 +181,15 @@ def read_npy(path: str | os.PathLike, name: str = "file", ndim: int | None = Non
         Naming ``name`` and the file, as ``read_npz``.
     """
     p = Path(path)
-    where = repr(str(p))
-    if not p.is_file():
-        raise InputError(f"{name}: no such file {where}")
+    shape, fortran, dtype, nbytes, offset = _npy_header(p, name, ndim, max_bytes)
     try:
         with open(p, "rb") as fh:
-            shape, fortran, dtype = _header(fh, f"{name}: {where}")
-            nbytes = _declared(shape, dtype)
-            _check(name, where, "array", shape, dtype, nbytes, max_bytes, None if ndim is None else {"array": ndim})
+            fh.seek(offset)
             data = fh.read(nbytes + 1)
-    except InputError:
-        raise
-    except _DAMAGE as exc:
-        raise InputError(f"{name}: cannot read {where} as a .npy file ({type(exc).__name__}: "
-                         f"{' '.join(str(exc).split()) or 'damaged'})") from None
+    except OSError as exc:
+        raise InputError(f"{name}: cannot read {str(p)!r} ({type(exc).__name__}: {exc})") from None
     if len(data) != nbytes:
-        raise InputError(f"{name}: {where} holds {len(data)} bytes of data, its header declares {nbytes}")
+        raise InputError(f"{name}: {str(p)!r} holds {len(data)} bytes of data, its header declares {nbytes}")
     arr = np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
     return arr.copy()
 
@@ -202,21 +214,14 @@ def map_npy(path: str | os.PathLike, name: str = "file", ndim: int | None = None
         file shorter or longer than its header declares.
     """
     p = Path(path)
-    where = repr(str(p))
-    if not p.is_file():
-        raise InputError(f"{name}: no such file {where}")
+    _, _, _, nbytes, offset = _npy_header(p, name, ndim, max_bytes)
+    size = p.stat().st_size
+    if size - offset != nbytes:
+        raise InputError(f"{name}: {str(p)!r} holds {size - offset} bytes of data, its header declares {nbytes}")
+    if nbytes == 0:
+        return read_npy(p, name, ndim, max_bytes)  # an empty file region cannot be mapped
     try:
-        with open(p, "rb") as fh:
-            shape, _, dtype = _header(fh, f"{name}: {where}")
-            nbytes = _declared(shape, dtype)
-            _check(name, where, "array", shape, dtype, nbytes, max_bytes, None if ndim is None else {"array": ndim})
-            offset = fh.tell()
-        size = p.stat().st_size
-        if size - offset != nbytes:
-            raise InputError(f"{name}: {where} holds {size - offset} bytes of data, its header declares {nbytes}")
         return np.asarray(np.load(p, mmap_mode="c", allow_pickle=False))
-    except InputError:
-        raise
     except _DAMAGE as exc:
-        raise InputError(f"{name}: cannot map {where} as a .npy file ({type(exc).__name__}: "
+        raise InputError(f"{name}: cannot map {str(p)!r} ({type(exc).__name__}: "
                          f"{' '.join(str(exc).split()) or 'damaged'})") from None
