@@ -3,7 +3,7 @@
 Writes benchmarks/results/dynamic_{lab,scene1}.{json,md} (seeded trials: reactive drive against
 today's global-path-only drive on the same worlds, with the D* Lite / A* repair timings),
 dynamic_motion.{json,md} (moving objects from two UAV frames) and dynamic_cycle.{json,md} (the
-local planner's cycle at lab scale, one core, warm after a warm-up, and the first call).
+reactive control cycle at lab scale as the drive runs it, one core, warm and the first cycle).
 
 ``--trials`` per mover count (default 100, as the issue asks), in ``--workers`` forked processes
 (default 2); ``--edges reflect`` reruns the trials with movers bouncing off the scene's edges
@@ -28,12 +28,10 @@ cv2.setNumThreads(1)
 from _common import machine, write_results  # noqa: E402
 from heteronav.perception.motion_eval import evaluate_motion  # noqa: E402
 from heteronav.sim import load_scene  # noqa: E402
-from heteronav.sim.depth_sensor import frame_points, render_depth  # noqa: E402
-from heteronav.vehicles.costmap import LocalCostmap  # noqa: E402
 from heteronav.vehicles.dynamic_bench import (  # noqa: E402
     DEFAULT_MOVERS, bench_dynamic, drive_base, drive_configs, dynamic_markdown, trial_world,
 )
-from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, dwa_command  # noqa: E402
+from heteronav.vehicles.dynamic_drive import drive_dynamic  # noqa: E402
 
 
 def trials(n: int, scenes, seed: int, workers: int, edges: str | None, suffix: str = "", movers=None) -> None:
@@ -87,70 +85,47 @@ def motion(pairs: int, seed: int) -> None:
     print(md, flush=True)
 
 
-def cycle(repeats: int = 200) -> None:
-    """Time the parts of one reactive cycle at lab scale with 5 movers, on one core."""
+def cycle(drives: int = 3, seed: int = 3) -> None:
+    """Time the reactive control cycle as the drive runs it (lab, 5 movers, one core).
+
+    Each cycle of :func:`drive_dynamic` is timed inside the drive (``DriveResult.cycle_s``: the
+    UAV reports, the depth frame, the costmap, the unknown-cell guard, the D* Lite repair, the
+    path-ahead check and the tracker or the DWA with the drive's guard, reverse check, footprint
+    and scene bounds), over ``drives`` seeded lab drives with 5 movers and 2 unseen boxes. The first
+    cycle of the first drive in this process is reported apart (cold: numba's code loaded from its
+    cache, first touches); the warm figures skip the first drive's first 10 cycles.
+    """
     scene = load_scene("lab")
     base = drive_base(scene)
-    reactive, _ = drive_configs(base)
-    world = trial_world(base, 5, 2, np.random.default_rng(3))
-    g = world.grid
-    sensor = reactive.sensor
-    pose = np.array([*world.start_pose[:2], world.start_pose[2]])
-    t = 1.0
-    mxy = np.array([m.position(t) for m in world.movers])
-    mr = np.array([m.radius_m for m in world.movers])
-    mh = np.array([m.height_m for m in world.movers])
-    mv = np.array([m.velocity(t) for m in world.movers])
-    r = world.robot_radius_m
-    cm = LocalCostmap(g, world.map_ground_m, world.map_blocked, 2 * sensor.max_range_m + 4 * r, r, 3 * g.resolution_m,
-                      g.resolution_m)
-    dwa = DwaParams.for_robot(base.speed_m_s, r)
-    pred = MoverPrediction(mxy, mv, mr, t)
-    carrot = base.path_xy[min(40, len(base.path_xy) - 1)]
-
-    def one():
-        f = render_depth(sensor, pose, g, world.true_height_m, mxy, mr, mh, 0, t)
-        cm.recentre(pose[:2])
-        cm.update(*frame_points(sensor, f), f.origin_m[:2])
-        return dwa_command(pose, 0.2, 0.0, 0.1, carrot, base.path_xy[:80], cm.clearance_at, pred, t, r, dwa)
-
-    t0 = time.perf_counter()
-    one()
-    first = time.perf_counter() - t0
-    for _ in range(10):
-        one()
-    parts = {"depth": [], "costmap": [], "dwa": []}
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        f = render_depth(sensor, pose, g, world.true_height_m, mxy, mr, mh, 0, t)
-        t1 = time.perf_counter()
-        cm.recentre(pose[:2])
-        cm.update(*frame_points(sensor, f), f.origin_m[:2])
-        _ = cm.distance_m
-        t2 = time.perf_counter()
-        dwa_command(pose, 0.2, 0.0, 0.1, carrot, base.path_xy[:80], cm.clearance_at, pred, t, r, dwa)
-        t3 = time.perf_counter()
-        parts["depth"].append(t1 - t0)
-        parts["costmap"].append(t2 - t1)
-        parts["dwa"].append(t3 - t2)
-        cm._dist = None  # recompute the distance layer each cycle, as the drive does
-    med = {k: float(np.median(v)) for k, v in parts.items()}
-    total = sum(med.values())
-    doc = {"machine": machine(), "scene": "lab", "movers": 5, "repeats": repeats, "first_call_s": first,
-           "median_s": med, "sum_of_medians_s": total, "rate_hz": 1.0 / total,
-           "dwa_samples": dwa.n_v * dwa.n_omega, "dwa_steps": dwa.n_steps,
-           "depth_px": [sensor.width_px, sensor.height_px]}
+    reactive, _ = drive_configs(base, snapshots=0)
+    runs = []
+    for i in range(int(drives)):
+        w_seed, d_seed = np.random.SeedSequence([int(seed), 5, i]).spawn(2)
+        world = trial_world(base, 5, 2, np.random.default_rng(w_seed))
+        r = drive_dynamic(world, reactive, np.random.default_rng(d_seed))
+        runs.append((r.cycle_s, r.status.value, np.asarray(r.mode)))
+    first = float(runs[0][0][0])
+    warm = np.concatenate([runs[0][0][10:]] + [c for c, _, _ in runs[1:]])
+    modes = np.concatenate([m for _, _, m in runs])
+    share = {m: float(np.mean(modes == m)) for m in ("track", "dwa", "turn", "back", "stop")}
+    med, p95 = float(np.median(warm)), float(np.percentile(warm, 95))
+    doc = {"machine": machine(), "scene": "lab", "movers": 5, "drives": int(drives), "seed": int(seed),
+           "first_call_s": first, "median_s": med, "p95_s": p95, "rate_hz": 1.0 / med, "cycles": int(warm.size),
+           "statuses": [st for _, st, _ in runs], "mode_share": share}
     md = "\n".join([
-        "# Local planner cycle at lab scale (one core)", "",
-        f"Depth frame {sensor.width_px} x {sensor.height_px}, rolling costmap {cm.n} x {cm.n} cells, DWA "
-        f"{dwa.n_v} x {dwa.n_omega} arcs x {dwa.n_steps} instants ({dwa.mover_horizon:.0f} s against 5 predicted "
-        f"movers, standing at the arc's end after {dwa.horizon_s:.0f} s); median of "
-        f"{repeats} warm cycles after 10 warm-up cycles.", "",
-        "| part | median [ms] |", "|---|---:|",
-        *[f"| {k} | {1e3 * v:.2f} |" for k, v in med.items()],
-        f"| **cycle** | **{1e3 * total:.2f}** ({1.0 / total:.0f} Hz) |", "",
-        f"First call in this process (numba functions loaded from the on-disk cache or compiled): {first:.3f} s.",
-        "Target: >= 20 Hz. Timed on a shared, loaded machine.", ""])
+        "# Reactive control cycle at lab scale (one core, as the drive runs it)", "",
+        f"{drives} seeded lab drives with 5 movers and 2 unseen boxes (seed {seed}); every cycle timed inside "
+        "`drive_dynamic` (UAV reports, depth frame, costmap, unknown-cell guard, D* Lite repair, path-ahead "
+        "check, tracker or DWA with the drive's guard and reverse check); warm = all cycles but the first "
+        "drive's first 10.", "",
+        "| | |", "|---|---:|",
+        f"| median | {1e3 * med:.1f} ms ({1.0 / med:.0f} Hz) |",
+        f"| 95th percentile | {1e3 * p95:.1f} ms |",
+        f"| cycles | {warm.size} |",
+        f"| first cycle (cold) | {1e3 * first:.1f} ms |", "",
+        "Modes over the drives' cycles: " + ", ".join(f"{k} {100 * v:.0f} %" for k, v in share.items()) + ".",
+        f"Target: >= 20 Hz. Timed on a shared machine (load {doc['machine']['load_avg_1m_at_start']} at the start).",
+        ""])
     write_results("dynamic_cycle", doc, md)
     print(md, flush=True)
 

@@ -528,3 +528,79 @@ def test_bad_drive_settings_are_named_errors(cls_name, kw):
     cls = getattr(local_planner if cls_name == "DwaParams" else dynamic_drive, cls_name)
     with pytest.raises(InputError, match="^" + next(iter(kw))):
         cls(**kw)
+
+
+@settings(max_examples=40, deadline=None)
+@given(v0=st.floats(-0.15, 0.3), w0=st.floats(-2.0, 2.0), seed=st.integers(0, 2 ** 31 - 1))
+def test_dwa_reverses_only_straight_whoever_calls(v0, w0, seed):
+    # Without the drive's reverse check (reverse_ok None, as the cycle bench and some callers
+    # pass): a dead end ahead and movers around, so reversing is often the choice; any reverse
+    # target the DWA takes turns at zero rate (the window's turning reverse arcs are not candidates).
+    rng = np.random.default_rng(seed)
+    p = DwaParams.for_robot(0.3, 0.195)
+    wall = lambda xy: np.maximum(np.minimum(0.25 - xy[..., 0], 0.4 - np.abs(xy[..., 1])), 0.0)  # noqa: E731
+    mv = MoverPrediction(rng.uniform(-0.8, 0.8, (3, 2)), rng.uniform(-0.4, 0.4, (3, 2)), np.full(3, 0.05), 0.0)
+    ch = dwa_command(np.zeros(3), v0, w0, 0.1, [1.0, 0.0], np.zeros((0, 2)), wall, mv, 0.0, 0.195, p)
+    if ch.target_v_m_s < 0:
+        assert ch.target_omega_rad_s == 0.0
+
+
+def test_dwa_backs_straight_off_a_head_on_mover_without_a_reverse_check():
+    # The dead end of test_reverse_rollouts_only_along_the_own_track with no reverse check at all:
+    # the DWA still reverses, and straight.
+    p = DwaParams.for_robot(0.3, 0.195)
+    wall = lambda xy: np.maximum(np.minimum(0.25 - xy[..., 0], 0.25 - np.abs(xy[..., 1])), 0.0)  # noqa: E731
+    mv = MoverPrediction(np.array([[0.9, 0.0]]), np.array([[-0.3, 0.0]]), np.array([0.05]), 0.0)
+    ch = dwa_command(np.zeros(3), 0.0, 0.0, 0.1, [1.0, 0.0], np.zeros((0, 2)), wall, mv, 0.0, 0.195, p)
+    assert ch.target_v_m_s < 0 and ch.target_omega_rad_s == 0.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2 ** 31 - 1), spread=st.floats(0.0, 0.5), lead=st.floats(0.0, 1.0),
+       aged=st.booleans())
+def test_mover_gap_is_the_grown_disc(seed, spread, lead, aged):
+    # Against a per-point loop: the gap to a mover's disc at its constant-velocity position,
+    # grown by its speed x (lead + spread x the prediction's whole age).
+    rng = np.random.default_rng(seed)
+    m = 3
+    age = rng.uniform(0.0, 1.0, m) if aged else None
+    pred = MoverPrediction(rng.uniform(-1, 1, (m, 2)), rng.uniform(-1, 1, (m, 2)), rng.uniform(0.05, 0.2, m), 2.0, age)
+    t = 2.0 + rng.uniform(0.0, 4.0, 4)
+    xy = rng.uniform(-2, 2, (4, 5, 2))
+    got = pred.gap(xy, t, spread, lead)
+    for a in range(4):
+        for b in range(5):
+            for j in range(m):
+                pos = pred.xy_m[j] + (t[a] - 2.0) * pred.v_m_s[j]
+                tau = (t[a] - 2.0) + (age[j] if aged else 0.0)
+                want = (np.hypot(*(xy[a, b] - pos)) - pred.radius_m[j]
+                        - np.hypot(*pred.v_m_s[j]) * (lead + spread * tau))
+                assert got[a, b, j] == pytest.approx(want, abs=1e-12)
+
+
+def test_standing_and_backing_off_use_the_grown_discs():
+    # A mover whose reported disc passes 0.25 m beside the robot's centre (outside the robot's
+    # radius plus the mover margin) but whose disc, grown over the horizon, reaches closer:
+    # standing and backing off are unsafe by the DWA's own disc rule.
+    from heteronav.vehicles.dynamic_drive import _backoff, _OwnTrack
+    from heteronav.vehicles.local_planner import standing_is_safe
+
+    r = 0.195
+    p = DwaParams.for_robot(0.3, r)
+    keep = r + p.mover_safety_m + p.safety_m
+    off = keep + 0.03  # the reported disc's closest approach, beyond the margin
+    mv = MoverPrediction(np.array([[1.0, off + 0.05]]), np.array([[-0.4, 0.0]]), np.array([0.05]), 0.0)
+    bare = dataclasses.replace(p, mover_spread=0.0)
+    assert standing_is_safe(np.zeros(3), mv, 0.0, r + p.mover_safety_m, bare)
+    assert not standing_is_safe(np.zeros(3), mv, 0.0, r + p.mover_safety_m, p)
+    track = _OwnTrack(0.25 * 0.25)
+    x = np.linspace(-0.6, 0.0, 31)
+    track.set_trail(np.stack([x, np.zeros_like(x), np.zeros_like(x)], 1))
+    quiet = MoverPrediction.none()
+    assert _backoff(np.zeros(3), track, 0.15, quiet, 0.0, r, p) < 0  # along its own track
+    assert _backoff(np.array([0.0, 0.0, 0.5]), track, 0.15, quiet, 0.0, r, p) == 0.0  # off it
+    # The same mover behind: within the grown disc while backing off, not within the bare one.
+    behind = MoverPrediction(np.array([[-0.9, r + p.mover_safety_m + 0.06]]), np.array([[0.3, 0.0]]),
+                             np.array([0.05]), 0.0, np.array([1.0]))
+    assert _backoff(np.zeros(3), track, 0.15, behind, 0.0, r, bare) < 0
+    assert _backoff(np.zeros(3), track, 0.15, behind, 0.0, r, dataclasses.replace(p, mover_spread=0.5)) == 0.0

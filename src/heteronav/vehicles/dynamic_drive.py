@@ -50,7 +50,9 @@ from heteronav.planning.dstar_lite import DStarLite
 from heteronav.progress import ProgressHook
 from heteronav.sim.depth_sensor import DepthSensorSpec, frame_points, render_depth
 from heteronav.vehicles.costmap import LocalCostmap
-from heteronav.vehicles.local_planner import DwaParams, MoverPrediction, arcs, dwa_command, path_ahead_is_free
+from heteronav.vehicles.local_planner import (
+    DwaParams, MoverPrediction, arcs, dwa_command, path_ahead_is_free, standing_is_safe,
+)
 from heteronav.vehicles.ugv import DiffDriveParams, apply_drive, unicycle_step
 from heteronav.vehicles.ugv_control import TrackingGains, tracking_control
 
@@ -591,30 +593,18 @@ class _OwnTrack:
         return near.any(axis=2).all(axis=1)
 
 
-def _still_is_safe(pose, clearance, pred: MoverPrediction, t: float, r_robot: float, dwa: DwaParams) -> bool:
-    """Whether standing still for the DWA's horizon keeps clear of every predicted mover."""
-    if not len(pred.radius_m):
-        return True
-    times = t + np.linspace(0.0, dwa.mover_horizon, 2 * dwa.n_steps + 1)
-    d = np.hypot(*(pred.at(times) - np.asarray(pose[:2])[None, None]).transpose(2, 0, 1))
-    return bool(np.all(d - pred.radius_m[None] - r_robot >= dwa.safety_m))
-
-
-def _backoff(pose, trail: np.ndarray, speed_m_s: float, width_m: float, pred: MoverPrediction, t: float,
+def _backoff(pose, on_track: "_OwnTrack", speed_m_s: float, pred: MoverPrediction, t: float,
              r_robot: float, dwa: DwaParams) -> float:
     """Reverse speed (< 0) for backing straight off for 1 s along the robot's own recent track
-    ``trail`` ((K, 3) poses), or 0 if that leaves the track (by more than a quarter of the width)
-    or comes near a predicted mover."""
-    if len(trail) < 2:
-        return 0.0
+    (``on_track``'s trail: the same test as the DWA's reverse rollouts), or 0 if that leaves the
+    track or comes within ``r_robot`` plus the mover margin of a mover's grown predicted disc."""
     times = np.linspace(0.1, 1.0, 10)
     back = np.asarray(pose[:2])[None] - np.outer(speed_m_s * times, [np.cos(pose[2]), np.sin(pose[2])])
-    d = np.hypot(back[:, None, 0] - trail[None, :, 0], back[:, None, 1] - trail[None, :, 1]).min(axis=1)
-    if np.any(d > 0.25 * width_m):
+    poses = np.column_stack([back, np.full(len(times), float(pose[2]))])
+    if not on_track(poses[None])[0]:
         return 0.0
     if len(pred.radius_m):
-        mp = pred.at(t + times)  # (T, M, 2)
-        gap = np.hypot(mp[..., 0] - back[:, None, 0], mp[..., 1] - back[:, None, 1]) - pred.radius_m[None]
+        gap = pred.gap(back[:, None], t + times, dwa.mover_spread, dwa.mover_lead_s)
         if np.any(gap < r_robot + dwa.mover_safety_m):
             return 0.0
     return -float(speed_m_s)
@@ -810,7 +800,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                     pred_idx = np.flatnonzero(t - last_t <= config.uav_coast_s + 1e-9)
                     age = (t - last_t[pred_idx])[:, None]
                     pred = MoverPrediction(last_xy[pred_idx] + age * last_v[pred_idx], last_v[pred_idx],
-                                           mrad[pred_idx], t)
+                                           mrad[pred_idx], t, age[:, 0])
             # 3. Sensing.
             # The camera is on the real robot; the robot places what it sees with the pose it believes.
             frame = render_depth(sensor, true_pose, g, world.true_height_m, mxy, mrad, mh, gen, t)
@@ -904,7 +894,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
         elif config.reactive and not has_path:
             # Hold still unless standing still is what collides; then take the DWA's best arc.
             v_cmd, w_cmd, mode = 0.0, 0.0, "stop"
-            if not _still_is_safe(pose, cmap.clearance_at, pred, t, r_robot, dwa):
+            if not standing_is_safe(pose, pred, t, r_robot, dwa):
                 choice = dwa_command(pose, v_now, w_now, dt, pose[:2], np.zeros((0, 2)), cmap.clearance_at, pred,
                                      t, r_robot, dwa, footprint_ok=guard, reverse_ok=on_track, footprint_lw=lw, bounds=bounds)
                 v_cmd, w_cmd, mode = choice.v_m_s, choice.omega_rad_s, "dwa"
@@ -949,8 +939,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
                     # Too close to something sensed late (out of view or inside the minimum range
                     # until then): back off along the robot's own track, the one place behind it
                     # known to be free, if no predicted mover comes there.
-                    v_back = _backoff(pose, np.asarray(seen_log[-int(10 * config.control_hz):-1]), 0.5 * v_cruise,
-                                      world.width_m, pred, t, r_robot, dwa)
+                    v_back = _backoff(pose, on_track, 0.5 * v_cruise, pred, t, r_robot, dwa)
                     if v_back < 0:
                         v_cmd, w_cmd, mode = v_back, 0.0, "back"
                 # Boxed in only when no arc other than standing stays off static obstacles; an arc

@@ -90,8 +90,9 @@ class DwaParams:
     mover_spread : float
         A mover's predicted disc grows by this fraction of its reported speed per second of
         prediction (the reports' 10 % velocity noise, and random walks that turn): at 4 s a lab
-        vehicle (0.41 m/s) is 0.25 m wider. Used in the DWA's rollout checks and its evasion; the
-        drive's no-path checks (standing still, backing off) use the reported discs without it.
+        vehicle (0.41 m/s) is 0.25 m wider. Every mover check uses it, through one rule
+        (:meth:`MoverPrediction.gap`): the DWA's rollouts and its evasion, the tracker's
+        path-ahead check and the drive's no-path checks (standing still, backing off).
     """
 
     v_max_m_s: float = 0.3
@@ -118,6 +119,7 @@ class DwaParams:
     w_track: float = 0.5
     track_s: float | None = None
     mover_spread: float = 0.15
+    mover_lead_s: float = 0.0
     edge_band_m: float = 0.0
     w_edge: float = 1.0
 
@@ -128,7 +130,7 @@ class DwaParams:
     def __post_init__(self) -> None:
         for name in ("v_max_m_s", "omega_max_rad_s", "accel_m_s2", "alpha_rad_s2", "horizon_s", "clear_cap_m"):
             positive(name, getattr(self, name))
-        for name in ("mover_spread", "edge_band_m", "w_edge"):
+        for name in ("mover_spread", "mover_lead_s", "edge_band_m", "w_edge"):
             in_range(name, getattr(self, name), 0.0)
 
     @classmethod
@@ -145,12 +147,18 @@ class DwaParams:
 
 @dataclass(frozen=True)
 class MoverPrediction:
-    """Movers as the UGV knows them: positions [m] at ``t_s``, velocities [m/s] and radii [m]."""
+    """Movers as the UGV knows them: positions [m] at ``t_s``, velocities [m/s] and radii [m].
+
+    ``age_s`` (M,), optional: how old each mover's report already is at ``t_s`` [s] (a coasted
+    track, predicted on from its last report); a prediction's disc grows with its whole age
+    (:meth:`grown_radius`).
+    """
 
     xy_m: np.ndarray
     v_m_s: np.ndarray
     radius_m: np.ndarray
     t_s: float
+    age_s: np.ndarray | None = None
 
     @classmethod
     def none(cls) -> "MoverPrediction":
@@ -160,6 +168,25 @@ class MoverPrediction:
         """(T, M, 2) predicted positions at times (T,) [s] (constant velocity)."""
         tau = np.asarray(t_s, float).reshape(-1, 1, 1) - self.t_s
         return self.xy_m[None] + tau * self.v_m_s[None]
+
+    def grown_radius(self, t_s, spread: float, lead_s: float = 0.0) -> np.ndarray:
+        """(T, M) radius [m] of each mover's predicted disc at times (T,) [s]: its radius plus its
+        reported speed x (``lead_s`` + ``spread`` x the prediction's age), the age being the
+        report's own age plus the time since ``t_s`` (never less than the radius)."""
+        tau = np.maximum(np.asarray(t_s, float).reshape(-1, 1) - self.t_s, 0.0)
+        if self.age_s is not None:
+            tau = tau + np.asarray(self.age_s, float)[None]
+        return self.radius_m[None] + np.hypot(*self.v_m_s.T)[None] * (float(lead_s) + float(spread) * tau)
+
+    def gap(self, xy_m: np.ndarray, t_s, spread: float, lead_s: float = 0.0) -> np.ndarray:
+        """(T, P, M) distance [m] from points ``xy_m`` (T, P, 2), where the robot is at times
+        ``t_s`` (T,) [s], to each mover's grown predicted disc (:meth:`grown_radius`; negative
+        inside). The one disc rule of the DWA, the tracker's check and the drive's no-path checks."""
+        t = np.asarray(t_s, float).reshape(-1)
+        mp = self.at(t)  # (T, M, 2)
+        xy = np.asarray(xy_m, float)
+        d = np.hypot(xy[:, :, None, 0] - mp[:, None, :, 0], xy[:, :, None, 1] - mp[:, None, :, 1])
+        return d - self.grown_radius(t, spread, lead_s)[:, None, :]
 
 
 def arcs(pose, v: np.ndarray, w: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -274,15 +301,22 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     ws = np.unique(np.r_[np.linspace(w_lo, w_hi, p.n_omega), np.clip(0.0, w_lo, w_hi)])
     V, W = np.meshgrid(vs, ws, indexing="ij")
     V, W = V.reshape(-1), W.reshape(-1)
+    # Reversing is straight only, whoever calls: a reverse target turns at zero rate (a reverse
+    # arc that turns swings the front corners sideways, into what the forward camera never saw:
+    # a lab trial, seed 6061 #72, clipped the map's hazard so). The window's reverse speeds keep
+    # only its zero-turn target.
+    keep = (V >= -1e-12) | (np.abs(W) < 1e-12)
+    V, W = V[keep], W[keep]
     if p.n_reach_v > 0 and p.n_reach_omega > 0:
         # Targets over the whole velocity space, reached at the acceleration limits: from a
         # standstill the window alone holds only slow arcs, which cannot get out of a mover's way.
-        # Reverse targets (half as many steps) when the robot may reverse.
+        # Reverse targets (half as many steps, straight) when the robot may reverse.
         n_back = max(p.n_reach_v // 2, 1) if p.v_reverse_m_s > 0 else 0
-        v_targets = np.r_[np.linspace(-p.v_reverse_m_s, 0.0, n_back + 1)[:-1], np.linspace(0.0, p.v_max_m_s, p.n_reach_v)]
-        rv, rw = np.meshgrid(v_targets,
+        rv, rw = np.meshgrid(np.linspace(0.0, p.v_max_m_s, p.n_reach_v),
                              np.linspace(-p.omega_max_rad_s, p.omega_max_rad_s, p.n_reach_omega), indexing="ij")
-        V, W = np.r_[V, rv.reshape(-1)], np.r_[W, rw.reshape(-1)]
+        v_back = np.linspace(-p.v_reverse_m_s, 0.0, n_back + 1)[:-1]
+        V = np.r_[V, v_back, rv.reshape(-1)]
+        W = np.r_[W, np.zeros(n_back), rw.reshape(-1)]
     times = np.linspace(p.horizon_s / p.n_steps, p.horizon_s, p.n_steps)
     traj = ramp_rollouts(pose, v_now, w_now, V, W, p.accel_m_s2, p.alpha_rad_s2, p.horizon_s, p.n_steps)
     xy = traj[..., :2]
@@ -292,10 +326,8 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
         static_clear = np.where(np.asarray(footprint_ok(traj), bool)[:, None], static_clear, -np.inf)
     back = V < -1e-12
     if reverse_ok is not None and back.any():
-        # Reversing straight only (a target yaw rate of zero): a reverse arc that turns swings the
-        # front corners sideways (a lab trial, seed 6061 #72, clipped the map's hazard so).
         rev_ok = np.ones(len(V), bool)
-        rev_ok[back] = np.asarray(reverse_ok(traj[back]), bool) & (np.abs(W[back]) < 1e-9)
+        rev_ok[back] = np.asarray(reverse_ok(traj[back]), bool)
         static_clear = np.where(rev_ok[:, None], static_clear, -np.inf)
     clear = static_clear
     mover_pen = np.zeros(len(V))
@@ -305,10 +337,10 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
         t_all = np.r_[times, p.horizon_s + (np.arange(n_hold) + 1) * (p.horizon_s / p.n_steps)]
         xy_all = np.concatenate([xy, np.repeat(xy[:, -1:], n_hold, axis=1)], axis=1)
         mp = movers.at(t_now_s + t_all)  # (T', M, 2)
-        d = np.hypot(xy_all[:, :, None, 0] - mp[None, :, :, 0], xy_all[:, :, None, 1] - mp[None, :, :, 1])
         # The prediction's uncertainty grows with its age (velocity noise, turning walks).
-        grow = p.mover_spread * np.hypot(*movers.v_m_s.T)[None, :] * t_all[:, None]  # (T', M)
-        d = (d - movers.radius_m[None, None, :] - grow[None] - robot_radius_m).min(axis=2)
+        grown = movers.grown_radius(t_now_s + t_all, p.mover_spread, p.mover_lead_s)  # (T', M)
+        d = movers.gap(xy_all.transpose(1, 0, 2), t_now_s + t_all, p.mover_spread, p.mover_lead_s).transpose(1, 0, 2)
+        d = d.min(axis=2) - robot_radius_m
         if footprint_lw is not None:
             # The rectangle's distance to each grown disc at every instant (body frame).
             L2, W2 = 0.5 * float(footprint_lw[0]), 0.5 * float(footprint_lw[1])
@@ -318,7 +350,7 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
             u = np.abs(np.cos(th) * rx + np.sin(th) * ry) - L2
             w_ = np.abs(-np.sin(th) * rx + np.cos(th) * ry) - W2
             contact = (np.hypot(np.maximum(u, 0.0), np.maximum(w_, 0.0)) + np.minimum(np.maximum(u, w_), 0.0)
-                       - movers.radius_m[None, None, :] - grow[None]).min(axis=2)
+                       - grown[None]).min(axis=2)
         else:
             contact = d
         # A mover's gap counts against its own, larger margin (it may turn or speed up).
@@ -448,18 +480,26 @@ def path_ahead_is_free(pose, path_xy: np.ndarray, clearance, movers: MoverPredic
             pts, s = path_xy[far], s_all[far]
         t_here = t_now_s + s / max(speed_m_s, 1e-9)
         for dt in (-0.5, 0.0, 0.5):
-            mp = movers.at(np.maximum(t_here + dt, t_now_s))  # (P, M, 2)
-            d = np.hypot(pts[:, None, 0] - mp[:, :, 0], pts[:, None, 1] - mp[:, :, 1]) - movers.radius_m[None]
+            d = movers.gap(pts[:, None], np.maximum(t_here + dt, t_now_s), params.mover_spread,
+                           params.mover_lead_s)  # (P, 1, M)
             if np.any(d < robot_radius_m + params.mover_safety_m + params.safety_m):
                 return False
         # Also whatever comes to where the robot is now within the horizon (it may have to turn
         # in place or start slowly before it is anywhere along the path).
         # Over the movers' whole horizon: the tracker may turn in place first, and a faster mover
         # from behind needs the robot to start getting out of its way early.
-        tau = np.linspace(0.0, params.mover_horizon, 2 * params.n_steps + 1)
-        here = movers.at(t_now_s + tau) - np.asarray(pose, float)[None, None, :2]
-        d_here = (np.hypot(here[..., 0], here[..., 1]) - movers.radius_m[None]
-                  - params.mover_spread * np.hypot(*movers.v_m_s.T)[None] * tau[:, None])
-        if np.any(d_here < robot_radius_m + params.mover_safety_m + params.safety_m):
+        if not standing_is_safe(pose, movers, t_now_s, robot_radius_m + params.mover_safety_m, params):
             return False
     return True
+
+
+def standing_is_safe(pose, movers: MoverPrediction, t_now_s: float, keep_m: float, params: DwaParams) -> bool:
+    """Whether every mover's grown predicted disc (:meth:`MoverPrediction.gap`) keeps ``keep_m``
+    plus ``params.safety_m`` from the robot's centre ``pose[:2]`` while it stands there over the
+    movers' horizon (``params.mover_horizon``, sampled at twice the DWA's instants)."""
+    if not len(movers.radius_m):
+        return True
+    tau = np.linspace(0.0, params.mover_horizon, 2 * params.n_steps + 1)
+    here = np.broadcast_to(np.asarray(pose, float)[:2], (len(tau), 1, 2))
+    return bool(np.all(movers.gap(here, t_now_s + tau, params.mover_spread, params.mover_lead_s)
+                       >= keep_m + params.safety_m))
