@@ -488,7 +488,9 @@ def test_guard_exact_check_never_lets_a_corner_into_a_known_cell(x, y, th, v, w,
 def test_dwa_keeps_off_the_scene_edge_where_movers_enter_unreported():
     # A robot 0.3 m from the scene's west edge, heading north along it, its carrot ahead: with
     # the edge band (movers enter there before the UAV reports them) the rollout it picks ends
-    # farther from the edge than without, and still makes headway toward the carrot.
+    # farther from the edge than without, and still makes headway toward the carrot. The edge
+    # term alone (no heading term: with the carrot straight ahead along the edge, the heading
+    # term, since the seventh session, outweighs the band and the robot keeps straight on).
     from heteronav.vehicles.local_planner import ramp_rollouts
 
     pose = np.array([0.3, 1.0, np.pi / 2])
@@ -496,7 +498,7 @@ def test_dwa_keeps_off_the_scene_edge_where_movers_enter_unreported():
     bounds = (0.0, 2.5, 0.0, 2.5)
     ends = []
     for band in (0.0, 0.74):
-        p = dataclasses.replace(DwaParams.for_robot(0.3, 0.195), edge_band_m=band, w_edge=3.0)
+        p = dataclasses.replace(DwaParams.for_robot(0.3, 0.195), edge_band_m=band, w_edge=3.0, w_heading=0.0)
         c = dwa_command(pose, 0.2, 0.0, 0.1, (0.3, 1.6), np.array([[0.3, 1.0 + 0.05 * k] for k in range(13)]), far,
                         MoverPrediction.none(), 0.0, 0.195, p, bounds=bounds)
         assert c.admissible

@@ -906,7 +906,11 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
             follower.update(pose[:2], 4 * r_robot + v_cruise * dt)
             i = follower.i
             ahead = follower.xy[i:]
-            carrot = follower.xy[follower.point_at(max(2 * r_robot, v_cruise * 1.0))]
+            # The DWA's carrot lies as far along the path as a full-speed rollout reaches (its
+            # horizon at cruise): nearer, the carrot term outscores the speed term and the DWA
+            # creeps (seventh session: a carrot 1 s ahead made the lab UGV drive at 0.13-0.2 m/s
+            # against its 0.3 m/s whenever the DWA drove, most of a drive among movers).
+            carrot = follower.xy[follower.point_at(max(2 * r_robot, v_cruise * dwa.horizon_s))]
             head_err = wrap_angle(follower.heading[i] - pose[2])
             clear_fn = cmap.clearance_at if config.reactive else (lambda p: np.full(np.shape(p)[:-1], np.inf))
             free = (not config.reactive) or path_ahead_is_free(pose, ahead, clear_fn, pred, t, v_cruise, r_robot, dwa)

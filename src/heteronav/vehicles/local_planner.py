@@ -55,7 +55,8 @@ class DwaParams:
         Extra distance kept from obstacles and movers [m].
     w_carrot, w_path, w_speed, w_clear : float
         Weights of the score: distance from the arc's end to the carrot point and to the path
-        (per metre of ``v_max * horizon``), speed (fraction of ``v_max``), clearance (fraction of
+        (per metre of ``v_max * horizon``), progress (how much nearer the carrot the arc's end is
+        than the robot now, per metre of ``v_max * horizon``), clearance (fraction of
         ``clear_cap_m``).
     clear_cap_m : float
         Clearance beyond which more does not score [m].
@@ -87,6 +88,14 @@ class DwaParams:
         its way. A rollout's end within that band of the scene's edge (``dwa_command(...,
         bounds=...)``) is penalised by ``w_edge`` times how far into the band it lies (fraction of
         it), so the robot does not wait or evade toward the edge where it need not. 0 disables it.
+    w_heading : float
+        Weight of the heading term (Fox et al.'s "heading"): the angle between the robot's heading
+        at the rollout's end and the bearing from there to the carrot, as a fraction of pi. Without
+        it an arc that ends near the carrot facing away scores as well as one facing on, and
+        the next cycle turns back: the lab UGV drove loops among movers (seventh session).
+    mover_lead_s : float
+        Every predicted disc is also wider by the mover's speed x this [s] from the first instant:
+        how far the mover gets before the robot's command takes effect.
     mover_spread : float
         A mover's predicted disc grows by this fraction of its reported speed per second of
         prediction (the reports' 10 % velocity noise, and random walks that turn): at 4 s a lab
@@ -120,6 +129,7 @@ class DwaParams:
     track_s: float | None = None
     mover_spread: float = 0.15
     mover_lead_s: float = 0.0
+    w_heading: float = 0.0
     edge_band_m: float = 0.0
     w_edge: float = 1.0
 
@@ -130,7 +140,7 @@ class DwaParams:
     def __post_init__(self) -> None:
         for name in ("v_max_m_s", "omega_max_rad_s", "accel_m_s2", "alpha_rad_s2", "horizon_s", "clear_cap_m"):
             positive(name, getattr(self, name))
-        for name in ("mover_spread", "mover_lead_s", "edge_band_m", "w_edge"):
+        for name in ("mover_spread", "mover_lead_s", "edge_band_m", "w_edge", "w_heading"):
             in_range(name, getattr(self, name), 0.0)
 
     @classmethod
@@ -142,7 +152,7 @@ class DwaParams:
         # known to be free (reversing anywhere drove it into unseen box sides in the lab trials).
         return cls(v_max_m_s=speed_m_s, v_reverse_m_s=0.5 * speed_m_s, accel_m_s2=3.0 * speed_m_s,
                    safety_m=0.1 * robot_radius_m, clear_cap_m=0.6 * robot_radius_m,
-                   mover_comfort_m=2.0 * robot_radius_m, mover_safety_m=1.0 * robot_radius_m)
+                   mover_comfort_m=2.0 * robot_radius_m, mover_safety_m=1.0 * robot_radius_m, w_heading=0.5)
 
 
 @dataclass(frozen=True)
@@ -380,11 +390,20 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
                         axis=1) / scale
     else:
         d_path = np.zeros(len(V))
-    # Speed scores as the mean speed the rollout achieves (a target it only ramps to counts less).
-    travelled = np.sum(np.hypot(*np.diff(np.concatenate([np.broadcast_to(np.asarray(pose, float)[:2], (len(V), 1, 2)),
-                                                          xy], axis=1), axis=1).transpose(2, 0, 1)), axis=1)
-    score = (p.w_carrot * d_carrot + p.w_path * d_path - p.w_speed * travelled / scale
+    # Speed scores as the progress the rollout makes toward the carrot (seventh session: it scored
+    # the distance travelled in any direction, so among movers, where the carrot term was flat,
+    # a fast tight circle outscored turning toward the carrot and the lab UGV drove loops).
+    here_c = float(np.hypot(*(np.asarray(pose, float)[:2] - np.asarray(carrot_xy, float))))
+    progress = np.maximum(here_c - d_carrot * scale, 0.0)
+    score = (p.w_carrot * d_carrot + p.w_path * d_path - p.w_speed * progress / scale
              - p.w_clear * np.clip(clear.min(axis=1), 0.0, p.clear_cap_m) / p.clear_cap_m + p.w_mover * mover_pen)
+    if p.w_heading > 0:
+        to_c = np.asarray(carrot_xy, float)[None] - end
+        bearing = np.arctan2(to_c[:, 1], to_c[:, 0])
+        err = np.abs(np.angle(np.exp(1j * (bearing - traj[:, -1, 2]))))
+        # Reversing faces away from where it goes: its heading term is that of its back.
+        err = np.where(back, np.pi - err, err)
+        score = score + p.w_heading * err / np.pi
     if bounds is not None and p.edge_band_m > 0:
         x_lo, x_hi, y_lo, y_hi = (float(b) for b in bounds)
         d_edge = np.minimum.reduce([end[:, 0] - x_lo, x_hi - end[:, 0], end[:, 1] - y_lo, y_hi - end[:, 1]])
