@@ -98,19 +98,24 @@ def cycle(drives: int = 3, seed: int = 3) -> None:
     scene = load_scene("lab")
     base = drive_base(scene)
     reactive, _ = drive_configs(base, snapshots=0)
-    runs = []
+    runs, cpu_s = [], 0.0
     for i in range(int(drives)):
         w_seed, d_seed = np.random.SeedSequence([int(seed), 5, i]).spawn(2)
         world = trial_world(base, 5, 2, np.random.default_rng(w_seed))
+        c0 = time.process_time()
         r = drive_dynamic(world, reactive, np.random.default_rng(d_seed))
+        cpu_s += time.process_time() - c0
         runs.append((r.cycle_s, r.status.value, np.asarray(r.mode)))
+    # The process's CPU time per cycle (the whole drive: also the physics and the truth checks
+    # between cycles, so an upper bound on the cycle's), which a loaded machine does not inflate.
+    cpu_per_cycle = cpu_s / sum(len(c) for c, _, _ in runs)
     first = float(runs[0][0][0])
     warm = np.concatenate([runs[0][0][10:]] + [c for c, _, _ in runs[1:]])
     modes = np.concatenate([m for _, _, m in runs])
     share = {m: float(np.mean(modes == m)) for m in ("track", "dwa", "turn", "back", "stop")}
     med, p95 = float(np.median(warm)), float(np.percentile(warm, 95))
     doc = {"machine": machine(), "scene": "lab", "movers": 5, "drives": int(drives), "seed": int(seed),
-           "first_call_s": first, "median_s": med, "p95_s": p95, "rate_hz": 1.0 / med, "cycles": int(warm.size),
+           "first_call_s": first, "cpu_per_cycle_s": cpu_per_cycle, "median_s": med, "p95_s": p95, "rate_hz": 1.0 / med, "cycles": int(warm.size),
            "statuses": [st for _, st, _ in runs], "mode_share": share}
     md = "\n".join([
         "# Reactive control cycle at lab scale (one core, as the drive runs it)", "",
@@ -122,7 +127,9 @@ def cycle(drives: int = 3, seed: int = 3) -> None:
         f"| median | {1e3 * med:.1f} ms ({1.0 / med:.0f} Hz) |",
         f"| 95th percentile | {1e3 * p95:.1f} ms |",
         f"| cycles | {warm.size} |",
-        f"| first cycle (cold) | {1e3 * first:.1f} ms |", "",
+        f"| first cycle (cold) | {1e3 * first:.1f} ms |",
+        f"| CPU time per cycle (the drives' process CPU time over their cycles: an upper bound, "
+        f"not inflated by the load) | {1e3 * cpu_per_cycle:.1f} ms ({1.0 / cpu_per_cycle:.0f} Hz) |", "",
         "Modes over the drives' cycles: " + ", ".join(f"{k} {100 * v:.0f} %" for k, v in share.items()) + ".",
         f"Target: >= 20 Hz. Timed on a shared machine (load {doc['machine']['load_avg_1m_at_start']} at the start).",
         ""])
