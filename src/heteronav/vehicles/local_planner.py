@@ -91,8 +91,9 @@ class DwaParams:
     w_heading : float
         Weight of the heading term (Fox et al.'s "heading"): the angle between the robot's heading
         at the rollout's end and the bearing from there to the carrot, as a fraction of pi. Without
-        it an arc that ends near the carrot facing away scores as well as one facing on, and
-        the next cycle turns back: the lab UGV drove loops among movers (seventh session).
+        it an arc that ends near the carrot facing away scores as well as one facing on. Off by
+        default (0): at 0.5 it turned the UGV sharply toward its carrot, and on scene1 it swung
+        into boxes the camera had not seen (3 static collisions in 100 trials, seventh session).
     mover_lead_s : float
         Every predicted disc is also wider by the mover's speed x this [s] from the first instant:
         how far the mover gets before the robot's command takes effect.
@@ -152,7 +153,7 @@ class DwaParams:
         # known to be free (reversing anywhere drove it into unseen box sides in the lab trials).
         return cls(v_max_m_s=speed_m_s, v_reverse_m_s=0.5 * speed_m_s, accel_m_s2=3.0 * speed_m_s,
                    safety_m=0.1 * robot_radius_m, clear_cap_m=0.6 * robot_radius_m,
-                   mover_comfort_m=2.0 * robot_radius_m, mover_safety_m=1.0 * robot_radius_m, w_heading=0.5)
+                   mover_comfort_m=2.0 * robot_radius_m, mover_safety_m=1.0 * robot_radius_m)
 
 
 @dataclass(frozen=True)
