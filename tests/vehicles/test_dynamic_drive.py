@@ -543,7 +543,7 @@ def test_dwa_reverses_only_straight_whoever_calls(v0, w0, seed):
     wall = lambda xy: np.maximum(np.minimum(0.25 - xy[..., 0], 0.4 - np.abs(xy[..., 1])), 0.0)  # noqa: E731
     mv = MoverPrediction(rng.uniform(-0.8, 0.8, (3, 2)), rng.uniform(-0.4, 0.4, (3, 2)), np.full(3, 0.05), 0.0)
     ch = dwa_command(np.zeros(3), v0, w0, 0.1, [1.0, 0.0], np.zeros((0, 2)), wall, mv, 0.0, 0.195, p)
-    if ch.target_v_m_s < 0:
+    if ch.target_v_m_s < -1e-12:  # the DWA's own reverse rule (a speed of -2e-16 m/s is a standstill)
         assert ch.target_omega_rad_s == 0.0
 
 
