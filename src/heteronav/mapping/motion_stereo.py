@@ -166,6 +166,13 @@ class MotionStereoConfig:
         fusion with the reason ``tie_outlier`` (default 5). On the whole field 7 of 457 pairs needed
         1.2-2.2 m against a 0.2 m prior: pairs of shots the block adjustment placed up to 1 m off,
         which the tie can lift but not move sideways.
+    rim_percentile : float, optional
+        The terrain map's rim rule for motion stereo's maps (it sets the build config's
+        ``rim_percentile``: :func:`heteronav.mapping.terrain_build.rim_mask`): a known cell beside a
+        hazard whose step exceeds this percentile of the open ground's is a hazard too (default
+        99.9; None: off). On twelve fresh lab layouts flown beyond the area (before the whole
+        disparity band was kept) it raised hazard recall by 0.019 and lowered precision by 0.032 on
+        average; both hazard targets on 9 of 12 layouts with it, 5 without (issue 12; ``benchmarks/results/mapping_single_camera_rim_ablation.md``).
     """
 
     min_overlap: float = 0.5
@@ -192,6 +199,7 @@ class MotionStereoConfig:
     min_texture: float = 1.0
     texture_window_px: int = 7
     tie_gate_sigma: float = 5.0
+    rim_percentile: float | None = 99.9
 
     def __post_init__(self) -> None:
         if not self.min_texture >= 0:
@@ -200,6 +208,8 @@ class MotionStereoConfig:
             raise InputError(f"texture_window_px: expected an odd size >= 3, got {self.texture_window_px}")
         if not self.tie_gate_sigma > 0:
             raise InputError(f"tie_gate_sigma: expected > 0 prior sigmas, got {self.tie_gate_sigma}")
+        if self.rim_percentile is not None:
+            in_range("rim_percentile", self.rim_percentile, 0.0, 100.0)
         in_range("min_overlap", self.min_overlap, 0.0, 1.0)
         positive("min_b_over_h", self.min_b_over_h)
         if not self.min_b_over_h < self.max_b_over_h:
@@ -633,6 +643,10 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
         return RelativePose(None, "baseline_too_long", f"disparity up to {d_hi} px for an image {width} px wide",
                             rel.matches, rel.inliers)
     d_lo = min(d_lo, d_hi - 16)
+    # SGBM (the survey preset) searches whole steps of 16 disparities; keep the whole band it searches
+    # instead of dropping what lies beyond d_hi (no matching time): a box top in an image corner has
+    # almost no features, and on lab layout 23 its disparity lay 1-2 px beyond every pair's bound
+    d_hi = min(d_lo + 16 * int(np.ceil((d_hi - d_lo + 1) / 16)) - 1, width - 17)
     # the points keep every stride-th pixel (the point budget): the median and the sub-pixel refinement
     # run on those only (the same values there; the LR check still sees every pixel)
     post = match_post(left.shape[:2], bcfg.max_points_per_pair)
@@ -983,7 +997,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         If the lists differ in length, or no pair gives depth (the report's reasons say why).
     """
     cfg = config or MotionStereoConfig()
-    bcfg = build or TerrainBuildConfig()
+    # the rim rule of motion stereo's maps is this config's (the build's own field is replaced)
+    bcfg = dataclasses.replace(build or TerrainBuildConfig(), rim_percentile=cfg.rim_percentile)
     sigma = sigma or TelemetrySigma()
     n = len(poses)
     get = images if callable(images) else (lambda i: images[i])
