@@ -232,7 +232,9 @@ def test_a_killed_runs_leftovers_are_removed_by_the_next_run_and_a_live_ones_kep
 
 
 _CHILD = textwrap.dedent("""
-    import sys, time
+    import signal, sys, time
+    # a shell's background job inherits SIGINT ignored (POSIX): Python's own handler, as in a terminal
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from heteronav.io.atomic import atomic_dir, write_text
     with atomic_dir(sys.argv[1], "--out") as stage:
         write_text(stage / "a.txt", "new")
