@@ -29,3 +29,12 @@ def write_results(name: str, data: dict, markdown: str) -> tuple[Path, Path]:
 
     RESULTS.mkdir(parents=True, exist_ok=True)
     return write_json(RESULTS / f"{name}.json", data), write_text(RESULTS / f"{name}.md", markdown)
+
+
+def seed_list(text: str) -> tuple[int, ...]:
+    """Seeds from a ``--seeds`` option: ``"0-11"``, ``"0,5,8"`` or both (``"0-3,9"``)."""
+    out: list[int] = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b) + 1)) if b else [int(a)]
+    return tuple(out)

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_results  # noqa: E402
+from _common import machine, seed_list, write_results  # noqa: E402
 
 from heteronav.mapping.stitch_stage import load_truth  # noqa: E402
 from heteronav.mapping.terrain import TerrainMap  # noqa: E402
@@ -133,14 +133,6 @@ def classify(tm: TerrainMap, survey: Path, border_m: float) -> dict:
             "unknown_share_scored": float((tm.unknown & scored).sum() / max(int(scored.sum()), 1))}
 
 
-def _seeds(text: str) -> tuple[int, ...]:
-    out = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out += list(range(int(a), int(b) + 1)) if b else [int(a)]
-    return tuple(out)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0-11", help="lab layouts, e.g. 0-11 or 0,5,8")
@@ -159,7 +151,7 @@ def main(argv=None) -> int:
     if args.plan is not None:
         ov["survey.cross_track"] = args.plan
     plan = args.plan or "default"
-    for seed in _seeds(args.seeds):
+    for seed in seed_list(args.seeds):
         survey = work / f"{plan}_{seed}"
         if not (survey / "telemetry.csv").is_file():
             write_survey(load_scene("lab", seed, **ov), survey)

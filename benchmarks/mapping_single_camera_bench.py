@@ -62,7 +62,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_results  # noqa: E402
+from _common import machine, seed_list, write_results  # noqa: E402
 
 from heteronav.io.atomic import read_image  # noqa: E402
 from heteronav.io.telemetry import read_telemetry_csv  # noqa: E402
@@ -415,14 +415,6 @@ def _marker(row: dict) -> str:
     return f"{m['scale']:.4f} ({m['views']} shots)" if m and m.get("reason") == "used" else "-"
 
 
-def _seeds(text: str) -> tuple[int, ...]:
-    out = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out += list(range(int(a), int(b) + 1)) if b else [int(a)]
-    return tuple(out)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default=",".join(map(str, SEEDS)), help="lab layouts, e.g. 0-8 or 0,1,6")
@@ -442,7 +434,7 @@ def main(argv=None) -> int:
                     help="also fly each layout with N ground control targets and map it with them "
                          "(writes mapping_single_camera_gcp)")
     args = ap.parse_args(argv)
-    seeds, fresh = _seeds(args.seeds), set(_seeds(args.fresh)) if args.fresh else set()
+    seeds, fresh = seed_list(args.seeds), set(seed_list(args.fresh)) if args.fresh else set()
     if args.level:
         return level_main(seeds, fresh, args)
     rows = []
