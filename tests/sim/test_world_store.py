@@ -77,3 +77,19 @@ def test_a_damaged_world_is_a_named_error(tmp_path, stored):
     (truth / WORLD_DIR / "world.json").write_text(json.dumps(info))
     with pytest.raises(InputError, match=r"^truth/world/world.json: damaged"):
         read_world(truth, scene.config)
+
+
+def test_a_scene_without_a_marker_and_a_decal_out_of_range(tmp_path):
+    """A flat scene's empty decal comes back empty; a decal value a byte cannot hold is damage."""
+    from heteronav.sim.terrain import flat_scene
+
+    scene = flat_scene()
+    truth = tmp_path / "truth"
+    write_truth(scene, truth)
+    back = read_world(truth, scene.config)
+    assert back.decal.shape == (0, 0) and np.array_equal(back.albedo, scene.albedo)
+    info = json.loads((truth / WORLD_DIR / "world.json").read_text())
+    info["decal"] = [[300]]
+    (truth / WORLD_DIR / "world.json").write_text(json.dumps(info))
+    with pytest.raises(InputError, match=r"^truth/world/world.json: damaged"):
+        read_world(truth, scene.config)

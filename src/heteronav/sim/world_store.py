@@ -119,7 +119,8 @@ def read_world(truth_dir, config):
     try:
         grid = GridSpec.from_dict(_read_json(t / "scene.json", "truth/scene.json")["grid"])
         agrid = GridSpec.from_dict(info["albedo_grid"])
-        decal = np.array(info["decal"], np.uint8).reshape(-1, len(info["decal"][0]) if info["decal"] else 0)
+        rows = info["decal"]
+        decal = np.array(rows, np.uint8).reshape(len(rows), len(rows[0]) if rows else 0)  # (0, 0): no marker
         u, g = info["ugv"], info["goal"]
         ugv = UGVState(float(u["x_m"]), float(u["y_m"]), float(u["yaw_rad"]), UGVSpec(**u["spec"]))
         goal = Goal(float(g["x_m"]), float(g["y_m"]), float(g["radius_m"]))
@@ -127,7 +128,7 @@ def read_world(truth_dir, config):
                                    (float(o["size_m"][0]), float(o["size_m"][1])), float(o["height_m"]),
                                    bool(o["on_line"])) for o in info["obstacles"])
         rules = HazardRules(**info["rules"])
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
+    except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
         raise InputError(f"{label}: damaged ({type(exc).__name__}: {exc})") from None
 
     def arr(path: Path, name: str, shape, dtype) -> np.ndarray:
