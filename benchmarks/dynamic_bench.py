@@ -95,6 +95,8 @@ def cycle(drives: int = 3, seed: int = 3) -> None:
     cycle of the first drive in this process is reported apart (cold: numba's code loaded from its
     cache, first touches); the warm figures skip the first drive's first 10 cycles.
     """
+    if int(drives) < 1:
+        raise SystemExit(f"drives: expected at least 1, got {drives}")
     scene = load_scene("lab")
     base = drive_base(scene)
     reactive, _ = drive_configs(base, snapshots=0)

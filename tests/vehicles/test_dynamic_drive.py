@@ -535,7 +535,7 @@ def test_bad_drive_settings_are_named_errors(cls_name, kw):
 @settings(max_examples=40, deadline=None)
 @given(v0=st.floats(-0.15, 0.3), w0=st.floats(-2.0, 2.0), seed=st.integers(0, 2 ** 31 - 1))
 def test_dwa_reverses_only_straight_whoever_calls(v0, w0, seed):
-    # Without the drive's reverse check (reverse_ok None, as the cycle bench and some callers
+    # Without the drive's reverse check (reverse_ok None, as callers outside the drive
     # pass): a dead end ahead and movers around, so reversing is often the choice; any reverse
     # target the DWA takes turns at zero rate (the window's turning reverse arcs are not candidates).
     rng = np.random.default_rng(seed)
@@ -544,7 +544,7 @@ def test_dwa_reverses_only_straight_whoever_calls(v0, w0, seed):
     mv = MoverPrediction(rng.uniform(-0.8, 0.8, (3, 2)), rng.uniform(-0.4, 0.4, (3, 2)), np.full(3, 0.05), 0.0)
     ch = dwa_command(np.zeros(3), v0, w0, 0.1, [1.0, 0.0], np.zeros((0, 2)), wall, mv, 0.0, 0.195, p)
     if ch.target_v_m_s < -1e-12:  # the DWA's own reverse rule (a speed of -2e-16 m/s is a standstill)
-        assert ch.target_omega_rad_s == 0.0
+        assert abs(ch.target_omega_rad_s) < 1e-12  # the rule's own tolerance for "zero turn rate"
 
 
 def test_dwa_backs_straight_off_a_head_on_mover_without_a_reverse_check():
@@ -606,3 +606,11 @@ def test_standing_and_backing_off_use_the_grown_discs():
                              np.array([0.05]), 0.0, np.array([1.0]))
     assert _backoff(np.zeros(3), track, 0.15, behind, 0.0, r, bare) < 0
     assert _backoff(np.zeros(3), track, 0.15, behind, 0.0, r, dataclasses.replace(p, mover_spread=0.5)) == 0.0
+
+
+def test_a_mover_prediction_with_ages_of_the_wrong_length_is_a_named_error():
+    with pytest.raises(InputError, match=r"^age_s: expected \(2,\)"):
+        MoverPrediction(np.zeros((2, 2)), np.zeros((2, 2)), np.full(2, 0.1), 0.0, age_s=np.zeros(3))
+    with pytest.raises(InputError, match=r"^age_s:"):
+        MoverPrediction(np.zeros((2, 2)), np.zeros((2, 2)), np.full(2, 0.1), 0.0, age_s=np.array([0.1, -1.0]))
+    assert MoverPrediction(np.zeros((2, 2)), np.zeros((2, 2)), np.full(2, 0.1), 0.0, age_s=np.zeros(2)).age_s.shape == (2,)

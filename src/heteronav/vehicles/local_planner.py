@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from heteronav.checks import in_range, positive
+from heteronav.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -170,6 +171,13 @@ class MoverPrediction:
     radius_m: np.ndarray
     t_s: float
     age_s: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.age_s is not None:
+            age = np.asarray(self.age_s, float)
+            if age.shape != np.shape(self.radius_m) or not np.all(np.isfinite(age)) or np.any(age < 0):
+                raise InputError(f"age_s: expected {np.shape(self.radius_m)} finite ages >= 0 [s], one a mover, "
+                                 f"got shape {age.shape}")
 
     @classmethod
     def none(cls) -> "MoverPrediction":
@@ -402,6 +410,7 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
         to_c = np.asarray(carrot_xy, float)[None] - end
         bearing = np.arctan2(to_c[:, 1], to_c[:, 0])
         err = np.abs(np.angle(np.exp(1j * (bearing - traj[:, -1, 2]))))
+        err = np.where(np.hypot(to_c[:, 0], to_c[:, 1]) < 1e-9, 0.0, err)  # on the carrot: no bearing to face
         # Reversing faces away from where it goes: its heading term is that of its back.
         err = np.where(back, np.pi - err, err)
         score = score + p.w_heading * err / np.pi
