@@ -950,6 +950,8 @@ def terrain_from_shots(images, camera: Camera, poses: list[Pose], grid: GridSpec
         Ground height for the footprints of the pair selection [m].
     config : MotionStereoConfig, optional
     build : TerrainBuildConfig, optional
+        Its ``rim_percentile`` is replaced by ``config.rim_percentile`` (the rim rule is the
+        single camera's setting).
     rng : Generator or int, optional
     progress : ProgressHook, optional
     marker : dict, optional

@@ -93,7 +93,7 @@ class SurveySpec:
     least three a line), so every shot has partners with a useful baseline, and one shot more at each
     end of a line. Across the track ``cross_track`` chooses between lines whose footprints just cover
     the area (``cover``) and a line more beyond each side (``beyond``: every point of the area in two
-    lines, seen from both sides; ``auto``, the default, is ``beyond`` for ``stereo="none"``).
+    lines at ``side_overlap`` >= 0.5, seen from both sides; ``auto``, the default, is ``beyond`` for ``stereo="none"``).
     """
 
     altitude_m: float = 1.75
