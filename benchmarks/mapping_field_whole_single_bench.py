@@ -207,12 +207,29 @@ def run(out: Path, rig: bool, reuse: bool, mission: bool) -> dict:
                                                           str(out / "rig_terrain"), "--force"],
                                           out, out / "rig_terrain", reuse)
         res["rig"]["terrain"] = terrain_row(out / "rig_terrain")
+    carry_previous(res, rig)
     committed = RESULTS / "field_mission_field.json"
     if committed.is_file():
         c = json.loads(committed.read_text())
         res["rig"]["mission_committed"] = {k: c.get(k) for k in ("command", "wall_s", "peak_rss_mb", "stages",
                                                                  "stdout_tail", "machine")}
     return res
+
+
+def carry_previous(res: dict, rig: bool) -> None:
+    """Keep the committed results' maps that this run did not make: the rig's (without ``--rig``) and
+    the previous single-camera map (``single.previous``, listed under the new one for comparison),
+    each marked ``carried`` so the report says it was not rerun."""
+    saved = RESULTS / "mapping_field_whole_single.json"
+    if not saved.is_file():
+        return
+    old = json.loads(saved.read_text()).get("results", {})
+    if not rig and old.get("rig", {}).get("terrain"):
+        res["rig"].update({k: old["rig"][k] for k in ("survey", "shots", "terrain_run", "terrain") if k in old["rig"]},
+                          carried=True)
+    prev = old.get("single", {})
+    if prev.get("terrain") and prev.get("shots") != res["single"].get("shots"):
+        res["single"]["previous"] = {k: prev.get(k) for k in ("shots", "terrain", "terrain_run")}
 
 
 def _q(v):
@@ -240,10 +257,14 @@ def report(res: dict, m: dict, mission_note: str = "") -> str:
              "| survey | shots | pairs | flat RMSE | RMSE hazards | recall | (blocked) | precision | known | pits / hills "
              "found | missed >= 15 cm | terrain time | peak |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    prev = si.get("previous") or {}
     rows = [("single camera (tello, overlap 0.6)", si.get("terrain"), si.get("terrain_run"), si.get("shots")),
+            (f"single camera, the previous flight plan ({prev.get('shots')} shots; not rerun)", prev.get("terrain"),
+             prev.get("terrain_run"), prev.get("shots")),
             ("single camera, before the texture and tie-outlier gates", si.get("terrain_before"),
              si.get("terrain_before_run"), si.get("shots")),
-            ("rig (0.5 m)", rg.get("terrain"), rg.get("terrain_run"), rg.get("shots"))]
+            ("rig (0.5 m)" + ("; not rerun, from the committed results" if rg.get("carried") else ""),
+             rg.get("terrain"), rg.get("terrain_run"), rg.get("shots"))]
     for name, t, run_, shots in rows:
         if not t:
             continue
