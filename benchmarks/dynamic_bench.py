@@ -34,14 +34,15 @@ from heteronav.vehicles.dynamic_bench import (  # noqa: E402
 from heteronav.vehicles.dynamic_drive import drive_dynamic  # noqa: E402
 
 
-def trials(n: int, scenes, seed: int, workers: int, edges: str | None, suffix: str = "", movers=None) -> None:
+def trials(n: int, scenes, seed: int, workers: int, edges: str | None, suffix: str = "", movers=None,
+           mover_speed: str | None = None) -> None:
     for name in scenes:
         t0 = time.perf_counter()
         def report(done, total, _what, t0=t0, name=name):
             if done % 20 == 0:
                 print(f"{name}: {done}/{total} trials, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
 
-        kw = {} if movers is None else {"movers": movers}
+        kw = ({} if movers is None else {"movers": movers}) | {"mover_speed": mover_speed}
         doc = bench_dynamic(load_scene(name), n, seed=seed, workers=workers, edges=edges, progress=report, **kw)
         doc["wall_s"] = time.perf_counter() - t0
         doc["machine"] = machine()
@@ -152,6 +153,9 @@ def main() -> None:
                          "99, 101, 202 and 303 were used to diagnose)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--edges", default=None, help="movers at the scene's edge: leave (the scenes' default) or reflect")
+    ap.add_argument("--mover-speed", default=None, choices=("walking", "kind"),
+                    help="walking (every mover, the scenes' default and the issue's setting) or kind (vehicles "
+                         "at their own speed; written to dynamic_{scene}_kindspeed*)")
     ap.add_argument("--movers", default=None,
                     help="comma-separated mover counts (default 0,2,5,10); other than the default, the results "
                          "are written to dynamic_{scene}_movers{K1-K2..}.*")
@@ -169,7 +173,9 @@ def main() -> None:
         suffix = "" if a.edges in (None, "leave") else f"_{a.edges}"
         if movers is not None and movers != list(DEFAULT_MOVERS):
             suffix += "_movers" + "-".join(str(k) for k in movers)
-        trials(a.trials, a.scenes.split(","), a.seed, a.workers, a.edges, suffix, movers)
+        if a.mover_speed == "kind":
+            suffix += "_kindspeed"
+        trials(a.trials, a.scenes.split(","), a.seed, a.workers, a.edges, suffix, movers, a.mover_speed)
 
 
 if __name__ == "__main__":

@@ -10,24 +10,30 @@ from heteronav.geometry.grid import GridSpec
 from heteronav.sim.config import SceneConfig, config_from_dict
 from heteronav.sim.depth_sensor import DepthSensorSpec, frame_points, render_depth
 from heteronav.sim.movers import (
-    KINDS, movers_for_path, parked_mover, unseen_boxes_for_path, world_scale,
+    KINDS, kind_speed, movers_for_path, parked_mover, unseen_boxes_for_path, world_scale,
 )
 
 CFG = SceneConfig(width_m=4.0, height_m=3.0, clearance_m=0.9)
 
 
-def test_movers_cross_the_path_and_stay_in_the_scene():
+@pytest.mark.parametrize("speed", ["walking", "kind"])
+def test_movers_cross_the_path_and_stay_in_the_scene(speed):
     path = np.array([[0.5, 1.5], [3.5, 1.5]])
-    movers = movers_for_path(CFG, path, 0.5, 12, rng=3, motion="constant", edges="reflect")
+    movers = movers_for_path(CFG, path, 0.5, 12, rng=3, motion="constant", edges="reflect", vehicle_fraction=0.5,
+                             speed=speed)
     assert len(movers) == 12
+    assert {m.kind for m in movers} == {"person", "vehicle"}
     s = world_scale(CFG)
     for m in movers:
         kind = KINDS[m.kind]
         assert m.radius_m == pytest.approx(kind.radius_m * s)
+        # Walking: every mover at the person's 1.3 m/s (full scale); kind: a vehicle at its own 2.5 m/s.
+        v = KINDS["person"].speed_m_s if speed == "walking" else kind.speed_m_s
+        assert kind_speed(kind, speed) == v
         step = np.hypot(*np.diff(m.xy_m, axis=0).T)
         # Constant speed; a reflection off an edge shortens that one step's chord.
-        assert np.median(step) == pytest.approx(kind.speed_m_s * s * 0.05, rel=1e-9)
-        assert step.max() <= kind.speed_m_s * s * 0.05 * (1 + 1e-9)
+        assert np.median(step) == pytest.approx(v * s * 0.05, rel=1e-9)
+        assert step.max() <= v * s * 0.05 * (1 + 1e-9)
         assert (m.xy_m[:, 0] >= m.radius_m - 1e-9).all() and (m.xy_m[:, 0] <= 4.0 - m.radius_m + 1e-9).all()
         assert (m.xy_m[:, 1] >= m.radius_m - 1e-9).all() and (m.xy_m[:, 1] <= 3.0 - m.radius_m + 1e-9).all()
     # Aimed at the path: most come within a radius of the line y = 1.5 at some time.
@@ -44,7 +50,7 @@ def test_movers_that_reach_the_edge_leave_the_scene(motion):
     for m in movers:
         kind = KINDS[m.kind]
         step = np.diff(m.xy_m, axis=0)
-        assert np.allclose(np.hypot(*step.T), kind.speed_m_s * world_scale(CFG) * 0.05, rtol=1e-9)
+        assert np.allclose(np.hypot(*step.T), kind_speed(kind) * world_scale(CFG) * 0.05, rtol=1e-9)
         out = np.any((m.xy_m < lo + m.radius_m - 1e-9) | (m.xy_m > hi - m.radius_m + 1e-9), axis=1)
         if out.any():
             left += 1
@@ -55,6 +61,10 @@ def test_movers_that_reach_the_edge_leave_the_scene(motion):
     assert left >= 10  # 60 s is long enough for nearly all of them to walk out of a 4 x 3 m scene
     with pytest.raises(InputError, match="^edges"):
         movers_for_path(CFG, path, 0.5, 1, rng=3, edges="wrap")
+    with pytest.raises(InputError, match="^speed"):
+        movers_for_path(CFG, path, 0.5, 1, rng=3, speed="run")
+    with pytest.raises(InputError, match="^movers.speed"):
+        config_from_dict({"movers": {"speed": "fast"}})
 
 
 def test_movers_that_leave_are_replaced_at_the_edge():
@@ -77,7 +87,7 @@ def test_movers_that_leave_are_replaced_at_the_edge():
         on_edge = min(e[0] - m.radius_m, e[1] - m.radius_m, 4.0 - m.radius_m - e[0], 3.0 - m.radius_m - e[1])
         assert abs(on_edge) < 1e-9  # it enters on the edge ...
         step = np.diff(m.xy_m[:k + 1], axis=0)  # ... walking in at its kind's speed
-        assert np.allclose(np.hypot(*step.T), KINDS[m.kind].speed_m_s * world_scale(CFG) * 0.05, rtol=1e-9)
+        assert np.allclose(np.hypot(*step.T), kind_speed(KINDS[m.kind]) * world_scale(CFG) * 0.05, rtol=1e-9)
     again = movers_for_path(CFG, path, 0.5, 6, rng=5, duration_s=60.0)
     assert len(again) == len(movers) and all(np.array_equal(a.xy_m, b.xy_m) for a, b in zip(again, movers))
 

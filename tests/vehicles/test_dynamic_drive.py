@@ -393,7 +393,8 @@ def test_lab_trial_that_turned_into_an_unseen_box_now_does_not():
     assert not any(footprint_hits_static(p, body, world.grid, world.true_blocked) for p in r.pose)
 
 
-def _closed_loop_min_gap(mover_xy, mover_v, mover_r, seconds, clearance=None, reverse_ok=None, pose0=(0.0, 0.0, 0.0)):
+def _closed_loop_min_gap(mover_xy, mover_v, mover_r, seconds, clearance=None, reverse_ok=None, pose0=(0.0, 0.0, 0.0),
+                         carrot=True):
     """Drive the DWA in closed loop against one constant-velocity mover (exact predictions);
     the smallest distance between the robot's circumscribed disc and the mover's disc [m]."""
     p = DwaParams.for_robot(0.3, 0.195)
@@ -404,8 +405,8 @@ def _closed_loop_min_gap(mover_xy, mover_v, mover_r, seconds, clearance=None, re
         m_now = np.asarray(mover_xy, float) + t * np.asarray(mover_v, float)
         gap = min(gap, float(np.hypot(*(pose[:2] - m_now)) - 0.195 - mover_r))
         pred = MoverPrediction(m_now[None], np.asarray(mover_v, float)[None], np.array([mover_r]), t)
-        ch = dwa_command(pose, v, w, 0.1, pose[:2] + [1.0, 0.0], np.zeros((0, 2)), far, pred, t, 0.195, p,
-                         reverse_ok=reverse_ok)
+        ch = dwa_command(pose, v, w, 0.1, pose[:2] + [1.0, 0.0] if carrot else None, np.zeros((0, 2)), far, pred, t,
+                         0.195, p, reverse_ok=reverse_ok)
         for _ in range(10):
             pose = unicycle_step(pose, ch.v_m_s, ch.omega_rad_s, 0.01)
         v, w = ch.v_m_s, ch.omega_rad_s
@@ -420,6 +421,15 @@ def test_dwa_evades_a_faster_mover_from_behind():
     standing_hit_s = (0.6 - 0.195 - 0.13) / 0.41
     assert standing_hit_s < 1.0
     gap = _closed_loop_min_gap([-0.6, 0.0], [0.41, 0.0], 0.13, 8.0)
+    assert gap > 0.0
+
+
+@pytest.mark.parametrize("mover_xy, mover_v", [([0.0, 0.9], [0.0, -0.21]), ([-0.7, 0.0], [0.41, 0.0]),
+                                               ([1.2, 0.05], [-0.41, 0.0])])
+def test_dwa_without_a_path_gets_out_of_a_movers_way(mover_xy, mover_v):
+    # The drive's no-path branch has no carrot: the DWA scores safety only and still gets the
+    # standing robot out of the way of a person from the side, a vehicle from behind, one head-on.
+    gap = _closed_loop_min_gap(mover_xy, mover_v, 0.05 if abs(mover_v[1]) else 0.13, 8.0, carrot=False)
     assert gap > 0.0
 
 

@@ -21,6 +21,9 @@ def bench_dynamic_command(
     seed: int = typer.Option(0, "--seed", help="Seed of the trials."),
     json_out: Path = typer.Option(..., "--json", help="Output JSON file."),
     md_out: Path = typer.Option(None, "--md", help="Also write a Markdown table here."),
+    mover_speed: str = typer.Option(None, "--mover-speed",
+                                    help="walking (every mover at walking speed; the scenes' default) or kind "
+                                         "(vehicles at their own, faster speed)."),
 ) -> None:
     """Drive with movers, the depth sensor, D* Lite and the DWA; compare with the global-path-only drive."""
     from heteronav.vehicles.dynamic_bench import DEFAULT_MOVERS, run_bench_dynamic
@@ -33,7 +36,7 @@ def bench_dynamic_command(
         raise InputError(f"--unseen-boxes: expected an integer >= 0, got {unseen_boxes}")
     counts = DEFAULT_MOVERS if movers is None else (movers,)
     with progress_bar() as hook:
-        doc = run_bench_dynamic(scene, trials, counts, json_out, md_out, seed, unseen_boxes, hook)
+        doc = run_bench_dynamic(scene, trials, counts, json_out, md_out, seed, unseen_boxes, hook, mover_speed)
     rows = ", ".join(f"{s['movers']} movers: {100 * s['collision_free_rate']:.0f} % collision-free "
                      f"(baseline {100 * s['baseline']['collision_free_rate']:.0f} %)" for s in doc["settings"])
     rp = doc["replanning"]

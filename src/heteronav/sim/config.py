@@ -128,13 +128,18 @@ class MoversSpec:
     """What changes after the survey (issue 14; see :mod:`heteronav.sim.movers`): ``count`` moving
     obstacles (``vehicle_fraction`` of them vehicle-sized, the rest person-sized; ``motion`` one of
     "mixed", "constant", "waypoints", "random_walk"; ``edges`` "leave" or "reflect": what they do at
-    the scene's edge) and ``unseen_boxes`` static boxes the UAV's map does not have. Sizes and speeds are full-scale and shrink with the scene's scale."""
+    the scene's edge) and ``unseen_boxes`` static boxes the UAV's map does not have. Sizes and speeds are full-scale and shrink with the scene's scale.
+
+    ``speed``: "walking" (default: every mover, vehicle-sized or not, at a person's walking speed,
+    the setting issue 14's targets name) or "kind" (each kind at its own speed: a vehicle at
+    2.5 m/s full scale, 2.5 times the scenes' UGV cruise; a stress setting)."""
 
     count: int = 0
     unseen_boxes: int = 0
     vehicle_fraction: float = 0.2
     motion: str = "mixed"
     edges: str = "leave"
+    speed: str = "walking"
 
 
 @dataclass(frozen=True)
@@ -195,6 +200,8 @@ class SceneConfig:
                              f"got {self.movers.motion!r}")
         if self.movers.edges not in ("leave", "reflect"):
             raise InputError(f"movers.edges: expected leave or reflect, got {self.movers.edges!r}")
+        if self.movers.speed not in ("walking", "kind"):
+            raise InputError(f"movers.speed: expected walking or kind, got {self.movers.speed!r}")
         for name in ("n_hills", "n_pits", "n_boxes", "n_walls"):
             if int(getattr(self, name)) < 0:
                 raise InputError(f"{name}: expected a count >= 0, got {getattr(self, name)}")

@@ -22,7 +22,10 @@ random point of the path at about the time the UGV would get there driving at it
 Sizes and speeds are full-scale values (:data:`KINDS`) times the scene's scale
 (:func:`world_scale`): the scene's shorter side over scene1's 15.18 m, at most 1 (scene1-3 and the
 field are full scale). The lab (2.5 m) is at scale 0.165, the thesis's model world: a person of
-radius 4.9 cm walking at 0.21 m/s, a vehicle of radius 13 cm at 0.41 m/s.
+radius 4.9 cm walking at 0.21 m/s, a vehicle of radius 13 cm. By default every mover goes at
+walking speed (``speed="walking"``, the setting issue 14's targets name: a vehicle-sized mover
+is a cart pushed across the site); ``speed="kind"`` gives each kind its own speed, a vehicle
+2.5 m/s full scale (0.41 m/s in the lab), faster than the UGV.
 
 Unseen boxes are flat-topped prisms placed across the global path (away from the start and the
 goal) such that the start still connects to the goal around them.
@@ -65,6 +68,16 @@ KINDS = {"person": MoverKind("person", 0.3, 1.7, 1.3), "vehicle": MoverKind("veh
 MOTIONS = ("constant", "waypoints", "random_walk")
 #: What a mover does at the scene's edge (:func:`movers_for_path`).
 EDGES = ("leave", "reflect")
+#: How fast movers go (:class:`heteronav.sim.config.MoversSpec` ``speed``): every one at a
+#: person's walking speed, or each kind at its own.
+SPEEDS = ("walking", "kind")
+
+
+def kind_speed(kind: MoverKind, speed: str = "walking") -> float:
+    """Full-scale speed [m/s] of a mover of ``kind`` under the speed rule ``speed`` (:data:`SPEEDS`)."""
+    if speed not in SPEEDS:
+        raise InputError(f"speed: expected one of {', '.join(SPEEDS)}, got {speed!r}")
+    return KINDS["person"].speed_m_s if speed == "walking" else kind.speed_m_s
 
 
 def world_scale(config) -> float:
@@ -199,7 +212,7 @@ def _trajectory(motion: str, p0, heading, speed, duration_s, lo, hi, rng, patrol
 def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=None, *,
                     vehicle_fraction: float | None = None, motion: str | None = None,
                     duration_s: float | None = None, start_clearance_m: float | None = None,
-                    edges: str | None = None, respawn: bool = True) -> list[Mover]:
+                    edges: str | None = None, respawn: bool = True, speed: str | None = None) -> list[Mover]:
     """Draw ``count`` movers that cross the UGV's global path.
 
     Parameters
@@ -233,6 +246,9 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
         path, so that ``count`` movers stay in the scene. The newcomers follow the originals in
         the list (their trajectories start outside the scene: before entering they walk in on the
         same line); the originals' draws do not depend on it.
+    speed : str, optional
+        "walking" (every mover at a person's walking speed) or "kind" (each kind at its own, a
+        vehicle faster); default the scene's ``movers.speed``.
 
     Returns
     -------
@@ -250,6 +266,9 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
     vf = spec.vehicle_fraction if vehicle_fraction is None else float(vehicle_fraction)
     mo = spec.motion if motion is None else motion
     ed = getattr(spec, "edges", "leave") if edges is None else edges
+    sp = getattr(spec, "speed", "walking") if speed is None else speed
+    if sp not in SPEEDS:
+        raise InputError(f"speed: expected one of {', '.join(SPEEDS)}, got {sp!r}")
     if ed not in EDGES:
         raise InputError(f"edges: expected one of {', '.join(EDGES)}, got {ed!r}")
     if mo != "mixed" and mo not in MOTIONS:
@@ -267,14 +286,14 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
     for _ in range(int(count)):
         kind = KINDS["vehicle"] if gen.random() < vf else KINDS["person"]
         m = MOTIONS[int(gen.integers(len(MOTIONS)))] if mo == "mixed" else mo
-        radius, height, speed = kind.radius_m * scale, kind.height_m * scale, kind.speed_m_s * scale
+        radius, height, v = kind.radius_m * scale, kind.height_m * scale, kind_speed(kind, sp) * scale
         clear = 3 * radius + config.clearance_m if start_clearance_m is None else start_clearance_m
         for _attempt in range(50):
             sc = gen.uniform(0.25, 0.85) * length
             cross = np.array([np.interp(sc, s, path[:, 0]), np.interp(sc, s, path[:, 1])])
             t_cross = sc / ugv_speed_m_s * gen.uniform(0.5, 1.5)
             heading = gen.uniform(-np.pi, np.pi)
-            p0 = cross - speed * t_cross * np.array([np.cos(heading), np.sin(heading)])
+            p0 = cross - v * t_cross * np.array([np.cos(heading), np.sin(heading)])
             # Keep the start inside the scene (the walk from there is reflected at the edges anyway).
             p0 = np.clip(p0, lo + radius, hi - radius)
             if np.hypot(*(p0 - path[0])) > clear:
@@ -282,9 +301,9 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
         if m == "waypoints":
             far = cross + (cross - p0)  # patrol through the crossing point, to its mirror image
             far = np.clip(far, lo + radius, hi - radius)
-            xy = _trajectory(m, p0, heading, speed, dur, lo + radius, hi - radius, gen, patrol_to=far)
+            xy = _trajectory(m, p0, heading, v, dur, lo + radius, hi - radius, gen, patrol_to=far)
         else:
-            xy = _trajectory(m, p0, heading, speed, dur, lo + radius, hi - radius, gen, edges=ed)
+            xy = _trajectory(m, p0, heading, v, dur, lo + radius, hi - radius, gen, edges=ed)
         t = np.arange(len(xy)) * TRAJECTORY_DT_S
         out.append(Mover(kind.name, m, float(radius), float(height), t, xy))
     if respawn and ed == "leave":
@@ -296,7 +315,7 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
             gone = _left_at(m_old, lo + m_old.radius_m, hi - m_old.radius_m)
             if gone is None or gone >= dur - 1.0:
                 continue
-            new_m = _entering(gen, config, path, s, gone, dur, lo, hi, vf, mo, scale, ed)
+            new_m = _entering(gen, config, path, s, gone, dur, lo, hi, vf, mo, scale, ed, sp)
             out.append(new_m)
             queue.append(new_m)
     return out
@@ -314,12 +333,12 @@ def _left_at(m: Mover, lo: np.ndarray, hi: np.ndarray) -> float | None:
 
 
 def _entering(gen, config, path, s, t_enter: float, dur: float, lo, hi, vf: float, mo: str, scale: float,
-              ed: str) -> Mover:
+              ed: str, sp: str = "walking") -> Mover:
     """A new mover that enters the scene at a random point of its edge at ``t_enter`` [s], headed
     for a random point of the path (before ``t_enter`` it walks in from outside on the same line)."""
     kind = KINDS["vehicle"] if gen.random() < vf else KINDS["person"]
     m = MOTIONS[int(gen.integers(len(MOTIONS)))] if mo == "mixed" else mo
-    radius, height, speed = kind.radius_m * scale, kind.height_m * scale, kind.speed_m_s * scale
+    radius, height, speed = kind.radius_m * scale, kind.height_m * scale, kind_speed(kind, sp) * scale
     lo_r, hi_r = lo + radius, hi - radius
     side = int(gen.integers(4))
     f = gen.uniform(0.0, 1.0)

@@ -21,7 +21,7 @@ from heteronav.geometry.grid import GridSpec
 from heteronav.planning._gridsearch import SQRT2, grid_search
 from heteronav.progress import ProgressHook
 from heteronav.sim.depth_sensor import sensor_for_ugv
-from heteronav.sim.movers import KINDS, movers_for_path, unseen_boxes_for_path, world_scale
+from heteronav.sim.movers import KINDS, SPEEDS, kind_speed, movers_for_path, unseen_boxes_for_path, world_scale
 from heteronav.vehicles.dynamic_drive import (
     DriveConfig, DriveResult, DriveStatus, DriveWorld, drive_dynamic, resample_polyline, smooth_path,
 )
@@ -126,10 +126,13 @@ DETECTOR_RECALL = {"lab": 0.94, "scene1": 0.91}
 
 
 def _edge_band(config, scale: float) -> float:
-    """The fastest mover kind the scene draws: its radius plus 1 s of its speed, at scale [m]."""
+    """The largest mover kind the scene draws, at the fastest speed its speed rule gives: its
+    radius plus 1 s of that speed, at scale [m]."""
     kinds = [KINDS["person"]] + ([KINDS["vehicle"]] if config.movers.vehicle_fraction > 0 else [])
-    k = max(kinds, key=lambda m: m.speed_m_s)
-    return float((k.radius_m + 1.0 * k.speed_m_s) * scale)
+    rule = getattr(config.movers, "speed", "walking")
+    radius = max(k.radius_m for k in kinds)
+    speed = max(kind_speed(k, rule) for k in kinds)
+    return float((radius + 1.0 * speed) * scale)
 
 
 def drive_configs(base: DriveBase, **overrides) -> tuple[DriveConfig, DriveConfig]:
@@ -221,7 +224,7 @@ def _trial_job(job):
 
 def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int = DEFAULT_UNSEEN_BOXES,
                   seed: int = 0, progress: ProgressHook | None = None, workers: int = 1,
-                  edges: str | None = None) -> dict:
+                  edges: str | None = None, mover_speed: str | None = None) -> dict:
     """Run ``trials`` seeded trials per mover count, reactive drive and baseline on the same worlds.
 
     Parameters
@@ -238,6 +241,9 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
     progress : ProgressHook, optional
     edges : str, optional
         What movers do at the scene's edge ("leave" or "reflect"; default the scene's own).
+    mover_speed : str, optional
+        "walking" (every mover at walking speed, the issue's setting) or "kind" (vehicles at their
+        own, faster speed); default the scene's ``movers.speed``.
     workers : int
         Processes (forked) that run the trials; the results do not depend on it (every trial
         has its own seed). The timings do: the workers share the machine's cores.
@@ -260,6 +266,12 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
     if int(unseen_boxes) < 0:
         raise InputError(f"unseen_boxes: expected >= 0, got {unseen_boxes}")
     base = drive_base(scene)
+    if mover_speed is not None:
+        if mover_speed not in SPEEDS:
+            raise InputError(f"mover_speed: expected one of {', '.join(SPEEDS)}, got {mover_speed!r}")
+        cfg = base.config
+        base = dataclasses.replace(base, config=dataclasses.replace(
+            cfg, movers=dataclasses.replace(cfg.movers, speed=mover_speed)))
     reactive_cfg, baseline_cfg = drive_configs(base, compare_astar=True, snapshots=0)
     settings, d_times, a_times, mismatches, cycles = [], [], [], 0, []
     total = len(counts) * int(trials)
@@ -316,6 +328,7 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
         "seed": int(seed),
         "workers": int(workers),
         "mover_edges": edges or scene.config.movers.edges,
+        "mover_speed": base.config.movers.speed,
         # Movers that leave are replaced at the edge (sim.movers.movers_for_path, respawn=True).
         "mover_respawn": (edges or scene.config.movers.edges) == "leave",
         "settings": settings,
@@ -333,8 +346,11 @@ def bench_dynamic(scene, trials: int, movers=DEFAULT_MOVERS, unseen_boxes: int =
 def dynamic_markdown(doc: dict) -> str:
     """A readable table of :func:`bench_dynamic`'s result."""
     rp, cy = doc["replanning"], doc["cycle"]
+    speed = {"walking": "every mover at walking speed (the issue's setting)",
+             "kind": "each kind at its own speed (vehicles faster than walking: a stress setting)"}
     lines = [f"# Dynamic drive on `{doc['scene']}` ({doc['settings'][0]['trials']} trials per setting, "
              f"{doc['settings'][0]['unseen_boxes']} unseen boxes, seed {doc['seed']})", "",
+             f"Movers: {speed.get(doc.get('mover_speed', 'kind'), doc.get('mover_speed'))}.", "",
              f"Drive grid {doc['drive_grid']['shape'][0]} x {doc['drive_grid']['shape'][1]} at "
              f"{doc['drive_grid']['resolution_m']:.4f} m; cruise {doc['speed_m_s']} m/s; scale {doc['scale']:.3f}; "
              f"planning map: {doc['planning_map']}.", "",
@@ -376,7 +392,8 @@ def dynamic_markdown(doc: dict) -> str:
 
 
 def run_bench_dynamic(scene_name: str, trials: int, movers, json_out, md_out=None, seed: int = 0,
-                      unseen_boxes: int = DEFAULT_UNSEEN_BOXES, progress: ProgressHook | None = None) -> dict:
+                      unseen_boxes: int = DEFAULT_UNSEEN_BOXES, progress: ProgressHook | None = None,
+                      mover_speed: str | None = None) -> dict:
     """Load a built-in scene, run :func:`bench_dynamic`, write the JSON (and Markdown) atomically."""
     from heteronav.io.atomic import ensure_writable_file, write_json, write_text
     from heteronav.sim import load_scene
@@ -387,7 +404,9 @@ def run_bench_dynamic(scene_name: str, trials: int, movers, json_out, md_out=Non
     if int(trials) < 1:
         raise InputError(f"--trials: expected an integer >= 1, got {trials}")
     scene = load_scene(scene_name)
-    doc = bench_dynamic(scene, trials, movers, unseen_boxes, seed, progress)
+    if mover_speed is not None and mover_speed not in SPEEDS:
+        raise InputError(f"--mover-speed: expected one of {', '.join(SPEEDS)}, got {mover_speed!r}")
+    doc = bench_dynamic(scene, trials, movers, unseen_boxes, seed, progress, mover_speed=mover_speed)
     write_json(json_out, doc)
     if md_out is not None:
         write_text(md_out, dynamic_markdown(doc))

@@ -894,8 +894,11 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
         elif config.reactive and not has_path:
             # Hold still unless standing still is what collides; then take the DWA's best arc.
             v_cmd, w_cmd, mode = 0.0, 0.0, "stop"
-            if not standing_is_safe(pose, pred, t, r_robot, dwa):
-                choice = dwa_command(pose, v_now, w_now, dt, pose[:2], np.zeros((0, 2)), cmap.clearance_at, pred,
+            # The same margin as the path check's standing test and the back-off (robot + mover margin).
+            if not standing_is_safe(pose, pred, t, r_robot + dwa.mover_safety_m, dwa):
+                # No path, so no carrot: the DWA scores safety only (it used to take the robot's
+                # own position as the carrot, which penalised every rollout that moved away).
+                choice = dwa_command(pose, v_now, w_now, dt, None, np.zeros((0, 2)), cmap.clearance_at, pred,
                                      t, r_robot, dwa, footprint_ok=guard, reverse_ok=on_track, footprint_lw=lw, bounds=bounds)
                 v_cmd, w_cmd, mode = choice.v_m_s, choice.omega_rad_s, "dwa"
             # A mover standing on the way may walk on: wait three times as long before giving up.

@@ -275,8 +275,10 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
         Current twist [m/s], [rad/s].
     dt_s : float
         Control period [s]: the window is ``v_now +- accel dt`` and ``w_now +- alpha dt``.
-    carrot_xy : (2,) array_like
-        Point on the global path to head for [m].
+    carrot_xy : (2,) array_like or None
+        Point on the global path to head for [m]; None when there is no path (the drive's
+        no-path branch, evading a mover): the carrot and progress terms are then 0, and only
+        safety (the movers' penalty, clearance, the scene's edge) scores.
     path_xy : (N, 2) ndarray
         Stretch of the global path ahead [m].
     clearance : callable
@@ -393,7 +395,10 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     W_cmd = w_now + np.clip(W - w_now, -p.alpha_rad_s2 * dt_s, p.alpha_rad_s2 * dt_s)
     scale = max(p.v_max_m_s * p.horizon_s, 1e-9)
     end = xy[:, -1]
-    d_carrot = np.hypot(*(end - np.asarray(carrot_xy, float)[None]).T) / scale
+    has_carrot = carrot_xy is not None
+    # Without a carrot every rollout is scored as if it ended on it: no carrot, progress or heading term.
+    carrot = np.asarray(carrot_xy if has_carrot else pose[:2], float)
+    d_carrot = np.hypot(*(end - carrot[None]).T) / scale if has_carrot else np.zeros(len(V))
     if len(path_xy):
         d_path = np.min(np.hypot(end[:, None, 0] - path_xy[None, :, 0], end[:, None, 1] - path_xy[None, :, 1]),
                         axis=1) / scale
@@ -402,12 +407,12 @@ def dwa_command(pose, v_now: float, w_now: float, dt_s: float, carrot_xy, path_x
     # Speed scores as the progress the rollout makes toward the carrot (seventh session: it scored
     # the distance travelled in any direction, so among movers, where the carrot term was flat,
     # a fast tight circle outscored turning toward the carrot and the lab UGV drove loops).
-    here_c = float(np.hypot(*(np.asarray(pose, float)[:2] - np.asarray(carrot_xy, float))))
-    progress = np.maximum(here_c - d_carrot * scale, 0.0)
+    here_c = float(np.hypot(*(np.asarray(pose, float)[:2] - carrot)))
+    progress = np.maximum(here_c - d_carrot * scale, 0.0) if has_carrot else np.zeros(len(V))
     score = (p.w_carrot * d_carrot + p.w_path * d_path - p.w_speed * progress / scale
              - p.w_clear * np.clip(clear.min(axis=1), 0.0, p.clear_cap_m) / p.clear_cap_m + p.w_mover * mover_pen)
-    if p.w_heading > 0:
-        to_c = np.asarray(carrot_xy, float)[None] - end
+    if p.w_heading > 0 and has_carrot:
+        to_c = carrot[None] - end
         bearing = np.arctan2(to_c[:, 1], to_c[:, 0])
         err = np.abs(np.angle(np.exp(1j * (bearing - traj[:, -1, 2]))))
         err = np.where(np.hypot(to_c[:, 0], to_c[:, 1]) < 1e-9, 0.0, err)  # on the carrot: no bearing to face
