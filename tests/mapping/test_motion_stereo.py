@@ -347,3 +347,25 @@ def test_pair_gates_allow_for_the_stated_gps_error():
     assert select_pairs(CAM, short, 0.0, cfg, position_sigma_m=0.5)[0].reason == "baseline_too_short"
     with pytest.raises(InputError, match="^position_sigma_m"):
         select_pairs(CAM, short, 0.0, cfg, position_sigma_m=-1.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(fb=st.floats(1.0, 5000.0), z_lo=st.floats(0.2, 100.0), spread=st.floats(1.0, 3.0),
+       margin=st.floats(0.0, 0.5), width=st.integers(64, 4000))
+def test_disparity_band_covers_the_depths_in_whole_sgbm_steps(fb, z_lo, spread, margin, width):
+    # The band searched holds every disparity of the stated depths (widened by the margin), in
+    # whole steps of 16 as SGBM searches them, and stays inside the image; or the pair is refused.
+    from heteronav.mapping.motion_stereo import disparity_band
+
+    z_hi = z_lo * spread
+    band = disparity_band(fb, z_lo, z_hi, margin, width)
+    need_hi = fb / (z_lo * (1 - margin)) if margin < 1 else np.inf
+    if isinstance(band, str):
+        assert "disparity up to" in band and np.ceil(need_hi) + 1 >= width - 16
+        return
+    d_lo, d_hi = band
+    assert d_lo <= fb / (z_hi * (1 + margin)) + 1e-9
+    assert d_hi >= need_hi - 1e-9
+    assert d_hi <= width - 17
+    assert d_hi - d_lo + 1 >= 16
+    assert (d_hi - d_lo + 1) % 16 == 0 or d_hi == width - 17

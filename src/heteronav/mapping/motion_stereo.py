@@ -635,18 +635,11 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
     zm = float(np.median(z))
     z = z[(z > 0.5 * zm) & (z < 2.0 * zm)]  # a few mistriangulated features must not set the range
     z_lo, z_hi = np.percentile(z, list(cfg.depth_percentiles))
-    fb = rect.focal_px * rect.baseline_m
-    d_lo = max(int(np.floor(fb / (z_hi * (1 + cfg.disparity_margin)))), 0)
-    d_hi = int(np.ceil(fb / max(z_lo * (1 - cfg.disparity_margin), 1e-6))) + 1
     width = left.shape[1]
-    if d_hi >= width - 16:
-        return RelativePose(None, "baseline_too_long", f"disparity up to {d_hi} px for an image {width} px wide",
-                            rel.matches, rel.inliers)
-    d_lo = min(d_lo, d_hi - 16)
-    # SGBM (the survey preset) searches whole steps of 16 disparities; keep the whole band it searches
-    # instead of dropping what lies beyond d_hi (no matching time): a box top in an image corner has
-    # almost no features, and on lab layout 23 its disparity lay 1-2 px beyond every pair's bound
-    d_hi = min(d_lo + 16 * int(np.ceil((d_hi - d_lo + 1) / 16)) - 1, width - 17)
+    band = disparity_band(rect.focal_px * rect.baseline_m, float(z_lo), float(z_hi), cfg.disparity_margin, width)
+    if isinstance(band, str):
+        return RelativePose(None, "baseline_too_long", band, rel.matches, rel.inliers)
+    d_lo, d_hi = band
     # the points keep every stride-th pixel (the point budget): the median and the sub-pixel refinement
     # run on those only (the same values there; the LR check still sees every pixel)
     post = match_post(left.shape[:2], bcfg.max_points_per_pair)
@@ -671,6 +664,27 @@ def pair_depth(image1: np.ndarray, image2: np.ndarray, camera: Camera, pose1: Po
            "valid_share": float(np.isfinite(d[::stride, ::stride]).mean()), "points": int(len(pts))}
     return PairDepth(pts, var, ref_pose.translation[:2].copy(), rep, time.perf_counter() - t0,
                      ref_pose.translation.copy())
+
+
+def disparity_band(fb_px_m: float, z_lo_m: float, z_hi_m: float, margin: float, width_px: int) -> tuple[int, int] | str:
+    """The disparity band ``(d_lo, d_hi)`` [px] a rectified pair is searched over, or the reason
+    (a string) it cannot be.
+
+    The depths ``z_lo_m`` .. ``z_hi_m`` [m] (the features' percentiles) widened by ``margin`` (a
+    fraction) give ``f B / z`` (``fb_px_m`` = focal [px] x baseline [m]); at least 16 px. SGBM (the
+    survey preset) searches whole steps of 16 disparities, so the band is rounded up to them and
+    kept whole instead of dropping what lies beyond the bound (no matching time: a box top in an
+    image corner has almost no features, and on lab layout 23 its disparity lay 1-2 px beyond
+    every pair's bound). ``d_hi`` stays below ``width_px - 16``; a pair whose bound reaches it has
+    too long a baseline for the image.
+    """
+    d_lo = max(int(np.floor(fb_px_m / (z_hi_m * (1 + margin)))), 0)
+    d_hi = int(np.ceil(fb_px_m / max(z_lo_m * (1 - margin), 1e-6))) + 1
+    if d_hi >= width_px - 16:
+        return f"disparity up to {d_hi} px for an image {width_px} px wide"
+    d_lo = min(d_lo, d_hi - 16)
+    d_hi = min(d_lo + 16 * int(np.ceil((d_hi - d_lo + 1) / 16)) - 1, width_px - 17)
+    return d_lo, d_hi
 
 
 def _refine_poses(chosen, rels, shot, camera: Camera, poses: list[Pose], sigma: TelemetrySigma,
