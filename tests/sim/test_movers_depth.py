@@ -75,7 +75,8 @@ def test_movers_that_leave_are_replaced_at_the_edge():
     assert len(movers) > 6  # 60 s: some left and were replaced
     for a, b in zip(plain, movers[:6]):  # the originals do not change
         assert a.kind == b.kind and np.array_equal(a.xy_m, b.xy_m)
-    n = min(len(m.t_s) for m in movers)
+    # (one that leaves in the trajectories' last second is not replaced: nothing is left to walk)
+    n = min(min(len(m.t_s) for m in movers), int(round((60.0 - 1.0) / 0.05)))
     inside = np.array([np.all((m.xy_m[:n] >= lo + m.radius_m - 1e-9) & (m.xy_m[:n] <= hi - m.radius_m + 1e-9), axis=1)
                        for m in movers])
     # Six in the scene at every instant (the one that leaves and its replacement swap in one step).
@@ -205,3 +206,18 @@ def test_lab_scale_sensor_and_bad_input():
     with pytest.raises(InputError, match="^height_m"):
         render_depth(DepthSensorSpec(), [1, 1, 0], grid, np.zeros((3, 3)))
     assert math.isfinite(DepthSensorSpec().intrinsics()[0, 0])
+
+
+@pytest.mark.parametrize("speed", ["walking", "kind"])
+def test_no_mover_starts_within_seconds_of_the_ugv(speed):
+    # A trial must not begin with a mover already on its way into the standing UGV: every mover
+    # starts at least its radius + the scene's clearance + START_WARNING_S of its walk away.
+    from heteronav.sim.movers import START_WARNING_S
+
+    path = np.array([[0.5, 1.5], [3.5, 1.5]])
+    for seed in range(5):
+        movers = movers_for_path(CFG, path, 0.5, 12, rng=seed, vehicle_fraction=0.5, speed=speed, respawn=False)
+        for m in movers:
+            v = kind_speed(KINDS[m.kind], speed) * world_scale(CFG)
+            need = m.radius_m + CFG.clearance_m + START_WARNING_S * v
+            assert np.hypot(*(m.xy_m[0] - path[0])) > need

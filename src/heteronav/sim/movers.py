@@ -50,6 +50,11 @@ FULL_SCALE_SIDE_M = 15.18
 TRAJECTORY_DT_S = 0.05
 #: Heading diffusion of the random walk [rad / sqrt(s)].
 HEADING_DIFFUSION_RAD_SQRT_S = 0.3
+#: No mover starts nearer the UGV's start than this many seconds of its own walk (plus its radius
+#: and the scene's clearance) [s]: a trial does not begin with a mover already on its way into a
+#: standing robot. Before (3 radii + the clearance) a scene1 person could start 1.87 m off, heading
+#: at the UGV at 1.3 m/s, and hit it 0.7 s into the drive (eighth session: 2 of 50 trials).
+START_WARNING_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -235,8 +240,8 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
         (longer than the drive's default time limit, 3 times + 20 s: beyond its last sample a
         mover stands still).
     start_clearance_m : float, optional
-        No mover starts within this distance of the path's start [m]; default 3 mover radii plus
-        the scene's clearance.
+        No mover starts within this distance of the path's start [m]; default the mover's radius
+        plus the scene's clearance plus :data:`START_WARNING_S` of its speed.
     edges : str, optional
         At the scene's edge a constant-velocity or random-walk mover "leave"s (walks on straight
         out of the scene) or is "reflect"ed back in; default the scene's ``movers.edges``.
@@ -287,7 +292,7 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
         kind = KINDS["vehicle"] if gen.random() < vf else KINDS["person"]
         m = MOTIONS[int(gen.integers(len(MOTIONS)))] if mo == "mixed" else mo
         radius, height, v = kind.radius_m * scale, kind.height_m * scale, kind_speed(kind, sp) * scale
-        clear = 3 * radius + config.clearance_m if start_clearance_m is None else start_clearance_m
+        clear = (radius + config.clearance_m + START_WARNING_S * v) if start_clearance_m is None else start_clearance_m
         for _attempt in range(50):
             sc = gen.uniform(0.25, 0.85) * length
             cross = np.array([np.interp(sc, s, path[:, 0]), np.interp(sc, s, path[:, 1])])
