@@ -24,6 +24,7 @@ def _one_line_error(res, name):
     (["--trials", "1", "--movers", "-1"], "--movers"),
     (["--trials", "1", "--unseen-boxes", "-2"], "--unseen-boxes"),
     (["--trials", "1", "--scene", "moon"], "scene"),
+    (["--trials", "1", "--mover-speed", "run"], "--mover-speed"),
 ])
 def test_bad_input_is_one_line(tmp_path, args, name):
     res = runner.invoke(app, ["bench", "dynamic", *args, "--json", str(tmp_path / "d.json")])
