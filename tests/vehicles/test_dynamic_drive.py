@@ -624,3 +624,35 @@ def test_a_mover_prediction_with_ages_of_the_wrong_length_is_a_named_error():
     with pytest.raises(InputError, match=r"^age_s:"):
         MoverPrediction(np.zeros((2, 2)), np.zeros((2, 2)), np.full(2, 0.1), 0.0, age_s=np.array([0.1, -1.0]))
     assert MoverPrediction(np.zeros((2, 2)), np.zeros((2, 2)), np.full(2, 0.1), 0.0, age_s=np.zeros(2)).age_s.shape == (2,)
+
+
+def test_guard_danger_spreads_through_unseen_cells_only():
+    # A box's seen face at x = 1.5 m (occupied cells), everything west of it seen free up to the
+    # robot's camera cone, the rest unseen. The box's hidden part lies east of the face (unseen,
+    # joined to it): dangerous. Unseen cells west of the robot, 1 m from the face but cut off from
+    # it by seen free cells, are not (a box cannot reach through cells its rays crossed); with
+    # an unseen strip joining them to the face, they are again.
+    from heteronav.vehicles.dynamic_drive import _UnknownGuard
+
+    grid = GridSpec.covering(3.0, 3.0, RES)
+    cm = LocalCostmap(grid, np.zeros(grid.shape), np.zeros(grid.shape, bool), 2.8, 0.195, 0.03)
+    cm.recentre((1.5, 1.5))
+    X, Y = grid.xy_mesh()
+    gr, gc, wr, wc = cm.window()
+    Xw, Yw = X[gr, gc], Y[gr, gc]
+    face = (np.abs(Xw - 1.5) < RES) & (np.abs(Yw - 1.5) < 0.2)
+    cm.hits[wr, wc] = np.where(face, 6, 0)
+    seen = (Xw > 0.9) & (Xw < 1.5 - RES)  # the corridor the camera looked along
+    cm.seen[wr, wc] = seen
+    cm._dist = cm._udist = None
+
+    def margin_at(x, y):
+        guard = _UnknownGuard(cm, 0.3, 0.25, 1.2)  # boxes up to 1.2 m across
+        guard.set_pose(np.array([1.2, 1.5, 0.0]))
+        return float(guard.margin(np.array([x, y, 0.0])))
+
+    assert margin_at(1.75, 1.5) < 0  # behind the face: the box's hidden part
+    # Unseen, 0.9 m from the face (within the 1.2 m a box may reach), cut off by the seen corridor.
+    assert margin_at(0.6, 1.5) > 0.1
+    cm.seen[wr, wc] = seen & ~(np.abs(Yw - 2.0) < 0.1)  # an unseen strip across the corridor
+    assert margin_at(0.75, 2.0) < 0
