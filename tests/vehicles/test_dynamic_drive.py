@@ -656,3 +656,32 @@ def test_guard_danger_spreads_through_unseen_cells_only():
     assert margin_at(0.6, 1.5) > 0.1
     cm.seen[wr, wc] = seen & ~(np.abs(Yw - 2.0) < 0.1)  # an unseen strip across the corridor
     assert margin_at(0.75, 2.0) < 0
+
+
+def test_guard_danger_stays_within_the_extent_along_diagonals():
+    # Everything unseen, one occupied cell: the danger reaches the extent (1.2 m) in every
+    # direction and no farther; an 8-connected dilation alone would reach 1.2 x sqrt(2) m along
+    # the diagonals (a chessboard distance), beyond what any box of that size can.
+    from heteronav.vehicles.dynamic_drive import _UnknownGuard
+
+    grid = GridSpec.covering(4.0, 4.0, RES)
+    cm = LocalCostmap(grid, np.zeros(grid.shape), np.zeros(grid.shape, bool), 3.8, 0.195, 0.03)
+    cm.recentre((2.0, 2.0))
+    X, Y = grid.xy_mesh()
+    gr, gc, wr, wc = cm.window()
+    one = (np.abs(X[gr, gc] - 2.0) < 0.5 * RES) & (np.abs(Y[gr, gc] - 2.0) < 0.5 * RES)
+    assert one.sum() == 1
+    cm.hits[wr, wc] = np.where(one, 6, 0)
+    cm.seen[:] = False
+    cm._dist = cm._udist = None
+    guard = _UnknownGuard(cm, 0.3, 0.25, 1.2)
+    guard.set_pose(np.array([0.3, 0.3, 0.0]))
+
+    def dangerous(x, y):
+        r, c, inside = cm._cells(np.array([[x, y]]))
+        return bool(inside[0]) and guard._dist[r[0], c[0]] == 0.0
+
+    u = 1 / np.sqrt(2)
+    assert dangerous(2.0 + 1.15, 2.0) and dangerous(2.0 + 1.15 * u, 2.0 + 1.15 * u)
+    assert not dangerous(2.0 + 1.3, 2.0)
+    assert not dangerous(2.0 + 1.5 * u, 2.0 + 1.5 * u)  # chessboard 1.06 m: inside a dilation's reach

@@ -504,16 +504,18 @@ class _UnknownGuard:
         res = cm.grid.resolution_m
         occ = cm.occupied
         if occ.any():
-            # An obstacle's hidden part is joined to the part the sensor saw through cells no ray
-            # crossed (a box is one solid; the cells a ray crossed are free): the danger spreads
-            # from the occupied cells through unseen cells only, ``extent_m`` at most (8-connected
-            # steps: a chessboard reach, never less than the Euclidean one). Before (eighth session)
-            # it spread across seen free cells too, so the unseen cells behind a robot that faced
-            # a box 2 m off were dangerous and it could not turn round (scene1, 0 movers: 4 of 20
-            # drives blocked at the start).
+            # An obstacle's hidden part lies within ``extent_m`` of the part the sensor saw, and
+            # is joined to it through cells no ray crossed (a box is one solid; the cells a ray
+            # crossed are free): both must hold. The second is a geodesic dilation through unseen
+            # cells (8-connected steps: a chessboard reach, never short of the Euclidean one, so
+            # the first is kept too). Before (eighth session) only the first was used, so the
+            # unseen cells behind a robot that faced a box 2 m off were dangerous and it could not
+            # turn round (scene1, 0 movers: 4 of 20 drives blocked at the start).
+            near = ndimage.distance_transform_edt(~occ) * res <= self.extent_m
             steps = max(int(np.ceil(self.extent_m / res)), 1)
-            danger = ndimage.binary_dilation(occ, structure=np.ones((3, 3), bool), iterations=steps,
-                                             mask=~cm.seen) & ~cm.seen
+            joined = ndimage.binary_dilation(occ, structure=np.ones((3, 3), bool), iterations=steps,
+                                             mask=~cm.seen)
+            danger = near & joined & ~cm.seen
         else:
             danger = np.zeros_like(occ)
         if danger.any():
