@@ -345,6 +345,11 @@ def test_landing_loop_over_the_link_closes_on_the_marker(lab_scene):
             c.connect()
             c.streamon()
             res = land_over_tello(c, u.spec, cfg, lockstep=True)
+            # rc is fire-and-forget UDP: give the emulator's thread time to take the last one in
+            # before it stops (CI once counted 30 of 31 when it stopped first).
+            deadline = time.monotonic() + 2.0
+            while len(emu.rc_wall) < res.frames + 1 and time.monotonic() < deadline:
+                time.sleep(0.01)
         finally:
             emu.stop()
     assert res.frames == 30 and res.detections >= 15
