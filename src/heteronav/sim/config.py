@@ -132,7 +132,7 @@ class MoversSpec:
 
     ``speed``: "walking" (default: every mover, vehicle-sized or not, at a person's walking speed,
     the setting issue 14's targets name) or "kind" (each kind at its own speed: a vehicle at
-    2.5 m/s full scale, 2.5 times the scenes' UGV cruise; a stress setting)."""
+    2.5 m/s full scale, 2.5 times the scene1 UGV's cruise; a stress setting)."""
 
     count: int = 0
     unseen_boxes: int = 0

@@ -53,7 +53,7 @@ HEADING_DIFFUSION_RAD_SQRT_S = 0.3
 #: No mover starts nearer the UGV's start than this many seconds of its own walk (plus its radius
 #: and the scene's clearance) [s]: a trial does not begin with a mover already on its way into a
 #: standing robot. Before (3 radii + the clearance) a scene1 person could start 1.87 m off, heading
-#: at the UGV at 1.3 m/s, and hit it 0.7 s into the drive (eighth session: 2 of 50 trials).
+#: at the UGV at 1.3 m/s, and hit it 0.7 s into the drive (ninth session: 2 of 50 trials).
 START_WARNING_S = 3.0
 
 

@@ -458,10 +458,10 @@ class _UnknownGuard:
     the danger: a robot that turns on the spot or swings a corner next to a box it saw part of
     hits the part it did not see (every static collision of the third session's lab trials was
     so). Here, a cell is *dangerous* when no ray has crossed it and the robot's footprint has not
-    covered it (:attr:`LocalCostmap.seen`) and it is joined to a cell the sensor holds occupied
-    by a chain of such unseen cells at most ``extent_m`` long (an obstacle extends at most that
-    far: the scene's largest box diagonal, a prior about the world's objects, not the trial's
-    truth; and its hidden part cannot cross cells a ray crossed). Unseen cells far from anything seen
+    covered it (:attr:`LocalCostmap.seen`), it lies within ``extent_m`` of a cell the sensor holds
+    occupied (an obstacle extends at most that far: the scene's largest box diagonal, a prior
+    about the world's objects, not the trial's truth), and it is joined to such a cell through
+    unseen cells (an obstacle's hidden part cannot cross cells a ray crossed). Unseen cells far from anything seen
     stay free (the UAV's map covers the scene; only boxes it missed are not in it).
 
     The footprint rectangle is covered by eight discs (four along its length, two across; they
@@ -508,7 +508,7 @@ class _UnknownGuard:
             # is joined to it through cells no ray crossed (a box is one solid; the cells a ray
             # crossed are free): both must hold. The second is a geodesic dilation through unseen
             # cells (8-connected steps: a chessboard reach, never short of the Euclidean one, so
-            # the first is kept too). Before (eighth session) only the first was used, so the
+            # the first is kept too). Before (ninth session) only the first was used, so the
             # unseen cells behind a robot that faced a box 2 m off were dangerous and it could not
             # turn round (scene1, 0 movers: 4 of 20 drives blocked at the start).
             near = ndimage.distance_transform_edt(~occ) * res <= self.extent_m
