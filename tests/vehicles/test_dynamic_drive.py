@@ -685,3 +685,24 @@ def test_guard_danger_stays_within_the_extent_along_diagonals():
     assert dangerous(2.0 + 1.15, 2.0) and dangerous(2.0 + 1.15 * u, 2.0 + 1.15 * u)
     assert not dangerous(2.0 + 1.3, 2.0)
     assert not dangerous(2.0 + 1.5 * u, 2.0 + 1.5 * u)  # chessboard 1.06 m: inside a dilation's reach
+
+
+@pytest.mark.parametrize("rule, vehicle_full_m_s", [("walking", 1.3), ("kind", 2.5)])
+def test_the_speed_rule_reaches_the_trial_worlds_and_the_edge_band(rule, vehicle_full_m_s):
+    # bench_dynamic's mover_speed is threaded through the base's scene config: the trial world's
+    # vehicles walk at the rule's speed, and the edge band takes the largest radius (a vehicle's
+    # 0.8 m) plus 1 s of the fastest speed the rule gives.
+    from heteronav.sim import load_scene
+    from heteronav.vehicles.dynamic_bench import _edge_band, drive_base, trial_world
+
+    base = drive_base(load_scene("lab"))
+    cfg = base.config
+    cfg = dataclasses.replace(cfg, movers=dataclasses.replace(cfg.movers, speed=rule, vehicle_fraction=1.0))
+    base = dataclasses.replace(base, config=cfg)
+    world = trial_world(base, 3, 0, np.random.default_rng(2))
+    scale = base.world.scale
+    for m in world.movers[:3]:
+        assert m.kind == "vehicle"
+        step = np.hypot(*np.diff(m.xy_m, axis=0).T)
+        assert np.median(step) == pytest.approx(vehicle_full_m_s * scale * 0.05, rel=1e-9)
+    assert _edge_band(cfg, scale) == pytest.approx((0.8 + vehicle_full_m_s) * scale)

@@ -293,6 +293,7 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
         m = MOTIONS[int(gen.integers(len(MOTIONS)))] if mo == "mixed" else mo
         radius, height, v = kind.radius_m * scale, kind.height_m * scale, kind_speed(kind, sp) * scale
         clear = (radius + config.clearance_m + START_WARNING_S * v) if start_clearance_m is None else start_clearance_m
+        best = None
         for _attempt in range(50):
             sc = gen.uniform(0.25, 0.85) * length
             cross = np.array([np.interp(sc, s, path[:, 0]), np.interp(sc, s, path[:, 1])])
@@ -301,8 +302,14 @@ def movers_for_path(config, path_xy_m, ugv_speed_m_s: float, count: int, rng=Non
             p0 = cross - v * t_cross * np.array([np.cos(heading), np.sin(heading)])
             # Keep the start inside the scene (the walk from there is reflected at the edges anyway).
             p0 = np.clip(p0, lo + radius, hi - radius)
-            if np.hypot(*(p0 - path[0])) > clear:
+            d0 = float(np.hypot(*(p0 - path[0])))
+            if best is None or d0 > best[0]:
+                best = (d0, cross, heading, p0)
+            if d0 > clear:
                 break
+        else:
+            # No try kept the start rule (a scene too small for it): the farthest try, not the last.
+            _, cross, heading, p0 = best
         if m == "waypoints":
             far = cross + (cross - p0)  # patrol through the crossing point, to its mirror image
             far = np.clip(far, lo + radius, hi - radius)

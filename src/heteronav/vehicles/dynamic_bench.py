@@ -122,6 +122,8 @@ def trial_world(base: DriveBase, n_movers: int, n_boxes: int, rng, edges: str | 
 #: The UAV detector's recall measured by the motion benchmark (benchmarks/results/dynamic_motion.md,
 #: fifth session's detector, movers wider than 10 px: the lower of the two fresh draws, rngs 2027
 #: and 31, per scene; the fourth session's detector gave 0.89 / 0.86); other scenes take the lower one.
+#: Measured with vehicles at their own speed (``perception.motion_eval`` does not take the scene's
+#: speed rule): a vehicle at walking speed moves less between frames, which it does not cover.
 DETECTOR_RECALL = {"lab": 0.94, "scene1": 0.91}
 
 
@@ -145,7 +147,7 @@ def drive_configs(base: DriveBase, **overrides) -> tuple[DriveConfig, DriveConfi
                   # A prior about the scene's objects (not a trial's boxes): its largest box diagonal.
                   unseen_extent_m=float(np.hypot(base.config.box_size_m[1], base.config.box_size_m[1])),
                   # A prior about the scene's movers: they enter at its edge, unreported until
-                  # inside; the fastest kind it draws covers its radius plus 1 s of its speed.
+                  # inside; the largest kind's radius plus 1 s of the fastest speed it draws.
                   edge_band_m=_edge_band(base.config, base.world.scale))
     common.update(overrides)
     return DriveConfig(reactive=True, **common), DriveConfig(reactive=False, **common)

@@ -171,8 +171,8 @@ class DriveConfig:
     edge_band_m : float or None
         Movers enter at the scene's edge unreported: the DWA avoids ending its rollouts within
         this distance of the edge plus the robot's radius (:class:`DwaParams` ``edge_band_m``); the
-        benchmark passes the scene's fastest mover kind's radius plus 1 s of its speed, a prior
-        about the scene's movers (not a trial's). None or 0: off.
+        benchmark passes the largest mover kind's radius plus 1 s of the fastest speed its speed
+        rule gives, a prior about the scene's movers (not a trial's). None or 0: off.
     unseen_extent_m : float or None
         How far an obstacle the depth camera saw part of may reach into cells it has not seen [m]
         (the footprint is kept out of those cells: ``_UnknownGuard``); default 4 robot radii.
@@ -905,7 +905,7 @@ def drive_dynamic(world: DriveWorld, config: DriveConfig = DriveConfig(), rng=No
         elif config.reactive and not has_path:
             # Hold still unless standing still is what collides; then take the DWA's best arc.
             v_cmd, w_cmd, mode = 0.0, 0.0, "stop"
-            # The same margin as the path check's standing test and the back-off (robot + mover margin).
+            # The same margin as the path check's standing test (robot + mover margin + safety).
             if not standing_is_safe(pose, pred, t, r_robot + dwa.mover_safety_m, dwa):
                 # No path, so no carrot: the DWA scores safety only (it used to take the robot's
                 # own position as the carrot, which penalised every rollout that moved away).

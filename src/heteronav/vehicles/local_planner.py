@@ -84,8 +84,8 @@ class DwaParams:
         beside a mover's line, not on it.
     edge_band_m, w_edge : float
         Movers enter the scene from outside it, where the UAV does not report them: a mover
-        appears at the edge and may reach a robot ``edge_band_m`` from it (the fastest kind's
-        radius plus 1 s of its speed, plus the robot's radius) before the robot could get out of
+        appears at the edge and may reach a robot ``edge_band_m`` from it (the largest kind's
+        radius plus 1 s of the fastest speed, plus the robot's radius) before the robot could get out of
         its way. A rollout's end within that band of the scene's edge (``dwa_command(...,
         bounds=...)``) is penalised by ``w_edge`` times how far into the band it lies (fraction of
         it), so the robot does not wait or evade toward the edge where it need not. 0 disables it.
@@ -101,7 +101,7 @@ class DwaParams:
     mover_spread : float
         A mover's predicted disc grows by this fraction of its reported speed per second of
         prediction (the reports' 10 % velocity noise, and random walks that turn): at 4 s a lab
-        vehicle (0.41 m/s) is 0.25 m wider. Every mover check uses it, through one rule
+        vehicle at its own speed (0.41 m/s) is 0.25 m wider. Every mover check uses it, through one rule
         (:meth:`MoverPrediction.gap`): the DWA's rollouts and its evasion, the tracker's
         path-ahead check and the drive's no-path checks (standing still, backing off).
     """
