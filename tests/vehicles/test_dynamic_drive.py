@@ -626,6 +626,21 @@ def test_a_mover_prediction_with_ages_of_the_wrong_length_is_a_named_error():
     assert MoverPrediction(np.zeros((2, 2)), np.zeros((2, 2)), np.full(2, 0.1), 0.0, age_s=np.zeros(2)).age_s.shape == (2,)
 
 
+def _guard_costmap(side_m: float, occupied):
+    """A costmap of a ``side_m`` square centred on it, nothing seen, the cells where
+    ``occupied(Xw, Yw)`` (window coordinates [m]) holds occupied; (cm, Xw, Yw, wr, wc)."""
+    grid = GridSpec.covering(side_m, side_m, RES)
+    cm = LocalCostmap(grid, np.zeros(grid.shape), np.zeros(grid.shape, bool), side_m - 0.2, 0.195, 0.03)
+    cm.recentre((side_m / 2, side_m / 2))
+    X, Y = grid.xy_mesh()
+    gr, gc, wr, wc = cm.window()
+    Xw, Yw = X[gr, gc], Y[gr, gc]
+    cm.hits[wr, wc] = np.where(occupied(Xw, Yw), 6, 0)
+    cm.seen[:] = False
+    cm._dist = cm._udist = None
+    return cm, Xw, Yw, wr, wc
+
+
 def test_guard_danger_spreads_through_unseen_cells_only():
     # A box's seen face at x = 1.5 m (occupied cells), everything west of it seen free up to the
     # robot's camera cone, the rest unseen. The box's hidden part lies east of the face (unseen,
@@ -634,17 +649,9 @@ def test_guard_danger_spreads_through_unseen_cells_only():
     # an unseen strip joining them to the face, they are again.
     from heteronav.vehicles.dynamic_drive import _UnknownGuard
 
-    grid = GridSpec.covering(3.0, 3.0, RES)
-    cm = LocalCostmap(grid, np.zeros(grid.shape), np.zeros(grid.shape, bool), 2.8, 0.195, 0.03)
-    cm.recentre((1.5, 1.5))
-    X, Y = grid.xy_mesh()
-    gr, gc, wr, wc = cm.window()
-    Xw, Yw = X[gr, gc], Y[gr, gc]
-    face = (np.abs(Xw - 1.5) < RES) & (np.abs(Yw - 1.5) < 0.2)
-    cm.hits[wr, wc] = np.where(face, 6, 0)
+    cm, Xw, Yw, wr, wc = _guard_costmap(3.0, lambda x, y: (np.abs(x - 1.5) < RES) & (np.abs(y - 1.5) < 0.2))
     seen = (Xw > 0.9) & (Xw < 1.5 - RES)  # the corridor the camera looked along
     cm.seen[wr, wc] = seen
-    cm._dist = cm._udist = None
 
     def margin_at(x, y):
         guard = _UnknownGuard(cm, 0.3, 0.25, 1.2)  # boxes up to 1.2 m across
@@ -664,16 +671,8 @@ def test_guard_danger_stays_within_the_extent_along_diagonals():
     # the diagonals (a chessboard distance), beyond what any box of that size can.
     from heteronav.vehicles.dynamic_drive import _UnknownGuard
 
-    grid = GridSpec.covering(4.0, 4.0, RES)
-    cm = LocalCostmap(grid, np.zeros(grid.shape), np.zeros(grid.shape, bool), 3.8, 0.195, 0.03)
-    cm.recentre((2.0, 2.0))
-    X, Y = grid.xy_mesh()
-    gr, gc, wr, wc = cm.window()
-    one = (np.abs(X[gr, gc] - 2.0) < 0.5 * RES) & (np.abs(Y[gr, gc] - 2.0) < 0.5 * RES)
-    assert one.sum() == 1
-    cm.hits[wr, wc] = np.where(one, 6, 0)
-    cm.seen[:] = False
-    cm._dist = cm._udist = None
+    cm, *_ = _guard_costmap(4.0, lambda x, y: (np.abs(x - 2.0) < 0.5 * RES) & (np.abs(y - 2.0) < 0.5 * RES))
+    assert cm.occupied.sum() == 1
     guard = _UnknownGuard(cm, 0.3, 0.25, 1.2)
     guard.set_pose(np.array([0.3, 0.3, 0.0]))
 
